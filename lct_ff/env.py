@@ -1,0 +1,74 @@
+"""Safe process environment for everything lct_ff starts (scripts, tests, nodes, CLI).
+
+Call :func:`apply_safe_defaults` before ``rclpy`` is imported or initialised. Only variables
+that are *unset* are filled in, so an operator's explicit settings always win:
+
+- ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: Fast DDS otherwise announces discovery multicast
+  on every interface; nothing started by this project may talk to the machine's network.
+- ``ROS_LOG_DIR``: rclpy needs a writable log directory (or ``HOME``); default ``<checkout>/log``
+  when running from a checkout, else a per-user temporary directory.
+- ``AMENT_PREFIX_PATH``: ``ament_index_python`` finds the installed ``share/lct_ff`` through it;
+  default the running interpreter's prefix (the virtual environment).
+- ``FASTRTPS_DEFAULT_PROFILES_FILE``: the shipped Fast DDS profile with fast initial discovery
+  announcements (localhost discovery in ~0.1 s instead of ~3 s).
+- ``ROS_DOMAIN_ID``: only when a domain id is passed (tests pick a distinct one per run).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import sys
+import tempfile
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+#: the checkout root when running from a source tree, else None
+CHECKOUT_DIR = PACKAGE_DIR.parent if (PACKAGE_DIR.parent / 'package.xml').is_file() else None
+
+_FASTDDS_PROFILE_NAME = 'fastdds_profile.xml'
+
+
+def fastdds_profile_path() -> Path:
+    """Path of the shipped Fast DDS profile (package data, present in source and install)."""
+    return PACKAGE_DIR / 'data' / _FASTDDS_PROFILE_NAME
+
+
+def default_log_dir() -> Path:
+    """``<checkout>/log/ros`` in a source tree, else ``$TMPDIR/lct_ff-<uid>/ros``."""
+    if CHECKOUT_DIR is not None and os.access(CHECKOUT_DIR, os.W_OK):
+        return CHECKOUT_DIR / 'log' / 'ros'
+    return Path(tempfile.gettempdir()) / f'lct_ff-{os.getuid()}' / 'ros'
+
+
+def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = None) -> dict:
+    """Fill in safe ROS 2 environment defaults where unset; return the mapping.
+
+    Parameters
+    ----------
+    environ : mutable mapping, optional
+        The environment to update; ``os.environ`` by default (pass a copy to prepare the
+        environment of a child process).
+    domain_id : int, optional
+        ``ROS_DOMAIN_ID`` to set when unset (0..101, the range Fast DDS maps to valid ports).
+    """
+    env = os.environ if environ is None else environ
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if 'ROS_LOG_DIR' not in env:
+        log_dir = default_log_dir()
+        log_dir.mkdir(parents=True, exist_ok=True)
+        env['ROS_LOG_DIR'] = str(log_dir)
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    profile = fastdds_profile_path()
+    if profile.is_file():
+        env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
+    if domain_id is not None:
+        if not 0 <= int(domain_id) <= 101:
+            from lct_ff.errors import LctFfError
+            raise LctFfError(f'ROS_DOMAIN_ID {domain_id!r} is outside 0..101')
+        env.setdefault('ROS_DOMAIN_ID', str(int(domain_id)))
+    return env
+
+
+def domain_id_for_run(seed: int | None = None) -> int:
+    """A domain id in 10..99 derived from the process id, distinct between concurrent runs."""
+    base = os.getpid() if seed is None else int(seed)
+    return 10 + base % 90

@@ -1,0 +1,1 @@
+"""Scenarios, exact truth and sensor models: pure numpy/scipy, no ROS import."""
