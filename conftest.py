@@ -1,7 +1,13 @@
-"""Test-run environment: safe ROS defaults and a ROS_DOMAIN_ID distinct per test run.
+"""Test-run environment, applied before any test module imports rclpy.
 
-Applied before any test module imports rclpy (pytest imports this file first).
+Tests always run on LOCALHOST discovery and on a ROS_DOMAIN_ID of their own (derived from the
+pytest process id), whatever the calling shell has set, so concurrent test runs never see each
+other's participants and nothing reaches the machine's network.
 """
+import os
+
 from lct_ff.env import apply_safe_defaults, domain_id_for_run
 
-apply_safe_defaults(domain_id=domain_id_for_run())
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = str(domain_id_for_run())
+apply_safe_defaults()
