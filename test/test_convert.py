@@ -1,0 +1,89 @@
+"""convert.py: exact stamp arithmetic, field order, and rejection of malformed messages."""
+import numpy as np
+import pytest
+
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+
+
+@pytest.mark.parametrize('t_ns', [0, 1, 999_999_999, 1_000_000_000, 1_765_000_000_123_456_789])
+def test_stamp_round_trip_is_exact(t_ns):
+    stamp = convert.ns_to_stamp(t_ns)
+    assert convert.stamp_to_ns(stamp) == t_ns
+    assert stamp.nanosec < 1_000_000_000
+
+
+def test_seconds_stamp_rounds_to_nearest_ns():
+    assert convert.stamp_to_ns(convert.s_to_stamp(1.0000000004)) == 1_000_000_000
+    assert convert.stamp_to_s(convert.ns_to_stamp(2_500_000_000)) == 2.5
+
+
+def test_negative_stamp_is_refused():
+    with pytest.raises(LctFfError, match='>= 0'):
+        convert.ns_to_stamp(-1)
+
+
+def test_quaternion_round_trip_is_scalar_last():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    msg = convert.quaternion_stamped(123, q, 'hexapod')
+    assert (msg.quaternion.x, msg.quaternion.w) == (q[0], q[3])
+    t_ns, q_back = convert.quaternion_from_msg(msg)
+    assert t_ns == 123 and msg.header.frame_id == 'hexapod'
+    # normalising an already unit quaternion changes it by rounding only
+    np.testing.assert_allclose(q_back, q, rtol=0, atol=4e-16)
+
+
+def test_float32_rounded_quaternion_is_accepted_and_normalised():
+    q = np.array([0.1, -0.2, 0.3, 0.0])
+    q[3] = np.sqrt(1 - np.sum(q[:3] ** 2))
+    msg = convert.quaternion_stamped(0, q.astype(np.float32).astype(float), 'f')
+    _, q_back = convert.quaternion_from_msg(msg)
+    assert abs(np.linalg.norm(q_back) - 1.0) < 1e-15
+
+
+@pytest.mark.parametrize('q, match', [
+    ([np.nan, 0, 0, 1], 'finite'),
+    ([0, 0, np.inf, 1], 'finite'),
+    ([0, 0, 0, 0], 'zero norm'),
+    ([0, 0, 0, 2], 'unit quaternion'),
+    ([0, 0, 0, 1.001], 'unit quaternion'),
+])
+def test_malformed_quaternion_is_rejected(q, match):
+    msg = convert.quaternion_stamped(0, [0, 0, 0, 1], 'f')
+    msg.quaternion.x, msg.quaternion.y, msg.quaternion.z, msg.quaternion.w = map(float, q)
+    with pytest.raises(LctFfError, match=match):
+        convert.quaternion_from_msg(msg, 'adcs')
+
+
+def test_vector_round_trip_and_nan_rejection():
+    msg = convert.vector3_stamped(5, [1.5, -2.0, 3.25], 'gyro')
+    t_ns, v = convert.vector3_from_msg(msg)
+    assert t_ns == 5
+    np.testing.assert_array_equal(v, [1.5, -2.0, 3.25])
+    msg.vector.y = float('nan')
+    with pytest.raises(LctFfError, match='finite'):
+        convert.vector3_from_msg(msg, 'gyro rate')
+
+
+def test_batches_agree_with_per_message_forms():
+    qs = [convert.quaternion_stamped(i, [0, 0, np.sin(i / 10), np.cos(i / 10)], 'f')
+          for i in range(5)]
+    t_ns, q = convert.quaternion_batch(qs)
+    np.testing.assert_array_equal(t_ns, np.arange(5))
+    for m, row in zip(qs, q):
+        # the checked form renormalises: equal to rounding
+        np.testing.assert_allclose(convert.quaternion_from_msg(m)[1], row, rtol=0, atol=4e-16)
+    vs = [convert.vector3_stamped(i, [i, 2 * i, 3 * i], 'g') for i in range(4)]
+    t_ns, v = convert.vector3_batch(vs)
+    np.testing.assert_array_equal(v[:, 1], 2 * np.arange(4))
+    assert convert.quaternion_batch([])[1].shape == (0, 4)
+
+
+def test_temperature_round_trip():
+    t_ns, temp = convert.temperature_from_msg(convert.temperature_msg(7, 25.5, 'gyro'))
+    assert (t_ns, temp) == (7, 25.5)
+    bad = convert.temperature_msg(7, float('nan'), 'gyro')
+    with pytest.raises(LctFfError, match='finite'):
+        convert.temperature_from_msg(bad)
