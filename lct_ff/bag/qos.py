@@ -83,3 +83,24 @@ def load_qos_list(text: str | list | None) -> list[dict]:
             d[name] = table.get(v, 'unknown') if isinstance(v, int) else str(v).lower()
         out.append(d)
     return out
+
+
+def adapt_to_offers(offers: list[dict]) -> dict:
+    """The subscription QoS that receives from every offered publisher (rosbag2's rule).
+
+    Reliable only when every publisher offers reliable (a reliable reader refuses a best-effort
+    writer); transient-local only when every publisher offers it (so late-joining data is
+    replayed where it exists, and no volatile writer is refused). Durations stay default.
+
+    Returns
+    -------
+    dict
+        ``{'reliability': 'reliable'|'best_effort', 'durability': ...}``.
+    """
+    if not offers:
+        return {'reliability': 'reliable', 'durability': 'volatile'}
+    rel = ('reliable' if all(o.get('reliability') == 'reliable' for o in offers)
+           else 'best_effort')
+    dur = ('transient_local' if all(o.get('durability') == 'transient_local' for o in offers)
+           else 'volatile')
+    return {'reliability': rel, 'durability': dur}

@@ -1,0 +1,195 @@
+"""``recorder``: every topic of the graph (or a selection) into a rosbag2 MCAP bag.
+
+Subscribes raw (``raw=True``: the serialised CDR is written untouched, no deserialisation)
+to each topic it discovers, re-checking the graph every ``discovery_period_s`` so topics that
+appear later are picked up. Each subscription's QoS is adapted to what the topic's publishers
+offer (:func:`lct_ff.bag.qos.adapt_to_offers`), so no publisher is refused, with a history of
+``queue_depth``. Log time = receive time (wall clock), publish time = ``header.stamp`` where
+the message starts with a Header. Writing is done by :class:`lct_ff.bag.BagWriter`;
+SIGINT/SIGTERM end the spin loop and :meth:`RecorderNode.close` finishes the bag.
+"""
+from __future__ import annotations
+
+from datetime import datetime
+import importlib
+import sys
+import time
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lct_ff.bag import BagWriter, BagWriterSettings
+from lct_ff.bag.msgdef import full_definition, has_header_first, header_stamp_ns
+from lct_ff.bag.qos import adapt_to_offers, qos_dict
+from lct_ff.bag.select import TopicFilter
+from lct_ff.errors import LctFfError
+from lct_ff.nodes.base import LctNode
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+
+PARAMS = [
+    Param('output', '', 'Bag directory to create; empty = rosbag2_YYYY_MM_DD-HH_MM_SS in the '
+          'working directory.', read_only=True),
+    Param('topics', [''], 'Exact topic names to record (empty strings ignored); with none, '
+          'every topic matching include_regex.', read_only=True),
+    Param('include_regex', '', 'Regular expression (full match) of further topics to record; '
+          'empty = all topics when no explicit list is given.', read_only=True),
+    Param('exclude_regex', '', 'Regular expression (full match) of topics never recorded.',
+          read_only=True),
+    Param('include_hidden', False, 'Also record hidden topics (a name part starting with _).',
+          read_only=True),
+    Param('compression', 'zstd', 'Chunk compression.', choices=('zstd', 'lz4', 'none'),
+          read_only=True),
+    Param('chunk_size_bytes', 262144, 'Uncompressed chunk size (bytes); also the most a hard '
+          'kill can lose.', min_value=1024, max_value=1 << 30, read_only=True),
+    Param('max_file_size_bytes', 0, 'Split into a new .mcap file at this size (bytes); 0 = '
+          'never.', min_value=0, max_value=1 << 40, read_only=True),
+    Param('max_file_duration_s', 0.0, 'Split into a new .mcap file after this long (s); 0 = '
+          'never.', min_value=0.0, max_value=1e7, read_only=True),
+    Param('flush_period_s', 1.0, 'Write the open chunk once it holds messages this old (s); '
+          '0 = only full chunks.', min_value=0.0, max_value=3600.0, read_only=True),
+    Param('discovery_period_s', 0.5, 'How often the graph is searched for new topics (s).',
+          min_value=0.05, max_value=60.0, read_only=True),
+    Param('queue_depth', 1000, 'Subscription history depth (messages) per topic.',
+          min_value=1, max_value=100000, read_only=True),
+]
+
+
+def _validate(values: dict) -> None:
+    TopicFilter(tuple(values['topics']), values['include_regex'], values['exclude_regex'])
+
+
+def import_message_type(type_name: str):
+    """``'pkg/msg/Type'`` -> the generated Python class."""
+    parts = type_name.split('/')
+    if len(parts) != 3:
+        raise LctFfError(f'message type {type_name!r} is not pkg/msg/Type')
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+    except (ImportError, AttributeError) as exc:
+        raise LctFfError(f'message type {type_name!r} is not installed: {exc}') from None
+
+
+def type_hash_str(type_hash) -> str:
+    """``rclpy.type_hash.TypeHash`` as rosbag2 writes it (``RIHS01_<hex>``)."""
+    try:
+        if type_hash.version == 1:
+            return 'RIHS01_' + bytes(type_hash.value).hex()
+    except AttributeError:
+        pass
+    return ''
+
+
+def default_bag_name() -> str:
+    return datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+class RecorderNode(LctNode):
+    """Thin node: graph discovery and raw subscriptions; the bag layer writes."""
+
+    NODE_NAME = 'recorder'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = ParameterSet(self, PARAMS, _validate)
+        p = self.params
+        self.filter = TopicFilter(tuple(p['topics']), p['include_regex'], p['exclude_regex'],
+                                  p['include_hidden'])
+        settings = BagWriterSettings(
+            compression=p['compression'], chunk_size_bytes=p['chunk_size_bytes'],
+            max_file_size_bytes=p['max_file_size_bytes'],
+            max_file_duration_s=p['max_file_duration_s'], flush_period_s=p['flush_period_s'])
+        self.writer = BagWriter(p['output'] or default_bag_name(), settings)
+        self.bag_dir = self.writer.bag_dir
+        self.subscriptions_by_topic: dict[str, object] = {}
+        self.skipped: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self._closed = False
+        self.diag = Diagnostics(self, self._status)
+        self.discover()
+        self.create_timer(p['discovery_period_s'], self.discover)
+        if p['flush_period_s'] > 0:
+            # a quiet graph must not keep a chunk in memory forever
+            self.create_timer(p['flush_period_s'], self.writer.flush)
+        self.get_logger().info(f'recording into {self.bag_dir}')
+
+    def _status(self):
+        level = WARN if self.skipped else OK
+        msg = (f'recording {len(self.subscriptions_by_topic)} topics'
+               + (f'; {len(self.skipped)} skipped' if self.skipped else ''))
+        values = {'bag': str(self.bag_dir), 'messages': self.writer.message_count}
+        values.update({f'skipped/{t}': r for t, r in self.skipped.items()})
+        return level, msg, values
+
+    def discover(self) -> None:
+        """Subscribe to every accepted topic that has a publisher and no subscription yet."""
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subscriptions_by_topic or name in self.skipped:
+                continue
+            if not self.filter.accepts(name):
+                continue
+            if len(types) != 1:
+                self._skip(name, f'several types on one topic: {types}')
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue   # subscribers only: the offered QoS is not known yet
+            self._subscribe(name, types[0], infos)
+
+    def _skip(self, name: str, reason: str) -> None:
+        self.skipped[name] = reason
+        self.get_logger().warning(f'not recording {name}: {reason}')
+
+    def _subscribe(self, name: str, type_name: str, infos) -> None:
+        try:
+            msg_cls = import_message_type(type_name)
+            definition = full_definition(type_name)
+            stamped = has_header_first(type_name)
+        except LctFfError as exc:
+            self._skip(name, str(exc))
+            return
+        offers = [qos_dict(i.qos_profile) for i in infos]
+        adapted = adapt_to_offers(offers)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=int(self.params['queue_depth']),
+            reliability=(ReliabilityPolicy.RELIABLE if adapted['reliability'] == 'reliable'
+                         else ReliabilityPolicy.BEST_EFFORT),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                        if adapted['durability'] == 'transient_local'
+                        else DurabilityPolicy.VOLATILE))
+        self.writer.add_topic(name, type_name, offers, type_hash_str(infos[0].topic_type_hash),
+                              definition)
+        self.counts[name] = 0
+        write = self.writer.write
+
+        def on_raw(data: bytes, _name=name, _stamped=stamped) -> None:
+            t_ns = time.time_ns()
+            publish = header_stamp_ns(data) if _stamped else None
+            try:
+                write(_name, data, t_ns, publish)
+            except LctFfError as exc:   # writer closed during shutdown
+                self.get_logger().warning(f'dropped a message on {_name}: {exc}',
+                                          throttle_duration_sec=5.0)
+                return
+            self.counts[_name] += 1
+
+        self.subscriptions_by_topic[name] = self.create_subscription(
+            msg_cls, name, on_raw, qos, raw=True)
+        self.get_logger().info(f'recording {name} [{type_name}] '
+                               f'({adapted["reliability"]}, {adapted["durability"]})')
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            bag = self.writer.close()
+            # rclpy's context is already shut down here: /rosout is gone, print instead
+            print(f'[recorder] closed {bag}: {self.writer.message_count} messages on '
+                  f'{len(self.counts)} topics', file=sys.stderr, flush=True)
+
+
+main = main_for(RecorderNode)
+
+if __name__ == '__main__':
+    sys.exit(main())
