@@ -1,0 +1,534 @@
+"""Device emulators that speak the bench's real bytes: terminal MCU (pty) and hexapod (TCP).
+
+- :class:`PtyPort` is a real pseudo-terminal pair standing in for the MCU's USB serial port.
+  The slave is reachable through a stable symlink (like ``/dev/serial/by-id/...``), so
+  :meth:`PtyPort.unplug` / :meth:`PtyPort.plug` can model pulling and re-inserting the cable:
+  the master closes (the host's reads fail with EIO), a new pty appears behind the same path.
+- :class:`TerminalEmulator` streams wire-format-v1 gyro frames (:mod:`.frames`) at the sensor
+  rate from a simulated motion through the IAM-20380 sensor model
+  (:class:`lct_ff.sim.gyro_model.GyroSensor`), stamped with a drifting MCU clock, and accepts
+  the host's attitude and FSM frames (kept for inspection, acknowledged in 1 Hz status frames).
+- :class:`HexapodEmulator` serves the XPS/HXP TCP API (:mod:`.hexapod`) on 127.0.0.1 from the
+  same motion, with fault injection (error codes, slow replies, dropped connections).
+- :class:`MotionTruth` is the shared motion: exact attitude truth on a fine grid
+  (:func:`lct_ff.sim.truth.truth_from_motion`) against host time, so both emulators agree.
+
+Emulators run in background threads; ``scripts/emulate_terminal.py`` and
+``scripts/emulate_hexapod.py`` run them as processes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import errno
+import math
+import os
+from pathlib import Path
+import socket
+import threading
+import time
+import tty
+
+import numpy as np
+
+from lct_ff.core.quaternion import euler_321_from_quat
+from lct_ff.drivers import frames as fr
+from lct_ff.errors import LctFfError
+
+LOCALHOST = '127.0.0.1'
+
+
+# --------------------------------------------------------------------------------------------
+# the shared motion
+# --------------------------------------------------------------------------------------------
+class MotionTruth:
+    """Exact truth of a motion, indexed by host time ``t_host_s = t_epoch_s + t_scenario_s``.
+
+    Parameters
+    ----------
+    motion : Motion
+        Anything with ``omega_body_rad_s(t_s)`` (see :mod:`lct_ff.sim.scenario`).
+    t_epoch_s : float
+        Host time at which scenario time 0 happens.
+    duration_s : float
+        Scenario length; after it the attitude holds and the rate is zero.
+    dt_s : float
+        Truth grid step, s (1e-4 s resolves the sensor's 1 kHz dynamics).
+    """
+
+    def __init__(self, motion, t_epoch_s: float, duration_s: float, dt_s: float = 1e-4,
+                 q0=(0.0, 0.0, 0.0, 1.0)):
+        from lct_ff.sim.truth import truth_from_motion
+        self.motion = motion
+        self.t_epoch_s = float(t_epoch_s)
+        self.duration_s = float(duration_s)
+        self.truth = truth_from_motion(motion, duration_s, dt_s, q0=np.asarray(q0, float))
+        self.dt_s = self.truth.dt_s
+
+    def _index(self, t_host_s) -> np.ndarray:
+        k = np.floor((np.asarray(t_host_s, float) - self.t_epoch_s) / self.dt_s + 1e-9)
+        return np.clip(k, 0, self.truth.t_s.size - 1).astype(np.int64)
+
+    def q_at(self, t_host_s) -> np.ndarray:
+        """True attitude (zero-order hold on the truth grid) at host time(s)."""
+        return self.truth.q[self._index(t_host_s)]
+
+    def omega_at(self, t_host_s) -> np.ndarray:
+        """True body rate (rad/s) at host time(s); zero outside the scenario."""
+        t = np.asarray(t_host_s, float) - self.t_epoch_s
+        w = np.atleast_2d(self.motion.omega_body_rad_s(np.atleast_1d(t)))
+        inside = (t >= 0) & (t < self.duration_s)
+        return np.where(np.atleast_1d(inside)[:, None], w, 0.0)
+
+    def pose_at(self, t_host_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Hexapod pose ``(xyz_mm, uvw_deg)``: no translation, U, V, W = Eq 9's angles."""
+        uvw = np.degrees(euler_321_from_quat(self.q_at(t_host_s)))
+        return np.zeros(3), uvw
+
+
+# --------------------------------------------------------------------------------------------
+# pseudo-terminal
+# --------------------------------------------------------------------------------------------
+class PtyPort:
+    """A pseudo-terminal behind a stable path; the emulator holds the master side.
+
+    The slave is put in raw mode (no echo, no line editing, no CR/LF translation: the bytes
+    are binary frames) and kept open by the emulator, so its master can be read before a host
+    opens the port. Writes are non-blocking: when the host does not read and the pty buffer is
+    full, bytes are dropped and counted, as a UART without flow control loses them.
+    """
+
+    def __init__(self, link_path: str | os.PathLike):
+        self.link_path = Path(link_path)
+        self._master: int | None = None
+        self._slave: int | None = None
+        self.slave_name = ''
+        self.bytes_dropped = 0
+        self.plugs = 0
+        self._lock = threading.Lock()
+
+    @property
+    def plugged(self) -> bool:
+        return self._master is not None
+
+    def plug(self) -> None:
+        """Create a new pty and point the stable path at its slave."""
+        with self._lock:
+            if self._master is not None:
+                return
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            os.set_blocking(master, False)
+            self.slave_name = os.ttyname(slave)
+            tmp = self.link_path.with_name(self.link_path.name + '.tmp')
+            try:
+                tmp.unlink()
+            except FileNotFoundError:
+                pass
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link_path)         # atomic: the path is never missing
+            self._master, self._slave = master, slave
+            self.plugs += 1
+
+    def unplug(self) -> None:
+        """Close the pty (the host side sees EIO/hang-up) and remove the stable path."""
+        with self._lock:
+            for fd in (self._master, self._slave):
+                if fd is not None:
+                    os.close(fd)
+            self._master = self._slave = None
+            try:
+                self.link_path.unlink()
+            except FileNotFoundError:
+                pass
+
+    def write(self, data: bytes) -> int:
+        """Write what fits now; returns bytes written (0 when unplugged or full)."""
+        with self._lock:
+            if self._master is None:
+                return 0
+            try:
+                n = os.write(self._master, data)
+            except BlockingIOError:
+                n = 0
+            except OSError as exc:
+                if exc.errno not in (errno.EIO, errno.EAGAIN):
+                    raise
+                n = 0
+        self.bytes_dropped += len(data) - n
+        return n
+
+    def read(self, n: int = 4096) -> bytes:
+        with self._lock:
+            if self._master is None:
+                return b''
+            try:
+                return os.read(self._master, n)
+            except (BlockingIOError, OSError):
+                return b''
+
+    def fileno(self) -> int | None:
+        return self._master
+
+
+# --------------------------------------------------------------------------------------------
+# terminal MCU emulator
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TerminalEmulatorConfig:
+    """Settings of :class:`TerminalEmulator`.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Gyro sample (= frame) rate.
+    fs_sel : int
+        IAM-20380 full-scale setting 0..3 (±250/500/1000/2000 dps).
+    mcu_drift_ppm : float
+        MCU crystal error: the MCU clock advances ``1 + ppm·1e-6`` s per host second.
+    mcu_start_us : int
+        MCU counter at host time ``t_start``; near 2**32 to exercise the wrap.
+    temperature_c : float
+        Die temperature reported (constant).
+    corrupt_fraction : float
+        Fraction of gyro frames with one bit flipped before sending (seeded).
+    seed : int
+        Seed of the sensor noise and the fault injection.
+    chunk_s : float
+        Sensor model chunk: the emulator simulates this much motion per step (s).
+    """
+    rate_hz: float = 200.0
+    fs_sel: int = 0
+    mcu_drift_ppm: float = 40.0
+    mcu_start_us: int = 1_000_000
+    temperature_c: float = 25.0
+    corrupt_fraction: float = 0.0
+    seed: int = 0
+    chunk_s: float = 0.05
+
+    def __post_init__(self):
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 8000.0):
+            raise LctFfError(f'rate_hz must be in [1, 8000] Hz, got {self.rate_hz!r}')
+        if self.fs_sel not in (0, 1, 2, 3):
+            raise LctFfError(f'fs_sel must be 0..3, got {self.fs_sel!r}')
+        if not (math.isfinite(self.mcu_drift_ppm) and abs(self.mcu_drift_ppm) < 1e4):
+            raise LctFfError(f'mcu_drift_ppm must be finite and < 1e4, '
+                             f'got {self.mcu_drift_ppm!r}')
+        if not 0.0 <= self.corrupt_fraction <= 1.0:
+            raise LctFfError(f'corrupt_fraction must be in [0, 1], '
+                             f'got {self.corrupt_fraction!r}')
+
+
+class TerminalEmulator:
+    """The terminal's microcontroller on a pseudo-terminal (see the module docstring).
+
+    Parameters
+    ----------
+    link_path : path
+        Stable path of the emulated serial port (a symlink to the current pty slave).
+    truth : MotionTruth
+        The motion the terminal experiences.
+    config : TerminalEmulatorConfig
+    sensor : object, optional
+        Gyro model with ``step(t_chunk_s, omega_true_chunk, temperature_c) -> (t, omega)``;
+        by default :class:`lct_ff.sim.gyro_model.GyroSensor` at ``rate_hz``, seeded.
+    clock : callable
+        Host clock (``time.time``).
+    """
+
+    def __init__(self, link_path, truth: MotionTruth,
+                 config: TerminalEmulatorConfig = TerminalEmulatorConfig(), *, sensor=None,
+                 clock=time.time):
+        from lct_ff.sim import gyro_model
+        self.config = config
+        self.truth = truth
+        self.port = PtyPort(link_path)
+        self._clock = clock
+        self._rng = np.random.default_rng(config.seed)
+        if sensor is None:
+            gcfg = gyro_model.GyroModelConfig(sample_rate_hz=config.rate_hz,
+                                              full_scale_dps=gyro_model.FULL_SCALE_DPS[
+                                                  config.fs_sel])
+            sensor = gyro_model.GyroSensor(gcfg, np.random.default_rng(config.seed))
+        self.sensor = sensor
+        self._gm = gyro_model
+        self.decoder = fr.FrameDecoder()
+        self.rx_sequence = fr.SequenceTracker()
+        self._seq = 0
+        self._status_seq = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self.t_start_s = math.nan
+        self.sent = 0
+        self.corrupted = 0
+        #: host frames received: (host receive time, Frame)
+        self.attitudes: list = []
+        self.fsm_commands: list = []
+        #: every gyro sample sent: (t_host_true_s, t_mcu_us_unwrapped, omega_meas_rad_s)
+        self.samples_sent: list = []
+
+    # ------------------------------------------------------------------ clock
+    def mcu_time_us(self, t_host_s: float) -> int:
+        """The MCU counter (unwrapped) at host time ``t_host_s``."""
+        return int(round(self.config.mcu_start_us
+                         + (t_host_s - self.t_start_s) * 1e6
+                         * (1.0 + self.config.mcu_drift_ppm * 1e-6)))
+
+    # ------------------------------------------------------------------ run
+    def start(self, t_start_s: float | None = None) -> TerminalEmulator:
+        """Plug the port and start streaming; scenario time follows ``truth``'s epoch."""
+        self.t_start_s = self._clock() if t_start_s is None else float(t_start_s)
+        self.port.plug()
+        self._thread = threading.Thread(target=self._run, name='terminal-emulator',
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.port.unplug()
+
+    def unplug(self) -> None:
+        self.port.unplug()
+
+    def replug(self) -> None:
+        self.port.plug()
+
+    def _run(self) -> None:
+        cfg = self.config
+        dt_fine = self.truth.dt_s
+        t_sim = self.t_start_s                # host time simulated up to (fine grid)
+        pending: list = []                    # (t_host, omega_meas) not yet sent
+        next_status = self.t_start_s + 1.0
+        while not self._stop.is_set():
+            now = self._clock()
+            # simulate ahead in chunks so that samples exist before they are due
+            while t_sim < now + cfg.chunk_s:
+                n = max(1, int(round(cfg.chunk_s / dt_fine)))
+                t_chunk = t_sim + np.arange(n) * dt_fine
+                w = self.truth.omega_at(t_chunk)
+                ts, wm = self.sensor.step(t_chunk - self.truth.t_epoch_s, w,
+                                          temperature_c=cfg.temperature_c)
+                pending.extend(zip(np.asarray(ts) + self.truth.t_epoch_s, np.asarray(wm)))
+                t_sim += n * dt_fine
+            due = [p for p in pending if p[0] <= now]
+            if due:
+                pending = pending[len(due):]
+                self._send_samples(due)
+            if now >= next_status:
+                next_status += 1.0
+                self._send_status(now)
+            self._receive(now)
+            nxt = pending[0][0] if pending else now + 0.001
+            self._stop.wait(max(0.0, min(nxt - self._clock(), 0.005)))
+
+    def _send_samples(self, due) -> None:
+        cfg = self.config
+        out = bytearray()
+        for t_host, w in due:
+            counts = self._gm.counts_from_rate(w, self._gm.FULL_SCALE_DPS[cfg.fs_sel])
+            temp = self._gm.temp_counts_from_c(cfg.temperature_c)
+            t_mcu = self.mcu_time_us(t_host)
+            msg = fr.GyroSample(counts=tuple(int(c) for c in counts), temp_counts=int(temp),
+                                fs_sel=cfg.fs_sel)
+            wire = fr.encode_frame(msg, self._seq, t_mcu)
+            if cfg.corrupt_fraction and self._rng.random() < cfg.corrupt_fraction:
+                b = bytearray(wire)
+                pos = int(self._rng.integers(0, len(b) - 1))    # never the delimiter
+                b[pos] ^= 1 << int(self._rng.integers(0, 8))
+                wire = bytes(b)
+                self.corrupted += 1
+            out += wire
+            with self._lock:
+                self.samples_sent.append((t_host, t_mcu, np.array(w, float)))
+            self._seq = (self._seq + 1) & 0xFFFF
+            self.sent += 1
+        self.port.write(bytes(out))
+
+    def _send_status(self, now: float) -> None:
+        st = self.decoder.stats
+        last_a = self.attitudes[-1][1].seq if self.attitudes else 0
+        last_f = self.fsm_commands[-1][1].seq if self.fsm_commands else 0
+        msg = fr.McuStatus(rx_ok=st.frames_ok, rx_bad=st.frames_bad, last_adcs_seq=last_a,
+                           last_fsm_seq=last_f)
+        self.port.write(fr.encode_frame(msg, self._status_seq, self.mcu_time_us(now)))
+        self._status_seq = (self._status_seq + 1) & 0xFFFF
+
+    def _receive(self, now: float) -> None:
+        while True:
+            data = self.port.read()
+            if not data:
+                return
+            for frame in self.decoder.feed(data):
+                self.rx_sequence.update(frame.msg_id, frame.seq)
+                with self._lock:
+                    if frame.msg_id == fr.MSG_ADCS_ATTITUDE:
+                        self.attitudes.append((now, frame))
+                    elif frame.msg_id == fr.MSG_FSM_DAC:
+                        self.fsm_commands.append((now, frame))
+
+    def snapshot(self) -> dict:
+        """Copies of what the emulator sent and received (thread-safe)."""
+        with self._lock:
+            return dict(samples_sent=list(self.samples_sent), attitudes=list(self.attitudes),
+                        fsm_commands=list(self.fsm_commands), sent=self.sent,
+                        corrupted=self.corrupted,
+                        rx_bad=self.decoder.stats.frames_bad)
+
+
+# --------------------------------------------------------------------------------------------
+# hexapod controller emulator
+# --------------------------------------------------------------------------------------------
+class HexapodEmulator:
+    """XPS/HXP controller emulator: the TCP ASCII API on 127.0.0.1, pose from a motion.
+
+    Parameters
+    ----------
+    pose_fn : callable
+        ``pose_fn(t_host_s) -> (xyz_mm (3,), uvw_deg (3,))``, e.g. :meth:`MotionTruth.pose_at`.
+    port : int
+        TCP port; 0 picks a free ephemeral port (read :attr:`port` after :meth:`start`).
+    group : str
+        Name of the hexapod group.
+
+    Fault injection (set attributes at any time): ``force_error`` (an error code returned by the
+    next ``force_error_count`` calls), ``reply_delay_s`` (every reply waits this long),
+    ``drop_next`` (close the connection instead of answering the next call).
+    """
+
+    def __init__(self, pose_fn, *, port: int = 0, group: str = 'HEXAPOD', clock=time.time):
+        self.pose_fn = pose_fn
+        self.group = group
+        self._requested_port = int(port)
+        self.port = 0
+        self._clock = clock
+        self._srv: socket.socket | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._conns: list[socket.socket] = []
+        self._lock = threading.Lock()
+        self.force_error: int | None = None
+        self.force_error_count = 0
+        self.reply_delay_s = 0.0
+        self.drop_next = False
+        self.calls = 0
+        self.connections = 0
+
+    def start(self) -> HexapodEmulator:
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind((LOCALHOST, self._requested_port or self.port))   # 127.0.0.1 only, always
+        srv.listen(4)
+        srv.settimeout(0.1)
+        self._srv = srv
+        self.port = srv.getsockname()[1]
+        self._stop.clear()
+        t = threading.Thread(target=self._accept, name='hexapod-emulator', daemon=True)
+        t.start()
+        self._threads.append(t)
+        return self
+
+    def stop(self) -> None:
+        """Close the server and every connection (clients see a dropped connection)."""
+        self._stop.set()
+        if self._srv is not None:
+            self._srv.close()
+            self._srv = None
+        with self._lock:
+            for c in self._conns:
+                try:
+                    c.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+                c.close()
+            self._conns.clear()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self._threads.clear()
+
+    def restart(self) -> None:
+        """Stop, then listen again on the same port (a controller reboot)."""
+        self.stop()
+        self.start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._srv.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            conn.settimeout(0.1)
+            with self._lock:
+                self._conns.append(conn)
+                self.connections += 1
+            t = threading.Thread(target=self._serve, args=(conn,), daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _serve(self, conn: socket.socket) -> None:
+        buf = b''
+        try:
+            while not self._stop.is_set():
+                try:
+                    chunk = conn.recv(4096)
+                except TimeoutError:
+                    continue
+                if not chunk:
+                    return
+                buf += chunk
+                while b')' in buf:
+                    end = buf.index(b')') + 1
+                    cmd, buf = buf[:end].decode('ascii', 'replace').strip(), buf[end:]
+                    if self.drop_next:
+                        self.drop_next = False
+                        conn.shutdown(socket.SHUT_RDWR)
+                        return
+                    reply = self.handle(cmd)
+                    if self.reply_delay_s > 0 and self._stop.wait(self.reply_delay_s):
+                        return
+                    conn.sendall(reply.encode('ascii'))
+        except OSError:
+            return
+        finally:
+            with self._lock:
+                if conn in self._conns:
+                    self._conns.remove(conn)
+            conn.close()
+
+    def handle(self, cmd: str) -> str:
+        """The reply text to one function call."""
+        self.calls += 1
+        if self.force_error is not None and self.force_error_count > 0:
+            self.force_error_count -= 1
+            return f'{int(self.force_error)},EndOfAPI'
+        name, _, rest = cmd.partition('(')
+        args = [a.strip() for a in rest.rstrip(')').split(',')] if rest.rstrip(')') else []
+        name = name.strip()
+        if name == 'GroupPositionCurrentGet':
+            if len(args) != 7:
+                return '-9,EndOfAPI'
+            if args[0] != self.group:
+                return '-19,EndOfAPI'
+            if any(a != 'double *' for a in args[1:]):
+                return '-7,EndOfAPI'
+            xyz, uvw = self.pose_fn(self._clock())
+            vals = [*np.asarray(xyz, float).ravel(), *np.asarray(uvw, float).ravel()]
+            return '0,' + ','.join(f'{v:.9f}' for v in vals) + ',EndOfAPI'
+        if name == 'GroupStatusGet':
+            if len(args) != 2 or args[0] != self.group:
+                return '-19,EndOfAPI'
+            return '0,12,EndOfAPI'                 # 12: ready state from homing
+        if name == 'FirmwareVersionGet':
+            return '0,HXP emulator (lct_ff),EndOfAPI'
+        if name == 'ErrorStringGet':
+            from lct_ff.drivers.hexapod import XPS_ERRORS
+            try:
+                code = int(args[0])
+            except (ValueError, IndexError):
+                return '-7,EndOfAPI'
+            return f'0,{XPS_ERRORS.get(code, "unknown error code")},EndOfAPI'
+        return '-4,EndOfAPI'
