@@ -1,0 +1,182 @@
+"""Body-rate scenarios ("motions"): the damped sinusoid of Eq 19 and simple reference motions.
+
+A *motion* is anything with a method ``omega_body_rad_s(t_s) -> ndarray (N, 3)`` giving the true
+body rate (rad/s, body frame) at the times ``t_s`` (s). It may also offer
+``omega_dot_body_rad_s2(t_s)`` (the analytic derivative, rad/s²), which
+:func:`lct_ff.sim.truth.integrate_attitude` uses for a fourth-order-exact attitude increment, and
+``omega_on_grid(t0_s, dt_s, n)`` (fast rates and derivatives on a uniform grid). Other scenarios
+(turntable, bench cases, hold) implement the same :class:`Motion` protocol.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from lct_ff.errors import LctFfError
+
+__all__ = ['ConstantRate', 'DampedSinusoid', 'Motion', 'as_times']
+
+
+@runtime_checkable
+class Motion(Protocol):
+    """Anything that gives the true body rate (rad/s, shape (N, 3)) at times ``t_s`` (s)."""
+
+    def omega_body_rad_s(self, t_s) -> np.ndarray:  # pragma: no cover - protocol
+        ...
+
+
+def as_times(t_s, name: str = 't_s') -> np.ndarray:
+    """``t_s`` as a finite 1-D float array (a scalar becomes length 1), else LctFfError."""
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    if t.ndim != 1:
+        raise LctFfError(f'{name} must be a scalar or 1-D array of times (s), got shape {t.shape}')
+    if not np.all(np.isfinite(t)):
+        raise LctFfError(f'{name} must be finite, got a non-finite time')
+    return t
+
+
+def _finite(value, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise LctFfError(f'{name} must be a number, got {value!r}') from None
+    if not math.isfinite(v):
+        raise LctFfError(f'{name} must be finite, got {value!r}')
+    return v
+
+
+@dataclass(frozen=True)
+class DampedSinusoid:
+    """Eq 19: ``ω_i(t) = G e^{-d t} sin(f t + Φ_i)`` per body axis ``i``.
+
+    Parameters
+    ----------
+    amplitude_rad_s : float
+        Initial amplitude ``G`` (rad/s); the paper uses 0.2.
+    frequency_rad_s : float
+        Angular frequency ``f`` (rad/s); the paper uses 0.1.
+    phase_rad : tuple of 3 float
+        Phases ``Φ`` (rad) of the x, y, z body rates; the paper uses (0, 5, -5).
+    damping_per_s : float
+        Damping ``d`` (1/s, >= 0); the paper uses 0.01.
+    """
+
+    amplitude_rad_s: float = 0.2
+    frequency_rad_s: float = 0.1
+    phase_rad: tuple = (0.0, 5.0, -5.0)
+    damping_per_s: float = 0.01
+    _phase: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        amp = _finite(self.amplitude_rad_s, 'amplitude_rad_s')
+        freq = _finite(self.frequency_rad_s, 'frequency_rad_s')
+        damp = _finite(self.damping_per_s, 'damping_per_s')
+        if amp < 0:
+            raise LctFfError(f'amplitude_rad_s must be >= 0, got {amp}')
+        if freq < 0:
+            raise LctFfError(f'frequency_rad_s must be >= 0, got {freq}')
+        if damp < 0:
+            raise LctFfError(f'damping_per_s must be >= 0 (a decaying motion), got {damp}')
+        phase = np.asarray(self.phase_rad, dtype=float) if not isinstance(
+            self.phase_rad, str) else np.array([])
+        if phase.shape != (3,) or not np.all(np.isfinite(phase)):
+            raise LctFfError(f'phase_rad must be 3 finite values (rad), got {self.phase_rad!r}')
+        object.__setattr__(self, 'amplitude_rad_s', amp)
+        object.__setattr__(self, 'frequency_rad_s', freq)
+        object.__setattr__(self, 'damping_per_s', damp)
+        object.__setattr__(self, 'phase_rad', tuple(float(p) for p in phase))
+        phase.setflags(write=False)
+        object.__setattr__(self, '_phase', phase)
+
+    def omega_body_rad_s(self, t_s) -> np.ndarray:
+        """Eq 19 at times ``t_s`` (s): body rates (rad/s), shape ``(N, 3)``."""
+        t = as_times(t_s)[:, None]
+        return (self.amplitude_rad_s * np.exp(-self.damping_per_s * t)
+                * np.sin(self.frequency_rad_s * t + self._phase))
+
+    def omega_dot_body_rad_s2(self, t_s) -> np.ndarray:
+        """Analytic time derivative of Eq 19 (rad/s²), shape ``(N, 3)``."""
+        t = as_times(t_s)[:, None]
+        arg = self.frequency_rad_s * t + self._phase
+        return (self.amplitude_rad_s * np.exp(-self.damping_per_s * t)
+                * (self.frequency_rad_s * np.cos(arg) - self.damping_per_s * np.sin(arg)))
+
+    def omega_on_grid(self, t0_s: float, dt_s: float, n: int, *, derivative: bool = False):
+        """Eq 19 (and optionally its derivative) on the uniform grid ``t0 + k dt``, k < n.
+
+        The same values as :meth:`omega_body_rad_s` to a few ulp, about ten times faster: the
+        grid is split into rows of ``m`` points, and ``sin(a + b)``, ``e^{-d(a+b)}`` are formed
+        from per-row and per-column tables by the angle-addition theorem, so no transcendental
+        function is evaluated per point.
+
+        Returns
+        -------
+        omega : ndarray, shape (n, 3)
+            Body rates (rad/s).
+        omega_dot : ndarray, shape (n, 3)
+            Derivative (rad/s²); only when ``derivative`` is true.
+        """
+        n = int(n)
+        if n < 0:
+            raise LctFfError(f'n must be >= 0, got {n}')
+        m = 512                                            # points per table row
+        f, d, g = self.frequency_rad_s, self.damping_per_s, self.amplitude_rad_s
+        t_col = np.arange(m, dtype=float) * dt_s
+        env_col = np.exp(-d * t_col)
+        sb, cb = np.sin(f * t_col), np.cos(f * t_col)
+        omega = np.empty((n, 3))
+        omega_dot = np.empty((n, 3)) if derivative else None
+        rows_per_chunk = 32                     # ~16 k points: temporaries stay in cache
+        for k0 in range(0, n, m * rows_per_chunk):
+            cnt = min(n - k0, m * rows_per_chunk)
+            rows = -(-cnt // m)
+            t_row = t0_s + (k0 + np.arange(rows, dtype=float) * m) * dt_s
+            env = (g * np.exp(-d * t_row))[:, None] * env_col
+            for i in range(3):
+                a = f * t_row + self._phase[i]
+                sa, ca = np.sin(a)[:, None], np.cos(a)[:, None]
+                s = sa * cb
+                s += ca * sb                               # sin(a + b)
+                w = (env * s).reshape(-1)[:cnt]
+                omega[k0:k0 + cnt, i] = w
+                if derivative:
+                    c = ca * cb
+                    c -= sa * sb                           # cos(a + b)
+                    c *= f
+                    c -= d * s
+                    c *= env
+                    omega_dot[k0:k0 + cnt, i] = c.reshape(-1)[:cnt]
+        if derivative:
+            return omega, omega_dot
+        return omega
+
+    def to_dict(self) -> dict:
+        """The parameters as plain Python values (for JSON / YAML)."""
+        return {'amplitude_rad_s': self.amplitude_rad_s,
+                'frequency_rad_s': self.frequency_rad_s,
+                'phase_rad': list(self.phase_rad),
+                'damping_per_s': self.damping_per_s}
+
+
+@dataclass(frozen=True)
+class ConstantRate:
+    """A constant body rate (rad/s); ``(0, 0, 0)`` is a hold. Truth has a closed form."""
+
+    rate_rad_s: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        r = np.asarray(self.rate_rad_s, dtype=float)
+        if r.shape != (3,) or not np.all(np.isfinite(r)):
+            raise LctFfError(f'rate_rad_s must be 3 finite values (rad/s), '
+                             f'got {self.rate_rad_s!r}')
+        object.__setattr__(self, 'rate_rad_s', tuple(float(x) for x in r))
+
+    def omega_body_rad_s(self, t_s) -> np.ndarray:
+        t = as_times(t_s)
+        return np.broadcast_to(np.asarray(self.rate_rad_s), (t.size, 3)).copy()
+
+    def omega_dot_body_rad_s2(self, t_s) -> np.ndarray:
+        return np.zeros((as_times(t_s).size, 3))
