@@ -1,0 +1,159 @@
+"""Mounting reconstruction (Eq 24-26, Table 3)."""
+import json
+
+import numpy as np
+import pytest
+
+from lct_ff.core.mounting import (
+    DEG,
+    angle_errors_deg,
+    angles_from_rotation,
+    gimbal_amplification,
+    nearest_rotation,
+    reconstruct_mounting,
+    rotation_from_angles,
+)
+from lct_ff.errors import LctFfError
+from lct_ff.sim.turntable import TurntableProfile
+
+TABLE3_DEG = np.array([30.0, 75.0, 130.0])
+LSB_RAD_S = DEG / 131.0          # IAM-20380 at ±250 dps: 131 LSB/(deg/s)
+
+
+def fsm_record(hold_s=15.0):
+    """Turntable-like motion about the two FSM axes (the third, unobservable, at rest)."""
+    p = TurntableProfile(axes=(0, 1), hold_s=hold_s)
+    t = np.arange(0.0, p.duration_s, 0.005)
+    return p.omega_body_rad_s(t)
+
+
+def test_euler_convention_matches_scipy_and_round_trips():
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.uniform(-179, 179, 3) * np.array([1, 0.49, 1])
+        r = rotation_from_angles(a)
+        np.testing.assert_allclose(r, Rotation.from_euler('XYZ', a, degrees=True).as_matrix(),
+                                   atol=1e-15)
+        # R = Rx(α) Ry(β) Rz(γ), composed explicitly
+        ca, sa = np.cos(np.radians(a[0])), np.sin(np.radians(a[0]))
+        rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+        np.testing.assert_allclose(rx @ rotation_from_angles([0, a[1], a[2]]), r, atol=1e-15)
+        np.testing.assert_allclose(angles_from_rotation(r), a, atol=1e-10)
+
+
+def test_gimbal_lock_reports_whole_rotation_in_alpha():
+    r = rotation_from_angles([20.0, 90.0, 15.0])
+    a = angles_from_rotation(r)
+    assert a[1] == pytest.approx(90.0, abs=1e-6) and a[2] == 0.0
+    np.testing.assert_allclose(rotation_from_angles(a), r, atol=1e-7)
+
+
+@pytest.mark.parametrize('angles', [TABLE3_DEG, [0.0, 0.0, 0.0], [-120.0, -30.0, 10.0],
+                                    [179.0, 5.0, -179.0]])
+def test_noise_free_reconstruction_is_exact(angles):
+    w3 = fsm_record()
+    r_true = rotation_from_angles(angles)
+    res = reconstruct_mounting(w3[:, :2], w3 @ r_true.T)
+    np.testing.assert_allclose(res.R, r_true, atol=1e-12)
+    np.testing.assert_allclose(res.R_est, r_true[:, :2], atol=1e-12)
+    assert np.max(np.abs(angle_errors_deg(res.angles_deg, angles))) < 1e-9
+    assert not res.reflection
+
+
+def swept_record(duration_s=180.0):
+    """Two-axis sinusoidal sweep, 15 deg/s amplitude, incommensurate periods (20 s, 27 s)."""
+    t = np.arange(0.0, duration_s, 0.005)
+    return np.column_stack([np.sin(2 * np.pi * t / 20), np.sin(2 * np.pi * t / 27 + 1),
+                            0 * t]) * 15 * DEG
+
+
+def test_table3_with_quantisation_within_15_mdeg():
+    r_true = rotation_from_angles(TABLE3_DEG)
+    errs = {}
+    for name, w3 in (('swept', swept_record()), ('turntable', fsm_record())):
+        g = np.round(w3 @ r_true.T / LSB_RAD_S) * LSB_RAD_S     # 16-bit output, no noise
+        res = reconstruct_mounting(w3[:, :2], g)
+        errs[name] = np.abs(angle_errors_deg(res.angles_deg, TABLE3_DEG))
+    assert np.max(errs['swept']) <= 0.015                      # Table 3: "15 mdeg or lower"
+    assert np.max(errs['swept']) < 2e-3                        # a sweep dithers the rounding
+    # constant-rate holds keep one rounding error per level: ~20 mdeg (documented)
+    assert 0.01 < np.max(errs['turntable']) < 0.03
+
+
+def test_noise_error_grows_with_noise_and_beta75_amplifies_alpha_gamma():
+    """White gyro noise at 10x the paper's level: errors ∝ noise, α/γ ≈ 1/cos β worse."""
+    rng = np.random.default_rng(5)
+    w3 = fsm_record(hold_s=10.0)
+    errs = {}
+    for beta in (0.0, 75.0):
+        angles = np.array([30.0, beta, 130.0])
+        r_true = rotation_from_angles(angles)
+        e = []
+        for _ in range(30):
+            g = w3 @ r_true.T + rng.normal(0, 2.83 * DEG, w3.shape)
+            e.append(angle_errors_deg(reconstruct_mounting(w3[:, :2], g).angles_deg, angles))
+        errs[beta] = np.sqrt(np.mean(np.square(e), axis=0))
+    amp = (errs[75.0][[0, 2]] / errs[0.0][[0, 2]])
+    # 1/cos 75° = 3.86; 30 runs per cell: the RMS ratio is known to about ±25 %
+    assert np.all((amp > 0.7 * gimbal_amplification(75.0)) & (amp < 1.3 * 4.5))
+    assert 0.6 < errs[75.0][1] / errs[0.0][1] < 1.6            # β itself is not amplified
+
+
+def test_reflection_must_be_declared_and_is_reported():
+    w3 = fsm_record()
+    r_true = rotation_from_angles(TABLE3_DEG)
+    s = np.array([1.0, 1.0, -1.0])                            # left-handed gyro (Eq 23: z)
+    g = (w3 @ r_true.T) * s
+    naive = reconstruct_mounting(w3[:, :2], g)
+    # the completion is right-handed whatever the data: the reflection is invisible ...
+    assert np.linalg.det(naive.R_completed) > 0 and not naive.reflection
+    assert np.max(np.abs(angle_errors_deg(naive.angles_deg, TABLE3_DEG))) > 1.0
+    # ... and with the sign convention from the static calibration it is recovered
+    res = reconstruct_mounting(w3[:, :2], g, axis_signs=s)
+    assert res.reflection
+    np.testing.assert_allclose(res.R, r_true, atol=1e-12)
+    np.testing.assert_allclose(res.mapping @ w3.T, g.T, atol=1e-12)
+    assert np.linalg.det(res.mapping) == pytest.approx(-1.0)
+
+
+def test_nearest_rotation_properties():
+    rng = np.random.default_rng(2)
+    r = rotation_from_angles([10, 20, 30])
+    m = r * 0.97 + rng.normal(0, 0.01, (3, 3))
+    p = nearest_rotation(m)
+    np.testing.assert_allclose(p.T @ p, np.eye(3), atol=1e-14)
+    assert np.linalg.det(p) == pytest.approx(1.0)
+    assert np.degrees(np.arccos((np.trace(p.T @ r) - 1) / 2)) < 2.0
+    with pytest.raises(LctFfError, match='rank-deficient'):
+        nearest_rotation(np.zeros((3, 3)))
+
+
+def test_paper_eq25_columns_are_reported_non_unit():
+    r_est = np.array([[0.046, 0.992], [0.019, -0.059], [0.960, -0.044]])
+    f = fsm_record()[:, :2]
+    res = reconstruct_mounting(f, f @ r_est.T)
+    np.testing.assert_allclose(res.column_norms, np.linalg.norm(r_est, axis=0), atol=1e-12)
+    np.testing.assert_allclose(res.column_norms, [0.961, 0.995], atol=1e-3)   # paper-notes
+    np.testing.assert_allclose(res.R.T @ res.R, np.eye(3), atol=1e-12)
+
+
+def test_json_dict_layout():
+    w3 = fsm_record()
+    res = reconstruct_mounting(w3[:, :2], w3 @ rotation_from_angles(TABLE3_DEG).T)
+    d = json.loads(json.dumps(res.to_json_dict()))
+    assert np.array(d['R_est']).shape == (3, 2) and np.array(d['R']).shape == (3, 3)
+    np.testing.assert_allclose(d['angles_deg'], TABLE3_DEG, atol=1e-9)
+
+
+@pytest.mark.parametrize('f, g, kw, match', [
+    (np.zeros((100, 3)), np.zeros((100, 3)), {}, r'\(N, 2\)'),
+    (np.zeros((100, 2)), np.zeros((90, 3)), {}, 'same N'),
+    (np.ones((100, 2)), np.ones((100, 3)), {}, 'both FSM axes'),
+    (np.zeros((5, 2)), np.zeros((5, 3)), {}, 'at least 10'),
+    (np.full((20, 2), np.nan), np.zeros((20, 3)), {}, 'finite'),
+    (np.eye(20)[:, :2], np.zeros((20, 3)), {'axis_signs': (1, 0, 1)}, 'axis_signs'),
+])
+def test_bad_input_refused(f, g, kw, match):
+    with pytest.raises(LctFfError, match=match):
+        reconstruct_mounting(f, g, **kw)
