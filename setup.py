@@ -9,6 +9,8 @@ package_name = 'lct_ff'
 # One console entry point per ROS node (installed to lib/lct_ff for `ros2 run`), plus the CLI.
 NODES = [
     # 'node_name = lct_ff.nodes.node_module:main',  (added as the nodes land)
+    'recorder = lct_ff.nodes.recorder:main',
+    'player = lct_ff.nodes.player:main',
 ]
 
 setup(
