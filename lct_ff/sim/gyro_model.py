@@ -1,0 +1,392 @@
+"""IAM-20380 MEMS gyro model (Section IV.A) with the error terms of Eq 1.
+
+Signal path, per axis, for the true body rate ``ω`` (rad/s) on a fine uniform time grid::
+
+    u = A ω                                                   (Eq 1 gain: A = A_no A_s A_m)
+    y = H(s) u + H(s) ν                                       (sensor dynamics)
+    ω̃(t_n) = sat/quantise( y(t_n) + o(T(t_n)) )               (Eq 1 offset, 16-bit output)
+
+- ``H(s) = ωn² / (s² + 2ζ ωn s + ωn²) · ωc / (s + ωc)``: the second-order sense-mode response
+  (natural frequency 1000 Hz, damping 0.707) in series with the first-order 177 Hz low-pass
+  (the IAM-20380 DLPF is 176 Hz). DC gain 1.
+- The rate path ``H(s) A ω`` is discretised on the fine grid with the first-order hold
+  (``scipy.signal.cont2discrete(method='foh')``): exact for the piecewise-linear interpolation
+  of the rate samples, so the 1e-4 s truth grid resolves the filter to ~1e-6 relative.
+- Noise ``ν``: band-limited white noise in the Simulink sense: independent normal samples of
+  variance ``PSD / Ts`` (``PSD = 0.02² dps²/Hz``, ``Ts = 5 ms``) held for ``Ts``; the angle
+  random walk is ``√PSD = 0.02 deg/√s``. The held noise is filtered by ``H(s)`` discretised with
+  the zero-order hold at the sample period (``method='zoh'``), which is exact because the noise
+  is piecewise constant on that grid (``noise_ts_s`` must be a whole number of sample periods).
+- Sampling at ``sample_rate_hz`` (200 Hz) at the absolute instants ``n / sample_rate_hz``, which
+  must lie on the fine grid; offset ``o + k_T (T - T_ref)`` at the sample instants (its
+  variation is far slower than the filter); saturation at the 16-bit full-scale range and
+  quantisation to ``1 / sensitivity`` (131, 65.5, 32.8, 16.4 LSB/dps at ±250/500/1000/2000 dps).
+
+Filter state starts in steady state for the first input sample (the sensor has been running
+before the record starts); the noise path starts at rest.
+
+:func:`simulate_gyro` (batch) and :class:`GyroSensor` (streaming, chunk by chunk, for a node)
+run the same code: for the same seed, chunked output equals the batch output exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from scipy import signal
+
+from lct_ff.core.quaternion import attitude_matrix, quat_from_rotvec
+from lct_ff.errors import LctFfError
+from lct_ff.sim.scenario import as_times
+
+__all__ = ['SENSITIVITY_LSB_PER_DPS', 'GyroModelConfig', 'GyroSensor', 'counts_from_rate',
+           'gain_matrix', 'rate_from_counts', 'simulate_gyro']
+
+DEG = math.pi / 180.0
+#: IAM-20380 sensitivity scale factor per full-scale range (datasheet), LSB/(deg/s)
+SENSITIVITY_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
+COUNT_MIN, COUNT_MAX = -32768, 32767
+
+
+def _sensitivity(full_scale_dps) -> float:
+    try:
+        return SENSITIVITY_LSB_PER_DPS[int(full_scale_dps)]
+    except (KeyError, TypeError, ValueError):
+        raise LctFfError(f'full_scale_dps must be one of {sorted(SENSITIVITY_LSB_PER_DPS)}, '
+                         f'got {full_scale_dps!r}') from None
+
+
+def counts_from_rate(omega_rad_s, full_scale_dps: int = 250) -> np.ndarray:
+    """Rates (rad/s) to signed 16-bit sensor counts (rounded, clipped to int16), dtype int16."""
+    sens = _sensitivity(full_scale_dps)
+    counts = np.rint(np.asarray(omega_rad_s, dtype=float) / DEG * sens)
+    return np.clip(counts, COUNT_MIN, COUNT_MAX).astype(np.int16)
+
+
+def rate_from_counts(counts, full_scale_dps: int = 250) -> np.ndarray:
+    """Signed 16-bit sensor counts to rates (rad/s): ``counts / sensitivity`` in deg/s."""
+    return np.asarray(counts, dtype=float) / _sensitivity(full_scale_dps) * DEG
+
+
+def gain_matrix(scale=(0.0, 0.0, 0.0), non_orthogonality_rad=(0.0, 0.0, 0.0),
+                mounting_rotvec_rad=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Eq 1 gain matrix ``A = A_no A_s A_m``.
+
+    Parameters
+    ----------
+    scale : 3 floats
+        Scale-factor errors ``s``: ``A_s = diag(1 + s)``.
+    non_orthogonality_rad : 3 floats
+        Small axis misalignments ``(yx, zx, zy)`` (rad) of the sensor's y and z axes towards
+        the axes before them: ``A_no = [[1, 0, 0], [yx, 1, 0], [zx, zy, 1]]``.
+    mounting_rotvec_rad : 3 floats
+        Rotation vector (rad) of the sensor frame relative to the body frame:
+        ``A_m = Λ(exp(m))`` maps body vectors into the sensor frame (Eq 8).
+    """
+    s = np.asarray(scale, dtype=float)
+    no = np.asarray(non_orthogonality_rad, dtype=float)
+    m = np.asarray(mounting_rotvec_rad, dtype=float)
+    for name, v in (('scale', s), ('non_orthogonality_rad', no), ('mounting_rotvec_rad', m)):
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise LctFfError(f'{name} must be 3 finite values, got {v.tolist()}')
+    a_no = np.array([[1.0, 0.0, 0.0], [no[0], 1.0, 0.0], [no[1], no[2], 1.0]])
+    a_s = np.diag(1.0 + s)
+    a_m = attitude_matrix(quat_from_rotvec(m))
+    return a_no @ a_s @ a_m
+
+
+def _vec3(value, name: str) -> tuple:
+    v = np.asarray(value, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise LctFfError(f'{name} must be 3 finite values, got {value!r}')
+    return tuple(float(x) for x in v)
+
+
+@dataclass(frozen=True)
+class GyroModelConfig:
+    """Settings of the IAM-20380 model (see module docstring); validated on construction.
+
+    Parameters
+    ----------
+    natural_frequency_hz, damping : float
+        Second-order sense-mode response.
+    lowpass_hz : float
+        First-order low-pass corner (Hz).
+    noise_psd_dps2_per_hz : float
+        White-noise PSD (deg²/s²/Hz); 0 disables noise.
+    noise_ts_s : float
+        Hold time of the band-limited noise samples (s), a whole number of sample periods.
+    sample_rate_hz : float
+        Output data rate (Hz).
+    gain_matrix : 3x3
+        Eq 1 ``A`` (see :func:`gain_matrix`); identity by default.
+    offset_rad_s : 3 floats
+        Eq 1 offset ``o`` (rad/s) at the reference temperature.
+    offset_temp_coeff_rad_s_per_k : 3 floats
+        Offset change per kelvin (rad/s/K).
+    reference_temperature_c : float
+        Temperature (°C) at which the offset is ``offset_rad_s``.
+    full_scale_dps : int
+        ±250/500/1000/2000 deg/s.
+    quantise, saturate : bool
+        16-bit quantisation / clipping to the full-scale range.
+    dynamics : bool
+        Apply ``H(s)``; false gives an ideal (instantaneous) sensor, useful in tests.
+    """
+
+    natural_frequency_hz: float = 1000.0
+    damping: float = 0.707
+    lowpass_hz: float = 177.0
+    noise_psd_dps2_per_hz: float = 0.02 ** 2
+    noise_ts_s: float = 0.005
+    sample_rate_hz: float = 200.0
+    gain_matrix: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    offset_rad_s: tuple = (0.0, 0.0, 0.0)
+    offset_temp_coeff_rad_s_per_k: tuple = (0.0, 0.0, 0.0)
+    reference_temperature_c: float = 25.0
+    full_scale_dps: int = 250
+    quantise: bool = True
+    saturate: bool = True
+    dynamics: bool = True
+    _noise_hold: int = field(init=False, repr=False, compare=False, default=1)
+
+    def __post_init__(self):
+        def pos(name):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise LctFfError(f'{name} must be a number, got {v!r}') from None
+            if not (math.isfinite(v) and v > 0):
+                raise LctFfError(f'{name} must be > 0, got {v!r}')
+            object.__setattr__(self, name, v)
+        for name in ('natural_frequency_hz', 'damping', 'lowpass_hz', 'noise_ts_s',
+                     'sample_rate_hz'):
+            pos(name)
+        psd = float(self.noise_psd_dps2_per_hz)
+        if not (math.isfinite(psd) and psd >= 0):
+            raise LctFfError(f'noise_psd_dps2_per_hz must be >= 0, got {psd!r}')
+        object.__setattr__(self, 'noise_psd_dps2_per_hz', psd)
+        hold = self.noise_ts_s * self.sample_rate_hz
+        if abs(hold - round(hold)) > 1e-9 or round(hold) < 1:
+            raise LctFfError(f'noise_ts_s ({self.noise_ts_s} s) must be a whole number of '
+                             f'sample periods (1/{self.sample_rate_hz} s)')
+        object.__setattr__(self, '_noise_hold', int(round(hold)))
+        a = np.asarray(self.gain_matrix, dtype=float)
+        if a.shape != (3, 3) or not np.all(np.isfinite(a)) or abs(np.linalg.det(a)) < 1e-9:
+            raise LctFfError(f'gain_matrix must be a finite, invertible 3x3 matrix, '
+                             f'got {np.asarray(self.gain_matrix).tolist()}')
+        object.__setattr__(self, 'gain_matrix', tuple(tuple(float(x) for x in r) for r in a))
+        object.__setattr__(self, 'offset_rad_s', _vec3(self.offset_rad_s, 'offset_rad_s'))
+        object.__setattr__(self, 'offset_temp_coeff_rad_s_per_k',
+                           _vec3(self.offset_temp_coeff_rad_s_per_k,
+                                 'offset_temp_coeff_rad_s_per_k'))
+        t_ref = float(self.reference_temperature_c)
+        if not math.isfinite(t_ref):
+            raise LctFfError(f'reference_temperature_c must be finite, got {t_ref!r}')
+        object.__setattr__(self, 'reference_temperature_c', t_ref)
+        _sensitivity(self.full_scale_dps)
+        object.__setattr__(self, 'full_scale_dps', int(self.full_scale_dps))
+
+    # ---------------------------------------------------------------------------------------
+    @property
+    def sensitivity_lsb_per_dps(self) -> float:
+        return _sensitivity(self.full_scale_dps)
+
+    @property
+    def noise_sigma_rad_s(self) -> float:
+        """Standard deviation of one held noise sample: ``√(PSD / Ts)`` (rad/s)."""
+        return math.sqrt(self.noise_psd_dps2_per_hz / self.noise_ts_s) * DEG
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous ``H(s)`` as (numerator, denominator) polynomial coefficients."""
+        wn = 2 * math.pi * self.natural_frequency_hz
+        wc = 2 * math.pi * self.lowpass_hz
+        num = np.array([wn * wn * wc])
+        den = np.polymul([1.0, 2 * self.damping * wn, wn * wn], [1.0, wc])
+        return num, den
+
+    def frequency_response(self, f_hz) -> np.ndarray:
+        """Analytic complex ``H(j 2π f)`` of the sensor dynamics."""
+        num, den = self.transfer_function()
+        s = 2j * math.pi * np.asarray(f_hz, dtype=float)
+        return np.polyval(num, s) / np.polyval(den, s)
+
+    def discrete_filter(self, dt_s: float, method: str) -> tuple[np.ndarray, np.ndarray]:
+        """``H(s)`` discretised at ``dt_s`` (``'foh'`` or ``'zoh'``) as lfilter (b, a)."""
+        num, den = self.transfer_function()
+        b, a, _ = signal.cont2discrete((num, den), float(dt_s), method=method)
+        b = np.ravel(b)
+        return b / a[0], np.asarray(a, dtype=float) / a[0]
+
+
+class GyroSensor:
+    """Streaming IAM-20380 model: feed the true rate on a fine grid chunk by chunk.
+
+    Parameters
+    ----------
+    config : GyroModelConfig
+    rng : numpy.random.Generator
+        Source of the noise; the same seed gives the same samples however the input is cut.
+    """
+
+    def __init__(self, config: GyroModelConfig, rng: np.random.Generator):
+        if not isinstance(config, GyroModelConfig):
+            raise LctFfError(f'config must be a GyroModelConfig, got {type(config).__name__}')
+        if not isinstance(rng, np.random.Generator):
+            raise LctFfError('rng must be a numpy.random.Generator (np.random.default_rng(seed))')
+        self.config = config
+        self.rng = rng
+        self._a = np.asarray(config.gain_matrix)
+        self._dt = None
+        self._t_next = None          # expected time of the next fine-grid point
+        self._zi_rate = None
+        self._b_rate = self._a_rate = None
+        fs = config.sample_rate_hz
+        self._b_noise, self._a_noise = config.discrete_filter(1.0 / fs, 'zoh')
+        self._zi_noise = np.zeros((max(len(self._a_noise), len(self._b_noise)) - 1, 3))
+        self._noise_value = np.zeros(3)
+        self._noise_epoch = None
+        self._last_sample = None     # absolute index of the last emitted sample
+
+    def _init_grid(self, t: np.ndarray, u0: np.ndarray) -> None:
+        if t.size < 2:
+            raise LctFfError('the first chunk must hold at least 2 fine-grid times')
+        self._dt = float(t[1] - t[0])
+        if not self._dt > 0:
+            raise LctFfError('fine-grid times must increase')
+        self._b_rate, self._a_rate = self.config.discrete_filter(self._dt, 'foh')
+        zi = signal.lfilter_zi(self._b_rate, self._a_rate)
+        self._zi_rate = zi[:, None] * u0[None, :]    # steady state for the first input
+
+    def step(self, t_s_chunk, omega_true_chunk, temperature_c=None):
+        """Advance over a chunk of the fine grid; return the samples that fall in it.
+
+        Parameters
+        ----------
+        t_s_chunk : array_like, shape (M,)
+            Fine-grid times (s), uniform and continuing the previous chunk.
+        omega_true_chunk : array_like, shape (M, 3)
+            True body rates (rad/s) at those times.
+        temperature_c : float or array_like (M,), optional
+            Sensor temperature (°C); the reference temperature when omitted.
+
+        Returns
+        -------
+        t_samples_s : ndarray (K,)
+        omega_meas_rad_s : ndarray (K, 3)
+        """
+        t = as_times(t_s_chunk, 't_s_chunk')
+        w = np.asarray(omega_true_chunk, dtype=float)
+        if w.shape != (t.size, 3):
+            raise LctFfError(f'omega_true_chunk must have shape ({t.size}, 3), got {w.shape}')
+        if not np.all(np.isfinite(w)):
+            raise LctFfError('omega_true_chunk must be finite')
+        cfg = self.config
+        u = w @ self._a.T                                            # Eq 1 gain
+        if self._dt is None:
+            self._init_grid(t, u[0])
+        dt = self._dt
+        if self._t_next is not None and abs(t[0] - self._t_next) > 1e-6 * dt:
+            raise LctFfError(f'chunk starts at {t[0]!r} s but the grid continues at '
+                             f'{self._t_next!r} s')
+        if t.size > 1 and abs((t[-1] - t[0]) / (t.size - 1) - dt) > 1e-6 * dt:
+            raise LctFfError(f'fine-grid step must stay {dt:g} s')
+        self._t_next = float(t[-1]) + dt
+        if cfg.dynamics:
+            y, self._zi_rate = signal.lfilter(self._b_rate, self._a_rate, u, axis=0,
+                                              zi=self._zi_rate)
+        else:
+            y = u
+        # sample instants n / fs lying in this chunk
+        fs = cfg.sample_rate_hz
+        n_first = math.ceil(t[0] * fs - 1e-6)
+        n_last = math.floor(t[-1] * fs + 1e-6)
+        if self._last_sample is not None:
+            n_first = max(n_first, self._last_sample + 1)
+        n = np.arange(n_first, n_last + 1)
+        t_samp = n / fs
+        idx = np.rint((t_samp - t[0]) / dt).astype(np.int64)
+        if n.size and np.abs(t[idx] - t_samp).max() > 1e-6 * dt + 1e-12:
+            raise LctFfError(f'sample instants (1/{fs:g} s) must be points of the fine grid '
+                             f'(step {dt:g} s)')
+        if n.size:
+            self._last_sample = int(n[-1])
+        out = y[idx]
+        if n.size and cfg.noise_psd_dps2_per_hz > 0:
+            out = out + self._noise(n)
+        if n.size:
+            temp = cfg.reference_temperature_c if temperature_c is None else temperature_c
+            temp = np.asarray(temp, dtype=float)
+            if temp.ndim == 1:
+                if temp.shape != t.shape:
+                    raise LctFfError(f'temperature_c must be a scalar or have shape {t.shape}')
+                temp = temp[idx]
+            offset = (np.asarray(cfg.offset_rad_s)
+                      + np.asarray(cfg.offset_temp_coeff_rad_s_per_k)
+                      * (temp - cfg.reference_temperature_c)[..., None])   # Eq 1 offset
+            out = out + offset
+        return t_samp, self._output(out)
+
+    def _noise(self, n: np.ndarray) -> np.ndarray:
+        """Filtered band-limited noise at samples ``n`` (the input held over [n, n+1))."""
+        cfg = self.config
+        epoch = n // cfg._noise_hold
+        new = np.ones(n.size, dtype=bool)
+        new[1:] = epoch[1:] != epoch[:-1]
+        if self._noise_epoch is not None:
+            new[0] = epoch[0] != self._noise_epoch
+        draws = self.rng.standard_normal((int(new.sum()), 3)) * cfg.noise_sigma_rad_s
+        # held values: each sample takes the latest draw (or the value held from before)
+        vals = np.vstack([self._noise_value[None, :], draws])
+        u = vals[np.cumsum(new)]
+        self._noise_value = u[-1].copy()
+        self._noise_epoch = int(epoch[-1])
+        if not cfg.dynamics:
+            return u
+        y, self._zi_noise = signal.lfilter(self._b_noise, self._a_noise, u, axis=0,
+                                           zi=self._zi_noise)
+        return y
+
+    def _output(self, omega: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        sens = cfg.sensitivity_lsb_per_dps
+        if cfg.quantise:
+            counts = np.rint(omega / DEG * sens)
+            if cfg.saturate:
+                np.clip(counts, COUNT_MIN, COUNT_MAX, out=counts)
+            return counts / sens * DEG
+        if cfg.saturate:
+            return np.clip(omega, COUNT_MIN / sens * DEG, COUNT_MAX / sens * DEG)
+        return omega
+
+
+def simulate_gyro(t_truth_s, omega_true_rad_s, config: GyroModelConfig | None = None,
+                  rng: np.random.Generator | None = None, temperature_c=None):
+    """Batch IAM-20380 model: gyro samples from the true rate on a fine grid.
+
+    Parameters
+    ----------
+    t_truth_s : array_like (N,)
+        Uniform fine grid (s), e.g. the 1e-4 s truth grid.
+    omega_true_rad_s : array_like (N, 3)
+        True body rates (rad/s).
+    config : GyroModelConfig, optional
+    rng : numpy.random.Generator
+        Noise source (required when the noise PSD is non-zero).
+    temperature_c : float or array_like (N,), optional
+
+    Returns
+    -------
+    t_samples_s : ndarray (K,)
+        Sample instants ``n / sample_rate_hz`` within the grid.
+    omega_meas_rad_s : ndarray (K, 3)
+    """
+    config = GyroModelConfig() if config is None else config
+    if rng is None:
+        if config.noise_psd_dps2_per_hz > 0:
+            raise LctFfError('rng is required when noise_psd_dps2_per_hz > 0 '
+                             '(pass np.random.default_rng(seed))')
+        rng = np.random.default_rng(0)
+    return GyroSensor(config, rng).step(t_truth_s, omega_true_rad_s, temperature_c)
