@@ -61,7 +61,11 @@ def pitch_from_footprint(footprint_rad: float, overlap: float) -> float:
 
 @dataclass(frozen=True)
 class SpiralPattern:
-    """Archimedean spiral from the centre out to the FOU radius (T-PAT pattern).
+    """Archimedean spiral from the centre out past the FOU radius (T-PAT pattern).
+
+    The last arm ends at ``r_max = fou + pitch/2``, so that every point of the FOU disk lies
+    within half a pitch of an arm (an arm ending at the FOU radius leaves a rim band up to a
+    full pitch wide).
 
     Parameters
     ----------
@@ -85,19 +89,24 @@ class SpiralPattern:
                              f'fou_half_angle_rad ({self.fou_half_angle_rad:g})')
 
     @property
+    def r_max_rad(self) -> float:
+        """Radius where the spiral ends: ``fou + pitch / 2`` (rad)."""
+        return self.fou_half_angle_rad + 0.5 * self.pitch_rad
+
+    @property
     def n_turns(self) -> float:
-        """Number of arms from the centre to the rim."""
-        return self.fou_half_angle_rad / self.pitch_rad
+        """Number of arms from the centre to the end."""
+        return self.r_max_rad / self.pitch_rad
 
     @property
     def speed_rad_s(self) -> float:
         """Linear scan speed (rad/s) of the constant-area-rate parametrisation."""
-        return math.pi * self.fou_half_angle_rad ** 2 / (self.pitch_rad * self.period_s)
+        return math.pi * self.r_max_rad ** 2 / (self.pitch_rad * self.period_s)
 
     def offset_rad(self, t_s) -> np.ndarray:
         """Offsets (rad), shape (N, 2), at times ``t_s`` (s) from the pattern start."""
         tau = np.mod(_times(t_s), self.period_s) / self.period_s
-        r = self.fou_half_angle_rad * np.sqrt(tau)          # constant area rate
+        r = self.r_max_rad * np.sqrt(tau)                   # constant area rate
         phi = 2.0 * math.pi * r / self.pitch_rad            # Archimedean: r = p φ / 2π
         return np.stack([r * np.cos(phi), r * np.sin(phi)], -1)
 
@@ -196,3 +205,20 @@ def superpose(pattern_rad, pointing_error_rad, compensate: bool = True) -> np.nd
     err = np.asarray(pointing_error_rad, dtype=float)
     return pat - err if compensate else np.broadcast_to(pat, np.broadcast_shapes(
         pat.shape, err.shape)).copy()
+
+
+def pattern_from_params(params) -> SpiralPattern | GridPattern | None:
+    """The search pattern of a ROS-style parameter dict (config/fsm.yaml), or None.
+
+    Keys: ``pattern`` (``'none'``, ``'spiral'`` or ``'grid'``), ``fou_half_angle_deg``,
+    ``pattern_footprint_deg`` (swept footprint, full angle), ``pattern_overlap`` and
+    ``pattern_period_s`` (``0.0``: the paper's period scaled by the FOU area).
+    """
+    kind = str(params.get('pattern', 'none'))
+    if kind == 'none':
+        return None
+    period = float(params.get('pattern_period_s', 0.0))
+    return make_pattern(kind, math.radians(float(params.get('fou_half_angle_deg', 0.1))),
+                        math.radians(float(params.get('pattern_footprint_deg', 0.0387939))),
+                        float(params.get('pattern_overlap', 0.2)),
+                        None if period == 0.0 else period)
