@@ -1,0 +1,403 @@
+"""Seeded Monte-Carlo of link acquisition with and without feed-forward compensation.
+
+Model (every choice is a parameter of :class:`AcquisitionConfig`; numbers from the paper)
+----------------------------------------------------------------------------------------
+- **Geometry.** At ``t = 0`` the terminal's target attitude is the identity (hexapod frame =
+  inertial frame). The FSM frame is related to the hexapod frame by the Eq 10 axis map, so the
+  nominal line of sight is FSM ``+z`` = hexapod ``−x``. An ex-aperture FSM optical angle
+  ``φ = (φx, φy)`` turns the line of sight to ``b_fsm(φ) = Rx(φx) Ry(φy) ẑ`` (active rotations
+  about the FSM axes), seen in the inertial frame as ``Λ(q_true)ᵀ Tᵀ b_fsm(φ)``.
+- **Beacon.** The link partner's beacon arrives from ``Tᵀ b_fsm(β)`` with ``β`` uniform in the
+  disk of radius FOU (±0.1 or ±0.2 deg, Section II.A: the FOU is a 3σ bound, uniform in the
+  disk is the conservative reading: it does not favour patterns that start at the centre).
+- **Body-pointing disturbance.** ``drift_model='sinusoid'`` (default): per body axis a sum of
+  ``drift_components`` sinusoids with random frequencies in ``drift_freq_hz`` and random
+  phases; their rate amplitudes add up to ``drift_rate_deg_s / √2`` per axis, so the
+  line-of-sight rate never exceeds the worst case 0.1 deg/s of Table 1 (3U CubeL, 3σ) and the
+  acceleration stays below the 0.4 deg/s² of the HIL manoeuvres (Section IV.C).
+  ``drift_model='constant'``: the line of sight drifts at exactly ``drift_rate_deg_s`` in a
+  random direction for the whole run (the worst case taken literally). The attitude truth is
+  integrated exactly (:func:`lct_ff.sim.truth.integrate_attitude`).
+- **Attitude knowledge.** ``knowledge='propagated'``: the gyro-propagated LCT estimate between
+  1 Hz ADCS updates, whose error is the ADCS knowledge error at each update (``adcs_sigma_deg``
+  per axis, Table 1: 0.003 deg 3σ for the best bus) plus the integrated gyro angle random walk
+  (``gyro_arw_deg_rt_s``, 0.02 deg/√s = the paper's 0.02² dps²/Hz noise PSD) since the last
+  update: the error budget of Section IV.A (Table 2, quaternion propagation ≈ 0.02-0.03 deg).
+  ``knowledge='ideal'``: the truth (upper bound of the method).
+- **FSM.** The full Eq 8-18 chain (:func:`lct_ff.core.fsm.feed_forward_batch`) turns the
+  estimate and the pattern into mechanical commands inside the limits; the beam goes where the
+  *commanded* mechanical angles send it (exact reflection model). Without compensation the
+  bare pattern is commanded.
+- **Detection.** QPD field of view of half-angle ``qpd_fov_half_deg`` (tens of mdeg,
+  Section II.A). The sum signal, normalised to the on-axis value, falls off as a Gaussian of
+  width ``fov/2`` with the off-axis angle ``ρ`` and is zero outside the FOV; Gaussian noise of
+  ``qpd_noise`` is added per sample. A detection is ``detect_samples`` consecutive samples
+  above ``qpd_threshold`` (Fig 7b: power sum vs acquisition threshold).
+- **Patterns.** Spiral or grid over the FOU with arm/line spacing ``2 ρ_det (1 − overlap)``
+  (``ρ_det``: the noise-free detection radius), periods scaled from the paper's 3.2 s / 30.2 s
+  at ±0.1 deg by the covered area.
+
+Metrics per case (with and without compensation)
+------------------------------------------------
+- ``p_acquire``: fraction of trials detecting the beacon within one pattern period;
+- ``mean_time_s``: mean time to acquisition over the trials that acquired within the horizon
+  of ``n_periods`` periods (``restricted_mean_time_s`` = E[min(T, horizon)] counts failures
+  as the horizon and is defined even when nothing is acquired);
+- ``time_in_fov``: mean fraction of a ``hold_s`` hold (no pattern, beacon starting at the QPD
+  centre, as on the HIL bench) during which the sum signal is above the threshold.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+import math
+
+import numpy as np
+
+from lct_ff.core.fsm import FsmChainConfig, feed_forward_batch
+from lct_ff.core.patterns import make_pattern
+from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
+from lct_ff.errors import LctFfError
+from lct_ff.sim.truth import integrate_attitude
+
+KNOWLEDGE_MODELS = ('propagated', 'ideal')
+#: 'sinusoid': bounded ADCS limit-cycle-like wander; 'constant': a constant worst-case rate
+DRIFT_MODELS = ('sinusoid', 'constant')
+
+
+@dataclass(frozen=True)
+class AcquisitionConfig:
+    """Monte-Carlo settings (angles in degrees for readability; converted internally)."""
+
+    fou_half_angle_deg: float = 0.2
+    pattern: str = 'spiral'
+    n_trials: int = 200
+    seed: int = 0
+    rate_hz: float = 200.0
+    overlap: float = 0.2
+    period_s: float | None = None
+    n_periods: int = 3
+    drift_rate_deg_s: float = 0.1
+    drift_freq_hz: tuple = (0.05, 0.5)
+    drift_components: int = 3
+    drift_model: str = 'sinusoid'
+    qpd_fov_half_deg: float = 0.025
+    qpd_threshold: float = 0.3
+    qpd_noise: float = 0.02
+    detect_samples: int = 2
+    hold_s: float = 30.0
+    knowledge: str = 'propagated'
+    adcs_rate_hz: float = 1.0
+    adcs_sigma_deg: float = 0.001
+    gyro_arw_deg_rt_s: float = 0.02
+    fsm: FsmChainConfig = field(default_factory=FsmChainConfig)
+
+    def __post_init__(self):
+        def pos(name, integer=False):
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
+                and v > 0 and (not integer or float(v).is_integer())
+            if not ok:
+                raise LctFfError(f'{name} must be a positive {"integer" if integer else "number"}'
+                                 f', got {v!r}')
+            object.__setattr__(self, name, int(v) if integer else float(v))
+
+        for name in ('fou_half_angle_deg', 'rate_hz', 'drift_rate_deg_s', 'qpd_fov_half_deg',
+                     'hold_s', 'adcs_rate_hz'):
+            pos(name)
+        for name in ('n_trials', 'n_periods', 'drift_components', 'detect_samples'):
+            pos(name, integer=True)
+        for name in ('adcs_sigma_deg', 'gyro_arw_deg_rt_s', 'qpd_noise'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise LctFfError(f'{name} must be a finite number >= 0, got {v!r}')
+        if self.pattern not in ('spiral', 'grid'):
+            raise LctFfError(f"pattern must be 'spiral' or 'grid', got {self.pattern!r}")
+        if self.drift_model not in DRIFT_MODELS:
+            raise LctFfError(f'drift_model must be one of {DRIFT_MODELS}, got '
+                             f'{self.drift_model!r}')
+        if self.knowledge not in KNOWLEDGE_MODELS:
+            raise LctFfError(f'knowledge must be one of {KNOWLEDGE_MODELS}, got '
+                             f'{self.knowledge!r}')
+        if not 0.0 < float(self.qpd_threshold) < 1.0:
+            raise LctFfError(f'qpd_threshold must be within (0, 1) of the on-axis sum signal, '
+                             f'got {self.qpd_threshold!r}')
+        lo, hi = (float(v) for v in self.drift_freq_hz)
+        if not 0 < lo <= hi:
+            raise LctFfError(f'drift_freq_hz must be (low, high) with 0 < low <= high, got '
+                             f'{self.drift_freq_hz!r}')
+        object.__setattr__(self, 'drift_freq_hz', (lo, hi))
+        if self.period_s is not None:
+            pos('period_s')
+        if not isinstance(self.fsm, FsmChainConfig):
+            raise LctFfError('fsm must be an FsmChainConfig')
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def detection_radius_rad(self) -> float:
+        """Noise-free detection radius: ``S(ρ) = exp(−ρ²/2σ²) = threshold``, σ = FOV/2."""
+        sigma = 0.5 * math.radians(self.qpd_fov_half_deg)
+        return min(math.radians(self.qpd_fov_half_deg),
+                   sigma * math.sqrt(2.0 * math.log(1.0 / self.qpd_threshold)))
+
+    def make_pattern(self):
+        return make_pattern(self.pattern, math.radians(self.fou_half_angle_deg),
+                            2.0 * self.detection_radius_rad, self.overlap, self.period_s)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d['fsm'] = self.fsm.to_params()
+        d['detection_radius_deg'] = math.degrees(self.detection_radius_rad)
+        return d
+
+
+# --------------------------------------------------------------------------------------------
+# pieces (pure, vectorised)
+# --------------------------------------------------------------------------------------------
+def los_fsm(phi_rad) -> np.ndarray:
+    """Line of sight ``Rx(φx) Ry(φy) ẑ`` in the FSM frame for ex-aperture angles (..., 2)."""
+    phi = np.asarray(phi_rad, float)
+    px, py = phi[..., 0], phi[..., 1]
+    return np.stack([np.sin(py), -np.sin(px) * np.cos(py), np.cos(px) * np.cos(py)], -1)
+
+
+def angles_from_los_fsm(v) -> np.ndarray:
+    """Inverse of :func:`los_fsm`: ``(φx, φy)`` (rad) of a unit FSM-frame direction."""
+    v = np.asarray(v, float)
+    return np.stack([np.arctan2(-v[..., 1], v[..., 2]),
+                     np.arcsin(np.clip(v[..., 0], -1.0, 1.0))], -1)
+
+
+def beam_inertial(q_true, phi_rad, axis_map) -> np.ndarray:
+    """Inertial line of sight of the steered beam: ``Λ(q)ᵀ Tᵀ b_fsm(φ)``, shape (..., 3)."""
+    from lct_ff.core.quaternion import _attitude_matrix
+    b_hxp = np.einsum('ji,...j->...i', np.asarray(axis_map, float), los_fsm(phi_rad))
+    return np.einsum('...ji,...j->...i', _attitude_matrix(np.asarray(q_true, float)), b_hxp)
+
+
+def uniform_disk(rng: np.random.Generator, n: int, radius: float) -> np.ndarray:
+    """``n`` points uniform in a disk of ``radius``, shape (n, 2)."""
+    r = radius * np.sqrt(rng.uniform(0.0, 1.0, n))
+    a = rng.uniform(0.0, 2 * math.pi, n)
+    return np.stack([r * np.cos(a), r * np.sin(a)], -1)
+
+
+@dataclass(frozen=True)
+class Drift:
+    """Body rate per trial: ``ω_i(t) = c_i + Σ_k a_ik cos(2π f_ik t + φ_ik)`` (rad/s)."""
+
+    amp_rad_s: np.ndarray     # (N, 3, K)
+    freq_hz: np.ndarray       # (N, 3, K)
+    phase_rad: np.ndarray     # (N, 3, K)
+    const_rad_s: np.ndarray   # (N, 3)
+
+    @classmethod
+    def draw(cls, rng, n_trials: int, cfg: AcquisitionConfig) -> Drift:
+        k = cfg.drift_components
+        w = rng.uniform(0.0, 1.0, (n_trials, 3, k))
+        w /= w.sum(-1, keepdims=True)
+        # rate amplitudes add up to rate/√2 per axis: |ω_los| <= drift_rate (Table 1 worst case)
+        amp = w * math.radians(cfg.drift_rate_deg_s) / math.sqrt(2.0)
+        f = rng.uniform(*cfg.drift_freq_hz, (n_trials, 3, k))
+        ph = rng.uniform(0.0, 2 * math.pi, (n_trials, 3, k))
+        const = np.zeros((n_trials, 3))
+        if cfg.drift_model == 'constant':
+            # transverse axes (hexapod y, z: the line of sight is hexapod -x) at the full rate
+            a = rng.uniform(0.0, 2 * math.pi, n_trials)
+            const[:, 1] = np.cos(a) * math.radians(cfg.drift_rate_deg_s)
+            const[:, 2] = np.sin(a) * math.radians(cfg.drift_rate_deg_s)
+            amp = np.zeros_like(amp)
+        return cls(amp, f, ph, const)
+
+    def omega(self, t_s: np.ndarray, trial: int) -> tuple[np.ndarray, np.ndarray]:
+        """Body rate (T, 3) rad/s and its derivative (T, 3) rad/s² for one trial."""
+        arg = 2 * math.pi * self.freq_hz[trial] * t_s[:, None, None] + self.phase_rad[trial]
+        a = self.amp_rad_s[trial]
+        w = np.sum(a * np.cos(arg), -1) + self.const_rad_s[trial]
+        wd = np.sum(-a * 2 * math.pi * self.freq_hz[trial] * np.sin(arg), -1)
+        return w, wd
+
+
+def knowledge_error_rotvec(rng, t_s: np.ndarray, n_trials: int,
+                           cfg: AcquisitionConfig) -> np.ndarray:
+    """Attitude-knowledge error rotation vectors (T, N, 3) rad of the propagated estimate.
+
+    At each ADCS update the estimate is reset to the ADCS attitude (error ``N(0, σ_adcs²)`` per
+    axis); in between the white gyro rate noise integrates to an angle random walk of
+    ``gyro_arw`` (rad/√s). With ``knowledge='ideal'`` zeros.
+    """
+    shape = (t_s.size, n_trials, 3)
+    if cfg.knowledge == 'ideal':
+        return np.zeros(shape)
+    dt = np.diff(t_s, prepend=t_s[0])
+    seg = np.floor((t_s - t_s[0]) * cfg.adcs_rate_hz + 1e-9).astype(int)
+    arw = math.radians(cfg.gyro_arw_deg_rt_s)
+    inc = rng.normal(0.0, 1.0, shape) * (arw * np.sqrt(dt))[:, None, None]
+    new_seg = np.concatenate([[True], seg[1:] != seg[:-1]])
+    inc[new_seg] = 0.0
+    walk = np.cumsum(inc, axis=0)
+    # restart the walk at every update: subtract its value at the segment start
+    start_idx = np.maximum.accumulate(np.where(new_seg, np.arange(t_s.size), 0))
+    walk -= walk[start_idx]
+    adcs = rng.normal(0.0, math.radians(cfg.adcs_sigma_deg), (seg.max() + 1, n_trials, 3))
+    return walk + adcs[seg]
+
+
+def detect(rho_rad: np.ndarray, rng, cfg: AcquisitionConfig) -> np.ndarray:
+    """Per-sample detection (T, N) bool: noisy sum signal above threshold (see module doc)."""
+    fov = math.radians(cfg.qpd_fov_half_deg)
+    sigma = 0.5 * fov
+    s = np.where(rho_rad <= fov, np.exp(-0.5 * (rho_rad / sigma) ** 2), 0.0)
+    if cfg.qpd_noise > 0:
+        s = s + rng.normal(0.0, cfg.qpd_noise, s.shape)
+    return s >= cfg.qpd_threshold
+
+
+def first_detection(above: np.ndarray, k: int) -> np.ndarray:
+    """Index (N,) of the sample completing the first run of ``k`` detections, or -1."""
+    run = above.astype(np.int32)
+    if k > 1:
+        c = np.cumsum(np.concatenate([np.zeros((1,) + above.shape[1:], np.int32), run]), 0)
+        run = (c[k:] - c[:-k]) == k   # window ending at sample i+k-1
+        idx = np.argmax(run, axis=0)
+        return np.where(run.any(axis=0), idx + k - 1, -1)
+    idx = np.argmax(above, axis=0)
+    return np.where(above.any(axis=0), idx, -1)
+
+
+# --------------------------------------------------------------------------------------------
+# one run (one FOU/pattern, both compensated and uncompensated on the same draws)
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Trace:
+    """One trial kept for plotting: inertial beam angles (T, 2) and markers (rad / s)."""
+
+    t_s: np.ndarray
+    beam_rad: dict
+    beacon_rad: np.ndarray
+    acquired_index: dict
+    pattern_rad: np.ndarray
+
+
+def _simulate_chunk(cfg, pattern, t, drift, trials, beacon_fsm, err_rotvec, rng_det,
+                    with_pattern: bool):
+    """Detections (T, n) for compensated and uncompensated runs of ``trials``."""
+    n = len(trials)
+    q_true = np.empty((t.size, n, 4))
+    for j, tr in enumerate(trials):
+        w, wd = drift.omega(t, tr)
+        q_true[:, j] = integrate_attitude(t, w, IDENTITY, wd)
+    q_est = quat_multiply(quat_from_rotvec(err_rotvec), q_true)
+    pat = pattern.offset_rad(t)[:, None, :] if with_pattern else None
+    beacon = np.einsum('ji,nj->ni', cfg.fsm.axis_matrix, los_fsm(beacon_fsm))
+    out = {}
+    beams = {}
+    for comp in (True, False):
+        cmd = feed_forward_batch(cfg.fsm, t, q_est, IDENTITY, pat, compensate=comp)
+        b = beam_inertial(q_true, cmd.theta_optical_rad, cfg.fsm.axis_map)
+        cross = np.linalg.norm(np.cross(b, beacon[None]), axis=-1)
+        rho = np.arctan2(cross, np.einsum('tni,ni->tn', b, beacon))
+        out[comp] = detect(rho, rng_det, cfg)
+        beams[comp] = b
+    return out, beams
+
+
+@dataclass
+class RunDetails:
+    """Per-trial outcomes of :func:`run_acquisition` (keys True = compensated)."""
+
+    time_s: dict          # acquisition time per trial (s), inf when not acquired
+    in_fov: dict          # hold time-in-FOV fraction per trial
+    period_s: float
+    trace: Trace | None   # the kept trial's traces
+
+    def acquired_in_period(self, compensated: bool) -> np.ndarray:
+        return self.time_s[compensated] <= self.period_s
+
+
+def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
+                    keep_trace: int | None = None):
+    """The Monte-Carlo for one FOU and pattern; returns ``(result dict, RunDetails)``.
+
+    ``result = {"compensated": {...}, "uncompensated": {...}, "config": {...}}`` with
+    ``p_acquire``, ``p_acquire_ci95``, ``mean_time_s``, ``restricted_mean_time_s``,
+    ``n_acquired_horizon``, ``time_in_fov``. Deterministic for a given ``cfg.seed``.
+    ``keep_trace`` is the trial index whose inertial traces are returned for plotting.
+    """
+    pattern = cfg.make_pattern()
+    rng = np.random.default_rng(cfg.seed)
+    n = cfg.n_trials
+    fou = math.radians(cfg.fou_half_angle_deg)
+    beacon = uniform_disk(rng, n, fou)
+    drift = Drift.draw(rng, n, cfg)
+    seeds = rng.integers(0, 2 ** 63 - 1, size=4)
+    horizon_s = cfg.n_periods * pattern.period_s
+    t = np.arange(int(round(horizon_s * cfg.rate_hz))) / cfg.rate_hz
+    t_hold = np.arange(int(round(cfg.hold_s * cfg.rate_hz))) / cfg.rate_hz
+    err = knowledge_error_rotvec(np.random.default_rng(seeds[0]), t, n, cfg)
+    err_hold = knowledge_error_rotvec(np.random.default_rng(seeds[1]), t_hold, n, cfg)
+    rng_det = np.random.default_rng(seeds[2])
+    rng_hold = np.random.default_rng(seeds[3])
+    chunk = max(1, int(2_000_000 // max(t.size, 1)))
+    idx = {True: np.full(n, -1), False: np.full(n, -1)}
+    in_fov = {True: np.zeros(n), False: np.zeros(n)}
+    trace = None
+    starts = range(0, n, chunk)
+    if progress:
+        from tqdm import tqdm
+        starts = tqdm(starts, desc=f'acquire {cfg.pattern} ±{cfg.fou_half_angle_deg:g}°',
+                      unit='chunk')
+    for a in starts:
+        trials = list(range(a, min(n, a + chunk)))
+        det, beams = _simulate_chunk(cfg, pattern, t, drift, trials, beacon[trials],
+                                     err[:, trials], rng_det, True)
+        for comp in (True, False):
+            idx[comp][trials] = first_detection(det[comp], cfg.detect_samples)
+        if keep_trace is not None and keep_trace in trials:
+            j = trials.index(keep_trace)
+            trace = Trace(t_s=t, beam_rad={c: angles_from_los_fsm(np.einsum(
+                'ij,tj->ti', cfg.fsm.axis_matrix, beams[c][:, j])) for c in beams},
+                beacon_rad=beacon[keep_trace],
+                acquired_index={c: int(idx[c][keep_trace]) for c in idx},
+                pattern_rad=pattern.offset_rad(t))
+        # the hold: no pattern, the beacon on the QPD axis at t = 0 (HIL set-up, Section IV.C)
+        det_h, _ = _simulate_chunk(cfg, pattern, t_hold, drift, trials, np.zeros((len(trials),
+                                   2)), err_hold[:, trials], rng_hold, False)
+        for comp in (True, False):
+            in_fov[comp][trials] = det_h[comp].mean(axis=0)
+    result = {'config': cfg.to_dict() | {'period_s': pattern.period_s,
+                                         'horizon_s': horizon_s,
+                                         'pitch_deg': math.degrees(pattern.pitch_rad)}}
+    times = {}
+    for comp, name in ((True, 'compensated'), (False, 'uncompensated')):
+        times[comp] = np.where(idx[comp] >= 0, t[np.maximum(idx[comp], 0)], np.inf)
+        result[name] = summarise(times[comp], pattern.period_s, horizon_s, in_fov[comp])
+    return result, RunDetails(times, in_fov, pattern.period_s, trace)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion ``k / n``."""
+    if n <= 0:
+        raise LctFfError('n must be > 0')
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def summarise(time_s: np.ndarray, period_s: float, horizon_s: float,
+              in_fov: np.ndarray) -> dict:
+    """Metrics of one case from per-trial acquisition times (``inf`` = not acquired)."""
+    n = time_s.size
+    within = time_s <= period_s
+    acquired = np.isfinite(time_s)
+    k = int(within.sum())
+    return {
+        'p_acquire': k / n,
+        'p_acquire_ci95': list(wilson_interval(k, n)),
+        'mean_time_s': float(time_s[acquired].mean()) if acquired.any() else None,
+        'restricted_mean_time_s': float(np.minimum(time_s, horizon_s).mean()),
+        'n_acquired_horizon': int(acquired.sum()),
+        'n_trials': n,
+        'time_in_fov': float(in_fov.mean()),
+    }
