@@ -116,7 +116,8 @@ class BagInfo:
                  f'storage:    mcap ({self.chunk_count} chunks, '
                  f'{"/".join(sorted(self.compression)) or "uncompressed"})',
                  f'duration:   {self.duration_s:.3f} s',
-                 f'start:      {self.start_ns * 1e-9:.9f} s since epoch',
+                 f'start:      {self.start_ns // 10**9}.{self.start_ns % 10**9:09d} s '
+                 'since epoch',
                  f'messages:   {self.message_count}',
                  'topics:']
         w = max((len(t) for t in self.topics), default=0)

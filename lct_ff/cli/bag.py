@@ -1,0 +1,107 @@
+"""``lct-ff bag``: record, play, inspect and recover rosbag2 MCAP bags without ros2cli.
+
+- ``lct-ff bag record [-o DIR] [TOPIC ...] [--include RE] [--exclude RE] [--compression
+  zstd|lz4|none] [--chunk-size B] [--max-bag-size B] [--max-bag-duration S]``: the recorder
+  node in this process until Ctrl-C / SIGTERM (every topic when none is given).
+- ``lct-ff bag play BAG [--rate R] [--start-offset S] [--duration S] [--topics T ...]
+  [--remap /a:=/b ...] [--loop] [--no-clock] [--wait-for-subscribers S]``: the player node.
+- ``lct-ff bag info BAG``: files, duration, chunks, per-topic counts and rates.
+- ``lct-ff bag recover FILE [-o DIR]``: turn an .mcap whose writer was killed (no summary,
+  torn last chunk) into a valid bag holding every complete chunk.
+"""
+from __future__ import annotations
+
+
+def _yaml_list(items) -> str:
+    # quoted YAML flow list: safe for names holding ':=' (remaps)
+    return '[' + ', '.join("'" + str(i).replace("'", "''") + "'" for i in items) + ']'
+
+
+def _run_node(cls, params: dict[str, object]) -> int:
+    from lct_ff.nodes.runner import run_nodes
+    argv = [f'lct-ff bag {cls.NODE_NAME}', '--ros-args']
+    for k, v in params.items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        elif isinstance(v, list):
+            v = _yaml_list(v)
+        elif isinstance(v, str):
+            v = "'" + v.replace("'", "''") + "'"
+        argv += ['-p', f'{k}:={v}']
+    return run_nodes([cls], argv)
+
+
+def cmd_record(args) -> int:
+    from lct_ff.nodes.recorder import RecorderNode
+    params: dict[str, object] = {
+        'output': args.output or '', 'topics': list(args.topics) or [''],
+        'include_regex': args.include or '', 'exclude_regex': args.exclude or '',
+        'compression': args.compression, 'chunk_size_bytes': int(args.chunk_size),
+        'max_file_size_bytes': int(args.max_bag_size),
+        'max_file_duration_s': float(args.max_bag_duration)}
+    return _run_node(RecorderNode, params)
+
+
+def cmd_play(args) -> int:
+    from lct_ff.nodes.player import PlayerNode
+    params: dict[str, object] = {
+        'bag': str(args.bag), 'rate': float(args.rate),
+        'start_offset_s': float(args.start_offset), 'duration_s': float(args.duration),
+        'topics': list(args.topics) or [''], 'exclude_regex': args.exclude or '',
+        'remap': list(args.remap) or [''], 'loop': bool(args.loop),
+        'publish_clock': not args.no_clock,
+        'wait_for_subscribers_s': float(args.wait_for_subscribers)}
+    return _run_node(PlayerNode, params)
+
+
+def cmd_info(args) -> int:
+    from lct_ff.bag import bag_info
+    print(bag_info(args.bag).format())
+    return 0
+
+
+def cmd_recover(args) -> int:
+    from lct_ff.bag import recover
+    report = recover(args.file, args.output)
+    print(report.format())
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser('bag', help='record, play, inspect and recover MCAP bags',
+                              description=__doc__.split('\n\n')[0])
+    sub = p.add_subparsers(dest='bag_command', required=True, metavar='ACTION')
+
+    r = sub.add_parser('record', help='record topics into a bag until Ctrl-C')
+    r.add_argument('topics', nargs='*', help='exact topic names (default: all)')
+    r.add_argument('-o', '--output', help='bag directory (default rosbag2_<date>-<time>)')
+    r.add_argument('--include', help='regular expression (full match) of topics to record')
+    r.add_argument('--exclude', help='regular expression (full match) of topics to skip')
+    r.add_argument('--compression', default='zstd', choices=('zstd', 'lz4', 'none'))
+    r.add_argument('--chunk-size', type=int, default=262144, help='chunk size, bytes')
+    r.add_argument('--max-bag-size', type=int, default=0, help='split at this size, bytes')
+    r.add_argument('--max-bag-duration', type=float, default=0.0, help='split after S s')
+    r.set_defaults(func=cmd_record)
+
+    pl = sub.add_parser('play', help='replay a bag onto its topics')
+    pl.add_argument('bag', help='bag directory or .mcap file')
+    pl.add_argument('-r', '--rate', type=float, default=1.0, help='speed factor')
+    pl.add_argument('--start-offset', type=float, default=0.0, help='skip S s of bag time')
+    pl.add_argument('--duration', type=float, default=0.0, help='play S s (0 = all)')
+    pl.add_argument('--topics', nargs='*', default=[], help='recorded topics to play')
+    pl.add_argument('--exclude', help='regular expression of topics not to play')
+    pl.add_argument('--remap', nargs='*', default=[], help='/recorded:=/published ...')
+    pl.add_argument('-l', '--loop', action='store_true', help='loop until Ctrl-C')
+    pl.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    pl.add_argument('--wait-for-subscribers', type=float, default=0.0,
+                    help='wait up to S s for every topic to have a subscriber')
+    pl.set_defaults(func=cmd_play)
+
+    i = sub.add_parser('info', help='summary of a bag')
+    i.add_argument('bag', help='bag directory or .mcap file')
+    i.set_defaults(func=cmd_info)
+
+    rc = sub.add_parser('recover', help='make a valid bag from a killed writer\'s file')
+    rc.add_argument('file', help='the .mcap file')
+    rc.add_argument('-o', '--output', help='bag directory to write (default FILE_recovered)')
+    rc.set_defaults(func=cmd_recover)
