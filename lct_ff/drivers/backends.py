@@ -31,23 +31,9 @@ import numpy as np
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers.clock_sync import ClockSync, ClockSyncConfig, McuClockUnwrapper
 from lct_ff.drivers.hexapod import HexapodClient, HexapodConfig
+from lct_ff.drivers.iam20380 import rate_rad_s_from_counts, temperature_c_from_counts
 from lct_ff.drivers.terminal_link import LinkConfig, TerminalLink
 from lct_ff.errors import LctFfError
-
-#: IAM-20380 FS_SEL 0..3 -> full-scale range, deg/s (sensitivity 131, 65.5, 32.8, 16.4 LSB/dps)
-FS_SEL_DPS = (250.0, 500.0, 1000.0, 2000.0)
-
-
-def rate_rad_s_from_counts(counts, fs_sel: int) -> np.ndarray:
-    """Raw IAM-20380 rate counts -> rad/s for the FS_SEL of the frame (the sensor model's LSB)."""
-    from lct_ff.sim import gyro_model as _gm
-    return _gm.rate_from_counts(np.asarray(counts, float), FS_SEL_DPS[int(fs_sel)])
-
-
-def temperature_c_from_counts(temp_counts) -> float | np.ndarray:
-    """IAM-20380 TEMP_OUT -> °C: ``25 + TEMP_OUT / 326.8`` (326.8 LSB/°C, 0 LSB at 25 °C)."""
-    from lct_ff.sim import gyro_model as _gm
-    return _gm.temperature_c_from_counts(temp_counts)
 
 
 @dataclass(frozen=True)
@@ -91,41 +77,58 @@ class SerialGyroBackend:
         self.status: fr.McuStatus | None = None
         self.samples = 0
         self.mcu_restarts = 0
+        self.held_dropped = 0
+        self._held: list = []
         self._last_opens = 0
 
     def poll(self, now_s: float | None = None) -> list[GyroReading]:
-        """Samples received since the last call, oldest first (``now_s`` is unused)."""
-        out: list[GyroReading] = []
+        """Samples received since the last call, oldest first (``now_s`` is unused).
+
+        After start-up and after every reconnect or MCU restart, samples are held until the
+        clock mapping has one complete bin (``bin_s``, 1 s): the offset found from the first few
+        samples alone could drop by milliseconds as lower delays turn up, and stamps must not
+        step backwards. The held samples are then released with the settled mapping.
+        """
         opens = self.link.stats()['opens']
         if opens != self._last_opens:
             # a reconnect may be a different or restarted device: start the mapping afresh
             self._last_opens = opens
-            self.clock.reset()
-            self.unwrap = McuClockUnwrapper()
+            self._restart_mapping()
         for t_rx, frame in self.link.drain():
             t_us, restarted = self.unwrap.unwrap(frame.t_mcu_us)
             if restarted:
                 self.mcu_restarts += 1
-                self.clock.reset()
+                self._restart_mapping()
             t_mcu_s = t_us * 1e-6
             if frame.msg_id == fr.MSG_MCU_STATUS:
                 self.status = frame.message
-                continue
-            if frame.msg_id != fr.MSG_GYRO_SAMPLE:
-                continue
-            self.clock.observe(t_mcu_s, t_rx)
+            elif frame.msg_id == fr.MSG_GYRO_SAMPLE:
+                self.clock.observe(t_mcu_s, t_rx)
+                self._held.append((t_mcu_s, frame))
+        if not self.clock.settled:
+            return []
+        out = []
+        for t_mcu_s, frame in self._held:
             msg = frame.message
             out.append(GyroReading(
                 t_s=self.clock.to_host(t_mcu_s),
                 omega_sensor_rad_s=rate_rad_s_from_counts(msg.counts, msg.fs_sel),
                 temperature_c=float(temperature_c_from_counts(msg.temp_counts)),
                 seq=frame.seq, fs_sel=msg.fs_sel))
+        self._held.clear()
         self.samples += len(out)
         return out
+
+    def _restart_mapping(self) -> None:
+        self.clock.reset()
+        self.unwrap = McuClockUnwrapper()
+        self.held_dropped += len(self._held)
+        self._held.clear()
 
     def diagnostics(self) -> dict:
         d = self.link.stats()
         d.update(samples=self.samples, mcu_restarts=self.mcu_restarts,
+                 clock_settled=self.clock.settled, held_dropped=self.held_dropped,
                  clock_drift_ppm=self.clock.drift_ppm if self.clock.synced else math.nan,
                  clock_refits=self.clock.refits, mcu_wraps=self.unwrap.wraps)
         if self.status is not None:

@@ -188,6 +188,11 @@ class ClockSync:
         return self.samples > 0
 
     @property
+    def settled(self) -> bool:
+        """At least one bin is complete: the offset rests on a full bin's lowest delay."""
+        return len(self._bins) > 0
+
+    @property
     def drift_ppm(self) -> float:
         return self.drift * 1e6
 

@@ -18,6 +18,7 @@ Emulators run in background threads; ``scripts/emulate_terminal.py`` and
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import errno
 import math
@@ -32,6 +33,7 @@ import numpy as np
 
 from lct_ff.core.quaternion import euler_321_from_quat
 from lct_ff.drivers import frames as fr
+from lct_ff.drivers import iam20380 as iam
 from lct_ff.errors import LctFfError
 
 LOCALHOST = '127.0.0.1'
@@ -195,6 +197,8 @@ class TerminalEmulatorConfig:
         Seed of the sensor noise and the fault injection.
     chunk_s : float
         Sensor model chunk: the emulator simulates this much motion per step (s).
+    sensor_dt_s : float
+        Fine grid of the sensor dynamics (s); the sample period must be a multiple of it.
     """
     rate_hz: float = 200.0
     fs_sel: int = 0
@@ -204,6 +208,7 @@ class TerminalEmulatorConfig:
     corrupt_fraction: float = 0.0
     seed: int = 0
     chunk_s: float = 0.05
+    sensor_dt_s: float = 1e-4
 
     def __post_init__(self):
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 8000.0):
@@ -213,6 +218,10 @@ class TerminalEmulatorConfig:
         if not (math.isfinite(self.mcu_drift_ppm) and abs(self.mcu_drift_ppm) < 1e4):
             raise LctFfError(f'mcu_drift_ppm must be finite and < 1e4, '
                              f'got {self.mcu_drift_ppm!r}')
+        ratio = 1.0 / (self.rate_hz * self.sensor_dt_s)
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise LctFfError(f'sensor_dt_s ({self.sensor_dt_s} s) must divide the sample '
+                             f'period (1/{self.rate_hz} s)')
         if not 0.0 <= self.corrupt_fraction <= 1.0:
             raise LctFfError(f'corrupt_fraction must be in [0, 1], '
                              f'got {self.corrupt_fraction!r}')
@@ -246,11 +255,9 @@ class TerminalEmulator:
         self._rng = np.random.default_rng(config.seed)
         if sensor is None:
             gcfg = gyro_model.GyroModelConfig(sample_rate_hz=config.rate_hz,
-                                              full_scale_dps=gyro_model.FULL_SCALE_DPS[
-                                                  config.fs_sel])
+                                              full_scale_dps=iam.full_scale_dps(config.fs_sel))
             sensor = gyro_model.GyroSensor(gcfg, np.random.default_rng(config.seed))
         self.sensor = sensor
-        self._gm = gyro_model
         self.decoder = fr.FrameDecoder()
         self.rx_sequence = fr.SequenceTracker()
         self._seq = 0
@@ -298,24 +305,26 @@ class TerminalEmulator:
 
     def _run(self) -> None:
         cfg = self.config
-        dt_fine = self.truth.dt_s
-        t_sim = self.t_start_s                # host time simulated up to (fine grid)
-        pending: list = []                    # (t_host, omega_meas) not yet sent
+        dt = cfg.sensor_dt_s
+        epoch = self.truth.t_epoch_s
+        n_chunk = max(2, int(round(cfg.chunk_s / dt)))
+        # integer fine-grid index in scenario time, so chunks continue the grid exactly
+        k_sim = math.ceil((self.t_start_s - epoch) / dt)
+        pending: deque = deque()              # (t_host, omega_meas) not yet sent
         next_status = self.t_start_s + 1.0
         while not self._stop.is_set():
             now = self._clock()
             # simulate ahead in chunks so that samples exist before they are due
-            while t_sim < now + cfg.chunk_s:
-                n = max(1, int(round(cfg.chunk_s / dt_fine)))
-                t_chunk = t_sim + np.arange(n) * dt_fine
-                w = self.truth.omega_at(t_chunk)
-                ts, wm = self.sensor.step(t_chunk - self.truth.t_epoch_s, w,
-                                          temperature_c=cfg.temperature_c)
-                pending.extend(zip(np.asarray(ts) + self.truth.t_epoch_s, np.asarray(wm)))
-                t_sim += n * dt_fine
-            due = [p for p in pending if p[0] <= now]
+            while epoch + k_sim * dt < now + cfg.chunk_s:
+                t_scn = (k_sim + np.arange(n_chunk)) * dt
+                w = self.truth.omega_at(epoch + t_scn)
+                ts, wm = self.sensor.step(t_scn, w, temperature_c=cfg.temperature_c)
+                pending.extend(zip(np.asarray(ts) + epoch, np.asarray(wm)))
+                k_sim += n_chunk
+            due = []
+            while pending and pending[0][0] <= now:
+                due.append(pending.popleft())
             if due:
-                pending = pending[len(due):]
                 self._send_samples(due)
             if now >= next_status:
                 next_status += 1.0
@@ -328,8 +337,8 @@ class TerminalEmulator:
         cfg = self.config
         out = bytearray()
         for t_host, w in due:
-            counts = self._gm.counts_from_rate(w, self._gm.FULL_SCALE_DPS[cfg.fs_sel])
-            temp = self._gm.temp_counts_from_c(cfg.temperature_c)
+            counts = iam.counts_from_rate_rad_s(w, cfg.fs_sel)
+            temp = iam.temp_counts_from_c(cfg.temperature_c)
             t_mcu = self.mcu_time_us(t_host)
             msg = fr.GyroSample(counts=tuple(int(c) for c in counts), temp_counts=int(temp),
                                 fs_sel=cfg.fs_sel)
