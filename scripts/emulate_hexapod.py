@@ -46,10 +46,11 @@ def main(argv=None) -> int:
         emu = HexapodEmulator(truth.pose_at, port=args.port, group=args.group)
         if args.error_every > 0:
             base = emu.handle
+            calls = [0]
 
-            def handle(cmd, _n=[0]):
-                _n[0] += 1
-                if _n[0] % args.error_every == 0:
+            def handle(cmd):
+                calls[0] += 1
+                if calls[0] % args.error_every == 0:
                     return f'{args.error_code},EndOfAPI'
                 return base(cmd)
             emu.handle = handle
