@@ -1,0 +1,169 @@
+"""Registers the hardware backends with the nodes (imported by the nodes' ``load_plugins()``).
+
+This is the only module of :mod:`lct_ff.drivers` that knows the nodes exist: it adds
+
+- ``gyro_driver``  ``backend: serial``  -> :class:`lct_ff.drivers.backends.SerialGyroBackend`
+- ``adcs_source``  ``backend: hexapod`` -> :class:`lct_ff.drivers.backends.HexapodAdcsBackend`
+- ``fsm_commander`` ``output: serial``  -> :class:`lct_ff.drivers.backends.SerialFsmOutput`
+
+to the registries of :mod:`lct_ff.nodes.sim_backends` and :mod:`lct_ff.nodes.fsm_commander`.
+Each factory declares its own parameters on the node (read-only, with descriptors, through
+:class:`lct_ff.nodes.params.ParameterSet`), so they appear in ``config/*.yaml`` like any
+other. It is imported only inside a node process (where rclpy is loaded anyway); everything
+else in :mod:`lct_ff.drivers` stays free of ROS.
+"""
+from __future__ import annotations
+
+from lct_ff.drivers.backends import HexapodAdcsBackend, SerialFsmOutput, SerialGyroBackend
+from lct_ff.drivers.clock_sync import ClockSyncConfig
+from lct_ff.drivers.hexapod import DEFAULT_PORT, ROTATION_CONVENTIONS, HexapodConfig
+from lct_ff.drivers.terminal_link import LinkConfig
+from lct_ff.errors import LctFfError
+
+NS_PER_S = 1_000_000_000
+
+
+def _param_set(node, specs, validate=None):
+    from lct_ff.nodes.params import ParameterSet
+    return ParameterSet(node, specs, validate)
+
+
+def _serial_params():
+    from lct_ff.nodes.params import Param
+    return [
+        Param('serial_port', '/dev/ttyACM0', 'Serial device of the terminal MCU (a stable '
+              '/dev/serial/by-id/... path on the bench; the emulator prints its own).',
+              read_only=True),
+        Param('serial_baudrate', 921600, 'Line rate (bit/s); USB CDC devices ignore it.',
+              min_value=9600, max_value=12_000_000, read_only=True),
+    ]
+
+
+def _flat(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update({f'{k}/{kk}': vv for kk, vv in v.items()})
+        else:
+            out[k] = v
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# gyro_driver: serial
+# --------------------------------------------------------------------------------------------
+class _NodeGyroBackend:
+    """``gyro_driver`` adapter: ``poll(now_ns)`` -> readings with ``t_s`` in host seconds."""
+
+    def __init__(self, backend: SerialGyroBackend):
+        self.inner = backend
+
+    def poll(self, now_ns: int):
+        return self.inner.poll(now_ns / NS_PER_S)
+
+    def diagnostics(self) -> dict:
+        return _flat(self.inner.diagnostics())
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def serial_gyro_factory(node, params: dict, epoch_ns: int):
+    from lct_ff.nodes.params import Param
+    specs = _serial_params() + [
+        Param('clock_min_latency_s', -1.0, 'Smallest transport delay subtracted from the '
+              'receive-time envelope (s); -1 = the transmission time of one gyro frame at '
+              'serial_baudrate. 0 for a pseudo-terminal.', min_value=-1.0, max_value=0.1,
+              read_only=True),
+        Param('clock_bin_s', 1.0, 'MCU-time bin of the clock mapping (s).', min_value=0.01,
+              max_value=60.0, read_only=True),
+        Param('clock_window_bins', 30, 'Bins the clock drift is fitted over.', min_value=2,
+              max_value=10000, read_only=True),
+    ]
+    p = _param_set(node, specs)
+    link = LinkConfig(p['serial_port'], int(p['serial_baudrate']))
+    lat = p['clock_min_latency_s']
+    if lat < 0:
+        lat = link.frame_time_s(SerialGyroBackend.GYRO_FRAME_BYTES)
+    clock = ClockSyncConfig(bin_s=p['clock_bin_s'], window_bins=int(p['clock_window_bins']),
+                            min_latency_s=lat)
+    return _NodeGyroBackend(SerialGyroBackend(link, clock))
+
+
+# --------------------------------------------------------------------------------------------
+# adcs_source: hexapod
+# --------------------------------------------------------------------------------------------
+class _NodeAdcsBackend:
+    def __init__(self, backend: HexapodAdcsBackend):
+        self.inner = backend
+
+    def poll(self, now_ns: int):
+        return self.inner.poll(now_ns / NS_PER_S)
+
+    def diagnostics(self) -> dict:
+        return _flat(self.inner.diagnostics())
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
+    from lct_ff.nodes.params import Param
+    specs = [
+        Param('hexapod_host', '127.0.0.1', 'Address of the XPS/HXP controller (the bench '
+              'controller is usually 192.168.0.254; the emulator listens on 127.0.0.1).',
+              read_only=True),
+        Param('hexapod_port', DEFAULT_PORT, 'TCP port of the controller API.', min_value=1,
+              max_value=65535, read_only=True),
+        Param('hexapod_group', 'HEXAPOD', 'Hexapod group name in the controller.',
+              read_only=True),
+        Param('hexapod_timeout_s', 0.2, 'Connect / reply timeout (s).', min_value=0.001,
+              max_value=30.0, read_only=True),
+        Param('rotation_convention', 'xyz', 'How U, V, W compose into the attitude: xyz = '
+              'extrinsic X, Y, Z = Eq 9 hexapod Euler angles (see docs/hardware.md).',
+              choices=ROTATION_CONVENTIONS, read_only=True),
+        Param('forward_serial_port', '', 'Serial device to forward each ADCS attitude to '
+              '(the terminal MCU, as on the paper bench); empty = no forwarding.',
+              read_only=True),
+        Param('forward_serial_baudrate', 921600, 'Line rate of forward_serial_port (bit/s).',
+              min_value=9600, max_value=12_000_000, read_only=True),
+    ]
+    p = _param_set(node, specs)
+    try:
+        cfg = HexapodConfig(host=p['hexapod_host'], port=int(p['hexapod_port']),
+                            group=p['hexapod_group'], timeout_s=p['hexapod_timeout_s'],
+                            rotation_convention=p['rotation_convention'])
+    except LctFfError as exc:
+        from lct_ff.nodes.params import ParameterStartupError
+        raise ParameterStartupError(f'hexapod parameters: {exc}') from None
+    fwd = (LinkConfig(p['forward_serial_port'], int(p['forward_serial_baudrate']))
+           if p['forward_serial_port'] else None)
+    # the reference (truth) rate is the poll rate; ADCS samples are decimated from it
+    return _NodeAdcsBackend(HexapodAdcsBackend(cfg, poll_rate_hz=params['reference_rate_hz'],
+                                               adcs_rate_hz=params['adcs_rate_hz'],
+                                               forward_link=fwd))
+
+
+# --------------------------------------------------------------------------------------------
+# fsm_commander: serial output
+# --------------------------------------------------------------------------------------------
+def serial_fsm_output_factory(node):
+    p = _param_set(node, _serial_params())
+    chain = getattr(node, 'params', None)
+    lo = float(chain['dac_min']) if chain is not None and 'dac_min' in chain.values else 0.0
+    hi = float(chain['dac_max']) if chain is not None and 'dac_max' in chain.values else 65535.0
+    return SerialFsmOutput(LinkConfig(p['serial_port'], int(p['serial_baudrate'])), lo, hi)
+
+
+def _register() -> None:
+    from lct_ff.nodes.sim_backends import register_backend
+    register_backend('gyro', 'serial', serial_gyro_factory)
+    register_backend('adcs', 'hexapod', hexapod_adcs_factory)
+    try:
+        from lct_ff.nodes.fsm_commander import register_output
+    except ImportError:        # a node process without the commander's dependencies
+        return
+    register_output('serial', serial_fsm_output_factory)
+
+
+_register()
