@@ -11,6 +11,11 @@ NODES = [
     # 'node_name = lct_ff.nodes.node_module:main',  (added as the nodes land)
     'recorder = lct_ff.nodes.recorder:main',
     'player = lct_ff.nodes.player:main',
+    'adcs_source = lct_ff.nodes.adcs_source:main',
+    'gyro_driver = lct_ff.nodes.gyro_driver:main',
+    'gyro_calibrator = lct_ff.nodes.gyro_calibrator:main',
+    'attitude_propagator = lct_ff.nodes.attitude_propagator:main',
+    'fsm_commander = lct_ff.nodes.fsm_commander:main',
 ]
 
 setup(

@@ -18,6 +18,7 @@ COMMAND_MODULES: list[str] = [
     'lct_ff.cli.fsm',
     'lct_ff.cli.bag',
     'lct_ff.cli.topic',
+    'lct_ff.cli.bench',
 ]
 
 

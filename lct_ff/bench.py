@@ -1,0 +1,509 @@
+"""The simulated bench: start the whole node graph, run it, stop it, summarise it.
+
+``lct-ff bench`` (:mod:`lct_ff.cli.bench`) calls :func:`run_bench`. The graph is a list of
+:class:`NodeSpec` (:data:`GRAPH`); each runs as its own process, as on the hardware bench, or
+all in one process on one executor (``composed``). The bench process itself runs a monitor
+node that subscribes to every topic and, after the run, computes per-topic rates by stamps and
+losses against the nominal sample grid, the propagator's pointing error against the reference
+(RMSE α), FSM saturation (from the commander's diagnostics), the gyro-stamp to FSM-command
+latency as received by the monitor, and the CPU used by each process.
+
+Common epoch
+------------
+The simulated ADCS source and gyro driver share the motion through a common epoch: the bench
+picks ``epoch_ns`` (a few seconds ahead, so that every process has started and discovered its
+peers) and passes it to both; scenario time is ``(stamp - epoch_ns) / 1e9`` in both, and every
+stamp is ``epoch_ns + k * period``, so all topics share one sample grid.
+
+Extending the graph
+-------------------
+Append a :class:`NodeSpec` to the list passed to :func:`run_bench` (``specs=GRAPH + [...]``);
+its parameters come from the merged parameter file like the others'.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import yaml
+
+from lct_ff.env import CHECKOUT_DIR, apply_safe_defaults
+from lct_ff.errors import LctFfError
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the bench graph.
+
+    Parameters
+    ----------
+    name : str
+        Node name (the block in the parameter files).
+    module : str
+        Python module with ``main()`` and a node class (``python -m <module>``).
+    class_name : str
+        The node class in ``module`` (for ``--composed``).
+    config : tuple of str
+        Parameter files under ``config/`` merged, in order, under the bench file.
+    """
+
+    name: str
+    module: str
+    class_name: str
+    config: tuple[str, ...] = ()
+
+
+#: the simulated bench graph, in data-flow order
+GRAPH: list[NodeSpec] = [
+    NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',)),
+    NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',)),
+    NodeSpec('gyro_calibrator', 'lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode',
+             ('gyro_calibrator.yaml',)),
+    NodeSpec('attitude_propagator', 'lct_ff.nodes.attitude_propagator',
+             'AttitudePropagatorNode', ('attitude_propagator.yaml',)),
+    NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
+             ('fsm.yaml', 'fsm_commander.yaml')),
+]
+
+#: stream topics, the node publishing them and the parameter that sets their rate
+STREAMS = {
+    '/truth/attitude': ('adcs_source', 'reference_rate_hz'),
+    '/adcs/attitude': ('adcs_source', 'adcs_rate_hz'),
+    '/gyro/rate_raw': ('gyro_driver', 'rate_hz'),
+    '/gyro/rate': ('gyro_driver', 'rate_hz'),
+    '/lct/attitude': ('gyro_driver', 'rate_hz'),
+    '/fsm/command': ('gyro_driver', 'rate_hz'),
+    '/fsm/dac': ('gyro_driver', 'rate_hz'),
+    '/gyro/bias': ('adcs_source', 'adcs_rate_hz'),
+}
+#: per-sample chain whose hops must lose nothing (upstream, downstream)
+CHAIN = [('/gyro/rate_raw', '/gyro/rate'), ('/gyro/rate', '/lct/attitude'),
+         ('/lct/attitude', '/fsm/command'), ('/fsm/command', '/fsm/dac')]
+
+
+# --------------------------------------------------------------------------------------------
+# configuration
+# --------------------------------------------------------------------------------------------
+def config_dir() -> Path:
+    """``config/`` of the checkout, else the installed ``share/lct_ff/config``."""
+    if CHECKOUT_DIR is not None and (CHECKOUT_DIR / 'config' / 'bench.yaml').is_file():
+        return CHECKOUT_DIR / 'config'
+    apply_safe_defaults()
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory('lct_ff')) / 'config'
+
+
+def _read_ros_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise LctFfError(f'cannot read parameter file {path}: {exc}') from None
+    if not isinstance(data, dict):
+        raise LctFfError(f'{path}: expected a mapping of node names, got {type(data).__name__}')
+    out = {}
+    for node, block in data.items():
+        if not isinstance(block, dict) or 'ros__parameters' not in block:
+            raise LctFfError(f'{path}: block {node!r} needs a ros__parameters mapping')
+        out[str(node)] = dict(block['ros__parameters'] or {})
+    return out
+
+
+def merged_parameters(bench_file: Path, specs, overrides: dict | None = None) -> dict:
+    """``{node: {param: value}}`` for every spec: node files, then bench ``/**``, bench node
+    blocks, then ``overrides`` (same shape; ``'/**'`` applies to every node)."""
+    bench = _read_ros_yaml(bench_file)
+    cdir = Path(bench_file).parent
+    overrides = overrides or {}
+    out = {}
+    for spec in specs:
+        params: dict = {}
+        for name in spec.config:
+            path = cdir / name
+            if not path.is_file():
+                path = config_dir() / name
+            if path.is_file():
+                blocks = _read_ros_yaml(path)
+                params.update(blocks.get('/**', {}))
+                params.update(blocks.get(spec.name, {}))
+        for source in (bench, overrides):
+            params.update(source.get('/**', {}))
+            params.update(source.get(spec.name, {}))
+        out[spec.name] = params
+    out['bench'] = {**bench.get('bench', {}), **overrides.get('bench', {})}
+    return out
+
+
+def write_ros_yaml(path: Path, params: dict) -> Path:
+    path.write_text(yaml.safe_dump({n: {'ros__parameters': p} for n, p in params.items()},
+                                   sort_keys=False))
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# the run
+# --------------------------------------------------------------------------------------------
+@dataclass
+class BenchOptions:
+    """What ``lct-ff bench`` was asked for (None: take it from the config file)."""
+
+    config: Path | None = None
+    duration_s: float | None = None
+    rate_hz: float | None = None
+    composed: bool = False
+    executor: str = 'events'
+    lead_s: float | None = None
+    run_dir: Path | None = None
+    offline: bool = True
+    specs: list = field(default_factory=lambda: list(GRAPH))
+    extra_overrides: dict = field(default_factory=dict)
+    quiet: bool = False
+
+
+def _log(opts: BenchOptions, text: str) -> None:
+    if not opts.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+class _Monitor:
+    """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
+
+    def __init__(self, context):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        import rclpy
+
+        from lct_ff.nodes.base import ADCS_QOS, STREAM_QOS
+
+        self.node = rclpy.create_node('lct_ff_bench_monitor', context=context)
+        types = {'/truth/attitude': QuaternionStamped, '/adcs/attitude': QuaternionStamped,
+                 '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
+                 '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
+                 '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped}
+        self.msgs: dict[str, list] = {t: [] for t in types}
+        self.recv_ns: dict[str, list] = {t: [] for t in types}
+        self.subs = {}
+        for topic, mtype in types.items():
+            qos = ADCS_QOS if topic in ('/adcs/attitude', '/gyro/bias') else STREAM_QOS
+            self.subs[topic] = self.node.create_subscription(
+                mtype, topic, self._make_cb(topic), qos)
+        self.diagnostics: dict[str, object] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+
+    def _make_cb(self, topic):
+        box, recv = self.msgs[topic], self.recv_ns[topic]
+        now = time.time_ns
+
+        def cb(msg):
+            recv.append(now())
+            box.append(msg)
+        return cb
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            self.diagnostics[st.name] = st
+
+    def matched(self) -> dict[str, int]:
+        return {t: s.get_publisher_count() for t, s in self.subs.items()}
+
+
+def _child_env(domain_id: int | None) -> dict:
+    env = apply_safe_defaults(os.environ.copy())
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+def _commands(opts: BenchOptions, params_file: Path) -> list[tuple[str, list[str]]]:
+    ros = ['--ros-args', '--params-file', str(params_file)]
+    exe = ['--executor', opts.executor]
+    if opts.composed:
+        names = ','.join(f'{s.module}:{s.class_name}' for s in opts.specs)
+        return [('composed', [sys.executable, '-m', 'lct_ff.nodes.composed', '--nodes', names,
+                              *exe, *ros])]
+    return [(s.name, [sys.executable, '-m', s.module, *exe, *ros]) for s in opts.specs]
+
+
+def run_bench(opts: BenchOptions) -> dict:
+    """Run the simulated bench and return the summary (see :func:`summarise`)."""
+    apply_safe_defaults()
+    bench_file = Path(opts.config) if opts.config else config_dir() / 'bench.yaml'
+    if not bench_file.is_file():
+        raise LctFfError(f'bench config {bench_file} does not exist')
+    overrides: dict = {k: dict(v) for k, v in opts.extra_overrides.items()}
+    if opts.rate_hz is not None:
+        if not 10.0 <= opts.rate_hz <= 1000.0:
+            raise LctFfError(f'--rate-hz must be within 10..1000 Hz, got {opts.rate_hz}')
+        overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
+        overrides.setdefault('adcs_source', {})['reference_rate_hz'] = float(opts.rate_hz)
+    params = merged_parameters(bench_file, opts.specs, overrides)
+    bench = params.pop('bench')
+    duration_s = float(opts.duration_s if opts.duration_s is not None
+                       else bench.get('duration_s', 45.0))
+    if not 1.0 <= duration_s <= 24 * 3600:
+        raise LctFfError(f'duration must be within 1 s .. 24 h, got {duration_s}')
+    lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 5.0))
+    run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    from rclpy.experimental import EventsExecutor
+    monitor = _Monitor(context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(monitor.node)
+
+    # a whole millisecond so that every grid stamp is an exact integer of ns at 1 kHz
+    epoch_ns = (time.time_ns() + int(lead_s * 1e9)) // 1_000_000 * 1_000_000
+    for name in params:
+        params[name]['epoch_ns'] = epoch_ns
+    params_file = write_ros_yaml(run_dir / 'params.yaml', params)
+    env = _child_env(None)
+    procs = []
+    _log(opts, f'bench: run dir {run_dir}; {"composed" if opts.composed else "multi-process"}'
+               f', {duration_s:g} s from epoch in {lead_s:g} s')
+    import psutil
+    try:
+        for name, cmd in _commands(opts, params_file):
+            log = open(run_dir / f'{name}.log', 'w')
+            procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                                 env=env), log))
+        # discovery: every monitored topic has its publisher before the epoch
+        expected = set(monitor.subs)
+        while time.time_ns() < epoch_ns:
+            executor.spin_once(timeout_sec=0.05)
+            for name, p, _ in procs:
+                if p.poll() is not None:
+                    raise LctFfError(f'node process {name} exited with {p.returncode} before '
+                                     f'the run; see {run_dir / (name + ".log")}:\n'
+                                     + (run_dir / f'{name}.log').read_text()[-2000:])
+        missing = sorted(t for t, n in monitor.matched().items() if n == 0 and t in expected)
+        if missing:
+            _log(opts, f'bench: warning: no publisher discovered yet at the epoch for {missing}')
+        ps = {name: psutil.Process(p.pid) for name, p, _ in procs}
+        cpu0 = {name: _cpu_s(pp) for name, pp in ps.items()}
+        wall0 = time.monotonic()
+        end_ns = epoch_ns + int(duration_s * 1e9)
+        last_print = 0.0
+        while time.time_ns() < end_ns:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last_print > 10.0:
+                last_print = time.monotonic()
+                done = max(0.0, (time.time_ns() - epoch_ns) * 1e-9)
+                _log(opts, f'bench: {done:5.1f} / {duration_s:g} s, '
+                           f'{len(monitor.msgs["/fsm/command"])} FSM commands')
+            for name, p, _ in procs:
+                if p.poll() is not None:
+                    raise LctFfError(f'node process {name} died during the run (status '
+                                     f'{p.returncode}); see {run_dir / (name + ".log")}')
+        # let the last samples drain through the chain
+        drain_until = time.monotonic() + 0.5
+        while time.monotonic() < drain_until:
+            executor.spin_once(timeout_sec=0.05)
+        cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
+               for name, pp in ps.items()}
+    finally:
+        exit_codes = _stop(procs)
+        executor.shutdown(timeout_sec=1.0)
+        monitor.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    summary = summarise(monitor, params, epoch_ns, duration_s)
+    summary['cpu_percent_of_one_core'] = {k: round(v, 2) for k, v in cpu.items()}
+    summary['cpu_percent_total'] = round(sum(cpu.values()), 2)
+    summary['exit_codes'] = exit_codes
+    summary['mode'] = 'composed' if opts.composed else 'multi-process'
+    summary['executor'] = opts.executor
+    summary['run_dir'] = str(run_dir)
+    if opts.offline:
+        summary['offline'] = offline_reference(params, summary['window_s'])
+        summary['rmse_alpha_offline_deg'] = summary['offline']['rmse_alpha_deg']
+    return summary
+
+
+def _cpu_s(proc) -> float:
+    try:
+        t = proc.cpu_times()
+        return t.user + t.system
+    except Exception:  # noqa: BLE001 - a process that is gone used no more CPU
+        return 0.0
+
+
+def _stop(procs, timeout_s: float = 10.0) -> dict:
+    for _, p, _ in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    codes = {}
+    for name, p, log in procs:
+        try:
+            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+        log.close()
+    return codes
+
+
+# --------------------------------------------------------------------------------------------
+# analysis
+# --------------------------------------------------------------------------------------------
+def grid_losses(t_ns: np.ndarray, epoch_ns: int, period_ns: float, t0_ns: int,
+                t1_ns: int) -> tuple[int, int]:
+    """``(expected, missing)`` samples of the grid ``epoch + k period`` within [t0, t1]."""
+    k0 = math.ceil((t0_ns - epoch_ns) / period_ns - 1e-9)
+    k1 = math.floor((t1_ns - epoch_ns) / period_ns + 1e-9)
+    expected = max(0, k1 - k0 + 1)
+    ks = np.rint((np.asarray(t_ns, np.int64) - epoch_ns) / period_ns).astype(np.int64)
+    have = np.unique(ks[(ks >= k0) & (ks <= k1)]).size
+    return expected, expected - have
+
+
+def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
+    """Per-topic rates/losses, chain losses, RMSE α, latency and node health of one run.
+
+    The analysis window starts at the epoch and ends 0.2 s before the run ends (samples still
+    in flight when the nodes are stopped are not losses).
+    """
+    from lct_ff.core.quaternion import pointing_error_angle
+    from lct_ff.nodes import convert
+    from lct_ff.nodes.diagnostics import status_to_dict
+
+    t0 = epoch_ns
+    t1 = epoch_ns + int((duration_s - 0.2) * 1e9)
+    topics = {}
+    stamps = {}
+    for topic, msgs in monitor.msgs.items():
+        t_ns = np.array([convert.stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+        recv = np.asarray(monitor.recv_ns[topic], dtype=np.int64)
+        sel = (t_ns >= t0) & (t_ns <= t1)
+        stamps[topic] = t_ns[sel]
+        node, rate_param = STREAMS[topic]
+        nominal = float(params.get(node, {}).get(rate_param, 0.0)) or None
+        entry = {'count': int(sel.sum()), 'nominal_hz': nominal}
+        ts = t_ns[sel]
+        entry['rate_hz'] = (round((ts.size - 1) * 1e9 / float(ts[-1] - ts[0]), 3)
+                            if ts.size > 1 and ts[-1] > ts[0] else 0.0)
+        if nominal:
+            expected, missing = grid_losses(ts, epoch_ns, 1e9 / nominal, t0, t1)
+            entry['expected'] = expected
+            entry['lost'] = missing
+        entry['duplicates'] = int(ts.size - np.unique(ts).size)
+        if ts.size:
+            # stamp (sample time) -> receipt by the monitor, host clock
+            entry['latency_ms'] = _percentiles((recv[sel] - ts) * 1e-6)
+        topics[topic] = entry
+    chain = {}
+    for up, down in CHAIN:
+        missing = np.setdiff1d(stamps[up], stamps[down]).size
+        chain[f'{up} -> {down}'] = int(missing)
+    # RMSE of the pointing error α (Eq 21-22) of /lct/attitude against /truth/attitude
+    t_l, q_l = convert.quaternion_batch(monitor.msgs['/lct/attitude'])
+    t_r, q_r = convert.quaternion_batch(monitor.msgs['/truth/attitude'])
+    common, il, ir = np.intersect1d(t_l, t_r, return_indices=True)
+    keep = (common >= t0) & (common <= t1)
+    il, ir = il[keep], ir[keep]
+    rmse = None
+    if il.size:
+        alpha = pointing_error_angle(q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True),
+                                     q_r[ir] / np.linalg.norm(q_r[ir], axis=1, keepdims=True))
+        rmse = float(np.degrees(np.sqrt(np.mean(alpha ** 2))))
+    nodes = {name: status_to_dict(st) for name, st in monitor.diagnostics.items()}
+    fsm = nodes.get('fsm_commander', {}).get('values', {})
+    return {
+        'topics': topics,
+        'chain_lost': chain,
+        'rmse_alpha_deg': rmse,
+        'rmse_alpha_samples': int(il.size),
+        'fsm_saturated': _int(fsm.get('saturated')),
+        'fsm_commands': _int(fsm.get('commands')),
+        # measured by the commander as each command is sent (gyro stamp -> /fsm/command)
+        'latency_ms': {k.split('/')[1]: _num(v) for k, v in fsm.items()
+                       if k.startswith('latency_ms/')} or None,
+        'nodes': nodes,
+        'epoch_ns': epoch_ns,
+        'duration_s': duration_s,
+        'window_s': [0.0, (t1 - t0) * 1e-9],
+        'parameters': params,
+    }
+
+
+def _num(v):
+    try:
+        return round(float(v), 3)
+    except (TypeError, ValueError):
+        return None
+
+
+def _int(v):
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def _percentiles(x_ms: np.ndarray) -> dict:
+    if x_ms.size == 0:
+        return {}
+    return {'median': round(float(np.median(x_ms)), 3),
+            'p99': round(float(np.percentile(x_ms, 99)), 3),
+            'max': round(float(np.max(x_ms)), 3), 'n': int(x_ms.size)}
+
+
+def offline_reference(params: dict, window_s) -> dict:
+    """RMSE α of the offline simulation of the same scenario, seed and rates (batch code)."""
+    from lct_ff.nodes.sim_backends import offline_pipeline
+    return offline_pipeline(params, window_s)
+
+
+# --------------------------------------------------------------------------------------------
+# report
+# --------------------------------------------------------------------------------------------
+def format_summary(s: dict) -> str:
+    """A readable table of a :func:`run_bench` summary."""
+    lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor), '
+             f'{s["duration_s"]:g} s',
+             '',
+             f'{"topic":<18} {"nominal Hz":>10} {"rate Hz":>9} {"count":>7} {"lost":>5} '
+             f'{"dup":>4} {"age p50/p99 ms":>16}',
+             '-' * 75]
+    for topic, e in s['topics'].items():
+        nominal = f'{e["nominal_hz"]:g}' if e.get('nominal_hz') else '-'
+        lat = e.get('latency_ms') or {}
+        age = f'{lat["median"]:.2f}/{lat["p99"]:.2f}' if lat else '-'
+        lines.append(f'{topic:<18} {nominal:>10} {e["rate_hz"]:>9.2f} {e["count"]:>7} '
+                     f'{e.get("lost", "-")!s:>5} {e["duplicates"]:>4} {age:>16}')
+    lines += ['', 'lost between nodes: ' + ', '.join(
+        f'{k}: {v}' for k, v in s['chain_lost'].items())]
+    rmse = s.get('rmse_alpha_deg')
+    off = s.get('rmse_alpha_offline_deg')
+    lines.append('pointing error RMSE α (/lct/attitude vs /truth/attitude): '
+                 + (f'{rmse:.6f} deg' if rmse is not None else 'n/a')
+                 + f' over {s.get("rmse_alpha_samples")} samples'
+                 + (f'; offline simulation of the same scenario/seed: {off:.6f} deg'
+                    if off is not None else ''))
+    lines.append(f'FSM commands: {s.get("fsm_commands")}, saturated: {s.get("fsm_saturated")}')
+    lat = s.get('latency_ms') or {}
+    if lat:
+        lines.append(f'latency gyro stamp -> FSM command sent (in fsm_commander): median '
+                     f'{lat["median"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms'
+                     f' over {lat.get("n")} commands')
+    cpu = s.get('cpu_percent_of_one_core') or {}
+    if cpu:
+        lines.append('CPU (% of one core): ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items())
+                     + f'; total {s.get("cpu_percent_total", 0):.1f}')
+    lines.append('node health: ' + ', '.join(
+        f'{n} {d["level"]} ({d["message"]})' for n, d in sorted(s.get('nodes', {}).items())))
+    return '\n'.join(lines)
+
+
+def write_json(summary: dict, path: Path) -> None:
+    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=False, default=str) + '\n')

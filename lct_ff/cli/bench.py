@@ -1,0 +1,48 @@
+"""``lct-ff bench``: run the whole node graph in simulation and print its summary."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        'bench', help='run the simulated bench (every node as its own process) and summarise',
+        description='Start adcs_source, gyro_driver, gyro_calibrator, attitude_propagator and '
+                    'fsm_commander in simulation (each its own process, or all in one with '
+                    '--composed), run them for --duration seconds from a common epoch, stop '
+                    'them with SIGINT and print per-topic rates and losses, the pointing error '
+                    'RMSE against the reference (and the offline simulation of the same '
+                    'scenario and seed), FSM saturation, latency and CPU per process.',
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument('--config', type=Path, default=None,
+                   help='bench parameter file (default: config/bench.yaml)')
+    p.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='run length from the epoch, s (default: duration_s of the config, 45)')
+    p.add_argument('--rate-hz', type=float, default=None, metavar='R',
+                   help='gyro and reference rate, Hz (default: the config, 200)')
+    p.add_argument('--composed', action='store_true',
+                   help='all nodes in one process on one executor')
+    p.add_argument('--executor', choices=('events', 'single'), default='events',
+                   help='rclpy executor of the node processes')
+    p.add_argument('--json', type=Path, default=None, metavar='OUT',
+                   help='write the summary as JSON')
+    p.add_argument('--run-dir', type=Path, default=None,
+                   help='where node logs and the merged parameter file go (default: a temp dir)')
+    p.add_argument('--no-offline', action='store_true',
+                   help='skip the offline simulation of the same scenario/seed')
+    p.add_argument('--quiet', action='store_true', help='no progress lines')
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from lct_ff.bench import BenchOptions, format_summary, run_bench, write_json
+    opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
+                        composed=args.composed, executor=args.executor, run_dir=args.run_dir,
+                        offline=not args.no_offline, quiet=args.quiet)
+    summary = run_bench(opts)
+    print(format_summary(summary))
+    if args.json is not None:
+        write_json(summary, args.json)
+        print(f'summary written to {args.json}')
+    return 0

@@ -1,0 +1,155 @@
+"""``adcs_source`` (hexapod bridge): the ADCS attitude and the reference (truth) attitude.
+
+Publishes ``/adcs/attitude`` (QuaternionStamped, ``adcs_rate_hz``, 1 Hz by default, 0.1-10 Hz,
+optional knowledge noise and latency; stamped with the sample time, published ``latency_s``
+later) and ``/truth/attitude`` (QuaternionStamped, ``reference_rate_hz`` >= 200 Hz). Frame id:
+``reference_frame``; the quaternion is the body attitude relative to it (scalar last).
+
+Backends (parameter ``backend``, read-only): ``sim`` moves a simulated platform through the
+scenario ``scenario`` (``paper`` = Eq 19, ``case1``, ``case2``, ``turntable``, ``hold``, or
+``file`` with ``scenario_file``) from the common epoch ``epoch_ns`` (0: the time the node starts).
+The hexapod backend registers itself in :data:`lct_ff.nodes.sim_backends.ADCS_BACKENDS`.
+"""
+from __future__ import annotations
+
+import sys
+
+from geometry_msgs.msg import QuaternionStamped
+
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import (
+    ADCS_QOS,
+    STREAM_QOS,
+    LctNode,
+    Topics,
+    create_grid_timer,
+    frame_param_check,
+)
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+from lct_ff.nodes.sim_backends import (
+    ADCS_BACKENDS,
+    SCENARIOS,
+    adcs_samples,
+    load_plugins,
+    scenario_motion,
+)
+
+PARAMS = [
+    Param('backend', 'sim', 'Where attitudes come from: sim (simulated platform) or a '
+          'registered hardware backend.', read_only=True),
+    Param('scenario', 'paper', 'Simulated motion (sim backend).', choices=SCENARIOS,
+          read_only=True),
+    Param('scenario_file', '', 'Scenario YAML file when scenario is file.', read_only=True),
+    Param('adcs_rate_hz', 1.0, 'ADCS attitude rate (Hz).', min_value=0.1, max_value=10.0,
+          read_only=True),
+    Param('reference_rate_hz', 200.0, 'Reference (truth) attitude rate (Hz); an integer '
+          'multiple of adcs_rate_hz.', min_value=200.0, max_value=2000.0, read_only=True),
+    Param('knowledge_noise_rad', 0.0, 'ADCS knowledge error: standard deviation per axis of a '
+          'random small rotation (rad).', min_value=0.0, max_value=0.1),
+    Param('latency_s', 0.0, 'ADCS latency: each attitude is published this long after its '
+          'sample time (s).', min_value=0.0, max_value=1.0),
+    Param('epoch_ns', 0, 'Common epoch of the simulated motion (ns since 1970, ROS time); 0 = '
+          'when the node starts. The bench sets it for every source.', min_value=0,
+          max_value=2 ** 62, read_only=True),
+    Param('seed', 1, 'Seed of the simulated knowledge noise.', min_value=0,
+          max_value=2 ** 31 - 1, read_only=True),
+    Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
+          read_only=True),
+]
+
+
+def _validate(values: dict) -> None:
+    if values['backend'] not in ADCS_BACKENDS:
+        raise LctFfError(f"parameter 'backend' = {values['backend']!r} is not one of "
+                         f'{", ".join(sorted(ADCS_BACKENDS))}')
+    ratio = values['reference_rate_hz'] / values['adcs_rate_hz']
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise LctFfError(f"parameters 'reference_rate_hz' / 'adcs_rate_hz' = {ratio:g} must be "
+                         'an integer (ADCS samples lie on the reference grid)')
+    if values['backend'] == 'sim':
+        scenario_motion(values['scenario'], values['scenario_file'])
+    frame_param_check('reference_frame', values['reference_frame'])
+
+
+class AdcsSourceNode(LctNode):
+    """Thin node over an ADCS backend (``poll(now_ns) -> (truth, adcs)``)."""
+
+    NODE_NAME = 'adcs_source'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        load_plugins()
+        self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
+        self.pub_truth = self.create_publisher(QuaternionStamped, Topics.TRUTH, STREAM_QOS)
+        self.pub_adcs = self.create_publisher(QuaternionStamped, Topics.ADCS, ADCS_QOS)
+        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.backend = None
+        self.max_batch = 0
+        self.late_ticks = 0
+        period_ns = round(1e9 / self.params['reference_rate_hz'])
+        epoch = self.params['epoch_ns']
+        if epoch == 0:
+            now = self.now_ns()
+            if now > 0:
+                epoch = (now // 1_000_000 + 1) * 1_000_000
+        if epoch:
+            self._start(epoch)
+        # under use_sim_time with no /clock yet, the epoch is fixed at the first tick
+        self.timer = create_grid_timer(self, period_ns, epoch or 0, self.on_tick)
+
+    def _start(self, epoch_ns: int) -> None:
+        factory = ADCS_BACKENDS[self.params['backend']]
+        self.backend = factory(self, dict(self.params.values), epoch_ns)
+        if hasattr(self.backend, 'start_at'):
+            self.backend.start_at(self.now_ns())
+        self.epoch_ns = epoch_ns
+        self.get_logger().info(f'{self.params["backend"]} backend, scenario '
+                               f'{self.params["scenario"]}, epoch {epoch_ns} ns')
+
+    def _on_change(self, changed: dict) -> None:
+        if self.backend is None:
+            return
+        if 'knowledge_noise_rad' in changed and hasattr(self.backend, 'set_noise'):
+            self.backend.set_noise(changed['knowledge_noise_rad'])
+        if 'latency_s' in changed and hasattr(self.backend, 'set_latency'):
+            self.backend.set_latency(changed['latency_s'])
+
+    def on_tick(self) -> None:
+        now = self.now_ns()
+        if self.backend is None:
+            if now <= 0:
+                return
+            self._start((now // 1_000_000 + 1) * 1_000_000)
+        truth, adcs = adcs_samples(self.backend.poll(now))
+        frame = self.params['reference_frame']
+        for t_ns, q in truth:
+            self.pub_truth.publish(convert.quaternion_stamped(t_ns, q, frame))
+            self.diag.count(Topics.TRUTH, t_ns)
+        for t_ns, q in adcs:
+            self.pub_adcs.publish(convert.quaternion_stamped(t_ns, q, frame))
+            self.diag.count(Topics.ADCS, t_ns)
+        self.max_batch = max(self.max_batch, len(truth))
+        if len(truth) > 1:
+            self.late_ticks += 1
+
+    def _status(self):
+        values = {'backend': self.params['backend'], 'scenario': self.params['scenario'],
+                  'max_samples_per_tick': self.max_batch, 'late_ticks': self.late_ticks}
+        if hasattr(self.backend, 'diagnostics'):
+            values.update(self.backend.diagnostics())
+        if self.backend is None:
+            return WARN, 'waiting for the clock', values
+        return OK, 'publishing', values
+
+    def close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
+
+
+main = main_for(AdcsSourceNode)
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""``attitude_propagator``: the ADCS attitude propagated with the calibrated gyro (Eq 4-7).
+
+Subscribes ``/adcs/attitude`` (QuaternionStamped, ~1 Hz) and ``/gyro/rate`` (Vector3Stamped,
+body frame, rad/s); publishes ``/lct/attitude`` (QuaternionStamped) once per gyro sample,
+stamped with that sample's time.
+
+- ``method: quaternion`` — :class:`lct_ff.core.propagation.QuaternionPropagator` (Eq 6-7):
+  reset to each ADCS attitude, forward-propagated with the measured rates.
+- ``method: linear`` — :class:`lct_ff.core.propagation.LinearExtrapolator` (Eq 4-5): the gyro
+  only clocks the output.
+
+Arrival order does not change the estimate: the propagator keeps the last
+``replay_window_s`` of gyro samples and, on an ADCS update stamped ``t_k``, resets at ``t_k``
+and re-propagates the samples stamped after it (an ADCS message delayed by latency, or overtaken
+by a gyro sample, still resets at its own sample time). Samples stamped before the last reset
+that arrive after it are not published (they belong to an older propagation arc; counted).
+
+Degraded states (reported on ``/diagnostics`` and propagated through): ADCS older than
+``adcs_max_age_s`` at the latest gyro stamp (keeps propagating on the gyro), a gyro gap longer
+than ``gyro_max_gap_s``.
+"""
+from __future__ import annotations
+
+import sys
+
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+
+from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import (
+    ADCS_QOS,
+    STREAM_QOS,
+    LctNode,
+    StampGate,
+    TimeBase,
+    Topics,
+    frame_param_check,
+)
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+
+PARAMS = [
+    Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro) or linear '
+          '(Eq 4-5, ADCS extrapolation).', choices=('quaternion', 'linear'), read_only=True),
+    Param('adcs_max_age_s', 1.5, 'ADCS attitude older than this (s, at the latest gyro stamp) '
+          'is stale: the node keeps propagating on the gyro and reports DEGRADED.',
+          min_value=0.01, max_value=3600.0),
+    Param('gyro_max_gap_s', 0.05, 'A gap between consecutive gyro stamps longer than this '
+          '(s) is counted and reported.', min_value=1e-4, max_value=60.0),
+    Param('replay_window_s', 2.0, 'Gyro history kept (s) to re-propagate from a late ADCS '
+          'update.', min_value=0.0, max_value=30.0, read_only=True),
+    Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
+          'the attitude is of this frame relative to the ADCS reference frame).',
+          read_only=True),
+]
+
+
+def _validate(values: dict) -> None:
+    frame_param_check('frame_id', values['frame_id'])
+
+
+class AttitudePropagatorNode(LctNode):
+    """Thin node over :mod:`lct_ff.core.propagation`."""
+
+    NODE_NAME = 'attitude_propagator'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = ParameterSet(self, PARAMS, _validate)
+        self.method = self.params['method']
+        self.estimator = (QuaternionPropagator(history_s=self.params['replay_window_s'])
+                          if self.method == 'quaternion' else LinearExtrapolator())
+        self.diag = Diagnostics(self, self._status)
+        self.time = TimeBase()
+        self.adcs_gate, self.gyro_gate = StampGate(), StampGate()
+        self.reset_ns: int | None = None
+        self.last_pub_ns: int | None = None
+        self.last_gyro_ns: int | None = None
+        self.resets = self.gyro_gaps = self.skipped_old = 0
+        self.max_gap_s = 0.0
+        self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
+        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS)
+
+    # ---------------------------------------------------------------------------------------
+    def on_adcs(self, msg: QuaternionStamped) -> None:
+        try:
+            t_ns, q = convert.quaternion_from_msg(msg, 'ADCS attitude')
+        except LctFfError as exc:
+            self.diag.reject('adcs_malformed', str(exc))
+            return
+        reason = self.adcs_gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'adcs_{reason}', f'stamp {t_ns} ns')
+            return
+        self.diag.count(Topics.ADCS, t_ns)
+        # the quaternion propagator re-propagates samples already received with later stamps
+        self.estimator.reset(self.time.s(t_ns), q)
+        self.reset_ns = t_ns
+        self.resets += 1
+        if self.last_pub_ns is None and self.last_gyro_ns is not None \
+                and self.last_gyro_ns >= t_ns and self.method == 'quaternion':
+            # the first update arrived after gyro samples of its own time or later: publish
+            # the estimate at the newest of them (the replayed state) so the stream starts at
+            # the update, as offline
+            self._publish(self.last_gyro_ns, self.estimator.attitude)
+
+    def on_gyro(self, msg: Vector3Stamped) -> None:
+        try:
+            t_ns, omega = convert.vector3_from_msg(msg, 'gyro rate')
+        except LctFfError as exc:
+            self.diag.reject('gyro_malformed', str(exc))
+            return
+        reason = self.gyro_gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'gyro_{reason}', f'stamp {t_ns} ns')
+            return
+        self.diag.count(Topics.GYRO_RATE, t_ns)
+        if self.last_gyro_ns is not None:
+            gap_s = (t_ns - self.last_gyro_ns) * 1e-9
+            self.max_gap_s = max(self.max_gap_s, gap_s)
+            if gap_s > self.params['gyro_max_gap_s']:
+                self.gyro_gaps += 1
+        self.last_gyro_ns = t_ns
+        if self.reset_ns is not None and t_ns < self.reset_ns:
+            self.skipped_old += 1
+            return
+        t_s = self.time.s(t_ns)
+        if self.method == 'quaternion':
+            # before the first ADCS update this only holds the rate (returns None)
+            q = self.estimator.propagate(t_s, omega)
+        else:
+            q = self.estimator.estimate(t_s) if self.reset_ns is not None else None
+        if q is not None:
+            self._publish(t_ns, q)
+
+    def _publish(self, t_ns: int, q) -> None:
+        self.pub.publish(convert.quaternion_stamped(t_ns, q, self.params['frame_id']))
+        self.diag.count(Topics.LCT_ATTITUDE, t_ns)
+        self.last_pub_ns = t_ns
+
+    # ---------------------------------------------------------------------------------------
+    def adcs_age_s(self) -> float | None:
+        if self.reset_ns is None or self.last_gyro_ns is None:
+            return None
+        return (self.last_gyro_ns - self.reset_ns) * 1e-9
+
+    def _status(self):
+        age = self.adcs_age_s()
+        values = {'method': self.method, 'resets': self.resets,
+                  'replayed': getattr(self.estimator, 'replayed_samples', 0),
+                  'gyro_gaps': self.gyro_gaps, 'gyro_gap_max_s': self.max_gap_s,
+                  'skipped_before_reset': self.skipped_old,
+                  'age_s/adcs': 'none' if age is None else age}
+        if self.reset_ns is None:
+            return WARN, 'waiting for the first ADCS attitude', values
+        problems = []
+        if age is not None and age > self.params['adcs_max_age_s']:
+            problems.append(f'DEGRADED: ADCS stale ({age:.2f} s), propagating on the gyro')
+        if self.last_gyro_ns is not None:
+            wall_gap = (self.now_ns() - self.last_gyro_ns) * 1e-9
+            values['age_s/gyro'] = wall_gap
+            if wall_gap > max(self.params['gyro_max_gap_s'], 0.5):
+                problems.append(f'gyro silent for {wall_gap:.2f} s')
+        values['degraded'] = bool(problems)
+        if problems:
+            return WARN, '; '.join(problems), values
+        return OK, 'propagating', values
+
+
+main = main_for(AttitudePropagatorNode)
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""What every lct_ff node shares: QoS profiles, topic names, input gating, the node base class.
+
+QoS (why)
+---------
+- Sensor and estimate streams (``/gyro/*``, ``/lct/attitude``, ``/fsm/*``, ``/truth/attitude``)
+  are RELIABLE, KEEP_LAST with a depth of :data:`STREAM_DEPTH` samples, VOLATILE: the bench
+  requires that no sample is lost between nodes, and a queue of two seconds at 1 kHz absorbs a
+  stalled subscriber without unbounded memory. A best-effort subscriber can still connect
+  (reliable publishers serve best-effort readers).
+- ``/adcs/attitude`` is RELIABLE, KEEP_LAST 10, VOLATILE (1 Hz; losing an ADCS update costs a
+  whole second of propagation).
+- ``/lct/target_attitude`` is RELIABLE, TRANSIENT_LOCAL, depth 1 (latched): a commander that
+  starts after the planner still receives the current target.
+- ``/diagnostics`` uses the ROS default (reliable, depth 10).
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lct_ff.errors import LctFfError
+
+#: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
+STREAM_DEPTH = 2000
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+ADCS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Topics:
+    """Topic names of the graph (docs/nodes.md holds the full contract)."""
+
+    ADCS = '/adcs/attitude'
+    TRUTH = '/truth/attitude'
+    GYRO_RAW = '/gyro/rate_raw'
+    GYRO_TEMPERATURE = '/gyro/temperature'
+    GYRO_RATE = '/gyro/rate'
+    GYRO_BIAS = '/gyro/bias'
+    LCT_ATTITUDE = '/lct/attitude'
+    TARGET = '/lct/target_attitude'
+    FSM_COMMAND = '/fsm/command'
+    FSM_DAC = '/fsm/dac'
+    DIAGNOSTICS = '/diagnostics'
+
+
+class StampGate:
+    """Accept only strictly increasing stamps on one input stream.
+
+    ``check(t_ns)`` returns ``None`` if the stamp is new, else the reject reason
+    (``'duplicate'`` or ``'backwards'``); accepted stamps advance the gate.
+    """
+
+    def __init__(self):
+        self.last_ns: int | None = None
+
+    def check(self, t_ns: int) -> str | None:
+        if self.last_ns is not None:
+            if t_ns == self.last_ns:
+                return 'duplicate'
+            if t_ns < self.last_ns:
+                return 'backwards'
+        self.last_ns = t_ns
+        return None
+
+    def reset(self) -> None:
+        self.last_ns = None
+
+
+class LctNode(Node):
+    """Base of the lct_ff nodes: a name constant and a :meth:`close` hook for resources."""
+
+    NODE_NAME = 'lct_node'
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+
+    def now_ns(self) -> int:
+        """The node clock (ROS time: ``/clock`` under ``use_sim_time``) in nanoseconds."""
+        return self.get_clock().now().nanoseconds
+
+    def close(self) -> None:
+        """Release resources (backends, serial ports); called once before destruction."""
+
+
+def frame_param_check(name: str, value: str) -> None:
+    if not value or any(c.isspace() for c in value):
+        raise LctFfError(f'parameter {name!r} must be a non-empty frame id without spaces, '
+                         f'got {value!r}')
+
+
+class TimeBase:
+    """Node time in seconds relative to an origin, computed from integer-nanosecond stamps.
+
+    Float seconds since 1970 carry only ~0.2 µs resolution, a visible fraction of a 1 ms step;
+    the core receives ``(t_ns - origin_ns) * 1e-9`` instead (only differences matter to it).
+    The origin is fixed by the first stamp seen unless given.
+    """
+
+    def __init__(self, origin_ns: int | None = None):
+        self.origin_ns = origin_ns
+
+    def s(self, t_ns: int) -> float:
+        if self.origin_ns is None:
+            self.origin_ns = int(t_ns)
+        return (int(t_ns) - self.origin_ns) * 1e-9
+
+
+def create_grid_timer(node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
+    """A timer whose ticks fall ``offset_ns`` after the sample grid ``epoch_ns + k * period``.
+
+    rcl timers keep the phase of their creation time, so creating the timer at a grid point
+    (plus a small offset, so that the sample is due when the tick runs) keeps every tick right
+    after its sample time: a sample waits ~``offset_ns`` instead of up to a whole period. Under
+    ``use_sim_time`` (ticks follow ``/clock``) no alignment is attempted.
+    """
+    import time as _time
+    if not node.get_parameter('use_sim_time').value:
+        now = _time.time_ns()
+        phase = (now - epoch_ns - offset_ns) % period_ns
+        wait_ns = (period_ns - phase) % period_ns
+        _time.sleep(wait_ns * 1e-9)
+    return node.create_timer(period_ns * 1e-9, callback)

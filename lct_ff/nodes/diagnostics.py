@@ -1,0 +1,162 @@
+"""Health reporting on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+
+Each node owns one :class:`Diagnostics`; it counts what the node published and rejected and
+publishes a ``DiagnosticStatus`` named after the node once a second. Keys are flat strings
+(``rate_hz/gyro/rate``, ``rejected/nan``, ``age_s/adcs``) so a monitor can parse them.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+# levels are one-byte ``bytes`` in Jazzy's Python messages (b'\x00' ...)
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+
+def level_int(level) -> int:
+    """A DiagnosticStatus level (bytes in Jazzy, int elsewhere) as an int 0..3."""
+    return level[0] if isinstance(level, bytes | bytearray) else int(level)
+
+
+LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+class RateMeter:
+    """Messages per second over a sliding window of stamps (sample time, ns)."""
+
+    def __init__(self, window_s: float = 2.0):
+        self._window_ns = int(window_s * 1e9)
+        self._stamps: deque[int] = deque()
+        self.count = 0
+
+    def add(self, t_ns: int) -> None:
+        self.count += 1
+        self._stamps.append(t_ns)
+        while self._stamps and self._stamps[0] < t_ns - self._window_ns:
+            self._stamps.popleft()
+
+    def rate_hz(self) -> float:
+        if len(self._stamps) < 2 or self._stamps[-1] == self._stamps[0]:
+            return 0.0
+        return (len(self._stamps) - 1) * 1e9 / (self._stamps[-1] - self._stamps[0])
+
+
+class LatencyHistogram:
+    """All latencies since start in fixed 10 µs bins up to 1 s (overflow counted): exact
+    counts, constant memory, quantiles to 10 µs."""
+
+    BIN_MS = 0.01
+
+    def __init__(self, max_ms: float = 1000.0):
+        import numpy as np
+        self._np = np
+        self.counts = np.zeros(int(max_ms / self.BIN_MS) + 1, dtype=np.int64)
+        self.n = 0
+        self.max_ms = 0.0
+
+    def add(self, latency_ms: float) -> None:
+        i = int(latency_ms / self.BIN_MS) if latency_ms > 0 else 0
+        self.counts[min(i, self.counts.size - 1)] += 1
+        self.n += 1
+        if latency_ms > self.max_ms:
+            self.max_ms = latency_ms
+
+    def quantile_ms(self, q: float) -> float:
+        """Upper edge of the bin holding quantile ``q`` (0..1)."""
+        if self.n == 0:
+            return float('nan')
+        c = self._np.cumsum(self.counts)
+        i = int(self._np.searchsorted(c, q * self.n))
+        return (i + 1) * self.BIN_MS
+
+    def summary(self) -> dict:
+        return {'latency_ms/median': self.quantile_ms(0.5),
+                'latency_ms/p99': self.quantile_ms(0.99),
+                'latency_ms/max': self.max_ms, 'latency_ms/n': self.n}
+
+
+class Diagnostics:
+    """Counters and the 1 Hz ``/diagnostics`` publisher of one node.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    status_fn : callable() -> (level, message, dict), optional
+        The node's own state (degraded, ages, ...), merged into every report.
+    period_s : float
+        Report period (wall/ROS clock), 1 s by default.
+    """
+
+    def __init__(self, node, status_fn=None, period_s: float = 1.0, hardware_id: str = 'sim'):
+        self._node = node
+        self._status_fn = status_fn
+        self._hardware_id = hardware_id
+        self.rates: dict[str, RateMeter] = {}
+        self.rejected: Counter[str] = Counter()
+        self.last_reject: str = ''
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._timer = node.create_timer(period_s, self.publish)
+        self.reports = 0
+
+    def count(self, topic: str, t_ns: int) -> None:
+        """Record one message on ``topic`` (published or received) stamped ``t_ns``."""
+        meter = self.rates.get(topic)
+        if meter is None:
+            meter = self.rates[topic] = RateMeter()
+        meter.add(t_ns)
+
+    def reject(self, reason: str, detail: str = '') -> None:
+        """Count one rejected input; ``reason`` is a short key (``nan``, ``duplicate``, ...)."""
+        self.rejected[reason] += 1
+        self.last_reject = f'{reason}: {detail}' if detail else reason
+        # throttled: a flood of bad messages must not flood the log
+        self._node.get_logger().warning(f'rejected input ({self.last_reject})',
+                                        throttle_duration_sec=5.0)
+
+    def status(self) -> DiagnosticStatus:
+        level, message, values = OK, 'ok', {}
+        if self._status_fn is not None:
+            level, message, values = self._status_fn()
+        kv = [KeyValue(key=f'rate_hz/{t}', value=f'{m.rate_hz():.2f}')
+              for t, m in self.rates.items()]
+        kv += [KeyValue(key=f'count/{t}', value=str(m.count)) for t, m in self.rates.items()]
+        kv.append(KeyValue(key='rejected', value=str(sum(self.rejected.values()))))
+        kv += [KeyValue(key=f'rejected/{r}', value=str(n)) for r, n in self.rejected.items()]
+        if self.last_reject:
+            kv.append(KeyValue(key='last_reject', value=self.last_reject))
+        kv += [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+        if self.rejected and level_int(level) == 0:
+            level, message = WARN, f'{message}; rejected {sum(self.rejected.values())} inputs'
+        return DiagnosticStatus(level=level, name=self._node.get_name(), message=message,
+                                hardware_id=self._hardware_id, values=kv)
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self._pub.publish(msg)
+        self.reports += 1
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+def status_to_dict(status: DiagnosticStatus) -> dict:
+    """A received ``DiagnosticStatus`` as ``{'level', 'name', 'message', 'values': {k: v}}``."""
+    level = level_int(status.level)
+    return {'level': LEVEL_NAMES.get(level, str(level)),
+            'name': status.name, 'message': status.message,
+            'values': {kv.key: kv.value for kv in status.values}}
+
+
+def wall_time_s() -> float:
+    """Monotonic wall time (s) for measuring durations that are not sample times."""
+    return time.monotonic()

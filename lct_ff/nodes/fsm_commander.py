@@ -1,0 +1,220 @@
+"""``fsm_commander``: LCT attitude to FSM mechanical angles and DAC codes (Eq 8-18).
+
+Subscribes ``/lct/attitude`` (QuaternionStamped) and ``/lct/target_attitude``
+(QuaternionStamped, latched: transient local); publishes, per attitude sample and with its
+stamp, ``/fsm/command`` (Vector3Stamped: x, y mechanical mirror angles, rad; z = 0) and
+``/fsm/dac`` (Vector3Stamped: x, y DAC codes; z = the :class:`lct_ff.core.fsm.Limit` flags of
+the sample as a number, 0 when no limit acted).
+
+All the mathematics is :class:`lct_ff.core.fsm.FsmFeedForward` (pointing error against the
+target, Eq 10 axis map, telescope, fold-mirror inverse, range and slew limits, Eq 18 DAC
+polynomial, DAC range) with a search pattern from :mod:`lct_ff.core.patterns` superposed
+(Fig 2). Commands are clamped there whatever arrives.
+
+Output seam: parameter ``output`` (read-only) selects where DAC codes go besides the topic;
+``none`` by default. A driver registers itself with :func:`register_output`
+(``factory(node) -> object with send(t_ns, dac, limits) and close()``).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+
+from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
+from lct_ff.core.patterns import pattern_from_params
+from lct_ff.core.quaternion import as_quaternion
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import (
+    LATCHED_QOS,
+    STREAM_QOS,
+    LctNode,
+    StampGate,
+    TimeBase,
+    Topics,
+    frame_param_check,
+)
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+from lct_ff.nodes.sim_backends import load_plugins
+
+#: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
+OUTPUTS: dict = {'none': None}
+
+
+def register_output(name: str, factory) -> None:
+    """Make ``output: <name>`` available (drivers call this on import)."""
+    OUTPUTS[name] = factory
+
+
+_CHAIN = FsmChainConfig().to_params()
+
+#: chain parameters (names as in config/fsm.yaml; FsmChainConfig.from_params converts _deg)
+CHAIN_KEYS = ('axis_map', 'magnification', 'static_angle_deg', 'theta_mech_max_deg',
+              'slew_rate_max_rad_s', 'dac_min', 'dac_max', 'dac_round', 'dac_coeffs_x',
+              'dac_coeffs_y')
+PATTERN_KEYS = ('pattern', 'fou_half_angle_deg', 'pattern_footprint_deg', 'pattern_overlap',
+                'pattern_period_s')
+
+PARAMS = [
+    Param('axis_map', list(_CHAIN['axis_map']), 'Eq 10 signed axis permutation, hexapod -> '
+          'FSM, 9 integers row-major.', length=9, read_only=True),
+    Param('magnification', float(_CHAIN['magnification']), 'Telescope angular magnification '
+          'M of Eq 11.', min_value=0.01, max_value=1000.0, read_only=True),
+    Param('static_angle_deg', math.degrees(_CHAIN['static_angle_rad']), 'Static fold angle of '
+          'the FSM mount (deg).', min_value=10.0, max_value=80.0, read_only=True),
+    Param('theta_mech_max_deg', math.degrees(_CHAIN['theta_mech_max_rad']), 'Mechanical range '
+          'per axis (deg); commands are clamped to it.', min_value=1e-4, max_value=15.0,
+          read_only=True),
+    Param('slew_rate_max_rad_s', float(_CHAIN['slew_rate_max_rad_s']), 'Largest mechanical '
+          'rate per axis (rad/s).', min_value=1e-6, max_value=1e4, read_only=True),
+    Param('dac_min', float(_CHAIN['dac_min']), 'Lowest DAC code.', read_only=True),
+    Param('dac_max', float(_CHAIN['dac_max']), 'Highest DAC code.', read_only=True),
+    Param('dac_round', bool(_CHAIN['dac_round']), 'Round DAC codes to integers.',
+          read_only=True),
+    Param('dac_coeffs_x', list(_CHAIN['dac_coeffs_x']), 'Eq 18 DAC polynomial a0..a3, x axis '
+          '(code per rad^k).', length=4, read_only=True),
+    Param('dac_coeffs_y', list(_CHAIN['dac_coeffs_y']), 'Eq 18 DAC polynomial a0..a3, y axis '
+          '(code per rad^k).', length=4, read_only=True),
+    Param('pattern', 'none', 'Acquisition search pattern superposed on the compensation '
+          '(Fig 1-2).', choices=('none', 'spiral', 'grid'), read_only=True),
+    Param('fou_half_angle_deg', 0.1, 'Field of uncertainty half angle covered by the pattern '
+          '(deg, ex-aperture).', min_value=1e-5, max_value=10.0, read_only=True),
+    Param('pattern_footprint_deg', 0.0387939, 'Swept footprint of the pattern (deg, full '
+          'angle).', min_value=1e-6, max_value=10.0, read_only=True),
+    Param('pattern_overlap', 0.2, 'Overlap of adjacent arms/lines, [0, 1).', min_value=0.0,
+          max_value=0.99, read_only=True),
+    Param('pattern_period_s', 0.0, 'Pattern period (s); 0 = the paper\'s period scaled by the '
+          'FOU area.', min_value=0.0, max_value=3600.0, read_only=True),
+    Param('compensate', True, 'Superpose the feed-forward compensation (false: bare pattern).'),
+    Param('target_attitude', [0.0, 0.0, 0.0, 1.0], 'Target attitude [x, y, z, w] (unit, '
+          'scalar last) until one arrives on /lct/target_attitude.', length=4),
+    Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
+          read_only=True),
+    Param('frame_id', 'fsm', 'Frame id of /fsm/command and /fsm/dac.', read_only=True),
+]
+
+
+def _chain(values: dict) -> FsmChainConfig:
+    return FsmChainConfig.from_params({k: values[k] for k in CHAIN_KEYS})
+
+
+def _pattern(values: dict):
+    try:
+        return pattern_from_params({k: values[k] for k in PATTERN_KEYS})
+    except LctFfError as exc:
+        raise LctFfError(f'pattern parameters: {exc}') from None
+
+
+def _validate(values: dict) -> None:
+    _chain(values)
+    _pattern(values)
+    as_quaternion(values['target_attitude'], 'parameter target_attitude',
+                  tol=convert.WIRE_UNIT_NORM_TOL)
+    if values['output'] not in OUTPUTS:
+        raise LctFfError(f"parameter 'output' = {values['output']!r} is not one of "
+                         f'{", ".join(sorted(OUTPUTS))}')
+    frame_param_check('frame_id', values['frame_id'])
+
+
+class FsmCommanderNode(LctNode):
+    """Thin node over :class:`lct_ff.core.fsm.FsmFeedForward`."""
+
+    NODE_NAME = 'fsm_commander'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        load_plugins()
+        self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
+        self.ff = FsmFeedForward(_chain(self.params.values), _pattern(self.params.values),
+                                 compensate=self.params['compensate'])
+        factory = OUTPUTS[self.params['output']]
+        self.output = factory(self) if factory is not None else None
+        self.q_target = self._target_from_params()
+        self.target_source = 'parameter'
+        self.diag = Diagnostics(self, self._status)
+        self.time = TimeBase()
+        self.gate = StampGate()
+        self.target_gate = StampGate()
+        self.latency = LatencyHistogram()
+        self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
+        self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
+        self.create_subscription(QuaternionStamped, Topics.LCT_ATTITUDE, self.on_attitude,
+                                 STREAM_QOS)
+        self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target, LATCHED_QOS)
+
+    def _target_from_params(self) -> np.ndarray:
+        q = np.asarray(self.params['target_attitude'], float)
+        return q / np.linalg.norm(q)
+
+    def _on_change(self, changed: dict) -> None:
+        if 'compensate' in changed:
+            self.ff.compensate = bool(changed['compensate'])
+        if 'target_attitude' in changed:
+            self.q_target = self._target_from_params()
+            self.target_source = 'parameter'
+
+    def on_target(self, msg: QuaternionStamped) -> None:
+        try:
+            t_ns, q = convert.quaternion_from_msg(msg, 'target attitude')
+        except LctFfError as exc:
+            self.diag.reject('target_malformed', str(exc))
+            return
+        reason = self.target_gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'target_{reason}', f'stamp {t_ns} ns')
+            return
+        self.q_target = q
+        self.target_source = 'topic'
+        self.diag.count(Topics.TARGET, t_ns)
+
+    def on_attitude(self, msg: QuaternionStamped) -> None:
+        try:
+            t_ns, q = convert.quaternion_from_msg(msg, 'LCT attitude')
+        except LctFfError as exc:
+            self.diag.reject('attitude_malformed', str(exc))
+            return
+        reason = self.gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'attitude_{reason}', f'stamp {t_ns} ns')
+            return
+        self.diag.count(Topics.LCT_ATTITUDE, t_ns)
+        cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
+        frame = self.params['frame_id']
+        mech, dac = cmd.theta_mech_rad, cmd.dac
+        self.pub_cmd.publish(convert.vector3_stamped(t_ns, (mech[0], mech[1], 0.0), frame))
+        self.pub_dac.publish(convert.vector3_stamped(t_ns, (dac[0], dac[1], float(cmd.limits)),
+                                                     frame))
+        if self.output is not None:
+            self.output.send(t_ns, dac, cmd.limits)
+        self.diag.count(Topics.FSM_COMMAND, t_ns)
+        # gyro sample stamp -> command sent, host clock (meaningful when stamps are host time)
+        self.latency.add((time.time_ns() - t_ns) * 1e-6)
+
+    def _status(self):
+        values = {'commands': self.ff.n_steps, 'saturated': self.ff.n_saturated,
+                  'target_source': self.target_source,
+                  'compensate': self.ff.compensate}
+        values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
+        if not self.get_parameter('use_sim_time').value:
+            values.update(self.latency.summary())
+        if self.ff.n_steps == 0:
+            return WARN, 'waiting for /lct/attitude', values
+        if self.ff.n_saturated:
+            return WARN, f'{self.ff.n_saturated} of {self.ff.n_steps} commands limited', values
+        return OK, 'commanding', values
+
+    def close(self) -> None:
+        if self.output is not None:
+            self.output.close()
+
+
+main = main_for(FsmCommanderNode)
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""``gyro_calibrator``: raw gyro rates to calibrated body rates (Eq 1-3) with online bias.
+
+Subscribes ``/gyro/rate_raw`` (Vector3Stamped, sensor frame, rad/s) and ``/adcs/attitude``;
+publishes ``/gyro/rate`` (Vector3Stamped, body frame, rad/s, one per raw sample, same stamp) and
+``/gyro/bias`` (Vector3Stamped, body frame, rad/s, on every ADCS update).
+
+The static calibration of Eq 2, ``ω̂ = C (ω̃ + b)`` (:class:`lct_ff.core.calibration.
+StaticCalibration`, parameters ``static_c`` row-major and ``static_b_rad_s``), is applied first;
+then :class:`lct_ff.core.online_bias.OnlineBiasEstimator` (``mode``: ``static``, ``online``,
+``online_limited``) estimates the residual bias from the ADCS attitude increments (Eq 3), and
+the published rate is the statically calibrated rate plus that bias (Eq 3 defines ``b`` as
+reference minus gyro). ``/gyro/bias`` carries the estimate in force at each ADCS update.
+"""
+from __future__ import annotations
+
+import sys
+
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+
+from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.online_bias import OnlineBiasConfig, OnlineBiasEstimator
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import (
+    ADCS_QOS,
+    STREAM_QOS,
+    LctNode,
+    StampGate,
+    TimeBase,
+    Topics,
+    frame_param_check,
+)
+from lct_ff.nodes.diagnostics import OK, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+
+_DEFAULT_BIAS = OnlineBiasConfig()
+
+PARAMS = [
+    Param('mode', _DEFAULT_BIAS.mode, 'Bias estimation: static (C, b only), online (Eq 3 '
+          'window estimate), online_limited (online, rejecting windows with rate changes).',
+          choices=('static', 'online', 'online_limited'), read_only=True),
+    Param('static_c', [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+          'Static calibration matrix C (Eq 1-3, sensor -> body), 9 floats row-major.',
+          length=9),
+    Param('static_b_rad_s', [0.0, 0.0, 0.0], 'Static offset b of Eq 2 (rad/s, sensor '
+          'frame), added to the raw reading before C.', length=3),
+    Param('window_updates', int(_DEFAULT_BIAS.window_updates), 'ADCS updates per online '
+          'bias window.', min_value=1, max_value=10000, read_only=True),
+    Param('rate_change_threshold_rad_s', float(_DEFAULT_BIAS.rate_change_threshold_rad_s),
+          'online_limited: a window whose rate changes more than this (rad/s) is rejected.',
+          min_value=0.0, max_value=10.0, read_only=True),
+    Param('max_gap_s', float(_DEFAULT_BIAS.max_gap_s), 'Online bias: a gyro gap longer than '
+          'this (s) inside an ADCS interval rejects that interval.', min_value=1e-4,
+          max_value=10.0, read_only=True),
+    Param('max_interval_s', float(_DEFAULT_BIAS.max_interval_s), 'Online bias: a longer ADCS '
+          'interval (s, a dropout) is not used.', min_value=0.01, max_value=3600.0,
+          read_only=True),
+    Param('frame_id', 'lct_body', 'Frame id of /gyro/rate and /gyro/bias (body frame).',
+          read_only=True),
+]
+
+
+def _calibration(values: dict) -> StaticCalibration:
+    try:
+        return StaticCalibration(np.reshape(values['static_c'], (3, 3)),
+                                 np.asarray(values['static_b_rad_s'], float))
+    except LctFfError as exc:
+        raise LctFfError(f'parameters static_c / static_b_rad_s: {exc}') from None
+
+
+def _bias_config(values: dict) -> OnlineBiasConfig:
+    try:
+        return OnlineBiasConfig(mode=values['mode'], window_updates=values['window_updates'],
+                                rate_change_threshold_rad_s=values[
+                                    'rate_change_threshold_rad_s'],
+                                max_gap_s=values['max_gap_s'],
+                                max_interval_s=values['max_interval_s'])
+    except LctFfError as exc:
+        raise LctFfError(f'parameters mode / window_updates / rate_change_threshold_rad_s / '
+                         f'max_gap_s / max_interval_s: {exc}') from None
+
+
+def _validate(values: dict) -> None:
+    _calibration(values)
+    _bias_config(values)
+    frame_param_check('frame_id', values['frame_id'])
+
+
+class GyroCalibratorNode(LctNode):
+    """Thin node over :mod:`lct_ff.core.calibration` and :mod:`lct_ff.core.online_bias`."""
+
+    NODE_NAME = 'gyro_calibrator'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
+        self.calibration = _calibration(self.params.values)
+        self.estimator = OnlineBiasEstimator(_bias_config(self.params.values))
+        self.diag = Diagnostics(self, self._status)
+        self.time = TimeBase()
+        self.raw_gate, self.adcs_gate = StampGate(), StampGate()
+        self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE, STREAM_QOS)
+        self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, STREAM_QOS)
+        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
+
+    def _on_change(self, changed: dict) -> None:
+        if {'static_c', 'static_b_rad_s'} & changed.keys():
+            self.calibration = _calibration(self.params.values)
+            self.get_logger().info('static calibration replaced at run time')
+
+    def on_raw(self, msg: Vector3Stamped) -> None:
+        try:
+            t_ns, omega_raw = convert.vector3_from_msg(msg, 'raw gyro rate')
+        except LctFfError as exc:
+            self.diag.reject('gyro_malformed', str(exc))
+            return
+        reason = self.raw_gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'gyro_{reason}', f'stamp {t_ns} ns')
+            return
+        self.diag.count(Topics.GYRO_RAW, t_ns)
+        omega_cal = self.calibration.apply(omega_raw)
+        self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
+        omega_body = self.estimator.correct(omega_cal)
+        self.pub_rate.publish(convert.vector3_stamped(t_ns, omega_body, self.params['frame_id']))
+        self.diag.count(Topics.GYRO_RATE, t_ns)
+
+    def on_adcs(self, msg: QuaternionStamped) -> None:
+        try:
+            t_ns, q = convert.quaternion_from_msg(msg, 'ADCS attitude')
+        except LctFfError as exc:
+            self.diag.reject('adcs_malformed', str(exc))
+            return
+        reason = self.adcs_gate.check(t_ns)
+        if reason:
+            self.diag.reject(f'adcs_{reason}', f'stamp {t_ns} ns')
+            return
+        self.diag.count(Topics.ADCS, t_ns)
+        self.estimator.on_adcs(self.time.s(t_ns), q)
+        self.pub_bias.publish(convert.vector3_stamped(t_ns, self.estimator.bias_rad_s,
+                                                      self.params['frame_id']))
+        self.diag.count(Topics.GYRO_BIAS, t_ns)
+
+    def _status(self):
+        b = np.asarray(self.estimator.bias_rad_s, float)
+        values = {'mode': self.params['mode'],
+                  'bias_rad_s/x': float(b[0]), 'bias_rad_s/y': float(b[1]),
+                  'bias_rad_s/z': float(b[2]),
+                  'windows_accepted': self.estimator.accepted,
+                  'windows_rejected': self.estimator.rejected,
+                  'last_window': self.estimator.last_reason or 'none'}
+        return OK, f'calibrating ({self.params["mode"]})', values
+
+
+main = main_for(GyroCalibratorNode)
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""``gyro_driver``: raw gyro rates (rad/s, sensor frame) and the sensor temperature.
+
+Publishes ``/gyro/rate_raw`` (Vector3Stamped, ``rate_hz``: 200 Hz by default, up to 1 kHz) and
+``/gyro/temperature`` (sensor_msgs/Temperature, ``temperature_rate_hz``). Every sample carries
+its sample time as stamp.
+
+A late timer tick loses nothing: each tick publishes every sample that has become due since the
+last one (catch-up), each with its own sample time. The timer is phase-aligned to the sample
+grid (ticks fall just after each sample time), so a sample waits ~0.1 ms, not up to a period.
+
+Backends (parameter ``backend``, read-only): ``sim`` applies the IAM-20380 model
+(:mod:`lct_ff.sim.gyro_model`) to the true motion of the scenario, on the common epoch
+``epoch_ns`` shared with ``adcs_source`` (see :mod:`lct_ff.nodes.sim_backends`); the serial
+backend (terminal MCU) registers in :data:`lct_ff.nodes.sim_backends.GYRO_BACKENDS`.
+"""
+from __future__ import annotations
+
+import sys
+
+from geometry_msgs.msg import Vector3Stamped
+from sensor_msgs.msg import Temperature
+
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import STREAM_QOS, LctNode, Topics, create_grid_timer, frame_param_check
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+from lct_ff.nodes.sim_backends import (
+    GYRO_BACKENDS,
+    SCENARIOS,
+    gyro_model_config,
+    gyro_samples,
+    load_plugins,
+    scenario_motion,
+)
+from lct_ff.sim.gyro_model import GyroModelConfig
+
+_M = GyroModelConfig()
+
+PARAMS = [
+    Param('backend', 'sim', 'Where samples come from: sim (IAM-20380 model on the scenario) '
+          'or a registered hardware backend.', read_only=True),
+    Param('scenario', 'paper', 'Simulated motion (sim backend); must match adcs_source.',
+          choices=SCENARIOS, read_only=True),
+    Param('scenario_file', '', 'Scenario YAML file when scenario is file.', read_only=True),
+    Param('rate_hz', 200.0, 'Output data rate (Hz).', min_value=10.0, max_value=1000.0,
+          read_only=True),
+    Param('temperature_rate_hz', 10.0, 'Temperature publication rate (Hz).',
+          min_value=0.1, max_value=100.0, read_only=True),
+    Param('epoch_ns', 0, 'Common epoch of the simulated motion (ns, ROS time); 0 = when the '
+          'node starts.', min_value=0, max_value=2 ** 62, read_only=True),
+    Param('seed', 1, 'Seed of the simulated sensor noise.', min_value=0,
+          max_value=2 ** 31 - 1, read_only=True),
+    Param('fine_step_s', 1e-4, 'Fine time step (s) on which the sensor dynamics are '
+          'simulated; divides 1/rate_hz.', min_value=1e-6, max_value=0.01, read_only=True),
+    Param('block_s', 0.02, 'Simulated samples are generated this far (s) ahead of need.',
+          min_value=0.001, max_value=1.0, read_only=True),
+    Param('temperature_c', 25.0, 'Simulated die temperature (deg C).', min_value=-40.0,
+          max_value=85.0, read_only=True),
+    Param('natural_frequency_hz', float(_M.natural_frequency_hz), 'Sense-mode natural '
+          'frequency (Hz).', min_value=1.0, max_value=1e5, read_only=True),
+    Param('damping', float(_M.damping), 'Sense-mode damping ratio.', min_value=0.01,
+          max_value=10.0, read_only=True),
+    Param('lowpass_hz', float(_M.lowpass_hz), 'DLPF corner (Hz).', min_value=1.0,
+          max_value=1e5, read_only=True),
+    Param('noise_psd_dps2_per_hz', float(_M.noise_psd_dps2_per_hz), 'White-noise PSD '
+          '((deg/s)^2/Hz); 0 disables noise.', min_value=0.0, max_value=1.0, read_only=True),
+    Param('noise_ts_s', float(_M.noise_ts_s), 'Hold time of the band-limited noise (s), a '
+          'whole number of sample periods.', min_value=1e-4, max_value=1.0, read_only=True),
+    Param('gain_matrix', [float(x) for row in _M.gain_matrix for x in row], 'Eq 1 gain A '
+          '(9 floats row-major).', length=9, read_only=True),
+    Param('offset_rad_s', [float(x) for x in _M.offset_rad_s], 'Eq 1 offset o (rad/s).',
+          length=3, read_only=True),
+    Param('offset_temp_coeff_rad_s_per_k', [float(x) for x in _M.offset_temp_coeff_rad_s_per_k],
+          'Offset change per kelvin (rad/s/K).', length=3, read_only=True),
+    Param('reference_temperature_c', float(_M.reference_temperature_c), 'Temperature of '
+          'offset_rad_s (deg C).', min_value=-40.0, max_value=85.0, read_only=True),
+    Param('full_scale_dps', int(_M.full_scale_dps), 'Full-scale range (250, 500, 1000, 2000 '
+          'deg/s).', min_value=250, max_value=2000, read_only=True),
+    Param('quantise', bool(_M.quantise), '16-bit quantisation of the output.', read_only=True),
+    Param('saturate', bool(_M.saturate), 'Clip at the full-scale range.', read_only=True),
+    Param('dynamics', bool(_M.dynamics), 'Apply the sensor dynamics H(s).', read_only=True),
+    Param('frame_id', 'gyro', 'Frame id of the published samples (sensor frame).',
+          read_only=True),
+]
+
+
+def _validate(values: dict) -> None:
+    if values['backend'] not in GYRO_BACKENDS:
+        raise LctFfError(f"parameter 'backend' = {values['backend']!r} is not one of "
+                         f'{", ".join(sorted(GYRO_BACKENDS))}')
+    if values['backend'] == 'sim':
+        scenario_motion(values['scenario'], values['scenario_file'])
+        try:
+            gyro_model_config(values)
+        except LctFfError as exc:
+            raise LctFfError(f'gyro model parameters: {exc}') from None
+        per = 1.0 / (values['rate_hz'] * values['fine_step_s'])
+        if abs(per - round(per)) > 1e-9 * per:
+            raise LctFfError(f"parameters 'fine_step_s' and 'rate_hz': the step "
+                             f"{values['fine_step_s']:g} s must divide 1/rate_hz")
+    frame_param_check('frame_id', values['frame_id'])
+
+
+class GyroDriverNode(LctNode):
+    """Thin node over a gyro backend (``poll(now_ns) -> [(t_ns, omega, temperature_c)]``)."""
+
+    NODE_NAME = 'gyro_driver'
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        load_plugins()
+        self.params = ParameterSet(self, PARAMS, _validate)
+        self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
+        self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
+        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.backend = None
+        self.max_batch = 0
+        self.catchup_ticks = 0
+        self.last_temp_ns = None
+        self.temp_period_ns = round(1e9 / self.params['temperature_rate_hz'])
+        period_ns = round(1e9 / self.params['rate_hz'])
+        epoch = self.params['epoch_ns']
+        if epoch == 0:
+            now = self.now_ns()
+            if now > 0:
+                epoch = (now // 1_000_000 + 1) * 1_000_000
+        if epoch:
+            self._start(epoch)
+        self.timer = create_grid_timer(self, period_ns, epoch or 0, self.on_tick)
+
+    def _start(self, epoch_ns: int) -> None:
+        factory = GYRO_BACKENDS[self.params['backend']]
+        self.backend = factory(self, dict(self.params.values), epoch_ns)
+        if hasattr(self.backend, 'start_at'):
+            self.backend.start_at(self.now_ns())
+        self.get_logger().info(f'{self.params["backend"]} backend at '
+                               f'{self.params["rate_hz"]:g} Hz, epoch {epoch_ns} ns')
+
+    def on_tick(self) -> None:
+        now = self.now_ns()
+        if self.backend is None:
+            if now <= 0:
+                return
+            self._start((now // 1_000_000 + 1) * 1_000_000)
+        samples = gyro_samples(self.backend.poll(now))
+        frame = self.params['frame_id']
+        for t_ns, omega, _temp in samples:
+            self.pub_rate.publish(convert.vector3_stamped(t_ns, omega, frame))
+            self.diag.count(Topics.GYRO_RAW, t_ns)
+        if len(samples) > 1:
+            self.catchup_ticks += 1
+        self.max_batch = max(self.max_batch, len(samples))
+        if samples:
+            t_ns, _, temp = samples[-1]
+            if temp is not None and (self.last_temp_ns is None
+                                     or t_ns - self.last_temp_ns >= self.temp_period_ns):
+                self.pub_temp.publish(convert.temperature_msg(t_ns, temp, frame))
+                self.last_temp_ns = t_ns
+        if hasattr(self.backend, 'prepare'):
+            self.backend.prepare()
+
+    def _status(self):
+        values = {'backend': self.params['backend'], 'catchup_ticks': self.catchup_ticks,
+                  'max_samples_per_tick': self.max_batch}
+        if hasattr(self.backend, 'diagnostics'):
+            values.update(self.backend.diagnostics())
+        if self.backend is None:
+            return WARN, 'waiting for the clock', values
+        return OK, 'publishing', values
+
+    def close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
+
+
+main = main_for(GyroDriverNode)
+
+if __name__ == '__main__':
+    sys.exit(main())

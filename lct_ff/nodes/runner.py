@@ -1,0 +1,105 @@
+"""Start, spin and stop lct_ff nodes (one per process, or several composed in one process).
+
+- Start-up: :func:`lct_ff.env.apply_safe_defaults` first, then ``rclpy.init``; a node whose
+  parameters are invalid raises :class:`~lct_ff.nodes.params.ParameterStartupError` in its
+  constructor, which is printed (naming the parameter) and turned into exit status 2.
+- Spin: ``rclpy.experimental.EventsExecutor`` by default (about twice as fast as the
+  SingleThreadedExecutor here), spun as ``while rclpy.ok(): spin_once(timeout_sec=0.1)``
+  because in rclpy 7.1.6 its ``spin()`` busy-loops and ignores signals. ``--executor single``
+  (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+- Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
+  node's :meth:`LctNode.close` releases its resources, nodes are destroyed and
+  ``rclpy.try_shutdown()`` runs. Exit status 0.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from lct_ff.env import apply_safe_defaults
+
+EXECUTORS = ('events', 'single')
+
+
+def _parse(argv: list[str], prog: str):
+    from rclpy.utilities import remove_ros_args
+    parser = argparse.ArgumentParser(prog=prog, description=f'lct_ff ROS 2 node(s) {prog}')
+    parser.add_argument('--nodes', help=argparse.SUPPRESS)  # consumed by lct_ff.nodes.composed
+    parser.add_argument('--executor', choices=EXECUTORS,
+                        default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
+                        help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
+    return parser.parse_args(remove_ros_args(argv)[1:])
+
+
+def make_executor(kind: str):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Construct ``node_classes`` in one process, spin them on one executor until shutdown.
+
+    Returns the process exit status: 0 after a clean shutdown, 2 if a node refused its
+    parameters at start-up.
+    """
+    apply_safe_defaults()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from lct_ff.nodes.params import ParameterStartupError
+
+    argv = list(sys.argv if argv is None else argv)
+    prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
+    opts = _parse(argv, prog)
+    rclpy.init(args=argv)
+    nodes = []
+    try:
+        for cls in node_classes:
+            nodes.append(cls())
+    except ParameterStartupError as exc:
+        name = cls.NODE_NAME
+        print(f'{name}: error: invalid parameter: {exc}', file=sys.stderr)
+        _teardown(nodes)
+        return 2
+    executor = make_executor(opts.executor)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:
+                # a callback that raced the shutdown (publisher's context already invalid)
+                if rclpy.ok():
+                    raise
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001 - a failing executor shutdown must not skip cleanup
+            pass
+        _teardown(nodes)
+    return 0
+
+
+def _teardown(nodes) -> None:
+    import rclpy
+    for node in nodes:
+        try:
+            node.close()
+        finally:
+            node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def main_for(node_cls):
+    """A console-script ``main`` for one node class."""
+    def main(argv: list[str] | None = None) -> int:
+        return run_nodes([node_cls], argv)
+    main.__doc__ = f'Run the {node_cls.NODE_NAME} node (``ros2 run lct_ff {node_cls.NODE_NAME}``).'
+    return main

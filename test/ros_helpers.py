@@ -1,0 +1,152 @@
+"""Test fixtures for real rclpy graphs: node processes, an in-test probe node, bounded waits.
+
+Everything waits for a condition with a deadline (never a bare sleep). Node processes inherit
+the test run's environment (LOCALHOST discovery, a per-run ROS_DOMAIN_ID from conftest.py).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def wait_until(cond, timeout_s: float, spin=None, what: str = 'condition') -> None:
+    """Call ``spin()`` (or sleep 10 ms) until ``cond()``; AssertionError at the deadline."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.01)
+
+
+def write_params(tmp_path: Path, params: dict, name: str = 'params.yaml') -> Path:
+    """Write ``{node_name: {param: value}}`` as a ROS parameter file."""
+    path = Path(tmp_path) / name
+    path.write_text(yaml.safe_dump({n: {'ros__parameters': p} for n, p in params.items()}))
+    return path
+
+
+class NodeProcess:
+    """One node (``python -m lct_ff.nodes.<module>``) as a child process."""
+
+    def __init__(self, module: str, params_files=(), overrides: dict | None = None,
+                 args=(), log_dir: Path | None = None):
+        cmd = [sys.executable, '-m', f'lct_ff.nodes.{module}', *args, '--ros-args']
+        for f in params_files:
+            cmd += ['--params-file', str(f)]
+        for k, v in (overrides or {}).items():
+            cmd += ['-p', f'{k}:={_ros_value(v)}']
+        self.cmd = cmd
+        log_dir = Path(log_dir or tempfile.mkdtemp(prefix='lct_ff_node_'))
+        self.log_path = log_dir / f'{module}.{os.getpid()}.{time.monotonic_ns()}.log'
+        self._log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     cwd=ROOT, env=os.environ.copy())
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def output(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text()
+
+    def wait(self, timeout_s: float) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+    def stop(self, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
+        """Send ``sig`` and wait (bounded); SIGKILL if it does not exit in time."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+                raise AssertionError(
+                    f'{self.cmd} did not exit {timeout_s} s after {sig!r}') from None
+        self._log.close()
+        return self.proc.returncode
+
+
+def _ros_value(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(_ros_value(x) for x in v) + ']'
+    return repr(v)
+
+
+class RosTestContext:
+    """rclpy context + one probe node + an executor for the test process."""
+
+    def __init__(self, name: str = 'lct_ff_test_probe'):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+
+    def spin(self, timeout_s: float = 0.02) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def subscribe(self, msg_type, topic: str, qos=None):
+        from lct_ff.nodes.base import STREAM_QOS
+        box = self.received.setdefault(topic, [])
+        return self.node.create_subscription(msg_type, topic, box.append, qos or STREAM_QOS)
+
+    def publisher(self, msg_type, topic: str, qos=None):
+        from lct_ff.nodes.base import STREAM_QOS
+        return self.node.create_publisher(msg_type, topic, qos or STREAM_QOS)
+
+    def wait(self, cond, timeout_s: float, what: str = 'condition') -> None:
+        wait_until(cond, timeout_s, self.spin, what)
+
+    def wait_matched(self, pub, n: int = 1, timeout_s: float = 15.0) -> None:
+        self.wait(lambda: pub.get_subscription_count() >= n, timeout_s,
+                  f'{n} subscriber(s) on {pub.topic_name}')
+
+    def diagnostics(self, node_name: str) -> dict | None:
+        """The latest ``/diagnostics`` status of ``node_name`` as a dict (needs a subscription)."""
+        from lct_ff.nodes.diagnostics import status_to_dict
+        for arr in reversed(self.received.get('/diagnostics', [])):
+            for st in arr.status:
+                if st.name == node_name:
+                    return status_to_dict(st)
+        return None
+
+    def set_parameters(self, node_name: str, params: dict, timeout_s: float = 15.0):
+        """Set parameters on a remote node; returns the list of SetParametersResult."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.node.create_client(SetParameters, f'/{node_name}/set_parameters')
+        self.wait(lambda: client.service_is_ready(), timeout_s, f'{node_name} parameter service')
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+        future = client.call_async(req)
+        self.wait(future.done, timeout_s, 'set_parameters response')
+        self.node.destroy_client(client)
+        return future.result().results
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
