@@ -14,6 +14,8 @@ else in :mod:`lct_ff.drivers` stays free of ROS.
 """
 from __future__ import annotations
 
+import sys
+
 from lct_ff.drivers.backends import HexapodAdcsBackend, SerialFsmOutput, SerialGyroBackend
 from lct_ff.drivers.clock_sync import ClockSyncConfig
 from lct_ff.drivers.hexapod import DEFAULT_PORT, ROTATION_CONVENTIONS, HexapodConfig
@@ -164,6 +166,11 @@ def _register() -> None:
     except ImportError:        # a node process without the commander's dependencies
         return
     register_output('serial', serial_fsm_output_factory)
+    # ``python -m lct_ff.nodes.fsm_commander`` runs the node from ``__main__``, a second copy
+    # of the module with its own registry: register there too
+    main = sys.modules.get('__main__')
+    if main is not None and hasattr(main, 'register_output') and hasattr(main, 'OUTPUTS'):
+        main.register_output('serial', serial_fsm_output_factory)
 
 
 _register()

@@ -1,0 +1,272 @@
+"""The emulated HIL bench: the node graph through the real drivers against the emulators.
+
+``lct-ff bench --hil-emulated`` runs the same graph as the simulated bench, but
+
+- ``gyro_driver`` uses ``backend: serial`` on a pseudo-terminal served by the terminal
+  emulator (wire format v1, drifting MCU clock, the IAM-20380 model);
+- ``adcs_source`` uses ``backend: hexapod`` against the XPS/HXP emulator on 127.0.0.1 and
+  forwards every ADCS attitude to the terminal over the serial link;
+- ``fsm_commander`` uses ``output: serial`` and sends its DAC codes to the terminal.
+
+The emulators run in a child process (``python -m lct_ff.drivers.hil serve``) so their timing
+does not share the bench process's interpreter. Both move with the bench's scenario from the
+bench's epoch, so the estimate can be scored against the *exact* motion: :meth:`HilEmulation.
+summarise` computes the pointing error RMSE α of ``/lct/attitude`` against the truth at each
+estimate's stamp (slerp on a 1e-4 s truth grid), the error of the gyro stamps against the true
+sample instants (the clock mapping of :mod:`.clock_sync`, end to end), and the emulators' frame
+counters (what reached the terminal).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from lct_ff.errors import LctFfError
+
+NS_PER_S = 1_000_000_000
+
+
+# --------------------------------------------------------------------------------------------
+# the emulator process
+# --------------------------------------------------------------------------------------------
+def serve(argv=None) -> int:
+    """Child process: both emulators until SIGINT/SIGTERM; ready/stats files as JSON."""
+    ap = argparse.ArgumentParser(prog='python -m lct_ff.drivers.hil serve')
+    ap.add_argument('--link', required=True)
+    ap.add_argument('--ready-file', required=True)
+    ap.add_argument('--stats-file', required=True)
+    ap.add_argument('--scenario', default='paper')
+    ap.add_argument('--scenario-file', default='')
+    ap.add_argument('--epoch-ns', type=int, required=True)
+    ap.add_argument('--duration', type=float, required=True)
+    ap.add_argument('--rate-hz', type=float, default=200.0)
+    ap.add_argument('--drift-ppm', type=float, default=40.0)
+    ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--corrupt', type=float, default=0.0)
+    args = ap.parse_args(argv)
+    from lct_ff.drivers.emulators import (
+        HexapodEmulator,
+        MotionTruth,
+        TerminalEmulator,
+        TerminalEmulatorConfig,
+    )
+    from lct_ff.nodes.sim_backends import scenario_motion
+
+    epoch_s = args.epoch_ns / NS_PER_S
+    truth = MotionTruth(scenario_motion(args.scenario, args.scenario_file), epoch_s,
+                        args.duration, dt_s=1e-3)
+    hexapod = HexapodEmulator(truth.pose_at).start()
+    terminal = TerminalEmulator(args.link, truth, TerminalEmulatorConfig(
+        rate_hz=args.rate_hz, mcu_drift_ppm=args.drift_ppm, seed=args.seed,
+        corrupt_fraction=args.corrupt)).start()
+    tmp = Path(args.ready_file + '.tmp')
+    tmp.write_text(json.dumps({'hexapod_port': hexapod.port, 'link': args.link,
+                               'pty': terminal.port.slave_name}))
+    os.replace(tmp, args.ready_file)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    done.wait()
+    terminal.stop()
+    hexapod.stop()
+    snap = terminal.snapshot()
+    fsm = [f.message for _, f in snap['fsm_commands']]
+    stats = {'gyro_frames_sent': snap['sent'], 'gyro_frames_corrupted': snap['corrupted'],
+             'adcs_frames_received': len(snap['attitudes']),
+             'fsm_frames_received': len(fsm), 'terminal_rx_bad': snap['rx_bad'],
+             'fsm_dac_min': [min(m.dac_x for m in fsm), min(m.dac_y for m in fsm)] if fsm
+             else None,
+             'fsm_dac_max': [max(m.dac_x for m in fsm), max(m.dac_y for m in fsm)] if fsm
+             else None,
+             'hexapod_calls': hexapod.calls, 'hexapod_connections': hexapod.connections,
+             'pty_bytes_dropped': terminal.port.bytes_dropped}
+    Path(args.stats_file).write_text(json.dumps(stats))
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# the bench side
+# --------------------------------------------------------------------------------------------
+class HilEmulation:
+    """A bench hook: starts the emulators, points the nodes at them, scores the run.
+
+    Used by :func:`lct_ff.bench.run_bench` through three calls: :meth:`prepare` (after the
+    parameters are merged and the epoch is chosen; edits the node parameters in place),
+    :meth:`summarise` (with the monitor's messages) and :meth:`stop`.
+    """
+
+    def __init__(self, drift_ppm: float = 40.0, corrupt_fraction: float = 0.0,
+                 ready_timeout_s: float = 30.0):
+        self.drift_ppm = float(drift_ppm)
+        self.corrupt_fraction = float(corrupt_fraction)
+        self.ready_timeout_s = float(ready_timeout_s)
+        self.proc: subprocess.Popen | None = None
+        self.stats: dict = {}
+        self.run_dir: Path | None = None
+
+    def prepare(self, params: dict, epoch_ns: int, duration_s: float, lead_s: float,
+                run_dir: Path, env: dict | None = None) -> None:
+        """Start the emulator process and set the hardware backends in ``params``."""
+        self.run_dir = Path(run_dir)
+        gyro = params.get('gyro_driver', {})
+        self.scenario = gyro.get('scenario', 'paper')
+        self.scenario_file = gyro.get('scenario_file', '')
+        self.rate_hz = float(gyro.get('rate_hz', 200.0))
+        self.epoch_ns = int(epoch_ns)
+        self.duration_s = float(duration_s)
+        link = self.run_dir / 'ttyLCT'
+        ready = self.run_dir / 'hil_ready.json'
+        self.stats_file = self.run_dir / 'hil_stats.json'
+        for f in (ready, self.stats_file):
+            f.unlink(missing_ok=True)
+        cmd = [sys.executable, '-m', 'lct_ff.drivers.hil', 'serve', '--link', str(link),
+               '--ready-file', str(ready), '--stats-file', str(self.stats_file),
+               '--scenario', self.scenario, '--scenario-file', self.scenario_file,
+               '--epoch-ns', str(self.epoch_ns),
+               '--duration', str(self.duration_s + lead_s + 10.0),
+               '--rate-hz', str(self.rate_hz), '--drift-ppm', str(self.drift_ppm),
+               '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction)]
+        self._log = open(self.run_dir / 'emulators.log', 'w')
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env)
+        deadline = time.monotonic() + self.ready_timeout_s
+        while not ready.is_file():
+            if self.proc.poll() is not None:
+                raise LctFfError(f'the emulator process exited with {self.proc.returncode}; '
+                                 f'see {self.run_dir / "emulators.log"}:\n'
+                                 + (self.run_dir / 'emulators.log').read_text()[-2000:])
+            if time.monotonic() > deadline:
+                raise LctFfError(f'the emulators were not ready within '
+                                 f'{self.ready_timeout_s:g} s')
+            time.sleep(0.05)
+        info = json.loads(ready.read_text())
+        params.setdefault('gyro_driver', {}).update(
+            backend='serial', serial_port=str(link),
+            clock_min_latency_s=0.0)               # a pty has no transmission time
+        params.setdefault('adcs_source', {}).update(
+            backend='hexapod', hexapod_host='127.0.0.1', hexapod_port=int(info['hexapod_port']),
+            forward_serial_port=str(link))
+        if 'fsm_commander' in params:
+            params['fsm_commander'].update(output='serial', serial_port=str(link))
+
+    def stop(self) -> dict:
+        """Stop the emulators; return their counters."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc is not None:
+            self._log.close()
+            if self.stats_file.is_file():
+                self.stats = json.loads(self.stats_file.read_text())
+        self.proc = None
+        return self.stats
+
+    def summarise(self, msgs: dict, t0_ns: int, t1_ns: int) -> dict:
+        """Scores of the run against the exact emulated motion (see the module docstring)."""
+        from lct_ff.core.quaternion import pointing_error_angle, quat_angle
+        from lct_ff.nodes import convert
+        out: dict = {'emulators': dict(self.stats)}
+        truth = _ExactTruth(self.scenario, self.scenario_file, self.epoch_ns,
+                            (t1_ns - self.epoch_ns) / NS_PER_S + 1.0)
+        t_l, q_l = convert.quaternion_batch(msgs.get('/lct/attitude', []))
+        sel = (t_l >= t0_ns) & (t_l <= t1_ns)
+        if sel.any():
+            q_est = q_l[sel] / np.linalg.norm(q_l[sel], axis=1, keepdims=True)
+            alpha = pointing_error_angle(q_est, truth.at(t_l[sel]))
+            out['rmse_alpha_deg_vs_motion'] = float(np.degrees(np.sqrt(np.mean(alpha ** 2))))
+            out['rmse_alpha_samples'] = int(sel.sum())
+        t_r, q_r = convert.quaternion_batch(msgs.get('/truth/attitude', []))
+        sel = (t_r >= t0_ns) & (t_r <= t1_ns)
+        if sel.any():
+            # the hexapod readings against the motion at their stamps: the stamping error of
+            # the pose poller (midpoint of request and reply) times the rate
+            ang = quat_angle(q_r[sel] / np.linalg.norm(q_r[sel], axis=1, keepdims=True),
+                             truth.at(t_r[sel]))
+            out['hexapod_reading_error_deg'] = {
+                'median': float(np.degrees(np.median(ang))),
+                'max': float(np.degrees(np.max(ang)))}
+        gyro = msgs.get('/gyro/rate_raw', [])
+        if gyro:
+            t_g = np.array([convert.stamp_to_ns(m.header.stamp) for m in gyro], np.int64)
+            t_g = t_g[(t_g >= t0_ns) & (t_g <= t1_ns)]
+            period_ns = NS_PER_S / self.rate_hz
+            # true sample instants are epoch + n / rate (the emulator's sensor grid)
+            n = np.rint((t_g - self.epoch_ns) / period_ns)
+            err_us = (t_g - (self.epoch_ns + n * period_ns)) * 1e-3
+            if err_us.size:
+                out['gyro_stamp_error_us'] = {
+                    'median': float(np.median(err_us)),
+                    'p99_abs': float(np.percentile(np.abs(err_us), 99)),
+                    'max_abs': float(np.max(np.abs(err_us)))}
+        return out
+
+
+class _ExactTruth:
+    """Exact attitude of the bench motion at arbitrary stamps (slerp on a 1e-4 s grid)."""
+
+    def __init__(self, scenario: str, scenario_file: str, epoch_ns: int, duration_s: float):
+        from scipy.spatial.transform import Rotation, Slerp
+
+        from lct_ff.nodes.sim_backends import scenario_motion
+        from lct_ff.sim.truth import truth_from_motion
+        self.epoch_ns = int(epoch_ns)
+        rec = truth_from_motion(scenario_motion(scenario, scenario_file),
+                                max(duration_s, 1e-3), 1e-4)
+        # scipy quaternions are the same four numbers (lct_ff.core.quaternion conventions)
+        self._slerp = Slerp(rec.t_s, Rotation.from_quat(rec.q))
+        self._t_end = float(rec.t_s[-1])
+
+    def at(self, t_ns) -> np.ndarray:
+        t = np.clip((np.asarray(t_ns, np.int64) - self.epoch_ns) / NS_PER_S, 0.0, self._t_end)
+        return self._slerp(t).as_quat()
+
+
+def format_hil(h: dict) -> str:
+    """Lines for the bench report."""
+    lines = ['emulated HIL (real drivers: serial pty + hexapod TCP on 127.0.0.1):']
+    if 'rmse_alpha_deg_vs_motion' in h:
+        lines.append(f'  pointing error RMSE α of /lct/attitude vs the exact emulated motion: '
+                     f'{h["rmse_alpha_deg_vs_motion"]:.6f} deg over {h["rmse_alpha_samples"]} '
+                     f'samples')
+    g = h.get('gyro_stamp_error_us')
+    if g:
+        lines.append(f'  gyro stamps (MCU clock mapped to host) vs true sample times: median '
+                     f'{g["median"]:.1f} us, p99 |err| {g["p99_abs"]:.1f} us, max '
+                     f'{g["max_abs"]:.1f} us')
+    r = h.get('hexapod_reading_error_deg')
+    if r:
+        lines.append(f'  hexapod readings vs motion at their stamps: median {r["median"]:.2e} '
+                     f'deg, max {r["max"]:.2e} deg')
+    e = h.get('emulators') or {}
+    if e:
+        lines.append(f'  terminal: {e.get("gyro_frames_sent")} gyro frames sent, '
+                     f'{e.get("adcs_frames_received")} ADCS and {e.get("fsm_frames_received")} '
+                     f'FSM frames received ({e.get("terminal_rx_bad")} bad); hexapod: '
+                     f'{e.get("hexapod_calls")} calls')
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] != 'serve':
+        print('usage: python -m lct_ff.drivers.hil serve ...', file=sys.stderr)
+        return 2
+    from lct_ff.env import apply_safe_defaults
+    apply_safe_defaults()
+    return serve(argv[1:])
+
+
+if __name__ == '__main__':
+    sys.exit(main())
