@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 
 from lct_ff.core.fsm import FsmChainConfig, feed_forward_batch
-from lct_ff.core.quaternion import IDENTITY
+from lct_ff.core.quaternion import IDENTITY, small_angle_error_vector
 from lct_ff.errors import LctFfError
 from lct_ff.sim import acquisition as acq
 from lct_ff.sim.acquisition import AcquisitionConfig, run_acquisition
 from lct_ff.sim.truth import integrate_attitude
 
-FAST = AcquisitionConfig(fou_half_angle_deg=0.1, n_trials=20, n_periods=2, hold_s=5.0)
+# the 'arw' stand-in keeps the Monte-Carlo tests fast; the gyro chain is tested against it below
+FAST = AcquisitionConfig(fou_half_angle_deg=0.1, n_trials=20, n_periods=2, hold_s=5.0,
+                         knowledge='arw')
 
 
 # ------------------------------------------------------------------ pieces
@@ -79,6 +81,26 @@ def test_knowledge_error_resets_at_adcs_updates_and_grows_as_arw():
     assert np.std(e2[0]) == pytest.approx(math.radians(0.01), rel=0.04)
     ideal = acq.knowledge_error_rotvec(None, t, 4, replace(cfg, knowledge='ideal'))
     assert not ideal.any()
+
+
+def test_gyro_estimator_chain_error_matches_the_arw_budget():
+    # the real chain (IAM-20380 model + Eq 6-7 propagation, 1 Hz ADCS) against the statistical
+    # stand-in: per-axis error std over the 1 s segments should be arw * sqrt(mean t) ≈
+    # 0.02°·√0.5 plus the ADCS term. 12 trials x 10 s x 200 Hz x 2 transverse axes give the
+    # std to a few percent (correlated samples: ~240 independent segments), so ±25 % is loose
+    # enough for quantisation/filter effects yet fails for a wrong ARW (x2) or a missing reset.
+    cfg = AcquisitionConfig(n_trials=12, adcs_sigma_deg=0.001)
+    t = np.arange(2000) / 200.0
+    drift = acq.Drift.draw(np.random.default_rng(5), 12, cfg)
+    errs = []
+    for k in range(12):
+        w, wd = drift.omega(t, k)
+        q = integrate_attitude(t, w, IDENTITY, wd)
+        q_hat = acq.gyro_propagated_estimate(cfg, t, q, drift, k, np.random.default_rng(k))
+        errs.append(small_angle_error_vector(q_hat, q)[:, 1:])
+    std = np.degrees(np.std(np.concatenate(errs)))
+    expected = math.sqrt(0.02 ** 2 * 0.5 + 0.001 ** 2)
+    assert std == pytest.approx(expected, rel=0.25)
 
 
 def test_compensation_keeps_the_pattern_undistorted_in_the_inertial_frame():

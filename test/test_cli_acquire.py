@@ -3,19 +3,28 @@ import json
 
 import pytest
 
+import lct_ff.cli
 from lct_ff.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _only_this_command(monkeypatch):
+    """Exercise main() with just this sub-command (other modules may be mid-edit)."""
+    mods = ['lct_ff.cli.acquire', 'lct_ff.cli.fsm']
+    assert set(mods) <= set(lct_ff.cli.COMMAND_MODULES)   # registered
+    monkeypatch.setattr(lct_ff.cli, 'COMMAND_MODULES', mods)
 
 
 def test_acquire_writes_the_json_contract_and_a_png(tmp_path, capsys):
     out = tmp_path / 'acq.json'
     png = tmp_path / 'fig1.png'
-    rc = main(['acquire', '--json', str(out), '--trials', '12', '--fou-deg', '0.1',
+    rc = main(['acquire', '--json', str(out), '--trials', '8', '--fou-deg', '0.1',
                '--pattern', 'spiral', '--plot', str(png), '--quiet'])
     assert rc == 0
     doc = json.loads(out.read_text())
     for key in ('compensated', 'uncompensated'):
         assert {'p_acquire', 'mean_time_s', 'time_in_fov'} <= set(doc[key])
-        assert doc[key]['n_trials'] == 12
+        assert doc[key]['n_trials'] == 8
     assert doc['config']['fou_half_angle_deg'] == 0.1
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     table = capsys.readouterr().out

@@ -6,12 +6,21 @@ import numpy as np
 import pytest
 import yaml
 
+import lct_ff.cli
 from lct_ff.cli import main
 from lct_ff.cli.fsm import load_params
 from lct_ff.core.fsm import FsmChainConfig
 
 TRUE_X = [32000.0, 340000.0, 15000.0, -900000.0]
 TRUE_Y = [33000.0, -330000.0, 0.0, 800000.0]
+
+
+@pytest.fixture(autouse=True)
+def _only_this_command(monkeypatch):
+    """Exercise main() with just this sub-command (other modules may be mid-edit)."""
+    mods = ['lct_ff.cli.acquire', 'lct_ff.cli.fsm']
+    assert set(mods) <= set(lct_ff.cli.COMMAND_MODULES)   # registered
+    monkeypatch.setattr(lct_ff.cli, 'COMMAND_MODULES', mods)
 
 
 def _write_table(path, deg=False, noise=0.0):

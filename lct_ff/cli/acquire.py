@@ -148,8 +148,9 @@ def register(subparsers) -> None:
     p.add_argument('--table', action='store_true',
                    help='run FOU 0.1/0.2 deg x spiral/grid instead of one case')
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--knowledge', choices=('propagated', 'ideal'), default='propagated',
-                   help='LCT attitude knowledge model (default: gyro-propagated)')
+    p.add_argument('--knowledge', choices=('gyro', 'arw', 'ideal'), default='gyro',
+                   help='LCT attitude knowledge: gyro model + Eq 6-7 propagation (default), '
+                        'its statistical stand-in, or the truth')
     p.add_argument('--drift', choices=('sinusoid', 'constant'), default='sinusoid',
                    help='body-pointing disturbance model (default sinusoid)')
     p.add_argument('--rate-hz', type=float, default=200.0, help='FSM command rate (Hz)')

@@ -18,12 +18,14 @@ Model (every choice is a parameter of :class:`AcquisitionConfig`; numbers from t
   ``drift_model='constant'``: the line of sight drifts at exactly ``drift_rate_deg_s`` in a
   random direction for the whole run (the worst case taken literally). The attitude truth is
   integrated exactly (:func:`lct_ff.sim.truth.integrate_attitude`).
-- **Attitude knowledge.** ``knowledge='propagated'``: the gyro-propagated LCT estimate between
-  1 Hz ADCS updates, whose error is the ADCS knowledge error at each update (``adcs_sigma_deg``
-  per axis, Table 1: 0.003 deg 3σ for the best bus) plus the integrated gyro angle random walk
-  (``gyro_arw_deg_rt_s``, 0.02 deg/√s = the paper's 0.02² dps²/Hz noise PSD) since the last
-  update: the error budget of Section IV.A (Table 2, quaternion propagation ≈ 0.02-0.03 deg).
-  ``knowledge='ideal'``: the truth (upper bound of the method).
+- **Attitude knowledge.** ``knowledge='gyro'`` (default): the project's estimator chain, i.e.
+  the IAM-20380 model measuring the true rate (:mod:`lct_ff.sim.gyro_model`, noise PSD
+  ``gyro_arw_deg_rt_s``² = the paper's 0.02² dps²/Hz) and Eq 6-7 quaternion propagation
+  (:mod:`lct_ff.core.propagation`) reset at 1 Hz ADCS updates that carry a knowledge error of
+  ``adcs_sigma_deg`` per axis (Table 1: 0.003 deg 3σ for the best bus).
+  ``knowledge='arw'``: a fast statistical stand-in with the same error budget (ADCS error at
+  each update plus the integrated angle random walk since it). ``knowledge='ideal'``: the
+  truth (upper bound of the method).
 - **FSM.** The full Eq 8-18 chain (:func:`lct_ff.core.fsm.feed_forward_batch`) turns the
   estimate and the pattern into mechanical commands inside the limits; the beam goes where the
   *commanded* mechanical angles send it (exact reflection model). Without compensation the
@@ -59,7 +61,7 @@ from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.truth import integrate_attitude
 
-KNOWLEDGE_MODELS = ('propagated', 'ideal')
+KNOWLEDGE_MODELS = ('gyro', 'arw', 'ideal')
 #: 'sinusoid': bounded ADCS limit-cycle-like wander; 'constant': a constant worst-case rate
 DRIFT_MODELS = ('sinusoid', 'constant')
 
@@ -85,7 +87,7 @@ class AcquisitionConfig:
     qpd_noise: float = 0.02
     detect_samples: int = 2
     hold_s: float = 30.0
-    knowledge: str = 'propagated'
+    knowledge: str = 'gyro'
     adcs_rate_hz: float = 1.0
     adcs_sigma_deg: float = 0.001
     gyro_arw_deg_rt_s: float = 0.02
@@ -219,7 +221,7 @@ class Drift:
 
 def knowledge_error_rotvec(rng, t_s: np.ndarray, n_trials: int,
                            cfg: AcquisitionConfig) -> np.ndarray:
-    """Attitude-knowledge error rotation vectors (T, N, 3) rad of the propagated estimate.
+    """Knowledge error rotation vectors (T, N, 3) rad of the ``'arw'`` stand-in model.
 
     At each ADCS update the estimate is reset to the ADCS attitude (error ``N(0, σ_adcs²)`` per
     axis); in between the white gyro rate noise integrates to an angle random walk of
@@ -278,15 +280,55 @@ class Trace:
     pattern_rad: np.ndarray
 
 
-def _simulate_chunk(cfg, pattern, t, drift, trials, beacon_fsm, err_rotvec, rng_det,
-                    with_pattern: bool):
-    """Detections (T, n) for compensated and uncompensated runs of ``trials``."""
+def gyro_propagated_estimate(cfg: AcquisitionConfig, t_s: np.ndarray, q_true: np.ndarray,
+                             drift: Drift, trial: int, rng) -> np.ndarray:
+    """LCT attitude estimate (T, 4) of one trial from the project's estimator chain.
+
+    The IAM-20380 model (:func:`lct_ff.sim.gyro_model.simulate_gyro`: sensor dynamics,
+    band-limited noise, 16-bit quantisation) measures the true drift rate on a grid five times
+    finer than the output rate; the ADCS samples the truth at ``adcs_rate_hz`` with a
+    knowledge error of ``adcs_sigma_deg`` per axis; Eq 6-7 propagation
+    (:func:`lct_ff.core.propagation.quaternion_propagation_batch`) fuses both.
+    """
+    from lct_ff.core.propagation import quaternion_propagation_batch
+    from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
+    dt = 1.0 / cfg.rate_hz
+    t_fine = np.arange(5 * t_s.size) * (dt / 5.0)
+    w_fine, _ = drift.omega(t_fine, trial)
+    psd = cfg.gyro_arw_deg_rt_s ** 2          # dps²/Hz: ARW (deg/√s) squared
+    gcfg = GyroModelConfig(sample_rate_hz=cfg.rate_hz, noise_ts_s=dt,
+                           noise_psd_dps2_per_hz=psd)
+    t_g, w_meas = simulate_gyro(t_fine, w_fine, gcfg, rng)
+    if t_g.size != t_s.size or np.abs(t_g - t_s).max() > 1e-9:
+        raise LctFfError('gyro sample instants do not match the command grid')
+    step = int(round(cfg.rate_hz / cfg.adcs_rate_hz))
+    k = np.arange(0, t_s.size, step)
+    noise = rng.normal(0.0, math.radians(cfg.adcs_sigma_deg), (k.size, 3))
+    q_adcs = quat_multiply(quat_from_rotvec(noise), q_true[k])
+    return quaternion_propagation_batch(t_s[k], q_adcs, t_g, w_meas)
+
+
+def _truth_and_estimate(cfg, t, drift, trials, err_arw, trial_seeds):
+    """True and estimated attitudes (T, n, 4) for the trials of one chunk."""
     n = len(trials)
     q_true = np.empty((t.size, n, 4))
     for j, tr in enumerate(trials):
         w, wd = drift.omega(t, tr)
         q_true[:, j] = integrate_attitude(t, w, IDENTITY, wd)
-    q_est = quat_multiply(quat_from_rotvec(err_rotvec), q_true)
+    if cfg.knowledge == 'gyro':
+        q_est = np.empty_like(q_true)
+        for j, tr in enumerate(trials):
+            q_est[:, j] = gyro_propagated_estimate(
+                cfg, t, q_true[:, j], drift, tr, np.random.default_rng(trial_seeds[tr]))
+    elif cfg.knowledge == 'arw':
+        q_est = quat_multiply(quat_from_rotvec(err_arw[:, trials]), q_true)
+    else:
+        q_est = q_true
+    return q_true, q_est
+
+
+def _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon_fsm, rng_det, with_pattern: bool):
+    """Detections (T, n) and inertial beams for compensated (True) and bare (False) runs."""
     pat = pattern.offset_rad(t)[:, None, :] if with_pattern else None
     beacon = np.einsum('ji,nj->ni', cfg.fsm.axis_matrix, los_fsm(beacon_fsm))
     out = {}
@@ -333,8 +375,13 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     horizon_s = cfg.n_periods * pattern.period_s
     t = np.arange(int(round(horizon_s * cfg.rate_hz))) / cfg.rate_hz
     t_hold = np.arange(int(round(cfg.hold_s * cfg.rate_hz))) / cfg.rate_hz
-    err = knowledge_error_rotvec(np.random.default_rng(seeds[0]), t, n, cfg)
-    err_hold = knowledge_error_rotvec(np.random.default_rng(seeds[1]), t_hold, n, cfg)
+    arw = cfg.knowledge == 'arw'
+    err = knowledge_error_rotvec(np.random.default_rng(seeds[0]), t, n, cfg) if arw else None
+    err_hold = (knowledge_error_rotvec(np.random.default_rng(seeds[1]), t_hold, n, cfg)
+                if arw else None)
+    # per-trial generators: the gyro noise of a trial does not depend on the chunking
+    gyro_seeds = np.random.SeedSequence(int(seeds[0])).spawn(n)
+    gyro_seeds_hold = np.random.SeedSequence(int(seeds[1])).spawn(n)
     rng_det = np.random.default_rng(seeds[2])
     rng_hold = np.random.default_rng(seeds[3])
     chunk = max(1, int(2_000_000 // max(t.size, 1)))
@@ -348,8 +395,9 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
                       unit='chunk')
     for a in starts:
         trials = list(range(a, min(n, a + chunk)))
-        det, beams = _simulate_chunk(cfg, pattern, t, drift, trials, beacon[trials],
-                                     err[:, trials], rng_det, True)
+        q_true, q_est = _truth_and_estimate(cfg, t, drift, trials, err, gyro_seeds)
+        det, beams = _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon[trials], rng_det,
+                                     True)
         for comp in (True, False):
             idx[comp][trials] = first_detection(det[comp], cfg.detect_samples)
         if keep_trace is not None and keep_trace in trials:
@@ -360,8 +408,10 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
                 acquired_index={c: int(idx[c][keep_trace]) for c in idx},
                 pattern_rad=pattern.offset_rad(t))
         # the hold: no pattern, the beacon on the QPD axis at t = 0 (HIL set-up, Section IV.C)
-        det_h, _ = _simulate_chunk(cfg, pattern, t_hold, drift, trials, np.zeros((len(trials),
-                                   2)), err_hold[:, trials], rng_hold, False)
+        q_true, q_est = _truth_and_estimate(cfg, t_hold, drift, trials, err_hold,
+                                            gyro_seeds_hold)
+        det_h, _ = _simulate_chunk(cfg, pattern, t_hold, q_true, q_est,
+                                   np.zeros((len(trials), 2)), rng_hold, False)
         for comp in (True, False):
             in_fov[comp][trials] = det_h[comp].mean(axis=0)
     result = {'config': cfg.to_dict() | {'period_s': pattern.period_s,
