@@ -132,3 +132,22 @@ def test_fsm_output_without_port_drops_and_counts(tmp_path):
         assert d['tx_dropped'] == 1 and d['state'] == 'disconnected'
     finally:
         out.close()
+
+
+def test_slow_replies_are_dropped_as_late_readings():
+    emu = HexapodEmulator(lambda t: (np.zeros(3), np.zeros(3))).start()
+    be = HexapodAdcsBackend(HexapodConfig(port=emu.port, timeout_s=0.5, backoff=FAST),
+                            poll_rate_hz=50.0, max_round_trip_s=0.01)
+    try:
+        assert _wait(lambda: be.readings >= 2)
+        emu.reply_delay_s = 0.03          # answered, but 30 ms late: the stamp is uncertain
+        be.poll()
+        assert _wait(lambda: be.late_readings >= 3)
+        n = be.readings
+        assert _wait(lambda: be.late_readings >= 6)
+        assert be.readings == n and be.poll() == [] and be.errors == 0
+        emu.reply_delay_s = 0.0
+        assert _wait(lambda: be.readings > n)
+    finally:
+        be.close()
+        emu.stop()

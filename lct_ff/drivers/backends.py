@@ -160,16 +160,24 @@ class HexapodAdcsBackend:
         ``1 / adcs_rate_hz`` s of host time is also an ADCS sample.
     forward_link : LinkConfig, optional
         When given, each ADCS attitude is also sent to the terminal (writer-side link).
+    max_round_trip_s : float
+        A reading whose request-to-reply time exceeds this is dropped (counted in
+        ``late_readings``): its stamp, the midpoint of request and reply, is uncertain by half
+        the round trip, which at 0.2 rad/s and 50 ms would be a 0.3 deg error in the truth.
     """
 
     def __init__(self, config: HexapodConfig, poll_rate_hz: float = 50.0,
                  adcs_rate_hz: float = 1.0, forward_link: LinkConfig | None = None, *,
-                 clock=time.time, max_queue: int = 10000):
+                 max_round_trip_s: float = 0.01, clock=time.time, max_queue: int = 10000):
         if not (math.isfinite(poll_rate_hz) and 0 < poll_rate_hz <= 1000):
             raise LctFfError(f'poll_rate_hz must be in (0, 1000], got {poll_rate_hz!r}')
         if not (math.isfinite(adcs_rate_hz) and 0 < adcs_rate_hz <= poll_rate_hz):
             raise LctFfError(f'adcs_rate_hz must be in (0, poll_rate_hz], '
                              f'got {adcs_rate_hz!r}')
+        if not (math.isfinite(max_round_trip_s) and max_round_trip_s > 0):
+            raise LctFfError(f'max_round_trip_s must be > 0 s, got {max_round_trip_s!r}')
+        self.max_round_trip_s = float(max_round_trip_s)
+        self.late_readings = 0
         self.client = HexapodClient(config, clock=clock)
         self.poll_period_s = 1.0 / poll_rate_hz
         self.adcs_period_s = 1.0 / adcs_rate_hz
@@ -190,10 +198,12 @@ class HexapodAdcsBackend:
         next_t = time.monotonic()
         while not self._stop.is_set():
             sample = self.client.position_current()
-            if sample.ok:
-                self._accept(sample)
-            else:
+            if not sample.ok:
                 self.errors += 1
+            elif sample.round_trip_s > self.max_round_trip_s:
+                self.late_readings += 1
+            else:
+                self._accept(sample)
             next_t += self.poll_period_s
             delay = next_t - time.monotonic()
             if delay < 0:                  # overran (timeouts): do not try to catch up
@@ -223,6 +233,7 @@ class HexapodAdcsBackend:
     def diagnostics(self) -> dict:
         d = {f'hexapod/{k}': v for k, v in self.client.counts.items()}
         d.update(readings=self.readings, errors=self.errors, adcs_forwarded=self.adcs_sent,
+                 late_readings=self.late_readings,
                  connected=self.client.connected, last_error=self.client.last_error)
         if self.forward is not None:
             d.update({f'serial/{k}': v for k, v in self.forward.stats().items()

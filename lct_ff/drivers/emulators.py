@@ -45,6 +45,11 @@ LOCALHOST = '127.0.0.1'
 class MotionTruth:
     """Exact truth of a motion, indexed by host time ``t_host_s = t_epoch_s + t_scenario_s``.
 
+    The attitude is integrated exactly on a uniform grid
+    (:func:`lct_ff.sim.truth.truth_from_motion`) and interpolated between grid points by slerp
+    (error ~ ``(|ω| dt)² / 8`` rad: 5e-9 rad at 0.2 rad/s on the default 1 ms grid), so a
+    reading at an arbitrary instant is not biased by a hold.
+
     Parameters
     ----------
     motion : Motion
@@ -54,25 +59,30 @@ class MotionTruth:
     duration_s : float
         Scenario length; after it the attitude holds and the rate is zero.
     dt_s : float
-        Truth grid step, s (1e-4 s resolves the sensor's 1 kHz dynamics).
+        Truth grid step, s.
     """
 
-    def __init__(self, motion, t_epoch_s: float, duration_s: float, dt_s: float = 1e-4,
+    def __init__(self, motion, t_epoch_s: float, duration_s: float, dt_s: float = 1e-3,
                  q0=(0.0, 0.0, 0.0, 1.0)):
+        from scipy.spatial.transform import Rotation, Slerp
+
         from lct_ff.sim.truth import truth_from_motion
         self.motion = motion
         self.t_epoch_s = float(t_epoch_s)
         self.duration_s = float(duration_s)
         self.truth = truth_from_motion(motion, duration_s, dt_s, q0=np.asarray(q0, float))
         self.dt_s = self.truth.dt_s
-
-    def _index(self, t_host_s) -> np.ndarray:
-        k = np.floor((np.asarray(t_host_s, float) - self.t_epoch_s) / self.dt_s + 1e-9)
-        return np.clip(k, 0, self.truth.t_s.size - 1).astype(np.int64)
+        self._t_end = float(self.truth.t_s[-1])
+        # scipy's quaternions are the same four numbers (lct_ff.core.quaternion conventions)
+        self._slerp = Slerp(self.truth.t_s, Rotation.from_quat(self.truth.q))
 
     def q_at(self, t_host_s) -> np.ndarray:
-        """True attitude (zero-order hold on the truth grid) at host time(s)."""
-        return self.truth.q[self._index(t_host_s)]
+        """True attitude at host time(s) (held before the epoch and after the end)."""
+        return self.q_at_scenario(np.asarray(t_host_s, float) - self.t_epoch_s)
+
+    def q_at_scenario(self, t_s) -> np.ndarray:
+        """True attitude at scenario time(s) ``t_s`` (s since the epoch)."""
+        return self._slerp(np.clip(np.asarray(t_s, float), 0.0, self._t_end)).as_quat()
 
     def omega_at(self, t_host_s) -> np.ndarray:
         """True body rate (rad/s) at host time(s); zero outside the scenario."""
@@ -273,6 +283,8 @@ class TerminalEmulator:
         self.fsm_commands: list = []
         #: every gyro sample sent: (t_host_true_s, t_mcu_us_unwrapped, omega_meas_rad_s)
         self.samples_sent: list = []
+        #: host time each sample's frame was written minus its sample time (s)
+        self.write_lateness_s: list = []
 
     # ------------------------------------------------------------------ clock
     def mcu_time_us(self, t_host_s: float) -> int:
@@ -355,6 +367,9 @@ class TerminalEmulator:
             self._seq = (self._seq + 1) & 0xFFFF
             self.sent += 1
         self.port.write(bytes(out))
+        t_w = self._clock()
+        with self._lock:
+            self.write_lateness_s.extend(t_w - t for t, _ in due)
 
     def _send_status(self, now: float) -> None:
         st = self.decoder.stats
@@ -382,6 +397,7 @@ class TerminalEmulator:
         """Copies of what the emulator sent and received (thread-safe)."""
         with self._lock:
             return dict(samples_sent=list(self.samples_sent), attitudes=list(self.attitudes),
+                        write_lateness_s=list(self.write_lateness_s),
                         fsm_commands=list(self.fsm_commands), sent=self.sent,
                         corrupted=self.corrupted,
                         rx_bad=self.decoder.stats.frames_bad)

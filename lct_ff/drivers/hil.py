@@ -88,9 +88,18 @@ def serve(argv=None) -> int:
              'fsm_dac_max': [max(m.dac_x for m in fsm), max(m.dac_y for m in fsm)] if fsm
              else None,
              'hexapod_calls': hexapod.calls, 'hexapod_connections': hexapod.connections,
+             'terminal_write_lateness_us': _pct_us(snap['write_lateness_s']),
              'pty_bytes_dropped': terminal.port.bytes_dropped}
     Path(args.stats_file).write_text(json.dumps(stats))
     return 0
+
+
+def _pct_us(x_s) -> dict | None:
+    if not x_s:
+        return None
+    x = np.asarray(x_s) * 1e6
+    return {'min': float(x.min()), 'median': float(np.median(x)),
+            'p99': float(np.percentile(x, 99))}
 
 
 # --------------------------------------------------------------------------------------------
@@ -214,23 +223,19 @@ class HilEmulation:
 
 
 class _ExactTruth:
-    """Exact attitude of the bench motion at arbitrary stamps (slerp on a 1e-4 s grid)."""
+    """Exact attitude of the bench motion at arbitrary stamps (ns)."""
 
     def __init__(self, scenario: str, scenario_file: str, epoch_ns: int, duration_s: float):
-        from scipy.spatial.transform import Rotation, Slerp
-
+        from lct_ff.drivers.emulators import MotionTruth
         from lct_ff.nodes.sim_backends import scenario_motion
-        from lct_ff.sim.truth import truth_from_motion
+        self.truth = MotionTruth(scenario_motion(scenario, scenario_file), epoch_ns / NS_PER_S,
+                                 max(duration_s, 0.01), dt_s=1e-3)
         self.epoch_ns = int(epoch_ns)
-        rec = truth_from_motion(scenario_motion(scenario, scenario_file),
-                                max(duration_s, 1e-3), 1e-4)
-        # scipy quaternions are the same four numbers (lct_ff.core.quaternion conventions)
-        self._slerp = Slerp(rec.t_s, Rotation.from_quat(rec.q))
-        self._t_end = float(rec.t_s[-1])
 
     def at(self, t_ns) -> np.ndarray:
-        t = np.clip((np.asarray(t_ns, np.int64) - self.epoch_ns) / NS_PER_S, 0.0, self._t_end)
-        return self._slerp(t).as_quat()
+        # differences in integer ns first: float seconds since 1970 carry only ~0.2 us
+        t = (np.asarray(t_ns, np.int64) - self.epoch_ns) / NS_PER_S
+        return self.truth.q_at_scenario(t)
 
 
 def format_hil(h: dict) -> str:

@@ -124,6 +124,9 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
         Param('rotation_convention', 'xyz', 'How U, V, W compose into the attitude: xyz = '
               'extrinsic X, Y, Z = Eq 9 hexapod Euler angles (see docs/hardware.md).',
               choices=ROTATION_CONVENTIONS, read_only=True),
+        Param('hexapod_max_round_trip_s', 0.01, 'Readings with a longer request-to-reply '
+              'time are dropped (their stamp is uncertain by half of it), s.',
+              min_value=1e-4, max_value=10.0, read_only=True),
         Param('forward_serial_port', '', 'Serial device to forward each ADCS attitude to '
               '(the terminal MCU, as on the paper bench); empty = no forwarding.',
               read_only=True),
@@ -143,7 +146,8 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
     # the reference (truth) rate is the poll rate; ADCS samples are decimated from it
     return _NodeAdcsBackend(HexapodAdcsBackend(cfg, poll_rate_hz=params['reference_rate_hz'],
                                                adcs_rate_hz=params['adcs_rate_hz'],
-                                               forward_link=fwd))
+                                               forward_link=fwd,
+                                               max_round_trip_s=p['hexapod_max_round_trip_s']))
 
 
 # --------------------------------------------------------------------------------------------
