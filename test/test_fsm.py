@@ -253,6 +253,36 @@ def test_batch_agrees_with_per_sample_including_limits():
     assert ff.n_saturated == int(batch.saturated.sum())
 
 
+def test_scalar_per_sample_forms_equal_the_vectorised_forms():
+    # the per-sample path uses math-module forms for speed; they must agree with the numpy
+    # forms to rounding (1e-15 rad: a few ulp of angles <= 0.1 rad, rounding order differs)
+    rng = np.random.default_rng(7)
+    q = quat_from_rotvec(rng.normal(0.0, 0.5, (400, 3)))
+    p = quat_from_rotvec(rng.normal(0.0, 0.5, (400, 3)))
+    q[:5] = quat_multiply(quat_from_euler_321([[0.3, math.pi / 2, 0.1]] * 5), p[:5])  # lock
+    vec = fsm.hxp_to_fsm(fsm.pointing_error_hxp(q, p), CFG.axis_map)[:, :2]
+    sca = np.array([fsm._pointing_error_fsm_scalar(a, b, CFG.axis_map) for a, b in zip(q, p)])
+    assert np.abs(vec - sca).max() < 1e-12   # gimbal-lock rows: atan2 of ~1e-16 entries
+    assert np.abs(vec[5:] - sca[5:]).max() < 1e-15
+    opt = rng.uniform(-0.05, 0.05, (400, 2))      # beyond the ±0.035 rad reachable range too
+    mech_v, flags_v = fsm.optical_exa_to_mech(opt, CFG)
+    out = [fsm._optical_exa_to_mech_scalar(x, y, CFG) for x, y in opt]
+    assert np.abs(mech_v - np.array([o[:2] for o in out])).max() < 1e-15
+    assert np.array_equal(flags_v, [o[2] for o in out])
+    assert flags_v.any() and not flags_v.all()
+
+
+def test_per_sample_step_is_fast_enough_for_a_1khz_node():
+    # generous bound (shared CI machine): the math-module path takes ~30-60 µs here
+    import time
+    ff = FsmFeedForward(CFG, SpiralPattern())
+    q = quat_from_euler_321([0.0, 1e-3, 2e-3])
+    t0 = time.perf_counter()
+    for k in range(500):
+        ff.step(k * 1e-3, q, _target())
+    assert (time.perf_counter() - t0) / 500 < 1e-3
+
+
 def test_construction_rejects_bad_arguments():
     with pytest.raises(LctFfError):
         FsmFeedForward({'magnification': 5.0})

@@ -48,12 +48,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 import enum
+import functools
 import math
 
 import numpy as np
 
 from lct_ff.core.patterns import superpose
 from lct_ff.core.quaternion import (
+    GIMBAL_LOCK_COS,
     _euler_321_from_matrix,
     _otimes,
     attitude_matrix,
@@ -244,8 +246,9 @@ def pointing_error_hxp(q_lct, q_target) -> np.ndarray:
     """Hexapod-frame Euler angles ``θ_hxp = [θx, θy, θz]`` (rad) of the pointing error.
 
     ``q_err = q̂ ⊗ q_target⁻¹`` (Section III.C with the appendix product, Eq 27-28), its attitude
-    matrix (Eq 8) and the 3-2-1 Euler angles of Eq 9. Unit quaternions required (checked).
-    Broadcasts over leading dimensions.
+    matrix (Eq 8) and the 3-2-1 Euler angles of Eq 9. Expects finite unit quaternions (not
+    checked here: :class:`FsmFeedForward` cleans its input, :func:`feed_forward_batch`
+    validates). Broadcasts over leading dimensions.
     """
     q_err = _otimes(np.asarray(q_lct, float), np.asarray(q_target, float)
                     * np.array([-1.0, -1.0, -1.0, 1.0]))
@@ -261,12 +264,22 @@ def hxp_to_fsm(theta_hxp_rad, axis_map=PAPER_AXIS_MAP) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Eq 11-17: optical <-> mechanical
 # --------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=16)
 def _mirror_frame(static_angle_rad: float):
+    """Rest beam ``r0`` and the optical-angle axes ``ex``, ``ey`` (mirror frame, read-only)."""
     s2 = 2.0 * static_angle_rad
     r0 = np.array([0.0, math.sin(s2), -math.cos(s2)])
     ex = -np.array([0.0, math.cos(s2), math.sin(s2)])
     ey = np.array([-1.0, 0.0, 0.0])
+    for v in (r0, ex, ey):
+        v.flags.writeable = False
     return r0, ex, ey
+
+
+@functools.lru_cache(maxsize=16)
+def _mirror_frame_tuple(static_angle_rad: float):
+    """:func:`_mirror_frame` as plain float tuples (fast scalar arithmetic)."""
+    return tuple(tuple(float(c) for c in v) for v in _mirror_frame(static_angle_rad))
 
 
 def mirror_normal(theta_mech_rad, static_angle_rad: float = math.radians(45.0)) -> np.ndarray:
@@ -456,9 +469,11 @@ def _optical_limit(theta_int: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def slew_limit(theta_prev_rad, theta_req_rad, dt_s: float, rate_max_rad_s: float):
     """Clamp a mechanical step to ``rate_max · dt`` per axis; returns (theta, limited)."""
     step_max = rate_max_rad_s * dt_s
-    step = np.asarray(theta_req_rad, float) - np.asarray(theta_prev_rad, float)
+    req = np.asarray(theta_req_rad, float)
+    step = req - np.asarray(theta_prev_rad, float)
     clamped = np.clip(step, -step_max, step_max)
-    return theta_prev_rad + clamped, bool(np.any(clamped != step))
+    hit = clamped != step
+    return np.where(hit, theta_prev_rad + clamped, req), bool(np.any(hit))
 
 
 # --------------------------------------------------------------------------------------------
@@ -507,18 +522,23 @@ class FsmCommand:
         return bool(self.limits & ~Limit.NON_UNIT)
 
 
-def _clean_quaternion(q) -> tuple[np.ndarray | None, Limit]:
+def _clean_quaternion(q) -> tuple[tuple | None, Limit]:
+    """Four finite floats normalised to unit length, or None (flagged) if impossible."""
     try:
-        arr = np.asarray(q, dtype=float).reshape(4)
+        if isinstance(q, np.ndarray):
+            vals = q.reshape(4).tolist()
+        else:
+            vals = [float(v) for v in q]
+        if len(vals) != 4:
+            return None, Limit.INVALID_INPUT
+        x, y, z, w = (float(v) for v in vals)
     except (TypeError, ValueError):
         return None, Limit.INVALID_INPUT
-    if not np.all(np.isfinite(arr)):
-        return None, Limit.INVALID_INPUT
-    norm = float(np.linalg.norm(arr))
-    if not norm > 1e-9 or not math.isfinite(norm):
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(norm) and norm > 1e-9):
         return None, Limit.INVALID_INPUT
     flag = Limit.NON_UNIT if abs(norm - 1.0) > 1e-6 else Limit.NONE
-    return arr / norm, flag
+    return (x / norm, y / norm, z / norm, w / norm), flag
 
 
 def optical_exa_to_mech(theta_exa_rad, config: FsmChainConfig):
@@ -553,6 +573,96 @@ def _dac_stage(mech: np.ndarray, config: FsmChainConfig):
         mech_out = np.where(hit[..., None],
                             mech_from_dac(dac_c, coeffs, config.theta_mech_max_rad), mech)
     return dac_c, mech_out, np.where(hit, int(Limit.DAC_RANGE), 0)
+
+
+# --------------------------------------------------------------------------------------------
+# scalar forms of the chain for the per-sample path (tens of microseconds instead of a
+# millisecond of small-array numpy calls); tested against the vectorised forms above
+# --------------------------------------------------------------------------------------------
+def _pointing_error_fsm_scalar(q, p, axis_map) -> tuple[float, float]:
+    """Eq 8-10 for one pair of unit quaternions: FSM-frame error ``(x, y)`` (rad)."""
+    q1, q2, q3, q4 = q
+    p1, p2, p3, p4 = -p[0], -p[1], -p[2], p[3]
+    # q_err = q ⊗ p⁻¹ (Markley product, Eq 27a/28)
+    e1 = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
+    e2 = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
+    e3 = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
+    e4 = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
+    # the Eq 8 elements Eq 9 needs
+    m11 = e1 * e1 - e2 * e2 - e3 * e3 + e4 * e4
+    m12 = 2 * (e1 * e2 + e3 * e4)
+    m13 = 2 * (e1 * e3 - e2 * e4)
+    if math.hypot(m11, m12) < GIMBAL_LOCK_COS:
+        tx = math.atan2(-2 * (e3 * e2 - e1 * e4), -e1 * e1 + e2 * e2 - e3 * e3 + e4 * e4)
+        tz = 0.0
+    else:
+        tx = math.atan2(2 * (e2 * e3 + e1 * e4), -e1 * e1 - e2 * e2 + e3 * e3 + e4 * e4)
+        tz = math.atan2(m12, m11)
+    ty = math.asin(-min(1.0, max(-1.0, m13)))
+    theta = (tx, ty, tz)
+    row_x, row_y = axis_map[0], axis_map[1]
+    return (row_x[0] * theta[0] + row_x[1] * theta[1] + row_x[2] * theta[2],
+            row_y[0] * theta[0] + row_y[1] * theta[1] + row_y[2] * theta[2])
+
+
+def _optical_exa_to_mech_scalar(x: float, y: float, cfg: FsmChainConfig):
+    """Scalar :func:`optical_exa_to_mech`: ``(δx, δy, flags)``."""
+    ix, iy = cfg.magnification * x, cfg.magnification * y          # Eq 11
+    bound = math.asin(_MAX_SIN_INT)
+    flags = 0
+    if abs(ix) > bound or abs(iy) > bound:
+        flags |= Limit.OPTICAL_RANGE
+    cx, cy = min(bound, max(-bound, ix)), min(bound, max(-bound, iy))
+    sx, sy = math.sin(cx), math.sin(cy)
+    n2 = sx * sx + sy * sy
+    if n2 > _MAX_SIN_INT ** 2:
+        scale = _MAX_SIN_INT / math.sqrt(n2)
+        sx, sy = sx * scale, sy * scale
+        flags |= Limit.OPTICAL_RANGE
+    # exact inverse: the normal bisects d and -r (see optical_to_mech_exact)
+    r0, ex, ey = _mirror_frame_tuple(cfg.static_angle_rad)
+    w = math.sqrt(min(1.0, max(0.0, 1.0 - sx * sx - sy * sy)))
+    r = (sx * ex[0] + sy * ey[0] + w * r0[0], sx * ex[1] + sy * ey[1] + w * r0[1],
+         sx * ex[2] + sy * ey[2] + w * r0[2])
+    n = (-r[0], -r[1], 1.0 - r[2])
+    norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    dy = math.asin(min(1.0, max(-1.0, n[0] / norm)))
+    dx = math.atan2(-n[1] / norm, n[2] / norm) - cfg.static_angle_rad
+    m = cfg.theta_mech_max_rad
+    cdx, cdy = min(m, max(-m, dx)), min(m, max(-m, dy))
+    if cdx != dx or cdy != dy:
+        flags |= Limit.MECH_RANGE
+    return cdx, cdy, flags
+
+
+def _mech_to_optical_exa_scalar(dx: float, dy: float, cfg: FsmChainConfig):
+    """Scalar :func:`mech_to_optical_exa` (exact reflection, then Eq 11 inverted)."""
+    tx = cfg.static_angle_rad + dx
+    cdy = math.cos(dy)
+    n1, n2, n3 = math.sin(dy), -math.sin(tx) * cdy, math.cos(tx) * cdy
+    r = (-2.0 * n3 * n1, -2.0 * n3 * n2, 1.0 - 2.0 * n3 * n3)     # r = d − 2 (d·n) n
+    _, ex, ey = _mirror_frame_tuple(cfg.static_angle_rad)
+    ox = r[0] * ex[0] + r[1] * ex[1] + r[2] * ex[2]
+    oy = r[0] * ey[0] + r[1] * ey[1] + r[2] * ey[2]
+    return (math.asin(min(1.0, max(-1.0, ox))) / cfg.magnification,
+            math.asin(min(1.0, max(-1.0, oy))) / cfg.magnification)
+
+
+def _dac_scalar(dx: float, dy: float, cfg: FsmChainConfig):
+    """Scalar :func:`_dac_stage`: ``(codes, (δx, δy), flags)``."""
+    codes = []
+    hit = False
+    for th, c in ((dx, cfg.dac_coeffs_x), (dy, cfg.dac_coeffs_y)):
+        code = c[0] + th * (c[1] + th * (c[2] + th * c[3]))          # Eq 18
+        if cfg.dac_round:
+            code = float(round(code))
+        clipped = min(cfg.dac_max, max(cfg.dac_min, code))
+        hit = hit or clipped != code
+        codes.append(clipped)
+    if not hit:
+        return codes, (dx, dy), 0
+    mech = mech_from_dac(np.array(codes), cfg.dac_coeffs, cfg.theta_mech_max_rad)
+    return codes, (float(mech[0]), float(mech[1])), int(Limit.DAC_RANGE)
 
 
 class FsmFeedForward:
@@ -590,8 +700,8 @@ class FsmFeedForward:
         """Zero the state and counters; the pattern restarts at ``t_start_s``."""
         self.t_start_s = t_start_s
         self._t_prev: float | None = None
-        self._mech_prev = np.zeros(2)
-        self._err_prev = np.zeros(2)
+        self._mech_prev = (0.0, 0.0)
+        self._err_prev = (0.0, 0.0)
         self.n_steps = 0
         self.n_saturated = 0
         self.limit_counts = {flag.name: 0 for flag in Limit if flag}
@@ -616,8 +726,7 @@ class FsmFeedForward:
         if q1 is None or q2 is None:
             err = self._err_prev
         else:
-            theta_hxp = pointing_error_hxp(q1, q2)
-            err = hxp_to_fsm(theta_hxp, self.config.axis_map)[:2]
+            err = _pointing_error_fsm_scalar(q1, q2, self.config.axis_map)   # Eq 8-10
             self._err_prev = err
         time_ok = math.isfinite(t) and (self._t_prev is None or t > self._t_prev)
         if not math.isfinite(t):
@@ -625,21 +734,33 @@ class FsmFeedForward:
         if time_ok and self.t_start_s is None:
             self.t_start_s = t
         pattern = self._pattern(t) if time_ok else np.zeros(2)
-        requested = superpose(pattern, err, self.compensate)   # Fig 2
-        mech, f_mech = optical_exa_to_mech(requested, self.config)
-        flags |= Limit(int(f_mech))
+        # Fig 2: pattern + compensation (= pattern − error)
+        req = ((pattern[0] - err[0], pattern[1] - err[1]) if self.compensate
+               else (float(pattern[0]), float(pattern[1])))
+        mx, my, f_mech = _optical_exa_to_mech_scalar(req[0], req[1], self.config)
+        flags |= Limit(f_mech)
         if not time_ok:
             if self._t_prev is not None:
                 flags |= Limit.TIME
-            mech = self._mech_prev.copy() if self._t_prev is not None else mech
+                mx, my = self._mech_prev
         elif self._t_prev is not None:
-            mech, hit = slew_limit(self._mech_prev, mech, t - self._t_prev,
-                                   self.config.slew_rate_max_rad_s)
-            if hit:
+            step_max = self.config.slew_rate_max_rad_s * (t - self._t_prev)
+            px, py = self._mech_prev
+            sx = min(step_max, max(-step_max, mx - px))
+            sy = min(step_max, max(-step_max, my - py))
+            # an unclamped axis keeps the requested value bit for bit (as the batch form does)
+            if sx != mx - px:
                 flags |= Limit.SLEW
-        dac, mech, f_dac = _dac_stage(mech, self.config)
-        flags |= Limit(int(f_dac))
-        self._mech_prev = mech
+                mx = px + sx
+            if sy != my - py:
+                flags |= Limit.SLEW
+                my = py + sy
+        codes, (mx, my), f_dac = _dac_scalar(mx, my, self.config)
+        flags |= Limit(f_dac)
+        mech = np.array([mx, my])
+        dac = np.array(codes)
+        requested = np.array(req, float)
+        self._mech_prev = (mx, my)
         if time_ok:
             self._t_prev = t
         self.n_steps += 1
@@ -652,7 +773,8 @@ class FsmFeedForward:
         return FsmCommand(t_s=t if math.isfinite(t) else (self._t_prev or 0.0),
                           theta_error_rad=np.array(err, float),
                           theta_pattern_rad=pattern,
-                          theta_optical_rad=mech_to_optical_exa(mech, self.config),
+                          theta_optical_rad=np.array(
+                              _mech_to_optical_exa_scalar(mx, my, self.config)),
                           theta_optical_requested_rad=requested,
                           theta_mech_rad=mech, dac=dac, limits=cmd_limits,
                           n_steps=self.n_steps, n_saturated=self.n_saturated)
@@ -727,7 +849,8 @@ def feed_forward_batch(config: FsmChainConfig, t_s, q_lct, q_target, pattern_off
             step = mech_req[k] - mech[k - 1]
             clamped = np.clip(step, -step_max[k - 1], step_max[k - 1])
             slew[k] = np.any(clamped != step, axis=-1)
-            _, mech[k], _ = _dac_stage(mech[k - 1] + clamped, config)
+            limited = np.where(clamped != step, mech[k - 1] + clamped, mech_req[k])
+            _, mech[k], _ = _dac_stage(limited, config)
     dac, mech, f_dac = _dac_stage(mech, config)
     flags = flags | np.where(slew, int(Limit.SLEW), 0) | f_dac
     return FsmBatch(t_s=t, theta_error_rad=err, theta_pattern_rad=pat,
