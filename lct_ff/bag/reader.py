@@ -84,6 +84,19 @@ def iter_decoded(path, topics: Iterable[str] | None = None) -> Iterator[tuple[Ra
                                   bytes(msg.data), msg.sequence), obj)
 
 
+def read_metadata(path, name: str) -> dict[str, str] | None:
+    """The MCAP metadata record ``name`` of a bag (first file holding it), or None."""
+    for f in bag_files(path):
+        with open(f, 'rb') as fh:
+            try:
+                for m in make_reader(fh).iter_metadata():
+                    if m.name == name:
+                        return dict(m.metadata)
+            except (McapError, EOFError, ValueError):
+                continue
+    return None
+
+
 @dataclass
 class TopicSummary:
     name: str

@@ -206,6 +206,7 @@ class BagWriter:
         self._sequence: dict[str, int] = {}
         self._chunk_first_ns: int | None = None
         self._closed = False
+        self._extra_metadata: dict[str, dict[str, str]] = {}
         self._open_file()
 
     # -- files ------------------------------------------------------------------------------
@@ -225,6 +226,8 @@ class BagWriter:
         self._chunk_first_ns = None
         for t in self.topics.values():
             self._register(t)
+        for name, data in self._extra_metadata.items():
+            self._writer.add_metadata(name, data)
 
     def _close_file(self) -> None:
         w = self._writer
@@ -281,6 +284,17 @@ class BagWriter:
         self._sequence[name] = 0
         self._register(t)
         return t
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A named MCAP metadata record (string map), written at once into the current file
+        and at the start of every later split file (e.g. the parameters of the run)."""
+        if self._closed:
+            raise LctFfError('bag writer is closed')
+        if not name or name == 'rosbag2':
+            raise LctFfError(f'metadata name {name!r} is empty or reserved')
+        clean = {str(k): str(v) for k, v in data.items()}
+        self._extra_metadata[name] = clean
+        self._writer.add_metadata(name, clean)
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:

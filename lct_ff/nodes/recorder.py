@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from datetime import datetime
 import importlib
+from pathlib import Path
 import sys
 import time
 
@@ -26,6 +27,9 @@ from lct_ff.nodes.base import LctNode
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
+
+#: MCAP metadata record holding the run's parameter files ({path: YAML text})
+PARAMETERS_METADATA = 'lct_ff.parameters'
 
 PARAMS = [
     Param('output', '', 'Bag directory to create; empty = rosbag2_YYYY_MM_DD-HH_MM_SS in the '
@@ -52,6 +56,9 @@ PARAMS = [
           min_value=0.05, max_value=60.0, read_only=True),
     Param('queue_depth', 1000, 'Subscription history depth (messages) per topic.',
           min_value=1, max_value=100000, read_only=True),
+    Param('embed_files', [''], 'Parameter files stored in the bag (MCAP metadata '
+          f'{PARAMETERS_METADATA!r}) besides every --params-file the process was started '
+          'with, so `lct-ff regress` re-runs with the parameters of the run.', read_only=True),
 ]
 
 
@@ -80,6 +87,11 @@ def type_hash_str(type_hash) -> str:
     return ''
 
 
+def params_files(argv: list[str]) -> list[str]:
+    """The ``--params-file FILE`` arguments in a command line (after ``--ros-args``)."""
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
+
+
 def default_bag_name() -> str:
     return datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
 
@@ -101,6 +113,7 @@ class RecorderNode(LctNode):
             max_file_duration_s=p['max_file_duration_s'], flush_period_s=p['flush_period_s'])
         self.writer = BagWriter(p['output'] or default_bag_name(), settings)
         self.bag_dir = self.writer.bag_dir
+        self._embed_parameter_files([f for f in p['embed_files'] if f] + params_files(sys.argv))
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: dict[str, str] = {}
         self.counts: dict[str, int] = {}
@@ -112,6 +125,16 @@ class RecorderNode(LctNode):
             # a quiet graph must not keep a chunk in memory forever
             self.create_timer(p['flush_period_s'], self.writer.flush)
         self.get_logger().info(f'recording into {self.bag_dir}')
+
+    def _embed_parameter_files(self, files: list[str]) -> None:
+        data = {}
+        for f in dict.fromkeys(files):
+            try:
+                data[str(Path(f).resolve())] = Path(f).read_text()
+            except OSError as exc:
+                self.get_logger().warning(f'cannot embed parameter file {f}: {exc}')
+        if data:
+            self.writer.add_metadata(PARAMETERS_METADATA, data)
 
     def _status(self):
         level = WARN if self.skipped else OK

@@ -1,0 +1,356 @@
+"""``lct-ff regress BAG [--tolerance NAME=VALUE ...] [--set NODE.PARAM=VALUE ...] [--live]``.
+
+Deterministic mode (default): the recorded sensor inputs (``/gyro/rate_raw``,
+``/adcs/attitude``, ``/lct/target_attitude``) are fed, in the order the recorder received them,
+straight into the callbacks of the *current* ``gyro_calibrator``, ``attitude_propagator`` and
+``fsm_commander`` node classes (constructed in this process with the run's parameters, never
+spun: no DDS traffic, no wall-clock dependence). What they publish is captured and compared
+with the outputs recorded in the bag (:mod:`lct_ff.bag.regress`) and, for the attitude, with
+the reference ``/truth/attitude`` (Table-2 ``RMSE_α``). Exit status 1 with a readable report
+when anything drifts beyond tolerance, 0 otherwise.
+
+Live mode (``--live``): the inputs are replayed by the player node (with ``/clock``) through the
+three nodes started as processes with ``use_sim_time:=true``, their outputs are recorded into a
+new bag and compared in the same way with :meth:`Tolerances.loose` bounds.
+
+Parameters of the run: the parameter files the recorder embedded in the bag (metadata
+``lct_ff.parameters``), else ``config/bench.yaml`` merged over ``config/<node>.yaml``; then
+``--params FILE`` and ``--set node.param=value`` (YAML value) on top.
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import yaml
+
+from lct_ff.errors import LctFfError
+
+#: the nodes re-run: name -> (module, class)
+CHAIN = {
+    'gyro_calibrator': ('lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode'),
+    'attitude_propagator': ('lct_ff.nodes.attitude_propagator', 'AttitudePropagatorNode'),
+    'fsm_commander': ('lct_ff.nodes.fsm_commander', 'FsmCommanderNode'),
+}
+INPUT_TOPICS = ('/gyro/rate_raw', '/adcs/attitude', '/lct/target_attitude')
+OUTPUT_TOPICS = ('/gyro/rate', '/gyro/bias', '/lct/attitude', '/fsm/command', '/fsm/dac')
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+# --------------------------------------------------------------------------------------------
+def _ros_blocks(text: str, source: str) -> dict:
+    data = yaml.safe_load(text) or {}
+    if not isinstance(data, dict):
+        raise LctFfError(f'{source}: expected a mapping of node names')
+    out = {}
+    for node, block in data.items():
+        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+            out[str(node)] = dict(block['ros__parameters'])
+    return out
+
+
+def _merge(dst: dict, blocks: dict) -> None:
+    for node in CHAIN:
+        dst.setdefault(node, {})
+        dst[node].update(blocks.get('/**', {}))
+        dst[node].update(blocks.get(node, {}))
+
+
+def run_parameters(bag, params_files=(), sets=()) -> tuple[dict, str]:
+    """``({node: {param: value}}, where they came from)`` for the re-run (see module doc)."""
+    from lct_ff.bag.reader import read_metadata
+    from lct_ff.nodes.recorder import PARAMETERS_METADATA
+    params: dict = {n: {} for n in CHAIN}
+    embedded = read_metadata(bag, PARAMETERS_METADATA)
+    if embedded:
+        for path, text in embedded.items():
+            _merge(params, _ros_blocks(text, f'{path} (embedded in the bag)'))
+        source = 'parameters embedded in the bag'
+    else:
+        from lct_ff.bench import GRAPH, config_dir, merged_parameters
+        merged = merged_parameters(config_dir() / 'bench.yaml',
+                                   [s for s in GRAPH if s.name in CHAIN])
+        _merge(params, merged)
+        source = f'{config_dir()}/bench.yaml over the node files (none embedded in the bag)'
+    for f in params_files:
+        _merge(params, _ros_blocks(Path(f).read_text(), str(f)))
+        source += f' + {f}'
+    for item in sets:
+        key, sep, val = str(item).partition('=')
+        node, dot, name = key.partition('.')
+        if not sep or not dot or node not in CHAIN or not name:
+            raise LctFfError(f'--set {item!r} is not NODE.PARAM=VALUE with NODE one of '
+                             f'{", ".join(CHAIN)}')
+        params[node][name] = yaml.safe_load(val)
+        source += f' + {key}={val}'
+    return params, source
+
+
+def _overrides(node_name: str, values: dict):
+    """rclpy parameter overrides for the parameters ``node_name`` declares."""
+    import importlib
+
+    from rclpy.parameter import Parameter
+    module = importlib.import_module(CHAIN[node_name][0])
+    declared = {p.name for p in getattr(module, 'PARAMS', [])}
+    return [Parameter(k, value=v) for k, v in values.items() if k in declared]
+
+
+# --------------------------------------------------------------------------------------------
+# deterministic re-run through the node classes
+# --------------------------------------------------------------------------------------------
+@contextmanager
+def _captured_publishes():
+    """Every ``Publisher.publish`` in this process goes into ``captured[topic]`` instead."""
+    from rclpy.publisher import Publisher
+    captured: dict[str, list] = {}
+    original = Publisher.publish
+
+    def publish(self, msg):
+        captured.setdefault(self.topic_name, []).append(msg)
+
+    Publisher.publish = publish
+    try:
+        yield captured
+    finally:
+        Publisher.publish = original
+
+
+def _recorded(bag, topics) -> dict[str, list]:
+    """``{topic: [(log_ns, stamp_ns, rclpy message), ...]}`` in log-time order."""
+    from rclpy.serialization import deserialize_message
+
+    from lct_ff.bag.reader import bag_info, iter_raw
+    from lct_ff.nodes.convert import stamp_to_ns
+    from lct_ff.nodes.recorder import import_message_type
+    info = bag_info(bag)
+    present = [t for t in topics if t in info.topics]
+    classes = {t: import_message_type(info.topics[t].type) for t in present}
+    out: dict[str, list] = {t: [] for t in topics}
+    for m in iter_raw(bag, present):
+        msg = deserialize_message(m.data, classes[m.topic])
+        stamp = stamp_to_ns(msg.header.stamp) if hasattr(msg, 'header') else m.log_time_ns
+        out[m.topic].append((m.log_time_ns, stamp, msg))
+    return out
+
+
+def _order_keys(new_msgs, recorded, fallback) -> list[tuple[int, object]]:
+    """Arrival keys for re-computed messages: the recorded log time of the message with the
+    same stamp (when the live graph's arrival order is known), else ``fallback(stamp)``."""
+    from lct_ff.nodes.convert import stamp_to_ns
+    log_of = {stamp: log for log, stamp, _ in recorded}
+    out = []
+    for msg in new_msgs:
+        s = stamp_to_ns(msg.header.stamp)
+        out.append((log_of.get(s, fallback(s)), msg))
+    return out
+
+
+def rerun(bag, params: dict) -> tuple[dict, dict]:
+    """Re-run the chain on the bag's inputs; ``(re-computed, recorded)`` rclpy messages."""
+    import importlib
+
+    import rclpy
+    from rclpy.context import Context
+
+    from lct_ff.env import domain_id_for_run
+    rec = _recorded(bag, INPUT_TOPICS + OUTPUT_TOPICS + ('/truth/attitude',))
+    if not rec['/gyro/rate_raw'] or not rec['/adcs/attitude']:
+        raise LctFfError(f'{bag}: needs /gyro/rate_raw and /adcs/attitude to re-run')
+    context = Context()
+    # a domain of its own: the never-spun nodes must not meet a live graph
+    rclpy.init(context=context, domain_id=domain_id_for_run(os.getpid() + 7))
+    nodes = {}
+    try:
+        for name, (module, cls_name) in CHAIN.items():
+            cls = getattr(importlib.import_module(module), cls_name)
+            nodes[name] = cls(context=context,
+                              parameter_overrides=_overrides(name, params.get(name, {})))
+        with _captured_publishes() as cap:
+            cal, prop, fsm = (nodes['gyro_calibrator'], nodes['attitude_propagator'],
+                              nodes['fsm_commander'])
+            # stage 1: calibrator in the recorder's arrival order of its two inputs
+            events = sorted([(log, 1, m) for log, _, m in rec['/gyro/rate_raw']]
+                            + [(log, 0, m) for log, _, m in rec['/adcs/attitude']],
+                            key=lambda e: (e[0], e[1]))
+            for _, kind, msg in events:
+                (cal.on_adcs if kind == 0 else cal.on_raw)(msg)
+            rates = list(cap.get('/gyro/rate', []))
+            # stage 2: propagator; a re-computed rate arrives when the recorded one did
+            raw_log = {stamp: log for log, stamp, _ in rec['/gyro/rate_raw']}
+            keyed = _order_keys(rates, rec['/gyro/rate'], lambda s: raw_log.get(s, 0) + 1)
+            events = sorted([(log, 0, m) for log, _, m in rec['/adcs/attitude']]
+                            + [(k, 1, m) for k, m in keyed], key=lambda e: (e[0], e[1]))
+            rate_key = {id(m): k for k, m in keyed}
+            for _, kind, msg in events:
+                (prop.on_adcs if kind == 0 else prop.on_gyro)(msg)
+            atts = list(cap.get('/lct/attitude', []))
+            # stage 3: commander, with the recorded target updates
+            from lct_ff.nodes.convert import stamp_to_ns
+            rate_key_by_stamp = {stamp_to_ns(m.header.stamp): rate_key[id(m)] for m in rates}
+            keyed = _order_keys(atts, rec['/lct/attitude'],
+                                lambda s: rate_key_by_stamp.get(s, 0) + 1)
+            events = sorted([(log, 0, m) for log, _, m in rec['/lct/target_attitude']]
+                            + [(k, 1, m) for k, m in keyed], key=lambda e: (e[0], e[1]))
+            for _, kind, msg in events:
+                (fsm.on_target if kind == 0 else fsm.on_attitude)(msg)
+            new = {t: list(cap.get(t, [])) for t in OUTPUT_TOPICS}
+    finally:
+        for node in nodes.values():
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return new, {t: [m for _, _, m in rec[t]] for t in OUTPUT_TOPICS + ('/truth/attitude',)}
+
+
+def _arrays(topic: str, msgs) -> tuple[np.ndarray, np.ndarray]:
+    from lct_ff.nodes import convert
+    if not msgs:
+        return np.zeros(0, np.int64), np.zeros((0, 4 if 'attitude' in topic else 3))
+    if topic in ('/lct/attitude', '/truth/attitude'):
+        t, v = convert.quaternion_batch(msgs)
+    else:
+        t, v = convert.vector3_batch(msgs)
+    return np.asarray(t, np.int64), np.asarray(v, float)
+
+
+def compare(bag, new: dict, recorded: dict, tol, mode: str) -> dict:
+    """Comparison of every output topic and of the attitude against the reference."""
+    from lct_ff.bag.analysis import AnalysisConfig, evaluate
+    from lct_ff.bag.extract import Stream
+    from lct_ff.bag.regress import compare_reference, compare_topic
+    result = {'bag': str(bag), 'mode': mode, 'topics': {}}
+    for topic in OUTPUT_TOPICS:
+        rec = _arrays(topic, recorded.get(topic, []))
+        if rec[0].size == 0:
+            continue      # not recorded: nothing to compare against
+        result['topics'][topic] = compare_topic(topic, rec, _arrays(topic, new.get(topic, [])),
+                                                tol)
+    truth = _arrays('/truth/attitude', recorded.get('/truth/attitude', []))
+    if truth[0].size:
+        ref = Stream('/truth/attitude', 'geometry_msgs/msg/QuaternionStamped', truth[0],
+                     truth[0], truth[1])
+        rows = {}
+        for name, msgs in (('recorded', recorded.get('/lct/attitude', [])),
+                           ('rerun', new.get('/lct/attitude', []))):
+            t, q = _arrays('/lct/attitude', msgs)
+            if t.size == 0:
+                rows[name] = {'n': 0}
+                continue
+            ev = evaluate(Stream('/lct/attitude', '', t, t, q), ref, AnalysisConfig())
+            rows[name] = ev['windows']['full']['table2']
+        result['reference'] = compare_reference(rows['recorded'], rows['rerun'], tol)
+    result['ok'] = all(c['ok'] for c in result['topics'].values()) and \
+        result.get('reference', {'ok': True})['ok']
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# live replay through the graph with use_sim_time
+# --------------------------------------------------------------------------------------------
+def live_rerun(bag, params: dict, rate: float, timeout_s: float) -> tuple[dict, dict]:
+    """Replay the inputs with the player, run the three nodes on ``/clock``, record them."""
+    from lct_ff.bag.reader import bag_info
+    from lct_ff.env import apply_safe_defaults, domain_id_for_run
+    tmp = Path(tempfile.mkdtemp(prefix='lct_ff_regress_'))
+    env = apply_safe_defaults(dict(os.environ))
+    env['ROS_DOMAIN_ID'] = str(domain_id_for_run(os.getpid() + 13))
+    env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2])]
+                                        + ([env['PYTHONPATH']] if env.get('PYTHONPATH')
+                                           else []))
+    pfile = tmp / 'params.yaml'
+    pfile.write_text(yaml.safe_dump({n: {'ros__parameters': {**params.get(n, {}),
+                                                             'use_sim_time': True}}
+                                     for n in CHAIN}, sort_keys=False))
+    out_bag = tmp / 'live'
+    procs = []
+
+    def start(args, name):
+        log = open(tmp / f'{name}.log', 'w')
+        procs.append((name, subprocess.Popen([sys.executable, '-m', *args], env=env,
+                                             stdout=log, stderr=subprocess.STDOUT), log))
+
+    try:
+        for name, (module, _) in CHAIN.items():
+            start([module, '--ros-args', '--params-file', str(pfile)], name)
+        start(['lct_ff.nodes.recorder', '--ros-args', '-p', f'output:={out_bag}',
+               '-p', "include_regex:=" + '|'.join(OUTPUT_TOPICS),
+               '-p', 'discovery_period_s:=0.1'], 'recorder')
+        inputs = [t for t in INPUT_TOPICS if t in bag_info(bag).topics]
+        topics_yaml = '[' + ', '.join(inputs) + ']'
+        player = subprocess.Popen(
+            [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}',
+             '-p', f'rate:={float(rate)}', '-p', f'topics:={topics_yaml}',
+             '-p', 'wait_for_subscribers_s:=30.0'], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True)
+        # the recorder must see every output topic before the inputs flow: the nodes
+        # publish them from construction, the player waits for the nodes' subscriptions
+        deadline = time.monotonic() + timeout_s
+        out, _ = player.communicate(timeout=max(deadline - time.monotonic(), 1.0))
+        if player.returncode != 0:
+            raise LctFfError(f'player failed ({player.returncode}):\n{out[-2000:]}')
+        time.sleep(1.0)   # the last outputs cross DDS into the recorder (bounded, 1 s)
+    finally:
+        for _name, p, _log in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for _name, p, log in procs:
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+            log.close()
+    rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude',))
+    new = _recorded(out_bag, OUTPUT_TOPICS)
+    return ({t: [m for _, _, m in new[t]] for t in OUTPUT_TOPICS},
+            {t: [m for _, _, m in rec[t]] for t in rec})
+
+
+def run(args) -> int:
+    from lct_ff.bag.regress import Tolerances, format_regression
+    params, source = run_parameters(args.bag, args.params, args.set)
+    base = Tolerances.loose() if args.live else Tolerances()
+    tol = base.with_overrides(args.tolerance)
+    if args.live:
+        new, recorded = live_rerun(args.bag, params, args.rate, args.timeout)
+        mode = f'live replay through the graph at rate {args.rate:g}, use_sim_time'
+    else:
+        new, recorded = rerun(args.bag, params)
+        mode = 'deterministic re-run of the node callbacks'
+    result = compare(args.bag, new, recorded, tol, mode)
+    result['parameters_source'] = source
+    print(format_regression(result))
+    print(f'parameters: {source}')
+    if args.json is not None:
+        Path(args.json).write_text(json.dumps(result, indent=2, default=str))
+    return 0 if result['ok'] else 1
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser('regress', help='re-run a bag through the current code and '
+                              'compare with its recorded outputs',
+                              description=__doc__.split('\n\n')[1])
+    p.add_argument('bag', help='bag directory or .mcap file')
+    p.add_argument('--tolerance', action='append', default=[], metavar='NAME=VALUE',
+                   help='override a bound (rate_rad_s, bias_rad_s, attitude_rad, fsm_rad, '
+                        'dac_code, min_agree, min_coverage, rmse_rel)')
+    p.add_argument('--params', action='append', default=[], metavar='FILE',
+                   help='ROS parameter file applied over the run\'s parameters')
+    p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                   help='override one parameter (YAML value), e.g. '
+                        'gyro_calibrator.static_b_rad_s=[0.001,0.0,0.0]')
+    p.add_argument('--live', action='store_true',
+                   help='replay through the live graph with use_sim_time (looser bounds)')
+    p.add_argument('--rate', type=float, default=1.0, help='--live: playback rate')
+    p.add_argument('--timeout', type=float, default=300.0, help='--live: give up after S s')
+    p.add_argument('--json', type=Path, help='write the comparison as JSON')
+    p.set_defaults(func=run)
