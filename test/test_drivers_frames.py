@@ -42,6 +42,13 @@ def test_crc_is_ccitt_false():
     assert fr.crc16_ccitt_false(b'123456789') == 0x29B1
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=64))
+def test_crc_matches_the_crc_package(data):
+    from crc import Calculator, Crc16
+    assert fr.crc16_ccitt_false(data) == Calculator(Crc16.IBM_3740).checksum(data)
+
+
 def test_known_bytes_of_a_gyro_frame():
     """Pin the byte layout documented in docs/hardware.md."""
     msg = fr.GyroSample(counts=(1, -2, 300), temp_counts=-327, fs_sel=2, flags=0)

@@ -10,7 +10,10 @@ Every message is one *frame*::
 
 COBS (Cheshire & Baker 1999, the ``cobs`` package) removes every zero byte from the body, so the
 zero delimiter resynchronises the receiver at the next frame boundary whatever happened before.
-CRC-16/CCITT-FALSE comes from the ``crc`` package (``Crc16.IBM_3740``, check value 0x29B1).
+CRC-16/CCITT-FALSE is the standard library's C ``binascii.crc_hqx(data, 0xFFFF)`` (poly 0x1021,
+non-reflected; check value 0x29B1): the ``crc`` package computes the same value
+(``Crc16.IBM_3740``, the tests cross-check them) but in pure Python at ~40 µs per frame, a
+visible share of a core at 1 kHz.
 The byte-by-byte description, the message table and the counters are in ``docs/hardware.md``.
 
 ``t_mcu_us`` is the microcontroller's free-running 32-bit microsecond counter (wraps every
@@ -22,12 +25,12 @@ This module is bytes in, dataclasses out: no I/O, no ROS.
 """
 from __future__ import annotations
 
+import binascii
 from dataclasses import dataclass, field
 import math
 import struct
 
 from cobs import cobs
-from crc import Calculator, Crc16
 
 from lct_ff.errors import LctFfError
 
@@ -65,16 +68,16 @@ FSM_FLAG_SAT_X = 0x01
 FSM_FLAG_SAT_Y = 0x02
 FSM_FLAG_SAFE_HOLD = 0x04
 
-#: longest body of v1 plus COBS overhead; anything longer without a delimiter is garbage
+#: shortest / longest body of v1 plus COBS overhead; anything longer without a delimiter
+#: is garbage
+MIN_BODY = HEADER_SIZE + min(s.size for s in _PAYLOADS.values()) + CRC_SIZE
 MAX_BODY = HEADER_SIZE + max(s.size for s in _PAYLOADS.values()) + CRC_SIZE
+MIN_ENCODED = MIN_BODY + 1
 MAX_ENCODED = MAX_BODY + MAX_BODY // 254 + 1
-
-_CRC = Calculator(Crc16.IBM_3740, optimized=True)   # = CRC-16/CCITT-FALSE
-
 
 def crc16_ccitt_false(data: bytes) -> int:
     """CRC-16/CCITT-FALSE of ``data`` (check value of b'123456789' is 0x29B1)."""
-    return int(_CRC.checksum(bytes(data)))
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,9 +339,10 @@ class FrameDecoder:
         else:
             self.stats.frames_ok += 1
             return frame
-        # lost delimiter: the later frame sits at the tail of the block; try each suffix
-        # (blocks are <= 2 * MAX_ENCODED bytes, so this is at most ~70 short CRC checks)
-        for j in range(1, len(block) - HEADER_SIZE - CRC_SIZE):
+        # lost delimiter: the later frame, complete, is the tail of the block; its COBS block
+        # is MIN_ENCODED..MAX_ENCODED bytes long, so at most 8 suffixes need a CRC check
+        n = len(block)
+        for j in range(max(1, n - self._max), n - MIN_ENCODED + 1):
             try:
                 frame = decode_frame(block[j:])
             except FrameError:
