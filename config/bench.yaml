@@ -21,4 +21,4 @@ attitude_propagator:
 bench:
   ros__parameters:
     duration_s: 45.0             # from the epoch; the README's first command finishes in ~1 min
-    lead_s: 5.0                  # processes start and discover each other before the epoch
+    lead_s: 1.0                  # the epoch this long after every node has joined the graph

@@ -10,10 +10,12 @@ latency as received by the monitor, and the CPU used by each process.
 
 Common epoch
 ------------
-The simulated ADCS source and gyro driver share the motion through a common epoch: the bench
-picks ``epoch_ns`` (a few seconds ahead, so that every process has started and discovered its
-peers) and passes it to both; scenario time is ``(stamp - epoch_ns) / 1e9`` in both, and every
-stamp is ``epoch_ns + k * period``, so all topics share one sample grid.
+The simulated ADCS source and gyro driver share the motion through a common epoch. The bench
+starts every node with ``epoch_ns: -1`` (wait), waits until the graph has formed (every topic
+has its publishers and subscribers, :data:`GRAPH_ENDPOINTS`), then sets ``epoch_ns`` (``lead_s``
+ahead, a whole millisecond) on both sources through their parameter services. Scenario time is
+``(stamp - epoch_ns) / 1e9`` in both and every stamp is ``epoch_ns + k * period``: all topics
+share one sample grid, and no sample is published before its subscribers are matched.
 
 Extending the graph
 -------------------
@@ -84,6 +86,14 @@ STREAMS = {
     '/fsm/command': ('gyro_driver', 'rate_hz'),
     '/fsm/dac': ('gyro_driver', 'rate_hz'),
     '/gyro/bias': ('adcs_source', 'adcs_rate_hz'),
+}
+#: the nodes that take the common epoch
+SOURCES = ('adcs_source', 'gyro_driver')
+#: (publishers, subscribers) each topic needs before the epoch is set, the monitor included
+GRAPH_ENDPOINTS = {
+    '/adcs/attitude': (1, 3), '/truth/attitude': (1, 1), '/gyro/rate_raw': (1, 2),
+    '/gyro/rate': (1, 2), '/gyro/bias': (1, 1), '/lct/attitude': (1, 2), '/fsm/command': (1, 1),
+    '/fsm/dac': (1, 1), '/lct/target_attitude': (0, 1),
 }
 #: per-sample chain whose hops must lose nothing (upstream, downstream)
 CHAIN = [('/gyro/rate_raw', '/gyro/rate'), ('/gyro/rate', '/lct/attitude'),
@@ -161,6 +171,7 @@ class BenchOptions:
     composed: bool = False
     executor: str = 'events'
     lead_s: float | None = None
+    startup_timeout_s: float = 90.0
     run_dir: Path | None = None
     offline: bool = True
     specs: list = field(default_factory=lambda: list(GRAPH))
@@ -232,101 +243,222 @@ def _commands(opts: BenchOptions, params_file: Path) -> list[tuple[str, list[str
     return [(s.name, [sys.executable, '-m', s.module, *exe, *ros]) for s in opts.specs]
 
 
-def run_bench(opts: BenchOptions) -> dict:
-    """Run the simulated bench and return the summary (see :func:`summarise`)."""
-    apply_safe_defaults()
-    bench_file = Path(opts.config) if opts.config else config_dir() / 'bench.yaml'
-    if not bench_file.is_file():
-        raise LctFfError(f'bench config {bench_file} does not exist')
-    overrides: dict = {k: dict(v) for k, v in opts.extra_overrides.items()}
-    if opts.rate_hz is not None:
-        if not 10.0 <= opts.rate_hz <= 1000.0:
-            raise LctFfError(f'--rate-hz must be within 10..1000 Hz, got {opts.rate_hz}')
-        overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
-        overrides.setdefault('adcs_source', {})['reference_rate_hz'] = float(opts.rate_hz)
-    params = merged_parameters(bench_file, opts.specs, overrides)
-    bench = params.pop('bench')
-    duration_s = float(opts.duration_s if opts.duration_s is not None
-                       else bench.get('duration_s', 45.0))
-    if not 1.0 <= duration_s <= 24 * 3600:
-        raise LctFfError(f'duration must be within 1 s .. 24 h, got {duration_s}')
-    lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 5.0))
-    run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
-    run_dir.mkdir(parents=True, exist_ok=True)
+class BenchGraph:
+    """The running graph of one bench run: node processes, the monitor, the common epoch.
 
-    import rclpy
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    from rclpy.experimental import EventsExecutor
-    monitor = _Monitor(context)
-    executor = EventsExecutor(context=context)
-    executor.add_node(monitor.node)
+    Use as a context manager (``with BenchGraph(opts) as g: g.run_until(...)``); leaving it
+    stops every process with SIGINT (bounded wait) and shuts the monitor down. Tests use
+    :meth:`kill` / :meth:`start` to restart one node mid-run.
+    """
 
-    # a whole millisecond so that every grid stamp is an exact integer of ns at 1 kHz
-    epoch_ns = (time.time_ns() + int(lead_s * 1e9)) // 1_000_000 * 1_000_000
-    for name in params:
-        params[name]['epoch_ns'] = epoch_ns
-    params_file = write_ros_yaml(run_dir / 'params.yaml', params)
-    env = _child_env(None)
-    procs = []
-    _log(opts, f'bench: run dir {run_dir}; {"composed" if opts.composed else "multi-process"}'
-               f', {duration_s:g} s from epoch in {lead_s:g} s')
-    import psutil
-    try:
-        for name, cmd in _commands(opts, params_file):
-            log = open(run_dir / f'{name}.log', 'w')
-            procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                                 env=env), log))
-        # discovery: every monitored topic has its publisher before the epoch
-        expected = set(monitor.subs)
-        while time.time_ns() < epoch_ns:
-            executor.spin_once(timeout_sec=0.05)
-            for name, p, _ in procs:
-                if p.poll() is not None:
-                    raise LctFfError(f'node process {name} exited with {p.returncode} before '
-                                     f'the run; see {run_dir / (name + ".log")}:\n'
-                                     + (run_dir / f'{name}.log').read_text()[-2000:])
-        missing = sorted(t for t, n in monitor.matched().items() if n == 0 and t in expected)
-        if missing:
-            _log(opts, f'bench: warning: no publisher discovered yet at the epoch for {missing}')
-        ps = {name: psutil.Process(p.pid) for name, p, _ in procs}
+    def __init__(self, opts: BenchOptions):
+        apply_safe_defaults()
+        self.opts = opts
+        bench_file = Path(opts.config) if opts.config else config_dir() / 'bench.yaml'
+        if not bench_file.is_file():
+            raise LctFfError(f'bench config {bench_file} does not exist')
+        overrides: dict = {k: dict(v) for k, v in opts.extra_overrides.items()}
+        if opts.rate_hz is not None:
+            if not 10.0 <= opts.rate_hz <= 1000.0:
+                raise LctFfError(f'--rate-hz must be within 10..1000 Hz, got {opts.rate_hz}')
+            overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
+            overrides.setdefault('adcs_source', {})['reference_rate_hz'] = float(opts.rate_hz)
+        self.params = merged_parameters(bench_file, opts.specs, overrides)
+        bench = self.params.pop('bench')
+        self.duration_s = float(opts.duration_s if opts.duration_s is not None
+                                else bench.get('duration_s', 45.0))
+        if not 1.0 <= self.duration_s <= 24 * 3600:
+            raise LctFfError(f'duration must be within 1 s .. 24 h, got {self.duration_s}')
+        self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
+        self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict = {}
+        self.exit_codes: dict = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> BenchGraph:
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.monitor = _Monitor(self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.monitor.node)
+        self.epoch_ns = self.end_ns = None
+        # the sources wait (epoch -1) until every node has joined the graph: see set_epoch
+        for name in self.params:
+            self.params[name]['epoch_ns'] = -1
+        self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
+        self.env = _child_env(None)
+        _log(self.opts, f'bench: run dir {self.run_dir}; '
+                        f'{"composed" if self.opts.composed else "multi-process"}, '
+                        f'{self.duration_s:g} s')
+        try:
+            for name, cmd in _commands(self.opts, self.params_file):
+                self.start(name, cmd)
+            self.wait_ready(self.opts.startup_timeout_s)
+            self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Spin until every topic of the graph has its publishers and subscribers."""
+        node = self.monitor.node
+
+        def ready():
+            return all(node.count_publishers(t) >= pubs and node.count_subscribers(t) >= subs
+                       for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
+        t0 = time.monotonic()
+        if not self.spin_until(ready, timeout_s):
+            state = {t: (node.count_publishers(t), node.count_subscribers(t))
+                     for t in GRAPH_ENDPOINTS}
+            raise LctFfError(f'the graph did not form within {timeout_s:g} s; (publishers, '
+                             f'subscribers) per topic: {state}')
+        _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
+
+    def set_epoch(self, t_ns: int) -> None:
+        """Give the sources their common epoch (a whole millisecond at or after ``t_ns``)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        # a whole millisecond, so every grid stamp is an exact integer of ns up to 1 kHz
+        self.epoch_ns = -(-int(t_ns) // 1_000_000) * 1_000_000
+        self.end_ns = self.epoch_ns + int(self.duration_s * 1e9)
+        for name in self.params:
+            self.params[name]['epoch_ns'] = self.epoch_ns
+        for source in SOURCES:
+            client = self.monitor.node.create_client(SetParameters,
+                                                     f'/{source}/set_parameters')
+            if not self.spin_until(client.service_is_ready, 30.0):
+                raise LctFfError(f'{source} offers no parameter service')
+            req = SetParameters.Request(parameters=[
+                Parameter('epoch_ns', value=self.epoch_ns).to_parameter_msg()])
+            future = client.call_async(req)
+            if not self.spin_until(future.done, 30.0):
+                raise LctFfError(f'{source} did not answer the epoch request')
+            result = future.result().results[0]
+            if not result.successful:
+                raise LctFfError(f'{source} refused the epoch: {result.reason}')
+            self.monitor.node.destroy_client(client)
+
+    def start(self, name: str, cmd: list[str] | None = None) -> None:
+        """Start (or restart) the process ``name`` (its command from the graph by default)."""
+        if cmd is None:
+            cmd = dict(_commands(self.opts, self.params_file))[name]
+        log = open(self.run_dir / f'{name}.log', 'a')
+        self._logs[name] = log
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                            env=self.env)
+
+    def kill(self, name: str, sig=signal.SIGKILL) -> int:
+        """Send ``sig`` to ``name`` and wait for it (bounded)."""
+        p = self.procs[name]
+        p.send_signal(sig)
+        return p.wait(timeout=10.0)
+
+    def log_text(self, name: str) -> str:
+        path = self.run_dir / f'{name}.log'
+        return path.read_text()[-3000:] if path.is_file() else ''
+
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                raise LctFfError(f'node process {name} exited with status {p.returncode}; '
+                                 f'its log ({self.run_dir / (name + ".log")}) ends:\n'
+                                 + self.log_text(name))
+
+    def spin_until(self, cond, timeout_s: float, check: bool = True) -> bool:
+        """Spin the monitor until ``cond()`` or the timeout; True if the condition held."""
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+            if check:
+                self.check_alive()
+        return True
+
+    def __exit__(self, *exc) -> None:
+        self.exit_codes = _stop(list(self.procs.items()), self._logs)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.monitor.node.destroy_node()
+        import rclpy
+        rclpy.try_shutdown(context=self.context)
+
+    # ------------------------------------------------------------------ the standard run
+    def run(self) -> dict:
+        """Wait for the epoch, run for the duration, drain; returns CPU per process (%)."""
+        import psutil
+        self.spin_until(lambda: time.time_ns() >= self.epoch_ns, self.lead_s + 60.0)
+        ps = {name: psutil.Process(p.pid) for name, p in self.procs.items()}
         cpu0 = {name: _cpu_s(pp) for name, pp in ps.items()}
         wall0 = time.monotonic()
-        end_ns = epoch_ns + int(duration_s * 1e9)
-        last_print = 0.0
-        while time.time_ns() < end_ns:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - last_print > 10.0:
-                last_print = time.monotonic()
-                done = max(0.0, (time.time_ns() - epoch_ns) * 1e-9)
-                _log(opts, f'bench: {done:5.1f} / {duration_s:g} s, '
-                           f'{len(monitor.msgs["/fsm/command"])} FSM commands')
-            for name, p, _ in procs:
-                if p.poll() is not None:
-                    raise LctFfError(f'node process {name} died during the run (status '
-                                     f'{p.returncode}); see {run_dir / (name + ".log")}')
-        # let the last samples drain through the chain
-        drain_until = time.monotonic() + 0.5
-        while time.monotonic() < drain_until:
-            executor.spin_once(timeout_sec=0.05)
+        last_print = [time.monotonic()]
+
+        def progress():
+            if time.monotonic() - last_print[0] > 10.0:
+                last_print[0] = time.monotonic()
+                done = max(0.0, (time.time_ns() - self.epoch_ns) * 1e-9)
+                _log(self.opts, f'bench: {done:5.1f} / {self.duration_s:g} s, '
+                                f'{len(self.monitor.msgs["/fsm/command"])} FSM commands')
+            return time.time_ns() >= self.end_ns
+
+        self.spin_until(progress, self.duration_s + 60.0)
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
-    finally:
-        exit_codes = _stop(procs)
-        executor.shutdown(timeout_sec=1.0)
-        monitor.node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    summary = summarise(monitor, params, epoch_ns, duration_s)
+        self.drain()
+        return cpu
+
+    def drain(self, timeout_s: float = 3.0) -> None:
+        """Spin until the last command of the window has arrived (or ``timeout_s``)."""
+        from lct_ff.nodes import convert
+        last_ns = self.end_ns - int(0.2 * 1e9)
+        box = self.monitor.msgs['/fsm/dac']
+
+        def done():
+            return bool(box) and convert.stamp_to_ns(box[-1].header.stamp) >= last_ns
+        self.spin_until(done, timeout_s, check=False)
+
+
+def run_bench(opts: BenchOptions) -> dict:
+    """Run the simulated bench and return the summary (see :func:`summarise`)."""
+    with BenchGraph(opts) as g:
+        cpu = g.run()
+    summary = summarise(g.monitor, g.params, g.epoch_ns, g.duration_s)
     summary['cpu_percent_of_one_core'] = {k: round(v, 2) for k, v in cpu.items()}
     summary['cpu_percent_total'] = round(sum(cpu.values()), 2)
-    summary['exit_codes'] = exit_codes
+    summary['exit_codes'] = g.exit_codes
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
     summary['executor'] = opts.executor
-    summary['run_dir'] = str(run_dir)
+    summary['run_dir'] = str(g.run_dir)
     if opts.offline:
-        summary['offline'] = offline_reference(params, summary['window_s'])
-        summary['rmse_alpha_offline_deg'] = summary['offline']['rmse_alpha_deg']
+        off = offline_reference(g.params, summary['window_s'])
+        summary['rmse_alpha_offline_deg'] = off['rmse_alpha_deg']
+        summary['offline'] = {k: v for k, v in off.items() if k not in ('t_ns', 'q')}
+        summary['offline_match'] = compare_with_offline(g.monitor, g.epoch_ns, off)
     return summary
+
+
+def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
+    """Per-sample agreement of /lct/attitude with the offline estimate at the same stamps.
+
+    Returns the number of common samples, the fraction equal within 1e-9 rad (the graph runs
+    the same arithmetic on the same samples; only an ADCS update overtaken by a gyro sample of
+    its own time differs) and the largest angle between the two (deg).
+    """
+    from lct_ff.core.quaternion import quat_angle
+    from lct_ff.nodes import convert
+    t_l, q_l = convert.quaternion_batch(monitor.msgs['/lct/attitude'])
+    t_o = epoch_ns + np.asarray(off['t_ns'], np.int64)
+    common, il, io = np.intersect1d(t_l, t_o, return_indices=True)
+    if common.size == 0:
+        return {'samples': 0}
+    ang = quat_angle(q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True), off['q'][io])
+    return {'samples': int(common.size),
+            'fraction_equal_1e-9_rad': round(float(np.mean(ang <= 1e-9)), 6),
+            'max_difference_deg': float(np.degrees(ang.max()))}
 
 
 def _cpu_s(proc) -> float:
@@ -337,18 +469,19 @@ def _cpu_s(proc) -> float:
         return 0.0
 
 
-def _stop(procs, timeout_s: float = 10.0) -> dict:
-    for _, p, _ in procs:
+def _stop(procs, logs: dict, timeout_s: float = 10.0) -> dict:
+    for _, p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
     deadline = time.monotonic() + timeout_s
     codes = {}
-    for name, p, log in procs:
+    for name, p in procs:
         try:
             codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+    for log in logs.values():
         log.close()
     return codes
 
@@ -490,7 +623,14 @@ def format_summary(s: dict) -> str:
                  + f' over {s.get("rmse_alpha_samples")} samples'
                  + (f'; offline simulation of the same scenario/seed: {off:.6f} deg'
                     if off is not None else ''))
-    lines.append(f'FSM commands: {s.get("fsm_commands")}, saturated: {s.get("fsm_saturated")}')
+    match = s.get('offline_match') or {}
+    if match.get('samples'):
+        lines.append(f'per-sample agreement with the offline estimate: '
+                     f'{100 * match["fraction_equal_1e-9_rad"]:.2f} % of {match["samples"]} '
+                     f'samples within 1e-9 rad, largest difference '
+                     f'{match["max_difference_deg"]:.2e} deg')
+    lines.append(f'FSM commands: {s.get("fsm_commands")}, saturated (a limit shaped the '
+                 f'command): {s.get("fsm_saturated")}')
     lat = s.get('latency_ms') or {}
     if lat:
         lines.append(f'latency gyro stamp -> FSM command sent (in fsm_commander): median '

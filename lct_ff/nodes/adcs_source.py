@@ -20,10 +20,11 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
+    EPOCH_DESCRIPTION,
     STREAM_QOS,
+    EpochSource,
     LctNode,
     Topics,
-    create_grid_timer,
     frame_param_check,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
@@ -51,9 +52,7 @@ PARAMS = [
           'random small rotation (rad).', min_value=0.0, max_value=0.1),
     Param('latency_s', 0.0, 'ADCS latency: each attitude is published this long after its '
           'sample time (s).', min_value=0.0, max_value=1.0),
-    Param('epoch_ns', 0, 'Common epoch of the simulated motion (ns since 1970, ROS time); 0 = '
-          'when the node starts. The bench sets it for every source.', min_value=0,
-          max_value=2 ** 62, read_only=True),
+    Param('epoch_ns', 0, EPOCH_DESCRIPTION, min_value=-1, max_value=2 ** 62),
     Param('seed', 1, 'Seed of the simulated knowledge noise.', min_value=0,
           max_value=2 ** 31 - 1, read_only=True),
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
@@ -74,42 +73,30 @@ def _validate(values: dict) -> None:
     frame_param_check('reference_frame', values['reference_frame'])
 
 
-class AdcsSourceNode(LctNode):
+class AdcsSourceNode(EpochSource, LctNode):
     """Thin node over an ADCS backend (``poll(now_ns) -> (truth, adcs)``)."""
 
     NODE_NAME = 'adcs_source'
+    BACKENDS = ADCS_BACKENDS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         load_plugins()
-        self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
+        self.params = ParameterSet(self, PARAMS, self._validate, on_change=self._on_change)
         self.pub_truth = self.create_publisher(QuaternionStamped, Topics.TRUTH, STREAM_QOS)
         self.pub_adcs = self.create_publisher(QuaternionStamped, Topics.ADCS, ADCS_QOS)
         self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
-        self.backend = None
         self.max_batch = 0
         self.late_ticks = 0
-        period_ns = round(1e9 / self.params['reference_rate_hz'])
-        epoch = self.params['epoch_ns']
-        if epoch == 0:
-            now = self.now_ns()
-            if now > 0:
-                epoch = (now // 1_000_000 + 1) * 1_000_000
-        if epoch:
-            self._start(epoch)
-        # under use_sim_time with no /clock yet, the epoch is fixed at the first tick
-        self.timer = create_grid_timer(self, period_ns, epoch or 0, self.on_tick)
+        self.period_ns = round(1e9 / self.params['reference_rate_hz'])
+        self.init_epoch()
 
-    def _start(self, epoch_ns: int) -> None:
-        factory = ADCS_BACKENDS[self.params['backend']]
-        self.backend = factory(self, dict(self.params.values), epoch_ns)
-        if hasattr(self.backend, 'start_at'):
-            self.backend.start_at(self.now_ns())
-        self.epoch_ns = epoch_ns
-        self.get_logger().info(f'{self.params["backend"]} backend, scenario '
-                               f'{self.params["scenario"]}, epoch {epoch_ns} ns')
+    def _validate(self, values: dict) -> None:
+        _validate(values)
+        self.check_epoch_change(values)
 
     def _on_change(self, changed: dict) -> None:
+        self.epoch_changed(changed)
         if self.backend is None:
             return
         if 'knowledge_noise_rad' in changed and hasattr(self.backend, 'set_noise'):
@@ -119,10 +106,8 @@ class AdcsSourceNode(LctNode):
 
     def on_tick(self) -> None:
         now = self.now_ns()
-        if self.backend is None:
-            if now <= 0:
-                return
-            self._start((now // 1_000_000 + 1) * 1_000_000)
+        if not self.backend_ready(now):
+            return
         truth, adcs = adcs_samples(self.backend.poll(now))
         frame = self.params['reference_frame']
         for t_ns, q in truth:
@@ -141,7 +126,7 @@ class AdcsSourceNode(LctNode):
         if hasattr(self.backend, 'diagnostics'):
             values.update(self.backend.diagnostics())
         if self.backend is None:
-            return WARN, 'waiting for the clock', values
+            return WARN, 'waiting for the epoch (or the first /clock)', values
         return OK, 'publishing', values
 
     def close(self) -> None:

@@ -127,3 +127,65 @@ def create_grid_timer(node, period_ns: int, epoch_ns: int, callback, offset_ns: 
         wait_ns = (period_ns - phase) % period_ns
         _time.sleep(wait_ns * 1e-9)
     return node.create_timer(period_ns * 1e-9, callback)
+
+
+def next_ms(t_ns: int) -> int:
+    """The first whole millisecond after ``t_ns`` (an epoch on which every grid is exact)."""
+    return (int(t_ns) // 1_000_000 + 1) * 1_000_000
+
+
+EPOCH_DESCRIPTION = ('Common epoch of the simulated motion (ns since 1970, ROS time); sample k '
+                     'is stamped epoch + k/rate. 0 = the start-up time (the first /clock '
+                     'under use_sim_time); -1 = wait until it is set (the bench sets it once '
+                     'every node has joined the graph). It can be set only once.')
+
+
+class EpochSource:
+    """Mixin of the source nodes: the backend starts at the epoch, on a grid-aligned timer.
+
+    The node provides ``params`` (with ``backend`` and ``epoch_ns``), ``BACKENDS`` (the
+    registry), ``period_ns`` and ``on_tick``; it calls :meth:`init_epoch` after declaring
+    its parameters and :meth:`check_epoch_change` from its parameter validation.
+    """
+
+    def init_epoch(self) -> None:
+        self.backend = None
+        self.timer = None
+        self.epoch_ns = None
+        epoch = self.params['epoch_ns']
+        if epoch == 0 and self.now_ns() > 0:
+            epoch = next_ms(self.now_ns())
+        if epoch > 0:
+            self.start_backend(epoch)
+        else:
+            # waiting for /clock (epoch 0 under use_sim_time) or for the epoch to be set (-1)
+            self.timer = self.create_timer(self.period_ns * 1e-9, self.on_tick)
+
+    def start_backend(self, epoch_ns: int) -> None:
+        factory = self.BACKENDS[self.params['backend']]
+        self.backend = factory(self, dict(self.params.values), epoch_ns)
+        if hasattr(self.backend, 'start_at'):
+            self.backend.start_at(self.now_ns())
+        self.epoch_ns = epoch_ns
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+        self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
+        self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
+
+    def check_epoch_change(self, values: dict) -> None:
+        """Refuse a new ``epoch_ns`` once the backend runs (the motion would jump)."""
+        if getattr(self, 'backend', None) is not None and values['epoch_ns'] != self.epoch_ns \
+                and values['epoch_ns'] != self.params['epoch_ns']:
+            raise LctFfError(f"parameter 'epoch_ns' can be set only once: the source runs "
+                             f'since epoch {self.epoch_ns} ns')
+
+    def epoch_changed(self, changed: dict) -> None:
+        epoch = changed.get('epoch_ns')
+        if epoch is not None and self.backend is None and epoch > 0:
+            self.start_backend(int(epoch))
+
+    def backend_ready(self, now_ns: int) -> bool:
+        """In ``on_tick``: start under ``use_sim_time`` at the first clock; True if running."""
+        if self.backend is None and self.params['epoch_ns'] == 0 and now_ns > 0:
+            self.start_backend(next_ms(now_ns))
+        return self.backend is not None

@@ -22,7 +22,14 @@ from sensor_msgs.msg import Temperature
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
-from lct_ff.nodes.base import STREAM_QOS, LctNode, Topics, create_grid_timer, frame_param_check
+from lct_ff.nodes.base import (
+    EPOCH_DESCRIPTION,
+    STREAM_QOS,
+    EpochSource,
+    LctNode,
+    Topics,
+    frame_param_check,
+)
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
@@ -48,8 +55,7 @@ PARAMS = [
           read_only=True),
     Param('temperature_rate_hz', 10.0, 'Temperature publication rate (Hz).',
           min_value=0.1, max_value=100.0, read_only=True),
-    Param('epoch_ns', 0, 'Common epoch of the simulated motion (ns, ROS time); 0 = when the '
-          'node starts.', min_value=0, max_value=2 ** 62, read_only=True),
+    Param('epoch_ns', 0, EPOCH_DESCRIPTION, min_value=-1, max_value=2 ** 62),
     Param('seed', 1, 'Seed of the simulated sensor noise.', min_value=0,
           max_value=2 ** 31 - 1, read_only=True),
     Param('fine_step_s', 1e-4, 'Fine time step (s) on which the sensor dynamics are '
@@ -103,47 +109,34 @@ def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
 
 
-class GyroDriverNode(LctNode):
+class GyroDriverNode(EpochSource, LctNode):
     """Thin node over a gyro backend (``poll(now_ns) -> [(t_ns, omega, temperature_c)]``)."""
 
     NODE_NAME = 'gyro_driver'
+    BACKENDS = GYRO_BACKENDS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         load_plugins()
-        self.params = ParameterSet(self, PARAMS, _validate)
+        self.params = ParameterSet(self, PARAMS, self._validate, on_change=self.epoch_changed)
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
         self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
         self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
-        self.backend = None
         self.max_batch = 0
         self.catchup_ticks = 0
         self.last_temp_ns = None
         self.temp_period_ns = round(1e9 / self.params['temperature_rate_hz'])
-        period_ns = round(1e9 / self.params['rate_hz'])
-        epoch = self.params['epoch_ns']
-        if epoch == 0:
-            now = self.now_ns()
-            if now > 0:
-                epoch = (now // 1_000_000 + 1) * 1_000_000
-        if epoch:
-            self._start(epoch)
-        self.timer = create_grid_timer(self, period_ns, epoch or 0, self.on_tick)
+        self.period_ns = round(1e9 / self.params['rate_hz'])
+        self.init_epoch()
 
-    def _start(self, epoch_ns: int) -> None:
-        factory = GYRO_BACKENDS[self.params['backend']]
-        self.backend = factory(self, dict(self.params.values), epoch_ns)
-        if hasattr(self.backend, 'start_at'):
-            self.backend.start_at(self.now_ns())
-        self.get_logger().info(f'{self.params["backend"]} backend at '
-                               f'{self.params["rate_hz"]:g} Hz, epoch {epoch_ns} ns')
+    def _validate(self, values: dict) -> None:
+        _validate(values)
+        self.check_epoch_change(values)
 
     def on_tick(self) -> None:
         now = self.now_ns()
-        if self.backend is None:
-            if now <= 0:
-                return
-            self._start((now // 1_000_000 + 1) * 1_000_000)
+        if not self.backend_ready(now):
+            return
         samples = gyro_samples(self.backend.poll(now))
         frame = self.params['frame_id']
         for t_ns, omega, _temp in samples:
@@ -167,7 +160,7 @@ class GyroDriverNode(LctNode):
         if hasattr(self.backend, 'diagnostics'):
             values.update(self.backend.diagnostics())
         if self.backend is None:
-            return WARN, 'waiting for the clock', values
+            return WARN, 'waiting for the epoch (or the first /clock)', values
         return OK, 'publishing', values
 
     def close(self) -> None:

@@ -101,9 +101,13 @@ def scenario_motion(name: str, scenario_file: str = ''):
     if name == 'turntable':
         from lct_ff.sim.turntable import TurntableProfile
         return TurntableProfile()
-    if name in ('case1', 'case2'):
-        from lct_ff.sim import cases
-        return getattr(cases, name)()
+    if name == 'case1':
+        from lct_ff.sim.cases import SlowSinusoids
+        return SlowSinusoids()
+    if name == 'case2':
+        # the Table 4 case 2 bursts; an hour of them (a node does not know the run length)
+        from lct_ff.sim.cases import BurstManoeuvre
+        return BurstManoeuvre(duration_s=3600.0)
     if name == 'file':
         return motion_from_file(scenario_file)
     raise LctFfError(f'scenario must be one of {", ".join(SCENARIOS)}, got {name!r}')
@@ -431,4 +435,6 @@ def offline_pipeline(params: dict, window_s) -> dict:
     alpha = pointing_error_angle(q_out[sel], truth.q[k[sel]])
     return {'rmse_alpha_deg': float(np.degrees(np.sqrt(np.mean(alpha ** 2)))),
             'samples': int(sel.sum()), 'method': method, 'note': note,
-            'bias_updates_accepted': int(np.sum(track.accepted))}
+            'bias_updates_accepted': int(np.sum(track.accepted)),
+            # the estimates themselves, for a per-sample comparison (stamps from the epoch)
+            't_ns': np.rint(t_g[sel] * NS_PER_S).astype(np.int64), 'q': q_out[sel]}

@@ -1,0 +1,102 @@
+"""The simulated bench as separate processes (real rclpy over Fast DDS): rates, no loss,
+agreement with the offline simulation, clean stop; and a propagator killed mid-run recovers
+at the next ADCS update."""
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from lct_ff.bench import BenchGraph, BenchOptions, format_summary, run_bench
+from lct_ff.core.quaternion import pointing_error_angle
+from lct_ff.nodes import convert
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+STREAMS_200HZ = ['/truth/attitude', '/gyro/rate_raw', '/gyro/rate', '/lct/attitude',
+                 '/fsm/command', '/fsm/dac']
+
+
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp('bench')
+    return run_bench(BenchOptions(duration_s=20.0, run_dir=run_dir, quiet=True))
+
+
+def test_every_topic_at_nominal_rate_without_loss(summary):
+    print(format_summary(summary))
+    for topic in STREAMS_200HZ:
+        e = summary['topics'][topic]
+        # stamps lie on the exact sample grid, so a lossless stream has the nominal rate to
+        # rounding; a single lost sample would show in 'lost'
+        assert e['lost'] == 0, (topic, e)
+        assert e['duplicates'] == 0, (topic, e)
+        assert e['count'] == e['expected'] >= 19.7 * 200, (topic, e)
+        assert e['rate_hz'] == pytest.approx(200.0, rel=1e-6), (topic, e)
+    for topic in ('/adcs/attitude', '/gyro/bias'):
+        e = summary['topics'][topic]
+        assert e['lost'] == 0 and e['count'] == e['expected'] == 20, (topic, e)
+
+
+def test_no_message_lost_between_nodes(summary):
+    assert summary['chain_lost'] == {k: 0 for k in summary['chain_lost']}
+
+
+def test_nodes_stop_cleanly_and_report_health(summary):
+    assert summary['exit_codes'] == {name: 0 for name in summary['exit_codes']}
+    assert set(summary['nodes']) >= {'adcs_source', 'gyro_driver', 'gyro_calibrator',
+                                     'attitude_propagator', 'fsm_commander'}
+    for name, status in summary['nodes'].items():
+        assert status['values']['rejected'] == '0', (name, status)
+    assert summary['nodes']['attitude_propagator']['level'] == 'OK'
+
+
+def test_error_matches_offline_simulation_of_same_scenario_and_seed(summary):
+    match = summary['offline_match']
+    assert match['samples'] == summary['rmse_alpha_samples'] >= 19.7 * 200
+    # the graph runs the same arithmetic on the same samples as the batch code; the only
+    # sample that can differ is the one stamped at an ADCS update when it reaches the
+    # propagator before that update (it is then propagated on the previous arc): at most
+    # one sample per ADCS update
+    n_updates = summary['topics']['/adcs/attitude']['count']
+    n_diff = round((1 - match['fraction_equal_1e-9_rad']) * match['samples'])
+    assert n_diff <= n_updates, match
+    # such a sample is off by at most one second of gyro-only drift (~0.05 deg here)
+    assert match['max_difference_deg'] < 0.1
+    assert summary['rmse_alpha_deg'] == pytest.approx(summary['rmse_alpha_offline_deg'],
+                                                      rel=0.01)
+
+
+def test_fsm_commands_counted(summary):
+    # the paper's motion swings the body by degrees against a fixed target: the mechanical
+    # range limit must act, and every command is counted by the commander
+    assert summary['fsm_commands'] >= 19 * 200
+    assert 0 < summary['fsm_saturated'] <= summary['fsm_commands']
+
+
+def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
+    opts = BenchOptions(duration_s=60.0, run_dir=tmp_path, quiet=True)
+    with BenchGraph(opts) as g:
+        mon = g.monitor
+        lct, adcs = mon.msgs['/lct/attitude'], mon.msgs['/adcs/attitude']
+        assert g.spin_until(lambda: len(adcs) >= 2 and len(lct) > 300, 30.0)
+        g.kill('attitude_propagator', signal.SIGKILL)
+        t_kill = time.time_ns()
+        n_before = len(lct)
+        g.start('attitude_propagator')
+        # it must come back: estimates resume, and the first one is stamped at an ADCS update
+        assert g.spin_until(lambda: len(lct) > n_before + 200, 30.0), g.log_text(
+            'attitude_propagator')
+        new = [m for m in lct[n_before:] if convert.stamp_to_ns(m.header.stamp) > t_kill]
+        first_ns = convert.stamp_to_ns(new[0].header.stamp)
+        adcs_ns = {convert.stamp_to_ns(m.header.stamp) for m in adcs}
+        assert first_ns in adcs_ns, 'restarted propagator must start at an ADCS update'
+        # and its estimates after the restart are as accurate as before (vs the reference)
+        t_new, q_new = convert.quaternion_batch(new)
+        t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
+        common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)
+        assert common.size >= 150
+        alpha = pointing_error_angle(q_new[i_new], q_ref[i_ref])
+        # gyro-only drift over < 1 s with the paper's noise is ~0.02 deg RMS
+        assert np.degrees(alpha.max()) < 0.2
+    assert g.exit_codes['attitude_propagator'] == 0
