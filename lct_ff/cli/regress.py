@@ -257,8 +257,13 @@ def compare(bag, new: dict, recorded: dict, tol, mode: str) -> dict:
 # --------------------------------------------------------------------------------------------
 # live replay through the graph with use_sim_time
 # --------------------------------------------------------------------------------------------
-def live_rerun(bag, params: dict, rate: float, timeout_s: float) -> tuple[dict, dict]:
-    """Replay the inputs with the player, run the three nodes on ``/clock``, record them."""
+def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: float = 0.0
+               ) -> tuple[dict, dict]:
+    """Replay the inputs with the player, run the three nodes on ``/clock``, record them.
+
+    With ``duration_s`` > 0 only that much bag time (from the bag's start) is replayed and the
+    recorded outputs are compared up to the last replayed gyro stamp.
+    """
     from lct_ff.bag.reader import bag_info
     from lct_ff.env import apply_safe_defaults, domain_id_for_run
     tmp = Path(tempfile.mkdtemp(prefix='lct_ff_regress_'))
@@ -285,16 +290,26 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float) -> tuple[dict, 
         start(['lct_ff.nodes.recorder', '--ros-args', '-p', f'output:={out_bag}',
                '-p', "include_regex:=" + '|'.join(OUTPUT_TOPICS),
                '-p', 'discovery_period_s:=0.1'], 'recorder')
+        # the recorder must hold a subscription to every output before the inputs flow
+        deadline = time.monotonic() + timeout_s
+        log_path = tmp / 'recorder.log'
+        while time.monotonic() < deadline:
+            text = log_path.read_text() if log_path.exists() else ''
+            if all(f'recording {t} [' in text for t in OUTPUT_TOPICS):
+                break
+            time.sleep(0.1)
+        else:
+            raise LctFfError(f'the live graph did not come up within {timeout_s} s; logs in '
+                             f'{tmp}')
         inputs = [t for t in INPUT_TOPICS if t in bag_info(bag).topics]
         topics_yaml = '[' + ', '.join(inputs) + ']'
         player = subprocess.Popen(
             [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}',
              '-p', f'rate:={float(rate)}', '-p', f'topics:={topics_yaml}',
+             '-p', f'duration_s:={float(duration_s)}',
              '-p', 'wait_for_subscribers_s:=30.0'], env=env, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
-        # the recorder must see every output topic before the inputs flow: the nodes
-        # publish them from construction, the player waits for the nodes' subscriptions
-        deadline = time.monotonic() + timeout_s
+        # the player waits (bounded) for the nodes' subscriptions to its topics
         out, _ = player.communicate(timeout=max(deadline - time.monotonic(), 1.0))
         if player.returncode != 0:
             raise LctFfError(f'player failed ({player.returncode}):\n{out[-2000:]}')
@@ -309,10 +324,16 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float) -> tuple[dict, 
             except subprocess.TimeoutExpired:
                 p.kill()
             log.close()
-    rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude',))
+    rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude', '/gyro/rate_raw'))
     new = _recorded(out_bag, OUTPUT_TOPICS)
+    cutoff = None
+    if duration_s > 0:
+        start = bag_info(bag).start_ns
+        played = [st for log, st, _ in rec['/gyro/rate_raw'] if log <= start + duration_s * 1e9]
+        cutoff = max(played) if played else 0
+    rec.pop('/gyro/rate_raw')
     return ({t: [m for _, _, m in new[t]] for t in OUTPUT_TOPICS},
-            {t: [m for _, _, m in rec[t]] for t in rec})
+            {t: [m for _, st, m in rec[t] if cutoff is None or st <= cutoff] for t in rec})
 
 
 def run(args) -> int:
@@ -321,7 +342,7 @@ def run(args) -> int:
     base = Tolerances.loose() if args.live else Tolerances()
     tol = base.with_overrides(args.tolerance)
     if args.live:
-        new, recorded = live_rerun(args.bag, params, args.rate, args.timeout)
+        new, recorded = live_rerun(args.bag, params, args.rate, args.timeout, args.duration)
         mode = f'live replay through the graph at rate {args.rate:g}, use_sim_time'
     else:
         new, recorded = rerun(args.bag, params)
@@ -351,6 +372,8 @@ def register(subparsers) -> None:
     p.add_argument('--live', action='store_true',
                    help='replay through the live graph with use_sim_time (looser bounds)')
     p.add_argument('--rate', type=float, default=1.0, help='--live: playback rate')
+    p.add_argument('--duration', type=float, default=0.0,
+                   help='--live: replay only S s of bag time from its start (0 = all)')
     p.add_argument('--timeout', type=float, default=300.0, help='--live: give up after S s')
     p.add_argument('--json', type=Path, help='write the comparison as JSON')
     p.set_defaults(func=run)
