@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     emu.stop()
     snap = emu.snapshot()
     print(f'sent {snap["sent"]} gyro frames ({snap["corrupted"]} corrupted), received '
-          f'{len(snap["attitudes"])} attitude and {len(snap["fsm_commands"])} FSM frames, '
+          f'{snap["n_attitudes"]} attitude and {snap["n_fsm"]} FSM frames, '
           f'{snap["rx_bad"]} bad', flush=True)
     return 0
 

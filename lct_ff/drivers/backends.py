@@ -178,6 +178,7 @@ class HexapodAdcsBackend:
             raise LctFfError(f'max_round_trip_s must be > 0 s, got {max_round_trip_s!r}')
         self.max_round_trip_s = float(max_round_trip_s)
         self.late_readings = 0
+        self.internal_errors = 0
         self.client = HexapodClient(config, clock=clock)
         self.poll_period_s = 1.0 / poll_rate_hz
         self.adcs_period_s = 1.0 / adcs_rate_hz
@@ -197,7 +198,14 @@ class HexapodAdcsBackend:
     def _run(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
-            sample = self.client.position_current()
+            try:
+                sample = self.client.position_current()
+            except Exception as exc:  # noqa: BLE001 - the poller must outlive any fault
+                self.internal_errors += 1
+                self.client.last_error = f'internal error: {exc!r}'
+                self.client.close()
+                self._stop.wait(0.1)
+                continue
             if not sample.ok:
                 self.errors += 1
             elif sample.round_trip_s > self.max_round_trip_s:
@@ -233,7 +241,7 @@ class HexapodAdcsBackend:
     def diagnostics(self) -> dict:
         d = {f'hexapod/{k}': v for k, v in self.client.counts.items()}
         d.update(readings=self.readings, errors=self.errors, adcs_forwarded=self.adcs_sent,
-                 late_readings=self.late_readings,
+                 late_readings=self.late_readings, internal_errors=self.internal_errors,
                  connected=self.client.connected, last_error=self.client.last_error)
         if self.forward is not None:
             d.update({f'serial/{k}': v for k, v in self.forward.stats().items()

@@ -209,6 +209,8 @@ class TerminalEmulatorConfig:
         Sensor model chunk: the emulator simulates this much motion per step (s).
     sensor_dt_s : float
         Fine grid of the sensor dynamics (s); the sample period must be a multiple of it.
+    history : int
+        Samples and host frames kept for inspection (older ones are forgotten).
     """
     rate_hz: float = 200.0
     fs_sel: int = 0
@@ -219,6 +221,7 @@ class TerminalEmulatorConfig:
     seed: int = 0
     chunk_s: float = 0.05
     sensor_dt_s: float = 1e-4
+    history: int = 200_000
 
     def __post_init__(self):
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 8000.0):
@@ -278,13 +281,17 @@ class TerminalEmulator:
         self.t_start_s = math.nan
         self.sent = 0
         self.corrupted = 0
+        # bounded histories (the script may run for hours); counters are totals
+        hist = int(config.history)
         #: host frames received: (host receive time, Frame)
-        self.attitudes: list = []
-        self.fsm_commands: list = []
-        #: every gyro sample sent: (t_host_true_s, t_mcu_us_unwrapped, omega_meas_rad_s)
-        self.samples_sent: list = []
+        self.attitudes: deque = deque(maxlen=hist)
+        self.fsm_commands: deque = deque(maxlen=hist)
+        self.n_attitudes = 0
+        self.n_fsm = 0
+        #: recent gyro samples sent: (t_host_true_s, t_mcu_us_unwrapped, omega_meas_rad_s)
+        self.samples_sent: deque = deque(maxlen=hist)
         #: host time each sample's frame was written minus its sample time (s)
-        self.write_lateness_s: list = []
+        self.write_lateness_s: deque = deque(maxlen=hist)
 
     # ------------------------------------------------------------------ clock
     def mcu_time_us(self, t_host_s: float) -> int:
@@ -390,8 +397,10 @@ class TerminalEmulator:
                 with self._lock:
                     if frame.msg_id == fr.MSG_ADCS_ATTITUDE:
                         self.attitudes.append((now, frame))
+                        self.n_attitudes += 1
                     elif frame.msg_id == fr.MSG_FSM_DAC:
                         self.fsm_commands.append((now, frame))
+                        self.n_fsm += 1
 
     def snapshot(self) -> dict:
         """Copies of what the emulator sent and received (thread-safe)."""
@@ -399,6 +408,7 @@ class TerminalEmulator:
             return dict(samples_sent=list(self.samples_sent), attitudes=list(self.attitudes),
                         write_lateness_s=list(self.write_lateness_s),
                         fsm_commands=list(self.fsm_commands), sent=self.sent,
+                        n_attitudes=self.n_attitudes, n_fsm=self.n_fsm,
                         corrupted=self.corrupted,
                         rx_bad=self.decoder.stats.frames_bad)
 

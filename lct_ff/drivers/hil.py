@@ -81,8 +81,8 @@ def serve(argv=None) -> int:
     snap = terminal.snapshot()
     fsm = [f.message for _, f in snap['fsm_commands']]
     stats = {'gyro_frames_sent': snap['sent'], 'gyro_frames_corrupted': snap['corrupted'],
-             'adcs_frames_received': len(snap['attitudes']),
-             'fsm_frames_received': len(fsm), 'terminal_rx_bad': snap['rx_bad'],
+             'adcs_frames_received': snap['n_attitudes'],
+             'fsm_frames_received': snap['n_fsm'], 'terminal_rx_bad': snap['rx_bad'],
              'fsm_dac_min': [min(m.dac_x for m in fsm), min(m.dac_y for m in fsm)] if fsm
              else None,
              'fsm_dac_max': [max(m.dac_x for m in fsm), max(m.dac_y for m in fsm)] if fsm

@@ -109,7 +109,7 @@ class TerminalLink:
         self.sequence = fr.SequenceTracker()
         self._tx_seq: dict[int, int] = {}
         self._counts = dict(opens=0, open_failures=0, disconnects=0, tx_frames=0,
-                            tx_dropped=0, rx_queue_dropped=0)
+                            tx_dropped=0, rx_queue_dropped=0, internal_errors=0)
         self.last_error = ''
         self._thread = None
         if reader:
@@ -151,7 +151,7 @@ class TerminalLink:
             return False
         try:
             ser = serial.Serial(self.config.port, self.config.baudrate,
-                                timeout=self.config.read_timeout_s, write_timeout=0.1)
+                                timeout=self.config.read_timeout_s, write_timeout=0.02)
         except (serial.SerialException, OSError, ValueError) as exc:
             self._failures += 1
             self._counts['open_failures'] += 1
@@ -194,32 +194,42 @@ class TerminalLink:
     # ---------------------------------------------------------------------------- receive
     def _run(self) -> None:
         while not self._stop.is_set():
-            with self._lock:
-                ok = self._try_open()
-                ser = self._ser
-                wait = max(0.0, self._next_attempt - time.monotonic())
-            if not ok:
-                self._stop.wait(min(wait, 0.5) if wait > 0 else 0.01)
-                continue
             try:
-                data = ser.read(max(1, ser.in_waiting))
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-                # TypeError/AttributeError: pyserial internals after a concurrent close
+                self._step()
+            except Exception as exc:  # noqa: BLE001 - the reader must outlive any fault
                 with self._lock:
-                    if self._ser is ser:
-                        self._drop_port(exc)
-                continue
-            if not data:
-                continue
-            t_rx = self._clock()
+                    self._counts['internal_errors'] += 1
+                    self._drop_port(exc)
+                self._stop.wait(0.1)
+
+    def _step(self) -> None:
+        """One read of the reader thread (open with backoff, read, decode, queue)."""
+        with self._lock:
+            ok = self._try_open()
+            ser = self._ser
+            wait = max(0.0, self._next_attempt - time.monotonic())
+        if not ok:
+            self._stop.wait(min(wait, 0.5) if wait > 0 else 0.01)
+            return
+        try:
+            data = ser.read(max(1, ser.in_waiting))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            # TypeError/AttributeError: pyserial internals after a concurrent close
             with self._lock:
-                got = self.decoder.feed(data)
-                for frame in got:
-                    self.sequence.update(frame.msg_id, frame.seq)
-                    if len(self._queue) >= self._max_queue:
-                        self._queue.popleft()
-                        self._counts['rx_queue_dropped'] += 1
-                    self._queue.append((t_rx, frame))
+                if self._ser is ser:
+                    self._drop_port(exc)
+            return
+        if not data:
+            return
+        t_rx = self._clock()
+        with self._lock:
+            got = self.decoder.feed(data)
+            for frame in got:
+                self.sequence.update(frame.msg_id, frame.seq)
+                if len(self._queue) >= self._max_queue:
+                    self._queue.popleft()
+                    self._counts['rx_queue_dropped'] += 1
+                self._queue.append((t_rx, frame))
 
     def drain(self) -> list[tuple[float, fr.Frame]]:
         """All frames received since the last call, as ``(t_rx_s, frame)`` in arrival order."""
@@ -247,7 +257,7 @@ class TerminalLink:
         if msg_id is None:
             raise LctFfError(f'cannot send {type(message).__name__} over the terminal link')
         with self._lock:
-            seq = self._tx_seq.get(msg_id, -1) + 1 & 0xFFFF
+            seq = (self._tx_seq.get(msg_id, -1) + 1) & 0xFFFF
             wire = fr.encode_frame(message, seq, t_mcu_us)
             if not self._try_open():
                 self._counts['tx_dropped'] += 1
@@ -255,7 +265,9 @@ class TerminalLink:
             try:
                 n = self._ser.write(wire)
             except (serial.SerialException, OSError) as exc:
-                # a write timeout is a stalled reader, not a lost device: drop this frame only
+                # a write timeout (20 ms: the caller is a 200 Hz+ callback) is a stalled
+                # reader, not a lost device: drop this frame only (a partial frame is
+                # dropped by the receiver, which recovers the next one)
                 if isinstance(exc, serial.SerialTimeoutException):
                     self._counts['tx_dropped'] += 1
                     return False
