@@ -76,6 +76,9 @@ GRAPH: list[NodeSpec] = [
              ('fsm.yaml', 'fsm_commander.yaml')),
 ]
 
+#: the MCAP recorder, appended to the graph by ``lct-ff bench`` unless ``--no-record``
+RECORDER = NodeSpec('recorder', 'lct_ff.nodes.recorder', 'RecorderNode', ('recorder.yaml',))
+
 #: stream topics, the node publishing them and the parameter that sets their rate
 STREAMS = {
     '/truth/attitude': ('adcs_source', 'reference_rate_hz'),

@@ -32,16 +32,31 @@ def register(subparsers) -> None:
     p.add_argument('--no-offline', action='store_true',
                    help='skip the offline simulation of the same scenario/seed')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
+    p.add_argument('--record', type=Path, default=None, metavar='DIR',
+                   help='record every topic into the MCAP bag DIR (default: <run-dir>/bag)')
+    p.add_argument('--no-record', action='store_true', help='do not run the recorder')
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from lct_ff.bench import BenchOptions, format_summary, run_bench, write_json
+    import tempfile
+
+    from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix='lct_ff_bench_'))
+    specs, overrides, bag = list(GRAPH), {}, None
+    if not args.no_record:
+        # the recorder embeds the merged parameter file it is started with (for regress)
+        bag = args.record or run_dir / 'bag'
+        specs.append(RECORDER)
+        overrides['recorder'] = {'output': str(bag)}
     opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
-                        composed=args.composed, executor=args.executor, run_dir=args.run_dir,
-                        offline=not args.no_offline, quiet=args.quiet)
+                        composed=args.composed, executor=args.executor, run_dir=run_dir,
+                        offline=not args.no_offline, quiet=args.quiet, specs=specs,
+                        extra_overrides=overrides)
     summary = run_bench(opts)
     print(format_summary(summary))
+    if bag is not None:
+        print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')
     if args.json is not None:
         write_json(summary, args.json)
         print(f'summary written to {args.json}')
