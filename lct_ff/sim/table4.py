@@ -1,0 +1,218 @@
+"""The Table 4 experiment (Section IV.C.1) on the simulated bench.
+
+For one scenario (Case 1: slowly changing velocities; Case 2: the hexapod manoeuvre within 1 deg
+at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
+
+1. *Static calibration* (Section IV.B.1): the turntable profile through the gyro model at 25 °C,
+   Eq 2 fitted by least squares (its residual errors are the "static-calibration residuals").
+2. *Bench run*: truth, raw gyro (Eq 1 with temperature-driven offset drift), ADCS quaternions
+   at 1 Hz as the terminal receives them (latency, jitter, knowledge noise).
+3. The four methods, all reset to the ADCS quaternion at every update:
+   ``linear`` (Eq 4-5), ``quaternion_static`` (Eq 6 with the Eq 2 rates),
+   ``quaternion_online`` (plus the Eq 3 bias, every update) and
+   ``quaternion_online_limited`` (Eq 3 with the Fig 3 rate-change gate).
+4. Errors at the 200 Hz terminal outputs: the Eq 9 Euler angles of the error rotation
+   ``δq = q̂ ⊗ q_true⁻¹`` (Eq 20), absolute values of all three axes pooled; Table 4's
+   ``μθ`` and ``σθ`` are their mean and standard deviation (deg).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.online_bias import (
+    DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S,
+    OnlineBiasConfig,
+    estimate_bias_batch,
+)
+from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
+from lct_ff.core.quaternion import error_quaternion, euler_321_from_quat
+from lct_ff.errors import LctFfError
+from lct_ff.sim.cases import (
+    BenchConfig,
+    BurstManoeuvre,
+    SlowSinusoids,
+    TemperatureProfile,
+    simulate_bench,
+    static_calibration_run,
+)
+
+DEG = np.pi / 180.0
+
+METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited')
+CASES = ('case1', 'case2')
+
+#: the paper's HIL values (Table 4), deg: (mean, std); Case 2 has no static row
+PAPER_TABLE4 = {
+    'case1': {'linear': (0.0079, 0.0141), 'quaternion_static': (0.0200, 0.0269),
+              'quaternion_online': (0.0091, 0.0153)},
+    'case2': {'linear': (0.7322, 0.8533), 'quaternion_online': (0.7003, 0.8935),
+              'quaternion_online_limited': (0.3625, 0.4640)},
+}
+
+
+@dataclass(frozen=True)
+class Table4Config:
+    """One Table 4 run.
+
+    Parameters
+    ----------
+    case : {'case1', 'case2'}
+    seed : int
+        Seeds the static calibration run and the bench run (noise, ADCS jitter and noise).
+    duration_s : float
+        Bench run length (s).
+    eval_from_s : float
+        Errors are evaluated from this time on (the online window fills during the first
+        ``window_updates`` seconds; all methods are evaluated over the same span).
+    window_updates : int
+        Online bias window (accepted updates averaged).
+    rate_change_threshold_rad_s : float
+        Gate of the online-limited method.
+    bench : BenchConfig
+    temperature : TemperatureProfile
+        The warm-up that drives the bias drift.
+    calibration_temperature_c : float
+        Temperature of the static calibration run.
+    """
+
+    case: str = 'case1'
+    seed: int = 0
+    duration_s: float = 600.0
+    eval_from_s: float = 20.0
+    window_updates: int = OnlineBiasConfig().window_updates
+    rate_change_threshold_rad_s: float = DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    temperature: TemperatureProfile = field(default_factory=TemperatureProfile.warm_up)
+    calibration_temperature_c: float = 25.0
+
+    def __post_init__(self):
+        if self.case not in CASES:
+            raise LctFfError(f'case must be one of {CASES}, got {self.case!r}')
+        if not (np.isfinite(self.duration_s) and self.duration_s > self.eval_from_s + 10):
+            raise LctFfError(f'duration_s must exceed eval_from_s + 10 s, got '
+                             f'{self.duration_s!r}')
+        if not (np.isfinite(self.eval_from_s) and self.eval_from_s >= 1.0):
+            raise LctFfError(f'eval_from_s must be >= 1 s, got {self.eval_from_s!r}')
+
+    def motion(self):
+        """The scenario's motion (deterministic: the same manoeuvre for every seed)."""
+        if self.case == 'case1':
+            return SlowSinusoids()
+        return BurstManoeuvre(duration_s=self.duration_s)
+
+    def bias_config(self, mode: str) -> OnlineBiasConfig:
+        return OnlineBiasConfig(mode=mode, window_updates=self.window_updates,
+                                rate_change_threshold_rad_s=self.rate_change_threshold_rad_s)
+
+
+def euler_error_deg(q_est, q_true) -> np.ndarray:
+    """``|θ(δq)|`` (deg), the Eq 9 angles of ``δq = q̂ ⊗ q⁻¹`` (Eq 20), shape ``(N, 3)``."""
+    return np.abs(np.degrees(euler_321_from_quat(error_quaternion(q_est, q_true))))
+
+
+def error_stats(abs_err_deg: np.ndarray) -> dict:
+    """``{"mean_deg", "std_deg"}`` of the pooled absolute errors (Table 4's μθ, σθ)."""
+    e = np.asarray(abs_err_deg, dtype=float).ravel()
+    return {'mean_deg': float(np.mean(e)), 'std_deg': float(np.std(e))}
+
+
+@dataclass(frozen=True)
+class Table4Result:
+    """Per-method statistics plus what produced them."""
+
+    config: Table4Config
+    methods: dict
+    calibration: StaticCalibration
+    accepted: dict
+    rejected: dict
+    bias_true_rad_s: np.ndarray = field(repr=False)
+    bias_track: dict = field(repr=False)
+    t_eval_s: np.ndarray = field(repr=False)
+    errors_deg: dict = field(repr=False)
+
+    def to_json_dict(self) -> dict:
+        c = self.config
+        return {
+            'scenario': c.case, 'seed': c.seed, 'duration_s': c.duration_s,
+            'eval_from_s': c.eval_from_s,
+            'methods': self.methods,
+            'online': {'window_updates': c.window_updates,
+                       'rate_change_threshold_deg_s': c.rate_change_threshold_rad_s / DEG,
+                       'accepted': self.accepted, 'rejected': self.rejected},
+            'bench': {'adcs_latency_s': c.bench.adcs_latency_s,
+                      'adcs_jitter_s': c.bench.adcs_jitter_s,
+                      'adcs_noise_deg': c.bench.adcs_noise_deg,
+                      'noise_psd_dps2_per_hz': c.bench.gyro.noise_psd_dps2_per_hz},
+            'static_calibration': {'C': self.calibration.C.tolist(),
+                                   'b_rad_s': self.calibration.b_rad_s.tolist()},
+            'paper_hil': {m: {'mean_deg': v[0], 'std_deg': v[1]}
+                          for m, v in PAPER_TABLE4[c.case].items()},
+        }
+
+    def format_table(self) -> str:
+        paper = PAPER_TABLE4[self.config.case]
+        lines = [f'{self.config.case} (seed {self.config.seed}, {self.config.duration_s:g} s, '
+                 f'evaluated from {self.config.eval_from_s:g} s)',
+                 f'  {"method":28s} {"mu_theta deg":>13s} {"sigma_theta deg":>15s}   paper HIL']
+        for m in METHODS:
+            s = self.methods[m]
+            p = paper.get(m)
+            ptxt = f'{p[0]:.4f} / {p[1]:.4f}' if p else '-'
+            lines.append(f'  {m:28s} {s["mean_deg"]:13.5f} {s["std_deg"]:15.5f}   {ptxt}')
+        return '\n'.join(lines)
+
+
+def run_table4(config: Table4Config = Table4Config(), *, static_result=None) -> Table4Result:
+    """Run one Table 4 scenario; see the module docstring.
+
+    ``static_result`` (a :class:`~lct_ff.core.calibration.StaticCalibration`) skips the
+    simulated calibration run (sweeps reuse one calibration).
+    """
+    ss = np.random.SeedSequence(config.seed)
+    rng_cal, rng_bench = (np.random.default_rng(s) for s in ss.spawn(2))
+    bench = config.bench
+    if static_result is None:
+        calib = static_calibration_run(bench, rng_cal,
+                                       temperature_c=config.calibration_temperature_c
+                                       ).calibration
+    else:
+        calib = static_result
+    rec = simulate_bench(config.motion(), config.duration_s, bench, rng_bench,
+                         config.temperature)
+    w_cal = calib.apply(rec.omega_raw_rad_s)
+    # what an ideal online estimator would find: the calibrated rate error at zero motion
+    g = bench.gyro
+    o_t = (np.asarray(g.offset_rad_s)[None, :] + np.asarray(g.offset_temp_coeff_rad_s_per_k)
+           * (rec.temperature_c - g.reference_temperature_c)[:, None])
+    # ω̂ = C A ω + C (o(T) + b): the bias to ADD is -C (o(T) + b)
+    bias_true = -calib.apply(o_t)
+    t_g = rec.t_gyro_s
+    k_truth = np.round(t_g / bench.truth_dt_s).astype(np.int64)
+    q_true = rec.q_truth[k_truth]
+    ev = t_g >= config.eval_from_s
+    est = {'linear': linear_extrapolation_batch(rec.t_adcs_s, rec.q_adcs, t_g),
+           'quaternion_static': quaternion_propagation_batch(rec.t_adcs_s, rec.q_adcs, t_g,
+                                                             w_cal)}
+    accepted, rejected, tracks = {}, {}, {}
+    for mode, name in (('online', 'quaternion_online'),
+                       ('online_limited', 'quaternion_online_limited')):
+        track = estimate_bias_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs,
+                                    config.bias_config(mode))
+        tracks[name] = track
+        accepted[name] = int(track.accepted.sum())
+        rejected[name] = int((~track.accepted).sum())
+        est[name] = quaternion_propagation_batch(rec.t_adcs_s, rec.q_adcs, t_g,
+                                                 w_cal + track.bias_at(t_g))
+    errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in METHODS}
+    return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in METHODS},
+                        calibration=calib, accepted=accepted, rejected=rejected,
+                        bias_true_rad_s=bias_true, bias_track=tracks, t_eval_s=t_g[ev],
+                        errors_deg=errors)
+
+
+def with_overrides(config: Table4Config, **kw) -> Table4Config:
+    """``dataclasses.replace`` for sweeps."""
+    return replace(config, **kw)

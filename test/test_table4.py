@@ -1,0 +1,118 @@
+"""Table 4 cases, the Fig 6 drift scenario and the simulated calibration runs (seeded truth)."""
+import json
+
+import numpy as np
+import pytest
+
+from lct_ff.core.calibration import DEG, paper_eq23
+from lct_ff.errors import LctFfError
+from lct_ff.sim.cases import (
+    BurstManoeuvre,
+    HexapodManoeuvre,
+    SlowSinusoids,
+    TemperatureProfile,
+    static_calibration_run,
+    temperature_drift_run,
+)
+from lct_ff.sim.table4 import METHODS, Table4Config, run_table4
+
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope='module')
+def results():
+    # 600 s per run (10 bursts in Case 2), ~1.5 s each: the full scenario, not a shortened one
+    return {(c, s): run_table4(Table4Config(case=c, seed=s)).methods
+            for c in ('case1', 'case2') for s in SEEDS}
+
+
+def mean(res, m):
+    return res[m]['mean_deg']
+
+
+@pytest.mark.parametrize('seed', SEEDS)
+def test_case1_online_comparable_to_linear_and_both_beat_static(results, seed):
+    r = results[('case1', seed)]
+    ratio = mean(r, 'quaternion_online') / mean(r, 'linear')
+    # "comparable": the paper's HIL ratio is 1.15; ours sits at 1.2-1.25 (docs); ±50 % band
+    assert 0.67 < ratio < 1.5
+    # "both clearly better than static": at least 30 % lower mean error
+    assert mean(r, 'quaternion_online') < 0.7 * mean(r, 'quaternion_static')
+    assert mean(r, 'linear') < 0.7 * mean(r, 'quaternion_static')
+
+
+@pytest.mark.parametrize('seed', SEEDS)
+def test_case2_online_limited_beats_linear_by_40_percent_and_beats_online(results, seed):
+    r = results[('case2', seed)]
+    assert mean(r, 'quaternion_online_limited') <= 0.6 * mean(r, 'linear')
+    # the gate's gain is small in simulation (1-2 %, docs explain why) but of constant sign
+    assert mean(r, 'quaternion_online_limited') < mean(r, 'quaternion_online')
+
+
+def test_results_are_deterministic_and_json_ready():
+    cfg = Table4Config(case='case2', seed=0, duration_s=60.0)
+    r = run_table4(cfg)
+    assert r.methods == run_table4(cfg).methods
+    d = json.loads(json.dumps(r.to_json_dict()))
+    assert set(d['methods']) == set(METHODS)
+    assert all(set(v) == {'mean_deg', 'std_deg'} for v in d['methods'].values())
+    assert d['online']['accepted']['quaternion_online'] > \
+        d['online']['accepted']['quaternion_online_limited'] > 0
+    assert 'case2' in r.format_table()
+
+
+def test_case_motions_respect_their_specifications():
+    t = np.arange(0.0, 600.0, 1e-3)
+    w = BurstManoeuvre().omega_body_rad_s(t) / DEG
+    acc = np.diff(w, axis=0) / 1e-3
+    assert np.max(np.abs(w)) <= 0.1 * (1 + 1e-4)            # Section IV.C: 0.1 deg/s
+    assert np.max(np.abs(acc)) <= 0.4 * (1 + 1e-3)          # and 0.4 deg/s²
+    angle = np.cumsum(w, axis=0) * 1e-3
+    assert np.ptp(angle, axis=0).max() < 1.0                 # within 1 deg
+    quiet = np.all(w == 0, axis=1)
+    assert 0.05 < quiet.mean() < 0.3                         # holds for the gated estimator
+    s = SlowSinusoids()
+    assert np.max(s.peak_accel_deg_s2) < 0.04                # below the paper's crossover
+    h = HexapodManoeuvre(duration_s=100.0)
+    wh = h.omega_body_rad_s(np.arange(0, 100, 1e-3)) / DEG
+    assert np.max(np.abs(wh)) <= 0.1 * (1 + 1e-9)
+
+
+def test_static_calibration_run_recovers_eq23():
+    """Section IV.B.1 in simulation: the gyro model with the Eq 23 unit, fitted back."""
+    res = static_calibration_run(rng=np.random.default_rng(4))
+    truth = paper_eq23()
+    # paper noise through the full sensor model (dynamics, quantisation): sigma ≈ 2.4e-4 in
+    # C and 1.2e-3 deg/s in b; allow 4 sigma
+    assert np.max(np.abs(res.calibration.C - truth.C)) < 1e-3
+    assert np.max(np.abs(res.calibration.b_rad_s - truth.b_rad_s)) < 5e-3 * DEG
+    assert res.is_reflection and res.reflection_axis == 2
+
+
+def test_temperature_drift_is_tracked():
+    run = temperature_drift_run(seed=1)
+    s = run.summary()
+    assert 49.0 < s['peak_temperature_c'] < 53.0             # "approximately 50 °C"
+    assert s['bias_change_deg_s'] > 0.1                      # the drift is large ...
+    assert s['bias_error_rms_deg_s'] < 0.1 * s['bias_change_deg_s']   # ... and tracked
+    # 1 s mean of the corrected rate: the 0.02 deg/s noise floor, 3x below static
+    assert s['rate_online_rms_deg_s'] < 0.03
+    assert s['rate_online_rms_deg_s'] < s['rate_static_rms_deg_s'] / 3
+
+
+def test_temperature_profile_is_continuous():
+    tp = TemperatureProfile.heat_gun()
+    t = np.array([119.999, 120.0, 419.999, 420.0])
+    v = tp.temperature_c(t)
+    assert abs(v[1] - v[0]) < 1e-3 and abs(v[3] - v[2]) < 1e-3
+    with pytest.raises(LctFfError, match='tau'):
+        TemperatureProfile(25.0, ((0.0, 30.0, 0.0),))
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'case': 'case3'}, 'case'), ({'duration_s': 20.0}, 'duration'),
+    ({'eval_from_s': 0.0}, 'eval_from'),
+])
+def test_config_validation(kwargs, match):
+    with pytest.raises(LctFfError, match=match):
+        Table4Config(**kwargs)
