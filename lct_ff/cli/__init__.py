@@ -14,8 +14,10 @@ from lct_ff.errors import LctFfError
 
 #: sub-command modules, in the order they appear in ``lct-ff --help``
 COMMAND_MODULES: list[str] = [
+    'lct_ff.cli.simulate',
     'lct_ff.cli.acquire',
     'lct_ff.cli.fsm',
+    'lct_ff.cli.calibrate',
     'lct_ff.cli.bag',
     'lct_ff.cli.topic',
     'lct_ff.cli.bench',

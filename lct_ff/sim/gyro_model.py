@@ -239,6 +239,7 @@ class GyroSensor:
         self.config = config
         self.rng = rng
         self._a = np.asarray(config.gain_matrix)
+        self._a_is_identity = bool(np.array_equal(self._a, np.eye(3)))
         self._dt = None
         self._t_next = None          # expected time of the next fine-grid point
         self._zi_rate = None
@@ -258,7 +259,7 @@ class GyroSensor:
             raise LctFfError('fine-grid times must increase')
         self._b_rate, self._a_rate = self.config.discrete_filter(self._dt, 'foh')
         zi = signal.lfilter_zi(self._b_rate, self._a_rate)
-        self._zi_rate = zi[:, None] * u0[None, :]    # steady state for the first input
+        self._zi_rate = u0[:, None] * zi[None, :]    # steady state for the first input
 
     def step(self, t_s_chunk, omega_true_chunk, temperature_c=None):
         """Advance over a chunk of the fine grid; return the samples that fall in it.
@@ -284,9 +285,9 @@ class GyroSensor:
         if not np.all(np.isfinite(w)):
             raise LctFfError('omega_true_chunk must be finite')
         cfg = self.config
-        u = w @ self._a.T                                            # Eq 1 gain
+        u = w.T if self._a_is_identity else self._a @ w.T            # Eq 1 gain, (3, M)
         if self._dt is None:
-            self._init_grid(t, u[0])
+            self._init_grid(t, u[:, 0])
         dt = self._dt
         if self._t_next is not None and abs(t[0] - self._t_next) > 1e-6 * dt:
             raise LctFfError(f'chunk starts at {t[0]!r} s but the grid continues at '
@@ -295,8 +296,8 @@ class GyroSensor:
             raise LctFfError(f'fine-grid step must stay {dt:g} s')
         self._t_next = float(t[-1]) + dt
         if cfg.dynamics:
-            y, self._zi_rate = signal.lfilter(self._b_rate, self._a_rate, u, axis=0,
-                                              zi=self._zi_rate)
+            y, self._zi_rate = signal.lfilter(self._b_rate, self._a_rate,
+                                              np.ascontiguousarray(u), axis=-1, zi=self._zi_rate)
         else:
             y = u
         # sample instants n / fs lying in this chunk
@@ -313,7 +314,7 @@ class GyroSensor:
                              f'(step {dt:g} s)')
         if n.size:
             self._last_sample = int(n[-1])
-        out = y[idx]
+        out = y[:, idx].T
         if n.size and cfg.noise_psd_dps2_per_hz > 0:
             out = out + self._noise(n)
         if n.size:

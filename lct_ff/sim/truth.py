@@ -43,6 +43,9 @@ __all__ = ['TruthChunk', 'TruthRecord', 'check_uniform_grid', 'grid_indices',
 
 #: steps per chunk (temporaries of a chunk stay in the CPU cache)
 _CHUNK = 1 << 16
+#: |Ω|² below which exp(Ω) uses its series to |Ω|⁴: the first omitted term, |Ω|⁶/46080, is
+#: below 3e-20 for |Ω| < 3.2e-3 rad
+_SERIES_A2_MAX = 1e-5
 #: in-block sequential length of the blocked scan; a chunk has _CHUNK / _ROWS blocks
 _ROWS = 8
 
@@ -91,8 +94,8 @@ def _exp_rotvec(phi: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     a2 = np.einsum('...i,...i->...', phi, phi)
     if out is None:
         out = np.empty(phi.shape[:-1] + (4,))
-    if a2.size == 0 or a2.max() < 1e-6:
-        # series of cos(a/2) and sin(a/2)/a; the next terms are below 1e-22 for |φ| < 1e-3
+    if a2.size == 0 or a2.max() < _SERIES_A2_MAX:
+        # series of cos(a/2) and sin(a/2)/a; the next terms are below 1e-19 (_SERIES_A2_MAX)
         s = 0.5 - a2 * (1.0 / 48.0) + (a2 * a2) * (1.0 / 3840.0)
         c = 1.0 - a2 * 0.125 + (a2 * a2) * (1.0 / 384.0)
     else:
@@ -341,3 +344,138 @@ def truth_from_motion(motion, duration_s: float, dt_s: float = 1e-4, q0=IDENTITY
               if hasattr(motion, 'omega_dot_body_rad_s2') else None)
     q = integrate_attitude(t, w, q0, wd)
     return TruthRecord(t0_s=float(t0_s), dt_s=dt, t_s=t, q=q, omega_body_rad_s=w)
+
+
+# --------------------------------------------------------------------------------------------
+# fast exact truth of Eq 19 in blocks (the paper run)
+# --------------------------------------------------------------------------------------------
+def _expm1_over(lam: complex, tau: np.ndarray) -> np.ndarray:
+    """``(e^{λτ} − 1) / λ`` without cancellation (series; |λτ| is small here)."""
+    x = lam * tau
+    out = np.zeros_like(x)
+    term = np.ones_like(x)
+    for k in range(1, 30):
+        out = out + term
+        term = term * x / (k + 1)
+        if np.abs(term).max() < 1e-20:
+            break
+    res = tau * out
+    big = np.abs(x) > 0.5                                    # not reached for the paper run
+    if np.any(big):
+        res[big] = np.expm1(x[big].real) if lam.imag == 0 else (np.exp(x[big]) - 1) / lam
+    return res
+
+
+class DampedSinusoidTruth:
+    """Exact truth of Eq 19 on the grid ``t0 + k dt`` arranged in blocks of ``L`` steps.
+
+    Eq 19 is *separable*: with ``τ`` the time since a block start ``t_n``,
+    ``ω(t_n + τ) = a_n w1(τ) + b_n w2(τ)``, where ``a_n = G e^{−d t_n} sin(f t_n + Φ)``,
+    ``b_n = G e^{−d t_n} cos(f t_n + Φ)`` (vectors over the axes) and
+    ``w1 + i w2 = e^{(−d + i f) τ}`` (scalars). The Magnus expansion of the attitude increment
+    from ``t_n`` to ``t_n + τ`` is then, exactly to its second term,
+    ``Ω(τ) = a_n F1(τ) + b_n F2(τ) + (a_n × b_n) g(τ)`` with ``F1 + i F2 = ∫₀^τ e^{(−d+if)s} ds``
+    and ``g(τ) = ½ ∫₀^τ ∫₀^{s1} e^{−d(s1+s2)} sin f(s1 − s2) ds2 ds1`` (the commutator term,
+    ``a × a = b × b = 0``). The third Magnus term is O(τ⁴ |ω|² |ω̇|) ≈ 1e-14 rad for a 5 ms block.
+
+    The block-start attitudes ``q_n`` are chained with ``q_{n+1} = exp(Ω(L dt)) ⊗ q_n``; every
+    grid point is then ``exp(Ω(j dt)) ⊗ q_n`` from its own block start: no per-step scan, and
+    ``Ω`` for a whole block is one small matrix product. Agreement with
+    ``solve_ivp(DOP853, rtol=1e-12)`` and with :func:`truth_from_motion` is tested.
+    """
+
+    def __init__(self, motion, dt_s: float, block_steps: int, n_blocks: int, q0=IDENTITY,
+                 t0_s: float = 0.0):
+        self.motion = motion
+        self.dt_s = float(dt_s)
+        self.L = int(block_steps)
+        self.n_blocks = int(n_blocks)
+        self.t0_s = float(t0_s)
+        if self.L < 1 or self.n_blocks < 1 or not self.dt_s > 0:
+            raise LctFfError(f'need dt_s > 0, block_steps >= 1, n_blocks >= 1; got '
+                             f'{dt_s!r}, {block_steps!r}, {n_blocks!r}')
+        f, d, g = motion.frequency_rad_s, motion.damping_per_s, motion.amplitude_rad_s
+        lam = complex(-d, f)
+        tau = np.arange(self.L + 1) * self.dt_s
+        z = _expm1_over(lam, tau.astype(complex))
+        w = np.exp(lam * tau)
+        # g(τ) by nested Gauss-Legendre quadrature (the integrand is entire; 12 points exact)
+        x, wq = np.polynomial.legendre.leggauss(12)
+        gt = np.empty(tau.size)
+        for j, tj in enumerate(tau):
+            s1 = 0.5 * tj * (x + 1.0)
+            inner = np.array([0.5 * s * np.sum(wq * np.exp(-d * (a + 0.5 * s * (x + 1.0)))
+                                               * np.sin(f * (a - 0.5 * s * (x + 1.0))))
+                              for a, s in zip(s1, s1)])
+            gt[j] = 0.5 * 0.5 * tj * np.sum(wq * inner)
+        #: tables (3, L+1): rows F1, F2, g for Ω; (2, L+1): w1, w2 for ω
+        self.omega_table = np.stack([z.real, z.imag, gt])
+        self.rate_table = np.stack([w.real, w.imag])
+        self.t_blocks_s = self.t0_s + np.arange(self.n_blocks + 1) * (self.L * self.dt_s)
+        tb = self.t_blocks_s[:, None]
+        env = g * np.exp(-d * tb)
+        arg = f * tb + np.asarray(motion.phase_rad)
+        a = env * np.sin(arg)
+        b = env * np.cos(arg)
+        #: per block (n_blocks+1, 3, 3): columns a_n, b_n, a_n × b_n
+        self.coef = np.stack([a, b, np.cross(a, b)], axis=-1)
+        q0 = as_quaternion(q0, 'q0')
+        q0 = q0 / np.linalg.norm(q0)
+        step = _exp_rotvec(self.coef[:-1] @ self.omega_table[:, -1])      # (n_blocks, 4)
+        prod = _prefix_products(np.ascontiguousarray(step.T))
+        qn = np.empty((4, self.n_blocks + 1))
+        qn[:, 0] = q0
+        _otimes_soa(prod, q0[:, None], qn[:, 1:])
+        qn /= np.sqrt(np.einsum('in,in->n', qn, qn))
+        #: block-start attitudes (n_blocks+1, 4)
+        self.q_blocks = np.ascontiguousarray(qn.T)
+
+    @property
+    def n_points(self) -> int:
+        return self.n_blocks * self.L
+
+    def _check_range(self, n0: int, n1: int) -> None:
+        if not 0 <= n0 < n1 <= self.n_blocks:
+            raise LctFfError(f'block range [{n0}, {n1}) must lie in [0, {self.n_blocks})')
+
+    def rates(self, n0: int, n1: int) -> np.ndarray:
+        """True rates (rad/s) of blocks ``n0 … n1-1``: shape (n1-n0, 3, L)."""
+        self._check_range(n0, n1)
+        return self.coef[n0:n1, :, :2] @ self.rate_table[:, :self.L]
+
+    def increments(self, n0: int, n1: int) -> np.ndarray:
+        """``exp(Ω(j dt))`` from each block start, component-first per block: (n1-n0, 4, L)."""
+        self._check_range(n0, n1)
+        out = np.empty((n1 - n0, 4, self.L))
+        om = out[:, :3]
+        np.matmul(self.coef[n0:n1], self.omega_table[:, :self.L], out=om)   # Ω, (nb, 3, L)
+        a2 = om[:, 0] * om[:, 0]
+        a2 += om[:, 1] * om[:, 1]
+        a2 += om[:, 2] * om[:, 2]
+        if a2.size and a2.max() >= _SERIES_A2_MAX:
+            return np.moveaxis(_exp_rotvec(np.moveaxis(om, 1, -1)), -1, 1).copy()
+        # series of sin(a/2)/a and cos(a/2); next terms < 1e-19 relative (see _SERIES_A2_MAX)
+        s = a2 * (1.0 / 3840.0)
+        s -= 1.0 / 48.0
+        s *= a2
+        s += 0.5
+        om *= s[:, None, :]
+        c = out[:, 3]
+        np.multiply(a2, 1.0 / 384.0, out=c)
+        c -= 0.125
+        c *= a2
+        c += 1.0
+        return out
+
+    def attitude(self, n0: int, n1: int) -> np.ndarray:
+        """Truth quaternions of blocks ``n0 … n1-1`` in time order: (n1-n0, L, 4)."""
+        e = self.increments(n0, n1)
+        qb = self.q_blocks[n0:n1]
+        out = np.empty((n1 - n0, 4, self.L))
+        _otimes_soa(e.transpose(1, 0, 2), qb.T[:, :, None], out.transpose(1, 0, 2))
+        return out.transpose(0, 2, 1)
+
+    def time_s(self, n0: int, n1: int) -> np.ndarray:
+        """Grid times (s) of blocks ``n0 … n1-1``: (n1-n0, L), ``t0 + k dt``."""
+        k = np.arange(n0 * self.L, n1 * self.L, dtype=float)
+        return (self.t0_s + k * self.dt_s).reshape(n1 - n0, self.L)

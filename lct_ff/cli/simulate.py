@@ -1,0 +1,187 @@
+"""``lct-ff simulate``: offline simulation experiments (Section IV.A Table 2, ...).
+
+Scenarios register in :data:`SCENARIOS`: a name mapped to a callable that takes the parsed
+arguments and returns a dict with
+
+- ``"table"``: the text printed to stdout,
+- ``"json"``: the JSON-serialisable result written by ``--json``,
+- ``"plot"`` (optional): a callable ``plot(path)`` writing the PNG for ``--plot``.
+
+Bad input (unknown scenario key, wrong shape, negative duration, ...) raises
+:class:`lct_ff.errors.LctFfError`; the ``lct-ff`` dispatcher prints it and exits with code 2.
+"""
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+from lct_ff.errors import LctFfError
+
+PAPER_YAML = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper.yaml'
+
+
+def load_scenario_file(path) -> dict:
+    """The ``scenario:`` mapping of a YAML file (LctFfError on a missing/bad file)."""
+    import yaml
+    p = Path(path)
+    if not p.is_file():
+        raise LctFfError(f'scenario file {str(p)!r} does not exist')
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise LctFfError(f'scenario file {str(p)!r} is not valid YAML: {exc}') from None
+    if not isinstance(doc, dict) or 'scenario' not in doc:
+        raise LctFfError(f'scenario file {str(p)!r} must hold a top-level "scenario:" mapping')
+    extra = sorted(set(doc) - {'scenario'})
+    if extra:
+        raise LctFfError(f'scenario file {str(p)!r}: unknown top-level key(s) {extra}; '
+                         f'only "scenario" is read')
+    if not isinstance(doc['scenario'], dict):
+        raise LctFfError(f'scenario file {str(p)!r}: "scenario" must be a mapping')
+    return doc['scenario']
+
+
+def _paper(args: argparse.Namespace) -> dict:
+    from lct_ff.sim.paper import PaperScenario, format_table2, run_paper
+
+    values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
+    if args.seed is not None:
+        values = {**values, 'seed': args.seed}
+    try:
+        sc = PaperScenario.from_mapping(values)
+    except TypeError as exc:                              # e.g. a list where a number belongs
+        raise LctFfError(f'bad scenario value: {exc}') from None
+    reading = args.full_reading
+    if reading == 'auto':
+        reading = '800' if {'duration_s', 'windows_s'} & set(values) else 'both'
+    if reading in ('1000', 'both'):
+        windows = dict(sc.windows_s)
+        if reading == '1000':
+            windows['full'] = (0.0, 1000.0)
+        else:
+            windows['full_1000s'] = (0.0, 1000.0)
+        sc = dataclasses.replace(sc, duration_s=max(sc.duration_s, 1000.0), windows_s=windows)
+    res = run_paper(sc, progress=not args.no_progress, series=bool(args.plot))
+    series = res.pop('series', None)
+    table = format_table2(res)
+    table += '\nwall time (s): ' + ', '.join(f'{k} {v:.3f}' for k, v in res['timing_s'].items())
+    out = {'table': table, 'json': res}
+    if series is not None:
+        out['plot'] = lambda path: plot_pointing_errors(series, sc.windows_s, path)
+    return out
+
+
+def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
+    """Table 4 Case 1 / Case 2 (:mod:`lct_ff.sim.table4`, imported when run)."""
+    def run(args: argparse.Namespace) -> dict:
+        from lct_ff.sim.table4 import cli_scenario
+        return cli_scenario(case)(args)
+    return run
+
+
+#: scenario name -> callable(args) -> {"table": str, "json": dict, "plot": callable(path)}
+SCENARIOS: dict[str, Callable[[argparse.Namespace], dict]] = {
+    'paper': _paper,
+    'case1': _table4('case1'),
+    'case2': _table4('case2'),
+}
+
+
+def plot_pointing_errors(series: dict, windows: dict, path) -> None:
+    """Both methods' pointing error α and |ε| over time (log scale), dynamic/tracking marked.
+
+    ``series`` is ``run_paper(..., series=True)["series"]``: per ADCS interval the RMS of the
+    200 Hz estimates' errors against the truth at the end of each 5 ms hold.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t = series['t_s']
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
+    colours = {'linear': 'tab:red', 'quaternion': 'tab:blue'}
+    names = {'linear': 'linear extrapolation (Eq 4-5)', 'quaternion':
+             'quaternion propagation (Eq 6-7)'}
+    for ax, key, label in ((axes[0], 'alpha_deg', 'RMS pointing error α, deg'),
+                           (axes[1], 'eps_norm_deg', 'RMS |ε|, deg')):
+        for m in ('linear', 'quaternion'):
+            ax.plot(t, np.maximum(series[m][key], 1e-9), lw=1.0, color=colours[m],
+                    label=names[m])
+        ax.set_yscale('log')
+        ax.set_ylabel(label)
+        ax.grid(True, which='both', alpha=0.3)
+    split = windows.get('dynamic', (None, None))[1]
+    for ax in axes:
+        if split is not None:
+            ax.axvline(split, color='k', ls='--', lw=1.0)
+            ax.text(split / 2, 0.97, 'dynamic', transform=ax.get_xaxis_transform(),
+                    ha='center', va='top')
+            ax.text(split * 1.5, 0.97, 'tracking', transform=ax.get_xaxis_transform(),
+                    ha='center', va='top')
+    axes[0].legend(loc='lower left')
+    axes[1].set_xlabel('time, s')
+    fig.suptitle('Section IV.A: 200 Hz estimates (held) vs truth, RMS over each 1 s ADCS '
+                 'interval')
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _run(args: argparse.Namespace) -> int:
+    fn = SCENARIOS.get(args.scenario)
+    if fn is None:
+        raise LctFfError(f'unknown scenario {args.scenario!r}; known: {sorted(SCENARIOS)}')
+    result = fn(args)
+    print(result['table'])
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(result['json']), indent=2) + '\n')
+        print(f'wrote {args.json}')
+    if args.plot:
+        plot = result.get('plot')
+        if plot is None:
+            raise LctFfError(f'scenario {args.scenario!r} has no plot')
+        plot(args.plot)
+        print(f'wrote {args.plot}')
+    return 0
+
+
+def _jsonable(obj):
+    import numpy as np
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        'simulate', help='offline simulation experiments (Table 2 of the paper, ...)',
+        description='Run an offline experiment and print its table (e.g. Table 2 of the '
+                    'paper with the paper values and ratios).')
+    p.add_argument('--scenario', default='paper',
+                   help=f'experiment to run; registered: {", ".join(sorted(SCENARIOS))} '
+                        '(default: paper)')
+    p.add_argument('--scenario-file', metavar='FILE.yaml',
+                   help='YAML with a "scenario:" mapping overriding the scenario values '
+                        f'(see {PAPER_YAML.relative_to(PAPER_YAML.parents[2])})')
+    p.add_argument('--seed', type=int, help='noise seed (overrides the scenario file)')
+    p.add_argument('--full-reading', choices=('auto', '800', '1000', 'both'), default='auto',
+                   help="reading of Table 2's 'Full' column: 800 = [0, 800) s of the 800 s "
+                        'run; 1000 = [0, 1000) s of a 1000 s run; both = 800 plus '
+                        "'full_1000s'; auto = both unless the scenario file sets duration_s "
+                        'or windows_s (default: auto)')
+    p.add_argument('--json', metavar='OUT.json', help='write the results as JSON')
+    p.add_argument('--plot', metavar='OUT.png', help='write a figure of the pointing errors')
+    p.add_argument('--no-progress', action='store_true', help='no tqdm progress bar')
+    p.set_defaults(func=_run)

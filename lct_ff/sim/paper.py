@@ -1,0 +1,452 @@
+"""The Section IV.A simulation experiment (Table 2): linear extrapolation vs gyro propagation.
+
+Modelling choices (``paper-notes.md``; documented in ``docs/paper-reproduction.md``):
+
+- truth: Eq 19 (``G = 0.2 rad/s``, ``f = 0.1 rad/s``, ``Φ = (0, 5, −5) rad``, ``d = 0.01 /s``)
+  integrated exactly on the 1e-4 s grid from ``q0 = [0, 0, 0, 1]``
+  (:class:`lct_ff.sim.truth.DampedSinusoidTruth`);
+- ADCS update = the true quaternion at ``t = 0, 1, 2, … s``;
+- gyro: the IAM-20380 model (:mod:`lct_ff.sim.gyro_model`) on the truth rates, 200 Hz;
+- LCT outputs at ``t_k + nΔt``, ``Δt = 5 ms``, ``n = 0 … 199`` (``n = 0`` is the reset value);
+  linear extrapolation with ``q_{−1} = q_0``; quaternion propagation by forward Euler
+  (:mod:`lct_ff.core.propagation`);
+- evaluation: estimates held onto the 1e-4 s truth grid, Eq 20-22, RMSE per window
+  (:mod:`lct_ff.core.metrics`); Dynamic = [0, 400) s, Tracking = [400, 800) s, Full = [0, 800)
+  s, plus the 1000 s reading of the paper's Full column (``full_1000s`` = [0, 1000) s).
+
+Speed: every estimate is constant over one 5 ms block of 50 truth points, and the truth inside
+a block is ``exp(Ω(τ)) ⊗ q_n`` from the block start. Every quantity the metrics need (the truth
+itself, ``δq = q̂ ⊗ q*`` for both estimators, and the two components of ``q* ⊗ q̂`` that give
+``α``) is *linear* in ``exp(Ω)``; so for a chunk of blocks a single batched 4-column matrix
+product produces them all, and only the squares and sums remain elementwise. Nothing of size
+8 M is ever stored (peak memory is tens of MB).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+import math
+import time
+
+import numpy as np
+
+from lct_ff.core.metrics import WindowErrors, check_windows
+from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
+from lct_ff.core.quaternion import IDENTITY, odot_matrix, otimes_matrix, quat_conjugate
+from lct_ff.errors import LctFfError
+from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
+from lct_ff.sim.scenario import DampedSinusoid
+from lct_ff.sim.truth import DampedSinusoidTruth
+
+__all__ = ['PAPER_TABLE2', 'PaperScenario', 'format_table2', 'run_paper']
+
+#: Table 2 of the paper (deg). The printed "Full Sim" column matches a 1000 s run.
+PAPER_TABLE2 = {
+    'linear': {'rmse_eps_deg': {'full': 0.3234, 'dynamic': 0.5114, 'tracking': 0.0046},
+               'rmse_alpha_deg': {'full': 0.2349, 'dynamic': 0.3714, 'tracking': 0.0035}},
+    'quaternion': {'rmse_eps_deg': {'full': 0.0262, 'dynamic': 0.0282, 'tracking': 0.0248},
+                   'rmse_alpha_deg': {'full': 0.0211, 'dynamic': 0.0226, 'tracking': 0.0203}},
+}
+METHODS = ('linear', 'quaternion')
+DEFAULT_WINDOWS = {'full': (0.0, 800.0), 'dynamic': (0.0, 400.0), 'tracking': (400.0, 800.0)}
+
+#: keys accepted under ``scenario:`` in a scenario file
+SCENARIO_KEYS = ('amplitude_rad_s', 'frequency_rad_s', 'phase_rad', 'damping_per_s',
+                 'duration_s', 'seed', 'windows_s', 'dt_truth_s', 'adcs_period_s', 'gyro')
+#: the IAM-20380 settings the paper names; the rest of GyroModelConfig is settable too
+_GYRO_KEYS = tuple(f for f in GyroModelConfig.__dataclass_fields__ if not f.startswith('_'))
+
+#: blocks per chunk of the fused truth + metrics loop (12 800 points: fits the CPU cache)
+_CHUNK_BLOCKS = 256
+#: blocks whose per-block matrices are built together (a multiple of _CHUNK_BLOCKS)
+_SUPER_BLOCKS = 16 * _CHUNK_BLOCKS
+
+
+@dataclass(frozen=True)
+class PaperScenario:
+    """The experiment's settings (defaults: the paper's); validated on construction."""
+
+    motion: DampedSinusoid = field(default_factory=DampedSinusoid)
+    duration_s: float = 800.0
+    dt_truth_s: float = 1e-4
+    adcs_period_s: float = 1.0
+    seed: int = 1
+    windows_s: Mapping = field(default_factory=lambda: dict(DEFAULT_WINDOWS))
+    gyro: GyroModelConfig = field(default_factory=GyroModelConfig)
+
+    def __post_init__(self):
+        if not isinstance(self.motion, DampedSinusoid):
+            raise LctFfError('motion must be a DampedSinusoid (Eq 19)')
+        if not isinstance(self.gyro, GyroModelConfig):
+            raise LctFfError('gyro must be a GyroModelConfig')
+        for name in ('duration_s', 'dt_truth_s', 'adcs_period_s'):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise LctFfError(f'{name} must be a number, got {v!r}') from None
+            if not (math.isfinite(v) and v > 0):
+                raise LctFfError(f'{name} must be > 0, got {getattr(self, name)!r}')
+            object.__setattr__(self, name, v)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise LctFfError(f'seed must be a non-negative integer, got {self.seed!r}')
+        object.__setattr__(self, 'seed', int(self.seed))
+        windows = check_windows(self.windows_s)
+        for k, (a, b) in windows.items():
+            if a < 0 or b > self.duration_s + 1e-9:
+                raise LctFfError(f'window {k!r} [{a}, {b}] s must lie inside the run '
+                                 f'[0, {self.duration_s}] s')
+        object.__setattr__(self, 'windows_s', windows)
+        fs = self.gyro.sample_rate_hz
+        steps = 1.0 / (fs * self.dt_truth_s)
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise LctFfError(f'dt_truth_s ({self.dt_truth_s}) must divide the gyro sample '
+                             f'period 1/{fs:g} s')
+        per = self.adcs_period_s * fs
+        if abs(per - round(per)) > 1e-9 or round(per) < 1:
+            raise LctFfError(f'adcs_period_s ({self.adcs_period_s}) must be a whole number of '
+                             f'gyro sample periods (1/{fs:g} s)')
+        nb = self.duration_s * fs
+        if abs(nb - round(nb)) > 1e-6:
+            raise LctFfError(f'duration_s ({self.duration_s}) must be a whole number of gyro '
+                             f'sample periods (1/{fs:g} s)')
+
+    @property
+    def block_steps(self) -> int:
+        return int(round(1.0 / (self.gyro.sample_rate_hz * self.dt_truth_s)))
+
+    @property
+    def n_blocks(self) -> int:
+        return int(round(self.duration_s * self.gyro.sample_rate_hz))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping, base: PaperScenario | None = None) -> PaperScenario:
+        """The scenario with the keys of ``values`` (a ``scenario:`` mapping) overriding
+        ``base`` (the paper's). Unknown keys and bad values raise LctFfError naming them."""
+        base = cls() if base is None else base
+        if not isinstance(values, Mapping):
+            raise LctFfError(f'scenario must be a mapping of keys, got {type(values).__name__}')
+        unknown = sorted(set(values) - set(SCENARIO_KEYS))
+        if unknown:
+            raise LctFfError(f'unknown scenario key(s) {unknown}; expected some of '
+                             f'{list(SCENARIO_KEYS)}')
+        motion = base.motion
+        mkeys = {k: values[k] for k in ('amplitude_rad_s', 'frequency_rad_s', 'phase_rad',
+                                        'damping_per_s') if k in values}
+        if 'phase_rad' in mkeys:
+            ph = mkeys['phase_rad']
+            if not isinstance(ph, (list, tuple)) or len(ph) != 3:
+                raise LctFfError(f'phase_rad must be a list of 3 values (rad), got {ph!r}')
+        if mkeys:
+            motion = replace(motion, **mkeys)
+        gyro = base.gyro
+        if 'gyro' in values:
+            g = values['gyro']
+            if not isinstance(g, Mapping):
+                raise LctFfError(f'gyro must be a mapping, got {g!r}')
+            bad = sorted(set(g) - set(_GYRO_KEYS))
+            if bad:
+                raise LctFfError(f'unknown gyro key(s) {bad}; expected some of '
+                                 f'{list(_GYRO_KEYS)}')
+            gyro = replace(gyro, **g)
+        kw = {k: values[k] for k in ('duration_s', 'seed', 'dt_truth_s', 'adcs_period_s')
+              if k in values}
+        windows = base.windows_s
+        if 'windows_s' in values:
+            w = values['windows_s']
+            if not isinstance(w, Mapping):
+                raise LctFfError(f'windows_s must map names to [start, end], got {w!r}')
+            for name, pair in w.items():
+                if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                    raise LctFfError(f'windows_s.{name} must be [start_s, end_s], got {pair!r}')
+            windows = dict(w)
+        elif 'duration_s' in values:
+            d = float(values['duration_s'])
+            windows = {k: (a, min(b, d)) for k, (a, b) in windows.items() if a < d}
+        return cls(motion=motion, gyro=gyro, windows_s=windows, **kw)
+
+    def to_dict(self) -> dict:
+        gyro = {k: getattr(self.gyro, k) for k in _GYRO_KEYS}
+        gyro['gain_matrix'] = [list(r) for r in gyro['gain_matrix']]
+        for k in ('offset_rad_s', 'offset_temp_coeff_rad_s_per_k'):
+            gyro[k] = list(gyro[k])
+        return {**self.motion.to_dict(), 'duration_s': self.duration_s,
+                'dt_truth_s': self.dt_truth_s, 'adcs_period_s': self.adcs_period_s,
+                'seed': self.seed,
+                'windows_s': {k: list(v) for k, v in self.windows_s.items()},
+                'gyro': gyro}
+
+
+# --------------------------------------------------------------------------------------------
+def _asin_series_sq(s2: np.ndarray) -> np.ndarray:
+    """``(asin √s2 / √s2)²`` for ``s2 < 4e-4``: the series to x⁸ is exact in float64."""
+    p = 35.0 / 1152.0
+    for c in (5.0 / 112.0, 3.0 / 40.0, 1.0 / 6.0, 1.0):
+        p = p * s2 + c
+    return p * p
+
+
+def _method_matrices(q_n: np.ndarray, q_hat: np.ndarray, rot: np.ndarray | None) -> np.ndarray:
+    """Rows (6, 4) per block mapping ``E = exp(Ω)`` to ``δq`` (4) and 2 components of e.
+
+    ``δq = q̂ ⊗ q* = (q̂ ⊗ q_n*) ⊗ E*`` (Eq 20) and ``e = q* ⊗ q̂ = q_n* ⊗ E* ⊗ q̂``, whose
+    vector part ``v`` gives ``α = 2 asin |v × r|`` (Eq 21-22); with ``r = z`` that is
+    ``|(e1, e2)|``. ``E* = diag(−1, −1, −1, 1) E``.
+    """
+    conj = np.array([-1.0, -1.0, -1.0, 1.0])
+    qn_c = quat_conjugate(q_n)
+    dmat = otimes_matrix(otimes_pairs(q_hat, qn_c)) * conj            # [D ⊗] diag
+    emat = (otimes_matrix(qn_c) @ odot_matrix(q_hat)) * conj           # [q_n* ⊗][q̂ ⊙] diag
+    if rot is not None:
+        emat = np.concatenate([rot @ emat[:, :3], emat[:, 3:]], axis=1)
+    return np.concatenate([dmat, emat[:, :2]], axis=1)
+
+
+def otimes_pairs(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Row-wise ``q ⊗ p`` (Eq 27a) via the [q⊗] matrix."""
+    return np.einsum('nij,nj->ni', otimes_matrix(q), p)
+
+
+def _rotation_to_z(r: np.ndarray) -> np.ndarray | None:
+    """A rotation matrix taking unit ``r`` to ``z`` (None when r is z)."""
+    r = r / np.linalg.norm(r)
+    if np.allclose(r, [0.0, 0.0, 1.0], atol=0, rtol=0):
+        return None
+    from scipy.spatial.transform import Rotation
+    rot, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [r])
+    return rot.as_matrix()
+
+
+class _BlasThreads:
+    """Limit the bundled OpenBLAS to ``n`` threads inside the block (restored after).
+
+    The fused loop does tens of thousands of tiny batched matrix products; with more than one
+    BLAS thread each product pays thread hand-off, which on a busy 2-core machine made the loop
+    5x slower. numpy's wheel bundles ``scipy_openblas``; when it is not found this is a no-op.
+    """
+
+    def __init__(self, n: int = 1):
+        self.n = n
+        self._lib = None
+        self._old = None
+
+    def __enter__(self):
+        import ctypes
+        import glob
+        import os
+        libdir = os.path.join(os.path.dirname(os.path.dirname(np.__file__)), 'numpy.libs')
+        for path in glob.glob(os.path.join(libdir, '*openblas*.so*')):
+            try:
+                lib = ctypes.CDLL(path)
+                self._old = int(lib.scipy_openblas_get_num_threads64_())
+                lib.scipy_openblas_set_num_threads64_(ctypes.c_int(self.n))
+                self._lib = lib
+                break
+            except (OSError, AttributeError):
+                continue
+        return self
+
+    def __exit__(self, *exc):
+        if self._lib is not None:
+            import ctypes
+            self._lib.scipy_openblas_set_num_threads64_(ctypes.c_int(self._old))
+        return False
+
+
+def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
+              r=(0.0, 0.0, 1.0), series: bool = False) -> dict:
+    """Run the Section IV.A experiment; return methods' RMSEs per window, timings, scenario.
+
+    Returns
+    -------
+    dict
+        ``{"methods": {"linear": {"rmse_eps_deg": {window: ..}, "rmse_alpha_deg": {..},
+        "windows": {window: WindowErrors.to_dict()}}, "quaternion": {...}},
+        "scenario": {...}, "timing_s": {stage: s}}`` and, with ``series``, the RMS of |ε| and
+        α over each ADCS interval for plotting (``series``: t_s, and per method
+        eps_norm_deg, alpha_deg).
+    """
+    sc = PaperScenario() if scenario is None else scenario
+    with _BlasThreads(1):
+        return _run(sc, progress, r, series)
+
+
+def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
+    timing = {}
+    bar = _progress(progress, sc)
+
+    t0 = time.perf_counter()
+    L, nb = sc.block_steps, sc.n_blocks
+    truth = DampedSinusoidTruth(sc.motion, sc.dt_truth_s, L, nb, IDENTITY)
+    timing['truth_block_starts'] = time.perf_counter() - t0
+
+    # --- gyro on the fine-grid truth rates, streamed chunk by chunk --------------------------
+    t0 = time.perf_counter()
+    sensor = GyroSensor(sc.gyro, np.random.default_rng(sc.seed))
+    t_g, w_g = [], []
+    for n0 in range(0, nb, 4 * _CHUNK_BLOCKS):
+        n1 = min(nb, n0 + 4 * _CHUNK_BLOCKS)
+        w = truth.rates(n0, n1).transpose(0, 2, 1).reshape(-1, 3)
+        ts, wm = sensor.step(truth.time_s(n0, n1).ravel(), w)
+        t_g.append(ts)
+        w_g.append(wm)
+        bar.update(0.25 * (n1 - n0))
+    t_g = np.concatenate(t_g)
+    w_g = np.concatenate(w_g)
+    if t_g.size != nb:
+        raise LctFfError(f'expected {nb} gyro samples, got {t_g.size}')
+    timing['gyro'] = time.perf_counter() - t0
+
+    # --- the two estimators at the LCT times ------------------------------------------------
+    t0 = time.perf_counter()
+    per = int(round(sc.adcs_period_s * sc.gyro.sample_rate_hz))
+    k_adcs = np.arange(0, nb, per)
+    t_adcs = k_adcs / sc.gyro.sample_rate_hz
+    q_adcs = truth.q_blocks[k_adcs]
+    est = {'linear': linear_extrapolation_batch(t_adcs, q_adcs, t_g),
+           'quaternion': quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)}
+    timing['estimators'] = time.perf_counter() - t0
+
+    # --- fine-grid truth and the metrics, fused -----------------------------------------------
+    t0 = time.perf_counter()
+    windows = sc.windows_s
+    rr = np.asarray(r, dtype=float)
+    rot = _rotation_to_z(rr)
+    sums = {m: {k: np.zeros(4) for k in windows} for m in METHODS}   # Σε1², Σε2², Σε3², Σα²
+    counts = dict.fromkeys(windows, 0)
+    t_incr = 0.0
+    max_norm_err = 0.0
+    h = sc.dt_truth_s
+    mats = None
+    for n0 in range(0, nb, _CHUNK_BLOCKS):
+        n1 = min(nb, n0 + _CHUNK_BLOCKS)
+        ta = time.perf_counter()
+        if n0 % _SUPER_BLOCKS == 0:
+            # per-block maps E -> (truth, δq and e of both estimators), built for many
+            # chunks at once so that their small-array overhead is amortised
+            s1 = min(nb, n0 + _SUPER_BLOCKS)
+            q_s = truth.q_blocks[n0:s1]
+            mats = np.concatenate([odot_matrix(q_s)]                   # truth: E ⊗ q_n
+                                  + [_method_matrices(q_s, est[m][n0:s1], rot)
+                                     for m in METHODS], axis=1)
+        e = truth.increments(n0, n1)                                   # (c, 4, L)
+        off = n0 % _SUPER_BLOCKS
+        res = np.matmul(mats[off:off + n1 - n0], e)                   # (c, 16, L)
+        t_incr += time.perf_counter() - ta
+        q = res[:, 0:4]
+        norm2 = np.einsum('nij,nij->nj', q, q)
+        max_norm_err = max(max_norm_err, float(np.abs(norm2 - 1.0).max()) / 2)
+        # window index ranges on this chunk's grid points k = n0 L … n1 L − 1
+        k_lo = n0 * L
+        ranges = {}
+        for k, (a, b) in windows.items():
+            i0 = max(0, min((n1 - n0) * L, math.ceil((a - 1e-9 * h) / h) - k_lo))
+            i1 = max(0, min((n1 - n0) * L, math.ceil((b - 1e-9 * h) / h) - k_lo))
+            if i1 > i0:
+                ranges[k] = (i0, i1)
+                counts[k] += i1 - i0
+        for mi, m in enumerate(METHODS):
+            d1, d2, d3, d4, v1, v2 = (res[:, 4 + 6 * mi + i] for i in range(6))
+            comps = (d2 * d3 + d1 * d4, d3 * d1 + d2 * d4, d1 * d2 + d3 * d4)   # ε/2, Eq 20
+            s2 = v1 * v1 + v2 * v2                                      # sin²(α/2)
+            if s2.max() < 4e-4:
+                a2 = s2 * _asin_series_sq(s2)                           # (α/2)²
+            else:
+                a2 = np.arcsin(np.sqrt(np.minimum(s2, 1.0))) ** 2
+            flat = [c.reshape(-1) for c in comps] + [a2.reshape(-1)]
+            for k, (i0, i1) in ranges.items():
+                acc = sums[m][k]
+                for ci in range(3):
+                    x = flat[ci][i0:i1]
+                    acc[ci] += 4.0 * float(x @ x)
+                acc[3] += 4.0 * float(flat[3][i0:i1].sum())
+        bar.update(0.75 * (n1 - n0))
+    timing['truth_fine_grid'] = t_incr
+    timing['metrics'] = time.perf_counter() - t0 - t_incr
+    bar.close()
+    timing['total'] = sum(timing.values())
+
+    methods = {}
+    for m in METHODS:
+        wres = {}
+        for k, (a, b) in windows.items():
+            n = counts[k]
+            rmse = np.sqrt(sums[m][k][:3] / n)
+            wres[k] = WindowErrors(start_s=a, end_s=b, n=n,
+                                   rmse_eps_rad=tuple(float(x) for x in rmse),
+                                   rmse_eps_norm_rad=float(np.linalg.norm(rmse)),
+                                   rmse_alpha_rad=float(np.sqrt(sums[m][k][3] / n)))
+        methods[m] = {
+            'rmse_eps_deg': {k: math.degrees(v.rmse_eps_norm_rad) for k, v in wres.items()},
+            'rmse_alpha_deg': {k: math.degrees(v.rmse_alpha_rad) for k, v in wres.items()},
+            'windows': {k: v.to_dict() for k, v in wres.items()},
+        }
+    out = {'methods': methods, 'scenario': sc.to_dict(), 'timing_s': timing,
+           'truth_max_norm_error': max_norm_err}
+    if series:
+        # each held estimate against the truth at the end of its 5 ms hold, RMS per ADCS
+        # interval (a readable envelope of the 200 Hz errors)
+        from lct_ff.core.metrics import error_vectors
+        n_int = nb // per
+        ser = {'t_s': t_adcs[:n_int] + 0.5 * sc.adcs_period_s}
+        for m in METHODS:
+            eps, alpha = error_vectors(est[m], truth.q_blocks[1:nb + 1], r)
+            e2 = np.einsum('ij,ij->i', eps, eps)[:n_int * per].reshape(n_int, per)
+            a2 = (alpha ** 2)[:n_int * per].reshape(n_int, per)
+            ser[m] = {'eps_norm_deg': np.degrees(np.sqrt(e2.mean(axis=1))),
+                      'alpha_deg': np.degrees(np.sqrt(a2.mean(axis=1)))}
+        out['series'] = ser
+    return out
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress(enabled: bool, sc: PaperScenario):
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+    return tqdm(total=sc.n_blocks, unit='block', unit_scale=True,
+                desc=f'paper sim {sc.duration_s:g} s', leave=False)
+
+
+# --------------------------------------------------------------------------------------------
+def format_table2(result: dict, paper: Mapping = PAPER_TABLE2) -> str:
+    """Table 2 side by side with the paper's values and ratio = measured / paper."""
+    windows = list(next(iter(result['methods'].values()))['rmse_eps_deg'])
+    label = {'full': 'Full', 'full_1000s': 'Full (1000 s)', 'dynamic': 'Dynamic',
+             'tracking': 'Tracking'}
+    sc = result['scenario']
+    lines = [
+        'Table 2: RMSE of the attitude error (||RMSE_eps||) and pointing error (RMSE_alpha), '
+        'deg; ratio = measured / paper',
+        'windows: ' + ', '.join(f'{label.get(k, k)} = [{a:g}, {b:g}) s'
+                                for k, (a, b) in sc['windows_s'].items())
+        + f'; seed {sc["seed"]}',
+    ]
+    if 'full' in windows and 'full_1000s' in windows:
+        lines.append("the paper's printed 'Full Sim' column is compared with both readings: "
+                     "'Full' (0-800 s of the 800 s run) and 'Full (1000 s)' (0-1000 s of a "
+                     '1000 s run, the only reading consistent with it)')
+    head = (f'{"algorithm":<24}{"window":<15}'
+            f'{"eps meas.":>11}{"paper":>9}{"ratio":>8}   '
+            f'{"alpha meas.":>11}{"paper":>9}{"ratio":>8}')
+    lines += [head, '-' * len(head)]
+    names = {'linear': 'Linear extrapolation', 'quaternion': 'Quaternion propagation'}
+    for m, res in result['methods'].items():
+        for k in windows:
+            pk = 'full' if k == 'full_1000s' else k
+            cells = []
+            for metric in ('rmse_eps_deg', 'rmse_alpha_deg'):
+                v = res[metric][k]
+                p = paper.get(m, {}).get(metric, {}).get(pk)
+                cells.append(f'{v:>11.4f}' + (f'{p:>9.4f}{v / p:>8.3f}' if p else
+                                              f'{"-":>9}{"-":>8}'))
+            lines.append(f'{names.get(m, m):<24}{label.get(k, k):<15}{cells[0]}   {cells[1]}')
+    return '\n'.join(lines)
