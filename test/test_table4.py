@@ -116,3 +116,21 @@ def test_temperature_profile_is_continuous():
 def test_config_validation(kwargs, match):
     with pytest.raises(LctFfError, match=match):
         Table4Config(**kwargs)
+
+
+def test_simulate_cli_case2_json(tmp_path, capsys):
+    from lct_ff.cli import main
+    sf = tmp_path / 's.yaml'
+    sf.write_text('scenario:\n  duration_s: 120.0\n  window_updates: 5\n')
+    out = tmp_path / 'c2.json'
+    assert main(['simulate', '--scenario', 'case2', '--seed', '3', '--scenario-file', str(sf),
+                 '--json', str(out)]) == 0
+    assert 'quaternion_online_limited' in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert set(d['methods']) == set(METHODS) and d['seed'] == 3 and d['duration_s'] == 120.0
+    assert d['online']['window_updates'] == 5
+    ref = run_table4(Table4Config(case='case2', seed=3, duration_s=120.0, window_updates=5))
+    assert d['methods'] == ref.methods
+    sf.write_text('scenario:\n  speed: 1.0\n')
+    assert main(['simulate', '--scenario', 'case1', '--scenario-file', str(sf)]) == 2
+    assert 'unknown case1 scenario key' in capsys.readouterr().err

@@ -216,3 +216,72 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None) -> 
 def with_overrides(config: Table4Config, **kw) -> Table4Config:
     """``dataclasses.replace`` for sweeps."""
     return replace(config, **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# `lct-ff simulate --scenario case1|case2` (registered in lct_ff.cli.simulate.SCENARIOS)
+# --------------------------------------------------------------------------------------------
+#: keys a ``--scenario-file`` may set for case1/case2
+SCENARIO_KEYS = ('duration_s', 'eval_from_s', 'window_updates', 'rate_change_threshold_deg_s',
+                 'adcs_latency_s', 'adcs_jitter_s', 'adcs_noise_deg', 'seed')
+
+
+def config_from_mapping(case: str, values: dict) -> Table4Config:
+    """A :class:`Table4Config` from a ``scenario:`` mapping (keys :data:`SCENARIO_KEYS`)."""
+    unknown = sorted(set(values) - set(SCENARIO_KEYS))
+    if unknown:
+        raise LctFfError(f'unknown {case} scenario key(s) {unknown}; known: '
+                         f'{list(SCENARIO_KEYS)}')
+    kw, bench_kw = {}, {}
+    for k, v in values.items():
+        if k == 'rate_change_threshold_deg_s':
+            kw['rate_change_threshold_rad_s'] = float(v) * DEG
+        elif k.startswith('adcs_'):
+            bench_kw[k] = float(v)
+        elif k in ('window_updates', 'seed'):
+            kw[k] = int(v)
+        else:
+            kw[k] = float(v)
+    if bench_kw:
+        kw['bench'] = replace(BenchConfig(), **bench_kw)
+    return Table4Config(case=case, **kw)
+
+
+def plot_table4(result: Table4Result, path) -> None:
+    """Bar chart of μθ ± σθ per method with the paper's HIL values beside (PNG)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    paper = PAPER_TABLE4[result.config.case]
+    x = np.arange(len(METHODS))
+    fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
+    ax.bar(x - 0.2, [result.methods[m]['mean_deg'] for m in METHODS], 0.4,
+           yerr=[result.methods[m]['std_deg'] for m in METHODS], capsize=3,
+           label='simulation μθ ± σθ')
+    ax.bar(x + 0.2, [paper.get(m, (np.nan, np.nan))[0] for m in METHODS], 0.4,
+           color='C1', alpha=0.6, label='paper HIL μθ')
+    ax.set_xticks(x, [m.replace('quaternion_', 'quat. ') for m in METHODS])
+    ax.set_yscale('log')
+    ax.set_ylabel('|Euler error|, deg')
+    ax.set_title(f'Table 4 {result.config.case} (seed {result.config.seed})')
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def cli_scenario(case: str):
+    """The ``SCENARIOS`` entry for ``case``: ``fn(args) -> {"table", "json", "plot"}``."""
+    if case not in CASES:
+        raise LctFfError(f'case must be one of {CASES}, got {case!r}')
+
+    def run(args) -> dict:
+        values = {}
+        if getattr(args, 'scenario_file', None):
+            from lct_ff.cli.simulate import load_scenario_file
+            values = load_scenario_file(args.scenario_file)
+        if getattr(args, 'seed', None) is not None:
+            values = {**values, 'seed': args.seed}
+        res = run_table4(config_from_mapping(case, values))
+        return {'table': res.format_table(), 'json': res.to_json_dict(),
+                'plot': lambda path: plot_table4(res, path)}
+    return run
