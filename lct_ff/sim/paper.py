@@ -162,7 +162,11 @@ class PaperScenario:
                     raise LctFfError(f'windows_s.{name} must be [start_s, end_s], got {pair!r}')
             windows = dict(w)
         elif 'duration_s' in values:
-            d = float(values['duration_s'])
+            try:
+                d = float(values['duration_s'])
+            except (TypeError, ValueError):
+                raise LctFfError(f'duration_s must be a number, got '
+                                 f'{values["duration_s"]!r}') from None
             windows = {k: (a, min(b, d)) for k, (a, b) in windows.items() if a < d}
         return cls(motion=motion, gyro=gyro, windows_s=windows, **kw)
 
