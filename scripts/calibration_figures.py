@@ -212,7 +212,7 @@ def main(argv=None) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     static_recovery(args.seeds, out)
-    table3(args.seeds, out)
+    table3(2 * args.seeds, out)
     fig6(out)
     table4(min(args.seeds, 5), out)
     print(f'\nwrote {out}/static_recovery.png, table3_mounting.png, fig6_temperature_drift.png, '

@@ -157,3 +157,32 @@ def test_json_dict_layout():
 def test_bad_input_refused(f, g, kw, match):
     with pytest.raises(LctFfError, match=match):
         reconstruct_mounting(f, g, **kw)
+
+
+# ---------------------------------------------------------------- Table 3 with the sensor model
+def test_table3_gyro_model_noise_free_quantised_within_15_mdeg():
+    from lct_ff.sim.cases import mounting_record
+    f, g = mounting_record(TABLE3_DEG, noise_scale=0.0)
+    err = angle_errors_deg(reconstruct_mounting(f, g).angles_deg, TABLE3_DEG)
+    # dynamics + 16-bit quantisation + saturation, no noise: Table 3's "15 mdeg or lower"
+    assert np.max(np.abs(err)) <= 0.015
+    assert np.max(np.abs(err)) < 0.001                       # measured 0.16 mdeg
+
+
+def test_table3_gyro_model_error_with_paper_noise_shrinks_with_record_length():
+    from lct_ff.sim.cases import mounting_record
+    rms, per_angle = {}, {}
+    for duration in (60.0, 240.0):
+        e = []
+        for s in range(8):
+            f, g = mounting_record(TABLE3_DEG, duration_s=duration, noise_scale=1.0,
+                                   rng=np.random.default_rng(s))
+            e.append(angle_errors_deg(reconstruct_mounting(f, g).angles_deg, TABLE3_DEG))
+        rms[duration] = np.sqrt(np.mean(np.square(e)))          # pooled over the angles
+        per_angle[duration] = np.sqrt(np.mean(np.square(e), axis=0))
+    # 4x the record: ∝ 1/sqrt(T) predicts 2x; 8 seeds x 3 angles (α, γ dominate) give each
+    # pooled RMS to about ±20 %, the ratio to about ±30 %
+    assert 1.4 < rms[60.0] / rms[240.0] < 2.9
+    # paper noise, 60 s: α and γ are tens of mdeg (notes), β several times smaller (gimbal)
+    a = per_angle[60.0]
+    assert 0.01 < a[0] < 0.15 and a[1] < a[0] / 2

@@ -497,7 +497,7 @@ class DriftRun:
                 'peak_temperature_c': float(np.max(self.temperature_c))}
 
 
-def temperature_drift_run(seed: int = 0, *, duration_s: float = 900.0, window_updates: int = 5,
+def temperature_drift_run(seed: int = 0, *, duration_s: float = 900.0, window_updates: int = 10,
                           mode: str = 'online_limited', bench: BenchConfig = BenchConfig(),
                           temperature: TemperatureProfile | None = None) -> DriftRun:
     """Fig 6 in simulation: the gyro is heated to ~50 °C and cools while the platform is still.
