@@ -1,0 +1,261 @@
+"""Malformed input (NaN, zero / non-unit quaternion, time going backwards, duplicate stamp) is
+rejected, counted on /diagnostics, never crashes a node and never corrupts its estimate: each
+node's output equals the core fed with the good messages only. Stale ADCS and gyro gaps are
+reported while the propagator keeps propagating."""
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+import pytest
+from ros_helpers import NodeProcess, RosTestContext, write_params
+
+from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
+from lct_ff.core.propagation import QuaternionPropagator
+from lct_ff.core.quaternion import quat_from_rotvec
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import ADCS_QOS, LATCHED_QOS
+
+pytestmark = pytest.mark.ros
+
+T0 = 1_000_000_000_000          # 1000 s: synthetic stamps, far from the wall clock
+DT = 5_000_000                  # 200 Hz
+
+
+@pytest.fixture(scope='module')
+def ros():
+    ctx = RosTestContext('messages_probe')
+    ctx.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+    yield ctx
+    ctx.close()
+
+
+def _q(rotvec):
+    return quat_from_rotvec(np.asarray(rotvec, float))
+
+
+def _bad_quaternion_msgs(t_ns):
+    """Malformed quaternions stamped t_ns: NaN, zero, non-unit."""
+    out = []
+    for q in ([math.nan, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 2.0]):
+        m = convert.quaternion_stamped(t_ns, [0, 0, 0, 1], 'hexapod')
+        m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w = q
+        out.append(m)
+    return out
+
+
+def _wait_diag(ros, node, cond, timeout_s=20.0):
+    box = {}
+
+    def ok():
+        d = ros.diagnostics(node)
+        box['d'] = d
+        return d is not None and cond(d)
+    try:
+        ros.wait(ok, timeout_s, f'{node} diagnostics condition')
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
+    return box['d']
+
+
+def _stamp_box(ros, topic):
+    return ros.received.setdefault(topic, [])
+
+
+class Feeder:
+    """Publishes inputs and waits for the node's output to a sentinel (keeps cross-topic order)."""
+
+    def __init__(self, ros, out_topic):
+        self.ros = ros
+        self.out = _stamp_box(ros, out_topic)
+
+    def sync(self, n_out, timeout_s=20.0):
+        self.ros.wait(lambda: len(self.out) >= n_out, timeout_s,
+                      f'{n_out} outputs (have {len(self.out)})')
+
+
+def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
+    params = write_params(tmp_path, {'attitude_propagator': {
+        'adcs_max_age_s': 0.5, 'gyro_max_gap_s': 0.05}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
+    try:
+        ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        feed = Feeder(ros, '/lct/attitude')
+        ref = QuaternionPropagator()
+        expected = []
+        w = np.array([0.01, -0.02, 0.03])
+        q0 = _q([0.1, 0.2, -0.3])
+
+        def t_s(t_ns):
+            return (t_ns - T0) * 1e-9
+
+        def good_gyro(k):
+            t = T0 + k * DT
+            pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
+            expected.append((t, ref.propagate(t_s(t), w)))
+
+        # the first update, then a sentinel sample: the node has seen the update
+        pub_adcs.publish(convert.quaternion_stamped(T0, q0, 'hexapod'))
+        ref.reset(0.0, q0)
+        good_gyro(0)
+        feed.sync(1)
+        for k in range(1, 40):
+            good_gyro(k)
+            if k == 10:                              # malformed and out-of-order gyro
+                bad = convert.vector3_stamped(T0 + k * DT + 1, w, 'lct_body')
+                bad.vector.y = math.nan
+                pub_gyro.publish(bad)
+                pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, 5 * w, 'lct_body'))
+                pub_gyro.publish(convert.vector3_stamped(T0 + (k - 3) * DT, 5 * w, 'x'))
+            if k == 20:                              # malformed and out-of-order ADCS
+                for m in _bad_quaternion_msgs(T0 + k * DT):
+                    pub_adcs.publish(m)
+                pub_adcs.publish(convert.quaternion_stamped(T0 - DT, _q([1, 0, 0]), 'h'))
+                pub_adcs.publish(convert.quaternion_stamped(T0, _q([1, 0, 0]), 'h'))
+                feed.sync(k + 1)
+        feed.sync(40)
+        # a second good update resets the propagation (and replays nothing: no newer sample)
+        q1 = _q([0.1, 0.21, -0.29])
+        t1 = T0 + 40 * DT
+        pub_adcs.publish(convert.quaternion_stamped(t1, q1, 'hexapod'))
+        ref.reset(t_s(t1), q1)
+        # the sentinel must not overtake the update: wait for it on the stamp of the update
+        d = _wait_diag(ros, 'attitude_propagator',
+                       lambda d: int(d['values'].get('resets', 0)) >= 2)
+        for k in range(40, 60):
+            good_gyro(k)
+        feed.sync(60)
+        got = feed.out[:60]
+        assert [convert.stamp_to_ns(m.header.stamp) for m in got] == [t for t, _ in expected]
+        q_got = convert.quaternion_batch(got)[1]
+        # the node runs the same arithmetic on the same good samples
+        np.testing.assert_allclose(q_got, np.array([q for _, q in expected]), rtol=0,
+                                   atol=1e-15)
+        d = _wait_diag(ros, 'attitude_propagator',
+                       lambda d: int(d['values'].get('rejected', 0)) >= 7)
+        v = d['values']
+        assert (v['rejected/gyro_malformed'], v['rejected/gyro_duplicate'],
+                v['rejected/gyro_backwards']) == ('1', '1', '1')
+        assert (v['rejected/adcs_malformed'], v['rejected/adcs_backwards'],
+                v['rejected/adcs_duplicate']) == ('3', '1', '1')
+        # stale ADCS and a gyro gap: keeps propagating on the gyro, reports DEGRADED
+        for k in list(range(60, 100)) + list(range(130, 200)):
+            good_gyro(k)
+        feed.sync(60 + 40 + 70)
+        d = _wait_diag(ros, 'attitude_propagator', lambda d: 'DEGRADED' in d['message'])
+        assert d['level'] == 'WARN' and d['values']['degraded'] == 'True'
+        assert int(d['values']['gyro_gaps']) == 1
+        assert float(d['values']['gyro_gap_max_s']) == pytest.approx(0.155, abs=1e-9)
+        np.testing.assert_allclose(convert.quaternion_batch(feed.out[-1:])[1][0],
+                                   expected[-1][1], rtol=0, atol=1e-15)
+        assert node.proc.poll() is None
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
+    c = [1.01, 0.002, -0.001, 0.0, 0.99, 0.003, 0.001, 0.0, -1.0]
+    b = [0.001, -0.002, 0.0005]
+    params = write_params(tmp_path, {'gyro_calibrator': {
+        'static_c': c, 'static_b_rad_s': b, 'mode': 'static'}})
+    node = NodeProcess('gyro_calibrator', [params], log_dir=tmp_path)
+    try:
+        ros.subscribe(Vector3Stamped, '/gyro/rate')
+        pub_raw = ros.publisher(Vector3Stamped, '/gyro/rate_raw')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_raw, 1, 30.0)
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        cal = StaticCalibration(np.reshape(c, (3, 3)), np.array(b))
+        rng = np.random.default_rng(7)
+        raw = rng.normal(0, 0.1, (30, 3))
+        for k in range(30):
+            pub_raw.publish(convert.vector3_stamped(T0 + k * DT, raw[k], 'gyro'))
+            if k == 5:
+                bad = convert.vector3_stamped(T0 + k * DT + 1, raw[k], 'gyro')
+                bad.vector.z = math.inf
+                pub_raw.publish(bad)
+                pub_raw.publish(convert.vector3_stamped(T0 + (k - 1) * DT, raw[k], 'gyro'))
+            if k == 8:
+                for m in _bad_quaternion_msgs(T0):
+                    pub_adcs.publish(m)
+        feed = Feeder(ros, '/gyro/rate')
+        feed.sync(30)
+        t_got, w_got = convert.vector3_batch(feed.out[:30])
+        np.testing.assert_array_equal(t_got, T0 + np.arange(30) * DT)
+        # Eq 2 per sample in the node and in batch here: equal to rounding
+        np.testing.assert_allclose(w_got, cal.apply(raw), rtol=0, atol=1e-16)
+        d = _wait_diag(ros, 'gyro_calibrator',
+                       lambda d: int(d['values'].get('rejected', 0)) >= 5)
+        v = d['values']
+        assert (v['rejected/gyro_malformed'], v['rejected/gyro_backwards'],
+                v['rejected/adcs_malformed']) == ('1', '1', '3')
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
+                       overrides={'pattern': 'none'}, log_dir=tmp_path)
+    try:
+        ros.subscribe(Vector3Stamped, '/fsm/command')
+        ros.subscribe(Vector3Stamped, '/fsm/dac')
+        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        pub_target = ros.publisher(QuaternionStamped, '/lct/target_attitude', LATCHED_QOS)
+        ros.wait_matched(pub, 1, 30.0)
+        ros.wait_matched(pub_target, 1, 30.0)
+        import yaml
+        cfg = FsmChainConfig.from_params(
+            yaml.safe_load(open('config/fsm.yaml'))['fsm_commander']['ros__parameters'])
+        ref = FsmFeedForward(cfg, None)
+        target = np.array([0.0, 0.0, 0.0, 1.0])
+        expected = []
+        feed = Feeder(ros, '/fsm/dac')
+        rotvecs = [[0.0, 0.001 * k, -0.0005 * k] for k in range(20)]
+        rotvecs[12] = [0.0, 0.5, 0.5]            # ~40 deg off: must be clamped
+        for k, rv in enumerate(rotvecs):
+            t = T0 + k * DT
+            q = _q(rv)
+            pub.publish(convert.quaternion_stamped(t, q, 'lct_body'))
+            expected.append(ref.step((t - T0) * 1e-9, q, target))
+            if k == 4:
+                for m in _bad_quaternion_msgs(t + 1):
+                    pub.publish(m)
+                pub.publish(convert.quaternion_stamped(t, q, 'lct_body'))      # duplicate
+        feed.sync(20)
+        mech = convert.vector3_batch(ros.received['/fsm/command'][:20])[1]
+        dac = convert.vector3_batch(feed.out[:20])[1]
+        np.testing.assert_allclose(mech[:, :2], [e.theta_mech_rad for e in expected],
+                                   rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(dac[:, :2], [e.dac for e in expected])
+        np.testing.assert_array_equal(dac[:, 2], [float(e.limits) for e in expected])
+        assert np.all(np.abs(mech[:, :2]) <= cfg.theta_mech_max_rad)
+        assert np.all((dac[:, :2] >= cfg.dac_min) & (dac[:, :2] <= cfg.dac_max))
+        assert dac[12, 2] != 0.0                 # the limit flags of the clamped sample
+        d = _wait_diag(ros, 'fsm_commander',
+                       lambda d: int(d['values'].get('rejected', 0)) >= 4)
+        v = d['values']
+        assert (v['rejected/attitude_malformed'], v['rejected/attitude_duplicate']) == ('3', '1')
+        assert int(v['saturated']) >= 1 and v['target_source'] == 'parameter'
+        # a malformed target (latched topic, depth 1: one at a time) is refused and the target
+        # kept; a good one replaces it for the next commands
+        bad_target = _bad_quaternion_msgs(T0)[0]
+        pub_target.publish(bad_target)
+        _wait_diag(ros, 'fsm_commander',
+                   lambda d: d['values'].get('rejected/target_malformed') == '1')
+        target = _q([0.0, 0.01, 0.0])
+        pub_target.publish(convert.quaternion_stamped(T0 + 1, target, 'hexapod'))
+        _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
+        for k in range(20, 25):
+            t = T0 + k * DT
+            pub.publish(convert.quaternion_stamped(t, _q(rotvecs[5]), 'lct_body'))
+            expected.append(ref.step((t - T0) * 1e-9, _q(rotvecs[5]), target))
+        feed.sync(25)
+        dac = convert.vector3_batch(feed.out[:25])[1]
+        np.testing.assert_array_equal(dac[20:, :2], [e.dac for e in expected[20:]])
+    finally:
+        assert node.stop() == 0, node.output()
