@@ -282,10 +282,22 @@ class GyroSensor:
         w = np.asarray(omega_true_chunk, dtype=float)
         if w.shape != (t.size, 3):
             raise LctFfError(f'omega_true_chunk must have shape ({t.size}, 3), got {w.shape}')
+        return self._step(t, w.T, temperature_c)
+
+    def step_components(self, t_s_chunk, omega_true_by_axis, temperature_c=None):
+        """:meth:`step` with the rates component-first, shape (3, M) (saves two copies)."""
+        t = as_times(t_s_chunk, 't_s_chunk')
+        w = np.asarray(omega_true_by_axis, dtype=float)
+        if w.shape != (3, t.size):
+            raise LctFfError(f'omega_true_by_axis must have shape (3, {t.size}), '
+                             f'got {w.shape}')
+        return self._step(t, w, temperature_c)
+
+    def _step(self, t: np.ndarray, w: np.ndarray, temperature_c):
         if not np.all(np.isfinite(w)):
             raise LctFfError('omega_true_chunk must be finite')
         cfg = self.config
-        u = w.T if self._a_is_identity else self._a @ w.T            # Eq 1 gain, (3, M)
+        u = w if self._a_is_identity else self._a @ w                # Eq 1 gain, (3, M)
         if self._dt is None:
             self._init_grid(t, u[:, 0])
         dt = self._dt

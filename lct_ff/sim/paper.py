@@ -32,7 +32,7 @@ import numpy as np
 
 from lct_ff.core.metrics import WindowErrors, check_windows
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
-from lct_ff.core.quaternion import IDENTITY, odot_matrix, otimes_matrix, quat_conjugate
+from lct_ff.core.quaternion import IDENTITY, _otimes
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
 from lct_ff.sim.scenario import DampedSinusoid
@@ -183,33 +183,59 @@ class PaperScenario:
 
 
 # --------------------------------------------------------------------------------------------
-def _asin_series_sq(s2: np.ndarray) -> np.ndarray:
-    """``(asin √s2 / √s2)²`` for ``s2 < 4e-4``: the series to x⁸ is exact in float64."""
-    p = 35.0 / 1152.0
-    for c in (5.0 / 112.0, 3.0 / 40.0, 1.0 / 6.0, 1.0):
-        p = p * s2 + c
-    return p * p
+#: asin²(x) = Σ_k c_k x^(2k+2), c_k = 2^(2k+1) (k!)² / (2k+2)!  (1, 1/3, 8/45, 4/35, ...)
+_ASIN2 = [2.0 ** (2 * k + 1) * math.factorial(k) ** 2 / math.factorial(2 * k + 2)
+          for k in range(16)]
 
 
-def _method_matrices(q_n: np.ndarray, q_hat: np.ndarray, rot: np.ndarray | None) -> np.ndarray:
-    """Rows (6, 4) per block mapping ``E = exp(Ω)`` to ``δq`` (4) and 2 components of e.
+def _asin_squared(s2: np.ndarray) -> np.ndarray:
+    """``asin²(√s2)`` elementwise, by its series cut where the next term is below 1e-17
+    relative at the chunk's largest ``s2`` (two or three terms for gyro-propagation errors);
+    ``arcsin`` beyond ``s2 = 0.04`` (α > 23°)."""
+    top = float(s2.max()) if s2.size else 0.0
+    if top > 0.04:
+        return np.arcsin(np.sqrt(np.minimum(s2, 1.0))) ** 2
+    n = 1
+    while n < len(_ASIN2) and _ASIN2[n] * top ** n > 1e-17:
+        n += 1
+    p = np.full_like(s2, _ASIN2[n - 1])
+    for c in reversed(_ASIN2[:n - 1]):
+        p *= s2
+        p += c
+    p *= s2
+    return p
 
-    ``δq = q̂ ⊗ q* = (q̂ ⊗ q_n*) ⊗ E*`` (Eq 20) and ``e = q* ⊗ q̂ = q_n* ⊗ E* ⊗ q̂``, whose
-    vector part ``v`` gives ``α = 2 asin |v × r|`` (Eq 21-22); with ``r = z`` that is
-    ``|(e1, e2)|``. ``E* = diag(−1, −1, −1, 1) E``.
+
+_BASIS = np.eye(4)
+_CONJ = np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def _block_maps(q_n: np.ndarray, q_hats, rot: np.ndarray | None) -> np.ndarray:
+    """Per block (n, 4 + 6 k, 4): the linear maps from ``E = exp(Ω)`` to the quantities of
+    the truth and of each of the ``k`` estimates ``q̂`` held over the block.
+
+    Rows 0-3: the truth ``q = E ⊗ q_n``. Then per estimate: ``δq = q̂ ⊗ q* = (q̂ ⊗ q_n*) ⊗ E*``
+    (4 rows, Eq 20) and two components of ``e = q* ⊗ q̂ = q_n* ⊗ E* ⊗ q̂``, whose vector part
+    ``v`` gives ``α = 2 asin |v × r|`` (Eq 21-22): with ``r = z`` the pair ``(v1, v2)``; for
+    another ``r`` the vector part is first rotated by ``rot`` (``rot r = z``).
+    Each map's columns are the images of the four basis quaternions (Markley product).
     """
-    conj = np.array([-1.0, -1.0, -1.0, 1.0])
-    qn_c = quat_conjugate(q_n)
-    dmat = otimes_matrix(otimes_pairs(q_hat, qn_c)) * conj            # [D ⊗] diag
-    emat = (otimes_matrix(qn_c) @ odot_matrix(q_hat)) * conj           # [q_n* ⊗][q̂ ⊙] diag
-    if rot is not None:
-        emat = np.concatenate([rot @ emat[:, :3], emat[:, 3:]], axis=1)
-    return np.concatenate([dmat, emat[:, :2]], axis=1)
-
-
-def otimes_pairs(q: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Row-wise ``q ⊗ p`` (Eq 27a) via the [q⊗] matrix."""
-    return np.einsum('nij,nj->ni', otimes_matrix(q), p)
+    n = q_n.shape[0]
+    out = np.empty((n, 4 + 6 * len(q_hats), 4))
+    qn_c = q_n * _CONJ
+    for m in range(4):
+        e_m = np.broadcast_to(_BASIS[m], (n, 4))
+        out[:, 0:4, m] = _otimes(e_m, q_n)                               # E ⊗ q_n
+        for k, q_hat in enumerate(q_hats):
+            r0 = 4 + 6 * k
+            d = _otimes(q_hat, qn_c)
+            # E* = diag(−1, −1, −1, 1) E: column m of the map of E is ±(image of e_m)
+            out[:, r0:r0 + 4, m] = _CONJ[m] * _otimes(d, e_m)
+            ev = _CONJ[m] * _otimes(_otimes(qn_c, e_m), q_hat)[:, :3]
+            if rot is not None:
+                ev = ev @ rot.T
+            out[:, r0 + 4:r0 + 6, m] = ev[:, :2]
+    return out
 
 
 def _rotation_to_z(r: np.ndarray) -> np.ndarray | None:
@@ -291,8 +317,8 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
     t_g, w_g = [], []
     for n0 in range(0, nb, 4 * _CHUNK_BLOCKS):
         n1 = min(nb, n0 + 4 * _CHUNK_BLOCKS)
-        w = truth.rates(n0, n1).transpose(0, 2, 1).reshape(-1, 3)
-        ts, wm = sensor.step(truth.time_s(n0, n1).ravel(), w)
+        w = truth.rates(n0, n1).transpose(1, 0, 2).reshape(3, -1)
+        ts, wm = sensor.step_components(truth.time_s(n0, n1).ravel(), w)
         t_g.append(ts)
         w_g.append(wm)
         bar.update(0.25 * (n1 - n0))
@@ -323,48 +349,57 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
     max_norm_err = 0.0
     h = sc.dt_truth_s
     mats = None
+    buf = np.empty((4 + 6 * len(METHODS), _CHUNK_BLOCKS, L))        # row-major results
+    tmp = np.empty((2, _CHUNK_BLOCKS * L))
     for n0 in range(0, nb, _CHUNK_BLOCKS):
         n1 = min(nb, n0 + _CHUNK_BLOCKS)
+        c = n1 - n0
         ta = time.perf_counter()
         if n0 % _SUPER_BLOCKS == 0:
-            # per-block maps E -> (truth, δq and e of both estimators), built for many
-            # chunks at once so that their small-array overhead is amortised
+            # the per-block maps, built for many chunks at once (small-array overhead)
             s1 = min(nb, n0 + _SUPER_BLOCKS)
-            q_s = truth.q_blocks[n0:s1]
-            mats = np.concatenate([odot_matrix(q_s)]                   # truth: E ⊗ q_n
-                                  + [_method_matrices(q_s, est[m][n0:s1], rot)
-                                     for m in METHODS], axis=1)
+            mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in METHODS], rot)
         e = truth.increments(n0, n1)                                   # (c, 4, L)
         off = n0 % _SUPER_BLOCKS
-        res = np.matmul(mats[off:off + n1 - n0], e)                   # (c, 16, L)
+        res = buf[:, :c]
+        # one batched 4-column product gives the truth and everything the metrics need;
+        # writing through the transposed view keeps every result row contiguous
+        np.matmul(mats[off:off + c], e, out=res.transpose(1, 0, 2))
         t_incr += time.perf_counter() - ta
-        q = res[:, 0:4]
-        norm2 = np.einsum('nij,nij->nj', q, q)
-        max_norm_err = max(max_norm_err, float(np.abs(norm2 - 1.0).max()) / 2)
+        if n0 % _SUPER_BLOCKS == 0:
+            # the truth rows: norm error checked on one chunk in 16 (it costs as much as the
+            # truth itself and only guards against a regression)
+            norm2 = np.einsum('ink,ink->nk', res[0:4], res[0:4])
+            max_norm_err = max(max_norm_err, float(np.abs(norm2 - 1.0).max()) / 2)
         # window index ranges on this chunk's grid points k = n0 L … n1 L − 1
         k_lo = n0 * L
         ranges = {}
         for k, (a, b) in windows.items():
-            i0 = max(0, min((n1 - n0) * L, math.ceil((a - 1e-9 * h) / h) - k_lo))
-            i1 = max(0, min((n1 - n0) * L, math.ceil((b - 1e-9 * h) / h) - k_lo))
+            i0 = max(0, min(c * L, math.ceil((a - 1e-9 * h) / h) - k_lo))
+            i1 = max(0, min(c * L, math.ceil((b - 1e-9 * h) / h) - k_lo))
             if i1 > i0:
                 ranges[k] = (i0, i1)
                 counts[k] += i1 - i0
+        flat = res.reshape(res.shape[0], -1)
+        x, y = tmp[0, :c * L], tmp[1, :c * L]
         for mi, m in enumerate(METHODS):
-            d1, d2, d3, d4, v1, v2 = (res[:, 4 + 6 * mi + i] for i in range(6))
-            comps = (d2 * d3 + d1 * d4, d3 * d1 + d2 * d4, d1 * d2 + d3 * d4)   # ε/2, Eq 20
-            s2 = v1 * v1 + v2 * v2                                      # sin²(α/2)
-            if s2.max() < 4e-4:
-                a2 = s2 * _asin_series_sq(s2)                           # (α/2)²
-            else:
-                a2 = np.arcsin(np.sqrt(np.minimum(s2, 1.0))) ** 2
-            flat = [c.reshape(-1) for c in comps] + [a2.reshape(-1)]
+            d1, d2, d3, d4, v1, v2 = flat[4 + 6 * mi:10 + 6 * mi]
+            acc = sums[m]
+            # ε/2 components of Eq 20: (d2 d3 + d1 d4, d3 d1 + d2 d4, d1 d2 + d3 d4)
+            for ci, (p1, p2, p3, p4) in enumerate(((d2, d3, d1, d4), (d3, d1, d2, d4),
+                                                   (d1, d2, d3, d4))):
+                np.multiply(p1, p2, out=x)
+                np.multiply(p3, p4, out=y)
+                x += y
+                for k, (i0, i1) in ranges.items():
+                    xs = x[i0:i1]
+                    acc[k][ci] += 4.0 * float(xs @ xs)
+            np.multiply(v1, v1, out=x)
+            np.multiply(v2, v2, out=y)
+            x += y                                                      # sin²(α/2)
+            a2 = _asin_squared(x)                                       # (α/2)²
             for k, (i0, i1) in ranges.items():
-                acc = sums[m][k]
-                for ci in range(3):
-                    x = flat[ci][i0:i1]
-                    acc[ci] += 4.0 * float(x @ x)
-                acc[3] += 4.0 * float(flat[3][i0:i1].sum())
+                acc[k][3] += 4.0 * float(a2[i0:i1].sum())
         bar.update(0.75 * (n1 - n0))
     timing['truth_fine_grid'] = t_incr
     timing['metrics'] = time.perf_counter() - t0 - t_incr
