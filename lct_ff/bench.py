@@ -69,7 +69,7 @@ GRAPH: list[NodeSpec] = [
     NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',)),
     NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',)),
     NodeSpec('gyro_calibrator', 'lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode',
-             ('gyro_calibrator.yaml',)),
+             ('calibration.yaml', 'gyro_calibrator.yaml')),
     NodeSpec('attitude_propagator', 'lct_ff.nodes.attitude_propagator',
              'AttitudePropagatorNode', ('attitude_propagator.yaml',)),
     NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
