@@ -45,7 +45,7 @@ def main(argv=None) -> int:
           f'{sc.n_blocks * sc.block_steps:,} grid points; load average at start '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
     run_paper(sc)                                            # warm-up (imports, caches)
-    stages, walls, cpus = {}, [], []
+    stages, stages_cpu, walls, cpus = {}, {}, [], []
     for _ in range(args.repeat):
         c0, w0 = time.process_time(), time.perf_counter()
         res = run_paper(sc)
@@ -53,11 +53,15 @@ def main(argv=None) -> int:
         cpus.append(time.process_time() - c0)
         for k, v in res['timing_s'].items():
             stages.setdefault(k, []).append(v)
-    print(f'{"stage":<22}{"best s":>9}{"median s":>10}')
+        for k, v in res['cpu_s'].items():
+            stages_cpu.setdefault(k, []).append(v)
+    print(f'{"stage":<22}{"wall best":>10}{"median":>9}{"CPU best":>10}{"median":>9}')
     for k, v in stages.items():
-        print(f'{k:<22}{min(v):>9.3f}{statistics.median(v):>10.3f}')
-    print(f'{"wall (whole call)":<22}{min(walls):>9.3f}{statistics.median(walls):>10.3f}')
-    print(f'{"CPU time":<22}{min(cpus):>9.3f}{statistics.median(cpus):>10.3f}')
+        c = stages_cpu[k]
+        print(f'{k:<22}{min(v):>10.3f}{statistics.median(v):>9.3f}'
+              f'{min(c):>10.3f}{statistics.median(c):>9.3f}')
+    print(f'{"whole call":<22}{min(walls):>10.3f}{statistics.median(walls):>9.3f}'
+          f'{min(cpus):>10.3f}{statistics.median(cpus):>9.3f}')
     tracemalloc.start()
     run_paper(sc)
     _, peak = tracemalloc.get_traced_memory()

@@ -50,12 +50,13 @@ def test_full_column_is_only_consistent_with_the_1000s_reading(paper_result):
     assert 'Full (1000 s)' in text and 'ratio' in text
 
 
-def test_fused_pipeline_equals_the_reference_pipeline():
+@pytest.mark.parametrize('r', [(0.0, 0.0, 1.0), (1.0, 2.0, -0.5)])
+def test_fused_pipeline_equals_the_reference_pipeline(r):
     # the same experiment through the public building blocks (stepwise truth, batch gyro,
     # batch estimators, chunked metrics); only truth rounding (~1e-14 rad) differs
     sc = PaperScenario(duration_s=30.0, seed=7,
                        windows_s={'full': (0.0, 30.0), 'a': (0.0, 12.3456), 'b': (12.3456, 30.0)})
-    fast = run_paper(sc)
+    fast = run_paper(sc, r=r)
     tr = truth_from_motion(sc.motion, sc.duration_s, sc.dt_truth_s)
     t_g, w_g = GyroSensor(sc.gyro, np.random.default_rng(sc.seed)).step(
         tr.t_s, tr.omega_body_rad_s)
@@ -64,13 +65,13 @@ def test_fused_pipeline_equals_the_reference_pipeline():
     est = {'linear': linear_extrapolation_batch(t_a, q_a, t_g),
            'quaternion': quaternion_propagation_batch(t_a, q_a, t_g, w_g)}
     for m, q in est.items():
-        ref = evaluate(tr.t_s, tr.q, t_g, q, sc.windows_s)
-        for k, r in ref.items():
+        ref = evaluate(tr.t_s, tr.q, t_g, q, sc.windows_s, r=r)
+        for k, w in ref.items():
             got = fast['methods'][m]['windows'][k]
-            assert got['n'] == r.n
-            np.testing.assert_allclose(got['rmse_eps_deg'], np.degrees(r.rmse_eps_rad),
+            assert got['n'] == w.n
+            np.testing.assert_allclose(got['rmse_eps_deg'], np.degrees(w.rmse_eps_rad),
                                        rtol=1e-8)
-            assert got['rmse_alpha_deg'] == pytest.approx(np.degrees(r.rmse_alpha_rad),
+            assert got['rmse_alpha_deg'] == pytest.approx(np.degrees(w.rmse_alpha_rad),
                                                           rel=1e-8)
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from lct_ff.core.metrics import WindowErrors, check_windows
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
-from lct_ff.core.quaternion import IDENTITY, _otimes
+from lct_ff.core.quaternion import IDENTITY
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
 from lct_ff.sim.scenario import DampedSinusoid
@@ -206,35 +206,59 @@ def _asin_squared(s2: np.ndarray) -> np.ndarray:
     return p
 
 
-_BASIS = np.eye(4)
-_CONJ = np.array([-1.0, -1.0, -1.0, 1.0])
+def _otimes_rows(p):
+    """``[p⊗]`` of Eq 28 as rows of component arrays: ``(p ⊗ x)_i = Σ_k M[i][k] x_k``."""
+    p1, p2, p3, p4 = p
+    return [[p4, p3, -p2, p1], [-p3, p4, p1, p2], [p2, -p1, p4, p3], [-p1, -p2, -p3, p4]]
+
+
+def _odot_rows(p):
+    """``[p⊙]`` of Eq 29 as rows of component arrays: ``(x ⊗ p)_i = Σ_k M[i][k] x_k``."""
+    p1, p2, p3, p4 = p
+    return [[p4, -p3, p2, p1], [p3, p4, -p1, p2], [-p2, p1, p4, p3], [-p1, -p2, -p3, p4]]
+
+
+def _apply(rows, x):
+    return [sum(r[k] * x[k] for k in range(1, 4)) + r[0] * x[0] for r in rows]
 
 
 def _block_maps(q_n: np.ndarray, q_hats, rot: np.ndarray | None) -> np.ndarray:
     """Per block (n, 4 + 6 k, 4): the linear maps from ``E = exp(Ω)`` to the quantities of
     the truth and of each of the ``k`` estimates ``q̂`` held over the block.
 
-    Rows 0-3: the truth ``q = E ⊗ q_n``. Then per estimate: ``δq = q̂ ⊗ q* = (q̂ ⊗ q_n*) ⊗ E*``
-    (4 rows, Eq 20) and two components of ``e = q* ⊗ q̂ = q_n* ⊗ E* ⊗ q̂``, whose vector part
-    ``v`` gives ``α = 2 asin |v × r|`` (Eq 21-22): with ``r = z`` the pair ``(v1, v2)``; for
-    another ``r`` the vector part is first rotated by ``rot`` (``rot r = z``).
-    Each map's columns are the images of the four basis quaternions (Markley product).
+    Rows 0-3: the truth ``q = E ⊗ q_n = [q_n⊙] E``. Then per estimate:
+    ``δq = q̂ ⊗ q* = (q̂ ⊗ q_n*) ⊗ E* = [D⊗] E*`` (4 rows, Eq 20) and two components of
+    ``e = q* ⊗ q̂ = q_n* ⊗ E* ⊗ q̂ = [q_n*⊗][q̂⊙] E*``, whose vector part ``v`` gives
+    ``α = 2 asin |v × r|`` (Eq 21-22): with ``r = z`` the pair ``(v1, v2)``; for another ``r``
+    the vector part is first rotated by ``rot`` (``rot r = z``). ``E* = diag(−1, −1, −1, 1) E``.
+    Built from component arrays (Eq 28-29 matrices), no per-block 4x4 products.
     """
     n = q_n.shape[0]
     out = np.empty((n, 4 + 6 * len(q_hats), 4))
-    qn_c = q_n * _CONJ
-    for m in range(4):
-        e_m = np.broadcast_to(_BASIS[m], (n, 4))
-        out[:, 0:4, m] = _otimes(e_m, q_n)                               # E ⊗ q_n
-        for k, q_hat in enumerate(q_hats):
-            r0 = 4 + 6 * k
-            d = _otimes(q_hat, qn_c)
-            # E* = diag(−1, −1, −1, 1) E: column m of the map of E is ±(image of e_m)
-            out[:, r0:r0 + 4, m] = _CONJ[m] * _otimes(d, e_m)
-            ev = _CONJ[m] * _otimes(_otimes(qn_c, e_m), q_hat)[:, :3]
-            if rot is not None:
-                ev = ev @ rot.T
-            out[:, r0 + 4:r0 + 6, m] = ev[:, :2]
+    qn = list(np.ascontiguousarray(q_n.T))
+    qn_c = [-qn[0], -qn[1], -qn[2], qn[3]]
+    conj = (-1.0, -1.0, -1.0, 1.0)
+    for i, row in enumerate(_odot_rows(qn)):
+        for m in range(4):
+            out[:, i, m] = row[m]
+    a_rows = _otimes_rows(qn_c)
+    for k, q_hat in enumerate(q_hats):
+        r0 = 4 + 6 * k
+        qh = list(np.ascontiguousarray(q_hat.T))
+        d = _apply(_otimes_rows(qh), qn_c)                           # D = q̂ ⊗ q_n*
+        for i, row in enumerate(_otimes_rows(d)):
+            for m in range(4):
+                out[:, r0 + i, m] = conj[m] * row[m]
+        b_rows = _odot_rows(qh)
+        n_rows = 2 if rot is None else 3
+        e_rows = [[sum(a_rows[i][j] * b_rows[j][m] for j in range(4)) for m in range(4)]
+                  for i in range(n_rows)]                              # [q_n*⊗][q̂⊙]
+        if rot is not None:
+            e_rows = [[sum(rot[i, j] * e_rows[j][m] for j in range(3)) for m in range(4)]
+                      for i in range(2)]
+        for i in range(2):
+            for m in range(4):
+                out[:, r0 + 4 + i, m] = conj[m] * e_rows[i][m]
     return out
 
 
@@ -302,17 +326,29 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
         return _run(sc, progress, r, series)
 
 
+class _Clock:
+    """Wall (perf_counter) and CPU (process_time) seconds since the last mark."""
+
+    def __init__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+
+    def lap(self):
+        w, c = time.perf_counter(), time.process_time()
+        dw, dc = w - self.w, c - self.c
+        self.w, self.c = w, c
+        return dw, dc
+
+
 def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
-    timing = {}
+    timing, cpu = {}, {}
     bar = _progress(progress, sc)
 
-    t0 = time.perf_counter()
+    clock = _Clock()
     L, nb = sc.block_steps, sc.n_blocks
     truth = DampedSinusoidTruth(sc.motion, sc.dt_truth_s, L, nb, IDENTITY)
-    timing['truth_block_starts'] = time.perf_counter() - t0
+    timing['truth_block_starts'], cpu['truth_block_starts'] = clock.lap()
 
     # --- gyro on the fine-grid truth rates, streamed chunk by chunk --------------------------
-    t0 = time.perf_counter()
     sensor = GyroSensor(sc.gyro, np.random.default_rng(sc.seed))
     t_g, w_g = [], []
     for n0 in range(0, nb, 4 * _CHUNK_BLOCKS):
@@ -326,26 +362,24 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
     w_g = np.concatenate(w_g)
     if t_g.size != nb:
         raise LctFfError(f'expected {nb} gyro samples, got {t_g.size}')
-    timing['gyro'] = time.perf_counter() - t0
+    timing['gyro'], cpu['gyro'] = clock.lap()
 
     # --- the two estimators at the LCT times ------------------------------------------------
-    t0 = time.perf_counter()
     per = int(round(sc.adcs_period_s * sc.gyro.sample_rate_hz))
     k_adcs = np.arange(0, nb, per)
     t_adcs = k_adcs / sc.gyro.sample_rate_hz
     q_adcs = truth.q_blocks[k_adcs]
     est = {'linear': linear_extrapolation_batch(t_adcs, q_adcs, t_g),
            'quaternion': quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)}
-    timing['estimators'] = time.perf_counter() - t0
+    timing['estimators'], cpu['estimators'] = clock.lap()
 
     # --- fine-grid truth and the metrics, fused -----------------------------------------------
-    t0 = time.perf_counter()
     windows = sc.windows_s
     rr = np.asarray(r, dtype=float)
     rot = _rotation_to_z(rr)
     sums = {m: {k: np.zeros(4) for k in windows} for m in METHODS}   # Σε1², Σε2², Σε3², Σα²
     counts = dict.fromkeys(windows, 0)
-    t_incr = 0.0
+    t_incr = c_incr = 0.0
     max_norm_err = 0.0
     h = sc.dt_truth_s
     mats = None
@@ -354,7 +388,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
     for n0 in range(0, nb, _CHUNK_BLOCKS):
         n1 = min(nb, n0 + _CHUNK_BLOCKS)
         c = n1 - n0
-        ta = time.perf_counter()
+        ta, ca = time.perf_counter(), time.process_time()
         if n0 % _SUPER_BLOCKS == 0:
             # the per-block maps, built for many chunks at once (small-array overhead)
             s1 = min(nb, n0 + _SUPER_BLOCKS)
@@ -366,6 +400,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
         # writing through the transposed view keeps every result row contiguous
         np.matmul(mats[off:off + c], e, out=res.transpose(1, 0, 2))
         t_incr += time.perf_counter() - ta
+        c_incr += time.process_time() - ca
         if n0 % _SUPER_BLOCKS == 0:
             # the truth rows: norm error checked on one chunk in 16 (it costs as much as the
             # truth itself and only guards against a regression)
@@ -401,10 +436,12 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
             for k, (i0, i1) in ranges.items():
                 acc[k][3] += 4.0 * float(a2[i0:i1].sum())
         bar.update(0.75 * (n1 - n0))
-    timing['truth_fine_grid'] = t_incr
-    timing['metrics'] = time.perf_counter() - t0 - t_incr
     bar.close()
+    dw, dc = clock.lap()
+    timing['truth_fine_grid'], cpu['truth_fine_grid'] = t_incr, c_incr
+    timing['metrics'], cpu['metrics'] = dw - t_incr, dc - c_incr
     timing['total'] = sum(timing.values())
+    cpu['total'] = sum(cpu.values())
 
     methods = {}
     for m in METHODS:
@@ -421,7 +458,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
             'rmse_alpha_deg': {k: math.degrees(v.rmse_alpha_rad) for k, v in wres.items()},
             'windows': {k: v.to_dict() for k, v in wres.items()},
         }
-    out = {'methods': methods, 'scenario': sc.to_dict(), 'timing_s': timing,
+    out = {'methods': methods, 'scenario': sc.to_dict(), 'timing_s': timing, 'cpu_s': cpu,
            'truth_max_norm_error': max_norm_err}
     if series:
         # each held estimate against the truth at the end of its 5 ms hold, RMS per ADCS
