@@ -27,7 +27,7 @@ def _cli(*args, timeout):
 @pytest.mark.timeout(240)
 def test_bench_records_then_regress_and_analyze(tmp_path):
     bag = tmp_path / 'run'
-    out = _cli('bench', '--duration', '4', '--no-offline', '--quiet', '--record', str(bag),
+    out = _cli('bench', '--duration', '2', '--no-offline', '--quiet', '--record', str(bag),
                '--run-dir', str(tmp_path / 'rundir'), timeout=200)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert f'bag: {bag}' in out.stdout

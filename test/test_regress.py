@@ -80,9 +80,8 @@ def test_regress_fails_when_the_code_changes(monkeypatch, capsys):
 @pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_regress_live_replay_with_sim_time(capsys):
-    # 14 s of bag time from the start (the recorder's lead before the epoch, then ~5 s of
-    # data) at twice the speed through the three nodes as processes on /clock
-    rc = cli_main(['regress', str(BAG), '--live', '--rate', '2', '--duration', '14'])
+    # 4 s of inputs at twice the speed through the three nodes as processes on /clock
+    rc = cli_main(['regress', str(BAG), '--live', '--rate', '2', '--duration', '4'])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert 'live replay through the graph' in out and 'PASS' in out

@@ -42,6 +42,10 @@ CHAIN = {
 }
 INPUT_TOPICS = ('/gyro/rate_raw', '/adcs/attitude', '/lct/target_attitude')
 OUTPUT_TOPICS = ('/gyro/rate', '/gyro/bias', '/lct/attitude', '/fsm/command', '/fsm/dac')
+#: live mode: the subscriptions of the chain that must exist before playback starts
+LIVE_SUBSCRIBERS = {'/gyro/rate_raw': {'gyro_calibrator'},
+                    '/adcs/attitude': {'gyro_calibrator', 'attitude_propagator'},
+                    '/gyro/rate': {'attitude_propagator'}, '/lct/attitude': {'fsm_commander'}}
 
 
 # --------------------------------------------------------------------------------------------
@@ -261,11 +265,23 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
                ) -> tuple[dict, dict]:
     """Replay the inputs with the player, run the three nodes on ``/clock``, record them.
 
-    With ``duration_s`` > 0 only that much bag time (from the bag's start) is replayed and the
-    recorded outputs are compared up to the last replayed gyro stamp.
+    Playback starts at the first input message; with ``duration_s`` > 0 only that much bag
+    time is replayed and the recorded outputs are compared up to the last replayed gyro stamp.
     """
-    from lct_ff.bag.reader import bag_info
+    from lct_ff.bag.reader import bag_info, iter_raw
+    from lct_ff.cli.topic import _Graph
     from lct_ff.env import apply_safe_defaults, domain_id_for_run
+    from lct_ff.nodes.convert import stamp_to_ns
+    rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude', '/gyro/rate_raw'))
+    info = bag_info(bag)
+    inputs = [t for t in INPUT_TOPICS if t in info.topics]
+    # start at the first input (a bench bag opens with the recorder's lead before the epoch)
+    first_ns = min(next(iter_raw(bag, [t])).log_time_ns for t in inputs)
+    offset_s = max(0.0, (first_ns - info.start_ns) * 1e-9 - 0.05)
+    end_ns = info.end_ns if duration_s <= 0 else info.start_ns + (offset_s + duration_s) * 1e9
+    played = [st for log, st, _ in rec.pop('/gyro/rate_raw') if log <= end_ns]
+    cutoff = max(played) if played else 0
+
     tmp = Path(tempfile.mkdtemp(prefix='lct_ff_regress_'))
     env = apply_safe_defaults(dict(os.environ))
     env['ROS_DOMAIN_ID'] = str(domain_id_for_run(os.getpid() + 13))
@@ -284,37 +300,53 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
         procs.append((name, subprocess.Popen([sys.executable, '-m', *args], env=env,
                                              stdout=log, stderr=subprocess.STDOUT), log))
 
+    graph = _Graph(domain_id=int(env['ROS_DOMAIN_ID']))
     try:
         for name, (module, _) in CHAIN.items():
             start([module, '--ros-args', '--params-file', str(pfile)], name)
         start(['lct_ff.nodes.recorder', '--ros-args', '-p', f'output:={out_bag}',
                '-p', "include_regex:=" + '|'.join(OUTPUT_TOPICS),
                '-p', 'discovery_period_s:=0.1'], 'recorder')
-        # the recorder must hold a subscription to every output before the inputs flow
-        deadline = time.monotonic() + timeout_s
-        log_path = tmp / 'recorder.log'
-        while time.monotonic() < deadline:
-            text = log_path.read_text() if log_path.exists() else ''
-            if all(f'recording {t} [' in text for t in OUTPUT_TOPICS):
-                break
-            time.sleep(0.1)
-        else:
+
+        # every output needs its node's publisher and the recorder's subscription in the
+        # graph before the inputs flow, else the first outputs are lost to discovery
+        def subscribers(topic) -> set[str]:
+            return {i.node_name for i in graph.node.get_subscriptions_info_by_topic(topic)}
+
+        def ready() -> bool:
+            n = graph.node
+            return all(n.get_publishers_info_by_topic(t) and 'recorder' in subscribers(t)
+                       for t in OUTPUT_TOPICS) and all(
+                need <= subscribers(t) for t, need in LIVE_SUBSCRIBERS.items())
+
+        if not graph.wait_for(ready, timeout_s):
             raise LctFfError(f'the live graph did not come up within {timeout_s} s; logs in '
                              f'{tmp}')
-        inputs = [t for t in INPUT_TOPICS if t in bag_info(bag).topics]
+        last_dac = [0]
+        graph.subscribe('/fsm/dac', lambda m: last_dac.__setitem__(
+            0, max(last_dac[0], stamp_to_ns(m.header.stamp))), timeout_s)
         topics_yaml = '[' + ', '.join(inputs) + ']'
         player = subprocess.Popen(
             [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}',
              '-p', f'rate:={float(rate)}', '-p', f'topics:={topics_yaml}',
-             '-p', f'duration_s:={float(duration_s)}',
+             '-p', f'start_offset_s:={offset_s}', '-p', f'duration_s:={float(duration_s)}',
              '-p', 'wait_for_subscribers_s:=30.0'], env=env, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
-        # the player waits (bounded) for the nodes' subscriptions to its topics
-        out, _ = player.communicate(timeout=max(deadline - time.monotonic(), 1.0))
+        # spin the checker while the player (bounded wait for its subscribers) plays
+        deadline = time.monotonic() + timeout_s
+        while player.poll() is None and time.monotonic() < deadline:
+            graph.spin(0.1)
+        if player.poll() is None:
+            player.kill()
+        out = player.communicate(timeout=10)[0]
         if player.returncode != 0:
             raise LctFfError(f'player failed ({player.returncode}):\n{out[-2000:]}')
-        time.sleep(1.0)   # the last outputs cross DDS into the recorder (bounded, 1 s)
+        # the end of the chain reached this process: the recorder's copy is as far along;
+        # 5 s bound for the last samples (some may legitimately never come)
+        graph.wait_for(lambda: last_dac[0] >= cutoff, 5.0)
+        graph.spin(0.2)
     finally:
+        graph.close()
         for _name, p, _log in reversed(procs):
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
@@ -324,16 +356,9 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
             except subprocess.TimeoutExpired:
                 p.kill()
             log.close()
-    rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude', '/gyro/rate_raw'))
     new = _recorded(out_bag, OUTPUT_TOPICS)
-    cutoff = None
-    if duration_s > 0:
-        start = bag_info(bag).start_ns
-        played = [st for log, st, _ in rec['/gyro/rate_raw'] if log <= start + duration_s * 1e9]
-        cutoff = max(played) if played else 0
-    rec.pop('/gyro/rate_raw')
     return ({t: [m for _, _, m in new[t]] for t in OUTPUT_TOPICS},
-            {t: [m for _, st, m in rec[t] if cutoff is None or st <= cutoff] for t in rec})
+            {t: [m for _, st, m in rec[t] if st <= cutoff] for t in rec})
 
 
 def run(args) -> int:
@@ -373,7 +398,7 @@ def register(subparsers) -> None:
                    help='replay through the live graph with use_sim_time (looser bounds)')
     p.add_argument('--rate', type=float, default=1.0, help='--live: playback rate')
     p.add_argument('--duration', type=float, default=0.0,
-                   help='--live: replay only S s of bag time from its start (0 = all)')
+                   help='--live: replay only S s of bag time from the first input (0 = all)')
     p.add_argument('--timeout', type=float, default=300.0, help='--live: give up after S s')
     p.add_argument('--json', type=Path, help='write the comparison as JSON')
     p.set_defaults(func=run)

@@ -39,12 +39,12 @@ def message_to_yaml(msg) -> str:
 class _Graph:
     """A short-lived rclpy node for inspection (own context, torn down on exit)."""
 
-    def __init__(self):
+    def __init__(self, domain_id: int | None = None):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         self.context = Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node('lct_ff_topic_cli', context=self.context,
                                       start_parameter_services=False)
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -50,13 +50,15 @@ PARAMS = [
     Param('clock_rate_hz', 100.0, 'Rate of /clock between messages (Hz).', min_value=1.0,
           max_value=10000.0, read_only=True),
     Param('wait_for_subscribers_s', 0.0, 'Wait up to this long (s) until every played topic '
-          'has a subscriber before starting.', min_value=0.0, max_value=600.0,
-          read_only=True),
+          'has a subscriber, and every subscriber known to the graph is matched, before '
+          'starting.', min_value=0.0, max_value=600.0, read_only=True),
     Param('exit_when_done', True, 'Shut the node down once playback has ended.',
           read_only=True),
 ]
 
 _QOS_DEPTH = 1000
+#: subscriber counts must hold this long before playback starts (s)
+_SETTLE_S = 0.5
 
 
 def _settings(p) -> PlaybackSettings:
@@ -128,8 +130,21 @@ class PlayerNode(LctNode):
     def _wait_subscribers(self) -> None:
         timeout = self.params['wait_for_subscribers_s']
         end = time.monotonic() + timeout
+        stable_since, last_counts = None, None
         while timeout > 0 and time.monotonic() < end and not self._stop.is_set():
-            if all(pub.get_subscription_count() > 0 for pub in self.pubs.values()):
+            # every subscription the graph knows of must be matched (a topic with two
+            # subscribers must not start with one), at least one per topic, and the counts
+            # unchanged for _SETTLE_S: discovery of a second subscriber may lag the first
+            counts = {t: pub.get_subscription_count() for t, pub in self.pubs.items()}
+            ok = all(n >= max(1, len(self.get_subscriptions_info_by_topic(t)))
+                     for t, n in counts.items())
+            now = time.monotonic()
+            if not ok:
+                stable_since = None
+            elif stable_since is None or counts != last_counts:
+                stable_since = now
+            last_counts = counts
+            if stable_since is not None and now - stable_since >= _SETTLE_S:
                 return
             self._stop.wait(0.02)
 
