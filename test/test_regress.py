@@ -26,6 +26,11 @@ def test_shipped_bag_is_small_and_complete():
     # the recorder embedded the bench's merged parameter file
     params = read_metadata(BAG, 'lct_ff.parameters')
     assert params and any('gyro_calibrator' in text for text in params.values())
+    # an independent reader (rosbags) opens it and counts the same messages
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([BAG], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        assert sum(1 for _ in reader.messages()) == info.message_count
 
 
 @pytest.mark.ros
