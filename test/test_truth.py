@@ -132,3 +132,45 @@ def test_bad_grids_are_refused():
     with pytest.raises(LctFfError, match='not a point of the grid'):
         grid_indices(0.0, 1e-4, 100, [0.00015])
     np.testing.assert_array_equal(grid_indices(0.0, 1e-4, 100, [0.0, 0.005]), [0, 50])
+
+
+@pytest.fixture(scope='module')
+def block_truth():
+    from lct_ff.sim.truth import DampedSinusoidTruth
+    return DampedSinusoidTruth(PAPER, 1e-4, 50, 12000)          # 60 s in 5 ms blocks
+
+
+def test_block_truth_matches_dop853_and_the_stepwise_truth(block_truth):
+    q = block_truth.attitude(0, block_truth.n_blocks).reshape(-1, 4)
+    t = block_truth.time_s(0, block_truth.n_blocks).ravel()
+    tr = truth_from_motion(PAPER, 60.0, 1e-4)
+    np.testing.assert_array_equal(t, tr.t_s)
+    # two independent exact schemes: they differ by rounding only (measured 6e-15 rad); the
+    # third Magnus term left out of the block scheme is ~1e-14 rad per 5 ms block
+    assert Q.quat_angle(q, tr.q).max() < 5e-14
+    t_eval = np.arange(0.0, 60.0, 0.5)
+    assert Q.quat_angle(q[tr.indices(t_eval)], _dop853(PAPER, t_eval)).max() < 1e-11
+    # rates from the separable tables: a few ulp of the 0.2 rad/s amplitude
+    w = block_truth.rates(0, 10).transpose(0, 2, 1).reshape(-1, 3)
+    np.testing.assert_allclose(w, tr.omega_body_rad_s[:500], rtol=0, atol=5e-16)
+
+
+def test_block_truth_increments_are_unit_and_start_at_identity(block_truth):
+    e = block_truth.increments(100, 110)
+    np.testing.assert_allclose(np.einsum('nij,nij->nj', e, e), 1.0, atol=1e-15)
+    np.testing.assert_array_equal(e[:, :, 0], np.tile(Q.IDENTITY, (10, 1)))
+    with pytest.raises(LctFfError, match='block range'):
+        block_truth.increments(0, block_truth.n_blocks + 1)
+
+
+def test_block_truth_commutator_table_is_needed(block_truth):
+    from lct_ff.sim.truth import DampedSinusoidTruth
+    nocomm = DampedSinusoidTruth(PAPER, 1e-4, 50, 12000)
+    nocomm.omega_table[2] = 0.0
+    nocomm.coef[..., 2] = 0.0
+    # rebuild the block starts without the second Magnus term: the error grows far above
+    # the 1e-11 rad of the full scheme, so the DOP853 test above really checks that term
+    from lct_ff.sim import truth as T
+    step = T._exp_rotvec(nocomm.coef[:-1] @ nocomm.omega_table[:, -1])
+    qn = T._prefix_products(np.ascontiguousarray(step.T)).T
+    assert Q.quat_angle(qn[-1], block_truth.q_blocks[-1]) > 1e-9
