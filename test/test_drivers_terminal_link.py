@@ -156,3 +156,27 @@ def test_link_config_validation(kwargs, match):
 def test_backoff_validation():
     with pytest.raises(LctFfError, match='max_s'):
         Backoff(1.0, 0.5)
+
+
+def test_a_stalled_mcu_cannot_block_the_sender(pty_port):
+    """Nobody reads the MCU side: the pty fills, sends fail fast and are counted."""
+    writer = TerminalLink(LinkConfig(str(pty_port.link_path), backoff=FAST), reader=False)
+    try:
+        worst = 0.0
+        for _ in range(2000):                  # 2000 x 21 B = 42 kB, beyond any pty buffer
+            t = time.monotonic()
+            writer.send(fr.FsmDac(1.0, 2.0))
+            worst = max(worst, time.monotonic() - t)
+        st = writer.stats()
+        assert st['tx_full'] > 0 and st['tx_dropped'] == st['tx_full'] and st['tx_frames'] > 0
+        # writes never wait: a call is microseconds; 50 ms leaves room for a loaded machine
+        assert worst < 0.05
+        assert st['state'] == 'connected'      # a full buffer is not an unplugged device
+        # what did get through decodes, whole frames only
+        dec, got = fr.FrameDecoder(), []
+        while data := pty_port.read():
+            got += dec.feed(data)
+        assert len(got) >= st['tx_frames'] - 1 and all(
+            f.message == fr.FsmDac(1.0, 2.0) for f in got)
+    finally:
+        writer.close()

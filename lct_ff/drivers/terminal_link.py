@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 import math
+import os
 import threading
 import time
 
@@ -109,7 +110,7 @@ class TerminalLink:
         self.sequence = fr.SequenceTracker()
         self._tx_seq: dict[int, int] = {}
         self._counts = dict(opens=0, open_failures=0, disconnects=0, tx_frames=0,
-                            tx_dropped=0, rx_queue_dropped=0, internal_errors=0)
+                            tx_dropped=0, tx_full=0, rx_queue_dropped=0, internal_errors=0)
         self.last_error = ''
         self._thread = None
         if reader:
@@ -151,7 +152,7 @@ class TerminalLink:
             return False
         try:
             ser = serial.Serial(self.config.port, self.config.baudrate,
-                                timeout=self.config.read_timeout_s, write_timeout=0.02)
+                                timeout=self.config.read_timeout_s)
         except (serial.SerialException, OSError, ValueError) as exc:
             self._failures += 1
             self._counts['open_failures'] += 1
@@ -248,6 +249,21 @@ class TerminalLink:
         return bool(predicate(self))
 
     # ---------------------------------------------------------------------------- send
+    def _write_nonblocking(self, data: bytes) -> int:
+        """Write what fits now, never block: bytes written (0 when the buffer is full).
+
+        pyserial opens POSIX ports with O_NONBLOCK but its ``write`` waits (or, with
+        ``write_timeout=0``, spins) on a full buffer; a 200 Hz callback must do neither, so
+        the descriptor is written directly.
+        """
+        fd = getattr(self._ser, 'fd', None)
+        if fd is None:                       # non-POSIX pyserial backends
+            return self._ser.write(data)
+        try:
+            return os.write(fd, data)
+        except BlockingIOError:
+            return 0
+
     def send(self, message, t_mcu_us: int = 0) -> bool:
         """Encode and write one frame; False (counted in ``tx_dropped``) when it cannot go out.
 
@@ -263,19 +279,16 @@ class TerminalLink:
                 self._counts['tx_dropped'] += 1
                 return False
             try:
-                n = self._ser.write(wire)
+                n = self._write_nonblocking(wire)
             except (serial.SerialException, OSError) as exc:
-                # a write timeout (20 ms: the caller is a 200 Hz+ callback) is a stalled
-                # reader, not a lost device: drop this frame only (a partial frame is
-                # dropped by the receiver, which recovers the next one)
-                if isinstance(exc, serial.SerialTimeoutException):
-                    self._counts['tx_dropped'] += 1
-                    return False
                 self._drop_port(exc)
                 self._counts['tx_dropped'] += 1
                 return False
             if n != len(wire):
+                # output buffer full (the MCU does not read): the frame is lost, not the device;
+                # a partial frame is dropped by the receiver, which still gets the next one
                 self._counts['tx_dropped'] += 1
+                self._counts['tx_full'] += 1
                 return False
             self._tx_seq[msg_id] = seq
             self._counts['tx_frames'] += 1
