@@ -21,7 +21,17 @@ from pathlib import Path
 
 from lct_ff.errors import LctFfError
 
-PAPER_YAML = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper.yaml'
+
+def _paper_yaml() -> Path:
+    """The shipped paper scenario file: the checkout's, else the installed share/ copy."""
+    import sys
+    src = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper.yaml'
+    if src.is_file():
+        return src
+    return Path(sys.prefix) / 'share' / 'lct_ff' / 'config' / 'scenarios' / 'paper.yaml'
+
+
+PAPER_YAML = _paper_yaml()
 
 
 def load_scenario_file(path) -> dict:
@@ -174,7 +184,7 @@ def register(subparsers) -> None:
                         '(default: paper)')
     p.add_argument('--scenario-file', metavar='FILE.yaml',
                    help='YAML with a "scenario:" mapping overriding the scenario values '
-                        f'(see {PAPER_YAML.relative_to(PAPER_YAML.parents[2])})')
+                        '(see config/scenarios/paper.yaml, installed under share/lct_ff)')
     p.add_argument('--seed', type=int, help='noise seed (overrides the scenario file)')
     p.add_argument('--full-reading', choices=('auto', '800', '1000', 'both'), default='auto',
                    help="reading of Table 2's 'Full' column: 800 = [0, 800) s of the 800 s "
