@@ -173,6 +173,9 @@ def test_gap_and_time_rejections_and_bad_samples_ignored():
         est.add_gyro(t, [np.nan, 0, 0])                 # ignored
         est.add_gyro(t - 1.0, w)                        # out of order: ignored
     assert est.rejected == 1 and est.accepted == 3
+    assert est.ignored == 2 * int(keep.sum())
+    assert est.add_gyro('x', w_g[0]) is None and est.add_gyro(99.0, [1.0, 2.0]) is None
+    assert est.ignored == 2 * int(keep.sum()) + 2
     assert est.on_adcs(t_a[-1], q_a[-1]) is None and est.last_reason == REJECT_TIME
     with pytest.raises(LctFfError, match='unit quaternion'):
         est.on_adcs(10.0, [0, 0, 0, 2.0])
@@ -218,3 +221,11 @@ def test_bias_at_uses_update_from_its_time_on():
 def test_config_validation(kwargs, match):
     with pytest.raises(LctFfError, match=match):
         OnlineBiasConfig(**kwargs)
+
+
+def test_buffer_is_bounded_without_adcs():
+    est = OnlineBiasEstimator(OnlineBiasConfig(mode='online', max_interval_s=2.0))
+    for i in range(20000):                              # 100 s of gyro, no ADCS at all
+        est.add_gyro(i * 0.005, np.zeros(3))
+    # 2 max_interval_s of samples at 200 Hz, plus the one kept before the cutoff
+    assert len(est._t) <= 2.0 * 2.0 * 200 + 2

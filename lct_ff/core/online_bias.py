@@ -204,6 +204,7 @@ class OnlineBiasEstimator:
         self._prev_end_s: float | None = None
         self.accepted = 0
         self.rejected = 0
+        self.ignored = 0
         self.last_reason: str | None = None
         self.last_sample_rad_s: np.ndarray | None = None
         self.last_rate_change_rad_s: float | None = None
@@ -221,18 +222,28 @@ class OnlineBiasEstimator:
     def add_gyro(self, t_s: float, omega_cal_rad_s) -> np.ndarray | None:
         """Record one statically calibrated gyro sample (rad/s) taken at ``t_s``.
 
-        Samples must arrive in time order; an out-of-order or non-finite sample is ignored
-        (counted nowhere, the node's diagnostics report it). Returns the new bias when the
-        sample completes a pending ADCS update, else ``None``.
+        Samples must arrive in time order; an out-of-order, malformed or non-finite sample is
+        ignored and counted in :attr:`ignored`. Returns the new bias when the sample completes
+        a pending ADCS update, else ``None``. The buffer never holds more than
+        ``2 max_interval_s`` of samples (without ADCS updates the old ones cannot be used: a
+        longer interval is rejected anyway), so a node without ADCS input does not grow.
         """
-        t = float(t_s)
-        w = np.asarray(omega_cal_rad_s, dtype=float)
-        if w.shape != (3,) or not np.all(np.isfinite(w)) or not np.isfinite(t):
+        try:
+            t = float(t_s)
+            w = np.asarray(omega_cal_rad_s, dtype=float)
+        except (TypeError, ValueError):
+            self.ignored += 1
             return None
-        if self._t and t <= self._t[-1]:
+        if w.shape != (3,) or not np.all(np.isfinite(w)) or not np.isfinite(t) or (
+                self._t and t <= self._t[-1]):
+            self.ignored += 1
             return None
         self._t.append(t)
         self._w.append(w)
+        cutoff = t - 2.0 * self.config.max_interval_s
+        while len(self._t) > 1 and self._t[1] <= cutoff:
+            self._t.popleft()
+            self._w.popleft()
         if self._pending is not None and t >= self._pending[2]:
             return self._process()
         return None
