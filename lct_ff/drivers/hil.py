@@ -254,6 +254,8 @@ def format_hil(h: dict) -> str:
     if r:
         lines.append(f'  hexapod readings vs motion at their stamps: median {r["median"]:.2e} '
                      f'deg, max {r["max"]:.2e} deg')
+    lines.append('  (the lost/rate columns of /truth/attitude and /adcs/attitude assume the '
+                 'simulation grid; hexapod readings are stamped when they are read)')
     e = h.get('emulators') or {}
     if e:
         lines.append(f'  terminal: {e.get("gyro_frames_sent")} gyro frames sent, '
