@@ -138,3 +138,35 @@ def test_mounting_axis_signs_from_calibration(tmp_path, capsys):
     assert d['reflection'] is True
     np.testing.assert_allclose(d['angles_deg'], angles, atol=1e-6)
     assert main(['calibrate', 'mounting', '--input', str(csv), '--axis-signs', '1,1']) == 2
+
+
+@pytest.mark.ros
+def test_static_yaml_is_the_calibrator_nodes_parameter_file(tmp_path):
+    """The written YAML, loaded by a real gyro_calibrator process, gives Eq 2 on the wire."""
+    from geometry_msgs.msg import Vector3Stamped
+    from ros_helpers import NodeProcess, RosTestContext
+
+    from lct_ff.nodes import convert
+    csv = write_static_csv(tmp_path / 'run.csv', seed=3)
+    out = tmp_path / 'calib.yaml'
+    assert main(['calibrate', 'static', '--input', str(csv), '--output', str(out)]) == 0
+    cal = StaticCalibration.from_yaml(out)
+    ros = RosTestContext('calibrate_cli_probe')
+    node = NodeProcess('gyro_calibrator', [out], log_dir=tmp_path)
+    try:
+        box = ros.received.setdefault('/gyro/rate', [])
+        ros.subscribe(Vector3Stamped, '/gyro/rate')
+        pub = ros.publisher(Vector3Stamped, '/gyro/rate_raw')
+        ros.wait_matched(pub, 1, 30.0)
+        raw = np.random.default_rng(1).normal(0, 0.1, (20, 3))
+        t0 = 1_000_000_000_000
+        for k in range(20):
+            pub.publish(convert.vector3_stamped(t0 + k * 5_000_000, raw[k], 'gyro'))
+        ros.wait(lambda: len(box) >= 20, 20.0, '20 calibrated samples')
+        _, w = convert.vector3_batch(box[:20])
+        # no ADCS yet: online bias 0, so the node publishes exactly Eq 2 of the fitted C, b
+        np.testing.assert_allclose(w, cal.apply(raw), rtol=0, atol=1e-16)
+        assert cal.is_reflection                     # the Eq 23 handedness made it through
+    finally:
+        assert node.stop() == 0, node.output()
+        ros.close()
