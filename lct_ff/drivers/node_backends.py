@@ -66,6 +66,16 @@ class _NodeGyroBackend:
     def diagnostics(self) -> dict:
         return _flat(self.inner.diagnostics())
 
+    @property
+    def fault(self) -> str:
+        """Why the device is not delivering ('' when it is): for the node's status level."""
+        link = self.inner.link
+        if not link.connected:
+            return f'serial port {link.config.port} disconnected ({link.last_error})'
+        if not self.inner.clock.settled:
+            return 'waiting for the MCU clock mapping (first second of samples)'
+        return ''
+
     def close(self) -> None:
         self.inner.close()
 
@@ -98,6 +108,15 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
 class _NodeAdcsBackend:
     def __init__(self, backend: HexapodAdcsBackend):
         self.inner = backend
+
+    @property
+    def fault(self) -> str:
+        """Why the hexapod is not delivering ('' when it is): for the node's status level."""
+        c = self.inner.client
+        if not c.connected:
+            return (f'hexapod controller {c.config.host}:{c.config.port} not connected '
+                    f'({c.last_error})')
+        return ''
 
     def poll(self, now_ns: int):
         return self.inner.poll(now_ns / NS_PER_S)
