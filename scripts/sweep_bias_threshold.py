@@ -6,6 +6,7 @@ each threshold, plus the unlimited online estimator (threshold = inf), and repor
 absolute Euler-angle error of the online-limited propagation. Writes a PNG and prints a table.
 
     .venv/bin/python scripts/sweep_bias_threshold.py [--seeds 3] [--out docs/img/...png]
+    .venv/bin/python scripts/sweep_bias_threshold.py --latency-sweep   # gate gain vs latency
 
 The default in lct_ff.core.online_bias is the threshold with the lowest error summed over both
 cases, each normalised by its unlimited-online error (docs/calibration.md).
@@ -34,12 +35,43 @@ from lct_ff.sim.table4 import DEG, Table4Config, run_table4  # noqa: E402
 THRESHOLDS_DEG_S = (0.0025, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, np.inf)
 
 
+def latency_sweep(seeds: int) -> None:
+    """Case 2: online-limited / online mean-error ratio vs ADCS latency and window."""
+    from dataclasses import replace
+
+    from lct_ff.sim.cases import BenchConfig
+    lat = (0.0, 0.1, 0.2, 0.3)
+    windows = (3, 10)
+    jobs = [(w, la, s) for w in windows for la in lat for s in range(seeds)]
+    ratio = {}
+    for w, la, s in tqdm(jobs, desc='latency sweep'):
+        r = run_table4(Table4Config(case='case2', seed=s, window_updates=w,
+                                    bench=replace(BenchConfig(), adcs_latency_s=la)))
+        m = r.methods
+        ratio.setdefault((w, la), []).append(
+            (m['quaternion_online_limited']['mean_deg'] / m['quaternion_online']['mean_deg'],
+             m['quaternion_online_limited']['mean_deg'] / m['linear']['mean_deg']))
+    print(f'Case 2, seeds 0..{seeds - 1}, jitter U(0, 0.05 s): online-limited / online '
+          f'(min..max) and online-limited / linear (mean)')
+    print('| window | latency (s) | limited / online | limited / linear |')
+    print('|---|---|---|---|')
+    for (w, la), v in ratio.items():
+        v = np.array(v)
+        print(f'| {w} | {la:g} | {v[:, 0].min():.3f}..{v[:, 0].max():.3f} | '
+              f'{v[:, 1].mean():.3f} |')
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seeds', type=int, default=3)
     ap.add_argument('--window', type=int, default=Table4Config().window_updates)
     ap.add_argument('--out', default='docs/img/bias_threshold_sweep.png')
+    ap.add_argument('--latency-sweep', action='store_true',
+                    help='instead: the gate gain in Case 2 vs ADCS latency and window')
     args = ap.parse_args(argv)
+    if args.latency_sweep:
+        latency_sweep(args.seeds)
+        return 0
     cases = ('case1', 'case2')
     res = np.zeros((len(cases), len(THRESHOLDS_DEG_S), args.seeds))
     acc = np.zeros_like(res)
