@@ -110,3 +110,15 @@ def test_scenario_overrides_and_series():
 def test_bad_scenario_values_are_named(values, match):
     with pytest.raises(LctFfError, match=match):
         PaperScenario.from_mapping(values)
+
+
+def test_threaded_scoring_equals_single_thread():
+    sc = PaperScenario(duration_s=60.0, windows_s={'full': (0.0, 60.0), 'a': (10.0, 33.3)})
+    one = run_paper(sc, workers=1)['methods']
+    two = run_paper(sc, workers=3)['methods']
+    for m in one:
+        for k in ('full', 'a'):
+            # the partial sums are added in another order: agreement to rounding
+            assert two[m]['rmse_eps_deg'][k] == pytest.approx(one[m]['rmse_eps_deg'][k],
+                                                              rel=1e-12)
+            assert two[m]['windows'][k]['n'] == one[m]['windows'][k]['n']

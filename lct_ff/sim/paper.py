@@ -309,7 +309,7 @@ class _BlasThreads:
 
 
 def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
-              r=(0.0, 0.0, 1.0), series: bool = False) -> dict:
+              r=(0.0, 0.0, 1.0), series: bool = False, workers: int = 1) -> dict:
     """Run the Section IV.A experiment; return methods' RMSEs per window, timings, scenario.
 
     Returns
@@ -319,11 +319,27 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
         "windows": {window: WindowErrors.to_dict()}}, "quaternion": {...}},
         "scenario": {...}, "timing_s": {stage: s}}`` and, with ``series``, the RMS of |ε| and
         α over each ADCS interval for plotting (``series``: t_s, and per method
-        eps_norm_deg, alpha_deg).
+        eps_norm_deg, alpha_deg). ``cpu_s`` holds the CPU time per stage.
+
+    Parameters
+    ----------
+    scenario : PaperScenario, optional
+        The paper's settings by default.
+    progress : bool
+        Show a tqdm progress bar.
+    r : 3 floats
+        Inertial reference direction of Eq 21 (the paper's [0, 0, 1]).
+    series : bool
+        Also return per-interval RMS errors for the figure.
+    workers : int
+        Threads for the fused truth + metrics stage (each takes a contiguous part of the
+        run; the sums are merged, so the result does not depend on it beyond rounding).
+        On the shared 2-core machine 2 threads gave no gain (the cores were already busy),
+        so the default is 1.
     """
     sc = PaperScenario() if scenario is None else scenario
     with _BlasThreads(1):
-        return _run(sc, progress, r, series)
+        return _run(sc, progress, r, series, workers)
 
 
 class _Clock:
@@ -339,7 +355,7 @@ class _Clock:
         return dw, dc
 
 
-def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
+def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> dict:
     timing, cpu = {}, {}
     bar = _progress(progress, sc)
 
@@ -373,73 +389,28 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
            'quaternion': quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)}
     timing['estimators'], cpu['estimators'] = clock.lap()
 
-    # --- fine-grid truth and the metrics, fused -----------------------------------------------
+    # --- fine-grid truth and the metrics, fused; optionally in threads over parts of the
+    # run (numpy releases the GIL inside each operation) ---------------------------------
     windows = sc.windows_s
-    rr = np.asarray(r, dtype=float)
-    rot = _rotation_to_z(rr)
-    sums = {m: {k: np.zeros(4) for k in windows} for m in METHODS}   # Σε1², Σε2², Σε3², Σα²
-    counts = dict.fromkeys(windows, 0)
-    t_incr = c_incr = 0.0
-    max_norm_err = 0.0
-    h = sc.dt_truth_s
-    mats = None
-    buf = np.empty((4 + 6 * len(METHODS), _CHUNK_BLOCKS, L))        # row-major results
-    tmp = np.empty((2, _CHUNK_BLOCKS * L))
-    for n0 in range(0, nb, _CHUNK_BLOCKS):
-        n1 = min(nb, n0 + _CHUNK_BLOCKS)
-        c = n1 - n0
-        ta, ca = time.perf_counter(), time.process_time()
-        if n0 % _SUPER_BLOCKS == 0:
-            # the per-block maps, built for many chunks at once (small-array overhead)
-            s1 = min(nb, n0 + _SUPER_BLOCKS)
-            mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in METHODS], rot)
-        e = truth.increments(n0, n1)                                   # (c, 4, L)
-        off = n0 % _SUPER_BLOCKS
-        res = buf[:, :c]
-        # one batched 4-column product gives the truth and everything the metrics need;
-        # writing through the transposed view keeps every result row contiguous
-        np.matmul(mats[off:off + c], e, out=res.transpose(1, 0, 2))
-        t_incr += time.perf_counter() - ta
-        c_incr += time.process_time() - ca
-        if n0 % _SUPER_BLOCKS == 0:
-            # the truth rows: norm error checked on one chunk in 16 (it costs as much as the
-            # truth itself and only guards against a regression)
-            norm2 = np.einsum('ink,ink->nk', res[0:4], res[0:4])
-            max_norm_err = max(max_norm_err, float(np.abs(norm2 - 1.0).max()) / 2)
-        # window index ranges on this chunk's grid points k = n0 L … n1 L − 1
-        k_lo = n0 * L
-        ranges = {}
-        for k, (a, b) in windows.items():
-            i0 = max(0, min(c * L, math.ceil((a - 1e-9 * h) / h) - k_lo))
-            i1 = max(0, min(c * L, math.ceil((b - 1e-9 * h) / h) - k_lo))
-            if i1 > i0:
-                ranges[k] = (i0, i1)
-                counts[k] += i1 - i0
-        flat = res.reshape(res.shape[0], -1)
-        x, y = tmp[0, :c * L], tmp[1, :c * L]
-        for mi, m in enumerate(METHODS):
-            d1, d2, d3, d4, v1, v2 = flat[4 + 6 * mi:10 + 6 * mi]
-            acc = sums[m]
-            # ε/2 components of Eq 20: (d2 d3 + d1 d4, d3 d1 + d2 d4, d1 d2 + d3 d4)
-            for ci, (p1, p2, p3, p4) in enumerate(((d2, d3, d1, d4), (d3, d1, d2, d4),
-                                                   (d1, d2, d3, d4))):
-                np.multiply(p1, p2, out=x)
-                np.multiply(p3, p4, out=y)
-                x += y
-                for k, (i0, i1) in ranges.items():
-                    xs = x[i0:i1]
-                    acc[k][ci] += 4.0 * float(xs @ xs)
-            np.multiply(v1, v1, out=x)
-            np.multiply(v2, v2, out=y)
-            x += y                                                      # sin²(α/2)
-            a2 = _asin_squared(x)                                       # (α/2)²
-            for k, (i0, i1) in ranges.items():
-                acc[k][3] += 4.0 * float(a2[i0:i1].sum())
-        bar.update(0.75 * (n1 - n0))
+    rot = _rotation_to_z(np.asarray(r, dtype=float))
+    parts = _split_blocks(nb, workers)
+    if len(parts) == 1:
+        partial = [_score_blocks(truth, est, windows, rot, *parts[0], bar)]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=len(parts)) as pool:
+            partial = list(pool.map(lambda p: _score_blocks(truth, est, windows, rot, *p, bar),
+                                    parts))
     bar.close()
+    sums = {m: {k: sum(p['sums'][m][k] for p in partial) for k in windows} for m in METHODS}
+    counts = {k: sum(p['counts'][k] for p in partial) for k in windows}
+    max_norm_err = max(p['max_norm_err'] for p in partial)
     dw, dc = clock.lap()
-    timing['truth_fine_grid'], cpu['truth_fine_grid'] = t_incr, c_incr
-    timing['metrics'], cpu['metrics'] = dw - t_incr, dc - c_incr
+    # the fused stage's wall time is split in proportion to the CPU time of its two parts
+    c_incr = sum(p['cpu_truth'] for p in partial)
+    frac = c_incr / dc if dc > 0 else 0.5
+    timing['truth_fine_grid'], cpu['truth_fine_grid'] = dw * frac, c_incr
+    timing['metrics'], cpu['metrics'] = dw * (1 - frac), dc - c_incr
     timing['total'] = sum(timing.values())
     cpu['total'] = sum(cpu.values())
 
@@ -474,6 +445,81 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool) -> dict:
                       'alpha_deg': np.degrees(np.sqrt(a2.mean(axis=1)))}
         out['series'] = ser
     return out
+
+
+def _split_blocks(nb: int, workers: int) -> list[tuple[int, int]]:
+    """Contiguous block ranges, one per worker, cut at multiples of _SUPER_BLOCKS."""
+    workers = max(1, int(workers))
+    supers = -(-nb // _SUPER_BLOCKS)
+    cuts = sorted({min(nb, round(supers * i / workers) * _SUPER_BLOCKS)
+                   for i in range(workers + 1)})
+    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
+
+def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0: int, b1: int,
+                  bar) -> dict:
+    """Truth on the fine grid and the error sums of blocks ``b0 … b1-1`` (one worker)."""
+    L = truth.L
+    h = truth.dt_s
+    sums = {m: {k: np.zeros(4) for k in windows} for m in METHODS}   # Σε1², Σε2², Σε3², Σα²
+    counts = dict.fromkeys(windows, 0)
+    cpu_truth = 0.0
+    max_norm_err = 0.0
+    mats = None
+    buf = np.empty((4 + 6 * len(METHODS), _CHUNK_BLOCKS, L))        # row-major results
+    tmp = np.empty((2, _CHUNK_BLOCKS * L))
+    for n0 in range(b0, b1, _CHUNK_BLOCKS):
+        n1 = min(b1, n0 + _CHUNK_BLOCKS)
+        c = n1 - n0
+        ca = time.thread_time()
+        if (n0 - b0) % _SUPER_BLOCKS == 0:
+            # the per-block maps, built for many chunks at once (small-array overhead)
+            s1 = min(b1, n0 + _SUPER_BLOCKS)
+            mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in METHODS], rot)
+        e = truth.increments(n0, n1)                                   # (c, 4, L)
+        off = (n0 - b0) % _SUPER_BLOCKS
+        res = buf[:, :c]
+        # one batched 4-column product gives the truth and everything the metrics need;
+        # writing through the transposed view keeps every result row contiguous
+        np.matmul(mats[off:off + c], e, out=res.transpose(1, 0, 2))
+        cpu_truth += time.thread_time() - ca
+        if (n0 - b0) % _SUPER_BLOCKS == 0:
+            # the truth rows: norm error checked on one chunk in 16 (it costs as much as the
+            # truth itself and only guards against a regression)
+            norm2 = np.einsum('ink,ink->nk', res[0:4], res[0:4])
+            max_norm_err = max(max_norm_err, float(np.abs(norm2 - 1.0).max()) / 2)
+        # window index ranges on this chunk's grid points k = n0 L … n1 L − 1
+        k_lo = n0 * L
+        ranges = {}
+        for k, (a, b) in windows.items():
+            i0 = max(0, min(c * L, math.ceil((a - 1e-9 * h) / h) - k_lo))
+            i1 = max(0, min(c * L, math.ceil((b - 1e-9 * h) / h) - k_lo))
+            if i1 > i0:
+                ranges[k] = (i0, i1)
+                counts[k] += i1 - i0
+        flat = res.reshape(res.shape[0], -1)
+        x, y = tmp[0, :c * L], tmp[1, :c * L]
+        for mi, m in enumerate(METHODS):
+            d1, d2, d3, d4, v1, v2 = flat[4 + 6 * mi:10 + 6 * mi]
+            acc = sums[m]
+            # ε/2 components of Eq 20: (d2 d3 + d1 d4, d3 d1 + d2 d4, d1 d2 + d3 d4)
+            for ci, (p1, p2, p3, p4) in enumerate(((d2, d3, d1, d4), (d3, d1, d2, d4),
+                                                   (d1, d2, d3, d4))):
+                np.multiply(p1, p2, out=x)
+                np.multiply(p3, p4, out=y)
+                x += y
+                for k, (i0, i1) in ranges.items():
+                    xs = x[i0:i1]
+                    acc[k][ci] += 4.0 * float(xs @ xs)
+            np.multiply(v1, v1, out=x)
+            np.multiply(v2, v2, out=y)
+            x += y                                                      # sin²(α/2)
+            a2 = _asin_squared(x)                                       # (α/2)²
+            for k, (i0, i1) in ranges.items():
+                acc[k][3] += 4.0 * float(a2[i0:i1].sum())
+        bar.update(0.75 * (n1 - n0))
+    return {'sums': sums, 'counts': counts, 'max_norm_err': max_norm_err,
+            'cpu_truth': cpu_truth}
 
 
 class _NoBar:
