@@ -180,6 +180,8 @@ class BenchOptions:
     specs: list = field(default_factory=lambda: list(GRAPH))
     extra_overrides: dict = field(default_factory=dict)
     quiet: bool = False
+    #: topics the bench process watches (None: all); fewer leave more CPU to the graph
+    monitor_topics: tuple | None = None
 
 
 def _log(opts: BenchOptions, text: str) -> None:
@@ -190,7 +192,7 @@ def _log(opts: BenchOptions, text: str) -> None:
 class _Monitor:
     """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
 
-    def __init__(self, context):
+    def __init__(self, context, topics=None):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         import rclpy
@@ -202,6 +204,11 @@ class _Monitor:
                  '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
                  '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
                  '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped}
+        if topics is not None:
+            unknown = set(topics) - set(types)
+            if unknown:
+                raise LctFfError(f'the monitor cannot watch {sorted(unknown)}')
+            types = {t: m for t, m in types.items() if t in topics}
         self.msgs: dict[str, list] = {t: [] for t in types}
         self.recv_ns: dict[str, list] = {t: [] for t in types}
         self.subs = {}
@@ -285,7 +292,7 @@ class BenchGraph:
         from rclpy.experimental import EventsExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.monitor = _Monitor(self.context)
+        self.monitor = _Monitor(self.context, self.opts.monitor_topics)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
         self.epoch_ns = self.end_ns = None
@@ -405,7 +412,8 @@ class BenchGraph:
                 last_print[0] = time.monotonic()
                 done = max(0.0, (time.time_ns() - self.epoch_ns) * 1e-9)
                 _log(self.opts, f'bench: {done:5.1f} / {self.duration_s:g} s, '
-                                f'{len(self.monitor.msgs["/fsm/command"])} FSM commands')
+                                f'{len(self.monitor.msgs.get("/fsm/command", []))} FSM '
+                                f'commands')
             return time.time_ns() >= self.end_ns
 
         self.spin_until(progress, self.duration_s + 60.0)
@@ -418,7 +426,7 @@ class BenchGraph:
         """Spin until the last command of the window has arrived (or ``timeout_s``)."""
         from lct_ff.nodes import convert
         last_ns = self.end_ns - int(0.2 * 1e9)
-        box = self.monitor.msgs['/fsm/dac']
+        box = self.monitor.msgs.get('/fsm/dac') or self.monitor.msgs['/fsm/command']
 
         def done():
             return bool(box) and convert.stamp_to_ns(box[-1].header.stamp) >= last_ns
@@ -453,7 +461,7 @@ def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
     """
     from lct_ff.core.quaternion import quat_angle
     from lct_ff.nodes import convert
-    t_l, q_l = convert.quaternion_batch(monitor.msgs['/lct/attitude'])
+    t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
     t_o = epoch_ns + np.asarray(off['t_ns'], np.int64)
     common, il, io = np.intersect1d(t_l, t_o, return_indices=True)
     if common.size == 0:
@@ -539,11 +547,13 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
         topics[topic] = entry
     chain = {}
     for up, down in CHAIN:
+        if up not in stamps or down not in stamps:
+            continue
         missing = np.setdiff1d(stamps[up], stamps[down]).size
         chain[f'{up} -> {down}'] = int(missing)
     # RMSE of the pointing error α (Eq 21-22) of /lct/attitude against /truth/attitude
-    t_l, q_l = convert.quaternion_batch(monitor.msgs['/lct/attitude'])
-    t_r, q_r = convert.quaternion_batch(monitor.msgs['/truth/attitude'])
+    t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
+    t_r, q_r = convert.quaternion_batch(monitor.msgs.get('/truth/attitude', []))
     common, il, ir = np.intersect1d(t_l, t_r, return_indices=True)
     keep = (common >= t0) & (common <= t1)
     il, ir = il[keep], ir[keep]

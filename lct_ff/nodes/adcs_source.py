@@ -85,6 +85,8 @@ class AdcsSourceNode(EpochSource, LctNode):
         self.params = ParameterSet(self, PARAMS, self._validate, on_change=self._on_change)
         self.pub_truth = self.create_publisher(QuaternionStamped, Topics.TRUTH, STREAM_QOS)
         self.pub_adcs = self.create_publisher(QuaternionStamped, Topics.ADCS, ADCS_QOS)
+        self.w_truth = convert.QuaternionStampedWriter(self.params['reference_frame'])
+        self.w_adcs = convert.QuaternionStampedWriter(self.params['reference_frame'])
         self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
         self.max_batch = 0
         self.late_ticks = 0
@@ -109,12 +111,11 @@ class AdcsSourceNode(EpochSource, LctNode):
         if not self.backend_ready(now):
             return
         truth, adcs = adcs_samples(self.backend.poll(now))
-        frame = self.params['reference_frame']
         for t_ns, q in truth:
-            self.pub_truth.publish(convert.quaternion_stamped(t_ns, q, frame))
+            self.pub_truth.publish(self.w_truth.fill(t_ns, q))
             self.diag.count(Topics.TRUTH, t_ns)
         for t_ns, q in adcs:
-            self.pub_adcs.publish(convert.quaternion_stamped(t_ns, q, frame))
+            self.pub_adcs.publish(self.w_adcs.fill(t_ns, q))
             self.diag.count(Topics.ADCS, t_ns)
         self.max_batch = max(self.max_batch, len(truth))
         if len(truth) > 1:

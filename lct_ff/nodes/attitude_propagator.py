@@ -81,6 +81,7 @@ class AttitudePropagatorNode(LctNode):
         self.resets = self.gyro_gaps = self.skipped_old = 0
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
+        self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
         self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS)
 
@@ -137,7 +138,7 @@ class AttitudePropagatorNode(LctNode):
             self._publish(t_ns, q)
 
     def _publish(self, t_ns: int, q) -> None:
-        self.pub.publish(convert.quaternion_stamped(t_ns, q, self.params['frame_id']))
+        self.pub.publish(self.writer.fill(t_ns, q))
         self.diag.count(Topics.LCT_ATTITUDE, t_ns)
         self.last_pub_ns = t_ns
 

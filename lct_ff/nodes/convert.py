@@ -10,6 +10,8 @@ malformed message before it can reach an estimator.
 """
 from __future__ import annotations
 
+import math
+
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
@@ -67,8 +69,15 @@ def quaternion_from_msg(msg: QuaternionStamped,
     LctFfError
         A NaN/inf component, zero norm, or a norm further than :data:`WIRE_UNIT_NORM_TOL` from 1.
     """
-    q = as_quaternion(quaternion_to_array(msg.quaternion), name, tol=WIRE_UNIT_NORM_TOL)
-    return stamp_to_ns(msg.header.stamp), q / np.linalg.norm(q)
+    mq = msg.quaternion
+    x, y, z, w = mq.x, mq.y, mq.z, mq.w
+    n2 = x * x + y * y + z * z + w * w
+    # fast path in plain floats (a node checks every sample); the slow path names the fault
+    if not (math.isfinite(n2) and abs(math.sqrt(n2) - 1.0) <= WIRE_UNIT_NORM_TOL):
+        as_quaternion([x, y, z, w], name, tol=WIRE_UNIT_NORM_TOL)
+        raise LctFfError(f'{name} must be finite with unit norm, got {[x, y, z, w]}')
+    n = math.sqrt(n2)
+    return stamp_to_ns(msg.header.stamp), np.array((x / n, y / n, z / n, w / n))
 
 
 def quaternion_stamped(t_ns: int, q, frame_id: str) -> QuaternionStamped:
@@ -91,7 +100,11 @@ def vector3_to_array(v_msg) -> np.ndarray:
 
 def vector3_from_msg(msg: Vector3Stamped, name: str = 'vector') -> tuple[int, np.ndarray]:
     """``(stamp_ns, v)`` of a ``Vector3Stamped``; NaN/inf raise :class:`LctFfError`."""
-    return stamp_to_ns(msg.header.stamp), as_vector3(vector3_to_array(msg.vector), name)
+    mv = msg.vector
+    x, y, z = mv.x, mv.y, mv.z
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        as_vector3([x, y, z], name)
+    return stamp_to_ns(msg.header.stamp), np.array((x, y, z))
 
 
 def vector3_stamped(t_ns: int, v, frame_id: str) -> Vector3Stamped:
@@ -120,6 +133,47 @@ def temperature_from_msg(msg) -> tuple[int, float]:
     if not np.isfinite(value):
         raise LctFfError(f'temperature must be finite, got {value}')
     return stamp_to_ns(msg.header.stamp), value
+
+
+# --------------------------------------------------------------------------------------------
+# reusable outgoing messages (the hot path of 200 Hz - 1 kHz streams)
+# --------------------------------------------------------------------------------------------
+class QuaternionStampedWriter:
+    """One ``QuaternionStamped`` refilled per sample: ~1 µs instead of ~15 µs to construct.
+
+    rclpy serialises a message inside ``publish``, so reusing the object is safe once the
+    call has returned. ``fill(t_ns, q)`` returns the message; ``q = [x, y, z, w]``.
+    """
+
+    def __init__(self, frame_id: str):
+        self.msg = QuaternionStamped()
+        self.msg.header.frame_id = frame_id
+
+    def fill(self, t_ns: int, q) -> QuaternionStamped:
+        m = self.msg
+        st = m.header.stamp
+        st.sec, st.nanosec = divmod(int(t_ns), NS_PER_S)
+        x, y, z, w = np.asarray(q, dtype=float).tolist()
+        mq = m.quaternion
+        mq.x, mq.y, mq.z, mq.w = x, y, z, w
+        return m
+
+
+class Vector3StampedWriter:
+    """One ``Vector3Stamped`` refilled per sample (see :class:`QuaternionStampedWriter`)."""
+
+    def __init__(self, frame_id: str):
+        self.msg = Vector3Stamped()
+        self.msg.header.frame_id = frame_id
+
+    def fill(self, t_ns: int, v) -> Vector3Stamped:
+        m = self.msg
+        st = m.header.stamp
+        st.sec, st.nanosec = divmod(int(t_ns), NS_PER_S)
+        x, y, z = np.asarray(v, dtype=float).tolist()
+        mv = m.vector
+        mv.x, mv.y, mv.z = x, y, z
+        return m
 
 
 # --------------------------------------------------------------------------------------------

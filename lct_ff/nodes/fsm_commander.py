@@ -144,6 +144,8 @@ class FsmCommanderNode(LctNode):
         self.latency = LatencyHistogram()
         self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
+        self.w_cmd = convert.Vector3StampedWriter(self.params['frame_id'])
+        self.w_dac = convert.Vector3StampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.LCT_ATTITUDE, self.on_attitude,
                                  STREAM_QOS)
         self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target, LATCHED_QOS)
@@ -185,11 +187,9 @@ class FsmCommanderNode(LctNode):
             return
         self.diag.count(Topics.LCT_ATTITUDE, t_ns)
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
-        frame = self.params['frame_id']
         mech, dac = cmd.theta_mech_rad, cmd.dac
-        self.pub_cmd.publish(convert.vector3_stamped(t_ns, (mech[0], mech[1], 0.0), frame))
-        self.pub_dac.publish(convert.vector3_stamped(t_ns, (dac[0], dac[1], float(cmd.limits)),
-                                                     frame))
+        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
+        self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
         if self.output is not None:
             self.output.send(t_ns, dac, cmd.limits)
         self.diag.count(Topics.FSM_COMMAND, t_ns)

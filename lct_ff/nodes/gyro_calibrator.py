@@ -103,6 +103,7 @@ class GyroCalibratorNode(LctNode):
         self.raw_gate, self.adcs_gate = StampGate(), StampGate()
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE, STREAM_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
+        self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
         self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, STREAM_QOS)
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
 
@@ -125,7 +126,7 @@ class GyroCalibratorNode(LctNode):
         omega_cal = self.calibration.apply(omega_raw)
         self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         omega_body = self.estimator.correct(omega_cal)
-        self.pub_rate.publish(convert.vector3_stamped(t_ns, omega_body, self.params['frame_id']))
+        self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
         self.diag.count(Topics.GYRO_RATE, t_ns)
 
     def on_adcs(self, msg: QuaternionStamped) -> None:

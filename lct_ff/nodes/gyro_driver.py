@@ -121,6 +121,7 @@ class GyroDriverNode(EpochSource, LctNode):
         self.params = ParameterSet(self, PARAMS, self._validate, on_change=self.epoch_changed)
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
         self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
+        self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
         self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
         self.max_batch = 0
         self.catchup_ticks = 0
@@ -140,7 +141,7 @@ class GyroDriverNode(EpochSource, LctNode):
         samples = gyro_samples(self.backend.poll(now))
         frame = self.params['frame_id']
         for t_ns, omega, _temp in samples:
-            self.pub_rate.publish(convert.vector3_stamped(t_ns, omega, frame))
+            self.pub_rate.publish(self.w_rate.fill(t_ns, omega))
             self.diag.count(Topics.GYRO_RAW, t_ns)
         if len(samples) > 1:
             self.catchup_ticks += 1

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Latency, rates, losses and CPU of the simulated bench graph (a benchmark, not a test).
+
+For each configuration (rate x multi-process/composed) it runs ``lct-ff bench`` machinery for
+``--duration`` seconds and prints:
+
+- the latency from a gyro sample's stamp (its sample time) to the FSM command built from it,
+  measured by ``fsm_commander`` as it sends the command (median, p99, max, 10 µs bins);
+- the achieved /fsm/command rate by stamps, the samples lost on the way (a gyro sample lost
+  anywhere in the chain is a missing command stamp) and the fraction of the nominal samples
+  that became commands; the bench process watches only /fsm/command and /adcs/attitude here,
+  so that it takes as little CPU as possible from the graph;
+- CPU per process (% of one core) and the whole graph's total.
+
+Targets (issue 5, 2 cores): 200 Hz multi-process: no loss, p99 <= 3 ms, graph < 40 % of one
+core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
+
+    .venv/bin/python scripts/benchmark_latency.py                 # all four, 20 s each
+    .venv/bin/python scripts/benchmark_latency.py --rates 200 --modes multi --duration 45
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import sys
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402
+
+apply_safe_defaults(domain_id=domain_id_for_run())
+
+
+def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str) -> dict:
+    from lct_ff.bench import BenchOptions, run_bench
+    s = run_bench(BenchOptions(duration_s=duration_s, rate_hz=rate_hz, composed=composed,
+                               executor=executor, offline=False, quiet=True,
+                               # the end of the chain: a sample lost anywhere is missing here
+                               monitor_topics=('/fsm/command', '/adcs/attitude')))
+    cmd = s['topics']['/fsm/command']
+    lost = cmd.get('lost', 0)
+    return {'rate_hz': rate_hz, 'mode': 'composed' if composed else 'multi-process',
+            'executor': executor, 'latency_ms': s['latency_ms'],
+            'achieved_hz': cmd['rate_hz'], 'commands': cmd['count'],
+            'expected': cmd['expected'], 'lost_total': lost,
+            'chain_lost': s['chain_lost'],
+            'nominal_fraction': cmd['count'] / cmd['expected'] if cmd['expected'] else 0.0,
+            'cpu_percent_of_one_core': s['cpu_percent_of_one_core'],
+            'cpu_percent_total': s['cpu_percent_total'],
+            'rmse_alpha_deg': s['rmse_alpha_deg']}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--rates', type=float, nargs='+', default=[200.0, 1000.0])
+    p.add_argument('--modes', nargs='+', choices=('multi', 'composed'),
+                   default=['multi', 'composed'])
+    p.add_argument('--duration', type=float, default=20.0, help='s per configuration')
+    p.add_argument('--executor', choices=('events', 'single'), default='events')
+    p.add_argument('--json', type=Path, default=None)
+    args = p.parse_args(argv)
+    rows = []
+    for rate in args.rates:
+        for mode in args.modes:
+            print(f'running {rate:g} Hz {mode} for {args.duration:g} s ...', file=sys.stderr,
+                  flush=True)
+            rows.append(run_one(rate, mode == 'composed', args.duration, args.executor))
+    print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
+          f'{args.executor} executor, {os.cpu_count()} cores, load avg '
+          f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
+    print(f'{"rate":>6} {"mode":<14} {"median":>7} {"p99":>7} {"max":>7} {"rate Hz":>8} '
+          f'{"lost":>5} {"nominal":>8} {"CPU %":>6}  CPU per process')
+    for r in rows:
+        lat = r['latency_ms'] or {}
+        per = ', '.join(f'{k} {v:.1f}' for k, v in r['cpu_percent_of_one_core'].items())
+        print(f'{r["rate_hz"]:>6g} {r["mode"]:<14} {lat.get("median", float("nan")):>7.2f} '
+              f'{lat.get("p99", float("nan")):>7.2f} {lat.get("max", float("nan")):>7.2f} '
+              f'{r["achieved_hz"]:>8.2f} {r["lost_total"]:>5} '
+              f'{100 * r["nominal_fraction"]:>7.2f}% {r["cpu_percent_total"]:>6.1f}  {per}')
+    print('(latency in ms, measured in fsm_commander; rate by stamps of /fsm/command; lost = '
+          'samples missing on any topic; nominal = commands / nominal samples)')
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
