@@ -211,9 +211,11 @@ class HilEmulation:
             t_g = np.array([convert.stamp_to_ns(m.header.stamp) for m in gyro], np.int64)
             t_g = t_g[(t_g >= t0_ns) & (t_g <= t1_ns)]
             period_ns = NS_PER_S / self.rate_hz
-            # true sample instants are epoch + n / rate (the emulator's sensor grid)
-            n = np.rint((t_g - self.epoch_ns) / period_ns)
-            err_us = (t_g - (self.epoch_ns + n * period_ns)) * 1e-3
+            # true sample instants are epoch + n / rate (the emulator's sensor grid); integer
+            # ns since the epoch first: a float of ~1.8e18 ns resolves only 256 ns
+            dt_ns = (t_g - self.epoch_ns).astype(float)
+            n = np.rint(dt_ns / period_ns)
+            err_us = (dt_ns - n * period_ns) * 1e-3
             if err_us.size:
                 out['gyro_stamp_error_us'] = {
                     'median': float(np.median(err_us)),
