@@ -71,4 +71,3 @@ def test_messages_outside_the_window_are_ignored():
             '/gyro/rate_raw': [convert.vector3_stamped(EPOCH_NS + 20 * 10**9, (0, 0, 0), 'g')]}
     out = _scorer().summarise(msgs, EPOCH_NS, EPOCH_NS + 10 * 10**9)
     assert 'rmse_alpha_deg_vs_motion' not in out and 'gyro_stamp_error_us' not in out
-
