@@ -217,6 +217,7 @@ def test_bias_at_uses_update_from_its_time_on():
     ({'rate_change_threshold_rad_s': -1.0}, 'threshold'),
     ({'rate_change_threshold_rad_s': float('nan')}, 'threshold'),
     ({'max_gap_s': 0.0}, 'max_gap_s'), ({'initial_bias_rad_s': [0, 0]}, 'initial_bias'),
+    ({'max_pending_updates': 0}, 'max_pending'),
 ])
 def test_config_validation(kwargs, match):
     with pytest.raises(LctFfError, match=match):
@@ -229,3 +230,26 @@ def test_buffer_is_bounded_without_adcs():
         est.add_gyro(i * 0.005, np.zeros(3))
     # 2 max_interval_s of samples at 200 Hz, plus the one kept before the cutoff
     assert len(est._t) <= 2.0 * 2.0 * 200 + 2
+
+
+# with room for 2 pending intervals and a 3 s lag every interval is pushed out before its
+# samples arrive, except the last two of the record: 18 rejected, 2 accepted
+@pytest.mark.parametrize('lead_s, pending, rejected', [(3.0, 8, 0), (3.0, 2, 18)])
+def test_lagging_gyro_stream_is_waited_for(lead_s, pending, rejected):
+    """A driver that delivers gyro samples 3 s late: ADCS intervals queue until covered."""
+    t_g, w_g, t_a, q_a = record(duration_s=20.0, noise_deg_s=0.1, seed=2)
+    cfg = OnlineBiasConfig(mode='online', window_updates=3, max_pending_updates=pending)
+    est = OnlineBiasEstimator(cfg)
+    ia = 0
+    for tg, wg in zip(t_g, w_g):
+        while ia < len(t_a) and t_a[ia] <= tg + lead_s:
+            est.on_adcs(t_a[ia], q_a[ia])
+            ia += 1
+        est.add_gyro(tg, wg)
+    assert est.rejected == rejected
+    if rejected == 0:
+        track = estimate_bias_batch(t_g, w_g, t_a, q_a, cfg)
+        assert est.accepted == 20
+        np.testing.assert_allclose(est.bias_rad_s, track.bias_rad_s[-1], rtol=0, atol=1e-15)
+    else:
+        assert est.accepted == 2 and est.last_reason == ACCEPTED

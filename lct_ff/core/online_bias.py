@@ -84,6 +84,8 @@ class OnlineBiasConfig:
         interval end and the nearest sample; a larger gap rejects the sample.
     max_interval_s : float
         Longest ADCS interval (s) used; a longer one (an ADCS dropout) is rejected.
+    max_pending_updates : int
+        ADCS intervals that may wait for a lagging gyro stream (per-sample form only).
     initial_bias_rad_s : array_like (3,)
         Bias (rad/s) before the first accepted sample.
     """
@@ -93,6 +95,7 @@ class OnlineBiasConfig:
     rate_change_threshold_rad_s: float = DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S
     max_gap_s: float = 0.05
     max_interval_s: float = 5.0
+    max_pending_updates: int = 8
     initial_bias_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self):
@@ -102,6 +105,11 @@ class OnlineBiasConfig:
                 self.window_updates or self.window_updates < 1:
             raise LctFfError(f'window_updates must be an integer >= 1, got '
                              f'{self.window_updates!r}')
+        if isinstance(self.max_pending_updates, bool) or int(self.max_pending_updates) != \
+                self.max_pending_updates or self.max_pending_updates < 1:
+            raise LctFfError(f'max_pending_updates must be an integer >= 1, got '
+                             f'{self.max_pending_updates!r}')
+        object.__setattr__(self, 'max_pending_updates', int(self.max_pending_updates))
         for name in ('rate_change_threshold_rad_s', 'max_gap_s', 'max_interval_s'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
@@ -199,7 +207,8 @@ class OnlineBiasEstimator:
         self._samples: deque = deque(maxlen=self.config.window_updates)
         self._bias = np.array(self.config.initial_bias_rad_s, dtype=float)
         self._last_adcs: tuple[float, np.ndarray] | None = None
-        self._pending: tuple[float, np.ndarray, float, np.ndarray] | None = None
+        # ADCS intervals waiting for gyro samples to reach their end, oldest first
+        self._pending: deque = deque()
         self._prev_rate: np.ndarray | None = None
         self._prev_end_s: float | None = None
         self.accepted = 0
@@ -244,41 +253,47 @@ class OnlineBiasEstimator:
         while len(self._t) > 1 and self._t[1] <= cutoff:
             self._t.popleft()
             self._w.popleft()
-        if self._pending is not None and t >= self._pending[2]:
-            return self._process()
-        return None
+        return self._drain()
 
     def on_adcs(self, t_s: float, q) -> np.ndarray | None:
         """Handle an ADCS quaternion (scalar-last, unit) valid at ``t_s``.
 
         Returns the new bias if the interval since the previous update can be evaluated now
         (gyro samples already reach ``t_s``), else ``None`` (pending, or rejected: see
-        :attr:`last_reason`).
+        :attr:`last_reason`). Up to ``max_pending_updates`` intervals wait for a lagging gyro
+        stream (a driver that buffers samples); beyond that the oldest is rejected.
         """
         t = float(t_s)
         q = np.array(as_quaternion(q, 'q'), dtype=float)
-        if self._pending is not None:        # the previous update never got its gyro samples
-            self._reject(REJECT_GAP)
-            self._pending = None
         if self._last_adcs is not None and not t > self._last_adcs[0]:
             self._reject(REJECT_TIME)
             return None
         prev, self._last_adcs = self._last_adcs, (t, q)
         if prev is None:
             return None
-        self._pending = (prev[0], prev[1], t, q)
-        if self._t and self._t[-1] >= t:
-            return self._process()
-        return None
+        self._pending.append((prev[0], prev[1], t, q))
+        while len(self._pending) > self.config.max_pending_updates:
+            self._pending.popleft()          # its gyro samples never came
+            self._prev_rate, self._prev_end_s = None, None
+            self._reject(REJECT_GAP)
+        return self._drain()
+
+    def _drain(self) -> np.ndarray | None:
+        """Process every pending interval the gyro samples now cover; the last new bias."""
+        bias = None
+        while self._pending and self._t and self._t[-1] >= self._pending[0][2]:
+            b = self._process(self._pending.popleft())
+            if b is not None:
+                bias = b
+        return bias
 
     # ------------------------------------------------------------------
     def _reject(self, reason: str) -> None:
         self.rejected += 1
         self.last_reason = reason
 
-    def _process(self) -> np.ndarray | None:
-        t0, q0, t1, q1 = self._pending
-        self._pending = None
+    def _process(self, interval) -> np.ndarray | None:
+        t0, q0, t1, q1 = interval
         cfg = self.config
         dt = t1 - t0
         ts = np.fromiter(self._t, float, len(self._t))
