@@ -216,3 +216,17 @@ def test_player_rejects_bad_parameters(bag, params, match):
                           timeout=30)
     assert proc.returncode == 2, proc.stderr
     assert match in proc.stderr and time.monotonic() - start < 30
+
+
+@pytest.mark.parametrize('items, expected', [
+    (['/a:=2', ''], {'/a': 2}), ([''], {}), (['/a:=1', '/b:=3'], {'/a': 1, '/b': 3})])
+def test_parse_counts(items, expected):
+    from lct_ff.bag.playback import parse_counts
+    assert parse_counts(items) == expected
+
+
+@pytest.mark.parametrize('bad', ['/a:=0', '/a:=x', 'a:=2', '/a=2'])
+def test_parse_counts_rejects(bad):
+    from lct_ff.bag.playback import parse_counts
+    with pytest.raises(LctFfError, match='/topic:=N'):
+        parse_counts([bad])

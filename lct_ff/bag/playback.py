@@ -28,6 +28,23 @@ def parse_remaps(items) -> dict[str, str]:
     return out
 
 
+def parse_counts(items) -> dict[str, int]:
+    """``['/a:=2', ...]`` -> ``{'/a': 2}`` (empty strings ignored): subscribers to wait for."""
+    out: dict[str, int] = {}
+    for item in items:
+        if not item:
+            continue
+        topic, sep, n = item.partition(':=')
+        try:
+            count = int(n)
+        except ValueError:
+            count = -1
+        if not sep or not topic.startswith('/') or count < 1:
+            raise LctFfError(f'subscriber count {item!r} is not of the form /topic:=N, N >= 1')
+        out[topic] = count
+    return out
+
+
 @dataclass(frozen=True)
 class PlaybackSettings:
     """How a bag is replayed.

@@ -284,6 +284,7 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
 
     tmp = Path(tempfile.mkdtemp(prefix='lct_ff_regress_'))
     env = apply_safe_defaults(dict(os.environ))
+    # a domain of its own: the replayed graph must not meet a live one (or the caller's)
     env['ROS_DOMAIN_ID'] = str(domain_id_for_run(os.getpid() + 13))
     env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2])]
                                         + ([env['PYTHONPATH']] if env.get('PYTHONPATH')
@@ -326,11 +327,14 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
         graph.subscribe('/fsm/dac', lambda m: last_dac.__setitem__(
             0, max(last_dac[0], stamp_to_ns(m.header.stamp))), timeout_s)
         topics_yaml = '[' + ', '.join(inputs) + ']'
+        counts = '[' + ', '.join(f"'{t}:={len(LIVE_SUBSCRIBERS[t])}'" for t in inputs
+                                 if t in LIVE_SUBSCRIBERS) + ']'
         player = subprocess.Popen(
             [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}',
              '-p', f'rate:={float(rate)}', '-p', f'topics:={topics_yaml}',
              '-p', f'start_offset_s:={offset_s}', '-p', f'duration_s:={float(duration_s)}',
-             '-p', 'wait_for_subscribers_s:=30.0'], env=env, stdout=subprocess.PIPE,
+             '-p', 'wait_for_subscribers_s:=30.0', '-p', f'wait_for_counts:={counts}'],
+            env=env, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
         # spin the checker while the player (bounded wait for its subscribers) plays
         deadline = time.monotonic() + timeout_s

@@ -18,7 +18,13 @@ import time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from lct_ff.bag.playback import PlaybackSettings, parse_remaps, played_topics, schedule
+from lct_ff.bag.playback import (
+    PlaybackSettings,
+    parse_counts,
+    parse_remaps,
+    played_topics,
+    schedule,
+)
 from lct_ff.bag.qos import adapt_to_offers
 from lct_ff.bag.select import TopicFilter
 from lct_ff.errors import LctFfError
@@ -52,6 +58,9 @@ PARAMS = [
     Param('wait_for_subscribers_s', 0.0, 'Wait up to this long (s) until every played topic '
           'has a subscriber, and every subscriber known to the graph is matched, before '
           'starting.', min_value=0.0, max_value=600.0, read_only=True),
+    Param('wait_for_counts', [''], 'With wait_for_subscribers_s: topics that need more than '
+          'one matched subscriber before starting, /topic:=N (published names).',
+          read_only=True),
     Param('exit_when_done', True, 'Shut the node down once playback has ended.',
           read_only=True),
 ]
@@ -73,6 +82,7 @@ def _validate(values: dict) -> None:
     if not values['bag']:
         raise LctFfError("parameter 'bag' is required (a bag directory or .mcap file)")
     _settings(values)
+    parse_counts(values['wait_for_counts'])
 
 
 class PlayerNode(LctNode):
@@ -130,13 +140,14 @@ class PlayerNode(LctNode):
     def _wait_subscribers(self) -> None:
         timeout = self.params['wait_for_subscribers_s']
         end = time.monotonic() + timeout
+        need = parse_counts(self.params['wait_for_counts'])
         stable_since, last_counts = None, None
         while timeout > 0 and time.monotonic() < end and not self._stop.is_set():
             # every subscription the graph knows of must be matched (a topic with two
             # subscribers must not start with one), at least one per topic, and the counts
             # unchanged for _SETTLE_S: discovery of a second subscriber may lag the first
             counts = {t: pub.get_subscription_count() for t, pub in self.pubs.items()}
-            ok = all(n >= max(1, len(self.get_subscriptions_info_by_topic(t)))
+            ok = all(n >= max(1, need.get(t, 1), len(self.get_subscriptions_info_by_topic(t)))
                      for t, n in counts.items())
             now = time.monotonic()
             if not ok:
