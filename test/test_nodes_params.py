@@ -32,22 +32,72 @@ BAD_STARTUP = [
 ]
 
 
-def _run_once(module, overrides, timeout_s=60):
+def _command(module, overrides):
     cmd = [sys.executable, '-m', f'lct_ff.nodes.{module}', '--ros-args']
     for k, v in overrides.items():
         if isinstance(v, list):
             v = '[' + ','.join(repr(x) for x in v) + ']'
         cmd += ['-p', f'{k}:={v}']
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=ROOT)
+    return cmd
+
+
+@pytest.fixture(scope='module')
+def ros():
+    ctx = RosTestContext('params_probe')
+    yield ctx
+    ctx.close()
+
+
+NODE_CLASSES = {'adcs_source': 'AdcsSourceNode', 'gyro_driver': 'GyroDriverNode',
+                'gyro_calibrator': 'GyroCalibratorNode',
+                'attitude_propagator': 'AttitudePropagatorNode',
+                'fsm_commander': 'FsmCommanderNode'}
 
 
 @pytest.mark.parametrize('module, overrides, needle', BAD_STARTUP,
                          ids=[f'{m}-{next(iter(o))}' for m, o, _ in BAD_STARTUP])
-def test_bad_parameter_stops_node_at_startup(module, overrides, needle):
-    res = _run_once(module, overrides)
-    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
-    assert needle in res.stderr, res.stderr[-2000:]
-    assert 'invalid parameter' in res.stderr
+def test_bad_parameter_refused_at_construction(ros, module, overrides, needle):
+    # the node class in this process: the same ParameterSet path as a node process, without
+    # paying a Python + rclpy start-up per case
+    import importlib
+
+    from rclpy.parameter import Parameter
+
+    from lct_ff.nodes.params import ParameterStartupError
+    cls = getattr(importlib.import_module(f'lct_ff.nodes.{module}'), NODE_CLASSES[module])
+    with pytest.raises(ParameterStartupError) as info:
+        cls(context=ros.context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    assert needle in str(info.value)
+
+
+@pytest.fixture(scope='module')
+def startup_results():
+    """One bad start-up per node, all at once, each its own process."""
+    first = {}
+    for m, o, needle in BAD_STARTUP:
+        first.setdefault(m, (o, needle))
+    procs = {m: subprocess.Popen(_command(m, o), stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, cwd=ROOT)
+             for m, (o, _) in first.items()}
+    out = {}
+    for m, p in procs.items():
+        try:
+            _, err = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            _, err = p.communicate()
+            err = 'did not exit: ' + err
+        out[m] = (p.returncode, err, first[m][1])
+    return out
+
+
+@pytest.mark.parametrize('module', list(NODE_CLASSES))
+def test_bad_parameter_stops_node_process_with_status_2(startup_results, module):
+    returncode, stderr, needle = startup_results[module]
+    assert returncode == 2, (returncode, stderr[-2000:])
+    assert needle in stderr, stderr[-2000:]
+    assert f'{module}: error: invalid parameter' in stderr
 
 
 # (module, refused changes (one at a time), accepted change, params file content)
@@ -63,13 +113,6 @@ RUNTIME = [
     ('fsm_commander', [{'magnification': 2.0}, {'target_attitude': [0.0, 0.0, 0.0, 2.0]}],
      {'target_attitude': [0.0, 0.0, 0.70710678118, 0.70710678118]}),
 ]
-
-
-@pytest.fixture(scope='module')
-def ros():
-    ctx = RosTestContext('params_probe')
-    yield ctx
-    ctx.close()
 
 
 @pytest.mark.parametrize('module, refused, accepted', RUNTIME, ids=[r[0] for r in RUNTIME])

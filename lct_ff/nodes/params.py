@@ -136,11 +136,19 @@ class ParameterSet:
     Raises
     ------
     ParameterStartupError
-        A loaded value has the wrong type, is out of range, or fails ``validate``.
+        A loaded value has the wrong type, is out of range, or fails ``validate``. The node
+        is destroyed first (its services must not outlive a node that cannot run).
     """
 
     def __init__(self, node, specs, validate: Validator | None = None,
                  on_change: Callable[[dict], None] | None = None):
+        try:
+            self._declare(node, specs, validate, on_change)
+        except ParameterStartupError:
+            node.destroy_node()
+            raise
+
+    def _declare(self, node, specs, validate, on_change) -> None:
         self._node = node
         self._specs = {s.name: s for s in specs}
         if len(self._specs) != len(specs):
