@@ -48,6 +48,21 @@ def test_online_mapping_tracks_truth_under_drift_and_jitter(drift_ppm):
     assert cs.refused_fits == 0
 
 
+def test_a_bin_stalled_throughout_does_not_move_the_mapping():
+    t_host, t_mcu, t_rx = _record(seed=4, duration_s=40.0)
+    stalled = (t_host - t_host[0] >= 20.0) & (t_host - t_host[0] < 21.5)
+    t_rx = np.where(stalled, t_rx + 0.05, t_rx)          # every sample of >= 1 bin 50 ms late
+    cs = ClockSyncConfig(min_latency_s=D_MIN_S)
+    sync = ClockSync(cs)
+    err = np.empty(t_host.size)
+    for i in range(t_host.size):
+        sync.observe(t_mcu[i], t_rx[i])
+        err[i] = sync.to_host(t_mcu[i]) - t_host[i]
+    # without the outlier rejection the stalled minimum (50 ms up) would pull the line by
+    # ~50 ms / 30 bins = 1.7 ms; with it the error stays at the unstalled level
+    assert np.max(np.abs(err[t_host - t_host[0] > 5.0])) < 15e-6
+
+
 def test_mapping_before_first_bin_is_bounded_by_the_jitter():
     t_host, t_mcu, t_rx = _record()
     cs = ClockSync(ClockSyncConfig(min_latency_s=D_MIN_S))
@@ -110,6 +125,7 @@ def test_unwrapper(raw, expected, restarted):
 @pytest.mark.parametrize('kwargs, match', [
     ({'bin_s': 0.0}, 'bin_s'), ({'window_bins': 1}, 'window_bins'),
     ({'min_latency_s': -1e-3}, 'min_latency_s'), ({'max_drift_ppm': float('nan')}, 'drift'),
+    ({'min_fit_bins': 1}, 'min_fit_bins'), ({'window_bins': 3, 'min_fit_bins': 4}, 'min_fit'),
 ])
 def test_config_validation(kwargs, match):
     with pytest.raises(LctFfError, match=match):

@@ -1,6 +1,7 @@
 """Terminal emulator on a real pty + serial gyro backend, end to end (drift, wrap, faults)."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -13,7 +14,7 @@ from lct_ff.drivers.clock_sync import ClockSyncConfig
 from lct_ff.drivers.emulators import MotionTruth, TerminalEmulator, TerminalEmulatorConfig
 from lct_ff.drivers.terminal_link import Backoff, LinkConfig
 from lct_ff.errors import LctFfError
-from lct_ff.sim.scenario import DampedSinusoid
+from lct_ff.sim.scenario import ConstantRate, DampedSinusoid
 
 FAST = Backoff(initial_s=0.02, max_s=0.1)
 
@@ -143,3 +144,29 @@ def test_count_scaling_per_full_scale(fs_sel, lsb_per_dps):
 def test_temperature_scaling(counts, celsius):
     assert iam.temperature_c_from_counts(counts) == pytest.approx(celsius, abs=1e-12)
     assert int(iam.temp_counts_from_c(celsius)) == counts
+
+
+def test_motion_starts_at_an_epoch_set_later_on_its_sample_grid(tmp_path):
+    rate = (0.05, 0.0, 0.0)
+    truth = MotionTruth(ConstantRate(rate), None, 30.0)        # epoch not known yet
+    emu = TerminalEmulator(tmp_path / 'ttyLCT', truth, TerminalEmulatorConfig(seed=2))
+    emu.start()
+    try:
+        assert _wait(lambda: emu.sent >= 40)
+        epoch = math.ceil((time.time() + 0.3) * 1000.0) / 1000.0 + 0.0007   # off the old grid
+        truth.set_epoch(epoch)
+        assert _wait(lambda: emu.snapshot()['samples_sent'][-1][0] > epoch + 0.5)
+    finally:
+        emu.stop()
+    sent = emu.snapshot()['samples_sent']
+    t = np.array([s[0] for s in sent])
+    w = np.array([s[2] for s in sent])
+    assert np.all(np.diff(t) > 0)
+    after = t >= epoch
+    k = (t[after] - epoch) * 200.0
+    # from the epoch on, samples lie on the epoch's 200 Hz grid (float host seconds: 1e-6)
+    np.testing.assert_allclose(k, np.round(k), atol=1e-3)
+    # at rest before the epoch, turning at `rate` after it (noise sigma 0.005 rad/s; means
+    # of >= 40 samples are within 0.003)
+    assert abs(w[~after][:, 0].mean()) < 0.003
+    assert abs(w[t > epoch + 0.05][:, 0].mean() - rate[0]) < 0.003

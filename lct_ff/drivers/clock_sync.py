@@ -17,8 +17,9 @@ Because the jitter is one-sided, the *lower envelope* of ``t_rx - t_mcu`` is the
    ``t_rx - t_mcu`` per bin (with hundreds of samples per bin the minimum lands within a few
    microseconds of the envelope; outliers only ever push values up and are ignored);
 2. fits a straight line by least squares through the minima of the last ``window_bins`` bins
-   (drift = slope), refitted whenever a bin closes; before two bins exist, the running minimum
-   is the offset and the drift is zero;
+   (drift = slope), refitted whenever a bin closes, in one pass that drops bins lying far above
+   the line (every sample of the bin delayed: a stalled host); before ``min_fit_bins`` (4)
+   bins exist, the lowest offset seen is the offset and the drift is zero;
 3. maps ``t_host = t_mcu + a' + b (t_mcu - x_ref) - d_min`` where ``a' = a + d_min`` is the
    fitted intercept and ``d_min`` is the configured ``min_latency_s``: a one-way delay cannot be
    observed from one-way timing, so it is the known transmission time (frame bytes × 10 bits /
@@ -93,11 +94,16 @@ class ClockSyncConfig:
         Known smallest transport delay subtracted from the envelope, s (>= 0).
     max_drift_ppm : float
         A fitted drift beyond this is refused (kept at the previous estimate) and counted.
+    min_fit_bins : int
+        Complete bins needed before the drift is fitted (>= 2); until then the mapping is
+        offset-only. A slope through two or three minima, each a few tens of microseconds
+        uncertain, can be hundreds of ppm off and would extrapolate to milliseconds.
     """
     bin_s: float = 1.0
     window_bins: int = 30
     min_latency_s: float = 0.0
     max_drift_ppm: float = 1000.0
+    min_fit_bins: int = 4
 
     def __post_init__(self):
         if not (math.isfinite(self.bin_s) and self.bin_s > 0):
@@ -109,6 +115,10 @@ class ClockSyncConfig:
                              f'got {self.min_latency_s!r}')
         if not (math.isfinite(self.max_drift_ppm) and self.max_drift_ppm > 0):
             raise LctFfError(f'max_drift_ppm must be > 0, got {self.max_drift_ppm!r}')
+        if (int(self.min_fit_bins) != self.min_fit_bins
+                or not 2 <= self.min_fit_bins <= self.window_bins):
+            raise LctFfError(f'min_fit_bins must be an integer in [2, window_bins], '
+                             f'got {self.min_fit_bins!r}')
 
 
 def _line_through(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
@@ -118,6 +128,28 @@ def _line_through(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     sxx = float(np.dot(dx, dx))
     b = float(np.dot(dx, y - np.mean(y)) / sxx) if sxx > 0 else 0.0
     return float(np.mean(y)), b, x_ref
+
+
+#: a bin minimum more than this far above the line (and 3 robust sigmas) is an outlier, s
+OUTLIER_FLOOR_S = 20e-6
+
+
+def _robust_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """:func:`_line_through` refitted without bins whose minimum lies far above the line.
+
+    A bin in which *every* sample was delayed (the host stalled for longer than a bin, a USB
+    hiccup) has a minimum above the envelope; delays only ever add, so such bins sit above the
+    line, never below. One rejection pass: residuals above ``median + max(3 sigma_MAD,
+    20 us)`` are dropped.
+    """
+    a, b, x_ref = _line_through(x, y)
+    r = y - (a + b * (x - x_ref))
+    med = float(np.median(r))
+    sigma = 1.4826 * float(np.median(np.abs(r - med)))
+    keep = r <= med + max(3.0 * sigma, OUTLIER_FLOOR_S)
+    if 2 <= keep.sum() < keep.size:
+        return _line_through(x[keep], y[keep])
+    return a, b, x_ref
 
 
 def bin_minima(t_mcu_s, t_rx_s, bin_s: float, t0_s: float | None = None, drift: float = 0.0):
@@ -153,9 +185,9 @@ def fit_lower_envelope(t_mcu_s, t_rx_s, config: ClockSyncConfig = ClockSyncConfi
     for _ in range(2):
         x, y = bin_minima(t_mcu_s, t_rx_s, config.bin_s, drift=drift)
         x, y = x[-config.window_bins:], y[-config.window_bins:]
-        if x.size < 2:
-            return float(y[0]), 0.0, float(x[0])
-        a, drift, x_ref = _line_through(x, y)
+        if x.size < config.min_fit_bins:
+            return float(np.min(y)), 0.0, float(x[-1])
+        a, drift, x_ref = _robust_line(x, y)
     return a, drift, x_ref
 
 
@@ -216,17 +248,17 @@ class ClockSync:
         if off - self.drift * t_mcu_s < self._bin_min[2]:
             self._bin_min = (off, t_mcu_s, off - self.drift * t_mcu_s)
         self.samples += 1
-        if len(self._bins) < 2:
+        if len(self._bins) < self.config.min_fit_bins:
             # no line yet: offset only, the lowest delay seen so far
             lows = [b[0] for b in self._bins] + [self._bin_min[0]]
             self.offset_s, self.drift, self.x_ref_s = min(lows) + self._offset_ref, 0.0, t_mcu_s
 
     def _refit(self) -> None:
-        if len(self._bins) < 2:
+        if len(self._bins) < self.config.min_fit_bins:
             return
         y = np.array([b[0] for b in self._bins])
         x = np.array([b[1] for b in self._bins])
-        a, b, x_ref = _line_through(x, y)
+        a, b, x_ref = _robust_line(x, y)
         self.refits += 1
         if abs(b) * 1e6 > self.config.max_drift_ppm:
             self.refused_fits += 1

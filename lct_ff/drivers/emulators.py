@@ -62,13 +62,13 @@ class MotionTruth:
         Truth grid step, s.
     """
 
-    def __init__(self, motion, t_epoch_s: float, duration_s: float, dt_s: float = 1e-3,
-                 q0=(0.0, 0.0, 0.0, 1.0)):
+    def __init__(self, motion, t_epoch_s: float | None, duration_s: float,
+                 dt_s: float = 1e-3, q0=(0.0, 0.0, 0.0, 1.0)):
         from scipy.spatial.transform import Rotation, Slerp
 
         from lct_ff.sim.truth import truth_from_motion
         self.motion = motion
-        self.t_epoch_s = float(t_epoch_s)
+        self.t_epoch_s = None if t_epoch_s is None else float(t_epoch_s)
         self.duration_s = float(duration_s)
         self.truth = truth_from_motion(motion, duration_s, dt_s, q0=np.asarray(q0, float))
         self.dt_s = self.truth.dt_s
@@ -76,9 +76,19 @@ class MotionTruth:
         # scipy's quaternions are the same four numbers (lct_ff.core.quaternion conventions)
         self._slerp = Slerp(self.truth.t_s, Rotation.from_quat(self.truth.q))
 
+    def set_epoch(self, t_epoch_s: float) -> None:
+        """Start the motion at host time ``t_epoch_s`` (until then: at rest in ``q0``)."""
+        self.t_epoch_s = float(t_epoch_s)
+
+    def _scenario_time(self, t_host_s) -> np.ndarray:
+        t = np.asarray(t_host_s, float)
+        if self.t_epoch_s is None:               # no epoch yet: always before the motion
+            return np.full(t.shape, -1.0)
+        return t - self.t_epoch_s
+
     def q_at(self, t_host_s) -> np.ndarray:
         """True attitude at host time(s) (held before the epoch and after the end)."""
-        return self.q_at_scenario(np.asarray(t_host_s, float) - self.t_epoch_s)
+        return self.q_at_scenario(self._scenario_time(t_host_s))
 
     def q_at_scenario(self, t_s) -> np.ndarray:
         """True attitude at scenario time(s) ``t_s`` (s since the epoch)."""
@@ -86,10 +96,12 @@ class MotionTruth:
 
     def omega_at(self, t_host_s) -> np.ndarray:
         """True body rate (rad/s) at host time(s); zero outside the scenario."""
-        t = np.asarray(t_host_s, float) - self.t_epoch_s
-        w = np.atleast_2d(self.motion.omega_body_rad_s(np.atleast_1d(t)))
+        t = np.atleast_1d(self._scenario_time(t_host_s))
         inside = (t >= 0) & (t < self.duration_s)
-        return np.where(np.atleast_1d(inside)[:, None], w, 0.0)
+        w = np.zeros((t.size, 3))
+        if inside.any():
+            w[inside] = self.motion.omega_body_rad_s(t[inside])
+        return w
 
     def pose_at(self, t_host_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Hexapod pose ``(xyz_mm, uvw_deg)``: no translation, U, V, W = Eq 9's angles."""
@@ -260,17 +272,14 @@ class TerminalEmulator:
     def __init__(self, link_path, truth: MotionTruth,
                  config: TerminalEmulatorConfig = TerminalEmulatorConfig(), *, sensor=None,
                  clock=time.time):
-        from lct_ff.sim import gyro_model
         self.config = config
         self.truth = truth
         self.port = PtyPort(link_path)
         self._clock = clock
         self._rng = np.random.default_rng(config.seed)
-        if sensor is None:
-            gcfg = gyro_model.GyroModelConfig(sample_rate_hz=config.rate_hz,
-                                              full_scale_dps=iam.full_scale_dps(config.fs_sel))
-            sensor = gyro_model.GyroSensor(gcfg, np.random.default_rng(config.seed))
-        self.sensor = sensor
+        self._sensor_rng = np.random.default_rng(config.seed)
+        self.sensor_is_default = sensor is None
+        self.sensor = self._make_sensor() if sensor is None else sensor
         self.decoder = fr.FrameDecoder()
         self.rx_sequence = fr.SequenceTracker()
         self._seq = 0
@@ -322,28 +331,51 @@ class TerminalEmulator:
     def replug(self) -> None:
         self.port.plug()
 
+    def _make_sensor(self):
+        from lct_ff.sim import gyro_model
+        gcfg = gyro_model.GyroModelConfig(sample_rate_hz=self.config.rate_hz,
+                                          full_scale_dps=iam.full_scale_dps(self.config.fs_sel))
+        return gyro_model.GyroSensor(gcfg, self._sensor_rng)
+
     def _run(self) -> None:
         cfg = self.config
         dt = cfg.sensor_dt_s
-        epoch = self.truth.t_epoch_s
         n_chunk = max(2, int(round(cfg.chunk_s / dt)))
-        # integer fine-grid index in scenario time, so chunks continue the grid exactly
-        k_sim = math.ceil((self.t_start_s - epoch) / dt)
+        # the sensor's time origin: the epoch when known, else a whole millisecond now; the
+        # fine-grid index k counts from it, so chunks continue the grid exactly
+        grid_t0 = (self.truth.t_epoch_s if self.truth.t_epoch_s is not None
+                   else math.ceil(self.t_start_s * 1000.0) / 1000.0)
+        on_epoch_grid = self.truth.t_epoch_s is not None
+        k_sim = math.ceil((self.t_start_s - grid_t0) / dt - 1e-9)
         pending: deque = deque()              # (t_host, omega_meas) not yet sent
+        last_sent = -math.inf
         next_status = self.t_start_s + 1.0
         while not self._stop.is_set():
             now = self._clock()
+            epoch = self.truth.t_epoch_s
+            if not on_epoch_grid and epoch is not None:
+                # the bench has fixed its epoch: sample on its grid from then on (a fresh
+                # sensor model, at rest as before the epoch), like the simulated gyro does
+                while pending and pending[-1][0] >= epoch:
+                    pending.pop()
+                if self.sensor_is_default:
+                    self.sensor = self._make_sensor()
+                grid_t0, on_epoch_grid = epoch, True
+                k_sim = max(0, math.ceil((max(now, last_sent) - epoch) / dt))
             # simulate ahead in chunks so that samples exist before they are due
-            while epoch + k_sim * dt < now + cfg.chunk_s:
-                t_scn = (k_sim + np.arange(n_chunk)) * dt
-                w = self.truth.omega_at(epoch + t_scn)
-                ts, wm = self.sensor.step(t_scn, w, temperature_c=cfg.temperature_c)
-                pending.extend(zip(np.asarray(ts) + epoch, np.asarray(wm)))
+            while grid_t0 + k_sim * dt < now + cfg.chunk_s:
+                t_rel = (k_sim + np.arange(n_chunk)) * dt
+                w = self.truth.omega_at(grid_t0 + t_rel)
+                ts, wm = self.sensor.step(t_rel, w, temperature_c=cfg.temperature_c)
+                for t, x in zip(np.asarray(ts) + grid_t0, np.asarray(wm)):
+                    if t > last_sent:
+                        pending.append((t, x))
                 k_sim += n_chunk
             due = []
             while pending and pending[0][0] <= now:
                 due.append(pending.popleft())
             if due:
+                last_sent = due[-1][0]
                 self._send_samples(due)
             if now >= next_status:
                 next_status += 1.0

@@ -46,7 +46,8 @@ def serve(argv=None) -> int:
     ap.add_argument('--stats-file', required=True)
     ap.add_argument('--scenario', default='paper')
     ap.add_argument('--scenario-file', default='')
-    ap.add_argument('--epoch-ns', type=int, required=True)
+    ap.add_argument('--epoch-file', required=True,
+                    help='the bench writes the common epoch (ns) here once it is fixed')
     ap.add_argument('--duration', type=float, required=True)
     ap.add_argument('--rate-hz', type=float, default=200.0)
     ap.add_argument('--drift-ppm', type=float, default=40.0)
@@ -61,8 +62,8 @@ def serve(argv=None) -> int:
     )
     from lct_ff.nodes.sim_backends import scenario_motion
 
-    epoch_s = args.epoch_ns / NS_PER_S
-    truth = MotionTruth(scenario_motion(args.scenario, args.scenario_file), epoch_s,
+    # at rest until the bench fixes its epoch (after every node has joined the graph)
+    truth = MotionTruth(scenario_motion(args.scenario, args.scenario_file), None,
                         args.duration, dt_s=1e-3)
     hexapod = HexapodEmulator(truth.pose_at).start()
     terminal = TerminalEmulator(args.link, truth, TerminalEmulatorConfig(
@@ -75,7 +76,10 @@ def serve(argv=None) -> int:
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
-    done.wait()
+    epoch_file = Path(args.epoch_file)
+    while not done.wait(0.005):
+        if truth.t_epoch_s is None and epoch_file.is_file():
+            truth.set_epoch(int(epoch_file.read_text()) / NS_PER_S)
     terminal.stop()
     hexapod.stop()
     snap = terminal.snapshot()
@@ -108,9 +112,10 @@ def _pct_us(x_s) -> dict | None:
 class HilEmulation:
     """A bench hook: starts the emulators, points the nodes at them, scores the run.
 
-    Used by :func:`lct_ff.bench.run_bench` through three calls: :meth:`prepare` (after the
-    parameters are merged and the epoch is chosen; edits the node parameters in place),
-    :meth:`summarise` (with the monitor's messages) and :meth:`stop`.
+    Used by :class:`lct_ff.bench.BenchGraph` / :func:`lct_ff.bench.run_bench` through four
+    calls: :meth:`prepare` (after the parameters are merged, before the nodes start; edits
+    the node parameters in place), :meth:`set_epoch` (once the bench has fixed the common
+    epoch), :meth:`stop` and :meth:`summarise` (with the monitor's messages).
     """
 
     def __init__(self, drift_ppm: float = 40.0, corrupt_fraction: float = 0.0,
@@ -122,30 +127,34 @@ class HilEmulation:
         self.stats: dict = {}
         self.run_dir: Path | None = None
 
-    def prepare(self, params: dict, epoch_ns: int, duration_s: float, lead_s: float,
-                run_dir: Path, env: dict | None = None) -> None:
-        """Start the emulator process and set the hardware backends in ``params``."""
+    def prepare(self, params: dict, duration_s: float, run_dir: Path) -> None:
+        """Start the emulator process and set the hardware backends in ``params``.
+
+        Called before the node processes start; the motion waits for :meth:`set_epoch`.
+        """
+        from lct_ff.env import apply_safe_defaults
         self.run_dir = Path(run_dir)
         gyro = params.get('gyro_driver', {})
         self.scenario = gyro.get('scenario', 'paper')
         self.scenario_file = gyro.get('scenario_file', '')
         self.rate_hz = float(gyro.get('rate_hz', 200.0))
-        self.epoch_ns = int(epoch_ns)
         self.duration_s = float(duration_s)
         link = self.run_dir / 'ttyLCT'
         ready = self.run_dir / 'hil_ready.json'
         self.stats_file = self.run_dir / 'hil_stats.json'
-        for f in (ready, self.stats_file):
+        self.epoch_file = self.run_dir / 'hil_epoch_ns'
+        for f in (ready, self.stats_file, self.epoch_file):
             f.unlink(missing_ok=True)
         cmd = [sys.executable, '-m', 'lct_ff.drivers.hil', 'serve', '--link', str(link),
                '--ready-file', str(ready), '--stats-file', str(self.stats_file),
+               '--epoch-file', str(self.epoch_file),
                '--scenario', self.scenario, '--scenario-file', self.scenario_file,
-               '--epoch-ns', str(self.epoch_ns),
-               '--duration', str(self.duration_s + lead_s + 10.0),
+               '--duration', str(self.duration_s + 10.0),
                '--rate-hz', str(self.rate_hz), '--drift-ppm', str(self.drift_ppm),
                '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction)]
         self._log = open(self.run_dir / 'emulators.log', 'w')
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env)
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=apply_safe_defaults(os.environ.copy()))
         deadline = time.monotonic() + self.ready_timeout_s
         while not ready.is_file():
             if self.proc.poll() is not None:
@@ -165,6 +174,13 @@ class HilEmulation:
             forward_serial_port=str(link))
         if 'fsm_commander' in params:
             params['fsm_commander'].update(output='serial', serial_port=str(link))
+
+    def set_epoch(self, epoch_ns: int) -> None:
+        """The bench's common epoch: the emulated motion starts then, on its sample grid."""
+        self.epoch_ns = int(epoch_ns)
+        tmp = self.epoch_file.with_suffix('.tmp')
+        tmp.write_text(str(self.epoch_ns))
+        os.replace(tmp, self.epoch_file)
 
     def stop(self) -> dict:
         """Stop the emulators; return their counters."""
