@@ -42,12 +42,12 @@ __all__ = ['TruthChunk', 'TruthRecord', 'check_uniform_grid', 'grid_indices',
            'integrate_attitude', 'iter_truth', 'rotvec_increments', 'truth_from_motion']
 
 #: steps per chunk (temporaries of a chunk stay in the CPU cache)
-_CHUNK = 1 << 16
+_CHUNK = 1 << 15
 #: |Ω|² below which exp(Ω) uses its series to |Ω|⁴: the first omitted term, |Ω|⁶/46080, is
 #: below 3e-20 for |Ω| < 3.2e-3 rad
 _SERIES_A2_MAX = 1e-5
 #: in-block sequential length of the blocked scan; a chunk has _CHUNK / _ROWS blocks
-_ROWS = 8
+_ROWS = 16
 
 
 def check_uniform_grid(t_s, name: str = 't_s', rel_tol: float = 1e-6) -> tuple[float, float]:
@@ -159,33 +159,6 @@ def _prefix_products(dq: np.ndarray) -> np.ndarray:
     return x.transpose(0, 2, 1).reshape(4, cols * _ROWS)[:, :m]
 
 
-def _scan_chunk(dq: np.ndarray, q_start: np.ndarray, out: np.ndarray) -> None:
-    """``out[k] = dq_k ⊗ … ⊗ dq_0 ⊗ q_start``, renormalised; ``dq`` (C, 4), ``out`` (C, 4).
-
-    ``C`` must be a multiple of :data:`_ROWS`. The chunk is cut into ``C / _ROWS`` blocks of
-    ``_ROWS`` steps; the rows of the (4, _ROWS, blocks) layout are scanned together (each op
-    works on a cache-resident array of ``blocks`` values), then every block is multiplied by
-    the running product before it (which already includes ``q_start``).
-    """
-    c = dq.shape[0]
-    cols = c // _ROWS
-    x = np.ascontiguousarray(dq.reshape(cols, _ROWS, 4).transpose(2, 1, 0))  # (4, R, cols)
-    for r in range(1, _ROWS):
-        _otimes_soa(x[:, r], x[:, r - 1], x[:, r])
-    before = np.empty((4, cols))
-    before[:, 0] = q_start
-    if cols > 1:
-        totals = _prefix_products(np.ascontiguousarray(x[:, -1, :-1]))
-        _otimes_soa(totals, q_start[:, None], before[:, 1:])
-    before /= np.sqrt(np.einsum('ib,ib->b', before, before))   # renormalise block starts
-    view = out.reshape(cols, _ROWS, 4)
-    tmp = np.empty((4, cols))
-    for r in range(_ROWS):
-        _otimes_soa(x[:, r], before, tmp)
-        tmp /= np.sqrt(np.einsum('ib,ib->b', tmp, tmp))
-        view[:, r, :] = tmp.T
-
-
 def integrate_attitude(t_s, omega_body_rad_s, q0=IDENTITY,
                        omega_dot_body_rad_s2=None) -> np.ndarray:
     """Attitude quaternions on a uniform grid from sampled body rates (Eq 6-7, exact scheme).
@@ -283,21 +256,84 @@ def iter_truth(motion, n: int, dt_s: float = 1e-4, q0=IDENTITY, t0_s: float = 0.
 
 
 def _steps(w, wd, dt, state, out):
-    """Fill ``out`` (len(w)-1, 4) with the attitudes after each step from ``state``."""
+    """Fill ``out`` (len(w)-1, 4) with the attitudes after each step from ``state``.
+
+    Blocked scan in the component-first layout ``x[c, r, b]`` = step ``b R + r`` (R = _ROWS):
+    increments (Magnus vector, series exp) are formed directly in that layout from strided
+    views of the input, the R rows are scanned for all blocks at once, the block starts are
+    chained (renormalised), and every row is multiplied by its block start in place.
+    """
     m = w.shape[0] - 1
     if m <= 0:
         return
-    phi = rotvec_increments(w, dt, wd)
-    c = -(-m // _ROWS) * _ROWS
-    dq = np.empty((c, 4))
-    _exp_rotvec(phi, out=dq[:m])
-    dq[m:] = IDENTITY                                   # pad to whole blocks
-    if c == m:
-        _scan_chunk(dq, state, out)
-    else:
-        res = np.empty((c, 4))
-        _scan_chunk(dq, state, res)
-        out[:] = res[:m]
+    R = _ROWS
+    main = (m // R) * R
+    h = float(dt)
+    k12 = h * h / 12.0
+    if main:
+        cols = main // R
+
+        def lay(a):
+            """(main + 1, 3) samples → (3, R, cols) contiguous of the step starts and ends."""
+            start = np.ascontiguousarray(a[:main].reshape(cols, R, 3).transpose(2, 1, 0))
+            end = np.empty_like(start)
+            end[:, :-1] = start[:, 1:]
+            end[:, -1, :-1] = start[:, 0, 1:]
+            end[:, -1, -1] = a[main]
+            return start, end
+
+        w0, w1 = lay(w[:main + 1])
+        ph = np.add(w0, w1)
+        ph *= 0.5 * h                                   # trapezoid
+        if wd is not None:
+            d0, d1 = lay(wd[:main + 1])
+            d0 -= d1
+            d0 *= k12
+            ph += d0                                    # Euler-Maclaurin
+        # second Magnus term h²/12 ω_k × ω_{k+1}
+        ph[0] += k12 * (w0[1] * w1[2] - w0[2] * w1[1])
+        ph[1] += k12 * (w0[2] * w1[0] - w0[0] * w1[2])
+        ph[2] += k12 * (w0[0] * w1[1] - w0[1] * w1[0])
+        x = np.empty((4, R, cols))
+        a2 = ph[0] * ph[0]
+        a2 += ph[1] * ph[1]
+        a2 += ph[2] * ph[2]
+        if a2.max() < _SERIES_A2_MAX:
+            sk = a2 * (1.0 / 3840.0)
+            sk -= 1.0 / 48.0
+            sk *= a2
+            sk += 0.5
+            ck = a2 * (1.0 / 384.0)
+            ck -= 0.125
+            ck *= a2
+            ck += 1.0
+        else:
+            ang = np.sqrt(a2)
+            ck = np.cos(0.5 * ang)
+            small = ang < 1e-6
+            sk = np.where(small, 0.5 - a2 / 48.0,
+                          np.sin(0.5 * ang) / np.where(small, 1.0, ang))
+        np.multiply(ph, sk, out=x[:3])
+        x[3] = ck
+        for r in range(1, R):
+            _otimes_soa(x[:, r], x[:, r - 1], x[:, r])
+        before = np.empty((4, cols))
+        before[:, 0] = state
+        if cols > 1:
+            totals = _prefix_products(np.ascontiguousarray(x[:, -1, :-1]))
+            _otimes_soa(totals, state[:, None], before[:, 1:])
+        before /= np.sqrt(np.einsum('ib,ib->b', before, before))   # renormalise block starts
+        for r in range(R):
+            _otimes_soa(x[:, r], before, x[:, r])
+        out[:main].reshape(cols, R, 4)[...] = x.transpose(2, 1, 0)
+        state = out[main - 1]
+    for k in range(main, m):                            # the last < R steps
+        phi = rotvec_increments(w[k:k + 2], h, None if wd is None else wd[k:k + 2])
+        dq = _exp_rotvec(phi)[0]
+        nxt = np.empty(4)
+        _otimes_soa(dq, state, nxt)
+        out[k] = nxt / np.linalg.norm(nxt)
+        state = out[k]
 
 
 @dataclass(frozen=True)
