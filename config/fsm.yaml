@@ -16,8 +16,9 @@ fsm_commander:
     dac_round: true
     dac_coeffs_x: [32768.0, 343774.677, 0.0, -1500000.0]   # Eq 18 a0..a3, code per rad^k
     dac_coeffs_y: [32768.0, 343774.677, 0.0, -1500000.0]
-    # search pattern superposed on the compensation (Fig 2); 'none', 'spiral' or 'grid'
-    pattern: spiral
+    # search pattern superposed on the compensation (Fig 2): 'none' (compensation only, the
+    # safe default for a hold/tracking run), 'spiral' (T-PAT) or 'grid' (T-DAT)
+    pattern: none
     fou_half_angle_deg: 0.1
     pattern_footprint_deg: 0.0387939    # 2 x detection radius of a 25 mdeg half-angle QPD FOV
     pattern_overlap: 0.2

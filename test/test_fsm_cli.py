@@ -48,7 +48,7 @@ def test_fit_dac_writes_a_loadable_parameter_file(tmp_path, capsys, deg):
     pv = np.polynomial.polynomial.polyval
     for key, true in (('dac_coeffs_x', TRUE_X), ('dac_coeffs_y', TRUE_Y)):
         assert np.abs(pv(th, params[key]) - pv(th, true)).max() < 1e-6
-    assert params['pattern'] == 'spiral'          # the base file's other settings are kept
+    assert params['pattern'] == 'none' and params['magnification'] == 5.0   # base file kept
     cfg = FsmChainConfig.from_params(params)
     assert cfg.dac_coeffs_x == tuple(params['dac_coeffs_x'])
     report = json.loads(capsys.readouterr().out)
