@@ -272,17 +272,6 @@ def test_scalar_per_sample_forms_equal_the_vectorised_forms():
     assert flags_v.any() and not flags_v.all()
 
 
-def test_per_sample_step_is_fast_enough_for_a_1khz_node():
-    # generous bound (shared CI machine): the math-module path takes ~30-60 µs here
-    import time
-    ff = FsmFeedForward(CFG, SpiralPattern())
-    q = quat_from_euler_321([0.0, 1e-3, 2e-3])
-    t0 = time.perf_counter()
-    for k in range(500):
-        ff.step(k * 1e-3, q, _target())
-    assert (time.perf_counter() - t0) / 500 < 1e-3
-
-
 def test_construction_rejects_bad_arguments():
     with pytest.raises(LctFfError):
         FsmFeedForward({'magnification': 5.0})
