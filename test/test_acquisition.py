@@ -134,6 +134,15 @@ def test_seeded_and_reproducible():
     assert a['compensated'] != c['compensated'] or a['uncompensated'] != c['uncompensated']
 
 
+def test_results_do_not_depend_on_how_trials_are_chunked(monkeypatch):
+    cfg = replace(FAST, n_trials=7)
+    whole, d1 = run_acquisition(cfg)
+    monkeypatch.setattr(acq, 'MAX_CHUNK_TRIALS', 3)
+    parts, d2 = run_acquisition(cfg)
+    assert whole == parts
+    assert np.array_equal(d1.time_s[True], d2.time_s[True])
+
+
 def test_ideal_knowledge_acquires_every_trial_within_one_period():
     # spiral pitch < 2 x detection radius and an undistorted inertial pattern: every beacon
     # in the FOU is passed within the detection radius, so p = 1 exactly (no QPD noise)

@@ -62,6 +62,9 @@ from lct_ff.errors import LctFfError
 from lct_ff.sim.truth import integrate_attitude
 
 KNOWLEDGE_MODELS = ('gyro', 'arw', 'ideal')
+#: trials simulated together (memory ~ CHUNK_SAMPLES x 4 quaternion floats per array)
+MAX_CHUNK_TRIALS = 32
+CHUNK_SAMPLES = 2_000_000
 #: 'sinusoid': bounded ADCS limit-cycle-like wander; 'constant': a constant worst-case rate
 DRIFT_MODELS = ('sinusoid', 'constant')
 
@@ -244,14 +247,33 @@ def knowledge_error_rotvec(rng, t_s: np.ndarray, n_trials: int,
     return walk + adcs[seg]
 
 
-def detect(rho_rad: np.ndarray, rng, cfg: AcquisitionConfig) -> np.ndarray:
-    """Per-sample detection (T, N) bool: noisy sum signal above threshold (see module doc)."""
+def detect(rho_rad: np.ndarray, noise, cfg: AcquisitionConfig) -> np.ndarray:
+    """Per-sample detection (T, N) bool: noisy sum signal above threshold (see module doc).
+
+    ``noise`` is ``None``, a :class:`numpy.random.Generator` (drawn here) or standard-normal
+    samples of the shape of ``rho_rad`` (scaled by ``qpd_noise``).
+    """
     fov = math.radians(cfg.qpd_fov_half_deg)
     sigma = 0.5 * fov
     s = np.where(rho_rad <= fov, np.exp(-0.5 * (rho_rad / sigma) ** 2), 0.0)
-    if cfg.qpd_noise > 0:
-        s = s + rng.normal(0.0, cfg.qpd_noise, s.shape)
+    if cfg.qpd_noise > 0 and noise is not None:
+        z = noise.normal(0.0, 1.0, s.shape) if isinstance(noise, np.random.Generator) else noise
+        s = s + cfg.qpd_noise * z
     return s >= cfg.qpd_threshold
+
+
+def _trial_normals(seeds, trials, n_samples: int, n_streams: int) -> list[np.ndarray]:
+    """Per-trial standard normals, ``n_streams`` arrays of shape (n_samples, len(trials)).
+
+    Each trial has its own generator, so a trial's draws do not depend on how trials are
+    grouped into chunks.
+    """
+    out = [np.empty((n_samples, len(trials))) for _ in range(n_streams)]
+    for j, tr in enumerate(trials):
+        g = np.random.default_rng(seeds[tr])
+        for k in range(n_streams):
+            out[k][:, j] = g.standard_normal(n_samples)
+    return out
 
 
 def first_detection(above: np.ndarray, k: int) -> np.ndarray:
@@ -327,18 +349,21 @@ def _truth_and_estimate(cfg, t, drift, trials, err_arw, trial_seeds):
     return q_true, q_est
 
 
-def _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon_fsm, rng_det, with_pattern: bool):
-    """Detections (T, n) and inertial beams for compensated (True) and bare (False) runs."""
+def _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon_fsm, noise, with_pattern: bool):
+    """Detections (T, n) and inertial beams for compensated (True) and bare (False) runs.
+
+    ``noise``: two standard-normal arrays (T, n), the QPD noise of the two runs.
+    """
     pat = pattern.offset_rad(t)[:, None, :] if with_pattern else None
     beacon = np.einsum('ji,nj->ni', cfg.fsm.axis_matrix, los_fsm(beacon_fsm))
     out = {}
     beams = {}
-    for comp in (True, False):
+    for comp, z in zip((True, False), noise):
         cmd = feed_forward_batch(cfg.fsm, t, q_est, IDENTITY, pat, compensate=comp)
         b = beam_inertial(q_true, cmd.theta_optical_rad, cfg.fsm.axis_map)
         cross = np.linalg.norm(np.cross(b, beacon[None]), axis=-1)
         rho = np.arctan2(cross, np.einsum('tni,ni->tn', b, beacon))
-        out[comp] = detect(rho, rng_det, cfg)
+        out[comp] = detect(rho, z, cfg)
         beams[comp] = b
     return out, beams
 
@@ -382,9 +407,10 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     # per-trial generators: the gyro noise of a trial does not depend on the chunking
     gyro_seeds = np.random.SeedSequence(int(seeds[0])).spawn(n)
     gyro_seeds_hold = np.random.SeedSequence(int(seeds[1])).spawn(n)
-    rng_det = np.random.default_rng(seeds[2])
-    rng_hold = np.random.default_rng(seeds[3])
-    chunk = max(1, int(2_000_000 // max(t.size, 1)))
+    det_seeds = np.random.SeedSequence(int(seeds[2])).spawn(n)
+    hold_seeds = np.random.SeedSequence(int(seeds[3])).spawn(n)
+    # every random draw is per trial or made before chunking: results do not depend on chunk
+    chunk = max(1, min(MAX_CHUNK_TRIALS, int(CHUNK_SAMPLES // max(t.size, 1))))
     idx = {True: np.full(n, -1), False: np.full(n, -1)}
     in_fov = {True: np.zeros(n), False: np.zeros(n)}
     trace = None
@@ -396,8 +422,8 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     for a in starts:
         trials = list(range(a, min(n, a + chunk)))
         q_true, q_est = _truth_and_estimate(cfg, t, drift, trials, err, gyro_seeds)
-        det, beams = _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon[trials], rng_det,
-                                     True)
+        det, beams = _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon[trials],
+                                     _trial_normals(det_seeds, trials, t.size, 2), True)
         for comp in (True, False):
             idx[comp][trials] = first_detection(det[comp], cfg.detect_samples)
         if keep_trace is not None and keep_trace in trials:
@@ -411,7 +437,8 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
         q_true, q_est = _truth_and_estimate(cfg, t_hold, drift, trials, err_hold,
                                             gyro_seeds_hold)
         det_h, _ = _simulate_chunk(cfg, pattern, t_hold, q_true, q_est,
-                                   np.zeros((len(trials), 2)), rng_hold, False)
+                                   np.zeros((len(trials), 2)),
+                                   _trial_normals(hold_seeds, trials, t_hold.size, 2), False)
         for comp in (True, False):
             in_fov[comp][trials] = det_h[comp].mean(axis=0)
     result = {'config': cfg.to_dict() | {'period_s': pattern.period_s,
