@@ -33,8 +33,10 @@ def test_linear_extrapolation_is_eq4_eq5(record):
     prev = np.maximum(k - 1, 0)                           # q_{-1} = q_0 in the first second
     raw = q_a[k] + (t_g - k)[:, None] * (q_a[k] - q_a[prev])
     np.testing.assert_allclose(out, Q.quat_normalize(raw), atol=1e-15)
-    np.testing.assert_array_equal(out[:200], np.tile(q_a[0], (200, 1)))   # holds q_0
-    np.testing.assert_array_equal(out[::200], q_a)        # n = 0 is the reset value
+    # holds q_0, and n = 0 is the reset value (renormalised on input: within 1 ulp)
+    np.testing.assert_allclose(out[:200], np.tile(q_a[0], (200, 1)), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(out[::200], q_a, rtol=0, atol=2.3e-16)
+    np.testing.assert_array_equal(out[:200], np.tile(out[0], (200, 1)))
 
 
 def test_linear_extrapolation_ignores_the_sign_of_q(record):
@@ -61,7 +63,8 @@ def test_propagation_is_exact_normalised_euler_for_a_constant_rate():
 def test_quaternion_propagation_resets_and_holds_the_previous_rate(record):
     _, t_a, q_a, t_g, w = record
     out = quaternion_propagation_batch(t_a, q_a, t_g, w)
-    np.testing.assert_array_equal(out[::200], q_a)        # n = 0: the ADCS quaternion
+    # n = 0: the ADCS quaternion (renormalised on input: within 1 ulp)
+    np.testing.assert_allclose(out[::200], q_a, rtol=0, atol=2.3e-16)
     # n = 1 after each reset: one Euler step with the rate sampled at t_k
     q1 = Q.quat_normalize(q_a + 0.5 * 0.005 * np.einsum('nij,nj->ni', Q.xi_matrix(q_a),
                                                         w[::200]))

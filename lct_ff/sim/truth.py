@@ -323,8 +323,13 @@ def _steps(w, wd, dt, state, out):
             totals = _prefix_products(np.ascontiguousarray(x[:, -1, :-1]))
             _otimes_soa(totals, state[:, None], before[:, 1:])
         before /= np.sqrt(np.einsum('ib,ib->b', before, before))   # renormalise block starts
+        nrm = np.empty(cols)
         for r in range(R):
-            _otimes_soa(x[:, r], before, x[:, r])
+            xr = x[:, r]
+            _otimes_soa(xr, before, xr)
+            np.einsum('ib,ib->b', xr, xr, out=nrm)
+            np.sqrt(nrm, out=nrm)
+            xr /= nrm                                   # every output renormalised
         out[:main].reshape(cols, R, 4)[...] = x.transpose(2, 1, 0)
         state = out[main - 1]
     for k in range(main, m):                            # the last < R steps
