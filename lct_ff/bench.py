@@ -92,11 +92,12 @@ STREAMS = {
 }
 #: the nodes that take the common epoch
 SOURCES = ('adcs_source', 'gyro_driver')
-#: (publishers, subscribers) each topic needs before the epoch is set, the monitor included
+#: (publishers, subscribers) of each topic among the graph's nodes (the monitor's own
+#: subscriptions come on top); all must be there before the epoch is set
 GRAPH_ENDPOINTS = {
-    '/adcs/attitude': (1, 3), '/truth/attitude': (1, 1), '/gyro/rate_raw': (1, 2),
-    '/gyro/rate': (1, 2), '/gyro/bias': (1, 1), '/lct/attitude': (1, 2), '/fsm/command': (1, 1),
-    '/fsm/dac': (1, 1), '/lct/target_attitude': (0, 1),
+    '/adcs/attitude': (1, 2), '/truth/attitude': (1, 0), '/gyro/rate_raw': (1, 1),
+    '/gyro/rate': (1, 1), '/gyro/bias': (1, 0), '/lct/attitude': (1, 1), '/fsm/command': (1, 0),
+    '/fsm/dac': (1, 0), '/lct/target_attitude': (0, 1),
 }
 #: per-sample chain whose hops must lose nothing (upstream, downstream)
 CHAIN = [('/gyro/rate_raw', '/gyro/rate'), ('/gyro/rate', '/lct/attitude'),
@@ -159,6 +160,19 @@ def write_ros_yaml(path: Path, params: dict) -> Path:
     path.write_text(yaml.safe_dump({n: {'ros__parameters': p} for n, p in params.items()},
                                    sort_keys=False))
     return path
+
+
+def reference_rate_for(gyro_rate_hz: float) -> float:
+    """The truth rate the bench pairs with a gyro rate (the error is evaluated on common stamps).
+
+    200 Hz (the minimum) when the two grids nest: below 200 Hz when 200 is a multiple of the
+    gyro rate, above when the gyro rate is a multiple of 200 (at 1 kHz this saves 800 truth
+    messages a second); otherwise the gyro rate itself.
+    """
+    r = float(gyro_rate_hz)
+    if (r <= 200.0 and (200.0 / r).is_integer()) or (r >= 200.0 and (r / 200.0).is_integer()):
+        return 200.0
+    return max(r, 200.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -272,7 +286,8 @@ class BenchGraph:
             if not 10.0 <= opts.rate_hz <= 1000.0:
                 raise LctFfError(f'--rate-hz must be within 10..1000 Hz, got {opts.rate_hz}')
             overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
-            overrides.setdefault('adcs_source', {})['reference_rate_hz'] = float(opts.rate_hz)
+            overrides.setdefault('adcs_source', {})['reference_rate_hz'] = \
+                reference_rate_for(float(opts.rate_hz))
         self.params = merged_parameters(bench_file, opts.specs, overrides)
         bench = self.params.pop('bench')
         self.duration_s = float(opts.duration_s if opts.duration_s is not None
@@ -318,8 +333,11 @@ class BenchGraph:
         """Spin until every topic of the graph has its publishers and subscribers."""
         node = self.monitor.node
 
+        watched = set(self.monitor.subs)
+
         def ready():
-            return all(node.count_publishers(t) >= pubs and node.count_subscribers(t) >= subs
+            return all(node.count_publishers(t) >= pubs
+                       and node.count_subscribers(t) >= subs + (t in watched)
                        for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
         t0 = time.monotonic()
         if not self.spin_until(ready, timeout_s):
