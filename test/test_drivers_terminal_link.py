@@ -180,3 +180,16 @@ def test_a_stalled_mcu_cannot_block_the_sender(pty_port):
             f.message == fr.FsmDac(1.0, 2.0) for f in got)
     finally:
         writer.close()
+
+
+def test_a_writer_opening_the_port_does_not_flush_the_readers_input(pty_port):
+    """pyserial's open would tcflush the MCU bytes a reader in another process has not read."""
+    import os
+    pty_port.write(b''.join(_gyro(i) for i in range(5)))        # queued on the host side
+    writer = TerminalLink(LinkConfig(str(pty_port.link_path), backoff=FAST), reader=False)
+    try:
+        assert writer.send(fr.AdcsAttitude((0.0, 0.0, 0.0, 1.0)))
+        queued = os.read(pty_port._slave, 4096)                    # what a reader would get
+        assert [f.seq for f in fr.FrameDecoder().feed(queued)] == [0, 1, 2, 3, 4]
+    finally:
+        writer.close()

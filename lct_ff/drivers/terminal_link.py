@@ -5,7 +5,8 @@ port, stamps every chunk with the host clock *when it arrives* (the receive time
 mapping of :mod:`.clock_sync` needs; polling from a timer would add up to a timer period of
 unobservable delay), decodes frames and queues them; :meth:`TerminalLink.drain` hands them to the
 caller (a node's timer). Writers (:meth:`TerminalLink.send`) may share the port from other
-processes: a tty write of one frame is one ``write()`` call and is not interleaved.
+processes: a tty write of one frame is one ``write()`` call and is not interleaved, and a
+writer-only link opens the device without flushing the reader's input (:class:`_RawWriter`).
 
 Faults never raise out of the link: an unplugged or vanished port closes the handle, sets the
 state to ``'disconnected'`` and reopens it with exponential backoff (0.1 s doubling to 5 s,
@@ -18,8 +19,10 @@ from collections import deque
 from dataclasses import dataclass
 import math
 import os
+import termios
 import threading
 import time
+import tty
 
 import serial
 
@@ -80,6 +83,38 @@ class LinkConfig:
         return 10.0 * n_bytes / self.baudrate
 
 
+class _RawWriter:
+    """Write side of a tty that leaves the input queue alone.
+
+    pyserial's ``open`` flushes the input buffer (``tcflush``), which on a port shared with a
+    reader in another process throws away bytes of the MCU stream the reader has not read yet.
+    A writer opens the device itself, non-blocking, and puts it in raw 8N1 at the line rate
+    with ``TCSANOW`` (no flush), the same settings pyserial gives the reader.
+    """
+
+    def __init__(self, port: str, baudrate: int):
+        self.fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            tty.setraw(self.fd, termios.TCSANOW)
+            attrs = termios.tcgetattr(self.fd)
+            speed = getattr(termios, f'B{int(baudrate)}', None)
+            if speed is not None:
+                attrs[4] = attrs[5] = speed
+            attrs[2] |= termios.CLOCAL | termios.CREAD
+            termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
+        except termios.error as exc:
+            os.close(self.fd)
+            raise OSError(f'{port} is not a terminal device: {exc}') from None
+
+    def write(self, data: bytes) -> int:
+        return os.write(self.fd, data)
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
 class TerminalLink:
     """Serial link to the terminal MCU: decoded frames in, encoded frames out (thread-safe).
 
@@ -109,6 +144,7 @@ class TerminalLink:
         self.decoder = fr.FrameDecoder()
         self.sequence = fr.SequenceTracker()
         self._tx_seq: dict[int, int] = {}
+        self._reader = bool(reader)
         self._counts = dict(opens=0, open_failures=0, disconnects=0, tx_frames=0,
                             tx_dropped=0, tx_full=0, rx_queue_dropped=0, internal_errors=0)
         self.last_error = ''
@@ -151,8 +187,11 @@ class TerminalLink:
         if now < self._next_attempt:
             return False
         try:
-            ser = serial.Serial(self.config.port, self.config.baudrate,
-                                timeout=self.config.read_timeout_s)
+            if self._reader:
+                ser = serial.Serial(self.config.port, self.config.baudrate,
+                                    timeout=self.config.read_timeout_s)
+            else:
+                ser = _RawWriter(self.config.port, self.config.baudrate)
         except (serial.SerialException, OSError, ValueError) as exc:
             self._failures += 1
             self._counts['open_failures'] += 1
