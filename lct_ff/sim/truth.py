@@ -12,21 +12,24 @@ known, their derivatives ``ω̇``)::
 
 With the derivatives the local error is O(h⁵) (fourth order); without them the trapezoid leaves
 ``h³ ω̈ / 12`` per step (second order). ``exp(Ω)`` uses its Taylor series to ``|Ω|⁴`` when every
-``|Ω| < 1e-3 rad`` (truncation < 1e-22), else the closed form.
+``|Ω| < 3.2e-3 rad`` (first omitted term < 3e-20), else the closed form.
 
 Measured against ``scipy.integrate.solve_ivp(DOP853, rtol=1e-12, atol=1e-14)`` on Eq 19 with the
-paper's parameters (``test/test_truth.py``): the attitude angle between the two stays below
-1e-10 rad over the compared span, i.e. the scheme is at the accuracy of the reference solver.
+paper's parameters over 60 s (``test/test_truth.py``): 1.3e-12 rad with the derivatives,
+4e-11 rad without (the reference's own error is ~1e-12), i.e. the scheme is exact for all
+purposes of this project.
 
 Speed
 -----
 The attitude is the running product of ``N`` increments. A per-step Python loop over the 8 M
-steps of the 800 s run takes minutes; :func:`_prefix_products` does a blocked scan instead: the
-sequence is cut into ``B`` blocks of ``L`` steps, the ``L`` in-block products are formed for all
-blocks at once (``L`` vectorised steps over arrays of length ``B``), the ``B`` block totals are
-scanned the same way (recursively), and every element is finally multiplied by the product of
-the blocks before it. Block starts and the result are renormalised, so the norm drift stays at
-rounding level.
+steps of the 800 s run takes minutes; :func:`_steps` does a blocked scan instead, chunk by chunk
+(``_CHUNK`` steps): the chunk is cut into blocks of ``_ROWS`` steps, the in-block products are
+formed for all blocks at once (``_ROWS`` vectorised steps over arrays of one value per block),
+the block totals are chained (:func:`_prefix_products`, the same scan recursively), and every
+element is multiplied by the product before its block. Block starts and every output are
+renormalised, so the norm stays at rounding level. 8 M steps take ~1.4-1.8 s CPU here
+(including the 256 MB result); for Eq 19 :class:`DampedSinusoidTruth` is faster still (no scan
+per step: 0.37 s CPU for the 8 M points of the paper run).
 """
 from __future__ import annotations
 
