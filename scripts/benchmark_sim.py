@@ -72,7 +72,9 @@ def main(argv=None) -> int:
     print('quaternion ||RMSE_eps|| (deg): '
           + ', '.join(f'{k} {v:.4f}' for k, v in q.items()))
     ok = min(walls) <= 1.5 and peak < 2 * 2**30
-    print('goal (best wall <= 1.5 s, peak < 2 GiB): ' + ('met' if ok else 'NOT met'))
+    print('goal (best wall <= 1.5 s, peak < 2 GiB): ' + ('met' if ok else 'NOT met')
+          + f'; best CPU time {min(cpus):.3f} s (the run is single-threaded, so on an idle '
+          f'core its wall time is its CPU time; load average now {os.getloadavg()[0]:.2f})')
     return 0
 
 
