@@ -97,3 +97,39 @@ def test_adcs_source_rate_latency_and_epoch(ros, tmp_path):
         assert not res[0].successful and 'epoch_ns' in res[0].reason
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_gyro_driver_follows_sim_time_from_clock(ros, tmp_path):
+    # replay: under use_sim_time the driver's clock and timer follow /clock; with epoch 0 the
+    # motion starts at the first whole millisecond after the first /clock
+    from rosgraph_msgs.msg import Clock
+    params = {'rate_hz': 200.0, 'epoch_ns': 0, 'use_sim_time': True, 'scenario': 'hold'}
+    node = NodeProcess('gyro_driver', [write_params(tmp_path, {'gyro_driver': params})],
+                       log_dir=tmp_path)
+    try:
+        box = ros.received.setdefault('/gyro/rate_raw', [])
+        box.clear()
+        ros.subscribe(Vector3Stamped, '/gyro/rate_raw')
+        clock = ros.publisher(Clock, '/clock', 10)
+        ros.wait_matched(clock, 1, 30.0)
+        ros.wait(lambda: ros.node.count_publishers('/gyro/rate_raw') >= 1, 30.0, 'driver')
+        t_sim = 500_000_000_000                    # 500 s of simulated time
+        step = 1_000_000                           # /clock advances 1 ms per message
+        deadline = time.monotonic() + 30.0
+        n_clock = 0
+        while len(box) < 40 and time.monotonic() < deadline:
+            msg = Clock()
+            msg.clock = convert.ns_to_stamp(t_sim + n_clock * step)
+            clock.publish(msg)
+            n_clock += 1
+            ros.spin(0.002)
+        t_ns = convert.vector3_batch(box[:40])[0]
+        assert t_ns.size == 40
+        # stamps are simulated times on the 200 Hz grid from an epoch right after the first
+        # /clock the node saw, never wall-clock times
+        epoch = t_ns[0]
+        np.testing.assert_array_equal(t_ns, epoch + np.arange(40) * 5_000_000)
+        assert t_sim < epoch <= t_sim + n_clock * step
+        assert epoch % 1_000_000 == 0
+    finally:
+        assert node.stop() == 0, node.output()
