@@ -78,7 +78,9 @@ def _paper(args: argparse.Namespace) -> dict:
     res = run_paper(sc, progress=not args.no_progress, series=bool(args.plot))
     series = res.pop('series', None)
     table = format_table2(res)
-    table += '\nwall time (s): ' + ', '.join(f'{k} {v:.3f}' for k, v in res['timing_s'].items())
+    table += ('\ntime, s (wall / CPU): '
+              + ', '.join(f'{k} {v:.3f}/{res["cpu_s"][k]:.3f}'
+                          for k, v in res['timing_s'].items()))
     out = {'table': table, 'json': res}
     if series is not None:
         out['plot'] = lambda path: plot_pointing_errors(series, sc.windows_s, path)
