@@ -162,3 +162,13 @@ def test_bad_streams_are_refused():
         simulate_gyro(np.arange(100) * 3e-4, np.zeros((100, 3)), cfg, np.random.default_rng(0))
     with pytest.raises(LctFfError, match='rng'):
         simulate_gyro(t, np.zeros((100, 3)), cfg)
+
+
+def test_component_first_stream_equals_time_first():
+    cfg = GyroModelConfig(gain_matrix=gain_matrix(scale=(0.01, 0.0, -0.01)))
+    t = np.arange(5000) * 1e-4
+    w = 0.1 * np.random.default_rng(8).standard_normal((t.size, 3))
+    a = GyroSensor(cfg, np.random.default_rng(1)).step(t, w)
+    b = GyroSensor(cfg, np.random.default_rng(1)).step_components(t, w.T.copy())
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])

@@ -104,3 +104,16 @@ def test_empty_window_is_an_error():
     with pytest.raises(LctFfError, match="'late'"):
         evaluate(t, np.tile(Q.IDENTITY, (10, 1)), t, np.tile(Q.IDENTITY, (10, 1)),
                  {'late': (100.0, 200.0)})
+
+
+def test_nan_estimates_before_the_first_update_are_left_out():
+    # quaternion_propagation_batch returns NaN before the first ADCS update: those truth
+    # points are not scored (and not counted), the rest is
+    t = np.arange(100) * 0.01
+    qt = Q.quat_from_rotvec(np.outer(t, [0.0, 0.1, 0.0]))
+    qe = qt.copy()
+    qe[:30] = np.nan
+    qe[30:] = Q.quat_multiply(Rotation.from_euler('x', 1e-3).as_quat(), qt[30:])
+    res = evaluate(t, qt, t, qe, {'all': (0.0, 1.0)})['all']
+    assert res.n == 70
+    assert res.rmse_eps_rad[0] == pytest.approx(np.sin(1e-3), rel=1e-12)
