@@ -44,10 +44,12 @@ def test_regress_passes_on_shipped_bag(tmp_path, capsys):
     assert result['parameters_source'] == 'parameters embedded in the bag'
     for t in OUTPUTS:
         c = result['topics'][t]
-        # the same inputs in the same arrival order through the same code: bit for bit
-        assert c['coverage'] == 1.0 and c['agree_fraction'] == 1.0 and c['max'] == 0.0, c
+        # the same inputs in the same arrival order through the same code: every sample, to
+        # a few float64 ulps (quaternions cross a float/numpy conversion in the nodes)
+        assert c['coverage'] == 1.0 and c['agree_fraction'] == 1.0 and c['max'] <= 1e-15, c
     ref = result['reference']
-    assert ref['rerun']['rmse_alpha_deg'] == ref['recorded']['rmse_alpha_deg']
+    assert ref['rerun']['rmse_alpha_deg'] == pytest.approx(ref['recorded']['rmse_alpha_deg'],
+                                                           rel=1e-12)
 
 
 @pytest.mark.ros

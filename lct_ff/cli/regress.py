@@ -114,12 +114,21 @@ def _overrides(node_name: str, values: dict):
 # --------------------------------------------------------------------------------------------
 @contextmanager
 def _captured_publishes():
-    """Every ``Publisher.publish`` in this process goes into ``captured[topic]`` instead."""
+    """Every ``Publisher.publish`` in this process goes into ``captured[topic]`` instead.
+
+    The message is copied through its serialisation, as the wire would: nodes reuse one
+    outgoing message object per topic.
+    """
     from rclpy.publisher import Publisher
+    from rclpy.serialization import deserialize_message, serialize_message
     captured: dict[str, list] = {}
     original = Publisher.publish
 
     def publish(self, msg):
+        if isinstance(msg, bytes):
+            msg = deserialize_message(msg, self.msg_type)
+        else:
+            msg = deserialize_message(serialize_message(msg), type(msg))
         captured.setdefault(self.topic_name, []).append(msg)
 
     Publisher.publish = publish
