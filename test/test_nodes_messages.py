@@ -119,15 +119,16 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
                 pub_adcs.publish(convert.quaternion_stamped(T0, _q([1, 0, 0]), 'h'))
                 feed.sync(k + 1)
         feed.sync(40)
-        # a second good update resets the propagation (and replays nothing: no newer sample)
+        # a second update stamped t1 that arrives *before* the gyro samples stamped just before
+        # it: those stay on the first arc, the reset applies when the gyro reaches t1
         q1 = _q([0.1, 0.21, -0.29])
-        t1 = T0 + 40 * DT
+        t1 = T0 + 42 * DT
         pub_adcs.publish(convert.quaternion_stamped(t1, q1, 'hexapod'))
-        ref.reset(t_s(t1), q1)
-        # the sentinel must not overtake the update: wait for it on the stamp of the update
-        d = _wait_diag(ros, 'attitude_propagator',
-                       lambda d: int(d['values'].get('resets', 0)) >= 2)
+        _wait_diag(ros, 'attitude_propagator',
+                   lambda d: d['values'].get('pending_updates') == '1')
         for k in range(40, 60):
+            if k == 42:
+                ref.reset(t_s(t1), q1)
             good_gyro(k)
         feed.sync(60)
         got = feed.out[:60]

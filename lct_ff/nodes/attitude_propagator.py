@@ -14,6 +14,9 @@ Arrival order does not change the estimate: the propagator keeps the last
 and re-propagates the samples stamped after it (an ADCS message delayed by latency, or overtaken
 by a gyro sample, still resets at its own sample time). Samples stamped before the last reset
 that arrive after it are not published (they belong to an older propagation arc; counted).
+An update that arrives *before* the gyro samples preceding its stamp waits until the gyro
+stream reaches its stamp, so every sample is propagated on the arc its stamp belongs to and the
+output equals the offline batch propagation whatever the arrival order.
 
 Degraded states (reported on ``/diagnostics`` and propagated through): ADCS older than
 ``adcs_max_age_s`` at the latest gyro stamp (keeps propagating on the gyro), a gyro gap longer
@@ -21,6 +24,7 @@ than ``gyro_max_gap_s``.
 """
 from __future__ import annotations
 
+from collections import deque
 import sys
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -77,6 +81,7 @@ class AttitudePropagatorNode(LctNode):
         self.adcs_gate, self.gyro_gate = StampGate(), StampGate()
         self.reset_ns: int | None = None
         self.last_pub_ns: int | None = None
+        self.pending: deque[tuple[int, object]] = deque()
         self.last_gyro_ns: int | None = None
         self.resets = self.gyro_gaps = self.skipped_old = 0
         self.max_gap_s = 0.0
@@ -97,16 +102,24 @@ class AttitudePropagatorNode(LctNode):
             self.diag.reject(f'adcs_{reason}', f'stamp {t_ns} ns')
             return
         self.diag.count(Topics.ADCS, t_ns)
+        if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
+            # gyro samples older than the update may still be on their way (the gyro stream
+            # is ordered): apply it when the gyro reaches its stamp, so every sample is
+            # propagated on the arc its stamp belongs to, whatever the arrival order
+            self.pending.append((t_ns, q))
+            return
+        self._reset(t_ns, q)
+        if self.last_pub_ns is None and self.method == 'quaternion':
+            # the first update arrived after gyro samples of its own time or later: publish
+            # the estimate at the newest of them (the replayed state)
+            self._publish(self.last_gyro_ns, self.estimator.attitude)
+
+    def _reset(self, t_ns: int, q) -> None:
         # the quaternion propagator re-propagates samples already received with later stamps
+        # (an update that arrives late, e.g. with ADCS latency)
         self.estimator.reset(self.time.s(t_ns), q)
         self.reset_ns = t_ns
         self.resets += 1
-        if self.last_pub_ns is None and self.last_gyro_ns is not None \
-                and self.last_gyro_ns >= t_ns and self.method == 'quaternion':
-            # the first update arrived after gyro samples of its own time or later: publish
-            # the estimate at the newest of them (the replayed state) so the stream starts at
-            # the update, as offline
-            self._publish(self.last_gyro_ns, self.estimator.attitude)
 
     def on_gyro(self, msg: Vector3Stamped) -> None:
         try:
@@ -125,8 +138,10 @@ class AttitudePropagatorNode(LctNode):
             if gap_s > self.params['gyro_max_gap_s']:
                 self.gyro_gaps += 1
         self.last_gyro_ns = t_ns
+        while self.pending and self.pending[0][0] <= t_ns:
+            self._reset(*self.pending.popleft())
         if self.reset_ns is not None and t_ns < self.reset_ns:
-            self.skipped_old += 1
+            self.skipped_old += 1           # cannot happen with an ordered gyro stream
             return
         t_s = self.time.s(t_ns)
         if self.method == 'quaternion':
@@ -151,6 +166,7 @@ class AttitudePropagatorNode(LctNode):
     def _status(self):
         age = self.adcs_age_s()
         values = {'method': self.method, 'resets': self.resets,
+                  'pending_updates': len(self.pending),
                   'replayed': getattr(self.estimator, 'replayed_samples', 0),
                   'gyro_gaps': self.gyro_gaps, 'gyro_gap_max_s': self.max_gap_s,
                   'skipped_before_reset': self.skipped_old,
