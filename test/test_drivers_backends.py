@@ -57,10 +57,10 @@ def test_hexapod_backend_truth_adcs_and_forwarding(pty_port):
     t = np.array([r.t_s for r in got])
     assert np.all(np.diff(t) > 0)
     # every reading is the emulator's pose at (about) its stamp: the stamp is the midpoint of
-    # request and reply. |omega| <= 0.05 sqrt(3) < 0.09 rad/s, times (half a round trip on
-    # localhost, well under 2 ms, + the 1 ms hold of the truth grid) bounds the angle
+    # request and reply and the pose was taken in between, so |omega| <= 0.05 sqrt(3) < 0.09
+    # rad/s times half the largest accepted round trip (max_round_trip_s = 10 ms) bounds it
     for r in got:
-        assert quat_angle(r.q, truth.q_at(r.t_s)) < 0.09 * 3e-3
+        assert quat_angle(r.q, truth.q_at(r.t_s)) < 0.09 * 0.5 * be.max_round_trip_s
     adcs_t = t[[r.is_adcs for r in got]]
     # one ADCS sample per 0.1 s period, the first reading of each period
     assert np.all(np.diff(np.floor(adcs_t / 0.1)) == 1)
