@@ -234,3 +234,62 @@ def test_topic_filter_validation(kwargs, match):
 ])
 def test_adapt_to_offers(offers, expected):
     assert adapt_to_offers(offers) == expected
+
+
+LATE_BEST_EFFORT = r'''
+import sys, time
+sys.path.insert(0, {root!r})
+from lct_ff.env import apply_safe_defaults
+apply_safe_defaults()
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = Node('mixed_publisher')
+rel = node.create_publisher(String, '/mixed', QoSProfile(depth=100))
+
+def wait(cond, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return False
+
+if not wait(lambda: rel.get_subscription_count() > 0, 30):
+    sys.exit('recorder never subscribed')
+rel.publish(String(data='reliable 0'))
+rel.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+# a second publisher with weaker QoS joins: a reliable reader would never match it
+be = node.create_publisher(String, '/mixed',
+                           QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+if not wait(lambda: be.get_subscription_count() > 0, 30):
+    sys.exit('the recorder never accepted the best-effort publisher')
+for i in range(20):
+    be.publish(String(data=f'best effort {{i}}'))
+    wait(lambda: False, 0.01)
+print('done', flush=True)
+wait(lambda: False, 0.5)
+'''
+
+
+@pytest.mark.timeout(90)
+def test_recorder_accepts_a_later_best_effort_publisher(tmp_path):
+    bag = tmp_path / 'mixed'
+    rec = _recorder(bag, '-p', 'include_regex:=/mixed')
+    try:
+        pub = subprocess.run([sys.executable, '-c', LATE_BEST_EFFORT.format(root=str(ROOT))],
+                             capture_output=True, text=True, timeout=80)
+        assert pub.returncode == 0, pub.stderr[-2000:]
+    finally:
+        log = _stop(rec)
+    assert 'subscribed again' in log
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from lct_ff.bag import iter_raw
+    got = [deserialize_message(m.data, String).data for m in iter_raw(bag)]
+    assert got[0] == 'reliable 0'
+    # loopback best effort: every sample normally arrives; at least most must
+    assert sum(g.startswith('best effort') for g in got) >= 15

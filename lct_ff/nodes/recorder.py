@@ -115,6 +115,9 @@ class RecorderNode(LctNode):
         self.bag_dir = self.writer.bag_dir
         self._embed_parameter_files([f for f in p['embed_files'] if f] + params_files(sys.argv))
         self.subscriptions_by_topic: dict[str, object] = {}
+        self.msg_classes: dict[str, type] = {}
+        self.callbacks: dict[str, object] = {}
+        self.sub_qos: dict[str, dict] = {}
         self.skipped: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
@@ -149,7 +152,10 @@ class RecorderNode(LctNode):
         if self._closed:
             return
         for name, types in self.get_topic_names_and_types():
-            if name in self.subscriptions_by_topic or name in self.skipped:
+            if name in self.subscriptions_by_topic:
+                self._readapt(name)
+                continue
+            if name in self.skipped:
                 continue
             if not self.filter.accepts(name):
                 continue
@@ -160,6 +166,35 @@ class RecorderNode(LctNode):
             if not infos:
                 continue   # subscribers only: the offered QoS is not known yet
             self._subscribe(name, types[0], infos)
+
+    def _readapt(self, name: str) -> None:
+        """A publisher that joined later with weaker QoS (best effort, volatile) would be
+        refused by the current subscription: subscribe again with QoS that accepts it."""
+        offers = [qos_dict(i.qos_profile) for i in self.get_publishers_info_by_topic(name)]
+        if not offers:
+            return
+        adapted = adapt_to_offers(offers)
+        old = self.sub_qos[name]
+        weaker = {k: v for k, v in adapted.items()
+                  if v != old[k] and v in ('best_effort', 'volatile')}
+        if not weaker:
+            return
+        new = {**old, **weaker}
+        self.destroy_subscription(self.subscriptions_by_topic[name])
+        self.subscriptions_by_topic[name] = self.create_subscription(
+            self.msg_classes[name], name, self.callbacks[name], self._qos(new), raw=True)
+        self.sub_qos[name] = new
+        self.get_logger().warning(f'{name}: a publisher offers {weaker}; subscribed again '
+                                  f'with {new} (samples in between may be missing)')
+
+    def _qos(self, adapted: dict) -> QoSProfile:
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=int(self.params['queue_depth']),
+            reliability=(ReliabilityPolicy.RELIABLE if adapted['reliability'] == 'reliable'
+                         else ReliabilityPolicy.BEST_EFFORT),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                        if adapted['durability'] == 'transient_local'
+                        else DurabilityPolicy.VOLATILE))
 
     def _skip(self, name: str, reason: str) -> None:
         self.skipped[name] = reason
@@ -175,13 +210,6 @@ class RecorderNode(LctNode):
             return
         offers = [qos_dict(i.qos_profile) for i in infos]
         adapted = adapt_to_offers(offers)
-        qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=int(self.params['queue_depth']),
-            reliability=(ReliabilityPolicy.RELIABLE if adapted['reliability'] == 'reliable'
-                         else ReliabilityPolicy.BEST_EFFORT),
-            durability=(DurabilityPolicy.TRANSIENT_LOCAL
-                        if adapted['durability'] == 'transient_local'
-                        else DurabilityPolicy.VOLATILE))
         self.writer.add_topic(name, type_name, offers, type_hash_str(infos[0].topic_type_hash),
                               definition)
         self.counts[name] = 0
@@ -198,8 +226,10 @@ class RecorderNode(LctNode):
                 return
             self.counts[_name] += 1
 
+        self.msg_classes[name], self.callbacks[name], self.sub_qos[name] = \
+            msg_cls, on_raw, adapted
         self.subscriptions_by_topic[name] = self.create_subscription(
-            msg_cls, name, on_raw, qos, raw=True)
+            msg_cls, name, on_raw, self._qos(adapted), raw=True)
         self.get_logger().info(f'recording {name} [{type_name}] '
                                f'({adapted["reliability"]}, {adapted["durability"]})')
 
