@@ -103,6 +103,8 @@ class PlayerNode(LctNode):
             raise ParameterStartupError(f"parameter 'bag': {exc}") from None
         self.pubs = {}
         for out_name, (type_name, offers, _src) in topics.items():
+            if out_name == '/clock' and p['publish_clock']:
+                continue   # a recorded /clock would fight the bag time published here
             adapted = adapt_to_offers(offers)
             qos = QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=_QOS_DEPTH,
