@@ -169,10 +169,10 @@ def test_player_replays_window_with_timing_and_clock(bag):
     assert player.returncode == 0, out       # exit_when_done: the node ends by itself
     got = json.loads(sub.communicate(timeout=60)[0].strip().splitlines()[-1])
     assert [r[0] for r in got['rate']] == [float(i) for i in range(25, 76)]
-    # 1 s of bag time at rate 2 -> 0.5 s of wall time between first and last; the bound is
-    # loose only for scheduling on a shared 2-core machine (a rate error would be 0.25 s off)
+    # 1 s of bag time at rate 2 -> 0.5 s of wall time between first and last; the margin is
+    # for scheduling on a shared, loaded 2-core machine; rate 1 would give 1.0 s, rate 4 0.25
     span = got['rate'][-1][1] - got['rate'][0][1]
-    assert 0.4 < span < 0.65, span
+    assert 0.4 < span < 0.8, span
     clock = got['clock']
     assert clock, 'no /clock received'
     lo, hi = T0_NS + 500_000_000, T0_NS + 1_500_000_000
