@@ -338,3 +338,44 @@ def test_sigkill_mid_stream_timing(tmp_path):
     got = [r.data for r in iter_raw(report.output)]
     assert len(got) > 100
     assert got == [serialize_message(String(data=f'{i:08d}')) for i in range(len(got))]
+
+
+_SPLIT_CHILD = r'''
+import sys, time
+sys.path.insert(0, {root!r})
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from lct_ff.bag import BagWriter, BagWriterSettings
+w = BagWriter({bag!r}, BagWriterSettings(chunk_size_bytes=2048, max_file_size_bytes=20000,
+                                         flush_period_s=0.0))
+w.add_topic('/count', 'std_msgs/msg/String')
+for i in range({n}):
+    w.write('/count', serialize_message(String(data=f'{{i:08d}}')), {t0} + i * 1000)
+print(len(w.files), flush=True)
+time.sleep(60)
+'''
+
+
+def test_split_bag_killed_then_repaired_in_place(tmp_path):
+    """A split bag whose writer died: finished files stay, the open one is recovered, and
+    metadata.yaml is written, so the directory is one valid bag again."""
+    from lct_ff.bag.reader import recover_bag_dir
+    bag = tmp_path / 'split'
+    code = _SPLIT_CHILD.format(root=str(Path(__file__).resolve().parents[1]), bag=str(bag),
+                               n=3000, t0=T0_NS)
+    proc = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+    try:
+        n_files = int(proc.stdout.readline())
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    assert n_files >= 3 and not (bag / 'metadata.yaml').exists()
+    reports = recover_bag_dir(bag)
+    assert len(reports) == 1          # only the file being written was damaged
+    assert (bag / f'split_{n_files - 1}.mcap.truncated').is_file()
+    got = [r.data for r in iter_raw(bag)]
+    assert got == [serialize_message(String(data=f'{i:08d}')) for i in range(len(got))]
+    record = 31 + len(serialize_message(String(data='00000000')))
+    assert 0 < 3000 - len(got) <= 2048 // record + 1
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        assert sum(1 for _ in r.messages()) == len(got)

@@ -18,7 +18,13 @@ from mcap_ros2.decoder import DecoderFactory
 import yaml
 
 from lct_ff.bag.qos import load_qos_list
-from lct_ff.bag.writer import BagWriter, BagWriterSettings
+from lct_ff.bag.writer import (
+    BagWriter,
+    BagWriterSettings,
+    TopicInfo,
+    dump_metadata,
+    metadata_dict,
+)
 from lct_ff.errors import LctFfError
 
 
@@ -262,3 +268,45 @@ def recover(path, output=None, settings: BagWriterSettings | None = None) -> Rec
             n += 1
     writer.close()
     return RecoveryReport(src, out, n, chunks, lost, reason)
+
+
+def _has_summary(path: Path) -> bool:
+    with open(path, 'rb') as fh:
+        try:
+            return make_reader(fh).get_summary() is not None
+        except (McapError, EOFError, ValueError):
+            return False
+
+
+def recover_bag_dir(bag_dir) -> list[RecoveryReport]:
+    """Repair a bag directory in place: every ``.mcap`` without a summary (the file a killed
+    writer was writing) is replaced by its recovered complete chunks (the original is kept
+    as ``*.mcap.truncated``), then ``metadata.yaml`` is written for all files."""
+    import shutil
+    import tempfile
+
+    d = Path(bag_dir)
+    files = sorted(d.glob('*.mcap'), key=lambda f: (len(f.name), f.name))
+    if not files:
+        raise LctFfError(f'{str(d)!r} holds no .mcap file')
+    reports = []
+    for f in files:
+        if _has_summary(f):
+            continue
+        with tempfile.TemporaryDirectory(dir=d) as tmp:
+            report = recover(f, Path(tmp) / 'r')
+            broken = f.with_name(f.name + '.truncated')
+            f.rename(broken)
+            shutil.move(str(next((Path(tmp) / 'r').glob('*.mcap'))), f)
+        reports.append(RecoveryReport(f, f, report.messages, report.chunks,
+                                      report.lost_bytes, report.stop_reason))
+    topics: dict[str, TopicInfo] = {}
+    rows = []
+    for f in files:
+        fi = bag_info(f)
+        rows.append((f.name, fi.start_ns, fi.end_ns, fi.message_count))
+        for t in fi.topics.values():
+            ti = topics.setdefault(t.name, TopicInfo(t.name, t.type, t.offered_qos, t.type_hash))
+            ti.message_count += t.message_count
+    (d / 'metadata.yaml').write_text(dump_metadata(metadata_dict(list(topics.values()), rows)))
+    return reports

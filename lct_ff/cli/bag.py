@@ -7,9 +7,12 @@
   [--remap /a:=/b ...] [--loop] [--no-clock] [--wait-for-subscribers S]``: the player node.
 - ``lct-ff bag info BAG``: files, duration, chunks, per-topic counts and rates.
 - ``lct-ff bag recover FILE [-o DIR]``: turn an .mcap whose writer was killed (no summary,
-  torn last chunk) into a valid bag holding every complete chunk.
+  torn last chunk) into a valid bag holding every complete chunk; ``lct-ff bag recover DIR``
+  repairs a split bag directory in place (broken file replaced, ``metadata.yaml`` written).
 """
 from __future__ import annotations
+
+import sys
 
 
 def _yaml_list(items) -> str:
@@ -61,7 +64,20 @@ def cmd_info(args) -> int:
 
 
 def cmd_recover(args) -> int:
+    from pathlib import Path
+
     from lct_ff.bag import recover
+    from lct_ff.bag.reader import recover_bag_dir
+    if Path(args.file).is_dir():
+        if args.output:
+            print('lct-ff bag recover: -o applies to a single file, not a bag directory',
+                  file=sys.stderr)
+            return 2
+        reports = recover_bag_dir(args.file)
+        for r in reports:
+            print(r.format())
+        print(f'{args.file}: {len(reports)} file(s) recovered, metadata.yaml written')
+        return 0
     report = recover(args.file, args.output)
     print(report.format())
     return 0
@@ -102,6 +118,6 @@ def register(subparsers) -> None:
     i.set_defaults(func=cmd_info)
 
     rc = sub.add_parser('recover', help='make a valid bag from a killed writer\'s file')
-    rc.add_argument('file', help='the .mcap file')
+    rc.add_argument('file', help='the .mcap file, or a bag directory to repair in place')
     rc.add_argument('-o', '--output', help='bag directory to write (default FILE_recovered)')
     rc.set_defaults(func=cmd_recover)
