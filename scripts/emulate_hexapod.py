@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--port', type=int, default=5001, help='TCP port on 127.0.0.1 (0: any)')
     ap.add_argument('--group', default='HEXAPOD', help='hexapod group name')
-    ap.add_argument('--scenario', default='paper', choices=SCENARIOS[:-1])
+    ap.add_argument('--scenario', default='paper', choices=[s for s in SCENARIOS if s != 'file'])
     ap.add_argument('--duration', type=float, default=600.0, help='scenario length, s')
     ap.add_argument('--epoch', type=float, default=None, help='host time of scenario t=0, s')
     ap.add_argument('--error-every', type=int, default=0, help='inject an error every N calls')
@@ -51,6 +51,7 @@ def main(argv=None) -> int:
             def handle(cmd):
                 calls[0] += 1
                 if calls[0] % args.error_every == 0:
+                    emu.calls += 1
                     return f'{args.error_code},EndOfAPI'
                 return base(cmd)
             emu.handle = handle

@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     default_link = Path(tempfile.gettempdir()) / f'lct_ff-{os.getuid()}' / 'ttyLCT'
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--link', default=str(default_link), help='stable path of the port')
-    ap.add_argument('--scenario', default='paper', choices=SCENARIOS[:-1])
+    ap.add_argument('--scenario', default='paper', choices=[s for s in SCENARIOS if s != 'file'])
     ap.add_argument('--duration', type=float, default=600.0, help='scenario length, s')
     ap.add_argument('--epoch', type=float, default=None, help='host time of scenario t=0, s')
     ap.add_argument('--rate', type=float, default=200.0, help='gyro frame rate, Hz')

@@ -333,7 +333,9 @@ class TerminalEmulator:
 
     def _make_sensor(self):
         from lct_ff.sim import gyro_model
+        # band-limited noise held for one sample period (the paper's Ts = 5 ms at 200 Hz)
         gcfg = gyro_model.GyroModelConfig(sample_rate_hz=self.config.rate_hz,
+                                          noise_ts_s=1.0 / self.config.rate_hz,
                                           full_scale_dps=iam.full_scale_dps(self.config.fs_sel))
         return gyro_model.GyroSensor(gcfg, self._sensor_rng)
 
