@@ -231,6 +231,7 @@ class _Monitor:
             self.subs[topic] = self.node.create_subscription(
                 mtype, topic, self._make_cb(topic), qos)
         self.diagnostics: dict[str, object] = {}
+        self.diagnostics_at: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
 
     def _make_cb(self, topic):
@@ -245,6 +246,7 @@ class _Monitor:
     def _on_diag(self, msg) -> None:
         for st in msg.status:
             self.diagnostics[st.name] = st
+            self.diagnostics_at[st.name] = time.time_ns()
 
     def matched(self) -> dict[str, int]:
         return {t: s.get_publisher_count() for t, s in self.subs.items()}
@@ -440,14 +442,19 @@ class BenchGraph:
         self.drain()
         return cpu
 
-    def drain(self, timeout_s: float = 3.0) -> None:
-        """Spin until the last command of the window has arrived (or ``timeout_s``)."""
+    def drain(self, timeout_s: float = 4.0) -> None:
+        """Spin until the last command of the window has arrived and every node has reported
+        on /diagnostics after the end of the run (its counters then cover the whole window),
+        or ``timeout_s``."""
         from lct_ff.nodes import convert
         last_ns = self.end_ns - int(0.2 * 1e9)
         box = self.monitor.msgs.get('/fsm/dac') or self.monitor.msgs['/fsm/command']
+        names = [s.name for s in self.opts.specs]
+        at = self.monitor.diagnostics_at
 
         def done():
-            return bool(box) and convert.stamp_to_ns(box[-1].header.stamp) >= last_ns
+            return (bool(box) and convert.stamp_to_ns(box[-1].header.stamp) >= last_ns
+                    and all(at.get(n, 0) > self.end_ns for n in names))
         self.spin_until(done, timeout_s, check=False)
 
 

@@ -6,7 +6,7 @@ publishes a ``DiagnosticStatus`` named after the node once a second. Keys are fl
 """
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -27,23 +27,35 @@ LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
 class RateMeter:
-    """Messages per second over a sliding window of stamps (sample time, ns)."""
+    """Messages per second by stamps (sample time, ns) over the last completed window.
+
+    O(1) per message: the count and stamp span of the current window are kept; when a window
+    of ``window_s`` is complete it becomes the reported one.
+    """
 
     def __init__(self, window_s: float = 2.0):
         self._window_ns = int(window_s * 1e9)
-        self._stamps: deque[int] = deque()
         self.count = 0
+        self._t0 = self._t_last = None
+        self._n = 0
+        self._rate = 0.0
 
     def add(self, t_ns: int) -> None:
         self.count += 1
-        self._stamps.append(t_ns)
-        while self._stamps and self._stamps[0] < t_ns - self._window_ns:
-            self._stamps.popleft()
+        if self._t0 is None:
+            self._t0, self._n = t_ns, 0
+        self._n += 1
+        self._t_last = t_ns
+        if t_ns - self._t0 >= self._window_ns:
+            self._rate = (self._n - 1) * 1e9 / (t_ns - self._t0)
+            self._t0, self._n = t_ns, 1
 
     def rate_hz(self) -> float:
-        if len(self._stamps) < 2 or self._stamps[-1] == self._stamps[0]:
+        if self._rate:
+            return self._rate
+        if self._t0 is None or self._t_last == self._t0:
             return 0.0
-        return (len(self._stamps) - 1) * 1e9 / (self._stamps[-1] - self._stamps[0])
+        return (self._n - 1) * 1e9 / (self._t_last - self._t0)
 
 
 class LatencyHistogram:
