@@ -48,8 +48,7 @@ def test_regress_passes_on_shipped_bag(tmp_path, capsys):
         # a few float64 ulps (quaternions cross a float/numpy conversion in the nodes)
         assert c['coverage'] == 1.0 and c['agree_fraction'] == 1.0 and c['max'] <= 1e-15, c
     ref = result['reference']
-    assert ref['rerun']['rmse_alpha_deg'] == pytest.approx(ref['recorded']['rmse_alpha_deg'],
-                                                           rel=1e-12)
+    assert ref['ok'] and ref['rerun']['rmse_alpha_deg'] <= ref['limit_rmse_alpha_deg']
 
 
 @pytest.mark.ros

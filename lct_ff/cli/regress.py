@@ -157,14 +157,19 @@ def _recorded(bag, topics) -> dict[str, list]:
 
 
 def _order_keys(new_msgs, recorded, fallback) -> list[tuple[int, object]]:
-    """Arrival keys for re-computed messages: the recorded log time of the message with the
-    same stamp (when the live graph's arrival order is known), else ``fallback(stamp)``."""
+    """Arrival keys for re-computed messages, in publication order: the recorded log time of
+    the message with the same stamp (when the live graph's arrival order is known), else
+    ``fallback(stamp)``; never decreasing, since DDS delivers one writer's samples in the
+    order they were published."""
     from lct_ff.nodes.convert import stamp_to_ns
     log_of = {stamp: log for log, stamp, _ in recorded}
     out = []
+    last = None
     for msg in new_msgs:
         s = stamp_to_ns(msg.header.stamp)
-        out.append((log_of.get(s, fallback(s)), msg))
+        key = log_of.get(s, fallback(s))
+        last = key if last is None else max(last, key)
+        out.append((last, msg))
     return out
 
 
