@@ -467,6 +467,7 @@ def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0:
     max_norm_err = 0.0
     mats = None
     buf = np.empty((4 + 6 * len(METHODS), _CHUNK_BLOCKS, L))        # row-major results
+    ebuf = np.empty((4, _CHUNK_BLOCKS, L))
     tmp = np.empty((2, _CHUNK_BLOCKS * L))
     for n0 in range(b0, b1, _CHUNK_BLOCKS):
         n1 = min(b1, n0 + _CHUNK_BLOCKS)
@@ -476,12 +477,13 @@ def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0:
             # the per-block maps, built for many chunks at once (small-array overhead)
             s1 = min(b1, n0 + _SUPER_BLOCKS)
             mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in METHODS], rot)
-        e = truth.increments(n0, n1)                                   # (c, 4, L)
+        e = truth.increments_by_component(n0, n1, out=ebuf[:, :c] if c == _CHUNK_BLOCKS
+                                          else None)                 # (4, c, L)
         off = (n0 - b0) % _SUPER_BLOCKS
         res = buf[:, :c]
         # one batched 4-column product gives the truth and everything the metrics need;
-        # writing through the transposed view keeps every result row contiguous
-        np.matmul(mats[off:off + c], e, out=res.transpose(1, 0, 2))
+        # operands and result are transposed views so that every row stays contiguous
+        np.matmul(mats[off:off + c], e.transpose(1, 0, 2), out=res.transpose(1, 0, 2))
         cpu_truth += time.thread_time() - ca
         if (n0 - b0) % _SUPER_BLOCKS == 0:
             # the truth rows: norm error checked on one chunk in 16 (it costs as much as the

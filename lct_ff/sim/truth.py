@@ -489,26 +489,38 @@ class DampedSinusoidTruth:
 
     def increments(self, n0: int, n1: int) -> np.ndarray:
         """``exp(Ω(j dt))`` from each block start, component-first per block: (n1-n0, 4, L)."""
+        return self.increments_by_component(n0, n1).transpose(1, 0, 2).copy()
+
+    def increments_by_component(self, n0: int, n1: int,
+                                out: np.ndarray | None = None) -> np.ndarray:
+        """As :meth:`increments`, laid out (4, n1-n0, L) (every component contiguous).
+
+        ``out`` (4, n1-n0, L), a C-contiguous buffer to reuse, may be passed.
+        """
         self._check_range(n0, n1)
-        out = np.empty((n1 - n0, 4, self.L))
-        om = out[:, :3]
-        np.matmul(self.coef[n0:n1], self.omega_table[:, :self.L], out=om)   # Ω, (nb, 3, L)
-        a2 = om[:, 0] * om[:, 0]
-        a2 += om[:, 1] * om[:, 1]
-        a2 += om[:, 2] * om[:, 2]
+        c = n1 - n0
+        if out is None:
+            out = np.empty((4, c, self.L))
+        om = out[:3]
+        # Ω for every point of the blocks: one small product per block, rows kept contiguous
+        np.matmul(self.coef[n0:n1], self.omega_table[:, :self.L], out=om.transpose(1, 0, 2))
+        a2 = om[0] * om[0]
+        a2 += om[1] * om[1]
+        a2 += om[2] * om[2]
         if a2.size and a2.max() >= _SERIES_A2_MAX:
-            return np.moveaxis(_exp_rotvec(np.moveaxis(om, 1, -1)), -1, 1).copy()
+            out[...] = np.moveaxis(_exp_rotvec(np.moveaxis(om, 0, -1)), -1, 0)
+            return out
         # series of sin(a/2)/a and cos(a/2); next terms < 1e-19 relative (see _SERIES_A2_MAX)
         s = a2 * (1.0 / 3840.0)
         s -= 1.0 / 48.0
         s *= a2
         s += 0.5
-        om *= s[:, None, :]
-        c = out[:, 3]
-        np.multiply(a2, 1.0 / 384.0, out=c)
-        c -= 0.125
-        c *= a2
-        c += 1.0
+        om *= s
+        cs = out[3]
+        np.multiply(a2, 1.0 / 384.0, out=cs)
+        cs -= 0.125
+        cs *= a2
+        cs += 1.0
         return out
 
     def attitude(self, n0: int, n1: int) -> np.ndarray:
