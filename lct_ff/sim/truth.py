@@ -29,7 +29,7 @@ the block totals are chained (:func:`_prefix_products`, the same scan recursivel
 element is multiplied by the product before its block. Block starts and every output are
 renormalised, so the norm stays at rounding level. 8 M steps take ~1.4-1.8 s CPU here
 (including the 256 MB result); for Eq 19 :class:`DampedSinusoidTruth` is faster still (no scan
-per step: 0.37 s CPU for the 8 M points of the paper run).
+per step: ~0.3 s CPU for the 8 M points of the paper run).
 """
 from __future__ import annotations
 
