@@ -107,9 +107,9 @@ def test_gyro_driver_follows_sim_time_from_clock(ros, tmp_path):
     node = NodeProcess('gyro_driver', [write_params(tmp_path, {'gyro_driver': params})],
                        log_dir=tmp_path)
     try:
-        box = ros.received.setdefault('/gyro/rate_raw', [])
-        box.clear()
-        ros.subscribe(Vector3Stamped, '/gyro/rate_raw')
+        box = []        # its own subscription (the module's probe may already have one)
+        from lct_ff.nodes.base import STREAM_QOS
+        ros.node.create_subscription(Vector3Stamped, '/gyro/rate_raw', box.append, STREAM_QOS)
         clock = ros.publisher(Clock, '/clock', 10)
         ros.wait_matched(clock, 1, 30.0)
         ros.wait(lambda: ros.node.count_publishers('/gyro/rate_raw') >= 1, 30.0, 'driver')

@@ -161,10 +161,14 @@ class EpochSource:
             # waiting for /clock (epoch 0 under use_sim_time) or for the epoch to be set (-1)
             self.timer = self.create_timer(self.period_ns * 1e-9, self.on_tick)
 
-    def start_backend(self, epoch_ns: int) -> None:
+    def start_backend(self, epoch_ns: int, skip_past: bool = True) -> None:
+        """Start the backend at ``epoch_ns``. ``skip_past``: a source (re)started after its
+        epoch (from its parameter file) publishes from now on; an epoch *set* at run time
+        (the bench) may already have passed when the request is handled under load, and the
+        samples since are then published at the first tick (catch-up), none skipped."""
         factory = self.BACKENDS[self.params['backend']]
         self.backend = factory(self, dict(self.params.values), epoch_ns)
-        if hasattr(self.backend, 'start_at'):
+        if skip_past and hasattr(self.backend, 'start_at'):
             self.backend.start_at(self.now_ns())
         self.epoch_ns = epoch_ns
         if self.timer is not None:
@@ -182,7 +186,7 @@ class EpochSource:
     def epoch_changed(self, changed: dict) -> None:
         epoch = changed.get('epoch_ns')
         if epoch is not None and self.backend is None and epoch > 0:
-            self.start_backend(int(epoch))
+            self.start_backend(int(epoch), skip_past=False)
 
     def backend_ready(self, now_ns: int) -> bool:
         """In ``on_tick``: start under ``use_sim_time`` at the first clock; True if running."""
