@@ -118,10 +118,21 @@ def rotvec_increments(omega_body_rad_s: np.ndarray, dt_s: float,
     """
     w = omega_body_rad_s
     h = float(dt_s)
-    phi = 0.5 * h * (w[:-1] + w[1:])
+    k12 = h * h / 12.0
+    w0, w1 = w[:-1], w[1:]
+    phi = np.add(w0, w1)
+    phi *= 0.5 * h
     if omega_dot_body_rad_s2 is not None:
-        phi += (h * h / 12.0) * (omega_dot_body_rad_s2[:-1] - omega_dot_body_rad_s2[1:])
-    phi += (h * h / 12.0) * np.cross(w[:-1], w[1:])
+        wd = omega_dot_body_rad_s2
+        d = np.subtract(wd[:-1], wd[1:])
+        d *= k12
+        phi += d
+    # h²/12 ω_k × ω_{k+1}, component by component (np.cross is slower on long arrays)
+    a0, a1, a2 = w0[:, 0], w0[:, 1], w0[:, 2]
+    b0, b1, b2 = w1[:, 0], w1[:, 1], w1[:, 2]
+    phi[:, 0] += k12 * (a1 * b2 - a2 * b1)
+    phi[:, 1] += k12 * (a2 * b0 - a0 * b2)
+    phi[:, 2] += k12 * (a0 * b1 - a1 * b0)
     return phi
 
 
@@ -272,31 +283,12 @@ def _steps(w, wd, dt, state, out):
     R = _ROWS
     main = (m // R) * R
     h = float(dt)
-    k12 = h * h / 12.0
     if main:
         cols = main // R
 
-        def lay(a):
-            """(main + 1, 3) samples → (3, R, cols) contiguous of the step starts and ends."""
-            start = np.ascontiguousarray(a[:main].reshape(cols, R, 3).transpose(2, 1, 0))
-            end = np.empty_like(start)
-            end[:, :-1] = start[:, 1:]
-            end[:, -1, :-1] = start[:, 0, 1:]
-            end[:, -1, -1] = a[main]
-            return start, end
-
-        w0, w1 = lay(w[:main + 1])
-        ph = np.add(w0, w1)
-        ph *= 0.5 * h                                   # trapezoid
-        if wd is not None:
-            d0, d1 = lay(wd[:main + 1])
-            d0 -= d1
-            d0 *= k12
-            ph += d0                                    # Euler-Maclaurin
-        # second Magnus term h²/12 ω_k × ω_{k+1}
-        ph[0] += k12 * (w0[1] * w1[2] - w0[2] * w1[1])
-        ph[1] += k12 * (w0[2] * w1[0] - w0[0] * w1[2])
-        ph[2] += k12 * (w0[0] * w1[1] - w0[1] * w1[0])
+        # Magnus vectors in time order (contiguous passes), then one gather into the layout
+        phi = rotvec_increments(w[:main + 1], h, None if wd is None else wd[:main + 1])
+        ph = np.ascontiguousarray(phi.reshape(cols, R, 3).transpose(2, 1, 0))
         x = np.empty((4, R, cols))
         a2 = ph[0] * ph[0]
         a2 += ph[1] * ph[1]
