@@ -145,6 +145,9 @@ def test_stale_input_is_ignored_and_counted():
     np.testing.assert_array_equal(prop.attitude, q)
     assert not prop.reset(0.5, Q.IDENTITY) and prop.stale_resets == 1
     assert prop.time_s == 1.005 and prop.time_since_reset_s == pytest.approx(0.005)
+    assert prop.gaps == 0
+    prop.propagate(1.5, [0.1, 0.0, 0.0])                   # a 0.495 s gyro outage
+    assert prop.gaps == 1
     lin = LinearExtrapolator()
     assert lin.reset(1.0, Q.IDENTITY) and not lin.reset(1.0, Q.IDENTITY)
     assert lin.stale_resets == 1 and lin.time_since_reset_s(1.25) == 0.25

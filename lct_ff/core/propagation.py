@@ -240,15 +240,25 @@ class QuaternionPropagator:
         already processed) is applied at its own time and the newer samples re-propagated; the
         result then depends only on timestamps and equals :func:`quaternion_propagation_batch`.
 
+    gap_s : float
+        A step longer than this (s) is counted in ``gaps``: the held rate was integrated over a
+        gyro outage (the arithmetic is unchanged, so batch and per-sample still agree).
+
     Counters: ``stale_samples`` (gyro samples older than the current state, ignored),
-    ``stale_resets`` (updates older than the previous update, ignored), ``replayed_samples``.
+    ``stale_resets`` (updates older than the previous update, ignored), ``replayed_samples``,
+    ``gaps``.
     """
 
-    def __init__(self, history_s: float = 2.0):
+    def __init__(self, history_s: float = 2.0, gap_s: float = 0.05):
         h = _time(history_s, 'history_s')
         if h < 0:
             raise LctFfError(f'history_s must be >= 0, got {history_s!r}')
+        g = _time(gap_s, 'gap_s')
+        if g <= 0:
+            raise LctFfError(f'gap_s must be > 0, got {gap_s!r}')
         self.history_s = h
+        self.gap_s = g
+        self.gaps = 0
         self._q = None
         self._t = None
         self._t_reset = None
@@ -333,6 +343,8 @@ class QuaternionPropagator:
         dt = t - self._t
         rate = self._omega if self._omega is not None else w
         if dt > 0.0:
+            if dt > self.gap_s:
+                self.gaps += 1
             self._q = euler_step(self._q, rate, dt)
         self._t = t
         self._omega = w
