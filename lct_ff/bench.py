@@ -667,13 +667,13 @@ def format_summary(s: dict) -> str:
                      f'{100 * match["fraction_equal_1e-9_rad"]:.2f} % of {match["samples"]} '
                      f'samples within 1e-9 rad, largest difference '
                      f'{match["max_difference_deg"]:.2e} deg')
-    lines.append(f'FSM commands: {s.get("fsm_commands")}, saturated (a limit shaped the '
-                 f'command): {s.get("fsm_saturated")}')
+    lines.append(f'FSM commands (whole run, by the commander): {s.get("fsm_commands")}, '
+                 f'saturated (a limit shaped the command): {s.get("fsm_saturated")}')
     lat = s.get('latency_ms') or {}
     if lat:
         lines.append(f'latency gyro stamp -> FSM command sent (in fsm_commander): median '
                      f'{lat["median"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms'
-                     f' over {lat.get("n")} commands')
+                     f' over {int(lat.get("n") or 0)} commands')
     cpu = s.get('cpu_percent_of_one_core') or {}
     if cpu:
         lines.append('CPU (% of one core): ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items())
