@@ -5,8 +5,8 @@
 all in one process on one executor (``composed``). The bench process itself runs a monitor
 node that subscribes to every topic and, after the run, computes per-topic rates by stamps and
 losses against the nominal sample grid, the propagator's pointing error against the reference
-(RMSE α), FSM saturation (from the commander's diagnostics), the gyro-stamp to FSM-command
-latency as received by the monitor, and the CPU used by each process.
+(RMSE α) and its offline twin, FSM saturation and the gyro-stamp to FSM-command latency (from
+the commander's diagnostics), and the CPU used by each process.
 
 Common epoch
 ------------
@@ -19,8 +19,9 @@ share one sample grid, and no sample is published before its subscribers are mat
 
 Extending the graph
 -------------------
-Append a :class:`NodeSpec` to the list passed to :func:`run_bench` (``specs=GRAPH + [...]``);
-its parameters come from the merged parameter file like the others'.
+Pass ``BenchOptions(specs=GRAPH + [NodeSpec(...)])`` (``lct-ff bench`` appends the recorder
+this way); the extra node's parameters come from the merged parameter file like the others',
+and the epoch is set only once every node of ``specs`` has joined the graph.
 """
 from __future__ import annotations
 
@@ -336,11 +337,13 @@ class BenchGraph:
         node = self.monitor.node
 
         watched = set(self.monitor.subs)
+        names = {spec.name for spec in self.opts.specs}
 
         def ready():
-            return all(node.count_publishers(t) >= pubs
-                       and node.count_subscribers(t) >= subs + (t in watched)
-                       for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
+            return names <= set(node.get_node_names()) and all(
+                node.count_publishers(t) >= pubs
+                and node.count_subscribers(t) >= subs + (t in watched)
+                for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
         t0 = time.monotonic()
         if not self.spin_until(ready, timeout_s):
             state = {t: (node.count_publishers(t), node.count_subscribers(t))
