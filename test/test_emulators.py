@@ -153,7 +153,7 @@ def test_motion_starts_at_an_epoch_set_later_on_its_sample_grid(tmp_path):
     emu.start()
     try:
         assert _wait(lambda: emu.sent >= 40)
-        epoch = math.ceil((time.time() + 0.3) * 1000.0) / 1000.0 + 0.0007   # off the old grid
+        epoch = math.ceil((time.time() + 1.0) * 1000.0) / 1000.0 + 0.0007   # off the old grid
         truth.set_epoch(epoch)
         assert _wait(lambda: emu.snapshot()['samples_sent'][-1][0] > epoch + 0.5)
     finally:
@@ -162,6 +162,8 @@ def test_motion_starts_at_an_epoch_set_later_on_its_sample_grid(tmp_path):
     t = np.array([s[0] for s in sent])
     w = np.array([s[2] for s in sent])
     assert np.all(np.diff(t) > 0)
+    # no gap while waiting for the epoch: at most one period (re-phasing) between samples
+    assert np.max(np.diff(t)) <= 0.005 + 1e-6
     after = t >= epoch
     k = (t[after] - epoch) * 200.0
     # from the epoch on, samples lie on the epoch's 200 Hz grid (float host seconds: 1e-6)

@@ -355,24 +355,30 @@ class TerminalEmulator:
         while not self._stop.is_set():
             now = self._clock()
             epoch = self.truth.t_epoch_s
-            if not on_epoch_grid and epoch is not None:
-                # the bench has fixed its epoch: sample on its grid from then on (a fresh
-                # sensor model, at rest as before the epoch), like the simulated gyro does
+            # the bench has fixed its epoch: keep streaming on the old grid up to it, then
+            # sample on the epoch's grid (a fresh sensor model, at rest as before), like the
+            # simulated gyro does; a gap in the stream would look like one huge time step
+            k_epoch = (None if on_epoch_grid or epoch is None
+                       else math.floor((epoch - grid_t0) / dt + 1e-9))
+            if k_epoch is not None and k_sim >= k_epoch:
                 while pending and pending[-1][0] >= epoch:
                     pending.pop()
                 if self.sensor_is_default:
                     self.sensor = self._make_sensor()
-                grid_t0, on_epoch_grid = epoch, True
-                k_sim = max(0, math.ceil((max(now, last_sent) - epoch) / dt))
+                grid_t0, on_epoch_grid, k_epoch = epoch, True, None
+                k_sim = max(0, math.ceil((max(now, last_sent) - epoch) / dt - 1e-9))
             # simulate ahead in chunks so that samples exist before they are due
             while grid_t0 + k_sim * dt < now + cfg.chunk_s:
-                t_rel = (k_sim + np.arange(n_chunk)) * dt
+                n = n_chunk if k_epoch is None else min(n_chunk, k_epoch - k_sim)
+                if n < 1 or (n < 2 and k_sim == 0):
+                    break                         # the epoch's grid takes over next pass
+                t_rel = (k_sim + np.arange(n)) * dt
                 w = self.truth.omega_at(grid_t0 + t_rel)
                 ts, wm = self.sensor.step(t_rel, w, temperature_c=cfg.temperature_c)
                 for t, x in zip(np.asarray(ts) + grid_t0, np.asarray(wm)):
-                    if t > last_sent:
+                    if t > last_sent and (epoch is None or on_epoch_grid or t < epoch):
                         pending.append((t, x))
-                k_sim += n_chunk
+                k_sim += n
             due = []
             while pending and pending[0][0] <= now:
                 due.append(pending.popleft())

@@ -118,6 +118,11 @@ class HilEmulation:
     epoch), :meth:`stop` and :meth:`summarise` (with the monitor's messages).
     """
 
+    #: lead time (s) from fixing the epoch to the epoch: the serial backend starts when the
+    #: epoch is fixed and holds its samples for the clock mapping's first bin (1 s); with a
+    #: longer lead the stream runs in real time from the epoch on
+    LEAD_S = 3.0
+
     def __init__(self, drift_ppm: float = 40.0, corrupt_fraction: float = 0.0,
                  ready_timeout_s: float = 30.0):
         self.drift_ppm = float(drift_ppm)
