@@ -112,6 +112,7 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
                 pub_gyro.publish(bad)
                 pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, 5 * w, 'lct_body'))
                 pub_gyro.publish(convert.vector3_stamped(T0 + (k - 3) * DT, 5 * w, 'x'))
+                pub_gyro.publish(convert.vector3_stamped(T0 + k * DT + 2, [1e300, 0, 0], 'x'))
             if k == 20:                              # malformed and out-of-order ADCS
                 for m in _bad_quaternion_msgs(T0 + k * DT):
                     pub_adcs.publish(m)
@@ -138,8 +139,9 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
         np.testing.assert_allclose(q_got, np.array([q for _, q in expected]), rtol=0,
                                    atol=1e-15)
         d = _wait_diag(ros, 'attitude_propagator',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 7)
+                       lambda d: int(d['values'].get('rejected', 0)) >= 8)
         v = d['values']
+        assert v['rejected/gyro_out_of_range'] == '1'
         assert (v['rejected/gyro_malformed'], v['rejected/gyro_duplicate'],
                 v['rejected/gyro_backwards']) == ('1', '1', '1')
         assert (v['rejected/adcs_malformed'], v['rejected/adcs_backwards'],
@@ -181,6 +183,7 @@ def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
                 bad.vector.z = math.inf
                 pub_raw.publish(bad)
                 pub_raw.publish(convert.vector3_stamped(T0 + (k - 1) * DT, raw[k], 'gyro'))
+                pub_raw.publish(convert.vector3_stamped(T0 + k * DT + 2, [0, -1e9, 0], 'gyro'))
             if k == 8:
                 for m in _bad_quaternion_msgs(T0):
                     pub_adcs.publish(m)
@@ -191,8 +194,9 @@ def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
         # Eq 2 per sample in the node and in batch here: equal to rounding
         np.testing.assert_allclose(w_got, cal.apply(raw), rtol=0, atol=1e-16)
         d = _wait_diag(ros, 'gyro_calibrator',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 5)
+                       lambda d: int(d['values'].get('rejected', 0)) >= 6)
         v = d['values']
+        assert v['rejected/gyro_out_of_range'] == '1'
         assert (v['rejected/gyro_malformed'], v['rejected/gyro_backwards'],
                 v['rejected/adcs_malformed']) == ('1', '1', '3')
     finally:

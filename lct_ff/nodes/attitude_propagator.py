@@ -53,6 +53,9 @@ PARAMS = [
           min_value=0.01, max_value=3600.0),
     Param('gyro_max_gap_s', 0.05, 'A gap between consecutive gyro stamps longer than this '
           '(s) is counted and reported.', min_value=1e-4, max_value=60.0),
+    Param('max_rate_rad_s', 40.0, 'A gyro rate with a component beyond this (rad/s) is '
+          'rejected as implausible (the IAM-20380 full scale is at most 34.9 rad/s).',
+          min_value=0.01, max_value=1000.0),
     Param('replay_window_s', 2.0, 'Gyro history kept (s) to re-propagate from a late ADCS '
           'update.', min_value=0.0, max_value=30.0, read_only=True),
     Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
@@ -126,6 +129,9 @@ class AttitudePropagatorNode(LctNode):
             t_ns, omega = convert.vector3_from_msg(msg, 'gyro rate')
         except LctFfError as exc:
             self.diag.reject('gyro_malformed', str(exc))
+            return
+        if max(abs(omega[0]), abs(omega[1]), abs(omega[2])) > self.params['max_rate_rad_s']:
+            self.diag.reject('gyro_out_of_range', f'{omega.tolist()} rad/s')
             return
         reason = self.gyro_gate.check(t_ns)
         if reason:

@@ -57,6 +57,9 @@ PARAMS = [
     Param('max_interval_s', float(_DEFAULT_BIAS.max_interval_s), 'Online bias: a longer ADCS '
           'interval (s, a dropout) is not used.', min_value=0.01, max_value=3600.0,
           read_only=True),
+    Param('max_rate_rad_s', 40.0, 'A raw rate with a component beyond this (rad/s) is '
+          'rejected as implausible (the IAM-20380 full scale is at most 34.9 rad/s).',
+          min_value=0.01, max_value=1000.0),
     Param('frame_id', 'lct_body', 'Frame id of /gyro/rate and /gyro/bias (body frame).',
           read_only=True),
 ]
@@ -117,6 +120,10 @@ class GyroCalibratorNode(LctNode):
             t_ns, omega_raw = convert.vector3_from_msg(msg, 'raw gyro rate')
         except LctFfError as exc:
             self.diag.reject('gyro_malformed', str(exc))
+            return
+        if max(abs(omega_raw[0]), abs(omega_raw[1]), abs(omega_raw[2])) > \
+                self.params['max_rate_rad_s']:
+            self.diag.reject('gyro_out_of_range', f'{omega_raw.tolist()} rad/s')
             return
         reason = self.raw_gate.check(t_ns)
         if reason:
