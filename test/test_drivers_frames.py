@@ -176,17 +176,18 @@ def test_random_garbage_never_raises_and_next_frames_decode(garbage, chunk):
     assert [f.seq for f in got][-3:] == [10, 11, 12]
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.integers(0, 5 * 23 - 1), st.integers(0, 7))
-def test_any_single_bit_flip_costs_at_most_one_frame(pos, bit):
-    fs = _frames(5)
-    wire = bytearray(b''.join(fs))
-    pos = pos % len(wire)
-    wire[pos] ^= 1 << bit
-    got = [f.seq for f in fr.FrameDecoder().feed(bytes(wire))]
-    # a flip creating or destroying a delimiter may split/merge blocks; still only one lost
-    assert len(got) >= 4 and got == sorted(got)
-    assert set(got) <= set(range(5))
+def test_every_single_bit_flip_costs_at_most_one_frame():
+    """Exhaustive: each of the 8 x 110 possible single-bit errors of a 5-frame stream."""
+    wire = b''.join(_frames(5))
+    for pos in range(len(wire)):
+        for bit in range(8):
+            w = bytearray(wire)
+            w[pos] ^= 1 << bit
+            got = [f.seq for f in fr.FrameDecoder().feed(bytes(w))]
+            # a flip creating or destroying a delimiter splits or merges blocks; still at
+            # most one frame is lost and nothing false or out of order appears
+            assert len(got) >= 4 and got == sorted(got) and set(got) <= set(range(5)), \
+                (pos, bit, got)
 
 
 @pytest.mark.parametrize('bad, match', [
