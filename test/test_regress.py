@@ -84,10 +84,12 @@ def test_regress_fails_when_the_code_changes(monkeypatch, capsys):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(300)
 def test_regress_live_replay_with_sim_time(capsys):
     # 4 s of inputs at twice the speed through the three nodes as processes on /clock
-    rc = cli_main(['regress', str(BAG), '--live', '--rate', '2', '--duration', '4'])
+    # (--timeout below the test's: a stuck graph fails with the command's own message)
+    rc = cli_main(['regress', str(BAG), '--live', '--rate', '2', '--duration', '4',
+                   '--timeout', '120'])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert 'live replay through the graph' in out and 'PASS' in out
