@@ -1,0 +1,95 @@
+"""The simulation backends without ROS: block-wise truth equals the batch truth, the ADCS
+knowledge noise has the configured statistics, latency delays release but not stamps, and a
+late poll returns every due sample."""
+import numpy as np
+import pytest
+
+from lct_ff.core.quaternion import error_quaternion, quat_angle, quat_to_rotvec
+from lct_ff.errors import LctFfError
+from lct_ff.nodes.sim_backends import (
+    SimAdcsBackend,
+    SimGyroBackend,
+    TruthStream,
+    motion_from_file,
+    scenario_motion,
+)
+from lct_ff.sim.truth import truth_from_motion
+
+EPOCH = 1_700_000_000_000_000_000
+
+
+def _adcs_params(**kw):
+    p = {'reference_rate_hz': 200.0, 'adcs_rate_hz': 1.0, 'latency_s': 0.0,
+         'knowledge_noise_rad': 0.0, 'seed': 3, 'scenario': 'paper', 'scenario_file': ''}
+    p.update(kw)
+    return p
+
+
+@pytest.mark.parametrize('scenario', ['paper', 'case1', 'turntable', 'hold'])
+def test_block_truth_equals_batch_truth(scenario):
+    motion = scenario_motion(scenario)
+    stream = TruthStream(motion, 5_000_000, block=37)
+    q = np.concatenate([stream.at(np.arange(k, min(k + 11, 2000))) for k in range(0, 2000, 11)])
+    ref = truth_from_motion(motion, 10.0, 1e-4)
+    # the stream integrates on the 5 ms reference grid, the batch on 0.1 ms: with an analytic
+    # rate derivative the scheme is 4th order (agreement ~1e-13 rad over 10 s); without one
+    # (case1, turntable) it is 2nd order and a 5 ms step leaves ~2e-9 rad after 10 s: both
+    # are five orders below the ~3e-4 rad the propagation error measures
+    tol = 1e-11 if hasattr(motion, 'omega_dot_body_rad_s2') else 5e-9
+    assert quat_angle(q, ref.q[::50][:2000]).max() < tol
+
+
+def test_adcs_knowledge_noise_statistics():
+    sigma = 1e-3
+    b = SimAdcsBackend(_adcs_params(adcs_rate_hz=10.0, knowledge_noise_rad=sigma), EPOCH)
+    truth, adcs = [], []
+    for step in range(1, 201):                  # 100 s of source time in 0.5 s polls
+        t, a = b.poll(EPOCH + step * 500_000_000)
+        truth += t
+        adcs += a
+    t_truth = {t: q for t, q in truth}
+    err = np.array([quat_to_rotvec(error_quaternion(q, t_truth[t])) for t, q in adcs])
+    # samples at 0, 0.1, ..., 100 s inclusive
+    assert [t for t, _ in adcs] == [EPOCH + k * 100_000_000 for k in range(1001)]
+    # 1001 draws per axis: the sample std is within ~2.2 % (1 sigma) of sigma; 10 % is > 4 sigma
+    np.testing.assert_allclose(err.std(axis=0), sigma, rtol=0.1)
+    assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma / np.sqrt(1000))
+
+
+def test_adcs_latency_delays_release_not_stamps():
+    b = SimAdcsBackend(_adcs_params(latency_s=0.25), EPOCH)
+    _, a = b.poll(EPOCH + 200_000_000)
+    assert a == []                               # the t = 0 sample is not out before 0.25 s
+    _, a = b.poll(EPOCH + 250_000_000)
+    assert [t for t, _ in a] == [EPOCH]
+
+
+def test_gyro_late_poll_returns_every_due_sample_once():
+    p = {'rate_hz': 1000.0, 'fine_step_s': 1e-4, 'temperature_c': 25.0, 'scenario': 'hold',
+         'scenario_file': '', 'seed': 1, 'block_s': 0.02}
+    b = SimGyroBackend(p, EPOCH)
+    first = b.poll(EPOCH + 2_000_000)
+    late = b.poll(EPOCH + 502_000_000)           # a 0.5 s stall
+    stamps = [t for t, _, _ in first + late]
+    assert stamps == [EPOCH + k * 1_000_000 for k in range(503)]
+    assert b.poll(EPOCH + 502_000_000) == []
+
+
+@pytest.mark.parametrize('text, match', [
+    ('type: spiral\n', 'type must be one of'),
+    ('type: constant_rate\nrate_rad_s: [1.0, 2.0]\n', 'rate_rad_s'),
+    ('[1, 2]\n', 'mapping'),
+    ('type: damped_sinusoid\nbogus: 1\n', 'bogus'),
+])
+def test_scenario_file_errors_name_the_problem(tmp_path, text, match):
+    f = tmp_path / 's.yaml'
+    f.write_text(text)
+    with pytest.raises(LctFfError, match=match):
+        motion_from_file(str(f))
+
+
+def test_scenario_file_and_unknown_name():
+    with pytest.raises(LctFfError, match='scenario_file'):
+        scenario_motion('file', '/nonexistent.yaml')
+    with pytest.raises(LctFfError, match='scenario must be one of'):
+        scenario_motion('loop')
