@@ -264,3 +264,42 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
         np.testing.assert_array_equal(dac[20:, :2], [e.dac for e in expected[20:]])
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
+    from lct_ff.core.propagation import LinearExtrapolator
+    params = write_params(tmp_path, {'attitude_propagator': {'method': 'linear'}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
+    try:
+        out = []
+        from lct_ff.nodes.base import STREAM_QOS
+        ros.node.create_subscription(QuaternionStamped, '/lct/attitude', out.append,
+                                     STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait(lambda: ros.node.count_publishers('/lct/attitude') >= 1, 30.0, 'propagator')
+        ref = LinearExtrapolator()
+        expected = []
+        qs = [_q([0.0, 0.0, 0.0]), _q([0.01, -0.02, 0.005]), _q([0.021, -0.041, 0.012])]
+        for k in range(300):                      # 1.5 s at 200 Hz, updates at 0, 0.5, 1 s
+            t = T0 + k * DT
+            if (k % 100 == 50 and k < 200) or k == 0:
+                # each update is sent well before the gyro reaches its stamp: the node holds
+                # it until then, so the result does not depend on cross-topic arrival order
+                j = (k + 50) // 100
+                pub_adcs.publish(convert.quaternion_stamped(T0 + j * 100 * DT, qs[j], 'h'))
+            if k % 100 == 0:
+                ref.reset((t - T0) * 1e-9, qs[k // 100])
+            # the gyro only clocks the output of the linear method
+            pub_gyro.publish(convert.vector3_stamped(t, [0.5, 0.5, 0.5], 'lct_body'))
+            expected.append((t, ref.estimate((t - T0) * 1e-9)))
+        ros.wait(lambda: len(out) >= 300, 20.0, '300 estimates')
+        t_got, q_got = convert.quaternion_batch(out[:300])
+        np.testing.assert_array_equal(t_got, [t for t, _ in expected])
+        # Eq 4-5 per sample in the node and here: the same arithmetic
+        np.testing.assert_allclose(q_got, np.array([q for _, q in expected]), rtol=0,
+                                   atol=1e-15)
+    finally:
+        assert node.stop() == 0, node.output()
