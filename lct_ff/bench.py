@@ -439,7 +439,15 @@ class BenchGraph:
                                 f'commands')
             return time.time_ns() >= self.end_ns
 
-        self.spin_until(progress, self.duration_s + 60.0)
+        # the monitor keeps every message (no reference cycles): no collector pauses meanwhile
+        import gc
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            self.spin_until(progress, self.duration_s + 60.0)
+        finally:
+            gc.enable()
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
         self.drain()

@@ -7,6 +7,8 @@
   SingleThreadedExecutor here), spun as ``while rclpy.ok(): spin_once(timeout_sec=0.1)``
   because in rclpy 7.1.6 its ``spin()`` busy-loops and ignores signals. ``--executor single``
   (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+- Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
+  collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
   node's :meth:`LctNode.close` releases its resources, nodes are destroyed and
   ``rclpy.try_shutdown()`` runs. Exit status 0.
@@ -14,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 
@@ -68,6 +71,11 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     executor = make_executor(opts.executor)
     for node in nodes:
         executor.add_node(node)
+    # a full garbage collection of a node process (~80k objects: rclpy, numpy, scipy) takes
+    # ~20 ms, a stall of four 200 Hz samples; freezing what start-up created leaves the
+    # collector only the objects made while running (messages are freed by refcount)
+    gc.collect()
+    gc.freeze()
     try:
         while rclpy.ok():
             try:
