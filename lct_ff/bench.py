@@ -197,6 +197,12 @@ class BenchOptions:
     quiet: bool = False
     #: topics the bench process watches (None: all); fewer leave more CPU to the graph
     monitor_topics: tuple | None = None
+    #: bench hooks by summary key (e.g. ``{'hil': lct_ff.drivers.hil.HilEmulation()}``): objects
+    #: with ``prepare(params, duration_s, run_dir)`` (before the nodes start; may edit the node
+    #: parameters in place), ``set_epoch(epoch_ns)``, ``stop() -> dict`` (after the nodes) and
+    #: ``summarise(msgs, t0_ns, t1_ns) -> dict`` (stored under the key); an optional
+    #: ``LEAD_S`` lengthens the time from fixing the epoch to the epoch
+    hooks: dict = field(default_factory=dict)
 
 
 def _log(opts: BenchOptions, text: str) -> None:
@@ -298,6 +304,8 @@ class BenchGraph:
         if not 1.0 <= self.duration_s <= 24 * 3600:
             raise LctFfError(f'duration must be within 1 s .. 24 h, got {self.duration_s}')
         self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
+        self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
+                                           for h in opts.hooks.values()])
         self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -314,15 +322,20 @@ class BenchGraph:
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
         self.epoch_ns = self.end_ns = None
-        # the sources wait (epoch -1) until every node has joined the graph: see set_epoch
-        for name in self.params:
-            self.params[name]['epoch_ns'] = -1
-        self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
-        self.env = _child_env(None)
+        self.hook_stats: dict = {}
+        self._hooks_started: list = []
         _log(self.opts, f'bench: run dir {self.run_dir}; '
                         f'{"composed" if self.opts.composed else "multi-process"}, '
                         f'{self.duration_s:g} s')
         try:
+            for key, hook in self.opts.hooks.items():
+                self._hooks_started.append(key)
+                hook.prepare(self.params, self.duration_s, self.run_dir)
+            # the sources wait (epoch -1) until every node has joined the graph: set_epoch
+            for name in self.params:
+                self.params[name]['epoch_ns'] = -1
+            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
+            self.env = _child_env(None)
             for name, cmd in _commands(self.opts, self.params_file):
                 self.start(name, cmd)
             self.wait_ready(self.opts.startup_timeout_s)
@@ -375,6 +388,8 @@ class BenchGraph:
             if not result.successful:
                 raise LctFfError(f'{source} refused the epoch: {result.reason}')
             self.monitor.node.destroy_client(client)
+        for hook in self.opts.hooks.values():
+            hook.set_epoch(self.epoch_ns)
 
     def start(self, name: str, cmd: list[str] | None = None) -> None:
         """Start (or restart) the process ``name`` (its command from the graph by default)."""
@@ -415,6 +430,11 @@ class BenchGraph:
 
     def __exit__(self, *exc) -> None:
         self.exit_codes = _stop(list(self.procs.items()), self._logs)
+        for key in self._hooks_started:
+            try:
+                self.hook_stats[key] = self.opts.hooks[key].stop()
+            except Exception as err:  # noqa: BLE001 - one hook must not keep the rest running
+                self.hook_stats[key] = {'stop_error': repr(err)}
         self.executor.shutdown(timeout_sec=1.0)
         self.monitor.node.destroy_node()
         import rclpy
@@ -480,6 +500,9 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
     summary['executor'] = opts.executor
     summary['run_dir'] = str(g.run_dir)
+    t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
+    for key, hook in opts.hooks.items():
+        summary[key] = hook.summarise(g.monitor.msgs, g.epoch_ns, t1_ns)
     if opts.offline:
         off = offline_reference(g.params, summary['window_s'])
         summary['rmse_alpha_offline_deg'] = off['rmse_alpha_deg']
