@@ -112,10 +112,14 @@ class AttitudePropagatorNode(LctNode):
             self.pending.append((t_ns, q))
             return
         self._reset(t_ns, q)
-        if self.last_pub_ns is None and self.method == 'quaternion':
+        if self.last_pub_ns is None:
             # the first update arrived after gyro samples of its own time or later: publish
-            # the estimate at the newest of them (the replayed state)
-            self._publish(self.last_gyro_ns, self.estimator.attitude)
+            # the estimate at the newest of them (the replayed state, or the extrapolation)
+            if self.method == 'quaternion':
+                self._publish(self.last_gyro_ns, self.estimator.attitude)
+            else:
+                self._publish(self.last_gyro_ns,
+                              self.estimator.estimate(self.time.s(self.last_gyro_ns)))
 
     def _reset(self, t_ns: int, q) -> None:
         # the quaternion propagator re-propagates samples already received with later stamps
