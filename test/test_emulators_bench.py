@@ -1,0 +1,77 @@
+"""``lct-ff bench --hil-emulated``: the whole graph through the real drivers (serial pty,
+hexapod TCP on 127.0.0.1) against the emulators, run as a user runs it."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION_S = 15.0
+
+
+def _cli(*args, timeout):
+    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
+    return subprocess.run([sys.executable, '-c', code, *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout,
+                          env={**os.environ, 'PYTHONPATH': str(ROOT)})
+
+
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('hil')
+    out = tmp / 'summary.json'
+    r = _cli('bench', '--hil-emulated', '--duration', str(DURATION_S), '--json', str(out),
+             '--run-dir', str(tmp / 'run'), '--quiet', timeout=200)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert 'emulated HIL' in r.stdout
+    return json.loads(out.read_text())
+
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(260)]
+
+
+def test_estimation_error_is_comparable_to_the_simulated_bench(summary):
+    h = summary['hil']
+    off = summary['rmse_alpha_offline_deg']
+    # same scenario and seed as the offline simulation, but a different noise realisation,
+    # ADCS instants off the simulation grid and the clock mapping in the loop: within a
+    # factor of two of the simulation (measured: 0.021-0.023 deg against 0.018 deg offline
+    # over 30 s runs, docs/hardware.md)
+    assert h['rmse_alpha_samples'] >= 0.8 * 200 * DURATION_S
+    assert 0.5 * off < h['rmse_alpha_deg_vs_motion'] < 2.0 * off, (h, off)
+
+
+def test_gyro_stamps_are_the_true_sample_times(summary):
+    g = summary['hil']['gyro_stamp_error_us']
+    # MCU clock (40 ppm off) mapped to host time: the error left is the emulator's write
+    # latency + the pty; far below the 5 ms sample period
+    assert g['p99_abs'] < 2000.0, g
+
+
+def test_terminal_received_attitudes_and_fsm_commands(summary):
+    e = summary['hil']['emulators']
+    assert e['terminal_rx_bad'] == 0
+    # one ADCS frame per second of the run (+ lead time), forwarded by adcs_source
+    assert e['adcs_frames_received'] >= DURATION_S - 1
+    # every FSM command the commander produced went out over the serial link
+    assert e['fsm_frames_received'] >= 0.95 * summary['fsm_commands']
+    lo, hi = e['fsm_dac_min'], e['fsm_dac_max']
+    limits = summary['parameters']['fsm_commander']
+    assert min(lo) >= limits.get('dac_min', 0.0) and max(hi) <= limits.get('dac_max', 65535.0)
+
+
+def test_nodes_ran_on_the_hardware_backends(summary):
+    p = summary['parameters']
+    assert p['gyro_driver']['backend'] == 'serial'
+    assert p['adcs_source']['backend'] == 'hexapod'
+    assert p['fsm_commander']['output'] == 'serial'
+    nodes = summary['nodes']
+    gyro = nodes['gyro_driver']['values']
+    assert gyro['state'] == 'connected' and int(gyro['rx_bad']) == 0
+    assert nodes['adcs_source']['values']['connected'] in ('True', True)
+    assert all(int(v) == 0 for v in summary['exit_codes'].values()), summary['exit_codes']
