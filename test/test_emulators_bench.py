@@ -26,7 +26,7 @@ def summary(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('hil')
     out = tmp / 'summary.json'
     r = _cli('bench', '--hil-emulated', '--duration', str(DURATION_S), '--json', str(out),
-             '--run-dir', str(tmp / 'run'), '--quiet', timeout=200)
+             '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'emulated HIL' in r.stdout
     return json.loads(out.read_text())
@@ -39,11 +39,12 @@ def test_estimation_error_is_comparable_to_the_simulated_bench(summary):
     h = summary['hil']
     off = summary['rmse_alpha_offline_deg']
     # same scenario and seed as the offline simulation, but a different noise realisation,
-    # ADCS instants off the simulation grid and the clock mapping in the loop: within a
-    # factor of two of the simulation (measured: 0.021-0.023 deg against 0.018 deg offline
-    # over 30 s runs, docs/hardware.md)
+    # hexapod readings stamped by polling (the ADCS sample is off by ~0.005 deg, up to
+    # 0.013 deg seen) and gyro stamps ~0.25 ms late (the emulator's write latency): measured
+    # 0.021-0.025 deg against 0.018 deg offline, 0.037 deg on a loaded machine. A broken
+    # propagation would sit near the 1 Hz hold error (degrees); 2.5x keeps room for the load
     assert h['rmse_alpha_samples'] >= 0.8 * 200 * DURATION_S
-    assert 0.5 * off < h['rmse_alpha_deg_vs_motion'] < 2.0 * off, (h, off)
+    assert 0.5 * off < h['rmse_alpha_deg_vs_motion'] < 2.5 * off, (h, off)
 
 
 def test_gyro_stamps_are_the_true_sample_times(summary):

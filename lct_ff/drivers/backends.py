@@ -164,11 +164,16 @@ class HexapodAdcsBackend:
         A reading whose request-to-reply time exceeds this is dropped (counted in
         ``late_readings``): its stamp, the midpoint of request and reply, is uncertain by half
         the round trip, which at 0.2 rad/s and 50 ms would be a 0.3 deg error in the truth.
+    adcs_max_round_trip_s : float
+        The ADCS sample of a period is the first reading of the period with a round trip at
+        most this long (later readings of the period are tried when the first ones are slow):
+        every propagation interval starts from it, so its stamp error matters most.
     """
 
     def __init__(self, config: HexapodConfig, poll_rate_hz: float = 50.0,
                  adcs_rate_hz: float = 1.0, forward_link: LinkConfig | None = None, *,
-                 max_round_trip_s: float = 0.01, clock=time.time, max_queue: int = 10000):
+                 max_round_trip_s: float = 0.01, adcs_max_round_trip_s: float = 0.002,
+                 clock=time.time, max_queue: int = 10000):
         if not (math.isfinite(poll_rate_hz) and 0 < poll_rate_hz <= 1000):
             raise LctFfError(f'poll_rate_hz must be in (0, 1000], got {poll_rate_hz!r}')
         if not (math.isfinite(adcs_rate_hz) and 0 < adcs_rate_hz <= poll_rate_hz):
@@ -177,6 +182,10 @@ class HexapodAdcsBackend:
         if not (math.isfinite(max_round_trip_s) and max_round_trip_s > 0):
             raise LctFfError(f'max_round_trip_s must be > 0 s, got {max_round_trip_s!r}')
         self.max_round_trip_s = float(max_round_trip_s)
+        if not (math.isfinite(adcs_max_round_trip_s) and adcs_max_round_trip_s > 0):
+            raise LctFfError(f'adcs_max_round_trip_s must be > 0 s, '
+                             f'got {adcs_max_round_trip_s!r}')
+        self.adcs_max_round_trip_s = float(adcs_max_round_trip_s)
         self.late_readings = 0
         self.internal_errors = 0
         self.client = HexapodClient(config, clock=clock)
@@ -221,7 +230,8 @@ class HexapodAdcsBackend:
 
     def _accept(self, sample) -> None:
         k = math.floor(sample.t_s / self.adcs_period_s)
-        is_adcs = self._next_adcs_k is None or k >= self._next_adcs_k
+        is_adcs = ((self._next_adcs_k is None or k >= self._next_adcs_k)
+                   and sample.round_trip_s <= self.adcs_max_round_trip_s)
         if is_adcs:
             self._next_adcs_k = k + 1
             if self.forward is not None:

@@ -146,6 +146,9 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
         Param('hexapod_max_round_trip_s', 0.01, 'Readings with a longer request-to-reply '
               'time are dropped (their stamp is uncertain by half of it), s.',
               min_value=1e-4, max_value=10.0, read_only=True),
+        Param('hexapod_adcs_max_round_trip_s', 0.002, 'The ADCS sample of each period is '
+              'the first reading with a round trip at most this long, s.', min_value=1e-4,
+              max_value=10.0, read_only=True),
         Param('forward_serial_port', '', 'Serial device to forward each ADCS attitude to '
               '(the terminal MCU, as on the paper bench); empty = no forwarding.',
               read_only=True),
@@ -166,7 +169,9 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
     return _NodeAdcsBackend(HexapodAdcsBackend(cfg, poll_rate_hz=params['reference_rate_hz'],
                                                adcs_rate_hz=params['adcs_rate_hz'],
                                                forward_link=fwd,
-                                               max_round_trip_s=p['hexapod_max_round_trip_s']))
+                                               max_round_trip_s=p['hexapod_max_round_trip_s'],
+                                               adcs_max_round_trip_s=p[
+                                                   'hexapod_adcs_max_round_trip_s']))
 
 
 # --------------------------------------------------------------------------------------------
