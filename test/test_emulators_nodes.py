@@ -57,6 +57,8 @@ def test_gyro_driver_survives_unplug_and_replug(tmp_path, ctx):
         emu.unplug()
         ctx.wait(lambda: (_diag(ctx, 'gyro_driver') or {}).get('values', {}).get('state')
                  == 'disconnected', 10.0, 'diagnostics reporting the unplugged port')
+        d = _diag(ctx, 'gyro_driver')
+        assert d['level'] == 'WARN' and 'disconnected' in d['message'], d
         n = len(box)
         emu.replug()
         ctx.wait(lambda: len(box) >= n + 200, 30.0, 'samples after the replug')

@@ -128,6 +128,8 @@ class AdcsSourceNode(EpochSource, LctNode):
             values.update(self.backend.diagnostics())
         if self.backend is None:
             return WARN, 'waiting for the epoch (or the first /clock)', values
+        if getattr(self.backend, 'fault', ''):          # hardware backends (lct_ff.drivers)
+            return WARN, self.backend.fault, values
         return OK, 'publishing', values
 
     def close(self) -> None:
