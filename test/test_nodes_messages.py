@@ -283,6 +283,22 @@ def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
         ref = LinearExtrapolator()
         expected = []
         qs = [_q([0.0, 0.0, 0.0]), _q([0.01, -0.02, 0.005]), _q([0.021, -0.041, 0.012])]
+        # Handshake: discovery matches the node's /lct/attitude writer to our reader some time
+        # after we see it, and a volatile writer drops what it sends before that. Prime with
+        # the first attitude 10 s earlier and wait for an estimate to come back; with q_-1 = q_0
+        # the extrapolation after T0 is the same as without priming (Eq 4: zero slope).
+        t_prime = T0 - 10 * 1_000_000_000
+        pub_adcs.publish(convert.quaternion_stamped(t_prime, qs[0], 'h'))
+        ref.reset((t_prime - T0) * 1e-9, qs[0])
+        for j in range(200):
+            pub_gyro.publish(convert.vector3_stamped(t_prime + j * DT, [0.5, 0.5, 0.5],
+                                                     'lct_body'))
+            try:
+                ros.wait(lambda: len(out) >= 1, 0.05, 'primed estimate')
+                break
+            except AssertionError:
+                continue
+        ros.wait(lambda: len(out) >= 1, 5.0, 'primed estimate')
         for k in range(300):                      # 1.5 s at 200 Hz, updates at 0, 0.5, 1 s
             t = T0 + k * DT
             if (k % 100 == 50 and k < 200) or k == 0:
@@ -295,8 +311,13 @@ def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
             # the gyro only clocks the output of the linear method
             pub_gyro.publish(convert.vector3_stamped(t, [0.5, 0.5, 0.5], 'lct_body'))
             expected.append((t, ref.estimate((t - T0) * 1e-9)))
-        ros.wait(lambda: len(out) >= 300, 20.0, '300 estimates')
-        t_got, q_got = convert.quaternion_batch(out[:300])
+
+        def after_t0():
+            # primed estimates still in flight arrive first (one ordered stream)
+            return [m for m in out if convert.stamp_to_ns(m.header.stamp) >= T0]
+
+        ros.wait(lambda: len(after_t0()) >= 300, 20.0, '300 estimates')
+        t_got, q_got = convert.quaternion_batch(after_t0()[:300])
         np.testing.assert_array_equal(t_got, [t for t, _ in expected])
         # Eq 4-5 per sample in the node and here: the same arithmetic
         np.testing.assert_allclose(q_got, np.array([q for _, q in expected]), rtol=0,
