@@ -84,15 +84,27 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
         t_kill = time.time_ns()
         n_before = len(lct)
         g.start('attitude_propagator')
-        # it must come back: estimates resume, and the first one is stamped at an ADCS update
-        assert g.spin_until(lambda: len(lct) > n_before + 200, 30.0), g.log_text(
+        # it must come back: estimates resume (2 s of them, so at least one 1 Hz update
+        # falls inside what the monitor receives)
+        assert g.spin_until(lambda: len(lct) > n_before + 400, 30.0), g.log_text(
             'attitude_propagator')
         new = [m for m in lct[n_before:] if convert.stamp_to_ns(m.header.stamp) > t_kill]
+        t_adcs, q_adcs = convert.quaternion_batch(adcs)
+        # nothing is estimated before the first ADCS update after the restart. (The monitor
+        # may match the new writer after its first estimates, so "the first one received is
+        # at an update" would race with discovery; these two checks do not.)
         first_ns = convert.stamp_to_ns(new[0].header.stamp)
-        adcs_ns = {convert.stamp_to_ns(m.header.stamp) for m in adcs}
-        assert first_ns in adcs_ns, 'restarted propagator must start at an ADCS update'
-        # and its estimates after the restart are as accurate as before (vs the reference)
+        assert first_ns >= t_adcs[t_adcs > t_kill].min(), \
+            'restarted propagator estimated before any ADCS update'
+        # and it is reset at the updates: the estimate stamped at an update is that update
+        # (n = 0 of Eq 6-7), for every update the monitor saw after the restart
         t_new, q_new = convert.quaternion_batch(new)
+        at_update = np.isin(t_new, t_adcs)
+        assert at_update.sum() >= 1, 'no estimate at an ADCS update after the restart'
+        idx = np.searchsorted(t_adcs, t_new[at_update])
+        np.testing.assert_allclose(np.abs(np.sum(q_new[at_update] * q_adcs[idx], axis=1)),
+                                   1.0, atol=1e-12)
+        # and its estimates after the restart are as accurate as before (vs the reference)
         t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
         common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)
         assert common.size >= 150
