@@ -30,7 +30,6 @@ import sys
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
-from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
@@ -39,6 +38,7 @@ from lct_ff.nodes.base import (
     StampGate,
     TimeBase,
     Topics,
+    accept_input,
     frame_param_check,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
@@ -95,16 +95,11 @@ class AttitudePropagatorNode(LctNode):
 
     # ---------------------------------------------------------------------------------------
     def on_adcs(self, msg: QuaternionStamped) -> None:
-        try:
-            t_ns, q = convert.quaternion_from_msg(msg, 'ADCS attitude')
-        except LctFfError as exc:
-            self.diag.reject('adcs_malformed', str(exc))
+        got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
+                           'ADCS attitude', 'adcs', Topics.ADCS)
+        if got is None:
             return
-        reason = self.adcs_gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'adcs_{reason}', f'stamp {t_ns} ns')
-            return
-        self.diag.count(Topics.ADCS, t_ns)
+        t_ns, q = got
         if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
             # gyro samples older than the update may still be on their way (the gyro stream
             # is ordered): apply it when the gyro reaches its stamp, so every sample is
@@ -129,19 +124,12 @@ class AttitudePropagatorNode(LctNode):
         self.resets += 1
 
     def on_gyro(self, msg: Vector3Stamped) -> None:
-        try:
-            t_ns, omega = convert.vector3_from_msg(msg, 'gyro rate')
-        except LctFfError as exc:
-            self.diag.reject('gyro_malformed', str(exc))
+        got = accept_input(self.diag, self.gyro_gate, msg, convert.vector3_from_msg,
+                           'gyro rate', 'gyro', Topics.GYRO_RATE,
+                           max_abs=self.params['max_rate_rad_s'])
+        if got is None:
             return
-        if max(abs(omega[0]), abs(omega[1]), abs(omega[2])) > self.params['max_rate_rad_s']:
-            self.diag.reject('gyro_out_of_range', f'{omega.tolist()} rad/s')
-            return
-        reason = self.gyro_gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'gyro_{reason}', f'stamp {t_ns} ns')
-            return
-        self.diag.count(Topics.GYRO_RATE, t_ns)
+        t_ns, omega = got
         if self.last_gyro_ns is not None:
             gap_s = (t_ns - self.last_gyro_ns) * 1e-9
             self.max_gap_s = max(self.max_gap_s, gap_s)

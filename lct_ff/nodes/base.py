@@ -73,6 +73,31 @@ class StampGate:
         self.last_ns = None
 
 
+def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, topic: str,
+                 max_abs: float | None = None):
+    """The one path every node input takes: decode, size check, stamp gate, count.
+
+    Returns ``(t_ns, value)``, or ``None`` for a rejected message, which is counted on
+    ``/diagnostics`` as ``<prefix>_malformed`` (``decode`` raised), ``<prefix>_out_of_range``
+    (a component beyond ``max_abs``) or ``<prefix>_duplicate|backwards`` (the stamp gate), so a
+    bad message never reaches (or corrupts) the estimate.
+    """
+    try:
+        t_ns, value = decode(msg, what)
+    except LctFfError as exc:
+        diag.reject(f'{prefix}_malformed', str(exc))
+        return None
+    if max_abs is not None and max(abs(value[0]), abs(value[1]), abs(value[2])) > max_abs:
+        diag.reject(f'{prefix}_out_of_range', f'{value.tolist()}')
+        return None
+    reason = gate.check(t_ns)
+    if reason:
+        diag.reject(f'{prefix}_{reason}', f'stamp {t_ns} ns')
+        return None
+    diag.count(topic, t_ns)
+    return t_ns, value
+
+
 class LctNode(Node):
     """Base of the lct_ff nodes: a name constant and a :meth:`close` hook for resources."""
 

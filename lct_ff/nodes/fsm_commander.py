@@ -36,6 +36,7 @@ from lct_ff.nodes.base import (
     StampGate,
     TimeBase,
     Topics,
+    accept_input,
     frame_param_check,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
@@ -162,30 +163,19 @@ class FsmCommanderNode(LctNode):
             self.target_source = 'parameter'
 
     def on_target(self, msg: QuaternionStamped) -> None:
-        try:
-            t_ns, q = convert.quaternion_from_msg(msg, 'target attitude')
-        except LctFfError as exc:
-            self.diag.reject('target_malformed', str(exc))
+        got = accept_input(self.diag, self.target_gate, msg, convert.quaternion_from_msg,
+                           'target attitude', 'target', Topics.TARGET)
+        if got is None:
             return
-        reason = self.target_gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'target_{reason}', f'stamp {t_ns} ns')
-            return
-        self.q_target = q
+        self.q_target = got[1]
         self.target_source = 'topic'
-        self.diag.count(Topics.TARGET, t_ns)
 
     def on_attitude(self, msg: QuaternionStamped) -> None:
-        try:
-            t_ns, q = convert.quaternion_from_msg(msg, 'LCT attitude')
-        except LctFfError as exc:
-            self.diag.reject('attitude_malformed', str(exc))
+        got = accept_input(self.diag, self.gate, msg, convert.quaternion_from_msg,
+                           'LCT attitude', 'attitude', Topics.LCT_ATTITUDE)
+        if got is None:
             return
-        reason = self.gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'attitude_{reason}', f'stamp {t_ns} ns')
-            return
-        self.diag.count(Topics.LCT_ATTITUDE, t_ns)
+        t_ns, q = got
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
         self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))

@@ -29,6 +29,7 @@ from lct_ff.nodes.base import (
     StampGate,
     TimeBase,
     Topics,
+    accept_input,
     frame_param_check,
 )
 from lct_ff.nodes.diagnostics import OK, Diagnostics
@@ -116,20 +117,12 @@ class GyroCalibratorNode(LctNode):
             self.get_logger().info('static calibration replaced at run time')
 
     def on_raw(self, msg: Vector3Stamped) -> None:
-        try:
-            t_ns, omega_raw = convert.vector3_from_msg(msg, 'raw gyro rate')
-        except LctFfError as exc:
-            self.diag.reject('gyro_malformed', str(exc))
+        got = accept_input(self.diag, self.raw_gate, msg, convert.vector3_from_msg,
+                           'raw gyro rate', 'gyro', Topics.GYRO_RAW,
+                           max_abs=self.params['max_rate_rad_s'])
+        if got is None:
             return
-        if max(abs(omega_raw[0]), abs(omega_raw[1]), abs(omega_raw[2])) > \
-                self.params['max_rate_rad_s']:
-            self.diag.reject('gyro_out_of_range', f'{omega_raw.tolist()} rad/s')
-            return
-        reason = self.raw_gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'gyro_{reason}', f'stamp {t_ns} ns')
-            return
-        self.diag.count(Topics.GYRO_RAW, t_ns)
+        t_ns, omega_raw = got
         omega_cal = self.calibration.apply(omega_raw)
         self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         omega_body = self.estimator.correct(omega_cal)
@@ -137,16 +130,11 @@ class GyroCalibratorNode(LctNode):
         self.diag.count(Topics.GYRO_RATE, t_ns)
 
     def on_adcs(self, msg: QuaternionStamped) -> None:
-        try:
-            t_ns, q = convert.quaternion_from_msg(msg, 'ADCS attitude')
-        except LctFfError as exc:
-            self.diag.reject('adcs_malformed', str(exc))
+        got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
+                           'ADCS attitude', 'adcs', Topics.ADCS)
+        if got is None:
             return
-        reason = self.adcs_gate.check(t_ns)
-        if reason:
-            self.diag.reject(f'adcs_{reason}', f'stamp {t_ns} ns')
-            return
-        self.diag.count(Topics.ADCS, t_ns)
+        t_ns, q = got
         self.estimator.on_adcs(self.time.s(t_ns), q)
         self.pub_bias.publish(convert.vector3_stamped(t_ns, self.estimator.bias_rad_s,
                                                       self.params['frame_id']))
