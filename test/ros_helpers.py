@@ -18,6 +18,16 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def poll_until(pred, timeout_s: float = 5.0) -> bool:
+    """Poll ``pred()`` every 10 ms until it is true or ``timeout_s`` passes; its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return bool(pred())
+
+
 def wait_until(cond, timeout_s: float, spin=None, what: str = 'condition') -> None:
     """Call ``spin()`` (or sleep 10 ms) until ``cond()``; AssertionError at the deadline."""
     deadline = time.monotonic() + timeout_s

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from ros_helpers import poll_until
 
 from lct_ff.core.quaternion import quat_angle
 from lct_ff.drivers import frames as fr
@@ -19,12 +20,7 @@ FAST = Backoff(initial_s=0.02, max_s=0.1)
 
 
 def _wait(pred, timeout_s=5.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return poll_until(pred, timeout_s)
 
 
 @pytest.fixture

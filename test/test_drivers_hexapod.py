@@ -1,10 +1,9 @@
 """Newport XPS/HXP client against the emulator on 127.0.0.1: values, errors, timeouts, drops."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
+from ros_helpers import poll_until
 from scipy.spatial.transform import Rotation
 
 from lct_ff.core.quaternion import euler_321_from_quat, quat_angle
@@ -19,12 +18,7 @@ FAST = Backoff(initial_s=0.02, max_s=0.1)
 
 
 def _wait(pred, timeout_s=5.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return poll_until(pred, timeout_s)
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from ros_helpers import poll_until
 
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers.emulators import PtyPort
@@ -14,12 +15,7 @@ FAST = Backoff(initial_s=0.02, max_s=0.2)
 
 
 def _wait(pred, timeout_s=5.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return poll_until(pred, timeout_s)
 
 
 def _gyro(i):

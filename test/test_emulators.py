@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from ros_helpers import poll_until
 
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers import iam20380 as iam
@@ -20,12 +21,7 @@ FAST = Backoff(initial_s=0.02, max_s=0.1)
 
 
 def _wait(pred, timeout_s=8.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return poll_until(pred, timeout_s)
 
 
 def _rig(tmp_path, **cfg):
