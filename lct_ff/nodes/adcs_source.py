@@ -27,7 +27,7 @@ from lct_ff.nodes.base import (
     Topics,
     frame_param_check,
 )
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 from lct_ff.nodes.sim_backends import (
@@ -124,17 +124,7 @@ class AdcsSourceNode(EpochSource, LctNode):
     def _status(self):
         values = {'backend': self.params['backend'], 'scenario': self.params['scenario'],
                   'max_samples_per_tick': self.max_batch, 'late_ticks': self.late_ticks}
-        if hasattr(self.backend, 'diagnostics'):
-            values.update(self.backend.diagnostics())
-        if self.backend is None:
-            return WARN, 'waiting for the epoch (or the first /clock)', values
-        if getattr(self.backend, 'fault', ''):          # hardware backends (lct_ff.drivers)
-            return WARN, self.backend.fault, values
-        return OK, 'publishing', values
-
-    def close(self) -> None:
-        if self.backend is not None:
-            self.backend.close()
+        return self.source_status(values)
 
 
 main = main_for(AdcsSourceNode)

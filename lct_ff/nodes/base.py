@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lct_ff.errors import LctFfError
+from lct_ff.nodes.diagnostics import OK, WARN
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
 STREAM_DEPTH = 2000
@@ -218,3 +219,20 @@ class EpochSource:
         if self.backend is None and self.params['epoch_ns'] == 0 and now_ns > 0:
             self.start_backend(next_ms(now_ns))
         return self.backend is not None
+
+    def source_status(self, values: dict):
+        """``/diagnostics`` status of a source: waiting for its epoch, its backend's fault, or OK.
+
+        ``values`` (the node's own keys) are extended with the backend's ``diagnostics()``.
+        """
+        if hasattr(self.backend, 'diagnostics'):
+            values.update(self.backend.diagnostics())
+        if self.backend is None:
+            return WARN, 'waiting for the epoch (or the first /clock)', values
+        if getattr(self.backend, 'fault', ''):          # hardware backends (lct_ff.drivers)
+            return WARN, self.backend.fault, values
+        return OK, 'publishing', values
+
+    def close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
