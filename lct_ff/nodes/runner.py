@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import signal
 import sys
 
 from lct_ff.env import apply_safe_defaults
@@ -58,6 +59,7 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     opts = _parse(argv, prog)
+    _quiet_python_sigint()
     rclpy.init(args=argv)
     nodes = []
     try:
@@ -93,6 +95,21 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             pass
         _teardown(nodes)
     return 0
+
+
+def _quiet_python_sigint() -> None:
+    """Let SIGINT stop a node only through rclpy's context shutdown, never mid-statement.
+
+    rclpy's handler (installed by ``rclpy.init``) shuts the context down, which ends the spin
+    loop, and then calls the Python handler that was in place before it. Python's default
+    raises KeyboardInterrupt at whatever line runs at that moment, e.g. between a bag write
+    and the writer's bookkeeping, and the summary the recorder then writes points at the wrong
+    offsets (seen once: a bag whose summary read fine but whose messages hit EndOfFile). With a
+    quiet previous handler the stop is always the orderly one.
+    """
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, lambda _signum, _frame: None)
 
 
 def _teardown(nodes) -> None:
