@@ -60,6 +60,7 @@ from lct_ff.core.quaternion import (
     _otimes,
     attitude_matrix,
 )
+from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
 #: Eq 10: θx,fsm = θz,hxp, θy,fsm = θy,hxp, θz,fsm = −θx,hxp (rows: FSM axes, cols: hexapod)
@@ -92,18 +93,6 @@ class Limit(enum.IntFlag):
 # --------------------------------------------------------------------------------------------
 # configuration
 # --------------------------------------------------------------------------------------------
-def _finite_float(name: str, value, *, positive: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise LctFfError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise LctFfError(f'{name} must be finite, got {value!r}')
-    if positive and v <= 0.0:
-        raise LctFfError(f'{name} must be > 0, got {value!r}')
-    return v
-
-
 def _coeffs(name: str, value) -> tuple[float, float, float, float]:
     arr = np.asarray(value, dtype=float) if not isinstance(value, str) else None
     if arr is None or arr.shape != (4,) or not np.all(np.isfinite(arr)):
@@ -158,23 +147,23 @@ class FsmChainConfig:
                              f'and column, Eq 10), got {self.axis_map!r}')
         object.__setattr__(self, 'axis_map', tuple(tuple(int(v) for v in row) for row in amap))
         object.__setattr__(self, 'magnification',
-                           _finite_float('magnification', self.magnification, positive=True))
-        s = _finite_float('static_angle_rad', self.static_angle_rad)
+                           finite_float('magnification', self.magnification, positive=True))
+        s = finite_float('static_angle_rad', self.static_angle_rad)
         if not math.radians(10.0) < s < math.radians(80.0):
             raise LctFfError(f'static_angle_rad must be within (10°, 80°) (a fold mirror), got '
                              f'{s!r} rad = {math.degrees(s):.3f}°')
         object.__setattr__(self, 'static_angle_rad', s)
-        mech = _finite_float('theta_mech_max_rad', self.theta_mech_max_rad, positive=True)
+        mech = finite_float('theta_mech_max_rad', self.theta_mech_max_rad, positive=True)
         if mech >= min(s, math.pi / 2 - s) - math.radians(1.0) or mech > math.radians(15.0):
             raise LctFfError(f'theta_mech_max_rad = {mech!r} rad is too large for the fold '
                              f'angle {math.degrees(s):.1f}° (need < min(s, 90°-s) - 1° and '
                              '<= 15°)')
         object.__setattr__(self, 'theta_mech_max_rad', mech)
         object.__setattr__(self, 'slew_rate_max_rad_s',
-                           _finite_float('slew_rate_max_rad_s', self.slew_rate_max_rad_s,
+                           finite_float('slew_rate_max_rad_s', self.slew_rate_max_rad_s,
                                          positive=True))
-        lo = _finite_float('dac_min', self.dac_min)
-        hi = _finite_float('dac_max', self.dac_max)
+        lo = finite_float('dac_min', self.dac_min)
+        hi = finite_float('dac_max', self.dac_max)
         if not lo < hi:
             raise LctFfError(f'dac_min must be < dac_max, got {lo!r} >= {hi!r}')
         object.__setattr__(self, 'dac_min', lo)
@@ -221,7 +210,7 @@ class FsmChainConfig:
             if deg in p:
                 if rad in p:
                     raise LctFfError(f'give either {deg} or {rad}, not both')
-                p[rad] = math.radians(_finite_float(deg, p.pop(deg)))
+                p[rad] = math.radians(finite_float(deg, p.pop(deg)))
         if 'axis_map' in p:
             flat = np.asarray(p['axis_map'], dtype=float).ravel()
             if flat.size != 9:

@@ -37,6 +37,7 @@ import numpy as np
 from scipy import signal
 
 from lct_ff.core.quaternion import attitude_matrix, quat_from_rotvec
+from lct_ff.core.validation import coerce_positive_fields
 from lct_ff.errors import LctFfError
 from lct_ff.sim.scenario import as_times
 
@@ -152,18 +153,8 @@ class GyroModelConfig:
     _noise_hold: int = field(init=False, repr=False, compare=False, default=1)
 
     def __post_init__(self):
-        def pos(name):
-            v = getattr(self, name)
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise LctFfError(f'{name} must be a number, got {v!r}') from None
-            if not (math.isfinite(v) and v > 0):
-                raise LctFfError(f'{name} must be > 0, got {v!r}')
-            object.__setattr__(self, name, v)
-        for name in ('natural_frequency_hz', 'damping', 'lowpass_hz', 'noise_ts_s',
-                     'sample_rate_hz'):
-            pos(name)
+        coerce_positive_fields(self, 'natural_frequency_hz', 'damping', 'lowpass_hz',
+                               'noise_ts_s', 'sample_rate_hz')
         psd = float(self.noise_psd_dps2_per_hz)
         if not (math.isfinite(psd) and psd >= 0):
             raise LctFfError(f'noise_psd_dps2_per_hz must be >= 0, got {psd!r}')

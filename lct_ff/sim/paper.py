@@ -33,6 +33,7 @@ import numpy as np
 from lct_ff.core.metrics import WindowErrors, check_windows
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import IDENTITY
+from lct_ff.core.validation import coerce_positive_fields
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
 from lct_ff.sim.scenario import DampedSinusoid
@@ -79,15 +80,7 @@ class PaperScenario:
             raise LctFfError('motion must be a DampedSinusoid (Eq 19)')
         if not isinstance(self.gyro, GyroModelConfig):
             raise LctFfError('gyro must be a GyroModelConfig')
-        for name in ('duration_s', 'dt_truth_s', 'adcs_period_s'):
-            v = getattr(self, name)
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise LctFfError(f'{name} must be a number, got {v!r}') from None
-            if not (math.isfinite(v) and v > 0):
-                raise LctFfError(f'{name} must be > 0, got {getattr(self, name)!r}')
-            object.__setattr__(self, name, v)
+        coerce_positive_fields(self, 'duration_s', 'dt_truth_s', 'adcs_period_s')
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise LctFfError(f'seed must be a non-negative integer, got {self.seed!r}')
