@@ -253,3 +253,19 @@ def test_lagging_gyro_stream_is_waited_for(lead_s, pending, rejected):
         np.testing.assert_allclose(est.bias_rad_s, track.bias_rad_s[-1], rtol=0, atol=1e-15)
     else:
         assert est.accepted == 2 and est.last_reason == ACCEPTED
+
+
+
+def test_short_adcs_interval_with_one_gyro_sample_in_buffer():
+    """Two polled ADCS readings 3 ms apart and a single gyro sample after them (seen on the
+    emulated HIL bench, where the index of a one-sample interpolant crashed the calibrator):
+    the one sample is a flat interpolant, so the bias sample is exactly rate - omega."""
+    from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec
+    rate = np.array([0.01, -0.02, 0.005])
+    omega = np.array([0.011, -0.018, 0.004])
+    est = OnlineBiasEstimator(OnlineBiasConfig(mode='online', window_updates=1))
+    assert est.on_adcs(10.000, IDENTITY) is None
+    assert est.on_adcs(10.003, quat_from_rotvec(rate * 0.003)) is None   # waits for the gyro
+    bias = est.add_gyro(10.004, omega)              # within max_gap_s of both ends
+    # Eq 3 with a constant (held) gyro rate over the interval; 1e-12: rotvec/dt round-off
+    np.testing.assert_allclose(bias, rate - omega, atol=1e-12)

@@ -142,7 +142,11 @@ def _gyro_integral_at(t_s: np.ndarray, omega: np.ndarray, tq: np.ndarray) -> np.
     """∫ of the piecewise-linear interpolant of ``omega(t_s)`` from ``t_s[0]`` to each ``tq``.
 
     Held flat outside ``[t_s[0], t_s[-1]]`` (like :func:`numpy.interp`), exact in between.
+    A single sample is a flat interpolant (an ADCS interval shorter than the gyro period,
+    e.g. two polled hexapod readings a few ms apart, can hold just one).
     """
+    if len(t_s) == 1:
+        return omega[0] * (tq - t_s[0])[:, None]
     dt = np.diff(t_s)
     cum = np.concatenate([np.zeros((1, 3)),
                           np.cumsum(0.5 * (omega[1:] + omega[:-1]) * dt[:, None], axis=0)])
