@@ -10,11 +10,11 @@ body rate (rad/s, body frame) at the times ``t_s`` (s). It may also offer
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
 __all__ = ['ConstantRate', 'DampedSinusoid', 'Motion', 'as_times']
@@ -36,16 +36,6 @@ def as_times(t_s, name: str = 't_s') -> np.ndarray:
     if not np.all(np.isfinite(t)):
         raise LctFfError(f'{name} must be finite, got a non-finite time')
     return t
-
-
-def _finite(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise LctFfError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise LctFfError(f'{name} must be finite, got {value!r}')
-    return v
 
 
 @dataclass(frozen=True)
@@ -71,9 +61,9 @@ class DampedSinusoid:
     _phase: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        amp = _finite(self.amplitude_rad_s, 'amplitude_rad_s')
-        freq = _finite(self.frequency_rad_s, 'frequency_rad_s')
-        damp = _finite(self.damping_per_s, 'damping_per_s')
+        amp = finite_float('amplitude_rad_s', self.amplitude_rad_s)
+        freq = finite_float('frequency_rad_s', self.frequency_rad_s)
+        damp = finite_float('damping_per_s', self.damping_per_s)
         if amp < 0:
             raise LctFfError(f'amplitude_rad_s must be >= 0, got {amp}')
         if freq < 0:
