@@ -4,9 +4,12 @@
   parameters are invalid raises :class:`~lct_ff.nodes.params.ParameterStartupError` in its
   constructor, which is printed (naming the parameter) and turned into exit status 2.
 - Spin: ``rclpy.experimental.EventsExecutor`` by default (about twice as fast as the
-  SingleThreadedExecutor here), spun as ``while rclpy.ok(): spin_once(timeout_sec=0.1)``
-  because in rclpy 7.1.6 its ``spin()`` busy-loops and ignores signals. ``--executor single``
-  (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+  SingleThreadedExecutor here), spun in one-second slices
+  (``spin_until_future_complete(Future(), timeout_sec=1.0)`` while ``rclpy.ok()``): each slice
+  dispatches all events in C++, and a signal or the context shutdown ends it at once.
+  ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+- Composed (several nodes in one process): topics published and subscribed inside the process
+  are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
   collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
@@ -30,6 +33,9 @@ def _parse(argv: list[str], prog: str):
     from rclpy.utilities import remove_ros_args
     parser = argparse.ArgumentParser(prog=prog, description=f'lct_ff ROS 2 node(s) {prog}')
     parser.add_argument('--nodes', help=argparse.SUPPRESS)  # consumed by lct_ff.nodes.composed
+    parser.add_argument('--dds-only', action='store_true',
+                        help='composed nodes talk over DDS only (no direct in-process '
+                             'delivery; see lct_ff.nodes.inprocess)')
     parser.add_argument('--executor', choices=EXECUTORS,
                         default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
                         help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
@@ -70,6 +76,11 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
         print(f'{name}: error: invalid parameter: {exc}', file=sys.stderr)
         _teardown(nodes)
         return 2
+    if len(nodes) > 1 and not opts.dds_only:
+        from lct_ff.nodes.inprocess import link_local
+        linked = link_local(nodes)
+        nodes[0].get_logger().info('direct in-process delivery: ' + (', '.join(
+            f'{t} ({n} local subscribers)' for t, n in sorted(linked.items())) or 'none'))
     executor = make_executor(opts.executor)
     for node in nodes:
         executor.add_node(node)
@@ -81,7 +92,7 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     try:
         while rclpy.ok():
             try:
-                executor.spin_once(timeout_sec=0.1)
+                _spin_slice(executor, opts.executor)
             except Exception:
                 # a callback that raced the shutdown (publisher's context already invalid)
                 if rclpy.ok():
@@ -95,6 +106,22 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             pass
         _teardown(nodes)
     return 0
+
+
+def _spin_slice(executor, kind: str, slice_s: float = 1.0) -> None:
+    """Spin ``executor`` for up to ``slice_s`` seconds (less at shutdown).
+
+    The EventsExecutor dispatches every event of a slice inside C++: its
+    ``spin_until_future_complete`` on a future that never completes is asio's
+    ``io_context.run_for``, which a signal or the context shutdown stops. A ``spin_once`` per
+    event costs a Python round trip per message instead (~25 % more CPU per received message
+    at 200 Hz; docs/nodes.md). The SingleThreadedExecutor's loop is Python anyway.
+    """
+    if kind == 'events':
+        from rclpy.task import Future
+        executor.spin_until_future_complete(Future(), timeout_sec=slice_s)
+    else:
+        executor.spin_once(timeout_sec=0.1)
 
 
 def _quiet_python_sigint() -> None:
