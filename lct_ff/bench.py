@@ -352,10 +352,15 @@ class BenchGraph:
         watched = set(self.monitor.subs)
         names = {spec.name for spec in self.opts.specs}
 
+        # composed nodes reach each other's topics directly (lct_ff.nodes.inprocess): only
+        # the subscribers of topics published outside the process are visible on DDS
+        direct = self.opts.composed
+
         def ready():
             return names <= set(node.get_node_names()) and all(
                 node.count_publishers(t) >= pubs
-                and node.count_subscribers(t) >= subs + (t in watched)
+                and node.count_subscribers(t) >= (0 if direct and pubs else subs)
+                + (t in watched)
                 for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
         t0 = time.monotonic()
         if not self.spin_until(ready, timeout_s):
