@@ -20,6 +20,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.diagnostics import OK, WARN
+from lct_ff.nodes.inprocess import CALLBACK_LOCK
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
 STREAM_DEPTH = 2000
@@ -139,20 +140,79 @@ class TimeBase:
 
 
 def create_grid_timer(node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
-    """A timer whose ticks fall ``offset_ns`` after the sample grid ``epoch_ns + k * period``.
+    """A ticker that calls ``callback`` right after each grid point ``epoch_ns + k * period``.
 
-    rcl timers keep the phase of their creation time, so creating the timer at a grid point
-    (plus a small offset, so that the sample is due when the tick runs) keeps every tick right
-    after its sample time: a sample waits ~``offset_ns`` instead of up to a whole period. Under
-    ``use_sim_time`` (ticks follow ``/clock``) no alignment is attempted.
+    On wall-clock ROS time it is a :class:`GridTicker` thread: rcl timers under the
+    EventsExecutor fire ~0.45 ms late (median; p99 ~1.8 ms) on the 2-core bench machine, which
+    adds directly to the gyro-to-FSM latency, while ``clock_nanosleep`` with 1 µs timer slack
+    wakes ~0.1 ms after the requested time. Under ``use_sim_time`` ticks must follow
+    ``/clock``, so it is an rcl timer (which keeps the phase of its creation time; no alignment
+    is attempted). Either way the result has ``cancel()``.
     """
-    import time as _time
-    if not node.get_parameter('use_sim_time').value:
-        now = _time.time_ns()
-        phase = (now - epoch_ns - offset_ns) % period_ns
-        wait_ns = (period_ns - phase) % period_ns
-        _time.sleep(wait_ns * 1e-9)
-    return node.create_timer(period_ns * 1e-9, callback)
+    if node.get_parameter('use_sim_time').value:
+        return node.create_timer(period_ns * 1e-9, callback)
+    return GridTicker(node, period_ns, epoch_ns, callback, offset_ns)
+
+
+class GridTicker:
+    """Call ``callback()`` ``offset_ns`` after every grid point ``epoch_ns + k * period_ns``.
+
+    A daemon thread sleeps to the next grid point (absolute wall-clock targets, so it never
+    drifts; a late wake-up is followed by the next grid point, and the source's catch-up
+    publishes every sample that became due meanwhile). The callback runs in this thread, with
+    the GIL; rclpy publishers are thread-safe. An exception in the callback is logged
+    (throttled) and counted in ``errors``; the ticker keeps running. :meth:`cancel` stops it
+    within one period.
+    """
+
+    #: timer slack (ns) requested for the ticker thread (Linux prctl PR_SET_TIMERSLACK)
+    TIMER_SLACK_NS = 1000
+
+    def __init__(self, node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
+        import threading
+        self._node, self._callback = node, callback
+        self.period_ns, self.epoch_ns, self.offset_ns = int(period_ns), int(epoch_ns), \
+            int(offset_ns)
+        self.errors = 0
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}-ticker',
+                                        daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def _set_timer_slack(cls) -> None:
+        try:
+            import ctypes
+            ctypes.CDLL(None).prctl(29, cls.TIMER_SLACK_NS, 0, 0, 0)  # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):  # not Linux: the default slack (50 µs) is fine
+            pass
+
+    def _run(self) -> None:
+        import time as _time
+        self._set_timer_slack()
+        period, base = self.period_ns, self.epoch_ns + self.offset_ns
+        k = max(0, -(-(_time.time_ns() - base) // period))
+        while not self._stop:
+            wait_ns = base + k * period - _time.time_ns()
+            if wait_ns > 0:
+                _time.sleep(wait_ns * 1e-9)
+                if self._stop:
+                    break
+            try:
+                with CALLBACK_LOCK:
+                    self._callback()
+            except Exception as exc:  # noqa: BLE001 - a ticker must survive a faulty tick
+                self.errors += 1
+                self._node.get_logger().error(f'tick failed: {exc!r}',
+                                              throttle_duration_sec=5.0)
+            # the next grid point still ahead (a late wake-up skips the missed ticks)
+            k = max(k + 1, -(-(_time.time_ns() - base) // period))
+
+    def cancel(self) -> None:
+        self._stop = True
+
+    def join(self, timeout_s: float = 1.0) -> None:
+        self._thread.join(timeout_s)
 
 
 def next_ms(t_ns: int) -> int:
@@ -197,8 +257,7 @@ class EpochSource:
         if skip_past and hasattr(self.backend, 'start_at'):
             self.backend.start_at(self.now_ns())
         self.epoch_ns = epoch_ns
-        if self.timer is not None:
-            self.destroy_timer(self.timer)
+        self._stop_timer()
         self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
         self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
 
@@ -233,6 +292,15 @@ class EpochSource:
             return WARN, self.backend.fault, values
         return OK, 'publishing', values
 
+    def _stop_timer(self) -> None:
+        if isinstance(self.timer, GridTicker):
+            self.timer.cancel()
+            self.timer.join()
+        elif self.timer is not None:
+            self.destroy_timer(self.timer)
+        self.timer = None
+
     def close(self) -> None:
+        self._stop_timer()
         if self.backend is not None:
             self.backend.close()
