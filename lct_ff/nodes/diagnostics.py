@@ -3,6 +3,8 @@
 Each node owns one :class:`Diagnostics`; it counts what the node published and rejected and
 publishes a ``DiagnosticStatus`` named after the node once a second. Keys are flat strings
 (``rate_hz/gyro/rate``, ``rejected/nan``, ``age_s/adcs``) so a monitor can parse them.
+Unexpected exceptions caught in the node's callbacks (:func:`lct_ff.nodes.base.guarded`) are
+kept in the node's :class:`CallbackErrors` and merged into every report.
 """
 from __future__ import annotations
 
@@ -92,6 +94,66 @@ class LatencyHistogram:
                 'latency_ms/max': self.max_ms, 'latency_ms/n': self.n}
 
 
+#: a node reports ERROR for this long (s, monotonic wall time) after a callback raised
+CALLBACK_ERROR_WINDOW_S = 5.0
+#: longest exception text kept as ``last_callback_error`` (a numpy repr can be huge)
+_ERROR_TEXT_MAX = 240
+
+
+class CallbackErrors:
+    """Unexpected exceptions caught in one node's callbacks, by callback name.
+
+    Filled by the guard's error path only (:func:`lct_ff.nodes.base.guarded`); keeps the
+    text of the last exception, never the exception (its traceback would hold the frames and
+    the message alive). :meth:`apply` adds the keys to a report and sets its level:
+
+    - ``callback_errors`` (total, always present), ``callback_errors/<name>`` per callback
+      that raised, ``last_callback_error`` (``<name>: <Type>: <text>``) and
+      ``last_callback_error_age_s`` once one has;
+    - level ERROR while the last error is younger than :data:`CALLBACK_ERROR_WINDOW_S`,
+      afterwards at least WARN (like rejected inputs); a worse level of the node is kept.
+    """
+
+    def __init__(self):
+        self.counts: Counter[str] = Counter()
+        self.total = 0
+        self.last = ''
+        self.last_s: float | None = None
+        self._logged_s: dict[str, float] = {}
+
+    def record(self, name: str, exc: BaseException) -> int:
+        """Count one exception of callback ``name``; returns that callback's count."""
+        self.counts[name] += 1
+        self.total += 1
+        text = f'{name}: {type(exc).__name__}: {exc}'
+        self.last = text if len(text) <= _ERROR_TEXT_MAX else text[:_ERROR_TEXT_MAX - 3] + '...'
+        self.last_s = time.monotonic()
+        return self.counts[name]
+
+    def log_due(self, name: str, period_s: float) -> bool:
+        """After :meth:`record`: True (and restart the period) if ``name`` was last logged
+        ``period_s`` or longer ago, or never."""
+        last = self._logged_s.get(name)
+        if last is not None and self.last_s - last < period_s:
+            return False
+        self._logged_s[name] = self.last_s
+        return True
+
+    def apply(self, level, message: str, kv: list, now_s: float | None = None):
+        """Append the keys to ``kv`` (KeyValue list); return the report's ``(level, message)``."""
+        kv.append(KeyValue(key='callback_errors', value=str(self.total)))
+        if not self.total:
+            return level, message
+        kv += [KeyValue(key=f'callback_errors/{n}', value=str(c)) for n, c in self.counts.items()]
+        age = (time.monotonic() if now_s is None else now_s) - self.last_s
+        kv.append(KeyValue(key='last_callback_error', value=self.last))
+        kv.append(KeyValue(key='last_callback_error_age_s', value=f'{age:.3f}'))
+        note = f'{self.total} callback errors, last {age:.1f} s ago ({self.last})'
+        if age < CALLBACK_ERROR_WINDOW_S:
+            return (level if level_int(level) > 2 else ERROR), f'{note}; {message}'
+        return (level if level_int(level) > 0 else WARN), f'{message}; {note}'
+
+
 class Diagnostics:
     """Counters and the 1 Hz ``/diagnostics`` publisher of one node.
 
@@ -144,6 +206,9 @@ class Diagnostics:
         kv += [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
         if self.rejected and level_int(level) == 0:
             level, message = WARN, f'{message}; rejected {sum(self.rejected.values())} inputs'
+        errors = getattr(self._node, 'callback_errors', None)    # LctNode: always present
+        if errors is not None:
+            level, message = errors.apply(level, message, kv)
         return DiagnosticStatus(level=level, name=self._node.get_name(), message=message,
                                 hardware_id=self._hardware_id, values=kv)
 
