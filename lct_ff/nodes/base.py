@@ -12,14 +12,26 @@ QoS (why)
 - ``/lct/target_attitude`` is RELIABLE, TRANSIENT_LOCAL, depth 1 (latched): a commander that
   starts after the planner still receives the current target.
 - ``/diagnostics`` uses the ROS default (reliable, depth 10).
+
+Callback guard
+--------------
+:class:`LctNode` wraps every subscription and timer callback in :func:`guarded`: an unexpected
+exception (a bug, a numpy error, a driver fault) is counted, logged and reported on
+``/diagnostics`` instead of ending the process; the next message or tick is handled normally.
 """
 from __future__ import annotations
 
+import functools
+import inspect
+import traceback
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.diagnostics import OK, WARN
+from lct_ff.nodes.diagnostics import OK, WARN, CallbackErrors
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
 STREAM_DEPTH = 2000
@@ -99,13 +111,136 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     return t_ns, value
 
 
+#: a callback that keeps raising is logged again at most this often (s, per node)
+CALLBACK_ERROR_LOG_PERIOD_S = 5.0
+
+#: argument counts rclpy calls a callback with, in the order it tries them
+SUBSCRIPTION_NARGS = (1, 2)     # (msg) or (msg, MessageInfo), chosen by the signature
+TIMER_NARGS = (0,)
+
+
+def guarded(node, name: str, fn, nargs: tuple[int, ...] | None = None):
+    """``fn`` wrapped so that an unexpected exception does not leave the executor.
+
+    An ``Exception`` raised by ``fn`` is counted in ``node.callback_errors``
+    (:class:`~lct_ff.nodes.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
+    with the traceback the first time ``name`` raises and afterwards one line at most every
+    :data:`CALLBACK_ERROR_LOG_PERIOD_S` per ``name``; the call then returns ``None``.
+    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit),
+    ``ExternalShutdownException``, and anything raised once the node's context is no longer
+    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.nodes.runner` ends
+    quietly on it).
+
+    The wrapper keeps ``fn``'s signature (``functools.wraps``: rclpy inspects it to decide
+    whether a subscription callback gets the MessageInfo) and takes exactly the first count
+    of ``nargs`` that signature accepts, so the success path is one call frame and a
+    try block: no ``*args`` tuple, no clock read. Coroutine functions are returned unwrapped
+    (the executor awaits them; no lct_ff node has one).
+    """
+    if inspect.iscoroutinefunction(fn):
+        return fn
+
+    def failed(exc: Exception) -> bool:
+        return _callback_failed(node, name, exc)
+
+    n = _accepted_nargs(fn, nargs or ())
+    if n == 0:
+        def call():
+            try:
+                return fn()
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    elif n == 1:
+        def call(a):
+            try:
+                return fn(a)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    elif n == 2:
+        def call(a, b):
+            try:
+                return fn(a, b)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    else:
+        def call(*args):
+            try:
+                return fn(*args)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    return functools.wraps(fn)(call)
+
+
+def _accepted_nargs(fn, nargs) -> int | None:
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return None
+    for n in nargs:
+        try:
+            sig.bind(*range(n))
+            return n
+        except TypeError:
+            pass
+    return None
+
+
+def _callback_failed(node, name: str, exc: Exception) -> bool:
+    """The guard's error path: True if ``exc`` must propagate, else counted and logged."""
+    if isinstance(exc, ExternalShutdownException) or not rclpy.ok(context=node.context):
+        return True
+    errors = getattr(node, 'callback_errors', None)
+    if errors is None:
+        errors = node.callback_errors = CallbackErrors()
+    n = errors.record(name, exc)
+    # throttled here, per callback name: rclpy's throttle_duration_sec would share one
+    # period among all callbacks (it keys on the call site) and costs ~0.2 ms per suppressed
+    # call (it inspects the caller's frame and source line even when it logs nothing)
+    if not errors.log_due(name, CALLBACK_ERROR_LOG_PERIOD_S):
+        return False
+    if n == 1:
+        tb = ''.join(traceback.format_exception(exc)).rstrip()
+        node.get_logger().error(f'callback {name} raised, the node keeps running '
+                                f'(counted on /diagnostics as callback_errors/{name}):\n{tb}')
+    else:
+        node.get_logger().error(f'callback {name} raised again ({n} times so far, logged at '
+                                f'most every {CALLBACK_ERROR_LOG_PERIOD_S:g} s): {errors.last}')
+    return False
+
+
+def _callable_name(fn) -> str:
+    return getattr(fn, '__qualname__', None) or type(fn).__name__
+
+
 class LctNode(Node):
-    """Base of the lct_ff nodes: a name constant and a :meth:`close` hook for resources."""
+    """Base of the lct_ff nodes: a name constant, a :meth:`close` hook for resources, and the
+    callback guard: every subscription and timer callback runs inside :func:`guarded`.
+
+    Guard names (``callback_errors/<name>`` on ``/diagnostics``): the topic as given for a
+    subscription (``/gyro/rate_raw``), ``timer/<qualname>`` for a timer
+    (``timer/GyroDriverNode.on_tick``).
+    """
 
     NODE_NAME = 'lct_node'
 
     def __init__(self, **kwargs):
+        # before Node.__init__: it may already subscribe (/clock under use_sim_time)
+        self.callback_errors = CallbackErrors()
         super().__init__(self.NODE_NAME, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        return super().create_subscription(
+            msg_type, topic, guarded(self, topic, callback, SUBSCRIPTION_NARGS), qos_profile,
+            **kwargs)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        name = f'timer/{_callable_name(callback)}'
+        return super().create_timer(timer_period_sec, guarded(self, name, callback, TIMER_NARGS),
+                                    *args, **kwargs)
 
     def now_ns(self) -> int:
         """The node clock (ROS time: ``/clock`` under ``use_sim_time``) in nanoseconds."""

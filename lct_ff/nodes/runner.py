@@ -6,7 +6,9 @@
 - Spin: ``rclpy.experimental.EventsExecutor`` by default (about twice as fast as the
   SingleThreadedExecutor here), spun as ``while rclpy.ok(): spin_once(timeout_sec=0.1)``
   because in rclpy 7.1.6 its ``spin()`` busy-loops and ignores signals. ``--executor single``
-  (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+  (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor. An exception in a
+  callback is caught by the node's guard (:func:`lct_ff.nodes.base.guarded`); only one that
+  raced the shutdown reaches the loop, which then ends quietly.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
   collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
@@ -83,7 +85,8 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             try:
                 executor.spin_once(timeout_sec=0.1)
             except Exception:
-                # a callback that raced the shutdown (publisher's context already invalid)
+                # a callback that raced the shutdown (publisher's context already invalid):
+                # the callback guard lets exactly these through
                 if rclpy.ok():
                     raise
     except (KeyboardInterrupt, ExternalShutdownException):
