@@ -48,11 +48,13 @@ def write_params(tmp_path: Path, params: dict, name: str = 'params.yaml') -> Pat
 
 
 class NodeProcess:
-    """One node (``python -m lct_ff.nodes.<module>``) as a child process."""
+    """One node (``python -m lct_ff.nodes.<module>``, or ``python <script>``) as a child
+    process."""
 
     def __init__(self, module: str, params_files=(), overrides: dict | None = None,
-                 args=(), log_dir: Path | None = None):
-        cmd = [sys.executable, '-m', f'lct_ff.nodes.{module}', *args, '--ros-args']
+                 args=(), log_dir: Path | None = None, script: Path | None = None):
+        entry = [str(script)] if script is not None else ['-m', f'lct_ff.nodes.{module}']
+        cmd = [sys.executable, *entry, *args, '--ros-args']
         for f in params_files:
             cmd += ['--params-file', str(f)]
         for k, v in (overrides or {}).items():
@@ -102,15 +104,21 @@ def _ros_value(v) -> str:
 
 
 class RosTestContext:
-    """rclpy context + one probe node + an executor for the test process."""
+    """rclpy context + one probe node + an executor (``single`` or ``events``, as the node
+    runner offers) for the test process."""
 
-    def __init__(self, name: str = 'lct_ff_test_probe'):
+    def __init__(self, name: str = 'lct_ff_test_probe', executor: str = 'single'):
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor_kind = executor
+        if executor == 'events':
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            from rclpy.executors import SingleThreadedExecutor
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
 
