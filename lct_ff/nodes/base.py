@@ -12,14 +12,26 @@ QoS (why)
 - ``/lct/target_attitude`` is RELIABLE, TRANSIENT_LOCAL, depth 1 (latched): a commander that
   starts after the planner still receives the current target.
 - ``/diagnostics`` uses the ROS default (reliable, depth 10).
+
+Callback guard
+--------------
+:class:`LctNode` wraps every subscription and timer callback in :func:`guarded`: an unexpected
+exception (a bug, a numpy error, a driver fault) is counted, logged and reported on
+``/diagnostics`` instead of ending the process; the next message or tick is handled normally.
 """
 from __future__ import annotations
 
+import functools
+import inspect
+import traceback
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.diagnostics import OK, WARN
+from lct_ff.nodes.diagnostics import OK, WARN, CallbackErrors
 from lct_ff.nodes.inprocess import CALLBACK_LOCK
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
@@ -100,13 +112,142 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     return t_ns, value
 
 
+#: a callback that keeps raising is logged again at most this often (s, per node)
+CALLBACK_ERROR_LOG_PERIOD_S = 5.0
+
+#: argument counts rclpy calls a callback with, in the order it tries them
+SUBSCRIPTION_NARGS = (1, 2)     # (msg) or (msg, MessageInfo), chosen by the signature
+TIMER_NARGS = (0,)
+
+
+def guarded(node, name: str, fn, nargs: tuple[int, ...] | None = None):
+    """``fn`` wrapped so that an unexpected exception does not leave the executor.
+
+    An ``Exception`` raised by ``fn`` is counted in ``node.callback_errors``
+    (:class:`~lct_ff.nodes.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
+    with the traceback the first time ``name`` raises and afterwards one line at most every
+    :data:`CALLBACK_ERROR_LOG_PERIOD_S` per ``name``; the call then returns ``None``.
+    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit),
+    ``ExternalShutdownException``, and anything raised once the node's context is no longer
+    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.nodes.runner` ends
+    quietly on it).
+
+    The wrapper keeps ``fn``'s signature (``functools.wraps``: rclpy inspects it to decide
+    whether a subscription callback gets the MessageInfo) and takes exactly the first count
+    of ``nargs`` that signature accepts, so the success path is one call frame and a
+    try block: no ``*args`` tuple, no clock read. The call holds
+    :data:`lct_ff.nodes.inprocess.CALLBACK_LOCK` (ticker threads and the executor never run
+    callbacks of one process at once). Coroutine functions are returned unwrapped (the executor
+    awaits them; no lct_ff node has one).
+    """
+    if inspect.iscoroutinefunction(fn):
+        return fn
+
+    def failed(exc: Exception) -> bool:
+        return _callback_failed(node, name, exc)
+
+    n = _accepted_nargs(fn, nargs or ())
+    if n == 0:
+        def call():
+            try:
+                with CALLBACK_LOCK:
+                    return fn()
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    elif n == 1:
+        def call(a):
+            try:
+                with CALLBACK_LOCK:
+                    return fn(a)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    elif n == 2:
+        def call(a, b):
+            try:
+                with CALLBACK_LOCK:
+                    return fn(a, b)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    else:
+        def call(*args):
+            try:
+                with CALLBACK_LOCK:
+                    return fn(*args)
+            except Exception as exc:
+                if failed(exc):
+                    raise
+    return functools.wraps(fn)(call)
+
+
+def _accepted_nargs(fn, nargs) -> int | None:
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return None
+    for n in nargs:
+        try:
+            sig.bind(*range(n))
+            return n
+        except TypeError:
+            pass
+    return None
+
+
+def _callback_failed(node, name: str, exc: Exception) -> bool:
+    """The guard's error path: True if ``exc`` must propagate, else counted and logged."""
+    if isinstance(exc, ExternalShutdownException) or not rclpy.ok(context=node.context):
+        return True
+    errors = getattr(node, 'callback_errors', None)
+    if errors is None:
+        errors = node.callback_errors = CallbackErrors()
+    n = errors.record(name, exc)
+    # throttled here, per callback name: rclpy's throttle_duration_sec would share one
+    # period among all callbacks (it keys on the call site) and costs ~0.2 ms per suppressed
+    # call (it inspects the caller's frame and source line even when it logs nothing)
+    if not errors.log_due(name, CALLBACK_ERROR_LOG_PERIOD_S):
+        return False
+    if n == 1:
+        tb = ''.join(traceback.format_exception(exc)).rstrip()
+        node.get_logger().error(f'callback {name} raised, the node keeps running '
+                                f'(counted on /diagnostics as callback_errors/{name}):\n{tb}')
+    else:
+        node.get_logger().error(f'callback {name} raised again ({n} times so far, logged at '
+                                f'most every {CALLBACK_ERROR_LOG_PERIOD_S:g} s): {errors.last}')
+    return False
+
+
+def _callable_name(fn) -> str:
+    return getattr(fn, '__qualname__', None) or type(fn).__name__
+
+
 class LctNode(Node):
-    """Base of the lct_ff nodes: a name constant and a :meth:`close` hook for resources."""
+    """Base of the lct_ff nodes: a name constant, a :meth:`close` hook for resources, and the
+    callback guard: every subscription and timer callback runs inside :func:`guarded`.
+
+    Guard names (``callback_errors/<name>`` on ``/diagnostics``): the topic as given for a
+    subscription (``/gyro/rate_raw``), ``timer/<qualname>`` for a timer
+    (``timer/GyroDriverNode.on_tick``).
+    """
 
     NODE_NAME = 'lct_node'
 
     def __init__(self, **kwargs):
+        # before Node.__init__: it may already subscribe (/clock under use_sim_time)
+        self.callback_errors = CallbackErrors()
         super().__init__(self.NODE_NAME, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        return super().create_subscription(
+            msg_type, topic, guarded(self, topic, callback, SUBSCRIPTION_NARGS), qos_profile,
+            **kwargs)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        name = f'timer/{_callable_name(callback)}'
+        return super().create_timer(timer_period_sec, guarded(self, name, callback, TIMER_NARGS),
+                                    *args, **kwargs)
 
     def now_ns(self) -> int:
         """The node clock (ROS time: ``/clock`` under ``use_sim_time``) in nanoseconds."""
@@ -159,10 +300,10 @@ class GridTicker:
 
     A daemon thread sleeps to the next grid point (absolute wall-clock targets, so it never
     drifts; a late wake-up is followed by the next grid point, and the source's catch-up
-    publishes every sample that became due meanwhile). The callback runs in this thread, with
-    the GIL; rclpy publishers are thread-safe. An exception in the callback is logged
-    (throttled) and counted in ``errors``; the ticker keeps running. :meth:`cancel` stops it
-    within one period.
+    publishes every sample that became due meanwhile). The callback runs in this thread through
+    the node's callback guard (:func:`guarded`: it holds the process's callback lock, and an
+    exception is counted on ``/diagnostics`` while the ticker keeps running); rclpy publishers
+    are thread-safe. :meth:`cancel` stops it within one period.
     """
 
     #: timer slack (ns) requested for the ticker thread (Linux prctl PR_SET_TIMERSLACK)
@@ -170,10 +311,10 @@ class GridTicker:
 
     def __init__(self, node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
         import threading
-        self._node, self._callback = node, callback
+        self._callback = guarded(node, f'ticker/{getattr(callback, "__qualname__", "tick")}',
+                                 callback, (0,))
         self.period_ns, self.epoch_ns, self.offset_ns = int(period_ns), int(epoch_ns), \
             int(offset_ns)
-        self.errors = 0
         self._stop = False
         self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}-ticker',
                                         daemon=True)
@@ -199,12 +340,9 @@ class GridTicker:
                 if self._stop:
                     break
             try:
-                with CALLBACK_LOCK:
-                    self._callback()
-            except Exception as exc:  # noqa: BLE001 - a ticker must survive a faulty tick
-                self.errors += 1
-                self._node.get_logger().error(f'tick failed: {exc!r}',
-                                              throttle_duration_sec=5.0)
+                self._callback()          # guarded: counted, logged, and the ticker goes on
+            except Exception:             # re-raised by the guard only after shutdown
+                break
             # the next grid point still ahead (a late wake-up skips the missed ticks)
             k = max(k + 1, -(-(_time.time_ns() - base) // period))
 

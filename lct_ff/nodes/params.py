@@ -203,14 +203,16 @@ class ParameterSet:
         return SetParametersResult(successful=True)
 
     def _post_set(self, params: list[Parameter]) -> None:
+        from lct_ff.nodes.inprocess import CALLBACK_LOCK
         changed = {}
-        for p in params:
-            if p.name in self._specs:
-                value = _plain(p.value)
-                self.values[p.name] = value
-                changed[p.name] = value
-        if changed and self._on_change is not None:
-            self._on_change(changed)
+        with CALLBACK_LOCK:         # a source's ticker thread reads values and the backend
+            for p in params:
+                if p.name in self._specs:
+                    value = _plain(p.value)
+                    self.values[p.name] = value
+                    changed[p.name] = value
+            if changed and self._on_change is not None:
+                self._on_change(changed)
 
 
 def _plain(value):

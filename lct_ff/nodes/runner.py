@@ -7,7 +7,9 @@
   SingleThreadedExecutor here), spun in one-second slices
   (``spin_until_future_complete(Future(), timeout_sec=1.0)`` while ``rclpy.ok()``): each slice
   dispatches all events in C++, and a signal or the context shutdown ends it at once.
-  ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor.
+  ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor. An
+  exception in a callback is caught by the node's guard (:func:`lct_ff.nodes.base.guarded`);
+  only one that raced the shutdown reaches the loop, which then ends quietly.
 - Composed (several nodes in one process): topics published and subscribed inside the process
   are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
@@ -94,7 +96,8 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             try:
                 _spin_slice(executor, opts.executor)
             except Exception:
-                # a callback that raced the shutdown (publisher's context already invalid)
+                # a callback that raced the shutdown (publisher's context already invalid):
+                # the callback guard lets exactly these through
                 if rclpy.ok():
                     raise
     except (KeyboardInterrupt, ExternalShutdownException):
