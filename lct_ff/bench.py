@@ -57,24 +57,28 @@ class NodeSpec:
         The node class in ``module`` (for ``--composed``).
     config : tuple of str
         Parameter files under ``config/`` merged, in order, under the bench file.
+    realtime : bool
+        On the gyro-to-FSM chain: runs SCHED_FIFO when the bench is given ``rt_priority``.
     """
 
     name: str
     module: str
     class_name: str
     config: tuple[str, ...] = ()
+    realtime: bool = False
 
 
 #: the simulated bench graph, in data-flow order
 GRAPH: list[NodeSpec] = [
     NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',)),
-    NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',)),
+    NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',),
+             realtime=True),
     NodeSpec('gyro_calibrator', 'lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode',
-             ('calibration.yaml', 'gyro_calibrator.yaml')),
+             ('calibration.yaml', 'gyro_calibrator.yaml'), realtime=True),
     NodeSpec('attitude_propagator', 'lct_ff.nodes.attitude_propagator',
-             'AttitudePropagatorNode', ('attitude_propagator.yaml',)),
+             'AttitudePropagatorNode', ('attitude_propagator.yaml',), realtime=True),
     NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
-             ('fsm.yaml', 'fsm_commander.yaml')),
+             ('fsm.yaml', 'fsm_commander.yaml'), realtime=True),
 ]
 
 #: the MCAP recorder, appended to the graph by ``lct-ff bench`` unless ``--no-record``
@@ -188,6 +192,9 @@ class BenchOptions:
     rate_hz: float | None = None
     composed: bool = False
     executor: str = 'events'
+    #: SCHED_FIFO priority of the chain's processes (NodeSpec.realtime; the whole process
+    #: when composed); 0 = normal scheduling
+    rt_priority: int = 0
     lead_s: float | None = None
     startup_timeout_s: float = 90.0
     run_dir: Path | None = None
@@ -269,11 +276,13 @@ def _child_env(domain_id: int | None) -> dict:
 def _commands(opts: BenchOptions, params_file: Path) -> list[tuple[str, list[str]]]:
     ros = ['--ros-args', '--params-file', str(params_file)]
     exe = ['--executor', opts.executor]
+    rt = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
     if opts.composed:
         names = ','.join(f'{s.module}:{s.class_name}' for s in opts.specs)
         return [('composed', [sys.executable, '-m', 'lct_ff.nodes.composed', '--nodes', names,
-                              *exe, *ros])]
-    return [(s.name, [sys.executable, '-m', s.module, *exe, *ros]) for s in opts.specs]
+                              *exe, *rt, *ros])]
+    return [(s.name, [sys.executable, '-m', s.module, *exe, *(rt if s.realtime else []), *ros])
+            for s in opts.specs]
 
 
 class BenchGraph:
@@ -297,6 +306,9 @@ class BenchGraph:
             overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
             overrides.setdefault('adcs_source', {})['reference_rate_hz'] = \
                 reference_rate_for(float(opts.rate_hz))
+        if not 0 <= opts.rt_priority <= 99:
+            raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
+                             f'{opts.rt_priority}')
         self.params = merged_parameters(bench_file, opts.specs, overrides)
         bench = self.params.pop('bench')
         self.duration_s = float(opts.duration_s if opts.duration_s is not None

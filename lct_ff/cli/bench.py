@@ -25,6 +25,10 @@ def register(subparsers) -> None:
                    help='all nodes in one process on one executor')
     p.add_argument('--executor', choices=('events', 'single'), default='events',
                    help='rclpy executor of the node processes')
+    p.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                   help='run the gyro-to-FSM chain (driver, calibrator, propagator, '
+                        'commander; the whole process with --composed) SCHED_FIFO at '
+                        'priority N (1-99; default 0: normal scheduling)')
     p.add_argument('--json', type=Path, default=None, metavar='OUT',
                    help='write the summary as JSON')
     p.add_argument('--run-dir', type=Path, default=None,
@@ -54,6 +58,7 @@ def run(args) -> int:
         overrides['recorder'] = {'output': str(bag)}
     opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
                         composed=args.composed, executor=args.executor, run_dir=run_dir,
+                        rt_priority=args.rt_priority,
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides)
     if args.hil_emulated:

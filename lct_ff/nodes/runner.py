@@ -12,6 +12,8 @@
   only one that raced the shutdown reaches the loop, which then ends quietly.
 - Composed (several nodes in one process): topics published and subscribed inside the process
   are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
+- Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
+  SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
   collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
@@ -27,6 +29,7 @@ import signal
 import sys
 
 from lct_ff.env import apply_safe_defaults
+from lct_ff.errors import LctFfError
 
 EXECUTORS = ('events', 'single')
 
@@ -38,6 +41,11 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--dds-only', action='store_true',
                         help='composed nodes talk over DDS only (no direct in-process '
                              'delivery; see lct_ff.nodes.inprocess)')
+    parser.add_argument('--rt-priority', type=int,
+                        default=int(os.environ.get('LCT_FF_RT_PRIORITY', '0') or 0),
+                        help='run every thread of the process SCHED_FIFO at this priority '
+                             '(1-99; 0 = normal scheduling, the default; env '
+                             'LCT_FF_RT_PRIORITY)')
     parser.add_argument('--executor', choices=EXECUTORS,
                         default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
                         help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
@@ -67,6 +75,13 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     opts = _parse(argv, prog)
+    if opts.rt_priority:
+        # before rclpy.init: the DDS and ticker threads created later inherit the policy
+        try:
+            print(f'{prog}: {set_realtime(opts.rt_priority)}', file=sys.stderr)
+        except LctFfError as exc:
+            print(f'{prog}: error: {exc}', file=sys.stderr)
+            return 2
     _quiet_python_sigint()
     rclpy.init(args=argv)
     nodes = []
@@ -109,6 +124,24 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             pass
         _teardown(nodes)
     return 0
+
+
+def set_realtime(priority: int) -> str:
+    """Make the calling thread (and the threads it creates later) SCHED_FIFO at ``priority``.
+
+    A woken real-time thread preempts ordinary ones at once: on the 2-core bench machine this
+    is what keeps the gyro-to-FSM chain's tail short while a recorder, a monitor or a build
+    competes for the cores (docs/nodes.md). Linux throttles real-time threads to 95 % of each
+    second (``sched_rt_runtime_us``), so a faulty node cannot lock the machine up. Returns a
+    one-line report; refusal (no CAP_SYS_NICE, not Linux) leaves normal scheduling.
+    """
+    if not 1 <= priority <= 99:
+        raise LctFfError(f'--rt-priority must be 1..99 (0 = off), got {priority}')
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, AttributeError, OSError) as exc:
+        return f'real-time priority {priority} refused ({exc}); normal scheduling'
+    return f'SCHED_FIFO priority {priority}'
 
 
 def _spin_slice(executor, kind: str, slice_s: float = 1.0) -> None:
