@@ -178,13 +178,13 @@ class FsmCommanderNode(LctNode):
         t_ns, q = got
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
-        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
-        self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
-        if self.output is not None:
+        if self.output is not None:             # the hardware first: it moves the mirror
             self.output.send(t_ns, dac, cmd.limits)
-        self.diag.count(Topics.FSM_COMMAND, t_ns)
+        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
         # gyro sample stamp -> command sent, host clock (meaningful when stamps are host time)
         self.latency.add((time.time_ns() - t_ns) * 1e-6)
+        self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
+        self.diag.count(Topics.FSM_COMMAND, t_ns)
 
     def _status(self):
         values = {'commands': self.ff.n_steps, 'saturated': self.ff.n_saturated,
