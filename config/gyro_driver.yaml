@@ -10,7 +10,7 @@ gyro_driver:
     epoch_ns: 0                  # common epoch shared with adcs_source; 0 = start-up time
     seed: 1
     fine_step_s: 0.0001          # sensor dynamics simulated on this step (divides 1/rate_hz)
-    block_s: 0.02                # samples generated this far ahead
+    block_s: 0.05                # samples generated this far ahead
     temperature_c: 25.0
     # IAM-20380 model (lct_ff.sim.gyro_model.GyroModelConfig), the paper's values
     natural_frequency_hz: 1000.0

@@ -60,7 +60,8 @@ PARAMS = [
           max_value=2 ** 31 - 1, read_only=True),
     Param('fine_step_s', 1e-4, 'Fine time step (s) on which the sensor dynamics are '
           'simulated; divides 1/rate_hz.', min_value=1e-6, max_value=0.01, read_only=True),
-    Param('block_s', 0.02, 'Simulated samples are generated this far (s) ahead of need.',
+    Param('block_s', 0.05, 'Simulated samples are generated this far (s) ahead of need '
+          '(after a publish, off the latency path; longer blocks cost less per sample).',
           min_value=0.001, max_value=1.0, read_only=True),
     Param('temperature_c', 25.0, 'Simulated die temperature (deg C).', min_value=-40.0,
           max_value=85.0, read_only=True),
