@@ -1,0 +1,200 @@
+"""The latency plumbing of the nodes: direct in-process delivery between composed nodes
+(``lct_ff.nodes.inprocess.link_local``), the sources' GridTicker thread, and the runner's
+``--rt-priority`` option. Real rclpy (Fast DDS) in the test process; real node processes for
+the command-line checks."""
+import os
+import subprocess
+import sys
+import threading
+import time
+
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import pytest
+from ros_helpers import ROOT, RosTestContext, wait_until
+
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import STREAM_QOS, GridTicker, LctNode
+from lct_ff.nodes.inprocess import CALLBACK_LOCK, link_local
+
+pytestmark = pytest.mark.ros
+
+T0 = 1_000_000_000_000
+
+
+class _Pub(LctNode):
+    NODE_NAME = 'inproc_pub'
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.pub = self.create_publisher(Vector3Stamped, '/inproc/x', STREAM_QOS)
+
+
+class _Sub(LctNode):
+    NODE_NAME = 'inproc_sub'
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.got, self.threads, self.lock_held = [], [], []
+        self.create_subscription(Vector3Stamped, '/inproc/x', self.on_x, STREAM_QOS)
+        # a topic without a local publisher stays on DDS
+        self.create_subscription(QuaternionStamped, '/inproc/only_remote', self.on_q, 10)
+        self.q = []
+
+    def on_x(self, msg):
+        self.got.append(convert.stamp_to_ns(msg.header.stamp))
+        self.threads.append(threading.get_ident())
+        # the guard holds the process's callback lock around every callback
+        self.lock_held.append(CALLBACK_LOCK._is_owned())
+
+    def on_q(self, msg):
+        self.q.append(msg)
+
+
+@pytest.fixture()
+def ros():
+    ctx = RosTestContext('inproc_probe', executor='events')
+    yield ctx
+    ctx.close()
+
+
+def test_linked_topic_is_delivered_in_the_publishing_thread_and_to_outside_subscribers(ros):
+    pub_node, sub_node = _Pub(context=ros.context), _Sub(context=ros.context)
+    try:
+        assert link_local([pub_node, sub_node]) == {'/inproc/x': 1}
+        names = {s.topic_name for s in sub_node.subscriptions}
+        assert '/inproc/x' not in names and '/inproc/only_remote' in names
+        w = convert.Vector3StampedWriter('f')
+        # no outside subscriber: delivered directly, synchronously, nothing sent to DDS
+        assert pub_node.pub.get_subscription_count() == 0
+        for k in range(5):
+            pub_node.pub.publish(w.fill(T0 + k, (k, 0.0, 0.0)))
+        assert sub_node.got == [T0 + k for k in range(5)]
+        assert set(sub_node.threads) == {threading.get_ident()}
+        assert all(sub_node.lock_held)
+        # an outside subscriber (the probe node is not linked) gets the DDS copy as well
+        ros.subscribe(Vector3Stamped, '/inproc/x')
+        wait_until(lambda: pub_node.pub.get_subscription_count() == 1, 15.0, ros.spin,
+                   'the outside subscriber to match')
+        for k in range(5, 10):
+            pub_node.pub.publish(w.fill(T0 + k, (k, 0.0, 0.0)))
+        assert sub_node.got == [T0 + k for k in range(10)]          # each sample once
+        ros.wait(lambda: len(ros.received['/inproc/x']) == 5, 15.0, 'five DDS copies')
+        assert [convert.stamp_to_ns(m.header.stamp) for m in ros.received['/inproc/x']] == \
+            [T0 + k for k in range(5, 10)]
+    finally:
+        pub_node.destroy_node()
+        sub_node.destroy_node()
+
+
+def test_topics_without_a_local_publisher_are_not_linked(ros):
+    sub_node = _Sub(context=ros.context)
+    try:
+        assert link_local([sub_node]) == {}
+        other = LctNode(context=ros.context)
+        other.create_publisher(Vector3Stamped, '/inproc/elsewhere', 10)
+        assert link_local([other, sub_node]) == {}
+        assert '/inproc/x' in {s.topic_name for s in sub_node.subscriptions}
+        other.destroy_node()
+    finally:
+        sub_node.destroy_node()
+
+
+class _Ticking(LctNode):
+    NODE_NAME = 'inproc_ticker'
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.ticks, self.fail_at = [], set()
+
+    def on_tick(self):
+        self.ticks.append(time.time_ns())
+        if len(self.ticks) in self.fail_at:
+            raise RuntimeError(f'tick {len(self.ticks)} fails')
+
+
+def test_grid_ticker_is_never_early_never_drifts_survives_a_fault_and_stops(ros):
+    node = _Ticking(context=ros.context)
+    node.fail_at = {3, 4}
+    period, offset = 10_000_000, 100_000
+    epoch = (time.time_ns() // 1_000_000 + 20) * 1_000_000          # a whole ms, 20 ms ahead
+    ticker = GridTicker(node, period, epoch, node.on_tick, offset)
+    try:
+        wait_until(lambda: len(node.ticks) >= 40, 10.0, what='40 ticks')
+    finally:
+        ticker.cancel()
+        ticker.join(2.0)
+    assert not ticker._thread.is_alive()
+    n_stopped = len(node.ticks)
+    ks = [(t - epoch - offset) // period for t in node.ticks]
+    phases_ms = sorted(((t - epoch - offset) % period) * 1e-6 for t in node.ticks)
+    # never before its grid point (phase >= 0 by construction of ks), one tick per grid slot
+    # (a late wake-up may skip slots under load, never repeat one), from the first slot on
+    assert ks[0] == 0 and all(b > a for a, b in zip(ks, ks[1:]))
+    assert all(t >= epoch + offset + k * period for t, k in zip(node.ticks, ks))
+    # clock_nanosleep wakes ~0.1 ms late here; 1 ms (a tenth of the period) leaves room for load
+    assert phases_ms[len(phases_ms) // 2] < 1.0
+    # the two faulty ticks were counted by the guard and the ticker went on
+    assert node.callback_errors.total == 2
+    # nothing after cancel: the thread has ended
+    assert len(node.ticks) == n_stopped
+    node.destroy_node()
+
+
+def _run(args, env=None, timeout=60):
+    return subprocess.run([sys.executable, '-m', 'lct_ff.nodes.gyro_calibrator', *args],
+                          cwd=ROOT, env={**os.environ, **(env or {})}, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize('value', ['150', '-3'])
+def test_rt_priority_out_of_range_exits_2_naming_the_option(value):
+    res = _run(['--rt-priority', value])
+    assert res.returncode == 2, res.stderr
+    assert '--rt-priority must be 1..99' in res.stderr and value in res.stderr
+
+
+def test_set_realtime_makes_every_later_thread_fifo_or_says_why_not():
+    code = ('import os, threading\n'
+            'from lct_ff.nodes.runner import set_realtime\n'
+            'print(set_realtime(7))\n'
+            'out = []\n'
+            't = threading.Thread(target=lambda: out.append(os.sched_getscheduler(0)))\n'
+            't.start(); t.join()\n'
+            'print(os.sched_getscheduler(0) == os.SCHED_FIFO, out[0] == os.SCHED_FIFO,\n'
+            '      os.sched_getparam(0).sched_priority)\n')
+    res = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=30)
+    assert res.returncode == 0, res.stderr
+    report, state = res.stdout.splitlines()
+    if report.startswith('real-time priority 7 refused'):
+        assert state == 'False False 0'          # no privilege: normal scheduling, said so
+    else:
+        assert report == 'SCHED_FIFO priority 7' and state == 'True True 7'
+
+
+def test_composed_node_process_reports_its_direct_topics():
+    """The composed runner links the graph's own topics (and leaves the target on DDS)."""
+    env = {'LCT_FF_EXECUTOR': 'events'}
+    proc = subprocess.Popen([sys.executable, '-m', 'lct_ff.nodes.composed', '--ros-args',
+                             '-p', 'epoch_ns:=-1'], cwd=ROOT, env={**os.environ, **env},
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'direct in-process delivery' in line:
+                break
+        proc.send_signal(2)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = ''.join(lines)
+    for topic, n in (('/adcs/attitude', 2), ('/gyro/rate_raw', 1), ('/gyro/rate', 1),
+                     ('/lct/attitude', 1)):
+        assert f'{topic} ({n} local subscribers)' in text, text
+    assert '/lct/target_attitude' not in text.split('direct in-process delivery')[-1]
