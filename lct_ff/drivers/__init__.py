@@ -5,6 +5,7 @@
 - :mod:`.terminal_link` — pyserial link to the MCU: gyro frames in, attitude / FSM frames out
 - :mod:`.hexapod` — Newport XPS/HXP TCP ASCII client and pose → quaternion conversion
 - :mod:`.emulators` — terminal (pty) and hexapod controller (TCP 127.0.0.1) emulators
+- :mod:`.emulator_cli` — the command line of ``scripts/emulate_*.py`` (:func:`run_emulator`)
 - :mod:`.backends` — the hardware backends the nodes plug in
 
 Wire formats and how to connect the real bench: ``docs/hardware.md``.
