@@ -16,6 +16,19 @@ import time
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+#: ``[sys.executable, '-c', CLI_CODE, *args]`` runs ``lct-ff *args`` from this checkout
+CLI_CODE = 'import sys; from lct_ff.cli import main; sys.exit(main())'
+
+
+def child_env() -> dict:
+    """The test run's environment for a child process, with this checkout as PYTHONPATH."""
+    return {**os.environ, 'PYTHONPATH': str(ROOT)}
+
+
+def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``lct-ff *args`` in a child process from the checkout; output captured as text."""
+    return subprocess.run([sys.executable, '-c', CLI_CODE, *args], cwd=ROOT, env=child_env(),
+                          capture_output=True, text=True, timeout=timeout)
 
 
 def poll_until(pred, timeout_s: float = 5.0) -> bool:

@@ -5,16 +5,15 @@ import subprocess
 import sys
 
 import pytest
-from ros_helpers import ROOT
+from ros_helpers import CLI_CODE, ROOT
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_composed_bench_through_the_cli(tmp_path):
     out = tmp_path / 'summary.json'
-    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
-    res = subprocess.run([sys.executable, '-c', code, 'bench', '--composed', '--duration', '8',
-                          '--json', str(out), '--no-record', '--quiet',
+    res = subprocess.run([sys.executable, '-c', CLI_CODE, 'bench', '--composed', '--duration',
+                          '8', '--json', str(out), '--no-record', '--quiet',
                           '--run-dir', str(tmp_path / 'run')],
                          cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

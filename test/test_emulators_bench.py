@@ -3,30 +3,21 @@ hexapod TCP on 127.0.0.1) against the emulators, run as a user runs it."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
-import subprocess
-import sys
 
 import pytest
+from ros_helpers import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION_S = 15.0
-
-
-def _cli(*args, timeout):
-    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
-    return subprocess.run([sys.executable, '-c', code, *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout,
-                          env={**os.environ, 'PYTHONPATH': str(ROOT)})
 
 
 @pytest.fixture(scope='module')
 def summary(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('hil')
     out = tmp / 'summary.json'
-    r = _cli('bench', '--hil-emulated', '--duration', str(DURATION_S), '--json', str(out),
-             '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=200)
+    r = run_cli('bench', '--hil-emulated', '--duration', str(DURATION_S), '--json', str(out),
+                '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'emulated HIL' in r.stdout
     return json.loads(out.read_text())

@@ -2,7 +2,6 @@
 replaying a bag to a subscriber in another process over Fast DDS, with /clock."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -12,6 +11,7 @@ import time
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import pytest
 from rclpy.serialization import serialize_message
+from ros_helpers import child_env
 from std_msgs.msg import String
 
 from lct_ff.bag import BagWriter, BagWriterSettings
@@ -137,22 +137,18 @@ print(json.dumps(got), flush=True)
 '''
 
 
-def _env():
-    return {**os.environ, 'PYTHONPATH': str(ROOT)}
-
-
 def _player(bag, *params):
     args = [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}']
     for p in params:
         args += ['-p', p]
-    return subprocess.Popen(args, cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
+    return subprocess.Popen(args, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
 
 def _subscriber(want, timeout=30):
     proc = subprocess.Popen(
         [sys.executable, '-c', SUBSCRIBER.format(root=str(ROOT), want=want, timeout=timeout)],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == 'ready'
     return proc
 
@@ -212,7 +208,7 @@ def test_player_rejects_bad_parameters(bag, params, match):
     for p in params:
         args += ['-p', p]
     start = time.monotonic()
-    proc = subprocess.run(args, cwd=ROOT, env=_env(), capture_output=True, text=True,
+    proc = subprocess.run(args, cwd=ROOT, env=child_env(), capture_output=True, text=True,
                           timeout=30)
     assert proc.returncode == 2, proc.stderr
     assert match in proc.stderr and time.monotonic() - start < 30

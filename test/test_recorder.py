@@ -3,7 +3,6 @@ mcap, compare every value with what was published; late topics, QoS matching, SI
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -12,6 +11,7 @@ import sys
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import pytest
+from ros_helpers import child_env
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 import yaml
@@ -117,7 +117,7 @@ def _recorder(bag: Path, *extra: str) -> subprocess.Popen:
             '-p', f'output:={bag}', '-p', 'exclude_regex:=/private/.*',
             '-p', 'discovery_period_s:=0.2', '-p', 'chunk_size_bytes:=16384', *extra]
     return subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env={**os.environ, 'PYTHONPATH': str(ROOT)})
+                            text=True, env=child_env())
 
 
 def _stop(proc: subprocess.Popen, sig=signal.SIGINT) -> str:

@@ -2,7 +2,6 @@
 a publisher process, the CLI in another, Fast DDS between them."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 import re
 import signal
@@ -11,6 +10,7 @@ import sys
 
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import CLI_CODE, child_env, run_cli
 from std_msgs.msg import String
 
 from lct_ff.bag import iter_raw
@@ -48,21 +48,11 @@ while time.monotonic() < end:
 '''
 
 
-def _env():
-    return {**os.environ, 'PYTHONPATH': str(ROOT)}
-
-
-def _cli(*args, timeout=60):
-    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
-    return subprocess.run([sys.executable, '-c', code, *args], cwd=ROOT, env=_env(),
-                          capture_output=True, text=True, timeout=timeout)
-
-
 @pytest.fixture(scope='module')
 def publisher():
     proc = subprocess.Popen([sys.executable, '-c', PUBLISHER.format(root=str(ROOT), hz=50,
                                                                     life=90)],
-                            env=_env(), stdout=subprocess.PIPE, text=True)
+                            env=child_env(), stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == 'up'
     yield proc
     proc.kill()
@@ -71,7 +61,7 @@ def publisher():
 
 @pytest.mark.timeout(60)
 def test_topic_list(publisher):
-    out = _cli('topic', 'list', '-v', '--timeout', '20')
+    out = run_cli('topic', 'list', '-v', '--timeout', '20')
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert any(ln.startswith('/cli/rate [geometry_msgs/msg/Vector3Stamped] 1 publisher(s)')
@@ -81,7 +71,7 @@ def test_topic_list(publisher):
 
 @pytest.mark.timeout(60)
 def test_topic_echo(publisher):
-    out = _cli('topic', 'echo', '/cli/rate', '-n', '3', '--timeout', '20')
+    out = run_cli('topic', 'echo', '/cli/rate', '-n', '3', '--timeout', '20')
     assert out.returncode == 0, out.stderr
     import yaml
     docs = [d for d in yaml.safe_load_all(out.stdout.replace('---\n', '\n---\n')) if d]
@@ -91,13 +81,13 @@ def test_topic_echo(publisher):
     assert all(d['vector']['y'] == 0.5 and d['vector']['z'] == -2.0 and
                d['header']['frame_id'] == 'cli' for d in docs)
     # a best-effort publisher is received too (QoS adapted to the offer)
-    out = _cli('topic', 'echo', '/cli/note', '-n', '1', '--timeout', '20')
+    out = run_cli('topic', 'echo', '/cli/note', '-n', '1', '--timeout', '20')
     assert out.returncode == 0 and re.match(r"data: n\d+", out.stdout), out.stdout
 
 
 @pytest.mark.timeout(60)
 def test_topic_hz(publisher):
-    out = _cli('topic', 'hz', '/cli/rate', '-n', '2', '--timeout', '20')
+    out = run_cli('topic', 'hz', '/cli/rate', '-n', '2', '--timeout', '20')
     assert out.returncode == 0, out.stderr
     rates = [float(x) for x in re.findall(r'average rate: ([0-9.]+)', out.stdout)]
     assert len(rates) == 2
@@ -107,7 +97,7 @@ def test_topic_hz(publisher):
 
 @pytest.mark.timeout(60)
 def test_echo_without_publisher_fails_cleanly():
-    out = _cli('topic', 'echo', '/cli/nobody', '--timeout', '0.5')
+    out = run_cli('topic', 'echo', '/cli/nobody', '--timeout', '0.5')
     assert out.returncode == 2
     assert "no publisher on '/cli/nobody'" in out.stderr
 
@@ -160,12 +150,11 @@ def test_bag_record_sigkill_recover_loses_at_most_last_chunk(tmp_path):
     message: ``lct-ff bag recover`` returns a valid bag missing at most the open chunk."""
     chunk, n = 4096, 1000
     bag = tmp_path / 'killed'
-    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
-    rec = subprocess.Popen([sys.executable, '-c', code, 'bag', 'record', '/count', '-o',
-                            str(bag), '--chunk-size', str(chunk)], cwd=ROOT, env=_env(),
+    rec = subprocess.Popen([sys.executable, '-c', CLI_CODE, 'bag', 'record', '/count', '-o',
+                            str(bag), '--chunk-size', str(chunk)], cwd=ROOT, env=child_env(),
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pub = subprocess.Popen([sys.executable, '-c', COUNTER.format(root=str(ROOT), n=n)],
-                           env=_env(), stdout=subprocess.PIPE, text=True)
+                           env=child_env(), stdout=subprocess.PIPE, text=True)
     try:
         # every sample acknowledged = received by the recorder, so what the bag lacks was
         # lost by the kill, not by the transport
@@ -177,7 +166,7 @@ def test_bag_record_sigkill_recover_loses_at_most_last_chunk(tmp_path):
         pub.wait(timeout=10)
     mcap = bag / 'killed_0.mcap'
     assert not (bag / 'metadata.yaml').exists()
-    out = _cli('bag', 'recover', str(mcap), '-o', str(tmp_path / 'rec'))
+    out = run_cli('bag', 'recover', str(mcap), '-o', str(tmp_path / 'rec'))
     assert out.returncode == 0, out.stderr
     assert re.match(r'recovered \d+ messages in \d+ complete chunks', out.stdout)
     # (compare decoded values: DDS pads the CDR payload to 4 bytes, serialize_message not)
@@ -189,17 +178,16 @@ def test_bag_record_sigkill_recover_loses_at_most_last_chunk(tmp_path):
     record = 31 + len(serialize_message(String(data='00000000')))
     assert 0 <= n - len(got) <= chunk // record + 1
     assert len(got) >= n - (chunk // record + 1) > 0
-    info = _cli('bag', 'info', str(tmp_path / 'rec'))
+    info = run_cli('bag', 'info', str(tmp_path / 'rec'))
     assert info.returncode == 0 and f'messages:   {len(got)}' in info.stdout
 
 
 @pytest.mark.timeout(120)
 def test_bag_record_sigint_then_info(tmp_path, publisher):
     bag = tmp_path / 'clean'
-    code = 'import sys; from lct_ff.cli import main; sys.exit(main())'
-    rec = subprocess.Popen([sys.executable, '-c', code, 'bag', 'record', '--include',
+    rec = subprocess.Popen([sys.executable, '-c', CLI_CODE, 'bag', 'record', '--include',
                             '/cli/.*', '-o', str(bag), '--compression', 'lz4'], cwd=ROOT,
-                           env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
     mcap = bag / 'clean_0.mcap'
     # wait (bounded) until the first chunk reached the disk (flush period 1 s)
@@ -210,7 +198,7 @@ def test_bag_record_sigint_then_info(tmp_path, publisher):
     rec.send_signal(signal.SIGINT)
     out, _ = rec.communicate(timeout=30)
     assert rec.returncode == 0, out
-    info = _cli('bag', 'info', str(bag))
+    info = run_cli('bag', 'info', str(bag))
     assert info.returncode == 0, info.stderr
     assert 'lz4' in info.stdout and '/cli/rate' in info.stdout and '/cli/note' in info.stdout
     assert '/rosout' not in info.stdout
