@@ -29,6 +29,7 @@ from rclpy.exceptions import (
 from rclpy.parameter import Parameter
 
 from lct_ff.errors import LctFfError
+from lct_ff.nodes.inprocess import CALLBACK_LOCK
 
 
 class ParameterStartupError(LctFfError):
@@ -203,7 +204,6 @@ class ParameterSet:
         return SetParametersResult(successful=True)
 
     def _post_set(self, params: list[Parameter]) -> None:
-        from lct_ff.nodes.inprocess import CALLBACK_LOCK
         changed = {}
         with CALLBACK_LOCK:         # a source's ticker thread reads values and the backend
             for p in params:
