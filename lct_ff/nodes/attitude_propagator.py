@@ -91,7 +91,9 @@ class AttitudePropagatorNode(LctNode):
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
         self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS)
+        # serialized (convert's CDR fast path): no message objects at the stream rate
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS,
+                                 raw=True)
 
     # ---------------------------------------------------------------------------------------
     def on_adcs(self, msg: QuaternionStamped) -> None:
@@ -123,7 +125,7 @@ class AttitudePropagatorNode(LctNode):
         self.reset_ns = t_ns
         self.resets += 1
 
-    def on_gyro(self, msg: Vector3Stamped) -> None:
+    def on_gyro(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gyro_gate, msg, convert.vector3_from_msg,
                            'gyro rate', 'gyro', Topics.GYRO_RATE,
                            max_abs=self.params['max_rate_rad_s'])

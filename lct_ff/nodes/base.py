@@ -280,7 +280,13 @@ class TimeBase:
         return (int(t_ns) - self.origin_ns) * 1e-9
 
 
-def create_grid_timer(node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
+#: a source ticks this long after each sample time: the sample is due by then, and a
+#: wake-up from clock_nanosleep takes longer than this anyway (~0.1 ms here)
+GRID_OFFSET_NS = 20_000
+
+
+def create_grid_timer(node, period_ns: int, epoch_ns: int, callback,
+                      offset_ns: int = GRID_OFFSET_NS):
     """A ticker that calls ``callback`` right after each grid point ``epoch_ns + k * period``.
 
     On wall-clock ROS time it is a :class:`GridTicker` thread: rcl timers under the
@@ -309,7 +315,8 @@ class GridTicker:
     #: timer slack (ns) requested for the ticker thread (Linux prctl PR_SET_TIMERSLACK)
     TIMER_SLACK_NS = 1000
 
-    def __init__(self, node, period_ns: int, epoch_ns: int, callback, offset_ns: int = 100_000):
+    def __init__(self, node, period_ns: int, epoch_ns: int, callback,
+                 offset_ns: int = GRID_OFFSET_NS):
         import threading
         self._callback = guarded(node, f'ticker/{getattr(callback, "__qualname__", "tick")}',
                                  callback, (0,))
@@ -334,11 +341,12 @@ class GridTicker:
         period, base = self.period_ns, self.epoch_ns + self.offset_ns
         k = max(0, -(-(_time.time_ns() - base) // period))
         while not self._stop:
-            wait_ns = base + k * period - _time.time_ns()
-            if wait_ns > 0:
+            # sleep measures a relative (monotonic) interval: re-check against the wall clock
+            # the samples are stamped with, so that a tick never runs before its grid point
+            while (wait_ns := base + k * period - _time.time_ns()) > 0 and not self._stop:
                 _time.sleep(wait_ns * 1e-9)
-                if self._stop:
-                    break
+            if self._stop:
+                break
             try:
                 self._callback()          # guarded: counted, logged, and the ticker goes on
             except Exception:             # re-raised by the guard only after shutdown

@@ -7,10 +7,26 @@ between geometry_msgs and the core's arrays (scalar-last quaternions ``[x, y, z,
 Validation is part of conversion: :func:`quaternion_from_msg` and :func:`vector3_from_msg` raise
 :class:`lct_ff.errors.LctFfError` on NaN/inf, a zero or non-unit quaternion, so a node rejects a
 malformed message before it can reach an estimator.
+
+Serialized fast path
+--------------------
+The 200 Hz - 1 kHz streams (``Vector3Stamped``, ``QuaternionStamped``) travel serialized: the
+writers (:class:`Vector3StampedWriter`, :class:`QuaternionStampedWriter`) pack the CDR bytes
+with one precompiled :class:`struct.Struct` and rclpy publishes them as they are, and the
+nodes subscribe with ``raw=True`` and decode with :func:`vector3_from_msg` /
+:func:`quaternion_from_msg`, which take either a message or its bytes. That skips building
+four Python message objects per sample on each side (rosidl's ``__init__`` and field
+setters) and rclpy's conversion: a 200 Hz hop costs ~35 % less CPU in the subscriber and
+~20 % less in the publisher (docs/nodes.md). The layout is plain CDR (XCDR1, what
+rmw_fastrtps writes), little or big endian by the encapsulation header; anything else is
+decoded through ``rclpy.serialization``. Tests check both directions against rclpy's own
+serialization for every frame-id length modulo 8.
 """
 from __future__ import annotations
 
+import functools
 import math
+import struct
 
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -60,24 +76,29 @@ def quaternion_to_array(q_msg) -> np.ndarray:
     return np.array([q_msg.x, q_msg.y, q_msg.z, q_msg.w], dtype=float)
 
 
-def quaternion_from_msg(msg: QuaternionStamped,
+def quaternion_from_msg(msg: QuaternionStamped | bytes,
                         name: str = 'quaternion') -> tuple[int, np.ndarray]:
-    """``(stamp_ns, q)`` of a ``QuaternionStamped``; the quaternion checked and normalised.
+    """``(stamp_ns, q)`` of a ``QuaternionStamped`` (or its CDR bytes, from a ``raw=True``
+    subscription); the quaternion checked and normalised.
 
     Raises
     ------
     LctFfError
         A NaN/inf component, zero norm, or a norm further than :data:`WIRE_UNIT_NORM_TOL` from 1.
     """
-    mq = msg.quaternion
-    x, y, z, w = mq.x, mq.y, mq.z, mq.w
+    if isinstance(msg, bytes):
+        t_ns, (x, y, z, w) = stamped_from_cdr(msg, 4, name, QuaternionStamped)
+    else:
+        mq = msg.quaternion
+        x, y, z, w = mq.x, mq.y, mq.z, mq.w
+        t_ns = stamp_to_ns(msg.header.stamp)
     n2 = x * x + y * y + z * z + w * w
     # fast path in plain floats (a node checks every sample); the slow path names the fault
     if not (math.isfinite(n2) and abs(math.sqrt(n2) - 1.0) <= WIRE_UNIT_NORM_TOL):
         as_quaternion([x, y, z, w], name, tol=WIRE_UNIT_NORM_TOL)
         raise LctFfError(f'{name} must be finite with unit norm, got {[x, y, z, w]}')
     n = math.sqrt(n2)
-    return stamp_to_ns(msg.header.stamp), np.array((x / n, y / n, z / n, w / n))
+    return t_ns, np.array((x / n, y / n, z / n, w / n))
 
 
 def quaternion_stamped(t_ns: int, q, frame_id: str) -> QuaternionStamped:
@@ -98,13 +119,19 @@ def vector3_to_array(v_msg) -> np.ndarray:
     return np.array([v_msg.x, v_msg.y, v_msg.z], dtype=float)
 
 
-def vector3_from_msg(msg: Vector3Stamped, name: str = 'vector') -> tuple[int, np.ndarray]:
-    """``(stamp_ns, v)`` of a ``Vector3Stamped``; NaN/inf raise :class:`LctFfError`."""
-    mv = msg.vector
-    x, y, z = mv.x, mv.y, mv.z
+def vector3_from_msg(msg: Vector3Stamped | bytes,
+                     name: str = 'vector') -> tuple[int, np.ndarray]:
+    """``(stamp_ns, v)`` of a ``Vector3Stamped`` (or its CDR bytes, from a ``raw=True``
+    subscription); NaN/inf raise :class:`LctFfError`."""
+    if isinstance(msg, bytes):
+        t_ns, (x, y, z) = stamped_from_cdr(msg, 3, name, Vector3Stamped)
+    else:
+        mv = msg.vector
+        x, y, z = mv.x, mv.y, mv.z
+        t_ns = stamp_to_ns(msg.header.stamp)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         as_vector3([x, y, z], name)
-    return stamp_to_ns(msg.header.stamp), np.array((x, y, z))
+    return t_ns, np.array((x, y, z))
 
 
 def vector3_stamped(t_ns: int, v, frame_id: str) -> Vector3Stamped:
@@ -138,42 +165,91 @@ def temperature_from_msg(msg) -> tuple[int, float]:
 # --------------------------------------------------------------------------------------------
 # reusable outgoing messages (the hot path of 200 Hz - 1 kHz streams)
 # --------------------------------------------------------------------------------------------
-class QuaternionStampedWriter:
-    """One ``QuaternionStamped`` refilled per sample: ~1 µs instead of ~15 µs to construct.
+class _StampedWriter:
+    """The serialized message of one stamped stream, packed per sample (see the module
+    docstring): ``fill(t_ns, values)`` returns the CDR bytes that ``publish`` sends as they
+    are (~1.5 µs; building and refilling a message object costs more and rclpy then converts
+    it field by field)."""
 
-    rclpy serialises a message inside ``publish``, so reusing the object is safe once the
-    call has returned. ``fill(t_ns, q)`` returns the message; ``q = [x, y, z, w]``.
+    N = 0
+
+    def __init__(self, frame_id: str):
+        self.frame_id = frame_id
+        self._fid = frame_id.encode() + b'\0'
+        self._pack = _stamped_struct('<', len(self._fid), self.N).pack
+
+    def fill(self, t_ns: int, values) -> bytes:
+        sec, nsec = divmod(int(t_ns), NS_PER_S)
+        return self._pack(CDR_LE_HEADER, sec, nsec, len(self._fid), self._fid,
+                          *np.asarray(values, dtype=float).tolist())
+
+
+class QuaternionStampedWriter(_StampedWriter):
+    """Serialized ``QuaternionStamped`` per sample; ``fill(t_ns, q)``, ``q = [x, y, z, w]``."""
+
+    N = 4
+
+
+class Vector3StampedWriter(_StampedWriter):
+    """Serialized ``Vector3Stamped`` per sample; ``fill(t_ns, v)``, ``v = [x, y, z]``."""
+
+    N = 3
+
+
+# --------------------------------------------------------------------------------------------
+# plain CDR of Header + n float64 (the serialized fast path)
+# --------------------------------------------------------------------------------------------
+#: the encapsulation rmw_fastrtps writes: plain CDR (XCDR1), little endian, options 0
+CDR_LE_HEADER = b'\x00\x01\x00\x00'
+_CDR_ENDIAN = {b'\x00\x01': '<', b'\x00\x00': '>'}
+_CDR_HEAD = {e: struct.Struct(e + 'iII') for e in '<>'}
+
+
+@functools.lru_cache(maxsize=64)
+def _stamped_struct(endian: str, frame_len: int, n: int) -> struct.Struct:
+    """Encapsulation, ``stamp.sec`` (int32), ``stamp.nanosec`` (uint32), ``frame_id`` (uint32
+    length counting the NUL, the bytes), padding to 8 (offsets count from the end of the
+    4-byte encapsulation), then ``n`` float64."""
+    pad = -(12 + frame_len) % 8
+    return struct.Struct(f'{endian}4siII{frame_len}s{pad}x{n}d')
+
+
+@functools.lru_cache(maxsize=8)
+def _doubles(endian: str, n: int) -> struct.Struct:
+    return struct.Struct(f'{endian}{n}d')
+
+
+def stamped_from_cdr(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tuple]:
+    """``(stamp_ns, (n floats))`` of a serialized ``Header`` + ``n`` float64 message.
+
+    Plain CDR (either byte order) is unpacked directly; another encapsulation is handed to
+    ``rclpy.serialization.deserialize_message(buf, msg_type)``. A buffer too short for its
+    own frame-id length raises :class:`LctFfError` naming ``name``.
     """
+    endian = _CDR_ENDIAN.get(buf[:2])
+    if endian is None or buf[2:4] != b'\x00\x00':
+        return _stamped_via_rclpy(buf, n, name, msg_type)
+    if len(buf) < 16:
+        raise LctFfError(f'{name}: a serialized message of {len(buf)} bytes is too short '
+                         f'(header needs 16)')
+    sec, nsec, frame_len = _CDR_HEAD[endian].unpack_from(buf, 4)
+    offset = 16 + frame_len + (-(12 + frame_len) % 8)
+    if frame_len < 1 or offset + 8 * n > len(buf):
+        raise LctFfError(f'{name}: a serialized message of {len(buf)} bytes is truncated '
+                         f'(frame id of {frame_len} bytes, {n} float64 expected)')
+    return sec * NS_PER_S + nsec, _doubles(endian, n).unpack_from(buf, offset)
 
-    def __init__(self, frame_id: str):
-        self.msg = QuaternionStamped()
-        self.msg.header.frame_id = frame_id
 
-    def fill(self, t_ns: int, q) -> QuaternionStamped:
-        m = self.msg
-        st = m.header.stamp
-        st.sec, st.nanosec = divmod(int(t_ns), NS_PER_S)
-        x, y, z, w = np.asarray(q, dtype=float).tolist()
-        mq = m.quaternion
-        mq.x, mq.y, mq.z, mq.w = x, y, z, w
-        return m
-
-
-class Vector3StampedWriter:
-    """One ``Vector3Stamped`` refilled per sample (see :class:`QuaternionStampedWriter`)."""
-
-    def __init__(self, frame_id: str):
-        self.msg = Vector3Stamped()
-        self.msg.header.frame_id = frame_id
-
-    def fill(self, t_ns: int, v) -> Vector3Stamped:
-        m = self.msg
-        st = m.header.stamp
-        st.sec, st.nanosec = divmod(int(t_ns), NS_PER_S)
-        x, y, z = np.asarray(v, dtype=float).tolist()
-        mv = m.vector
-        mv.x, mv.y, mv.z = x, y, z
-        return m
+def _stamped_via_rclpy(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tuple]:
+    from rclpy.serialization import deserialize_message
+    try:
+        msg = deserialize_message(buf, msg_type)
+    except Exception as exc:  # noqa: BLE001 - rclpy raises plain exceptions on bad bytes
+        raise LctFfError(f'{name}: cannot deserialize {len(buf)} bytes as '
+                         f'{msg_type.__name__}: {exc}') from None
+    body = msg.quaternion if n == 4 else msg.vector
+    fields = (body.x, body.y, body.z, body.w) if n == 4 else (body.x, body.y, body.z)
+    return stamp_to_ns(msg.header.stamp), fields
 
 
 # --------------------------------------------------------------------------------------------

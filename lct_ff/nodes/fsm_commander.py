@@ -147,8 +147,9 @@ class FsmCommanderNode(LctNode):
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
         self.w_cmd = convert.Vector3StampedWriter(self.params['frame_id'])
         self.w_dac = convert.Vector3StampedWriter(self.params['frame_id'])
+        # serialized (convert's CDR fast path): no message objects at the stream rate
         self.create_subscription(QuaternionStamped, Topics.LCT_ATTITUDE, self.on_attitude,
-                                 STREAM_QOS)
+                                 STREAM_QOS, raw=True)
         self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target, LATCHED_QOS)
 
     def _target_from_params(self) -> np.ndarray:
@@ -170,7 +171,7 @@ class FsmCommanderNode(LctNode):
         self.q_target = got[1]
         self.target_source = 'topic'
 
-    def on_attitude(self, msg: QuaternionStamped) -> None:
+    def on_attitude(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gate, msg, convert.quaternion_from_msg,
                            'LCT attitude', 'attitude', Topics.LCT_ATTITUDE)
         if got is None:

@@ -108,7 +108,9 @@ class GyroCalibratorNode(LctNode):
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE, STREAM_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, STREAM_QOS)
+        # serialized (convert's CDR fast path): no message objects at the stream rate
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, STREAM_QOS,
+                                 raw=True)
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
 
     def _on_change(self, changed: dict) -> None:
@@ -116,7 +118,7 @@ class GyroCalibratorNode(LctNode):
             self.calibration = _calibration(self.params.values)
             self.get_logger().info('static calibration replaced at run time')
 
-    def on_raw(self, msg: Vector3Stamped) -> None:
+    def on_raw(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.raw_gate, msg, convert.vector3_from_msg,
                            'raw gyro rate', 'gyro', Topics.GYRO_RAW,
                            max_abs=self.params['max_rate_rad_s'])

@@ -18,7 +18,8 @@ process directly, as rclcpp's intra-process communication does:
 
 - the subscribers' DDS subscriptions are destroyed, and each ``publish(msg)`` of that topic
   calls their callbacks in the publishing thread, in subscription order, with the message
-  object itself;
+  object (or the serialized bytes) itself, converted only where a subscriber wants the
+  other form (``raw=True`` or not);
 - the message still goes to DDS when (and only when) a subscriber outside the process is
   matched (a recorder, the bench monitor, ``lct-ff topic echo``), so the topic looks the same
   from outside;
@@ -55,11 +56,11 @@ def link_local(nodes) -> dict[str, int]:
     linked = {}
     for topic, publishers in pubs.items():
         local = [(n, s) for n, s in subs.get(topic, ()) if topic not in _INFRASTRUCTURE
-                 and all(s.msg_type is p.msg_type for p in publishers) and not s.raw
+                 and all(s.msg_type is p.msg_type for p in publishers)
                  and s._callback_type == s.CallbackType.MessageOnly]
         if not local:
             continue
-        callbacks = tuple(s.callback for _, s in local)
+        callbacks = tuple((s.callback, s.raw, s.msg_type) for _, s in local)
         for node, s in local:
             node.destroy_subscription(s)
         for p in publishers:
@@ -69,12 +70,19 @@ def link_local(nodes) -> dict[str, int]:
 
 
 def _direct_publish(publisher, callbacks):
+    from rclpy.serialization import deserialize_message, serialize_message
     dds_publish = publisher.publish           # the bound rclpy method
     count = publisher.get_subscription_count
 
     def publish(msg) -> None:
-        for cb in callbacks:
-            cb(msg)
+        serialized = isinstance(msg, bytes)   # lct_ff's stream writers publish CDR bytes
+        for cb, raw, msg_type in callbacks:
+            if raw == serialized:
+                cb(msg)
+            elif raw:                         # a raw=True subscriber of a message object
+                cb(serialize_message(msg))
+            else:                             # a typed subscriber of serialized bytes
+                cb(deserialize_message(msg, msg_type))
         if count():                           # matched subscribers outside this process
             dds_publish(msg)
     publish.__doc__ = f'Direct in-process delivery of {publisher.topic_name} (and DDS if ' \
