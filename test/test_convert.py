@@ -87,3 +87,73 @@ def test_temperature_round_trip():
     bad = convert.temperature_msg(7, float('nan'), 'gyro')
     with pytest.raises(LctFfError, match='finite'):
         convert.temperature_from_msg(bad)
+
+
+# --------------------------------------------------------------------------------------------
+# the serialized (CDR) fast path of the stream topics
+# --------------------------------------------------------------------------------------------
+T_NS = 1_765_000_000_123_456_789
+
+
+@pytest.mark.parametrize('frame_id', ['', 'a', 'gyro', 'lct_body', 'abcdefghi', 'ü_frame'])
+def test_writers_pack_what_rclpy_deserialises_and_decode_what_rclpy_serialises(frame_id):
+    """Every frame-id length modulo 8 (the padding before the float64s), and UTF-8."""
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    v = (1.5, -2.0, 3.25)
+    q = (0.0, 0.0, 0.6, 0.8)
+    b = convert.Vector3StampedWriter(frame_id).fill(T_NS, np.array(v))
+    m = deserialize_message(b, Vector3Stamped)
+    assert (m.header.frame_id, convert.stamp_to_ns(m.header.stamp)) == (frame_id, T_NS)
+    assert (m.vector.x, m.vector.y, m.vector.z) == v
+    ref = serialize_message(m)
+    assert len(ref) == len(b) and ref[:4] == convert.CDR_LE_HEADER
+    t, got = convert.vector3_from_msg(ref, 'rate')
+    assert t == T_NS and got.tolist() == list(v)
+    bq = convert.QuaternionStampedWriter(frame_id).fill(T_NS, q)
+    mq = deserialize_message(bq, QuaternionStamped)
+    assert (mq.quaternion.x, mq.quaternion.y, mq.quaternion.z, mq.quaternion.w) == q
+    t, got = convert.quaternion_from_msg(serialize_message(mq), 'attitude')
+    assert t == T_NS and got.tolist() == list(q)
+    # the typed path gives the same answer
+    assert convert.vector3_from_msg(m)[1].tolist() == list(v)
+
+
+def test_big_endian_cdr_is_decoded():
+    import struct
+    fid = b'gyro\0'
+    buf = struct.pack('>4siII5s7x3d', b'\x00\x00\x00\x00', 12, 34, len(fid), fid, 1.0, 2.0, 3.0)
+    t, v = convert.vector3_from_msg(buf)
+    assert t == 12 * 1_000_000_000 + 34 and v.tolist() == [1.0, 2.0, 3.0]
+
+
+def test_other_encapsulations_go_through_rclpy_and_bad_bytes_are_rejected_by_name():
+    w = convert.Vector3StampedWriter('gyro')
+    good = w.fill(T_NS, (1.0, 2.0, 3.0))
+    # a truncated buffer names the input and the sizes
+    with pytest.raises(LctFfError, match=r'raw gyro rate: .* 40 bytes is truncated'):
+        convert.vector3_from_msg(good[:40], 'raw gyro rate')
+    with pytest.raises(LctFfError, match='too short'):
+        convert.vector3_from_msg(good[:10], 'raw gyro rate')
+    # a frame-id length pointing past the end
+    bad_len = good[:12] + (1000).to_bytes(4, 'little') + good[16:]
+    with pytest.raises(LctFfError, match='truncated'):
+        convert.vector3_from_msg(bad_len, 'raw gyro rate')
+    # not plain CDR (e.g. XCDR2 0x0007): rclpy is asked, and its refusal is named
+    with pytest.raises(LctFfError, match='cannot deserialize'):
+        convert.vector3_from_msg(b'\x00\x07\x00\x00' + b'\xff' * 3, 'raw gyro rate')
+
+
+@pytest.mark.parametrize('values, match', [((np.nan, 0.0, 0.0), 'finite'),
+                                           ((0.0, np.inf, 0.0), 'finite')])
+def test_serialized_nan_is_rejected_like_a_message(values, match):
+    buf = convert.Vector3StampedWriter('gyro').fill(T_NS, values)
+    with pytest.raises(LctFfError, match=match):
+        convert.vector3_from_msg(buf, 'raw gyro rate')
+
+
+@pytest.mark.parametrize('q', [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 2.0), (np.nan, 0, 0, 1)])
+def test_serialized_bad_quaternion_is_rejected(q):
+    buf = convert.QuaternionStampedWriter('lct_body').fill(T_NS, q)
+    with pytest.raises(LctFfError):
+        convert.quaternion_from_msg(buf, 'LCT attitude')
