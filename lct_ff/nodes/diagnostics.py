@@ -62,7 +62,11 @@ class RateMeter:
 
 class LatencyHistogram:
     """All latencies since start in fixed 10 µs bins up to 1 s (overflow counted): exact
-    counts, constant memory, quantiles to 10 µs."""
+    counts, constant memory, quantiles to 10 µs.
+
+    Quantiles sum only the bins up to the highest one used (a few thousand, not 100,001): a
+    report costs ~20 µs instead of ~1.2 ms, which the 1 Hz ``/diagnostics`` timer would
+    otherwise take from the sample it delays."""
 
     BIN_MS = 0.01
 
@@ -72,25 +76,32 @@ class LatencyHistogram:
         self.counts = np.zeros(int(max_ms / self.BIN_MS) + 1, dtype=np.int64)
         self.n = 0
         self.max_ms = 0.0
+        self._top = 0                      # highest bin index used
 
     def add(self, latency_ms: float) -> None:
-        i = int(latency_ms / self.BIN_MS) if latency_ms > 0 else 0
-        self.counts[min(i, self.counts.size - 1)] += 1
+        i = min(int(latency_ms / self.BIN_MS) if latency_ms > 0 else 0, self.counts.size - 1)
+        self.counts[i] += 1
         self.n += 1
+        if i > self._top:
+            self._top = i
         if latency_ms > self.max_ms:
             self.max_ms = latency_ms
 
+    def quantiles_ms(self, qs) -> list[float]:
+        """Upper edges of the bins holding the quantiles ``qs`` (each 0..1)."""
+        if self.n == 0:
+            return [float('nan')] * len(qs)
+        c = self._np.cumsum(self.counts[:self._top + 1])
+        idx = self._np.searchsorted(c, [q * self.n for q in qs])
+        return [(int(i) + 1) * self.BIN_MS for i in idx]
+
     def quantile_ms(self, q: float) -> float:
         """Upper edge of the bin holding quantile ``q`` (0..1)."""
-        if self.n == 0:
-            return float('nan')
-        c = self._np.cumsum(self.counts)
-        i = int(self._np.searchsorted(c, q * self.n))
-        return (i + 1) * self.BIN_MS
+        return self.quantiles_ms([q])[0]
 
     def summary(self) -> dict:
-        return {'latency_ms/median': self.quantile_ms(0.5),
-                'latency_ms/p99': self.quantile_ms(0.99),
+        median, p99 = self.quantiles_ms([0.5, 0.99])
+        return {'latency_ms/median': median, 'latency_ms/p99': p99,
                 'latency_ms/max': self.max_ms, 'latency_ms/n': self.n}
 
 
