@@ -57,28 +57,29 @@ class NodeSpec:
         The node class in ``module`` (for ``--composed``).
     config : tuple of str
         Parameter files under ``config/`` merged, in order, under the bench file.
-    realtime : bool
-        On the gyro-to-FSM chain: runs SCHED_FIFO when the bench is given ``rt_priority``.
+    chain : bool
+        On the gyro-to-FSM chain: placed on the chain's CPUs (``BenchOptions.chain_cpus``) and
+        run SCHED_FIFO when the bench is given ``rt_priority``.
     """
 
     name: str
     module: str
     class_name: str
     config: tuple[str, ...] = ()
-    realtime: bool = False
+    chain: bool = False
 
 
 #: the simulated bench graph, in data-flow order
 GRAPH: list[NodeSpec] = [
     NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',)),
     NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',),
-             realtime=True),
+             chain=True),
     NodeSpec('gyro_calibrator', 'lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode',
-             ('calibration.yaml', 'gyro_calibrator.yaml'), realtime=True),
+             ('calibration.yaml', 'gyro_calibrator.yaml'), chain=True),
     NodeSpec('attitude_propagator', 'lct_ff.nodes.attitude_propagator',
-             'AttitudePropagatorNode', ('attitude_propagator.yaml',), realtime=True),
+             'AttitudePropagatorNode', ('attitude_propagator.yaml',), chain=True),
     NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
-             ('fsm.yaml', 'fsm_commander.yaml'), realtime=True),
+             ('fsm.yaml', 'fsm_commander.yaml'), chain=True),
 ]
 
 #: the MCAP recorder, appended to the graph by ``lct-ff bench`` unless ``--no-record``
@@ -192,9 +193,12 @@ class BenchOptions:
     rate_hz: float | None = None
     composed: bool = False
     executor: str = 'events'
-    #: SCHED_FIFO priority of the chain's processes (NodeSpec.realtime; the whole process
+    #: SCHED_FIFO priority of the chain's processes (NodeSpec.chain; the whole process
     #: when composed); 0 = normal scheduling
     rt_priority: int = 0
+    #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
+    #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
+    chain_cpus: str = 'auto'
     lead_s: float | None = None
     startup_timeout_s: float = 90.0
     run_dir: Path | None = None
@@ -273,16 +277,56 @@ def _child_env(domain_id: int | None) -> dict:
     return env
 
 
-def _commands(opts: BenchOptions, params_file: Path) -> list[tuple[str, list[str]]]:
+def _commands(opts: BenchOptions, params_file: Path,
+              rate_hz: float) -> list[tuple[str, list[str]]]:
     ros = ['--ros-args', '--params-file', str(params_file)]
     exe = ['--executor', opts.executor]
     rt = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
+    chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
+    on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
+    elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
     if opts.composed:
         names = ','.join(f'{s.module}:{s.class_name}' for s in opts.specs)
         return [('composed', [sys.executable, '-m', 'lct_ff.nodes.composed', '--nodes', names,
-                              *exe, *rt, *ros])]
-    return [(s.name, [sys.executable, '-m', s.module, *exe, *(rt if s.realtime else []), *ros])
+                              *exe, *rt, *on_chain, *ros])]
+    return [(s.name, [sys.executable, '-m', s.module, *exe,
+                      *((rt + on_chain) if s.chain else elsewhere), *ros])
             for s in opts.specs]
+
+
+#: multi-process chains at or below this gyro rate fit on one core (~27 % of it at 200 Hz;
+#: at 1 kHz they need ~110 % and are left to the scheduler)
+CHAIN_ONE_CORE_MAX_HZ = 250.0
+
+
+def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set]:
+    """``(CPUs of the chain's processes, CPUs of the other nodes)``; empty sets: no pinning.
+
+    ``'auto'``: with two or more CPUs allowed, the chain gets the last one and the other nodes
+    the rest, when the chain fits on one core (composed, or multi-process at up to
+    :data:`CHAIN_ONE_CORE_MAX_HZ`); otherwise nothing is pinned. ``'none'``: nothing is
+    pinned. A list (``'1'``, ``'2-3'``): the chain gets those CPUs, the other nodes the rest.
+    Measured on 2 cores at 200 Hz (docs/nodes.md): p99 2.3-2.4 ms and 26-27 % CPU pinned,
+    against 2.5-4.2 ms and 31-36 % unpinned.
+    """
+    from lct_ff.nodes.runner import parse_cpus
+    allowed = set(os.sched_getaffinity(0))
+    if chain_cpus == 'none':
+        return set(), set()
+    if chain_cpus == 'auto':
+        if len(allowed) < 2 or (not composed and rate_hz > CHAIN_ONE_CORE_MAX_HZ):
+            return set(), set()
+        chain = {max(allowed)}
+    else:
+        chain = parse_cpus(chain_cpus)
+        if not chain <= allowed:
+            raise LctFfError(f'--chain-cpus {chain_cpus!r}: CPU(s) {sorted(chain - allowed)} '
+                             f'are not available (allowed: {sorted(allowed)})')
+    return chain, allowed - chain
+
+
+def _cpu_list(cpus: set) -> str:
+    return ','.join(map(str, sorted(cpus)))
 
 
 class BenchGraph:
@@ -311,6 +355,9 @@ class BenchGraph:
                              f'{opts.rt_priority}')
         self.params = merged_parameters(bench_file, opts.specs, overrides)
         bench = self.params.pop('bench')
+        self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
+        # checked now: a bad --chain-cpus must fail before any process starts
+        self.placement = placement(opts.chain_cpus, opts.composed, self.rate_hz)
         self.duration_s = float(opts.duration_s if opts.duration_s is not None
                                 else bench.get('duration_s', 45.0))
         if not 1.0 <= self.duration_s <= 24 * 3600:
@@ -348,7 +395,7 @@ class BenchGraph:
                 self.params[name]['epoch_ns'] = -1
             self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
             self.env = _child_env(None)
-            for name, cmd in _commands(self.opts, self.params_file):
+            for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
                 self.start(name, cmd)
             self.wait_ready(self.opts.startup_timeout_s)
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
@@ -411,7 +458,7 @@ class BenchGraph:
     def start(self, name: str, cmd: list[str] | None = None) -> None:
         """Start (or restart) the process ``name`` (its command from the graph by default)."""
         if cmd is None:
-            cmd = dict(_commands(self.opts, self.params_file))[name]
+            cmd = dict(_commands(self.opts, self.params_file, self.rate_hz))[name]
         log = open(self.run_dir / f'{name}.log', 'a')
         self._logs[name] = log
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
@@ -516,6 +563,9 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['exit_codes'] = g.exit_codes
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
     summary['executor'] = opts.executor
+    chain, other = g.placement
+    summary['placement'] = {'chain_cpus': sorted(chain), 'other_cpus': sorted(other),
+                            'rt_priority': opts.rt_priority}
     summary['run_dir'] = str(g.run_dir)
     t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
     for key, hook in opts.hooks.items():
@@ -691,7 +741,11 @@ def offline_reference(params: dict, window_s) -> dict:
 # --------------------------------------------------------------------------------------------
 def format_summary(s: dict) -> str:
     """A readable table of a :func:`run_bench` summary."""
-    lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor), '
+    place = s.get('placement') or {}
+    where = (f', chain on CPU {",".join(map(str, place["chain_cpus"]))}'
+             if place.get('chain_cpus') else '')
+    where += f', SCHED_FIFO {place["rt_priority"]}' if place.get('rt_priority') else ''
+    lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor{where}), '
              f'{s["duration_s"]:g} s',
              '',
              f'{"topic":<18} {"nominal Hz":>10} {"rate Hz":>9} {"count":>7} {"lost":>5} '

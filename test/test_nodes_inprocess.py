@@ -198,3 +198,54 @@ def test_composed_node_process_reports_its_direct_topics():
                      ('/lct/attitude', 1)):
         assert f'{topic} ({n} local subscribers)' in text, text
     assert '/lct/target_attitude' not in text.split('direct in-process delivery')[-1]
+
+
+@pytest.mark.parametrize('text', ['x', '1-', '', '3,a'])
+def test_bad_cpus_exit_2_naming_the_option(text):
+    res = _run(['--cpus', text] if text else ['--cpus', ','])
+    assert res.returncode == 2, res.stderr
+    assert '--cpus' in res.stderr
+
+
+def test_cpus_outside_the_allowed_set_exit_2_naming_them():
+    bad = max(os.sched_getaffinity(0)) + 1
+    res = _run(['--cpus', str(bad)])
+    assert res.returncode == 2 and f'[{bad}] are not available' in res.stderr, res.stderr
+
+
+def test_set_cpus_pins_existing_and_later_threads():
+    cpu = max(os.sched_getaffinity(0))
+    code = ('import os, threading\n'
+            'import numpy  # starts its BLAS threads at import\n'
+            'from lct_ff.nodes.runner import set_cpus\n'
+            f'print(set_cpus("{cpu}"))\n'
+            'out = []\n'
+            't = threading.Thread(target=lambda: out.append(os.sched_getaffinity(0)))\n'
+            't.start(); t.join()\n'
+            'tasks = [os.sched_getaffinity(int(t)) for t in os.listdir("/proc/self/task")]\n'
+            'print(sorted(out[0]), sorted(set().union(*tasks)))\n')
+    res = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=30)
+    assert res.returncode == 0, res.stderr
+    report, state = res.stdout.splitlines()
+    assert report == f'pinned to CPU(s) {cpu}' and state == f'[{cpu}] [{cpu}]'
+
+
+def test_bench_placement_rule():
+    from lct_ff.bench import CHAIN_ONE_CORE_MAX_HZ, placement
+    from lct_ff.errors import LctFfError
+    allowed = set(os.sched_getaffinity(0))
+    last = max(allowed)
+    if len(allowed) >= 2:
+        assert placement('auto', False, 200.0) == ({last}, allowed - {last})
+        assert placement('auto', True, 1000.0) == ({last}, allowed - {last})
+    else:
+        assert placement('auto', False, 200.0) == (set(), set())
+    # a multi-process chain above one core's worth is left to the scheduler
+    assert placement('auto', False, CHAIN_ONE_CORE_MAX_HZ + 1) == (set(), set())
+    assert placement('none', True, 200.0) == (set(), set())
+    assert placement(str(last), False, 1000.0) == ({last}, allowed - {last})
+    with pytest.raises(LctFfError, match=r'--chain-cpus .* not available'):
+        placement(str(last + 1), False, 200.0)
+    with pytest.raises(LctFfError, match='--cpus must be a list'):
+        placement('one', False, 200.0)

@@ -25,6 +25,11 @@ def register(subparsers) -> None:
                    help='all nodes in one process on one executor')
     p.add_argument('--executor', choices=('events', 'single'), default='events',
                    help='rclpy executor of the node processes')
+    p.add_argument('--chain-cpus', default='auto', metavar='auto|none|LIST',
+                   help='CPUs of the gyro-to-FSM chain (driver, calibrator, propagator, '
+                        'commander; the whole process with --composed); the other nodes get '
+                        'the rest. auto (default): the last CPU when the chain fits on one '
+                        'core (composed, or up to 250 Hz), else no pinning; none: no pinning')
     p.add_argument('--rt-priority', type=int, default=0, metavar='N',
                    help='run the gyro-to-FSM chain (driver, calibrator, propagator, '
                         'commander; the whole process with --composed) SCHED_FIFO at '
@@ -58,7 +63,7 @@ def run(args) -> int:
         overrides['recorder'] = {'output': str(bag)}
     opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
                         composed=args.composed, executor=args.executor, run_dir=run_dir,
-                        rt_priority=args.rt_priority,
+                        rt_priority=args.rt_priority, chain_cpus=args.chain_cpus,
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides)
     if args.hil_emulated:

@@ -12,6 +12,8 @@
   only one that raced the shutdown reaches the loop, which then ends quietly.
 - Composed (several nodes in one process): topics published and subscribed inside the process
   are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
+- Placement: ``--cpus LIST`` (env ``LCT_FF_CPUS``) pins every thread of the process to those
+  CPUs (:func:`set_cpus`); ``lct-ff bench`` uses it to give the gyro-to-FSM chain a core.
 - Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
   SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
@@ -46,6 +48,9 @@ def _parse(argv: list[str], prog: str):
                         help='run every thread of the process SCHED_FIFO at this priority '
                              '(1-99; 0 = normal scheduling, the default; env '
                              'LCT_FF_RT_PRIORITY)')
+    parser.add_argument('--cpus', default=os.environ.get('LCT_FF_CPUS', ''),
+                        help='pin every thread of the process to these CPUs ("1", "0,2-3"; '
+                             'default: no pinning; env LCT_FF_CPUS)')
     parser.add_argument('--executor', choices=EXECUTORS,
                         default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
                         help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
@@ -75,6 +80,13 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     opts = _parse(argv, prog)
+    if opts.cpus:
+        # before rclpy.init, like the priority: every thread created later inherits the mask
+        try:
+            print(f'{prog}: {set_cpus(opts.cpus)}', file=sys.stderr)
+        except LctFfError as exc:
+            print(f'{prog}: error: {exc}', file=sys.stderr)
+            return 2
     if opts.rt_priority:
         # before rclpy.init: the DDS and ticker threads created later inherit the policy
         try:
@@ -124,6 +136,51 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             pass
         _teardown(nodes)
     return 0
+
+
+def parse_cpus(text: str) -> set[int]:
+    """``"1"``, ``"0,2-3"`` -> ``{1}``, ``{0, 2, 3}``; an :class:`LctFfError` names bad text."""
+    cpus: set[int] = set()
+    try:
+        for part in text.split(','):
+            lo, dash, hi = part.strip().partition('-')
+            if dash and not hi:
+                raise ValueError(part)
+            cpus.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise LctFfError(f'--cpus must be a list like "1" or "0,2-3", got {text!r}') from None
+    if not cpus:
+        raise LctFfError(f'--cpus must name at least one CPU, got {text!r}')
+    return cpus
+
+
+def set_cpus(text: str) -> str:
+    """Pin the calling thread (and the threads it creates later) to the CPUs in ``text``.
+
+    On the 2-core bench machine the gyro-to-FSM chain on one core of its own is faster and
+    cheaper than spread over both: a node woken by the previous stage runs on the core that
+    stage just left, without an inter-processor wake-up of an idle virtual CPU, and with warm
+    caches (docs/nodes.md). Returns a one-line report; CPUs this process may not use raise
+    :class:`LctFfError` naming them.
+    """
+    cpus = parse_cpus(text)
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise LctFfError(f'--cpus {text!r}: CPU(s) {sorted(cpus - allowed)} are not available '
+                         f'to this process (allowed: {sorted(allowed)})')
+    # every thread that exists already (numpy's BLAS pool is started at import), then the
+    # calling one, whose mask the threads created later inherit
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = []
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, cpus)
+        except OSError:              # a thread that ended meanwhile
+            pass
+    os.sched_setaffinity(0, cpus)
+    return f'pinned to CPU(s) {",".join(map(str, sorted(cpus)))}'
 
 
 def set_realtime(priority: int) -> str:
