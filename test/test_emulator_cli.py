@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 import pytest
 from ros_helpers import poll_until
@@ -60,11 +61,21 @@ def test_options_are_ordered_endpoint_shared_own(capsys):
 
 
 def test_starts_serves_and_closes_in_order(capsys):
+    epoch = round(time.time()) - 10.5
     rc, log = _run(['--where', 'there', '--knob', '3', '--scenario', 'hold',
-                    '--duration', '5', '--epoch', '1234.5'])
+                    '--duration', '5', '--epoch', str(epoch)])
     assert rc == 0
     assert log == [('start', 'there', 3, 'hold', 5.0), 'serve', 'close']
-    assert capsys.readouterr().out == 'stand-in on there, epoch 1234.500000\nclosed cleanly\n'
+    assert capsys.readouterr().out == f'stand-in on there, epoch {epoch:.6f}\nclosed cleanly\n'
+
+
+@pytest.mark.parametrize('offset_s', [-2e5, 2e5])
+def test_an_epoch_far_from_now_is_refused_before_starting(offset_s, capsys):
+    epoch = time.time() + offset_s
+    rc, log = _run(['--epoch', str(epoch)])
+    assert rc == 2 and log == []
+    err = capsys.readouterr().err
+    assert err.startswith('emulate_standin: error: --epoch ') and 'within 86400 s of now' in err
 
 
 def test_start_failure_is_one_error_line_and_status_2(capsys):

@@ -21,6 +21,10 @@ from lct_ff.errors import LctFfError
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+#: how far (s) ``--epoch`` may lie from now: a day either way
+MAX_EPOCH_OFFSET_S = 86_400.0
+
+
 def run_emulator(name: str, doc: str, *, endpoint: Callable, options: Callable,
                  start: Callable, close: Callable, serve: Callable | None = None,
                  argv=None) -> int:
@@ -53,7 +57,13 @@ def run_emulator(name: str, doc: str, *, endpoint: Callable, options: Callable,
     options(ap)
     args = ap.parse_args(argv)
     try:
-        epoch = time.time() if args.epoch is None else args.epoch
+        now = time.time()
+        epoch = now if args.epoch is None else args.epoch
+        if abs(epoch - now) > MAX_EPOCH_OFFSET_S:
+            # the sensor model steps scenario time on a 0.1 ms grid: at ~1e9 s from the epoch
+            # a float64 second cannot hold that step any more (the stream thread would die)
+            raise LctFfError(f'--epoch {epoch:.6f} is {epoch - now:+.0f} s from now; expected a '
+                             f'host time (s since 1970) within {MAX_EPOCH_OFFSET_S:g} s of now')
         truth = MotionTruth(scenario_motion(args.scenario), epoch, args.duration, dt_s=1e-3)
         emu, ready = start(args, truth)
     except (LctFfError, OSError) as exc:
