@@ -398,6 +398,12 @@ class BenchGraph:
             for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
                 self.start(name, cmd)
             self.wait_ready(self.opts.startup_timeout_s)
+            if self.placement[1]:
+                # the monitor (this process) with the other nodes, off the chain's core; the
+                # node processes are started, so they did not inherit this mask
+                from lct_ff.nodes.runner import pin_process
+                self._own_mask = os.sched_getaffinity(0)
+                pin_process(self.placement[1])
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
         except BaseException:
             self.__exit__(None, None, None)
@@ -493,6 +499,10 @@ class BenchGraph:
         return True
 
     def __exit__(self, *exc) -> None:
+        if getattr(self, '_own_mask', None):
+            from lct_ff.nodes.runner import pin_process
+            pin_process(self._own_mask)
+            self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs)
         for key in self._hooks_started:
             try:

@@ -1,6 +1,7 @@
 """The simulated bench as separate processes (real rclpy over Fast DDS): rates, no loss,
 agreement with the offline simulation, clean stop; and a propagator killed mid-run recovers
 at the next ADCS update."""
+import os
 import signal
 import time
 
@@ -20,7 +21,23 @@ STREAMS_200HZ = ['/truth/attitude', '/gyro/rate_raw', '/gyro/rate', '/lct/attitu
 @pytest.fixture(scope='module')
 def summary(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('bench')
-    return run_bench(BenchOptions(duration_s=20.0, run_dir=run_dir, quiet=True))
+    mask = os.sched_getaffinity(0)
+    s = run_bench(BenchOptions(duration_s=20.0, run_dir=run_dir, quiet=True))
+    s['_mask_before_after'] = (mask, os.sched_getaffinity(0))
+    return s
+
+
+def test_chain_placement_and_the_callers_cpu_mask_restored(summary):
+    """Default placement ('auto'): the chain on the last CPU, the rest elsewhere; the bench
+    process watched from the other CPUs during the run and has its own mask back after it."""
+    before, after = summary['_mask_before_after']
+    assert after == before
+    place = summary['placement']
+    if len(before) >= 2:
+        assert place['chain_cpus'] == [max(before)]
+        assert place['other_cpus'] == sorted(before - {max(before)})
+    else:
+        assert place['chain_cpus'] == [] and place['other_cpus'] == []
 
 
 def test_every_topic_at_nominal_rate_without_loss(summary):

@@ -168,8 +168,13 @@ def set_cpus(text: str) -> str:
     if not cpus <= allowed:
         raise LctFfError(f'--cpus {text!r}: CPU(s) {sorted(cpus - allowed)} are not available '
                          f'to this process (allowed: {sorted(allowed)})')
-    # every thread that exists already (numpy's BLAS pool is started at import), then the
-    # calling one, whose mask the threads created later inherit
+    pin_process(cpus)
+    return f'pinned to CPU(s) {",".join(map(str, sorted(cpus)))}'
+
+
+def pin_process(cpus: set[int]) -> None:
+    """Set the CPU mask of every thread of this process (numpy's BLAS pool is started at
+    import) and of the calling one, whose mask the threads created later inherit."""
     try:
         tids = [int(t) for t in os.listdir('/proc/self/task')]
     except OSError:
@@ -180,7 +185,6 @@ def set_cpus(text: str) -> str:
         except OSError:              # a thread that ended meanwhile
             pass
     os.sched_setaffinity(0, cpus)
-    return f'pinned to CPU(s) {",".join(map(str, sorted(cpus)))}'
 
 
 def set_realtime(priority: int) -> str:
