@@ -140,6 +140,15 @@ def test_grid_ticker_is_never_early_never_drifts_survives_a_fault_and_stops(ros)
     node.destroy_node()
 
 
+def _python(code: str) -> list[str]:
+    """Run ``code`` in a fresh interpreter (scheduling state must not leak into pytest);
+    its stdout lines."""
+    res = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=30)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.splitlines()
+
+
 def _run(args, env=None, timeout=60):
     return subprocess.run([sys.executable, '-m', 'lct_ff.nodes.gyro_calibrator', *args],
                           cwd=ROOT, env={**os.environ, **(env or {})}, capture_output=True,
@@ -162,10 +171,7 @@ def test_set_realtime_makes_every_later_thread_fifo_or_says_why_not():
             't.start(); t.join()\n'
             'print(os.sched_getscheduler(0) == os.SCHED_FIFO, out[0] == os.SCHED_FIFO,\n'
             '      os.sched_getparam(0).sched_priority)\n')
-    res = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=30)
-    assert res.returncode == 0, res.stderr
-    report, state = res.stdout.splitlines()
+    report, state = _python(code)
     if report.startswith('real-time priority 7 refused'):
         assert state == 'False False 0'          # no privilege: normal scheduling, said so
     else:
@@ -224,10 +230,7 @@ def test_set_cpus_pins_existing_and_later_threads():
             't.start(); t.join()\n'
             'tasks = [os.sched_getaffinity(int(t)) for t in os.listdir("/proc/self/task")]\n'
             'print(sorted(out[0]), sorted(set().union(*tasks)))\n')
-    res = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=30)
-    assert res.returncode == 0, res.stderr
-    report, state = res.stdout.splitlines()
+    report, state = _python(code)
     assert report == f'pinned to CPU(s) {cpu}' and state == f'[{cpu}] [{cpu}]'
 
 

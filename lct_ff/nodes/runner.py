@@ -80,20 +80,15 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     opts = _parse(argv, prog)
-    if opts.cpus:
-        # before rclpy.init, like the priority: every thread created later inherits the mask
-        try:
-            print(f'{prog}: {set_cpus(opts.cpus)}', file=sys.stderr)
-        except LctFfError as exc:
-            print(f'{prog}: error: {exc}', file=sys.stderr)
-            return 2
-    if opts.rt_priority:
-        # before rclpy.init: the DDS and ticker threads created later inherit the policy
-        try:
-            print(f'{prog}: {set_realtime(opts.rt_priority)}', file=sys.stderr)
-        except LctFfError as exc:
-            print(f'{prog}: error: {exc}', file=sys.stderr)
-            return 2
+    # before rclpy.init: the DDS and ticker threads created later inherit mask and policy
+    placement = [(set_cpus, opts.cpus), (set_realtime, opts.rt_priority)]
+    try:
+        for apply, value in placement:
+            if value:
+                print(f'{prog}: {apply(value)}', file=sys.stderr)
+    except LctFfError as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr)
+        return 2
     _quiet_python_sigint()
     rclpy.init(args=argv)
     nodes = []
