@@ -310,7 +310,7 @@ def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set
     14 runs <= 3 ms), 26.5-32 % CPU pinned, against 1.25-1.45 ms, 2.5-4.1 ms (3 of 8) and
     31-36 % unpinned. The bench process itself moves to the other CPUs while it watches.
     """
-    from lct_ff.nodes.runner import parse_cpus
+    from lct_ff.nodes.runner import available_cpus
     allowed = set(os.sched_getaffinity(0))
     if chain_cpus == 'none':
         return set(), set()
@@ -319,10 +319,7 @@ def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set
             return set(), set()
         chain = {max(allowed)}
     else:
-        chain = parse_cpus(chain_cpus)
-        if not chain <= allowed:
-            raise LctFfError(f'--chain-cpus {chain_cpus!r}: CPU(s) {sorted(chain - allowed)} '
-                             f'are not available (allowed: {sorted(allowed)})')
+        chain = available_cpus(chain_cpus, '--chain-cpus')
     return chain, allowed - chain
 
 
@@ -359,6 +356,7 @@ class BenchGraph:
         self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
         # checked now: a bad --chain-cpus must fail before any process starts
         self.placement = placement(opts.chain_cpus, opts.composed, self.rate_hz)
+        self._own_mask: set | None = None  # this process's CPUs while it watches elsewhere
         self.duration_s = float(opts.duration_s if opts.duration_s is not None
                                 else bench.get('duration_s', 45.0))
         if not 1.0 <= self.duration_s <= 24 * 3600:
@@ -500,7 +498,7 @@ class BenchGraph:
         return True
 
     def __exit__(self, *exc) -> None:
-        if getattr(self, '_own_mask', None):
+        if self._own_mask:
             from lct_ff.nodes.runner import pin_process
             pin_process(self._own_mask)
             self._own_mask = None

@@ -318,8 +318,8 @@ class GridTicker:
     def __init__(self, node, period_ns: int, epoch_ns: int, callback,
                  offset_ns: int = GRID_OFFSET_NS):
         import threading
-        self._callback = guarded(node, f'ticker/{getattr(callback, "__qualname__", "tick")}',
-                                 callback, (0,))
+        self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
+                                 TIMER_NARGS)
         self.period_ns, self.epoch_ns, self.offset_ns = int(period_ns), int(epoch_ns), \
             int(offset_ns)
         self._stop = False
@@ -339,7 +339,10 @@ class GridTicker:
         import time as _time
         self._set_timer_slack()
         period, base = self.period_ns, self.epoch_ns + self.offset_ns
-        k = max(0, -(-(_time.time_ns() - base) // period))
+
+        def next_due() -> int:               # index of the first grid point not yet passed
+            return -(-(_time.time_ns() - base) // period)
+        k = max(0, next_due())
         while not self._stop:
             # sleep measures a relative (monotonic) interval: re-check against the wall clock
             # the samples are stamped with, so that a tick never runs before its grid point
@@ -352,7 +355,7 @@ class GridTicker:
             except Exception:             # re-raised by the guard only after shutdown
                 break
             # the next grid point still ahead (a late wake-up skips the missed ticks)
-            k = max(k + 1, -(-(_time.time_ns() - base) // period))
+            k = max(k + 1, next_due())
 
     def cancel(self) -> None:
         self._stop = True

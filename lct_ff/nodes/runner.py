@@ -149,6 +149,17 @@ def parse_cpus(text: str) -> set[int]:
     return cpus
 
 
+def available_cpus(text: str, option: str) -> set[int]:
+    """:func:`parse_cpus`, and each CPU must be one this process may use; an
+    :class:`LctFfError` names ``option``, the text and the CPUs that are not."""
+    cpus = parse_cpus(text)
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise LctFfError(f'{option} {text!r}: CPU(s) {sorted(cpus - allowed)} are not '
+                         f'available to this process (allowed: {sorted(allowed)})')
+    return cpus
+
+
 def set_cpus(text: str) -> str:
     """Pin the calling thread (and the threads it creates later) to the CPUs in ``text``.
 
@@ -158,11 +169,7 @@ def set_cpus(text: str) -> str:
     caches (docs/nodes.md). Returns a one-line report; CPUs this process may not use raise
     :class:`LctFfError` naming them.
     """
-    cpus = parse_cpus(text)
-    allowed = os.sched_getaffinity(0)
-    if not cpus <= allowed:
-        raise LctFfError(f'--cpus {text!r}: CPU(s) {sorted(cpus - allowed)} are not available '
-                         f'to this process (allowed: {sorted(allowed)})')
+    cpus = available_cpus(text, '--cpus')
     pin_process(cpus)
     return f'pinned to CPU(s) {",".join(map(str, sorted(cpus)))}'
 
