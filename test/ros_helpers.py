@@ -19,6 +19,28 @@ ROOT = Path(__file__).resolve().parents[1]
 #: ``[sys.executable, '-c', CLI_CODE, *args]`` runs ``lct-ff *args`` from this checkout
 CLI_CODE = 'import sys; from lct_ff.cli import main; sys.exit(main())'
 
+#: the head of an inline ROS script run as a child process (``SCRIPT_HEAD + body``, then
+#: ``.format(root=str(ROOT), ...)``): this checkout on sys.path, lct_ff's safe ROS environment
+SCRIPT_HEAD = r'''
+import sys, time
+sys.path.insert(0, {root!r})
+from lct_ff.env import apply_safe_defaults
+apply_safe_defaults()
+import rclpy
+'''
+
+#: ``wait(cond, timeout)`` for such a script: spins its ``node`` until ``cond()``, False at
+#: the deadline
+SCRIPT_WAIT = r'''
+def wait(cond, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return False
+'''
+
 
 def child_env() -> dict:
     """The test run's environment for a child process, with this checkout as PYTHONPATH."""

@@ -11,7 +11,7 @@ import sys
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import pytest
-from ros_helpers import child_env
+from ros_helpers import SCRIPT_HEAD, SCRIPT_WAIT, child_env
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 import yaml
@@ -27,12 +27,9 @@ pytestmark = pytest.mark.ros
 # The publisher: seeded values on five types and three QoS kinds, a topic that appears late,
 # and a topic the recorder must exclude. Waits (bounded) for the recorder to match each
 # topic, then for every reliable sample to be acknowledged, and prints what it published.
-PUBLISHER = r'''
-import json, sys, time
-sys.path.insert(0, {root!r})
-from lct_ff.env import apply_safe_defaults
-apply_safe_defaults()
-import numpy as np, rclpy
+PUBLISHER = SCRIPT_HEAD + r'''
+import json
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
 from geometry_msgs.msg import Vector3Stamped, QuaternionStamped
@@ -54,13 +51,7 @@ pubs = {{'/gyro/rate': node.create_publisher(Vector3Stamped, '/gyro/rate', rel),
                                                       '/lct/target_attitude', latched),
         '/private/excluded': node.create_publisher(String, '/private/excluded', rel)}}
 
-def wait(cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        rclpy.spin_once(node, timeout_sec=0.02)
-    return False
+''' + SCRIPT_WAIT + r'''
 
 if not wait(lambda: all(p.get_subscription_count() > 0 for t, p in pubs.items()
                         if t != '/private/excluded'), 30):
@@ -236,12 +227,7 @@ def test_adapt_to_offers(offers, expected):
     assert adapt_to_offers(offers) == expected
 
 
-LATE_BEST_EFFORT = r'''
-import sys, time
-sys.path.insert(0, {root!r})
-from lct_ff.env import apply_safe_defaults
-apply_safe_defaults()
-import rclpy
+LATE_BEST_EFFORT = SCRIPT_HEAD + r'''
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -249,13 +235,7 @@ rclpy.init()
 node = Node('mixed_publisher')
 rel = node.create_publisher(String, '/mixed', QoSProfile(depth=100))
 
-def wait(cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        rclpy.spin_once(node, timeout_sec=0.02)
-    return False
+''' + SCRIPT_WAIT + r'''
 
 if not wait(lambda: rel.get_subscription_count() > 0, 30):
     sys.exit('recorder never subscribed')

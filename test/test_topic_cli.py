@@ -10,7 +10,7 @@ import sys
 
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_helpers import CLI_CODE, child_env, run_cli
+from ros_helpers import CLI_CODE, SCRIPT_HEAD, child_env, run_cli
 from std_msgs.msg import String
 
 from lct_ff.bag import iter_raw
@@ -20,12 +20,7 @@ from lct_ff.errors import LctFfError
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.ros
 
-PUBLISHER = r'''
-import sys, time
-sys.path.insert(0, {root!r})
-from lct_ff.env import apply_safe_defaults
-apply_safe_defaults()
-import rclpy
+PUBLISHER = SCRIPT_HEAD + r'''
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import Vector3Stamped
@@ -119,12 +114,7 @@ def test_message_to_dict():
     assert out['header']['stamp'] == {'sec': 0, 'nanosec': 0}
 
 
-COUNTER = r'''
-import sys, time
-sys.path.insert(0, {root!r})
-from lct_ff.env import apply_safe_defaults
-apply_safe_defaults()
-import rclpy
+COUNTER = SCRIPT_HEAD + r'''
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
