@@ -75,6 +75,36 @@ def test_gyro_late_poll_returns_every_due_sample_once():
     assert b.poll(EPOCH + 502_000_000) == []
 
 
+def _released(polled) -> list:
+    """``(stamp, values)`` of every sample a backend released, in order (ADCS polls return
+    ``(truth, adcs)``; gyro polls one list)."""
+    out = []
+    for p in polled:
+        for stream in (p if isinstance(p, tuple) else (p,)):
+            out += [(s[0], np.ravel(s[1])) for s in stream]
+    return out
+
+
+def test_prepare_ahead_changes_no_sample():
+    """Both backends may compute their next block early (at start-up, after each publish):
+    the stamps and values are bit for bit those of a backend that never prepared."""
+    gp = {'rate_hz': 200.0, 'fine_step_s': 1e-4, 'temperature_c': 25.0, 'scenario': 'paper',
+          'scenario_file': '', 'seed': 4, 'block_s': 0.05}
+    polls = [EPOCH + k * 5_000_000 + 20_000 for k in range(400)]
+    for make in (lambda: SimGyroBackend(gp, EPOCH),
+                 lambda: SimAdcsBackend(_adcs_params(knowledge_noise_rad=1e-4), EPOCH)):
+        plain, eager = make(), make()
+        eager.prepare()                      # before the epoch, as at start-up
+        got_plain, got_eager = [], []
+        for t in polls:
+            got_plain.append(plain.poll(t))
+            got_eager.append(eager.poll(t))
+            eager.prepare()
+        a, b = _released(got_plain), _released(got_eager)
+        assert len(a) >= 400 and [t for t, _ in a] == [t for t, _ in b]
+        np.testing.assert_array_equal(np.stack([v for _, v in a]), np.stack([v for _, v in b]))
+
+
 @pytest.mark.parametrize('text, match', [
     ('type: spiral\n', 'type must be one of'),
     ('type: constant_rate\nrate_rad_s: [1.0, 2.0]\n', 'rate_rad_s'),

@@ -120,6 +120,8 @@ class AdcsSourceNode(EpochSource, LctNode):
         self.max_batch = max(self.max_batch, len(truth))
         if len(truth) > 1:
             self.late_ticks += 1
+        if hasattr(self.backend, 'prepare'):
+            self.backend.prepare()
 
     def _status(self):
         values = {'backend': self.params['backend'], 'scenario': self.params['scenario'],

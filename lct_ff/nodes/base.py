@@ -405,6 +405,10 @@ class EpochSource:
         self.backend = factory(self, dict(self.params.values), epoch_ns)
         if skip_past and hasattr(self.backend, 'start_at'):
             self.backend.start_at(self.now_ns())
+        # a simulated backend computes its first block now, before the epoch when the bench
+        # set it ahead: its first-call costs (~15 ms) then delay no sample
+        if hasattr(self.backend, 'prepare'):
+            self.backend.prepare()
         self.epoch_ns = epoch_ns
         self._stop_timer()
         self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)

@@ -250,6 +250,12 @@ class SimAdcsBackend:
             self._pending_adcs = self._pending_adcs[len(adcs):]
         return truth, adcs
 
+    def prepare(self) -> None:
+        """Integrate the next block of truth ahead of need (after publishing, off the hot
+        path; and once at start-up)."""
+        if self.truth.k_end <= self.next_truth_k + self.truth.block // 2:
+            self.truth.extend_to(self.next_truth_k + self.truth.block)
+
     def next_due_ns(self) -> int:
         """Stamp of the next sample this backend will release."""
         t_truth = self.epoch_ns + self.next_truth_k * self.ref_period_ns
