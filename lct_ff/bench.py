@@ -199,6 +199,9 @@ class BenchOptions:
     #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
     #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
     chain_cpus: str = 'auto'
+    #: the chain's nodes yield the CPU after each sample they pass on
+    #: (:func:`lct_ff.nodes.base.hand_off`); False starts them with ``--no-handoff``
+    handoff: bool = True
     lead_s: float | None = None
     startup_timeout_s: float = 90.0
     run_dir: Path | None = None
@@ -282,6 +285,7 @@ def _commands(opts: BenchOptions, params_file: Path,
     ros = ['--ros-args', '--params-file', str(params_file)]
     exe = ['--executor', opts.executor]
     rt = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
+    rt += [] if opts.handoff else ['--no-handoff']
     chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
     on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
     elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
@@ -574,7 +578,7 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['executor'] = opts.executor
     chain, other = g.placement
     summary['placement'] = {'chain_cpus': sorted(chain), 'other_cpus': sorted(other),
-                            'rt_priority': opts.rt_priority}
+                            'rt_priority': opts.rt_priority, 'handoff': opts.handoff}
     summary['run_dir'] = str(g.run_dir)
     t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
     for key, hook in opts.hooks.items():
@@ -754,6 +758,7 @@ def format_summary(s: dict) -> str:
     where = (f', chain on CPU {",".join(map(str, place["chain_cpus"]))}'
              if place.get('chain_cpus') else '')
     where += f', SCHED_FIFO {place["rt_priority"]}' if place.get('rt_priority') else ''
+    where += ', no hand-off' if place.get('handoff') is False else ''
     lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor{where}), '
              f'{s["duration_s"]:g} s',
              '',

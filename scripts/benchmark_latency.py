@@ -19,6 +19,7 @@ core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
     .venv/bin/python scripts/benchmark_latency.py --rates 200 --modes multi --duration 45
     .venv/bin/python scripts/benchmark_latency.py --rt-priority 0 20   # without and with RT
     .venv/bin/python scripts/benchmark_latency.py --chain-cpus auto none  # pinned and not
+    .venv/bin/python scripts/benchmark_latency.py --handoff on off   # with and without yield
 """
 from __future__ import annotations
 
@@ -36,17 +37,18 @@ apply_safe_defaults(domain_id=domain_id_for_run())
 
 
 def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
-            rt_priority: int, chain_cpus: str) -> dict:
+            rt_priority: int, chain_cpus: str, handoff: bool = True) -> dict:
     from lct_ff.bench import BenchOptions, run_bench
     s = run_bench(BenchOptions(duration_s=duration_s, rate_hz=rate_hz, composed=composed,
                                executor=executor, offline=False, quiet=True,
                                rt_priority=rt_priority, chain_cpus=chain_cpus,
+                               handoff=handoff,
                                # the end of the chain: a sample lost anywhere is missing here
                                monitor_topics=('/fsm/command', '/adcs/attitude')))
     cmd = s['topics']['/fsm/command']
     lost = cmd.get('lost', 0)
     return {'rate_hz': rate_hz, 'mode': 'composed' if composed else 'multi-process',
-            'executor': executor, 'rt_priority': rt_priority,
+            'executor': executor, 'rt_priority': rt_priority, 'handoff': handoff,
             'chain_cpus': s['placement']['chain_cpus'], 'latency_ms': s['latency_ms'],
             'achieved_hz': cmd['rate_hz'], 'commands': cmd['count'],
             'expected': cmd['expected'], 'lost_total': lost,
@@ -70,6 +72,10 @@ def main(argv=None) -> int:
     p.add_argument('--chain-cpus', nargs='+', default=['auto'], metavar='auto|none|LIST',
                    help="the chain's CPUs (lct-ff bench --chain-cpus); several values run every "
                         'configuration once per value')
+    p.add_argument('--handoff', nargs='+', choices=('on', 'off'), default=['on'],
+                   help='the chain nodes yield the CPU after passing a sample on (on, the '
+                        'default) or not; several values run every configuration once per '
+                        'value')
     p.add_argument('--json', type=Path, default=None)
     args = p.parse_args(argv)
     rows = []
@@ -77,14 +83,17 @@ def main(argv=None) -> int:
         for mode in args.modes:
             for cpus in args.chain_cpus:
                 for rt in args.rt_priority:
-                    print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} for '
-                          f'{args.duration:g} s ...', file=sys.stderr, flush=True)
-                    rows.append(run_one(rate, mode == 'composed', args.duration, args.executor,
-                                        rt, cpus))
+                    for handoff in args.handoff:
+                        print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} hand-off '
+                              f'{handoff} for {args.duration:g} s ...', file=sys.stderr,
+                              flush=True)
+                        rows.append(run_one(rate, mode == 'composed', args.duration,
+                                            args.executor, rt, cpus, handoff == 'on'))
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
           f'{args.executor} executor, {os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
-    print(f'{"rate":>6} {"mode":<14} {"chain":>5} {"rt":>3} {"median":>7} {"p99":>7} '
+    print(f'{"rate":>6} {"mode":<14} {"chain":>5} {"rt":>3} {"hand":>4} {"median":>7} '
+          f'{"p99":>7} '
           f'{"max":>7} {"rate Hz":>8} '
           f'{"lost":>5} {"nominal":>8} {"CPU %":>6}  CPU per process')
     for r in rows:
@@ -92,12 +101,14 @@ def main(argv=None) -> int:
         per = ', '.join(f'{k} {v:.1f}' for k, v in r['cpu_percent_of_one_core'].items())
         chain = ','.join(map(str, r['chain_cpus'])) or '-'
         print(f'{r["rate_hz"]:>6g} {r["mode"]:<14} {chain:>5} {r["rt_priority"]:>3} '
+              f'{"on" if r["handoff"] else "off":>4} '
               f'{lat.get("median", float("nan")):>7.2f} '
               f'{lat.get("p99", float("nan")):>7.2f} {lat.get("max", float("nan")):>7.2f} '
               f'{r["achieved_hz"]:>8.2f} {r["lost_total"]:>5} '
               f'{100 * r["nominal_fraction"]:>7.2f}% {r["cpu_percent_total"]:>6.1f}  {per}')
     print('(chain = CPUs of the driver-calibrator-propagator-commander processes, - = not '
-          'pinned; rt = their SCHED_FIFO priority)')
+          'pinned; rt = their SCHED_FIFO priority; hand = they yield after passing a sample '
+          'on)')
     print('(latency in ms, measured in fsm_commander; rate by stamps of /fsm/command; lost = '
           'samples missing on any topic; nominal = commands / nominal samples)')
     if args.json:

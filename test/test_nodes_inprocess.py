@@ -252,3 +252,59 @@ def test_bench_placement_rule():
         placement(str(last + 1), False, 200.0)
     with pytest.raises(LctFfError, match='--cpus must be a list'):
         placement('one', False, 200.0)
+
+
+@pytest.mark.parametrize('enabled', [True, False])
+def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, enabled):
+    """Calibrator and propagator yield right after each sample they publish, only then."""
+    from lct_ff.nodes import base
+    from lct_ff.nodes.attitude_propagator import AttitudePropagatorNode
+    from lct_ff.nodes.gyro_calibrator import GyroCalibratorNode
+    yields = []
+    monkeypatch.setattr(os, 'sched_yield', lambda: yields.append(time.monotonic_ns()))
+    base.set_handoff(enabled)
+    nodes = []
+    try:
+        cal = GyroCalibratorNode(context=ros.context)
+        nodes.append(cal)
+        published = []
+        real_publish = cal.pub_rate.publish
+        monkeypatch.setattr(cal.pub_rate, 'publish',
+                            lambda m: (published.append(time.monotonic_ns()), real_publish(m)))
+        w = convert.Vector3StampedWriter('gyro')
+        for k in range(5):
+            cal.on_raw(bytes(w.fill(T0 + k * 5_000_000, (0.01, 0.0, 0.0))))
+        cal.on_raw(bytes(w.fill(T0 + 2 * 5_000_000, (0.01, 0.0, 0.0))))   # backwards: dropped
+        n_cal = len(yields)
+        assert len(published) == 5
+        prop = AttitudePropagatorNode(context=ros.context)
+        nodes.append(prop)
+        adcs = QuaternionStamped()
+        adcs.header.stamp = convert.ns_to_stamp(T0)
+        adcs.quaternion.w = 1.0
+        prop.on_adcs(adcs)
+        for k in range(4):
+            prop.on_gyro(bytes(w.fill(T0 + k * 5_000_000, (0.01, 0.0, 0.0))))
+        n_prop = len(yields) - n_cal
+    finally:
+        base.set_handoff(True)
+        for n in nodes:
+            n.close()
+            n.destroy_node()
+    if enabled:
+        # one yield per sample passed on, each after its publish
+        assert (n_cal, n_prop) == (5, 4)
+        assert all(p < y for p, y in zip(published, yields[:5]))
+    else:
+        assert yields == []
+
+
+def test_no_handoff_option_and_environment():
+    from lct_ff.nodes.runner import _parse
+    assert _parse(['n'], 'n').no_handoff is False
+    assert _parse(['n', '--no-handoff'], 'n').no_handoff is True
+    os.environ['LCT_FF_HANDOFF'] = '0'
+    try:
+        assert _parse(['n'], 'n').no_handoff is True
+    finally:
+        del os.environ['LCT_FF_HANDOFF']

@@ -34,6 +34,9 @@ def register(subparsers) -> None:
                    help='run the gyro-to-FSM chain (driver, calibrator, propagator, '
                         'commander; the whole process with --composed) SCHED_FIFO at '
                         'priority N (1-99; default 0: normal scheduling)')
+    p.add_argument('--no-handoff', action='store_true',
+                   help='the chain nodes do not yield the CPU after passing a sample on '
+                        '(lct_ff.nodes.base.hand_off; for comparison)')
     p.add_argument('--json', type=Path, default=None, metavar='OUT',
                    help='write the summary as JSON')
     p.add_argument('--run-dir', type=Path, default=None,
@@ -64,6 +67,7 @@ def run(args) -> int:
     opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
                         composed=args.composed, executor=args.executor, run_dir=run_dir,
                         rt_priority=args.rt_priority, chain_cpus=args.chain_cpus,
+                        handoff=not args.no_handoff,
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides)
     if args.hil_emulated:

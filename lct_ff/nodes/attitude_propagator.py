@@ -40,6 +40,7 @@ from lct_ff.nodes.base import (
     Topics,
     accept_input,
     frame_param_check,
+    hand_off,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -154,6 +155,7 @@ class AttitudePropagatorNode(LctNode):
 
     def _publish(self, t_ns: int, q) -> None:
         self.pub.publish(self.writer.fill(t_ns, q))
+        hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.LCT_ATTITUDE, t_ns)
         self.last_pub_ns = t_ns
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import os
 import traceback
 
 import rclpy
@@ -362,6 +363,39 @@ class GridTicker:
 
     def join(self, timeout_s: float = 1.0) -> None:
         self._thread.join(timeout_s)
+
+
+# --------------------------------------------------------------------------------------------
+# hand-off: a sample goes down the chain before the publisher does anything else
+# --------------------------------------------------------------------------------------------
+_HANDOFF = [hasattr(os, 'sched_yield')]
+
+
+def set_handoff(enabled: bool) -> None:
+    """Turn :func:`hand_off` on or off for this process (runner: ``--no-handoff``)."""
+    _HANDOFF[0] = bool(enabled) and hasattr(os, 'sched_yield')
+
+
+def handoff_enabled() -> bool:
+    return _HANDOFF[0]
+
+
+def hand_off() -> None:
+    """Yield the CPU to the subscriber that a stream ``publish()`` has just woken.
+
+    Called by the chain's nodes (gyro driver, calibrator, propagator) right after they
+    publish a sample for the next node. ``os.sched_yield()`` lets the woken subscriber
+    process (Fast DDS's receive thread, then its executor) run before the rest of this
+    callback and before any event already queued behind it here, so a sample travels the
+    chain depth-first. Without it the scheduler often lets the publisher run on when the chain
+    shares a core: at every whole second the calibrator handled the ADCS update (~0.8 ms)
+    before the propagator got that second's gyro sample, whose command then took 2.6 ms
+    instead of 1.1 ms (docs/nodes.md, "Latency path"). With nothing else runnable the call
+    returns at once (~1 µs). Off when composed nodes are linked directly (their subscribers
+    ran inside ``publish()`` already) and with ``--no-handoff``.
+    """
+    if _HANDOFF[0]:
+        os.sched_yield()
 
 
 def next_ms(t_ns: int) -> int:

@@ -31,6 +31,7 @@ from lct_ff.nodes.base import (
     Topics,
     accept_input,
     frame_param_check,
+    hand_off,
 )
 from lct_ff.nodes.diagnostics import OK, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -129,6 +130,7 @@ class GyroCalibratorNode(LctNode):
         self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         omega_body = self.estimator.correct(omega_cal)
         self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
+        hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.GYRO_RATE, t_ns)
 
     def on_adcs(self, msg: QuaternionStamped) -> None:

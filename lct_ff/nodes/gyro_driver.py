@@ -29,6 +29,7 @@ from lct_ff.nodes.base import (
     LctNode,
     Topics,
     frame_param_check,
+    hand_off,
 )
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -143,6 +144,7 @@ class GyroDriverNode(EpochSource, LctNode):
         frame = self.params['frame_id']
         for t_ns, omega, _temp in samples:
             self.pub_rate.publish(self.w_rate.fill(t_ns, omega))
+            hand_off()                   # the next node first (base.hand_off)
             self.diag.count(Topics.GYRO_RAW, t_ns)
         if len(samples) > 1:
             self.catchup_ticks += 1

@@ -14,6 +14,10 @@
   are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
 - Placement: ``--cpus LIST`` (env ``LCT_FF_CPUS``) pins every thread of the process to those
   CPUs (:func:`set_cpus`); ``lct-ff bench`` uses it to give the gyro-to-FSM chain a core.
+- Hand-off: after publishing a sample for the next node of the chain, a node yields its CPU
+  (:func:`lct_ff.nodes.base.hand_off`), so the sample goes down the chain first;
+  ``--no-handoff`` (env ``LCT_FF_HANDOFF=0``) turns it off; composed nodes linked directly
+  do not need it.
 - Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
   SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
@@ -51,6 +55,10 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--cpus', default=os.environ.get('LCT_FF_CPUS', ''),
                         help='pin every thread of the process to these CPUs ("1", "0,2-3"; '
                              'default: no pinning; env LCT_FF_CPUS)')
+    parser.add_argument('--no-handoff', action='store_true',
+                        default=os.environ.get('LCT_FF_HANDOFF', '1') == '0',
+                        help='do not yield the CPU after publishing a chain sample '
+                             '(lct_ff.nodes.base.hand_off; env LCT_FF_HANDOFF=0)')
     parser.add_argument('--executor', choices=EXECUTORS,
                         default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
                         help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
@@ -100,11 +108,15 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
         print(f'{name}: error: invalid parameter: {exc}', file=sys.stderr)
         _teardown(nodes)
         return 2
+    from lct_ff.nodes.base import set_handoff
+    set_handoff(not opts.no_handoff)
     if len(nodes) > 1 and not opts.dds_only:
         from lct_ff.nodes.inprocess import link_local
         linked = link_local(nodes)
         nodes[0].get_logger().info('direct in-process delivery: ' + (', '.join(
             f'{t} ({n} local subscribers)' for t, n in sorted(linked.items())) or 'none'))
+        if linked:
+            set_handoff(False)      # the subscribers ran inside publish() already
     executor = make_executor(opts.executor)
     for node in nodes:
         executor.add_node(node)
