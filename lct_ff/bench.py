@@ -199,6 +199,9 @@ class BenchOptions:
     #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
     #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
     chain_cpus: str = 'auto'
+    #: CPU wake-up latency limit (us) the bench holds while it runs (Linux PM QoS,
+    #: :class:`lct_ff.nodes.runner.CpuWakeupLatency`; 0: idle CPUs poll); None: no request
+    cpu_wakeup_latency_us: int | None = 0
     #: the chain's nodes yield the CPU after each sample they pass on
     #: (:func:`lct_ff.nodes.base.hand_off`); False starts them with ``--no-handoff``
     handoff: bool = True
@@ -355,6 +358,15 @@ class BenchGraph:
         if not 0 <= opts.rt_priority <= 99:
             raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
                              f'{opts.rt_priority}')
+        self.wakeup = None
+        if opts.cpu_wakeup_latency_us is not None:
+            from lct_ff.nodes.runner import CpuWakeupLatency
+            try:
+                self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
+            except LctFfError as exc:
+                raise LctFfError(f'--cpu-wakeup-latency-us: {exc}') from None
+        self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
+        self.wakeup_held = False
         self.params = merged_parameters(bench_file, opts.specs, overrides)
         bench = self.params.pop('bench')
         self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
@@ -390,6 +402,11 @@ class BenchGraph:
                         f'{"composed" if self.opts.composed else "multi-process"}, '
                         f'{self.duration_s:g} s')
         try:
+            if self.wakeup is not None:
+                # for the whole run, start-up included; released in __exit__
+                self.wakeup_report = self.wakeup.acquire()
+                self.wakeup_held = self.wakeup.held
+                _log(self.opts, f'bench: {self.wakeup_report}')
             for key, hook in self.opts.hooks.items():
                 self._hooks_started.append(key)
                 hook.prepare(self.params, self.duration_s, self.run_dir)
@@ -512,6 +529,8 @@ class BenchGraph:
                 self.hook_stats[key] = self.opts.hooks[key].stop()
             except Exception as err:  # noqa: BLE001 - one hook must not keep the rest running
                 self.hook_stats[key] = {'stop_error': repr(err)}
+        if self.wakeup is not None:
+            self.wakeup.release()
         self.executor.shutdown(timeout_sec=1.0)
         self.monitor.node.destroy_node()
         import rclpy
@@ -578,7 +597,10 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['executor'] = opts.executor
     chain, other = g.placement
     summary['placement'] = {'chain_cpus': sorted(chain), 'other_cpus': sorted(other),
-                            'rt_priority': opts.rt_priority, 'handoff': opts.handoff}
+                            'rt_priority': opts.rt_priority, 'handoff': opts.handoff,
+                            'cpu_wakeup_latency_us': (opts.cpu_wakeup_latency_us
+                                                      if g.wakeup_held else None),
+                            'cpu_wakeup_latency': g.wakeup_report}
     summary['run_dir'] = str(g.run_dir)
     t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
     for key, hook in opts.hooks.items():
@@ -759,6 +781,8 @@ def format_summary(s: dict) -> str:
              if place.get('chain_cpus') else '')
     where += f', SCHED_FIFO {place["rt_priority"]}' if place.get('rt_priority') else ''
     where += ', no hand-off' if place.get('handoff') is False else ''
+    if place.get('cpu_wakeup_latency_us') is not None:
+        where += f', CPU wake-up latency ≤ {place["cpu_wakeup_latency_us"]} µs'
     lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor{where}), '
              f'{s["duration_s"]:g} s',
              '',

@@ -20,10 +20,12 @@ core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
     .venv/bin/python scripts/benchmark_latency.py --rt-priority 0 20   # without and with RT
     .venv/bin/python scripts/benchmark_latency.py --chain-cpus auto none  # pinned and not
     .venv/bin/python scripts/benchmark_latency.py --handoff on off   # with and without yield
+    .venv/bin/python scripts/benchmark_latency.py --wakeup-us 0 none # PM QoS request or not
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 from pathlib import Path
@@ -37,18 +39,20 @@ apply_safe_defaults(domain_id=domain_id_for_run())
 
 
 def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
-            rt_priority: int, chain_cpus: str, handoff: bool = True) -> dict:
+            rt_priority: int, chain_cpus: str, handoff: bool = True,
+            wakeup_us: int | None = 0) -> dict:
     from lct_ff.bench import BenchOptions, run_bench
     s = run_bench(BenchOptions(duration_s=duration_s, rate_hz=rate_hz, composed=composed,
                                executor=executor, offline=False, quiet=True,
                                rt_priority=rt_priority, chain_cpus=chain_cpus,
-                               handoff=handoff,
+                               handoff=handoff, cpu_wakeup_latency_us=wakeup_us,
                                # the end of the chain: a sample lost anywhere is missing here
                                monitor_topics=('/fsm/command', '/adcs/attitude')))
     cmd = s['topics']['/fsm/command']
     lost = cmd.get('lost', 0)
     return {'rate_hz': rate_hz, 'mode': 'composed' if composed else 'multi-process',
             'executor': executor, 'rt_priority': rt_priority, 'handoff': handoff,
+            'cpu_wakeup_latency_us': s['placement']['cpu_wakeup_latency_us'],
             'chain_cpus': s['placement']['chain_cpus'], 'latency_ms': s['latency_ms'],
             'achieved_hz': cmd['rate_hz'], 'commands': cmd['count'],
             'expected': cmd['expected'], 'lost_total': lost,
@@ -76,23 +80,32 @@ def main(argv=None) -> int:
                    help='the chain nodes yield the CPU after passing a sample on (on, the '
                         'default) or not; several values run every configuration once per '
                         'value')
+    p.add_argument('--wakeup-us', nargs='+', default=['0'], metavar='N|none',
+                   help='CPU wake-up latency limit the bench holds (lct-ff bench '
+                        '--cpu-wakeup-latency-us; none = no request); several values run '
+                        'every configuration once per value')
     p.add_argument('--json', type=Path, default=None)
     args = p.parse_args(argv)
+    try:
+        wakeups = [None if w == 'none' else int(w) for w in args.wakeup_us]
+    except ValueError:
+        p.error(f'--wakeup-us takes integers (us) or none, got {args.wakeup_us}')
     rows = []
     for rate in args.rates:
         for mode in args.modes:
             for cpus in args.chain_cpus:
                 for rt in args.rt_priority:
-                    for handoff in args.handoff:
+                    for handoff, wake in itertools.product(args.handoff, wakeups):
                         print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} hand-off '
-                              f'{handoff} for {args.duration:g} s ...', file=sys.stderr,
-                              flush=True)
+                              f'{handoff} wake-up {wake} for {args.duration:g} s ...',
+                              file=sys.stderr, flush=True)
                         rows.append(run_one(rate, mode == 'composed', args.duration,
-                                            args.executor, rt, cpus, handoff == 'on'))
+                                            args.executor, rt, cpus, handoff == 'on', wake))
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
           f'{args.executor} executor, {os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
-    print(f'{"rate":>6} {"mode":<14} {"chain":>5} {"rt":>3} {"hand":>4} {"median":>7} '
+    print(f'{"rate":>6} {"mode":<14} {"chain":>5} {"rt":>3} {"hand":>4} {"wake":>4} '
+          f'{"median":>7} '
           f'{"p99":>7} '
           f'{"max":>7} {"rate Hz":>8} '
           f'{"lost":>5} {"nominal":>8} {"CPU %":>6}  CPU per process')
@@ -102,13 +115,14 @@ def main(argv=None) -> int:
         chain = ','.join(map(str, r['chain_cpus'])) or '-'
         print(f'{r["rate_hz"]:>6g} {r["mode"]:<14} {chain:>5} {r["rt_priority"]:>3} '
               f'{"on" if r["handoff"] else "off":>4} '
+              f'{"-" if r["cpu_wakeup_latency_us"] is None else r["cpu_wakeup_latency_us"]:>4} '
               f'{lat.get("median", float("nan")):>7.2f} '
               f'{lat.get("p99", float("nan")):>7.2f} {lat.get("max", float("nan")):>7.2f} '
               f'{r["achieved_hz"]:>8.2f} {r["lost_total"]:>5} '
               f'{100 * r["nominal_fraction"]:>7.2f}% {r["cpu_percent_total"]:>6.1f}  {per}')
     print('(chain = CPUs of the driver-calibrator-propagator-commander processes, - = not '
           'pinned; rt = their SCHED_FIFO priority; hand = they yield after passing a sample '
-          'on)')
+          'on; wake = the CPU wake-up latency limit held, us, - = none)')
     print('(latency in ms, measured in fsm_commander; rate by stamps of /fsm/command; lost = '
           'samples missing on any topic; nominal = commands / nominal samples)')
     if args.json:

@@ -203,3 +203,18 @@ class RosTestContext:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def wakeup_limit_in_force_us():
+    """The kernel's current CPU wake-up latency limit (us), or None where it cannot be read."""
+    import struct
+
+    from lct_ff.nodes.runner import CPU_DMA_LATENCY
+    try:
+        fd = os.open(CPU_DMA_LATENCY, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        return struct.unpack('=i', os.read(fd, 4))[0]
+    finally:
+        os.close(fd)

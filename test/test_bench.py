@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from ros_helpers import wakeup_limit_in_force_us
 
 from lct_ff.bench import BenchGraph, BenchOptions, format_summary, run_bench
 from lct_ff.core.quaternion import pointing_error_angle
@@ -38,6 +39,19 @@ def test_chain_placement_and_the_callers_cpu_mask_restored(summary):
         assert place['other_cpus'] == sorted(before - {max(before)})
     else:
         assert place['chain_cpus'] == [] and place['other_cpus'] == []
+
+
+def test_cpu_wakeup_latency_held_for_the_run_or_refusal_reported(summary):
+    """The bench's default PM QoS request (0 us) is held during the run (or its refusal is in
+    the summary) and released afterwards."""
+    place = summary['placement']
+    if place['cpu_wakeup_latency_us'] is None:
+        assert 'refused' in place['cpu_wakeup_latency'], place
+    else:
+        assert place['cpu_wakeup_latency_us'] == 0
+        assert place['cpu_wakeup_latency'].endswith('held (/dev/cpu_dma_latency; idle CPUs poll)')
+    # released with the bench (2e9 us: the kernel's 'no limit'; None: not readable here)
+    assert wakeup_limit_in_force_us() in (None, 2_000_000_000)
 
 
 def test_every_topic_at_nominal_rate_without_loss(summary):

@@ -10,8 +10,9 @@ import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import pytest
-from ros_helpers import ROOT, RosTestContext, wait_until
+from ros_helpers import ROOT, RosTestContext, wait_until, wakeup_limit_in_force_us
 
+from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import STREAM_QOS, GridTicker, LctNode
 from lct_ff.nodes.inprocess import CALLBACK_LOCK, link_local
@@ -308,3 +309,36 @@ def test_no_handoff_option_and_environment():
         assert _parse(['n'], 'n').no_handoff is True
     finally:
         del os.environ['LCT_FF_HANDOFF']
+
+
+def test_cpu_wakeup_latency_is_in_force_while_held_and_gone_after_release():
+    from lct_ff.nodes.runner import CpuWakeupLatency
+    before = wakeup_limit_in_force_us()
+    w = CpuWakeupLatency(0)
+    report = w.acquire()
+    if not w.held:                             # no privilege: refused, and said so
+        assert report.startswith('CPU wake-up latency limit 0 us refused'), report
+        return
+    try:
+        assert report == ('CPU wake-up latency limit 0 us held (/dev/cpu_dma_latency; '
+                          'idle CPUs poll)')
+        assert wakeup_limit_in_force_us() == 0
+        assert w.acquire() == report           # idempotent: still one request
+    finally:
+        w.release()
+    assert not w.held and w.report() == 'CPU wake-up latency: kernel default'
+    assert wakeup_limit_in_force_us() == before
+
+
+@pytest.mark.parametrize('value', [-1, 2_000_000_001, 1.5, '0'])
+def test_cpu_wakeup_latency_refuses_bad_limits_naming_them(value):
+    from lct_ff.nodes.runner import CpuWakeupLatency
+    with pytest.raises(LctFfError, match=f'0..2000000000 us, got {value!r}'):
+        CpuWakeupLatency(value)
+
+
+def test_cpu_wakeup_latency_option_out_of_range_exits_2_naming_the_option():
+    res = _run(['--cpu-wakeup-latency-us', '-4'])
+    assert res.returncode == 2, res.stderr
+    assert '--cpu-wakeup-latency-us: CPU wake-up latency limit must be' in res.stderr
+    assert 'got -4' in res.stderr

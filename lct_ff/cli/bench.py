@@ -34,6 +34,12 @@ def register(subparsers) -> None:
                    help='run the gyro-to-FSM chain (driver, calibrator, propagator, '
                         'commander; the whole process with --composed) SCHED_FIFO at '
                         'priority N (1-99; default 0: normal scheduling)')
+    p.add_argument('--cpu-wakeup-latency-us', type=int, default=0, metavar='N',
+                   help='CPU wake-up latency limit held while the bench runs (Linux PM QoS, '
+                        '/dev/cpu_dma_latency; default 0: idle CPUs poll instead of halting, '
+                        'so a woken node runs at once; refused with a note without root)')
+    p.add_argument('--no-cpu-wakeup-latency', action='store_true',
+                   help='make no CPU wake-up latency request (the kernel default idle states)')
     p.add_argument('--no-handoff', action='store_true',
                    help='the chain nodes do not yield the CPU after passing a sample on '
                         '(lct_ff.nodes.base.hand_off; for comparison)')
@@ -68,6 +74,8 @@ def run(args) -> int:
                         composed=args.composed, executor=args.executor, run_dir=run_dir,
                         rt_priority=args.rt_priority, chain_cpus=args.chain_cpus,
                         handoff=not args.no_handoff,
+                        cpu_wakeup_latency_us=(None if args.no_cpu_wakeup_latency
+                                               else args.cpu_wakeup_latency_us),
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides)
     if args.hil_emulated:

@@ -18,6 +18,9 @@
   (:func:`lct_ff.nodes.base.hand_off`), so the sample goes down the chain first;
   ``--no-handoff`` (env ``LCT_FF_HANDOFF=0``) turns it off; composed nodes linked directly
   do not need it.
+- CPU wake-up latency: ``--cpu-wakeup-latency-us N`` (env ``LCT_FF_CPU_WAKEUP_LATENCY_US``)
+  holds a Linux PM QoS limit while the process runs (:class:`CpuWakeupLatency`; 0 = idle
+  CPUs poll instead of halting); ``lct-ff bench`` holds 0 itself for its run by default.
 - Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
   SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
@@ -55,6 +58,11 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--cpus', default=os.environ.get('LCT_FF_CPUS', ''),
                         help='pin every thread of the process to these CPUs ("1", "0,2-3"; '
                              'default: no pinning; env LCT_FF_CPUS)')
+    parser.add_argument('--cpu-wakeup-latency-us', type=int, metavar='N',
+                        default=os.environ.get('LCT_FF_CPU_WAKEUP_LATENCY_US') or None,
+                        help='hold a system-wide limit on CPU wake-up latency while the '
+                             'process runs (Linux PM QoS; 0 = idle CPUs poll; default: no '
+                             'request; env LCT_FF_CPU_WAKEUP_LATENCY_US)')
     parser.add_argument('--no-handoff', action='store_true',
                         default=os.environ.get('LCT_FF_HANDOFF', '1') == '0',
                         help='do not yield the CPU after publishing a chain sample '
@@ -80,23 +88,39 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     parameters at start-up.
     """
     apply_safe_defaults()
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from lct_ff.nodes.params import ParameterStartupError
-
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     opts = _parse(argv, prog)
     # before rclpy.init: the DDS and ticker threads created later inherit mask and policy
     placement = [(set_cpus, opts.cpus), (set_realtime, opts.rt_priority)]
+    wakeup = None
     try:
         for apply, value in placement:
             if value:
                 print(f'{prog}: {apply(value)}', file=sys.stderr)
+        if opts.cpu_wakeup_latency_us is not None:
+            try:
+                wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
+            except LctFfError as exc:
+                raise LctFfError(f'--cpu-wakeup-latency-us: {exc}') from None
+            print(f'{prog}: {wakeup.acquire()}', file=sys.stderr)
     except LctFfError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         return 2
+    try:
+        return _run(node_classes, argv, opts)
+    finally:
+        if wakeup is not None:
+            wakeup.release()
+
+
+def _run(node_classes, argv: list[str], opts) -> int:
+    """:func:`run_nodes` once the process is placed: construct, link, spin, tear down."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from lct_ff.nodes.params import ParameterStartupError
+
     _quiet_python_sigint()
     rclpy.init(args=argv)
     nodes = []
@@ -217,6 +241,66 @@ def set_realtime(priority: int) -> str:
     except (PermissionError, AttributeError, OSError) as exc:
         return f'real-time priority {priority} refused ({exc}); normal scheduling'
     return f'SCHED_FIFO priority {priority}'
+
+
+#: Linux PM QoS: a system-wide CPU wake-up latency limit, in force while the file is open
+CPU_DMA_LATENCY = '/dev/cpu_dma_latency'
+
+
+class CpuWakeupLatency:
+    """Hold a limit on how long an idle CPU may take to wake up (Linux PM QoS).
+
+    While held, the kernel keeps every CPU in idle states whose exit latency is at most
+    ``limit_us`` (``/dev/cpu_dma_latency``: the request lasts while the file is open and ends
+    when it is closed or the process exits, as ``cyclictest`` does it). With 0 an idle CPU
+    polls instead of halting: it wakes at once, at the price of a busy core while idle (power,
+    and on a VM host CPU). On the 2-core bench VM a halted vCPU took more than 0.5 ms to run a
+    woken thread in 0.5 % of wake-ups (a bare C sleep loop, idle machine) and 0.1 % with the
+    request; the graph's median latency fell from 1.1 to 0.7 ms and its CPU time from ~29 to
+    ~21 % of a core (the halt/wake path is charged to the process that wakes: docs/nodes.md).
+    :meth:`acquire` returns a one-line report; without the privilege (the device is root's)
+    the request is refused with a note and the kernel's default stays.
+    """
+
+    MAX_US = 2_000_000_000
+
+    def __init__(self, limit_us: int):
+        if not isinstance(limit_us, int) or not 0 <= limit_us <= self.MAX_US:
+            raise LctFfError(f'CPU wake-up latency limit must be an integer within '
+                             f'0..{self.MAX_US} us, got {limit_us!r}')
+        self.limit_us = limit_us
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> str:
+        import struct
+        if self._fd is not None:
+            return self.report()
+        try:
+            fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY)
+        except OSError as exc:
+            return f'CPU wake-up latency limit {self.limit_us} us refused ({exc}); kernel default'
+        try:
+            os.write(fd, struct.pack('=i', self.limit_us))
+        except OSError as exc:
+            os.close(fd)
+            return f'CPU wake-up latency limit {self.limit_us} us refused ({exc}); kernel default'
+        self._fd = fd
+        return self.report()
+
+    def report(self) -> str:
+        if self._fd is None:
+            return 'CPU wake-up latency: kernel default'
+        return (f'CPU wake-up latency limit {self.limit_us} us held ({CPU_DMA_LATENCY}'
+                + ('; idle CPUs poll)' if self.limit_us == 0 else ')'))
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def _spin_slice(executor, kind: str, slice_s: float = 1.0) -> None:
