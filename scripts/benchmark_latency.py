@@ -41,13 +41,17 @@ apply_safe_defaults(domain_id=domain_id_for_run())
 def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
             rt_priority: int, chain_cpus: str, handoff: bool = True,
             wakeup_us: int | None = 0) -> dict:
+    import tempfile
+
     from lct_ff.bench import BenchOptions, run_bench
-    s = run_bench(BenchOptions(duration_s=duration_s, rate_hz=rate_hz, composed=composed,
-                               executor=executor, offline=False, quiet=True,
-                               rt_priority=rt_priority, chain_cpus=chain_cpus,
-                               handoff=handoff, cpu_wakeup_latency_us=wakeup_us,
-                               # the end of the chain: a sample lost anywhere is missing here
-                               monitor_topics=('/fsm/command', '/adcs/attitude')))
+    # node logs and parameters of one row: nothing to keep once the figures are printed
+    with tempfile.TemporaryDirectory(prefix='lct_ff_benchmark_') as run_dir:
+        s = run_bench(BenchOptions(
+            duration_s=duration_s, rate_hz=rate_hz, composed=composed, executor=executor,
+            offline=False, quiet=True, rt_priority=rt_priority, chain_cpus=chain_cpus,
+            handoff=handoff, cpu_wakeup_latency_us=wakeup_us, run_dir=Path(run_dir),
+            # the end of the chain: a sample lost anywhere is missing here
+            monitor_topics=('/fsm/command', '/adcs/attitude')))
     cmd = s['topics']['/fsm/command']
     lost = cmd.get('lost', 0)
     return {'rate_hz': rate_hz, 'mode': 'composed' if composed else 'multi-process',
