@@ -287,17 +287,18 @@ def _commands(opts: BenchOptions, params_file: Path,
               rate_hz: float) -> list[tuple[str, list[str]]]:
     ros = ['--ros-args', '--params-file', str(params_file)]
     exe = ['--executor', opts.executor]
-    rt = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
-    rt += [] if opts.handoff else ['--no-handoff']
+    # options of the chain's processes only
+    chain_opts = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
+    chain_opts += [] if opts.handoff else ['--no-handoff']
     chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
     on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
     elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
     if opts.composed:
         names = ','.join(f'{s.module}:{s.class_name}' for s in opts.specs)
         return [('composed', [sys.executable, '-m', 'lct_ff.nodes.composed', '--nodes', names,
-                              *exe, *rt, *on_chain, *ros])]
+                              *exe, *chain_opts, *on_chain, *ros])]
     return [(s.name, [sys.executable, '-m', s.module, *exe,
-                      *((rt + on_chain) if s.chain else elsewhere), *ros])
+                      *((chain_opts + on_chain) if s.chain else elsewhere), *ros])
             for s in opts.specs]
 
 
