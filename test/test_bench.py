@@ -124,21 +124,25 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
         # nothing is estimated before the first ADCS update after the restart. (The monitor
         # may match the new writer after its first estimates, so "the first one received is
         # at an update" would race with discovery; these two checks do not.)
+        assert new, f'no estimate stamped after the kill among {len(lct) - n_before} new ones'
+        after_kill = t_adcs[t_adcs > t_kill]
+        assert after_kill.size, f'no ADCS update after the kill among {t_adcs.size} received'
         first_ns = convert.stamp_to_ns(new[0].header.stamp)
-        assert first_ns >= t_adcs[t_adcs > t_kill].min(), \
+        assert first_ns >= after_kill.min(), \
             'restarted propagator estimated before any ADCS update'
         # and it is reset at the updates: the estimate stamped at an update is that update
         # (n = 0 of Eq 6-7), for every update the monitor saw after the restart
         t_new, q_new = convert.quaternion_batch(new)
         at_update = np.isin(t_new, t_adcs)
-        assert at_update.sum() >= 1, 'no estimate at an ADCS update after the restart'
+        assert at_update.sum() >= 1, (f'no estimate at an ADCS update after the restart '
+                                      f'({t_new.size} estimates, {after_kill.size} updates)')
         idx = np.searchsorted(t_adcs, t_new[at_update])
         np.testing.assert_allclose(np.abs(np.sum(q_new[at_update] * q_adcs[idx], axis=1)),
                                    1.0, atol=1e-12)
         # and its estimates after the restart are as accurate as before (vs the reference)
         t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
         common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)
-        assert common.size >= 150
+        assert common.size >= 150, f'{common.size} estimates with a reference sample'
         alpha = pointing_error_angle(q_new[i_new], q_ref[i_ref])
         # gyro-only drift over < 1 s with the paper's noise is ~0.02 deg RMS
         assert np.degrees(alpha.max()) < 0.2
