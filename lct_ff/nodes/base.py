@@ -376,10 +376,6 @@ def set_handoff(enabled: bool) -> None:
     _HANDOFF[0] = bool(enabled) and hasattr(os, 'sched_yield')
 
 
-def handoff_enabled() -> bool:
-    return _HANDOFF[0]
-
-
 def hand_off() -> None:
     """Yield the CPU to the subscriber that a stream ``publish()`` has just woken.
 

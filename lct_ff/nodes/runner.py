@@ -254,10 +254,11 @@ class CpuWakeupLatency:
     ``limit_us`` (``/dev/cpu_dma_latency``: the request lasts while the file is open and ends
     when it is closed or the process exits, as ``cyclictest`` does it). With 0 an idle CPU
     polls instead of halting: it wakes at once, at the price of a busy core while idle (power,
-    and on a VM host CPU). On the 2-core bench VM a halted vCPU took more than 0.5 ms to run a
-    woken thread in 0.5 % of wake-ups (a bare C sleep loop, idle machine) and 0.1 % with the
-    request; the graph's median latency fell from 1.1 to 0.7 ms and its CPU time from ~29 to
-    ~21 % of a core (the halt/wake path is charged to the process that wakes: docs/nodes.md).
+    and on a VM host CPU). On the 2-core bench VM a sleeping thread woke more than 0.5 ms late
+    in 0.7-0.9 % of wake-ups with the kernel's default idle states and in 0.04-0.34 % with a
+    0 us limit (``scripts/benchmark_wakeup.py``, idle machine); in paired bench runs the
+    200 Hz graph's p99 fell from 3.4-3.8 to 2.1-2.7 ms and its CPU from 43-44 to 32-34 % of a
+    core (the halt/wake path is charged to the process that wakes: docs/nodes.md).
     :meth:`acquire` returns a one-line report; without the privilege (the device is root's)
     the request is refused with a note and the kernel's default stays.
     """
