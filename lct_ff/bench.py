@@ -362,10 +362,7 @@ class BenchGraph:
         self.wakeup = None
         if opts.cpu_wakeup_latency_us is not None:
             from lct_ff.nodes.runner import CpuWakeupLatency
-            try:
-                self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
-            except LctFfError as exc:
-                raise LctFfError(f'--cpu-wakeup-latency-us: {exc}') from None
+            self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
         self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
         self.wakeup_held = False
         self.params = merged_parameters(bench_file, opts.specs, overrides)

@@ -95,16 +95,12 @@ def main(argv=None) -> int:
     except ValueError:
         p.error(f'--wakeup-us takes integers (us) or none, got {args.wakeup_us}')
     rows = []
-    for rate in args.rates:
-        for mode in args.modes:
-            for cpus in args.chain_cpus:
-                for rt in args.rt_priority:
-                    for handoff, wake in itertools.product(args.handoff, wakeups):
-                        print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} hand-off '
-                              f'{handoff} wake-up {wake} for {args.duration:g} s ...',
-                              file=sys.stderr, flush=True)
-                        rows.append(run_one(rate, mode == 'composed', args.duration,
-                                            args.executor, rt, cpus, handoff == 'on', wake))
+    for rate, mode, cpus, rt, handoff, wake in itertools.product(
+            args.rates, args.modes, args.chain_cpus, args.rt_priority, args.handoff, wakeups):
+        print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} hand-off {handoff} wake-up '
+              f'{wake} for {args.duration:g} s ...', file=sys.stderr, flush=True)
+        rows.append(run_one(rate, mode == 'composed', args.duration, args.executor, rt, cpus,
+                            handoff == 'on', wake))
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
           f'{args.executor} executor, {os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')

@@ -120,8 +120,7 @@ class AdcsSourceNode(EpochSource, LctNode):
         self.max_batch = max(self.max_batch, len(truth))
         if len(truth) > 1:
             self.late_ticks += 1
-        if hasattr(self.backend, 'prepare'):
-            self.backend.prepare()
+        self.prepare_backend()             # the next block, off the latency path
 
     def _status(self):
         values = {'backend': self.params['backend'], 'scenario': self.params['scenario'],

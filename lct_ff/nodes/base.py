@@ -437,12 +437,17 @@ class EpochSource:
             self.backend.start_at(self.now_ns())
         # a simulated backend computes its first block now, before the epoch when the bench
         # set it ahead: its first-call costs (~15 ms) then delay no sample
-        if hasattr(self.backend, 'prepare'):
-            self.backend.prepare()
+        self.prepare_backend()
         self.epoch_ns = epoch_ns
         self._stop_timer()
         self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
         self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
+
+    def prepare_backend(self) -> None:
+        """Let a backend that computes samples in blocks (the sim backends' ``prepare()``)
+        compute its next one now: at start-up, and in ``on_tick`` after publishing."""
+        if hasattr(self.backend, 'prepare'):
+            self.backend.prepare()
 
     def check_epoch_change(self, values: dict) -> None:
         """Refuse a new ``epoch_ns`` once the backend runs (the motion would jump)."""

@@ -155,8 +155,7 @@ class GyroDriverNode(EpochSource, LctNode):
                                      or t_ns - self.last_temp_ns >= self.temp_period_ns):
                 self.pub_temp.publish(convert.temperature_msg(t_ns, temp, frame))
                 self.last_temp_ns = t_ns
-        if hasattr(self.backend, 'prepare'):
-            self.backend.prepare()
+        self.prepare_backend()             # the next block, off the latency path
 
     def _status(self):
         values = {'backend': self.params['backend'], 'catchup_ticks': self.catchup_ticks,

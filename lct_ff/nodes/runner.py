@@ -99,10 +99,7 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             if value:
                 print(f'{prog}: {apply(value)}', file=sys.stderr)
         if opts.cpu_wakeup_latency_us is not None:
-            try:
-                wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
-            except LctFfError as exc:
-                raise LctFfError(f'--cpu-wakeup-latency-us: {exc}') from None
+            wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
             print(f'{prog}: {wakeup.acquire()}', file=sys.stderr)
     except LctFfError as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
@@ -265,9 +262,9 @@ class CpuWakeupLatency:
 
     MAX_US = 2_000_000_000
 
-    def __init__(self, limit_us: int):
+    def __init__(self, limit_us: int, option: str = '--cpu-wakeup-latency-us'):
         if not isinstance(limit_us, int) or not 0 <= limit_us <= self.MAX_US:
-            raise LctFfError(f'CPU wake-up latency limit must be an integer within '
+            raise LctFfError(f'{option}: CPU wake-up latency limit must be an integer within '
                              f'0..{self.MAX_US} us, got {limit_us!r}')
         self.limit_us = limit_us
         self._fd: int | None = None
