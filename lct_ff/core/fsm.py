@@ -457,6 +457,8 @@ def _optical_limit(theta_int: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def slew_limit(theta_prev_rad, theta_req_rad, dt_s: float, rate_max_rad_s: float):
     """Clamp a mechanical step to ``rate_max · dt`` per axis; returns (theta, limited)."""
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise LctFfError(f'slew_limit: dt_s must be a finite time >= 0 s, got {dt_s!r}')
     step_max = rate_max_rad_s * dt_s
     req = np.asarray(theta_req_rad, float)
     step = req - np.asarray(theta_prev_rad, float)
@@ -687,6 +689,8 @@ class FsmFeedForward:
 
     def reset(self, t_start_s: float | None = None) -> None:
         """Zero the state and counters; the pattern restarts at ``t_start_s``."""
+        if t_start_s is not None:
+            t_start_s = finite_float('t_start_s', t_start_s)
         self.t_start_s = t_start_s
         self._t_prev: float | None = None
         self._mech_prev = (0.0, 0.0)

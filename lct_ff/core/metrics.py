@@ -165,6 +165,8 @@ class ErrorAccumulator:
         ``u_true`` (3, C), the boresight of the truth, may be passed when several estimators
         are scored against the same truth chunk (it is then computed once).
         """
+        if not np.all(np.isfinite(t_s)):
+            raise LctFfError('ErrorAccumulator: t_s must be finite')
         if u_true is None:
             u_true = _boresight(q_true, self.r)
         eps, s2 = _errors_soa(q_est, q_true, u_true)

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lct_ff.core.quaternion import as_quaternion, as_vector3, error_quaternion, quat_to_rotvec
+from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
 DEG = np.pi / 180.0
@@ -264,10 +265,12 @@ class OnlineBiasEstimator:
 
         Returns the new bias if the interval since the previous update can be evaluated now
         (gyro samples already reach ``t_s``), else ``None`` (pending, or rejected: see
-        :attr:`last_reason`). Up to ``max_pending_updates`` intervals wait for a lagging gyro
-        stream (a driver that buffers samples); beyond that the oldest is rejected.
+        :attr:`last_reason`). A time that is not a finite number raises :class:`LctFfError`
+        and leaves the state unchanged. Up to ``max_pending_updates`` intervals wait for a
+        lagging gyro stream (a driver that buffers samples); beyond that the oldest is
+        rejected.
         """
-        t = float(t_s)
+        t = finite_float('t_s', t_s)     # a NaN kept as the last time would refuse every later one
         q = np.array(as_quaternion(q, 'q'), dtype=float)
         if self._last_adcs is not None and not t > self._last_adcs[0]:
             self._reject(REJECT_TIME)
@@ -373,6 +376,8 @@ class BiasTrack:
     def bias_at(self, t_s) -> np.ndarray:
         """Bias in effect at each time ``t_s`` (s): the latest update with ``t_k <= t``."""
         t = np.asarray(t_s, dtype=float)
+        if not np.all(np.isfinite(t)):
+            raise LctFfError('bias_at: t_s must be finite')
         i = np.searchsorted(self.t_update_s, t, side='right') - 1
         table = np.vstack([self.initial_bias_rad_s[None, :], self.bias_rad_s])
         return table[i + 1]
