@@ -87,9 +87,10 @@ class NodeProcess:
     process."""
 
     def __init__(self, module: str, params_files=(), overrides: dict | None = None,
-                 args=(), log_dir: Path | None = None, script: Path | None = None):
+                 args=(), log_dir: Path | None = None, script: Path | None = None,
+                 ros_args=()):
         entry = [str(script)] if script is not None else ['-m', f'lct_ff.nodes.{module}']
-        cmd = [sys.executable, *entry, *args, '--ros-args']
+        cmd = [sys.executable, *entry, *args, '--ros-args', *ros_args]
         for f in params_files:
             cmd += ['--params-file', str(f)]
         for k, v in (overrides or {}).items():

@@ -106,7 +106,7 @@ def test_subscription_keeps_handling_messages_after_exceptions(ros):
         d = _wait_diag(ros, SubscriberNode.NODE_NAME,
                        lambda d: d['values'].get('callback_errors') == '3')
         v = d['values']
-        assert v[f'callback_errors/{topic}'] == '3'
+        assert v[f'callback_errors/{topic.lstrip("/")}'] == '3'   # no '//' in a key
         assert v['last_callback_error'] == f'{topic}: RuntimeError: fault at message 17'
         assert d['level'] == 'ERROR' and '3 callback errors' in d['message']
     finally:
@@ -265,7 +265,7 @@ def test_level_rule_error_while_recent_then_at_least_warn():
     t = errors.last_s
     level, message, v = _report(errors, OK, t + 0.5)
     assert level == level_int(ERROR) and message.startswith('1 callback errors, last 0.5 s ago')
-    assert v['callback_errors'] == '1' and v['callback_errors//gyro/rate_raw'] == '1'
+    assert v['callback_errors'] == '1' and v['callback_errors/gyro/rate_raw'] == '1'
     assert v['last_callback_error'].startswith('/gyro/rate_raw: IndexError: index 0')
     assert len(v['last_callback_error']) == 240 and v['last_callback_error_age_s'] == '0.500'
     # after the window: the node's own level, but never OK again
@@ -318,15 +318,15 @@ def test_real_calibrator_process_survives_a_core_fault(probe, tmp_path):
         d = _wait_diag(ros, 'gyro_calibrator',
                        lambda d: d['values'].get('callback_errors') == str(len(fail_at)))
         v = d['values']
-        assert v['callback_errors//gyro/rate_raw'] == str(len(fail_at))
-        assert v['last_callback_error'].startswith(
-            '/gyro/rate_raw: RuntimeError: injected fault at omega [0.125')
+        assert v['callback_errors/gyro/rate_raw'] == str(len(fail_at))
+        assert v['last_callback_error'].startswith(     # the node's relative topic name
+            'gyro/rate_raw: RuntimeError: injected fault at omega [0.125')
         assert d['level'] == 'ERROR'
-        assert v['count//gyro/rate'] == str(n - len(fail_at))
+        assert v['count/gyro/rate'] == str(n - len(fail_at))
     finally:
         code = node.stop()
     assert code == 0
     log = node.output()
     assert log.count('Traceback (most recent call last)') == 1, log
-    assert 'in _faulty_correct' in log and 'callback /gyro/rate_raw raised' in log
+    assert 'in _faulty_correct' in log and 'callback gyro/rate_raw raised' in log
     assert log.count('raised again') < len(fail_at) - 1, log

@@ -1,5 +1,8 @@
 """What every lct_ff node shares: QoS profiles, topic names, input gating, the node base class.
 
+Topic names are relative to the node's namespace (:class:`Topics`); below they are shown as
+they resolve in the root namespace.
+
 QoS (why)
 ---------
 - Sensor and estimate streams (``/gyro/*``, ``/lct/attitude``, ``/fsm/*``, ``/truth/attitude``)
@@ -50,19 +53,49 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 
 class Topics:
-    """Topic names of the graph (docs/nodes.md holds the full contract)."""
+    """Topic names of the graph (docs/nodes.md holds the full contract).
 
-    ADCS = '/adcs/attitude'
-    TRUTH = '/truth/attitude'
-    GYRO_RAW = '/gyro/rate_raw'
-    GYRO_TEMPERATURE = '/gyro/temperature'
-    GYRO_RATE = '/gyro/rate'
-    GYRO_BIAS = '/gyro/bias'
-    LCT_ATTITUDE = '/lct/attitude'
-    TARGET = '/lct/target_attitude'
-    FSM_COMMAND = '/fsm/command'
-    FSM_DAC = '/fsm/dac'
+    Relative names: each resolves against the node's namespace, so ``--ros-args -r __ns:=/bench``
+    moves a node together with its topics (``/bench/gyro/rate``) and two terminals can share one
+    graph in one domain. ``/diagnostics`` stays absolute, as the ROS convention expects (one
+    aggregated health topic per graph; each status names its node). :func:`resolved` gives the
+    absolute name of a topic in a namespace.
+    """
+
+    ADCS = 'adcs/attitude'
+    TRUTH = 'truth/attitude'
+    GYRO_RAW = 'gyro/rate_raw'
+    GYRO_TEMPERATURE = 'gyro/temperature'
+    GYRO_RATE = 'gyro/rate'
+    GYRO_BIAS = 'gyro/bias'
+    LCT_ATTITUDE = 'lct/attitude'
+    TARGET = 'lct/target_attitude'
+    FSM_COMMAND = 'fsm/command'
+    FSM_DAC = 'fsm/dac'
     DIAGNOSTICS = '/diagnostics'
+
+
+def normalize_namespace(namespace: str) -> str:
+    """``''``, ``'/'``, ``'bench'`` or ``'/bench/'`` as a ROS namespace (``'/'``, ``'/bench'``).
+
+    Raises :class:`LctFfError` naming the value if it is not a valid ROS namespace (tokens of
+    letters, digits and underscores, not starting with a digit).
+    """
+    import re
+    ns = '/' + str(namespace).strip().strip('/')
+    if ns != '/' and not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns):
+        raise LctFfError(f'namespace {namespace!r} is not a valid ROS namespace (expected '
+                         f'/name[/name...], each name of letters, digits and _, not starting '
+                         f'with a digit)')
+    return ns
+
+
+def resolved(topic: str, namespace: str = '/') -> str:
+    """The absolute name of ``topic`` in ``namespace`` (an absolute topic stays as it is)."""
+    if topic.startswith('/'):
+        return topic
+    ns = normalize_namespace(namespace)
+    return f'{ns.rstrip("/")}/{topic}'
 
 
 class StampGate:
@@ -229,8 +262,8 @@ class LctNode(Node):
     callback guard: every subscription and timer callback runs inside :func:`guarded`.
 
     Guard names (``callback_errors/<name>`` on ``/diagnostics``): the topic as given for a
-    subscription (``/gyro/rate_raw``), ``timer/<qualname>`` for a timer
-    (``timer/GyroDriverNode.on_tick``).
+    subscription (``gyro/rate_raw``: relative, as the node gives it), ``timer/<qualname>`` for a
+    timer (``timer/GyroDriverNode.on_tick``).
     """
 
     NODE_NAME = 'lct_node'

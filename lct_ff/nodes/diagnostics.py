@@ -155,7 +155,8 @@ class CallbackErrors:
         kv.append(KeyValue(key='callback_errors', value=str(self.total)))
         if not self.total:
             return level, message
-        kv += [KeyValue(key=f'callback_errors/{n}', value=str(c)) for n, c in self.counts.items()]
+        kv += [KeyValue(key=f'callback_errors/{n.lstrip("/")}', value=str(c))
+               for n, c in self.counts.items()]
         age = (time.monotonic() if now_s is None else now_s) - self.last_s
         kv.append(KeyValue(key='last_callback_error', value=self.last))
         kv.append(KeyValue(key='last_callback_error_age_s', value=f'{age:.3f}'))
@@ -207,9 +208,11 @@ class Diagnostics:
         level, message, values = OK, 'ok', {}
         if self._status_fn is not None:
             level, message, values = self._status_fn()
-        kv = [KeyValue(key=f'rate_hz/{t}', value=f'{m.rate_hz():.2f}')
+        # keys name the topic relative to the node (``rate_hz/gyro/rate``), never ``//``
+        kv = [KeyValue(key=f'rate_hz/{t.lstrip("/")}', value=f'{m.rate_hz():.2f}')
               for t, m in self.rates.items()]
-        kv += [KeyValue(key=f'count/{t}', value=str(m.count)) for t, m in self.rates.items()]
+        kv += [KeyValue(key=f'count/{t.lstrip("/")}', value=str(m.count))
+               for t, m in self.rates.items()]
         kv.append(KeyValue(key='rejected', value=str(sum(self.rejected.values()))))
         kv += [KeyValue(key=f'rejected/{r}', value=str(n)) for r, n in self.rejected.items()]
         if self.last_reject:
