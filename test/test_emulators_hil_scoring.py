@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from lct_ff.bench.hil import HilEmulation
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.drivers.emulators import MotionTruth
-from lct_ff.drivers.hil import HilEmulation
 from lct_ff.nodes import convert
-from lct_ff.nodes.sim_backends import scenario_motion
+from lct_ff.sim.scenario import scenario_motion
 
 EPOCH_NS = 1_800_000_000_000_000_000
 RATE_HZ = 200.0

@@ -1,23 +1,35 @@
-"""The pure packages never import ROS: checked statically and at run time, package by package.
+"""The layers of lct_ff: one direction of imports, and no ROS in the pure packages.
+
+Floors from the bottom (docs/architecture.md): the ground (``lct_ff``, ``lct_ff.errors``,
+``lct_ff.env``) -> ``core`` -> ``sim`` -> ``drivers``, ``bag`` (one floor) -> ``nodes`` ->
+``bench`` -> ``cli``. A module imports only from its own floor or below. Checked statically for
+every module of the package, every import it makes wherever it stands (module level or inside a
+function), relative imports resolved, and module names given as whole strings (``importlib.
+import_module('lct_ff....')``, ``python -m lct_ff....``, ``'lct_ff.x:Class'`` entries) counted
+as imports too. A test proves the checker fails on deliberately wrong imports in a copy of the
+tree.
 
 core, sim, drivers and bag run in processes without rclpy (offline tools, the emulators, the
-bag reader). Only the node glue of a package may reach ROS, and only lazily: those modules are
-listed in ``GLUE`` and left out of both checks.
+bag reader): checked statically and at run time, package by package. Modules of those packages
+listed in ``GLUE`` would be left out of both ROS checks; there are none now (the registration of
+the hardware backends with the nodes lives in ``lct_ff.nodes.hardware_backends``).
 """
 import ast
 import inspect
 import json
 from pathlib import Path
+import re
+import shutil
 import subprocess
 import sys
+import textwrap
 
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / 'lct_ff'
 PURE_PACKAGES = ['core', 'sim', 'drivers', 'bag']
-# drivers.node_backends registers the hardware backends with the nodes; it is imported only
-# inside a node process (drivers.hil reads ROS messages too, but through lct_ff.nodes, lazily)
-GLUE = {'drivers/node_backends.py'}
+# modules of the pure packages allowed to reach ROS lazily (none: the node glue moved to nodes/)
+GLUE: set[str] = set()
 ROS_PREFIXES = ('rclpy', 'rosidl', 'rcl_interfaces', 'builtin_interfaces', 'rosgraph_msgs',
                 'ament_index_python', 'launch', 'rmw')
 
@@ -100,8 +112,10 @@ def test_every_pure_module_is_checked():
     modules = {_module_name(p) for pkg in PURE_PACKAGES for p in _pure_files(pkg)}
     assert {'lct_ff.core', 'lct_ff.core.quaternion', 'lct_ff.sim.truth', 'lct_ff.drivers',
             'lct_ff.drivers.frames', 'lct_ff.drivers.hil', 'lct_ff.drivers.emulators',
-            'lct_ff.bag.reader'} <= modules
-    assert 'lct_ff.drivers.node_backends' not in modules
+            'lct_ff.bag.reader', 'lct_ff.sim.streams', 'lct_ff.sim.offline'} <= modules
+    # the registration glue left drivers/ for nodes/: every drivers module is checked now
+    assert not (PKG / 'drivers' / 'node_backends.py').exists()
+    assert (PKG / 'nodes' / 'hardware_backends.py').is_file()
     assert all((PKG / g).is_file() for g in GLUE)
 
 
@@ -112,3 +126,147 @@ def test_detector_recognises_ros_modules():
     assert not _is_ros_module('numpy')
     assert not _is_ros_module('scipy.signal')
     assert not _is_ros_module('mcap_ros2.decoder')      # the pure-Python MCAP decoder
+
+
+# --------------------------------------------------------------------------------------------
+# one direction of imports
+# --------------------------------------------------------------------------------------------
+#: floor of each top-level name of the package (ground = 0); a module imports only from its
+#: own floor or below
+FLOORS = {'__init__': 0, 'errors': 0, 'env': 0, 'core': 1, 'sim': 2, 'drivers': 3, 'bag': 3,
+          'nodes': 4, 'bench': 5, 'cli': 6}
+# a whole string naming a module of the package ('lct_ff.nodes.convert', 'lct_ff.x.y:Class')
+_MODULE_STRING = re.compile(r'^(?P<mod>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?::[A-Za-z_]\w*)?$')
+
+
+def _floor(package: str, name: str, top_levels: set[str]) -> tuple[int, str] | None:
+    """(floor, top-level name) of module ``name`` if it belongs to ``package``, else None."""
+    parts = name.split('.')
+    if parts[0] != package:
+        return None
+    if len(parts) == 1:
+        return 0, '__init__'
+    top = parts[1]
+    if top in FLOORS:
+        return FLOORS[top], top
+    if top in top_levels:
+        raise AssertionError(f'{package}.{top} has no floor in FLOORS: give it one '
+                             f'(docs/architecture.md)')
+    return 0, '__init__'                # an attribute of the package itself (LctFfError)
+
+
+def _imported_names(tree: ast.AST, module: str, is_package: bool, package: str):
+    """(line, module name, how) for every import of ``tree``, relative ones resolved."""
+    here = module.split('.') if is_package else module.split('.')[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield node.lineno, a.name, 'import'
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[:len(here) - node.level + 1]
+                mod = '.'.join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ''
+            yield node.lineno, mod, 'from-import'
+            for a in node.names:        # ``from lct_ff import nodes`` imports lct_ff.nodes
+                if a.name != '*':
+                    yield node.lineno, f'{mod}.{a.name}', 'from-import'
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            m = _MODULE_STRING.match(node.value)
+            if m and m['mod'].split('.')[0] == package:
+                yield node.lineno, m['mod'], 'module named in a string'
+
+
+def layering_violations(root: Path, package: str = 'lct_ff') -> list[str]:
+    """Every import in ``root/package`` that reaches a higher floor, as readable lines."""
+    pkg_dir = Path(root) / package
+    top_levels = {p.stem for p in pkg_dir.iterdir()
+                  if (p.suffix == '.py') or (p.is_dir() and (p / '__init__.py').is_file())}
+    out = []
+    for path in sorted(pkg_dir.rglob('*.py')):
+        rel = path.relative_to(Path(root)).with_suffix('')
+        module = '.'.join(rel.parts).removesuffix('.__init__')
+        own = _floor(package, module, top_levels)
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for line, name, how in _imported_names(tree, module, path.name == '__init__.py',
+                                              package):
+            target = _floor(package, name, top_levels)
+            if target is not None and target[0] > own[0]:
+                out.append(f'{path.relative_to(root)}:{line}: {module} (floor {own[0]}, '
+                           f'{own[1]}) imports {name} (floor {target[0]}, {target[1]}) '
+                           f'[{how}]')
+    return sorted(set(out))
+
+
+def test_every_top_level_module_has_a_floor():
+    tops = {p.stem for p in PKG.iterdir()
+            if p.suffix == '.py' or (p.is_dir() and (p / '__init__.py').is_file())}
+    assert tops <= set(FLOORS), f'no floor for {sorted(tops - set(FLOORS))}'
+    assert {'core', 'sim', 'drivers', 'bag', 'nodes', 'bench', 'cli'} <= tops
+
+
+def test_imports_go_one_direction():
+    """Every module of the tree imports only from its own floor or below."""
+    violations = layering_violations(PKG.parent)
+    assert not violations, 'imports against the floors:\n' + '\n'.join(violations)
+
+
+def _tree_copy(tmp_path: Path) -> Path:
+    """A copy of the package's Python files under ``tmp_path`` (the checker's input)."""
+    shutil.copytree(PKG, tmp_path / 'lct_ff', ignore=lambda d, names: [
+        n for n in names if not (n.endswith('.py') or (Path(d) / n).is_dir())
+        or n == '__pycache__'])
+    return tmp_path
+
+
+@pytest.mark.parametrize('where, source, target', [
+    # a pure module reaching up to the nodes, at module level
+    ('core/_bad.py', 'from lct_ff.nodes import convert\n', 'lct_ff.nodes'),
+    # lazily, inside a function (the old sim -> cli circle)
+    ('sim/_bad.py', 'def f():\n    from lct_ff.cli.simulate import load_scenario_file\n'
+     '    return load_scenario_file\n', 'lct_ff.cli.simulate'),
+    # a plain import statement, drivers -> nodes
+    ('drivers/_bad.py', 'import lct_ff.nodes.backend_registry\n',
+     'lct_ff.nodes.backend_registry'),
+    # relative, bag -> bench
+    ('bag/_bad.py', 'from ..bench import run_bench\n', 'lct_ff.bench'),
+    # a subpackage imported as a name of the package, nodes -> cli
+    ('nodes/_bad.py', 'from lct_ff import cli\n', 'lct_ff.cli'),
+    # by name, through importlib, bench -> cli
+    ('bench/_bad.py', 'import importlib\nimportlib.import_module("lct_ff.cli.bench")\n',
+     'lct_ff.cli.bench'),
+    # the ground floor importing a package (appended to lct_ff/errors.py)
+    ('errors.py', 'from lct_ff.core import quaternion\n', 'lct_ff.core'),
+])
+def test_checker_fails_on_a_wrong_import(tmp_path, where, source, target):
+    root = _tree_copy(tmp_path)
+    assert layering_violations(root) == []           # the copy is as clean as the tree
+    with open(root / 'lct_ff' / where, 'a') as f:         # a new module, or one more line
+        f.write(textwrap.dedent(source))
+    violations = layering_violations(root)
+    assert len(violations) >= 1, 'the checker missed a wrong import'
+    assert all(v.startswith(f'lct_ff/{where}:') for v in violations), violations
+    assert any(f' imports {target} ' in v for v in violations), violations
+
+
+@pytest.mark.parametrize('where, source', [
+    ('drivers/_ok.py', 'from lct_ff.bag.reader import iter_raw\n'),     # the same floor
+    ('bag/_ok.py', 'from ..drivers import frames\n'),                    # same floor, relative
+    ('cli/_ok.py', 'from lct_ff.bench import run_bench\nimport lct_ff.core.fsm\n'),
+    ('core/_ok.py', 'from lct_ff.errors import LctFfError\nfrom lct_ff import env\n'),
+    ('sim/_ok.py', 'x = "lct_ff is not a module name"\n'),
+])
+def test_checker_accepts_imports_downwards(tmp_path, where, source):
+    root = _tree_copy(tmp_path)
+    (root / 'lct_ff' / where).write_text(source)
+    assert layering_violations(root) == []
+
+
+def test_checker_refuses_a_package_without_a_floor(tmp_path):
+    root = _tree_copy(tmp_path)
+    (root / 'lct_ff' / 'extra').mkdir()
+    (root / 'lct_ff' / 'extra' / '__init__.py').write_text('')
+    (root / 'lct_ff' / 'cli' / '_x.py').write_text('import lct_ff.extra\n')
+    with pytest.raises(AssertionError, match='lct_ff.extra has no floor'):
+        layering_violations(root)

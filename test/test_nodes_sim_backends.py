@@ -6,13 +6,8 @@ import pytest
 
 from lct_ff.core.quaternion import error_quaternion, quat_angle, quat_to_rotvec
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.sim_backends import (
-    SimAdcsBackend,
-    SimGyroBackend,
-    TruthStream,
-    motion_from_file,
-    scenario_motion,
-)
+from lct_ff.sim.scenario import motion_from_file, scenario_motion
+from lct_ff.sim.streams import SimAdcsBackend, SimGyroBackend, TruthStream
 from lct_ff.sim.truth import truth_from_motion
 
 EPOCH = 1_700_000_000_000_000_000

@@ -10,8 +10,9 @@ import pytest
 from ros_helpers import NodeProcess, RosTestContext, write_params
 
 from lct_ff.nodes import convert
-from lct_ff.nodes.sim_backends import gyro_model_config, scenario_motion
 from lct_ff.sim.gyro_model import simulate_gyro
+from lct_ff.sim.scenario import scenario_motion
+from lct_ff.sim.streams import gyro_model_config
 
 pytestmark = pytest.mark.ros
 

@@ -52,7 +52,7 @@ def register(subparsers) -> None:
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     p.add_argument('--hil-emulated', action='store_true',
                    help='the emulated HIL bench: gyro over a serial pty, ADCS from the hexapod '
-                        'emulator on 127.0.0.1, FSM codes to the terminal (lct_ff.drivers.hil)')
+                        'emulator on 127.0.0.1, FSM codes to the terminal (lct_ff.bench.hil)')
     p.add_argument('--record', type=Path, default=None, metavar='DIR',
                    help='record every topic into the MCAP bag DIR (default: <run-dir>/bag)')
     p.add_argument('--no-record', action='store_true', help='do not run the recorder')
@@ -79,12 +79,12 @@ def run(args) -> int:
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides)
     if args.hil_emulated:
-        from lct_ff.drivers.hil import HilEmulation
+        from lct_ff.bench.hil import HilEmulation
         opts.hooks['hil'] = HilEmulation()
     summary = run_bench(opts)
     print(format_summary(summary))
     if args.hil_emulated:
-        from lct_ff.drivers.hil import format_hil
+        from lct_ff.bench.hil import format_hil
         print(format_hil(summary['hil']))
     if bag is not None:
         print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')

@@ -90,8 +90,13 @@ def _paper(args: argparse.Namespace) -> dict:
 def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
     """Table 4 Case 1 / Case 2 (:mod:`lct_ff.sim.table4`, imported when run)."""
     def run(args: argparse.Namespace) -> dict:
-        from lct_ff.sim.table4 import cli_scenario
-        return cli_scenario(case)(args)
+        from lct_ff.sim.table4 import config_from_mapping, plot_table4, run_table4
+        values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
+        if args.seed is not None:
+            values = {**values, 'seed': args.seed}
+        res = run_table4(config_from_mapping(case, values))
+        return {'table': res.format_table(), 'json': res.to_json_dict(),
+                'plot': lambda path: plot_table4(res, path)}
     return run
 
 

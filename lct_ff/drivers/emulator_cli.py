@@ -44,10 +44,8 @@ def run_emulator(name: str, doc: str, *, endpoint: Callable, options: Callable,
     """
     from lct_ff.env import apply_safe_defaults
     apply_safe_defaults()
-    # imported here, as in drivers.hil: the scenarios live with the simulation backends
-    # (lct_ff.nodes.sim_backends imports no ROS either)
     from lct_ff.drivers.emulators import MotionTruth
-    from lct_ff.nodes.sim_backends import SCENARIOS, scenario_motion
+    from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
     ap = argparse.ArgumentParser(description=doc.split('\n\n')[0])
     endpoint(ap)

@@ -8,7 +8,7 @@ later) and ``/truth/attitude`` (QuaternionStamped, ``reference_rate_hz`` >= 200 
 Backends (parameter ``backend``, read-only): ``sim`` moves a simulated platform through the
 scenario ``scenario`` (``paper`` = Eq 19, ``case1``, ``case2``, ``turntable``, ``hold``, or
 ``file`` with ``scenario_file``) from the common epoch ``epoch_ns`` (0: the time the node starts).
-The hexapod backend registers itself in :data:`lct_ff.nodes.sim_backends.ADCS_BACKENDS`.
+The hexapod backend registers itself in :data:`lct_ff.nodes.backend_registry.ADCS_BACKENDS`.
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from geometry_msgs.msg import QuaternionStamped
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
+from lct_ff.nodes.backend_registry import ADCS_BACKENDS, adcs_samples, load_plugins
 from lct_ff.nodes.base import (
     ADCS_QOS,
     EPOCH_DESCRIPTION,
@@ -30,13 +31,7 @@ from lct_ff.nodes.base import (
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
-from lct_ff.nodes.sim_backends import (
-    ADCS_BACKENDS,
-    SCENARIOS,
-    adcs_samples,
-    load_plugins,
-    scenario_motion,
-)
+from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
 PARAMS = [
     Param('backend', 'sim', 'Where attitudes come from: sim (simulated platform) or a '

@@ -29,6 +29,7 @@ from lct_ff.core.patterns import pattern_from_params
 from lct_ff.core.quaternion import as_quaternion
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
+from lct_ff.nodes.backend_registry import load_plugins
 from lct_ff.nodes.base import (
     LATCHED_QOS,
     STREAM_QOS,
@@ -42,7 +43,6 @@ from lct_ff.nodes.base import (
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
-from lct_ff.nodes.sim_backends import load_plugins
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}

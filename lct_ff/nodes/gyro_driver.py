@@ -10,8 +10,8 @@ grid (ticks fall just after each sample time), so a sample waits ~0.1 ms, not up
 
 Backends (parameter ``backend``, read-only): ``sim`` applies the IAM-20380 model
 (:mod:`lct_ff.sim.gyro_model`) to the true motion of the scenario, on the common epoch
-``epoch_ns`` shared with ``adcs_source`` (see :mod:`lct_ff.nodes.sim_backends`); the serial
-backend (terminal MCU) registers in :data:`lct_ff.nodes.sim_backends.GYRO_BACKENDS`.
+``epoch_ns`` shared with ``adcs_source`` (see :mod:`lct_ff.sim.streams`); the serial
+backend (terminal MCU) registers in :data:`lct_ff.nodes.backend_registry.GYRO_BACKENDS`.
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from sensor_msgs.msg import Temperature
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
+from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plugins
 from lct_ff.nodes.base import (
     EPOCH_DESCRIPTION,
     STREAM_QOS,
@@ -34,15 +35,9 @@ from lct_ff.nodes.base import (
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
-from lct_ff.nodes.sim_backends import (
-    GYRO_BACKENDS,
-    SCENARIOS,
-    gyro_model_config,
-    gyro_samples,
-    load_plugins,
-    scenario_motion,
-)
 from lct_ff.sim.gyro_model import GyroModelConfig
+from lct_ff.sim.scenario import SCENARIOS, scenario_motion
+from lct_ff.sim.streams import gyro_model_config
 
 _M = GyroModelConfig()
 

@@ -10,6 +10,7 @@ body rate (rad/s, body frame) at the times ``t_s`` (s). It may also offer
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -17,7 +18,11 @@ import numpy as np
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['ConstantRate', 'DampedSinusoid', 'Motion', 'as_times']
+__all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'as_times',
+           'motion_from_file', 'scenario_motion']
+
+#: the named scenarios of the source nodes, the emulators and the bench
+SCENARIOS = ('paper', 'case1', 'case2', 'turntable', 'hold', 'file')
 
 
 @runtime_checkable
@@ -170,3 +175,56 @@ class ConstantRate:
 
     def omega_dot_body_rad_s2(self, t_s) -> np.ndarray:
         return np.zeros((as_times(t_s).size, 3))
+
+
+# --------------------------------------------------------------------------------------------
+# named scenarios
+# --------------------------------------------------------------------------------------------
+def scenario_motion(name: str, scenario_file: str = ''):
+    """The motion object of a named scenario (or of a scenario YAML file for ``file``)."""
+    if name == 'paper':
+        return DampedSinusoid()
+    if name == 'hold':
+        return ConstantRate((0.0, 0.0, 0.0))
+    if name == 'turntable':
+        from lct_ff.sim.turntable import TurntableProfile
+        return TurntableProfile()
+    if name == 'case1':
+        from lct_ff.sim.cases import SlowSinusoids
+        return SlowSinusoids()
+    if name == 'case2':
+        # the Table 4 case 2 bursts; an hour of them (a node does not know the run length)
+        from lct_ff.sim.cases import BurstManoeuvre
+        return BurstManoeuvre(duration_s=3600.0)
+    if name == 'file':
+        return motion_from_file(scenario_file)
+    raise LctFfError(f'scenario must be one of {", ".join(SCENARIOS)}, got {name!r}')
+
+
+def motion_from_file(path: str):
+    """A motion from a scenario YAML file: ``{type: damped_sinusoid | constant_rate, ...}``.
+
+    ``damped_sinusoid`` takes the :class:`~lct_ff.sim.scenario.DampedSinusoid` fields
+    (``amplitude_rad_s``, ``frequency_rad_s``, ``phase_rad``, ``damping_per_s``),
+    ``constant_rate`` takes ``rate_rad_s`` (3 floats).
+    """
+    import yaml  # only a file scenario needs it
+    p = Path(path)
+    if not path or not p.is_file():
+        raise LctFfError(f'parameter scenario_file: {path!r} is not a readable file')
+    try:
+        spec = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise LctFfError(f'parameter scenario_file: {path} is not valid YAML: {exc}') from None
+    if not isinstance(spec, dict):
+        raise LctFfError(f'parameter scenario_file: {path} must hold a mapping')
+    spec = dict(spec)
+    kind = spec.pop('type', None)
+    kinds = {'damped_sinusoid': DampedSinusoid, 'constant_rate': ConstantRate}
+    if kind not in kinds:
+        raise LctFfError(f'scenario file {path}: type must be one of {", ".join(kinds)}, '
+                         f'got {kind!r}')
+    try:
+        return kinds[kind](**spec)
+    except TypeError as exc:
+        raise LctFfError(f'scenario file {path}: {exc}') from None

@@ -219,7 +219,7 @@ def with_overrides(config: Table4Config, **kw) -> Table4Config:
 
 
 # --------------------------------------------------------------------------------------------
-# `lct-ff simulate --scenario case1|case2` (registered in lct_ff.cli.simulate.SCENARIOS)
+# a ``--scenario-file`` mapping of `lct-ff simulate --scenario case1|case2` (lct_ff.cli.simulate)
 # --------------------------------------------------------------------------------------------
 #: keys a ``--scenario-file`` may set for case1/case2
 SCENARIO_KEYS = ('duration_s', 'eval_from_s', 'window_updates', 'rate_change_threshold_deg_s',
@@ -267,21 +267,3 @@ def plot_table4(result: Table4Result, path) -> None:
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def cli_scenario(case: str):
-    """The ``SCENARIOS`` entry for ``case``: ``fn(args) -> {"table", "json", "plot"}``."""
-    if case not in CASES:
-        raise LctFfError(f'case must be one of {CASES}, got {case!r}')
-
-    def run(args) -> dict:
-        values = {}
-        if getattr(args, 'scenario_file', None):
-            from lct_ff.cli.simulate import load_scenario_file
-            values = load_scenario_file(args.scenario_file)
-        if getattr(args, 'seed', None) is not None:
-            values = {**values, 'seed': args.seed}
-        res = run_table4(config_from_mapping(case, values))
-        return {'table': res.format_table(), 'json': res.to_json_dict(),
-                'plot': lambda path: plot_table4(res, path)}
-    return run

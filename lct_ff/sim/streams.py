@@ -1,144 +1,35 @@
-"""Simulation backends of ``adcs_source`` and ``gyro_driver``, and the bench's offline twin.
+"""Simulated sample streams: the ``sim`` backends of ``adcs_source`` and ``gyro_driver``.
 
 A backend is the seam between a source node and where its samples come from: an object with
-``poll(now_ns) -> samples due at or before now_ns`` and ``close()``. The ``sim`` backends here
-move a simulated platform through a scenario of :mod:`lct_ff.sim`; hardware backends (serial
-MCU, hexapod TCP) register under another name with :func:`register_backend` and the nodes need
-no change.
+``poll(now_ns) -> samples due at or before now_ns`` and ``close()``. The two here move a
+simulated platform through a named scenario (:func:`lct_ff.sim.scenario.scenario_motion`); the
+nodes find them (and the hardware backends of :mod:`lct_ff.drivers`) in the registry of
+:mod:`lct_ff.nodes.backend_registry`.
 
-Both sim backends share the motion through a common epoch: scenario time is
+Both share the motion through a common epoch: scenario time is
 ``t = (stamp_ns - epoch_ns) / 1e9`` and sample ``k`` is stamped ``epoch_ns + k * period``, so
 the ADCS source's truth grid and the gyro driver's sample grid coincide (the bench passes the
 same ``epoch_ns`` to both; run alone, each node takes the current time at start-up).
 
 Samples are generated in short blocks ahead of need (the future of a simulation is known), so a
 poll only slices arrays; a late poll returns every sample that has become due (catch-up).
-No mathematics lives here: truth is :func:`lct_ff.sim.truth.integrate_attitude`, the sensor is
-:class:`lct_ff.sim.gyro_model.GyroSensor`.
+Truth is :func:`lct_ff.sim.truth.integrate_attitude`, the sensor is
+:class:`lct_ff.sim.gyro_model.GyroSensor` (imported when a gyro stream is built: it pulls in
+``scipy.signal``). No ROS import.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import yaml
 
 from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
-from lct_ff.sim.scenario import ConstantRate, DampedSinusoid
+from lct_ff.sim.scenario import scenario_motion
 from lct_ff.sim.truth import integrate_attitude
 
+__all__ = ['GYRO_MODEL_FIELDS', 'NS_PER_S', 'SimAdcsBackend', 'SimGyroBackend', 'TruthStream',
+           'gyro_model_config']
+
 NS_PER_S = 1_000_000_000
-SCENARIOS = ('paper', 'case1', 'case2', 'turntable', 'hold', 'file')
-
-#: backend registries: name -> factory(node, params: dict, epoch_ns: int) -> backend. The
-#: factory may declare further parameters on ``node`` (device path, baud rate, ...).
-ADCS_BACKENDS: dict = {}
-GYRO_BACKENDS: dict = {}
-#: modules imported (when present) before a node looks a backend up; a driver module registers
-#: its backends there with :func:`register_backend` (and FSM outputs with
-#: :func:`lct_ff.nodes.fsm_commander.register_output`)
-PLUGIN_MODULES = ('lct_ff.drivers.node_backends',)
-
-
-def register_backend(kind: str, name: str, factory) -> None:
-    """Register ``factory(node, params, epoch_ns)`` as backend ``name`` of 'adcs' / 'gyro'."""
-    {'adcs': ADCS_BACKENDS, 'gyro': GYRO_BACKENDS}[kind][name] = factory
-
-
-def load_plugins() -> None:
-    """Import the driver modules that register hardware backends (missing ones are skipped)."""
-    import importlib
-    for name in PLUGIN_MODULES:
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-
-
-def adcs_samples(polled) -> tuple[list, list]:
-    """An ADCS backend's poll result as ``(truth, adcs)`` lists of ``(t_ns, q)``.
-
-    Accepts the sim form (that pair already) or a list of readings with ``t_s``, ``q`` and
-    ``is_adcs`` (hardware backends: every reading is truth, ``is_adcs`` ones also ADCS).
-    """
-    if isinstance(polled, tuple):
-        return polled
-    truth, adcs = [], []
-    for r in polled:
-        s = (round(r.t_s * NS_PER_S), np.asarray(r.q, float))
-        truth.append(s)
-        if r.is_adcs:
-            adcs.append(s)
-    return truth, adcs
-
-
-def gyro_samples(polled) -> list:
-    """A gyro backend's poll result as ``[(t_ns, omega_sensor_rad_s, temperature_c), ...]``.
-
-    Accepts those tuples or readings with ``t_s``, ``omega_sensor_rad_s``, ``temperature_c``.
-    """
-    out = []
-    for r in polled:
-        if isinstance(r, tuple):
-            out.append(r)
-        else:
-            out.append((round(r.t_s * NS_PER_S), np.asarray(r.omega_sensor_rad_s, float),
-                        getattr(r, 'temperature_c', None)))
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# scenarios
-# --------------------------------------------------------------------------------------------
-def scenario_motion(name: str, scenario_file: str = ''):
-    """The motion object of a named scenario (or of a scenario YAML file for ``file``)."""
-    if name == 'paper':
-        return DampedSinusoid()
-    if name == 'hold':
-        return ConstantRate((0.0, 0.0, 0.0))
-    if name == 'turntable':
-        from lct_ff.sim.turntable import TurntableProfile
-        return TurntableProfile()
-    if name == 'case1':
-        from lct_ff.sim.cases import SlowSinusoids
-        return SlowSinusoids()
-    if name == 'case2':
-        # the Table 4 case 2 bursts; an hour of them (a node does not know the run length)
-        from lct_ff.sim.cases import BurstManoeuvre
-        return BurstManoeuvre(duration_s=3600.0)
-    if name == 'file':
-        return motion_from_file(scenario_file)
-    raise LctFfError(f'scenario must be one of {", ".join(SCENARIOS)}, got {name!r}')
-
-
-def motion_from_file(path: str):
-    """A motion from a scenario YAML file: ``{type: damped_sinusoid | constant_rate, ...}``.
-
-    ``damped_sinusoid`` takes the :class:`~lct_ff.sim.scenario.DampedSinusoid` fields
-    (``amplitude_rad_s``, ``frequency_rad_s``, ``phase_rad``, ``damping_per_s``),
-    ``constant_rate`` takes ``rate_rad_s`` (3 floats).
-    """
-    p = Path(path)
-    if not path or not p.is_file():
-        raise LctFfError(f'parameter scenario_file: {path!r} is not a readable file')
-    try:
-        spec = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise LctFfError(f'parameter scenario_file: {path} is not valid YAML: {exc}') from None
-    if not isinstance(spec, dict):
-        raise LctFfError(f'parameter scenario_file: {path} must hold a mapping')
-    spec = dict(spec)
-    kind = spec.pop('type', None)
-    kinds = {'damped_sinusoid': DampedSinusoid, 'constant_rate': ConstantRate}
-    if kind not in kinds:
-        raise LctFfError(f'scenario file {path}: type must be one of {", ".join(kinds)}, '
-                         f'got {kind!r}')
-    try:
-        return kinds[kind](**spec)
-    except TypeError as exc:
-        raise LctFfError(f'scenario file {path}: {exc}') from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -267,8 +158,6 @@ class SimAdcsBackend:
         pass
 
 
-ADCS_BACKENDS['sim'] = lambda node, params, epoch_ns: SimAdcsBackend(params, epoch_ns)
-
 
 # --------------------------------------------------------------------------------------------
 # gyro
@@ -369,78 +258,3 @@ class SimGyroBackend:
 
     def close(self) -> None:
         pass
-
-
-GYRO_BACKENDS['sim'] = lambda node, params, epoch_ns: SimGyroBackend(params, epoch_ns)
-
-
-# --------------------------------------------------------------------------------------------
-# the offline twin of the simulated bench
-# --------------------------------------------------------------------------------------------
-def offline_pipeline(params: dict, window_s) -> dict:
-    """The bench graph of ``params`` (``{node: {param: value}}``) simulated offline in batch.
-
-    Same scenario, seed and rates as the nodes, through the batch forms of the same core:
-    truth (:func:`lct_ff.sim.truth.truth_from_motion` on the reference grid), gyro
-    (:func:`lct_ff.sim.gyro_model.simulate_gyro`, the batch twin of the driver's stream),
-    static calibration (Eq 2), online bias (:func:`lct_ff.core.online_bias.estimate_bias_batch`,
-    Eq 3), propagation reset at every ADCS sample
-    (:func:`lct_ff.core.propagation.quaternion_propagation_batch` or
-    :func:`~lct_ff.core.propagation.linear_extrapolation_batch`). Returns the RMSE of the
-    pointing error α (deg, Eq 21-22) at the gyro sample times within ``window_s = [t0, t1]``
-    (s from the epoch).
-    """
-    from lct_ff.core.calibration import StaticCalibration
-    from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
-    from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
-    from lct_ff.core.quaternion import pointing_error_angle
-    from lct_ff.sim.gyro_model import simulate_gyro
-    from lct_ff.sim.truth import truth_from_motion
-
-    src, gyro = params['adcs_source'], params['gyro_driver']
-    cal, prop = params['gyro_calibrator'], params['attitude_propagator']
-    if src['scenario'] != gyro['scenario']:
-        raise LctFfError(f"adcs_source scenario {src['scenario']!r} differs from gyro_driver "
-                         f"scenario {gyro['scenario']!r}")
-    note = ('ADCS knowledge noise / latency are not reproduced offline'
-            if src.get('knowledge_noise_rad', 0.0) or src.get('latency_s', 0.0) else '')
-    motion = scenario_motion(gyro['scenario'], gyro.get('scenario_file', ''))
-    t_end = float(window_s[1]) + 1.0
-    ref_dt = 1.0 / float(src['reference_rate_hz'])
-    truth = truth_from_motion(motion, t_end, ref_dt)
-    every = round(float(src['reference_rate_hz']) / float(src['adcs_rate_hz']))
-    t_adcs, q_adcs = truth.t_s[::every], truth.q[::every]
-    # the driver's fine grid, in one batch
-    fine = float(gyro.get('fine_step_s', 1e-4))
-    n_fine = int(round(t_end / fine)) + 1
-    t_fine = np.arange(n_fine) * fine
-    w_true = (motion.omega_on_grid(0.0, fine, n_fine) if hasattr(motion, 'omega_on_grid')
-              else motion.omega_body_rad_s(t_fine))
-    t_g, w_raw = simulate_gyro(t_fine, w_true, gyro_model_config(gyro),
-                               np.random.default_rng(gyro['seed']),
-                               gyro.get('temperature_c', 25.0))
-    static = StaticCalibration(np.reshape(cal.get('static_c', np.eye(3).ravel()), (3, 3)),
-                               np.asarray(cal.get('static_b_rad_s', np.zeros(3)), float))
-    w_cal = static.apply(w_raw)
-    d = OnlineBiasConfig()
-    track = estimate_bias_batch(t_g, w_cal, t_adcs, q_adcs, OnlineBiasConfig(
-        mode=cal.get('mode', d.mode), window_updates=cal.get('window_updates',
-                                                               d.window_updates),
-        rate_change_threshold_rad_s=cal.get('rate_change_threshold_rad_s',
-                                            d.rate_change_threshold_rad_s),
-        max_gap_s=cal.get('max_gap_s', d.max_gap_s),
-        max_interval_s=cal.get('max_interval_s', d.max_interval_s)))
-    w_body = w_cal + track.bias_at(t_g)                       # Eq 3: the bias is added
-    method = prop.get('method', 'quaternion')
-    if method == 'quaternion':
-        q_out = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_body)
-    else:
-        q_out = linear_extrapolation_batch(t_adcs, q_adcs, t_g)
-    k = np.rint(t_g / ref_dt).astype(np.int64)
-    sel = (t_g >= window_s[0] - 1e-9) & (t_g <= window_s[1] + 1e-9) & ~np.isnan(q_out[:, 0])
-    alpha = pointing_error_angle(q_out[sel], truth.q[k[sel]])
-    return {'rmse_alpha_deg': float(np.degrees(np.sqrt(np.mean(alpha ** 2)))),
-            'samples': int(sel.sum()), 'method': method, 'note': note,
-            'bias_updates_accepted': int(np.sum(track.accepted)),
-            # the estimates themselves, for a per-sample comparison (stamps from the epoch)
-            't_ns': np.rint(t_g[sel] * NS_PER_S).astype(np.int64), 'q': q_out[sel]}

@@ -1,16 +1,15 @@
-"""Registers the hardware backends with the nodes (imported by the nodes' ``load_plugins()``).
+"""Registers the hardware backends of :mod:`lct_ff.drivers` with the nodes (``load_plugins()``).
 
-This is the only module of :mod:`lct_ff.drivers` that knows the nodes exist: it adds
+The drivers know nothing of the nodes; this module, on the nodes' floor, adds
 
 - ``gyro_driver``  ``backend: serial``  -> :class:`lct_ff.drivers.backends.SerialGyroBackend`
 - ``adcs_source``  ``backend: hexapod`` -> :class:`lct_ff.drivers.backends.HexapodAdcsBackend`
 - ``fsm_commander`` ``output: serial``  -> :class:`lct_ff.drivers.backends.SerialFsmOutput`
 
-to the registries of :mod:`lct_ff.nodes.sim_backends` and :mod:`lct_ff.nodes.fsm_commander`.
-Each factory declares its own parameters on the node (read-only, with descriptors, through
-:class:`lct_ff.nodes.params.ParameterSet`), so they appear in ``config/*.yaml`` like any
-other. It is imported only inside a node process (where rclpy is loaded anyway); everything
-else in :mod:`lct_ff.drivers` stays free of ROS.
+to the registries of :mod:`lct_ff.nodes.backend_registry` and
+:mod:`lct_ff.nodes.fsm_commander`. Each factory declares its own parameters on the node
+(read-only, with descriptors, through :class:`lct_ff.nodes.params.ParameterSet`), so they
+appear in ``config/*.yaml`` like any other. It is imported only inside a node process.
 """
 from __future__ import annotations
 
@@ -21,17 +20,17 @@ from lct_ff.drivers.clock_sync import ClockSyncConfig
 from lct_ff.drivers.hexapod import DEFAULT_PORT, ROTATION_CONVENTIONS, HexapodConfig
 from lct_ff.drivers.terminal_link import LinkConfig
 from lct_ff.errors import LctFfError
+from lct_ff.nodes.backend_registry import register_backend
+from lct_ff.nodes.params import Param, ParameterSet, ParameterStartupError
 
 NS_PER_S = 1_000_000_000
 
 
 def _param_set(node, specs, validate=None):
-    from lct_ff.nodes.params import ParameterSet
     return ParameterSet(node, specs, validate)
 
 
 def _serial_params():
-    from lct_ff.nodes.params import Param
     return [
         Param('serial_port', '/dev/ttyACM0', 'Serial device of the terminal MCU (a stable '
               '/dev/serial/by-id/... path on the bench; the emulator prints its own).',
@@ -81,7 +80,6 @@ class _NodeGyroBackend:
 
 
 def serial_gyro_factory(node, params: dict, epoch_ns: int):
-    from lct_ff.nodes.params import Param
     specs = _serial_params() + [
         Param('clock_min_latency_s', -1.0, 'Smallest transport delay subtracted from the '
               'receive-time envelope (s); -1 = the transmission time of one gyro frame at '
@@ -129,7 +127,6 @@ class _NodeAdcsBackend:
 
 
 def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
-    from lct_ff.nodes.params import Param
     specs = [
         Param('hexapod_host', '127.0.0.1', 'Address of the XPS/HXP controller (the bench '
               'controller is usually 192.168.0.254; the emulator listens on 127.0.0.1).',
@@ -161,7 +158,6 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
                             group=p['hexapod_group'], timeout_s=p['hexapod_timeout_s'],
                             rotation_convention=p['rotation_convention'])
     except LctFfError as exc:
-        from lct_ff.nodes.params import ParameterStartupError
         raise ParameterStartupError(f'hexapod parameters: {exc}') from None
     fwd = (LinkConfig(p['forward_serial_port'], int(p['forward_serial_baudrate']))
            if p['forward_serial_port'] else None)
@@ -186,7 +182,6 @@ def serial_fsm_output_factory(node):
 
 
 def _register() -> None:
-    from lct_ff.nodes.sim_backends import register_backend
     register_backend('gyro', 'serial', serial_gyro_factory)
     register_backend('adcs', 'hexapod', hexapod_adcs_factory)
     try:

@@ -214,7 +214,7 @@ class BenchOptions:
     quiet: bool = False
     #: topics the bench process watches (None: all); fewer leave more CPU to the graph
     monitor_topics: tuple | None = None
-    #: bench hooks by summary key (e.g. ``{'hil': lct_ff.drivers.hil.HilEmulation()}``): objects
+    #: bench hooks by summary key (e.g. ``{'hil': lct_ff.bench.hil.HilEmulation()}``): objects
     #: with ``prepare(params, duration_s, run_dir)`` (before the nodes start; may edit the node
     #: parameters in place), ``set_epoch(epoch_ns)``, ``stop() -> dict`` (after the nodes) and
     #: ``summarise(msgs, t0_ns, t1_ns) -> dict`` (stored under the key); an optional
@@ -765,7 +765,7 @@ def _percentiles(x_ms: np.ndarray) -> dict:
 
 def offline_reference(params: dict, window_s) -> dict:
     """RMSE α of the offline simulation of the same scenario, seed and rates (batch code)."""
-    from lct_ff.nodes.sim_backends import offline_pipeline
+    from lct_ff.sim.offline import offline_pipeline
     return offline_pipeline(params, window_s)
 
 
