@@ -8,7 +8,7 @@ import pytest
 
 from lct_ff.cli import main
 from lct_ff.core.calibration import DEG, StaticCalibration, paper_eq23
-from lct_ff.core.mounting import angle_errors_deg, rotation_from_angles
+from lct_ff.core.mounting import angle_errors_deg, rotation_gyro_from_fsm
 from lct_ff.sim.turntable import TurntableProfile
 
 SIGMA = 0.02 / np.sqrt(0.005) * DEG        # paper noise per 200 Hz sample
@@ -96,7 +96,7 @@ def write_mounting_csv(path, angles, seed=0, sigma=SIGMA):
     tt = np.arange(0.0, 180.0, 0.005)
     w3 = np.column_stack([np.sin(2 * np.pi * tt / 20), np.sin(2 * np.pi * tt / 27 + 1),
                           0 * tt]) * 15 * DEG
-    g = w3 @ rotation_from_angles(angles).T
+    g = w3 @ rotation_gyro_from_fsm(angles).T
     g = g + np.random.default_rng(seed).normal(0, sigma, g.shape)
     with open(path, 'w') as f:
         f.write('t,fsm_x,fsm_y,gyro_x,gyro_y,gyro_z\n')
@@ -125,7 +125,7 @@ def test_mounting_axis_signs_from_calibration(tmp_path, capsys):
     angles = np.array([10.0, -20.0, 40.0])
     tt = np.arange(0.0, 60.0, 0.005)
     w3 = np.column_stack([np.sin(tt), np.cos(0.7 * tt), 0 * tt]) * DEG
-    g = (w3 @ rotation_from_angles(angles).T) * [1, 1, -1]
+    g = (w3 @ rotation_gyro_from_fsm(angles).T) * [1, 1, -1]
     csv = tmp_path / 'r.csv'
     np.savetxt(csv, np.column_stack([tt, w3[:, :2], g]), delimiter=',',
                header='t,fsm_x,fsm_y,gyro_x,gyro_y,gyro_z', comments='')

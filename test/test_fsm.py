@@ -261,12 +261,12 @@ def test_scalar_per_sample_forms_equal_the_vectorised_forms():
     p = quat_from_rotvec(rng.normal(0.0, 0.5, (400, 3)))
     q[:5] = quat_multiply(quat_from_euler_321([[0.3, math.pi / 2, 0.1]] * 5), p[:5])  # lock
     vec = fsm.hxp_to_fsm(fsm.pointing_error_hxp(q, p), CFG.axis_map)[:, :2]
-    sca = np.array([fsm._pointing_error_fsm_scalar(a, b, CFG.axis_map) for a, b in zip(q, p)])
+    sca = np.array([fsm.fast_pointing_error_fsm(a, b, CFG.axis_map) for a, b in zip(q, p)])
     assert np.abs(vec - sca).max() < 1e-12   # gimbal-lock rows: atan2 of ~1e-16 entries
     assert np.abs(vec[5:] - sca[5:]).max() < 1e-15
     opt = rng.uniform(-0.05, 0.05, (400, 2))      # beyond the ±0.035 rad reachable range too
     mech_v, flags_v = fsm.optical_exa_to_mech(opt, CFG)
-    out = [fsm._optical_exa_to_mech_scalar(x, y, CFG) for x, y in opt]
+    out = [fsm.fast_optical_exa_to_mech(x, y, CFG) for x, y in opt]
     assert np.abs(mech_v - np.array([o[:2] for o in out])).max() < 1e-15
     assert np.array_equal(flags_v, [o[2] for o in out])
     assert flags_v.any() and not flags_v.all()
@@ -277,3 +277,49 @@ def test_construction_rejects_bad_arguments():
         FsmFeedForward({'magnification': 5.0})
     with pytest.raises(LctFfError, match='offset_rad'):
         FsmFeedForward(CFG, pattern=object())
+
+
+@pytest.mark.parametrize('static_deg, magnification, axis_map', [
+    (45.0, 5.0, fsm.PAPER_AXIS_MAP),
+    (30.0, 2.0, ((1, 0, 0), (0, 0, -1), (0, 1, 0))),
+    (60.0, 8.0, ((0, -1, 0), (-1, 0, 0), (0, 0, 1))),
+])
+def test_fast_path_equals_vector_path_over_a_seeded_sweep(static_deg, magnification, axis_map):
+    """The one fast path (FsmFeedForward.step) against the vectorised stages, stage by stage.
+
+    1e-15 rad: angles here are <= ~3 rad, a few ulp; the two forms round in different orders.
+    Flags and DAC codes must be identical.
+    """
+    cfg = FsmChainConfig(static_angle_rad=math.radians(static_deg), magnification=magnification,
+                         axis_map=axis_map, dac_min=5000.0, dac_max=60000.0)
+    rng = np.random.default_rng(int(static_deg))
+    n = 2000
+    # Eq 8-10: attitudes from small errors to large rotations
+    scale = np.repeat([1e-6, 1e-3, 0.05, 0.5, 1.5], n // 5)[:, None]
+    q = quat_from_rotvec(rng.normal(0.0, 1.0, (n, 3)) * scale)
+    p = quat_from_rotvec(rng.normal(0.0, 1.0, (n, 3)) * scale)
+    vec = fsm.hxp_to_fsm(fsm.pointing_error_hxp(q, p), cfg.axis_map)[:, :2]
+    fast = np.array([fsm.fast_pointing_error_fsm(tuple(a), tuple(b), cfg.axis_map)
+                     for a, b in zip(q, p)])
+    assert np.abs(vec - fast).max() < 1e-15
+    # Eq 11-17: requested optical angles inside and beyond the reachable range
+    reach = math.asin(fsm._MAX_SIN_INT) / magnification
+    opt = rng.uniform(-1.5 * reach, 1.5 * reach, (n, 2))
+    opt[: n // 4] *= 1e-3
+    mech_v, flags_v = fsm.optical_exa_to_mech(opt, cfg)
+    out = [fsm.fast_optical_exa_to_mech(x, y, cfg) for x, y in opt]
+    assert np.abs(mech_v - np.array([o[:2] for o in out])).max() < 1e-15
+    assert np.array_equal(flags_v, [o[2] for o in out])
+    assert flags_v.any() and not flags_v.all()
+    # the way back: the optical angle a mechanical command gives
+    mech = rng.uniform(-cfg.theta_mech_max_rad, cfg.theta_mech_max_rad, (n, 2))
+    back_v = fsm.mech_to_optical_exa(mech, cfg)
+    back_f = np.array([fsm.fast_mech_to_optical_exa(x, y, cfg) for x, y in mech])
+    assert np.abs(back_v - back_f).max() < 1e-15
+    # Eq 18 with the DAC clamp (codes exact, the clamped angle to 1e-15 rad)
+    dac_v, mech_out_v, f_v = fsm._dac_stage(mech, cfg)
+    dac_out = [fsm.fast_dac_stage(x, y, cfg) for x, y in mech]
+    assert np.array_equal(dac_v, np.array([d[0] for d in dac_out]))
+    assert np.abs(mech_out_v - np.array([d[1] for d in dac_out])).max() < 1e-15
+    assert np.array_equal(f_v, [d[2] for d in dac_out])
+    assert f_v.any() and not f_v.all()

@@ -41,7 +41,9 @@ Small-signal gains at 45°: ``∂θx,int/∂δx = −2`` and ``∂θy,int/∂δy
 
 Everything here is pure numpy; see :class:`FsmFeedForward` for the per-sample stateful command
 generator the ``fsm_commander`` node wraps, and :func:`feed_forward_batch` for the vectorised
-form (tested to agree sample by sample).
+form (tested to agree sample by sample). The per-sample path runs the ``fast_*`` functions, the
+one fast path: the same stages in scalar ``math`` arithmetic, tested equal to the vectorised
+stages (section "The one fast path" below).
 """
 from __future__ import annotations
 
@@ -567,11 +569,23 @@ def _dac_stage(mech: np.ndarray, config: FsmChainConfig):
 
 
 # --------------------------------------------------------------------------------------------
-# scalar forms of the chain for the per-sample path (tens of microseconds instead of a
-# millisecond of small-array numpy calls); tested against the vectorised forms above
+# The one fast path: the same chain in plain-float ``math`` arithmetic for one sample.
+# FsmFeedForward.step (the fsm_commander node, 200 Hz-1 kHz) runs it because a single sample
+# through the vectorised forms above costs about a millisecond of small-array numpy calls, and
+# this costs tens of microseconds. Each fast_* function mirrors one vectorised stage:
+#   fast_pointing_error_fsm   = hxp_to_fsm(pointing_error_hxp(q, p))[:2]   (Eq 8-10)
+#   fast_optical_exa_to_mech  = optical_exa_to_mech                      (Eq 11, 12-17 exact)
+#   fast_mech_to_optical_exa  = mech_to_optical_exa                      (Eq 12-14 exact, 11⁻¹)
+#   fast_dac_stage            = _dac_stage                               (Eq 18, DAC clamp)
+# test_fsm.py::test_fast_path_equals_vector_path_over_a_seeded_sweep holds them equal to
+# 1e-15 rad (flags and codes exactly); change both or neither.
 # --------------------------------------------------------------------------------------------
-def _pointing_error_fsm_scalar(q, p, axis_map) -> tuple[float, float]:
-    """Eq 8-10 for one pair of unit quaternions: FSM-frame error ``(x, y)`` (rad)."""
+def fast_pointing_error_fsm(q, p, axis_map) -> tuple[float, float]:
+    """Fast path of Eq 8-10 for one pair of unit quaternions: FSM-frame error ``(x, y)`` (rad).
+
+    Equals ``hxp_to_fsm(pointing_error_hxp(q, p), axis_map)[:2]``; ``q``, ``p`` are 4-tuples of
+    floats (scalar-last, unit), ``axis_map`` the 3x3 tuple of :class:`FsmChainConfig`.
+    """
     q1, q2, q3, q4 = q
     p1, p2, p3, p4 = -p[0], -p[1], -p[2], p[3]
     # q_err = q ⊗ p⁻¹ (Markley product, Eq 27a/28)
@@ -596,8 +610,8 @@ def _pointing_error_fsm_scalar(q, p, axis_map) -> tuple[float, float]:
             row_y[0] * theta[0] + row_y[1] * theta[1] + row_y[2] * theta[2])
 
 
-def _optical_exa_to_mech_scalar(x: float, y: float, cfg: FsmChainConfig):
-    """Scalar :func:`optical_exa_to_mech`: ``(δx, δy, flags)``."""
+def fast_optical_exa_to_mech(x: float, y: float, cfg: FsmChainConfig):
+    """Fast path of :func:`optical_exa_to_mech` for one sample: ``(δx, δy, flags)`` (rad)."""
     ix, iy = cfg.magnification * x, cfg.magnification * y          # Eq 11
     bound = math.asin(_MAX_SIN_INT)
     flags = 0
@@ -626,8 +640,8 @@ def _optical_exa_to_mech_scalar(x: float, y: float, cfg: FsmChainConfig):
     return cdx, cdy, flags
 
 
-def _mech_to_optical_exa_scalar(dx: float, dy: float, cfg: FsmChainConfig):
-    """Scalar :func:`mech_to_optical_exa` (exact reflection, then Eq 11 inverted)."""
+def fast_mech_to_optical_exa(dx: float, dy: float, cfg: FsmChainConfig):
+    """Fast path of :func:`mech_to_optical_exa`: ``(θx,exa, θy,exa)`` (rad) of one command."""
     tx = cfg.static_angle_rad + dx
     cdy = math.cos(dy)
     n1, n2, n3 = math.sin(dy), -math.sin(tx) * cdy, math.cos(tx) * cdy
@@ -639,8 +653,8 @@ def _mech_to_optical_exa_scalar(dx: float, dy: float, cfg: FsmChainConfig):
             math.asin(min(1.0, max(-1.0, oy))) / cfg.magnification)
 
 
-def _dac_scalar(dx: float, dy: float, cfg: FsmChainConfig):
-    """Scalar :func:`_dac_stage`: ``(codes, (δx, δy), flags)``."""
+def fast_dac_stage(dx: float, dy: float, cfg: FsmChainConfig):
+    """Fast path of the Eq 18 DAC stage with its clamp: ``(codes, (δx, δy), flags)``."""
     codes = []
     hit = False
     for th, c in ((dx, cfg.dac_coeffs_x), (dy, cfg.dac_coeffs_y)):
@@ -719,7 +733,7 @@ class FsmFeedForward:
         if q1 is None or q2 is None:
             err = self._err_prev
         else:
-            err = _pointing_error_fsm_scalar(q1, q2, self.config.axis_map)   # Eq 8-10
+            err = fast_pointing_error_fsm(q1, q2, self.config.axis_map)   # Eq 8-10
             self._err_prev = err
         time_ok = math.isfinite(t) and (self._t_prev is None or t > self._t_prev)
         if not math.isfinite(t):
@@ -730,7 +744,7 @@ class FsmFeedForward:
         # Fig 2: pattern + compensation (= pattern − error)
         req = ((pattern[0] - err[0], pattern[1] - err[1]) if self.compensate
                else (float(pattern[0]), float(pattern[1])))
-        mx, my, f_mech = _optical_exa_to_mech_scalar(req[0], req[1], self.config)
+        mx, my, f_mech = fast_optical_exa_to_mech(req[0], req[1], self.config)
         flags |= Limit(f_mech)
         if not time_ok:
             if self._t_prev is not None:
@@ -748,7 +762,7 @@ class FsmFeedForward:
             if sy != my - py:
                 flags |= Limit.SLEW
                 my = py + sy
-        codes, (mx, my), f_dac = _dac_scalar(mx, my, self.config)
+        codes, (mx, my), f_dac = fast_dac_stage(mx, my, self.config)
         flags |= Limit(f_dac)
         mech = np.array([mx, my])
         dac = np.array(codes)
@@ -767,7 +781,7 @@ class FsmFeedForward:
                           theta_error_rad=np.array(err, float),
                           theta_pattern_rad=pattern,
                           theta_optical_rad=np.array(
-                              _mech_to_optical_exa_scalar(mx, my, self.config)),
+                              fast_mech_to_optical_exa(mx, my, self.config)),
                           theta_optical_requested_rad=requested,
                           theta_mech_rad=mech, dac=dac, limits=cmd_limits,
                           n_steps=self.n_steps, n_saturated=self.n_saturated)

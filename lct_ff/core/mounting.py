@@ -5,20 +5,35 @@ Model
 The (statically pre-calibrated) gyro sees the body rotation in its own frame, the FSM measures
 the two components of the same rotation about its tip and tilt axes:
 
-``ω_gyro = R ω_fsm3``, ``ω_fsm3 = [ω_fsm,x, ω_fsm,y, ω_fsm,z]``, ``R`` a proper rotation that maps
-FSM-frame vectors into the gyro frame. The FSM cannot sense ``ω_fsm,z`` (rotation about the
+``ω_gyro = R_gyro_from_fsm ω_fsm3``, ``ω_fsm3 = [ω_fsm,x, ω_fsm,y, ω_fsm,z]``, with
+``R_gyro_from_fsm`` a proper rotation. The FSM cannot sense ``ω_fsm,z`` (rotation about the
 beam), so only the first two columns are observable: ``ω_gyro = R_est ω_fsm`` (Eq 24) with
-``R_est = R[:, :2]`` (3×2), fitted by least squares. Eq 26 completes the third column as
-``R_est,1 × R_est,2``; the completed matrix is projected onto the nearest rotation (SVD, the
-special orthogonal Procrustes solution) because noise leaves the fitted columns slightly
+``R_est = R_gyro_from_fsm[:, :2]`` (3×2), fitted by least squares. Eq 26 completes the third
+column as ``R_est,1 × R_est,2``; the completed matrix is projected onto the nearest rotation
+(:func:`scipy.linalg.orthogonal_procrustes`) because noise leaves the fitted columns slightly
 non-unit and non-orthogonal (the paper's Eq 25 columns have norms 0.961 and 0.995).
+
+Sense of the matrix (the same as Λ of Eq 8)
+--------------------------------------------
+``R_gyro_from_fsm`` maps the *coordinates* of a vector in the FSM frame to its coordinates in
+the gyro frame, ``v_gyro = R_gyro_from_fsm v_fsm``. That is the sense of the attitude matrix
+``Λ(q)`` of :mod:`lct_ff.core.quaternion` (reference-frame coordinates into body-frame
+coordinates), with the FSM frame as the reference and the gyro frame as the body:
+``R_gyro_from_fsm = Λ(q_gyro_from_fsm)`` for the quaternion
+:attr:`MountingResult.q_gyro_from_fsm`, and the maps compose by plain products in either form,
+``Λ_gyro←ref = R_gyro_from_fsm Λ_fsm←ref`` ⇔ ``q_gyro←ref = q_gyro_from_fsm ⊗ q_fsm←ref``
+(Markley's product, ``Λ(q ⊗ p) = Λ(q) Λ(p)``). The trap this naming avoids: as a scipy
+:class:`~scipy.spatial.transform.Rotation`, ``Rotation.from_matrix(R_gyro_from_fsm)`` is the
+*inverse* of ``Rotation.from_quat(q_gyro_from_fsm)`` (``Λ(q) = from_quat(q).as_matrix().T``),
+so a quaternion taken with ``Rotation.from_matrix(R).as_quat()`` must not be fed to Λ.
 
 Euler angles
 ------------
-``R = Rx(α) Ry(β) Rz(γ)`` — rotations about x, y and z *in this order* (intrinsic x-y'-z'',
-scipy ``'XYZ'``), the order Table 3 lists α, β, γ. The sequence is singular at ``β = ±90°``;
-near it the α and γ errors are amplified by about ``1/cos β`` (3.9× at the Table 3 value
-β = 75°), see :func:`gimbal_amplification`.
+``R_gyro_from_fsm = Rx(α) Ry(β) Rz(γ)`` — rotation matrices about x, y and z *in this order*
+(intrinsic x-y'-z'', scipy ``'XYZ'``), the order Table 3 lists α, β, γ: the FSM axes are the
+gyro axes turned by α about x, then β about the new y, then γ about the newest z. The
+sequence is singular at ``β = ±90°``; near it the α and γ errors are amplified by about
+``1/cos β`` (3.9× at the Table 3 value β = 75°), see :func:`gimbal_amplification`.
 
 Reflection
 ----------
@@ -28,15 +43,19 @@ matrix, so a handedness flip between the gyro and the FSM frame (the paper's Eq 
 and wrong angles. It must come from the static calibration
 (:func:`lct_ff.core.calibration.handedness_split`): pass the sign convention as ``axis_signs``
 and the reconstruction runs on ``S ω_gyro`` (a right-handed frame), returning the proper
-rotation ``R`` and the full map ``S R`` with ``reflection = True``.
+rotation ``R_gyro_from_fsm`` and the full map ``S R_gyro_from_fsm``
+(:attr:`MountingResult.map_raw_gyro_from_fsm`) with ``reflection = True``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
+from scipy.linalg import orthogonal_procrustes
 from scipy.spatial.transform import Rotation
 
+from lct_ff.core.quaternion import quat_from_attitude_matrix
 from lct_ff.errors import LctFfError
 
 DEG = np.pi / 180.0
@@ -45,8 +64,8 @@ DEG = np.pi / 180.0
 EULER_SEQUENCE = 'XYZ'
 
 
-def rotation_from_angles(angles_deg) -> np.ndarray:
-    """``R = Rx(α) Ry(β) Rz(γ)`` (FSM frame → gyro frame) for ``[α, β, γ]`` in degrees."""
+def rotation_gyro_from_fsm(angles_deg) -> np.ndarray:
+    """``R_gyro_from_fsm = Rx(α) Ry(β) Rz(γ)`` for ``[α, β, γ]`` (deg): ``v_gyro = R v_fsm``."""
     a = np.asarray(angles_deg, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise LctFfError(f'angles_deg must be 3 finite angles [alpha, beta, gamma] (deg), '
@@ -54,24 +73,24 @@ def rotation_from_angles(angles_deg) -> np.ndarray:
     return Rotation.from_euler(EULER_SEQUENCE, a, degrees=True).as_matrix()
 
 
-def angles_from_rotation(R) -> np.ndarray:
-    """``[α, β, γ]`` (deg) of a proper rotation, inverse of :func:`rotation_from_angles`.
+def angles_of_gyro_from_fsm(R_gyro_from_fsm) -> np.ndarray:
+    """``[α, β, γ]`` (deg) of a proper rotation, inverse of :func:`rotation_gyro_from_fsm`.
 
-    ``β = atan2(R13, hypot(R11, R12))`` in ``[-90°, 90°]`` (the ``asin(R13)`` of the sequence,
-    in a form that keeps full precision near ±90°), ``α = atan2(-R23, R33)``,
-    ``γ = atan2(-R12, R11)``; at gimbal lock (``cos β < 1e-9``) ``γ = 0`` and the rotation about
-    the common axis is reported in ``α``.
+    scipy's ``Rotation.from_matrix(R).as_euler('XYZ')``: ``β`` in ``[-90°, 90°]``, ``α`` and
+    ``γ`` in ``(-180°, 180°]``. At gimbal lock (``|β| = 90°``) only ``α ± γ`` is defined; then
+    ``γ = 0`` and the rotation about the common axis is reported in ``α`` (scipy's warning is
+    silenced here: :func:`gimbal_amplification` reports the condition).
     """
-    r = np.asarray(R, dtype=float)
+    r = np.asarray(R_gyro_from_fsm, dtype=float)
     if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-        raise LctFfError(f'R must be a finite 3x3 matrix, got shape {r.shape}')
-    cos_beta = np.hypot(r[0, 0], r[0, 1])
-    beta = np.arctan2(r[0, 2], cos_beta)
-    if cos_beta < 1e-9:
-        alpha, gamma = np.arctan2(r[2, 1], r[1, 1]), 0.0
-    else:
-        alpha, gamma = np.arctan2(-r[1, 2], r[2, 2]), np.arctan2(-r[0, 1], r[0, 0])
-    return np.degrees([alpha, beta, gamma])
+        raise LctFfError(f'R_gyro_from_fsm must be a finite 3x3 matrix, got shape {r.shape}')
+    try:
+        rot = Rotation.from_matrix(r)
+    except ValueError as exc:       # det <= 0: a reflection or a singular matrix
+        raise LctFfError(f'R_gyro_from_fsm must be a proper rotation: {exc}') from None
+    with warnings.catch_warnings():
+        warnings.filterwarnings('ignore', message='Gimbal lock detected', category=UserWarning)
+        return rot.as_euler(EULER_SEQUENCE, degrees=True)
 
 
 def gimbal_amplification(beta_deg: float) -> float:
@@ -80,16 +99,27 @@ def gimbal_amplification(beta_deg: float) -> float:
 
 
 def nearest_rotation(M) -> np.ndarray:
-    """The proper rotation closest to ``M`` in the Frobenius norm (SVD: ``U diag(1,1,d) Vᵀ``)."""
+    """The proper rotation closest to ``M`` in the Frobenius norm (orthogonal Procrustes).
+
+    ``M`` must have ``det M > 0``: then the nearest orthogonal matrix
+    (:func:`scipy.linalg.orthogonal_procrustes`, ``U Vᵀ`` of the SVD) is the nearest proper
+    rotation. A matrix with ``det M < 0`` holds a reflection, which must be separated first
+    (``axis_signs``, module docstring), so it is refused rather than silently turned into a
+    rotation; the Eq 26 completion always has ``det >= 0``.
+    """
     m = np.asarray(M, dtype=float)
     if m.shape != (3, 3) or not np.all(np.isfinite(m)):
         raise LctFfError(f'M must be a finite 3x3 matrix, got shape {m.shape}')
-    u, s, vt = np.linalg.svd(m)
+    s = np.linalg.svd(m, compute_uv=False)
     if s[-1] <= 1e-12 * s[0]:
         raise LctFfError(f'cannot project a rank-deficient matrix (singular values {s}) onto '
                          f'a rotation')
-    d = np.sign(np.linalg.det(u @ vt))
-    return u @ np.diag([1.0, 1.0, d]) @ vt
+    det = float(np.linalg.det(m))
+    if det < 0.0:
+        raise LctFfError(f'M has det {det:.6g} < 0: it contains a reflection; separate it with '
+                         f'an axis sign convention (axis_signs) before projecting')
+    rot, _ = orthogonal_procrustes(np.eye(3), m)
+    return rot
 
 
 @dataclass(frozen=True)
@@ -102,14 +132,16 @@ class MountingResult:
         Least-squares fit of Eq 24 (in the sign-corrected gyro frame ``S ω_gyro``).
     R_completed : ndarray (3, 3)
         ``[R_est,1, R_est,2, R_est,1 × R_est,2]`` of Eq 26, before projection.
-    R : ndarray (3, 3)
-        Nearest proper rotation to ``R_completed``: FSM frame → (sign-corrected) gyro frame.
+    R_gyro_from_fsm : ndarray (3, 3)
+        Nearest proper rotation to ``R_completed``: ``v_gyro = R_gyro_from_fsm v_fsm`` into the
+        (sign-corrected) gyro frame; the sense of Λ (module docstring).
     axis_signs : ndarray (3,)
         The sign convention ``S = diag(axis_signs)`` applied to the gyro data.
     reflection : bool
-        ``det S < 0``: the full FSM → gyro map ``S R`` (:attr:`mapping`) is a reflection.
+        ``det S < 0``: the full FSM → raw gyro map ``S R_gyro_from_fsm``
+        (:attr:`map_raw_gyro_from_fsm`) is a reflection.
     angles_deg : ndarray (3,)
-        ``[α, β, γ]`` of ``R = Rx(α) Ry(β) Rz(γ)`` (deg).
+        ``[α, β, γ]`` of ``R_gyro_from_fsm = Rx(α) Ry(β) Rz(γ)`` (deg).
     residual_rms_rad_s : ndarray (3,)
         RMS residual of Eq 24 per gyro axis (rad/s).
     column_norms : ndarray (2,)
@@ -122,7 +154,7 @@ class MountingResult:
 
     R_est: np.ndarray
     R_completed: np.ndarray
-    R: np.ndarray
+    R_gyro_from_fsm: np.ndarray
     axis_signs: np.ndarray
     reflection: bool
     angles_deg: np.ndarray
@@ -132,16 +164,28 @@ class MountingResult:
     gimbal_amplification: float
 
     @property
-    def mapping(self) -> np.ndarray:
-        """``S R``: FSM-frame rates into the raw (possibly left-handed) gyro frame."""
-        return np.diag(self.axis_signs) @ self.R
+    def map_raw_gyro_from_fsm(self) -> np.ndarray:
+        """``S R_gyro_from_fsm``: FSM-frame rates into the raw (maybe left-handed) gyro frame."""
+        return np.diag(self.axis_signs) @ self.R_gyro_from_fsm
+
+    @property
+    def q_gyro_from_fsm(self) -> np.ndarray:
+        """Scalar-last quaternion with ``Λ(q) = R_gyro_from_fsm`` (Eq 8), ``w >= 0``.
+
+        Composes with attitudes in Markley's product: ``q_gyro←ref = q_gyro_from_fsm ⊗
+        q_fsm←ref``. Not ``Rotation.from_matrix(R_gyro_from_fsm).as_quat()``, which is its
+        conjugate (module docstring).
+        """
+        return quat_from_attitude_matrix(self.R_gyro_from_fsm)
 
     def to_json_dict(self) -> dict:
         """``{"R_est": 3x2, "R": 3x3, "angles_deg": [α, β, γ], ...}`` as plain lists."""
-        return {'R_est': self.R_est.tolist(), 'R': self.R.tolist(),
+        return {'R_est': self.R_est.tolist(), 'R': self.R_gyro_from_fsm.tolist(),
                 'angles_deg': [float(a) for a in self.angles_deg],
                 'euler_sequence': 'R = Rx(alpha) Ry(beta) Rz(gamma) (intrinsic XYZ), '
                                   'FSM frame -> gyro frame',
+                'R_sense': 'v_gyro = R v_fsm (coordinates; the sense of Lambda(q), Eq 8)',
+                'q_gyro_from_fsm': [float(v) for v in self.q_gyro_from_fsm],
                 'R_completed': self.R_completed.tolist(),
                 'axis_signs': self.axis_signs.tolist(), 'reflection': bool(self.reflection),
                 'residual_rms_rad_s': self.residual_rms_rad_s.tolist(),
@@ -155,7 +199,7 @@ class MountingResult:
             return ['  [' + ', '.join(f'{v:+.6f}' for v in row) + ']' for row in m]
         out = ['R_est (Eq 24, 3x2):', *rows(self.R_est),
                'R_est,3D completed with R_est,1 x R_est,2 (Eq 26):', *rows(self.R_completed),
-               'R (nearest proper rotation, FSM frame -> gyro frame):', *rows(self.R),
+               'R (nearest proper rotation, v_gyro = R v_fsm):', *rows(self.R_gyro_from_fsm),
                'angles (R = Rx(alpha) Ry(beta) Rz(gamma)): alpha {:.4f}  beta {:.4f}  '
                'gamma {:.4f} deg'.format(*self.angles_deg),
                f'column norms {self.column_norms[0]:.5f}, {self.column_norms[1]:.5f}; '
@@ -217,11 +261,11 @@ def reconstruct_mounting(omega_fsm_rad_s, omega_gyro_rad_s, *,
     c1, c2 = r_est[:, 0], r_est[:, 1]
     completed = np.column_stack([c1, c2, np.cross(c1, c2)])     # Eq 26
     rot = nearest_rotation(completed)
-    angles = angles_from_rotation(rot)
+    angles = angles_of_gyro_from_fsm(rot)
     norms = np.linalg.norm(r_est, axis=0)
     cosang = np.clip(c1 @ c2 / max(norms[0] * norms[1], 1e-300), -1.0, 1.0)
     return MountingResult(
-        R_est=r_est, R_completed=completed, R=rot, axis_signs=s,
+        R_est=r_est, R_completed=completed, R_gyro_from_fsm=rot, axis_signs=s,
         reflection=bool(np.prod(s) < 0), angles_deg=angles,
         residual_rms_rad_s=np.sqrt(np.mean(resid ** 2, axis=0)), column_norms=norms,
         column_angle_deg=float(np.degrees(np.arccos(cosang))),

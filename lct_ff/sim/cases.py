@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lct_ff.core.calibration import EQ23_B_DEG_S, EQ23_C, StaticFitResult, fit_static_calibration
-from lct_ff.core.mounting import rotation_from_angles
+from lct_ff.core.mounting import rotation_gyro_from_fsm
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
@@ -438,7 +438,7 @@ def mounting_record(angles_deg=(30.0, 75.0, 130.0), *, motion=None, duration_s=1
         raise LctFfError('rng is required when noise_scale > 0')
     gyro = gyro or GyroModelConfig()
     gyro = replace(gyro, noise_psd_dps2_per_hz=0.02 ** 2 * float(noise_scale) ** 2)
-    r = rotation_from_angles(angles_deg)
+    r = rotation_gyro_from_fsm(angles_deg)
     t = np.arange(int(round(duration_s / truth_dt_s)) + 1) * truth_dt_s
     w3 = motion.omega_body_rad_s(t)
     t_g, w_g = simulate_gyro(t, w3 @ r.T, gyro, rng or np.random.default_rng(0))
