@@ -1,0 +1,414 @@
+"""Optical head emulator: where the beam really lands, given the true attitude and the FSM DAC.
+
+The model closes the optical loop the feed-forward chain (:mod:`lct_ff.core.fsm`) is built for.
+Per evaluation instant ``t``:
+
+1. **Mirror input.** The DAC codes last *applied* at or before ``t`` (a command is applied when
+   it reaches the mirror driver, not at its sample stamp) become commanded mechanical angles
+   through the inverse of the Eq 18 polynomial (:func:`lct_ff.core.fsm.mech_from_dac`).
+2. **Mirror dynamics.** Each axis follows its command as a second-order system
+   ``ÿ + 2ζω ẏ + ω² y = ω² u`` (``ω = 2π · mirror_bandwidth_hz``, ``ζ = mirror_damping``) with
+   the command held between updates (zero-order hold); the result is exact for piecewise-constant
+   input (closed-form transition matrix). The actual angle is clipped at the mechanical stops
+   ``±mirror_stop_rad`` (output clamp; the commander keeps commands inside the range, so only an
+   overshoot can reach the stops).
+3. **Optics.** Actual mechanical angles → ex-aperture optical angles ``φ`` through the exact
+   fold-mirror reflection and the telescope (Eq 11-17,
+   :func:`lct_ff.core.fsm.mech_to_optical_exa`).
+   The QPD shares the steered path, so its line of sight in the FSM frame is
+   ``Rx(φx) Ry(φy) ẑ`` (the convention of :mod:`lct_ff.sim.acquisition`).
+4. **Beacon.** The optical ground support equipment's beacon is fixed in the lab (hexapod base)
+   frame, direction ``beacon_lab``; in the FSM frame it is ``v = T Λ(q_true) beacon_lab``
+   (Eq 8 attitude matrix, Eq 10 axis map ``T``). By default the beacon lies on the boresight at
+   the identity attitude (``Tᵀ ẑ``): the spot is centred at the start (Section IV.C).
+5. **QPD.** The spot offset is the beacon direction seen from the steered line of sight,
+   ``offset = angles(R(φ)ᵀ v)`` (rad, ex-aperture x/y; ``ρ = |offset|`` is the pointing residual).
+   The normalised sum signal is ``S = exp(−ρ²/2σ²)`` with ``σ = fov/2`` inside the field of view
+   and 0 outside, plus optional Gaussian noise; *in FOV* means ``S >= tracking_threshold``
+   (Fig 7b: the sum against the tracking threshold). The same QPD model as the acquisition
+   Monte-Carlo (:func:`lct_ff.sim.acquisition.detect`).
+
+:class:`OpticalHead` is the per-sample form (the ``optical_head`` node wraps it);
+:func:`optical_head_batch` is the vectorised form (tested to agree to 1e-12 rad). Defaults are
+illustrative (docs/optical_head.md says how they were chosen), not a specific device.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from lct_ff.core.fsm import FsmChainConfig, mech_from_dac, mech_to_optical_exa
+from lct_ff.core.quaternion import _attitude_matrix
+from lct_ff.core.validation import finite_float
+from lct_ff.errors import LctFfError
+
+#: relative size below which the tail of a step response is treated as settled (batch form)
+SETTLED = 1e-14
+
+
+@dataclass(frozen=True)
+class OpticalHeadConfig:
+    """Settings of the optical head emulator (frozen, validated).
+
+    Parameters
+    ----------
+    fov_half_angle_rad : float
+        QPD field-of-view half-angle, ex-aperture (rad). Default 25 mdeg.
+    tracking_threshold : float
+        In FOV when the normalised sum signal is at least this, in (0, 1). Default 0.3 (a
+        radius of 19.4 mdeg at the default FOV).
+    qpd_noise : float
+        Standard deviation of the additive sum-signal noise (normalised units), >= 0.
+    mirror_bandwidth_hz : float
+        Natural frequency of the mirror's second-order response (Hz), in (0, 1e5].
+    mirror_damping : float
+        Damping ratio ζ of that response, in [0.05, 0.95] (an underdamped mirror).
+    mirror_stop_rad : float or None
+        Mechanical stops (rad, per axis); None = the chain's ``theta_mech_max_rad``.
+    beacon_lab : 3 floats or None
+        Beacon direction in the lab frame (normalised here); None = the boresight at the
+        identity attitude, ``Tᵀ ẑ`` (hexapod −x with the Eq 10 map).
+    fsm : FsmChainConfig
+        The chain whose DAC polynomial, telescope, fold angle and axis map the head shares.
+    """
+
+    fov_half_angle_rad: float = math.radians(0.025)
+    tracking_threshold: float = 0.3
+    qpd_noise: float = 0.0
+    mirror_bandwidth_hz: float = 100.0
+    mirror_damping: float = 0.7
+    mirror_stop_rad: float | None = None
+    beacon_lab: tuple | None = None
+    fsm: FsmChainConfig = field(default_factory=FsmChainConfig)
+
+    def __post_init__(self):
+        if not isinstance(self.fsm, FsmChainConfig):
+            raise LctFfError(f'fsm must be an FsmChainConfig, got {type(self.fsm).__name__}')
+        fov = finite_float('fov_half_angle_rad', self.fov_half_angle_rad, positive=True)
+        if fov > math.radians(5.0):
+            raise LctFfError(f'fov_half_angle_rad must be <= 5 deg (a tracking sensor), got '
+                             f'{self.fov_half_angle_rad!r} rad')
+        object.__setattr__(self, 'fov_half_angle_rad', fov)
+        thr = finite_float('tracking_threshold', self.tracking_threshold)
+        if not 0.0 < thr < 1.0:
+            raise LctFfError(f'tracking_threshold must be within (0, 1) of the on-axis sum '
+                             f'signal, got {self.tracking_threshold!r}')
+        object.__setattr__(self, 'tracking_threshold', thr)
+        noise = finite_float('qpd_noise', self.qpd_noise)
+        if noise < 0:
+            raise LctFfError(f'qpd_noise must be >= 0, got {self.qpd_noise!r}')
+        object.__setattr__(self, 'qpd_noise', noise)
+        bw = finite_float('mirror_bandwidth_hz', self.mirror_bandwidth_hz, positive=True)
+        if bw > 1e5:
+            raise LctFfError(f'mirror_bandwidth_hz must be <= 1e5 Hz, got '
+                             f'{self.mirror_bandwidth_hz!r}')
+        object.__setattr__(self, 'mirror_bandwidth_hz', bw)
+        z = finite_float('mirror_damping', self.mirror_damping)
+        if not 0.05 <= z <= 0.95:
+            raise LctFfError(f'mirror_damping must be within [0.05, 0.95] (underdamped '
+                             f'second-order mirror), got {self.mirror_damping!r}')
+        object.__setattr__(self, 'mirror_damping', z)
+        stop = self.fsm.theta_mech_max_rad if self.mirror_stop_rad is None else \
+            finite_float('mirror_stop_rad', self.mirror_stop_rad, positive=True)
+        if stop > math.radians(15.0):
+            raise LctFfError(f'mirror_stop_rad must be <= 15 deg, got {self.mirror_stop_rad!r}')
+        object.__setattr__(self, 'mirror_stop_rad', float(stop))
+        if self.beacon_lab is None:
+            b = self.fsm.axis_matrix.T @ np.array([0.0, 0.0, 1.0])
+        else:
+            b = np.asarray(self.beacon_lab, float) if not isinstance(
+                self.beacon_lab, str) else np.zeros(0)
+            if b.shape != (3,) or not np.all(np.isfinite(b)) or np.linalg.norm(b) < 1e-9:
+                raise LctFfError(f'beacon_lab must be 3 finite numbers, not all zero, got '
+                                 f'{self.beacon_lab!r}')
+            b = b / np.linalg.norm(b)
+        object.__setattr__(self, 'beacon_lab', tuple(float(x) for x in b))
+
+    @property
+    def spot_sigma_rad(self) -> float:
+        """Width σ of the Gaussian sum-signal fall-off (``fov/2``)."""
+        return 0.5 * self.fov_half_angle_rad
+
+    @property
+    def tracking_radius_rad(self) -> float:
+        """Noise-free in-FOV radius: ``S(ρ) = threshold`` (capped at the FOV)."""
+        return min(self.fov_half_angle_rad, self.spot_sigma_rad * math.sqrt(
+            2.0 * math.log(1.0 / self.tracking_threshold)))
+
+    @property
+    def omega_n_rad_s(self) -> float:
+        return 2.0 * math.pi * self.mirror_bandwidth_hz
+
+    @property
+    def settle_s(self) -> float:
+        """After this long a step response is within :data:`SETTLED` of its end value."""
+        z, w = self.mirror_damping, self.omega_n_rad_s
+        amp = 1.0 / math.sqrt(1.0 - z * z)          # bound of the oscillating tail
+        return math.log(amp / SETTLED) / (z * w)
+
+    @classmethod
+    def from_params(cls, params: dict, fsm: FsmChainConfig | None = None) -> OpticalHeadConfig:
+        """Build from a ROS-style parameter dict (``_deg`` keys as in config/optical_head.yaml)."""
+        p = dict(params)
+        kw = {}
+        if 'fov_half_angle_deg' in p:
+            kw['fov_half_angle_rad'] = math.radians(float(p.pop('fov_half_angle_deg')))
+        if 'mirror_stop_deg' in p:
+            v = float(p.pop('mirror_stop_deg'))
+            kw['mirror_stop_rad'] = None if v == 0.0 else math.radians(v)
+        if 'beacon_lab' in p:
+            b = list(p.pop('beacon_lab'))
+            kw['beacon_lab'] = None if not any(b) else tuple(b)
+        for k in ('fov_half_angle_rad', 'tracking_threshold', 'qpd_noise',
+                  'mirror_bandwidth_hz', 'mirror_damping', 'mirror_stop_rad'):
+            if k in p:
+                kw[k] = p.pop(k)
+        if p:
+            raise LctFfError(f'unknown optical head parameter(s): {", ".join(sorted(p))}')
+        return cls(fsm=fsm or FsmChainConfig(), **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# mirror dynamics (second order, exact for piecewise-constant input)
+# --------------------------------------------------------------------------------------------
+def _transition(cfg: OpticalHeadConfig, tau):
+    """Closed-form ``e^{Aτ}`` of ``A = [[0, 1], [−ω², −2ζω]]``: the four entries (arrays)."""
+    z, w = cfg.mirror_damping, cfg.omega_n_rad_s
+    sig, wd = z * w, w * math.sqrt(1.0 - z * z)
+    tau = np.asarray(tau, float)
+    e, c, s = np.exp(-sig * tau), np.cos(wd * tau), np.sin(wd * tau)
+    return (e * (c + sig / wd * s), e * s / wd, -e * w * w / wd * s, e * (c - sig / wd * s))
+
+
+def step_response(cfg: OpticalHeadConfig, tau) -> np.ndarray:
+    """Unit step response of the mirror at ``τ`` s after the step (0 for τ < 0)."""
+    tau = np.asarray(tau, float)
+    p11, _, _, _ = _transition(cfg, np.maximum(tau, 0.0))
+    return np.where(tau > 0.0, 1.0 - p11, 0.0)
+
+
+class MirrorDynamics:
+    """Per-sample mirror: :meth:`command` sets the input from a time on, :meth:`position` reads.
+
+    State per axis: error ``e = [y − u, ẏ]`` about the held command ``u``; advancing by ``τ``
+    is ``e ← e^{Aτ} e`` (exact). Times must not go backwards (checked).
+    """
+
+    def __init__(self, cfg: OpticalHeadConfig, theta0_rad=(0.0, 0.0)):
+        self.cfg = cfg
+        self.u = np.asarray(theta0_rad, float).copy()
+        self.e = np.zeros((2, 2))          # rows: [y - u, ydot]; columns: axes x, y
+        self.t_s: float | None = None
+
+    def _advance(self, t_s: float) -> None:
+        if self.t_s is None:
+            self.t_s = t_s
+            return
+        tau = t_s - self.t_s
+        if tau < 0:
+            raise LctFfError(f'mirror time went backwards: {t_s!r} s after {self.t_s!r} s')
+        if tau > 0:
+            a, b, c, d = (float(x) for x in _transition(self.cfg, tau))
+            y, v = self.e
+            self.e = np.array([a * y + b * v, c * y + d * v])
+            self.t_s = t_s
+
+    def command(self, t_s: float, theta_mech_rad) -> None:
+        """From ``t_s`` on the mirror is driven towards ``theta_mech_rad`` (2,)."""
+        self._advance(float(t_s))
+        new = np.asarray(theta_mech_rad, float)
+        self.e[0] += self.u - new            # the position is continuous across the step
+        self.u = new.copy()
+
+    def position(self, t_s: float) -> np.ndarray:
+        """Actual mechanical angles (2,) rad at ``t_s``, clipped at the stops."""
+        self._advance(float(t_s))
+        stop = self.cfg.mirror_stop_rad
+        return np.clip(self.u + self.e[0], -stop, stop)
+
+
+def mirror_response_batch(cfg: OpticalHeadConfig, t_cmd_s, theta_cmd_rad, t_eval_s,
+                          theta0_rad=(0.0, 0.0)) -> np.ndarray:
+    """Vectorised :class:`MirrorDynamics`: actual angles (N, 2) at ``t_eval_s`` (N,).
+
+    ``theta_cmd_rad`` (M, 2) is applied from ``t_cmd_s`` (M,, non-decreasing) on; before the
+    first command the mirror rests at ``theta0_rad``. Superposition of step responses,
+    ``y(t) = u₀ + Σ_{t_j <= t} Δu_j s(t − t_j)``, where steps older than
+    :attr:`OpticalHeadConfig.settle_s` count as settled (``s = 1``, error < 1e-14).
+    """
+    t_cmd = np.asarray(t_cmd_s, float)
+    u = np.asarray(theta_cmd_rad, float).reshape(-1, 2)
+    t_ev = np.asarray(t_eval_s, float)
+    if t_cmd.shape != (u.shape[0],):
+        raise LctFfError(f't_cmd_s {t_cmd.shape} and theta_cmd_rad {u.shape} differ in length')
+    if t_cmd.size > 1 and np.any(np.diff(t_cmd) < 0):
+        raise LctFfError('t_cmd_s must be non-decreasing')
+    u0 = np.asarray(theta0_rad, float)
+    levels = np.vstack([u0[None], u])              # level j+1 holds from t_cmd[j]
+    du = np.diff(levels, axis=0)                   # (M, 2)
+    n_in = np.searchsorted(t_cmd, t_ev, side='right')          # commands applied at t
+    n_settled = np.searchsorted(t_cmd, t_ev - cfg.settle_s, side='right')
+    out = levels[n_settled].copy()
+    width = int((n_in - n_settled).max()) if t_ev.size else 0
+    for k in range(width):                         # the few recent, unsettled steps
+        j = n_settled + k
+        live = j < n_in
+        jj = np.where(live, j, 0)
+        s = np.where(live, step_response(cfg, t_ev - t_cmd[jj]) if t_cmd.size else 0.0, 0.0)
+        out += du[jj] * s[:, None]
+    stop = cfg.mirror_stop_rad
+    return np.clip(out, -stop, stop)
+
+
+# --------------------------------------------------------------------------------------------
+# optics and QPD
+# --------------------------------------------------------------------------------------------
+def _rot_back(phi, v):
+    """``R(φ)ᵀ v`` with ``R = Rx(φx) Ry(φy)`` (the steering of :func:`los_fsm`), (..., 3)."""
+    px, py = phi[..., 0], phi[..., 1]
+    cx, sx, cy, sy = np.cos(px), np.sin(px), np.cos(py), np.sin(py)
+    # Rxᵀ first, then Ryᵀ
+    x1, y1, z1 = v[..., 0], cx * v[..., 1] + sx * v[..., 2], -sx * v[..., 1] + cx * v[..., 2]
+    return np.stack([cy * x1 - sy * z1, y1, sy * x1 + cy * z1], -1)
+
+
+def spot_offset_rad(q_true, theta_optical_exa_rad, cfg: OpticalHeadConfig) -> np.ndarray:
+    """Spot offset (..., 2) rad on the QPD: the beacon seen from the steered line of sight.
+
+    ``q_true`` (..., 4) the true terminal attitude (lab → body, Eq 8), ``theta_optical_exa_rad``
+    (..., 2) the mirror's actual ex-aperture optical angles. Zero when the beam points at the
+    beacon; ``|offset|`` is the angle between them.
+    """
+    lam = _attitude_matrix(np.asarray(q_true, float))
+    v_body = np.einsum('...ij,j->...i', lam, np.asarray(cfg.beacon_lab))
+    v_fsm = np.einsum('ij,...j->...i', cfg.fsm.axis_matrix, v_body)
+    w = _rot_back(np.asarray(theta_optical_exa_rad, float), v_fsm)
+    # the angles of los_fsm (lct_ff.sim.acquisition.angles_from_los_fsm)
+    return np.stack([np.arctan2(-w[..., 1], w[..., 2]),
+                     np.arcsin(np.clip(w[..., 0], -1.0, 1.0))], -1)
+
+
+def qpd_sum(rho_rad, cfg: OpticalHeadConfig) -> np.ndarray:
+    """Noise-free normalised sum signal at off-axis angle ``ρ`` (0 outside the FOV)."""
+    rho = np.asarray(rho_rad, float)
+    return np.where(rho <= cfg.fov_half_angle_rad,
+                    np.exp(-0.5 * (rho / cfg.spot_sigma_rad) ** 2), 0.0)
+
+
+@dataclass(frozen=True)
+class QpdReading:
+    """One evaluation of the optical head.
+
+    ``valid`` is False when an input was missing (no FSM command yet, or a non-finite truth
+    attitude); then ``in_fov`` is False and the angles are NaN: a missing input is never
+    counted as in FOV.
+    """
+
+    t_s: float
+    offset_rad: np.ndarray       # (2,) spot offset, ex-aperture
+    residual_rad: float          # |offset|
+    sum_signal: float
+    in_fov: bool
+    theta_mech_rad: np.ndarray   # (2,) actual mirror angles
+    valid: bool
+
+
+class OpticalHead:
+    """Per-sample optical head: :meth:`apply_dac` when a command reaches the mirror,
+    :meth:`observe` at each evaluation instant (non-decreasing times)."""
+
+    def __init__(self, cfg: OpticalHeadConfig, rng: np.random.Generator | None = None):
+        self.cfg = cfg
+        self.mirror = MirrorDynamics(cfg)
+        self.rng = rng
+        self.n_commands = 0
+
+    def mech_from_dac(self, dac) -> np.ndarray:
+        """Eq 18 inverse per axis: commanded mechanical angles (2,) of the DAC codes (2,)."""
+        return mech_from_dac(np.asarray(dac, float), self.cfg.fsm.dac_coeffs,
+                             self.cfg.fsm.theta_mech_max_rad)
+
+    def apply_dac(self, t_s: float, dac) -> bool:
+        """The mirror driver receives DAC codes (2,) at ``t_s``; False (ignored) if not finite."""
+        d = np.asarray(dac, float)
+        if d.shape != (2,) or not np.all(np.isfinite(d)):
+            return False
+        self.mirror.command(t_s, self.mech_from_dac(d))
+        self.n_commands += 1
+        return True
+
+    def observe(self, t_s: float, q_true, noise: float | None = None) -> QpdReading:
+        """The QPD at ``t_s`` for the true attitude ``q_true`` (4,).
+
+        ``noise``: a standard-normal draw for the sum signal (else drawn from ``rng`` when
+        ``qpd_noise > 0``, else none).
+        """
+        q = np.asarray(q_true, float)
+        nan2 = np.full(2, np.nan)
+        if self.n_commands == 0 or q.shape != (4,) or not np.all(np.isfinite(q)) \
+                or np.linalg.norm(q) < 1e-9:
+            if self.n_commands:
+                self.mirror.position(t_s)
+            return QpdReading(t_s, nan2, math.nan, 0.0, False, nan2, False)
+        q = q / np.linalg.norm(q)
+        mech = self.mirror.position(t_s)
+        phi = mech_to_optical_exa(mech, self.cfg.fsm)
+        off = spot_offset_rad(q, phi, self.cfg)
+        rho = float(np.hypot(off[0], off[1]))
+        s = float(qpd_sum(rho, self.cfg))
+        if self.cfg.qpd_noise > 0:
+            if noise is None and self.rng is not None:
+                noise = float(self.rng.standard_normal())
+            if noise is not None:
+                s += self.cfg.qpd_noise * float(noise)
+        return QpdReading(t_s, off, rho, s, bool(s >= self.cfg.tracking_threshold), mech, True)
+
+
+def mech_from_dac_batch(dac, cfg: OpticalHeadConfig) -> np.ndarray:
+    """Eq 18 inverse for codes (N, 2): commanded mechanical angles (N, 2) rad."""
+    d = np.asarray(dac, float).reshape(-1, 2)
+    return mech_from_dac(d, cfg.fsm.dac_coeffs, cfg.fsm.theta_mech_max_rad)
+
+
+def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
+                       noise=None) -> dict:
+    """Vectorised :class:`OpticalHead`: every evaluation instant at once.
+
+    Parameters
+    ----------
+    t_eval_s : (N,) evaluation times (s); ``q_true`` (N, 4) the true attitude there.
+    t_cmd_s : (M,) times the DAC codes ``dac`` (M, 2) reach the mirror (non-decreasing).
+    noise : (N,) standard normals for the sum signal, or None (no noise).
+
+    Returns
+    -------
+    dict of arrays: ``offset_rad`` (N, 2), ``residual_rad`` (N,), ``sum_signal``, ``in_fov``,
+    ``theta_mech_rad`` (N, 2), ``valid`` (N,) (False before the first command or for a
+    non-finite attitude; such samples are not in FOV).
+    """
+    t_ev = np.asarray(t_eval_s, float)
+    q = np.asarray(q_true, float).reshape(-1, 4)
+    t_cmd = np.asarray(t_cmd_s, float)
+    d = np.asarray(dac, float).reshape(-1, 2)
+    ok_cmd = np.all(np.isfinite(d), axis=1)
+    t_cmd, d = t_cmd[ok_cmd], d[ok_cmd]
+    mech_cmd = mech_from_dac_batch(d, cfg) if d.size else np.zeros((0, 2))
+    mech = mirror_response_batch(cfg, t_cmd, mech_cmd, t_ev)
+    norm = np.linalg.norm(q, axis=1)
+    valid = np.all(np.isfinite(q), axis=1) & (norm > 1e-9)
+    valid &= np.searchsorted(t_cmd, t_ev, side='right') > 0
+    qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
+                  np.array([0.0, 0.0, 0.0, 1.0]))
+    phi = mech_to_optical_exa(mech, cfg.fsm)
+    off = spot_offset_rad(qn, phi, cfg)
+    rho = np.hypot(off[:, 0], off[:, 1])
+    s = qpd_sum(rho, cfg)
+    if noise is not None and cfg.qpd_noise > 0:
+        s = s + cfg.qpd_noise * np.asarray(noise, float)
+    s = np.where(valid, s, 0.0)
+    off = np.where(valid[:, None], off, np.nan)
+    return {'offset_rad': off, 'residual_rad': np.where(valid, rho, np.nan),
+            'sum_signal': s, 'in_fov': valid & (s >= cfg.tracking_threshold),
+            'theta_mech_rad': np.where(valid[:, None], mech, np.nan), 'valid': valid}
