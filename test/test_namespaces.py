@@ -7,6 +7,8 @@ absolute ``/diagnostics`` (the ROS convention: one health topic per graph).
 """
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import pytest
@@ -49,7 +51,7 @@ def test_ns_remap_moves_the_node_and_its_topics(tmp_path):
     node = NodeProcess('attitude_propagator', log_dir=tmp_path, ros_args=['-r', '__ns:=/bench'])
     try:
         out = ros.received.setdefault('/bench/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/bench/lct/attitude')
+        sub = ros.subscribe(QuaternionStamped, '/bench/lct/attitude')
         ros.subscribe(QuaternionStamped, '/lct/attitude')
         ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
         adcs = ros.publisher(QuaternionStamped, '/bench/adcs/attitude', ADCS_QOS)
@@ -57,18 +59,33 @@ def test_ns_remap_moves_the_node_and_its_topics(tmp_path):
         root_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
         ros.wait_matched(adcs, 1, 60.0)
         ros.wait_matched(gyro, 1, 60.0)
+        ros.wait(lambda: sub.get_publisher_count() == 1, 30.0,
+                 'the node matched on /bench/lct/attitude')
         # nothing of the node is left on the root names
-        ros.wait(lambda: ros.node.count_publishers('/bench/lct/attitude') == 1, 15.0,
-                 'the publisher on /bench/lct/attitude')
         assert ros.node.count_publishers('/lct/attitude') == 0
         assert root_gyro.get_subscription_count() == 0
         adcs.publish(convert.quaternion_stamped(T0, [0.0, 0.0, 0.0, 1.0], 'hexapod'))
-        n = 20
-        for k in range(1, n + 1):
+
+        def gyro_sample(k):
             gyro.publish(convert.vector3_stamped(T0 + k * DT, [0.0, 0.0, 0.01], 'lct_body'))
+        # the two topics are separate streams: a gyro sample handled before the ADCS update is
+        # (rightly) not propagated, so sentinel samples go first until one comes back
+        k0 = 0
+        while not out:
+            k0 += 1
+            assert k0 <= 100, 'no attitude for 100 sentinel samples'
+            gyro_sample(k0)
+            end = time.monotonic() + 0.2
+            while not out and time.monotonic() < end:
+                ros.spin()
+        # the first propagated sample (an earlier sentinel's answer may come late)
+        k1 = (convert.stamp_to_ns(out[0].header.stamp) - T0) // DT
+        n = 20
+        for k in range(k0 + 1, k1 + n):
+            gyro_sample(k)
         ros.wait(lambda: len(out) >= n, 20.0, f'{n} attitudes on /bench/lct/attitude')
         assert [convert.stamp_to_ns(m.header.stamp) for m in out] == \
-            [T0 + k * DT for k in range(1, n + 1)]
+            [T0 + k * DT for k in range(k1, k1 + n)]
         assert ros.received['/lct/attitude'] == []
         ros.wait(lambda: ros.diagnostics('attitude_propagator') is not None, 15.0,
                  'its status on the absolute /diagnostics')
