@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy import signal
 
 from lct_ff.core.quaternion import attitude_matrix, quat_from_rotvec
 from lct_ff.core.validation import coerce_positive_fields
@@ -48,6 +47,17 @@ DEG = math.pi / 180.0
 #: IAM-20380 sensitivity scale factor per full-scale range (datasheet), LSB/(deg/s)
 SENSITIVITY_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
 COUNT_MIN, COUNT_MAX = -32768, 32767
+
+
+def _signal():
+    """:mod:`scipy.signal`, imported on first use.
+
+    Importing it pulls in scipy.stats, interpolate, optimize and more (about 1 s on this
+    machine); a node or a CLI command that never filters (the hardware gyro driver, ``--help``)
+    should not pay that at start-up (``scripts/benchmark_startup.py``).
+    """
+    from scipy import signal
+    return signal
 
 
 def _sensitivity(full_scale_dps) -> float:
@@ -207,7 +217,7 @@ class GyroModelConfig:
     def discrete_filter(self, dt_s: float, method: str) -> tuple[np.ndarray, np.ndarray]:
         """``H(s)`` discretised at ``dt_s`` (``'foh'`` or ``'zoh'``) as lfilter (b, a)."""
         num, den = self.transfer_function()
-        b, a, _ = signal.cont2discrete((num, den), float(dt_s), method=method)
+        b, a, _ = _signal().cont2discrete((num, den), float(dt_s), method=method)
         b = np.ravel(b)
         return b / a[0], np.asarray(a, dtype=float) / a[0]
 
@@ -249,7 +259,7 @@ class GyroSensor:
         if not self._dt > 0:
             raise LctFfError('fine-grid times must increase')
         self._b_rate, self._a_rate = self.config.discrete_filter(self._dt, 'foh')
-        zi = signal.lfilter_zi(self._b_rate, self._a_rate)
+        zi = _signal().lfilter_zi(self._b_rate, self._a_rate)
         self._zi_rate = u0[:, None] * zi[None, :]    # steady state for the first input
 
     def step(self, t_s_chunk, omega_true_chunk, temperature_c=None):
@@ -299,7 +309,7 @@ class GyroSensor:
             raise LctFfError(f'fine-grid step must stay {dt:g} s')
         self._t_next = float(t[-1]) + dt
         if cfg.dynamics:
-            y, self._zi_rate = signal.lfilter(self._b_rate, self._a_rate,
+            y, self._zi_rate = _signal().lfilter(self._b_rate, self._a_rate,
                                               np.ascontiguousarray(u), axis=-1, zi=self._zi_rate)
         else:
             y = u
@@ -349,7 +359,7 @@ class GyroSensor:
         self._noise_epoch = int(epoch[-1])
         if not cfg.dynamics:
             return u
-        y, self._zi_noise = signal.lfilter(self._b_noise, self._a_noise, u, axis=0,
+        y, self._zi_noise = _signal().lfilter(self._b_noise, self._a_noise, u, axis=0,
                                            zi=self._zi_noise)
         return y
 

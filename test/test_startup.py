@@ -1,0 +1,52 @@
+"""Start-up: no node module loads scipy.signal at import (figures: scripts/benchmark_startup.py).
+
+scipy.signal drags in scipy.stats, interpolate and optimize (about 1 s); only the code that
+filters (the gyro model) needs it, and imports it on first use. Each module is imported in a
+fresh interpreter, so nothing imported by another test can hide or fake the result.
+"""
+import ast
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _node_modules():
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES'
+                                                for t in node.targets):
+            return [e.split('=')[1].split(':')[0].strip() for e in ast.literal_eval(node.value)]
+    raise AssertionError('setup.py has no NODES list')
+
+
+def _heavy_modules_after_import(module):
+    code = (f'import sys; import {module}; '
+            'print(sorted(m for m in ("scipy.signal", "scipy.stats", "scipy.optimize") '
+            'if m in sys.modules))')
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return ast.literal_eval(out.stdout.strip().splitlines()[-1])
+
+
+def test_every_node_module_is_listed():
+    assert 'lct_ff.nodes.gyro_driver' in _node_modules() and len(_node_modules()) >= 7
+
+
+@pytest.mark.parametrize('module', _node_modules() + ['lct_ff.cli', 'lct_ff.sim.gyro_model'])
+def test_import_does_not_load_scipy_signal(module):
+    assert _heavy_modules_after_import(module) == []
+
+
+def test_the_gyro_model_loads_scipy_signal_when_it_filters():
+    code = ('import sys, numpy as np; from lct_ff.sim.gyro_model import GyroModelConfig, '
+            'GyroSensor; GyroSensor(GyroModelConfig(), np.random.default_rng(0)); '
+            'print("scipy.signal" in sys.modules)')
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == 'True'
