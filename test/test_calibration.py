@@ -65,7 +65,7 @@ def test_paper_eq23_values_and_reflection():
     np.testing.assert_array_equal(cal.C, EQ23_C)
     # the paper prints b in deg/s; internally rad/s
     np.testing.assert_allclose(cal.b_rad_s, EQ23_B_DEG_S * np.pi / 180, rtol=1e-15)
-    assert cal.det == pytest.approx(-1.01287, abs=1e-5)     # paper-notes: -1.013
+    assert cal.det == pytest.approx(-1.01287, abs=1e-5)     # reproduction-notes Eq 23: -1.013
     assert cal.is_reflection
     axis, s = handedness_split(cal.C)
     assert axis == 2                                  # C33 ≈ -1: z is the flipped axis

@@ -134,7 +134,7 @@ def test_paper_eq25_columns_are_reported_non_unit():
     f = fsm_record()[:, :2]
     res = reconstruct_mounting(f, f @ r_est.T)
     np.testing.assert_allclose(res.column_norms, np.linalg.norm(r_est, axis=0), atol=1e-12)
-    np.testing.assert_allclose(res.column_norms, [0.961, 0.995], atol=1e-3)   # paper-notes
+    np.testing.assert_allclose(res.column_norms, [0.961, 0.995], atol=1e-3)   # reproduction notes
     np.testing.assert_allclose(res.R_gyro_from_fsm.T @ res.R_gyro_from_fsm, np.eye(3), atol=1e-12)
 
 

@@ -8,10 +8,10 @@
   deviation ``σ_θ`` per axis and pooled, in degrees.
 - Topic rates (by header stamps), gaps, stamp order, and latency (receive time - stamp).
 
-As for the paper's Table 2 (``paper-notes.md``), estimates are held (zero-order hold) onto the
-reference grid (:mod:`lct_ff.core.metrics`); on the simulated bench every stream shares one
-grid, so each reference sample meets the estimate of the same stamp. Window times are seconds
-from the first reference stamp.
+As for the paper's Table 2 (``docs/reproduction-notes.md#table-2-modelling-choices``), estimates
+are held (zero-order hold) onto the reference grid (:mod:`lct_ff.core.metrics`); on the simulated
+bench every stream shares one grid, so each reference sample meets the estimate of the same stamp.
+Window times are seconds from the first reference stamp.
 """
 from __future__ import annotations
 
@@ -123,9 +123,9 @@ class AnalysisConfig:
 def evaluate(est: Stream, ref: Stream, cfg: AnalysisConfig) -> dict:
     """Errors of ``est`` against ``ref`` per window (Table 2 and Table 4 blocks).
 
-    As for Table 2 (``paper-notes.md``): the estimates are held (zero-order hold) onto the
-    reference grid and every reference sample after the first estimate counts; the RMSE
-    come from :func:`lct_ff.core.metrics.evaluate`.
+    As for Table 2 (``docs/reproduction-notes.md#table-2-modelling-choices``): the estimates are
+    held (zero-order hold) onto the reference grid and every reference sample after the first
+    estimate counts; the RMSE come from :func:`lct_ff.core.metrics.evaluate`.
     """
     if len(ref) == 0:
         raise LctFfError(f'reference topic {ref.topic!r} has no messages')

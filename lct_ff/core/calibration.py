@@ -33,7 +33,7 @@ A reflection (``det C < 0``, as the paper's Eq 23: ``det C = -1.013``) is *not* 
 remains a valid map from gyro readings to reference-frame rates. It is reported explicitly as an
 axis-handedness mismatch (:attr:`StaticCalibration.is_reflection`,
 :func:`handedness_split`), because anything that extracts a mounting *rotation* from ``C`` must
-separate the reflection first (paper-notes.md).
+separate the reflection first (``docs/reproduction-notes.md#eq-23-the-reflection``).
 """
 from __future__ import annotations
 

@@ -20,9 +20,10 @@ reflected beam is ``r = d − 2 (d·n) n``; at rest (``δ = 0``) it is ``r0 = [0
 (``+y`` at 45°). The internal optical angles are direction-cosine angles about the rest beam,
 ``θx,int = asin(r·ex)``, ``θy,int = asin(r·ey)`` with ``ex = −[0, cos 2s, sin 2s]``,
 ``ey = −x̂``; at 45° these are ``asin(−r_z)`` and ``asin(−r_x)``, the left-hand sides of
-Eq 13 and 14 when Eq 13-14 take the *total* mirror angle ``s + δx`` (paper-notes: the printed
-Eq 13 and 17 lose the sign of the deflection). The inverse is exact and closed form: the mirror
-normal bisects the incoming and reflected beams, ``n ∝ d − r``.
+Eq 13 and 14 when Eq 13-14 take the *total* mirror angle ``s + δx`` (the printed Eq 13 and 17
+lose the sign of the deflection, see
+``docs/reproduction-notes.md#eq-13-15-and-17-the-fold-mirror-as-printed``). The inverse is
+exact and closed form: the mirror normal bisects the incoming and reflected beams, ``n ∝ d − r``.
 
 Closed forms (the consistent Eq 12-17, the cross-check)
 -------------------------------------------------------

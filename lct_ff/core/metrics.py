@@ -10,10 +10,11 @@ For an estimate ``q̂`` and the truth ``q`` (scalar-last unit quaternions):
 - ``RMSE_ε,i = √mean(ε_i²)``, ``‖RMSE_ε‖ = √Σ_i RMSE_ε,i²``, ``RMSE_α = √mean(α²)`` over each
   window ``[start, end)`` (s) of the truth grid.
 
-Evaluation as in ``paper-notes.md``: the estimates are held (zero-order hold: the latest
-estimate at or before each truth time) onto the truth grid, and every truth point counts. The
-work is done chunk by chunk (:class:`ErrorAccumulator`), so memory stays small for the 8 M
-point paper run. Results are in radians; :meth:`WindowErrors.to_dict` gives degrees.
+Evaluation as in ``docs/reproduction-notes.md#table-2-modelling-choices``: the estimates are held
+(zero-order hold: the latest estimate at or before each truth time) onto the truth grid, and every
+truth point counts. The work is done chunk by chunk (:class:`ErrorAccumulator`), so memory stays
+small for the 8 M point paper run. Results are in radians; :meth:`WindowErrors.to_dict` gives
+degrees.
 """
 from __future__ import annotations
 

@@ -4,9 +4,9 @@ Both estimators restart from the ADCS quaternion at every update ``t_k`` (Sectio
 
 - **Linear extrapolation** (Eq 4-5): ``q̂(t) = q_k + (t − t_k)/(t_k − t_{k−1}) (q_k − q_{k−1})``,
   renormalised. Before the second update there is no ``q_{k−1}``: ``q_{−1} = q_0`` (the
-  extrapolation holds ``q_0``; see ``paper-notes.md``). ``q_{k−1}`` is first put in the same
-  hemisphere as ``q_k`` (``q`` and ``−q`` are one attitude; without this a sign flip in the
-  ADCS stream would extrapolate through zero).
+  extrapolation holds ``q_0``; see ``docs/reproduction-notes.md#table-2-modelling-choices``).
+  ``q_{k−1}`` is first put in the same hemisphere as ``q_k`` (``q`` and ``−q`` are one
+  attitude; without this a sign flip in the ADCS stream would extrapolate through zero).
 - **Quaternion propagation** (Eq 6-7): forward Euler of ``q̇ = ½ Ξ(q) ω`` with the measured rate,
   ``q ← (q + ½ Ξ(q) ω Δt) / ‖·‖`` at every gyro sample. The step to sample ``i`` uses the rate
   held from the previous sample ``i−1`` (explicit Euler) over ``Δt = t_i − t_{i−1}``, or from the

@@ -1,6 +1,7 @@
 """The Section IV.A simulation experiment (Table 2): linear extrapolation vs gyro propagation.
 
-Modelling choices (``paper-notes.md``; documented in ``docs/paper-reproduction.md``):
+Modelling choices (why: ``docs/reproduction-notes.md#table-2-modelling-choices``; the figures:
+``docs/paper-reproduction.md``):
 
 - truth: Eq 19 (``G = 0.2 rad/s``, ``f = 0.1 rad/s``, ``Φ = (0, 5, −5) rad``, ``d = 0.01 /s``)
   integrated exactly on the 1e-4 s grid from ``q0 = [0, 0, 0, 1]``
