@@ -110,6 +110,16 @@ class TopicSummary:
     message_count: int
     offered_qos: list = field(default_factory=list)
     type_hash: str = ''
+    #: log times (ns) of the topic's first and last message (0 when it has none)
+    first_ns: int = 0
+    last_ns: int = 0
+
+    @property
+    def rate_hz(self) -> float:
+        """Messages per second over the topic's own first-to-last span (not the whole bag's:
+        a topic that starts late, or a 1 Hz one in a bag with a lead, is not diluted)."""
+        span = (self.last_ns - self.first_ns) * 1e-9
+        return (self.message_count - 1) / span if self.message_count > 1 and span > 0 else 0.0
 
 
 @dataclass
@@ -124,27 +134,87 @@ class BagInfo:
     chunk_count: int
     compression: set[str]
     size_bytes: int
+    ros_distro: str = ''
 
     @property
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) * 1e-9
 
     def format(self) -> str:
-        lines = [f'files:      {", ".join(str(f) for f in self.files)}',
-                 f'size:       {self.size_bytes / 1e6:.3f} MB',
-                 f'storage:    mcap ({self.chunk_count} chunks, '
-                 f'{"/".join(sorted(self.compression)) or "uncompressed"})',
-                 f'duration:   {self.duration_s:.3f} s',
-                 f'start:      {self.start_ns // 10**9}.{self.start_ns % 10**9:09d} s '
-                 'since epoch',
-                 f'messages:   {self.message_count}',
-                 'topics:']
-        w = max((len(t) for t in self.topics), default=0)
-        for t in sorted(self.topics.values(), key=lambda t: t.name):
-            rate = t.message_count / self.duration_s if self.duration_s > 0 else 0.0
-            lines.append(f'  {t.name:<{w}}  {t.type:<36} {t.message_count:>8} msgs '
-                         f'{rate:9.2f} Hz')
+        """The layout of ``ros2 bag info`` (Jazzy), plus a compression line and each topic's
+        rate over its own first-to-last span (lct-ff only)."""
+        pad = ' ' * 19
+        names = [f.name for f in self.files]
+        lines = ['', f'Files:             {names[0] if names else ""}']
+        lines += [pad + n for n in names[1:]]
+        lines += [f'Bag size:          {format_size(self.size_bytes)}',
+                  'Storage id:        mcap',
+                  f'ROS Distro:        {self.ros_distro}',
+                  f'Compression:       {"/".join(sorted(self.compression)) or "none"} '
+                  f'({self.chunk_count} chunks)',
+                  f'Duration:          {format_ns(self.end_ns - self.start_ns)}s',
+                  f'Start:             {format_time(self.start_ns)}',
+                  f'End:               {format_time(self.end_ns)}',
+                  f'Messages:          {self.message_count}']
+        topics = sorted(self.topics.values(), key=lambda t: t.name)
+        w_name = max((len(t.name) for t in topics), default=0)
+        w_type = max((len(t.type) for t in topics), default=0)
+        w_count = max((len(str(t.message_count)) for t in topics), default=0)
+        for i, t in enumerate(topics):
+            head = 'Topic information: ' if i == 0 else pad
+            lines.append(f'{head}Topic: {t.name:<{w_name}} | Type: {t.type:<{w_type}} | '
+                         f'Count: {t.message_count:<{w_count}} | Serialization Format: cdr | '
+                         f'Rate: {t.rate_hz:.2f} Hz')
+        if not topics:
+            lines.append('Topic information: ')
+        lines += ['Service:           0', 'Service information: ']
         return '\n'.join(lines)
+
+
+def format_ns(ns: int) -> str:
+    """``s.nnnnnnnnn`` of a duration in ns, as rosbag2 prints it."""
+    ns = max(0, int(ns))
+    return f'{ns // 10**9}.{ns % 10**9:09d}'
+
+
+def format_time(ns: int) -> str:
+    """``Mon dd yyyy hh:mm:ss.nnnnnnnnn (s.nnnnnnnnn)`` in local time, as rosbag2 prints it."""
+    import time as _time
+    sec, nsec = divmod(int(ns), 10**9)
+    t = _time.localtime(sec)
+    return (f'{_time.strftime("%b", t)} {t.tm_mday:>2} {t.tm_year} '
+            f'{_time.strftime("%H:%M:%S", t)}.{nsec:09d} ({sec}.{nsec:09d})')
+
+
+def format_size(n: int) -> str:
+    """Bytes with binary units and one decimal (``16.4 MiB``), as rosbag2 prints them."""
+    size, unit = float(n), 'B'
+    for u in ('KiB', 'MiB', 'GiB', 'TiB'):
+        if size < 1024:
+            break
+        size, unit = size / 1024, u
+    return f'{size:.1f} {unit}' if unit != 'B' else f'{int(size)} B'
+
+
+def _channel_spans(fh, summary) -> dict[int, tuple[int, int]]:
+    """``{channel id: (first, last log time)}`` from the chunks' message indexes (16 bytes per
+    message, no chunk decompressed); channels of a file without indexes are missing."""
+    import struct
+    spans: dict[int, tuple[int, int]] = {}
+    for ci in summary.chunk_indexes:
+        for cid, off in ci.message_index_offsets.items():
+            fh.seek(off)
+            head = fh.read(9 + 6)
+            if len(head) < 15 or head[0] != 0x07:          # opcode MESSAGE_INDEX
+                continue
+            n = struct.unpack_from('<I', head, 11)[0] // 16
+            data = fh.read(n * 16)
+            times = struct.unpack(f'<{2 * n}Q', data[:n * 16])[0::2] if n else ()
+            if times:
+                lo, hi = min(times), max(times)
+                a, b = spans.get(cid, (lo, hi))
+                spans[cid] = (min(a, lo), max(b, hi))
+    return spans
 
 
 def bag_info(path) -> BagInfo:
@@ -168,15 +238,32 @@ def bag_info(path) -> BagInfo:
         count += st.message_count
         chunks += len(summary.chunk_indexes)
         comp |= {c.compression for c in summary.chunk_indexes if c.compression}
+        with open(f, 'rb') as fh:
+            spans = _channel_spans(fh, summary)
         for cid, ch in summary.channels.items():
             schema = summary.schemas.get(ch.schema_id)
             t = topics.setdefault(ch.topic, TopicSummary(
                 ch.topic, schema.name if schema else '', 0,
                 load_qos_list(ch.metadata.get('offered_qos_profiles', '')),
                 ch.metadata.get('topic_type_hash', '')))
-            t.message_count += st.channel_message_counts.get(cid, 0)
+            n = st.channel_message_counts.get(cid, 0)
+            t.message_count += n
+            if n and cid in spans:
+                lo, hi = spans[cid]
+                t.first_ns = lo if not t.first_ns else min(t.first_ns, lo)
+                t.last_ns = max(t.last_ns, hi)
     return BagInfo(files, start or 0, end or 0, count, topics, chunks, comp,
-                   sum(f.stat().st_size for f in files))
+                   sum(f.stat().st_size for f in files), _ros_distro(path))
+
+
+def _ros_distro(path) -> str:
+    p = Path(path)
+    meta = p / 'metadata.yaml' if p.is_dir() else p.parent / 'metadata.yaml'
+    try:
+        info = yaml.safe_load(meta.read_text()).get('rosbag2_bagfile_information', {})
+        return str(info.get('ros_distro', '') or '')
+    except (OSError, AttributeError, yaml.YAMLError):
+        return ''
 
 
 @dataclass
