@@ -80,6 +80,30 @@ def _released(polled) -> list:
     return out
 
 
+def test_adcs_source_catches_up_after_stalls_of_any_length():
+    """A source process starved for longer than a truth block (a loaded host) polls late and
+    gets every due truth and ADCS sample once, equal to an unstalled run; it used to raise
+    'truth index ... is no longer kept' on every later tick and publish nothing again (found
+    by scripts/soak.py)."""
+    rng = np.random.default_rng(7)
+    params = _adcs_params(latency_s=0.05)
+    stalled, steady = SimAdcsBackend(params, EPOCH), SimAdcsBackend(params, EPOCH)
+    stalled.prepare()
+    got_t, got_a, now = [], [], EPOCH
+    # 5 ms ticks with 5 % stalls of 0.3 s (60 samples > a block of 50) up to 7 s
+    for _ in range(4000):
+        now += int(rng.choice([3e8, 1.2e9, 7e9])) if rng.random() < 0.05 else 5_000_000
+        truth, adcs = stalled.poll(now)
+        got_t += truth
+        got_a += adcs
+        stalled.prepare()
+    ref_t, ref_a = steady.poll(now)
+    assert [t for t, _ in got_t] == [t for t, _ in ref_t]
+    assert [t for t, _ in got_a] == [t for t, _ in ref_a] and len(ref_a) > 100
+    np.testing.assert_allclose(np.array([q for _, q in got_t]), np.array([q for _, q in ref_t]),
+                               atol=1e-12)
+
+
 def test_prepare_ahead_changes_no_sample():
     """Both backends may compute their next block early (at start-up, after each publish):
     the stamps and values are bit for bit those of a backend that never prepared."""

@@ -35,12 +35,14 @@ from lct_ff.errors import LctFfError
 PREFIX = 'lctff'
 
 
-def _run(cmd: list[str], timeout_s: float = 10.0) -> subprocess.CompletedProcess:
+def _run(cmd: list[str], timeout_s: float = 60.0) -> subprocess.CompletedProcess:
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     except FileNotFoundError:
         raise LctFfError(f'{cmd[0]} is not installed (apt-get install iproute2 tcpdump)') \
             from None
+    except subprocess.TimeoutExpired:
+        raise LctFfError(f'{" ".join(cmd)} did not finish within {timeout_s:g} s') from None
     if res.returncode != 0:
         raise LctFfError(f'{" ".join(cmd)} failed ({res.returncode}): '
                          f'{(res.stderr or res.stdout).strip()}')
@@ -142,37 +144,35 @@ class HostPair:
             _run(['ip', 'netns', 'add', self.ns[role]])
             # no IPv6 at all: the kernel would send router solicitations and MLD (multicast)
             self._disable_ipv6(role, ('all', 'default'))
-            self.run(role, ['ip', 'link', 'set', 'lo', 'up'])
+            self.ip(role, 'link', 'set', 'lo', 'up')
         _run(['ip', 'link', 'add', self.ifname[a], 'netns', self.ns[a], 'type', 'veth',
               'peer', 'name', self.ifname[b], 'netns', self.ns[b]])
         mac = {}
         for role in self.roles:
             dev = self.ifname[role]
             self._disable_ipv6(role, (dev,))
-            self.run(role, ['ip', 'link', 'set', 'dev', dev, 'arp', 'off'])
-            self.run(role, ['ip', 'addr', 'add', f'{self.addr[role]}/{self.prefixlen}',
-                            'dev', dev])
-            info = json.loads(self.run(role, ['ip', '-j', 'link', 'show', 'dev', dev]).stdout)
+            self.ip(role, 'link', 'set', 'dev', dev, 'arp', 'off')
+            self.ip(role, 'addr', 'add', f'{self.addr[role]}/{self.prefixlen}', 'dev', dev)
+            info = json.loads(self.ip(role, '-j', 'link', 'show', 'dev', dev).stdout)
             mac[role] = info[0]['address']
         for role, other in ((a, b), (b, a)):
             dev = self.ifname[role]
-            self.run(role, ['ip', 'neigh', 'replace', self.addr[other], 'lladdr', mac[other],
-                            'dev', dev, 'nud', 'permanent'])
-            self.run(role, ['ip', 'link', 'set', 'dev', dev, 'up'])
+            self.ip(role, 'neigh', 'replace', self.addr[other], 'lladdr', mac[other], 'dev', dev,
+                    'nud', 'permanent')
+            self.ip(role, 'link', 'set', 'dev', dev, 'up')
         self.mac = mac
         # a participant lists the interfaces it can use when it is created: the link must be
         # up (carrier on both ends) before any node starts
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 30.0
         while not all(self.link_state(role) == 'UP' for role in self.roles):
             if time.monotonic() > deadline:
-                raise LctFfError(f'the veth pair did not come up within 10 s: '
+                raise LctFfError(f'the veth pair did not come up within 30 s: '
                                  f'{ {r: self.link_state(r) for r in self.roles} }')
             time.sleep(0.05)
 
     def link_state(self, role: str) -> str:
         """Operational state of ``role``'s veth end (``UP`` once both ends are up)."""
-        info = json.loads(self.run(role, ['ip', '-j', 'link', 'show', 'dev',
-                                          self.ifname[role]]).stdout)
+        info = json.loads(self.ip(role, '-j', 'link', 'show', 'dev', self.ifname[role]).stdout)
         return str(info[0].get('operstate', 'UNKNOWN'))
 
     def _disable_ipv6(self, role: str, keys) -> None:
@@ -184,8 +184,7 @@ class HostPair:
 
     def interfaces(self, role: str) -> list[str]:
         """Names of every interface of ``role``'s host (``lo`` and its veth end only)."""
-        return sorted(e['ifname'] for e in json.loads(self.run(role, ['ip', '-j', 'link',
-                                                                       'show']).stdout))
+        return sorted(e['ifname'] for e in json.loads(self.ip(role, '-j', 'link', 'show').stdout))
 
     def close(self) -> None:
         """Stop the processes started here (SIGINT, then SIGKILL), delete both namespaces."""
@@ -214,8 +213,13 @@ class HostPair:
         """The command prefix that runs a program on ``role``'s host."""
         return ['ip', 'netns', 'exec', self.ns[role]]
 
-    def run(self, role: str, cmd: list[str], timeout_s: float = 10.0):
+    def run(self, role: str, cmd: list[str], timeout_s: float = 60.0):
+        """Run ``cmd`` on ``role``'s host and wait for it (LctFfError if it fails)."""
         return _run(self.exec_prefix(role) + list(cmd), timeout_s)
+
+    def ip(self, role: str, *args: str):
+        """``ip -n <namespace> args...`` (no exec into the namespace needed)."""
+        return _run(['ip', '-n', self.ns[role], *args])
 
     def popen(self, role: str, cmd: list[str], **kwargs) -> subprocess.Popen:
         """Start ``cmd`` on ``role``'s host; it is ended by :meth:`close` if still running."""
@@ -225,8 +229,7 @@ class HostPair:
 
     def ifindex(self, role: str) -> int:
         """Interface index of ``role``'s veth end inside its namespace."""
-        info = json.loads(self.run(role, ['ip', '-j', 'link', 'show', 'dev',
-                                          self.ifname[role]]).stdout)
+        info = json.loads(self.ip(role, '-j', 'link', 'show', 'dev', self.ifname[role]).stdout)
         return int(info[0]['ifindex'])
 
     def peer_of(self, role: str) -> str:

@@ -54,8 +54,13 @@ class TruthStream:
         """Samples ``[k0, k_end)`` are known."""
         return self._k0 + len(self._q)
 
-    def extend_to(self, k_needed: int) -> None:
-        """Make samples up to index ``k_needed`` (inclusive) available."""
+    def extend_to(self, k_needed: int, keep_from: int | None = None) -> None:
+        """Make samples up to index ``k_needed`` (inclusive) available, keeping those from
+        ``keep_from`` on (a caller about to read ``[keep_from, k_needed]``).
+
+        Without ``keep_from`` a catch-up of more than a block after a stall could drop the
+        first samples it is about to read (the window kept is sized by the extension, which
+        starts at the known end, not at the first sample asked for)."""
         while self.k_end <= k_needed:
             n = max(self.block, k_needed + 1 - self.k_end)
             k = np.arange(self.k_end - 1, self.k_end + n)
@@ -66,6 +71,8 @@ class TruthStream:
             q = integrate_attitude(t_s, w, self._q[-1], wd)
             q_all = np.concatenate([self._q, q[1:]])
             drop = max(0, len(q_all) - 2 * max(self.block, n))
+            if keep_from is not None:
+                drop = min(drop, max(0, int(keep_from) - self._k0))
             self._q = q_all[drop:]
             self._k0 += drop
 
@@ -74,7 +81,7 @@ class TruthStream:
         k = np.asarray(k, dtype=np.int64)
         if k.size == 0:
             return np.zeros((0, 4))
-        self.extend_to(int(k.max()))
+        self.extend_to(int(k.max()), keep_from=int(k.min()))
         if k.min() < self._k0:
             raise LctFfError(f'truth index {int(k.min())} is no longer kept '
                              f'(oldest {self._k0})')
@@ -145,7 +152,8 @@ class SimAdcsBackend:
         """Integrate the next block of truth ahead of need (after publishing, off the hot
         path; and once at start-up)."""
         if self.truth.k_end <= self.next_truth_k + self.truth.block // 2:
-            self.truth.extend_to(self.next_truth_k + self.truth.block)
+            self.truth.extend_to(self.next_truth_k + self.truth.block,
+                                 keep_from=self.next_truth_k)
 
     def next_due_ns(self) -> int:
         """Stamp of the next sample this backend will release."""
