@@ -121,7 +121,8 @@ def test_namespaces_and_processes_cleaned_up_when_a_run_fails():
             assert pair.exists() == {'bench': True, 'terminal': True}
             assert pair.interfaces('bench') == sorted(['lo', pair.ifname['bench']])
             sleeper = pair.popen('terminal', [sys.executable, '-c',
-                                              'import time; time.sleep(600)'])
+                                              'import time; time.sleep(600)'],
+                                 stderr=subprocess.DEVNULL)
             # the two ends reach each other, and only each other
             route = pair.run('bench', [sys.executable, '-c', (
                 'import socket; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); '
