@@ -11,7 +11,7 @@ player:
     exclude_regex: ''          # e.g. '/lct/.*|/fsm/.*' to replay only the sensor inputs
     remap: ['']                # e.g. ['/lct/attitude:=/recorded/lct/attitude']
     loop: false
-    publish_clock: true        # bag time on /clock for nodes run with use_sim_time:=true
+    publish_clock: false       # true: bag time on /clock (best-effort) for use_sim_time:=true nodes
     clock_rate_hz: 100.0
     wait_for_subscribers_s: 0.0
     exit_when_done: true

@@ -112,7 +112,7 @@ from lct_ff.env import apply_safe_defaults
 apply_safe_defaults()
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, DurabilityPolicy
+from rclpy.qos import QoSProfile, DurabilityPolicy, ReliabilityPolicy
 from geometry_msgs.msg import Vector3Stamped, QuaternionStamped
 from rosgraph_msgs.msg import Clock
 rclpy.init()
@@ -121,8 +121,11 @@ got = {{'rate': [], 'clock': [], 'target': 0}}
 def on_rate(m):
     got['rate'].append([m.vector.x, time.monotonic()])
 node.create_subscription(Vector3Stamped, '/replay/rate', on_rate, QoSProfile(depth=1000))
+# best-effort, as rclpy's time source subscribes (a reliable reader would not match
+# the player's best-effort /clock)
 node.create_subscription(Clock, '/clock',
-    lambda m: got['clock'].append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    lambda m: got['clock'].append(m.clock.sec * 10**9 + m.clock.nanosec),
+    QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
 node.create_subscription(QuaternionStamped, '/lct/target_attitude',
     lambda m: got.__setitem__('target', got['target'] + 1),
     QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -160,7 +163,8 @@ def test_player_replays_window_with_timing_and_clock(bag):
     sub = _subscriber(want=51)
     player = _player(bag, 'rate:=2.0', 'start_offset_s:=0.5', 'duration_s:=1.0',
                      'topics:=[/gyro/rate, /lct/target_attitude]',
-                     "remap:=['/gyro/rate:=/replay/rate']", 'wait_for_subscribers_s:=20.0')
+                     "remap:=['/gyro/rate:=/replay/rate']", 'wait_for_subscribers_s:=20.0',
+                     'publish_clock:=true')
     out, _ = player.communicate(timeout=60)
     assert player.returncode == 0, out       # exit_when_done: the node ends by itself
     got = json.loads(sub.communicate(timeout=60)[0].strip().splitlines()[-1])
@@ -192,6 +196,7 @@ def test_player_loops_until_stopped(bag):
     out, _ = player.communicate(timeout=30)
     assert player.returncode == 0, out
     xs = [r[0] for r in got['rate']]
+    assert got['clock'] == []      # /clock only with publish_clock (ros2 bag play --clock)
     assert len(xs) >= 30
     # passes of the same six samples 0..5, in order
     assert xs[:30] == [float(i % 6) for i in range(30)]

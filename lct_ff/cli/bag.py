@@ -1,11 +1,11 @@
 """``lct-ff bag``: record, play, inspect and recover rosbag2 MCAP bags without ros2cli.
 
-- ``lct-ff bag record [-o DIR] [TOPIC ...] [--include RE] [--exclude RE] [--compression
+- ``lct-ff bag record [-a] [-o DIR] [TOPIC ...] [--include RE] [--exclude RE] [--compression
   zstd|lz4|none] [--chunk-size B] [--max-bag-size B] [--max-bag-duration S]``: the recorder
-  node in this process until Ctrl-C / SIGTERM (every topic when none is given).
+  node in this process until Ctrl-C / SIGTERM (``-a``: every topic).
 - ``lct-ff bag play BAG [--rate R] [--start-offset S] [--duration S] [--topics T ...]
-  [--remap /a:=/b ...] [--loop] [--no-clock] [--wait-for-subscribers S]``: the player node.
-- ``lct-ff bag info BAG``: files, duration, chunks, per-topic counts and rates.
+  [--remap /a:=/b ...] [--loop] [--clock [HZ]] [--wait-for-subscribers S]``: the player node.
+- ``lct-ff bag info BAG``: ``ros2 bag info``'s layout, with each topic's rate.
 - ``lct-ff bag recover FILE [-o DIR]``: turn an .mcap whose writer was killed (no summary,
   torn last chunk) into a valid bag holding every complete chunk; ``lct-ff bag recover DIR``
   repairs a split bag directory in place (broken file replaced, ``metadata.yaml`` written).
@@ -35,7 +35,14 @@ def _run_node(cls, params: dict[str, object]) -> int:
 
 
 def cmd_record(args) -> int:
+    from lct_ff.errors import LctFfError
     from lct_ff.nodes.recorder import RecorderNode
+    if args.all and args.topics:
+        raise LctFfError(f'-a/--all records every topic; do not name topics too '
+                         f'(got {" ".join(args.topics)})')
+    if not (args.all or args.topics or args.include):
+        raise LctFfError('name the topics to record, or -a/--all for every topic, or '
+                         '--include RE (as ros2 bag record requires)')
     params: dict[str, object] = {
         'output': args.output or '', 'topics': list(args.topics) or [''],
         'include_regex': args.include or '', 'exclude_regex': args.exclude or '',
@@ -52,7 +59,7 @@ def cmd_play(args) -> int:
         'start_offset_s': float(args.start_offset), 'duration_s': float(args.duration),
         'topics': list(args.topics) or [''], 'exclude_regex': args.exclude or '',
         'remap': list(args.remap) or [''], 'loop': bool(args.loop),
-        'publish_clock': not args.no_clock,
+        'publish_clock': args.clock > 0, 'clock_rate_hz': float(args.clock or 100.0),
         'wait_for_subscribers_s': float(args.wait_for_subscribers)}
     return _run_node(PlayerNode, params)
 
@@ -88,8 +95,15 @@ def register(subparsers) -> None:
                               description=__doc__.split('\n\n')[0])
     sub = p.add_subparsers(dest='bag_command', required=True, metavar='ACTION')
 
-    r = sub.add_parser('record', help='record topics into a bag until Ctrl-C')
-    r.add_argument('topics', nargs='*', help='exact topic names (default: all)')
+    r = sub.add_parser('record', help='record topics into a bag until Ctrl-C',
+                       description='Record into an MCAP bag (rosbag2 layout) until Ctrl-C. '
+                       'Differences from ros2 bag record: no services or actions are '
+                       'recorded (-a means every topic, as --all-topics), --include/--exclude '
+                       'are full-match regular expressions (ros2: --regex/--exclude-regex), '
+                       'and the storage is always mcap.')
+    r.add_argument('topics', nargs='*', help='exact topic names')
+    r.add_argument('-a', '--all', '--all-topics', dest='all', action='store_true',
+                   help='record every topic (hidden ones excepted)')
     r.add_argument('-o', '--output', help='bag directory (default rosbag2_<date>-<time>)')
     r.add_argument('--include', help='regular expression (full match) of topics to record')
     r.add_argument('--exclude', help='regular expression (full match) of topics to skip')
@@ -99,7 +113,11 @@ def register(subparsers) -> None:
     r.add_argument('--max-bag-duration', type=float, default=0.0, help='split after S s')
     r.set_defaults(func=cmd_record)
 
-    pl = sub.add_parser('play', help='replay a bag onto its topics')
+    pl = sub.add_parser('play', help='replay a bag onto its topics',
+                        description='Replay a bag with its recorded timing and QoS. As in '
+                        'rosbag2, /clock is published only with --clock (best-effort, depth '
+                        '1); unlike rosbag2 it is also published with every message, so a '
+                        'use_sim_time node never sees a message ahead of the clock.')
     pl.add_argument('bag', help='bag directory or .mcap file')
     pl.add_argument('-r', '--rate', type=float, default=1.0, help='speed factor')
     pl.add_argument('--start-offset', type=float, default=0.0, help='skip S s of bag time')
@@ -108,7 +126,11 @@ def register(subparsers) -> None:
     pl.add_argument('--exclude', help='regular expression of topics not to play')
     pl.add_argument('--remap', nargs='*', default=[], help='/recorded:=/published ...')
     pl.add_argument('-l', '--loop', action='store_true', help='loop until Ctrl-C')
-    pl.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    pl.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
+                    help='publish the bag time on /clock at HZ (40 when given without a '
+                    'value, as rosbag2; 0: no /clock)')
+    pl.add_argument('--no-clock', action='store_const', const=0.0, dest='clock',
+                    help='no /clock (the default; kept for old scripts)')
     pl.add_argument('--wait-for-subscribers', type=float, default=0.0,
                     help='wait up to S s for every topic to have a subscriber')
     pl.set_defaults(func=cmd_play)

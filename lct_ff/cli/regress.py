@@ -347,7 +347,8 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
             [sys.executable, '-m', 'lct_ff.nodes.player', '--ros-args', '-p', f'bag:={bag}',
              '-p', f'rate:={float(rate)}', '-p', f'topics:={topics_yaml}',
              '-p', f'start_offset_s:={offset_s}', '-p', f'duration_s:={float(duration_s)}',
-             '-p', 'wait_for_subscribers_s:=30.0', '-p', f'wait_for_counts:={counts}'],
+             '-p', 'wait_for_subscribers_s:=30.0', '-p', f'wait_for_counts:={counts}',
+             '-p', 'publish_clock:=true'],
             env=env, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
         # spin the checker while the player (bounded wait for its subscribers) plays

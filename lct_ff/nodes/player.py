@@ -52,7 +52,8 @@ PARAMS = [
     Param('remap', [''], 'Topic renames /recorded:=/published (empty strings ignored).',
           read_only=True),
     Param('loop', False, 'Replay again from the offset after the end.', read_only=True),
-    Param('publish_clock', True, 'Publish the bag time on /clock.', read_only=True),
+    Param('publish_clock', False, 'Publish the bag time on /clock (best-effort, depth 1), as '
+          'ros2 bag play --clock does.', read_only=True),
     Param('clock_rate_hz', 100.0, 'Rate of /clock between messages (Hz).', min_value=1.0,
           max_value=10000.0, read_only=True),
     Param('wait_for_subscribers_s', 0.0, 'Wait up to this long (s) until every played topic '
@@ -66,6 +67,10 @@ PARAMS = [
 ]
 
 _QOS_DEPTH = 1000
+#: rosbag2's clock publisher QoS (rclcpp::ClockQoS): best-effort, keep last 1, volatile
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
 #: subscriber counts must hold this long before playback starts (s)
 _SETTLE_S = 0.5
 
@@ -120,7 +125,7 @@ class PlayerNode(LctNode):
                 self.get_logger().warning(f'not playing {out_name}: {exc}')
                 continue
             self.pubs[out_name] = self.create_publisher(cls, out_name, qos)
-        self.clock_pub = (self.create_publisher(Clock, '/clock', 10)
+        self.clock_pub = (self.create_publisher(Clock, '/clock', CLOCK_QOS)
                           if p['publish_clock'] else None)
         self.clock_period_ns = int(1e9 / p['clock_rate_hz'])
         self.played = 0
