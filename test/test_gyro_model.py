@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from lct_ff.errors import LctFfError
+from lct_ff.sim import gyro_model
 from lct_ff.sim.gyro_model import (
     DEG,
     GyroModelConfig,
@@ -172,3 +173,48 @@ def test_component_first_stream_equals_time_first():
     b = GyroSensor(cfg, np.random.default_rng(1)).step_components(t, w.T.copy())
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
+
+
+# ------------------------------------------------------------------ start-up without scipy.signal
+def test_stored_discretisations_equal_scipy_bit_for_bit():
+    """The stored H(s) discretisations are exactly what scipy.signal computes today."""
+    from scipy import signal
+    num, den = GyroModelConfig().transfer_function()
+    assert len(gyro_model._STORED_FILTERS) == 2
+    for (num_hex, den_hex, dt_hex, method), (b_hex, a_hex, zi_hex) in \
+            gyro_model._STORED_FILTERS.items():
+        assert (num_hex, den_hex) == (gyro_model._hex(num), gyro_model._hex(den))
+        b, a, _ = signal.cont2discrete((num, den), float.fromhex(dt_hex), method=method)
+        b = np.ravel(b)
+        assert gyro_model._hex(b / a[0]) == b_hex and gyro_model._hex(a / a[0]) == a_hex
+        if zi_hex is not None:
+            assert gyro_model._hex(signal.lfilter_zi(b / a[0], a / a[0])) == zi_hex
+    # a model that is not stored is computed (and differs)
+    other = GyroModelConfig(lowpass_hz=100.0).discrete_filter(1e-4, 'foh')
+    b, a, _ = signal.cont2discrete(GyroModelConfig(lowpass_hz=100.0).transfer_function(), 1e-4,
+                                   method='foh')
+    assert np.array_equal(other[0], np.ravel(b) / a[0])
+    assert not np.array_equal(other[0], GyroModelConfig().discrete_filter(1e-4, 'foh')[0])
+
+
+def test_lfilter_core_equals_scipy_lfilter_bit_for_bit():
+    from scipy import signal
+    assert gyro_model._linear_filter_core() is not None       # the pinned scipy provides it
+    rng = np.random.default_rng(3)
+    b, a = GyroModelConfig().discrete_filter(1e-4, 'foh')
+    for axis, shape in ((-1, (3, 5000)), (0, (5000, 3))):
+        x = rng.normal(size=shape)
+        zi = rng.normal(size=(3, 3)) if axis == -1 else rng.normal(size=(3, 3)).T
+        y1, z1 = gyro_model._lfilter(b, a, x, axis, zi)
+        y2, z2 = signal.lfilter(b, a, x, axis=axis, zi=zi)
+        assert np.array_equal(y1, y2) and np.array_equal(z1, z2)
+
+
+def test_public_lfilter_is_used_when_the_core_is_unavailable(monkeypatch):
+    from scipy import signal
+    monkeypatch.setattr(gyro_model, '_linear_filter_core', lambda: None)
+    b, a = GyroModelConfig().discrete_filter(0.005, 'zoh')
+    x = np.random.default_rng(4).normal(size=(400, 3))
+    y, z = gyro_model._lfilter(b, a, x, 0, np.zeros((3, 3)))
+    y2, z2 = signal.lfilter(b, a, x, axis=0, zi=np.zeros((3, 3)))
+    assert np.array_equal(y, y2) and np.array_equal(z, z2)

@@ -42,11 +42,27 @@ def test_import_does_not_load_scipy_signal(module):
     assert _heavy_modules_after_import(module) == []
 
 
-def test_the_gyro_model_loads_scipy_signal_when_it_filters():
-    code = ('import sys, numpy as np; from lct_ff.sim.gyro_model import GyroModelConfig, '
-            'GyroSensor; GyroSensor(GyroModelConfig(), np.random.default_rng(0)); '
-            'print("scipy.signal" in sys.modules)')
-    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+def _scipy_modules_after(code):
+    out = subprocess.run([sys.executable, '-c', code + '; import sys; print(sorted(m for m in '
+                          'sys.modules if m.startswith("scipy")))'], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == 'True'
+    return ast.literal_eval(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_default_gyro_model_filters_without_scipy_signal():
+    # stored discretisations + lfilter's compiled core: nothing of scipy's package imports
+    run = ('import numpy as np; from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor; '
+           's = GyroSensor(GyroModelConfig(), np.random.default_rng(0)); '
+           't = np.arange(2000) * 1e-4; s.step(t, np.ones((t.size, 3)))')
+    assert _scipy_modules_after(run) == ['scipy.signal._sigtools']
+    # another model computes its filters with scipy.signal
+    other = run.replace('GyroModelConfig()', 'GyroModelConfig(lowpass_hz=100.0)')
+    assert 'scipy.signal' in _scipy_modules_after(other)
+
+
+def test_the_paper_run_needs_no_scipy_package_import():
+    run = ('from dataclasses import replace; from lct_ff.sim.paper import PaperScenario, '
+           'run_paper; run_paper(replace(PaperScenario(), duration_s=20.0, '
+           'windows_s={"full": (0.0, 20.0)}))')
+    assert _scipy_modules_after(run) == ['scipy.signal._sigtools']

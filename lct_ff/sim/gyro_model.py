@@ -31,7 +31,12 @@ run the same code: for the same seed, chunked output equals the batch output exa
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
+import importlib.machinery
+import importlib.util
 import math
+from pathlib import Path
+import sys
 
 import numpy as np
 
@@ -53,11 +58,101 @@ def _signal():
     """:mod:`scipy.signal`, imported on first use.
 
     Importing it pulls in scipy.stats, interpolate, optimize and more (about 1 s on this
-    machine); a node or a CLI command that never filters (the hardware gyro driver, ``--help``)
-    should not pay that at start-up (``scripts/benchmark_startup.py``).
+    machine, more than the whole paper run's start-up budget); a node or a CLI command that
+    never filters (the hardware gyro driver, ``--help``) should not pay that at start-up, and
+    the default model does not need it at all (:data:`_STORED_FILTERS`, :func:`_lfilter`).
+    See ``scripts/benchmark_startup.py``.
     """
     from scipy import signal
     return signal
+
+
+@functools.cache
+def _linear_filter_core():
+    """The compiled routine behind :func:`scipy.signal.lfilter`, loaded on its own, or None.
+
+    ``scipy.signal.lfilter(b, a, x, axis, zi)`` with ``len(a) > 1`` is a thin wrapper around
+    ``scipy.signal._sigtools._linear_filter(b, a, x, axis, zi)``. That extension module depends
+    on numpy only, but importing it the normal way first runs ``scipy/signal/__init__.py``
+    (about 1 s of imports). It is loaded here from its file and registered under its own name,
+    so a later ``import scipy.signal`` reuses the same module. The results are the ones
+    lfilter returns, bit for bit (``test_gyro_model.py::test_lfilter_core_equals_scipy_lfilter``
+    pins it). It is private scipy API: if the module is missing or different (another scipy
+    than the pinned one), this returns None and :func:`_lfilter` uses the public lfilter.
+    """
+    name = 'scipy.signal._sigtools'
+    try:
+        if name in sys.modules:
+            return sys.modules[name]._linear_filter
+        spec = importlib.util.find_spec('scipy')
+        folder = Path(next(iter(spec.submodule_search_locations))) / 'signal'
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = folder / f'_sigtools{suffix}'
+            if path.is_file():
+                break
+        else:
+            return None
+        loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+        module = importlib.util.module_from_spec(
+            importlib.util.spec_from_file_location(name, path, loader=loader))
+        loader.exec_module(module)
+        sys.modules.setdefault(name, module)
+        core = module._linear_filter
+        # a tiny known case, so a changed signature falls back instead of failing later
+        y, zf = core(np.array([1.0, 0.5]), np.array([1.0, -0.5]), np.ones(3), -1, np.zeros(1))
+        if not (np.array_equal(y, [1.0, 2.0, 2.5]) and np.array_equal(zf, [1.75])):
+            return None
+        return core
+    except Exception:       # any failure here means: use the public lfilter
+        return None
+
+
+def _lfilter(b, a, x, axis, zi):
+    """``scipy.signal.lfilter(b, a, x, axis=axis, zi=zi)`` for an IIR ``a`` (``len(a) > 1``)."""
+    core = _linear_filter_core()
+    if core is None or len(a) < 2:
+        return _signal().lfilter(b, a, x, axis=axis, zi=zi)
+    return core(np.atleast_1d(b), np.atleast_1d(a), np.asarray(x), axis, np.asarray(zi))
+
+
+def _lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """``scipy.signal.lfilter_zi(b, a)`` (the state for a unit step input), stored if known."""
+    for b_hex, a_hex, zi_hex in _STORED_FILTERS.values():
+        if zi_hex is not None and _hex(b) == b_hex and _hex(a) == a_hex:
+            return _unhex(zi_hex)
+    return _signal().lfilter_zi(b, a)
+
+
+def _hex(values) -> tuple[str, ...]:
+    return tuple(float(v).hex() for v in np.ravel(values))
+
+
+def _unhex(values) -> np.ndarray:
+    return np.array([float.fromhex(v) for v in values])
+
+
+#: ``H(s)`` of the default model discretised exactly as :meth:`GyroModelConfig.discrete_filter`
+#: computes it with scipy.signal (``cont2discrete``, then ``lfilter_zi`` for the rate path), as
+#: float.hex: the default model then runs without importing scipy.signal. Key: (numerator,
+#: denominator, dt_s, method); value: (b, a, zi or None). Other models compute theirs.
+#: ``test_gyro_model.py::test_stored_discretisations_equal_scipy_bit_for_bit`` recomputes them.
+_STORED_FILTERS = {
+    (('0x1.471ded7c69bedp+35',),
+     ('0x1.0000000000000p+0', '0x1.386461f167688p+13', '0x1.78944a80b58f9p+25',
+      '0x1.471ded7c69bedp+35'), '0x1.47ae147ae147bp-8', 'zoh'): (
+        ('0x0.0p+0', '0x1.fd7a8482a9d5dp-1', '0x1.1aa7d37e390aap-10', '0x1.1407634a577e1p-42'),
+        ('0x1.0000000000000p+0', '-0x1.f8279392cb4b2p-9', '-0x1.dc93fc25f84ebp-40',
+         '-0x1.da7663f5e1044p-73'),
+        None),
+    (('0x1.471ded7c69bedp+35',),
+     ('0x1.0000000000000p+0', '0x1.386461f167688p+13', '0x1.78944a80b58f9p+25',
+      '0x1.471ded7c69bedp+35'), '0x1.a36e2eb1c432dp-14', 'foh'): (
+        ('0x1.879911f73f800p-10', '0x1.b6c24835edf00p-7', '0x1.66bb73d6b7b80p-7',
+         '0x1.ad89b99d32800p-11'),
+        ('0x1.0000000000000p+0', '-0x1.06c34ec03089ep+1', '0x1.728edc594d0b1p+0',
+         '-0x1.78d6af9484d77p-2'),
+        ('0x1.ff3c33770464bp-1', '-0x1.115608554ac1ep+0', '0x1.79ad747153740p-2')),
+}
 
 
 def _sensitivity(full_scale_dps) -> float:
@@ -215,11 +310,19 @@ class GyroModelConfig:
         return np.polyval(num, s) / np.polyval(den, s)
 
     def discrete_filter(self, dt_s: float, method: str) -> tuple[np.ndarray, np.ndarray]:
-        """``H(s)`` discretised at ``dt_s`` (``'foh'`` or ``'zoh'``) as lfilter (b, a)."""
+        """``H(s)`` discretised at ``dt_s`` (``'foh'`` or ``'zoh'``) as lfilter (b, a).
+
+        ``scipy.signal.cont2discrete``; the default model's two discretisations are stored
+        (:data:`_STORED_FILTERS`, the same bits) so that it runs without scipy.signal.
+        """
         num, den = self.transfer_function()
+        stored = _STORED_FILTERS.get((_hex(num), _hex(den), float(dt_s).hex(), method))
+        if stored is not None:
+            return _unhex(stored[0]), _unhex(stored[1])
         b, a, _ = _signal().cont2discrete((num, den), float(dt_s), method=method)
         b = np.ravel(b)
         return b / a[0], np.asarray(a, dtype=float) / a[0]
+
 
 
 class GyroSensor:
@@ -259,7 +362,7 @@ class GyroSensor:
         if not self._dt > 0:
             raise LctFfError('fine-grid times must increase')
         self._b_rate, self._a_rate = self.config.discrete_filter(self._dt, 'foh')
-        zi = _signal().lfilter_zi(self._b_rate, self._a_rate)
+        zi = _lfilter_zi(self._b_rate, self._a_rate)
         self._zi_rate = u0[:, None] * zi[None, :]    # steady state for the first input
 
     def step(self, t_s_chunk, omega_true_chunk, temperature_c=None):
@@ -309,8 +412,8 @@ class GyroSensor:
             raise LctFfError(f'fine-grid step must stay {dt:g} s')
         self._t_next = float(t[-1]) + dt
         if cfg.dynamics:
-            y, self._zi_rate = _signal().lfilter(self._b_rate, self._a_rate,
-                                              np.ascontiguousarray(u), axis=-1, zi=self._zi_rate)
+            y, self._zi_rate = _lfilter(self._b_rate, self._a_rate, np.ascontiguousarray(u),
+                                        -1, self._zi_rate)
         else:
             y = u
         # sample instants n / fs lying in this chunk
@@ -359,8 +462,7 @@ class GyroSensor:
         self._noise_epoch = int(epoch[-1])
         if not cfg.dynamics:
             return u
-        y, self._zi_noise = _signal().lfilter(self._b_noise, self._a_noise, u, axis=0,
-                                           zi=self._zi_noise)
+        y, self._zi_noise = _lfilter(self._b_noise, self._a_noise, u, 0, self._zi_noise)
         return y
 
     def _output(self, omega: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 import math
+import sys
 import time
 
 import numpy as np
@@ -320,7 +321,7 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
     scenario : PaperScenario, optional
         The paper's settings by default.
     progress : bool
-        Show a tqdm progress bar.
+        Show a tqdm progress bar (when stderr is a terminal).
     r : 3 floats
         Inertial reference direction of Eq 21 (the paper's [0, 0, 1]).
     series : bool
@@ -527,7 +528,8 @@ class _NoBar:
 
 
 def _progress(enabled: bool, sc: PaperScenario):
-    if not enabled:
+    # a bar only on a terminal: piped or logged runs get none and skip tqdm's import (0.1 s)
+    if not enabled or not sys.stderr.isatty():
         return _NoBar()
     from tqdm import tqdm
     return tqdm(total=sc.n_blocks, unit='block', unit_scale=True,
