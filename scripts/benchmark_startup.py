@@ -34,8 +34,10 @@ SIMULATE_ARGV = ['simulate', '--scenario', 'paper', '--full-reading', '800']
 NODE_GOAL_S = 0.5
 RATIO_GOAL = 1.3
 
-_IMPORT_PROBE = ('import time; t0 = time.perf_counter(); import {module}; '
-                 'print(time.perf_counter() - t0)')
+_IMPORT_PROBE = ('import time; t0, c0 = time.perf_counter(), time.process_time(); '
+                 'import {module}; print(time.perf_counter() - t0, time.process_time() - c0)')
+#: reference imports measured the same way: what every node and command pays at least
+REFERENCES = ['numpy', 'rclpy']
 
 # a warm process: import the CLI and run the command once, then time a second identical run
 _WARM_PROBE = '''
@@ -44,10 +46,10 @@ from lct_ff.cli import main
 argv = {argv!r}
 with contextlib.redirect_stdout(io.StringIO()):
     main(argv)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rc = main(argv)
-    dt = time.perf_counter() - t0
-print(dt)
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+print(dt, dc)
 sys.exit(rc)
 '''
 
@@ -71,21 +73,31 @@ def _env() -> dict:
     return env
 
 
-def _run(code_or_argv, env) -> tuple[float, str]:
-    """Wall time of one fresh interpreter and its stdout."""
+def _run(code_or_argv, env) -> tuple[float, float, str]:
+    """Wall time and CPU time (user + sys) of one fresh interpreter, and its stdout."""
     argv = ([sys.executable, '-c', code_or_argv] if isinstance(code_or_argv, str)
             else [sys.executable, *code_or_argv])
     t0 = time.perf_counter()
-    out = subprocess.run(argv, env=env, cwd=ROOT, capture_output=True, text=True)
+    proc = subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
-    if out.returncode != 0:
-        raise SystemExit(f'{argv[1:]} failed ({out.returncode}):\n{out.stderr[-2000:]}')
-    return wall, out.stdout
+    out, err = proc.stdout.read(), proc.stderr.read()
+    proc.stdout.close()
+    proc.stderr.close()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f'{argv[1:]} failed ({proc.returncode}):\n{err[-2000:]}')
+    return wall, usage.ru_utime + usage.ru_stime, out
+
+
+def _last(out: str) -> tuple[float, float]:
+    wall, cpu = out.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
 
 
 def _fmt(values) -> str:
-    return (f'{statistics.median(values):6.3f} s  ({min(values):.3f}-{max(values):.3f}, '
-            f'n={len(values)})')
+    return (f'{statistics.median(values):6.3f} s ({min(values):.3f}-{max(values):.3f})')
 
 
 def main(argv=None) -> int:
@@ -96,46 +108,60 @@ def main(argv=None) -> int:
     if args.repeat < 1:
         parser.error(f'--repeat must be >= 1, got {args.repeat}')
     env = _env()
-    modules = node_modules()
-    base, imports, walls = [], {m: [] for m in modules}, {m: [] for m in modules}
-    sim_whole, sim_printed, sim_warm = [], [], []
+    modules = REFERENCES + node_modules()
+    base, base_cpu = [], []
+    imp = {m: ([], []) for m in modules}                  # (wall, cpu) inside the interpreter
+    sim = {k: [] for k in ('wall', 'cpu', 'warm_wall', 'warm_cpu', 'printed')}
     load0 = os.getloadavg()
     for _ in range(args.repeat):
-        base.append(_run('pass', env)[0])
+        wall, cpu, _ = _run('pass', env)
+        base.append(wall)
+        base_cpu.append(cpu)
         for m in modules:
-            wall, out = _run(_IMPORT_PROBE.format(module=m), env)
-            imports[m].append(float(out.strip().splitlines()[-1]))
-            walls[m].append(wall)
+            w, c = _last(_run(_IMPORT_PROBE.format(module=m), env)[2])
+            imp[m][0].append(w)
+            imp[m][1].append(c)
         if not args.skip_simulate:
-            wall, out = _run(['-m', 'lct_ff.cli', *SIMULATE_ARGV], env)
-            sim_whole.append(wall)
+            wall, cpu, out = _run(['-m', 'lct_ff.cli', *SIMULATE_ARGV], env)
+            sim['wall'].append(wall)
+            sim['cpu'].append(cpu)
             total = re.search(r'total ([0-9.]+)/', out)
             if total:
-                sim_printed.append(float(total.group(1)))
-            sim_warm.append(float(_run(_WARM_PROBE.format(argv=SIMULATE_ARGV), env)[1]
-                                  .strip().splitlines()[-1]))
+                sim['printed'].append(float(total.group(1)))
+            w, c = _last(_run(_WARM_PROBE.format(argv=SIMULATE_ARGV), env)[2])
+            sim['warm_wall'].append(w)
+            sim['warm_cpu'].append(c)
     load1 = os.getloadavg()
+    med = statistics.median
     print(f'{sys.executable}, {os.cpu_count()} CPUs, load average {load0[0]:.2f} at start, '
-          f'{load1[0]:.2f} at end; {args.repeat} fresh interpreters per case, round-robin')
-    print(f'\nbaseline  python -c pass (wall)            {_fmt(base)}')
-    print(f'\nnode module import (in a fresh interpreter; goal < {NODE_GOAL_S} s)   '
-          f'process wall')
-    worst = 0.0
+          f'{load1[0]:.2f} at end; {args.repeat} fresh interpreters per case, round-robin; '
+          'median (min-max)')
+    print(f'\nbaseline: python -c pass    wall {_fmt(base)}   CPU {_fmt(base_cpu)}')
+    print(f'\nimport inside a fresh interpreter (goal: every node module < {NODE_GOAL_S} s)')
+    print(f'  {"module":<34} {"wall":<22} {"CPU":<22}')
+    worst_wall = worst_cpu = 0.0
     for m in modules:
-        med = statistics.median(imports[m])
-        worst = max(worst, med)
-        print(f'  {m:<36} {_fmt(imports[m])}   {statistics.median(walls[m]):.3f} s')
-    print(f'  slowest median {worst:.3f} s: {"met" if worst < NODE_GOAL_S else "NOT met"}')
+        w, c = imp[m]
+        if m not in REFERENCES:
+            worst_wall, worst_cpu = max(worst_wall, med(w)), max(worst_cpu, med(c))
+        label = f'{m} (reference)' if m in REFERENCES else m
+        print(f'  {label:<34} {_fmt(w):<22} {_fmt(c):<22}')
+    print(f'  slowest node module: wall {worst_wall:.3f} s, CPU {worst_cpu:.3f} s '
+          f'(goal < {NODE_GOAL_S} s: wall {"met" if worst_wall < NODE_GOAL_S else "NOT met"}, '
+          f'CPU {"met" if worst_cpu < NODE_GOAL_S else "NOT met"})')
     if not args.skip_simulate:
-        ratio = statistics.median(sim_whole) / statistics.median(sim_warm)
         print(f'\nlct-ff {" ".join(SIMULATE_ARGV)}')
-        print(f'  whole process (wall)                   {_fmt(sim_whole)}')
-        print(f'  in-process computation (warm, wall)    {_fmt(sim_warm)}')
-        if sim_printed:
-            print(f'  its own printed stage total (cold)     {_fmt(sim_printed)}')
-        print(f'  ratio whole / computation              {ratio:.2f} '
-              f'(goal <= {RATIO_GOAL}: {"met" if ratio <= RATIO_GOAL else "NOT met"}); '
-              f'start-up {statistics.median(sim_whole) - statistics.median(sim_warm):.3f} s')
+        print(f'  whole process                      wall {_fmt(sim["wall"])}   '
+              f'CPU {_fmt(sim["cpu"])}')
+        print(f'  in-process computation (warm)      wall {_fmt(sim["warm_wall"])}   '
+              f'CPU {_fmt(sim["warm_cpu"])}')
+        if sim['printed']:
+            print(f'  its own printed stage total (cold) wall {_fmt(sim["printed"])}')
+        for kind, whole, comp in (('wall', 'wall', 'warm_wall'), ('CPU', 'cpu', 'warm_cpu')):
+            ratio = med(sim[whole]) / med(sim[comp])
+            print(f'  ratio whole / computation, {kind:<4}   {ratio:.2f} (goal <= {RATIO_GOAL}: '
+                  f'{"met" if ratio <= RATIO_GOAL else "NOT met"}); start-up '
+                  f'{med(sim[whole]) - med(sim[comp]):.3f} s')
     return 0
 
 
