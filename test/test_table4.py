@@ -22,7 +22,8 @@ SEEDS = (0, 1, 2)
 @pytest.fixture(scope='module')
 def results():
     # 600 s per run (10 bursts in Case 2), ~1.5 s each: the full scenario, not a shortened one
-    return {(c, s): run_table4(Table4Config(case=c, seed=s)).methods
+    # the paper's four methods (the MEKF has its own tests in test_mekf.py)
+    return {(c, s): run_table4(Table4Config(case=c, seed=s), methods=METHODS[:4]).methods
             for c in ('case1', 'case2') for s in SEEDS}
 
 

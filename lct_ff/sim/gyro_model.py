@@ -239,6 +239,15 @@ class GyroModelConfig:
         16-bit quantisation / clipping to the full-scale range.
     dynamics : bool
         Apply ``H(s)``; false gives an ideal (instantaneous) sensor, useful in tests.
+    bias_instability_dps : float
+        Bias instability ``B`` (deg/s) in the IEEE 952 sense: a flicker (1/f) bias whose Allan
+        deviation floor is ``B √(2 ln 2 / π) ≈ 0.664 B`` between ``flicker_tau_s`` bounds. It
+        is a sum of first-order Gauss-Markov processes with log-spaced time constants (equal
+        variances ``h ln 3``, ``h = B²/π``, which gives ``S(f) = h / f`` in between). 0: off.
+    flicker_tau_s : (float, float)
+        Shortest and longest Gauss-Markov time constant (s) of that sum.
+    rate_random_walk_dps_per_sqrt_s : float
+        Rate random walk ``K`` (deg/s/√s) of the bias: Allan deviation ``K √(τ/3)``. 0: off.
     """
 
     natural_frequency_hz: float = 1000.0
@@ -255,6 +264,9 @@ class GyroModelConfig:
     quantise: bool = True
     saturate: bool = True
     dynamics: bool = True
+    bias_instability_dps: float = 0.0
+    flicker_tau_s: tuple = (0.1, 1.0e4)
+    rate_random_walk_dps_per_sqrt_s: float = 0.0
     _noise_hold: int = field(init=False, repr=False, compare=False, default=1)
 
     def __post_init__(self):
@@ -284,6 +296,29 @@ class GyroModelConfig:
         object.__setattr__(self, 'reference_temperature_c', t_ref)
         _sensitivity(self.full_scale_dps)
         object.__setattr__(self, 'full_scale_dps', int(self.full_scale_dps))
+        for name in ('bias_instability_dps', 'rate_random_walk_dps_per_sqrt_s'):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise LctFfError(f'{name} must be >= 0, got {getattr(self, name)!r}')
+            object.__setattr__(self, name, v)
+        lo, hi = (float(x) for x in self.flicker_tau_s)
+        if not (math.isfinite(hi) and 0 < lo < hi):
+            raise LctFfError(f'flicker_tau_s must be (lo, hi) with 0 < lo < hi, got '
+                             f'{self.flicker_tau_s!r}')
+        object.__setattr__(self, 'flicker_tau_s', (lo, hi))
+
+    @property
+    def arw_rad_per_sqrt_s(self) -> float:
+        """Angle random walk ``N = √PSD`` (rad/√s) of the white rate noise."""
+        return math.sqrt(self.noise_psd_dps2_per_hz) * DEG
+
+    def flicker_components(self) -> tuple[np.ndarray, float]:
+        """Time constants (s) and the common 1-σ (deg/s) of the Gauss-Markov sum."""
+        lo, hi = self.flicker_tau_s
+        n = int(math.ceil(math.log(hi / lo) / math.log(3.0))) + 1
+        taus = lo * 3.0 ** np.arange(n)
+        h = self.bias_instability_dps ** 2 / math.pi
+        return taus, math.sqrt(h * math.log(3.0))   # one-sided PSD 4σ²τ/(1+(2πfτ)²) each
 
     # ---------------------------------------------------------------------------------------
     @property
@@ -354,6 +389,8 @@ class GyroSensor:
         self._noise_value = np.zeros(3)
         self._noise_epoch = None
         self._last_sample = None     # absolute index of the last emitted sample
+        self._flicker = None         # Gauss-Markov states (components, 3), deg/s
+        self._rrw = np.zeros(3)      # rate random walk state, deg/s
 
     def _init_grid(self, t: np.ndarray, u0: np.ndarray) -> None:
         if t.size < 2:
@@ -433,6 +470,8 @@ class GyroSensor:
         out = y[:, idx].T
         if n.size and cfg.noise_psd_dps2_per_hz > 0:
             out = out + self._noise(n)
+        if n.size and (cfg.bias_instability_dps > 0 or cfg.rate_random_walk_dps_per_sqrt_s > 0):
+            out = out + self._bias_noise(n.size)
         if n.size:
             temp = cfg.reference_temperature_c if temperature_c is None else temperature_c
             temp = np.asarray(temp, dtype=float)
@@ -445,6 +484,35 @@ class GyroSensor:
                       * (temp - cfg.reference_temperature_c)[..., None])   # Eq 1 offset
             out = out + offset
         return t_samp, self._output(out)
+
+    def _bias_noise(self, k: int) -> np.ndarray:
+        """Flicker (bias instability) plus rate random walk at the next ``k`` samples, rad/s.
+
+        Exact discretisation at the sample period: ``x ← φ x + √(1 − φ²) σ w`` per
+        Gauss-Markov component, ``b ← b + K √Δt w`` for the walk (state kept across chunks).
+        """
+        from scipy import signal
+        cfg = self.config
+        dt = 1.0 / cfg.sample_rate_hz
+        out = np.zeros((k, 3))
+        if cfg.bias_instability_dps > 0:
+            taus, sigma = cfg.flicker_components()
+            phi = np.exp(-dt / taus)
+            if self._flicker is None:          # stationary start: the sensor has been running
+                self._flicker = self.rng.standard_normal((taus.size, 3)) * sigma
+            w = self.rng.standard_normal((taus.size, k, 3)) * sigma
+            for i in range(taus.size):
+                x, zf = signal.lfilter([math.sqrt(1.0 - phi[i] ** 2)], [1.0, -phi[i]], w[i],
+                                       axis=0, zi=(phi[i] * self._flicker[i])[None, :])
+                self._flicker[i] = x[-1]
+                out += x
+        if cfg.rate_random_walk_dps_per_sqrt_s > 0:
+            steps = self.rng.standard_normal((k, 3)) * (cfg.rate_random_walk_dps_per_sqrt_s
+                                                        * math.sqrt(dt))
+            walk = self._rrw + np.cumsum(steps, axis=0)
+            self._rrw = walk[-1].copy()
+            out += walk
+        return out * DEG
 
     def _noise(self, n: np.ndarray) -> np.ndarray:
         """Filtered band-limited noise at samples ``n`` (the input held over [n, n+1))."""

@@ -50,7 +50,11 @@ PAPER_TABLE2 = {
     'quaternion': {'rmse_eps_deg': {'full': 0.0262, 'dynamic': 0.0282, 'tracking': 0.0248},
                    'rmse_alpha_deg': {'full': 0.0211, 'dynamic': 0.0226, 'tracking': 0.0203}},
 }
-METHODS = ('linear', 'quaternion')
+METHODS = ('linear', 'quaternion', 'mekf')
+#: the MEKF of this run: the ADCS is the truth, so its noise is set just above zero; the gyro
+#: has no bias, so the bias walk is small (the bias states still absorb the ARW)
+PAPER_MEKF_ADCS_NOISE_DEG = 1e-5
+PAPER_MEKF_BIAS_RW_DEG_S_SQRT_S = 1e-5
 DEFAULT_WINDOWS = {'full': (0.0, 800.0), 'dynamic': (0.0, 400.0), 'tracking': (400.0, 800.0)}
 
 #: keys accepted under ``scenario:`` in a scenario file
@@ -304,7 +308,8 @@ class _BlasThreads:
 
 
 def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
-              r=(0.0, 0.0, 1.0), series: bool = False, workers: int = 1) -> dict:
+              r=(0.0, 0.0, 1.0), series: bool = False, workers: int = 1,
+              methods=METHODS) -> dict:
     """Run the Section IV.A experiment; return methods' RMSEs per window, timings, scenario.
 
     Returns
@@ -331,10 +336,26 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
         run; the sums are merged, so the result does not depend on it beyond rounding).
         On the shared 2-core machine 2 threads gave no gain (the cores were already busy),
         so the default is 1.
+    methods : tuple of str
+        Estimators to run, some of :data:`METHODS` (``mekf``: :mod:`lct_ff.core.mekf`, which
+        runs per sample and costs more than the other two together).
     """
     sc = PaperScenario() if scenario is None else scenario
+    methods = tuple(methods)
+    bad = sorted(set(methods) - set(METHODS))
+    if bad or not methods:
+        raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
     with _BlasThreads(1):
-        return _run(sc, progress, r, series, workers)
+        return _run(sc, progress, r, series, workers, methods)
+
+
+def paper_mekf_config(sc: PaperScenario):
+    """The MEKF settings of the Table 2 run (gyro ARW from the model, exact ADCS)."""
+    from lct_ff.core.mekf import MekfConfig
+    return MekfConfig(arw_rad_per_sqrt_s=sc.gyro.arw_rad_per_sqrt_s,
+                      bias_rw_rad_per_s_sqrt_s=PAPER_MEKF_BIAS_RW_DEG_S_SQRT_S * math.pi / 180,
+                      adcs_noise_rad=PAPER_MEKF_ADCS_NOISE_DEG * math.pi / 180,
+                      initial_bias_sigma_rad_s=0.01 * math.pi / 180)
 
 
 class _Clock:
@@ -350,7 +371,8 @@ class _Clock:
         return dw, dc
 
 
-def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> dict:
+def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
+         methods: tuple) -> dict:
     timing, cpu = {}, {}
     bar = _progress(progress, sc)
 
@@ -380,9 +402,17 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> di
     k_adcs = np.arange(0, nb, per)
     t_adcs = k_adcs / sc.gyro.sample_rate_hz
     q_adcs = truth.q_blocks[k_adcs]
-    est = {'linear': linear_extrapolation_batch(t_adcs, q_adcs, t_g),
-           'quaternion': quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)}
+    est = {}
+    if 'linear' in methods:
+        est['linear'] = linear_extrapolation_batch(t_adcs, q_adcs, t_g)
+    if 'quaternion' in methods:
+        est['quaternion'] = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)
     timing['estimators'], cpu['estimators'] = clock.lap()
+    if 'mekf' in methods:
+        from lct_ff.core.mekf import mekf_batch
+        est['mekf'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_config(sc)).q
+        timing['mekf'], cpu['mekf'] = clock.lap()
+    est = {m: est[m] for m in methods}
 
     # --- fine-grid truth and the metrics, fused; optionally in threads over parts of the
     # run (numpy releases the GIL inside each operation) ---------------------------------
@@ -397,7 +427,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> di
             partial = list(pool.map(lambda p: _score_blocks(truth, est, windows, rot, *p, bar),
                                     parts))
     bar.close()
-    sums = {m: {k: sum(p['sums'][m][k] for p in partial) for k in windows} for m in METHODS}
+    sums = {m: {k: sum(p['sums'][m][k] for p in partial) for k in windows} for m in methods}
     counts = {k: sum(p['counts'][k] for p in partial) for k in windows}
     max_norm_err = max(p['max_norm_err'] for p in partial)
     dw, dc = clock.lap()
@@ -409,8 +439,8 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> di
     timing['total'] = sum(timing.values())
     cpu['total'] = sum(cpu.values())
 
-    methods = {}
-    for m in METHODS:
+    results = {}
+    for m in methods:
         wres = {}
         for k, (a, b) in windows.items():
             n = counts[k]
@@ -419,12 +449,12 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> di
                                    rmse_eps_rad=tuple(float(x) for x in rmse),
                                    rmse_eps_norm_rad=float(np.linalg.norm(rmse)),
                                    rmse_alpha_rad=float(np.sqrt(sums[m][k][3] / n)))
-        methods[m] = {
+        results[m] = {
             'rmse_eps_deg': {k: math.degrees(v.rmse_eps_norm_rad) for k, v in wres.items()},
             'rmse_alpha_deg': {k: math.degrees(v.rmse_alpha_rad) for k, v in wres.items()},
             'windows': {k: v.to_dict() for k, v in wres.items()},
         }
-    out = {'methods': methods, 'scenario': sc.to_dict(), 'timing_s': timing, 'cpu_s': cpu,
+    out = {'methods': results, 'scenario': sc.to_dict(), 'timing_s': timing, 'cpu_s': cpu,
            'truth_max_norm_error': max_norm_err}
     if series:
         # each held estimate against the truth at the end of its 5 ms hold, RMS per ADCS
@@ -432,7 +462,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int) -> di
         from lct_ff.core.metrics import error_vectors
         n_int = nb // per
         ser = {'t_s': t_adcs[:n_int] + 0.5 * sc.adcs_period_s}
-        for m in METHODS:
+        for m in methods:
             eps, alpha = error_vectors(est[m], truth.q_blocks[1:nb + 1], r)
             e2 = np.einsum('ij,ij->i', eps, eps)[:n_int * per].reshape(n_int, per)
             a2 = (alpha ** 2)[:n_int * per].reshape(n_int, per)
@@ -456,12 +486,13 @@ def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0:
     """Truth on the fine grid and the error sums of blocks ``b0 … b1-1`` (one worker)."""
     L = truth.L
     h = truth.dt_s
-    sums = {m: {k: np.zeros(4) for k in windows} for m in METHODS}   # Σε1², Σε2², Σε3², Σα²
+    names = tuple(est)
+    sums = {m: {k: np.zeros(4) for k in windows} for m in names}     # Σε1², Σε2², Σε3², Σα²
     counts = dict.fromkeys(windows, 0)
     cpu_truth = 0.0
     max_norm_err = 0.0
     mats = None
-    buf = np.empty((4 + 6 * len(METHODS), _CHUNK_BLOCKS, L))        # row-major results
+    buf = np.empty((4 + 6 * len(names), _CHUNK_BLOCKS, L))          # row-major results
     ebuf = np.empty((4, _CHUNK_BLOCKS, L))
     tmp = np.empty((2, _CHUNK_BLOCKS * L))
     for n0 in range(b0, b1, _CHUNK_BLOCKS):
@@ -471,7 +502,7 @@ def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0:
         if (n0 - b0) % _SUPER_BLOCKS == 0:
             # the per-block maps, built for many chunks at once (small-array overhead)
             s1 = min(b1, n0 + _SUPER_BLOCKS)
-            mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in METHODS], rot)
+            mats = _block_maps(truth.q_blocks[n0:s1], [est[m][n0:s1] for m in names], rot)
         e = truth.increments_by_component(n0, n1, out=ebuf[:, :c] if c == _CHUNK_BLOCKS
                                           else None)                 # (4, c, L)
         off = (n0 - b0) % _SUPER_BLOCKS
@@ -496,7 +527,7 @@ def _score_blocks(truth: DampedSinusoidTruth, est: dict, windows: dict, rot, b0:
                 counts[k] += i1 - i0
         flat = res.reshape(res.shape[0], -1)
         x, y = tmp[0, :c * L], tmp[1, :c * L]
-        for mi, m in enumerate(METHODS):
+        for mi, m in enumerate(names):
             d1, d2, d3, d4, v1, v2 = flat[4 + 6 * mi:10 + 6 * mi]
             acc = sums[m]
             # ε/2 components of Eq 20: (d2 d3 + d1 d4, d3 d1 + d2 d4, d1 d2 + d3 d4)
@@ -558,7 +589,8 @@ def format_table2(result: dict, paper: Mapping = PAPER_TABLE2) -> str:
             f'{"eps meas.":>11}{"paper":>9}{"ratio":>8}   '
             f'{"alpha meas.":>11}{"paper":>9}{"ratio":>8}')
     lines += [head, '-' * len(head)]
-    names = {'linear': 'Linear extrapolation', 'quaternion': 'Quaternion propagation'}
+    names = {'linear': 'Linear extrapolation', 'quaternion': 'Quaternion propagation',
+             'mekf': 'MEKF (beyond paper)'}
     for m, res in result['methods'].items():
         for k in windows:
             pk = 'full' if k == 'full_1000s' else k

@@ -10,7 +10,10 @@ at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
 3. The four methods, all reset to the ADCS quaternion at every update:
    ``linear`` (Eq 4-5), ``quaternion_static`` (Eq 6 with the Eq 2 rates),
    ``quaternion_online`` (plus the Eq 3 bias, every update) and
-   ``quaternion_online_limited`` (Eq 3 with the Fig 3 rate-change gate).
+   ``quaternion_online_limited`` (Eq 3 with the Fig 3 rate-change gate); beyond the paper,
+   ``mekf`` (:mod:`lct_ff.core.mekf`: attitude and bias states, the ADCS applied at its
+   validity time ``stamp − latency`` and re-propagated), configured from the bench
+   (:func:`mekf_config_for`).
 4. Errors at the 200 Hz terminal outputs: the Eq 9 Euler angles of the error rotation
    ``δq = q̂ ⊗ q_true⁻¹`` (Eq 20), absolute values of all three axes pooled; Table 4's
    ``μθ`` and ``σθ`` are their mean and standard deviation (deg).
@@ -22,13 +25,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.mekf import MekfConfig, mekf_batch, nees
 from lct_ff.core.online_bias import (
     DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S,
     OnlineBiasConfig,
     estimate_bias_batch,
 )
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
-from lct_ff.core.quaternion import error_quaternion, euler_321_from_quat
+from lct_ff.core.quaternion import error_quaternion, euler_321_from_quat, quat_to_rotvec
 from lct_ff.errors import LctFfError
 from lct_ff.sim.cases import (
     BenchConfig,
@@ -41,7 +45,14 @@ from lct_ff.sim.cases import (
 
 DEG = np.pi / 180.0
 
-METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited')
+METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited',
+           'mekf')
+#: the MEKF's bias random walk on the bench (deg/s/√s): tracks the warm-up drift (up to
+#: 1.2e-4 deg/s per s) and the static-calibration residuals; chosen by a sweep over
+#: 1e-5 … 3e-3 (docs/estimation.md)
+BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S = 1e-3
+#: two-sided 95 % band of a 3-dof χ² (the NEES of the attitude error)
+CHI2_3_95 = (0.2157953, 9.3484036)
 CASES = ('case1', 'case2')
 
 #: the paper's HIL values (Table 4), deg: (mean, std); Case 2 has no static row
@@ -76,6 +87,8 @@ class Table4Config:
         The warm-up that drives the bias drift.
     calibration_temperature_c : float
         Temperature of the static calibration run.
+    mekf_bias_rw_deg_s_sqrt_s : float
+        The MEKF's bias random walk (deg/s/√s).
     """
 
     case: str = 'case1'
@@ -87,6 +100,7 @@ class Table4Config:
     bench: BenchConfig = field(default_factory=BenchConfig)
     temperature: TemperatureProfile = field(default_factory=TemperatureProfile.warm_up)
     calibration_temperature_c: float = 25.0
+    mekf_bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
 
     def __post_init__(self):
         if self.case not in CASES:
@@ -106,6 +120,43 @@ class Table4Config:
     def bias_config(self, mode: str) -> OnlineBiasConfig:
         return OnlineBiasConfig(mode=mode, window_updates=self.window_updates,
                                 rate_change_threshold_rad_s=self.rate_change_threshold_rad_s)
+
+
+def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
+                    BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S) -> MekfConfig:
+    """The MEKF for a bench: the gyro model's ARW, the ADCS noise, mean latency and jitter.
+
+    The latency of the bench is ``adcs_latency_s + U(0, adcs_jitter_s)``: the filter applies
+    each ADCS quaternion at ``stamp − (latency + jitter/2)`` and takes the uniform part's
+    σ = jitter/√12 into ``R``. A bias instability of the gyro model adds its equivalent walk
+    (:func:`lct_ff.core.mekf.bias_walk_from_instability` at 100 s).
+    """
+    from lct_ff.core.mekf import bias_walk_from_instability
+    g = bench.gyro
+    rw = bias_rw_deg_s_sqrt_s * DEG
+    if g.bias_instability_dps > 0:
+        rw = float(np.hypot(rw, bias_walk_from_instability(g.bias_instability_dps * DEG, 100.0)))
+    rw = float(np.hypot(rw, g.rate_random_walk_dps_per_sqrt_s * DEG))
+    return MekfConfig(arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s, bias_rw_rad_per_s_sqrt_s=rw,
+                      adcs_noise_rad=max(bench.adcs_noise_deg, 1e-6) * DEG,
+                      adcs_latency_s=bench.adcs_latency_s + 0.5 * bench.adcs_jitter_s,
+                      adcs_latency_jitter_s=bench.adcs_jitter_s / np.sqrt(12.0),
+                      initial_bias_sigma_rad_s=0.5 * DEG)
+
+
+def body_error_rad(q_est, q_true) -> np.ndarray:
+    """``δθ = rotvec(q_true ⊗ q̂⁻¹)`` (rad), the MEKF's error state, shape ``(N, 3)``."""
+    return quat_to_rotvec(error_quaternion(q_true, q_est))
+
+
+def nees_summary(err_rad, cov, band=CHI2_3_95) -> dict:
+    """Mean NEES and the fractions of samples inside / above / below the χ² band."""
+    n = nees(err_rad, cov)
+    n = n[np.isfinite(n)]
+    return {'nees_mean': float(np.mean(n)), 'in_band': float(np.mean((n >= band[0]) &
+                                                                     (n <= band[1]))),
+            'above': float(np.mean(n > band[1])), 'below': float(np.mean(n < band[0])),
+            'band': list(band), 'samples': int(n.size)}
 
 
 def euler_error_deg(q_est, q_true) -> np.ndarray:
@@ -132,6 +183,7 @@ class Table4Result:
     bias_track: dict = field(repr=False)
     t_eval_s: np.ndarray = field(repr=False)
     errors_deg: dict = field(repr=False)
+    mekf: dict = field(default_factory=dict)
 
     def to_json_dict(self) -> dict:
         c = self.config
@@ -150,6 +202,7 @@ class Table4Result:
                                    'b_rad_s': self.calibration.b_rad_s.tolist()},
             'paper_hil': {m: {'mean_deg': v[0], 'std_deg': v[1]}
                           for m, v in PAPER_TABLE4[c.case].items()},
+            'mekf': {'bias_rw_deg_s_sqrt_s': c.mekf_bias_rw_deg_s_sqrt_s, **self.mekf},
         }
 
     def format_table(self) -> str:
@@ -157,16 +210,26 @@ class Table4Result:
         lines = [f'{self.config.case} (seed {self.config.seed}, {self.config.duration_s:g} s, '
                  f'evaluated from {self.config.eval_from_s:g} s)',
                  f'  {"method":28s} {"mu_theta deg":>13s} {"sigma_theta deg":>15s}   paper HIL']
-        for m in METHODS:
+        for m in self.methods:
             s = self.methods[m]
             p = paper.get(m)
             ptxt = f'{p[0]:.4f} / {p[1]:.4f}' if p else '-'
             lines.append(f'  {m:28s} {s["mean_deg"]:13.5f} {s["std_deg"]:15.5f}   {ptxt}')
+        if self.mekf:
+            k = self.mekf
+            lines.append(f'  mekf consistency: mean NEES {k["nees_mean"]:.2f} (3 dof), '
+                         f'{100 * k["in_band"]:.1f} % of samples inside the 95 % chi2 band '
+                         f'[{k["band"][0]:.3f}, {k["band"][1]:.3f}] ({100 * k["above"]:.1f} % '
+                         f'above, {100 * k["below"]:.1f} % below)')
         return '\n'.join(lines)
 
 
-def run_table4(config: Table4Config = Table4Config(), *, static_result=None) -> Table4Result:
+def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
+               methods=METHODS) -> Table4Result:
     """Run one Table 4 scenario; see the module docstring.
+
+    ``methods`` (some of :data:`METHODS`) leaves out the others (their statistics are absent);
+    the MEKF runs per sample and costs more than the rest together.
 
     ``static_result`` (a :class:`~lct_ff.core.calibration.StaticCalibration`) skips the
     simulated calibration run (sweeps reuse one calibration).
@@ -206,11 +269,26 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None) -> 
         rejected[name] = int((~track.accepted).sum())
         est[name] = quaternion_propagation_batch(rec.t_adcs_s, rec.q_adcs, t_g,
                                                  w_cal + track.bias_at(t_g))
-    errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in METHODS}
-    return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in METHODS},
+    methods = tuple(methods)
+    bad = sorted(set(methods) - set(METHODS))
+    if bad or not methods:
+        raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
+    consistency = {}
+    if 'mekf' in methods:
+        track = mekf_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs,
+                           mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s))
+        est['mekf'] = track.q
+        consistency = nees_summary(body_error_rad(track.q[ev], q_true[ev]),
+                                   track.attitude_cov_rad2[ev])
+        consistency['counters'] = track.counters
+        # the MEKF's bias is measured minus true: the bias to add is its negative
+        consistency['bias_error_rms_deg_s'] = (np.sqrt(np.mean(
+            (-track.bias_rad_s[ev] - bias_true[ev]) ** 2, axis=0)) / DEG).tolist()
+    errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in methods}
+    return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in methods},
                         calibration=calib, accepted=accepted, rejected=rejected,
                         bias_true_rad_s=bias_true, bias_track=tracks, t_eval_s=t_g[ev],
-                        errors_deg=errors)
+                        errors_deg=errors, mekf=consistency)
 
 
 def with_overrides(config: Table4Config, **kw) -> Table4Config:
@@ -223,7 +301,8 @@ def with_overrides(config: Table4Config, **kw) -> Table4Config:
 # --------------------------------------------------------------------------------------------
 #: keys a ``--scenario-file`` may set for case1/case2
 SCENARIO_KEYS = ('duration_s', 'eval_from_s', 'window_updates', 'rate_change_threshold_deg_s',
-                 'adcs_latency_s', 'adcs_jitter_s', 'adcs_noise_deg', 'seed')
+                 'adcs_latency_s', 'adcs_jitter_s', 'adcs_noise_deg', 'seed',
+                 'mekf_bias_rw_deg_s_sqrt_s')
 
 
 def config_from_mapping(case: str, values: dict) -> Table4Config:
@@ -253,14 +332,15 @@ def plot_table4(result: Table4Result, path) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     paper = PAPER_TABLE4[result.config.case]
-    x = np.arange(len(METHODS))
+    names = list(result.methods)
+    x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
-    ax.bar(x - 0.2, [result.methods[m]['mean_deg'] for m in METHODS], 0.4,
-           yerr=[result.methods[m]['std_deg'] for m in METHODS], capsize=3,
+    ax.bar(x - 0.2, [result.methods[m]['mean_deg'] for m in names], 0.4,
+           yerr=[result.methods[m]['std_deg'] for m in names], capsize=3,
            label='simulation μθ ± σθ')
-    ax.bar(x + 0.2, [paper.get(m, (np.nan, np.nan))[0] for m in METHODS], 0.4,
+    ax.bar(x + 0.2, [paper.get(m, (np.nan, np.nan))[0] for m in names], 0.4,
            color='C1', alpha=0.6, label='paper HIL μθ')
-    ax.set_xticks(x, [m.replace('quaternion_', 'quat. ') for m in METHODS])
+    ax.set_xticks(x, [m.replace('quaternion_', 'quat. ') for m in names])
     ax.set_yscale('log')
     ax.set_ylabel('|Euler error|, deg')
     ax.set_title(f'Table 4 {result.config.case} (seed {result.config.seed})')

@@ -1,0 +1,635 @@
+"""Multiplicative extended Kalman filter (MEKF) with gyro-bias states.
+
+Beyond the paper: instead of restarting from every ADCS quaternion (Section III.B) and learning
+the bias from a gated rate difference (Eq 3), the MEKF of Lefferts, Markley and Shuster (1982;
+Markley & Crassidis, ref. [22], Sec. 6.2) fuses the 1 Hz ADCS attitude with the gyro and keeps
+a covariance, so the output says how far it can be trusted.
+
+Model (conventions of :mod:`lct_ff.core.quaternion`: scalar-last, Markley's product)
+-------------------------------------------------------------------------------------
+- Gyro: ``ω̃ = (I + diag(s)) ω + β + η_v``, ``β̇ = η_u`` (``η_v`` white with PSD ``σ_v²``, the
+  angle random walk; ``η_u`` white with PSD ``σ_u²``, the rate random walk that stands for
+  the bias instability and the temperature drift). The bias ``β`` is *measured minus true*,
+  so the corrected rate is ``ω̂ = (ω̃ − β̂) ⊘ (1 + ŝ)``; note the opposite sign of
+  :attr:`lct_ff.core.online_bias.OnlineBiasEstimator.bias_rad_s`, which is *added*.
+  The scale-factor states ``s`` are optional (:attr:`MekfConfig.estimate_scale`).
+- Kinematics (Eq 6): ``q(t+Δt) = exp(ω̄ Δt) ⊗ q(t)`` with ``ω̄`` the mean of the corrected
+  rates of the two samples that bound the step (trapezoid: at a sample the filter already has
+  that sample, so this is causal, and it halves the lag of Eq 6's forward Euler).
+- Error state ``x = [δθ, δβ, (δs)]`` with ``q_true = exp(δθ) ⊗ q̂`` (body-frame error);
+  ``δθ̇ = −[ω̂×] δθ − δβ − diag(ω̂) δs − η_v``. Per step ``P ← Φ P Φᵀ + Q`` with
+  ``Φ_θθ = Λ(exp(ω̄ Δt))`` (Eq 8), ``Φ_θβ = −Δt I``, ``Φ_θs = −Δt diag(ω̄)`` and the
+  discrete noise of Farrenkopf's model: ``Q_θθ = (σ_v² Δt + σ_u² Δt³/3) I``,
+  ``Q_θβ = −σ_u² Δt²/2 I``, ``Q_ββ = σ_u² Δt I``, ``Q_ss = σ_s² Δt I``.
+- ADCS update: ``z = rotvec(q_adcs ⊗ q̂⁻¹)`` (the Eq 20 error rotation), ``H = [I 0]``,
+  ``R = σ_a² I + σ_j² ω̂ ω̂ᵀ`` (knowledge noise plus the attitude change during the unknown
+  part ``σ_j`` of the latency), Joseph-form covariance update, then the reset
+  ``q̂ ← exp(δθ̂) ⊗ q̂``, ``β̂ += δβ̂``. An innovation whose NIS ``zᵀ S⁻¹ z`` exceeds
+  :attr:`MekfConfig.innovation_gate` is rejected and counted.
+- Latency: an ADCS quaternion stamped ``t`` is the attitude at ``t − adcs_latency_s``. The
+  filter keeps its states of the last ``history_s``; an update is applied at its validity time
+  (an out-of-sequence measurement: the gyro rate is interpolated there) and the gyro samples
+  after it are propagated again to "now". The result depends only on the time stamps and on
+  which samples had arrived when the update came.
+
+:class:`Mekf` is the per-sample form (nodes); :func:`mekf_batch` runs whole records through
+the same arithmetic (offline runs) and agrees with it exactly (tested).
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from lct_ff.core.quaternion import as_quaternion, as_vector3
+from lct_ff.core.validation import finite_float
+from lct_ff.errors import LctFfError
+
+__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'mekf_batch', 'nees']
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class MekfConfig:
+    """Settings of the MEKF (frozen, validated).
+
+    Parameters
+    ----------
+    arw_rad_per_sqrt_s : float
+        Angle random walk ``σ_v`` (rad/√s), e.g. from the gyro data sheet or ``lct-ff allan``.
+    bias_rw_rad_per_s_sqrt_s : float
+        Rate random walk ``σ_u`` (rad/s/√s) driving the bias states (bias instability and
+        drift; see :func:`bias_walk_from_instability`).
+    adcs_noise_rad : float
+        1-σ knowledge noise per axis of an ADCS quaternion (rad).
+    adcs_latency_s : float
+        Age of an ADCS quaternion at its stamp (s): it is applied at ``stamp − latency``.
+    adcs_latency_jitter_s : float
+        1-σ of the unknown part of that age (s); enters ``R`` as ``σ_j² ω̂ ω̂ᵀ``.
+    initial_attitude_sigma_rad, initial_bias_sigma_rad_s : float
+        1-σ of the first ADCS attitude's error (before ``R`` is added) and of the initial bias.
+    initial_bias_rad_s : 3 floats
+        Initial bias estimate (measured minus true, rad/s).
+    estimate_scale : bool
+        Add the three scale-factor states.
+    scale_rw_per_sqrt_s, initial_scale_sigma : float
+        Random walk and initial 1-σ of the scale factors (used with ``estimate_scale``).
+    innovation_gate : float
+        Largest accepted normalised innovation squared (χ², 3 dof).
+    history_s : float
+        How far back (s) an update may be applied (covers the latency and the arrival order).
+    gap_s : float
+        A gyro step longer than this (s) is counted in :attr:`Mekf.gaps`.
+    """
+
+    arw_rad_per_sqrt_s: float = 0.02 * DEG
+    bias_rw_rad_per_s_sqrt_s: float = 2e-5 * DEG
+    adcs_noise_rad: float = 0.0005 * DEG
+    adcs_latency_s: float = 0.0
+    adcs_latency_jitter_s: float = 0.0
+    initial_attitude_sigma_rad: float = 0.01 * DEG
+    initial_bias_sigma_rad_s: float = 0.1 * DEG
+    initial_bias_rad_s: tuple = (0.0, 0.0, 0.0)
+    estimate_scale: bool = False
+    scale_rw_per_sqrt_s: float = 1e-6
+    initial_scale_sigma: float = 0.01
+    innovation_gate: float = 100.0
+    history_s: float = 2.0
+    gap_s: float = 0.05
+
+    def __post_init__(self):
+        for name in ('arw_rad_per_sqrt_s', 'initial_attitude_sigma_rad',
+                     'initial_bias_sigma_rad_s', 'innovation_gate', 'gap_s',
+                     'initial_scale_sigma'):
+            object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
+                                                        getattr(self, name), positive=True))
+        for name in ('bias_rw_rad_per_s_sqrt_s', 'adcs_noise_rad', 'adcs_latency_s',
+                     'adcs_latency_jitter_s', 'scale_rw_per_sqrt_s', 'history_s'):
+            v = finite_float(f'MekfConfig.{name}', getattr(self, name))
+            if v < 0:
+                raise LctFfError(f'MekfConfig.{name} must be >= 0, got {v!r}')
+            object.__setattr__(self, name, v)
+        if self.history_s <= self.adcs_latency_s:
+            raise LctFfError(f'MekfConfig.history_s ({self.history_s} s) must exceed '
+                             f'adcs_latency_s ({self.adcs_latency_s} s): the update is applied '
+                             f'that far back')
+        b = as_vector3(self.initial_bias_rad_s, 'MekfConfig.initial_bias_rad_s')
+        if b.shape != (3,):
+            raise LctFfError(f'MekfConfig.initial_bias_rad_s must be 3 values, got {b.shape}')
+        object.__setattr__(self, 'initial_bias_rad_s', tuple(float(x) for x in b))
+        if not isinstance(self.estimate_scale, (bool, np.bool_)):
+            raise LctFfError(f'MekfConfig.estimate_scale must be a bool, got '
+                             f'{self.estimate_scale!r}')
+        object.__setattr__(self, 'estimate_scale', bool(self.estimate_scale))
+
+    @property
+    def n_states(self) -> int:
+        return 9 if self.estimate_scale else 6
+
+    def initial_covariance(self) -> np.ndarray:
+        """``P₀`` (attitude block without ``R``: the first update adds it)."""
+        d = [self.initial_attitude_sigma_rad ** 2] * 3 + [self.initial_bias_sigma_rad_s ** 2] * 3
+        if self.estimate_scale:
+            d += [self.initial_scale_sigma ** 2] * 3
+        return np.diag(d)
+
+
+def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
+    """Rate random walk ``σ_u`` (rad/s/√s) whose Allan line meets a bias-instability floor.
+
+    The Allan deviation of a rate random walk is ``σ_u √(τ/3)``; this returns the ``σ_u`` that
+    reaches ``bias_instability_rad_s`` at ``tau_s`` (the correlation time over which the bias
+    is to be tracked), the usual way to turn a flicker floor into a Kalman-filter walk.
+    """
+    b = finite_float('bias_instability_rad_s', bias_instability_rad_s)
+    t = finite_float('tau_s', tau_s, positive=True)
+    if b < 0:
+        raise LctFfError(f'bias_instability_rad_s must be >= 0, got {b!r}')
+    return b * math.sqrt(3.0 / t)
+
+
+# --------------------------------------------------------------------------------------------
+# scalar helpers: the per-sample path is dominated by call overhead, so the 4-vectors and
+# 3x3 rotations are computed on Python floats (same arithmetic in both forms)
+# --------------------------------------------------------------------------------------------
+def _exp_rotvec(p1, p2, p3):
+    a2 = p1 * p1 + p2 * p2 + p3 * p3
+    a = math.sqrt(a2)
+    if a < 1e-6:
+        k, c = 0.5 - a2 / 48.0, 1.0 - a2 / 8.0
+    else:
+        k, c = math.sin(0.5 * a) / a, math.cos(0.5 * a)
+    return p1 * k, p2 * k, p3 * k, c
+
+
+def _qmul(p, x):
+    """Markley's ``p ⊗ x`` (Eq 27a/28) on 4-tuples."""
+    p1, p2, p3, p4 = p
+    x1, x2, x3, x4 = x
+    return (p4 * x1 + p3 * x2 - p2 * x3 + p1 * x4,
+            -p3 * x1 + p4 * x2 + p1 * x3 + p2 * x4,
+            p2 * x1 - p1 * x2 + p4 * x3 + p3 * x4,
+            -p1 * x1 - p2 * x2 - p3 * x3 + p4 * x4)
+
+
+def _unit4(q):
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return q[0] / n, q[1] / n, q[2] / n, q[3] / n
+
+
+def _attitude_matrix(q) -> np.ndarray:
+    q1, q2, q3, q4 = q          # Eq 8
+    s1, s2, s3, s4 = q1 * q1, q2 * q2, q3 * q3, q4 * q4
+    return np.array([
+        [s1 - s2 - s3 + s4, 2 * (q1 * q2 + q3 * q4), 2 * (q1 * q3 - q2 * q4)],
+        [2 * (q2 * q1 - q3 * q4), -s1 + s2 - s3 + s4, 2 * (q2 * q3 + q1 * q4)],
+        [2 * (q3 * q1 + q2 * q4), 2 * (q3 * q2 - q1 * q4), -s1 - s2 + s3 + s4]])
+
+
+def _rotvec(q):
+    """Rotation vector of the 4-tuple ``q`` (sign-aligned, angle in [0, π])."""
+    q1, q2, q3, q4 = q
+    if q4 < 0:
+        q1, q2, q3, q4 = -q1, -q2, -q3, -q4
+    s = math.sqrt(q1 * q1 + q2 * q2 + q3 * q3)
+    k = 2.0 / q4 if s < 1e-12 else 2.0 * math.atan2(s, q4) / s
+    return np.array([q1 * k, q2 * k, q3 * k])
+
+
+class _State:
+    """Filter state at one instant (mean and covariance)."""
+
+    __slots__ = ('q', 'b', 's', 'P')
+
+    def __init__(self, q, b, s, P):
+        self.q, self.b, self.s, self.P = q, b, s, P
+
+    def copy(self) -> _State:
+        return _State(self.q, self.b.copy(), None if self.s is None else self.s.copy(),
+                      self.P.copy())
+
+
+class _Node:
+    """A point of the history: a gyro sample (or an update instant) and the state after it."""
+
+    __slots__ = ('t', 'w', 'meas', 'state')
+
+    def __init__(self, t, w, meas=None, state=None):
+        self.t, self.w, self.meas, self.state = t, w, meas, state
+
+
+class Mekf:
+    """Per-sample MEKF (see the module docstring).
+
+    Call :meth:`propagate` with every raw-but-statically-calibrated gyro sample and
+    :meth:`update` with every ADCS quaternion, each with its stamp (s). Before the first
+    update :meth:`propagate` returns None (the samples are kept for the first update).
+
+    Counters: ``updates``, ``rejected_updates`` (innovation gate), ``stale_updates`` (older
+    than the history, or not newer than the previous stamp), ``stale_samples`` (older than
+    the newest sample), ``replayed_samples``, ``gaps``, ``not_positive_definite`` (the
+    covariance failed its Cholesky check after an update; it is then symmetrised and its
+    eigenvalues floored, and :attr:`covariance_ok` stays False until the next good update).
+    """
+
+    def __init__(self, config: MekfConfig = MekfConfig()):
+        if not isinstance(config, MekfConfig):
+            raise LctFfError(f'config must be a MekfConfig, got {type(config).__name__}')
+        self.config = config
+        c = config
+        self._n = c.n_states
+        self._qv, self._qu, self._qs = (c.arw_rad_per_sqrt_s ** 2, c.bias_rw_rad_per_s_sqrt_s ** 2,
+                                        c.scale_rw_per_sqrt_s ** 2)
+        self._ra = c.adcs_noise_rad ** 2
+        self._rj = c.adcs_latency_jitter_s ** 2
+        self._eye = np.eye(self._n)
+        self._F = np.eye(self._n)      # Φ, rewritten in place each step (matmul copies it)
+        self._dt = None
+        self._Q = None
+        self._hist: deque[_Node] = deque()
+        self._pending: deque = deque()   # updates valid after the newest sample: (t_m, q)
+        self._last_stamp = None
+        self.covariance_ok = True
+        self.last_nis = None
+        self.updates = self.rejected_updates = self.stale_updates = 0
+        self.stale_samples = self.replayed_samples = self.gaps = 0
+        self.not_positive_definite = 0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def ready(self) -> bool:
+        return bool(self._hist) and self._hist[-1].state is not None
+
+    def _now(self) -> _State | None:
+        return self._hist[-1].state if self.ready else None
+
+    @property
+    def time_s(self) -> float | None:
+        return self._hist[-1].t if self._hist else None
+
+    @property
+    def attitude(self) -> np.ndarray | None:
+        """Current estimate ``q̂`` (scalar-last), None before the first update."""
+        st = self._now()
+        return None if st is None else np.array(st.q)
+
+    @property
+    def bias_rad_s(self) -> np.ndarray | None:
+        """Current bias estimate ``β̂`` (measured minus true, rad/s)."""
+        st = self._now()
+        return None if st is None else st.b.copy()
+
+    @property
+    def scale(self) -> np.ndarray | None:
+        st = self._now()
+        return None if st is None or st.s is None else st.s.copy()
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """Full error-state covariance (rad², (rad/s)², …), None before the first update."""
+        st = self._now()
+        return None if st is None else st.P.copy()
+
+    @property
+    def attitude_covariance_rad2(self) -> np.ndarray | None:
+        """Covariance of ``δθ`` about the body axes (rad²), 3x3."""
+        st = self._now()
+        return None if st is None else st.P[:3, :3].copy()
+
+    # ------------------------------------------------------------------ arithmetic
+    def _corrected(self, st: _State, w) -> tuple:
+        if st.s is None:
+            return (w[0] - st.b[0], w[1] - st.b[1], w[2] - st.b[2])
+        return ((w[0] - st.b[0]) / (1.0 + st.s[0]), (w[1] - st.b[1]) / (1.0 + st.s[1]),
+                (w[2] - st.b[2]) / (1.0 + st.s[2]))
+
+    def _set_dt(self, dt: float) -> None:
+        """Φ's constant blocks and the discrete process noise ``Q`` for a step ``dt``."""
+        n = self._n
+        Q = np.zeros((n, n))
+        qa = self._qv * dt + self._qu * dt ** 3 / 3.0                  # Farrenkopf
+        qab = -0.5 * self._qu * dt * dt
+        for i in range(3):
+            Q[i, i] = qa
+            Q[i, i + 3] = Q[i + 3, i] = qab
+            Q[i + 3, i + 3] = self._qu * dt
+            if n == 9:
+                Q[i + 6, i + 6] = self._qs * dt
+        self._Q = Q
+        self._dt = dt
+
+    def _step(self, st: _State, w0, w1, dt: float, count: bool = True) -> _State:
+        """Propagate ``st`` over ``dt`` between samples ``w0`` and ``w1`` (new state)."""
+        if dt <= 0.0:
+            return st.copy()
+        if count and dt > self.config.gap_s:
+            self.gaps += 1
+        a, b = self._corrected(st, w0), self._corrected(st, w1)
+        m = (0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2]))
+        e = _exp_rotvec(m[0] * dt, m[1] * dt, m[2] * dt)
+        q = _unit4(_qmul(e, st.q))                                    # Eq 6, exact step
+        F = self._F
+        F[:3, :3] = _attitude_matrix(e)                               # Λ(exp(ω̄ Δt))
+        F[0, 3] = F[1, 4] = F[2, 5] = -dt
+        if self._dt is None or abs(dt - self._dt) > 1e-9 * dt:       # stamps carry rounding
+            self._set_dt(dt)
+        if self._n == 9:
+            F[0, 6], F[1, 7], F[2, 8] = -dt * m[0], -dt * m[1], -dt * m[2]
+        P = F @ st.P @ F.T
+        P += self._Q
+        return _State(q, st.b, st.s, P)
+
+    def _apply(self, st: _State, meas, count: bool = True) -> _State:
+        """ADCS update of ``st`` with ``meas = (q_adcs tuple, w_meas)`` (new state).
+
+        ``count`` is False when a stored update is applied again after a replay.
+        """
+        q_m, w = meas
+        c = self._corrected(st, w)
+        z = _rotvec(_qmul(q_m, (-st.q[0], -st.q[1], -st.q[2], st.q[3])))
+        R = self._ra * np.eye(3)
+        if self._rj > 0.0:
+            wv = np.array(c)
+            R += self._rj * np.outer(wv, wv)
+        P = st.P
+        S = P[:3, :3] + R
+        try:
+            s_inv = np.linalg.inv(S)
+        except np.linalg.LinAlgError:
+            self.rejected_updates += count
+            return st
+        nis = float(z @ s_inv @ z)
+        if count:
+            self.last_nis = nis
+        if not nis <= self.config.innovation_gate:
+            self.rejected_updates += count
+            return st
+        K = P[:, :3] @ s_inv
+        dx = K @ z
+        ikh = self._eye.copy()
+        ikh[:, :3] -= K
+        P = ikh @ P @ ikh.T + K @ R @ K.T                              # Joseph form
+        P = 0.5 * (P + P.T)
+        try:
+            np.linalg.cholesky(P)
+            self.covariance_ok = True
+        except np.linalg.LinAlgError:
+            self.not_positive_definite += count
+            self.covariance_ok = False
+            vals, vecs = np.linalg.eigh(P)
+            P = (vecs * np.maximum(vals, 1e-12 * float(np.max(np.abs(vals))))) @ vecs.T
+            P = 0.5 * (P + P.T)
+        q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), st.q))      # reset
+        b = st.b + dx[3:6]
+        s = None if st.s is None else st.s + dx[6:9]
+        self.updates += count
+        return _State(q, b, s, P)
+
+    # ------------------------------------------------------------------ public per-sample API
+    def propagate(self, t_s, omega_meas_rad_s) -> np.ndarray | None:
+        """Take the gyro sample ``ω̃`` (rad/s, statically calibrated) stamped ``t_s``.
+
+        Returns the estimate at ``t_s`` (None before the first update). A non-finite or
+        malformed sample raises :class:`LctFfError`; one older than the newest sample is
+        ignored and counted in ``stale_samples``.
+        """
+        t = finite_float('t_s', t_s)
+        w = as_vector3(omega_meas_rad_s, 'omega_meas_rad_s')
+        if w.shape != (3,):
+            raise LctFfError(f'omega_meas_rad_s must have shape (3,), got {w.shape}')
+        return self._propagate(t, (float(w[0]), float(w[1]), float(w[2])))
+
+    def _propagate(self, t: float, w: tuple) -> np.ndarray | None:
+        """:meth:`propagate` without the input checks (the batch form checks whole arrays)."""
+        if self._hist and t < self._hist[-1].t:
+            self.stale_samples += 1
+            return self.attitude
+        last = self._hist[-1] if self._hist else None
+        node = _Node(t, w)
+        if last is not None and last.state is not None:
+            node.state = self._step(last.state, last.w, w, t - last.t)
+        self._hist.append(node)
+        while self._pending and self._pending[0][0] <= t:
+            t_m, q = self._pending.popleft()
+            self._apply_at(t_m, q)
+        self._prune(t)
+        node = self._hist[-1]
+        return None if node.state is None else np.array(node.state.q)
+
+    def update(self, t_stamp_s, q_adcs) -> bool:
+        """Fuse the ADCS quaternion ``q_adcs`` stamped ``t_stamp_s`` (s).
+
+        It is applied at ``t_stamp_s − adcs_latency_s`` and the newer gyro samples are
+        propagated again; an update valid after the newest sample waits for the sample that
+        reaches its time (True is returned, the counters move when it is applied). Returns
+        False when it was not used: not newer than the previous stamp, older than the
+        history, or rejected by the gate. Non-finite input raises
+        :class:`LctFfError`.
+        """
+        t_stamp = finite_float('t_stamp_s', t_stamp_s)
+        q = as_quaternion(q_adcs, 'q_adcs')
+        if q.shape != (4,):
+            raise LctFfError(f'q_adcs must have shape (4,), got {q.shape}')
+        q = _unit4(tuple(float(x) for x in q))
+        if self._last_stamp is not None and t_stamp <= self._last_stamp:
+            self.stale_updates += 1
+            return False
+        t_m = t_stamp - self.config.adcs_latency_s
+        self._last_stamp = t_stamp
+        if not self._hist or t_m > self._hist[-1].t:
+            # valid after the newest sample: applied when a sample reaches t_m, with the rate
+            # interpolated there (so the result does not depend on which came first)
+            self._pending.append((t_m, q))
+            return True
+        return self._apply_at(t_m, q)
+
+    def _apply_at(self, t_m: float, q: tuple) -> bool:
+        """Apply the update valid at ``t_m`` (within the history) and re-propagate."""
+        hist = self._hist
+        if not self.ready:
+            return self._initialise(t_m, q)
+        # latest node at or before t_m
+        j = len(hist) - 1
+        while j >= 0 and hist[j].t > t_m:
+            j -= 1
+        if j < 0 or hist[j].state is None:
+            self.stale_updates += 1
+            return False
+        before = self.updates
+        if hist[j].t == t_m and hist[j].meas is None:
+            # a gyro sample at the validity instant: update its (propagated) state
+            k = j
+            hist[k].meas = (q, hist[k].w)
+            hist[k].state = self._apply(hist[k].state, hist[k].meas)
+        else:
+            a = hist[j]
+            if j + 1 < len(hist):
+                b = hist[j + 1]
+                f = (t_m - a.t) / (b.t - a.t)
+                w_m = tuple(a.w[i] + f * (b.w[i] - a.w[i]) for i in range(3))
+            else:
+                w_m = a.w
+            node = _Node(t_m, w_m, meas=(q, w_m))
+            node.state = self._apply(self._step(a.state, a.w, w_m, t_m - a.t), node.meas)
+            hist.insert(j + 1, node)
+            k = j + 1
+        self._replay(k)
+        return self.updates > before
+
+    # ------------------------------------------------------------------ internals
+    def _initialise(self, t_m, q) -> bool:
+        hist = self._hist
+        c = self.config
+        # the rate at t_m: interpolated between the samples around it (held at the ends)
+        j = len(hist) - 1
+        while j >= 0 and hist[j].t > t_m:
+            j -= 1
+        if j < 0:
+            w_m = hist[0].w
+        elif j + 1 < len(hist):
+            a, b = hist[j], hist[j + 1]
+            f = (t_m - a.t) / (b.t - a.t)
+            w_m = tuple(a.w[i] + f * (b.w[i] - a.w[i]) for i in range(3))
+        else:
+            w_m = hist[j].w
+        while hist and hist[0].t <= t_m:
+            hist.popleft()
+        P0 = c.initial_covariance()
+        st = _State(q, np.array(c.initial_bias_rad_s, dtype=float),
+                    np.zeros(3) if c.estimate_scale else None, P0)
+        node = _Node(t_m, w_m, meas=(q, w_m))
+        node.state = self._apply(st, node.meas)
+        hist.appendleft(node)
+        self._replay(0)
+        return True
+
+    def _replay(self, k: int) -> None:
+        """Recompute the states after node ``k`` (re-applying any update stored there)."""
+        hist = self._hist
+        prev = hist[k]
+        for i in range(k + 1, len(hist)):
+            node = hist[i]
+            st = self._step(prev.state, prev.w, node.w, node.t - prev.t, count=False)
+            if node.meas is not None:
+                st = self._apply(st, node.meas, count=False)
+            else:
+                self.replayed_samples += 1
+            node.state = st
+            prev = node
+
+    def _prune(self, t: float) -> None:
+        cutoff = t - self.config.history_s
+        hist = self._hist
+        while len(hist) > 1 and hist[1].t <= cutoff:
+            hist.popleft()
+
+
+# --------------------------------------------------------------------------------------------
+# batch form
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MekfTrack:
+    """Result of :func:`mekf_batch`: the output at each gyro sample, as published then.
+
+    Attributes
+    ----------
+    q : ndarray (M, 4)
+        Estimate at each gyro time (NaN before the first update).
+    attitude_cov_rad2 : ndarray (M, 3, 3)
+        Covariance of the body-frame attitude error (NaN before the first update).
+    bias_rad_s : ndarray (M, 3)
+        Bias estimate (measured minus true).
+    bias_var_rad2_s2 : ndarray (M, 3)
+        Its variances (diagonal).
+    counters : dict
+        The filter's counters at the end.
+    """
+
+    q: np.ndarray
+    attitude_cov_rad2: np.ndarray
+    bias_rad_s: np.ndarray
+    bias_var_rad2_s2: np.ndarray
+    counters: dict
+
+
+_BIAS_DIAG = (np.array([3, 4, 5]), np.array([3, 4, 5]))
+
+
+def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
+               config: MekfConfig = MekfConfig()) -> MekfTrack:
+    """Run a whole record through :class:`Mekf` in stamp order (same results as per sample).
+
+    An ADCS quaternion stamped ``t_k`` is taken after every gyro sample stamped before
+    ``t_k`` and before those stamped at or after it (a node receives the ADCS message of an
+    instant with the gyro sample of that instant still on its way).
+
+    Parameters
+    ----------
+    t_gyro_s : (M,) non-decreasing gyro stamps (s).
+    omega_meas_rad_s : (M, 3) statically calibrated rates (rad/s).
+    t_adcs_s : (K,) strictly increasing ADCS stamps (s).
+    q_adcs : (K, 4) ADCS quaternions.
+    """
+    t = np.asarray(t_gyro_s, dtype=float)
+    w = as_vector3(omega_meas_rad_s, 'omega_meas_rad_s')
+    ta = np.asarray(t_adcs_s, dtype=float)
+    qa = as_quaternion(q_adcs, 'q_adcs')
+    if t.ndim != 1 or w.shape != (t.size, 3):
+        raise LctFfError(f'need t_gyro_s (M,) and omega_meas_rad_s (M, 3), got {t.shape} and '
+                         f'{w.shape}')
+    if ta.ndim != 1 or qa.shape != (ta.size, 4):
+        raise LctFfError(f'need t_adcs_s (K,) and q_adcs (K, 4), got {ta.shape} and {qa.shape}')
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(ta))):
+        raise LctFfError('t_gyro_s and t_adcs_s must be finite')
+    if t.size > 1 and np.any(np.diff(t) < 0):
+        raise LctFfError('t_gyro_s must be non-decreasing')
+    if ta.size > 1 and np.any(np.diff(ta) <= 0):
+        raise LctFfError('t_adcs_s must be strictly increasing')
+    f = Mekf(config)
+    wl = [tuple(r) for r in w.tolist()]
+    m = t.size
+    q_out = np.full((m, 4), np.nan)
+    cov = np.full((m, 3, 3), np.nan)
+    bias = np.full((m, 3), np.nan)
+    bvar = np.full((m, 3), np.nan)
+    first = np.searchsorted(t, ta, side='left')           # update k goes before sample first[k]
+    k = 0
+    for i in range(m):
+        while k < ta.size and first[k] <= i:
+            f.update(ta[k], qa[k])
+            k += 1
+        q = f._propagate(float(t[i]), wl[i])
+        if q is not None:
+            st = f._hist[-1].state
+            q_out[i] = q
+            cov[i] = st.P[:3, :3]
+            bias[i] = st.b
+            bvar[i] = st.P[_BIAS_DIAG]
+    while k < ta.size:
+        f.update(ta[k], qa[k])
+        k += 1
+    counters = {name: getattr(f, name) for name in (
+        'updates', 'rejected_updates', 'stale_updates', 'stale_samples', 'replayed_samples',
+        'gaps', 'not_positive_definite')}
+    return MekfTrack(q=q_out, attitude_cov_rad2=cov, bias_rad_s=bias, bias_var_rad2_s2=bvar,
+                     counters=counters)
+
+
+def nees(err_rad, cov) -> np.ndarray:
+    """Normalised estimation error squared ``eᵀ P⁻¹ e`` per row.
+
+    ``err_rad`` (N, d), ``cov`` (N, d, d).
+
+    Rows with a non-finite covariance give NaN.
+    """
+    e = np.asarray(err_rad, dtype=float)
+    p = np.asarray(cov, dtype=float)
+    out = np.full(e.shape[0], np.nan)
+    ok = np.all(np.isfinite(p.reshape(p.shape[0], -1)), axis=1) & np.all(np.isfinite(e), axis=1)
+    if np.any(ok):
+        x = np.linalg.solve(p[ok], e[ok][..., None])[..., 0]
+        out[ok] = np.einsum('ij,ij->i', e[ok], x)
+    return out

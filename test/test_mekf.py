@@ -1,0 +1,235 @@
+"""The MEKF (lct_ff.core.mekf): per-sample = batch, latency handling, truth, consistency."""
+import numpy as np
+import pytest
+
+from lct_ff.core.mekf import Mekf, MekfConfig, bias_walk_from_instability, mekf_batch, nees
+from lct_ff.core.quaternion import (
+    error_quaternion,
+    quat_angle,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotvec,
+)
+from lct_ff.errors import LctFfError
+from lct_ff.sim.truth import integrate_attitude
+
+DEG = np.pi / 180.0
+FS = 200.0
+
+
+def _record(duration_s=60.0, *, bias_deg_s=(0.05, -0.03, 0.02), arw_deg=0.02, adcs_deg=0.0005,
+            latency_s=0.0, scale=(0.0, 0.0, 0.0), amp_deg_s=2.0, seed=0, q0=None):
+    """Truth on the 200 Hz grid, an ideal gyro with bias, scale and white noise, 1 Hz ADCS."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * FS) + 1
+    t = np.arange(n) / FS
+    w = amp_deg_s * DEG * np.column_stack([np.sin(0.3 * t), np.cos(0.2 * t + 1.0),
+                                           np.sin(0.25 * t + 2.0)])
+    q = integrate_attitude(t, w, q0=np.array([0, 0, 0, 1.0]) if q0 is None else q0)
+    meas = (w * (1.0 + np.asarray(scale)) + np.asarray(bias_deg_s) * DEG
+            + rng.normal(0.0, arw_deg * DEG * np.sqrt(FS), (n, 3)))
+    t_adcs = np.arange(1.0, duration_s, 1.0)
+    k_valid = np.round((t_adcs - latency_s) * FS).astype(int)
+    q_adcs = quat_multiply(quat_from_rotvec(rng.normal(0, adcs_deg * DEG, (t_adcs.size, 3))),
+                           q[k_valid])
+    return t, q, meas, t_adcs, q_adcs
+
+
+def _config(**kw):
+    base = dict(arw_rad_per_sqrt_s=0.02 * DEG, bias_rw_rad_per_s_sqrt_s=1e-5 * DEG,
+                adcs_noise_rad=0.0005 * DEG, initial_bias_sigma_rad_s=0.2 * DEG)
+    base.update(kw)
+    return MekfConfig(**base)
+
+
+# ------------------------------------------------------------------------------ configuration
+@pytest.mark.parametrize('kw, match', [
+    ({'arw_rad_per_sqrt_s': 0.0}, 'arw_rad_per_sqrt_s'),
+    ({'arw_rad_per_sqrt_s': float('nan')}, 'arw_rad_per_sqrt_s'),
+    ({'bias_rw_rad_per_s_sqrt_s': -1.0}, 'bias_rw'),
+    ({'adcs_latency_s': 3.0}, 'history_s'),
+    ({'initial_bias_rad_s': (1.0, 2.0)}, 'initial_bias'),
+    ({'estimate_scale': 'yes'}, 'estimate_scale'),
+    ({'innovation_gate': 0}, 'innovation_gate'),
+])
+def test_config_rejects_bad_values(kw, match):
+    with pytest.raises(LctFfError, match=match):
+        MekfConfig(**kw)
+
+
+def test_bias_walk_from_instability_meets_the_floor():
+    k = bias_walk_from_instability(1e-4, 100.0)
+    assert k * np.sqrt(100.0 / 3.0) == pytest.approx(1e-4, rel=1e-12)
+    with pytest.raises(LctFfError):
+        bias_walk_from_instability(-1.0, 100.0)
+
+
+# ------------------------------------------------------------------------------ forms agree
+def _per_sample(t, w, ta, qa, cfg):
+    f = Mekf(cfg)
+    out = np.full((t.size, 4), np.nan)
+    cov = np.full((t.size, 3, 3), np.nan)
+    k = 0
+    for i in range(t.size):
+        while k < ta.size and ta[k] <= t[i]:
+            f.update(ta[k], qa[k])
+            k += 1
+        q = f.propagate(t[i], w[i])
+        if q is not None:
+            out[i] = q
+            cov[i] = f.attitude_covariance_rad2
+    return out, cov, f
+
+
+@pytest.mark.parametrize('latency_s, scale', [(0.0, False), (0.225, False), (0.1, True)])
+def test_per_sample_equals_batch(latency_s, scale):
+    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
+    cfg = _config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01, estimate_scale=scale)
+    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
+    tr = mekf_batch(t, w, ta, qa, cfg)
+    np.testing.assert_array_equal(q1, tr.q)
+    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
+    assert f.updates == tr.counters['updates'] == ta.size
+    if latency_s:
+        # every update re-ran the samples between its validity time and its stamp
+        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
+
+
+def test_late_update_equals_an_update_at_its_validity_time():
+    """An update stamped t + L with latency L lands where an on-time one (latency 0) does."""
+    t, _, w, ta, qa = _record(10.0, seed=4)
+    lat = 0.2
+    a = Mekf(_config(adcs_latency_s=lat))
+    b = Mekf(_config())
+    ka = kb = 0
+    for i in range(t.size):
+        while kb < ta.size and ta[kb] <= t[i]:
+            b.update(ta[kb], qa[kb])
+            kb += 1
+        while ka < ta.size and ta[ka] + lat <= t[i]:
+            a.update(ta[ka] + lat, qa[ka])
+            ka += 1
+        a.propagate(t[i], w[i])
+        b.propagate(t[i], w[i])
+    assert quat_angle(a.attitude, b.attitude) < 1e-12
+    np.testing.assert_allclose(a.covariance, b.covariance, rtol=1e-9, atol=1e-20)
+    np.testing.assert_allclose(a.bias_rad_s, b.bias_rad_s, rtol=0, atol=1e-14)
+
+
+# ------------------------------------------------------------------------------ against truth
+def test_estimates_bias_and_attitude_against_truth():
+    bias = np.array([0.05, -0.03, 0.02])
+    t, q, w, ta, qa = _record(300.0, bias_deg_s=bias, latency_s=0.2, seed=1)
+    tr = mekf_batch(t, w, ta, qa, _config(adcs_latency_s=0.2))
+    late = t > 100.0
+    b_err = tr.bias_rad_s[late] - bias * DEG
+    sigma = np.sqrt(tr.bias_var_rad2_s2[late])
+    # the bias is found within 3 σ of the filter's own uncertainty, and that is < 2 mdeg/s
+    assert np.mean(np.abs(b_err) < 3 * sigma) > 0.99
+    assert np.sqrt(np.mean(b_err ** 2)) < 2e-3 * DEG
+    # attitude: the ARW floor of a 1.2 s propagation from a 0.2 s old fix is
+    # 0.02 deg/sqrt(s) * sqrt(1.2) = 0.022 deg (1σ per axis); the error stays below that in RMS
+    err = quat_to_rotvec(error_quaternion(q[late], tr.q[late]))
+    assert np.sqrt(np.mean(err ** 2)) < 0.02 * np.sqrt(1.2) * DEG
+    # and it is consistent with the covariance the filter reports
+    n = nees(err, tr.attitude_cov_rad2[late])
+    assert 2.5 < np.mean(n) < 3.5
+
+
+def test_scale_factor_states_recover_a_scale_error():
+    scale = np.array([0.01, -0.008, 0.005])
+    t, q, w, ta, qa = _record(400.0, scale=scale, amp_deg_s=20.0, seed=2)
+    tr_s = mekf_batch(t, w, ta, qa, _config(estimate_scale=True, initial_scale_sigma=0.02))
+    f = Mekf(_config(estimate_scale=True, initial_scale_sigma=0.02))
+    _, _, f = _per_sample(t[:4001], w[:4001], ta[ta <= t[4000]], qa[ta <= t[4000]],
+                          _config(estimate_scale=True, initial_scale_sigma=0.02))
+    assert f.scale is not None
+    tr_n = mekf_batch(t, w, ta, qa, _config())
+    late = t > 200.0
+    e_s = quat_to_rotvec(error_quaternion(q[late], tr_s.q[late]))
+    e_n = quat_to_rotvec(error_quaternion(q[late], tr_n.q[late]))
+    # with the scale states the 1 % scale error (0.2 deg/s at 20 deg/s) stops costing accuracy
+    assert np.sqrt(np.mean(e_s ** 2)) < 0.8 * np.sqrt(np.mean(e_n ** 2))
+
+
+@pytest.mark.parametrize('q0', [
+    np.array([0.0, 0.0, 0.0, 1.0]),                         # identity
+    np.array([1.0, 0.0, 0.0, 0.0]),                         # 180 deg about x
+    np.array([0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)]),       # 90 deg pitch (gimbal lock of 3-2-1)
+])
+def test_edge_attitudes_and_zero_rate(q0):
+    t, q, w, ta, qa = _record(30.0, q0=q0, amp_deg_s=0.0, bias_deg_s=(0, 0, 0), seed=5)
+    # the ADCS may send either sign of the quaternion
+    qa = qa * np.where(np.arange(ta.size) % 2 == 0, 1.0, -1.0)[:, None]
+    tr = mekf_batch(t, w, ta, qa, _config())
+    ok = t >= 1.0
+    assert np.all(np.isfinite(tr.q[ok]))
+    assert np.max(quat_angle(tr.q[ok], q[ok])) < 0.1 * DEG
+
+
+# ------------------------------------------------------------------------------ bad input
+def test_rejects_non_finite_and_malformed_input():
+    f = Mekf(_config())
+    with pytest.raises(LctFfError, match='finite'):
+        f.propagate(0.0, [np.nan, 0.0, 0.0])
+    with pytest.raises(LctFfError, match='t_s'):
+        f.propagate(float('inf'), [0.0, 0.0, 0.0])
+    with pytest.raises(LctFfError, match='shape'):
+        f.propagate(0.0, [0.0, 0.0])
+    assert f.propagate(0.0, [0.0, 0.0, 0.0]) is None             # before the first update
+    with pytest.raises(LctFfError, match='q_adcs'):
+        f.update(0.1, [np.nan, 0, 0, 1])
+    with pytest.raises(LctFfError, match='q_adcs'):
+        f.update(0.1, [0, 0, 0, 2.0])                            # not a unit quaternion
+    assert f.update(0.1, [0, 0, 0, 1.0])
+    assert not f.update(0.1, [0, 0, 0, 1.0])                     # not newer
+    assert f.stale_updates == 1
+    f.propagate(0.2, [0.0, 0.0, 0.0])
+    assert f.propagate(0.15, [0.0, 0.0, 0.0]) is not None       # stale sample: ignored
+    assert f.stale_samples == 1
+
+
+def test_update_older_than_the_history_is_refused():
+    f = Mekf(_config(history_s=0.5))
+    f.propagate(0.0, [0, 0, 0])
+    f.update(0.0, [0, 0, 0, 1.0])
+    for i in range(1, 400):
+        f.propagate(i / FS, [0, 0, 0])
+    # validity 0.05 s: 1.95 s before the newest sample, beyond the 0.5 s history
+    assert not f.update(0.05, [0, 0, 0, 1.0])
+    assert f.stale_updates == 1
+
+
+def test_innovation_gate_rejects_an_outlier():
+    f = Mekf(_config())
+    for i in range(201):
+        f.propagate(i / FS, [0, 0, 0])
+        if i == 0:
+            f.update(0.0, [0, 0, 0, 1.0])
+    assert not f.update(1.0, quat_from_rotvec([0.0, 0.0, 5 * DEG]))   # 5 deg jump: ~10^5 σ
+    assert f.rejected_updates == 1 and f.last_nis > 100
+
+
+def test_covariance_that_stops_being_positive_definite_is_reported():
+    f = Mekf(_config())
+    f.propagate(0.0, [0, 0, 0])
+    f.update(0.0, [0, 0, 0, 1.0])
+    f.propagate(0.005, [0, 0, 0])
+    st = f._hist[-1].state
+    st.P[3:, 3:] = -np.eye(3) * 1e-6                 # corrupted (e.g. by a bad model)
+    assert f.update(0.01, [0, 0, 0, 1.0])            # valid after the newest sample: queued
+    assert f.updates == 1
+    f.propagate(0.01, [0, 0, 0])                     # ... and applied when a sample reaches it
+    assert f.updates == 2
+    assert f.not_positive_definite == 1 and not f.covariance_ok
+    np.linalg.cholesky(f.covariance)                             # repaired, and said so
+
+
+def test_batch_checks_its_arrays():
+    t = np.arange(10) / FS
+    with pytest.raises(LctFfError, match='non-decreasing'):
+        mekf_batch(t[::-1], np.zeros((10, 3)), [0.0], [[0, 0, 0, 1.0]])
+    with pytest.raises(LctFfError, match='strictly increasing'):
+        mekf_batch(t, np.zeros((10, 3)), [0.0, 0.0], [[0, 0, 0, 1.0]] * 2)
+    with pytest.raises(LctFfError, match='finite'):
+        mekf_batch(t, np.full((10, 3), np.nan), [0.0], [[0, 0, 0, 1.0]])
