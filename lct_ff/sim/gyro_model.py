@@ -491,7 +491,6 @@ class GyroSensor:
         Exact discretisation at the sample period: ``x ← φ x + √(1 − φ²) σ w`` per
         Gauss-Markov component, ``b ← b + K √Δt w`` for the walk (state kept across chunks).
         """
-        from scipy import signal
         cfg = self.config
         dt = 1.0 / cfg.sample_rate_hz
         out = np.zeros((k, 3))
@@ -502,7 +501,7 @@ class GyroSensor:
                 self._flicker = self.rng.standard_normal((taus.size, 3)) * sigma
             w = self.rng.standard_normal((taus.size, k, 3)) * sigma
             for i in range(taus.size):
-                x, zf = signal.lfilter([math.sqrt(1.0 - phi[i] ** 2)], [1.0, -phi[i]], w[i],
+                x, zf = _signal().lfilter([math.sqrt(1.0 - phi[i] ** 2)], [1.0, -phi[i]], w[i],
                                        axis=0, zi=(phi[i] * self._flicker[i])[None, :])
                 self._flicker[i] = x[-1]
                 out += x
