@@ -20,7 +20,6 @@ import numpy as np
 
 from lct_ff.errors import LctFfError
 from lct_ff.sim.paper import PaperScenario, run_paper
-from lct_ff.sim.scenario import DampedSinusoid
 
 __all__ = ['PAPER_CROSSOVER_DEG_S2', 'run_sweep', 'format_sweep', 'plot_sweep']
 
