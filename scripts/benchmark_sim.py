@@ -36,6 +36,8 @@ def main(argv=None) -> int:
     import dataclasses
 
     from lct_ff.sim.paper import PaperScenario, run_paper
+    # the goal of issue 2 is for the paper's two estimators; the MEKF is timed on its own
+    PAPER_METHODS = ('linear', 'quaternion')
 
     sc = PaperScenario()
     if args.duration != sc.duration_s:
@@ -44,11 +46,11 @@ def main(argv=None) -> int:
     print(f'paper run: {sc.duration_s:g} s, truth step {sc.dt_truth_s:g} s = '
           f'{sc.n_blocks * sc.block_steps:,} grid points; load average at start '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
-    run_paper(sc)                                            # warm-up (imports, caches)
+    run_paper(sc, methods=PAPER_METHODS)                     # warm-up (imports, caches)
     stages, stages_cpu, walls, cpus = {}, {}, [], []
     for _ in range(args.repeat):
         c0, w0 = time.process_time(), time.perf_counter()
-        res = run_paper(sc)
+        res = run_paper(sc, methods=PAPER_METHODS)
         walls.append(time.perf_counter() - w0)
         cpus.append(time.process_time() - c0)
         for k, v in res['timing_s'].items():
@@ -63,7 +65,7 @@ def main(argv=None) -> int:
     print(f'{"whole call":<22}{min(walls):>10.3f}{statistics.median(walls):>9.3f}'
           f'{min(cpus):>10.3f}{statistics.median(cpus):>9.3f}')
     tracemalloc.start()
-    run_paper(sc)
+    run_paper(sc, methods=PAPER_METHODS)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

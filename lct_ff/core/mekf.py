@@ -47,7 +47,8 @@ from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'mekf_batch', 'nees']
+__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'covariance_in_reference_axes', 'mekf_batch',
+           'nees']
 
 DEG = math.pi / 180.0
 
@@ -616,6 +617,17 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
         'gaps', 'not_positive_definite')}
     return MekfTrack(q=q_out, attitude_cov_rad2=cov, bias_rad_s=bias, bias_var_rad2_s2=bvar,
                      counters=counters)
+
+
+def covariance_in_reference_axes(q, cov_body_rad2) -> np.ndarray:
+    """The attitude-error covariance about the reference (fixed) axes, ``Λ(q)ᵀ P Λ(q)``.
+
+    The MEKF's ``δθ`` is about the body axes (``q_true = exp(δθ) ⊗ q̂``); the same rotation
+    about the reference axes is ``Λ(q̂)ᵀ δθ`` (Eq 8), which is what
+    ``geometry_msgs/PoseWithCovariance`` expects ("fixed-axis representation").
+    """
+    lam = _attitude_matrix(tuple(float(x) for x in np.asarray(q, dtype=float)))
+    return lam.T @ np.asarray(cov_body_rad2, dtype=float) @ lam
 
 
 def nees(err_rad, cov) -> np.ndarray:
