@@ -72,3 +72,18 @@ def domain_id_for_run(seed: int | None = None) -> int:
     """A domain id in 10..99 derived from the process id, distinct between concurrent runs."""
     base = os.getpid() if seed is None else int(seed)
     return 10 + base % 90
+
+
+def progress_bar(iterable=None, *, stream=None, **kwargs):
+    """A tqdm progress bar on stderr only when stderr is a terminal.
+
+    Redirected to a file or a CI log, tqdm's ``\\r`` frames would pile up as garbage lines;
+    there the bar is disabled (the work and its result are unchanged). ``disable=True`` in
+    ``kwargs`` always wins.
+    """
+    from tqdm import tqdm
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, 'isatty', None)
+    on_terminal = bool(isatty and isatty())
+    kwargs['disable'] = bool(kwargs.get('disable')) or not on_terminal
+    return tqdm(iterable, file=stream, **kwargs)

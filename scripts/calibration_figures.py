@@ -23,10 +23,10 @@ import matplotlib  # noqa: E402
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 from lct_ff.core.calibration import DEG, paper_eq23  # noqa: E402
 from lct_ff.core.mounting import angle_errors_deg, reconstruct_mounting  # noqa: E402
+from lct_ff.env import progress_bar as tqdm  # noqa: E402  (a bar only on a terminal)
 from lct_ff.sim.cases import (  # noqa: E402
     BenchConfig,
     mounting_record,

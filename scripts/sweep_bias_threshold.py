@@ -28,8 +28,8 @@ import matplotlib  # noqa: E402
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
+from lct_ff.env import progress_bar as tqdm  # noqa: E402  (a bar only on a terminal)
 from lct_ff.sim.table4 import DEG, Table4Config, run_table4  # noqa: E402
 
 THRESHOLDS_DEG_S = (0.0025, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, np.inf)

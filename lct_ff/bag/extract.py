@@ -11,9 +11,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from lct_ff.bag.reader import bag_info, iter_decoded
+from lct_ff.env import progress_bar
 
 #: value extractors by message type
 _VALUES = {
@@ -55,7 +55,7 @@ def load_streams(path, topics: Iterable[str] | None = None, progress: bool = Fal
     total = sum(info.topics[t].message_count for t in wanted)
     it = iter_decoded(path, wanted)
     if progress:
-        it = tqdm(it, total=total, desc='reading bag', unit='msg', leave=False)
+        it = progress_bar(it, total=total, desc='reading bag', unit='msg', leave=False)
     for raw, obj in it:
         stamps, logs, vals = rows[raw.topic]
         header = getattr(obj, 'header', None)

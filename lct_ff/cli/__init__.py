@@ -26,6 +26,31 @@ COMMAND_MODULES: list[str] = [
 ]
 
 
+class DefaultsOnceFormatter(argparse.HelpFormatter):
+    """Help that shows each option's default exactly once: appended as ``(default: X)`` unless
+    the help text already says what the default is, and never for a default that says nothing
+    (``None``, ``False`` of a flag, an empty list or string)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ''
+        d = action.default
+        if ('default' in text.lower() or d is argparse.SUPPRESS or d is None or d is False
+                or d == '' or d == [] or isinstance(action, argparse._SubParsersAction)
+                or not action.option_strings and action.nargs in ('?', '*')
+                and d in ([], None)):
+            return text
+        return f'{text} (default: %(default)s)' if text else 'default: %(default)s'
+
+
+def iter_parsers(parser: argparse.ArgumentParser):
+    """``parser`` and every sub-command parser below it."""
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                yield from iter_parsers(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='lct-ff',
@@ -33,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for p in iter_parsers(parser):      # one help layout everywhere (defaults shown once)
+        p.formatter_class = DefaultsOnceFormatter
     return parser
 
 

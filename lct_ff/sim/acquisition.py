@@ -416,8 +416,8 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     trace = None
     starts = range(0, n, chunk)
     if progress:
-        from tqdm import tqdm
-        starts = tqdm(starts, desc=f'acquire {cfg.pattern} ±{cfg.fou_half_angle_deg:g}°',
+        from lct_ff.env import progress_bar
+        starts = progress_bar(starts, desc=f'acquire {cfg.pattern} ±{cfg.fou_half_angle_deg:g}°',
                       unit='chunk')
     for a in starts:
         trials = list(range(a, min(n, a + chunk)))

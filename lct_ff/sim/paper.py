@@ -562,8 +562,8 @@ def _progress(enabled: bool, sc: PaperScenario):
     # a bar only on a terminal: piped or logged runs get none and skip tqdm's import (0.1 s)
     if not enabled or not sys.stderr.isatty():
         return _NoBar()
-    from tqdm import tqdm
-    return tqdm(total=sc.n_blocks, unit='block', unit_scale=True,
+    from lct_ff.env import progress_bar
+    return progress_bar(total=sc.n_blocks, unit='block', unit_scale=True,
                 desc=f'paper sim {sc.duration_s:g} s', leave=False)
 
 
