@@ -16,6 +16,7 @@ NODES = [
     'gyro_calibrator = lct_ff.nodes.gyro_calibrator:main',
     'attitude_propagator = lct_ff.nodes.attitude_propagator:main',
     'fsm_commander = lct_ff.nodes.fsm_commander:main',
+    'live_bridge = lct_ff.nodes.live_bridge:main',
 ]
 
 setup(

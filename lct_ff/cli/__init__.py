@@ -21,6 +21,7 @@ COMMAND_MODULES: list[str] = [
     'lct_ff.cli.bag',
     'lct_ff.cli.topic',
     'lct_ff.cli.bench',
+    'lct_ff.cli.live',
     'lct_ff.cli.analyze',
     'lct_ff.cli.regress',
 ]

@@ -1,0 +1,98 @@
+// A Foxglove WebSocket client built from Foxglove's own packages, run by test/test_foxglove.py.
+//
+// It connects to the live bridge as the Foxglove app does (@foxglove/ws-protocol client over the
+// `ws` WebSocket), subscribes to the requested topics and decodes every message the way
+// Foxglove decodes a ROS 2 channel: the channel's `ros2msg` schema parsed by @foxglove/rosmsg
+// (`parse(schema, {ros2: true})`), the CDR bytes read by @foxglove/rosmsg2-serialization's
+// MessageReader; a `protobuf` channel (the bridge's foxglove.FrameTransforms / SceneUpdate) is
+// decoded with protobufjs from the FileDescriptorSet in its schema, as Foxglove does.
+//
+// usage: node live_client.mjs URL TOPIC[,TOPIC...] COUNT TIMEOUT_MS
+// prints one JSON object: {"channels": [...], "messages": {topic: [decoded, ...]}}; exits 1 if
+// some topic did not deliver COUNT messages before TIMEOUT_MS (the object is printed anyway).
+import wsProtocol from "@foxglove/ws-protocol";
+import rosmsg from "@foxglove/rosmsg";
+import rosmsg2 from "@foxglove/rosmsg2-serialization";
+import protobuf from "protobufjs";
+import descriptor from "protobufjs/ext/descriptor/index.js";
+import WebSocket from "ws";
+
+import { toJson } from "./json.mjs";
+
+// CommonJS packages: their named exports come through the default import
+const { FoxgloveClient } = wsProtocol;
+const { parse } = rosmsg;
+const { MessageReader } = rosmsg2;
+
+const [url, topicList, countText, timeoutText] = process.argv.slice(2);
+if (!url || !topicList) {
+  console.error("usage: node live_client.mjs URL TOPIC[,TOPIC...] COUNT TIMEOUT_MS");
+  process.exit(2);
+}
+const topics = topicList.split(",");
+const count = Number(countText ?? 10);
+const timeoutMs = Number(timeoutText ?? 20000);
+
+function decoderFor(channel) {
+  if (channel.encoding === "cdr" && channel.schemaEncoding === "ros2msg") {
+    const reader = new MessageReader(parse(channel.schema, { ros2: true }));
+    return (data) => reader.readMessage(data);
+  }
+  if (channel.encoding === "protobuf" && channel.schemaEncoding === "protobuf") {
+    const bytes = Buffer.from(channel.schema, "base64");
+    const root = protobuf.Root.fromDescriptor(descriptor.FileDescriptorSet.decode(bytes));
+    const type = root.lookupType(channel.schemaName);
+    return (data) => type.toObject(type.decode(data), { longs: Number, defaults: true });
+  }
+  throw new Error(`${channel.topic}: no decoder for ${channel.encoding}/${channel.schemaEncoding}`);
+}
+
+// the foxglove-sdk server speaks `foxglove.sdk.v1` only; ws-protocol 0.8 offers
+// `foxglove.websocket.v1`: offer both, as the current Foxglove app does
+const ws = new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL, "foxglove.sdk.v1"]);
+const client = new FoxgloveClient({ ws });
+const channels = [];
+const decoders = new Map();
+const topicBySub = new Map();
+const messages = Object.fromEntries(topics.map((t) => [t, []]));
+const errors = [];
+
+function finish(code) {
+  process.stdout.write(toJson({ channels, messages, errors, protocol: ws.protocol }) + "\n");
+  try { client.close(); } catch { /* already closed */ }
+  process.exit(code);
+}
+const timer = setTimeout(() => finish(1), timeoutMs);
+
+client.on("error", (err) => errors.push(String(err?.message ?? err)));
+client.on("close", () => { if (errors.length) finish(1); });
+client.on("advertise", (newChannels) => {
+  for (const ch of newChannels) {
+    channels.push({ id: ch.id, topic: ch.topic, encoding: ch.encoding,
+                    schemaName: ch.schemaName, schemaEncoding: ch.schemaEncoding });
+    if (!topics.includes(ch.topic)) continue;
+    try {
+      decoders.set(ch.id, decoderFor(ch));
+    } catch (err) {
+      errors.push(String(err.message));
+      continue;
+    }
+    topicBySub.set(client.subscribe(ch.id), ch);
+  }
+});
+client.on("message", ({ subscriptionId, timestamp, data }) => {
+  const ch = topicBySub.get(subscriptionId);
+  if (!ch) return;
+  const box = messages[ch.topic];
+  if (box.length >= count) return;
+  try {
+    const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
+    box.push({ receive_time_ns: timestamp, message: decoders.get(ch.id)(bytes) });
+  } catch (err) {
+    errors.push(`${ch.topic}: ${err.message}`);
+  }
+  if (topics.every((t) => messages[t].length >= count)) {
+    clearTimeout(timer);
+    finish(errors.length ? 1 : 0);
+  }
+});
