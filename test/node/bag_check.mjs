@@ -101,4 +101,5 @@ for (const f of files) {
   failed ||= result.errors.length > 0;
   process.stdout.write(toJson(result) + "\n");
 }
-process.exit(failed ? 1 : 0);
+// no process.exit(): it would cut a piped stdout short; the exit code is set instead
+process.exitCode = failed ? 1 : 0;

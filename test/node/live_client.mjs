@@ -5,7 +5,8 @@
 // Foxglove decodes a ROS 2 channel: the channel's `ros2msg` schema parsed by @foxglove/rosmsg
 // (`parse(schema, {ros2: true})`), the CDR bytes read by @foxglove/rosmsg2-serialization's
 // MessageReader; a `protobuf` channel (the bridge's foxglove.FrameTransforms / SceneUpdate) is
-// decoded with protobufjs from the FileDescriptorSet in its schema, as Foxglove does.
+// decoded with protobufjs from the FileDescriptorSet in its schema, as Foxglove does; a `json`
+// channel (the pointing error) with JSON.parse.
 //
 // usage: node live_client.mjs URL TOPIC[,TOPIC...] COUNT TIMEOUT_MS
 // prints one JSON object: {"channels": [...], "messages": {topic: [decoded, ...]}}; exits 1 if
@@ -44,6 +45,10 @@ function decoderFor(channel) {
     const type = root.lookupType(channel.schemaName);
     return (data) => type.toObject(type.decode(data), { longs: Number, defaults: true });
   }
+  if (channel.encoding === "json") {
+    const text = new TextDecoder();
+    return (data) => JSON.parse(text.decode(data));
+  }
   throw new Error(`${channel.topic}: no decoder for ${channel.encoding}/${channel.schemaEncoding}`);
 }
 
@@ -57,10 +62,14 @@ const topicBySub = new Map();
 const messages = Object.fromEntries(topics.map((t) => [t, []]));
 const errors = [];
 
+let finished = false;
 function finish(code) {
-  process.stdout.write(toJson({ channels, messages, errors, protocol: ws.protocol }) + "\n");
+  if (finished) return;
+  finished = true;
   try { client.close(); } catch { /* already closed */ }
-  process.exit(code);
+  // exit only once the pipe has taken all of it (process.exit would cut it at 64 KiB)
+  process.stdout.write(toJson({ channels, messages, errors, protocol: ws.protocol }) + "\n",
+                       () => process.exit(code));
 }
 const timer = setTimeout(() => finish(1), timeoutMs);
 
