@@ -30,6 +30,8 @@ setup(
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'config', 'scenarios'),
          glob('config/scenarios/*.yaml')),
+        (os.path.join('share', package_name, 'config', 'foxglove'),
+         glob('config/foxglove/*.json')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*')),
     ],
     install_requires=['setuptools'],

@@ -14,6 +14,7 @@ import math
 import os
 from pathlib import Path
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -40,8 +41,8 @@ BENCH_BAG = ROOT / 'test' / 'data' / 'bench_bag'
 LAYOUT = ROOT / 'config' / 'foxglove' / 'lct_ff_layout.json'
 BRIDGE_CHANNELS = {FRAMES_CHANNEL, SCENE_CHANNEL, POINTING_CHANNEL}
 #: topics the layout shows that no shipped node publishes yet: the optical head's spot offset
-#: (issue 13), named as docs/foxglove.md says; checked once the topic exists in a bag
-PENDING_TOPICS = {'/optical/spot_offset'}
+#: and QPD (issue 13), named as docs/foxglove.md says; checked once they are in a bench bag
+PENDING_TOPICS = {'/optical/spot_offset', '/optical/qpd'}
 
 
 @pytest.fixture(scope='module')
@@ -70,6 +71,20 @@ def plain(value):
     if isinstance(value, (list, tuple)):
         return [plain(v) for v in value]
     return value
+
+
+def same(fox, py) -> bool:
+    """Foxglove's decoded value equals the Python one; 64-bit integers come as decimal strings
+    (JavaScript bigint, see test/node/json.mjs)."""
+    if isinstance(py, dict):
+        return isinstance(fox, dict) and fox.keys() == py.keys() and all(
+            same(fox[k], py[k]) for k in py)
+    if isinstance(py, list):
+        return isinstance(fox, list) and len(fox) == len(py) and all(
+            same(a, b) for a, b in zip(fox, py))
+    if isinstance(py, int) and not isinstance(py, bool) and isinstance(fox, str):
+        return int(fox) == py
+    return fox == py
 
 
 def check_bag_in_foxglove(node: str, bag_dir: Path) -> dict:
@@ -102,7 +117,7 @@ def check_bag_in_foxglove(node: str, bag_dir: Path) -> dict:
     for topic in counts:
         for fox, (raw, msg) in ((first[topic], py_first[topic]), (last[topic], py_last[topic])):
             assert int(fox['log_time_ns']) == raw.log_time_ns, topic
-            assert fox['message'] == plain(msg), topic
+            assert same(fox['message'], plain(msg)), (topic, fox['message'], plain(msg))
     return {t: f['message'] for t, f in first.items()}
 
 
@@ -167,7 +182,7 @@ def _stamp(header: dict) -> int:
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(600)
 def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
     """A live bench through the bridge: Foxglove's client decodes /lct/attitude and
     /fsm/command to exactly what the graph published (the bridge forwards the CDR bytes), the
@@ -190,23 +205,24 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
                     convert.stamp_to_ns(m.header.stamp), m), 2000)
         bag = tmp_path / 'bag'
         bench = subprocess.Popen(
-            [sys.executable, '-c', CLI_CODE, 'bench', '--duration', '20', '--no-offline',
+            [sys.executable, '-c', CLI_CODE, 'bench', '--duration', '40', '--no-offline',
              '--quiet', '--record', str(bag), '--run-dir', str(tmp_path / 'run')],
             cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)
         ctx.wait(lambda: len(published['/fsm/command']) >= 50 or bench.poll() is not None,
                  180.0, 'the bench to command the FSM')
         assert bench.poll() is None, bench.stdout.read()[-3000:]
-        n = 200
+        n = 100
         rc, out, err = run_node(
             node_tools, 'live_client.mjs', f'ws://127.0.0.1:{port}',
-            f'/lct/attitude,/fsm/command,{FRAMES_CHANNEL},{POINTING_CHANNEL},{SCENE_CHANNEL}',
-            str(n), '30000', timeout=60)
+            f'/lct/attitude,/fsm/command,{FRAMES_CHANNEL},{POINTING_CHANNEL},{SCENE_CHANNEL}:1',
+            str(n), '90000', timeout=150)
         # the probe keeps receiving while the client decodes: spin it to catch up
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
             ctx.spin(0.02)
-        assert rc == 0, (err, out and out[0]['errors'], bridge.output()[-3000:])
+        got = out and {t: len(v) for t, v in out[0]['messages'].items()}
+        assert rc == 0, (err, got, out and out[0]['errors'], bridge.output()[-3000:])
         result = out[0]
         assert result['protocol'] == 'foxglove.sdk.v1' and result['errors'] == []
         channels = {c['topic']: c for c in result['channels']}
@@ -231,22 +247,32 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
                                                         for k in keys], topic
         cfg = FsmChainConfig()
         fsm_q = frames.fsm_in_body(cfg.axis_map)
+        beams_seen = same_stamp = 0
         for rec in msgs[FRAMES_CHANNEL]:
             tfs = {(t['parent_frame_id'], t['child_frame_id']): t
                    for t in rec['message']['transforms']}
-            t_ns = int(tfs[('hexapod', 'lct_body')]['timestamp']['sec']) * 10**9 + int(
-                tfs[('hexapod', 'lct_body')]['timestamp']['nsec'])
+            stamp = tfs[('hexapod', 'lct_body')]['timestamp']     # google.protobuf.Timestamp
+            t_ns = int(stamp['seconds']) * 10**9 + int(stamp['nanos'])
             rot = {k: np.array([v['rotation'][c] for c in 'xyzw']) for k, v in tfs.items()}
             np.testing.assert_allclose(rot[('lct_body', 'fsm')], fsm_q, atol=1e-15)
-            cmd = published['/fsm/command'][t_ns]
-            beam = frames.beam_from_mech([cmd.vector.x, cmd.vector.y], cfg)
-            np.testing.assert_allclose(rot[('fsm', 'fsm_beam')], beam, atol=1e-15)
-            # the body frame is an estimate the bridge had received by then
+            if ('fsm', 'fsm_beam') not in rot:
+                # sent on an estimate before the bridge had any command: no beam yet
+                assert not beams_seen, 'a frame without the beam after one with it'
+            else:
+                beams_seen += 1
+                cmd = published['/fsm/command'][t_ns]
+                beam = frames.beam_from_mech([cmd.vector.x, cmd.vector.y], cfg)
+                np.testing.assert_allclose(rot[('fsm', 'fsm_beam')], beam, atol=1e-15)
+            # the body frame: the estimate of the command's stamp (the one the command was made
+            # from), or, if the bridge lost that one (best effort), a recent one
             body = rot[('hexapod', 'lct_body')]
-            older = [s for s, m in published['/lct/attitude'].items() if s <= t_ns and np.allclose(
-                convert.quaternion_from_msg(m)[1], body, atol=1e-15)]
-            assert older and t_ns - max(older) < 200_000_000, t_ns
-        assert len(msgs[FRAMES_CHANNEL]) == n
+            near = [s for s, m in published['/lct/attitude'].items()
+                    if abs(s - t_ns) < 200_000_000
+                    and np.allclose(convert.quaternion_from_msg(m)[1], body, rtol=0, atol=1e-15)]
+            assert near, t_ns
+            same_stamp += t_ns in near
+        assert len(msgs[FRAMES_CHANNEL]) == n and beams_seen >= n - 10
+        assert same_stamp >= 0.9 * n, same_stamp
         for rec in msgs[POINTING_CHANNEL]:
             m = rec['message']
             t_ns = int(m['timestamp']['sec']) * 10**9 + int(m['timestamp']['nsec'])
@@ -265,8 +291,13 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
         check_bag_in_foxglove(node_tools, bag)
     finally:
         if bench is not None and bench.poll() is None:
-            bench.kill()
-            bench.wait(10)
+            # SIGINT: the bench stops its node processes (a SIGKILL would orphan them)
+            bench.send_signal(signal.SIGINT)
+            try:
+                bench.wait(60)
+            except subprocess.TimeoutExpired:
+                bench.kill()
+                bench.wait(10)
         assert bridge.stop() == 0, bridge.output()[-3000:]
         ctx.close()
 

@@ -14,7 +14,8 @@ For Foxglove's 3D panel the bridge adds two channels of Foxglove's own schemas
   ``/lct/attitude``), ``hexapod → lct_body_truth`` (``/truth/attitude`` when the graph has
   it), ``lct_body → fsm`` (fixed, the Eq 10 axis map) and ``fsm → fsm_beam`` (the beam the
   commanded mirror angles of ``/fsm/command`` produce); :mod:`lct_ff.core.frames` computes
-  them, at most ``frames_rate_hz``.
+  them, at most ``frames_rate_hz``. Each set is stamped with a command's stamp and carries the
+  estimate of that stamp (the one the command was made from; the latest one if it was lost).
 - ``/foxglove/scene`` (``foxglove.SceneUpdate``): the terminal as a box in ``lct_body`` and
   its beam as an arrow along ``+z`` of ``fsm_beam``, both frame-locked (sent once a second).
 - ``/foxglove/pointing_error`` (JSON): the pointing error ``ε``, ``α`` (Eq 20-22,
@@ -183,6 +184,7 @@ class LiveBridgeNode(LctNode):
         self.forwarded: Counter[str] = Counter()
         self.rejected_frames = 0
         self._q_body = None
+        self._recent_body: dict[int, object] = {}
         self._q_truth = None
         self._beam_q = None
         self._last_frames_ns = 0
@@ -344,11 +346,18 @@ class LiveBridgeNode(LctNode):
             if role == 'fsm':
                 t_ns, mech = convert.vector3_from_msg(data, role)
                 self._beam_q = frames.beam_from_mech(mech[:2], self.fsm_config)
+                # the estimate the command was made from (same stamp), if it came in
+                q = self._recent_body.get(t_ns)
+                if q is not None:
+                    self._q_body = q
                 self._send_frames(t_ns)
             else:
                 t_ns, q = convert.quaternion_from_msg(data, role)
                 if role == 'attitude':
                     self._q_body = q
+                    self._recent_body[t_ns] = q
+                    if len(self._recent_body) > _PAIR_DEPTH:
+                        del self._recent_body[next(iter(self._recent_body))]
                     if self._beam_q is None:
                         self._send_frames(t_ns)
                     self._pair(t_ns, q, self._estimate_by_stamp, self._truth_by_stamp, True)
@@ -391,9 +400,9 @@ class LiveBridgeNode(LctNode):
                                     rotation=m.Quaternion(x=x, y=y, z=z, w=w))
 
         tfs = [tf(frames.REFERENCE_FRAME, frames.BODY_FRAME, self._q_body),
-               tf(frames.BODY_FRAME, frames.FSM_FRAME, self.fsm_q),
-               tf(frames.FSM_FRAME, frames.BEAM_FRAME,
-                  self._beam_q if self._beam_q is not None else (0.0, 0.0, 0.0, 1.0))]
+               tf(frames.BODY_FRAME, frames.FSM_FRAME, self.fsm_q)]
+        if self._beam_q is not None:      # no beam is drawn before the first command
+            tfs.append(tf(frames.FSM_FRAME, frames.BEAM_FRAME, self._beam_q))
         if self._q_truth is not None:
             tfs.append(tf(frames.REFERENCE_FRAME, frames.TRUTH_FRAME, self._q_truth))
         self.frames_channel.log(m.FrameTransforms(transforms=tfs))

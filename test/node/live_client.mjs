@@ -8,9 +8,12 @@
 // decoded with protobufjs from the FileDescriptorSet in its schema, as Foxglove does; a `json`
 // channel (the pointing error) with JSON.parse.
 //
-// usage: node live_client.mjs URL TOPIC[,TOPIC...] COUNT TIMEOUT_MS
+// usage: node live_client.mjs URL TOPIC[:COUNT][,TOPIC[:COUNT]...] COUNT TIMEOUT_MS
+// (COUNT after a topic overrides the default COUNT for it). TOPIC list "*" with COUNT 0:
+// subscribe to every channel, decode every message, keep only counts (a load test), and exit
+// 0 at TIMEOUT_MS with {"counts": {topic: n}}.
 // prints one JSON object: {"channels": [...], "messages": {topic: [decoded, ...]}}; exits 1 if
-// some topic did not deliver COUNT messages before TIMEOUT_MS (the object is printed anyway).
+// some topic did not deliver its count of messages before TIMEOUT_MS (printed anyway).
 import wsProtocol from "@foxglove/ws-protocol";
 import rosmsg from "@foxglove/rosmsg";
 import rosmsg2 from "@foxglove/rosmsg2-serialization";
@@ -30,8 +33,14 @@ if (!url || !topicList) {
   console.error("usage: node live_client.mjs URL TOPIC[,TOPIC...] COUNT TIMEOUT_MS");
   process.exit(2);
 }
-const topics = topicList.split(",");
 const count = Number(countText ?? 10);
+const wanted = Object.fromEntries(topicList.split(",").map((spec) => {
+  const [topic, n] = spec.split(":");
+  return [topic, n === undefined ? count : Number(n)];
+}));
+const everything = topicList === "*";
+const topics = everything ? [] : Object.keys(wanted);
+const counts = {};
 const timeoutMs = Number(timeoutText ?? 20000);
 
 function decoderFor(channel) {
@@ -68,8 +77,9 @@ function finish(code) {
   finished = true;
   try { client.close(); } catch { /* already closed */ }
   // exit only once the pipe has taken all of it (process.exit would cut it at 64 KiB)
-  process.stdout.write(toJson({ channels, messages, errors, protocol: ws.protocol }) + "\n",
-                       () => process.exit(code));
+  const result = everything ? { channels, counts, errors, protocol: ws.protocol }
+    : { channels, messages, errors, protocol: ws.protocol };
+  process.stdout.write(toJson(result) + "\n", () => process.exit(everything && !errors.length ? 0 : code));
 }
 const timer = setTimeout(() => finish(1), timeoutMs);
 
@@ -79,7 +89,7 @@ client.on("advertise", (newChannels) => {
   for (const ch of newChannels) {
     channels.push({ id: ch.id, topic: ch.topic, encoding: ch.encoding,
                     schemaName: ch.schemaName, schemaEncoding: ch.schemaEncoding });
-    if (!topics.includes(ch.topic)) continue;
+    if (!everything && !topics.includes(ch.topic)) continue;
     try {
       decoders.set(ch.id, decoderFor(ch));
     } catch (err) {
@@ -92,15 +102,20 @@ client.on("advertise", (newChannels) => {
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const ch = topicBySub.get(subscriptionId);
   if (!ch) return;
-  const box = messages[ch.topic];
-  if (box.length >= count) return;
+  const box = everything ? null : messages[ch.topic];
+  if (box && box.length >= wanted[ch.topic]) return;
   try {
     const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
-    box.push({ receive_time_ns: timestamp, message: decoders.get(ch.id)(bytes) });
+    const value = decoders.get(ch.id)(bytes);
+    if (everything) {
+      counts[ch.topic] = (counts[ch.topic] ?? 0) + 1;
+      return;
+    }
+    box.push({ receive_time_ns: timestamp, message: value });
   } catch (err) {
     errors.push(`${ch.topic}: ${err.message}`);
   }
-  if (topics.every((t) => messages[t].length >= count)) {
+  if (topics.every((t) => messages[t].length >= wanted[t])) {
     clearTimeout(timer);
     finish(errors.length ? 1 : 0);
   }
