@@ -313,6 +313,20 @@ def test_live_bridge_refuses_a_bad_fsm_file_and_names_it(tmp_path):
     assert 'fsm_params_file' in proc.stderr and str(bad) in proc.stderr, proc.stderr
 
 
+def test_live_bridge_refuses_a_port_in_use_and_names_it(tmp_path):
+    import socket
+    with socket.socket() as busy:
+        busy.bind(('127.0.0.1', 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        proc = subprocess.run(
+            [sys.executable, '-c', CLI_CODE, 'live', '--port', str(port)], cwd=ROOT,
+            env=child_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert f'cannot serve on 127.0.0.1:{port}' in proc.stderr and 'invalid parameter' in \
+        proc.stderr, proc.stderr
+
+
 def test_lct_ff_live_help_names_the_connection():
     proc = subprocess.run([sys.executable, '-c', CLI_CODE, 'live', '--help'], cwd=ROOT,
                           env={**os.environ, **child_env()}, capture_output=True, text=True,

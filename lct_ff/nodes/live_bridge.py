@@ -49,7 +49,7 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import LctNode
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.params import Param, ParameterSet, ParameterStartupError
 from lct_ff.nodes.recorder import import_message_type
 from lct_ff.nodes.runner import main_for
 
@@ -205,7 +205,9 @@ class LiveBridgeNode(LctNode):
                 name=f'lct_ff {self.get_fully_qualified_name()}', host=p['host'],
                 port=p['port'], server_listener=self.listener)
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
-            raise LctFfError(f'cannot serve on {p["host"]}:{p["port"]}: {exc}') from None
+            # exit 2 naming the parameters, like any other bad configuration
+            raise ParameterStartupError(f'host/port: cannot serve on {p["host"]}:{p["port"]} '
+                                        f'({exc})') from None
         self.port = self.server.port
         self.diag = Diagnostics(self, self._status)
         self.discover()
