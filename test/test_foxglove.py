@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 from ros_helpers import CLI_CODE, ROOT, NodeProcess, RosTestContext, child_env, wait_until
 
-from lct_ff.bag.reader import bag_files, bag_info, iter_decoded
+from lct_ff.bag import BagWriterSettings
+from lct_ff.bag.reader import bag_files, bag_info, iter_decoded, recover
 from lct_ff.core import frames
 from lct_ff.core.fsm import FsmChainConfig
 from lct_ff.core.metrics import error_vectors
@@ -124,6 +125,17 @@ def check_bag_in_foxglove(node: str, bag_dir: Path) -> dict:
 def test_shipped_bench_bag_opens_in_foxglove(node_tools):
     decoded = check_bag_in_foxglove(node_tools, BENCH_BAG)
     assert {'/lct/attitude', '/fsm/command', '/fsm/dac', '/gyro/bias'} <= set(decoded)
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'none'])
+def test_bench_bag_in_the_other_compressions_opens_in_foxglove(node_tools, tmp_path,
+                                                               compression):
+    """The recorder's other chunk compressions (lz4 through lz4js, none) decode too."""
+    out = tmp_path / f'bench_{compression}'
+    recover(bag_files(BENCH_BAG)[0], out, BagWriterSettings(compression=compression,
+                                                            flush_period_s=0.0))
+    decoded = check_bag_in_foxglove(node_tools, out)
+    assert set(decoded) == set(bag_info(BENCH_BAG).topics)
 
 
 def _resolve(message: dict, fields: str):
