@@ -17,12 +17,20 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
+import threading
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
-from ros_helpers import CLI_CODE, ROOT, NodeProcess, RosTestContext, child_env, wait_until
+from ros_helpers import (
+    CLI_CODE,
+    ROOT,
+    NodeProcess,
+    RosTestContext,
+    child_env,
+    poll_until,
+    wait_until,
+)
 
 from lct_ff.bag import BagWriterSettings
 from lct_ff.bag.reader import bag_files, bag_info, iter_decoded, recover
@@ -225,14 +233,28 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
                  180.0, 'the bench to command the FSM')
         assert bench.poll() is None, bench.stdout.read()[-3000:]
         n = 100
-        rc, out, err = run_node(
-            node_tools, 'live_client.mjs', f'ws://127.0.0.1:{port}',
-            f'/lct/attitude,/fsm/command,{FRAMES_CHANNEL},{POINTING_CHANNEL},{SCENE_CHANNEL}:1',
-            str(n), '90000', timeout=150)
-        # the probe keeps receiving while the client decodes: spin it to catch up
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
-            ctx.spin(0.02)
+        # the probe keeps receiving while the client decodes (its queue holds 10 s only)
+        stop = threading.Event()
+
+        def spin():
+            while not stop.is_set():
+                ctx.spin(0.02)
+
+        spinner = threading.Thread(target=spin, daemon=True)
+        spinner.start()
+        try:
+            rc, out, err = run_node(
+                node_tools, 'live_client.mjs', f'ws://127.0.0.1:{port}',
+                f'/lct/attitude,/fsm/command,{FRAMES_CHANNEL},{POINTING_CHANNEL},'
+                f'{SCENE_CHANNEL}:1', str(n), '90000', timeout=150)
+            # what the client decoded the probe receives too (reliable): wait for the last
+            got = {t: {_stamp(r['message']['header']) for r in out[0]['messages'][t]}
+                   for t in ('/lct/attitude', '/fsm/command')} if out else {}
+            poll_until(lambda: all(s in published[t] for t, ss in got.items() for s in ss),
+                       15.0)
+        finally:
+            stop.set()
+            spinner.join(10)
         got = out and {t: len(v) for t, v in out[0]['messages'].items()}
         assert rc == 0, (err, got, out and out[0]['errors'], bridge.output()[-3000:])
         result = out[0]
