@@ -173,3 +173,41 @@ def test_cli_json_and_plots(tmp_path, capsys):
 def test_cli_missing_bag_is_a_clean_error(tmp_path, capsys):
     assert cli_main(['analyze', str(tmp_path / 'nope'), '--quiet']) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def test_gaps_per_publisher_and_no_latency_without_header(tmp_path):
+    """/diagnostics from three nodes at 1 Hz, interleaved: no gap per publisher (the mixed
+    stream's irregular intervals counted ~2 per second before); a real 3 s gap of one node is
+    found; /rosout (no header) has no latency and prints '-', not nan."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rcl_interfaces.msg import Log
+
+    from lct_ff.bag.analysis import format_report
+    from lct_ff.nodes.convert import ns_to_stamp
+    path = tmp_path / 'diag'
+    with BagWriter(path) as w:
+        w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        w.add_topic('/rosout', 'rcl_interfaces/msg/Log')
+        for k in range(20):
+            for j, node in enumerate(('a', 'b', 'c')):
+                if node == 'c' and k in (10, 11):      # node c misses two reports
+                    continue
+                t = T0 + k * 1_000_000_000 + j * 137_000_000
+                m = DiagnosticArray(status=[DiagnosticStatus(name=node)])
+                m.header.stamp = ns_to_stamp(t)
+                w.write('/diagnostics', serialize_message(m), t + 1_000_000, t)
+                log = Log(name=node, msg=f'{k}')
+                log.stamp = ns_to_stamp(t)
+                w.write('/rosout', serialize_message(log), t + 500_000, t)
+    report = analyze(path)
+    d = report['topics']['/diagnostics']
+    assert set(d['publishers']) == {'a', 'b', 'c'}
+    assert d['publishers']['a'] == {**d['publishers']['a'], 'count': 20, 'gaps': 0}
+    assert d['publishers']['c']['count'] == 18 and d['publishers']['c']['gaps'] == 1
+    assert d['gaps'] == 1 and d['max_gap_s'] == pytest.approx(3.0)
+    assert d['latency_ms']['p50'] == pytest.approx(1.0)
+    r = report['topics']['/rosout']
+    assert 'latency_ms' not in r and r['gaps'] == 1 and set(r['publishers']) == {'a', 'b', 'c'}
+    text = format_report(report)
+    row = next(ln for ln in text.splitlines() if ln.startswith('/rosout'))
+    assert 'nan' not in text and row.split()[-2:] == ['-', '-'], row

@@ -6,7 +6,8 @@
   (``‖RMSE_ε‖`` = norm of the per-axis RMSE, ``RMSE_α``), in degrees.
 - Euler-angle errors (Eq 9, 3-2-1) as in Table 4: mean absolute error ``μ_θ`` and standard
   deviation ``σ_θ`` per axis and pooled, in degrees.
-- Topic rates (by header stamps), gaps, stamp order, and latency (receive time - stamp).
+- Topic rates (by header stamps), gaps, stamp order (per publisher where a topic has several),
+  and latency (receive time - stamp; topics with a header only).
 
 As for the paper's Table 2 (``docs/reproduction-notes.md#table-2-modelling-choices``), estimates
 are held (zero-order hold) onto the reference grid (:mod:`lct_ff.core.metrics`); on the simulated
@@ -86,8 +87,26 @@ def table4_stats(euler_err_rad: np.ndarray) -> dict:
             'pooled_std_abs_deg': float(a.std())}
 
 
+def _interval_stats(t: np.ndarray, gap_factor: float) -> dict:
+    """Rate, median interval, largest gap, gaps (> ``gap_factor`` x median), order of stamps."""
+    dt = np.diff(t) * 1e-9
+    span = (t.max() - t.min()) * 1e-9
+    med = float(np.median(dt))
+    return {'rate_hz': float((t.size - 1) / span) if span > 0 else math.inf,
+            'median_interval_s': med, 'max_gap_s': float(dt.max()),
+            'gaps': int(np.sum(dt > gap_factor * med)) if med > 0 else 0,
+            'out_of_order': int(np.sum(dt < 0)), 'duplicates': int(np.sum(dt == 0))}
+
+
 def topic_stats(s: Stream, gap_factor: float = 1.5) -> dict:
-    """Count, rate by stamps, gaps (> ``gap_factor`` × median interval), order, latency."""
+    """Count, rate by stamps, gaps (> ``gap_factor`` × median interval), order, latency.
+
+    A topic with several publishers that its messages name (``/diagnostics``: one array per
+    node, ``/rosout``: one logger per node) is judged per publisher: interleaved 1 Hz streams
+    are not one irregular stream, so gaps, order and duplicates are those of each publisher's
+    own messages (summed; ``publishers`` holds each one's figures), while the rate is the
+    topic's. Latency (receive time - header stamp) only for topics with a header.
+    """
     n = len(s)
     out: dict = {'type': s.type, 'count': n}
     if n == 0:
@@ -96,14 +115,22 @@ def topic_stats(s: Stream, gap_factor: float = 1.5) -> dict:
     out['first_stamp_ns'] = int(t[0])
     out['last_stamp_ns'] = int(t[-1])
     if n >= 2:
-        dt = np.diff(t) * 1e-9
-        span = (t.max() - t.min()) * 1e-9
-        med = float(np.median(dt))
-        out.update({
-            'rate_hz': float((n - 1) / span) if span > 0 else math.inf,
-            'median_interval_s': med, 'max_gap_s': float(dt.max()),
-            'gaps': int(np.sum(dt > gap_factor * med)) if med > 0 else 0,
-            'out_of_order': int(np.sum(dt < 0)), 'duplicates': int(np.sum(dt == 0))})
+        out.update(_interval_stats(t, gap_factor))
+    if s.publisher is not None:
+        groups = {}
+        for key in dict.fromkeys(s.publisher):
+            tk = t[s.publisher == key]
+            g = {'count': int(tk.size)}
+            if tk.size >= 2:
+                g.update(_interval_stats(tk, gap_factor))
+            groups[str(key)] = g
+        out['publishers'] = groups
+        for k in ('gaps', 'out_of_order', 'duplicates'):
+            out[k] = int(sum(g.get(k, 0) for g in groups.values()))
+        out['max_gap_s'] = max((g.get('max_gap_s', 0.0) for g in groups.values()), default=0.0)
+        out['median_interval_s'] = float(np.median(
+            [g['median_interval_s'] for g in groups.values() if 'median_interval_s' in g]
+            or [math.nan]))
     if s.has_header:
         lat = (s.log_ns - s.stamp_ns) * 1e-6
         out['latency_ms'] = {'mean': float(lat.mean()), 'p50': float(np.percentile(lat, 50)),
@@ -193,10 +220,16 @@ def format_report(report: dict) -> str:
              f'{"topic":<22}{"type":<38}{"count":>7}{"rate Hz":>9}{"gaps":>6}'
              f'{"max gap s":>11}{"lat p50 ms":>11}{"lat p99 ms":>11}']
     for t, s in report['topics'].items():
-        lat = s.get('latency_ms', {})
+        lat = s.get('latency_ms')
+        # no header, no latency: '-' rather than nan
+        p50, p99 = (f'{lat["p50"]:>11.2f}', f'{lat["p99"]:>11.2f}') if lat else \
+            (f'{"-":>11}', f'{"-":>11}')
         lines.append(f'{t:<22}{s["type"]:<38}{s["count"]:>7}{s.get("rate_hz", 0):>9.2f}'
-                     f'{s.get("gaps", 0):>6}{s.get("max_gap_s", 0):>11.4f}'
-                     f'{lat.get("p50", math.nan):>11.2f}{lat.get("p99", math.nan):>11.2f}')
+                     f'{s.get("gaps", 0):>6}{s.get("max_gap_s", 0):>11.4f}{p50}{p99}')
+        for name, g in s.get('publishers', {}).items() if len(s.get('publishers', {})) > 1 \
+                else ():
+            lines.append(f'  {name:<58}{g["count"]:>7}{g.get("rate_hz", 0):>9.2f}'
+                         f'{g.get("gaps", 0):>6}{g.get("max_gap_s", 0):>11.4f}')
     att = report.get('attitude', {})
     lines.append('')
     if 'error' in att:
