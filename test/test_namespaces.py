@@ -87,9 +87,11 @@ def test_ns_remap_moves_the_node_and_its_topics(tmp_path):
         assert [convert.stamp_to_ns(m.header.stamp) for m in out] == \
             [T0 + k * DT for k in range(k1, k1 + n)]
         assert ros.received['/lct/attitude'] == []
-        ros.wait(lambda: ros.diagnostics('attitude_propagator') is not None, 15.0,
+        # its status on the absolute /diagnostics, named with its namespace
+        ros.wait(lambda: ros.diagnostics('bench/attitude_propagator') is not None, 15.0,
                  'its status on the absolute /diagnostics')
-        keys = ros.diagnostics('attitude_propagator')['values']
+        assert ros.diagnostics('attitude_propagator') is None
+        keys = ros.diagnostics('bench/attitude_propagator')['values']
         assert 'rate_hz/lct/attitude' in keys and not any('//' in k for k in keys), keys
     finally:
         code = node.stop()

@@ -1,7 +1,8 @@
 """Health reporting on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz).
 
 Each node owns one :class:`Diagnostics`; it counts what the node published and rejected and
-publishes a ``DiagnosticStatus`` named after the node once a second. Keys are flat strings
+publishes a ``DiagnosticStatus`` named after the node (with its namespace outside the root
+namespace: ``bench/gyro_driver``) once a second. Keys are flat strings
 (``rate_hz/gyro/rate``, ``rejected/nan``, ``age_s/adcs``) so a monitor can parse them.
 Unexpected exceptions caught in the node's callbacks (:func:`lct_ff.nodes.base.guarded`) are
 kept in the node's :class:`CallbackErrors` and merged into every report.
@@ -223,7 +224,7 @@ class Diagnostics:
         errors = getattr(self._node, 'callback_errors', None)    # LctNode: always present
         if errors is not None:
             level, message = errors.apply(level, message, kv)
-        return DiagnosticStatus(level=level, name=self._node.get_name(), message=message,
+        return DiagnosticStatus(level=level, name=status_name(self._node), message=message,
                                 hardware_id=self._hardware_id, values=kv)
 
     def publish(self) -> None:
@@ -232,6 +233,14 @@ class Diagnostics:
         msg.status = [self.status()]
         self._pub.publish(msg)
         self.reports += 1
+
+
+def status_name(node) -> str:
+    """The name a node reports under on the (absolute, shared) ``/diagnostics``: its name in
+    the root namespace (``gyro_driver``), else with its namespace (``bench/gyro_driver``), so
+    two namespaced graphs in one domain stay apart."""
+    ns = node.get_namespace().strip('/')
+    return f'{ns}/{node.get_name()}' if ns else node.get_name()
 
 
 def _fmt(v) -> str:
