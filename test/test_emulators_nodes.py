@@ -3,6 +3,7 @@ running gyro_driver, and fsm_commander's serial output holding the DAC limits.""
 from __future__ import annotations
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -76,13 +77,14 @@ def test_fsm_commander_serial_output_holds_the_dac_limits(tmp_path, ctx):
     port = PtyPort(tmp_path / 'ttyLCT')
     port.plug()
     node = NodeProcess('fsm_commander', overrides={
-        'output': 'serial', 'serial_port': str(port.link_path)}, log_dir=tmp_path)
+        'output': 'serial', 'serial_port': str(port.link_path), 'max_command_age_s': 10.0},
+        log_dir=tmp_path)
     dec, frames = fr.FrameDecoder(), []
     try:
         pub = ctx.publisher(QuaternionStamped, '/lct/attitude')
         ctx.wait(lambda: pub.get_subscription_count() > 0, 60.0, 'fsm_commander to subscribe')
         rng = np.random.default_rng(3)
-        t0 = 1_000_000_000_000
+        t0 = time.time_ns()           # host-clock stamps: the stale-command rule ages them
         sent = 0
         for k in range(300):
             # attitudes from tiny to absurd (up to 90 deg off target), and malformed ones

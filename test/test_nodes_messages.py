@@ -3,6 +3,7 @@ rejected, counted on /diagnostics, never crashes a node and never corrupts its e
 node's output equals the core fed with the good messages only. Stale ADCS and gyro gaps are
 reported while the propagator keeps propagating."""
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -205,14 +206,19 @@ def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
 
 def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
     node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
-                       overrides={'pattern': 'none'}, log_dir=tmp_path)
+                       overrides={'pattern': 'none', 'max_command_age_s': 10.0},
+                       log_dir=tmp_path)
     try:
-        ros.subscribe(Vector3Stamped, '/fsm/command')
-        ros.subscribe(Vector3Stamped, '/fsm/dac')
+        for topic in ('/fsm/command', '/fsm/dac'):
+            if topic not in ros.received:          # one subscription per topic per module
+                ros.subscribe(Vector3Stamped, topic)
         pub = ros.publisher(QuaternionStamped, '/lct/attitude')
         pub_target = ros.publisher(QuaternionStamped, '/lct/target_attitude', LATCHED_QOS)
         ros.wait_matched(pub, 1, 30.0)
         ros.wait_matched(pub_target, 1, 30.0)
+        # stamps on the host clock (the stale-command rule ages them against it), with a
+        # max_command_age_s wide enough for the waits below
+        T0 = (time.time_ns() // DT + 1) * DT
         import yaml
         cfg = FsmChainConfig.from_params(
             yaml.safe_load(open('config/fsm.yaml'))['fsm_commander']['ros__parameters'])
@@ -262,6 +268,37 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
         feed.sync(25)
         dac = convert.vector3_batch(feed.out[:25])[1]
         np.testing.assert_array_equal(dac[20:, :2], [e.dac for e in expected[20:]])
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
+    """A command computed from a sample older than max_command_age_s never reaches /fsm/dac
+    (the codes the mirror gets); it is counted, and still published on /fsm/command."""
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
+                       overrides={'pattern': 'none', 'max_command_age_s': 0.5},
+                       log_dir=tmp_path)
+    try:
+        for topic in ('/fsm/command', '/fsm/dac'):
+            if topic not in ros.received:          # one subscription per topic per module
+                ros.subscribe(Vector3Stamped, topic)
+        cmd, dac = ros.received['/fsm/command'], ros.received['/fsm/dac']
+        n_cmd0, n_dac0 = len(cmd), len(dac)
+        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        ros.wait_matched(pub, 1, 30.0)
+        now = time.time_ns()
+        # 10 samples from 2.6 s ago (a backlog, as in the issue), then 10 fresh ones
+        old = [now - 2_600_000_000 + k * DT for k in range(10)]
+        fresh = [now + k * DT for k in range(10)]
+        for t in old + fresh:
+            pub.publish(convert.quaternion_stamped(t, _q([0.0, 1e-4, 0.0]), 'lct_body'))
+        ros.wait(lambda: len(cmd) >= n_cmd0 + 20, 20.0, '20 computed commands')
+        ros.wait(lambda: len(dac) >= n_dac0 + 10, 20.0, '10 sent commands')
+        sent = [convert.stamp_to_ns(m.header.stamp) for m in dac[n_dac0:]]
+        assert sent == fresh                       # none of the stale ones, all fresh ones
+        d = _wait_diag(ros, 'fsm_commander',
+                       lambda d: d['values'].get('stale_commands_withheld') == '10')
+        assert d['values']['commands_sent'] == '10'
     finally:
         assert node.stop() == 0, node.output()
 

@@ -6,6 +6,12 @@ stamp, ``/fsm/command`` (Vector3Stamped: x, y mechanical mirror angles, rad; z =
 ``/fsm/dac`` (Vector3Stamped: x, y DAC codes; z = the :class:`lct_ff.core.fsm.Limit` flags of
 the sample as a number, 0 when no limit acted).
 
+No stale command reaches the mirror (:mod:`lct_ff.core.staleness`): a command computed from a
+sample older than ``max_command_age_s`` at send time (host clock; the node clock under
+``use_sim_time``) is withheld from the output *and* from ``/fsm/dac`` (the codes the mirror
+gets), so the mirror holds its last command; it is counted (``stale_commands_withheld`` on
+``/diagnostics``) and still published on ``/fsm/command`` (every command computed).
+
 All the mathematics is :class:`lct_ff.core.fsm.FsmFeedForward` (pointing error against the
 target, Eq 10 axis map, telescope, fold-mirror inverse, range and slew limits, Eq 18 DAC
 polynomial, DAC range) with a search pattern from :mod:`lct_ff.core.patterns` superposed
@@ -27,6 +33,7 @@ import numpy as np
 from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
 from lct_ff.core.patterns import pattern_from_params
 from lct_ff.core.quaternion import as_quaternion
+from lct_ff.core.staleness import DEFAULT_MAX_COMMAND_AGE_S, StaleCommandGuard, StalePolicy
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import load_plugins
@@ -46,6 +53,11 @@ from lct_ff.nodes.runner import main_for
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}
+
+
+#: the node reports WARN this long after it withheld a stale command (then OK again: the count
+#: stays on /diagnostics)
+STALE_WARN_S = 5.0
 
 
 def register_output(name: str, factory) -> None:
@@ -95,6 +107,9 @@ PARAMS = [
     Param('compensate', True, 'Superpose the feed-forward compensation (false: bare pattern).'),
     Param('target_attitude', [0.0, 0.0, 0.0, 1.0], 'Target attitude [x, y, z, w] (unit, '
           'scalar last) until one arrives on /lct/target_attitude.', length=4),
+    Param('max_command_age_s', DEFAULT_MAX_COMMAND_AGE_S, 'A command computed from a sample '
+          'older than this at send time (s) is withheld: the mirror holds its last command.',
+          min_value=1e-4, max_value=10.0),
     Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
           read_only=True),
     Param('frame_id', 'fsm', 'Frame id of /fsm/command and /fsm/dac.', read_only=True),
@@ -143,6 +158,9 @@ class FsmCommanderNode(LctNode):
         self.gate = StampGate()
         self.target_gate = StampGate()
         self.latency = LatencyHistogram()
+        self.stale = StaleCommandGuard(StalePolicy(self.params['max_command_age_s']))
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.last_withheld_ns = None
         self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
         self.w_cmd = convert.Vector3StampedWriter(self.params['frame_id'])
@@ -159,6 +177,8 @@ class FsmCommanderNode(LctNode):
     def _on_change(self, changed: dict) -> None:
         if 'compensate' in changed:
             self.ff.compensate = bool(changed['compensate'])
+        if 'max_command_age_s' in changed:
+            self.stale.policy = StalePolicy(changed['max_command_age_s'])
         if 'target_attitude' in changed:
             self.q_target = self._target_from_params()
             self.target_source = 'parameter'
@@ -179,9 +199,19 @@ class FsmCommanderNode(LctNode):
         t_ns, q = got
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
-        if self.output is not None:             # the hardware first: it moves the mirror
+        now_ns = self.now_ns() if self.sim_time else time.time_ns()
+        fresh = self.stale.check(t_ns, now_ns)
+        if fresh and self.output is not None:   # the hardware first: it moves the mirror
             self.output.send(t_ns, dac, cmd.limits)
         self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
+        if not fresh:
+            # computed from old data (a backlog, a stall): the mirror holds its last command
+            self.last_withheld_ns = now_ns
+            self.get_logger().warning(
+                f'withheld a command computed from a sample {(now_ns - t_ns) * 1e-9:.3f} s old '
+                f'(max_command_age_s {self.stale.policy.max_command_age_s:g}); '
+                f'{self.stale.n_withheld} withheld so far', throttle_duration_sec=5.0)
+            return
         # gyro sample stamp -> command sent, host clock (meaningful when stamps are host time)
         self.latency.add((time.time_ns() - t_ns) * 1e-6)
         self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
@@ -190,12 +220,18 @@ class FsmCommanderNode(LctNode):
     def _status(self):
         values = {'commands': self.ff.n_steps, 'saturated': self.ff.n_saturated,
                   'target_source': self.target_source,
-                  'compensate': self.ff.compensate}
+                  'compensate': self.ff.compensate,
+                  'stale_commands_withheld': self.stale.n_withheld,
+                  'commands_sent': self.stale.n_sent}
         values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
         if not self.get_parameter('use_sim_time').value:
             values.update(self.latency.summary())
         if self.ff.n_steps == 0:
             return WARN, 'waiting for /lct/attitude', values
+        if self.last_withheld_ns is not None and \
+                (time.time_ns() - self.last_withheld_ns) < STALE_WARN_S * 1e9:
+            return WARN, (f'{self.stale.n_withheld} stale commands withheld (older than '
+                          f'{self.stale.policy.max_command_age_s:g} s)'), values
         if self.ff.n_saturated:
             return WARN, f'{self.ff.n_saturated} of {self.ff.n_steps} commands limited', values
         return OK, 'commanding', values
