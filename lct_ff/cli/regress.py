@@ -219,7 +219,14 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
                                 lambda s: rate_key_by_stamp.get(s, 0) + 1)
             events = sorted([(log, 0, m) for log, _, m in rec['/lct/target_attitude']]
                             + [(k, 1, m) for k, m in keyed], key=lambda e: (e[0], e[1]))
+            # the re-run checks the chain's arithmetic, not the recording's timing: each command
+            # is "sent" at its sample's stamp, so the stale-command rule withholds none
+            from lct_ff.nodes.convert import quaternion_from_msg
+            now = [0]
+            fsm.send_clock_ns = lambda: now[0]
             for _, kind, msg in events:
+                if kind == 1:
+                    now[0] = quaternion_from_msg(msg)[0]
                 (fsm.on_target if kind == 0 else fsm.on_attitude)(msg)
             new = {t: list(cap.get(t, [])) for t in OUTPUT_TOPICS}
     finally:

@@ -160,6 +160,10 @@ class FsmCommanderNode(LctNode):
         self.latency = LatencyHistogram()
         self.stale = StaleCommandGuard(StalePolicy(self.params['max_command_age_s']))
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        #: the send-time clock the stale rule ages samples against (ns): the host clock the
+        #: stamps are taken on, the node clock (/clock) under use_sim_time; a deterministic
+        #: re-run (lct-ff regress) sets its own
+        self.send_clock_ns = self.now_ns if self.sim_time else time.time_ns
         self.last_withheld_ns = None
         self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
@@ -199,7 +203,7 @@ class FsmCommanderNode(LctNode):
         t_ns, q = got
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
-        now_ns = self.now_ns() if self.sim_time else time.time_ns()
+        now_ns = self.send_clock_ns()
         fresh = self.stale.check(t_ns, now_ns)
         if fresh and self.output is not None:   # the hardware first: it moves the mirror
             self.output.send(t_ns, dac, cmd.limits)
