@@ -17,6 +17,7 @@ NODES = [
     'attitude_propagator = lct_ff.nodes.attitude_propagator:main',
     'fsm_commander = lct_ff.nodes.fsm_commander:main',
     'live_bridge = lct_ff.nodes.live_bridge:main',
+    'optical_head = lct_ff.nodes.optical_head:main',
 ]
 
 setup(

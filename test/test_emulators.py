@@ -168,3 +168,49 @@ def test_motion_starts_at_an_epoch_set_later_on_its_sample_grid(tmp_path):
     # of >= 40 samples are within 0.003)
     assert abs(w[~after][:, 0].mean()) < 0.003
     assert abs(w[t > epoch + 0.05][:, 0].mean() - rate[0]) < 0.003
+
+
+def test_frames_queued_before_start_and_after_a_stall_are_discarded(tmp_path):
+    """The backlog the issue found (3.8 s of frames queued before the graph formed, processed
+    as a burst): samples taken before the consumer started, and samples older than
+    max_sample_age_s when released (after a stall), are dropped and counted, never returned."""
+    t0 = time.time()
+    truth = MotionTruth(DampedSinusoid(amplitude_rad_s=0.02), t_epoch_s=t0, duration_s=60.0,
+                        dt_s=1e-3)
+    emu = TerminalEmulator(tmp_path / 'ttyLCT', truth, TerminalEmulatorConfig(seed=2))
+    emu.start()
+    be = SerialGyroBackend(LinkConfig(str(emu.port.link_path), backoff=FAST),
+                           ClockSyncConfig(min_latency_s=0.0), max_sample_age_s=0.1)
+    # the link reads from the moment it opens; nobody polls for 1.5 s (the graph forming)
+    n0 = len(emu.snapshot()['samples_sent'])
+    _wait(lambda: len(emu.snapshot()['samples_sent']) >= n0 + 300, 10.0)
+    started = time.time()
+    be.start(started)
+    got, ages = [], []
+
+    def take():
+        now = time.time()
+        new = be.poll(now)
+        ages.extend(now - r.t_s for r in new)
+        got.extend(new)
+    try:
+        _wait(lambda: take() or len(got) >= 200, 15.0)
+        assert be.discarded_before_start >= 250            # the queued 1.5 s, not returned
+        assert all(r.t_s >= started for r in got)
+        # a stall of the consumer (0.5 s without a poll) while the MCU keeps sending
+        n_before = be.discarded_stale
+        stall_end = time.time() + 0.5
+        _wait(lambda: time.time() >= stall_end, 5.0)
+        n_got = len(got)
+        _wait(lambda: take() or len(got) >= n_got + 40, 10.0)
+        diag = be.diagnostics()
+    finally:
+        be.close()
+        emu.stop()
+    # the burst: ~0.5 s x 200 Hz = 100 samples, less the last 0.1 s that are still fresh
+    assert be.discarded_stale - n_before >= 50
+    assert max(ages) <= 0.1                                # nothing older was ever returned
+    assert diag['discarded_before_start'] == be.discarded_before_start
+    assert diag['discarded_stale'] == be.discarded_stale
+    with pytest.raises(LctFfError, match='max_sample_age_s'):
+        SerialGyroBackend(LinkConfig(str(tmp_path / 'none')), max_sample_age_s=0.0)

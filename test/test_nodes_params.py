@@ -29,6 +29,14 @@ BAD_STARTUP = [
     ('fsm_commander', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
     ('fsm_commander', {'target_attitude': [0.0, 0.0, 0.0, 0.0]}, 'target_attitude'),
     ('fsm_commander', {'output': 'laser'}, "'output'"),
+    ('fsm_commander', {'max_command_age_s': 0.0}, 'max_command_age_s'),
+    ('optical_head', {'fov_half_angle_deg': -1.0}, 'fov_half_angle_deg'),
+    ('optical_head', {'mirror_damping': float('nan')}, 'mirror_damping'),
+    ('optical_head', {'mirror_bandwidth_hz': float('inf')}, 'mirror_bandwidth_hz'),
+    ('optical_head', {'tracking_threshold': 1.0}, 'tracking_threshold'),
+    ('optical_head', {'beacon_lab': [float('nan'), 0.0, 0.0]}, 'beacon_lab'),
+    ('optical_head', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
+    ('optical_head', {'scenario': 'loop'}, "'scenario'"),
 ]
 
 
@@ -51,7 +59,7 @@ def ros():
 NODE_CLASSES = {'adcs_source': 'AdcsSourceNode', 'gyro_driver': 'GyroDriverNode',
                 'gyro_calibrator': 'GyroCalibratorNode',
                 'attitude_propagator': 'AttitudePropagatorNode',
-                'fsm_commander': 'FsmCommanderNode'}
+                'fsm_commander': 'FsmCommanderNode', 'optical_head': 'OpticalHeadNode'}
 
 
 @pytest.mark.parametrize('module, overrides, needle', BAD_STARTUP,

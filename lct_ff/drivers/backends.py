@@ -62,12 +62,23 @@ class SerialGyroBackend:
         gyro frame at the configured baud rate.
     link : TerminalLink, optional
         An existing link (tests); otherwise one is opened.
+    started_at_s : float, optional
+        Host time the consumer started (s; or call :meth:`start` later). Samples taken before
+        it were queued in the link before anyone listened (the link reads from the moment it
+        opens): discarded and counted (``discarded_before_start``).
+    max_sample_age_s : float, optional
+        A sample older than this (s, host clock) when it is released is discarded and counted
+        (``discarded_stale``): the burst after a stall, and the samples held while the clock
+        mapping settles. Processing them would only produce commands from old data (the
+        ``fsm_commander`` withholds those too, but the backlog would delay the live samples
+        behind it). None: keep every sample.
     """
 
     GYRO_FRAME_BYTES = fr.HEADER_SIZE + 10 + fr.CRC_SIZE + 2      # COBS overhead + delimiter
 
     def __init__(self, link_config: LinkConfig, clock_config: ClockSyncConfig | None = None,
-                 *, link: TerminalLink | None = None):
+                 *, link: TerminalLink | None = None, started_at_s: float | None = None,
+                 max_sample_age_s: float | None = None):
         if clock_config is None:
             clock_config = ClockSyncConfig(
                 min_latency_s=link_config.frame_time_s(self.GYRO_FRAME_BYTES))
@@ -80,9 +91,18 @@ class SerialGyroBackend:
         self.held_dropped = 0
         self._held: list = []
         self._last_opens = 0
+        self.started_at_s = started_at_s
+        if max_sample_age_s is not None and not (math.isfinite(max_sample_age_s)
+                                                 and max_sample_age_s > 0):
+            raise LctFfError(f'max_sample_age_s must be a positive number of seconds or None, '
+                             f'got {max_sample_age_s!r}')
+        self.max_sample_age_s = max_sample_age_s
+        self.discarded_before_start = 0
+        self.discarded_stale = 0
 
     def poll(self, now_s: float | None = None) -> list[GyroReading]:
-        """Samples received since the last call, oldest first (``now_s`` is unused).
+        """Samples received since the last call, oldest first (``now_s``: host time, s, for
+        ``max_sample_age_s``; the current time when None).
 
         After start-up and after every reconnect or MCU restart, samples are held until the
         clock mapping has one complete bin (``bin_s``, 1 s): the offset found from the first few
@@ -116,8 +136,27 @@ class SerialGyroBackend:
                 temperature_c=float(temperature_c_from_counts(msg.temp_counts)),
                 seq=frame.seq, fs_sel=msg.fs_sel))
         self._held.clear()
+        out = self._discard_old(out, time.time() if now_s is None else now_s)
         self.samples += len(out)
         return out
+
+    def start(self, now_s: float) -> None:
+        """The consumer starts now (host time, s): samples taken before are discarded."""
+        self.started_at_s = float(now_s)
+
+    def _discard_old(self, readings: list, now_s: float) -> list:
+        """Drop (and count) samples queued before the start and samples too old to use."""
+        if self.started_at_s is None and self.max_sample_age_s is None:
+            return readings
+        keep = []
+        for r in readings:
+            if self.started_at_s is not None and r.t_s < self.started_at_s:
+                self.discarded_before_start += 1
+            elif self.max_sample_age_s is not None and now_s - r.t_s > self.max_sample_age_s:
+                self.discarded_stale += 1
+            else:
+                keep.append(r)
+        return keep
 
     def _restart_mapping(self) -> None:
         self.clock.reset()
@@ -129,6 +168,8 @@ class SerialGyroBackend:
         d = self.link.stats()
         d.update(samples=self.samples, mcu_restarts=self.mcu_restarts,
                  clock_settled=self.clock.settled, held_dropped=self.held_dropped,
+                 discarded_before_start=self.discarded_before_start,
+                 discarded_stale=self.discarded_stale,
                  clock_drift_ppm=self.clock.drift_ppm if self.clock.synced else math.nan,
                  clock_refits=self.clock.refits, mcu_wraps=self.unwrap.wraps)
         if self.status is not None:

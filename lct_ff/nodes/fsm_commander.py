@@ -7,10 +7,13 @@ stamp, ``/fsm/command`` (Vector3Stamped: x, y mechanical mirror angles, rad; z =
 the sample as a number, 0 when no limit acted).
 
 No stale command reaches the mirror (:mod:`lct_ff.core.staleness`): a command computed from a
-sample older than ``max_command_age_s`` at send time (host clock; the node clock under
-``use_sim_time``) is withheld from the output *and* from ``/fsm/dac`` (the codes the mirror
-gets), so the mirror holds its last command; it is counted (``stale_commands_withheld`` on
-``/diagnostics``) and still published on ``/fsm/command`` (every command computed).
+sample older than ``max_command_age_s`` at send time (host clock) is withheld from the output
+*and* from ``/fsm/dac`` (the codes the mirror gets), so the mirror holds its last command; it
+is counted (``stale_commands_withheld`` on ``/diagnostics``) and still published on
+``/fsm/command`` (every command computed). Under
+``use_sim_time`` (a bag replay, possibly faster than real time, where ages on the bag clock say
+nothing about the data's freshness) the rule applies only when an actuator ``output`` is set,
+against the node clock.
 
 All the mathematics is :class:`lct_ff.core.fsm.FsmFeedForward` (pointing error against the
 target, Eq 10 axis map, telescope, fold-mirror inverse, range and slew limits, Eq 18 DAC
@@ -164,6 +167,7 @@ class FsmCommanderNode(LctNode):
         #: stamps are taken on, the node clock (/clock) under use_sim_time; a deterministic
         #: re-run (lct-ff regress) sets its own
         self.send_clock_ns = self.now_ns if self.sim_time else time.time_ns
+        self.stale_rule = not self.sim_time or self.params['output'] != 'none'
         self.last_withheld_ns = None
         self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
@@ -204,7 +208,7 @@ class FsmCommanderNode(LctNode):
         cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
         now_ns = self.send_clock_ns()
-        fresh = self.stale.check(t_ns, now_ns)
+        fresh = self.stale.check(t_ns, now_ns) if self.stale_rule else True
         if fresh and self.output is not None:   # the hardware first: it moves the mirror
             self.output.send(t_ns, dac, cmd.limits)
         self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
@@ -226,7 +230,7 @@ class FsmCommanderNode(LctNode):
                   'target_source': self.target_source,
                   'compensate': self.ff.compensate,
                   'stale_commands_withheld': self.stale.n_withheld,
-                  'commands_sent': self.stale.n_sent}
+                  'commands_sent': self.stale.n_sent, 'stale_rule': self.stale_rule}
         values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
         if not self.get_parameter('use_sim_time').value:
             values.update(self.latency.summary())

@@ -60,6 +60,10 @@ class _NodeGyroBackend:
         self.inner = backend
 
     def poll(self, now_ns: int):
+        if self.inner.started_at_s is None:
+            # the node starts consuming now: what the link queued since it opened (before the
+            # graph formed and the epoch was set) is a backlog, not live data
+            self.inner.start(now_ns / NS_PER_S)
         return self.inner.poll(now_ns / NS_PER_S)
 
     def diagnostics(self) -> dict:
@@ -89,6 +93,11 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
               max_value=60.0, read_only=True),
         Param('clock_window_bins', 30, 'Bins the clock drift is fitted over.', min_value=2,
               max_value=10000, read_only=True),
+        Param('max_sample_age_s', 0.1, 'A sample older than this (s) when it is released '
+              '(the burst after a stall, the first second while the clock mapping settles) is '
+              'discarded and counted; samples taken before the node first polls (queued since '
+              'the port opened) always are.',
+              min_value=1e-3, max_value=60.0, read_only=True),
     ]
     p = _param_set(node, specs)
     link = LinkConfig(p['serial_port'], int(p['serial_baudrate']))
@@ -97,7 +106,8 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
         lat = link.frame_time_s(SerialGyroBackend.GYRO_FRAME_BYTES)
     clock = ClockSyncConfig(bin_s=p['clock_bin_s'], window_bins=int(p['clock_window_bins']),
                             min_latency_s=lat)
-    return _NodeGyroBackend(SerialGyroBackend(link, clock))
+    return _NodeGyroBackend(SerialGyroBackend(link, clock,
+                                              max_sample_age_s=p['max_sample_age_s']))
 
 
 # --------------------------------------------------------------------------------------------
@@ -117,6 +127,10 @@ class _NodeAdcsBackend:
         return ''
 
     def poll(self, now_ns: int):
+        if self.inner.started_at_s is None:
+            # the node starts consuming now: what the link queued since it opened (before the
+            # graph formed and the epoch was set) is a backlog, not live data
+            self.inner.start(now_ns / NS_PER_S)
         return self.inner.poll(now_ns / NS_PER_S)
 
     def diagnostics(self) -> dict:

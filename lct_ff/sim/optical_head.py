@@ -412,3 +412,98 @@ def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
     return {'offset_rad': off, 'residual_rad': np.where(valid, rho, np.nan),
             'sum_signal': s, 'in_fov': valid & (s >= cfg.tracking_threshold),
             'theta_mech_rad': np.where(valid[:, None], mech, np.nan), 'valid': valid}
+
+
+# --------------------------------------------------------------------------------------------
+# the stream form the optical_head node runs (real time, on the gyro grid from the epoch)
+# --------------------------------------------------------------------------------------------
+#: status codes of a reading (the ``z`` of /optical/qpd)
+STATUS_OK, STATUS_NO_FSM, STATUS_FSM_STALE = 0, 1, 2
+
+
+def qpd_noise_at(seed: int, k) -> np.ndarray:
+    """Standard normals of the sum-signal noise at grid indices ``k`` (deterministic in k).
+
+    Drawn in blocks of 1000 from generators seeded by ``(seed, k // 1000)``, so a node that
+    evaluates grid points one at a time and the offline twin that evaluates them all at once
+    draw the same value for the same index.
+    """
+    k = np.atleast_1d(np.asarray(k, np.int64))
+    out = np.empty(k.size)
+    for b in np.unique(k // 1000):
+        z = np.random.default_rng([int(seed), int(b)]).standard_normal(1000)
+        m = (k // 1000) == b
+        out[m] = z[k[m] % 1000]
+    return out
+
+
+class OpticalHeadStream:
+    """The optical head on the grid ``epoch + k · period``: DAC codes in, QPD readings out.
+
+    ``apply_dac(t_ns, dac)`` when a command reaches the mirror (its arrival time);
+    ``poll(now_ns)`` returns the readings of every grid point at or before
+    ``now_ns − eval_delay_ns`` not yet read, as ``(k, stamp_ns, QpdReading, status)``. The
+    delay lets every command applied before a grid point arrive before that point is read, so
+    a reading does not depend on when the node's timer fired. The truth is the exact motion on
+    the same grid (``truth_at(k) -> (N, 4)``, e.g. :class:`lct_ff.sim.streams.TruthStream.at`).
+    A command older than ``fsm_timeout_ns`` at a grid point (or none yet) makes that reading
+    invalid: status :data:`STATUS_FSM_STALE` / :data:`STATUS_NO_FSM`, never in FOV.
+    """
+
+    def __init__(self, cfg: OpticalHeadConfig, truth_at, epoch_ns: int, period_ns: int, *,
+                 eval_delay_ns: int, fsm_timeout_ns: int, noise_seed: int = 0):
+        self.cfg = cfg
+        self.head = OpticalHead(cfg)
+        self.truth_at = truth_at
+        self.epoch_ns, self.period_ns = int(epoch_ns), int(period_ns)
+        self.eval_delay_ns, self.fsm_timeout_ns = int(eval_delay_ns), int(fsm_timeout_ns)
+        self.noise_seed = int(noise_seed)
+        self.next_k = 0
+        self._pending: list[tuple[int, np.ndarray]] = []   # commands not yet applied
+        self.last_cmd_ns: int | None = None
+        self.n_dropped_dac = 0
+
+    def start_at(self, now_ns: int) -> None:
+        """Read only grid points after ``now_ns`` (a node started after the epoch)."""
+        if now_ns > self.epoch_ns:
+            self.next_k = int((now_ns - self.epoch_ns) // self.period_ns + 1)
+
+    def apply_dac(self, t_ns: int, dac) -> bool:
+        d = np.asarray(dac, float)
+        if d.shape != (2,) or not np.all(np.isfinite(d)):
+            self.n_dropped_dac += 1
+            return False
+        if self._pending and t_ns < self._pending[-1][0]:
+            t_ns = self._pending[-1][0]                    # arrival order is time order
+        self._pending.append((int(t_ns), d))
+        return True
+
+    def close(self) -> None:
+        pass
+
+    def poll(self, now_ns: int) -> list:
+        k_last = (int(now_ns) - self.eval_delay_ns - self.epoch_ns) // self.period_ns
+        if k_last < self.next_k:
+            return []
+        ks = np.arange(self.next_k, k_last + 1)
+        q = self.truth_at(ks)
+        noise = qpd_noise_at(self.noise_seed, ks) if self.cfg.qpd_noise > 0 else None
+        out = []
+        for i, k in enumerate(ks):
+            t_ns = self.epoch_ns + int(k) * self.period_ns
+            while self._pending and self._pending[0][0] <= t_ns:
+                t_c, d = self._pending.pop(0)
+                self.head.apply_dac((t_c - self.epoch_ns) * 1e-9, d)
+                self.last_cmd_ns = t_c
+            r = self.head.observe((t_ns - self.epoch_ns) * 1e-9, q[i],
+                                  None if noise is None else float(noise[i]))
+            status = STATUS_OK
+            if self.last_cmd_ns is None:
+                status = STATUS_NO_FSM
+            elif t_ns - self.last_cmd_ns > self.fsm_timeout_ns:
+                status = STATUS_FSM_STALE
+                r = QpdReading(r.t_s, r.offset_rad, r.residual_rad, r.sum_signal, False,
+                               r.theta_mech_rad, False)
+            out.append((int(k), t_ns, r, status))
+        self.next_k = int(k_last) + 1
+        return out

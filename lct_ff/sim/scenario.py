@@ -22,7 +22,7 @@ __all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'as_times',
            'motion_from_file', 'scenario_motion']
 
 #: the named scenarios of the source nodes, the emulators and the bench
-SCENARIOS = ('paper', 'case1', 'case2', 'turntable', 'hold', 'file')
+SCENARIOS = ('paper', 'case1', 'case2', 'hil', 'turntable', 'hold', 'file')
 
 
 @runtime_checkable
@@ -196,6 +196,10 @@ def scenario_motion(name: str, scenario_file: str = ''):
         # the Table 4 case 2 bursts; an hour of them (a node does not know the run length)
         from lct_ff.sim.cases import BurstManoeuvre
         return BurstManoeuvre(duration_s=3600.0)
+    if name == 'hil':
+        # the Section IV.C HIL manoeuvres (spot centred at the start); an hour of them
+        from lct_ff.sim.hil_experiment import HilManoeuvre
+        return HilManoeuvre(duration_s=3600.0)
     if name == 'file':
         return motion_from_file(scenario_file)
     raise LctFfError(f'scenario must be one of {", ".join(SCENARIOS)}, got {name!r}')

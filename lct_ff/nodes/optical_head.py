@@ -1,0 +1,229 @@
+"""``optical_head``: the emulated optical ground support equipment and QPD (where the beam lands).
+
+Subscribes ``fsm/dac`` (Vector3Stamped: x, y DAC codes, the codes the mirror gets; a command is
+applied when it arrives here, which stands in for the wire to the mirror driver). Publishes, on
+the gyro grid ``epoch + k / rate_hz`` (the stamps of the gyro samples in simulation):
+
+- ``optical/spot_offset`` (Vector3Stamped, frame ``qpd``): x, y the spot offset on the QPD as
+  ex-aperture angles (rad), z its magnitude (rad, the pointing residual); NaN when invalid;
+- ``optical/qpd`` (Vector3Stamped, frame ``qpd``): x the normalised sum signal, y the in-FOV
+  flag (1.0 when the sum is at or above ``tracking_threshold``, else 0.0), z the status (0 ok,
+  1 no FSM command yet, 2 the last FSM command is older than ``fsm_timeout_s``): a missing
+  input is reported and never counted as in FOV.
+
+All the mathematics is :class:`lct_ff.sim.optical_head.OpticalHeadStream` (DAC → Eq 18
+inverse → second-order mirror → exact fold-mirror optics → spot against the lab-fixed beacon →
+QPD); the true attitude is the scenario's exact motion from the common epoch (``epoch_ns``,
+set by the bench like the sources'), the same motion the simulated sources and the hexapod
+emulator move through. Readings are made ``eval_delay_s`` behind real time so that every command
+applied before a grid point has arrived when that point is read. The FSM chain parameters (DAC
+polynomial, telescope, fold angle, axis map) are the fsm_commander's (the bench copies them).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from geometry_msgs.msg import Vector3Stamped
+import numpy as np
+
+from lct_ff.core.fsm import FsmChainConfig
+from lct_ff.errors import LctFfError
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import (
+    EPOCH_DESCRIPTION,
+    STREAM_QOS,
+    EpochSource,
+    LctNode,
+    frame_param_check,
+)
+from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.runner import main_for
+from lct_ff.sim.optical_head import (
+    STATUS_FSM_STALE,
+    STATUS_NO_FSM,
+    OpticalHeadConfig,
+    OpticalHeadStream,
+)
+from lct_ff.sim.scenario import SCENARIOS, scenario_motion
+from lct_ff.sim.streams import TruthStream
+
+SPOT_TOPIC = 'optical/spot_offset'
+QPD_TOPIC = 'optical/qpd'
+
+_CHAIN = FsmChainConfig().to_params()
+_HEAD = OpticalHeadConfig()
+#: the FSM chain parameters shared with fsm_commander (same names, same defaults)
+CHAIN_KEYS = ('axis_map', 'magnification', 'static_angle_deg', 'theta_mech_max_deg',
+              'slew_rate_max_rad_s', 'dac_min', 'dac_max', 'dac_round', 'dac_coeffs_x',
+              'dac_coeffs_y')
+HEAD_KEYS = ('fov_half_angle_deg', 'tracking_threshold', 'qpd_noise', 'mirror_bandwidth_hz',
+             'mirror_damping', 'mirror_stop_deg', 'beacon_lab')
+
+PARAMS = [
+    Param('backend', 'sim', 'Where the true attitude comes from: sim (the scenario\'s exact '
+          'motion from the epoch).', choices=('sim',), read_only=True),
+    Param('scenario', 'hil', 'The motion of the emulated lab (as adcs_source / gyro_driver).',
+          choices=SCENARIOS, read_only=True),
+    Param('scenario_file', '', 'Scenario YAML file when scenario is file.', read_only=True),
+    Param('rate_hz', 200.0, 'Reading rate (Hz): the gyro rate.', min_value=1.0,
+          max_value=2000.0, read_only=True),
+    Param('epoch_ns', 0, EPOCH_DESCRIPTION, min_value=-1, max_value=2 ** 62),
+    Param('seed', 1, 'Seed of the sum-signal noise.', min_value=0, max_value=2 ** 31 - 1,
+          read_only=True),
+    Param('eval_delay_s', 0.05, 'A grid point is read this long after it (s), so that every '
+          'command applied before it has arrived.', min_value=0.0, max_value=1.0,
+          read_only=True),
+    Param('fsm_timeout_s', 0.1, 'A reading whose last FSM command is older than this (s) is '
+          'invalid (FSM input missing, not in FOV).', min_value=1e-3, max_value=10.0,
+          read_only=True),
+    Param('fov_half_angle_deg', math.degrees(_HEAD.fov_half_angle_rad), 'QPD field-of-view '
+          'half-angle, ex-aperture (deg).', min_value=1e-6, max_value=5.0, read_only=True),
+    Param('tracking_threshold', _HEAD.tracking_threshold, 'In FOV when the normalised sum '
+          'signal is at least this.', min_value=1e-6, max_value=0.999999, read_only=True),
+    Param('qpd_noise', _HEAD.qpd_noise, 'Sum-signal noise, standard deviation (normalised).',
+          min_value=0.0, max_value=1.0, read_only=True),
+    Param('mirror_bandwidth_hz', _HEAD.mirror_bandwidth_hz, 'Natural frequency of the mirror\'s '
+          'second-order response (Hz).', min_value=1e-3, max_value=1e5, read_only=True),
+    Param('mirror_damping', _HEAD.mirror_damping, 'Damping ratio of that response.',
+          min_value=0.05, max_value=0.95, read_only=True),
+    Param('mirror_stop_deg', 0.0, 'Mechanical stops (deg); 0 = theta_mech_max_deg.',
+          min_value=0.0, max_value=15.0, read_only=True),
+    Param('beacon_lab', [0.0, 0.0, 0.0], 'Beacon direction in the lab frame; [0, 0, 0] = the '
+          'boresight at the identity attitude (spot centred at the start).', length=3,
+          read_only=True),
+    Param('axis_map', list(_CHAIN['axis_map']), 'Eq 10 axis map (as fsm_commander).', length=9,
+          read_only=True),
+    Param('magnification', float(_CHAIN['magnification']), 'Eq 11 magnification (as '
+          'fsm_commander).', min_value=0.01, max_value=1000.0, read_only=True),
+    Param('static_angle_deg', math.degrees(_CHAIN['static_angle_rad']), 'Fold angle (deg, as '
+          'fsm_commander).', min_value=10.0, max_value=80.0, read_only=True),
+    Param('theta_mech_max_deg', math.degrees(_CHAIN['theta_mech_max_rad']), 'Mechanical range '
+          '(deg, as fsm_commander).', min_value=1e-4, max_value=15.0, read_only=True),
+    Param('slew_rate_max_rad_s', float(_CHAIN['slew_rate_max_rad_s']), 'As fsm_commander.',
+          min_value=1e-6, max_value=1e4, read_only=True),
+    Param('dac_min', float(_CHAIN['dac_min']), 'As fsm_commander.', read_only=True),
+    Param('dac_max', float(_CHAIN['dac_max']), 'As fsm_commander.', read_only=True),
+    Param('dac_round', bool(_CHAIN['dac_round']), 'As fsm_commander.', read_only=True),
+    Param('dac_coeffs_x', list(_CHAIN['dac_coeffs_x']), 'Eq 18 polynomial, x (as '
+          'fsm_commander).', length=4, read_only=True),
+    Param('dac_coeffs_y', list(_CHAIN['dac_coeffs_y']), 'Eq 18 polynomial, y (as '
+          'fsm_commander).', length=4, read_only=True),
+    Param('frame_id', 'qpd', 'Frame id of optical/spot_offset and optical/qpd.',
+          read_only=True),
+]
+
+
+def head_config(values: dict) -> OpticalHeadConfig:
+    """The :class:`OpticalHeadConfig` of the node's parameters (LctFfError naming the bad one)."""
+    try:
+        fsm = FsmChainConfig.from_params({k: values[k] for k in CHAIN_KEYS})
+    except LctFfError as exc:
+        raise LctFfError(f'FSM chain parameters: {exc}') from None
+    return OpticalHeadConfig.from_params({k: values[k] for k in HEAD_KEYS}, fsm)
+
+
+def _validate(values: dict) -> None:
+    head_config(values)
+    scenario_motion(values['scenario'], values['scenario_file'])
+    frame_param_check('frame_id', values['frame_id'])
+
+
+def _sim_backend(node, params: dict, epoch_ns: int) -> OpticalHeadStream:
+    period_ns = round(1e9 / params['rate_hz'])
+    truth = TruthStream(scenario_motion(params['scenario'], params['scenario_file']),
+                        period_ns, block=max(8, int(params['rate_hz'] // 4)))
+    return OpticalHeadStream(head_config(params), truth.at, epoch_ns, period_ns,
+                             eval_delay_ns=round(params['eval_delay_s'] * 1e9),
+                             fsm_timeout_ns=round(params['fsm_timeout_s'] * 1e9),
+                             noise_seed=params['seed'])
+
+
+class OpticalHeadNode(EpochSource, LctNode):
+    """Thin node over :class:`lct_ff.sim.optical_head.OpticalHeadStream`."""
+
+    NODE_NAME = 'optical_head'
+    BACKENDS = {'sim': _sim_backend}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = ParameterSet(self, PARAMS, self._validate, on_change=self.epoch_changed)
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        frame = self.params['frame_id']
+        self.pub_spot = self.create_publisher(Vector3Stamped, SPOT_TOPIC, STREAM_QOS)
+        self.pub_qpd = self.create_publisher(Vector3Stamped, QPD_TOPIC, STREAM_QOS)
+        self.w_spot = convert.Vector3StampedWriter(frame)
+        self.w_qpd = convert.Vector3StampedWriter(frame)
+        self.diag = Diagnostics(self, self._status)
+        self.n_read = self.n_in_fov = 0
+        self.n_no_fsm = self.n_fsm_stale = self.n_rejected = 0
+        self.sum_sq = 0.0
+        self.n_valid = 0
+        self.last_status = None
+        self.period_ns = round(1e9 / self.params['rate_hz'])
+        self.create_subscription(Vector3Stamped, 'fsm/dac', self.on_dac, STREAM_QOS, raw=True)
+        self.init_epoch()
+
+    def _validate(self, values: dict) -> None:
+        _validate(values)
+        self.check_epoch_change(values)
+
+    def _arrival_ns(self) -> int:
+        return self.now_ns() if self.sim_time else time.time_ns()
+
+    def on_dac(self, msg: bytes) -> None:
+        t_arrive = self._arrival_ns()
+        try:
+            _, v = convert.vector3_from_msg(msg)
+        except LctFfError as exc:
+            self.n_rejected += 1
+            self.diag.reject('dac_malformed', str(exc))
+            return
+        if self.backend is None:
+            return
+        if not self.backend.apply_dac(t_arrive, np.asarray(v[:2], float)):
+            self.n_rejected += 1
+            self.diag.reject('dac_malformed', f'non-finite DAC codes {v[:2]}')
+
+    def on_tick(self) -> None:
+        now = self.now_ns()
+        if not self.backend_ready(now):
+            return
+        for _, t_ns, r, status in self.backend.poll(now):
+            self.pub_spot.publish(self.w_spot.fill(
+                t_ns, (r.offset_rad[0], r.offset_rad[1], r.residual_rad)))
+            self.pub_qpd.publish(self.w_qpd.fill(
+                t_ns, (r.sum_signal, 1.0 if r.in_fov else 0.0, float(status))))
+            self.diag.count(QPD_TOPIC, t_ns)
+            self.n_read += 1
+            self.n_in_fov += bool(r.in_fov)
+            self.n_no_fsm += status == STATUS_NO_FSM
+            self.n_fsm_stale += status == STATUS_FSM_STALE
+            if r.valid:
+                self.n_valid += 1
+                self.sum_sq += r.residual_rad ** 2
+            self.last_status = status
+
+    def _status(self):
+        values = {'readings': self.n_read, 'in_fov': self.n_in_fov,
+                  'in_fov_fraction': (self.n_in_fov / self.n_read) if self.n_read else 0.0,
+                  'residual_rms_urad': (math.sqrt(self.sum_sq / self.n_valid) * 1e6
+                                        if self.n_valid else float('nan')),
+                  'missing_fsm/none_yet': self.n_no_fsm, 'missing_fsm/stale': self.n_fsm_stale,
+                  'rejected_dac': self.n_rejected}
+        if self.backend is None:
+            return WARN, 'waiting for the epoch (or the first /clock)', values
+        if self.last_status == STATUS_FSM_STALE:
+            return WARN, (f'no FSM command for more than {self.params["fsm_timeout_s"]:g} s: '
+                          'readings not counted as in FOV'), values
+        if self.n_read and self.last_status == STATUS_NO_FSM:
+            return WARN, 'no FSM command yet: readings not counted as in FOV', values
+        return OK, 'reading the QPD', values
+
+
+main = main_for(OpticalHeadNode)
+
+if __name__ == '__main__':
+    sys.exit(main())
