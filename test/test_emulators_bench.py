@@ -50,8 +50,10 @@ def test_terminal_received_attitudes_and_fsm_commands(summary):
     assert e['terminal_rx_bad'] == 0
     # one ADCS frame per second of the run (+ lead time), forwarded by adcs_source
     assert e['adcs_frames_received'] >= DURATION_S - 1
-    # every FSM command the commander produced went out over the serial link
-    assert e['fsm_frames_received'] >= 0.95 * summary['fsm_commands']
+    # every FSM command the commander sent went out over the serial link (a command computed
+    # from a sample older than max_command_age_s is withheld by design, never sent)
+    withheld = int(summary['nodes']['fsm_commander']['values']['stale_commands_withheld'])
+    assert e['fsm_frames_received'] >= 0.95 * (summary['fsm_commands'] - withheld)
     lo, hi = e['fsm_dac_min'], e['fsm_dac_max']
     limits = summary['parameters']['fsm_commander']
     assert min(lo) >= limits.get('dac_min', 0.0) and max(hi) <= limits.get('dac_max', 65535.0)

@@ -127,10 +127,6 @@ class _NodeAdcsBackend:
         return ''
 
     def poll(self, now_ns: int):
-        if self.inner.started_at_s is None:
-            # the node starts consuming now: what the link queued since it opened (before the
-            # graph formed and the epoch was set) is a backlog, not live data
-            self.inner.start(now_ns / NS_PER_S)
         return self.inner.poll(now_ns / NS_PER_S)
 
     def diagnostics(self) -> dict:
