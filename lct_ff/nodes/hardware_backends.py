@@ -93,10 +93,12 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
               max_value=60.0, read_only=True),
         Param('clock_window_bins', 30, 'Bins the clock drift is fitted over.', min_value=2,
               max_value=10000, read_only=True),
-        Param('max_sample_age_s', 0.1, 'A sample older than this (s) when it is released '
-              '(the burst after a stall, the first second while the clock mapping settles) is '
-              'discarded and counted; samples taken before the node first polls (queued since '
-              'the port opened) always are.',
+        Param('max_sample_age_s', 1.0, 'A sample older than this (s) when it is released '
+              '(the burst after a stall longer than this) is discarded and counted; samples '
+              'taken before the node first polls (queued since the port opened) always are. '
+              'Shorter bursts are kept: the propagator needs every sample to integrate '
+              'through the stall (a dropped 0.1 s at the paper scenario rates costs degrees '
+              'until the next ADCS update), and fsm_commander withholds their commands.',
               min_value=1e-3, max_value=60.0, read_only=True),
     ]
     p = _param_set(node, specs)
