@@ -1,0 +1,408 @@
+"""The bench run: node processes launched and placed, the monitor spun, the common epoch set.
+
+:class:`BenchOptions` says what was asked for; :class:`BenchGraph` merges the parameters
+(:mod:`lct_ff.bench.config`), starts every node of the graph as its own process (or all in one,
+``composed``) with the chain's processes on their CPUs (:func:`placement`), waits until the graph
+has formed, sets the common epoch on the sources, runs, drains, and stops every process with
+SIGINT.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from lct_ff.bench.config import (
+    GRAPH,
+    GRAPH_ENDPOINTS,
+    SOURCES,
+    config_dir,
+    merged_parameters,
+    reference_rate_for,
+    write_ros_yaml,
+)
+from lct_ff.bench.monitor import Monitor
+from lct_ff.env import apply_safe_defaults
+from lct_ff.errors import LctFfError
+
+__all__ = ['CHAIN_ONE_CORE_MAX_HZ', 'BenchGraph', 'BenchOptions', 'placement']
+
+
+@dataclass
+class BenchOptions:
+    """What ``lct-ff bench`` was asked for (None: take it from the config file)."""
+
+    config: Path | None = None
+    duration_s: float | None = None
+    rate_hz: float | None = None
+    composed: bool = False
+    executor: str = 'events'
+    #: SCHED_FIFO priority of the chain's processes (NodeSpec.chain; the whole process
+    #: when composed); 0 = normal scheduling
+    rt_priority: int = 0
+    #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
+    #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
+    chain_cpus: str = 'auto'
+    #: CPU wake-up latency limit (us) the bench holds while it runs (Linux PM QoS,
+    #: :class:`lct_ff.nodes.runner.CpuWakeupLatency`; 0: idle CPUs poll); None: no request
+    cpu_wakeup_latency_us: int | None = 0
+    #: the chain's nodes yield the CPU after each sample they pass on
+    #: (:func:`lct_ff.nodes.base.hand_off`); False starts them with ``--no-handoff``
+    handoff: bool = True
+    lead_s: float | None = None
+    startup_timeout_s: float = 90.0
+    run_dir: Path | None = None
+    offline: bool = True
+    specs: list = field(default_factory=lambda: list(GRAPH))
+    extra_overrides: dict = field(default_factory=dict)
+    quiet: bool = False
+    #: topics the bench process watches (None: all); fewer leave more CPU to the graph
+    monitor_topics: tuple | None = None
+    #: bench hooks by summary key (e.g. ``{'hil': lct_ff.bench.hil.HilEmulation()}``): objects
+    #: with ``prepare(params, duration_s, run_dir)`` (before the nodes start; may edit the node
+    #: parameters in place), ``set_epoch(epoch_ns)``, ``stop() -> dict`` (after the nodes) and
+    #: ``summarise(msgs, t0_ns, t1_ns) -> dict`` (stored under the key); an optional
+    #: ``LEAD_S`` lengthens the time from fixing the epoch to the epoch
+    hooks: dict = field(default_factory=dict)
+
+
+def _log(opts: BenchOptions, text: str) -> None:
+    if not opts.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _child_env(domain_id: int | None) -> dict:
+    env = apply_safe_defaults(os.environ.copy())
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+def _commands(opts: BenchOptions, params_file: Path,
+              rate_hz: float) -> list[tuple[str, list[str]]]:
+    ros = ['--ros-args', '--params-file', str(params_file)]
+    exe = ['--executor', opts.executor]
+    # options of the chain's processes only
+    chain_opts = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
+    chain_opts += [] if opts.handoff else ['--no-handoff']
+    chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
+    on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
+    elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
+    if opts.composed:
+        names = ','.join(f'{s.module}:{s.class_name}' for s in opts.specs)
+        return [('composed', [sys.executable, '-m', 'lct_ff.nodes.composed', '--nodes', names,
+                              *exe, *chain_opts, *on_chain, *ros])]
+    return [(s.name, [sys.executable, '-m', s.module, *exe,
+                      *((chain_opts + on_chain) if s.chain else elsewhere), *ros])
+            for s in opts.specs]
+
+
+#: multi-process chains at or below this gyro rate fit on one core (~27 % of it at 200 Hz;
+#: at 1 kHz they need ~110 % and are left to the scheduler)
+CHAIN_ONE_CORE_MAX_HZ = 250.0
+
+
+def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set]:
+    """``(CPUs of the chain's processes, CPUs of the other nodes)``; empty sets: no pinning.
+
+    ``'auto'``: with two or more CPUs allowed, the chain gets the last one and the other nodes
+    the rest, when the chain fits on one core (composed, or multi-process at up to
+    :data:`CHAIN_ONE_CORE_MAX_HZ`); otherwise nothing is pinned. ``'none'``: nothing is
+    pinned. A list (``'1'``, ``'2-3'``): the chain gets those CPUs, the other nodes the rest.
+    Measured on 2 cores at 200 Hz (docs/nodes.md): median 1.03-1.32 ms, p99 2.3-3.9 ms (10 of
+    14 runs <= 3 ms), 26.5-32 % CPU pinned, against 1.25-1.45 ms, 2.5-4.1 ms (3 of 8) and
+    31-36 % unpinned. The bench process itself moves to the other CPUs while it watches.
+    """
+    from lct_ff.nodes.runner import available_cpus
+    allowed = set(os.sched_getaffinity(0))
+    if chain_cpus == 'none':
+        return set(), set()
+    if chain_cpus == 'auto':
+        if len(allowed) < 2 or (not composed and rate_hz > CHAIN_ONE_CORE_MAX_HZ):
+            return set(), set()
+        chain = {max(allowed)}
+    else:
+        chain = available_cpus(chain_cpus, '--chain-cpus')
+    return chain, allowed - chain
+
+
+def _cpu_list(cpus: set) -> str:
+    return ','.join(map(str, sorted(cpus)))
+
+
+class BenchGraph:
+    """The running graph of one bench run: node processes, the monitor, the common epoch.
+
+    Use as a context manager (``with BenchGraph(opts) as g: g.run_until(...)``); leaving it
+    stops every process with SIGINT (bounded wait) and shuts the monitor down. Tests use
+    :meth:`kill` / :meth:`start` to restart one node mid-run.
+    """
+
+    def __init__(self, opts: BenchOptions):
+        apply_safe_defaults()
+        self.opts = opts
+        bench_file = Path(opts.config) if opts.config else config_dir() / 'bench.yaml'
+        if not bench_file.is_file():
+            raise LctFfError(f'bench config {bench_file} does not exist')
+        overrides: dict = {k: dict(v) for k, v in opts.extra_overrides.items()}
+        if opts.rate_hz is not None:
+            if not 10.0 <= opts.rate_hz <= 1000.0:
+                raise LctFfError(f'--rate-hz must be within 10..1000 Hz, got {opts.rate_hz}')
+            overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
+            overrides.setdefault('adcs_source', {})['reference_rate_hz'] = \
+                reference_rate_for(float(opts.rate_hz))
+        if not 0 <= opts.rt_priority <= 99:
+            raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
+                             f'{opts.rt_priority}')
+        self.wakeup = None
+        if opts.cpu_wakeup_latency_us is not None:
+            from lct_ff.nodes.runner import CpuWakeupLatency
+            self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
+        self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
+        self.wakeup_held = False
+        self.params = merged_parameters(bench_file, opts.specs, overrides)
+        bench = self.params.pop('bench')
+        self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
+        # checked now: a bad --chain-cpus must fail before any process starts
+        self.placement = placement(opts.chain_cpus, opts.composed, self.rate_hz)
+        self._own_mask: set | None = None  # this process's CPUs while it watches elsewhere
+        self.duration_s = float(opts.duration_s if opts.duration_s is not None
+                                else bench.get('duration_s', 45.0))
+        if not 1.0 <= self.duration_s <= 24 * 3600:
+            raise LctFfError(f'duration must be within 1 s .. 24 h, got {self.duration_s}')
+        self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
+        self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
+                                           for h in opts.hooks.values()])
+        self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict = {}
+        self.exit_codes: dict = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> BenchGraph:
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.monitor = Monitor(self.context, self.opts.monitor_topics)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.monitor.node)
+        self.epoch_ns = self.end_ns = None
+        self.hook_stats: dict = {}
+        self._hooks_started: list = []
+        _log(self.opts, f'bench: run dir {self.run_dir}; '
+                        f'{"composed" if self.opts.composed else "multi-process"}, '
+                        f'{self.duration_s:g} s')
+        try:
+            if self.wakeup is not None:
+                # for the whole run, start-up included; released in __exit__
+                self.wakeup_report = self.wakeup.acquire()
+                self.wakeup_held = self.wakeup.held
+                _log(self.opts, f'bench: {self.wakeup_report}')
+            for key, hook in self.opts.hooks.items():
+                self._hooks_started.append(key)
+                hook.prepare(self.params, self.duration_s, self.run_dir)
+            # the sources wait (epoch -1) until every node has joined the graph: set_epoch
+            for name in self.params:
+                self.params[name]['epoch_ns'] = -1
+            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
+            self.env = _child_env(None)
+            for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
+                self.start(name, cmd)
+            self.wait_ready(self.opts.startup_timeout_s)
+            if self.placement[1]:
+                # the monitor (this process) with the other nodes, off the chain's core; the
+                # node processes are started, so they did not inherit this mask
+                from lct_ff.nodes.runner import pin_process
+                self._own_mask = os.sched_getaffinity(0)
+                pin_process(self.placement[1])
+            self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Spin until every topic of the graph has its publishers and subscribers."""
+        node = self.monitor.node
+
+        watched = set(self.monitor.subs)
+        names = {spec.name for spec in self.opts.specs}
+
+        # composed nodes reach each other's topics directly (lct_ff.nodes.inprocess): only
+        # the subscribers of topics published outside the process are visible on DDS
+        direct = self.opts.composed
+
+        def ready():
+            return names <= set(node.get_node_names()) and all(
+                node.count_publishers(t) >= pubs
+                and node.count_subscribers(t) >= (0 if direct and pubs else subs)
+                + (t in watched)
+                for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
+        t0 = time.monotonic()
+        if not self.spin_until(ready, timeout_s):
+            state = {t: (node.count_publishers(t), node.count_subscribers(t))
+                     for t in GRAPH_ENDPOINTS}
+            raise LctFfError(f'the graph did not form within {timeout_s:g} s; (publishers, '
+                             f'subscribers) per topic: {state}')
+        _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
+
+    def set_epoch(self, t_ns: int) -> None:
+        """Give the sources their common epoch (a whole millisecond at or after ``t_ns``)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        # a whole millisecond, so every grid stamp is an exact integer of ns up to 1 kHz
+        self.epoch_ns = -(-int(t_ns) // 1_000_000) * 1_000_000
+        self.end_ns = self.epoch_ns + int(self.duration_s * 1e9)
+        for name in self.params:
+            self.params[name]['epoch_ns'] = self.epoch_ns
+        for source in SOURCES:
+            client = self.monitor.node.create_client(SetParameters,
+                                                     f'/{source}/set_parameters')
+            if not self.spin_until(client.service_is_ready, 30.0):
+                raise LctFfError(f'{source} offers no parameter service')
+            req = SetParameters.Request(parameters=[
+                Parameter('epoch_ns', value=self.epoch_ns).to_parameter_msg()])
+            future = client.call_async(req)
+            if not self.spin_until(future.done, 30.0):
+                raise LctFfError(f'{source} did not answer the epoch request')
+            result = future.result().results[0]
+            if not result.successful:
+                raise LctFfError(f'{source} refused the epoch: {result.reason}')
+            self.monitor.node.destroy_client(client)
+        for hook in self.opts.hooks.values():
+            hook.set_epoch(self.epoch_ns)
+
+    def start(self, name: str, cmd: list[str] | None = None) -> None:
+        """Start (or restart) the process ``name`` (its command from the graph by default)."""
+        if cmd is None:
+            cmd = dict(_commands(self.opts, self.params_file, self.rate_hz))[name]
+        log = open(self.run_dir / f'{name}.log', 'a')
+        self._logs[name] = log
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                            env=self.env)
+
+    def kill(self, name: str, sig=signal.SIGKILL) -> int:
+        """Send ``sig`` to ``name`` and wait for it (bounded)."""
+        p = self.procs[name]
+        p.send_signal(sig)
+        return p.wait(timeout=10.0)
+
+    def log_text(self, name: str) -> str:
+        path = self.run_dir / f'{name}.log'
+        return path.read_text()[-3000:] if path.is_file() else ''
+
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                raise LctFfError(f'node process {name} exited with status {p.returncode}; '
+                                 f'its log ({self.run_dir / (name + ".log")}) ends:\n'
+                                 + self.log_text(name))
+
+    def spin_until(self, cond, timeout_s: float, check: bool = True) -> bool:
+        """Spin the monitor until ``cond()`` or the timeout; True if the condition held."""
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+            if check:
+                self.check_alive()
+        return True
+
+    def __exit__(self, *exc) -> None:
+        if self._own_mask:
+            from lct_ff.nodes.runner import pin_process
+            pin_process(self._own_mask)
+            self._own_mask = None
+        self.exit_codes = _stop(list(self.procs.items()), self._logs)
+        for key in self._hooks_started:
+            try:
+                self.hook_stats[key] = self.opts.hooks[key].stop()
+            except Exception as err:  # noqa: BLE001 - one hook must not keep the rest running
+                self.hook_stats[key] = {'stop_error': repr(err)}
+        if self.wakeup is not None:
+            self.wakeup.release()
+        self.executor.shutdown(timeout_sec=1.0)
+        self.monitor.node.destroy_node()
+        import rclpy
+        rclpy.try_shutdown(context=self.context)
+
+    # ------------------------------------------------------------------ the standard run
+    def run(self) -> dict:
+        """Wait for the epoch, run for the duration, drain; returns CPU per process (%)."""
+        import psutil
+        self.spin_until(lambda: time.time_ns() >= self.epoch_ns, self.lead_s + 60.0)
+        ps = {name: psutil.Process(p.pid) for name, p in self.procs.items()}
+        cpu0 = {name: _cpu_s(pp) for name, pp in ps.items()}
+        wall0 = time.monotonic()
+        last_print = [time.monotonic()]
+
+        def progress():
+            if time.monotonic() - last_print[0] > 10.0:
+                last_print[0] = time.monotonic()
+                done = max(0.0, (time.time_ns() - self.epoch_ns) * 1e-9)
+                _log(self.opts, f'bench: {done:5.1f} / {self.duration_s:g} s, '
+                                f'{len(self.monitor.msgs.get("/fsm/command", []))} FSM '
+                                f'commands')
+            return time.time_ns() >= self.end_ns
+
+        # the monitor keeps every message (no reference cycles): no collector pauses meanwhile
+        import gc
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            self.spin_until(progress, self.duration_s + 60.0)
+        finally:
+            gc.enable()
+        cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
+               for name, pp in ps.items()}
+        self.drain()
+        return cpu
+
+    def drain(self, timeout_s: float = 4.0) -> None:
+        """Spin until the last command of the window has arrived and every node has reported
+        on /diagnostics after the end of the run (its counters then cover the whole window),
+        or ``timeout_s``."""
+        from lct_ff.nodes import convert
+        last_ns = self.end_ns - int(0.2 * 1e9)
+        box = self.monitor.msgs.get('/fsm/dac') or self.monitor.msgs['/fsm/command']
+        names = [s.name for s in self.opts.specs]
+        at = self.monitor.diagnostics_at
+
+        def done():
+            return (bool(box) and convert.stamp_to_ns(box[-1].header.stamp) >= last_ns
+                    and all(at.get(n, 0) > self.end_ns for n in names))
+        self.spin_until(done, timeout_s, check=False)
+
+
+def _cpu_s(proc) -> float:
+    try:
+        t = proc.cpu_times()
+        return t.user + t.system
+    except Exception:  # noqa: BLE001 - a process that is gone used no more CPU
+        return 0.0
+
+
+def _stop(procs, logs: dict, timeout_s: float = 10.0) -> dict:
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    codes = {}
+    for name, p in procs:
+        try:
+            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+    for log in logs.values():
+        log.close()
+    return codes

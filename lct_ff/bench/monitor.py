@@ -1,0 +1,61 @@
+"""The bench's observer: an rclpy node in the bench process subscribed to every topic.
+
+It keeps every message it receives with its receipt time (host clock, ns) and the latest
+``/diagnostics`` status of each node; :mod:`lct_ff.bench.stats` analyses them after the run.
+"""
+from __future__ import annotations
+
+import time
+
+from lct_ff.errors import LctFfError
+
+__all__ = ['Monitor']
+
+
+class Monitor:
+    """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
+
+    def __init__(self, context, topics=None):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        import rclpy
+
+        from lct_ff.nodes.base import ADCS_QOS, STREAM_QOS
+
+        self.node = rclpy.create_node('lct_ff_bench_monitor', context=context)
+        types = {'/truth/attitude': QuaternionStamped, '/adcs/attitude': QuaternionStamped,
+                 '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
+                 '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
+                 '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped}
+        if topics is not None:
+            unknown = set(topics) - set(types)
+            if unknown:
+                raise LctFfError(f'the monitor cannot watch {sorted(unknown)}')
+            types = {t: m for t, m in types.items() if t in topics}
+        self.msgs: dict[str, list] = {t: [] for t in types}
+        self.recv_ns: dict[str, list] = {t: [] for t in types}
+        self.subs = {}
+        for topic, mtype in types.items():
+            qos = ADCS_QOS if topic in ('/adcs/attitude', '/gyro/bias') else STREAM_QOS
+            self.subs[topic] = self.node.create_subscription(
+                mtype, topic, self._make_cb(topic), qos)
+        self.diagnostics: dict[str, object] = {}
+        self.diagnostics_at: dict[str, int] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+
+    def _make_cb(self, topic):
+        box, recv = self.msgs[topic], self.recv_ns[topic]
+        now = time.time_ns
+
+        def cb(msg):
+            recv.append(now())
+            box.append(msg)
+        return cb
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            self.diagnostics[st.name] = st
+            self.diagnostics_at[st.name] = time.time_ns()
+
+    def matched(self) -> dict[str, int]:
+        return {t: s.get_publisher_count() for t, s in self.subs.items()}

@@ -1,0 +1,64 @@
+"""The bench's printed report and its JSON summary file."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+__all__ = ['format_summary', 'write_json']
+
+
+def format_summary(s: dict) -> str:
+    """A readable table of a :func:`run_bench` summary."""
+    place = s.get('placement') or {}
+    where = (f', chain on CPU {",".join(map(str, place["chain_cpus"]))}'
+             if place.get('chain_cpus') else '')
+    where += f', SCHED_FIFO {place["rt_priority"]}' if place.get('rt_priority') else ''
+    where += ', no hand-off' if place.get('handoff') is False else ''
+    if place.get('cpu_wakeup_latency_us') is not None:
+        where += f', CPU wake-up latency ≤ {place["cpu_wakeup_latency_us"]} µs'
+    lines = [f'lct_ff simulated bench — {s.get("mode")} ({s.get("executor")} executor{where}), '
+             f'{s["duration_s"]:g} s',
+             '',
+             f'{"topic":<18} {"nominal Hz":>10} {"rate Hz":>9} {"count":>7} {"lost":>5} '
+             f'{"dup":>4} {"age p50/p99 ms":>16}',
+             '-' * 75]
+    for topic, e in s['topics'].items():
+        nominal = f'{e["nominal_hz"]:g}' if e.get('nominal_hz') else '-'
+        lat = e.get('latency_ms') or {}
+        age = f'{lat["median"]:.2f}/{lat["p99"]:.2f}' if lat else '-'
+        lines.append(f'{topic:<18} {nominal:>10} {e["rate_hz"]:>9.2f} {e["count"]:>7} '
+                     f'{e.get("lost", "-")!s:>5} {e["duplicates"]:>4} {age:>16}')
+    lines += ['', 'lost between nodes: ' + ', '.join(
+        f'{k}: {v}' for k, v in s['chain_lost'].items())]
+    rmse = s.get('rmse_alpha_deg')
+    off = s.get('rmse_alpha_offline_deg')
+    lines.append('pointing error RMSE α (/lct/attitude vs /truth/attitude): '
+                 + (f'{rmse:.6f} deg' if rmse is not None else 'n/a')
+                 + f' over {s.get("rmse_alpha_samples")} samples'
+                 + (f'; offline simulation of the same scenario/seed: {off:.6f} deg'
+                    if off is not None else ''))
+    match = s.get('offline_match') or {}
+    if match.get('samples'):
+        lines.append(f'per-sample agreement with the offline estimate: '
+                     f'{100 * match["fraction_equal_1e-9_rad"]:.2f} % of {match["samples"]} '
+                     f'samples within 1e-9 rad, largest difference '
+                     f'{match["max_difference_deg"]:.2e} deg')
+    lines.append(f'FSM commands (whole run, by the commander): {s.get("fsm_commands")}, '
+                 f'saturated (a limit shaped the command): {s.get("fsm_saturated")}')
+    lat = s.get('latency_ms') or {}
+    if lat:
+        lines.append(f'latency gyro stamp -> FSM command sent (in fsm_commander): median '
+                     f'{lat["median"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms'
+                     f' over {int(lat.get("n") or 0)} commands')
+    cpu = s.get('cpu_percent_of_one_core') or {}
+    if cpu:
+        lines.append('CPU (% of one core): ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items())
+                     + f'; total {s.get("cpu_percent_total", 0):.1f}')
+    lines.append('node health: ' + ', '.join(
+        f'{n} {d["level"]} ({d["message"]})' for n, d in sorted(s.get('nodes', {}).items())))
+    return '\n'.join(lines)
+
+
+def write_json(summary: dict, path: Path) -> None:
+    """The summary as indented JSON (values JSON cannot hold as their ``str``)."""
+    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=False, default=str) + '\n')

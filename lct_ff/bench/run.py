@@ -1,0 +1,36 @@
+"""One standard bench run: :func:`run_bench` = the graph run, its statistics, the hooks'
+scores and the offline comparison, in one summary dict."""
+from __future__ import annotations
+
+from lct_ff.bench.graph import BenchGraph, BenchOptions
+from lct_ff.bench.stats import compare_with_offline, offline_reference, summarise
+
+__all__ = ['run_bench']
+
+
+def run_bench(opts: BenchOptions) -> dict:
+    """Run the simulated bench and return the summary (see :func:`summarise`)."""
+    with BenchGraph(opts) as g:
+        cpu = g.run()
+    summary = summarise(g.monitor, g.params, g.epoch_ns, g.duration_s)
+    summary['cpu_percent_of_one_core'] = {k: round(v, 2) for k, v in cpu.items()}
+    summary['cpu_percent_total'] = round(sum(cpu.values()), 2)
+    summary['exit_codes'] = g.exit_codes
+    summary['mode'] = 'composed' if opts.composed else 'multi-process'
+    summary['executor'] = opts.executor
+    chain, other = g.placement
+    summary['placement'] = {'chain_cpus': sorted(chain), 'other_cpus': sorted(other),
+                            'rt_priority': opts.rt_priority, 'handoff': opts.handoff,
+                            'cpu_wakeup_latency_us': (opts.cpu_wakeup_latency_us
+                                                      if g.wakeup_held else None),
+                            'cpu_wakeup_latency': g.wakeup_report}
+    summary['run_dir'] = str(g.run_dir)
+    t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
+    for key, hook in opts.hooks.items():
+        summary[key] = hook.summarise(g.monitor.msgs, g.epoch_ns, t1_ns)
+    if opts.offline:
+        off = offline_reference(g.params, summary['window_s'])
+        summary['rmse_alpha_offline_deg'] = off['rmse_alpha_deg']
+        summary['offline'] = {k: v for k, v in off.items() if k not in ('t_ns', 'q')}
+        summary['offline_match'] = compare_with_offline(g.monitor, g.epoch_ns, off)
+    return summary

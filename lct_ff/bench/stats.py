@@ -1,0 +1,148 @@
+"""Statistics of one bench run, from what the monitor received.
+
+Per topic: count, rate by stamps, samples lost against the nominal grid ``epoch + k/rate``,
+duplicates and the age at the monitor; samples lost between nodes per hop; the pointing error
+RMSE α (Eq 21-22) of ``/lct/attitude`` against ``/truth/attitude``; FSM saturation and latency
+from the commander's diagnostics; node health; and the comparison with the offline twin
+(:func:`lct_ff.sim.offline.offline_pipeline`). The summary's keys are the bench's interface
+(``--json``, tests, ``lct-ff regress``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lct_ff.bench.config import CHAIN, STREAMS
+
+__all__ = ['compare_with_offline', 'grid_losses', 'offline_reference', 'summarise']
+
+
+def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
+    """Per-sample agreement of /lct/attitude with the offline estimate at the same stamps.
+
+    Returns the number of common samples, the fraction equal within 1e-9 rad (the graph runs
+    the same arithmetic on the same samples; only an ADCS update overtaken by a gyro sample of
+    its own time differs) and the largest angle between the two (deg).
+    """
+    from lct_ff.core.quaternion import quat_angle
+    from lct_ff.nodes import convert
+    t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
+    t_o = epoch_ns + np.asarray(off['t_ns'], np.int64)
+    common, il, io = np.intersect1d(t_l, t_o, return_indices=True)
+    if common.size == 0:
+        return {'samples': 0}
+    ang = quat_angle(q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True), off['q'][io])
+    return {'samples': int(common.size),
+            'fraction_equal_1e-9_rad': round(float(np.mean(ang <= 1e-9)), 6),
+            'max_difference_deg': float(np.degrees(ang.max()))}
+
+
+def grid_losses(t_ns: np.ndarray, epoch_ns: int, period_ns: float, t0_ns: int,
+                t1_ns: int) -> tuple[int, int]:
+    """``(expected, missing)`` samples of the grid ``epoch + k period`` within [t0, t1]."""
+    k0 = math.ceil((t0_ns - epoch_ns) / period_ns - 1e-9)
+    k1 = math.floor((t1_ns - epoch_ns) / period_ns + 1e-9)
+    expected = max(0, k1 - k0 + 1)
+    ks = np.rint((np.asarray(t_ns, np.int64) - epoch_ns) / period_ns).astype(np.int64)
+    have = np.unique(ks[(ks >= k0) & (ks <= k1)]).size
+    return expected, expected - have
+
+
+def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
+    """Per-topic rates/losses, chain losses, RMSE α, latency and node health of one run.
+
+    The analysis window starts at the epoch and ends 0.2 s before the run ends (samples still
+    in flight when the nodes are stopped are not losses).
+    """
+    from lct_ff.core.quaternion import pointing_error_angle
+    from lct_ff.nodes import convert
+    from lct_ff.nodes.diagnostics import status_to_dict
+
+    t0 = epoch_ns
+    t1 = epoch_ns + int((duration_s - 0.2) * 1e9)
+    topics = {}
+    stamps = {}
+    for topic, msgs in monitor.msgs.items():
+        t_ns = np.array([convert.stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+        recv = np.asarray(monitor.recv_ns[topic], dtype=np.int64)
+        sel = (t_ns >= t0) & (t_ns <= t1)
+        stamps[topic] = t_ns[sel]
+        node, rate_param = STREAMS[topic]
+        nominal = float(params.get(node, {}).get(rate_param, 0.0)) or None
+        entry = {'count': int(sel.sum()), 'nominal_hz': nominal}
+        ts = t_ns[sel]
+        entry['rate_hz'] = (round((ts.size - 1) * 1e9 / float(ts[-1] - ts[0]), 3)
+                            if ts.size > 1 and ts[-1] > ts[0] else 0.0)
+        if nominal:
+            expected, missing = grid_losses(ts, epoch_ns, 1e9 / nominal, t0, t1)
+            entry['expected'] = expected
+            entry['lost'] = missing
+        entry['duplicates'] = int(ts.size - np.unique(ts).size)
+        if ts.size:
+            # stamp (sample time) -> receipt by the monitor, host clock
+            entry['latency_ms'] = _percentiles((recv[sel] - ts) * 1e-6)
+        topics[topic] = entry
+    chain = {}
+    for up, down in CHAIN:
+        if up not in stamps or down not in stamps:
+            continue
+        missing = np.setdiff1d(stamps[up], stamps[down]).size
+        chain[f'{up} -> {down}'] = int(missing)
+    # RMSE of the pointing error α (Eq 21-22) of /lct/attitude against /truth/attitude
+    t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
+    t_r, q_r = convert.quaternion_batch(monitor.msgs.get('/truth/attitude', []))
+    common, il, ir = np.intersect1d(t_l, t_r, return_indices=True)
+    keep = (common >= t0) & (common <= t1)
+    il, ir = il[keep], ir[keep]
+    rmse = None
+    if il.size:
+        alpha = pointing_error_angle(q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True),
+                                     q_r[ir] / np.linalg.norm(q_r[ir], axis=1, keepdims=True))
+        rmse = float(np.degrees(np.sqrt(np.mean(alpha ** 2))))
+    nodes = {name: status_to_dict(st) for name, st in monitor.diagnostics.items()}
+    fsm = nodes.get('fsm_commander', {}).get('values', {})
+    return {
+        'topics': topics,
+        'chain_lost': chain,
+        'rmse_alpha_deg': rmse,
+        'rmse_alpha_samples': int(il.size),
+        'fsm_saturated': _int(fsm.get('saturated')),
+        'fsm_commands': _int(fsm.get('commands')),
+        # measured by the commander as each command is sent (gyro stamp -> /fsm/command)
+        'latency_ms': {k.split('/')[1]: _num(v) for k, v in fsm.items()
+                       if k.startswith('latency_ms/')} or None,
+        'nodes': nodes,
+        'epoch_ns': epoch_ns,
+        'duration_s': duration_s,
+        'window_s': [0.0, (t1 - t0) * 1e-9],
+        'parameters': params,
+    }
+
+
+def _num(v):
+    try:
+        return round(float(v), 3)
+    except (TypeError, ValueError):
+        return None
+
+
+def _int(v):
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def _percentiles(x_ms: np.ndarray) -> dict:
+    if x_ms.size == 0:
+        return {}
+    return {'median': round(float(np.median(x_ms)), 3),
+            'p99': round(float(np.percentile(x_ms, 99)), 3),
+            'max': round(float(np.max(x_ms)), 3), 'n': int(x_ms.size)}
+
+
+def offline_reference(params: dict, window_s) -> dict:
+    """RMSE α of the offline simulation of the same scenario, seed and rates (batch code)."""
+    from lct_ff.sim.offline import offline_pipeline
+    return offline_pipeline(params, window_s)
