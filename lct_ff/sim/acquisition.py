@@ -50,8 +50,9 @@ Metrics per case (with and without compensation)
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -478,3 +479,128 @@ def summarise(time_s: np.ndarray, period_s: float, horizon_s: float,
         'n_trials': n,
         'time_in_fov': float(in_fov.mean()),
     }
+
+
+# --------------------------------------------------------------------------------------------
+# cases, table and figure (``lct-ff acquire``)
+# --------------------------------------------------------------------------------------------
+METRICS = ('p_acquire', 'mean_time_s', 'restricted_mean_time_s', 'time_in_fov')
+
+
+def _fmt(v) -> str:
+    return '—' if v is None else f'{v:.3f}'
+
+
+def markdown_table(cases: list[dict]) -> str:
+    """One row per case and compensation setting."""
+    lines = ['| FOU (deg) | pattern | period (s) | feed-forward | p_acquire [95% CI] | '
+             'mean_time_s | restricted mean (s) | time_in_fov |',
+             '|---|---|---|---|---|---|---|---|']
+    for c in cases:
+        cfg = c['config']
+        for name in ('compensated', 'uncompensated'):
+            m = c[name]
+            lo, hi = m['p_acquire_ci95']
+            lines.append(f'| ±{cfg["fou_half_angle_deg"]:g} | {cfg["pattern"]} | '
+                         f'{cfg["period_s"]:.1f} | {"on" if name == "compensated" else "off"} | '
+                         f'{m["p_acquire"]:.3f} [{lo:.2f}, {hi:.2f}] | {_fmt(m["mean_time_s"])} '
+                         f'| {_fmt(m["restricted_mean_time_s"])} | {m["time_in_fov"]:.3f} |')
+    return '\n'.join(lines)
+
+
+def pick_plot_trial(details) -> int:
+    """First trial acquired with compensation but not without (illustrative), else 0."""
+    both = details.acquired_in_period(True) & ~details.acquired_in_period(False)
+    return int(np.argmax(both)) if both.any() else 0
+
+
+def plot_traces(panels, cfg, path: Path, trial: int) -> None:
+    """Fig 1-like figure: inertial search patterns side by side.
+
+    ``panels`` is a list of ``(trace, compensated, title)``; each shows the line of sight in the
+    inertial frame over one period (or until acquisition), the FOU, the beacon with the QPD
+    FOV around it, the start (yellow circle) and the acquisition point (red circle).
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    period_n = int(round(cfg.make_pattern().period_s * cfg.rate_hz))
+    fou = cfg.fou_half_angle_deg
+    fov = cfg.qpd_fov_half_deg
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 4.9),
+                             sharex=True, sharey=True, squeeze=False)
+    for ax, (trace, comp, title) in zip(axes[0], panels):
+        beam = np.degrees(trace.beam_rad[comp])
+        acq = trace.acquired_index[comp]
+        hit = 0 <= acq < period_n
+        stop = acq + 1 if hit else period_n
+        ax.plot(beam[:stop, 0], beam[:stop, 1], lw=0.6, color='tab:blue',
+                label='line of sight (inertial)')
+        ax.add_patch(plt.Circle((0, 0), fou, fill=False, ls='--', color='grey',
+                                label=f'FOU ±{fou:g}°'))
+        ax.add_patch(plt.Circle(np.degrees(trace.beacon_rad), fov, fill=False,
+                                color='tab:green', label=f'beacon, QPD FOV {fov * 1e3:.0f} mdeg'))
+        ax.plot(*beam[0], 'o', ms=9, mfc='none', mec='gold', mew=2, label='start')
+        if hit:
+            ax.plot(*beam[acq], 'o', ms=9, mfc='none', mec='red', mew=2,
+                    label=f'acquired at {trace.t_s[acq]:.2f} s')
+        else:
+            ax.plot([], [], ' ', label='not acquired in one period')
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect('equal')
+        ax.set_xlabel('inertial angle about FSM x (deg)', fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6.5, loc='upper center', bbox_to_anchor=(0.5, -0.16), ncol=2)
+    axes[0][0].set_ylabel('inertial angle about FSM y (deg)', fontsize=8)
+    lim = 1.5 * fou
+    axes[0][0].set_xlim(-lim, lim)
+    axes[0][0].set_ylim(-lim, lim)
+    fig.suptitle(f'{cfg.pattern} search over ±{fou:g}° FOU, {cfg.drift_model} body drift '
+                 f'≤ {cfg.drift_rate_deg_s:g}°/s, trial {trial} (seed {cfg.seed})', fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+#: the four cases of ``lct-ff acquire --table``: FOU (deg) x pattern
+TABLE_CASES = tuple((f, p) for p in ('spiral', 'grid') for f in (0.1, 0.2))
+
+
+def run_cases(combos, progress: bool = False, keep: tuple | None = None, **common
+              ) -> tuple[list[dict], RunDetails | None]:
+    """:func:`run_acquisition` for each ``(fou_half_angle_deg, pattern)`` of ``combos``.
+
+    ``common`` holds the other :class:`AcquisitionConfig` fields. Returns the results in order
+    and the :class:`RunDetails` of the case ``keep`` (None when it is not among them).
+    """
+    cases, kept = [], None
+    for fou, pat in combos:
+        cfg = AcquisitionConfig(fou_half_angle_deg=fou, pattern=pat, **common)
+        res, details = run_acquisition(cfg, progress=progress)
+        cases.append(res)
+        if (fou, pat) == keep:
+            kept = details
+    return cases, kept
+
+
+def plot_search_figure(cfg: AcquisitionConfig, path: Path, details: RunDetails | None = None,
+                       progress: bool = False) -> int:
+    """The Fig 1-like figure of ``cfg`` at ``path``; returns the trial shown.
+
+    The trial is :func:`pick_plot_trial` of ``details`` (run here when None); the same seeded
+    draws run again keeping that trial's traces, plus ideal knowledge (same beacon and drift
+    draws) to separate drift from knowledge error.
+    """
+    if details is None:
+        _, details = run_acquisition(cfg, progress=progress)
+    trial = pick_plot_trial(details)
+    _, kept = run_acquisition(cfg, keep_trace=trial)
+    _, ideal = run_acquisition(replace(cfg, knowledge='ideal'), keep_trace=trial)
+    panels = [(kept.trace, False, 'uncompensated (deformed)'),
+              (kept.trace, True, f'compensated, {cfg.knowledge} knowledge'),
+              (ideal.trace, True, 'compensated, ideal knowledge')]
+    if cfg.knowledge == 'ideal':
+        panels = panels[:2]
+    plot_traces(panels, cfg, Path(path), trial)
+    return trial
