@@ -11,8 +11,9 @@ the commander's diagnostics), and the CPU used by each process.
 One job a module: :mod:`.config` (the graph's nodes and topics, the parameter merge),
 :mod:`.graph` (:class:`BenchOptions`, :class:`BenchGraph`: launch, placement, epoch, stop),
 :mod:`.monitor` (the rclpy monitor node), :mod:`.stats` (the summary), :mod:`.report` (the
-printed table, the JSON file), :mod:`.run` (:func:`run_bench`), :mod:`.hil` (the emulated HIL
-hook, imported on its own). ``lct_ff.cli.bench`` is the argparse glue.
+printed table, the JSON file), :mod:`.run` (:func:`run_bench`); imported on their own:
+:mod:`.hil` (the emulated HIL hook) and :mod:`.regress` (a bag re-run through the current node
+code, ``lct-ff regress``). ``lct_ff.cli.bench`` is the argparse glue.
 
 Common epoch
 ------------
