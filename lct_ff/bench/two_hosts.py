@@ -49,7 +49,7 @@ RECORDED_STREAMS = ('/gyro/rate_raw', '/gyro/rate', '/lct/attitude', '/fsm/comma
 # inside the terminal namespace: the graph, with the bench PC's nodes started over there
 # --------------------------------------------------------------------------------------------
 def _split_graph_class():
-    from lct_ff.bench import BenchGraph, _commands
+    from lct_ff.bench.graph import BenchGraph, _commands
 
     class SplitGraph(BenchGraph):
         """A bench graph whose nodes start on the host given by ``host_of`` (a command
