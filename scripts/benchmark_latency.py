@@ -21,6 +21,8 @@ core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
     .venv/bin/python scripts/benchmark_latency.py --chain-cpus auto none  # pinned and not
     .venv/bin/python scripts/benchmark_latency.py --handoff on off   # with and without yield
     .venv/bin/python scripts/benchmark_latency.py --wakeup-us 0 none # PM QoS request or not
+    .venv/bin/python scripts/benchmark_latency.py --rates 1000 --modes composed \
+        --methods quaternion mekf        # the MEKF against the paper's propagation, same run
 """
 from __future__ import annotations
 
@@ -38,9 +40,17 @@ from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402
 apply_safe_defaults(domain_id=domain_id_for_run())
 
 
+#: the propagator (and the calibrator it needs) per --methods value: the MEKF estimates the
+#: bias itself, so it gets statically calibrated rates
+METHOD_OVERRIDES = {
+    'quaternion': {},
+    'mekf': {'attitude_propagator': {'method': 'mekf'}, 'gyro_calibrator': {'mode': 'static'}},
+}
+
+
 def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
             rt_priority: int, chain_cpus: str, handoff: bool = True,
-            wakeup_us: int | None = 0) -> dict:
+            wakeup_us: int | None = 0, method: str = 'quaternion') -> dict:
     import tempfile
 
     from lct_ff.bench import BenchOptions, run_bench
@@ -50,11 +60,13 @@ def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
             duration_s=duration_s, rate_hz=rate_hz, composed=composed, executor=executor,
             offline=False, quiet=True, rt_priority=rt_priority, chain_cpus=chain_cpus,
             handoff=handoff, cpu_wakeup_latency_us=wakeup_us, run_dir=Path(run_dir),
+            extra_overrides=METHOD_OVERRIDES[method],
             # the end of the chain: a sample lost anywhere is missing here
             monitor_topics=('/fsm/command', '/adcs/attitude')))
     cmd = s['topics']['/fsm/command']
     lost = cmd.get('lost', 0)
     return {'rate_hz': rate_hz, 'mode': 'composed' if composed else 'multi-process',
+            'method': method,
             'executor': executor, 'rt_priority': rt_priority, 'handoff': handoff,
             'cpu_wakeup_latency_us': s['placement']['cpu_wakeup_latency_us'],
             'chain_cpus': s['placement']['chain_cpus'], 'latency_ms': s['latency_ms'],
@@ -88,6 +100,13 @@ def main(argv=None) -> int:
                    help='CPU wake-up latency limit the bench holds (lct-ff bench '
                         '--cpu-wakeup-latency-us; none = no request); several values run '
                         'every configuration once per value')
+    p.add_argument('--methods', nargs='+', choices=tuple(METHOD_OVERRIDES),
+                   default=['quaternion'],
+                   help='attitude_propagator method (mekf: with the calibrator in static '
+                        'mode); several values run every configuration once per value, '
+                        'interleaved, so they see the same host load')
+    p.add_argument('--repeat', type=int, default=1,
+                   help='run the whole set this many times (rounds interleave the rows)')
     p.add_argument('--json', type=Path, default=None)
     args = p.parse_args(argv)
     try:
@@ -95,16 +114,18 @@ def main(argv=None) -> int:
     except ValueError:
         p.error(f'--wakeup-us takes integers (us) or none, got {args.wakeup_us}')
     rows = []
-    for rate, mode, cpus, rt, handoff, wake in itertools.product(
-            args.rates, args.modes, args.chain_cpus, args.rt_priority, args.handoff, wakeups):
-        print(f'running {rate:g} Hz {mode} cpus {cpus} rt {rt} hand-off {handoff} wake-up '
-              f'{wake} for {args.duration:g} s ...', file=sys.stderr, flush=True)
+    for _round, rate, mode, cpus, rt, handoff, wake, method in itertools.product(
+            range(args.repeat), args.rates, args.modes, args.chain_cpus, args.rt_priority,
+            args.handoff, wakeups, args.methods):
+        print(f'running {rate:g} Hz {mode} {method} cpus {cpus} rt {rt} hand-off {handoff} '
+              f'wake-up {wake} for {args.duration:g} s ...', file=sys.stderr, flush=True)
         rows.append(run_one(rate, mode == 'composed', args.duration, args.executor, rt, cpus,
-                            handoff == 'on', wake))
+                            handoff == 'on', wake, method))
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
           f'{args.executor} executor, {os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
-    print(f'{"rate":>6} {"mode":<14} {"chain":>5} {"rt":>3} {"hand":>4} {"wake":>4} '
+    print(f'{"rate":>6} {"mode":<14} {"method":<10} '
+          f'{"chain":>5} {"rt":>3} {"hand":>4} {"wake":>4} '
           f'{"median":>7} '
           f'{"p99":>7} '
           f'{"max":>7} {"rate Hz":>8} '
@@ -113,7 +134,8 @@ def main(argv=None) -> int:
         lat = r['latency_ms'] or {}
         per = ', '.join(f'{k} {v:.1f}' for k, v in r['cpu_percent_of_one_core'].items())
         chain = ','.join(map(str, r['chain_cpus'])) or '-'
-        print(f'{r["rate_hz"]:>6g} {r["mode"]:<14} {chain:>5} {r["rt_priority"]:>3} '
+        print(f'{r["rate_hz"]:>6g} {r["mode"]:<14} {r["method"]:<10} '
+              f'{chain:>5} {r["rt_priority"]:>3} '
               f'{"on" if r["handoff"] else "off":>4} '
               f'{"-" if r["cpu_wakeup_latency_us"] is None else r["cpu_wakeup_latency_us"]:>4} '
               f'{lat.get("median", float("nan")):>7.2f} '

@@ -25,6 +25,7 @@ BAD_STARTUP = [
     ('attitude_propagator', {'method': 'rk4'}, "'method'"),
     ('attitude_propagator', {'adcs_max_age_s': -1.0}, 'adcs_max_age_s'),
     ('attitude_propagator', {'gyro_max_gap_s': 1}, 'gyro_max_gap_s'),  # integer, not float
+    ('attitude_propagator', {'method': 'mekf', 'mekf_adcs_latency_s': 3.0}, 'history_s'),
     ('fsm_commander', {'magnification': -1.0}, 'magnification'),
     ('fsm_commander', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
     ('fsm_commander', {'target_attitude': [0.0, 0.0, 0.0, 0.0]}, 'target_attitude'),

@@ -15,6 +15,8 @@ from lct_ff.errors import LctFfError
 #: sub-command modules, in the order they appear in ``lct-ff --help``
 COMMAND_MODULES: list[str] = [
     'lct_ff.cli.simulate',
+    'lct_ff.cli.sweep',
+    'lct_ff.cli.allan',
     'lct_ff.cli.acquire',
     'lct_ff.cli.fsm',
     'lct_ff.cli.calibrate',

@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lct_ff.errors import LctFfError
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -56,6 +58,10 @@ def register(subparsers) -> None:
     p.add_argument('--record', type=Path, default=None, metavar='DIR',
                    help='record every topic into the MCAP bag DIR (default: <run-dir>/bag)')
     p.add_argument('--no-record', action='store_true', help='do not run the recorder')
+    p.add_argument('--static', action='store_true',
+                   help='a static recording for lct-ff allan: the platform holds still '
+                        '(scenario hold) and the bag keeps /gyro/rate_raw; give --duration '
+                        '(an Allan fit of the bias instability wants an hour or more)')
     p.set_defaults(func=run)
 
 
@@ -65,6 +71,10 @@ def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix='lct_ff_bench_'))
     specs, overrides, bag = list(GRAPH), {}, None
+    if args.static:
+        if args.no_record:
+            raise LctFfError('--static records the gyro for lct-ff allan: drop --no-record')
+        overrides['/**'] = {'scenario': 'hold', 'scenario_file': ''}
     if not args.no_record:
         # the recorder embeds the merged parameter file it is started with (for regress)
         bag = args.record or run_dir / 'bag'
@@ -88,6 +98,18 @@ def run(args) -> int:
         print(format_hil(summary['hil']))
     if bag is not None:
         print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')
+    if args.static:
+        from lct_ff.bag.allan import run_allan
+        try:
+            res = run_allan(bag, '/gyro/rate_raw')
+            arw = ' '.join(f'{v * 180 / 3.141592653589793:.4f}'
+                           for v in res.arw_rad_per_sqrt_s)
+            print(f'static recording: {res.n_samples} gyro samples; ARW {arw} deg/sqrt(s) '
+                  f'(x y z)')
+        except LctFfError as exc:
+            print(f'static recording: no Allan fit ({exc})')
+        print(f'next: lct-ff allan {bag} --topic /gyro/rate_raw --plot allan.png '
+              f'--json allan.json')
     if args.json is not None:
         write_json(summary, args.json)
         print(f'summary written to {args.json}')

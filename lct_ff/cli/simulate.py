@@ -18,6 +18,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+import sys
 
 from lct_ff.errors import LctFfError
 
@@ -148,8 +149,28 @@ def plot_pointing_errors(series: dict, windows: dict, path) -> None:
     plt.close(fig)
 
 
+def _budget(args: argparse.Namespace) -> dict:
+    """``--budget``: the error budget of the scenario (:mod:`lct_ff.sim.budget`)."""
+    from lct_ff.sim.budget import format_budget, plot_budget, run_budget
+    values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
+    if args.seed is not None:
+        values = {**values, 'seed': args.seed}
+    if args.scenario == 'paper':
+        from lct_ff.sim.paper import PaperScenario
+        base = PaperScenario.from_mapping(values)
+    elif args.scenario in ('case1', 'case2'):
+        from lct_ff.sim.table4 import config_from_mapping
+        base = config_from_mapping(args.scenario, values)
+    else:
+        raise LctFfError(f'--budget runs on paper, case1 or case2, not {args.scenario!r}')
+    res = run_budget(args.scenario, method=args.method, seed=base.seed, base=base,
+                     progress=not args.no_progress and sys.stderr.isatty())
+    return {'table': format_budget(res), 'json': res,
+            'plot': lambda path: plot_budget(res, path)}
+
+
 def _run(args: argparse.Namespace) -> int:
-    fn = SCENARIOS.get(args.scenario)
+    fn = _budget if args.budget else SCENARIOS.get(args.scenario)
     if fn is None:
         raise LctFfError(f'unknown scenario {args.scenario!r}; known: {sorted(SCENARIOS)}')
     result = fn(args)
@@ -201,4 +222,12 @@ def register(subparsers) -> None:
     p.add_argument('--json', metavar='OUT.json', help='write the results as JSON')
     p.add_argument('--plot', metavar='OUT.png', help='write a figure of the pointing errors')
     p.add_argument('--no-progress', action='store_true', help='no tqdm progress bar')
+    p.add_argument('--budget', action='store_true',
+                   help='error budget instead: the RMSE with each error source off in turn '
+                        'and alone (ARW, bias and drift, scale and misalignment, sensor '
+                        'dynamics, quantisation, ADCS noise, ADCS latency); --plot draws the '
+                        'bars')
+    p.add_argument('--method', default=None,
+                   help='estimator of the budget (default: quaternion_online_limited for '
+                        'case1/case2, quaternion for paper; mekf and the others work too)')
     p.set_defaults(func=_run)

@@ -8,6 +8,14 @@ stamped with that sample's time.
   reset to each ADCS attitude, forward-propagated with the measured rates.
 - ``method: linear`` — :class:`lct_ff.core.propagation.LinearExtrapolator` (Eq 4-5): the gyro
   only clocks the output.
+- ``method: mekf`` — :class:`lct_ff.core.mekf.Mekf` (beyond the paper): attitude and gyro-bias
+  states fused with every ADCS attitude, applied at ``stamp − mekf_adcs_latency_s`` and
+  re-propagated; also publishes ``/lct/attitude_covariance``
+  (``geometry_msgs/PoseWithCovarianceStamped``: the same attitude, its error covariance about
+  the reference axes in the rotation block, rad²; position unused, zero) every
+  ``covariance_every_n`` samples. Feed it statically calibrated rates (calibrator
+  ``mode: static``): the MEKF estimates the bias itself. A covariance that stops being
+  positive definite is an ERROR on ``/diagnostics``.
 
 Arrival order does not change the estimate: the propagator keeps the last
 ``replay_window_s`` of gyro samples and, on an ADCS update stamped ``t_k``, resets at ``t_k``
@@ -25,10 +33,13 @@ than ``gyro_max_gap_s``.
 from __future__ import annotations
 
 from collections import deque
+import math
 import sys
 
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vector3Stamped
+import numpy as np
 
+from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
@@ -42,13 +53,17 @@ from lct_ff.nodes.base import (
     frame_param_check,
     hand_off,
 )
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 
+DEG = math.pi / 180.0
+
 PARAMS = [
-    Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro) or linear '
-          '(Eq 4-5, ADCS extrapolation).', choices=('quaternion', 'linear'), read_only=True),
+    Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro), linear '
+          '(Eq 4-5, ADCS extrapolation) or mekf (multiplicative EKF with gyro-bias states and '
+          'a covariance; beyond the paper).', choices=('quaternion', 'linear', 'mekf'),
+          read_only=True),
     Param('adcs_max_age_s', 1.5, 'ADCS attitude older than this (s, at the latest gyro stamp) '
           'is stale: the node keeps propagating on the gyro and reports DEGRADED.',
           min_value=0.01, max_value=3600.0),
@@ -59,6 +74,23 @@ PARAMS = [
           min_value=0.01, max_value=1000.0),
     Param('replay_window_s', 2.0, 'Gyro history kept (s) to re-propagate from a late ADCS '
           'update.', min_value=0.0, max_value=30.0, read_only=True),
+    Param('mekf_arw_rad_per_sqrt_s', 0.02 * DEG, 'MEKF: gyro angle random walk (rad/sqrt(s)), '
+          'e.g. from lct-ff allan.', min_value=1e-9, max_value=1.0, read_only=True),
+    Param('mekf_bias_rw_rad_per_s_sqrt_s', 1e-3 * DEG, 'MEKF: rate random walk of the bias '
+          'states (rad/s/sqrt(s)): bias instability and drift.', min_value=0.0,
+          max_value=1.0, read_only=True),
+    Param('mekf_adcs_noise_rad', 0.0005 * DEG, 'MEKF: 1-sigma ADCS attitude noise per axis '
+          '(rad).', min_value=1e-12, max_value=1.0, read_only=True),
+    Param('mekf_adcs_latency_s', 0.0, 'MEKF: age of an ADCS attitude at its stamp (s); the '
+          'update is applied that far back and re-propagated. Must be below replay_window_s.',
+          min_value=0.0, max_value=10.0, read_only=True),
+    Param('mekf_adcs_latency_jitter_s', 0.0, 'MEKF: 1-sigma of the unknown part of that age '
+          '(s).', min_value=0.0, max_value=1.0, read_only=True),
+    Param('mekf_initial_bias_sigma_rad_s', 0.5 * DEG, 'MEKF: 1-sigma of the initial bias '
+          '(rad/s).', min_value=1e-12, max_value=10.0, read_only=True),
+    Param('mekf_estimate_scale', False, 'MEKF: add scale-factor states.', read_only=True),
+    Param('covariance_every_n', 1, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
+          'sample (0: never).', min_value=0, max_value=100000),
     Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
           'the attitude is of this frame relative to the ADCS reference frame).',
           read_only=True),
@@ -67,6 +99,20 @@ PARAMS = [
 
 def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
+    if values['method'] == 'mekf':
+        _mekf_config(values)            # LctFfError names the bad combination
+
+
+def _mekf_config(values: dict) -> MekfConfig:
+    return MekfConfig(arw_rad_per_sqrt_s=values['mekf_arw_rad_per_sqrt_s'],
+                      bias_rw_rad_per_s_sqrt_s=values['mekf_bias_rw_rad_per_s_sqrt_s'],
+                      adcs_noise_rad=values['mekf_adcs_noise_rad'],
+                      adcs_latency_s=values['mekf_adcs_latency_s'],
+                      adcs_latency_jitter_s=values['mekf_adcs_latency_jitter_s'],
+                      initial_bias_sigma_rad_s=values['mekf_initial_bias_sigma_rad_s'],
+                      estimate_scale=values['mekf_estimate_scale'],
+                      history_s=values['replay_window_s'],
+                      gap_s=values['gyro_max_gap_s'])
 
 
 class AttitudePropagatorNode(LctNode):
@@ -78,8 +124,12 @@ class AttitudePropagatorNode(LctNode):
         super().__init__(**kwargs)
         self.params = ParameterSet(self, PARAMS, _validate)
         self.method = self.params['method']
-        self.estimator = (QuaternionPropagator(history_s=self.params['replay_window_s'])
-                          if self.method == 'quaternion' else LinearExtrapolator())
+        if self.method == 'quaternion':
+            self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'])
+        elif self.method == 'mekf':
+            self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
+        else:
+            self.estimator = LinearExtrapolator()
         self.diag = Diagnostics(self, self._status)
         self.time = TimeBase()
         self.adcs_gate, self.gyro_gate = StampGate(), StampGate()
@@ -91,6 +141,13 @@ class AttitudePropagatorNode(LctNode):
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
         self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
+        self.cov_pub = self.cov_writer = None
+        self.cov_count = 0
+        if self.method == 'mekf':
+            # frame of the pose: the reference frame the attitude is relative to
+            self.cov_pub = self.create_publisher(PoseWithCovarianceStamped,
+                                                 Topics.LCT_ATTITUDE_COVARIANCE, STREAM_QOS)
+            self.cov_writer = convert.PoseWithCovarianceStampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
         # serialized (convert's CDR fast path): no message objects at the stream rate
         self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS,
@@ -103,6 +160,13 @@ class AttitudePropagatorNode(LctNode):
         if got is None:
             return
         t_ns, q = got
+        if self.method == 'mekf':
+            # the MEKF orders updates and samples by their stamps itself (an update valid after
+            # the newest sample waits inside it)
+            if self.estimator.update(self.time.s(t_ns), q):
+                self.reset_ns = t_ns
+                self.resets += 1
+            return
         if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
             # gyro samples older than the update may still be on their way (the gyro stream
             # is ordered): apply it when the gyro reaches its stamp, so every sample is
@@ -145,7 +209,7 @@ class AttitudePropagatorNode(LctNode):
             self.skipped_old += 1           # cannot happen with an ordered gyro stream
             return
         t_s = self.time.s(t_ns)
-        if self.method == 'quaternion':
+        if self.method in ('quaternion', 'mekf'):
             # before the first ADCS update this only holds the rate (returns None)
             q = self.estimator.propagate(t_s, omega)
         else:
@@ -158,6 +222,14 @@ class AttitudePropagatorNode(LctNode):
         hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.LCT_ATTITUDE, t_ns)
         self.last_pub_ns = t_ns
+        if self.cov_pub is not None:
+            every = self.params['covariance_every_n']
+            self.cov_count += 1
+            if every and self.cov_count >= every:
+                self.cov_count = 0
+                cov = covariance_in_reference_axes(q, self.estimator.attitude_covariance_rad2)
+                self.cov_pub.publish(self.cov_writer.fill(t_ns, q, cov))
+                self.diag.count(Topics.LCT_ATTITUDE_COVARIANCE, t_ns)
 
     # ---------------------------------------------------------------------------------------
     def adcs_age_s(self) -> float | None:
@@ -173,6 +245,21 @@ class AttitudePropagatorNode(LctNode):
                   'gyro_gaps': self.gyro_gaps, 'gyro_gap_max_s': self.max_gap_s,
                   'skipped_before_reset': self.skipped_old,
                   'age_s/adcs': 'none' if age is None else age}
+        if self.method == 'mekf':
+            e = self.estimator
+            values.update({'mekf/updates': e.updates, 'mekf/rejected_updates': e.rejected_updates,
+                           'mekf/stale_updates': e.stale_updates,
+                           'mekf/not_positive_definite': e.not_positive_definite,
+                           'mekf/last_nis': 'none' if e.last_nis is None else e.last_nis})
+            cov = e.attitude_covariance_rad2
+            if cov is not None:
+                values['mekf/attitude_sigma_deg'] = float(np.degrees(np.sqrt(np.trace(cov))))
+                b = e.bias_rad_s
+                values['mekf/bias_deg_s'] = ' '.join(f'{v:.5f}' for v in np.degrees(b))
+            if not e.covariance_ok:
+                return (ERROR, 'MEKF covariance stopped being positive definite '
+                        f'({e.not_positive_definite} times); repaired, estimate suspect',
+                        values)
         if self.reset_ns is None:
             return WARN, 'waiting for the first ADCS attitude', values
         problems = []

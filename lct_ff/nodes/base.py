@@ -69,6 +69,7 @@ class Topics:
     GYRO_RATE = 'gyro/rate'
     GYRO_BIAS = 'gyro/bias'
     LCT_ATTITUDE = 'lct/attitude'
+    LCT_ATTITUDE_COVARIANCE = 'lct/attitude_covariance'
     TARGET = 'lct/target_attitude'
     FSM_COMMAND = 'fsm/command'
     FSM_DAC = 'fsm/dac'

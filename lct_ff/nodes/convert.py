@@ -190,6 +190,34 @@ class QuaternionStampedWriter(_StampedWriter):
     N = 4
 
 
+class PoseWithCovarianceStampedWriter(_StampedWriter):
+    """Serialized ``PoseWithCovarianceStamped`` of an attitude and its covariance.
+
+    ``fill(t_ns, q, cov_ref_rad2)``: ``q = [x, y, z, w]``, ``cov_ref_rad2`` the 3x3 covariance
+    of the attitude error about the reference (fixed) axes, rad² (the message's "fixed-axis
+    representation"). The position is not estimated: position and its covariance rows and
+    columns are zero; only the rotation block (rows and columns 3-5) carries information.
+    The layout is Header + 43 float64 (position 3, orientation 4, covariance 36), the same
+    plain CDR as the other stamped writers.
+    """
+
+    N = 43
+
+    def fill(self, t_ns: int, q, cov_ref_rad2=None) -> bytes:
+        cov = np.zeros((6, 6))
+        cov[3:, 3:] = cov_ref_rad2
+        values = [0.0, 0.0, 0.0, *(float(c) for c in q), *cov.ravel().tolist()]
+        return super().fill(t_ns, values)
+
+
+def pose_covariance_from_msg(msg) -> tuple[int, np.ndarray, np.ndarray]:
+    """``(stamp_ns, q, cov_ref_rad2 (3, 3))`` of a ``PoseWithCovarianceStamped`` (unchecked)."""
+    o = msg.pose.pose.orientation
+    cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[3:, 3:]
+    return (stamp_to_ns(msg.header.stamp), np.array([o.x, o.y, o.z, o.w], dtype=float),
+            cov.copy())
+
+
 class Vector3StampedWriter(_StampedWriter):
     """Serialized ``Vector3Stamped`` per sample; ``fill(t_ns, v)``, ``v = [x, y, z]``."""
 

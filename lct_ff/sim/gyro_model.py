@@ -501,8 +501,9 @@ class GyroSensor:
                 self._flicker = self.rng.standard_normal((taus.size, 3)) * sigma
             w = self.rng.standard_normal((taus.size, k, 3)) * sigma
             for i in range(taus.size):
-                x, zf = _signal().lfilter([math.sqrt(1.0 - phi[i] ** 2)], [1.0, -phi[i]], w[i],
-                                       axis=0, zi=(phi[i] * self._flicker[i])[None, :])
+                x, _ = _lfilter(np.array([math.sqrt(1.0 - phi[i] ** 2)]),
+                                np.array([1.0, -phi[i]]), w[i], 0,
+                                (phi[i] * self._flicker[i])[None, :])
                 self._flicker[i] = x[-1]
                 out += x
         if cfg.rate_random_walk_dps_per_sqrt_s > 0:

@@ -1,0 +1,86 @@
+"""attitude_propagator with ``method: mekf``: the node's attitude and covariance topics equal
+the core MEKF fed with the same stamps, in a real node process over Fast DDS."""
+from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vector3Stamped
+import numpy as np
+import pytest
+from ros_helpers import NodeProcess, RosTestContext, write_params
+
+from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
+from lct_ff.core.quaternion import quat_from_rotvec
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import ADCS_QOS, STREAM_QOS
+
+pytestmark = pytest.mark.ros
+
+T0 = 1_000_000_000_000          # 1000 s: synthetic stamps
+DT = 5_000_000                  # 200 Hz
+DEG = np.pi / 180.0
+
+
+@pytest.fixture(scope='module')
+def ros():
+    ctx = RosTestContext('mekf_probe')
+    yield ctx
+    ctx.close()
+
+
+def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path):
+    latency = 0.1
+    params = write_params(tmp_path, {'attitude_propagator': {
+        'method': 'mekf', 'mekf_adcs_latency_s': latency, 'covariance_every_n': 1}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
+    try:
+        att, cov = [], []
+        ros.node.create_subscription(QuaternionStamped, '/lct/attitude', att.append, STREAM_QOS)
+        ros.node.create_subscription(PoseWithCovarianceStamped, '/lct/attitude_covariance',
+                                     cov.append, STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait(lambda: ros.node.count_publishers('/lct/attitude_covariance') >= 1, 30.0,
+                 'covariance publisher')
+        rng = np.random.default_rng(0)
+        rate = np.array([0.01, -0.02, 0.015])
+        n = 700
+        w = rate + rng.normal(0, 0.005, (n, 3))
+        adcs = {k: quat_from_rotvec(rate * (k * DT * 1e-9 - latency)) for k in (0, 220, 420)}
+        ref = Mekf(MekfConfig(arw_rad_per_sqrt_s=0.02 * DEG,
+                              bias_rw_rad_per_s_sqrt_s=1e-3 * DEG,
+                              adcs_noise_rad=0.0005 * DEG, adcs_latency_s=latency,
+                              initial_bias_sigma_rad_s=0.5 * DEG))
+        expected = {}
+        for k in range(n):
+            t = T0 + k * DT
+            if k in adcs:
+                pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
+                ref.update((t - T0) * 1e-9, adcs[k])
+            pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+            q = ref.propagate((t - T0) * 1e-9, w[k])
+            if q is not None:
+                expected[t] = (q, covariance_in_reference_axes(q, ref.attitude_covariance_rad2))
+        ros.wait(lambda: any(convert.stamp_to_ns(m.header.stamp) == T0 + (n - 1) * DT
+                             for m in cov), 30.0, 'the last covariance')
+        # after the last update and its re-propagation the outputs depend on the stamps only
+        # (not on how the two topics interleaved on the way): they equal the core's exactly
+        late = T0 + 450 * DT
+        got_q = {convert.stamp_to_ns(m.header.stamp): m for m in att}
+        got_c = {convert.stamp_to_ns(m.header.stamp): m for m in cov}
+        stamps = [t for t in expected if t >= late]
+        assert len(stamps) == n - 450 and all(t in got_q and t in got_c for t in stamps)
+        for t in stamps:
+            q_ref, c_ref = expected[t]
+            _, q_att = convert.quaternion_from_msg(got_q[t])
+            t_c, q_c, c = convert.pose_covariance_from_msg(got_c[t])
+            np.testing.assert_allclose(q_att, q_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(q_c, q_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(c, c_ref, rtol=1e-9, atol=1e-24)
+        m = got_c[stamps[-1]]
+        full = np.asarray(m.pose.covariance).reshape(6, 6)
+        assert np.all(full[:3, :] == 0) and np.all(full[:, :3] == 0)   # position: unused
+        assert m.header.frame_id == 'lct_body'
+        # the covariance says something: 0.5 mdeg ADCS, 0.1 s + up to 1 s on the gyro
+        sigma_deg = np.degrees(np.sqrt(np.diag(full)[3:]))
+        assert np.all((sigma_deg > 1e-4) & (sigma_deg < 0.05)), sigma_deg
+    finally:
+        assert node.stop() == 0, node.output()
