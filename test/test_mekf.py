@@ -233,3 +233,36 @@ def test_batch_checks_its_arrays():
         mekf_batch(t, np.zeros((10, 3)), [0.0, 0.0], [[0, 0, 0, 1.0]] * 2)
     with pytest.raises(LctFfError, match='finite'):
         mekf_batch(t, np.full((10, 3), np.nan), [0.0], [[0, 0, 0, 1.0]])
+
+
+# ------------------------------------------------------------------------------ the bench
+def test_covariance_is_consistent_on_the_case2_bench():
+    """NEES of the attitude error inside the two-sided 95 % χ²(3) band for >= 95 % of the
+    600 s Case 2 run (the simulated bench: gyro model with drift, ADCS with 0.2-0.25 s age and
+    noise), and the MEKF at least as good as the paper's best method there."""
+    from lct_ff.sim.table4 import Table4Config, run_table4
+    res = run_table4(Table4Config(case='case2', seed=0))
+    k = res.mekf
+    assert k['samples'] == 116_001                       # 20 s ... 600 s at 200 Hz
+    assert k['in_band'] >= 0.95, k
+    assert 2.5 < k['nees_mean'] < 3.5, k                 # 3 for a consistent filter
+    assert k['above'] < 0.05 and k['below'] < 0.05, k
+    assert k['counters']['updates'] == 601 and k['counters']['rejected_updates'] == 0
+    mekf = res.methods['mekf']['mean_deg']
+    assert mekf < res.methods['quaternion_online_limited']['mean_deg']
+    assert mekf < res.methods['linear']['mean_deg']
+
+
+def test_bench_offline_twin_runs_the_mekf():
+    """lct-ff bench --config config/bench_mekf.yaml compares the node with mekf_batch."""
+    from pathlib import Path
+
+    from lct_ff.bench import GRAPH, merged_parameters
+    from lct_ff.sim.offline import offline_pipeline
+    cfg = Path(__file__).resolve().parents[1] / 'config' / 'bench_mekf.yaml'
+    params = merged_parameters(cfg, GRAPH)
+    assert params['attitude_propagator']['method'] == 'mekf'
+    res = offline_pipeline(params, (5.0, 20.0))
+    assert res['method'] == 'mekf' and res['samples'] == 3001
+    # case 2 bursts: the MEKF holds the pointing error at the ARW level (0.02 deg/sqrt(s))
+    assert 0.001 < res['rmse_alpha_deg'] < 0.03

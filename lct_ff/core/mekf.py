@@ -138,6 +138,26 @@ class MekfConfig:
         return np.diag(d)
 
 
+#: ``attitude_propagator`` parameter name -> :class:`MekfConfig` field
+PARAMETER_FIELDS = {
+    'mekf_arw_rad_per_sqrt_s': 'arw_rad_per_sqrt_s',
+    'mekf_bias_rw_rad_per_s_sqrt_s': 'bias_rw_rad_per_s_sqrt_s',
+    'mekf_adcs_noise_rad': 'adcs_noise_rad',
+    'mekf_adcs_latency_s': 'adcs_latency_s',
+    'mekf_adcs_latency_jitter_s': 'adcs_latency_jitter_s',
+    'mekf_initial_bias_sigma_rad_s': 'initial_bias_sigma_rad_s',
+    'mekf_estimate_scale': 'estimate_scale',
+    'replay_window_s': 'history_s',
+    'gyro_max_gap_s': 'gap_s',
+}
+
+
+def config_from_parameters(values: dict) -> MekfConfig:
+    """The :class:`MekfConfig` of an ``attitude_propagator`` parameter mapping (the keys of
+    :data:`PARAMETER_FIELDS` that are present; the others keep their defaults)."""
+    return MekfConfig(**{f: values[k] for k, f in PARAMETER_FIELDS.items() if k in values})
+
+
 def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
     """Rate random walk ``σ_u`` (rad/s/√s) whose Allan line meets a bias-instability floor.
 

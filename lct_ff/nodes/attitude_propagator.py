@@ -39,7 +39,12 @@ import sys
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vector3Stamped
 import numpy as np
 
-from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
+from lct_ff.core.mekf import (
+    Mekf,
+    MekfConfig,
+    config_from_parameters,
+    covariance_in_reference_axes,
+)
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
@@ -104,15 +109,7 @@ def _validate(values: dict) -> None:
 
 
 def _mekf_config(values: dict) -> MekfConfig:
-    return MekfConfig(arw_rad_per_sqrt_s=values['mekf_arw_rad_per_sqrt_s'],
-                      bias_rw_rad_per_s_sqrt_s=values['mekf_bias_rw_rad_per_s_sqrt_s'],
-                      adcs_noise_rad=values['mekf_adcs_noise_rad'],
-                      adcs_latency_s=values['mekf_adcs_latency_s'],
-                      adcs_latency_jitter_s=values['mekf_adcs_latency_jitter_s'],
-                      initial_bias_sigma_rad_s=values['mekf_initial_bias_sigma_rad_s'],
-                      estimate_scale=values['mekf_estimate_scale'],
-                      history_s=values['replay_window_s'],
-                      gap_s=values['gyro_max_gap_s'])
+    return config_from_parameters(values)
 
 
 class AttitudePropagatorNode(LctNode):

@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""What any causal estimator can reach on the Table 4 bench: the ARW floor, against the MEKF.
+
+Between two ADCS updates nothing but the gyro says how the attitude moved, so the white
+rate noise integrated since the last fix is an error no causal estimator removes (a motion
+model aside). This script prints, per case and seed, the mean |Euler error| (Table 4's μθ) of:
+
+- ``oracle, fix at t_k``: reset to the *true* attitude at every ADCS stamp, propagated with the
+  rate corrected by the *true* bias (no ADCS noise, no latency): the floor of the 1 Hz ADCS
+  and the ARW alone;
+- ``oracle, causal with latency``: the true attitude at ``t_k − 0.225 s`` (the bench's mean
+  ADCS age), used from ``t_k`` on and propagated with the true bias: the floor when the
+  ADCS quaternion is 0.225 s old on arrival, as on the bench;
+- the four paper methods and the MEKF from ``lct_ff.sim.table4.run_table4``.
+
+    .venv/bin/python scripts/mekf_floor.py [--cases case1 case2] [--seeds 0 1 2 3 4]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import sys
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--cases', nargs='+', default=['case1', 'case2'])
+    ap.add_argument('--seeds', type=int, nargs='+', default=[0])
+    args = ap.parse_args(argv)
+    from lct_ff.core.propagation import euler_step, quaternion_propagation_batch
+    from lct_ff.sim.cases import simulate_bench
+    from lct_ff.sim.table4 import Table4Config, euler_error_deg, run_table4
+    for case in args.cases:
+        for seed in args.seeds:
+            cfg = Table4Config(case=case, seed=seed)
+            res = run_table4(cfg)
+            rng_bench = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
+            rec = simulate_bench(cfg.motion(), cfg.duration_s, cfg.bench, rng_bench,
+                                 cfg.temperature)
+            w = res.calibration.apply(rec.omega_raw_rad_s) + res.bias_true_rad_s
+            dt = cfg.bench.truth_dt_s
+            tg, ta = rec.t_gyro_s, rec.t_adcs_s
+            qt = rec.q_truth[np.round(tg / dt).astype(np.int64)]
+            ev = tg >= cfg.eval_from_s
+            q_fix = rec.q_truth[np.round(ta / dt).astype(np.int64)]
+            oracle = quaternion_propagation_batch(ta, q_fix, tg, w)
+            age = cfg.bench.adcs_latency_s + 0.5 * cfg.bench.adcs_jitter_s
+            causal = np.full((tg.size, 4), np.nan)
+            for k in range(ta.size):
+                t_fix = ta[k] - age
+                if t_fix < 0:
+                    continue
+                end = ta[k + 1] if k + 1 < ta.size else np.inf
+                idx = np.nonzero((tg > t_fix) & (tg < end))[0]
+                q, t_prev = rec.q_truth[int(round(t_fix / dt))], t_fix
+                for i in idx:
+                    q = euler_step(q, w[i - 1], tg[i] - t_prev)
+                    t_prev = tg[i]
+                    if tg[i] >= ta[k]:
+                        causal[i] = q
+            ok = ev & np.isfinite(causal[:, 0])
+            print(f'{case} seed {seed}: oracle fix at t_k '
+                  f'{euler_error_deg(oracle[ev], qt[ev]).mean():.5f}, oracle causal with '
+                  f'{age:.3f} s latency {euler_error_deg(causal[ok], qt[ok]).mean():.5f}; '
+                  + ', '.join(f'{m} {v["mean_deg"]:.5f}' for m, v in res.methods.items()),
+                  flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
