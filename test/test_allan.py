@@ -38,7 +38,9 @@ def test_recovers_arw_and_bias_instability_within_10_percent(static_record):
     import yaml
     block = yaml.safe_load(r.yaml_block())
     GyroModelConfig(**block['gyro_model'])                       # loadable by the model
-    assert block['gyro_calibrator']['ros__parameters']['rate_change_threshold_deg_s'] > 0
+    # the gate: the 1 s Allan deviation, sqrt(N^2 + (0.664 B)^2) = 0.0211 deg/s here
+    gate = block['gyro_calibrator']['ros__parameters']['rate_change_threshold_rad_s']
+    assert gate / DEG == pytest.approx(np.hypot(ARW_DEG, 0.664 * BI_DEG_S), rel=0.1)
 
 
 def test_fit_recovers_every_term_of_an_exact_curve():

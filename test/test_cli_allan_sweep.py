@@ -38,7 +38,7 @@ def test_allan_csv_json_plot_and_yaml(recording, tmp_path, capsys):
     np.testing.assert_allclose(np.array(d['arw_rad_per_sqrt_s']) / DEG, 0.02, rtol=0.1)
     assert png.stat().st_size > 20_000
     text = capsys.readouterr().out
-    assert 'gyro_model:' in text and 'rate_change_threshold_deg_s' in text
+    assert 'gyro_model:' in text and 'rate_change_threshold_rad_s' in text
 
 
 def test_allan_reads_a_bag_topic(recording, tmp_path):

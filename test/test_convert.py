@@ -119,6 +119,25 @@ def test_writers_pack_what_rclpy_deserialises_and_decode_what_rclpy_serialises(f
     assert convert.vector3_from_msg(m)[1].tolist() == list(v)
 
 
+@pytest.mark.parametrize('frame_id', ['', 'lct_body', 'abcdefghi'])
+def test_pose_covariance_writer_packs_what_rclpy_deserialises(frame_id):
+    """/lct/attitude_covariance: the attitude, and the rotation block of the covariance."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    q = (0.0, 0.0, 0.6, 0.8)
+    c = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.25], [0.5, 0.25, 2.0]]) * 1e-10
+    b = convert.PoseWithCovarianceStampedWriter(frame_id).fill(T_NS, q, c)
+    m = deserialize_message(b, PoseWithCovarianceStamped)
+    assert len(serialize_message(m)) == len(b)
+    t, q_got, c_got = convert.pose_covariance_from_msg(m)
+    assert t == T_NS and q_got.tolist() == list(q) and m.header.frame_id == frame_id
+    np.testing.assert_array_equal(c_got, c)
+    full = np.asarray(m.pose.covariance).reshape(6, 6)
+    assert np.all(full[:3] == 0) and np.all(full[:, :3] == 0)
+    p = m.pose.pose.position
+    assert (p.x, p.y, p.z) == (0.0, 0.0, 0.0)
+
+
 def test_big_endian_cdr_is_decoded():
     import struct
     fid = b'gyro\0'

@@ -93,14 +93,16 @@ class AllanResult:
 
         ``gyro_model`` holds :class:`lct_ff.sim.gyro_model.GyroModelConfig` fields (the white
         noise PSD is ``N²`` in (deg/s)²/Hz, the largest axis); ``mekf`` the MEKF's noise
-        settings; ``gyro_calibrator`` the online-limited gate, set to 4 times the 1 s Allan
-        deviation of the noisiest axis (the rate-change test compares two 1 s means).
+        settings; ``gyro_calibrator`` a parameter file block for the online-limited gate
+        ``rate_change_threshold_rad_s``: the Allan deviation at 1 s (the ADCS period) of the
+        noisiest axis, i.e. the noise of one Eq 3 sample. A rate change below it cannot be
+        told from noise; with the paper's 0.02 deg/√s this gives 0.020 deg/s, the value
+        ``scripts/sweep_bias_threshold.py`` chose by sweeping.
         """
         n_dps = max(self.arw_rad_per_sqrt_s) * 180 / math.pi
         b_dps = max(self.bias_instability_rad_s) * 180 / math.pi
         k_dps = max(self.rrw_rad_per_s_sqrt_s) * 180 / math.pi
-        adev1 = max(float(self.model_adev(1.0, a)) for a in range(3)) * 180 / math.pi
-        gate = 4.0 * math.sqrt(2.0) * adev1
+        gate = max(float(self.model_adev(1.0, a)) for a in range(3))
         return ('# from lct-ff allan: fitted per axis, largest axis used\n'
                 'gyro_model:\n'
                 f'  noise_psd_dps2_per_hz: {n_dps ** 2:.6g}\n'
@@ -112,7 +114,7 @@ class AllanResult:
                 f'  rrw_rad_per_s_sqrt_s: {max(self.rrw_rad_per_s_sqrt_s):.6g}\n'
                 'gyro_calibrator:\n'
                 '  ros__parameters:\n'
-                f'    rate_change_threshold_deg_s: {gate:.6g}\n')
+                f'    rate_change_threshold_rad_s: {gate:.6g}\n')
 
 
 def _check(t_s, omega_rad_s, nominal_rate_hz):

@@ -225,6 +225,6 @@ def plot_budget(res: dict, path) -> None:
     ax.set_xlabel('deg (' + res['metric'].split(' (')[0] + ')')
     ax.set_title(f'Error budget: {res["scenario"]}, {res["method"]} (closure '
                  f'{res["closure"]:.2f}; * interacts)', fontsize=10)
-    ax.legend(fontsize=7, loc='lower right')
+    ax.legend(fontsize=7, loc='best')
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -8,8 +8,8 @@ amplitudes ``G``, the paper's gyro and 1 Hz exact ADCS, RMSE of both estimators 
 are left out). Linear extrapolation's error grows with ``G`` (its error is the acceleration
 over the 1 s interval, ``½ G f τ²``), gyro propagation's stays at the ARW level; the crossover
 ``G*`` is interpolated in log-log between the two sweep points that bracket it, and its peak
-acceleration is ``G* f`` (per axis; the norm over the three axes is the same for these phases
-within a factor ``√(3/2)``, stated in the output).
+acceleration is ``G* f`` per axis (the paper states its 0.04 deg/s² without saying per axis or
+as a norm; the three phases differ, so the norm is up to √3 times larger).
 """
 from __future__ import annotations
 
