@@ -6,12 +6,16 @@ round-robin (so a change of load hits every case alike):
 
 - ``python -c pass``: the bare interpreter, the baseline every figure below sits on;
 - per node module of ``setup.py`` NODES: the time ``import lct_ff.nodes.<module>`` takes inside
-  a fresh interpreter (measured there with ``time.perf_counter``), and that process's wall time;
-- ``lct-ff simulate --scenario paper --full-reading 800``: the whole process's wall time against
-  its in-process computation time. The computation is timed in a warm process (every module
-  already imported, the same run done once before), so an import deferred into the run is
-  counted as start-up, not as computation. The ratio of the two medians is the figure the goal
-  (<= 1.3) is about; the process's own printed stage total is shown beside it.
+  a fresh interpreter (measured there, wall and CPU), with `numpy` and `rclpy` as references;
+- ``lct-ff simulate --scenario paper --full-reading 800``: the whole process (wall and CPU,
+  user + sys, of the child) against its own in-process computation, the ``total W/C`` stage
+  timing it prints, per run; the median of the per-run ratios is the figure the goal (<= 1.3)
+  is about. The same run timed a second time in a warm process (every module imported, the
+  run done once before) shows whether an import hides inside the computation: then the cold
+  computation would cost clearly more than the warm one.
+
+CPU time is the figure to trust on a shared machine: wall times there grow with the other
+load, CPU times far less. On an idle machine the two agree (all of this is single-threaded).
 
 Goals (issue 12): every node module imports in under 0.5 s; ratio <= 1.3.
 
@@ -111,7 +115,7 @@ def main(argv=None) -> int:
     modules = REFERENCES + node_modules()
     base, base_cpu = [], []
     imp = {m: ([], []) for m in modules}                  # (wall, cpu) inside the interpreter
-    sim = {k: [] for k in ('wall', 'cpu', 'warm_wall', 'warm_cpu', 'printed')}
+    sim = {k: [] for k in ('wall', 'cpu', 'warm_wall', 'warm_cpu', 'own_wall', 'own_cpu')}
     load0 = os.getloadavg()
     for _ in range(args.repeat):
         wall, cpu, _ = _run('pass', env)
@@ -125,9 +129,11 @@ def main(argv=None) -> int:
             wall, cpu, out = _run(['-m', 'lct_ff.cli', *SIMULATE_ARGV], env)
             sim['wall'].append(wall)
             sim['cpu'].append(cpu)
-            total = re.search(r'total ([0-9.]+)/', out)
-            if total:
-                sim['printed'].append(float(total.group(1)))
+            total = re.search(r'total ([0-9.]+)/([0-9.]+)', out)
+            if not total:
+                raise SystemExit(f'no "total W/C" timing line in the simulate output:\n{out}')
+            sim['own_wall'].append(float(total.group(1)))
+            sim['own_cpu'].append(float(total.group(2)))
             w, c = _last(_run(_WARM_PROBE.format(argv=SIMULATE_ARGV), env)[2])
             sim['warm_wall'].append(w)
             sim['warm_cpu'].append(c)
@@ -153,15 +159,20 @@ def main(argv=None) -> int:
         print(f'\nlct-ff {" ".join(SIMULATE_ARGV)}')
         print(f'  whole process                      wall {_fmt(sim["wall"])}   '
               f'CPU {_fmt(sim["cpu"])}')
-        print(f'  in-process computation (warm)      wall {_fmt(sim["warm_wall"])}   '
+        print(f'  its own computation (printed)      wall {_fmt(sim["own_wall"])}   '
+              f'CPU {_fmt(sim["own_cpu"])}')
+        print(f'  the same run in a warm process     wall {_fmt(sim["warm_wall"])}   '
               f'CPU {_fmt(sim["warm_cpu"])}')
-        if sim['printed']:
-            print(f'  its own printed stage total (cold) wall {_fmt(sim["printed"])}')
-        for kind, whole, comp in (('wall', 'wall', 'warm_wall'), ('CPU', 'cpu', 'warm_cpu')):
-            ratio = med(sim[whole]) / med(sim[comp])
-            print(f'  ratio whole / computation, {kind:<4}   {ratio:.2f} (goal <= {RATIO_GOAL}: '
+        for kind, whole, comp in (('wall', 'wall', 'own_wall'), ('CPU', 'cpu', 'own_cpu')):
+            ratios = [w / c for w, c in zip(sim[whole], sim[comp])]
+            ratio = med(ratios)
+            print(f'  whole / own computation, {kind:<4}     {ratio:.2f} ({min(ratios):.2f}-'
+                  f'{max(ratios):.2f}; goal <= {RATIO_GOAL}: '
                   f'{"met" if ratio <= RATIO_GOAL else "NOT met"}); start-up '
-                  f'{med(sim[whole]) - med(sim[comp]):.3f} s')
+                  f'{med(w - c for w, c in zip(sim[whole], sim[comp])):.3f} s')
+        cold = med(w / c for w, c in zip(sim['own_cpu'], sim['warm_cpu']))
+        print(f'  cold / warm computation CPU        {cold:.2f} (nothing heavy is imported '
+              'inside the run when this is near 1)')
     return 0
 
 
