@@ -54,12 +54,19 @@ def iter_parsers(parser: argparse.ArgumentParser):
                 yield from iter_parsers(sub)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``lct-ff`` parser; with ``command`` (a sub-command name) only that one is registered.
+
+    Each command module imports what its command needs (numpy, yaml, rclpy, foxglove, ...);
+    registering only the command being run keeps ``lct-ff simulate`` from paying for all of
+    them (``scripts/benchmark_startup.py``). ``lct-ff --help`` and an unknown name get all.
+    """
     parser = argparse.ArgumentParser(
         prog='lct-ff',
         description='lct_ff: gyro-propagated attitude and feed-forward FSM commands for LCTs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for name in COMMAND_MODULES:
+    names = [m for m in COMMAND_MODULES if m.rsplit('.', 1)[1] == command] or COMMAND_MODULES
+    for name in names:
         importlib.import_module(name).register(sub)
     for p in iter_parsers(parser):      # one help layout everywhere (defaults shown once)
         p.formatter_class = DefaultsOnceFormatter
@@ -69,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from lct_ff.env import apply_safe_defaults
     apply_safe_defaults()
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
