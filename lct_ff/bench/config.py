@@ -137,10 +137,16 @@ def merged_parameters(bench_file: Path, specs, overrides: dict | None = None) ->
     return out
 
 
-def write_ros_yaml(path: Path, params: dict) -> Path:
-    """Write ``{node: {param: value}}`` as a ROS parameter file at ``path``; returns it."""
-    path.write_text(yaml.safe_dump({n: {'ros__parameters': p} for n, p in params.items()},
-                                   sort_keys=False))
+def write_ros_yaml(path: Path, params: dict, namespace: str = '/') -> Path:
+    """Write ``{node: {param: value}}`` as a ROS parameter file at ``path``; returns it.
+
+    Outside the root namespace the keys are the nodes' full names (``/NS/gyro_driver``): a
+    bare ``gyro_driver`` matches only the node of that name in the root namespace.
+    """
+    ns = namespace.strip('/')
+    path.write_text(yaml.safe_dump(
+        {(f'/{ns}/{n}' if ns else n): {'ros__parameters': p} for n, p in params.items()},
+        sort_keys=False))
     return path
 
 

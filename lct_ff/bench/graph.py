@@ -57,6 +57,9 @@ class BenchOptions:
     lead_s: float | None = None
     startup_timeout_s: float = 90.0
     run_dir: Path | None = None
+    #: ROS namespace of every node and topic of the run (``/`` = the root); two benches in
+    #: one domain need two namespaces
+    namespace: str = '/'
     offline: bool = True
     specs: list = field(default_factory=lambda: list(GRAPH))
     extra_overrides: dict = field(default_factory=dict)
@@ -86,6 +89,8 @@ def _child_env(domain_id: int | None) -> dict:
 def _commands(opts: BenchOptions, params_file: Path,
               rate_hz: float) -> list[tuple[str, list[str]]]:
     ros = ['--ros-args', '--params-file', str(params_file)]
+    if opts.namespace.strip('/'):
+        ros[1:1] = ['-r', f'__ns:={opts.namespace}']
     exe = ['--executor', opts.executor]
     # options of the chain's processes only
     chain_opts = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
@@ -178,6 +183,8 @@ class BenchGraph:
         self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
         self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
                                            for h in opts.hooks.values()])
+        from lct_ff.nodes.base import normalize_namespace
+        opts.namespace = normalize_namespace(opts.namespace)
         self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -190,7 +197,7 @@ class BenchGraph:
         from rclpy.experimental import EventsExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.monitor = Monitor(self.context, self.opts.monitor_topics)
+        self.monitor = Monitor(self.context, self.opts.monitor_topics, self.opts.namespace)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
         self.epoch_ns = self.end_ns = None
@@ -211,7 +218,8 @@ class BenchGraph:
             # the sources wait (epoch -1) until every node has joined the graph: set_epoch
             for name in self.params:
                 self.params[name]['epoch_ns'] = -1
-            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params)
+            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params,
+                                              self.opts.namespace)
             self.env = _child_env(None)
             for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
                 self.start(name, cmd)
@@ -239,15 +247,21 @@ class BenchGraph:
         # the subscribers of topics published outside the process are visible on DDS
         direct = self.opts.composed
 
+        ns = self.opts.namespace
+
+        def rel(t):           # the graph's topics in the bench's namespace
+            return t.lstrip('/')
+
         def ready():
-            return names <= set(node.get_node_names()) and all(
-                node.count_publishers(t) >= pubs
-                and node.count_subscribers(t) >= (0 if direct and pubs else subs)
+            mine = {n for n, n_ns in node.get_node_names_and_namespaces() if n_ns == ns}
+            return names <= mine and all(
+                node.count_publishers(rel(t)) >= pubs
+                and node.count_subscribers(rel(t)) >= (0 if direct and pubs else subs)
                 + (t in watched)
                 for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
         t0 = time.monotonic()
         if not self.spin_until(ready, timeout_s):
-            state = {t: (node.count_publishers(t), node.count_subscribers(t))
+            state = {t: (node.count_publishers(rel(t)), node.count_subscribers(rel(t)))
                      for t in GRAPH_ENDPOINTS}
             raise LctFfError(f'the graph did not form within {timeout_s:g} s; (publishers, '
                              f'subscribers) per topic: {state}')
@@ -263,8 +277,9 @@ class BenchGraph:
         for name in self.params:
             self.params[name]['epoch_ns'] = self.epoch_ns
         for source in SOURCES:
+            # relative: the source of this bench's namespace
             client = self.monitor.node.create_client(SetParameters,
-                                                     f'/{source}/set_parameters')
+                                                     f'{source}/set_parameters')
             if not self.spin_until(client.service_is_ready, 30.0):
                 raise LctFfError(f'{source} offers no parameter service')
             req = SetParameters.Request(parameters=[

@@ -1,7 +1,8 @@
 """The bench's observer: an rclpy node in the bench process subscribed to every topic.
 
 It keeps every message it receives with its receipt time (host clock, ns) and the latest
-``/diagnostics`` status of each node; :mod:`lct_ff.bench.stats` analyses them after the run.
+``/diagnostics`` status of each node of its namespace (``lct-ff bench --namespace``);
+:mod:`lct_ff.bench.stats` analyses them after the run.
 """
 from __future__ import annotations
 
@@ -15,14 +16,19 @@ __all__ = ['Monitor']
 class Monitor:
     """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
 
-    def __init__(self, context, topics=None):
+    def __init__(self, context, topics=None, namespace: str = '/'):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         import rclpy
 
         from lct_ff.nodes.base import ADCS_QOS, STREAM_QOS
 
-        self.node = rclpy.create_node('lct_ff_bench_monitor', context=context)
+        # in the bench's namespace: the topics below (keyed by their root names, '/gyro/rate')
+        # are subscribed relative, so they resolve to /NS/gyro/rate
+        self.namespace = namespace
+        self._prefix = namespace.strip('/') + '/' if namespace.strip('/') else ''
+        self.node = rclpy.create_node('lct_ff_bench_monitor', context=context,
+                                      namespace=namespace)
         types = {'/truth/attitude': QuaternionStamped, '/adcs/attitude': QuaternionStamped,
                  '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
                  '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
@@ -38,7 +44,7 @@ class Monitor:
         for topic, mtype in types.items():
             qos = ADCS_QOS if topic in ('/adcs/attitude', '/gyro/bias') else STREAM_QOS
             self.subs[topic] = self.node.create_subscription(
-                mtype, topic, self._make_cb(topic), qos)
+                mtype, topic.lstrip('/'), self._make_cb(topic), qos)
         self.diagnostics: dict[str, object] = {}
         self.diagnostics_at: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
@@ -54,8 +60,17 @@ class Monitor:
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            self.diagnostics[st.name] = st
-            self.diagnostics_at[st.name] = time.time_ns()
+            # /diagnostics is shared by every graph of the domain: only this namespace's
+            # statuses ('NS/gyro_driver'), kept under the node name
+            name = st.name
+            if self._prefix:
+                if not name.startswith(self._prefix):
+                    continue
+                name = name[len(self._prefix):]
+            elif '/' in name:
+                continue
+            self.diagnostics[name] = st
+            self.diagnostics_at[name] = time.time_ns()
 
     def matched(self) -> dict[str, int]:
         return {t: s.get_publisher_count() for t, s in self.subs.items()}

@@ -25,6 +25,7 @@ def run_bench(opts: BenchOptions) -> dict:
                                                       if g.wakeup_held else None),
                             'cpu_wakeup_latency': g.wakeup_report}
     summary['run_dir'] = str(g.run_dir)
+    summary['namespace'] = opts.namespace
     t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
     for key, hook in opts.hooks.items():
         summary[key] = hook.summarise(g.monitor.msgs, g.epoch_ns, t1_ns)

@@ -113,6 +113,10 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
         'latency_ms': {k.split('/')[1]: _num(v) for k, v in fsm.items()
                        if k.startswith('latency_ms/')} or None,
         'nodes': nodes,
+        # inputs each node refused (malformed, duplicate or backwards stamps, ...): a second
+        # graph's stream on an input would show here
+        'rejected': {name: _int(d.get('values', {}).get('rejected'))
+                     for name, d in nodes.items() if 'rejected' in d.get('values', {})},
         'epoch_ns': epoch_ns,
         'duration_s': duration_s,
         'window_s': [0.0, (t1 - t0) * 1e-9],

@@ -1,7 +1,6 @@
 """``lct-ff bench``: run the whole node graph in simulation and print its summary."""
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from lct_ff.errors import LctFfError
@@ -15,8 +14,9 @@ def register(subparsers) -> None:
                     '--composed), run them for --duration seconds from a common epoch, stop '
                     'them with SIGINT and print per-topic rates and losses, the pointing error '
                     'RMSE against the reference (and the offline simulation of the same '
-                    'scenario and seed), FSM saturation, latency and CPU per process.',
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    'scenario and seed), FSM saturation, latency and CPU per process. The '
+                    'run (node logs, parameters, bag) goes into --output-dir, named at the '
+                    'end.')
     p.add_argument('--config', type=Path, default=None,
                    help='bench parameter file (default: config/bench.yaml)')
     p.add_argument('--duration', type=float, default=None, metavar='S',
@@ -47,8 +47,14 @@ def register(subparsers) -> None:
                         '(lct_ff.nodes.base.hand_off; for comparison)')
     p.add_argument('--json', type=Path, default=None, metavar='OUT',
                    help='write the summary as JSON')
-    p.add_argument('--run-dir', type=Path, default=None,
-                   help='where node logs and the merged parameter file go (default: a temp dir)')
+    p.add_argument('--output-dir', '--run-dir', dest='run_dir', type=Path, default=None,
+                   metavar='DIR',
+                   help='where the run goes: node logs, the merged parameter file, the bag '
+                        '(default: ./runs/<UTC time>[_<namespace>])')
+    p.add_argument('--namespace', default='/', metavar='NS',
+                   help='ROS namespace of every node and topic (/NS/gyro/rate, ...); two '
+                        'benches in one domain need two (/diagnostics stays shared; each '
+                        'status names its namespace). Default: the root namespace')
     p.add_argument('--no-offline', action='store_true',
                    help='skip the offline simulation of the same scenario/seed')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
@@ -65,11 +71,27 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    import tempfile
+def default_run_dir(namespace: str, now_s: float | None = None,
+                    base: Path = Path('runs')) -> Path:
+    """``runs/<UTC time>[_<namespace>]`` (``runs/20261218T041500Z_sat_a``), a new directory
+    (``-2``, ``-3``, ... appended when two runs start within one second)."""
+    import time
+    stamp = time.strftime('%Y%m%dT%H%M%SZ', time.gmtime(now_s))
+    ns = namespace.strip('/').replace('/', '_')
+    name = f'{stamp}_{ns}' if ns else stamp
+    path, k = base / name, 1
+    while path.exists():
+        k += 1
+        path = base / f'{name}-{k}'
+    return path
 
+
+def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
-    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix='lct_ff_bench_'))
+    from lct_ff.nodes.base import normalize_namespace
+    namespace = normalize_namespace(args.namespace)
+    run_dir = args.run_dir or default_run_dir(namespace)
+    run_dir.mkdir(parents=True, exist_ok=True)
     specs, overrides, bag = list(GRAPH), {}, None
     if args.static:
         if args.no_record:
@@ -80,6 +102,9 @@ def run(args) -> int:
         bag = args.record or run_dir / 'bag'
         specs.append(RECORDER)
         overrides['recorder'] = {'output': str(bag)}
+        if namespace != '/':
+            # its own graph only (the domain may hold others), and the shared health topic
+            overrides['recorder']['include_regex'] = f'{namespace}/.*|/diagnostics'
     opts = BenchOptions(config=args.config, duration_s=args.duration, rate_hz=args.rate_hz,
                         composed=args.composed, executor=args.executor, run_dir=run_dir,
                         rt_priority=args.rt_priority, chain_cpus=args.chain_cpus,
@@ -87,7 +112,7 @@ def run(args) -> int:
                         cpu_wakeup_latency_us=(None if args.no_cpu_wakeup_latency
                                                else args.cpu_wakeup_latency_us),
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
-                        extra_overrides=overrides)
+                        extra_overrides=overrides, namespace=namespace)
     if args.hil_emulated:
         from lct_ff.bench.hil import HilEmulation
         opts.hooks['hil'] = HilEmulation()
@@ -113,4 +138,5 @@ def run(args) -> int:
     if args.json is not None:
         write_json(summary, args.json)
         print(f'summary written to {args.json}')
+    print(f'run written to {run_dir}')
     return 0

@@ -1,0 +1,80 @@
+"""Two benches in one ROS domain at once, each in its own namespace (``lct-ff bench --namespace``):
+both run at full rate, lose nothing and hear nothing of the other; ``lct-ff topic list`` sees
+both graphs complete while they run.
+
+Two multi-process graphs overload this 2-core host (commands ~0.2 s behind their samples), yet
+every stream keeps its full rate. Crosstalk would show in each run's own figures: a second
+stream on a node's input doubles its counts or is rejected by the stamp gate (``rejected`` on
+/diagnostics), and the estimate would no longer match the offline simulation of its own
+scenario and seed.
+"""
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from ros_helpers import CLI_CODE, ROOT, RosTestContext, run_cli
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+STREAMS = ('/gyro/rate_raw', '/gyro/rate', '/lct/attitude', '/fsm/command', '/fsm/dac')
+
+
+@pytest.mark.timeout(400)
+def test_two_namespaced_benches_in_one_domain(tmp_path):
+    procs = {}
+    for ns in ('sat_a', 'sat_b'):
+        procs[ns] = subprocess.Popen(
+            [sys.executable, '-c', CLI_CODE, 'bench', '--namespace', ns, '--duration', '12',
+             '--json', str(tmp_path / f'{ns}.json'), '--no-record', '--quiet',
+             '--output-dir', str(tmp_path / ns)],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ros = RosTestContext('two_benches_probe')
+    try:
+        # both graphs are up: each namespace's commander publishes
+        ros.wait(lambda: all(ros.node.count_publishers(f'/{ns}/fsm/command') == 1
+                             for ns in procs) or any(p.poll() is not None
+                                                     for p in procs.values()),
+                 240.0, 'both benches running')
+        assert all(p.poll() is None for p in procs.values()), 'a bench ended early'
+        listing = run_cli('topic', 'list', '-v', timeout=120)
+        assert listing.returncode == 0, listing.stderr
+        lines = listing.stdout.splitlines()
+        for ns in procs:
+            for topic in STREAMS + ('/adcs/attitude', '/truth/attitude', '/gyro/bias'):
+                assert any(ln.startswith(f'/{ns}{topic} [') and ' 1 publisher(s)' in ln
+                           for ln in lines), (ns, topic, listing.stdout)
+        # nothing of either graph on the root names
+        assert not any(ln.startswith(STREAMS) for ln in lines), listing.stdout
+    finally:
+        ros.close()
+        outs = {}
+        deadline = time.monotonic() + 300
+        for ns, p in procs.items():
+            try:
+                outs[ns] = p.communicate(timeout=max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                outs[ns] = p.communicate()
+    for ns, p in procs.items():
+        out, err = outs[ns]
+        assert p.returncode == 0, (ns, out[-3000:] + err[-3000:])
+        # the run directory is the one asked for, and said at the end
+        assert out.rstrip().endswith(f'run written to {tmp_path / ns}'), out[-500:]
+        s = json.loads((tmp_path / f'{ns}.json').read_text())
+        assert s['namespace'] == f'/{ns}'
+        for topic in STREAMS[:-1]:
+            e = s['topics'][topic]
+            # every sample of its own grid, once: nothing lost, nothing of the other graph
+            assert e['lost'] == 0 and e['count'] == e['expected'] >= 11.7 * 200, (ns, topic, e)
+            assert e['duplicates'] == 0, (ns, topic, e)
+        # /fsm/dac is the copy of what reached the actuator: fsm_commander withholds a command
+        # older than its stale limit (20 ms), which two graphs on this 2-core host often are,
+        # so it may have fewer; never one twice or off the grid
+        dac = s['topics']['/fsm/dac']
+        assert dac['duplicates'] == 0 and dac['count'] + dac['lost'] == dac['expected']
+        chain = {k: v for k, v in s['chain_lost'].items() if not k.endswith('/fsm/dac')}
+        assert chain == {k: 0 for k in chain}
+        assert s['rejected'] == {k: 0 for k in s['rejected']}, (ns, s['rejected'])
+        assert s['rmse_alpha_deg'] == pytest.approx(s['rmse_alpha_offline_deg'], rel=0.01)
