@@ -2,6 +2,7 @@
 agreement with the offline simulation, clean stop; and a propagator killed mid-run recovers
 at the next ADCS update."""
 import os
+from pathlib import Path
 import signal
 import time
 
@@ -15,6 +16,8 @@ from lct_ff.nodes import convert
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
+ROOT = Path(__file__).resolve().parents[1]
+
 STREAMS_200HZ = ['/truth/attitude', '/gyro/rate_raw', '/gyro/rate', '/lct/attitude',
                  '/fsm/command', '/fsm/dac']
 
@@ -23,7 +26,10 @@ STREAMS_200HZ = ['/truth/attitude', '/gyro/rate_raw', '/gyro/rate', '/lct/attitu
 def summary(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('bench')
     mask = os.sched_getaffinity(0)
-    s = run_bench(BenchOptions(duration_s=20.0, run_dir=run_dir, quiet=True))
+    # the estimator experiment on the paper's Section IV.A motion (the default bench is the HIL
+    # experiment: test_bench_pointing.py)
+    s = run_bench(BenchOptions(config=ROOT / 'config' / 'bench_paper.yaml', duration_s=20.0,
+                               run_dir=run_dir, quiet=True))
     s['_mask_before_after'] = (mask, os.sched_getaffinity(0))
     return s
 

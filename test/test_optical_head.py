@@ -204,3 +204,21 @@ def test_per_sample_and_batch_heads_agree_with_noise():
 def test_default_chain_is_shared():
     fsm = FsmChainConfig(magnification=3.0)
     assert OpticalHeadConfig(fsm=fsm).fsm.magnification == 3.0
+
+
+def test_batch_fsm_timeout_matches_the_stream():
+    # commands stop for 0.3 s: readings more than fsm_timeout after the last one are invalid,
+    # in the batch form as in the stream the node runs
+    from lct_ff.sim.optical_head import STATUS_OK, OpticalHeadStream
+    t = np.arange(200) / 200.0
+    t_cmd = np.concatenate([t[:60], t[120:]]) + 0.001
+    dac = np.full((t_cmd.size, 2), 32768.0)
+    q = np.tile(IDENTITY, (200, 1))
+    b = optical_head_batch(CFG, t, q, t_cmd, dac, fsm_timeout_s=0.1)
+    stream = OpticalHeadStream(CFG, lambda k: q[k], 0, 5_000_000, eval_delay_ns=0,
+                               fsm_timeout_ns=100_000_000)
+    for tc, d in zip(t_cmd, dac):
+        stream.apply_dac(round(tc * 1e9), d)
+    got = stream.poll(round(t[-1] * 1e9))
+    assert [r.valid and s == STATUS_OK for _, _, r, s in got] == b['valid'].tolist()
+    assert not b['valid'][85] and b['valid'][75] and b['valid'][130]

@@ -57,6 +57,8 @@ GRAPH: list[NodeSpec] = [
              'AttitudePropagatorNode', ('attitude_propagator.yaml',), chain=True),
     NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
              ('fsm.yaml', 'fsm_commander.yaml'), chain=True),
+    NodeSpec('optical_head', 'lct_ff.nodes.optical_head', 'OpticalHeadNode',
+             ('optical_head.yaml',)),
 ]
 
 #: the MCAP recorder, appended to the graph by ``lct-ff bench`` unless ``--no-record``
@@ -72,9 +74,11 @@ STREAMS = {
     '/fsm/command': ('gyro_driver', 'rate_hz'),
     '/fsm/dac': ('gyro_driver', 'rate_hz'),
     '/gyro/bias': ('adcs_source', 'adcs_rate_hz'),
+    '/optical/spot_offset': ('gyro_driver', 'rate_hz'),
+    '/optical/qpd': ('gyro_driver', 'rate_hz'),
 }
 #: the nodes that take the common epoch
-SOURCES = ('adcs_source', 'gyro_driver')
+SOURCES = ('adcs_source', 'gyro_driver', 'optical_head')
 #: (publishers, subscribers) of each topic among the graph's nodes (the monitor's own
 #: subscriptions come on top); all must be there before the epoch is set
 GRAPH_ENDPOINTS = {
@@ -82,6 +86,20 @@ GRAPH_ENDPOINTS = {
     '/gyro/rate': (1, 1), '/gyro/bias': (1, 0), '/lct/attitude': (1, 1), '/fsm/command': (1, 0),
     '/fsm/dac': (1, 0), '/lct/target_attitude': (0, 1),
 }
+#: endpoints a node adds when it is in the graph (the optical head reads the DAC codes)
+NODE_ENDPOINTS = {
+    'optical_head': {'/fsm/dac': (1, 1), '/optical/spot_offset': (1, 0),
+                     '/optical/qpd': (1, 0)},
+}
+
+
+def graph_endpoints(names) -> dict:
+    """(publishers, subscribers) per topic of a graph of the nodes ``names``."""
+    out = dict(GRAPH_ENDPOINTS)
+    for name, extra in NODE_ENDPOINTS.items():
+        if name in names:
+            out.update(extra)
+    return out
 #: per-sample chain whose hops must lose nothing (upstream, downstream)
 CHAIN = [('/gyro/rate_raw', '/gyro/rate'), ('/gyro/rate', '/lct/attitude'),
          ('/lct/attitude', '/fsm/command'), ('/fsm/command', '/fsm/dac')]

@@ -20,8 +20,10 @@ import time
 from lct_ff.bench.config import (
     GRAPH,
     GRAPH_ENDPOINTS,
+    NODE_ENDPOINTS,
     SOURCES,
     config_dir,
+    graph_endpoints,
     merged_parameters,
     reference_rate_for,
     write_ros_yaml,
@@ -171,6 +173,8 @@ class BenchGraph:
         self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
         self.wakeup_held = False
         self.params = merged_parameters(bench_file, opts.specs, overrides)
+        from lct_ff.bench.pointing import link_parameters
+        link_parameters(self.params)         # the optical head shares the commander's chain
         bench = self.params.pop('bench')
         self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
         # checked now: a bad --chain-cpus must fail before any process starts
@@ -197,7 +201,12 @@ class BenchGraph:
         from rclpy.experimental import EventsExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.monitor = Monitor(self.context, self.opts.monitor_topics, self.opts.namespace)
+        names = {spec.name for spec in self.opts.specs}
+        # the optical head's topics only when it runs (else they would count as lost)
+        absent = [t for n, extra in NODE_ENDPOINTS.items() if n not in names for t in extra
+                  if t not in GRAPH_ENDPOINTS]
+        self.monitor = Monitor(self.context, self.opts.monitor_topics, self.opts.namespace,
+                               exclude=absent)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
         self.epoch_ns = self.end_ns = None
@@ -246,6 +255,7 @@ class BenchGraph:
         # composed nodes reach each other's topics directly (lct_ff.nodes.inprocess): only
         # the subscribers of topics published outside the process are visible on DDS
         direct = self.opts.composed
+        endpoints = graph_endpoints(names)
 
         ns = self.opts.namespace
 
@@ -258,11 +268,11 @@ class BenchGraph:
                 node.count_publishers(rel(t)) >= pubs
                 and node.count_subscribers(rel(t)) >= (0 if direct and pubs else subs)
                 + (t in watched)
-                for t, (pubs, subs) in GRAPH_ENDPOINTS.items())
+                for t, (pubs, subs) in endpoints.items())
         t0 = time.monotonic()
         if not self.spin_until(ready, timeout_s):
             state = {t: (node.count_publishers(rel(t)), node.count_subscribers(rel(t)))
-                     for t in GRAPH_ENDPOINTS}
+                     for t in endpoints}
             raise LctFfError(f'the graph did not form within {timeout_s:g} s; (publishers, '
                              f'subscribers) per topic: {state}')
         _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
@@ -276,7 +286,8 @@ class BenchGraph:
         self.end_ns = self.epoch_ns + int(self.duration_s * 1e9)
         for name in self.params:
             self.params[name]['epoch_ns'] = self.epoch_ns
-        for source in SOURCES:
+        names = {spec.name for spec in self.opts.specs}
+        for source in (s for s in SOURCES if s in names):
             # relative: the source of this bench's namespace
             client = self.monitor.node.create_client(SetParameters,
                                                      f'{source}/set_parameters')

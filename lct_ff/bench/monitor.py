@@ -16,7 +16,7 @@ __all__ = ['Monitor']
 class Monitor:
     """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
 
-    def __init__(self, context, topics=None, namespace: str = '/'):
+    def __init__(self, context, topics=None, namespace: str = '/', exclude=()):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         import rclpy
@@ -32,12 +32,14 @@ class Monitor:
         types = {'/truth/attitude': QuaternionStamped, '/adcs/attitude': QuaternionStamped,
                  '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
                  '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
-                 '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped}
+                 '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped,
+                 '/optical/spot_offset': Vector3Stamped, '/optical/qpd': Vector3Stamped}
         if topics is not None:
             unknown = set(topics) - set(types)
             if unknown:
                 raise LctFfError(f'the monitor cannot watch {sorted(unknown)}')
             types = {t: m for t, m in types.items() if t in topics}
+        types = {t: m for t, m in types.items() if t not in exclude}
         self.msgs: dict[str, list] = {t: [] for t in types}
         self.recv_ns: dict[str, list] = {t: [] for t in types}
         self.subs = {}

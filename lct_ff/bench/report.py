@@ -44,7 +44,9 @@ def format_summary(s: dict) -> str:
                      f'samples within 1e-9 rad, largest difference '
                      f'{match["max_difference_deg"]:.2e} deg')
     lines.append(f'FSM commands (whole run, by the commander): {s.get("fsm_commands")}, '
-                 f'saturated (a limit shaped the command): {s.get("fsm_saturated")}')
+                 f'saturated (a limit shaped the command): {s.get("fsm_saturated")}, '
+                 f'withheld as stale (older than max_command_age_s, never sent): '
+                 f'{s.get("stale_commands_withheld")}')
     lat = s.get('latency_ms') or {}
     if lat:
         lines.append(f'latency gyro stamp -> FSM command sent (in fsm_commander): median '

@@ -28,7 +28,10 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['namespace'] = opts.namespace
     t1_ns = g.epoch_ns + int(summary['window_s'][1] * 1e9)
     for key, hook in opts.hooks.items():
-        summary[key] = hook.summarise(g.monitor.msgs, g.epoch_ns, t1_ns)
+        if hasattr(hook, 'summarise_monitor'):        # a hook that needs receipt times too
+            summary[key] = hook.summarise_monitor(g.monitor, g.epoch_ns, t1_ns)
+        else:
+            summary[key] = hook.summarise(g.monitor.msgs, g.epoch_ns, t1_ns)
     if opts.offline:
         off = offline_reference(g.params, summary['window_s'])
         summary['rmse_alpha_offline_deg'] = off['rmse_alpha_deg']

@@ -63,6 +63,12 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
     t1 = epoch_ns + int((duration_s - 0.2) * 1e9)
     topics = {}
     stamps = {}
+    # commands fsm_commander withheld as stale (z = 1 on /fsm/command): never sent, so not
+    # expected on /fsm/dac (lct_ff.core.staleness)
+    withheld = np.array([convert.stamp_to_ns(m.header.stamp)
+                         for m in monitor.msgs.get('/fsm/command', []) if m.vector.z == 1.0],
+                        dtype=np.int64)
+    withheld = withheld[(withheld >= t0) & (withheld <= t1)]
     for topic, msgs in monitor.msgs.items():
         t_ns = np.array([convert.stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
         recv = np.asarray(monitor.recv_ns[topic], dtype=np.int64)
@@ -76,6 +82,10 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
                             if ts.size > 1 and ts[-1] > ts[0] else 0.0)
         if nominal:
             expected, missing = grid_losses(ts, epoch_ns, 1e9 / nominal, t0, t1)
+            if topic == '/fsm/dac' and withheld.size:
+                expected -= int(withheld.size)
+                missing -= int(withheld.size)
+                entry['withheld'] = int(withheld.size)
             entry['expected'] = expected
             entry['lost'] = missing
         entry['duplicates'] = int(ts.size - np.unique(ts).size)
@@ -87,7 +97,8 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
     for up, down in CHAIN:
         if up not in stamps or down not in stamps:
             continue
-        missing = np.setdiff1d(stamps[up], stamps[down]).size
+        sent = np.setdiff1d(stamps[up], withheld) if down == '/fsm/dac' else stamps[up]
+        missing = np.setdiff1d(sent, stamps[down]).size
         chain[f'{up} -> {down}'] = int(missing)
     # RMSE of the pointing error α (Eq 21-22) of /lct/attitude against /truth/attitude
     t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
@@ -109,6 +120,7 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
         'rmse_alpha_samples': int(il.size),
         'fsm_saturated': _int(fsm.get('saturated')),
         'fsm_commands': _int(fsm.get('commands')),
+        'stale_commands_withheld': _int(fsm.get('stale_commands_withheld')),
         # measured by the commander as each command is sent (gyro stamp -> /fsm/command)
         'latency_ms': {k.split('/')[1]: _num(v) for k, v in fsm.items()
                        if k.startswith('latency_ms/')} or None,

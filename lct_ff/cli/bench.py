@@ -9,14 +9,18 @@ from lct_ff.errors import LctFfError
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         'bench', help='run the simulated bench (every node as its own process) and summarise',
-        description='Start adcs_source, gyro_driver, gyro_calibrator, attitude_propagator and '
-                    'fsm_commander in simulation (each its own process, or all in one with '
+        description='Start adcs_source, gyro_driver, gyro_calibrator, attitude_propagator, '
+                    'fsm_commander and the optical head emulator in simulation (each its own '
+                    'process, or all in one with '
                     '--composed), run them for --duration seconds from a common epoch, stop '
                     'them with SIGINT and print per-topic rates and losses, the pointing error '
                     'RMSE against the reference (and the offline simulation of the same '
-                    'scenario and seed), FSM saturation, latency and CPU per process. The '
-                    'run (node logs, parameters, bag) goes into --output-dir, named at the '
-                    'end.')
+                    'scenario and seed), FSM saturation, latency, CPU per process, and where '
+                    'the beam landed (pointing: residual and time in the QPD FOV, with the '
+                    'feed-forward and, in a paired run, without it). The default config is '
+                    "the paper's HIL experiment (Section IV.C); the Section IV.A motion: "
+                    '--config config/bench_paper.yaml. The run (node logs, parameters, bag) '
+                    'goes into --output-dir, named at the end.')
     p.add_argument('--config', type=Path, default=None,
                    help='bench parameter file (default: config/bench.yaml)')
     p.add_argument('--duration', type=float, default=None, metavar='S',
@@ -64,6 +68,12 @@ def register(subparsers) -> None:
     p.add_argument('--record', type=Path, default=None, metavar='DIR',
                    help='record every topic into the MCAP bag DIR (default: <run-dir>/bag)')
     p.add_argument('--no-record', action='store_true', help='do not run the recorder')
+    p.add_argument('--ff-off', action='store_true',
+                   help='run only with the feed-forward off (fsm_commander compensate: false): '
+                        'the pointing figures without compensation')
+    p.add_argument('--no-ff-off-run', action='store_true',
+                   help='skip the paired run with the feed-forward off (by default the same '
+                        'scenario and seed run a second time without compensation)')
     p.add_argument('--static', action='store_true',
                    help='a static recording for lct-ff allan: the platform holds still '
                         '(scenario hold) and the bag keeps /gyro/rate_raw; give --duration '
@@ -113,11 +123,39 @@ def run(args) -> int:
                                                else args.cpu_wakeup_latency_us),
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides, namespace=namespace)
-    if args.hil_emulated:
-        from lct_ff.bench.hil import HilEmulation
-        opts.hooks['hil'] = HilEmulation()
+    from lct_ff.bench.pointing import PointingHook, format_pointing, merge_ff_off
+
+    def hooks(compensate: bool) -> dict:
+        h = {}
+        if args.hil_emulated:
+            from lct_ff.bench.hil import HilEmulation
+            h['hil'] = HilEmulation()
+        h['pointing'] = PointingHook(offline=not args.no_offline, compensate=compensate)
+        return h
+
+    opts.hooks = hooks(not args.ff_off)
     summary = run_bench(opts)
+    if not (args.ff_off or args.no_ff_off_run or args.static):
+        # the paired run: same scenario, seed and graph with the feed-forward off (not
+        # recorded; the estimator figures are those of the first run)
+        from dataclasses import replace
+        off_dir = run_dir / 'ff_off'
+        off = run_bench(replace(opts, hooks=hooks(False), offline=False, run_dir=off_dir,
+                                specs=list(GRAPH), extra_overrides={
+                                    k: v for k, v in overrides.items() if k != 'recorder'}))
+        summary['pointing'] = merge_ff_off(summary.get('pointing'), off.get('pointing', {}))
+        summary['ff_off_run'] = {'run_dir': str(off_dir), 'nodes': off.get('nodes'),
+                                 'fsm_saturated': off.get('fsm_saturated'),
+                                 'fsm_commands': off.get('fsm_commands'),
+                                 'exit_codes': off.get('exit_codes')}
+    elif args.ff_off:
+        summary['pointing'] = merge_ff_off(None, summary.get('pointing', {}))
     print(format_summary(summary))
+    print(format_pointing(summary.get('pointing')))
+    if 'ff_off_run' in summary:
+        print('node health (feed-forward off run): ' + ', '.join(
+            f'{n} {d["level"]} ({d["message"]})'
+            for n, d in sorted((summary['ff_off_run']['nodes'] or {}).items())))
     if args.hil_emulated:
         from lct_ff.bench.hil import format_hil
         print(format_hil(summary['hil']))

@@ -2,7 +2,8 @@
 
 Subscribes ``/lct/attitude`` (QuaternionStamped) and ``/lct/target_attitude``
 (QuaternionStamped, latched: transient local); publishes, per attitude sample and with its
-stamp, ``/fsm/command`` (Vector3Stamped: x, y mechanical mirror angles, rad; z = 0) and
+stamp, ``/fsm/command`` (Vector3Stamped: x, y mechanical mirror angles, rad; z = 0, or 1 when
+the command was withheld as stale) and
 ``/fsm/dac`` (Vector3Stamped: x, y DAC codes; z = the :class:`lct_ff.core.fsm.Limit` flags of
 the sample as a number, 0 when no limit acted).
 
@@ -10,7 +11,7 @@ No stale command reaches the mirror (:mod:`lct_ff.core.staleness`): a command co
 sample older than ``max_command_age_s`` at send time (host clock) is withheld from the output
 *and* from ``/fsm/dac`` (the codes the mirror gets), so the mirror holds its last command; it
 is counted (``stale_commands_withheld`` on ``/diagnostics``) and still published on
-``/fsm/command`` (every command computed). Under
+``/fsm/command`` (every command computed; z = 1 marks a withheld one). Under
 ``use_sim_time`` (a bag replay, possibly faster than real time, where ages on the bag clock say
 nothing about the data's freshness) the rule applies only when an actuator ``output`` is set,
 against the node clock.
@@ -211,7 +212,8 @@ class FsmCommanderNode(LctNode):
         fresh = self.stale.check(t_ns, now_ns) if self.stale_rule else True
         if fresh and self.output is not None:   # the hardware first: it moves the mirror
             self.output.send(t_ns, dac, cmd.limits)
-        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
+        # z: 1 when the command is withheld as stale (never sent), else 0
+        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0 if fresh else 1.0)))
         if not fresh:
             # computed from old data (a backlog, a stall): the mirror holds its last command
             self.last_withheld_ns = now_ns

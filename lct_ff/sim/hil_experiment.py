@@ -158,7 +158,7 @@ class HilManoeuvre:
 # --------------------------------------------------------------------------------------------
 def pointing_offline(t_s, q_est, q_true, *, fsm: FsmChainConfig, head: OpticalHeadConfig,
                      latency_s=0.0, compensate: bool = True, q_target=IDENTITY,
-                     noise=None) -> dict:
+                     noise=None, fsm_timeout_s: float | None = None) -> dict:
     """Spot offset and in-FOV of the feed-forward loop fed offline.
 
     Parameters
@@ -171,6 +171,8 @@ def pointing_offline(t_s, q_est, q_true, *, fsm: FsmChainConfig, head: OpticalHe
         NaN marks a command never sent (withheld); the mirror holds its last command.
     compensate : bool
         Feed-forward on (the bench default) or off (the bare, centred command).
+    fsm_timeout_s : float, optional
+        Readings whose last command is older than this are invalid (not in FOV).
 
     Returns
     -------
@@ -187,7 +189,8 @@ def pointing_offline(t_s, q_est, q_true, *, fsm: FsmChainConfig, head: OpticalHe
     t_apply = (t + np.where(sent, lat, 0.0))[sent]
     dac = cmd.dac[sent]
     order = np.argsort(t_apply, kind='stable')
-    out = optical_head_batch(head, t, q_true, t_apply[order], dac[order], noise)
+    out = optical_head_batch(head, t, q_true, t_apply[order], dac[order], noise,
+                             fsm_timeout_s)
     out['t_s'] = t
     out['dac'] = cmd.dac
     return out

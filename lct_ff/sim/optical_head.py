@@ -373,7 +373,7 @@ def mech_from_dac_batch(dac, cfg: OpticalHeadConfig) -> np.ndarray:
 
 
 def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
-                       noise=None) -> dict:
+                       noise=None, fsm_timeout_s: float | None = None) -> dict:
     """Vectorised :class:`OpticalHead`: every evaluation instant at once.
 
     Parameters
@@ -381,6 +381,8 @@ def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
     t_eval_s : (N,) evaluation times (s); ``q_true`` (N, 4) the true attitude there.
     t_cmd_s : (M,) times the DAC codes ``dac`` (M, 2) reach the mirror (non-decreasing).
     noise : (N,) standard normals for the sum signal, or None (no noise).
+    fsm_timeout_s : a reading whose last command was applied longer ago than this is invalid
+        (the FSM input is missing; :class:`OpticalHeadStream`'s ``fsm_timeout_ns``), or None.
 
     Returns
     -------
@@ -398,7 +400,10 @@ def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
     mech = mirror_response_batch(cfg, t_cmd, mech_cmd, t_ev)
     norm = np.linalg.norm(q, axis=1)
     valid = np.all(np.isfinite(q), axis=1) & (norm > 1e-9)
-    valid &= np.searchsorted(t_cmd, t_ev, side='right') > 0
+    n_in = np.searchsorted(t_cmd, t_ev, side='right')
+    valid &= n_in > 0
+    if fsm_timeout_s is not None and t_cmd.size:
+        valid &= (t_ev - t_cmd[np.maximum(n_in - 1, 0)]) <= fsm_timeout_s
     qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
                   np.array([0.0, 0.0, 0.0, 1.0]))
     phi = mech_to_optical_exa(mech, cfg.fsm)

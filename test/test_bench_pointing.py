@@ -1,0 +1,65 @@
+"""The default ``lct-ff bench``: the paper's HIL experiment with the optical head, its pointing
+block with and without feed-forward, and the live figures against the offline model."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from ros_helpers import run_cli
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(600)]
+
+DURATION_S = 12.0
+
+
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('pointing')
+    out = tmp / 'summary.json'
+    r = run_cli('bench', '--duration', str(DURATION_S), '--json', str(out), '--run-dir',
+                str(tmp / 'run'), '--no-record', '--quiet', timeout=560)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert 'feed-forward off:' in r.stdout and 'feed-forward on:' in r.stdout
+    return json.loads(out.read_text())
+
+
+def test_live_pointing_agrees_with_the_offline_model(summary):
+    p = summary['pointing']
+    off = p['offline']
+    # the same optical head model fed offline with the offline twin's estimates, each command
+    # applied when the monitor received it: the issue's bound is 5 % on the RMS residual. What
+    # differs: the estimates of samples whose ADCS update arrived late, and the optical head's
+    # own receipt time of each command against the monitor's
+    assert p['residual_rms_urad'] == pytest.approx(off['residual_rms_urad'], rel=0.05)
+    assert p['residual_rms_urad_ff_off'] == pytest.approx(off['residual_rms_urad_ff_off'],
+                                                          rel=0.05)
+    assert abs(p['in_fov_fraction'] - off['in_fov_fraction']) < 0.05
+
+
+def test_feed_forward_keeps_the_spot_on_the_qpd(summary):
+    p = summary['pointing']
+    # the body moves up to ~1 deg (17 mrad); the feed-forward leaves the knowledge error
+    assert p['residual_rms_urad'] < p['residual_rms_urad_ff_off'] / 5
+    assert p['in_fov_fraction'] > p['in_fov_fraction_ff_off'] + 0.2
+    assert p['readings'] >= 0.99 * p['expected_readings']
+
+
+def test_the_mirror_is_not_saturated_and_the_readings_are_recorded(summary):
+    # the HIL manoeuvre stays inside the FSM's field of regard: < 1 % of commands limited
+    assert summary['fsm_saturated'] < 0.01 * summary['fsm_commands']
+    for topic in ('/optical/spot_offset', '/optical/qpd'):
+        e = summary['topics'][topic]
+        assert e['lost'] == 0 and e['rate_hz'] == pytest.approx(200.0, rel=1e-6), (topic, e)
+    # no node at ERROR, and the commander not warning about limited commands (on a loaded host
+    # it may warn about commands withheld as stale: the stall is the host's, the rule works)
+    for name, d in summary['nodes'].items():
+        assert d['level'] != 'ERROR', (name, d)
+    assert 'limited' not in summary['nodes']['fsm_commander']['message']
+
+
+def test_latency_price_is_reported(summary):
+    price = summary['pointing']['latency_price']
+    by = price['ideal_knowledge']['residual_rms_urad_by_latency_ms']
+    # with ideal knowledge the residual is the mirror lag and latency: it grows with latency
+    assert by['0'] < by['5'] < by['20']
+    assert price['measured']['residual_rms_urad'] > 0
