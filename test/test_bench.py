@@ -68,7 +68,10 @@ def test_every_topic_at_nominal_rate_without_loss(summary):
         # rounding; a single lost sample would show in 'lost'
         assert e['lost'] == 0, (topic, e)
         assert e['duplicates'] == 0, (topic, e)
-        assert e['count'] == e['expected'] >= 19.7 * 200, (topic, e)
+        # (commands withheld as stale are not published on /fsm/dac by design, and not
+        # expected there: a host stall shows as 'withheld', never as 'lost')
+        assert e['count'] == e['expected'], (topic, e)
+        assert e['count'] + e.get('withheld', 0) >= 19.7 * 200, (topic, e)
         assert e['rate_hz'] == pytest.approx(200.0, rel=1e-6), (topic, e)
     for topic in ('/adcs/attitude', '/gyro/bias'):
         e = summary['topics'][topic]

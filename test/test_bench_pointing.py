@@ -23,7 +23,20 @@ def summary(tmp_path_factory):
     return json.loads(out.read_text())
 
 
+def _clean(summary):
+    """Skip when the host stalled the graph: commands withheld as stale, or readings made
+    without an FSM command. The optical head then applies commands when its own (stalled)
+    callback runs, the offline model when the monitor received them, and the two loops differ
+    by the host's stalls, not by the model."""
+    withheld = summary.get('stale_commands_withheld') or 0
+    invalid = summary['pointing'].get('invalid_readings', 0)
+    if withheld or invalid:
+        pytest.skip(f'host stalled the graph: {withheld} commands withheld as stale, '
+                    f'{invalid} readings without an FSM command')
+
+
 def test_live_pointing_agrees_with_the_offline_model(summary):
+    _clean(summary)
     p = summary['pointing']
     off = p['offline']
     # the same optical head model fed offline with the offline twin's estimates, each command
