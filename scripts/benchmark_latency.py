@@ -36,6 +36,7 @@ import sys
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402
+from lct_ff.errors import LctFfError  # noqa: E402
 
 apply_safe_defaults(domain_id=domain_id_for_run())
 
@@ -119,8 +120,11 @@ def main(argv=None) -> int:
             args.handoff, wakeups, args.methods):
         print(f'running {rate:g} Hz {mode} {method} cpus {cpus} rt {rt} hand-off {handoff} '
               f'wake-up {wake} for {args.duration:g} s ...', file=sys.stderr, flush=True)
-        rows.append(run_one(rate, mode == 'composed', args.duration, args.executor, rt, cpus,
-                            handoff == 'on', wake, method))
+        try:
+            rows.append(run_one(rate, mode == 'composed', args.duration, args.executor, rt,
+                                cpus, handoff == 'on', wake, method))
+        except LctFfError as exc:        # e.g. a node that did not answer on a starved host
+            print(f'  row failed: {exc}', file=sys.stderr, flush=True)
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
           f'{args.executor} executor, {os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
