@@ -115,6 +115,9 @@ class ProcessSampler:
                 'fds_end': int(fds[-1]), 'fds_max': int(fds.max()),
                 'fds_growth': int(fds[-1] - fds[i0]),
                 'threads_after_warmup': int(thr[i0]), 'threads_end': int(thr[-1]),
+                # the samples themselves: [s since the epoch, RSS MiB, descriptors]
+                'series': [[round(float(a), 1), round(float(b), 3), int(c)]
+                           for a, b, c in zip(t, rss, fds)],
             }
         return out
 
@@ -181,6 +184,30 @@ class MinuteChecker:
         return row
 
 
+class Stop:
+    """SIGINT / SIGTERM end the soak early but cleanly: the run loop sees the flag, the
+    graph stops its node processes as at the end of a run, and the minutes so far are
+    reported (exit status 130). Installed before rclpy, whose handlers call these after
+    shutting their contexts down."""
+
+    def __init__(self):
+        self.signum = None
+
+    def install(self) -> None:
+        import signal
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum, _frame) -> None:
+        self.signum = signum
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+STOP = Stop()
+
+
 def run_config(rate_hz: float, composed: bool, minutes: float, sample_s: float,
                chain_cpus: str, wakeup_us: int | None, quiet: bool) -> dict:
     from lct_ff.bench import BenchGraph, BenchOptions
@@ -210,12 +237,13 @@ def run_config(rate_hz: float, composed: bool, minutes: float, sample_s: float,
                     row = checker.check(g.end_ns)
                     if not quiet:
                         _print_minute(rate_hz, mode, row)
-                return checker.next_minute * 60.0 >= duration_s or \
+                return bool(STOP) or checker.next_minute * 60.0 >= duration_s or \
                     (time.time_ns() >= g.end_ns + 1_500_000_000)
 
             g.spin_until(step, duration_s + 120.0)
-            while checker.due(time.time_ns() + 10**12, g.end_ns):   # a last partial minute
-                checker.check(g.end_ns)
+            if not STOP:
+                while checker.due(time.time_ns() + 10**12, g.end_ns):   # a last part-minute
+                    checker.check(g.end_ns)
             sampler.sample(time.monotonic() - t_epoch)
             nodes = {}
             from lct_ff.nodes.diagnostics import status_to_dict
@@ -305,6 +333,28 @@ def print_report(results: list[dict]) -> None:
           'RSS and descriptors: after the first minute (warm-up) and at the end)')
 
 
+def plot(results: list[dict], path: Path) -> None:
+    """RSS of every process against time, one panel per configuration (PNG)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(results), 1, figsize=(8, 3.2 * len(results)), squeeze=False)
+    for ax, r in zip(axes[:, 0], results):
+        for name, p in r['processes'].items():
+            if p.get('samples'):
+                a = np.array(p['series'])
+                ax.plot(a[:, 0] / 60.0, a[:, 1] - a[0, 1], label=name)
+        ax.axvline(WARMUP_S / 60.0, color='0.6', lw=0.8, ls='--')
+        ax.set_title(f'{r["rate_hz"]:g} Hz {r["mode"]}, {r["minutes"]:g} min')
+        ax.set_xlabel('minutes since the epoch')
+        ax.set_ylabel('RSS - first sample, MiB')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc='upper left')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--minutes', type=float, default=10.0, help='minutes per configuration')
@@ -317,6 +367,8 @@ def main(argv=None) -> int:
     p.add_argument('--wakeup-us', default='0', metavar='N|none',
                    help='CPU wake-up latency limit held (lct-ff bench); none = no request')
     p.add_argument('--json', type=Path, default=None)
+    p.add_argument('--plot', type=Path, default=None, metavar='OUT.png',
+                   help='RSS of every process against time')
     p.add_argument('--quiet', action='store_true', help='no per-minute progress lines')
     args = p.parse_args(argv)
     if not 0.1 <= args.minutes <= 24 * 60:
@@ -327,8 +379,11 @@ def main(argv=None) -> int:
         wakeup = None if args.wakeup_us == 'none' else int(args.wakeup_us)
     except ValueError:
         p.error(f'--wakeup-us takes an integer (us) or none, got {args.wakeup_us!r}')
+    STOP.install()
     results = []
     for rate_hz, composed in args.configs:
+        if STOP:
+            break
         print(f'soak: {rate_hz:g} Hz {"composed" if composed else "multi-process"} for '
               f'{args.minutes:g} min ...', file=sys.stderr, flush=True)
         results.append(run_config(rate_hz, composed, args.minutes, args.sample_s,
@@ -336,6 +391,11 @@ def main(argv=None) -> int:
         if args.json:                      # after each configuration: a long run keeps its part
             args.json.write_text(json.dumps(results, indent=2) + '\n')
     print_report(results)
+    if args.plot:
+        plot(results, args.plot)
+    if STOP:
+        print(f'soak: stopped by signal {STOP.signum} (the minutes above ran)', file=sys.stderr)
+        return 130
     return 1 if any(goals(r) for r in results) else 0
 
 

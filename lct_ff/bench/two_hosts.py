@@ -49,7 +49,7 @@ RECORDED_STREAMS = ('/gyro/rate_raw', '/gyro/rate', '/lct/attitude', '/fsm/comma
 # inside the terminal namespace: the graph, with the bench PC's nodes started over there
 # --------------------------------------------------------------------------------------------
 def _split_graph_class():
-    from lct_ff.bench.graph import BenchGraph, _commands
+    from lct_ff.bench import BenchGraph
 
     class SplitGraph(BenchGraph):
         """A bench graph whose nodes start on the host given by ``host_of`` (a command
@@ -61,13 +61,15 @@ def _split_graph_class():
 
         def start(self, name: str, cmd: list[str] | None = None) -> None:
             if cmd is None:
-                cmd = dict(_commands(self.opts, self.params_file, self.rate_hz))[name]
+                raise LctFfError(f'{name}: a node of the split graph is started with its '
+                                 'command')
             role = self.host_of[name]
-            log = open(self.run_dir / f'{name}.log', 'a')
-            self._logs[name] = log
-            self.procs[name] = subprocess.Popen(
-                self.prefix[role] + list(cmd), stdout=log, stderr=subprocess.STDOUT,
-                env={**self.env, **self.env_add[role]})
+            env = self.env
+            self.env = {**env, **self.env_add[role]}
+            try:
+                super().start(name, self.prefix[role] + list(cmd))
+            finally:
+                self.env = env
 
     return SplitGraph
 
