@@ -111,6 +111,10 @@ class ProcessSampler:
                 'rss_growth_mib': round(float(rss[-1] - rss[i0]), 3),
                 'rss_growth_mib_from_first': round(float(rss[-1] - rss[0]), 3),
                 'rss_slope_mib_per_min': round(slope, 4),
+                # a leak grows steadily; a stall's catch-up raises the high-water mark once:
+                # the second half of the run shows which
+                'rss_growth_mib_second_half': round(float(
+                    rss[-1] - rss[int(np.searchsorted(t, t[-1] / 2))]), 3),
                 'fds_first': int(fds[0]), 'fds_after_warmup': int(fds[i0]),
                 'fds_end': int(fds[-1]), 'fds_max': int(fds.max()),
                 'fds_growth': int(fds[-1] - fds[i0]),
@@ -145,10 +149,12 @@ class MinuteChecker:
         from lct_ff.nodes.diagnostics import status_to_dict
         m = self.next_minute
         t0 = self.g.epoch_ns + m * 60_000_000_000
-        # the last window ends 0.2 s before the run does (in flight at the stop is no loss)
-        t1 = min(t0 + 60_000_000_000, end_ns - 200_000_000) - 1
+        # [t0, t0 + 60 s): the grid point at t0 + 60 s is the next minute's (1 ms less: the
+        # grid check allows 1e-9 of a period, which at 1 Hz would reach it); the last window
+        # ends 0.2 s before the run does (in flight at the stop is no loss)
+        t1 = min(t0 + 60_000_000_000, end_ns - 200_000_000) - 1_000_000
         row = {'minute': m + 1, 'window_s': [round((t0 - self.g.epoch_ns) * 1e-9, 3),
-                                             round((t1 + 1 - self.g.epoch_ns) * 1e-9, 3)],
+                                             round((t1 - self.g.epoch_ns) * 1e-9, 3)],
                'load_avg_1min': round(os.getloadavg()[0], 2), 'topics': {}}
         for topic, rate_hz in self.streams.items():
             msgs = self.g.monitor.msgs[topic]
@@ -170,6 +176,11 @@ class MinuteChecker:
                 if n else 0
             del msgs[:keep_from]
             del recv[:keep_from]
+        # every node's last /diagnostics values (counters: rejected, gaps, callback errors)
+        row['diagnostics'] = {
+            name: {'level': d['level'], 'message': d['message'], 'values': d['values']}
+            for name, d in ((n, status_to_dict(st))
+                            for n, st in self.g.monitor.diagnostics.items())}
         st = self.g.monitor.diagnostics.get('fsm_commander')
         if st is not None:
             v = status_to_dict(st)['values']
@@ -315,14 +326,23 @@ def print_report(results: list[dict]) -> None:
                   f'{lat.get("max", float("nan")):>7.2f} {row["load_avg_1min"]:>5.2f}  '
                   f'{row.get("commander_commands_cumulative", "-")}, '
                   f'{cum.get("median", float("nan")):.2f}/{cum.get("p99", float("nan")):.2f}')
+        last = r['per_minute'][-1] if r['per_minute'] else {}
+        if 'commander_commands_cumulative' in last:
+            grid = int(round(last['window_s'][1] * r['rate_hz']))
+            print(f'chain: the commander sent {last["commander_commands_cumulative"]} commands '
+                  f'by its last report (<= 1 s before the last check; the grid to the end of '
+                  f'the last window: {grid}): a gap between the two is a loss in the chain, '
+                  'the rest of "lost" above one at the observer')
         print(f'{"process":<22} {"RSS MiB":>8} {"->":>2} {"end":>7} {"growth":>7} '
-              f'{"slope/min":>9} {"fds":>4} {"->":>2} {"end":>4} {"threads":>7}')
+              f'{"2nd half":>8} {"slope/min":>9} {"fds":>4} {"->":>2} {"end":>4} '
+              f'{"threads":>7}')
         for name, p in r['processes'].items():
             if not p.get('samples'):
                 print(f'{name:<22} (no samples)')
                 continue
             print(f'{name:<22} {p["rss_mib_after_warmup"]:>8.1f} {"":>2} '
                   f'{p["rss_mib_end"]:>7.1f} {p["rss_growth_mib"]:>+7.2f} '
+                  f'{p["rss_growth_mib_second_half"]:>+8.2f} '
                   f'{p["rss_slope_mib_per_min"]:>+9.3f} {p["fds_after_warmup"]:>4} {"":>2} '
                   f'{p["fds_end"]:>4} {p["threads_end"]:>7}')
         missed = goals(r)
@@ -330,7 +350,8 @@ def print_report(results: list[dict]) -> None:
               + ('met' if not missed else 'MISSED: ' + '; '.join(missed)))
     print('(latency: gyro sample stamp -> /fsm/command received by the soak monitor, ms; '
           'commander cumulative: stamp -> command sent, in fsm_commander, since start; '
-          'RSS and descriptors: after the first minute (warm-up) and at the end)')
+          'RSS and descriptors: after the first minute (warm-up) and at the end; 2nd half: '
+          'RSS growth from the middle of the run to its end)')
 
 
 def plot(results: list[dict], path: Path) -> None:

@@ -203,6 +203,7 @@ def _run_inner(pair: HostPair, spec: dict, timeout_s: float) -> dict:
     spec_file = run_dir / 'spec.json'
     spec_file.write_text(json.dumps(spec))
     env = {**_child_base_env(), **spec['env_add']['terminal']}
+    load0 = os.getloadavg()[0]
     with open(run_dir / 'inner.log', 'w') as log:
         p = pair.popen('terminal', [sys.executable, '-m', 'lct_ff.bench.two_hosts', '--inner',
                                     str(spec_file)], env=env, stdout=log,
@@ -217,7 +218,10 @@ def _run_inner(pair: HostPair, spec: dict, timeout_s: float) -> dict:
         raise LctFfError(f'the graph in the namespaces failed ({code}); its log '
                          f'({run_dir / "inner.log"}) ends:\n'
                          + (run_dir / 'inner.log').read_text()[-3000:])
-    return json.loads(out_json.read_text())
+    out = json.loads(out_json.read_text())
+    # the machine's 1-minute load average before and after the run (timings move with it)
+    out['load_avg'] = [round(load0, 2), round(os.getloadavg()[0], 2)]
+    return out
 
 
 def run_two_hosts(duration_s: float = 30.0, rate_hz: float = 200.0,
@@ -304,7 +308,8 @@ def format_result(r: dict) -> str:
         lines.append(f'{topic:<34} ' + ' '.join(f'{c:>38}' for c in cells))
     for name, s in runs:
         lat = s['latency_ms'] or {}
-        lines.append(f'{name}: chain losses {s["chain_lost"]}; gyro stamp -> FSM command '
+        lines.append(f'{name}: load average {s.get("load_avg")}; chain losses '
+                     f'{s["chain_lost"]}; gyro stamp -> FSM command '
                      f'(commander) median {lat.get("median", float("nan")):.2f} ms, p99 '
                      f'{lat.get("p99", float("nan")):.2f} ms, max '
                      f'{lat.get("max", float("nan")):.2f} ms; exit codes {s["exit_codes"]}')
