@@ -54,30 +54,39 @@ def split(tmp_path_factory):
 @pytest.mark.timeout(300)
 def test_every_stream_at_rate_without_loss_across_the_split(split):
     s = split['split']
+    grid = int(round((DURATION_S - 0.2) * RATE_HZ)) + 1   # the run less its last 0.2 s
     for topic in STREAMS:
         e = s['topics'][topic]
         assert e['lost'] == 0, (topic, e)
         assert e['duplicates'] == 0, (topic, e)
+        if topic == '/fsm/dac':
+            # a command older than the commander's stale limit is withheld (never sent); on
+            # a busy host that can be many: sent + withheld is every sample
+            assert e['count'] + e.get('withheld', 0) == grid, (topic, e)
+            continue
         assert e['rate_hz'] == pytest.approx(RATE_HZ, rel=1e-3), (topic, e)
-        # the window is the run less its last 0.2 s: every grid sample is there
-        assert e['count'] == e['expected'] == int(round((DURATION_S - 0.2) * RATE_HZ)) + 1
+        # every grid sample is there
+        assert e['count'] == e['expected'] == grid, (topic, e)
     assert s['topics']['/adcs/attitude']['lost'] == 0
     assert s['topics']['/adcs/attitude']['count'] >= int(DURATION_S) - 1
     assert all(v == 0 for v in s['chain_lost'].values()), s['chain_lost']
     assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
     assert s['host_of']['gyro_driver'] == 'bench' and s['host_of']['fsm_commander'] == \
         'terminal'
-    # the commander measured every command's latency from its gyro sample's stamp
-    assert s['latency_ms']['n'] >= s['topics']['/fsm/command']['count']
+    # the commander measured the latency of every command it sent (to /fsm/dac)
+    assert s['latency_ms']['n'] >= s['topics']['/fsm/dac']['count'] > 0
 
 
 @needs_netns
 @pytest.mark.timeout(300)
 def test_recorder_on_the_bench_pc_holds_every_sample(split):
-    """The terminal's outputs come back over the veth to the recorder, losslessly."""
+    """The terminal's outputs come back over the veth to the recorder, losslessly: every
+    sample the terminal's monitor received is in the bench PC's bag."""
     rec = split['split']['recorder']
     for topic, e in rec.items():
-        assert e['lost'] == 0 and e['count'] == e['expected'] > 0, (topic, e)
+        assert e['lost'] == 0 and e['count'] >= e['expected'] > 0, (topic, e)
+        if topic != '/fsm/dac':
+            assert e['expected'] == split['split']['topics'][topic]['count'], (topic, e)
 
 
 @needs_netns
@@ -85,6 +94,7 @@ def test_recorder_on_the_bench_pc_holds_every_sample(split):
 def test_the_data_crossed_the_veth_as_unicast_rtps_only(split):
     s, caps = split['split'], split['captures']
     crossing = sum(s['topics'][t]['count'] for t in CROSSING)
+    assert split['split']['host_of']['optical_head'] == 'bench'
     for role in ('bench', 'terminal'):
         c = caps[role]
         for key in ('multicast', 'broadcast', 'not_ipv4', 'foreign', 'other_interface',

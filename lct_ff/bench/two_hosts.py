@@ -35,9 +35,20 @@ import time
 from lct_ff.bench.netns import Capture, HostPair, remove_stale, summarise_capture
 from lct_ff.errors import LctFfError
 
-#: the nodes of each PC
-BENCH_PC = ('adcs_source', 'gyro_driver', 'recorder')
+#: the nodes of each PC; the optical head (the optical GSE and QPD of the bench, standing in
+#: for the mirror driver's wire too) is bench-side equipment: the DAC codes cross back to it
+BENCH_PC = ('adcs_source', 'gyro_driver', 'recorder', 'optical_head')
 TERMINAL_PC = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander')
+
+
+def split_hosts(names) -> dict[str, str]:
+    """``{node: 'bench' | 'terminal'}`` for the graph's node names; a node that belongs to
+    neither PC is refused by name (a new node must be placed, not guessed)."""
+    unknown = [n for n in names if n not in BENCH_PC + TERMINAL_PC]
+    if unknown:
+        raise LctFfError(f'nodes {unknown} are on neither PC of the split: add them to '
+                         f'BENCH_PC {BENCH_PC} or TERMINAL_PC {TERMINAL_PC}')
+    return {n: 'bench' if n in BENCH_PC else 'terminal' for n in names}
 #: the domain inside the namespaces (isolated from the machine's own, so any id is private)
 DOMAIN_ID = 46
 #: topics the recorder on the bench PC must hold in full (streams at the gyro rate)
@@ -76,11 +87,11 @@ def _split_graph_class():
 
 def _inner(spec: dict) -> dict:
     """Run the graph as ``spec`` says (in the terminal namespace) and summarise it."""
-    from lct_ff.bench import GRAPH, RECORDER, BenchOptions, summarise
+    from lct_ff.bench import BenchOptions, summarise
     run_dir = Path(spec['run_dir'])
     bag = run_dir / 'bag'
     opts = BenchOptions(duration_s=spec['duration_s'], rate_hz=spec['rate_hz'], offline=False,
-                        quiet=True, run_dir=run_dir, specs=[*GRAPH, RECORDER],
+                        quiet=True, run_dir=run_dir, specs=graph_specs(),
                         extra_overrides={'recorder': {'output': str(bag)}},
                         chain_cpus=spec['chain_cpus'])
     graph = _split_graph_class()(opts, spec['host_of'], spec['prefix'], spec['env_add'])
@@ -95,19 +106,29 @@ def _inner(spec: dict) -> dict:
            'window_s': s['window_s'], 'rate_hz': g.rate_hz,
            'cpu_percent_of_one_core': {k: round(v, 2) for k, v in cpu.items()},
            'host_of': spec['host_of']}
-    out['recorder'] = bag_check(bag, g.epoch_ns, s['window_s'], g.rate_hz)
+    from lct_ff.nodes import convert
+    seen = {t: {convert.stamp_to_ns(m.header.stamp) for m in g.monitor.msgs.get(t, [])}
+            for t in RECORDED_STREAMS}
+    out['recorder'] = bag_check(bag, g.epoch_ns, s['window_s'], seen)
     return out
 
 
-def bag_check(bag: Path, epoch_ns: int, window_s, rate_hz: float) -> dict:
+def graph_specs() -> list:
+    """The bench graph and the recorder."""
+    from lct_ff.bench import GRAPH, RECORDER
+    return [*GRAPH, RECORDER]
+
+
+def bag_check(bag: Path, epoch_ns: int, window_s, published: dict) -> dict:
     """Count the recorder's streams with ``rosbags`` (an independent reader): messages in the
-    window, losses on the nominal grid, and the age of each at the recorder (log time minus
-    stamp: for the terminal's topics, the hop back to the bench PC)."""
+    window, those of ``published`` (``{topic: stamps}``, what the monitor received; the
+    commander withholds stale commands from /fsm/dac, so the grid is not the reference)
+    missing from the bag, and the age of each at the recorder (log time minus stamp: for the
+    terminal's topics, the hop back to the bench PC)."""
     import numpy as np
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from lct_ff.bench import grid_losses
     t0 = epoch_ns + int(window_s[0] * 1e9)
     t1 = epoch_ns + int(window_s[1] * 1e9)
     stamps: dict[str, list] = {t: [] for t in RECORDED_STREAMS}
@@ -124,7 +145,9 @@ def bag_check(bag: Path, epoch_ns: int, window_s, rate_hz: float) -> dict:
         t = np.asarray(stamps[topic], np.int64)
         a = np.asarray(ages[topic], np.int64)
         sel = (t >= t0) & (t <= t1)
-        expected, missing = grid_losses(t[sel], epoch_ns, 1e9 / rate_hz, t0, t1)
+        ref = np.array(sorted(published.get(topic, ())), np.int64)
+        ref = ref[(ref >= t0) & (ref <= t1)]
+        expected, missing = int(ref.size), int(np.setdiff1d(ref, t[sel]).size)
         age = a[sel] * 1e-6
         out[topic] = {'count': int(sel.sum()), 'expected': expected, 'lost': missing,
                       'age_ms': ({'median': round(float(np.median(age)), 3),
@@ -261,9 +284,9 @@ def run_two_hosts(duration_s: float = 30.0, rate_hz: float = 200.0,
                 spec = {'duration_s': duration_s, 'rate_hz': rate_hz,
                         'run_dir': str(work / 'one_host'), 'prefix': prefix,
                         'env_add': env_add, 'chain_cpus': chain_cpus,
-                        'host_of': {n: 'terminal' for n in BENCH_PC + TERMINAL_PC}}
+                        'host_of': {s.name: 'terminal' for s in graph_specs()}}
                 result['one_host'] = _run_inner(pair, spec, timeout_s)
-            host_of = {**{n: 'bench' for n in BENCH_PC}, **{n: 'terminal' for n in TERMINAL_PC}}
+            host_of = split_hosts([s.name for s in graph_specs()])
             spec = {'duration_s': duration_s, 'rate_hz': rate_hz,
                     'run_dir': str(work / 'split'), 'prefix': prefix, 'env_add': env_add,
                     'host_of': host_of, 'chain_cpus': chain_cpus}
