@@ -25,11 +25,18 @@ Foxglove's ``FrameTransform``):
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from lct_ff.core.fsm import FsmChainConfig, mech_to_optical_exa
 from lct_ff.core.quaternion import as_quaternion
 from lct_ff.errors import LctFfError
+
+
+def _rotation():
+    """:class:`scipy.spatial.transform.Rotation`, imported on first use: the import costs about
+    0.5 s of CPU (scipy's array-API layer), more than the live_bridge node's whole start-up
+    budget (``scripts/benchmark_startup.py``)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation
 
 #: frame names (reference, body, FSM, beam); the message frame_ids of the graph
 REFERENCE_FRAME = 'hexapod'
@@ -51,7 +58,7 @@ def fsm_in_body(axis_map) -> np.ndarray:
     if not np.allclose(t @ t.T, np.eye(3), atol=1e-12) or np.linalg.det(t) < 0.5:
         raise LctFfError(f'axis_map {t.astype(int).tolist()} is not a proper rotation '
                          '(det +1): the FSM frame cannot be drawn from it')
-    return Rotation.from_matrix(t.T).as_quat()
+    return _rotation().from_matrix(t.T).as_quat()
 
 
 def beam_in_fsm(theta_exa_rad) -> np.ndarray:
@@ -66,7 +73,7 @@ def beam_in_fsm(theta_exa_rad) -> np.ndarray:
     if th.shape[-1:] != (2,) or not np.all(np.isfinite(th)):
         raise LctFfError(f'optical angles must be finite [θx, θy] pairs, got {th.tolist()}')
     rotvec = np.concatenate([th, np.zeros(th.shape[:-1] + (1,))], axis=-1)
-    return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(th.shape[:-1] + (4,))
+    return _rotation().from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(th.shape[:-1] + (4,))
 
 
 def beam_from_mech(theta_mech_rad, config: FsmChainConfig) -> np.ndarray:
@@ -90,6 +97,6 @@ def body_in_reference(q) -> np.ndarray:
 
 def beam_direction_reference(q_body, fsm_q, beam_q) -> np.ndarray:
     """Unit beam direction (the beam frame's +z) in reference coordinates, shape (3,)."""
-    r = (Rotation.from_quat(np.asarray(q_body, float)) * Rotation.from_quat(fsm_q)
-         * Rotation.from_quat(beam_q))
+    rot = _rotation()
+    r = rot.from_quat(np.asarray(q_body, float)) * rot.from_quat(fsm_q) * rot.from_quat(beam_q)
     return r.apply([0.0, 0.0, 1.0])
