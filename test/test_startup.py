@@ -1,7 +1,8 @@
-"""Start-up: no node module loads scipy.signal at import (figures: scripts/benchmark_startup.py).
+"""Start-up: no node module loads scipy at import (figures: scripts/benchmark_startup.py).
 
-scipy.signal drags in scipy.stats, interpolate and optimize (about 1 s); only the code that
-filters (the gyro model) needs it, and imports it on first use. Each module is imported in a
+scipy.signal drags in scipy.stats, interpolate and optimize (about 1 s), any other scipy
+subpackage its array-API layer (about 0.5 s); the code that needs them imports them on first
+use, and the default gyro model needs no scipy package import at all. Each module is imported in a
 fresh interpreter, so nothing imported by another test can hide or fake the result.
 """
 import ast
@@ -25,8 +26,7 @@ def _node_modules():
 
 def _heavy_modules_after_import(module):
     code = (f'import sys; import {module}; '
-            'print(sorted(m for m in ("scipy.signal", "scipy.stats", "scipy.optimize") '
-            'if m in sys.modules))')
+            'print(sorted(m for m in sys.modules if m.split(".")[0] == "scipy"))')
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -37,8 +37,10 @@ def test_every_node_module_is_listed():
     assert 'lct_ff.nodes.gyro_driver' in _node_modules() and len(_node_modules()) >= 7
 
 
-@pytest.mark.parametrize('module', _node_modules() + ['lct_ff.cli', 'lct_ff.sim.gyro_model'])
-def test_import_does_not_load_scipy_signal(module):
+@pytest.mark.parametrize('module', _node_modules() + ['lct_ff.cli', 'lct_ff.sim.gyro_model',
+                                                      'lct_ff.core.frames'])
+def test_import_loads_no_scipy_module(module):
+    # scipy.signal ~1 s, scipy.spatial.transform ~0.5 s of CPU: loaded where they are used
     assert _heavy_modules_after_import(module) == []
 
 
