@@ -130,7 +130,10 @@ def run(args) -> int:
         if args.hil_emulated:
             from lct_ff.bench.hil import HilEmulation
             h['hil'] = HilEmulation()
-        h['pointing'] = PointingHook(offline=not args.no_offline, compensate=compensate)
+        # offline pointing only in simulation: on the emulated bench the gyro stamps follow the
+        # MCU clock and the noise is the emulator's, not the offline twin's
+        h['pointing'] = PointingHook(offline=not (args.no_offline or args.hil_emulated),
+                                     compensate=compensate)
         return h
 
     opts.hooks = hooks(not args.ff_off)

@@ -232,7 +232,10 @@ class FsmCommanderNode(LctNode):
                   'target_source': self.target_source,
                   'compensate': self.ff.compensate,
                   'stale_commands_withheld': self.stale.n_withheld,
-                  'commands_sent': self.stale.n_sent, 'stale_rule': self.stale_rule}
+                  'commands_sent': self.stale.n_sent, 'stale_rule': self.stale_rule,
+                  # the oldest source sample of a command let through, at the check (ms)
+                  'max_age_sent_ms': (round(self.stale.max_age_sent_s * 1e3, 3)
+                                      if self.stale.n_sent else float('nan'))}
         values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
         if not self.get_parameter('use_sim_time').value:
             values.update(self.latency.summary())
