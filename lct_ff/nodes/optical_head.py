@@ -51,6 +51,8 @@ from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 from lct_ff.sim.streams import TruthStream
 
 SPOT_TOPIC = 'optical/spot_offset'
+#: grid points per timer tick
+TICKS_EVERY = 10
 QPD_TOPIC = 'optical/qpd'
 
 _CHAIN = FsmChainConfig().to_params()
@@ -162,7 +164,10 @@ class OpticalHeadNode(EpochSource, LctNode):
         self.sum_sq = 0.0
         self.n_valid = 0
         self.last_status = None
-        self.period_ns = round(1e9 / self.params['rate_hz'])
+        # the ticker runs at a tenth of the reading rate: each tick reads the ~10 grid points
+        # that became due (readings are made eval_delay_s behind, so the tick phase does not
+        # change them), a tenth of the wake-ups
+        self.period_ns = TICKS_EVERY * round(1e9 / self.params['rate_hz'])
         self.create_subscription(Vector3Stamped, 'fsm/dac', self.on_dac, STREAM_QOS, raw=True)
         self.init_epoch()
 

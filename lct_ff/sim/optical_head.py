@@ -35,6 +35,7 @@ illustrative (docs/optical_head.md says how they were chosen), not a specific de
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
 import math
 
 import numpy as np
@@ -210,7 +211,12 @@ class MirrorDynamics:
         if tau < 0:
             raise LctFfError(f'mirror time went backwards: {t_s!r} s after {self.t_s!r} s')
         if tau > 0:
-            a, b, c, d = (float(x) for x in _transition(self.cfg, tau))
+            # the closed form of _transition with the math module (a scalar per call here)
+            z, w = self.cfg.mirror_damping, self.cfg.omega_n_rad_s
+            sig, wd = z * w, w * math.sqrt(1.0 - z * z)
+            e, cs, sn = math.exp(-sig * tau), math.cos(wd * tau), math.sin(wd * tau)
+            a, b = e * (cs + sig / wd * sn), e * sn / wd
+            c, d = -e * w * w / wd * sn, e * (cs - sig / wd * sn)
             y, v = self.e
             self.e = np.array([a * y + b * v, c * y + d * v])
             self.t_s = t_s
@@ -436,10 +442,16 @@ def qpd_noise_at(seed: int, k) -> np.ndarray:
     k = np.atleast_1d(np.asarray(k, np.int64))
     out = np.empty(k.size)
     for b in np.unique(k // 1000):
-        z = np.random.default_rng([int(seed), int(b)]).standard_normal(1000)
+        z = _noise_block(int(seed), int(b))
         m = (k // 1000) == b
         out[m] = z[k[m] % 1000]
     return out
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_block(seed: int, block: int) -> np.ndarray:
+    """One block of 1000 standard normals (cached: a node reads a few points per tick)."""
+    return np.random.default_rng([seed, block]).standard_normal(1000)
 
 
 class OpticalHeadStream:
@@ -491,24 +503,57 @@ class OpticalHeadStream:
         if k_last < self.next_k:
             return []
         ks = np.arange(self.next_k, k_last + 1)
-        q = self.truth_at(ks)
+        q = np.asarray(self.truth_at(ks), float)
         noise = qpd_noise_at(self.noise_seed, ks) if self.cfg.qpd_noise > 0 else None
+        # the commands due in this poll, through the Eq 18 inverse at once
+        t_last = self.epoch_ns + int(k_last) * self.period_ns
+        n_due = 0
+        while n_due < len(self._pending) and self._pending[n_due][0] <= t_last:
+            n_due += 1
+        due = self._pending[:n_due]
+        self._pending = self._pending[n_due:]
+        mech_cmd = (mech_from_dac(np.array([d for _, d in due]), self.cfg.fsm.dac_coeffs,
+                                  self.cfg.fsm.theta_mech_max_rad) if due else np.zeros((0, 2)))
+        mirror = self.head.mirror
+        mech = np.empty((ks.size, 2))
+        status = np.full(ks.size, STATUS_OK)
+        j = 0
+        for i, k in enumerate(ks):            # the mirror state, sample by sample (exact)
+            t_ns = self.epoch_ns + int(k) * self.period_ns
+            while j < len(due) and due[j][0] <= t_ns:
+                mirror.command((due[j][0] - self.epoch_ns) * 1e-9, mech_cmd[j])
+                self.last_cmd_ns = due[j][0]
+                self.head.n_commands += 1
+                j += 1
+            if self.last_cmd_ns is None:
+                status[i] = STATUS_NO_FSM
+                mech[i] = np.nan
+                continue
+            mech[i] = mirror.position((t_ns - self.epoch_ns) * 1e-9)
+            if t_ns - self.last_cmd_ns > self.fsm_timeout_ns:
+                status[i] = STATUS_FSM_STALE
+        # the optics and the QPD for every point at once (the batch functions)
+        norm = np.linalg.norm(q, axis=1)
+        valid = (status == STATUS_OK) & np.all(np.isfinite(q), axis=1) & (norm > 1e-9)
+        qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
+                      np.array([0.0, 0.0, 0.0, 1.0]))
+        phi = mech_to_optical_exa(np.where(valid[:, None], mech, 0.0), self.cfg.fsm)
+        off = spot_offset_rad(qn, phi, self.cfg)
+        rho = np.hypot(off[:, 0], off[:, 1])
+        ssum = qpd_sum(rho, self.cfg)
+        if noise is not None:
+            ssum = ssum + self.cfg.qpd_noise * noise
         out = []
+        nan2 = np.full(2, np.nan)
         for i, k in enumerate(ks):
             t_ns = self.epoch_ns + int(k) * self.period_ns
-            while self._pending and self._pending[0][0] <= t_ns:
-                t_c, d = self._pending.pop(0)
-                self.head.apply_dac((t_c - self.epoch_ns) * 1e-9, d)
-                self.last_cmd_ns = t_c
-            r = self.head.observe((t_ns - self.epoch_ns) * 1e-9, q[i],
-                                  None if noise is None else float(noise[i]))
-            status = STATUS_OK
-            if self.last_cmd_ns is None:
-                status = STATUS_NO_FSM
-            elif t_ns - self.last_cmd_ns > self.fsm_timeout_ns:
-                status = STATUS_FSM_STALE
-                r = QpdReading(r.t_s, r.offset_rad, r.residual_rad, r.sum_signal, False,
-                               r.theta_mech_rad, False)
-            out.append((int(k), t_ns, r, status))
+            t_s = (t_ns - self.epoch_ns) * 1e-9
+            if valid[i]:
+                r = QpdReading(t_s, off[i], float(rho[i]), float(ssum[i]),
+                               bool(ssum[i] >= self.cfg.tracking_threshold), mech[i], True)
+            else:
+                r = QpdReading(t_s, nan2, math.nan, 0.0, False,
+                               mech[i] if status[i] == STATUS_FSM_STALE else nan2, False)
+            out.append((int(k), t_ns, r, int(status[i])))
         self.next_k = int(k_last) + 1
         return out
