@@ -1,9 +1,10 @@
 # ruff: noqa: I001  (ruff takes the launch/ directory for the first-party launch package)
 """The simulated bench graph on a full ROS 2 install: ``ros2 launch lct_ff bench.launch.py``.
 
-Starts the same five nodes as ``lct-ff bench`` (each its own process) with the same parameter
-files: ``config/<node>.yaml`` of each node, then ``config/bench.yaml`` (shared values and
-per-node overrides), then the common epoch. Arguments:
+Starts the same six nodes as ``lct-ff bench`` (each its own process; the optical head emulator
+with its own FSM chain defaults, config/fsm.yaml's, where ``lct-ff bench`` copies the
+commander's) with the same parameter files: ``config/<node>.yaml`` of each node, then
+``config/bench.yaml`` (shared values and per-node overrides), then the common epoch. Arguments:
 
 - ``epoch_ns``: the common epoch of the simulated motion shared by ``adcs_source`` and
   ``gyro_driver`` (default: the next whole second at least 5 s after launch, computed here, so
@@ -30,6 +31,7 @@ NODES = [
     ('gyro_calibrator', ['calibration.yaml', 'gyro_calibrator.yaml']),
     ('attitude_propagator', ['attitude_propagator.yaml']),
     ('fsm_commander', ['fsm.yaml', 'fsm_commander.yaml']),
+    ('optical_head', ['optical_head.yaml']),
 ]
 
 
@@ -51,7 +53,7 @@ def generate_launch_description():
         params = [os.path.join(config, f) for f in files]
         params.append(os.path.join(config, 'bench.yaml'))
         extra = {'epoch_ns': epoch, 'use_sim_time': sim_time}
-        if name == 'gyro_driver':
+        if name in ('gyro_driver', 'optical_head'):
             extra['rate_hz'] = rate
         if name == 'adcs_source':
             extra['reference_rate_hz'] = rate
