@@ -368,3 +368,60 @@ def test_lct_ff_live_help_names_the_connection():
     assert proc.returncode == 0
     assert 'ws://localhost:8765' in proc.stdout and 'lct_ff_layout.json' in proc.stdout
     assert proc.stdout.count('(default: 8765)') == 1
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(240)
+def test_bridge_in_a_namespace_draws_that_graphs_terminal(node_tools, tmp_path):
+    """``__ns:=/bench`` on the bridge: its frames follow ``/bench/lct/attitude`` and
+    ``/bench/fsm/command``, never the same names at the root (another terminal)."""
+    ctx = RosTestContext('foxglove_ns_probe')
+    bridge = NodeProcess('live_bridge', overrides={'port': 0}, log_dir=tmp_path,
+                         ros_args=['-r', '__ns:=/bench'])
+    q_bench = frames.body_in_reference(
+        np.array([0.0, math.sin(0.05), 0.0, math.cos(0.05)]))      # 0.1 rad about y
+    q_root = np.array([0.0, 0.0, 0.0, 1.0])
+    pubs = {name: ctx.publisher(cls, name) for name, cls in (
+        ('/bench/lct/attitude', QuaternionStamped), ('/bench/fsm/command', Vector3Stamped),
+        ('/lct/attitude', QuaternionStamped), ('/fsm/command', Vector3Stamped))}
+    stop = threading.Event()
+
+    def publish():                      # 100 Hz of each, stamps on a 10 ms grid
+        k = 0
+        while not stop.is_set():
+            t_ns = 1_000_000_000_000 + k * 10_000_000
+            for ns, q, mech in (('/bench', q_bench, (1e-3, -2e-3)), ('', q_root, (0.0, 0.0))):
+                pubs[f'{ns}/lct/attitude'].publish(convert.quaternion_stamped(t_ns, q,
+                                                                              'lct_body'))
+                pubs[f'{ns}/fsm/command'].publish(convert.vector3_stamped(t_ns, (*mech, 0.0),
+                                                                          'fsm'))
+            k += 1
+            ctx.spin(0.01)
+
+    spinner = threading.Thread(target=publish, daemon=True)
+    try:
+        wait_until(lambda: _bridge_port(bridge) or bridge.proc.poll() is not None, 60.0,
+                   what='the bridge to serve')
+        spinner.start()
+        wait_until(lambda: 'channel /bench/fsm/command' in bridge.output(), 60.0,
+                   what='the bridge to advertise /bench/fsm/command')
+        rc, out, err = run_node(node_tools, 'live_client.mjs',
+                                f'ws://127.0.0.1:{_bridge_port(bridge)}', FRAMES_CHANNEL,
+                                '20', '60000', timeout=120)
+        assert rc == 0, (err, out and out[0]['errors'])
+        beam = frames.beam_from_mech([1e-3, -2e-3], FsmChainConfig())
+        for rec in out[0]['messages'][FRAMES_CHANNEL]:
+            rot = {(t['parent_frame_id'], t['child_frame_id']):
+                   np.array([t['rotation'][c] for c in 'xyzw'])
+                   for t in rec['message']['transforms']}
+            np.testing.assert_allclose(rot[('hexapod', 'lct_body')], q_bench, atol=1e-15)
+            if ('fsm', 'fsm_beam') in rot:
+                np.testing.assert_allclose(rot[('fsm', 'fsm_beam')], beam, atol=1e-15)
+        assert {'/bench/lct/attitude', '/lct/attitude'} <= {
+            c['topic'] for c in out[0]['channels']}          # both graphs are served
+    finally:
+        stop.set()
+        if spinner.is_alive():
+            spinner.join(10)
+        assert bridge.stop() == 0, bridge.output()[-3000:]
+        ctx.close()
