@@ -49,9 +49,8 @@ NODE_DIR = ROOT / 'test' / 'node'
 BENCH_BAG = ROOT / 'test' / 'data' / 'bench_bag'
 LAYOUT = ROOT / 'config' / 'foxglove' / 'lct_ff_layout.json'
 BRIDGE_CHANNELS = {FRAMES_CHANNEL, SCENE_CHANNEL, POINTING_CHANNEL}
-#: topics the layout shows that no shipped node publishes yet: the optical head's spot offset
-#: and QPD (issue 13), named as docs/foxglove.md says; checked once they are in a bench bag
-PENDING_TOPICS = {'/optical/spot_offset', '/optical/qpd'}
+#: the optical head's topics (lct_ff.nodes.optical_head), newer than the shipped bench bag
+OPTICAL_TOPICS = frozenset({'/optical/spot_offset', '/optical/qpd'})
 
 
 @pytest.fixture(scope='module')
@@ -84,7 +83,7 @@ def plain(value):
 
 def same(fox, py) -> bool:
     """Foxglove's decoded value equals the Python one; 64-bit integers come as decimal strings
-    (JavaScript bigint, see test/node/json.mjs)."""
+    (JavaScript bigint) and NaN/infinities as strings (test/node/json.mjs)."""
     if isinstance(py, dict):
         return isinstance(fox, dict) and fox.keys() == py.keys() and all(
             same(fox[k], py[k]) for k in py)
@@ -93,6 +92,9 @@ def same(fox, py) -> bool:
             same(a, b) for a, b in zip(fox, py))
     if isinstance(py, int) and not isinstance(py, bool) and isinstance(fox, str):
         return int(fox) == py
+    if isinstance(py, float) and isinstance(fox, str):      # "NaN", "Infinity", "-Infinity"
+        f = float(fox)
+        return (math.isnan(f) and math.isnan(py)) or f == py
     return fox == py
 
 
@@ -154,7 +156,10 @@ def _resolve(message: dict, fields: str):
     return value
 
 
-def test_layout_panels_read_fields_that_exist(node_tools):
+def check_layout(decoded: dict, missing_ok: frozenset = frozenset()) -> None:
+    """Every plotted path of the layout reads a number from a message Foxglove's reader
+    decoded (``decoded``: {topic: first message}), or a field of the bridge's pointing-error
+    schema; topics in ``missing_ok`` may be absent. The 3D panel uses the bridge's frames."""
     layout = json.loads(LAYOUT.read_text())
     panels = layout['configById']
 
@@ -163,7 +168,6 @@ def test_layout_panels_read_fields_that_exist(node_tools):
             node['second'])
 
     assert sorted(leaves(layout['layout'])) == sorted(panels)
-    decoded = check_bag_in_foxglove(node_tools, BENCH_BAG)
     plotted = set()
     for key, cfg in panels.items():
         if not key.startswith('Plot!'):
@@ -172,13 +176,17 @@ def test_layout_panels_read_fields_that_exist(node_tools):
         for series in cfg['paths']:
             topic, fields = series['value'].split('.', 1)
             plotted.add(topic)
-            if topic in decoded:                   # a bench topic: the bag has it
-                assert isinstance(_resolve(decoded[topic], fields), (int, float)), series
+            if topic in decoded:
+                value = _resolve(decoded[topic], fields)
+                # a number (non-finite ones come as "NaN"/"Infinity", test/node/json.mjs)
+                assert isinstance(value, (int, float)) or value in (
+                    'NaN', 'Infinity', '-Infinity'), series
             elif topic == POINTING_CHANNEL:        # the bridge's JSON channel
                 assert fields.split('.')[0] in POINTING_SCHEMA['properties'], series
             else:
-                assert topic in PENDING_TOPICS, f'{key}: {topic} is neither in a bench bag '
-    assert {'/fsm/command', '/fsm/dac', '/gyro/bias', POINTING_CHANNEL} <= plotted
+                assert topic in missing_ok, f'{key}: no {topic} in the bag'
+    assert {'/fsm/command', '/fsm/dac', '/gyro/bias', '/optical/spot_offset',
+            POINTING_CHANNEL} <= plotted
     view = panels['3D!lct_ff']
     assert view['followTf'] == frames.REFERENCE_FRAME
     assert {k.removeprefix('frame:') for k in view['transforms']} == {
@@ -186,6 +194,11 @@ def test_layout_panels_read_fields_that_exist(node_tools):
         frames.BEAM_FRAME}
     assert set(view['topics']) <= BRIDGE_CHANNELS
     assert panels['DiagnosticSummary!lct_ff']['topicToRender'] in decoded
+
+
+def test_layout_panels_read_fields_that_exist(node_tools):
+    # the shipped bag predates the optical head: its topics are checked on the live bench's bag
+    check_layout(check_bag_in_foxglove(node_tools, BENCH_BAG), OPTICAL_TOPICS)
 
 
 def _bridge_port(bridge: NodeProcess) -> int:
@@ -250,6 +263,17 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
             # what the client decoded the probe receives too (reliable): wait for the last
             got = {t: {_stamp(r['message']['header']) for r in out[0]['messages'][t]}
                    for t in ('/lct/attitude', '/fsm/command')} if out else {}
+            if out:     # the stamps the frames and the pointing errors were computed from
+                for rec in out[0]['messages'][FRAMES_CHANNEL]:
+                    if any(t['child_frame_id'] == frames.BEAM_FRAME
+                           for t in rec['message']['transforms']):
+                        st = rec['message']['transforms'][0]['timestamp']
+                        got['/fsm/command'].add(int(st['seconds']) * 10**9 + int(st['nanos']))
+                for rec in out[0]['messages'][POINTING_CHANNEL]:
+                    st = rec['message']['timestamp']
+                    t_ns = int(st['sec']) * 10**9 + int(st['nsec'])
+                    got.setdefault('/truth/attitude', set()).add(t_ns)
+                    got['/lct/attitude'].add(t_ns)
             poll_until(lambda: all(s in published[t] for t, ss in got.items() for s in ss),
                        15.0)
         finally:
@@ -281,7 +305,7 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
                                                         for k in keys], topic
         cfg = FsmChainConfig()
         fsm_q = frames.fsm_in_body(cfg.axis_map)
-        beams_seen = same_stamp = 0
+        beams_seen = 0
         for rec in msgs[FRAMES_CHANNEL]:
             tfs = {(t['parent_frame_id'], t['child_frame_id']): t
                    for t in rec['message']['transforms']}
@@ -304,9 +328,7 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
                     if abs(s - t_ns) < 200_000_000
                     and np.allclose(convert.quaternion_from_msg(m)[1], body, rtol=0, atol=1e-15)]
             assert near, t_ns
-            same_stamp += t_ns in near
         assert len(msgs[FRAMES_CHANNEL]) == n and beams_seen >= n - 10
-        assert same_stamp >= 0.9 * n, same_stamp
         for rec in msgs[POINTING_CHANNEL]:
             m = rec['message']
             t_ns = int(m['timestamp']['sec']) * 10**9 + int(m['timestamp']['nsec'])
@@ -322,7 +344,8 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
         assert {(e['id'], e['frame_id']) for e in scene} == {
             ('terminal', frames.BODY_FRAME), ('beam', frames.BEAM_FRAME)}
         assert bench.wait(timeout=240) == 0
-        check_bag_in_foxglove(node_tools, bag)
+        # the bag of this run has every topic the layout plots (the optical head's too)
+        check_layout(check_bag_in_foxglove(node_tools, bag))
     finally:
         if bench is not None and bench.poll() is None:
             # SIGINT: the bench stops its node processes (a SIGKILL would orphan them)
