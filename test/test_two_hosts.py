@@ -57,7 +57,7 @@ def test_every_stream_at_rate_without_loss_across_the_split(split):
     grid = int(round((DURATION_S - 0.2) * RATE_HZ)) + 1   # the run less its last 0.2 s
     for topic in STREAMS:
         e = s['topics'][topic]
-        assert e['lost'] == 0, (topic, e)
+        assert e['lost'] == 0, (topic, e, s['nodes'])
         assert e['duplicates'] == 0, (topic, e)
         if topic == '/fsm/dac':
             # a command older than the commander's stale limit is withheld (never sent); on
@@ -69,7 +69,7 @@ def test_every_stream_at_rate_without_loss_across_the_split(split):
         assert e['count'] == e['expected'] == grid, (topic, e)
     assert s['topics']['/adcs/attitude']['lost'] == 0
     assert s['topics']['/adcs/attitude']['count'] >= int(DURATION_S) - 1
-    assert all(v == 0 for v in s['chain_lost'].values()), s['chain_lost']
+    assert all(v == 0 for v in s['chain_lost'].values()), (s['chain_lost'], s['nodes'])
     assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
     assert s['host_of']['gyro_driver'] == 'bench' and s['host_of']['fsm_commander'] == \
         'terminal'

@@ -100,7 +100,8 @@ def _inner(spec: dict) -> dict:
     s = summarise(g.monitor, g.params, g.epoch_ns, g.duration_s)
     out = {'topics': s['topics'], 'chain_lost': s['chain_lost'],
            'latency_ms': s['latency_ms'], 'rmse_alpha_deg': s['rmse_alpha_deg'],
-           'nodes': {n: {'level': d['level'], 'message': d['message']}
+           # with their counters (rejections, gaps, skipped samples): a loss explains itself
+           'nodes': {n: {'level': d['level'], 'message': d['message'], 'values': d['values']}
                      for n, d in s['nodes'].items()},
            'exit_codes': g.exit_codes, 'epoch_ns': g.epoch_ns,
            'window_s': s['window_s'], 'rate_hz': g.rate_hz,
