@@ -276,7 +276,7 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
     """A command computed from a sample older than max_command_age_s never reaches /fsm/dac
     (the codes the mirror gets); it is counted, and still published on /fsm/command."""
     node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
-                       overrides={'pattern': 'none', 'max_command_age_s': 0.5},
+                       overrides={'pattern': 'none', 'max_command_age_s': 2.0},
                        log_dir=tmp_path)
     try:
         for topic in ('/fsm/command', '/fsm/dac'):
@@ -286,8 +286,13 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
         n_cmd0, n_dac0 = len(cmd), len(dac)
         pub = ros.publisher(QuaternionStamped, '/lct/attitude')
         ros.wait_matched(pub, 1, 30.0)
+        # the node's two outputs must have found this probe before anything is sent
+        ros.wait(lambda: ros.node.count_publishers('/fsm/dac') >= 1
+                 and ros.node.count_publishers('/fsm/command') >= 1, 30.0,
+                 'fsm_commander publishers')
         now = time.time_ns()
-        # 10 samples from 2.6 s ago (a backlog, as in the issue), then 10 fresh ones
+        # 10 samples from 2.6 s ago (a backlog, as in the issue), then 10 fresh ones (2 s of
+        # margin for a loaded host)
         old = [now - 2_600_000_000 + k * DT for k in range(10)]
         fresh = [now + k * DT for k in range(10)]
         for t in old + fresh:
