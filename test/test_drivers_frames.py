@@ -190,6 +190,41 @@ def test_every_single_bit_flip_costs_at_most_one_frame():
                 (pos, bit, got)
 
 
+def _longest_frames(n):
+    """adcs_attitude frames, the longest message of v1 (27 bytes encoded + delimiter)."""
+    q = (0.1, 0.2, 0.3, (1.0 - 0.14) ** 0.5)
+    return [fr.encode_frame(fr.AdcsAttitude(q), i, 1000 * i) for i in range(n)]
+
+
+def test_merged_longest_frames_recover_the_later_one():
+    """Two adcs_attitude frames merged by one flipped delimiter bit make a 55-byte block
+    (27 + the flipped byte + 27): within MAX_MERGED, so the later frame is recovered from
+    its tail as docs/hardware.md says (it was discarded as oversize at a 54-byte limit)."""
+    a, b = _longest_frames(2)
+    assert len(a) - 1 == fr.MAX_ENCODED and fr.MAX_MERGED == 2 * fr.MAX_ENCODED + 1
+    for bit in range(8):
+        w = bytearray(a + b)
+        w[len(a) - 1] ^= 1 << bit
+        dec = fr.FrameDecoder()
+        got = dec.feed(bytes(w))
+        assert [f.seq for f in got] == [1], bit
+        assert dec.stats.recovered == 1 and dec.stats.errors['oversize'] == 0
+
+
+@pytest.mark.parametrize('make', [_frames, _longest_frames], ids=['gyro', 'adcs_attitude'])
+def test_every_single_bit_flip_costs_at_most_one_frame_of_each_length(make):
+    """Exhaustive for the shortest-used and the longest frames: every single-bit error of a
+    5-frame stream loses at most one frame."""
+    wire = b''.join(make(5))
+    for pos in range(len(wire)):
+        for bit in range(8):
+            w = bytearray(wire)
+            w[pos] ^= 1 << bit
+            got = [f.seq for f in fr.FrameDecoder().feed(bytes(w))]
+            assert len(got) >= 4 and got == sorted(got) and set(got) <= set(range(5)), \
+                (pos, bit, got)
+
+
 @pytest.mark.parametrize('bad, match', [
     (lambda: fr.GyroSample((0, 0, 40000), 0, 0), 'int16'),
     (lambda: fr.GyroSample((0, 0, 0), 0, 4), 'fs_sel'),

@@ -77,8 +77,10 @@ class Feeder:
 
 
 def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
+    # frames any: the bad messages here carry other frames ('x', 'h') but test other faults
     params = write_params(tmp_path, {'attitude_propagator': {
-        'adcs_max_age_s': 0.5, 'gyro_max_gap_s': 0.05}})
+        'adcs_max_age_s': 0.5, 'gyro_max_gap_s': 0.05, 'adcs_frame_id': '',
+        'gyro_frame_id': ''}})
     node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
     try:
         ros.subscribe(QuaternionStamped, '/lct/attitude')
@@ -310,7 +312,8 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
 
 def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
     from lct_ff.core.propagation import LinearExtrapolator
-    params = write_params(tmp_path, {'attitude_propagator': {'method': 'linear'}})
+    params = write_params(tmp_path, {'attitude_propagator': {'method': 'linear',
+                                                             'adcs_frame_id': ''}})
     node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
     try:
         out = []

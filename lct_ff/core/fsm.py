@@ -714,6 +714,14 @@ class FsmFeedForward:
         self.n_saturated = 0
         self.limit_counts = {flag.name: 0 for flag in Limit if flag}
 
+    def restart_time(self) -> None:
+        """Forget the time line (not the mirror position or the counters): the next step is
+        the first of a new one. For a node whose input time went back (a replay restarted);
+        the pattern restarts at the next step (or at the ``t_start_s`` given at
+        construction)."""
+        self._t_prev = None
+        self.t_start_s = self._t_start_arg
+
     def _pattern(self, t_s: float) -> np.ndarray:
         if self.pattern is None or self.t_start_s is None:
             return np.zeros(2)

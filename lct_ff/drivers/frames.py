@@ -74,6 +74,9 @@ MIN_BODY = HEADER_SIZE + min(s.size for s in _PAYLOADS.values()) + CRC_SIZE
 MAX_BODY = HEADER_SIZE + max(s.size for s in _PAYLOADS.values()) + CRC_SIZE
 MIN_ENCODED = MIN_BODY + 1
 MAX_ENCODED = MAX_BODY + MAX_BODY // 254 + 1
+#: the longest block two frames make when the delimiter between them is overwritten (a bit
+#: flip turns the 0x00 into another byte, which stays in the block): both frames and that byte
+MAX_MERGED = 2 * MAX_ENCODED + 1
 
 def crc16_ccitt_false(data: bytes) -> int:
     """CRC-16/CCITT-FALSE of ``data`` (check value of b'123456789' is 0x29B1)."""
@@ -280,8 +283,9 @@ class FrameDecoder:
     - a lost or overwritten delimiter merges two blocks; the decoder then searches the merged
       block for a valid frame at its tail (the later frame), so the stream loses only the
       frame whose delimiter was hit;
-    - a run of more than :data:`MAX_ENCODED` bytes without a delimiter is discarded
-      (``oversize``) and decoding restarts at the next delimiter.
+    - a run of more than :data:`MAX_MERGED` bytes (two frames and the byte their delimiter
+      became) without a delimiter is discarded (``oversize``) and decoding restarts at the
+      next delimiter.
     """
 
     def __init__(self, max_encoded: int = MAX_ENCODED):
@@ -324,8 +328,9 @@ class FrameDecoder:
             self.stats.bytes_dropped += len(chunk)
             return
         self._buf += chunk
-        if len(self._buf) > 2 * self._max:
-            # far too long for one (or two merged) frames: garbage, wait for a delimiter
+        if len(self._buf) > 2 * self._max + 1:
+            # longer than two frames merged by an overwritten delimiter (MAX_MERGED):
+            # garbage, wait for a delimiter
             self.stats.errors['oversize'] += 1
             self.stats.bytes_dropped += len(self._buf)
             self._buf.clear()

@@ -27,6 +27,7 @@ from lct_ff.nodes.base import (
     LctNode,
     Topics,
     frame_param_check,
+    plugin_specs,
 )
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -72,6 +73,13 @@ class AdcsSourceNode(EpochSource, LctNode):
     """Thin node over an ADCS backend (``poll(now_ns) -> (truth, adcs)``)."""
 
     NODE_NAME = 'adcs_source'
+
+    @classmethod
+    def plugin_params(cls) -> list:
+        """Parameters of the registered backends (checked in params files before start-up)."""
+        load_plugins()
+        return plugin_specs(ADCS_BACKENDS.values())
+
     BACKENDS = ADCS_BACKENDS
 
     def __init__(self, **kwargs):

@@ -49,14 +49,17 @@ from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
+    CONTROL_QOS,
     STREAM_QOS,
     LctNode,
-    StampGate,
     TimeBase,
     Topics,
     accept_input,
+    frame_of,
     frame_param_check,
     hand_off,
+    input_params,
+    make_gates,
 )
 from lct_ff.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -99,7 +102,8 @@ PARAMS = [
     Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
           'the attitude is of this frame relative to the ADCS reference frame).',
           read_only=True),
-]
+] + input_params({'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)'),
+                  'gyro_frame_id': ('lct_body', '/gyro/rate (the LCT body frame)')})
 
 
 def _validate(values: dict) -> None:
@@ -121,19 +125,11 @@ class AttitudePropagatorNode(LctNode):
         super().__init__(**kwargs)
         self.params = ParameterSet(self, PARAMS, _validate)
         self.method = self.params['method']
-        if self.method == 'quaternion':
-            self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'])
-        elif self.method == 'mekf':
-            self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
-        else:
-            self.estimator = LinearExtrapolator()
         self.diag = Diagnostics(self, self._status)
-        self.time = TimeBase()
-        self.adcs_gate, self.gyro_gate = StampGate(), StampGate()
-        self.reset_ns: int | None = None
-        self.last_pub_ns: int | None = None
-        self.pending: deque[tuple[int, object]] = deque()
-        self.last_gyro_ns: int | None = None
+        self.adcs_gate, self.gyro_gate = make_gates(self, 2)
+        self.adcs_frame = frame_of(self.params['adcs_frame_id'])
+        self.gyro_frame = frame_of(self.params['gyro_frame_id'])
+        self._new_arc()
         self.resets = self.gyro_gaps = self.skipped_old = 0
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
@@ -147,13 +143,33 @@ class AttitudePropagatorNode(LctNode):
             self.cov_writer = convert.PoseWithCovarianceStampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
         # serialized (convert's CDR fast path): no message objects at the stream rate
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, STREAM_QOS,
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, CONTROL_QOS,
                                  raw=True)
+
+    def _new_arc(self, t_ns: int | None = None) -> None:
+        """Start from nothing: at start-up, and when a stamp gate re-synchronised (the state
+        was built on a time line the inputs no longer follow); the next ADCS update resets."""
+        if self.method == 'quaternion':
+            self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'])
+        elif self.method == 'mekf':
+            self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
+        else:
+            self.estimator = LinearExtrapolator()
+        self.time = TimeBase()
+        self.reset_ns: int | None = None
+        self.last_pub_ns: int | None = None
+        self.pending: deque[tuple[int, object]] = deque()
+        self.last_gyro_ns: int | None = None
+        if t_ns is not None:
+            for gate in (self.adcs_gate, self.gyro_gate):
+                if gate.last_ns is not None and gate.last_ns > t_ns:
+                    gate.reset()        # the other input's stamps are on the old line too
 
     # ---------------------------------------------------------------------------------------
     def on_adcs(self, msg: QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
-                           'ADCS attitude', 'adcs', Topics.ADCS)
+                           'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
+                           on_resync=self._new_arc)
         if got is None:
             return
         t_ns, q = got
@@ -190,7 +206,8 @@ class AttitudePropagatorNode(LctNode):
     def on_gyro(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gyro_gate, msg, convert.vector3_from_msg,
                            'gyro rate', 'gyro', Topics.GYRO_RATE,
-                           max_abs=self.params['max_rate_rad_s'])
+                           max_abs=self.params['max_rate_rad_s'], frame=self.gyro_frame,
+                           on_resync=self._new_arc)
         if got is None:
             return
         t_ns, omega = got

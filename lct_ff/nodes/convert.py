@@ -268,6 +268,29 @@ def stamped_from_cdr(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tupl
     return sec * NS_PER_S + nsec, _doubles(endian, n).unpack_from(buf, offset)
 
 
+def frame_id_bytes(msg) -> bytes:
+    """The ``header.frame_id`` of a stamped message, or of its CDR bytes, as UTF-8 bytes.
+
+    On plain CDR the frame id is sliced out of the buffer (no deserialization: a node checks
+    it on every sample); other encapsulations and malformed buffers go through rclpy
+    (``b''`` when even that fails: the decode step has rejected such a buffer already).
+    """
+    if not isinstance(msg, bytes):
+        return msg.header.frame_id.encode()
+    endian = _CDR_ENDIAN.get(msg[:2])
+    if endian is not None and msg[2:4] == b'\x00\x00' and len(msg) >= 16:
+        frame_len = _CDR_HEAD[endian].unpack_from(msg, 4)[2]
+        if 1 <= frame_len <= len(msg) - 16:
+            return msg[16:15 + frame_len]
+    from rclpy.serialization import deserialize_message
+    for msg_type in (Vector3Stamped, QuaternionStamped):
+        try:
+            return deserialize_message(msg, msg_type).header.frame_id.encode()
+        except Exception:  # noqa: BLE001, S112 - rclpy raises plain exceptions on bad bytes
+            continue
+    return b''
+
+
 def _stamped_via_rclpy(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tuple]:
     from rclpy.serialization import deserialize_message
     try:

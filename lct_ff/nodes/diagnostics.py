@@ -10,6 +10,7 @@ kept in the node's :class:`CallbackErrors` and merged into every report.
 from __future__ import annotations
 
 from collections import Counter
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -106,6 +107,12 @@ class LatencyHistogram:
                 'latency_ms/max': self.max_ms, 'latency_ms/n': self.n}
 
 
+#: a rejected input is logged at most this often (s, per node; every one is counted)
+REJECT_LOG_PERIOD_S = 5.0
+#: a node reports ERROR for this long (s, monotonic wall time) after an input fault
+#: (:meth:`Diagnostics.fault`: a far-future stamp, a re-synchronised stamp gate)
+FAULT_WINDOW_S = 5.0
+
 #: a node reports ERROR for this long (s, monotonic wall time) after a callback raised
 CALLBACK_ERROR_WINDOW_S = 5.0
 #: longest exception text kept as ``last_callback_error`` (a numpy repr can be huge)
@@ -185,7 +192,12 @@ class Diagnostics:
         self._hardware_id = hardware_id
         self.rates: dict[str, RateMeter] = {}
         self.rejected: Counter[str] = Counter()
-        self.last_reject: str = ''
+        self._last_reject: tuple[str, object] | None = None
+        self._reject_logged_s = -math.inf
+        self.faults: Counter[str] = Counter()
+        self.last_fault = ''
+        self.last_fault_s: float | None = None
+        self._fault_logged_s = -math.inf
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = node.create_timer(period_s, self.publish)
         self.reports = 0
@@ -197,13 +209,50 @@ class Diagnostics:
             meter = self.rates[topic] = RateMeter()
         meter.add(t_ns)
 
-    def reject(self, reason: str, detail: str = '') -> None:
-        """Count one rejected input; ``reason`` is a short key (``nan``, ``duplicate``, ...)."""
+    def reject(self, reason: str, detail=None) -> None:
+        """Count one rejected input; ``reason`` is a short key (``gyro_malformed``, ...).
+
+        The path a flood of bad messages takes, so it is cheap: ``detail`` (anything with a
+        ``str``) is kept as given and formatted only when reported, and the warning is logged
+        at most every :data:`REJECT_LOG_PERIOD_S` (throttled here: rclpy's own throttle
+        inspects the caller's frame on every suppressed call, ~0.2 ms).
+        """
         self.rejected[reason] += 1
-        self.last_reject = f'{reason}: {detail}' if detail else reason
-        # throttled: a flood of bad messages must not flood the log
-        self._node.get_logger().warning(f'rejected input ({self.last_reject})',
-                                        throttle_duration_sec=5.0)
+        self._last_reject = (reason, detail)
+        now = time.monotonic()
+        if now - self._reject_logged_s >= REJECT_LOG_PERIOD_S:
+            self._reject_logged_s = now
+            self._node.get_logger().warning(
+                f'rejected input ({self.last_reject}); {sum(self.rejected.values())} so far, '
+                f'logged at most every {REJECT_LOG_PERIOD_S:g} s, counted on /diagnostics')
+
+    @property
+    def last_reject(self) -> str:
+        if self._last_reject is None:
+            return ''
+        reason, detail = self._last_reject
+        if detail is None:
+            return reason
+        if hasattr(detail, 'tolist'):
+            detail = detail.tolist()
+        elif isinstance(detail, bytes):
+            detail = repr(detail.decode(errors='replace'))
+        elif isinstance(detail, int):
+            detail = f'stamp {detail} ns'
+        return f'{reason}: {detail}'
+
+    def fault(self, text: str, key: str | None = None) -> None:
+        """An input fault worse than a bad message (a far-future stamp, a re-synchronised
+        gate): the node reports ERROR for :data:`FAULT_WINDOW_S` after the last one, and it is
+        logged at ERROR (at most every :data:`REJECT_LOG_PERIOD_S`). ``key`` counts it as
+        ``faults/<key>``."""
+        if key is not None:
+            self.faults[key] += 1
+        self.last_fault = text
+        now = self.last_fault_s = time.monotonic()
+        if now - self._fault_logged_s >= REJECT_LOG_PERIOD_S:
+            self._fault_logged_s = now
+            self._node.get_logger().error(text)
 
     def status(self) -> DiagnosticStatus:
         level, message, values = OK, 'ok', {}
@@ -216,11 +265,18 @@ class Diagnostics:
                for t, m in self.rates.items()]
         kv.append(KeyValue(key='rejected', value=str(sum(self.rejected.values()))))
         kv += [KeyValue(key=f'rejected/{r}', value=str(n)) for r, n in self.rejected.items()]
-        if self.last_reject:
+        if self._last_reject is not None:
             kv.append(KeyValue(key='last_reject', value=self.last_reject))
+        kv += [KeyValue(key=f'faults/{k}', value=str(n)) for k, n in self.faults.items()]
         kv += [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
         if self.rejected and level_int(level) == 0:
             level, message = WARN, f'{message}; rejected {sum(self.rejected.values())} inputs'
+        if self.last_fault_s is not None:
+            age = time.monotonic() - self.last_fault_s
+            kv.append(KeyValue(key='last_fault', value=self.last_fault))
+            kv.append(KeyValue(key='last_fault_age_s', value=f'{age:.3f}'))
+            if age < FAULT_WINDOW_S and level_int(level) < 2:
+                level, message = ERROR, f'{self.last_fault} ({age:.1f} s ago); {message}'
         errors = getattr(self._node, 'callback_errors', None)    # LctNode: always present
         if errors is not None:
             level, message = errors.apply(level, message, kv)

@@ -42,14 +42,18 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import load_plugins
 from lct_ff.nodes.base import (
+    CONTROL_QOS,
     LATCHED_QOS,
     STREAM_QOS,
     LctNode,
-    StampGate,
     TimeBase,
     Topics,
     accept_input,
+    frame_of,
     frame_param_check,
+    input_params,
+    make_gates,
+    plugin_specs,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
 from lct_ff.nodes.params import Param, ParameterSet
@@ -117,7 +121,9 @@ PARAMS = [
     Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
           read_only=True),
     Param('frame_id', 'fsm', 'Frame id of /fsm/command and /fsm/dac.', read_only=True),
-]
+] + input_params({'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
+                  'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference '
+                                                 'frame)')})
 
 
 def _chain(values: dict) -> FsmChainConfig:
@@ -147,6 +153,12 @@ class FsmCommanderNode(LctNode):
 
     NODE_NAME = 'fsm_commander'
 
+    @classmethod
+    def plugin_params(cls) -> list:
+        """Parameters of the registered outputs (checked in params files before start-up)."""
+        load_plugins()
+        return plugin_specs(OUTPUTS.values())
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         load_plugins()
@@ -159,8 +171,9 @@ class FsmCommanderNode(LctNode):
         self.target_source = 'parameter'
         self.diag = Diagnostics(self, self._status)
         self.time = TimeBase()
-        self.gate = StampGate()
-        self.target_gate = StampGate()
+        self.gate, self.target_gate = make_gates(self, 2)
+        self.attitude_frame = frame_of(self.params['attitude_frame_id'])
+        self.target_frame = frame_of(self.params['target_frame_id'])
         self.latency = LatencyHistogram()
         self.stale = StaleCommandGuard(StalePolicy(self.params['max_command_age_s']))
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -176,7 +189,7 @@ class FsmCommanderNode(LctNode):
         self.w_dac = convert.Vector3StampedWriter(self.params['frame_id'])
         # serialized (convert's CDR fast path): no message objects at the stream rate
         self.create_subscription(QuaternionStamped, Topics.LCT_ATTITUDE, self.on_attitude,
-                                 STREAM_QOS, raw=True)
+                                 CONTROL_QOS, raw=True)
         self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target, LATCHED_QOS)
 
     def _target_from_params(self) -> np.ndarray:
@@ -194,7 +207,8 @@ class FsmCommanderNode(LctNode):
 
     def on_target(self, msg: QuaternionStamped) -> None:
         got = accept_input(self.diag, self.target_gate, msg, convert.quaternion_from_msg,
-                           'target attitude', 'target', Topics.TARGET)
+                           'target attitude', 'target', Topics.TARGET,
+                           frame=self.target_frame)
         if got is None:
             return
         self.q_target = got[1]
@@ -202,7 +216,8 @@ class FsmCommanderNode(LctNode):
 
     def on_attitude(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gate, msg, convert.quaternion_from_msg,
-                           'LCT attitude', 'attitude', Topics.LCT_ATTITUDE)
+                           'LCT attitude', 'attitude', Topics.LCT_ATTITUDE,
+                           frame=self.attitude_frame, on_resync=self._restart_time)
         if got is None:
             return
         t_ns, q = got
@@ -226,6 +241,10 @@ class FsmCommanderNode(LctNode):
         self.latency.add((time.time_ns() - t_ns) * 1e-6)
         self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
         self.diag.count(Topics.FSM_COMMAND, t_ns)
+
+    def _restart_time(self, t_ns: int) -> None:
+        self.time = TimeBase()
+        self.ff.restart_time()
 
     def _status(self):
         values = {'commands': self.ff.n_steps, 'saturated': self.ff.n_saturated,

@@ -13,6 +13,9 @@ reference minus gyro). ``/gyro/bias`` carries the estimate in force at each ADCS
 """
 from __future__ import annotations
 
+import dataclasses
+import json
+import os
 import sys
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -24,14 +27,17 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
+    CONTROL_QOS,
     STREAM_QOS,
     LctNode,
-    StampGate,
     TimeBase,
     Topics,
     accept_input,
+    frame_of,
     frame_param_check,
     hand_off,
+    input_params,
+    make_gates,
 )
 from lct_ff.nodes.diagnostics import OK, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -64,7 +70,11 @@ PARAMS = [
           min_value=0.01, max_value=1000.0),
     Param('frame_id', 'lct_body', 'Frame id of /gyro/rate and /gyro/bias (body frame).',
           read_only=True),
-]
+    Param('state_file', '', 'File (JSON) the online bias estimate is saved to whenever it '
+          'changes and restored from at start-up, so a restarted calibrator goes on with the '
+          'bias it had learned; empty = none.', read_only=True),
+] + input_params({'raw_frame_id': ('gyro', '/gyro/rate_raw (the gyro sensor frame)'),
+                  'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)')})
 
 
 def _calibration(values: dict) -> StaticCalibration:
@@ -87,6 +97,58 @@ def _bias_config(values: dict) -> OnlineBiasConfig:
                          f'max_gap_s / max_interval_s: {exc}') from None
 
 
+class BiasState:
+    """The online bias estimate in a small JSON file, so that it survives a restart.
+
+    Written whenever a window changes the estimate (at most once per ADCS update) to a
+    temporary file that then replaces the old one (``os.replace``: a reader, or a restart after
+    SIGKILL, sees the old or the new file, never half of one). Floats are written with
+    ``repr`` precision, so the restored bias equals the saved one exactly. A file written for
+    another mode or static calibration is not used (its bias corrects something else).
+    No ``fsync``: the file survives a killed process (it is in the page cache), not a power
+    cut, and the 1 Hz write must not stall the gyro path for a disk flush.
+    """
+
+    VERSION = 1
+
+    def __init__(self, path: str, key: dict):
+        self.path, self.key = path, key
+        self.saves = 0
+
+    def load(self):
+        """``(bias (3,) or None, note)``: the saved bias, or why there is none (note '' when
+        there is no file configured or none yet)."""
+        if not self.path or not os.path.exists(self.path):
+            return None, ''
+        try:
+            with open(self.path, encoding='utf-8') as f:
+                data = json.load(f)
+            bias = np.asarray(data['bias_rad_s'], dtype=float)
+            if bias.shape != (3,) or not np.all(np.isfinite(bias)):
+                raise ValueError(f'bias_rad_s {data["bias_rad_s"]!r} is not 3 finite numbers')
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            return None, f'state_file {self.path}: not used ({exc}); starting from the default'
+        if data.get('version') != self.VERSION or data.get('key') != self.key:
+            return None, (f'state_file {self.path}: written for another mode or static '
+                          f'calibration ({data.get("key")}); starting from the default')
+        return bias, ''
+
+    def save(self, bias_rad_s, t_ns: int) -> str:
+        """Write the bias; returns '' or the error text (the node goes on without a file)."""
+        if not self.path:
+            return ''
+        tmp = f'{self.path}.tmp'
+        try:
+            with open(tmp, 'w', encoding='utf-8') as f:
+                json.dump({'version': self.VERSION, 'key': self.key, 'stamp_ns': int(t_ns),
+                           'bias_rad_s': [float(b) for b in bias_rad_s]}, f)
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            return f'state_file {self.path}: cannot save the bias ({exc})'
+        self.saves += 1
+        return ''
+
+
 def _validate(values: dict) -> None:
     _calibration(values)
     _bias_config(values)
@@ -102,17 +164,47 @@ class GyroCalibratorNode(LctNode):
         super().__init__(**kwargs)
         self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
         self.calibration = _calibration(self.params.values)
-        self.estimator = OnlineBiasEstimator(_bias_config(self.params.values))
         self.diag = Diagnostics(self, self._status)
-        self.time = TimeBase()
-        self.raw_gate, self.adcs_gate = StampGate(), StampGate()
+        self.state = BiasState(self.params['state_file'], self._state_key())
+        restored, note = self.state.load()
+        if note:
+            self.get_logger().warning(note)
+        self.restored = restored is not None
+        self._new_arc(bias_rad_s=restored)
+        if restored is not None:
+            self.get_logger().info(f'bias {restored.tolist()} rad/s restored from '
+                                   f'{self.params["state_file"]}')
+        self.raw_gate, self.adcs_gate = make_gates(self, 2)
+        self.raw_frame = frame_of(self.params['raw_frame_id'])
+        self.adcs_frame = frame_of(self.params['adcs_frame_id'])
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE, STREAM_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
         # serialized (convert's CDR fast path): no message objects at the stream rate
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, STREAM_QOS,
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, CONTROL_QOS,
                                  raw=True)
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
+
+    def _state_key(self) -> dict:
+        """What a saved bias belongs to: the mode and the static calibration it corrects."""
+        return {'mode': self.params['mode'], 'static_c': list(self.params['static_c']),
+                'static_b_rad_s': list(self.params['static_b_rad_s'])}
+
+    def _new_arc(self, t_ns: int | None = None, bias_rad_s=None) -> None:
+        """A fresh estimator on a fresh time base, starting from ``bias_rad_s`` (default:
+        the current estimate): at start-up, and when a stamp gate re-synchronised (the
+        windows were built on a time line the inputs no longer follow)."""
+        config = _bias_config(self.params.values)
+        if bias_rad_s is None and hasattr(self, 'estimator'):
+            bias_rad_s = self.estimator.bias_rad_s
+        if bias_rad_s is not None:
+            config = dataclasses.replace(config, initial_bias_rad_s=np.asarray(bias_rad_s))
+        self.estimator = OnlineBiasEstimator(config)
+        self.time = TimeBase()
+        if t_ns is not None:
+            for gate in (self.raw_gate, self.adcs_gate):
+                if gate.last_ns is not None and gate.last_ns > t_ns:
+                    gate.reset()
 
     def _on_change(self, changed: dict) -> None:
         if {'static_c', 'static_b_rad_s'} & changed.keys():
@@ -122,27 +214,37 @@ class GyroCalibratorNode(LctNode):
     def on_raw(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.raw_gate, msg, convert.vector3_from_msg,
                            'raw gyro rate', 'gyro', Topics.GYRO_RAW,
-                           max_abs=self.params['max_rate_rad_s'])
+                           max_abs=self.params['max_rate_rad_s'], frame=self.raw_frame,
+                           on_resync=self._new_arc)
         if got is None:
             return
         t_ns, omega_raw = got
         omega_cal = self.calibration.apply(omega_raw)
-        self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
+        new_bias = self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         omega_body = self.estimator.correct(omega_cal)
         self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
         hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.GYRO_RATE, t_ns)
+        if new_bias is not None:
+            self._save(t_ns)
 
     def on_adcs(self, msg: QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
-                           'ADCS attitude', 'adcs', Topics.ADCS)
+                           'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
+                           on_resync=self._new_arc)
         if got is None:
             return
         t_ns, q = got
-        self.estimator.on_adcs(self.time.s(t_ns), q)
+        if self.estimator.on_adcs(self.time.s(t_ns), q) is not None:
+            self._save(t_ns)
         self.pub_bias.publish(convert.vector3_stamped(t_ns, self.estimator.bias_rad_s,
                                                       self.params['frame_id']))
         self.diag.count(Topics.GYRO_BIAS, t_ns)
+
+    def _save(self, t_ns: int) -> None:
+        error = self.state.save(self.estimator.bias_rad_s, t_ns)
+        if error:
+            self.diag.fault(error, 'state_file')
 
     def _status(self):
         b = np.asarray(self.estimator.bias_rad_s, float)
@@ -151,7 +253,8 @@ class GyroCalibratorNode(LctNode):
                   'bias_rad_s/z': float(b[2]),
                   'windows_accepted': self.estimator.accepted,
                   'windows_rejected': self.estimator.rejected,
-                  'last_window': self.estimator.last_reason or 'none'}
+                  'last_window': self.estimator.last_reason or 'none',
+                  'bias_restored': self.restored, 'state_saves': self.state.saves}
         return OK, f'calibrating ({self.params["mode"]})', values
 
 

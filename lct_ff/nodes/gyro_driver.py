@@ -31,6 +31,7 @@ from lct_ff.nodes.base import (
     Topics,
     frame_param_check,
     hand_off,
+    plugin_specs,
 )
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -110,6 +111,13 @@ class GyroDriverNode(EpochSource, LctNode):
     """Thin node over a gyro backend (``poll(now_ns) -> [(t_ns, omega, temperature_c)]``)."""
 
     NODE_NAME = 'gyro_driver'
+
+    @classmethod
+    def plugin_params(cls) -> list:
+        """Parameters of the registered backends (checked in params files before start-up)."""
+        load_plugins()
+        return plugin_specs(GYRO_BACKENDS.values())
+
     BACKENDS = GYRO_BACKENDS
 
     def __init__(self, **kwargs):

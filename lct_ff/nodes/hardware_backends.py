@@ -83,8 +83,8 @@ class _NodeGyroBackend:
         self.inner.close()
 
 
-def serial_gyro_factory(node, params: dict, epoch_ns: int):
-    specs = _serial_params() + [
+def _serial_gyro_specs():
+    return _serial_params() + [
         Param('clock_min_latency_s', -1.0, 'Smallest transport delay subtracted from the '
               'receive-time envelope (s); -1 = the transmission time of one gyro frame at '
               'serial_baudrate. 0 for a pseudo-terminal.', min_value=-1.0, max_value=0.1,
@@ -101,7 +101,10 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
               'until the next ADCS update), and fsm_commander withholds their commands.',
               min_value=1e-3, max_value=60.0, read_only=True),
     ]
-    p = _param_set(node, specs)
+
+
+def serial_gyro_factory(node, params: dict, epoch_ns: int):
+    p = _param_set(node, _serial_gyro_specs())
     link = LinkConfig(p['serial_port'], int(p['serial_baudrate']))
     lat = p['clock_min_latency_s']
     if lat < 0:
@@ -138,8 +141,8 @@ class _NodeAdcsBackend:
         self.inner.close()
 
 
-def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
-    specs = [
+def _hexapod_specs():
+    return [
         Param('hexapod_host', '127.0.0.1', 'Address of the XPS/HXP controller (the bench '
               'controller is usually 192.168.0.254; the emulator listens on 127.0.0.1).',
               read_only=True),
@@ -164,7 +167,10 @@ def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
         Param('forward_serial_baudrate', 921600, 'Line rate of forward_serial_port (bit/s).',
               min_value=9600, max_value=12_000_000, read_only=True),
     ]
-    p = _param_set(node, specs)
+
+
+def hexapod_adcs_factory(node, params: dict, epoch_ns: int):
+    p = _param_set(node, _hexapod_specs())
     try:
         cfg = HexapodConfig(host=p['hexapod_host'], port=int(p['hexapod_port']),
                             group=p['hexapod_group'], timeout_s=p['hexapod_timeout_s'],
@@ -191,6 +197,13 @@ def serial_fsm_output_factory(node):
     lo = float(chain['dac_min']) if chain is not None and 'dac_min' in chain.values else 0.0
     hi = float(chain['dac_max']) if chain is not None and 'dac_max' in chain.values else 65535.0
     return SerialFsmOutput(LinkConfig(p['serial_port'], int(p['serial_baudrate'])), lo, hi)
+
+
+# what each factory declares, for the params-file check before a node starts
+# (lct_ff.nodes.params.check_params_files)
+serial_gyro_factory.param_specs = _serial_gyro_specs
+hexapod_adcs_factory.param_specs = _hexapod_specs
+serial_fsm_output_factory.param_specs = _serial_params
 
 
 def _register() -> None:

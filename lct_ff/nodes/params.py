@@ -234,3 +234,168 @@ def _type_name(default) -> str:
     if isinstance(default, list) and default:
         return f'a list of {_type_name(default[0]).removeprefix("a ").removeprefix("an ")}'
     return type(default).__name__
+
+
+# --------------------------------------------------------------------------------------------
+# params files, checked before rclpy sees them
+# --------------------------------------------------------------------------------------------
+class ParamsFileError(LctFfError):
+    """A params file cannot be used: missing, unparsable, or a value that does not fit its
+    parameter (the one-line message names the file, the parameter and what was expected)."""
+
+
+#: parameters rclpy declares on every node itself
+ROS_OWNED = ('use_sim_time', 'start_type_description_service')
+
+
+def params_files(argv) -> list[str]:
+    """The ``--params-file FILE`` arguments of a command line, in order."""
+    out = []
+    for i, arg in enumerate(argv):
+        if arg == '--params-file' and i + 1 < len(argv):
+            out.append(argv[i + 1])
+    return out
+
+
+def _node_fqn(argv, name: str) -> list[str]:
+    """Tokens of the node's fully qualified name (``__ns`` and ``__node`` remaps applied)."""
+    ns = ''
+    for i, arg in enumerate(argv):
+        rule = argv[i + 1] if arg in ('-r', '--remap') and i + 1 < len(argv) else ''
+        key, _, value = rule.partition(':=')
+        if key == '__ns':
+            ns = value
+        elif key == '__node':
+            name = value
+    return [t for t in ns.split('/') if t] + [name]
+
+
+def _matches(pattern: list[str], tokens: list[str]) -> bool:
+    """rcl's node-name wildcards: ``*`` one token, ``**`` any number of them."""
+    if not pattern:
+        return not tokens
+    head, rest = pattern[0], pattern[1:]
+    if head == '**':
+        return any(_matches(rest, tokens[i:]) for i in range(len(tokens) + 1))
+    return bool(tokens) and head in ('*', tokens[0]) and _matches(rest, tokens[1:])
+
+
+def _sections(path: str, data, prefix=()):
+    """``(node pattern tokens, {parameter: value})`` per ``ros__parameters`` block."""
+    if not isinstance(data, dict):
+        raise ParamsFileError(f"{path}: expected '<node name>: ros__parameters: "
+                              f"{{name: value}}', got {type(data).__name__} at "
+                              f"{'/'.join(prefix) or 'the top level'}")
+    for key, value in data.items():
+        if key == 'ros__parameters':
+            if not isinstance(value, dict):
+                raise ParamsFileError(f"{path}: 'ros__parameters' of {'/'.join(prefix)!r} "
+                                      f'must map names to values, got {value!r}')
+            yield list(prefix), dict(_flatten(value))
+        else:
+            tokens = [t for t in str(key).split('/') if t]
+            yield from _sections(path, value, (*prefix, *tokens))
+
+
+def _flatten(d: dict, prefix: str = ''):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f'{prefix}{k}.')
+        else:
+            yield f'{prefix}{k}', v
+
+
+def _type_ok(default, value) -> bool:
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, float)
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            return False
+        if not default or not value:
+            return True
+        return all(_type_ok(default[0], v) for v in value)
+    return True
+
+
+def _loader():
+    """PyYAML's safe loader, reading plain floats as rcl does (``1e-4`` is a float there; YAML
+    1.1 wants ``1.0e-4`` and would make it a string)."""
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+    Loader.add_implicit_resolver(
+        'tag:yaml.org,2002:float',
+        re.compile(r'^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+$'),
+        list('-+0123456789.'))
+    return Loader
+
+
+def check_params_files(argv, nodes, strict: bool = False) -> list[str]:
+    """Check every ``--params-file`` of ``argv`` against the nodes' declared parameters.
+
+    ``nodes``: ``(node name, [Param, ...])`` per node of the process. Raises
+    :class:`ParamsFileError` with one line naming the file for a missing or unparsable file,
+    a block that is not ``name: ros__parameters: {...}``, or a value of the wrong type, out of
+    range, not one of the choices or of the wrong length for a parameter of one of the nodes
+    (so that a second file cannot be silently shadowed, whatever rcl makes of the two).
+    Returns one warning per name that a block naming the node explicitly sets but the node
+    does not declare, with the closest declared name; ``strict`` turns them into the error.
+    Wildcard blocks (``/**``) are shared by design and only type-checked.
+    """
+    import difflib
+
+    import yaml
+    warnings = []
+    for path in params_files(argv):
+        try:
+            with open(path, encoding='utf-8') as f:
+                data = yaml.load(f, Loader=_loader())  # noqa: S506 - a SafeLoader
+        except FileNotFoundError:
+            raise ParamsFileError(f'{path}: params file not found') from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ParamsFileError(f'{path}: cannot read the params file ({exc})') from None
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, 'problem_mark', None)
+            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+            problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+            raise ParamsFileError(f'{path}: not valid YAML{where}: {problem}') from None
+        if data is None:
+            continue
+        for pattern, values in _sections(path, data):
+            wildcard = any('*' in t for t in pattern)
+            for node_name, specs in nodes:
+                if not _matches(pattern, _node_fqn(argv, node_name)):
+                    continue
+                by_name = {s.name: s for s in specs}
+                for name, value in values.items():
+                    spec = by_name.get(name)
+                    if spec is None:
+                        if wildcard or name in ROS_OWNED or name.startswith('qos_overrides.'):
+                            continue
+                        close = difflib.get_close_matches(name, list(by_name), n=1,
+                                                          cutoff=0.6)
+                        hint = f"; did you mean '{close[0]}'?" if close else ''
+                        text = (f"{path}: node '{node_name}' declares no parameter "
+                                f"'{name}'{hint}")
+                        if strict:
+                            raise ParamsFileError(text + ' (--strict-params)')
+                        warnings.append(text)
+                        continue
+                    if not _type_ok(spec.default, value):
+                        raise ParamsFileError(
+                            f"{path}: parameter '{name}' of node '{node_name}' = {value!r}: "
+                            f'expected {_type_name(spec.default)}')
+                    try:
+                        spec.check(value)
+                    except LctFfError as exc:
+                        raise ParamsFileError(f"{path}: node '{node_name}': {exc}") from None
+    return warnings

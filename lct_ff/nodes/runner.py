@@ -67,6 +67,10 @@ def _parse(argv: list[str], prog: str):
                         default=os.environ.get('LCT_FF_HANDOFF', '1') == '0',
                         help='do not yield the CPU after publishing a chain sample '
                              '(lct_ff.nodes.base.hand_off; env LCT_FF_HANDOFF=0)')
+    parser.add_argument('--strict-params', action='store_true',
+                        default=os.environ.get('LCT_FF_STRICT_PARAMS', '0') == '1',
+                        help='a name in a params file that the node does not declare is an '
+                             'error (exit 2), not a warning (env LCT_FF_STRICT_PARAMS=1)')
     parser.add_argument('--executor', choices=EXECUTORS,
                         default=os.environ.get('LCT_FF_EXECUTOR', 'events'),
                         help='rclpy executor (default events, env LCT_FF_EXECUTOR)')
@@ -90,7 +94,15 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     apply_safe_defaults()
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
-    opts = _parse(argv, prog)
+    # before anything parses the ROS arguments: rcl would raise on a missing or broken file
+    strict = '--strict-params' in argv or os.environ.get('LCT_FF_STRICT_PARAMS', '0') == '1'
+    status = check_params(node_classes, argv, prog, strict)
+    if status:
+        return status
+    try:
+        opts = _parse(argv, prog)
+    except Exception as exc:  # noqa: BLE001 - rclpy's RCLInvalidROSArgsError has no public base
+        return _ros_args_error(exc, prog)
     # before rclpy.init: the DDS and ticker threads created later inherit mask and policy
     placement = [(set_cpus, opts.cpus), (set_realtime, opts.rt_priority)]
     wakeup = None
@@ -111,6 +123,58 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
             wakeup.release()
 
 
+def _ros_args_error(exc: Exception, prog: str) -> int:
+    """rcl refused the ROS arguments (``-p name:=`` without a value, ...): one line, exit 2;
+    anything else is re-raised."""
+    if type(exc).__name__ != 'RCLInvalidROSArgsError':
+        raise exc
+    text = str(exc).splitlines()[0].split(', at /')[0]
+    print(f'{prog}: error: {text}', file=sys.stderr)
+    return 2
+
+
+def declared_params(cls) -> list:
+    """Every parameter a node class may declare: its module's ``PARAMS`` and those of its
+    registered backends / outputs (``cls.plugin_params()``, when the class has it)."""
+    specs = list(getattr(sys.modules[cls.__module__], 'PARAMS', ()))
+    plugins = getattr(cls, 'plugin_params', None)
+    if plugins is not None:
+        specs += plugins()
+    return specs
+
+
+def check_params(node_classes, argv: list[str], prog: str, strict: bool) -> int:
+    """The params files checked before rclpy reads them (:func:`lct_ff.nodes.params.
+    check_params_files`): warnings printed, 2 after the one-line error, else 0."""
+    from lct_ff.nodes.params import ParamsFileError, check_params_files
+    try:
+        nodes = [(cls.NODE_NAME, declared_params(cls)) for cls in node_classes]
+        for warning in check_params_files(argv, nodes, strict):
+            print(f'{prog}: warning: {warning}', file=sys.stderr)
+    except ParamsFileError as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+def _files_setting(argv: list[str], text: str) -> str:
+    """``; set in FILE`` for the params files that set a parameter named in ``text``."""
+    import re
+
+    from lct_ff.nodes.params import params_files
+    names = set(re.findall(r"'([A-Za-z_][A-Za-z0-9_.]*)'", text))
+    files = []
+    for path in params_files(argv):
+        try:
+            with open(path, encoding='utf-8') as f:
+                body = f.read()
+        except OSError:
+            continue
+        if any(re.search(rf'^\s*{re.escape(n)}\s*:', body, re.M) for n in names):
+            files.append(path)
+    return f' (set in {", ".join(files)})' if files else ''
+
+
 def _run(node_classes, argv: list[str], opts) -> int:
     """:func:`run_nodes` once the process is placed: construct, link, spin, tear down."""
     import rclpy
@@ -119,14 +183,18 @@ def _run(node_classes, argv: list[str], opts) -> int:
     from lct_ff.nodes.params import ParameterStartupError
 
     _quiet_python_sigint()
-    rclpy.init(args=argv)
+    try:
+        rclpy.init(args=argv)
+    except Exception as exc:  # noqa: BLE001 - rclpy's RCLInvalidROSArgsError has no public base
+        return _ros_args_error(exc, '+'.join(c.NODE_NAME for c in node_classes))
     nodes = []
     try:
         for cls in node_classes:
             nodes.append(cls())
     except ParameterStartupError as exc:
         name = cls.NODE_NAME
-        print(f'{name}: error: invalid parameter: {exc}', file=sys.stderr)
+        print(f'{name}: error: invalid parameter: {exc}{_files_setting(argv, str(exc))}',
+              file=sys.stderr)
         _teardown(nodes)
         return 2
     from lct_ff.nodes.base import set_handoff

@@ -1,0 +1,263 @@
+"""Stamp gates that cannot lock and frames that are checked (issue 14, items 1-2).
+
+Real node processes over Fast DDS. Stamps here are near the wall clock (the nodes' clock),
+because a stamp's distance from that clock is what the future check judges:
+
+- one message stamped 2038-01-19 (the largest int32 second) on any input is rejected as
+  ``future``, counted, turns the node's level to ERROR, and every later real message is
+  handled as if it had never come (the output equals that of the core fed the good inputs);
+- a message with a wrong ``frame_id`` is rejected and counted on every input, an empty
+  expected frame accepts any;
+- a gate whose last stamp is contradicted by the clock (a node on ``use_sim_time`` that
+  accepted a stamp before its first ``/clock``) re-synchronises after a few messages, logs
+  it and reports ERROR, and the output resumes.
+"""
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+import pytest
+from ros_helpers import NodeProcess, RosTestContext, write_params
+
+from lct_ff.core.propagation import QuaternionPropagator
+from lct_ff.core.quaternion import quat_from_rotvec
+from lct_ff.nodes import convert
+from lct_ff.nodes.base import ADCS_QOS, LATCHED_QOS, RESYNC_AFTER
+
+pytestmark = pytest.mark.ros
+
+#: 2038-01-19T03:14:07Z, the largest int32 second
+Y2038_NS = (2 ** 31 - 1) * 1_000_000_000
+DT = 5_000_000                  # 200 Hz
+
+
+def _t0() -> int:
+    """A start stamp 30 s before now: every stamp of a test stays in the past."""
+    return (time.time_ns() // 1_000_000_000 - 30) * 1_000_000_000
+
+
+@pytest.fixture(scope='module')
+def ros():
+    ctx = RosTestContext('faults_probe')
+    ctx.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+    yield ctx
+    ctx.close()
+
+
+def _wait_diag(ros, node, cond, timeout_s=20.0):
+    box = {}
+
+    def ok():
+        d = ros.diagnostics(node)
+        box['d'] = d
+        return d is not None and cond(d)
+    try:
+        ros.wait(ok, timeout_s, f'{node} diagnostics condition')
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
+    return box['d']
+
+
+def _fresh(ros, node):
+    """Wait for the first report of a node just started (not the one of an earlier test)."""
+    ros.received['/diagnostics'].clear()
+    _wait_diag(ros, node, lambda d: True, 30.0)
+
+
+def _q(rotvec):
+    return quat_from_rotvec(np.asarray(rotvec, float))
+
+
+def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
+    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
+        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
+    try:
+        out = ros.received.setdefault('/lct/attitude', [])
+        ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        t0 = _t0()
+        ref = QuaternionPropagator()
+        expected = []
+        w = np.array([0.01, -0.02, 0.03])
+        q0 = _q([0.1, 0.0, 0.0])
+        pub_adcs.publish(convert.quaternion_stamped(t0, q0, 'hexapod'))
+        ref.reset(0.0, q0)
+        # the update must be there before the gyro: wait until it was counted
+        _wait_diag(ros, 'attitude_propagator',
+                   lambda d: d['values'].get('pending_updates') == '1'
+                   or d['values'].get('resets') == '1')
+        for k in range(1, 41):
+            t = t0 + k * DT
+            if k == 10:       # far future on each input, and wrong frames
+                pub_gyro.publish(convert.vector3_stamped(Y2038_NS, w, 'lct_body'))
+                pub_adcs.publish(convert.quaternion_stamped(Y2038_NS, q0, 'hexapod'))
+                pub_gyro.publish(convert.vector3_stamped(t, w, 'gyro'))
+                pub_adcs.publish(convert.quaternion_stamped(t, q0, 'lct_body'))
+            pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
+            expected.append((t, ref.propagate((t - t0) * 1e-9, w)))
+        ros.wait(lambda: len(out) >= 40, 20.0, '40 attitudes')
+        assert [convert.stamp_to_ns(m.header.stamp) for m in out[:40]] == \
+            [t for t, _ in expected]
+        np.testing.assert_allclose(convert.quaternion_batch(out[:40])[1],
+                                   [q for _, q in expected], rtol=0, atol=1e-15)
+        d = _wait_diag(ros, 'attitude_propagator',
+                       lambda d: int(d['values'].get('rejected', 0)) >= 4)
+        v = d['values']
+        assert (v['rejected/gyro_future'], v['rejected/adcs_future'],
+                v['rejected/gyro_frame'], v['rejected/adcs_frame']) == ('1', '1', '1', '1')
+        assert d['level'] == 'ERROR' and 'ahead of the node clock' in d['message']
+        assert abs(float(v['age_s/gyro'])) < 60.0      # not -3.5e8 s
+        assert 'gyro_backwards' not in str(v)
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_calibrator_far_future_adcs_does_not_stop_the_bias_windows(ros, tmp_path):
+    node = NodeProcess('gyro_calibrator', [write_params(tmp_path, {'gyro_calibrator': {
+        'mode': 'online', 'window_updates': 1}})], log_dir=tmp_path)
+    try:
+        bias = ros.received.setdefault('/gyro/bias', [])
+        ros.subscribe(Vector3Stamped, '/gyro/bias', ADCS_QOS)
+        pub_raw = ros.publisher(Vector3Stamped, '/gyro/rate_raw')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_raw, 1, 30.0)
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        rates = ros.received.setdefault('/gyro/rate', [])
+        ros.subscribe(Vector3Stamped, '/gyro/rate')
+        t0 = _t0()
+        rate = np.array([0.0, 0.0, 0.01])           # true rate; the gyro reads 0: bias = rate
+        for s in range(6):
+            for i in range(1, 201) if s else ():
+                pub_raw.publish(convert.vector3_stamped(t0 + (s - 1) * 10 ** 9 + i * DT,
+                                                        [0.0, 0.0, 0.0], 'gyro'))
+                if i % 50 == 0:     # in steps of 50: the control queue holds 100 samples
+                    n = (s - 1) * 200 + i
+                    ros.wait(lambda n=n: len(rates) >= n, 20.0, f'{n} rates')
+            if s == 2:
+                pub_adcs.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0, 0]),
+                                                            'hexapod'))
+                pub_raw.publish(convert.vector3_stamped(Y2038_NS, [0.0, 0.0, 0.0], 'gyro'))
+                pub_raw.publish(convert.vector3_stamped(t0 + s * 10 ** 9 + 1, [0.0] * 3, 'x'))
+            pub_adcs.publish(convert.quaternion_stamped(t0 + s * 10 ** 9, _q(rate * s),
+                                                        'hexapod'))
+            ros.wait(lambda n=s + 1: len(bias) >= n, 20.0, f'{s + 1} bias messages')
+        d = _wait_diag(ros, 'gyro_calibrator',
+                       lambda d: d['values'].get('windows_accepted') == '5')
+        np.testing.assert_allclose(convert.vector3_batch(bias[-1:])[1][0], rate, atol=1e-9)
+        v = d['values']
+        assert (v['rejected/adcs_future'], v['rejected/gyro_future'],
+                v['rejected/gyro_frame']) == ('1', '1', '1')
+        assert d['level'] == 'ERROR'
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_commander_target_not_locked_by_a_far_future_stamp(ros, tmp_path):
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml'], overrides={'pattern': 'none'},
+                       log_dir=tmp_path)
+    try:
+        _fresh(ros, 'fsm_commander')
+        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        pub_target = ros.publisher(QuaternionStamped, '/lct/target_attitude', LATCHED_QOS)
+        ros.wait_matched(pub, 1, 30.0)
+        ros.wait_matched(pub_target, 1, 30.0)
+        t0 = _t0()
+        pub_target.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0.02, 0]), 'hexapod'))
+        _wait_diag(ros, 'fsm_commander',
+                   lambda d: d['values'].get('rejected/target_future') == '1')
+        pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'lct_body'))
+        _wait_diag(ros, 'fsm_commander',
+                   lambda d: d['values'].get('rejected/target_frame') == '1')
+        pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'hexapod'))
+        d = _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
+        assert d['level'] == 'ERROR'
+        cmds = ros.received.setdefault('/fsm/command', [])
+        ros.subscribe(Vector3Stamped, '/fsm/command')
+        pub.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0, 0]), 'lct_body'))
+        pub.publish(convert.quaternion_stamped(t0 + DT, _q([0, 0, 0]), 'fsm'))
+        for k in range(2, 12):
+            pub.publish(convert.quaternion_stamped(t0 + k * DT, _q([0, 0, 0]), 'lct_body'))
+        ros.wait(lambda: len(cmds) >= 10, 20.0, '10 commands')
+        assert [convert.stamp_to_ns(m.header.stamp) for m in cmds] == \
+            [t0 + k * DT for k in range(2, 12)]
+        d = _wait_diag(ros, 'fsm_commander',
+                       lambda d: d['values'].get('rejected/attitude_frame') == '1')
+        assert d['values']['rejected/attitude_future'] == '1'
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_empty_expected_frame_accepts_any(ros, tmp_path):
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml', write_params(
+        tmp_path, {'fsm_commander': {'pattern': 'none', 'attitude_frame_id': ''}})],
+        log_dir=tmp_path)
+    try:
+        _fresh(ros, 'fsm_commander')
+        cmds = ros.received.setdefault('/fsm/command', [])
+        cmds.clear()
+        ros.subscribe(Vector3Stamped, '/fsm/command')
+        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        ros.wait_matched(pub, 1, 30.0)
+        t0 = _t0()
+        for k, frame in enumerate(['lct_body', 'x', 'a much longer frame name', 'é']):
+            pub.publish(convert.quaternion_stamped(t0 + k * DT, _q([0, 0, 0]), frame))
+        ros.wait(lambda: len(cmds) >= 4, 20.0, '4 commands')
+        d = _wait_diag(ros, 'fsm_commander', lambda d: d['values'].get('commands') == '4')
+        assert d['values']['rejected'] == '0'
+    finally:
+        assert node.stop() == 0, node.output()
+
+
+def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_path):
+    """use_sim_time without /clock yet: the clock is not valid, so a far-future stamp cannot
+    be judged and is accepted; once /clock runs, the real stamps are each contradicted by
+    it, and after RESYNC_AFTER of them the gate follows them again."""
+    from rosgraph_msgs.msg import Clock
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
+                       overrides={'pattern': 'none', 'use_sim_time': True}, log_dir=tmp_path)
+    try:
+        cmds = ros.received.setdefault('/fsm/command', [])
+        cmds.clear()
+        ros.subscribe(Vector3Stamped, '/fsm/command')
+        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        pub_clock = ros.publisher(Clock, '/clock', 10)
+        ros.wait_matched(pub, 1, 30.0)
+        ros.wait_matched(pub_clock, 1, 30.0)
+        # (no /diagnostics before /clock: published again until the node has it; the
+        # copies are duplicates)
+        future = convert.quaternion_stamped(Y2038_NS, _q([0, 0, 0]), 'lct_body')
+
+        def first():
+            pub.publish(future)
+            ros.spin(0.05)
+            return len(cmds) >= 1
+        ros.wait(first, 30.0, 'the command of the unjudged stamp')
+        t0 = 1_000 * 10 ** 9
+        clock = Clock()
+        k = 0
+
+        def tick():
+            nonlocal k
+            k += 1
+            clock.clock = convert.ns_to_stamp(t0 + k * DT)
+            pub_clock.publish(clock)
+            pub.publish(convert.quaternion_stamped(t0 + k * DT, _q([0, 0, 0]), 'lct_body'))
+            ros.spin(0.01)
+            return len(cmds) >= 11
+        ros.wait(tick, 20.0, 'commands after the re-synchronisation')
+        stamps = [convert.stamp_to_ns(m.header.stamp) for m in cmds[1:]]
+        assert stamps == list(range(stamps[0], stamps[0] + DT * len(stamps), DT))
+        # the first real ones were refused until the RESYNC_AFTER-th contradiction, which is
+        # accepted (the clock needs its first message to be valid: at most a few more)
+        refused = (stamps[0] - t0) // DT - 1
+        assert RESYNC_AFTER - 1 <= refused <= RESYNC_AFTER + 5
+        d = _wait_diag(ros, 'fsm_commander',
+                       lambda d: d['values'].get('faults/attitude_resync') == '1')
+        assert d['level'] == 'ERROR' and 're-synchronised' in d['message']
+        assert 're-synchronised' in node.output()
+    finally:
+        assert node.stop() == 0, node.output()
