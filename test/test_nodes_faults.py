@@ -65,6 +65,15 @@ def _fresh(ros, node):
     _wait_diag(ros, node, lambda d: True, 30.0)
 
 
+def _was_error(ros, node, text):
+    """Some report of ``node`` had level ERROR with ``text`` in its message (the level lasts
+    FAULT_WINDOW_S after a fault: a loaded host may take longer to reach the next check)."""
+    from lct_ff.nodes.diagnostics import status_to_dict
+    return any(d['level'] == 'ERROR' and text in d['message']
+               for arr in ros.received['/diagnostics'] for st in arr.status
+               if st.name == node for d in [status_to_dict(st)])
+
+
 def _q(rotvec):
     return quat_from_rotvec(np.asarray(rotvec, float))
 
@@ -109,7 +118,7 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
         v = d['values']
         assert (v['rejected/gyro_future'], v['rejected/adcs_future'],
                 v['rejected/gyro_frame'], v['rejected/adcs_frame']) == ('1', '1', '1', '1')
-        assert d['level'] == 'ERROR' and 'ahead of the node clock' in d['message']
+        assert _was_error(ros, 'attitude_propagator', 'ahead of the node clock')
         assert abs(float(v['age_s/gyro'])) < 60.0      # not -3.5e8 s
         assert 'gyro_backwards' not in str(v)
     finally:
@@ -151,7 +160,7 @@ def test_calibrator_far_future_adcs_does_not_stop_the_bias_windows(ros, tmp_path
         v = d['values']
         assert (v['rejected/adcs_future'], v['rejected/gyro_future'],
                 v['rejected/gyro_frame']) == ('1', '1', '1')
-        assert d['level'] == 'ERROR'
+        assert _was_error(ros, 'gyro_calibrator', 'ahead of the node clock')
     finally:
         assert node.stop() == 0, node.output()
 
@@ -173,8 +182,8 @@ def test_commander_target_not_locked_by_a_far_future_stamp(ros, tmp_path):
         _wait_diag(ros, 'fsm_commander',
                    lambda d: d['values'].get('rejected/target_frame') == '1')
         pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'hexapod'))
-        d = _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
-        assert d['level'] == 'ERROR'
+        _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
+        assert _was_error(ros, 'fsm_commander', 'target attitude stamped')
         cmds = ros.received.setdefault('/fsm/command', [])
         ros.subscribe(Vector3Stamped, '/fsm/command')
         pub.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0, 0]), 'lct_body'))
@@ -255,9 +264,11 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
         # accepted (the clock needs its first message to be valid: at most a few more)
         refused = (stamps[0] - t0) // DT - 1
         assert RESYNC_AFTER - 1 <= refused <= RESYNC_AFTER + 5
-        d = _wait_diag(ros, 'fsm_commander',
-                       lambda d: d['values'].get('faults/attitude_resync') == '1')
-        assert d['level'] == 'ERROR' and 're-synchronised' in d['message']
+        # /diagnostics runs on the sim clock: keep it going until the report is out
+        ros.wait(lambda: tick() and _was_error(ros, 'fsm_commander', 're-synchronised'),
+                 30.0, 'an ERROR report naming the re-synchronisation')
+        d = ros.diagnostics('fsm_commander')
+        assert d['values']['faults/attitude_resync'] == '1'
         assert 're-synchronised' in node.output()
     finally:
         assert node.stop() == 0, node.output()

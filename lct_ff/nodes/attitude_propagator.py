@@ -49,7 +49,7 @@ from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
-    CONTROL_QOS,
+    ESTIMATOR_QOS,
     STREAM_QOS,
     LctNode,
     TimeBase,
@@ -143,7 +143,7 @@ class AttitudePropagatorNode(LctNode):
             self.cov_writer = convert.PoseWithCovarianceStampedWriter(self.params['frame_id'])
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
         # serialized (convert's CDR fast path): no message objects at the stream rate
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, CONTROL_QOS,
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_gyro, ESTIMATOR_QOS,
                                  raw=True)
 
     def _new_arc(self, t_ns: int | None = None) -> None:

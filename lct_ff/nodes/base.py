@@ -10,12 +10,16 @@ QoS (why)
   requires that no sample is lost between nodes, and a queue of two seconds at 1 kHz absorbs a
   stalled subscriber without unbounded memory. A best-effort subscriber can still connect
   (reliable publishers serve best-effort readers).
-- The chain nodes *subscribe* to the control streams (``/gyro/rate_raw``, ``/gyro/rate``,
-  ``/lct/attitude``) with a queue of only :data:`CONTROL_DEPTH` samples (:data:`CONTROL_QOS`):
-  for a mirror a stale sample is worse than a lost one, so a backlog (a flood of bad
-  messages, a stalled node) may never grow beyond 0.1 s at 1 kHz; the publishers keep
-  :data:`STREAM_DEPTH`, so other readers (the recorder, a monitor) still get every sample
-  through their own deep queues. Reliable, so nothing is lost while the node keeps up.
+- The chain nodes *subscribe* to the control streams with short queues, so that no
+  backlog of stale samples can build (a flood of bad messages, a stalled node):
+  ``fsm_commander`` takes ``/lct/attitude`` with :data:`CONTROL_DEPTH` samples
+  (:data:`CONTROL_QOS`: 0.1 s at 1 kHz; for a mirror a stale sample is worse than a lost
+  one); the estimators take ``/gyro/rate_raw`` and ``/gyro/rate`` with
+  :data:`ESTIMATOR_DEPTH` (:data:`ESTIMATOR_QOS`), enough for the bursts a source
+  publishes after a late tick (every gyro sample carries information the integration
+  needs) but bounded. The publishers keep :data:`STREAM_DEPTH`, so other readers (the
+  recorder, a monitor) still get every sample through their own deep queues. Reliable,
+  so nothing is lost while a node keeps up; the reject path is cheap so that it does.
 - ``/adcs/attitude`` is RELIABLE, KEEP_LAST 10, VOLATILE (1 Hz; losing an ADCS update costs a
   whole second of propagation).
 - ``/lct/target_attitude`` is RELIABLE, TRANSIENT_LOCAL, depth 1 (latched): a commander that
@@ -51,10 +55,15 @@ STREAM_DEPTH = 2000
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-#: queue of a chain node's subscription to a control stream (``/gyro/rate_raw``,
-#: ``/gyro/rate``, ``/lct/attitude``): 0.1 s at 1 kHz, 0.5 s at 200 Hz
+#: queue of the commander's subscription to ``/lct/attitude``: 0.1 s at 1 kHz, 0.5 s at 200 Hz
 CONTROL_DEPTH = 100
 
+#: queue of an estimator's subscription to the gyro stream (``/gyro/rate_raw``, ``/gyro/rate``)
+ESTIMATOR_DEPTH = 500
+
+ESTIMATOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=ESTIMATOR_DEPTH,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=CONTROL_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

@@ -27,7 +27,7 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
-    CONTROL_QOS,
+    ESTIMATOR_QOS,
     STREAM_QOS,
     LctNode,
     TimeBase,
@@ -181,7 +181,7 @@ class GyroCalibratorNode(LctNode):
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
         # serialized (convert's CDR fast path): no message objects at the stream rate
-        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, CONTROL_QOS,
+        self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, ESTIMATOR_QOS,
                                  raw=True)
         self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
 

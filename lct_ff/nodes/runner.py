@@ -91,6 +91,15 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
     Returns the process exit status: 0 after a clean shutdown, 2 if a node refused its
     parameters at start-up.
     """
+    try:
+        return _run_nodes(node_classes, argv, prog)
+    except KeyboardInterrupt:
+        # SIGINT before rclpy's handler was installed (while checking the files or
+        # importing): the process had not started, so it simply ends
+        return 0
+
+
+def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
     apply_safe_defaults()
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
@@ -197,6 +206,13 @@ def _run(node_classes, argv: list[str], opts) -> int:
               file=sys.stderr)
         _teardown(nodes)
         return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT / SIGTERM while a node was being built (rclpy's handler shut the context
+        # down under it): the orderly stop, not a traceback
+        _teardown(nodes)
+        return 0
     from lct_ff.nodes.base import set_handoff
     set_handoff(not opts.no_handoff)
     if len(nodes) > 1 and not opts.dds_only:
