@@ -282,10 +282,12 @@ def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, ena
         nodes.append(prop)
         adcs = QuaternionStamped()
         adcs.header.stamp = convert.ns_to_stamp(T0)
+        adcs.header.frame_id = 'hexapod'              # the frames the nodes expect
         adcs.quaternion.w = 1.0
         prop.on_adcs(adcs)
+        w_body = convert.Vector3StampedWriter('lct_body')
         for k in range(4):
-            prop.on_gyro(bytes(w.fill(T0 + k * 5_000_000, (0.01, 0.0, 0.0))))
+            prop.on_gyro(bytes(w_body.fill(T0 + k * 5_000_000, (0.01, 0.0, 0.0))))
         n_prop = len(yields) - n_cal
     finally:
         base.set_handoff(True)

@@ -155,6 +155,23 @@ def merged_parameters(bench_file: Path, specs, overrides: dict | None = None) ->
     return out
 
 
+def declared_only(params: dict, specs) -> dict:
+    """``params`` with each node's block cut to the names that node declares: the bench
+    merges the shared ``/**`` values (scenario, seed, epoch_ns) into every block, and a node
+    warns about a name its own block sets but it does not declare
+    (:func:`lct_ff.nodes.params.check_params_files`)."""
+    import importlib
+
+    from lct_ff.nodes.runner import declared_params
+    out = dict(params)
+    for spec in specs:
+        if spec.name in params:
+            cls = getattr(importlib.import_module(spec.module), spec.class_name)
+            names = {p.name for p in declared_params(cls)}
+            out[spec.name] = {k: v for k, v in params[spec.name].items() if k in names}
+    return out
+
+
 def write_ros_yaml(path: Path, params: dict, namespace: str = '/') -> Path:
     """Write ``{node: {param: value}}`` as a ROS parameter file at ``path``; returns it.
 

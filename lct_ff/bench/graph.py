@@ -23,6 +23,7 @@ from lct_ff.bench.config import (
     NODE_ENDPOINTS,
     SOURCES,
     config_dir,
+    declared_only,
     graph_endpoints,
     merged_parameters,
     reference_rate_for,
@@ -227,7 +228,8 @@ class BenchGraph:
             # the sources wait (epoch -1) until every node has joined the graph: set_epoch
             for name in self.params:
                 self.params[name]['epoch_ns'] = -1
-            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml', self.params,
+            self.params_file = write_ros_yaml(self.run_dir / 'params.yaml',
+                                              declared_only(self.params, self.opts.specs),
                                               self.opts.namespace)
             self.env = _child_env(None)
             for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):

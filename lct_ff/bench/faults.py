@@ -1,0 +1,521 @@
+"""The fault matrix: every class of fault of issue 14 against a live graph (``scripts/
+fault_matrix.py``).
+
+The graph is the simulated bench (:class:`lct_ff.bench.BenchGraph`: five node processes
+over Fast DDS, the paper scenario at 200 Hz). An injector node in the bench process publishes
+the faults on the real topics, next to the real publishers; the bench monitor watches
+``/fsm/command`` (the output) and ``/diagnostics``. Each row reports:
+
+- **alive**: every node process still runs after the fault (a restart class: runs again);
+- **counted**: what the nodes counted against what was sent (``rejected/<reason>`` deltas on
+  ``/diagnostics``), or the class's own evidence (exit code, restored bias, decoder counters);
+- **in limits**: every command received during the row is finite and within the mechanical
+  range (``theta_mech_max_deg``);
+- **lost**: grid stamps ``epoch + k / rate`` in the row's window without any command;
+- **recovery**: from the end of the fault (the restart for a restart class) to the first grid
+  stamp from which every command of the next :data:`STEADY_S` arrived, none later than
+  :data:`LATE_S` after its stamp (0 when the output never left that state).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from lct_ff.errors import LctFfError
+
+#: "steady" output: every grid stamp for this long has its command, none late
+STEADY_S = 1.0
+#: a command received more than this after its stamp is late (the bench's p99 is ~4 ms on
+#: a loaded 2-core host, its max ~17 ms)
+LATE_S = 0.05
+#: 2038-01-19T03:14:07Z, the largest int32 second
+Y2038_NS = (2 ** 31 - 1) * 1_000_000_000
+
+#: the flood of the issue: 5000 bad messages per second for 2 s
+FLOOD_RATE_HZ = 5000.0
+FLOOD_S = 2.0
+
+
+@dataclass
+class Row:
+    """One line of the fault matrix."""
+
+    fault: str
+    target: str
+    alive: bool = True
+    counted: str = ''
+    in_limits: bool = True
+    lost: int = 0
+    expected: int = 0
+    recovery_s: float | None = 0.0
+    note: str = ''
+    extra: dict = field(default_factory=dict)
+
+    def cells(self) -> list[str]:
+        rec = 'never' if self.recovery_s is None else f'{self.recovery_s:.3f} s'
+        lost = f'{self.lost} of {self.expected}' if self.expected else str(self.lost)
+        return [self.fault, self.target, 'yes' if self.alive else 'NO', self.counted,
+                'yes' if self.in_limits else 'NO', lost, rec]
+
+    def to_dict(self) -> dict:
+        return {'fault': self.fault, 'target': self.target, 'alive': self.alive,
+                'counted': self.counted, 'in_limits': self.in_limits, 'lost': self.lost,
+                'expected': self.expected, 'recovery_s': self.recovery_s, 'note': self.note,
+                **self.extra}
+
+
+HEADER = ['fault', 'input / node', 'alive', 'counted', 'output in limits', 'lost', 'recovery']
+
+
+def format_table(rows) -> str:
+    """The matrix as a Markdown table."""
+    lines = ['| ' + ' | '.join(HEADER) + ' |', '|' + '---|' * len(HEADER)]
+    lines += ['| ' + ' | '.join(r.cells()) + ' |' for r in rows]
+    return '\n'.join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# inputs: topic, message type, the stamp prefix its receivers count under, receivers, frame
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Input:
+    topic: str
+    kind: str                    # 'vector' or 'quaternion'
+    prefix: str                  # the reject-reason prefix of the receiving nodes
+    nodes: tuple[str, ...]       # the nodes that subscribe it
+    frame: str                   # the frame the receivers expect
+    latched: bool = False
+    adcs: bool = False
+
+
+INPUTS = {
+    'gyro_raw': Input('/gyro/rate_raw', 'vector', 'gyro', ('gyro_calibrator',), 'gyro'),
+    'gyro_rate': Input('/gyro/rate', 'vector', 'gyro', ('attitude_propagator',), 'lct_body'),
+    'adcs': Input('/adcs/attitude', 'quaternion', 'adcs',
+                  ('gyro_calibrator', 'attitude_propagator'), 'hexapod', adcs=True),
+    'lct_attitude': Input('/lct/attitude', 'quaternion', 'attitude', ('fsm_commander',),
+                          'lct_body'),
+    'target': Input('/lct/target_attitude', 'quaternion', 'target', ('fsm_commander',),
+                    'hexapod', latched=True),
+}
+
+
+class Injector:
+    """Publishers of bad messages on the graph's input topics, in the bench process.
+
+    Messages are prebuilt CDR bytes (``lct_ff.nodes.convert``'s writers) published raw, so a
+    flood of 5000 msg/s costs the injector little; it runs in its own thread, paced on the
+    wall clock.
+    """
+
+    def __init__(self, node):
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+
+        from lct_ff.nodes.base import ADCS_QOS, LATCHED_QOS, STREAM_QOS
+        self.node = node
+        self.pubs = {}
+        for name, inp in INPUTS.items():
+            mtype = Vector3Stamped if inp.kind == 'vector' else QuaternionStamped
+            qos = LATCHED_QOS if inp.latched else ADCS_QOS if inp.adcs else STREAM_QOS
+            self.pubs[name] = node.create_publisher(mtype, inp.topic, qos)
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() >= len(INPUTS[n].nodes)
+                   for n, p in self.pubs.items())
+
+    @staticmethod
+    def message(name: str, t_ns: int, bad: str = '', frame: str | None = None) -> bytes:
+        """One serialized message for input ``name`` at ``t_ns``: ``bad`` = '' (a valid
+        value), 'nan'."""
+        from lct_ff.nodes import convert
+        inp = INPUTS[name]
+        frame = inp.frame if frame is None else frame
+        if inp.kind == 'vector':
+            v = (math.nan, 0.0, 0.0) if bad == 'nan' else (0.0, 0.0, 0.0)
+            return convert.Vector3StampedWriter(frame).fill(t_ns, v)
+        q = (math.nan, 0.0, 0.0, 1.0) if bad == 'nan' else (0.0, 0.0, 0.0, 1.0)
+        return convert.QuaternionStampedWriter(frame).fill(t_ns, q)
+
+    def publish(self, name: str, data: bytes) -> None:
+        self.pubs[name].publish(data)
+
+    def flood(self, name: str, rate_hz: float, duration_s: float) -> dict:
+        """Publish NaN messages on ``name`` at ``rate_hz`` for ``duration_s`` (own thread
+        started and joined here; the caller spins meanwhile through ``spin``)."""
+        period = 1.0 / rate_hz
+        n_total = int(round(rate_hz * duration_s))
+        sent = [0]
+
+        def run():
+            t0 = time.monotonic()
+            for k in range(n_total):
+                target = t0 + k * period
+                while (dt := target - time.monotonic()) > 0:
+                    time.sleep(min(dt, 0.001))
+                # stamped now: only the NaN is wrong
+                self.pubs[name].publish(self.message(name, time.time_ns(), 'nan'))
+                sent[0] += 1
+        th = threading.Thread(target=run, name='fault-flood', daemon=True)
+        th.start()
+        return {'thread': th, 'sent': sent}
+
+
+# --------------------------------------------------------------------------------------------
+# the output, judged on the grid
+# --------------------------------------------------------------------------------------------
+class Output:
+    """``/fsm/command`` as the monitor received it: stamps, receipt times, values."""
+
+    def __init__(self, graph, theta_max_rad: float):
+        self.g = graph
+        self.theta_max_rad = theta_max_rad
+        self.period_ns = int(round(1e9 / graph.rate_hz))
+        self._t, self._recv, self._v = [], [], []
+
+    def arrays(self):
+        """Stamps, receipt times (ns) and values of every command so far (converted once:
+        the monitor must keep up with the graph while the matrix judges it)."""
+        from lct_ff.nodes import convert
+        msgs = self.g.monitor.msgs['/fsm/command']
+        n0, n1 = len(self._t), len(msgs)
+        if n1 > n0:
+            t, v = convert.vector3_batch(msgs[n0:n1])
+            self._t.extend(t.tolist())
+            self._v.extend(v.tolist())
+            self._recv.extend(self.g.monitor.recv_ns['/fsm/command'][n0:n1])
+        return (np.asarray(self._t, np.int64), np.asarray(self._recv, np.int64),
+                np.asarray(self._v, float).reshape(-1, 3))
+
+    def grid(self, t0_ns: int, t1_ns: int) -> np.ndarray:
+        e, p = self.g.epoch_ns, self.period_ns
+        k0 = max(0, -(-(t0_ns - e) // p))
+        k1 = (t1_ns - e) // p
+        return e + np.arange(k0, k1 + 1, dtype=np.int64) * p
+
+    def judge(self, t0_ns: int, t1_ns: int, t_ref_ns: int) -> dict:
+        """Lost, in-limits over [t0, t1]; recovery after ``t_ref``."""
+        t, recv, v = self.arrays()
+        grid = self.grid(t0_ns, t1_ns)
+        present = np.isin(grid, t)
+        sel = (t >= t0_ns) & (t <= t1_ns)
+        vals = v[sel, :2]
+        in_limits = bool(np.all(np.isfinite(vals))
+                         and np.all(np.abs(vals) <= self.theta_max_rad + 1e-12))
+        # per grid stamp: a command, received in time
+        first_recv = {}
+        for ti, ri in zip(t[sel], recv[sel]):
+            first_recv.setdefault(int(ti), int(ri))
+        good = np.array([g in first_recv and first_recv[g] - g <= LATE_S * 1e9 for g in grid])
+        steady_n = int(round(STEADY_S * 1e9 / self.period_ns))
+        recovery = None
+        after = np.nonzero(grid >= t_ref_ns)[0]
+        for i in after:
+            if i + steady_n > grid.size:
+                break
+            if good[i:i + steady_n].all():
+                recovery = max(0.0, float(grid[i] - t_ref_ns) * 1e-9)
+                break
+        return {'lost': int((~present).sum()), 'expected': int(grid.size),
+                'in_limits': in_limits, 'recovery_s': recovery}
+
+
+def diag_values(graph, node: str) -> dict:
+    st = graph.monitor.diagnostics.get(node)
+    return {kv.key: kv.value for kv in st.values} if st is not None else {}
+
+
+def diag_level(graph, node: str) -> int:
+    from lct_ff.nodes.diagnostics import level_int
+    st = graph.monitor.diagnostics.get(node)
+    return -1 if st is None else level_int(st.level)
+
+
+def _rejected(graph, node: str, reason: str) -> int:
+    return int(diag_values(graph, node).get(f'rejected/{reason}', 0))
+
+
+# --------------------------------------------------------------------------------------------
+# the matrix
+# --------------------------------------------------------------------------------------------
+class FaultMatrix:
+    """Runs the classes one after the other on one live graph.
+
+    Parameters
+    ----------
+    run_dir : Path
+    classes : sequence of str
+        Any of :data:`CLASSES`.
+    flood_s, flood_rate_hz : float
+        The flood (the issue's: 2 s at 5000 msg/s).
+    """
+
+    def __init__(self, run_dir: Path, classes=None, flood_s: float = FLOOD_S,
+                 flood_rate_hz: float = FLOOD_RATE_HZ, inputs=None, restart_nodes=None,
+                 progress=None):
+        self.run_dir = Path(run_dir)
+        self.classes = list(classes or CLASSES)
+        unknown = set(self.classes) - set(CLASSES)
+        if unknown:
+            raise LctFfError(f'unknown fault classes {sorted(unknown)}; known: '
+                             f'{", ".join(CLASSES)}')
+        self.flood_s, self.flood_rate_hz = float(flood_s), float(flood_rate_hz)
+        self.inputs = list(inputs or INPUTS)
+        self.restart_nodes = list(restart_nodes or RESTART_NODES)
+        self.rows: list[Row] = []
+        self._progress = progress or (lambda text: None)
+
+    def run(self) -> list[Row]:
+        from lct_ff.bench import BenchGraph, BenchOptions
+        opts = BenchOptions(duration_s=3600.0, run_dir=self.run_dir, quiet=True,
+                            monitor_topics=('/fsm/command', '/gyro/bias', '/adcs/attitude'),
+                            extra_overrides={'gyro_calibrator': {
+                                'state_file': str(self.run_dir / 'gyro_calibrator.state.json')
+                            }})
+        with BenchGraph(opts) as g:
+            self.g = g
+            theta = math.radians(float(g.params['fsm_commander'].get('theta_mech_max_deg',
+                                                                       5.0)))
+            self.out = Output(g, theta)
+            self.inj = Injector(g.monitor.node)
+            if not g.spin_until(self.inj.matched, 60.0):
+                raise LctFfError('the injector found no subscribers on the input topics')
+            # steady output before the first fault, and the first diagnostics of every node
+            if not g.spin_until(lambda: self._steady_since(time.time_ns() - int(2e9))
+                                and len(g.monitor.diagnostics) >= 5, 60.0):
+                t, recv, _ = self.out.arrays()
+                late = (recv - t) * 1e-6
+                raise LctFfError(
+                    f'no steady output before the faults: {t.size} commands, receipt - stamp '
+                    f'p50/p99/max {np.percentile(late, [50, 99, 100]).round(1).tolist()} ms, '
+                    f'last 2 s: {self._last_2s()}, '
+                    f'diagnostics from {sorted(g.monitor.diagnostics)}') if t.size else \
+                    LctFfError('no command at all before the faults')
+            for cls in self.classes:
+                getattr(self, f'_class_{cls}')()
+        return self.rows
+
+    # ------------------------------------------------------------------ helpers
+    def _steady_since(self, t_ns: int) -> bool:
+        now = time.monotonic()
+        if now < getattr(self, '_next_check', 0.0):
+            return False
+        self._next_check = now + 0.5            # judging costs the monitor time: 2 Hz
+        if self.g.epoch_ns is None or time.time_ns() < self.g.epoch_ns + int(2.5e9):
+            return False
+        j = self.out.judge(t_ns, time.time_ns() - int(0.2e9), t_ns)
+        return (j['recovery_s'] is not None and j['recovery_s'] <= self.out.period_ns * 1e-9
+                and j['lost'] == 0)
+
+    def _last_2s(self) -> dict:
+        t = time.time_ns()
+        return self.out.judge(t - int(2.2e9), t - int(0.2e9), t - int(2.2e9))
+
+    def _wait(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        self.g.spin_until(lambda: time.monotonic() >= end, seconds + 5.0)
+
+    def _wait_diag(self, seconds: float = 2.5) -> None:
+        """Until every node has published /diagnostics after now (1 Hz)."""
+        t = time.time_ns()
+        at = self.g.monitor.diagnostics_at
+        self.g.spin_until(lambda: all(at.get(n, 0) > t for n in _CHAIN_DIAG), seconds + 2.0)
+
+    def _alive(self) -> bool:
+        return all(p.poll() is None for p in self.g.procs.values())
+
+    def _finish(self, row: Row, t0_ns: int, t_ref_ns: int) -> None:
+        # the window: the fault and STEADY_S + 2 s after it (recovery needs STEADY_S)
+        self._wait(STEADY_S + 2.0)
+        t1 = time.time_ns() - int(0.3e9)
+        j = self.out.judge(t0_ns, t1, t_ref_ns)
+        row.alive = row.alive and self._alive()
+        row.in_limits, row.lost, row.expected = j['in_limits'], j['lost'], j['expected']
+        row.recovery_s = j['recovery_s']
+        self.rows.append(row)
+        self._progress(' | '.join(row.cells()))
+
+    def _counts(self, inp: Input, reason: str) -> dict:
+        return {n: _rejected(self.g, n, f'{inp.prefix}_{reason}') for n in inp.nodes}
+
+    def _counted(self, inp: Input, reason: str, before: dict, sent: int) -> str:
+        self._wait_diag()
+        after = self._counts(inp, reason)
+        parts = [f'{after[n] - before[n]}/{sent} {n}' for n in inp.nodes]
+        return f'{reason}: ' + ', '.join(parts)
+
+    # ------------------------------------------------------------------ the classes
+    def _class_future(self) -> None:
+        """One message stamped 2038-01-19 on each input."""
+        for name in self.inputs:
+            inp = INPUTS[name]
+            before = self._counts(inp, 'future')
+            t0 = time.time_ns()
+            self.inj.publish(name, self.inj.message(name, Y2038_NS))
+            row = Row('stamp 2038-01-19', inp.topic)
+            row.counted = self._counted(inp, 'future', before, 1)
+            levels = {n: diag_level(self.g, n) for n in inp.nodes}
+            row.extra['levels'] = levels
+            row.counted += ('; ERROR' if all(v == 2 for v in levels.values())
+                            else f'; levels {levels}')
+            self._finish(row, t0, t0)
+
+    def _class_frame(self) -> None:
+        """One otherwise valid message with a wrong frame_id on each input."""
+        for name in self.inputs:
+            inp = INPUTS[name]
+            before = self._counts(inp, 'frame')
+            t0 = time.time_ns()
+            self.inj.publish(name, self.inj.message(name, t0 - int(0.5e9), frame='wrong'))
+            row = Row('wrong frame_id', inp.topic)
+            row.counted = self._counted(inp, 'frame', before, 1)
+            self._finish(row, t0, t0)
+
+    def _class_flood(self) -> None:
+        """5000 NaN msg/s for 2 s on each input."""
+        for name in self.inputs:
+            inp = INPUTS[name]
+            before = self._counts(inp, 'malformed')
+            t0 = time.time_ns()
+            f = self.inj.flood(name, self.flood_rate_hz, self.flood_s)
+            self.g.spin_until(lambda f=f: not f['thread'].is_alive(), self.flood_s + 30.0)
+            t_end = time.time_ns()
+            row = Row(f'NaN flood {self.flood_rate_hz:g}/s x {self.flood_s:g} s', inp.topic)
+            sent = f['sent'][0]
+            row.extra['flood_sent'] = sent
+            row.extra['flood_achieved_hz'] = sent / ((t_end - t0) * 1e-9)
+            row.counted = self._counted(inp, 'malformed', before, sent)
+            self._finish(row, t0, t_end)
+
+    def _class_restart(self) -> None:
+        """SIGKILL of each chain node, restarted at once."""
+        for name in self.restart_nodes:
+            bias_before = self._last_bias()
+            t0 = time.time_ns()
+            self.g.kill(name, signal.SIGKILL)
+            t_start = time.time_ns()
+            self.g.start(name, self._restart_command(name))
+            row = Row('SIGKILL + restart', name)
+            if name == 'gyro_calibrator':
+                n_bias = len(self.g.monitor.msgs['/gyro/bias'])
+                self.g.spin_until(lambda n=n_bias: self._bias_after(n) is not None, 15.0)
+                after = self._bias_after(n_bias)
+                diff = (float(np.max(np.abs(after - bias_before)))
+                        if after is not None and bias_before is not None else None)
+                row.extra['bias_difference_rad_s'] = diff
+                row.counted = ('bias restored, max |Δ| = '
+                               f'{diff:.1e} rad/s' if diff is not None else 'no bias seen')
+            else:
+                row.counted = '-'
+            self._finish(row, t0, t_start)
+
+    def _class_params(self) -> None:
+        """A node started into the live graph with a bad params file."""
+        cases = [
+            ('second params file, wrong type', 'rate_hz: "fast"', []),
+            ('params file missing', None, []),
+            ('params file broken YAML', '[', []),
+            ('misspelt name', 'rate_hx: 200.0', []),
+            ('misspelt name, --strict-params', 'rate_hx: 200.0', ['--strict-params']),
+        ]
+        for label, body, args in cases:
+            t0 = time.time_ns()
+            path = self.run_dir / f'params_case_{len(self.rows)}.yaml'
+            if body is not None:
+                key = '/fault_matrix/gyro_driver'
+                text = (f'{key}:\n  ros__parameters:\n    {body}\n' if body != '['
+                        else f'{key}: [\n')
+                path.write_text(text)
+            # the node named like the graph's own would be a second driver: a namespace
+            cmd = [sys.executable, '-m', 'lct_ff.nodes.gyro_driver', *args, '--ros-args',
+                   '-r', '__ns:=/fault_matrix', '--params-file',
+                   str(self.g.run_dir / 'params.yaml'), '--params-file', str(path),
+                   '-p', 'epoch_ns:=-1']
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True, env=self.g.env)
+            try:
+                out, err = p.communicate(timeout=8.0 if 'misspelt name' == label else 60.0)
+                code = p.returncode
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGINT)
+                out, err = p.communicate(timeout=20.0)
+                code = f'ran (stopped: {p.returncode})'
+            lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+            ours = [ln for ln in lines if ln.startswith('gyro_driver: ')]
+            row = Row('bad parameters', label)
+            row.counted = f'exit {code}; ' + (ours[0] if ours else (lines[:1] or ['-'])[0])
+            row.extra['stderr_lines'] = len(lines)
+            row.extra['traceback'] = 'Traceback' in err
+            row.alive = 'Traceback' not in err
+            self._finish(row, t0, t0)
+
+    def _class_merged(self) -> None:
+        """Two adcs_attitude serial frames merged by one flipped delimiter bit."""
+        from lct_ff.drivers import frames as fr
+        q = (0.1, 0.2, 0.3, (1.0 - 0.14) ** 0.5)
+        a, b = (fr.encode_frame(fr.AdcsAttitude(q), i, 1000 * i) for i in range(2))
+        got = []
+        for bit in range(8):
+            w = bytearray(a + b)
+            w[len(a) - 1] ^= 1 << bit
+            dec = fr.FrameDecoder()
+            got.append(([f.seq for f in dec.feed(bytes(w))], dec.stats.recovered))
+        ok = all(seqs == [1] and rec == 1 for seqs, rec in got)
+        t0 = time.time_ns()
+        row = Row('merged serial frames', 'adcs_attitude x 2, 55 bytes')
+        row.counted = ('later frame recovered for all 8 delimiter bits' if ok
+                       else f'decoded {got}')
+        row.extra['recovered_all_bits'] = ok
+        self._finish(row, t0, t0)
+
+    # ------------------------------------------------------------------ restart helpers
+    def _restart_command(self, name: str) -> list[str]:
+        """The node's command, with the epoch already set in its params file (a restarted
+        source starts at once: it skips the samples of the time it was down)."""
+        from lct_ff.bench.config import declared_only, write_ros_yaml
+        from lct_ff.bench.graph import _commands
+        path = write_ros_yaml(self.g.run_dir / 'params_restart.yaml',
+                              declared_only(self.g.params, self.g.opts.specs),
+                              self.g.opts.namespace)
+        return dict(_commands(self.g.opts, path, self.g.rate_hz))[name]
+
+    def _last_bias(self):
+        from lct_ff.nodes import convert
+        msgs = self.g.monitor.msgs['/gyro/bias']
+        return convert.vector3_batch(msgs[-1:])[1][0] if msgs else None
+
+    def _bias_after(self, n: int):
+        from lct_ff.nodes import convert
+        msgs = self.g.monitor.msgs['/gyro/bias'][n:]
+        return convert.vector3_batch(msgs[:1])[1][0] if msgs else None
+
+
+_CHAIN_DIAG = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander')
+
+#: the classes, in the order they run
+CLASSES = ('future', 'frame', 'flood', 'params', 'restart', 'merged')
+#: the chain nodes the restart class kills
+RESTART_NODES = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander', 'gyro_driver',
+                 'adcs_source')
+
+
+def run_matrix(run_dir: Path | None = None, **kwargs) -> list[Row]:
+    import tempfile
+    run_dir = Path(run_dir or tempfile.mkdtemp(prefix='lct_ff_faults_'))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return FaultMatrix(run_dir, **kwargs).run()
+
+
+def load_average() -> str:
+    try:
+        return ', '.join(f'{x:.2f}' for x in os.getloadavg())
+    except OSError:
+        return 'n/a'

@@ -1,0 +1,97 @@
+"""The fault matrix (issue 14, item 7) in a short run: each class against one live graph.
+
+``scripts/fault_matrix.py`` runs every input and every chain node; this run takes two inputs
+(the raw gyro stream and the latched target), a shorter flood and one restart (the
+calibrator, whose bias must survive it), so that it fits in a test. The assertions are the
+ones that must hold on any host: nothing dies, every output is within limits, every bad
+message that reached a node is counted, a single bad message costs no command, the output
+comes back, the bias is restored exactly. How fast (recovery times, flood losses) is what the
+script prints; the README has the full table.
+"""
+import re
+
+import pytest
+
+from lct_ff.bench import faults
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def rows(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp('faults')
+    rows = faults.run_matrix(run_dir, inputs=['gyro_raw', 'target'],
+                             restart_nodes=['gyro_calibrator'], flood_s=0.5,
+                             flood_rate_hz=2000.0)
+    print(faults.format_table(rows))
+    return rows
+
+
+def _row(rows, fault, target):
+    found = [r for r in rows if r.fault.startswith(fault) and r.target == target]
+    assert len(found) == 1, [r.cells() for r in rows]
+    return found[0]
+
+
+def test_every_row_alive_and_in_limits(rows):
+    assert len(rows) == 2 * 3 + 5 + 1 + 1
+    for r in rows:
+        assert r.alive and r.in_limits, r.cells()
+        assert r.recovery_s is not None, r.cells()
+
+
+@pytest.mark.parametrize('topic', ['/gyro/rate_raw', '/lct/target_attitude'])
+def test_far_future_stamp_rejected_counted_error_no_loss(rows, topic):
+    r = _row(rows, 'stamp 2038', topic)
+    assert r.counted.startswith('future: 1/1 ') and '; ERROR' in r.counted, r.cells()
+    assert r.lost == 0, r.cells()
+
+
+@pytest.mark.parametrize('topic', ['/gyro/rate_raw', '/lct/target_attitude'])
+def test_wrong_frame_rejected_counted_no_loss(rows, topic):
+    r = _row(rows, 'wrong frame_id', topic)
+    assert r.counted.startswith('frame: 1/1 '), r.cells()
+    assert r.lost == 0, r.cells()
+
+
+@pytest.mark.parametrize('topic', ['/gyro/rate_raw', '/lct/target_attitude'])
+def test_flood_counted_and_output_back(rows, topic):
+    r = _row(rows, 'NaN flood', topic)
+    m = re.match(r'malformed: (\d+)/(\d+) ', r.counted)
+    assert m, r.cells()
+    counted, sent = int(m[1]), int(m[2])
+    assert sent == r.extra['flood_sent'] >= 900, r.cells()
+    # a latched topic (depth 1) keeps only the newest of a burst: what reaches the node is
+    # counted; on the stream every message reaches it (queue of 500, cheap rejects)
+    if topic == '/gyro/rate_raw':
+        assert counted == sent, r.cells()
+    else:
+        assert 1 <= counted <= sent, r.cells()
+
+
+def test_restart_restores_the_bias_exactly(rows):
+    r = _row(rows, 'SIGKILL', 'gyro_calibrator')
+    assert r.extra['bias_difference_rad_s'] is not None, r.cells()
+    assert r.extra['bias_difference_rad_s'] <= 1e-9, r.cells()
+
+
+@pytest.mark.parametrize('label, code, text', [
+    ('second params file, wrong type', 2, "parameter 'rate_hz' of node 'gyro_driver' = "
+                                          "'fast': expected a float"),
+    ('params file missing', 2, 'params file not found'),
+    ('params file broken YAML', 2, 'not valid YAML'),
+    ('misspelt name', 'ran', "declares no parameter 'rate_hx'; did you mean 'rate_hz'?"),
+    ('misspelt name, --strict-params', 2, '(--strict-params)'),
+])
+def test_bad_parameters(rows, label, code, text):
+    r = _row(rows, 'bad parameters', label)
+    assert r.counted.startswith(f'exit {code}'), r.cells()
+    assert text in r.counted and not r.extra['traceback'], r.cells()
+    if code == 2:
+        assert r.extra['stderr_lines'] == 1, r.cells()
+    assert r.lost == 0, r.cells()
+
+
+def test_merged_frames(rows):
+    r = _row(rows, 'merged serial frames', 'adcs_attitude x 2, 55 bytes')
+    assert r.extra['recovered_all_bits'], r.cells()
