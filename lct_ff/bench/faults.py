@@ -416,6 +416,8 @@ class FaultMatrix:
             else:
                 row.counted = '-'
             self._finish(row, t0, t_start)
+            st = self.g.monitor.diagnostics.get(name)
+            row.extra['status_after'] = (st.message if st is not None else 'none')
 
     def _class_params(self) -> None:
         """A node started into the live graph with a bad params file."""

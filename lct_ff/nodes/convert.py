@@ -32,7 +32,6 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 
-from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.errors import LctFfError
 
 NS_PER_S = 1_000_000_000
@@ -93,10 +92,15 @@ def quaternion_from_msg(msg: QuaternionStamped | bytes,
         x, y, z, w = mq.x, mq.y, mq.z, mq.w
         t_ns = stamp_to_ns(msg.header.stamp)
     n2 = x * x + y * y + z * z + w * w
-    # fast path in plain floats (a node checks every sample); the slow path names the fault
+    # in plain floats, the faults too: a flood of bad messages takes this path (numpy's
+    # checks and their array formatting cost ~10x more)
     if not (math.isfinite(n2) and abs(math.sqrt(n2) - 1.0) <= WIRE_UNIT_NORM_TOL):
-        as_quaternion([x, y, z, w], name, tol=WIRE_UNIT_NORM_TOL)
-        raise LctFfError(f'{name} must be finite with unit norm, got {[x, y, z, w]}')
+        if not math.isfinite(n2):
+            raise LctFfError(f'{name} must be finite, got {[x, y, z, w]}')
+        if n2 == 0.0:
+            raise LctFfError(f'{name} has zero norm')
+        raise LctFfError(f'{name} must be a unit quaternion (|norm - 1| <= '
+                         f'{WIRE_UNIT_NORM_TOL:g}), got norm {math.sqrt(n2):.9g}')
     n = math.sqrt(n2)
     return t_ns, np.array((x / n, y / n, z / n, w / n))
 
@@ -130,7 +134,7 @@ def vector3_from_msg(msg: Vector3Stamped | bytes,
         x, y, z = mv.x, mv.y, mv.z
         t_ns = stamp_to_ns(msg.header.stamp)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        as_vector3([x, y, z], name)
+        raise LctFfError(f'{name} must be finite, got {[x, y, z]}')
     return t_ns, np.array((x, y, z))
 
 
