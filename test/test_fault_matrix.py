@@ -80,7 +80,8 @@ def test_restart_restores_the_bias_exactly(rows):
                                           "'fast': expected a float"),
     ('params file missing', 2, 'params file not found'),
     ('params file broken YAML', 2, 'not valid YAML'),
-    ('misspelt name', 'ran', "declares no parameter 'rate_hx'; did you mean 'rate_hz'?"),
+    ('misspelt name', 'ran (stopped by SIGINT: 0)',
+     "declares no parameter 'rate_hx'; did you mean 'rate_hz'?"),
     ('misspelt name, --strict-params', 2, '(--strict-params)'),
 ])
 def test_bad_parameters(rows, label, code, text):

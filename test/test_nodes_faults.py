@@ -247,6 +247,16 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
         ros.wait(first, 30.0, 'the command of the unjudged stamp')
         t0 = 1_000 * 10 ** 9
         clock = Clock()
+        # the clock first: until a report of the node comes (its timer runs on /clock), so
+        # that every real stamp below is judged against a valid clock
+        ros.received['/diagnostics'].clear()
+
+        def clock_known():
+            clock.clock = convert.ns_to_stamp(t0)
+            pub_clock.publish(clock)
+            ros.spin(0.05)
+            return ros.diagnostics('fsm_commander') is not None
+        ros.wait(clock_known, 30.0, 'a report on the sim clock')
         k = 0
 
         def tick():
@@ -261,12 +271,21 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
         stamps = [convert.stamp_to_ns(m.header.stamp) for m in cmds[1:]]
         assert stamps == list(range(stamps[0], stamps[0] + DT * len(stamps), DT))
         # the first real ones were refused until the RESYNC_AFTER-th contradiction, which is
-        # accepted (the clock needs its first message to be valid: at most a few more)
+        # accepted
         refused = (stamps[0] - t0) // DT - 1
-        assert RESYNC_AFTER - 1 <= refused <= RESYNC_AFTER + 5
-        # /diagnostics runs on the sim clock: keep it going until the report is out
-        ros.wait(lambda: tick() and _was_error(ros, 'fsm_commander', 're-synchronised'),
-                 30.0, 'an ERROR report naming the re-synchronisation')
+        assert refused == RESYNC_AFTER - 1
+        # /diagnostics runs on the sim clock, the ERROR window on the wall clock (5 s):
+        # move the clock on in big steps until the report is out
+        t_clock = t0 + k * DT
+
+        def report():
+            nonlocal t_clock
+            t_clock += 250_000_000
+            clock.clock = convert.ns_to_stamp(t_clock)
+            pub_clock.publish(clock)
+            ros.spin(0.05)
+            return _was_error(ros, 'fsm_commander', 're-synchronised')
+        ros.wait(report, 30.0, 'an ERROR report naming the re-synchronisation')
         d = ros.diagnostics('fsm_commander')
         assert d['values']['faults/attitude_resync'] == '1'
         assert 're-synchronised' in node.output()

@@ -277,7 +277,11 @@ class FaultMatrix:
         from lct_ff.bench import BenchGraph, BenchOptions
         opts = BenchOptions(duration_s=3600.0, run_dir=self.run_dir, quiet=True,
                             monitor_topics=('/fsm/command', '/gyro/bias', '/adcs/attitude'),
+                            # online: every covered window is accepted, so there is a
+                            # learned bias for the restart to keep (online_limited rejects
+                            # most windows of the paper's motion)
                             extra_overrides={'gyro_calibrator': {
+                                'mode': 'online',
                                 'state_file': str(self.run_dir / 'gyro_calibrator.state.json')
                             }})
         with BenchGraph(opts) as g:
@@ -406,7 +410,7 @@ class FaultMatrix:
             row = Row('SIGKILL + restart', name)
             if name == 'gyro_calibrator':
                 n_bias = len(self.g.monitor.msgs['/gyro/bias'])
-                self.g.spin_until(lambda n=n_bias: self._bias_after(n) is not None, 15.0)
+                self.g.spin_until(lambda n=n_bias: self._bias_after(n) is not None, 60.0)
                 after = self._bias_after(n_bias)
                 diff = (float(np.max(np.abs(after - bias_before)))
                         if after is not None and bias_before is not None else None)
@@ -441,15 +445,7 @@ class FaultMatrix:
                    '-r', '__ns:=/fault_matrix', '--params-file',
                    str(self.g.run_dir / 'params.yaml'), '--params-file', str(path),
                    '-p', 'epoch_ns:=-1']
-            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True, env=self.g.env)
-            try:
-                out, err = p.communicate(timeout=8.0 if 'misspelt name' == label else 60.0)
-                code = p.returncode
-            except subprocess.TimeoutExpired:
-                p.send_signal(signal.SIGINT)
-                out, err = p.communicate(timeout=20.0)
-                code = f'ran (stopped: {p.returncode})'
+            code, err = self._start_node(cmd)
             lines = [ln for ln in err.strip().splitlines() if ln.strip()]
             ours = [ln for ln in lines if ln.startswith('gyro_driver: ')]
             row = Row('bad parameters', label)
@@ -477,6 +473,34 @@ class FaultMatrix:
                        else f'decoded {got}')
         row.extra['recovered_all_bits'] = ok
         self._finish(row, t0, t0)
+
+    def _start_node(self, cmd: list[str]) -> tuple:
+        """Run ``cmd`` (a node); one that keeps running (a warning only) is stopped with
+        SIGINT 3 s after its warning. Returns (exit code or 'ran (...)', stderr)."""
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True, env=self.g.env)
+        err_lines: list[str] = []
+        reader = threading.Thread(target=lambda: err_lines.extend(p.stderr), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 60.0
+        warned: list[float] = []
+
+        def done():
+            if p.poll() is not None or time.monotonic() > deadline:
+                return True
+            if not warned and any(': warning: ' in ln and 'declares no parameter' in ln
+                                  for ln in err_lines):
+                warned.append(time.monotonic())
+            return bool(warned) and time.monotonic() > warned[0] + 3.0
+        self.g.spin_until(done, 65.0)
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            p.wait(timeout=20.0)
+            code = f'ran (stopped by SIGINT: {p.returncode})'
+        else:
+            code = p.returncode
+        reader.join(5.0)
+        return code, ''.join(err_lines)
 
     # ------------------------------------------------------------------ restart helpers
     def _restart_command(self, name: str) -> list[str]:
