@@ -402,7 +402,7 @@ class FaultMatrix:
     def _class_restart(self) -> None:
         """SIGKILL of each chain node, restarted at once."""
         for name in self.restart_nodes:
-            bias_before = self._last_bias()
+            bias_before = self._saved_bias()
             t0 = time.time_ns()
             self.g.kill(name, signal.SIGKILL)
             t_start = time.time_ns()
@@ -415,6 +415,8 @@ class FaultMatrix:
                 diff = (float(np.max(np.abs(after - bias_before)))
                         if after is not None and bias_before is not None else None)
                 row.extra['bias_difference_rad_s'] = diff
+                row.extra['bias_rad_s'] = (None if bias_before is None
+                                           else [float(b) for b in bias_before])
                 row.counted = ('bias restored, max |Δ| = '
                                f'{diff:.1e} rad/s' if diff is not None else 'no bias seen')
             else:
@@ -512,6 +514,16 @@ class FaultMatrix:
                               declared_only(self.g.params, self.g.opts.specs),
                               self.g.opts.namespace)
         return dict(_commands(self.g.opts, path, self.g.rate_hz))[name]
+
+    def _saved_bias(self):
+        """The calibrator's estimate as it saved it (a window may complete after the last
+        /gyro/bias message: that carries the estimate in force at its ADCS update)."""
+        import json
+        path = self.run_dir / 'gyro_calibrator.state.json'
+        try:
+            return np.asarray(json.loads(path.read_text())['bias_rad_s'], float)
+        except (OSError, ValueError, KeyError):
+            return self._last_bias()
 
     def _last_bias(self):
         from lct_ff.nodes import convert
