@@ -319,6 +319,14 @@ class FaultMatrix:
         return (j['recovery_s'] is not None and j['recovery_s'] <= self.out.period_ns * 1e-9
                 and j['lost'] == 0)
 
+    def _steady_since_restart(self, t_start_ns: int) -> bool:
+        now = time.monotonic()
+        if now < getattr(self, '_next_check', 0.0):
+            return False
+        self._next_check = now + 0.5
+        t1 = time.time_ns() - int(0.3e9)
+        return self.out.judge(t_start_ns, t1, t_start_ns)['recovery_s'] is not None
+
     def _last_2s(self) -> dict:
         t = time.time_ns()
         return self.out.judge(t - int(2.2e9), t - int(0.2e9), t - int(2.2e9))
@@ -406,7 +414,10 @@ class FaultMatrix:
             t0 = time.time_ns()
             self.g.kill(name, signal.SIGKILL)
             t_start = time.time_ns()
-            self.g.start(name, self._restart_command(name))
+            # a source needs the epoch in its file (it was -1 at the start); the others
+            # restart exactly as they started
+            from lct_ff.bench.config import SOURCES
+            self.g.start(name, self._restart_command(name) if name in SOURCES else None)
             row = Row('SIGKILL + restart', name)
             if name == 'gyro_calibrator':
                 n_bias = len(self.g.monitor.msgs['/gyro/bias'])
@@ -421,6 +432,11 @@ class FaultMatrix:
                                f'{diff:.1e} rad/s' if diff is not None else 'no bias seen')
             else:
                 row.counted = '-'
+            # a restart takes the node's start-up (imports, DDS discovery): wait for the
+            # output to be steady again, 60 s at most, before the row's window closes
+            deadline = time.monotonic() + 60.0
+            self.g.spin_until(lambda d=deadline, t=t_start: time.monotonic() > d
+                              or self._steady_since_restart(t), 65.0)
             self._finish(row, t0, t_start)
             st = self.g.monitor.diagnostics.get(name)
             row.extra['status_after'] = (st.message if st is not None else 'none')
