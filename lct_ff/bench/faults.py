@@ -359,6 +359,12 @@ class FaultMatrix:
         return {n: _rejected(self.g, n, f'{inp.prefix}_{reason}') for n in inp.nodes}
 
     def _counted(self, inp: Input, reason: str, before: dict, sent: int) -> str:
+        # /diagnostics is 1 Hz and late on a loaded host: until every receiver counted all
+        # that was sent, or 10 s, then one more report (a flood's count may still grow)
+        self._wait_diag()
+        deadline = time.monotonic() + 10.0
+        self.g.spin_until(lambda: time.monotonic() > deadline or all(
+            self._counts(inp, reason)[n] - before[n] >= sent for n in inp.nodes), 15.0)
         self._wait_diag()
         after = self._counts(inp, reason)
         parts = [f'{after[n] - before[n]}/{sent} {n}' for n in inp.nodes]
