@@ -1,5 +1,9 @@
 """Start, spin and stop lct_ff nodes (one per process, or several composed in one process).
 
+- Params files: before anything parses the ROS arguments, every ``--params-file`` is checked
+  against the declared parameters (:func:`check_params`): a bad value, a missing or broken
+  file exits 2 with one line naming the file; an undeclared name warns with the closest
+  declared one (``--strict-params``: exit 2). A bad ROS argument exits 2 with one line.
 - Start-up: :func:`lct_ff.env.apply_safe_defaults` first, then ``rclpy.init``; a node whose
   parameters are invalid raises :class:`~lct_ff.nodes.params.ParameterStartupError` in its
   constructor, which is printed (naming the parameter) and turned into exit status 2.
