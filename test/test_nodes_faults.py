@@ -244,7 +244,7 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
             pub.publish(future)
             ros.spin(0.05)
             return len(cmds) >= 1
-        ros.wait(first, 30.0, 'the command of the unjudged stamp')
+        ros.wait(first, 60.0, 'the command of the unjudged stamp')
         t0 = 1_000 * 10 ** 9
         clock = Clock()
         # the clock first: until a report of the node comes (its timer runs on /clock), so
@@ -256,7 +256,7 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
             pub_clock.publish(clock)
             ros.spin(0.05)
             return ros.diagnostics('fsm_commander') is not None
-        ros.wait(clock_known, 30.0, 'a report on the sim clock')
+        ros.wait(clock_known, 60.0, 'a report on the sim clock')
         k = 0
 
         def tick():
@@ -267,7 +267,7 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
             pub.publish(convert.quaternion_stamped(t0 + k * DT, _q([0, 0, 0]), 'lct_body'))
             ros.spin(0.01)
             return len(cmds) >= 11
-        ros.wait(tick, 20.0, 'commands after the re-synchronisation')
+        ros.wait(tick, 60.0, 'commands after the re-synchronisation')
         stamps = [convert.stamp_to_ns(m.header.stamp) for m in cmds[1:]]
         assert stamps == list(range(stamps[0], stamps[0] + DT * len(stamps), DT))
         # the first real ones were refused until the RESYNC_AFTER-th contradiction, which is
@@ -285,7 +285,7 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
             pub_clock.publish(clock)
             ros.spin(0.05)
             return _was_error(ros, 'fsm_commander', 're-synchronised')
-        ros.wait(report, 30.0, 'an ERROR report naming the re-synchronisation')
+        ros.wait(report, 60.0, 'an ERROR report naming the re-synchronisation')
         d = ros.diagnostics('fsm_commander')
         assert d['values']['faults/attitude_resync'] == '1'
         assert 're-synchronised' in node.output()
