@@ -97,9 +97,6 @@ def test_fsm_commander_serial_output_holds_the_dac_limits(tmp_path, ctx):
                 sent += 1
             pub.publish(convert.quaternion_stamped(t0 + k * 5_000_000, q, 'lct_body'))
             ctx.spin(0.0)
-            if k % 50 == 49:     # the commander's queue holds 100 (base.CONTROL_DEPTH)
-                ctx.wait(lambda n=sent: len(_read(port, dec, frames)) >= n, 30.0,
-                         f'{sent} commands on the serial link')
         ctx.wait(lambda: len(_read(port, dec, frames)) >= sent, 30.0,
                  'every valid command on the serial link')
         dac = np.array([[f.message.dac_x, f.message.dac_y] for f in frames

@@ -13,8 +13,9 @@ QoS (why)
 - The chain nodes *subscribe* to the control streams with short queues, so that no
   backlog of stale samples can build (a flood of bad messages, a stalled node):
   ``fsm_commander`` takes ``/lct/attitude`` with :data:`CONTROL_DEPTH` samples
-  (:data:`CONTROL_QOS`: 0.1 s at 1 kHz; for a mirror a stale sample is worse than a lost
-  one); the estimators take ``/gyro/rate_raw`` and ``/gyro/rate`` with
+  (:data:`CONTROL_QOS`: 0.5 s at 1 kHz; a command computed from a sample older than
+  ``max_command_age_s`` never reaches the mirror, for which a stale sample is worse than a
+  lost one); the estimators take ``/gyro/rate_raw`` and ``/gyro/rate`` with
   :data:`ESTIMATOR_DEPTH` (:data:`ESTIMATOR_QOS`), enough for the bursts a source
   publishes after a late tick (every gyro sample carries information the integration
   needs) but bounded. The publishers keep :data:`STREAM_DEPTH`, so other readers (the
@@ -55,8 +56,10 @@ STREAM_DEPTH = 2000
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-#: queue of the commander's subscription to ``/lct/attitude``: 0.1 s at 1 kHz, 0.5 s at 200 Hz
-CONTROL_DEPTH = 100
+#: queue of the commander's subscription to ``/lct/attitude`` (0.5 s at 1 kHz): bounded, and a
+#: command from a sample that waited too long is withheld from the mirror anyway
+#: (``max_command_age_s``)
+CONTROL_DEPTH = 500
 
 #: queue of an estimator's subscription to the gyro stream (``/gyro/rate_raw``, ``/gyro/rate``)
 ESTIMATOR_DEPTH = 500
