@@ -26,7 +26,9 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
     procs = {}
     for ns in ('sat_a', 'sat_b'):
         procs[ns] = subprocess.Popen(
+            # 14 node processes start at once: more than the default 90 s on a loaded host
             [sys.executable, '-c', CLI_CODE, 'bench', '--namespace', ns, '--duration', '12',
+             '--startup-timeout', '240',
              '--json', str(tmp_path / f'{ns}.json'), '--no-record', '--quiet',
              '--output-dir', str(tmp_path / ns)],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -55,6 +55,8 @@ def register(subparsers) -> None:
                    metavar='DIR',
                    help='where the run goes: node logs, the merged parameter file, the bag '
                         '(default: ./runs/<UTC time>[_<namespace>])')
+    p.add_argument('--startup-timeout', type=float, default=90.0, metavar='S',
+                   help='give up when the graph has not formed after S s')
     p.add_argument('--namespace', default='/', metavar='NS',
                    help='ROS namespace of every node and topic (/NS/gyro/rate, ...); two '
                         'benches in one domain need two (/diagnostics stays shared; each '
@@ -122,7 +124,8 @@ def run(args) -> int:
                         cpu_wakeup_latency_us=(None if args.no_cpu_wakeup_latency
                                                else args.cpu_wakeup_latency_us),
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
-                        extra_overrides=overrides, namespace=namespace)
+                        extra_overrides=overrides, namespace=namespace,
+                        startup_timeout_s=args.startup_timeout)
     from lct_ff.bench.pointing import PointingHook, format_pointing, merge_ff_off
 
     def hooks(compensate: bool) -> dict:
