@@ -74,6 +74,14 @@ def _was_error(ros, node, text):
                if st.name == node for d in [status_to_dict(st)])
 
 
+def _received(ros, msg_type, topic):
+    """The box of ``topic``, subscribed once per module (a second subscription would append
+    every message twice)."""
+    if topic not in ros.received:
+        ros.subscribe(msg_type, topic)
+    return ros.received[topic]
+
+
 def _q(rotvec):
     return quat_from_rotvec(np.asarray(rotvec, float))
 
@@ -184,8 +192,8 @@ def test_commander_target_not_locked_by_a_far_future_stamp(ros, tmp_path):
         pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'hexapod'))
         _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
         assert _was_error(ros, 'fsm_commander', 'target attitude stamped')
-        cmds = ros.received.setdefault('/fsm/command', [])
-        ros.subscribe(Vector3Stamped, '/fsm/command')
+        cmds = _received(ros, Vector3Stamped, '/fsm/command')
+        cmds.clear()
         pub.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0, 0]), 'lct_body'))
         pub.publish(convert.quaternion_stamped(t0 + DT, _q([0, 0, 0]), 'fsm'))
         for k in range(2, 12):
@@ -206,9 +214,8 @@ def test_empty_expected_frame_accepts_any(ros, tmp_path):
         log_dir=tmp_path)
     try:
         _fresh(ros, 'fsm_commander')
-        cmds = ros.received.setdefault('/fsm/command', [])
+        cmds = _received(ros, Vector3Stamped, '/fsm/command')
         cmds.clear()
-        ros.subscribe(Vector3Stamped, '/fsm/command')
         pub = ros.publisher(QuaternionStamped, '/lct/attitude')
         ros.wait_matched(pub, 1, 30.0)
         t0 = _t0()
@@ -229,9 +236,8 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
     node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
                        overrides={'pattern': 'none', 'use_sim_time': True}, log_dir=tmp_path)
     try:
-        cmds = ros.received.setdefault('/fsm/command', [])
+        cmds = _received(ros, Vector3Stamped, '/fsm/command')
         cmds.clear()
-        ros.subscribe(Vector3Stamped, '/fsm/command')
         pub = ros.publisher(QuaternionStamped, '/lct/attitude')
         pub_clock = ros.publisher(Clock, '/clock', 10)
         ros.wait_matched(pub, 1, 30.0)
