@@ -84,7 +84,9 @@ def test_fsm_commander_serial_output_holds_the_dac_limits(tmp_path, ctx):
         pub = ctx.publisher(QuaternionStamped, '/lct/attitude')
         ctx.wait(lambda: pub.get_subscription_count() > 0, 60.0, 'fsm_commander to subscribe')
         rng = np.random.default_rng(3)
-        t0 = time.time_ns()           # host-clock stamps: the stale-command rule ages them
+        # host-clock stamps: the stale-command rule ages them; all in the past (1.5 s of
+        # samples ending 1 s ago): a stamp further than max_future_s ahead is refused
+        t0 = time.time_ns() - 300 * 5_000_000 - 1_000_000_000
         sent = 0
         for k in range(300):
             # attitudes from tiny to absurd (up to 90 deg off target), and malformed ones
