@@ -59,6 +59,11 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
             q = ref.propagate((t - T0) * 1e-9, w[k])
             if q is not None:
                 expected[t] = (q, covariance_in_reference_axes(q, ref.attitude_covariance_rad2))
+            if (k + 1) % 100 == 0:
+                # paced in bursts of 100: the estimator's gyro queue is 500 deep by design
+                # (a longer burst would drop samples before the node sees them)
+                ros.wait(lambda t=t: any(convert.stamp_to_ns(m.header.stamp) == t for m in att),
+                         30.0, f'the attitude of gyro sample {k}')
         ros.wait(lambda: any(convert.stamp_to_ns(m.header.stamp) == T0 + (n - 1) * DT
                              for m in cov), 30.0, 'the last covariance')
         # after the last update and its re-propagation the outputs depend on the stamps only
