@@ -1,5 +1,6 @@
 """attitude_propagator with ``method: mekf``: the node's attitude and covariance topics equal
 the core MEKF fed with the same stamps, in a real node process over Fast DDS."""
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
@@ -31,15 +32,16 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
     node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
     try:
         att, cov = [], []
-        ros.node.create_subscription(QuaternionStamped, '/lct/attitude', att.append, STREAM_QOS)
-        ros.node.create_subscription(PoseWithCovarianceStamped, '/lct/attitude_covariance',
-                                     cov.append, STREAM_QOS)
+        sub_att = ros.node.create_subscription(QuaternionStamped, '/lct/attitude', att.append,
+                                               STREAM_QOS)
+        sub_cov = ros.node.create_subscription(PoseWithCovarianceStamped,
+                                               '/lct/attitude_covariance', cov.append, STREAM_QOS)
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
         pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
         ros.wait_matched(pub_adcs, 1, 30.0)
         ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait(lambda: ros.node.count_publishers('/lct/attitude_covariance') >= 1, 30.0,
-                 'covariance publisher')
+        ros.wait(lambda: sub_att.get_publisher_count() >= 1 and sub_cov.get_publisher_count() >= 1,
+                 30.0, 'attitude and covariance publishers matched')
         rng = np.random.default_rng(0)
         rate = np.array([0.01, -0.02, 0.015])
         n = 700
@@ -50,9 +52,19 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
                               adcs_noise_rad=0.0005 * DEG, adcs_latency_s=latency,
                               initial_bias_sigma_rad_s=0.5 * DEG))
         expected = {}
+        # the two topics are separate streams: the first update goes first and is seen by the
+        # node (its diagnostics count it) before any gyro sample, as the reference has it
+        ros.subscribe(DiagnosticArray, '/diagnostics')
+        pub_adcs.publish(convert.quaternion_stamped(T0, adcs[0], 'hexapod'))
+        ref.update(0.0, adcs[0])
+
+        def adcs_seen():
+            st = ros.diagnostics('attitude_propagator')
+            return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= 1
+        ros.wait(adcs_seen, 15.0, 'the first ADCS update counted by the node')
         for k in range(n):
             t = T0 + k * DT
-            if k in adcs:
+            if k in adcs and k > 0:
                 pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
                 ref.update((t - T0) * 1e-9, adcs[k])
             pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
