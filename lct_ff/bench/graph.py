@@ -151,6 +151,9 @@ class BenchGraph:
     :meth:`kill` / :meth:`start` to restart one node mid-run.
     """
 
+    #: seconds a node has after SIGINT before it is killed (and reported as killed)
+    stop_timeout_s = 10.0
+
     def __init__(self, opts: BenchOptions):
         apply_safe_defaults()
         self.opts = opts
@@ -349,7 +352,7 @@ class BenchGraph:
             from lct_ff.nodes.runner import pin_process
             pin_process(self._own_mask)
             self._own_mask = None
-        self.exit_codes = _stop(list(self.procs.items()), self._logs)
+        self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
         for key in self._hooks_started:
             try:
                 self.hook_stats[key] = self.opts.hooks[key].stop()

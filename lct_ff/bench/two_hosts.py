@@ -66,6 +66,10 @@ def _split_graph_class():
         """A bench graph whose nodes start on the host given by ``host_of`` (a command
         prefix and the environment additions of each host)."""
 
+        #: a node stopping across the veth had not exited 10 s after SIGINT in 1 of about 5
+        #: quiet runs (cause not established); it gets longer before it is killed
+        stop_timeout_s = 30.0
+
         def __init__(self, opts, host_of: dict, prefix: dict, env_add: dict):
             super().__init__(opts)
             self.host_of, self.prefix, self.env_add = host_of, prefix, env_add
