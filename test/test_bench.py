@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from ros_helpers import wakeup_limit_in_force_us
 
-from lct_ff.bench import BenchGraph, BenchOptions, format_summary, run_bench
-from lct_ff.core.quaternion import pointing_error_angle
+from lct_ff.bench import BenchGraph, BenchOptions, format_summary, offline_reference, run_bench
+from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.nodes import convert
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -139,15 +139,22 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
         first_ns = convert.stamp_to_ns(new[0].header.stamp)
         assert first_ns >= after_kill.min(), \
             'restarted propagator estimated before any ADCS update'
-        # and it is reset at the updates: the estimate stamped at an update is that update
-        # (n = 0 of Eq 6-7), for every update the monitor saw after the restart
+        # and it is reset at the updates: after the restart its estimates are the offline
+        # twin's (the batch propagation reset at every ADCS sample, same seed and samples).
+        # The only estimates that may differ are those the gyro published before an update of
+        # an earlier stamp reached the propagator (the two streams have no order between them,
+        # test_error_matches_offline_simulation_of_same_scenario_and_seed): they are on the
+        # previous arc, at most one second of gyro-only drift away
         t_new, q_new = convert.quaternion_batch(new)
-        at_update = np.isin(t_new, t_adcs)
-        assert at_update.sum() >= 1, (f'no estimate at an ADCS update after the restart '
-                                      f'({t_new.size} estimates, {after_kill.size} updates)')
-        idx = np.searchsorted(t_adcs, t_new[at_update])
-        np.testing.assert_allclose(np.abs(np.sum(q_new[at_update] * q_adcs[idx], axis=1)),
-                                   1.0, atol=1e-12)
+        off = offline_reference(g.params, (0.0, (t_new.max() - g.epoch_ns) * 1e-9))
+        common, i_new, i_off = np.intersect1d(t_new, g.epoch_ns + np.asarray(off['t_ns']),
+                                              return_indices=True)
+        assert common.size >= 0.95 * t_new.size, (common.size, t_new.size)
+        ang = quat_angle(q_new[i_new], off['q'][i_off])
+        updates = after_kill[after_kill <= common.max()]
+        n_diff = int(np.sum(ang > 1e-9))
+        assert n_diff <= updates.size, (n_diff, updates.size, np.degrees(ang.max()))
+        assert np.degrees(ang.max()) < 0.1
         # and its estimates after the restart are as accurate as before (vs the reference)
         t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
         common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)
