@@ -189,3 +189,31 @@ def test_a_writer_opening_the_port_does_not_flush_the_readers_input(pty_port):
         assert [f.seq for f in fr.FrameDecoder().feed(queued)] == [0, 1, 2, 3, 4]
     finally:
         writer.close()
+
+
+def test_wait_rx_wakes_when_a_frame_lands_and_not_before(pty_port, link):
+    """The gyro driver's DataTicker blocks in wait_rx: it must return as soon as the reader
+    queued a frame (well before its timeout), and time out while nothing arrives."""
+    link.drain()
+    link.wait_rx(0.0)                                   # clear what start-up left
+    assert link.wait_rx(0.05) is False                  # nothing sent: the timeout
+    pty_port.write(_gyro(1))
+    assert link.wait_rx(5.0) is True                    # True: woken by the frame, not timed out
+    assert [f.seq for _, f in link.drain()] == [1]
+    assert link.wait_rx(0.05) is False                  # drained: nothing new
+    # a frame queued between a wake-up and the drain is not lost: the flag is set again
+    pty_port.write(_gyro(2))
+    assert _wait(lambda: link.stats()['rx_frames'] >= 2)
+    assert link.wait_rx(0.0) is True
+    assert [f.seq for _, f in link.drain()] == [2]
+
+
+def test_close_releases_a_consumer_blocked_in_wait_rx(pty_port):
+    lk = TerminalLink(LinkConfig(str(pty_port.link_path), backoff=FAST))
+    assert _wait(lambda: lk.connected)
+    import threading
+    done = threading.Event()
+    t = threading.Thread(target=lambda: (lk.wait_rx(30.0), done.set()), daemon=True)
+    t.start()
+    lk.close()
+    assert done.wait(5.0), 'wait_rx still blocked 5 s after close()'

@@ -140,6 +140,12 @@ class SerialGyroBackend:
         self.samples += len(out)
         return out
 
+    def wait_for_data(self, timeout_s: float) -> bool:
+        """Block until the link received frames (True) or ``timeout_s`` (s) passes; then
+        :meth:`poll`. Lets a consumer publish each sample as it lands instead of on a timer
+        whose phase is unrelated to the MCU's sampling."""
+        return self.link.wait_rx(timeout_s)
+
     def start(self, now_s: float) -> None:
         """The consumer starts now (host time, s): samples taken before are discarded."""
         self.started_at_s = float(now_s)

@@ -141,6 +141,7 @@ class TerminalLink:
         self._queue: deque = deque()
         self._max_queue = int(max_queue)
         self._stop = threading.Event()
+        self._rx_event = threading.Event()      # set by the reader thread when frames land
         self.decoder = fr.FrameDecoder()
         self.sequence = fr.SequenceTracker()
         self._tx_seq: dict[int, int] = {}
@@ -221,6 +222,7 @@ class TerminalLink:
     def close(self) -> None:
         """Stop the reader and close the port (idempotent)."""
         self._stop.set()
+        self._rx_event.set()                 # a consumer blocked in wait_rx returns
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         with self._lock:
@@ -270,6 +272,18 @@ class TerminalLink:
                     self._queue.popleft()
                     self._counts['rx_queue_dropped'] += 1
                 self._queue.append((t_rx, frame))
+        if got:
+            self._rx_event.set()
+
+    def wait_rx(self, timeout_s: float) -> bool:
+        """Block until frames were queued since the last call (True) or ``timeout_s`` passes.
+
+        For one consumer that then calls :meth:`drain`: the flag is cleared before the drain,
+        so a frame queued in between sets it again and the next wait returns at once.
+        """
+        got = self._rx_event.wait(timeout_s)
+        self._rx_event.clear()
+        return got
 
     def drain(self) -> list[tuple[float, fr.Frame]]:
         """All frames received since the last call, as ``(t_rx_s, frame)`` in arrival order."""

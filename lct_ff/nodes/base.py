@@ -545,6 +545,50 @@ class GridTicker:
         self._thread.join(timeout_s)
 
 
+#: a DataTicker's callback also runs after this long without data (s): the link's state
+DATA_TICKER_TIMEOUT_S = 0.05
+
+
+class DataTicker:
+    """Call ``callback()`` as soon as ``wait_for_data(timeout_s)`` reports new input.
+
+    The ticker of a source whose samples arrive on their own clock (the serial gyro: the
+    MCU samples on its crystal, the link's reader thread queues each frame as it lands). A
+    grid timer at the nominal rate would sit between the frame and its publication for up
+    to one period (uniform: 2.5 ms mean, 5 ms worst at 200 Hz) because the two clocks have an
+    arbitrary phase; this thread instead wakes when the reader thread signals a frame. With no
+    data for ``timeout_s`` the callback still runs (diagnostics, the link's fault state). The
+    callback runs through the node's callback guard, as :class:`GridTicker`'s does.
+    """
+
+    def __init__(self, node, wait_for_data, callback, timeout_s: float):
+        import threading
+        self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
+                                 TIMER_NARGS)
+        self._wait = wait_for_data
+        self.timeout_s = float(timeout_s)
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}-data',
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            self._wait(self.timeout_s)
+            if self._stop:
+                break
+            try:
+                self._callback()
+            except Exception:             # re-raised by the guard only after shutdown
+                break
+
+    def cancel(self) -> None:
+        self._stop = True
+
+    def join(self, timeout_s: float = 1.0) -> None:
+        self._thread.join(timeout_s)
+
+
 # --------------------------------------------------------------------------------------------
 # hand-off: a sample goes down the chain before the publisher does anything else
 # --------------------------------------------------------------------------------------------
@@ -620,7 +664,12 @@ class EpochSource:
         self.prepare_backend()
         self.epoch_ns = epoch_ns
         self._stop_timer()
-        self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
+        wait = getattr(self.backend, 'wait_for_data', None)
+        if wait is not None and not self.get_parameter('use_sim_time').value:
+            # samples on the device's own clock: publish each as it arrives (DataTicker)
+            self.timer = DataTicker(self, wait, self.on_tick, DATA_TICKER_TIMEOUT_S)
+        else:
+            self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
         self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
 
     def prepare_backend(self) -> None:
@@ -661,7 +710,7 @@ class EpochSource:
         return OK, 'publishing', values
 
     def _stop_timer(self) -> None:
-        if isinstance(self.timer, GridTicker):
+        if isinstance(self.timer, (GridTicker, DataTicker)):
             self.timer.cancel()
             self.timer.join()
         elif self.timer is not None:

@@ -66,6 +66,10 @@ class _NodeGyroBackend:
             self.inner.start(now_ns / NS_PER_S)
         return self.inner.poll(now_ns / NS_PER_S)
 
+    def wait_for_data(self, timeout_s: float) -> bool:
+        """The node's ticker waits here (:class:`lct_ff.nodes.base.DataTicker`)."""
+        return self.inner.wait_for_data(timeout_s)
+
     def diagnostics(self) -> dict:
         return _flat(self.inner.diagnostics())
 

@@ -4,6 +4,7 @@ Callback lock
 -------------
 A node process runs callbacks on two kinds of thread: the executor's (subscriptions, timers,
 services) and, for a source node on wall-clock time, its :class:`~lct_ff.nodes.base.GridTicker`
+(or, for a device on its own clock, :class:`~lct_ff.nodes.base.DataTicker`)
 thread. :data:`CALLBACK_LOCK` (re-entrant, process-wide) is held around every callback of
 both kinds, so node state (an estimator, a backend, counters) is never touched by two threads
 at once. Uncontended it costs ~0.1 µs.
