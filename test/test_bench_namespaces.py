@@ -80,3 +80,24 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
         assert chain == {k: 0 for k in chain}
         assert s['rejected'] == {k: 0 for k in s['rejected']}, (ns, s['rejected'])
         assert s['rmse_alpha_deg'] == pytest.approx(s['rmse_alpha_offline_deg'], rel=0.01)
+
+
+@pytest.mark.timeout(200)
+def test_a_stray_publisher_on_the_graphs_topics_is_named(tmp_path):
+    """A node outside the graph that publishes one of its topics (a second bench in the same
+    namespace, a node left running) is found when the graph forms, named in the summary
+    (``foreign_publishers``) and warned about: its samples would mix with the run's."""
+    from geometry_msgs.msg import QuaternionStamped
+
+    from lct_ff.bench import BenchGraph, BenchOptions
+    ros = RosTestContext('stray_adcs')
+    try:
+        ros.publisher(QuaternionStamped, '/stray_check/adcs/attitude')
+        opts = BenchOptions(duration_s=5.0, namespace='stray_check', run_dir=tmp_path,
+                            quiet=True)
+        with BenchGraph(opts) as g:
+            pass                                   # formed: checked once already
+        assert g.foreign == {'/adcs/attitude': {'/stray_adcs'}}
+        assert set(g.exit_codes.values()) == {0}
+    finally:
+        ros.close()

@@ -35,7 +35,15 @@ def test_estimation_error_is_comparable_to_the_simulated_bench(summary):
     # 0.021-0.025 deg against 0.018 deg offline, 0.037 deg on a loaded machine. A broken
     # propagation would sit near the 1 Hz hold error (degrees); 2.5x keeps room for the load
     assert h['rmse_alpha_samples'] >= 0.8 * 200 * DURATION_S
-    assert 0.5 * off < h['rmse_alpha_deg_vs_motion'] < 2.5 * off, (h, off)
+    # a publisher of the graph's topics from outside it would feed the nodes a second stream
+    assert summary['foreign_publishers'] == {}
+    prop = summary['nodes']['attitude_propagator']['values']
+    why = {k: v for k, v in h.items() if k != 'emulators'}
+    why.update({k: prop.get(k) for k in ('resets', 'gyro_gaps', 'gyro_gap_max_s', 'rejected',
+                                         'count/adcs/attitude', 'count/gyro/rate')})
+    why['gyro_driver'] = {k: v for k, v in summary['nodes']['gyro_driver']['values'].items()
+                          if k.startswith(('discarded', 'held', 'disconnect', 'rx_', 'seq'))}
+    assert 0.5 * off < h['rmse_alpha_deg_vs_motion'] < 2.5 * off, (why, off)
 
 
 def test_gyro_stamps_are_the_true_sample_times(summary):

@@ -214,6 +214,7 @@ class BenchGraph:
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
         self.epoch_ns = self.end_ns = None
+        self.foreign: dict[str, set] = {}
         self.hook_stats: dict = {}
         self._hooks_started: list = []
         _log(self.opts, f'bench: run dir {self.run_dir}; '
@@ -281,6 +282,43 @@ class BenchGraph:
             raise LctFfError(f'the graph did not form within {timeout_s:g} s; (publishers, '
                              f'subscribers) per topic: {state}')
         _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
+        self.check_foreign_publishers()
+
+    def foreign_publishers(self) -> dict[str, list[str]]:
+        """Publishers of the graph's own topics that are not the graph's nodes.
+
+        ``{topic: ['/ns/node', ...]}``: another graph on this ROS domain (a second bench in
+        the same namespace, a node left running), whose samples the nodes and the monitor
+        would take as this graph's. Topics no node of the graph publishes (a target set by
+        hand) are not checked; a fault hook's injector is not a foreign publisher.
+        """
+        node = self.monitor.node
+        names = {spec.name for spec in self.opts.specs}
+        ns = self.opts.namespace
+        allowed = {node.get_name()}          # the bench process itself (fault injectors)
+        out = {}
+        for t, (pubs, _subs) in graph_endpoints(names).items():
+            if not pubs:
+                continue
+            others = sorted(
+                f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                for i in node.get_publishers_info_by_topic(t.lstrip('/'))
+                if not (i.node_namespace == ns and i.node_name in names | allowed))
+            if others:
+                out[t] = others
+        return out
+
+    def check_foreign_publishers(self) -> None:
+        """Record (``self.foreign``) and report publishers of the graph's topics from outside."""
+        found = self.foreign_publishers()
+        for t, who in found.items():
+            self.foreign.setdefault(t, set()).update(who)
+        if found:
+            import sys
+            print(f'bench: WARNING: other publishers on this graph\'s topics (ROS_DOMAIN_ID '
+                  f'{self.env.get("ROS_DOMAIN_ID", "0")}, namespace {self.opts.namespace}): '
+                  f'{found}; their samples mix with this run\'s. Stop them, or run with '
+                  f'--namespace or another ROS_DOMAIN_ID', file=sys.stderr)
 
     def set_epoch(self, t_ns: int) -> None:
         """Give the sources their common epoch (a whole millisecond at or after ``t_ns``)."""
@@ -396,6 +434,7 @@ class BenchGraph:
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
         self.drain()
+        self.check_foreign_publishers()      # one that joined during the run
         return cpu
 
     def drain(self, timeout_s: float = 4.0) -> None:

@@ -28,6 +28,9 @@ def format_summary(s: dict) -> str:
         age = f'{lat["median"]:.2f}/{lat["p99"]:.2f}' if lat else '-'
         lines.append(f'{topic:<18} {nominal:>10} {e["rate_hz"]:>9.2f} {e["count"]:>7} '
                      f'{e.get("lost", "-")!s:>5} {e["duplicates"]:>4} {age:>16}')
+    for topic, who in (s.get('foreign_publishers') or {}).items():
+        lines.append(f'WARNING: {topic} also published by {", ".join(who)} (not this graph): '
+                     f'its figures mix two graphs')
     lines += ['', 'lost between nodes: ' + ', '.join(
         f'{k}: {v}' for k, v in s['chain_lost'].items())]
     rmse = s.get('rmse_alpha_deg')
