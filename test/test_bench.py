@@ -141,20 +141,33 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
             'restarted propagator estimated before any ADCS update'
         # and it is reset at the updates: after the restart its estimates are the offline
         # twin's (the batch propagation reset at every ADCS sample, same seed and samples).
-        # The only estimates that may differ are those the gyro published before an update of
-        # an earlier stamp reached the propagator (the two streams have no order between them,
-        # test_error_matches_offline_simulation_of_same_scenario_and_seed): they are on the
-        # previous arc, at most one second of gyro-only drift away
+        # It publishes nothing on the arc it was restarted in (it never received that arc's
+        # first samples: skipped_partial_arc), so its first arc starts at most gyro_max_gap_s
+        # (50 ms) before its first sample; that arc's first step takes the first sample's rate
+        # instead of the one before it: off by at most |dω/dt| * gap² (0.4 deg/s² in the HIL
+        # scenario: 1e-3 deg). Later, the only estimates that may differ are those the gyro
+        # published before an update of an earlier stamp reached the propagator (the two
+        # streams have no order between them, test_error_matches_offline_simulation_...): at
+        # most one per update, on the previous arc, one second of gyro-only drift away
         t_new, q_new = convert.quaternion_batch(new)
         off = offline_reference(g.params, (0.0, (t_new.max() - g.epoch_ns) * 1e-9))
         common, i_new, i_off = np.intersect1d(t_new, g.epoch_ns + np.asarray(off['t_ns']),
                                               return_indices=True)
         assert common.size >= 0.95 * t_new.size, (common.size, t_new.size)
-        ang = quat_angle(q_new[i_new], off['q'][i_off])
-        updates = after_kill[after_kill <= common.max()]
-        n_diff = int(np.sum(ang > 1e-9))
-        assert n_diff <= updates.size, (n_diff, updates.size, np.degrees(ang.max()))
-        assert np.degrees(ang.max()) < 0.1
+        ang_deg = np.degrees(quat_angle(q_new[i_new], off['q'][i_off]))
+        later = after_kill[after_kill > first_ns]
+        assert later.size, 'no ADCS update after the first estimate of the restarted node'
+        first_arc = common < later[0]
+        assert ang_deg[first_arc].max() < 1e-3, ang_deg[first_arc].max()
+        rest = ang_deg[~first_arc]
+        n_diff = int(np.sum(rest > np.degrees(1e-9)))
+        updates = later[later <= common.max()]
+        diag = {kv.key: kv.value for kv in g.monitor.diagnostics['attitude_propagator'].values}
+        t_rest = (common[~first_arc] - g.epoch_ns) * 1e-9
+        assert n_diff <= updates.size, (
+            n_diff, updates.size, rest.max(), 'differing from', t_rest[rest > 1e-7].min(),
+            'to', t_rest[rest > 1e-7].max(), 'updates', (updates - g.epoch_ns) * 1e-9, diag)
+        assert rest.max() < 0.1
         # and its estimates after the restart are as accurate as before (vs the reference)
         t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
         common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)

@@ -167,3 +167,32 @@ def test_stale_input_is_ignored_and_counted():
 def test_bad_input_raises_named_errors(call, match):
     with pytest.raises(LctFfError, match=match):
         call()
+
+
+@pytest.mark.parametrize('first_sample_after_update_s, complete', [
+    (-0.2, True),       # the stream was running before the update
+    (0.0, True),        # a sample at the update itself
+    (0.03, True),       # within gap_s: the first step takes the first sample's rate (batch too)
+    (0.2, False),       # joined 0.2 s into the arc: the samples since the update are missing
+])
+def test_an_arc_joined_in_its_middle_is_not_complete(first_sample_after_update_s, complete):
+    p = QuaternionPropagator(history_s=2.0, gap_s=0.05)
+    w = np.array([0.0, 0.0, 0.1])
+    t0 = 10.0 + first_sample_after_update_s
+    p.propagate(t0, w)
+    p.reset(10.0, [0.0, 0.0, 0.0, 1.0])
+    assert p.arc_complete is complete
+    p.propagate(t0 + 0.005, w)
+    assert p.arc_complete is complete
+    # the next update finds the stream running: complete whatever the first arc was
+    p.reset(11.0, [0.0, 0.0, 0.0, 1.0])
+    assert p.arc_complete
+
+
+def test_no_arc_before_the_first_update_or_sample():
+    p = QuaternionPropagator()
+    assert not p.arc_complete
+    p.reset(1.0, [0.0, 0.0, 0.0, 1.0])
+    assert not p.arc_complete           # no sample yet: nothing taken from this arc
+    p.propagate(1.0, [0.0, 0.0, 0.0])
+    assert p.arc_complete

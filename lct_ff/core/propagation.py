@@ -247,6 +247,12 @@ class QuaternionPropagator:
     Counters: ``stale_samples`` (gyro samples older than the current state, ignored),
     ``stale_resets`` (updates older than the previous update, ignored), ``replayed_samples``,
     ``gaps``.
+
+    ``arc_complete`` tells whether the propagator holds the gyro stream from the current
+    update on: False when its first sample came more than ``gap_s`` after the update (a node
+    started, or restarted, in the middle of an arc). Such an arc starts with one step across
+    samples it never received. (Within ``gap_s`` the first step uses the first sample's rate,
+    as the batch form does for the first sample of a stream.)
     """
 
     def __init__(self, history_s: float = 2.0, gap_s: float = 0.05):
@@ -268,6 +274,7 @@ class QuaternionPropagator:
         self.stale_samples = 0
         self.stale_resets = 0
         self.replayed_samples = 0
+        self._first_sample_t = None  # time (s) of the first gyro sample this instance took
 
     @property
     def ready(self) -> bool:
@@ -286,6 +293,12 @@ class QuaternionPropagator:
     @property
     def reset_time_s(self) -> float | None:
         return self._t_reset
+
+    @property
+    def arc_complete(self) -> bool:
+        """True when the gyro stream was taken from (near) the current update on (see above)."""
+        return (self._t_reset is not None and self._first_sample_t is not None
+                and self._first_sample_t <= self._t_reset + self.gap_s)
 
     @property
     def time_since_reset_s(self) -> float | None:
@@ -331,6 +344,8 @@ class QuaternionPropagator:
             self.stale_samples += 1
             return self.attitude
         self._hist.append((t, w))
+        if self._first_sample_t is None:
+            self._first_sample_t = t
         while len(self._hist) > 1 and self._hist[0][0] < t - self.history_s:
             self._dropped = self._hist.popleft()[1]
         if self._q is None:

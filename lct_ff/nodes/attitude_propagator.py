@@ -22,6 +22,10 @@ Arrival order does not change the estimate: the propagator keeps the last
 and re-propagates the samples stamped after it (an ADCS message delayed by latency, or overtaken
 by a gyro sample, still resets at its own sample time). Samples stamped before the last reset
 that arrive after it are not published (they belong to an older propagation arc; counted).
+Nor are the estimates of an arc the node joined in its middle (its first gyro sample more than
+``gyro_max_gap_s`` after the update: started or restarted inside the arc, so the samples since
+the update were never received; ``skipped_partial_arc``): the first estimate after a start is
+on the first complete arc.
 An update that arrives *before* the gyro samples preceding its stamp waits until the gyro
 stream reaches its stamp, so every sample is propagated on the arc its stamp belongs to and the
 output equals the offline batch propagation whatever the arrival order.
@@ -130,7 +134,7 @@ class AttitudePropagatorNode(LctNode):
         self.adcs_frame = frame_of(self.params['adcs_frame_id'])
         self.gyro_frame = frame_of(self.params['gyro_frame_id'])
         self._new_arc()
-        self.resets = self.gyro_gaps = self.skipped_old = 0
+        self.resets = self.gyro_gaps = self.skipped_old = self.skipped_partial = 0
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
         self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
@@ -150,7 +154,8 @@ class AttitudePropagatorNode(LctNode):
         """Start from nothing: at start-up, and when a stamp gate re-synchronised (the state
         was built on a time line the inputs no longer follow); the next ADCS update resets."""
         if self.method == 'quaternion':
-            self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'])
+            self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'],
+                                                  gap_s=self.params['gyro_max_gap_s'])
         elif self.method == 'mekf':
             self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
         else:
@@ -191,7 +196,8 @@ class AttitudePropagatorNode(LctNode):
             # the first update arrived after gyro samples of its own time or later: publish
             # the estimate at the newest of them (the replayed state, or the extrapolation)
             if self.method == 'quaternion':
-                self._publish(self.last_gyro_ns, self.estimator.attitude)
+                if self.estimator.arc_complete:
+                    self._publish(self.last_gyro_ns, self.estimator.attitude)
             else:
                 self._publish(self.last_gyro_ns,
                               self.estimator.estimate(self.time.s(self.last_gyro_ns)))
@@ -226,6 +232,12 @@ class AttitudePropagatorNode(LctNode):
         if self.method in ('quaternion', 'mekf'):
             # before the first ADCS update this only holds the rate (returns None)
             q = self.estimator.propagate(t_s, omega)
+            if q is not None and self.method == 'quaternion' and not self.estimator.arc_complete:
+                # started inside this arc: its first step spans gyro samples never received,
+                # so it is not the propagation of these stamps; the next update starts a
+                # complete one (a restart, or a new arc after a stamp-gate resync)
+                self.skipped_partial += 1
+                return
         else:
             q = self.estimator.estimate(t_s) if self.reset_ns is not None else None
         if q is not None:
@@ -258,6 +270,7 @@ class AttitudePropagatorNode(LctNode):
                   'replayed': getattr(self.estimator, 'replayed_samples', 0),
                   'gyro_gaps': self.gyro_gaps, 'gyro_gap_max_s': self.max_gap_s,
                   'skipped_before_reset': self.skipped_old,
+                  'skipped_partial_arc': self.skipped_partial,
                   'age_s/adcs': 'none' if age is None else age}
         if self.method == 'mekf':
             e = self.estimator
