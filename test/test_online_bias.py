@@ -200,14 +200,41 @@ def test_batch_agrees_with_per_sample(mode):
         assert REJECT_RATE_CHANGE in track.reason and REJECT_FIRST == track.reason[0]
 
 
-def test_bias_at_uses_update_from_its_time_on():
+def test_bias_at_uses_update_after_its_time():
     t_g, w_g, t_a, q_a = record(duration_s=3.0)
     track = estimate_bias_batch(t_g, w_g, t_a, q_a, OnlineBiasConfig(mode='online'))
-    b = track.bias_at([0.5, 0.999, 1.0, 2.5])
+    b = track.bias_at([0.5, 0.999, 1.0, 1.005, 2.0, 2.5])
     np.testing.assert_array_equal(b[0], np.zeros(3))
     np.testing.assert_array_equal(b[1], np.zeros(3))
-    np.testing.assert_array_equal(b[2], track.bias_rad_s[0])
-    np.testing.assert_array_equal(b[3], track.bias_rad_s[1])
+    np.testing.assert_array_equal(b[2], np.zeros(3))     # the sample at t_k completes it
+    np.testing.assert_array_equal(b[3], track.bias_rad_s[0])
+    np.testing.assert_array_equal(b[4], track.bias_rad_s[0])
+    np.testing.assert_array_equal(b[5], track.bias_rad_s[1])
+
+
+@pytest.mark.parametrize('adcs_first', [True, False])
+def test_corrected_rates_do_not_depend_on_arrival_order(adcs_first):
+    """As the calibrator node does: correct with the bias known before the sample, then add
+    it (the other order gives the update's bias to the sample at t_k only when the update came
+    first). Whether the update at t_k arrived before the gyro sample of t_k (and waited for it)
+    or after, every corrected rate equals the batch's ``w + bias_at(t)`` exactly."""
+    t_g, w_g, t_a, q_a = record(duration_s=12.0, noise_deg_s=0.2, seed=2)
+    cfg = OnlineBiasConfig(mode='online', window_updates=3)
+    est, ia, got = OnlineBiasEstimator(cfg), 0, []
+    for tg, wg in zip(t_g, w_g):
+        while adcs_first and ia < len(t_a) and t_a[ia] <= tg:
+            est.on_adcs(t_a[ia], q_a[ia])
+            ia += 1
+        got.append(est.correct(wg))
+        est.add_gyro(tg, wg)
+        while not adcs_first and ia < len(t_a) and t_a[ia] <= tg:
+            est.on_adcs(t_a[ia], q_a[ia])
+            ia += 1
+    track = estimate_bias_batch(t_g, w_g, t_a, q_a, cfg)
+    assert track.accepted.sum() >= 8
+    # 1e-15: the two forms sum the same numbers in another order (a bias one interval off
+    # would differ by the bias change, ~1e-4 rad/s here)
+    np.testing.assert_allclose(np.array(got), w_g + track.bias_at(t_g), rtol=0, atol=1e-15)
     assert quat_angle(q_a[0], q_a[0]) == 0.0
 
 

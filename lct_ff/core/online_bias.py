@@ -374,11 +374,16 @@ class BiasTrack:
     initial_bias_rad_s: np.ndarray
 
     def bias_at(self, t_s) -> np.ndarray:
-        """Bias in effect at each time ``t_s`` (s): the latest update with ``t_k <= t``."""
+        """Bias in effect at each time ``t_s`` (s): that of the latest update with ``t_k < t``.
+
+        The estimate of the interval ending at ``t_k`` needs the gyro sample at ``t_k``, so it
+        corrects the samples *after* ``t_k``: a node then publishes each sample corrected with
+        the bias known before it, whichever of the two streams reached it first.
+        """
         t = np.asarray(t_s, dtype=float)
         if not np.all(np.isfinite(t)):
             raise LctFfError('bias_at: t_s must be finite')
-        i = np.searchsorted(self.t_update_s, t, side='right') - 1
+        i = np.searchsorted(self.t_update_s, t, side='left') - 1
         table = np.vstack([self.initial_bias_rad_s[None, :], self.bias_rad_s])
         return table[i + 1]
 

@@ -220,8 +220,11 @@ class GyroCalibratorNode(LctNode):
             return
         t_ns, omega_raw = got
         omega_cal = self.calibration.apply(omega_raw)
-        new_bias = self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
+        # corrected with the bias known before this sample: an update it completes (one that
+        # arrived first and waited for it) corrects the next samples, as when the sample
+        # arrives first (OnlineBiasTrack.bias_at)
         omega_body = self.estimator.correct(omega_cal)
+        new_bias = self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
         hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.GYRO_RATE, t_ns)
