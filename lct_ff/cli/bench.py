@@ -76,6 +76,27 @@ def register(subparsers) -> None:
     p.add_argument('--no-ff-off-run', action='store_true',
                    help='skip the paired run with the feed-forward off (by default the same '
                         'scenario and seed run a second time without compensation)')
+    acq = p.add_argument_group(
+        'acquisition through the live graph (--acquire)',
+        'the search pattern with the feed-forward superposed, through the live nodes and the '
+        'optical head emulator, trial after trial; reports the acquisition probability and the '
+        'time to acquire beside lct-ff acquire for the same FOU, pattern, seed and trials')
+    acq.add_argument('--acquire', action='store_true',
+                     help='run acquisition trials instead of the pointing scenario')
+    acq.add_argument('--trials', type=int, default=None, metavar='N',
+                     help='acquisition trials (default 20; each about one pattern period)')
+    acq.add_argument('--fou-deg', type=float, default=None, metavar='F',
+                     help='field of uncertainty half-angle, deg (default 0.1: a 3.2 s spiral)')
+    acq.add_argument('--pattern', choices=('spiral', 'grid'), default=None,
+                     help='search pattern (default spiral)')
+    acq.add_argument('--seed', type=int, default=None, metavar='S',
+                     help="the trials' draws (beacon offset, body drift), as lct-ff acquire "
+                          '--seed (default 0)')
+    acq.add_argument('--drift', choices=('sinusoid', 'constant'), default=None,
+                     help='body drift model, as lct-ff acquire --drift (default sinusoid)')
+    acq.add_argument('--trial-periods', type=int, default=None, metavar='K',
+                     help='pattern periods per trial window (default 1: the horizon of '
+                          "lct-ff acquire's p_acquire)")
     p.add_argument('--static', action='store_true',
                    help='a static recording for lct-ff allan: the platform holds still '
                         '(scenario hold) and the bag keeps /gyro/rate_raw; give --duration '
@@ -98,8 +119,37 @@ def default_run_dir(namespace: str, now_s: float | None = None,
     return path
 
 
+#: options that only --acquire takes, and options --acquire cannot take
+ACQUIRE_ONLY = ('trials', 'fou_deg', 'pattern', 'seed', 'drift', 'trial_periods')
+NOT_WITH_ACQUIRE = {'duration': '--duration (the trials set the run length)',
+                    'ff_off': '--ff-off (the trials run the pattern with the feed-forward)',
+                    'no_ff_off_run': '--no-ff-off-run (there is no paired run)',
+                    'hil_emulated': '--hil-emulated (the trials need the simulated sources)',
+                    'static': '--static'}
+
+
+def _acquire_options(args):
+    """The :class:`lct_ff.bench.acquisition.AcquireOptions` of the arguments, or None."""
+    if not args.acquire:
+        given = [f'--{k.replace("_", "-")}' for k in ACQUIRE_ONLY
+                 if getattr(args, k, None) is not None]
+        if given:
+            raise LctFfError(f'{", ".join(given)} only with --acquire')
+        return None
+    bad = [text for k, text in NOT_WITH_ACQUIRE.items() if getattr(args, k, None)]
+    if bad:
+        raise LctFfError(f'--acquire cannot be combined with {", ".join(bad)}')
+    from lct_ff.bench.acquisition import AcquireOptions
+    kw = {'n_trials': args.trials, 'seed': args.seed, 'fou_half_angle_deg': args.fou_deg,
+          'pattern': args.pattern, 'drift_model': args.drift,
+          'trial_periods': args.trial_periods}
+    return AcquireOptions(**{k: v for k, v in kw.items() if v is not None},
+                          offline=not args.no_offline)
+
+
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
+    acquire = _acquire_options(args)
     from lct_ff.nodes.base import normalize_namespace
     namespace = normalize_namespace(args.namespace)
     run_dir = args.run_dir or default_run_dir(namespace)
@@ -126,6 +176,18 @@ def run(args) -> int:
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides, namespace=namespace,
                         startup_timeout_s=args.startup_timeout)
+    if acquire is not None:
+        from lct_ff.bench.acquisition import format_acquisition, run_acquire_bench
+        summary = run_acquire_bench(opts, acquire)
+        print(format_summary(summary))
+        print(format_acquisition(summary['acquisition']))
+        if bag is not None:
+            print(f'bag: {bag}')
+        if args.json is not None:
+            write_json(summary, args.json)
+            print(f'summary written to {args.json}')
+        print(f'run written to {run_dir}')
+        return 0
     from lct_ff.bench.pointing import PointingHook, format_pointing, merge_ff_off
 
     def hooks(compensate: bool) -> dict:

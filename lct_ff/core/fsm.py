@@ -685,7 +685,8 @@ class FsmFeedForward:
     pattern : object with ``offset_rad(t_s) -> (N, 2)`` or None
         Search pattern (ex-aperture, FSM frame); None for pure compensation (hold/track).
     t_start_s : float, optional
-        Pattern time origin; default the time of the first step.
+        Pattern time origin; default the time of the first step. Before it the pattern offset
+        is zero (the pattern has not started).
     compensate : bool
         Add the feed-forward compensation (True) or run the bare pattern (False).
     """
@@ -723,7 +724,9 @@ class FsmFeedForward:
         self.t_start_s = self._t_start_arg
 
     def _pattern(self, t_s: float) -> np.ndarray:
-        if self.pattern is None or self.t_start_s is None:
+        # before its start (a start set ahead, e.g. the next acquisition trial) the pattern
+        # holds its origin: the centre of the FOU
+        if self.pattern is None or self.t_start_s is None or t_s < self.t_start_s:
             return np.zeros(2)
         off = np.asarray(self.pattern.offset_rad(np.array([t_s - self.t_start_s])), float)
         off = off.reshape(-1, 2)[0]

@@ -112,6 +112,10 @@ PARAMS = [
           max_value=0.99, read_only=True),
     Param('pattern_period_s', 0.0, 'Pattern period (s); 0 = the paper\'s period scaled by the '
           'FOU area.', min_value=0.0, max_value=3600.0, read_only=True),
+    Param('pattern_start_ns', 0, 'Stamp (ns, the attitude stamps\' clock) at which the search '
+          'pattern starts; before it the pattern holds the FOU centre. 0 = at the first '
+          'attitude sample. Settable at run time: lct-ff bench --acquire restarts the pattern '
+          'for each trial.', min_value=0, max_value=2 ** 62),
     Param('compensate', True, 'Superpose the feed-forward compensation (false: bare pattern).'),
     Param('target_attitude', [0.0, 0.0, 0.0, 1.0], 'Target attitude [x, y, z, w] (unit, '
           'scalar last) until one arrives on /lct/target_attitude.', length=4),
@@ -165,12 +169,14 @@ class FsmCommanderNode(LctNode):
         self.params = ParameterSet(self, PARAMS, _validate, on_change=self._on_change)
         self.ff = FsmFeedForward(_chain(self.params.values), _pattern(self.params.values),
                                  compensate=self.params['compensate'])
+        self.time = TimeBase()
+        if self.params['pattern_start_ns'] > 0:
+            self._set_pattern_start(self.params['pattern_start_ns'])
         factory = OUTPUTS[self.params['output']]
         self.output = factory(self) if factory is not None else None
         self.q_target = self._target_from_params()
         self.target_source = 'parameter'
         self.diag = Diagnostics(self, self._status)
-        self.time = TimeBase()
         self.gate, self.target_gate = make_gates(self, 2)
         self.attitude_frame = frame_of(self.params['attitude_frame_id'])
         self.target_frame = frame_of(self.params['target_frame_id'])
@@ -199,6 +205,8 @@ class FsmCommanderNode(LctNode):
     def _on_change(self, changed: dict) -> None:
         if 'compensate' in changed:
             self.ff.compensate = bool(changed['compensate'])
+        if 'pattern_start_ns' in changed:
+            self._set_pattern_start(int(changed['pattern_start_ns']))
         if 'max_command_age_s' in changed:
             self.stale.policy = StalePolicy(changed['max_command_age_s'])
         if 'target_attitude' in changed:
@@ -242,9 +250,18 @@ class FsmCommanderNode(LctNode):
         self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
         self.diag.count(Topics.FSM_COMMAND, t_ns)
 
+    def _set_pattern_start(self, t_ns: int) -> None:
+        """The pattern's time origin at stamp ``t_ns`` (0: the next attitude sample)."""
+        if t_ns > 0:
+            self.ff.t_start_s = self.time.s(t_ns)
+        else:
+            self.ff.t_start_s = None
+
     def _restart_time(self, t_ns: int) -> None:
         self.time = TimeBase()
         self.ff.restart_time()
+        if self.params['pattern_start_ns'] > 0:
+            self._set_pattern_start(self.params['pattern_start_ns'])
 
     def _status(self):
         values = {'commands': self.ff.n_steps, 'saturated': self.ff.n_saturated,

@@ -15,7 +15,9 @@ All the mathematics is :class:`lct_ff.sim.optical_head.OpticalHeadStream` (DAC �
 inverse → second-order mirror → exact fold-mirror optics → spot against the lab-fixed beacon →
 QPD); the true attitude is the scenario's exact motion from the common epoch (``epoch_ns``,
 set by the bench like the sources'), the same motion the simulated sources and the hexapod
-emulator move through. Readings are made ``eval_delay_s`` behind real time so that every command
+emulator move through. A scenario that moves the beacon (``scenario: file`` with an
+``acquisition_trials`` file, ``lct-ff bench --acquire``) sets the beacon per trial, over
+``beacon_lab``. Readings are made ``eval_delay_s`` behind real time so that every command
 applied before a grid point has arrived when that point is read. The FSM chain parameters (DAC
 polynomial, telescope, fold angle, axis map) are the fsm_commander's (the bench copies them).
 """
@@ -135,12 +137,19 @@ def _validate(values: dict) -> None:
 
 def _sim_backend(node, params: dict, epoch_ns: int) -> OpticalHeadStream:
     period_ns = round(1e9 / params['rate_hz'])
-    truth = TruthStream(scenario_motion(params['scenario'], params['scenario_file']),
-                        period_ns, block=max(8, int(params['rate_hz'] // 4)))
+    motion = scenario_motion(params['scenario'], params['scenario_file'])
+    truth = TruthStream(motion, period_ns, block=max(8, int(params['rate_hz'] // 4)))
+    beacon_at = None
+    if hasattr(motion, 'beacon_lab_at'):
+        # a scenario that moves the beacon (the acquisition trials): it overrides beacon_lab
+        period_s = period_ns * 1e-9
+
+        def beacon_at(k):
+            return motion.beacon_lab_at(np.asarray(k, float) * period_s)
     return OpticalHeadStream(head_config(params), truth.at, epoch_ns, period_ns,
                              eval_delay_ns=round(params['eval_delay_s'] * 1e9),
                              fsm_timeout_ns=round(params['fsm_timeout_s'] * 1e9),
-                             noise_seed=params['seed'])
+                             noise_seed=params['seed'], beacon_at=beacon_at)
 
 
 class OpticalHeadNode(EpochSource, LctNode):

@@ -223,6 +223,18 @@ class Drift:
         return w, wd
 
 
+def trial_draws(cfg: AcquisitionConfig, rng: np.random.Generator | None = None
+                ) -> tuple[np.ndarray, Drift]:
+    """The per-trial draws of :func:`run_acquisition`: beacon offsets (N, 2) rad, uniform in
+    the FOU disk (ex-aperture, FSM frame), and the body drift, in that order from
+    ``rng`` (default: a generator seeded with ``cfg.seed``, as the Monte-Carlo does). The live
+    acquisition trials (:class:`AcquisitionTrials`) draw them here too, so trial ``i`` of the
+    graph has the beacon and drift of trial ``i`` of ``lct-ff acquire``."""
+    rng = np.random.default_rng(cfg.seed) if rng is None else rng
+    beacon = uniform_disk(rng, cfg.n_trials, math.radians(cfg.fou_half_angle_deg))
+    return beacon, Drift.draw(rng, cfg.n_trials, cfg)
+
+
 def knowledge_error_rotvec(rng, t_s: np.ndarray, n_trials: int,
                            cfg: AcquisitionConfig) -> np.ndarray:
     """Knowledge error rotation vectors (T, N, 3) rad of the ``'arw'`` stand-in model.
@@ -394,9 +406,7 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     pattern = cfg.make_pattern()
     rng = np.random.default_rng(cfg.seed)
     n = cfg.n_trials
-    fou = math.radians(cfg.fou_half_angle_deg)
-    beacon = uniform_disk(rng, n, fou)
-    drift = Drift.draw(rng, n, cfg)
+    beacon, drift = trial_draws(cfg, rng)
     seeds = rng.integers(0, 2 ** 63 - 1, size=4)
     horizon_s = cfg.n_periods * pattern.period_s
     t = np.arange(int(round(horizon_s * cfg.rate_hz))) / cfg.rate_hz

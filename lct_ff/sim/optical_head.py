@@ -280,15 +280,19 @@ def _rot_back(phi, v):
     return np.stack([cy * x1 - sy * z1, y1, sy * x1 + cy * z1], -1)
 
 
-def spot_offset_rad(q_true, theta_optical_exa_rad, cfg: OpticalHeadConfig) -> np.ndarray:
+def spot_offset_rad(q_true, theta_optical_exa_rad, cfg: OpticalHeadConfig,
+                    beacon_lab=None) -> np.ndarray:
     """Spot offset (..., 2) rad on the QPD: the beacon seen from the steered line of sight.
 
     ``q_true`` (..., 4) the true terminal attitude (lab → body, Eq 8), ``theta_optical_exa_rad``
     (..., 2) the mirror's actual ex-aperture optical angles. Zero when the beam points at the
-    beacon; ``|offset|`` is the angle between them.
+    beacon; ``|offset|`` is the angle between them. ``beacon_lab`` (..., 3) unit lab directions
+    per sample (a beacon that moves, e.g. between acquisition trials); default
+    ``cfg.beacon_lab``.
     """
     lam = _attitude_matrix(np.asarray(q_true, float))
-    v_body = np.einsum('...ij,j->...i', lam, np.asarray(cfg.beacon_lab))
+    b = np.asarray(cfg.beacon_lab if beacon_lab is None else beacon_lab, float)
+    v_body = np.einsum('...ij,...j->...i', lam, b)
     v_fsm = np.einsum('ij,...j->...i', cfg.fsm.axis_matrix, v_body)
     w = _rot_back(np.asarray(theta_optical_exa_rad, float), v_fsm)
     # the angles of los_fsm (lct_ff.sim.acquisition.angles_from_los_fsm)
@@ -465,11 +469,17 @@ class OpticalHeadStream:
     the same grid (``truth_at(k) -> (N, 4)``, e.g. :class:`lct_ff.sim.streams.TruthStream.at`).
     A command older than ``fsm_timeout_ns`` at a grid point (or none yet) makes that reading
     invalid: status :data:`STATUS_FSM_STALE` / :data:`STATUS_NO_FSM`, never in FOV.
+    ``beacon_at(k) -> (N, 3)``, when given, is the beacon's lab direction at grid indices ``k``
+    (a motion that moves the beacon between trials,
+    :meth:`lct_ff.sim.acquisition_trials.AcquisitionTrials.beacon_lab_at`); else
+    ``cfg.beacon_lab``.
     """
 
     def __init__(self, cfg: OpticalHeadConfig, truth_at, epoch_ns: int, period_ns: int, *,
-                 eval_delay_ns: int, fsm_timeout_ns: int, noise_seed: int = 0):
+                 eval_delay_ns: int, fsm_timeout_ns: int, noise_seed: int = 0,
+                 beacon_at=None):
         self.cfg = cfg
+        self.beacon_at = beacon_at
         self.head = OpticalHead(cfg)
         self.truth_at = truth_at
         self.epoch_ns, self.period_ns = int(epoch_ns), int(period_ns)
@@ -538,7 +548,8 @@ class OpticalHeadStream:
         qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
                       np.array([0.0, 0.0, 0.0, 1.0]))
         phi = mech_to_optical_exa(np.where(valid[:, None], mech, 0.0), self.cfg.fsm)
-        off = spot_offset_rad(qn, phi, self.cfg)
+        beacon = None if self.beacon_at is None else np.asarray(self.beacon_at(ks), float)
+        off = spot_offset_rad(qn, phi, self.cfg, beacon)
         rho = np.hypot(off[:, 0], off[:, 1])
         ssum = qpd_sum(rho, self.cfg)
         if noise is not None:

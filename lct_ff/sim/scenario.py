@@ -210,7 +210,9 @@ def motion_from_file(path: str):
 
     ``damped_sinusoid`` takes the :class:`~lct_ff.sim.scenario.DampedSinusoid` fields
     (``amplitude_rad_s``, ``frequency_rad_s``, ``phase_rad``, ``damping_per_s``),
-    ``constant_rate`` takes ``rate_rad_s`` (3 floats).
+    ``constant_rate`` takes ``rate_rad_s`` (3 floats), ``acquisition_trials`` the fields of
+    :class:`lct_ff.sim.acquisition_trials.AcquisitionTrials` (the acquisition Monte-Carlo's
+    trials back to back, ``lct-ff bench --acquire`` writes one).
     """
     import yaml  # only a file scenario needs it
     p = Path(path)
@@ -224,7 +226,9 @@ def motion_from_file(path: str):
         raise LctFfError(f'parameter scenario_file: {path} must hold a mapping')
     spec = dict(spec)
     kind = spec.pop('type', None)
-    kinds = {'damped_sinusoid': DampedSinusoid, 'constant_rate': ConstantRate}
+    from lct_ff.sim.acquisition_trials import AcquisitionTrials
+    kinds = {'damped_sinusoid': DampedSinusoid, 'constant_rate': ConstantRate,
+             'acquisition_trials': AcquisitionTrials}
     if kind not in kinds:
         raise LctFfError(f'scenario file {path}: type must be one of {", ".join(kinds)}, '
                          f'got {kind!r}')

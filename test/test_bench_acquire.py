@@ -1,0 +1,85 @@
+"""``lct-ff bench --acquire``: acquisition trials through the live node processes and the
+optical head emulator, against ``lct-ff acquire``'s Monte-Carlo of the same trials; bad input."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from ros_helpers import run_cli
+
+N_TRIALS = 6
+
+
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('acquire')
+    out = tmp / 'summary.json'
+    r = run_cli('bench', '--acquire', '--trials', str(N_TRIALS), '--json', str(out),
+                '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert 'acquisition through the live graph' in r.stdout
+    assert 'acquisition probability' in r.stdout
+    return json.loads(out.read_text())
+
+
+def _clean(a):
+    """Skip when the host stalled the graph in a window (readings missing or invalid, commands
+    withheld as stale: the mirror held) or a trial's target and pattern were set late: the
+    trial then measures the host, not the loop."""
+    if a['trials_disturbed_by_the_host'] or a['control_late']:
+        pytest.skip(f'host stalled the graph: trials {a["trials_disturbed_by_the_host"]} '
+                    f'disturbed, {a["control_late"]} set late')
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(450)
+def test_live_acquisition_agrees_with_the_monte_carlo(summary):
+    a = summary['acquisition']
+    c = a['config']
+    assert (c['n_trials'], c['seed'], c['pattern'], c['fou_half_angle_deg']) == \
+        (N_TRIALS, 0, 'spiral', 0.1)
+    assert len(a['trials']) == N_TRIALS
+    assert a['lct_ff_acquire']['n_trials'] == N_TRIALS
+    # the offline column is lct-ff acquire's own p_acquire (window = one period)
+    assert a['offline']['acquisition_probability'] == a['lct_ff_acquire']['p_acquire']
+    _clean(a)
+    cmp = a['comparison']
+    # the issue's criterion, within one Monte-Carlo standard error of the difference: both
+    # columns are Monte-Carlo estimates with their own knowledge-error and QPD-noise draws
+    # (the estimator's error, ~0.019 deg RMS in both, is as large as the 0.019 deg detection
+    # radius, so single trials differ: one spiral arm more or less), and the shared beacons and
+    # drifts make the independent-estimates SE an upper bound. The graph's noise is seeded
+    # (gyro, ADCS, QPD by grid index), so the outcome for this seed is reproducible, not a coin
+    # flip per run; test_acquisition_trials shows the loop itself reproduces the Monte-Carlo
+    # trial by trial when knowledge and noise are ideal.
+    assert abs(cmp['probability_difference']) <= cmp['probability_se'] + 1e-12, cmp
+    assert cmp['time_se_s'] is not None
+    assert abs(cmp['time_difference_s']) <= cmp['time_se_s'], cmp
+    assert cmp['agree']
+    # the loop ran as designed: the mirror was not saturated, every reading is there
+    assert a['readings_missing_in_windows'] == 0
+    assert summary['fsm_saturated'] == 0
+    assert a['control_lead_ms_min'] > 0
+
+
+@pytest.mark.parametrize('args, match', [
+    (['--acquire', '--trials', '0'], '--trials must be an integer >= 1, got 0'),
+    (['--acquire', '--trials', '-3'], '--trials must be an integer >= 1, got -3'),
+    (['--acquire', '--trials', '2.5'], "argument --trials: invalid int value: '2.5'"),
+    (['--acquire', '--trials', 'many'], "argument --trials: invalid int value: 'many'"),
+    (['--acquire', '--trial-periods', '0'], '--trial-periods must be an integer within 1..10'),
+    (['--acquire', '--fou-deg', 'nan'], '--fou-deg must be within (0, 1] deg, got nan'),
+    (['--acquire', '--duration', '5'], '--acquire cannot be combined with --duration'),
+    (['--acquire', '--ff-off'], '--acquire cannot be combined with --ff-off'),
+    (['--acquire', '--hil-emulated'], '--acquire cannot be combined with --hil-emulated'),
+    (['--acquire', '--static'], '--acquire cannot be combined with --static'),
+    (['--trials', '5'], '--trials only with --acquire'),
+    (['--pattern', 'grid', '--seed', '3'], '--pattern, --seed only with --acquire'),
+])
+def test_bad_acquire_input_exits_2_naming_it(args, match, tmp_path):
+    r = run_cli('bench', *args, '--run-dir', str(tmp_path / 'run'), '--no-record', '--quiet',
+                timeout=60)
+    assert r.returncode == 2, r.stdout[-2000:] + r.stderr[-2000:]
+    assert match in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / 'run').exists()        # refused before anything started
