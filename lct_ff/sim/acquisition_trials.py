@@ -85,7 +85,7 @@ class AcquisitionTrials:
     drift_model: str = 'sinusoid'
     trial_periods: int = 1
     rate_hz: float = 200.0
-    lead_s: float = 2.0
+    lead_s: float = 4.0
     min_gap_s: float = 0.5
     align_hz: float = 1.0
     blend_s: float = 0.2
