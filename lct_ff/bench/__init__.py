@@ -12,7 +12,8 @@ One job a module: :mod:`.config` (the graph's nodes and topics, the parameter me
 :mod:`.graph` (:class:`BenchOptions`, :class:`BenchGraph`: launch, placement, epoch, stop),
 :mod:`.monitor` (the rclpy monitor node), :mod:`.stats` (the summary), :mod:`.report` (the
 printed table, the JSON file), :mod:`.run` (:func:`run_bench`); imported on their own:
-:mod:`.hil` (the emulated HIL hook) and :mod:`.regress` (a bag re-run through the current node
+:mod:`.hil` (the emulated HIL hook), :mod:`.acquisition` (``--acquire``: acquisition trials
+through the live graph) and :mod:`.regress` (a bag re-run through the current node
 code, ``lct-ff regress``). ``lct_ff.cli.bench`` is the argparse glue.
 
 Common epoch
