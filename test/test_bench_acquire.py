@@ -7,7 +7,7 @@ import json
 import pytest
 from ros_helpers import run_cli
 
-N_TRIALS = 6
+N_TRIALS = 8
 
 
 @pytest.fixture(scope='module')
@@ -22,13 +22,23 @@ def summary(tmp_path_factory):
     return json.loads(out.read_text())
 
 
-def _clean(a):
-    """Skip when the host stalled the graph in a window (readings missing or invalid, commands
-    withheld as stale: the mirror held) or a trial's target and pattern were set late: the
-    trial then measures the host, not the loop."""
-    if a['trials_disturbed_by_the_host'] or a['control_late']:
+#: fewest trials the host must leave alone for the comparison to be made
+MIN_CLEAN = 5
+
+
+def _comparison(a):
+    """The comparison over every trial, or, when the host stalled the graph in some windows
+    (readings missing or invalid, commands withheld as stale: the mirror held) or a trial's
+    target and pattern were set late, over the trials it left alone (a stall is independent of
+    the trial's geometry, so both columns lose the same trials without bias); skip when fewer
+    than MIN_CLEAN remain: the run then measured the host, not the loop."""
+    bad = set(a['trials_disturbed_by_the_host']) | set(a['control_late'])
+    if not bad:
+        return a['comparison']
+    if N_TRIALS - len(bad) < MIN_CLEAN:
         pytest.skip(f'host stalled the graph: trials {a["trials_disturbed_by_the_host"]} '
                     f'disturbed, {a["control_late"]} set late')
+    return a['comparison_undisturbed']
 
 
 @pytest.mark.ros
@@ -43,8 +53,7 @@ def test_live_acquisition_agrees_with_the_monte_carlo(summary):
     assert a['lct_ff_acquire']['n_trials'] == N_TRIALS
     # the offline column is lct-ff acquire's own p_acquire (window = one period)
     assert a['offline']['acquisition_probability'] == a['lct_ff_acquire']['p_acquire']
-    _clean(a)
-    cmp = a['comparison']
+    cmp = _comparison(a)
     # the issue's criterion, within one Monte-Carlo standard error of the difference: both
     # columns are Monte-Carlo estimates with their own knowledge-error and QPD-noise draws
     # (the estimator's error, ~0.019 deg RMS in both, is as large as the 0.019 deg detection

@@ -252,6 +252,19 @@ def score(monitor, epoch_ns: int, trials, starts_ns, answered_ns, offline: bool 
         cmp = compare_trials(live, off, trials.window_s)
         out['offline'] = cmp['offline']
         out['comparison'] = {k: v for k, v in cmp.items() if k not in ('live', 'offline')}
+        # the same over the trials the host left alone (a stall is independent of the trial's
+        # geometry: leaving those trials out of both columns keeps the pairing unbiased)
+        bad = set(health['trials_disturbed_by_the_host']) | set(late)
+        clean = np.array([i not in bad for i in range(trials.n_trials)])
+        if bad and clean.any():
+            c2 = compare_trials(live[clean], off[clean], trials.window_s)
+            out['comparison_undisturbed'] = {
+                'n_trials': int(clean.sum()),
+                'live_probability': c2['live']['acquisition_probability'],
+                'offline_probability': c2['offline']['acquisition_probability'],
+                'live_time_mean_s': c2['live']['time_to_acquire_mean_s'],
+                'offline_time_mean_s': c2['offline']['time_to_acquire_mean_s'],
+                **{k: v for k, v in c2.items() if k not in ('live', 'offline')}}
         out['lct_ff_acquire'] = {k: res['compensated'][k] for k in (
             'p_acquire', 'p_acquire_ci95', 'mean_time_s', 'n_acquired_horizon', 'n_trials')}
         out['lct_ff_acquire']['horizon_s'] = res['config']['horizon_s']
@@ -296,6 +309,13 @@ def format_acquisition(a: dict) -> str:
                      f'where both acquired ({p["both_acquired"]}) live − offline time median '
                      f'{_f(p["time_difference_median_s"], 3)} s, largest '
                      f'{_f(p["time_difference_abs_max_s"], 3)} s')
+    u = a.get('comparison_undisturbed')
+    if u:
+        lines.append(f'  over the {u["n_trials"]} trials the host did not disturb: probability '
+                     f'{u["live_probability"]:.3f} live, {u["offline_probability"]:.3f} '
+                     f'offline ({u["probability_difference"]:+.3f}, SE '
+                     f'{u["probability_se"]:.3f}), mean time {_f(u["live_time_mean_s"])} / '
+                     f'{_f(u["offline_time_mean_s"])} s (SE {_f(u.get("time_se_s"))} s)')
     if a.get('control_late'):
         lines.append(f'  WARNING: the target/pattern of trials {a["control_late"]} were set '
                      'after their window had started')
