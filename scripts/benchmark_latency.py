@@ -46,6 +46,8 @@ apply_safe_defaults(domain_id=domain_id_for_run())
 METHOD_OVERRIDES = {
     'quaternion': {},
     'mekf': {'attitude_propagator': {'method': 'mekf'}, 'gyro_calibrator': {'mode': 'static'}},
+    'mekf_rate': {'attitude_propagator': {'method': 'mekf_rate'},
+                  'gyro_calibrator': {'mode': 'static'}},
 }
 
 

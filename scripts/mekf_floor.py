@@ -11,9 +11,17 @@ model aside). This script prints, per case and seed, the mean |Euler error| (Tab
 - ``oracle, causal with latency``: the true attitude at ``t_k − 0.225 s`` (the bench's mean
   ADCS age), used from ``t_k`` on and propagated with the true bias: the floor when the
   ADCS quaternion is 0.225 s old on arrival, as on the bench;
-- the four paper methods and the MEKF from ``lct_ff.sim.table4.run_table4``.
+- the same two oracles for the *rate model* (``mekf_rate``: the MEKF with angular-rate states,
+  ``q_α`` from the scenario's acceleration statistics, as in Table 4): the filter itself fed
+  with the true attitude as a near-exact ADCS (1e-6 deg) at every stamp, or 0.225 s old and
+  applied at its validity time, and the rate corrected by the true bias with the bias states
+  pinned (initial σ 1e-9 deg/s, no walk). The rate model smooths the gyro against its motion
+  model, so its floor is below the raw-gyro one; what it cannot remove is the motion it cannot
+  predict over the ADCS age;
+- the paper methods and both MEKFs from ``lct_ff.sim.table4.run_table4``.
 
     .venv/bin/python scripts/mekf_floor.py [--cases case1 case2] [--seeds 0 1 2 3 4]
+        [--psd 1e-6 3e-6 1e-5]   # also mekf_rate on the bench with these q_α (rad²/s³)
 """
 from __future__ import annotations
 
@@ -30,10 +38,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--cases', nargs='+', default=['case1', 'case2'])
     ap.add_argument('--seeds', type=int, nargs='+', default=[0])
+    ap.add_argument('--psd', type=float, nargs='*', default=[],
+                    help='also run mekf_rate on the bench inputs with these q_alpha '
+                         '(rad^2/s^3) instead of the one from the acceleration statistics')
     args = ap.parse_args(argv)
+    from dataclasses import replace
+
+    from lct_ff.core.mekf import mekf_batch
     from lct_ff.core.propagation import euler_step, quaternion_propagation_batch
     from lct_ff.sim.cases import simulate_bench
-    from lct_ff.sim.table4 import Table4Config, euler_error_deg, run_table4
+    from lct_ff.sim.table4 import Table4Config, euler_error_deg, mekf_rate_config_for, run_table4
+    deg = np.pi / 180.0
     for case in args.cases:
         for seed in args.seeds:
             cfg = Table4Config(case=case, seed=seed)
@@ -63,11 +78,32 @@ def main(argv=None) -> int:
                     if tg[i] >= ta[k]:
                         causal[i] = q
             ok = ev & np.isfinite(causal[:, 0])
+            # the rate model with oracle inputs: exact attitude, known bias
+            rate_cfg = replace(mekf_rate_config_for(cfg.bench, cfg.motion(), cfg.duration_s),
+                               adcs_noise_rad=1e-6 * deg, adcs_latency_jitter_s=0.0,
+                               initial_bias_sigma_rad_s=1e-9 * deg,
+                               bias_rw_rad_per_s_sqrt_s=0.0)
+            r_fix = mekf_batch(tg, w, ta, q_fix, replace(rate_cfg, adcs_latency_s=0.0)).q
+            k_old = np.clip(np.round((ta - age) / dt).astype(np.int64), 0, None)
+            r_lat = mekf_batch(tg, w, ta, rec.q_truth[k_old],
+                               replace(rate_cfg, adcs_latency_s=age)).q
+            okr = ev & np.isfinite(r_fix[:, 0]) & np.isfinite(r_lat[:, 0])
             print(f'{case} seed {seed}: oracle fix at t_k '
                   f'{euler_error_deg(oracle[ev], qt[ev]).mean():.5f}, oracle causal with '
                   f'{age:.3f} s latency {euler_error_deg(causal[ok], qt[ok]).mean():.5f}; '
+                  f'rate model: oracle fix at t_k '
+                  f'{euler_error_deg(r_fix[okr], qt[okr]).mean():.5f}, oracle with '
+                  f'{age:.3f} s latency {euler_error_deg(r_lat[okr], qt[okr]).mean():.5f}; '
                   + ', '.join(f'{m} {v["mean_deg"]:.5f}' for m, v in res.methods.items()),
                   flush=True)
+            w_cal = res.calibration.apply(rec.omega_raw_rad_s)
+            bench_cfg = mekf_rate_config_for(cfg.bench, cfg.motion(), cfg.duration_s)
+            for psd in args.psd:
+                q = mekf_batch(tg, w_cal, ta, rec.q_adcs,
+                               replace(bench_cfg, angular_accel_psd_rad2_s3=psd)).q
+                print(f'  {case} seed {seed}: mekf_rate with q_alpha {psd:.2e} '
+                      f'(statistics: {bench_cfg.angular_accel_psd_rad2_s3:.2e}) '
+                      f'{euler_error_deg(q[ev], qt[ev]).mean():.5f}', flush=True)
     return 0
 
 

@@ -2,7 +2,15 @@
 import numpy as np
 import pytest
 
-from lct_ff.core.mekf import Mekf, MekfConfig, bias_walk_from_instability, mekf_batch, nees
+from lct_ff.core.mekf import (
+    Mekf,
+    MekfConfig,
+    angular_accel_psd_for,
+    bias_walk_from_instability,
+    config_from_parameters,
+    mekf_batch,
+    nees,
+)
 from lct_ff.core.quaternion import (
     error_quaternion,
     quat_angle,
@@ -51,6 +59,10 @@ def _config(**kw):
     ({'initial_bias_rad_s': (1.0, 2.0)}, 'initial_bias'),
     ({'estimate_scale': 'yes'}, 'estimate_scale'),
     ({'innovation_gate': 0}, 'innovation_gate'),
+    ({'rate_states': True, 'estimate_scale': True}, 'rate_states and estimate_scale'),
+    ({'rate_states': 1}, 'rate_states'),
+    ({'rate_states': True, 'angular_accel_psd_rad2_s3': 0.0}, 'angular_accel_psd'),
+    ({'angular_accel_psd_rad2_s3': float('inf')}, 'angular_accel_psd'),
 ])
 def test_config_rejects_bad_values(kw, match):
     with pytest.raises(LctFfError, match=match):
@@ -62,6 +74,35 @@ def test_bias_walk_from_instability_meets_the_floor():
     assert k * np.sqrt(100.0 / 3.0) == pytest.approx(1e-4, rel=1e-12)
     with pytest.raises(LctFfError):
         bias_walk_from_instability(-1.0, 100.0)
+
+
+def test_angular_accel_psd_for_a_sinusoid():
+    """q_α = 2 σ_α² τ_c with τ_c = 1/(2π f) for a sinusoidal acceleration of frequency f."""
+    from lct_ff.sim.scenario import ConstantRate, acceleration_statistics
+    f, a = 0.5, 0.01
+    assert angular_accel_psd_for(a, 2 * np.pi * f * a) == pytest.approx(
+        2 * a * a / (2 * np.pi * f), rel=1e-12)
+
+    class Sine:
+        def omega_body_rad_s(self, t):
+            t = np.asarray(t, dtype=float)[:, None]
+            return np.hstack([a / (2 * np.pi * f) * np.sin(2 * np.pi * f * t)] * 3)
+    st = acceleration_statistics(Sine(), 0.0, 100.0, 0.001)
+    assert st['accel_rms_rad_s2'] == pytest.approx(a / np.sqrt(2), rel=1e-4)
+    assert st['jerk_rms_rad_s3'] == pytest.approx(2 * np.pi * f * a / np.sqrt(2), rel=1e-3)
+    assert st['angular_accel_psd_rad2_s3'] == pytest.approx(
+        2 * (a / np.sqrt(2)) ** 2 / (2 * np.pi * f), rel=2e-3)
+    for bad in ((0.0, 1.0), (1.0, 0.0), (np.nan, 1.0)):
+        with pytest.raises(LctFfError):
+            angular_accel_psd_for(*bad)
+    with pytest.raises(LctFfError, match='accel_rms'):        # a motion without acceleration
+        acceleration_statistics(ConstantRate((0.0, 0.0, 0.0)), 0.0, 10.0)
+
+
+def test_node_parameters_select_the_rate_model():
+    cfg = config_from_parameters({'method': 'mekf_rate', 'mekf_angular_accel_psd_rad2_s3': 2e-6})
+    assert cfg.rate_states and cfg.angular_accel_psd_rad2_s3 == 2e-6 and cfg.n_states == 9
+    assert not config_from_parameters({'method': 'mekf'}).rate_states
 
 
 # ------------------------------------------------------------------------------ forms agree
@@ -95,12 +136,37 @@ def test_per_sample_equals_batch(latency_s, scale):
         assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
 
 
-def test_late_update_equals_an_update_at_its_validity_time():
+def _rate_config(amp_deg_s=2.0, **kw):
+    # the _record motion: sinusoidal rates of amplitude amp_deg_s at about 0.25 rad/s
+    return _config(rate_states=True, angular_accel_psd_rad2_s3=angular_accel_psd_for(
+        amp_deg_s * DEG * 0.25 / np.sqrt(2), amp_deg_s * DEG * 0.25 ** 2 / np.sqrt(2)), **kw)
+
+
+@pytest.mark.parametrize('latency_s', [0.0, 0.225])
+def test_rate_model_per_sample_equals_batch(latency_s):
+    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
+    cfg = _rate_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01)
+    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
+    tr = mekf_batch(t, w, ta, qa, cfg)
+    np.testing.assert_array_equal(q1, tr.q)
+    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
+    assert f.updates == tr.counters['updates'] == ta.size
+    assert f.rate_rad_s.shape == (3,) and f.covariance.shape == (9, 9)
+    if latency_s:
+        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
+
+
+@pytest.mark.parametrize('rate', [False, True])
+def test_late_update_equals_an_update_at_its_validity_time(rate):
     """An update stamped t + L with latency L lands where an on-time one (latency 0) does."""
     t, _, w, ta, qa = _record(10.0, seed=4)
-    lat = 0.2
-    a = Mekf(_config(adcs_latency_s=lat))
-    b = Mekf(_config())
+    # with the rate model an update applied 2e-15 s late (the rounding of (t + 0.2) - 0.2)
+    # already moves the result by 1e-11 rad through its ill-conditioned covariance; 0.25 s
+    # is exact in binary, so both filters see the same instants
+    lat = 0.25 if rate else 0.2
+    make = _rate_config if rate else _config
+    a = Mekf(make(adcs_latency_s=lat))
+    b = Mekf(make())
     ka = kb = 0
     for i in range(t.size):
         while kb < ta.size and ta[kb] <= t[i]:
@@ -134,6 +200,47 @@ def test_estimates_bias_and_attitude_against_truth():
     # and it is consistent with the covariance the filter reports
     n = nees(err, tr.attitude_cov_rad2[late])
     assert 2.5 < np.mean(n) < 3.5
+
+
+def test_rate_model_against_truth():
+    """With the rate states the gyro's white noise is averaged against the ADCS history: the
+    attitude error falls below the classic MEKF's (the ARW floor of integrating the raw rate),
+    the rate estimate is much closer to the truth than one gyro sample, the bias is found and
+    the covariance is consistent."""
+    bias = np.array([0.05, -0.03, 0.02])
+    amp = 0.1                                   # deg/s: the slow motion of Table 4 case 1
+    t, q, w, ta, qa = _record(300.0, bias_deg_s=bias, latency_s=0.2, seed=1, amp_deg_s=amp)
+    truth_rate = amp * DEG * np.column_stack([np.sin(0.3 * t), np.cos(0.2 * t + 1.0),
+                                              np.sin(0.25 * t + 2.0)])
+    f = Mekf(_rate_config(amp, adcs_latency_s=0.2))
+    tr = mekf_batch(t, w, ta, qa, f.config)
+    classic = mekf_batch(t, w, ta, qa, _config(adcs_latency_s=0.2))
+    late = t > 100.0
+    err = quat_to_rotvec(error_quaternion(q[late], tr.q[late]))
+    err_c = quat_to_rotvec(error_quaternion(q[late], classic.q[late]))
+    rms, rms_c = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(err_c ** 2))
+    assert rms < 0.8 * rms_c, (rms / DEG, rms_c / DEG)     # 0.70 on this seed
+    b_err = tr.bias_rad_s[late] - bias * DEG
+    assert np.sqrt(np.mean(b_err ** 2)) < 2e-3 * DEG
+    assert np.mean(np.abs(b_err) < 3 * np.sqrt(tr.bias_var_rad2_s2[late])) > 0.99
+    # never over-confident: at most the nominal 2.5 % of the NEES above the two-sided 95 %
+    # band; the random-walk rate over-bounds a sinusoid's rate change, so the covariance is
+    # conservative (mean NEES 2.1 here, 1.7-1.9 on the Table 4 case 1 sinusoids)
+    n = nees(err, tr.attitude_cov_rad2[late])
+    assert np.mean(n > 9.3484036) < 0.025
+    assert 1.5 < np.mean(n) < 3.5
+    # the rate state: one gyro sample has σ = 0.02 deg/s * sqrt(200) = 0.28 deg/s; smoothed
+    # against the motion model it is below a tenth of that (0.022 deg/s RMS here)
+    k, rate_err = 0, []
+    for i in range(t.size):
+        while k < ta.size and ta[k] <= t[i]:
+            f.update(ta[k], qa[k])
+            k += 1
+        f.propagate(t[i], w[i])
+        if late[i]:
+            rate_err.append(f.rate_rad_s - truth_rate[i])
+    rate_rms = np.sqrt(np.mean(np.square(rate_err)))
+    assert rate_rms < 0.028 * DEG, rate_rms / DEG
 
 
 def test_scale_factor_states_recover_a_scale_error():
@@ -251,6 +358,14 @@ def test_covariance_is_consistent_on_the_case2_bench():
     mekf = res.methods['mekf']['mean_deg']
     assert mekf < res.methods['quaternion_online_limited']['mean_deg']
     assert mekf < res.methods['linear']['mean_deg']
+    # the rate model (q_α from the bursts' acceleration statistics, not from this seed)
+    r = k['rate']
+    assert r['samples'] == 116_001
+    assert r['in_band'] >= 0.95, r
+    assert 2.5 < r['nees_mean'] < 3.5, r
+    assert r['above'] < 0.05 and r['below'] < 0.05, r
+    assert r['counters']['updates'] == 601 and r['counters']['rejected_updates'] == 0
+    assert res.methods['mekf_rate']['mean_deg'] < 0.95 * mekf
 
 
 def test_bench_offline_twin_runs_the_mekf():

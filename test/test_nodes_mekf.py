@@ -101,3 +101,79 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
         assert np.all((sigma_deg > 1e-4) & (sigma_deg < 0.05)), sigma_deg
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path):
+    """method: mekf_rate, with an ADCS update that arrives before the gyro samples stamped
+    before it (the gyro driver catching up after a stall): every sample still gets its
+    attitude, equal to the core's, and none is skipped (the node once dropped them); so does
+    a sample that came before the first update of its own stamp."""
+    params = write_params(tmp_path, {'attitude_propagator': {
+        'method': 'mekf_rate', 'mekf_angular_accel_psd_rad2_s3': 1e-6,
+        'covariance_every_n': 0}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
+    try:
+        att = []
+        sub_att = ros.node.create_subscription(QuaternionStamped, '/lct/attitude', att.append,
+                                               STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
+        ros.subscribe(DiagnosticArray, '/diagnostics')
+        rng = np.random.default_rng(1)
+        rate = np.array([0.01, -0.02, 0.015])
+        n = 400
+        w = rate + rng.normal(0, 0.005, (n, 3))
+        ref = Mekf(MekfConfig(arw_rad_per_sqrt_s=0.02 * DEG,
+                              bias_rw_rad_per_s_sqrt_s=1e-3 * DEG,
+                              adcs_noise_rad=0.0005 * DEG, initial_bias_sigma_rad_s=0.5 * DEG,
+                              rate_states=True, angular_accel_psd_rad2_s3=1e-6))
+
+        def adcs_count(k):
+            def seen():
+                st = ros.diagnostics('attitude_propagator')
+                return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= k
+            return seen
+        expected = {}
+
+        def gyro(k):
+            t = T0 + k * DT
+            pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+            q = ref.propagate((t - T0) * 1e-9, w[k])
+            if q is not None:
+                expected[t] = q
+        # gyro sample 0 before the first update of its own stamp: its estimate is published
+        # when the update comes (the node once lost it)
+        gyro(0)
+        ros.wait(lambda: int((ros.diagnostics('attitude_propagator') or {}).get(
+            'values', {}).get('count/gyro/rate', 0)) >= 1, 15.0, 'gyro sample 0 counted')
+        pub_adcs.publish(convert.quaternion_stamped(T0, quat_from_rotvec(0 * rate), 'hexapod'))
+        ref.update(0.0, quat_from_rotvec(0 * rate))
+        expected[T0] = ref.attitude
+        ros.wait(adcs_count(1), 15.0, 'the first ADCS update counted by the node')
+        for k in range(1, 100):
+            gyro(k)
+        ros.wait(lambda: any(convert.stamp_to_ns(m.header.stamp) == T0 + 99 * DT for m in att),
+                 30.0, 'the attitude of gyro sample 99')
+        # the update stamped at sample 300 overtakes the samples 100 ... 299
+        q300 = quat_from_rotvec(rate * 300 * DT * 1e-9)
+        pub_adcs.publish(convert.quaternion_stamped(T0 + 300 * DT, q300, 'hexapod'))
+        ref.update(300 * DT * 1e-9, q300)
+        ros.wait(adcs_count(2), 15.0, 'the second ADCS update counted by the node')
+        for k in range(100, n):
+            gyro(k)
+            if (k + 1) % 100 == 0:
+                ros.wait(lambda t=T0 + k * DT: any(convert.stamp_to_ns(m.header.stamp) == t
+                                                   for m in att), 30.0, f'sample {k}')
+        got = {convert.stamp_to_ns(m.header.stamp): m for m in att}
+        assert len(expected) == n and sorted(got) == sorted(expected)
+        for t, q_ref in expected.items():
+            _, q = convert.quaternion_from_msg(got[t])
+            np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-12)
+        ros.wait(lambda: (ros.diagnostics('attitude_propagator') or {}).get('values', {}).get(
+            'skipped_before_reset') == '0' and int(ros.diagnostics('attitude_propagator')[
+                'values'].get('mekf/updates', 0)) == 2, 15.0, 'diagnostics: 2 updates, 0 skipped')
+    finally:
+        assert node.stop() == 0, node.output()

@@ -32,6 +32,25 @@ Model (conventions of :mod:`lct_ff.core.quaternion`: scalar-last, Markley's prod
   after it are propagated again to "now". The result depends only on the time stamps and on
   which samples had arrived when the update came.
 
+Rate model (``MekfConfig.rate_states``; beyond the paper and the classic MEKF)
+-----------------------------------------------------------------------------
+The classic MEKF integrates the measured rate, so the white rate noise integrated since the
+last ADCS fix (the ARW) is an error it cannot remove. The rate model adds the body rate to the
+state, with a motion model, and makes the gyro a *measurement*:
+
+- states ``x = [δθ, δω, δβ]``; ``ω̇ = η_α`` (white angular acceleration, PSD ``q_α``),
+  ``β̇ = η_u``; kinematics ``q(t+Δt) = exp(ω̂ Δt) ⊗ q(t)`` (Eq 6 with the rate state);
+  ``Φ_θθ = Λ(exp(ω̂ Δt))``, ``Φ_θω = Δt I``; ``Q_θθ = q_α Δt³/3``, ``Q_θω = q_α Δt²/2``,
+  ``Q_ωω = q_α Δt``, ``Q_ββ = σ_u² Δt`` (per axis);
+- every gyro sample: ``z = ω̃ − (ω̂ + β̂)``, ``H = [0 I I]``, ``R = σ_v²/T I`` (``T`` the
+  sample interval: the variance of one sample of a white noise of PSD ``σ_v²``);
+- the ADCS update, its latency and the re-propagation are those of the classic filter
+  (``H = [I 0 0]``, ``R = σ_a² I + σ_j² ω̂ω̂ᵀ`` with the rate state).
+
+With a small ``q_α`` the rate is smoothed over many samples and tied to the ADCS attitude
+history; with a large one the filter follows the gyro and tends to the classic MEKF.
+:func:`angular_accel_psd_for` sets ``q_α`` from the motion's acceleration statistics.
+
 :class:`Mekf` is the per-sample form (nodes); :func:`mekf_batch` runs whole records through
 the same arithmetic (offline runs) and agrees with it exactly (tested).
 """
@@ -47,8 +66,8 @@ from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'covariance_in_reference_axes', 'mekf_batch',
-           'nees']
+__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'angular_accel_psd_for',
+           'covariance_in_reference_axes', 'mekf_batch', 'nees']
 
 DEG = math.pi / 180.0
 
@@ -78,6 +97,15 @@ class MekfConfig:
         Add the three scale-factor states.
     scale_rw_per_sqrt_s, initial_scale_sigma : float
         Random walk and initial 1-σ of the scale factors (used with ``estimate_scale``).
+    rate_states : bool
+        Add three angular-rate states (the *rate model*, :data:`RATE_MODEL`): the rate is
+        driven by a white angular acceleration and the gyro becomes a measurement of
+        ``ω + β`` at every sample instead of the input of the kinematics.
+    angular_accel_psd_rad2_s3 : float
+        PSD ``q_α`` (rad²/s³) of that angular acceleration (used with ``rate_states``; see
+        :func:`angular_accel_psd_for`).
+    initial_rate_sigma_rad_s : float
+        1-σ of the first rate estimate (used with ``rate_states``).
     innovation_gate : float
         Largest accepted normalised innovation squared (χ², 3 dof).
     history_s : float
@@ -97,6 +125,9 @@ class MekfConfig:
     estimate_scale: bool = False
     scale_rw_per_sqrt_s: float = 1e-6
     initial_scale_sigma: float = 0.01
+    rate_states: bool = False
+    angular_accel_psd_rad2_s3: float = 1e-7
+    initial_rate_sigma_rad_s: float = 0.01
     innovation_gate: float = 100.0
     history_s: float = 2.0
     gap_s: float = 0.05
@@ -108,7 +139,8 @@ class MekfConfig:
             object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
                                                         getattr(self, name), positive=True))
         for name in ('bias_rw_rad_per_s_sqrt_s', 'adcs_noise_rad', 'adcs_latency_s',
-                     'adcs_latency_jitter_s', 'scale_rw_per_sqrt_s', 'history_s'):
+                     'adcs_latency_jitter_s', 'scale_rw_per_sqrt_s', 'history_s',
+                     'angular_accel_psd_rad2_s3', 'initial_rate_sigma_rad_s'):
             v = finite_float(f'MekfConfig.{name}', getattr(self, name))
             if v < 0:
                 raise LctFfError(f'MekfConfig.{name} must be >= 0, got {v!r}')
@@ -125,14 +157,34 @@ class MekfConfig:
             raise LctFfError(f'MekfConfig.estimate_scale must be a bool, got '
                              f'{self.estimate_scale!r}')
         object.__setattr__(self, 'estimate_scale', bool(self.estimate_scale))
+        if not isinstance(self.rate_states, (bool, np.bool_)):
+            raise LctFfError(f'MekfConfig.rate_states must be a bool, got {self.rate_states!r}')
+        object.__setattr__(self, 'rate_states', bool(self.rate_states))
+        if self.rate_states and self.estimate_scale:
+            raise LctFfError('MekfConfig: rate_states and estimate_scale cannot be combined '
+                             '(the rate model has no scale-factor states)')
+        if self.rate_states and not (self.angular_accel_psd_rad2_s3 > 0
+                                     and self.initial_rate_sigma_rad_s > 0):
+            raise LctFfError(f'MekfConfig: rate_states needs angular_accel_psd_rad2_s3 > 0 and '
+                             f'initial_rate_sigma_rad_s > 0, got '
+                             f'{self.angular_accel_psd_rad2_s3!r} and '
+                             f'{self.initial_rate_sigma_rad_s!r}')
 
     @property
     def n_states(self) -> int:
-        return 9 if self.estimate_scale else 6
+        return 9 if (self.estimate_scale or self.rate_states) else 6
+
+    @property
+    def bias_slice(self) -> slice:
+        """Where the bias states are in the error state."""
+        return slice(6, 9) if self.rate_states else slice(3, 6)
 
     def initial_covariance(self) -> np.ndarray:
         """``P₀`` (attitude block without ``R``: the first update adds it)."""
-        d = [self.initial_attitude_sigma_rad ** 2] * 3 + [self.initial_bias_sigma_rad_s ** 2] * 3
+        d = [self.initial_attitude_sigma_rad ** 2] * 3
+        if self.rate_states:
+            d += [self.initial_rate_sigma_rad_s ** 2] * 3
+        d += [self.initial_bias_sigma_rad_s ** 2] * 3
         if self.estimate_scale:
             d += [self.initial_scale_sigma ** 2] * 3
         return np.diag(d)
@@ -147,6 +199,7 @@ PARAMETER_FIELDS = {
     'mekf_adcs_latency_jitter_s': 'adcs_latency_jitter_s',
     'mekf_initial_bias_sigma_rad_s': 'initial_bias_sigma_rad_s',
     'mekf_estimate_scale': 'estimate_scale',
+    'mekf_angular_accel_psd_rad2_s3': 'angular_accel_psd_rad2_s3',
     'replay_window_s': 'history_s',
     'gyro_max_gap_s': 'gap_s',
 }
@@ -154,8 +207,36 @@ PARAMETER_FIELDS = {
 
 def config_from_parameters(values: dict) -> MekfConfig:
     """The :class:`MekfConfig` of an ``attitude_propagator`` parameter mapping (the keys of
-    :data:`PARAMETER_FIELDS` that are present; the others keep their defaults)."""
-    return MekfConfig(**{f: values[k] for k, f in PARAMETER_FIELDS.items() if k in values})
+    :data:`PARAMETER_FIELDS` that are present; the others keep their defaults;
+    ``method: mekf_rate`` sets ``rate_states``)."""
+    kw = {f: values[k] for k, f in PARAMETER_FIELDS.items() if k in values}
+    kw['rate_states'] = values.get('method') == 'mekf_rate'
+    return MekfConfig(**kw)
+
+
+def angular_accel_psd_for(accel_rms_rad_s2: float, jerk_rms_rad_s3: float) -> float:
+    """``q_α`` (rad²/s³) of the rate model for a motion of known acceleration statistics.
+
+    A random-walk rate ``ω̇ = η_α`` stands for an angular acceleration ``α(t)`` of variance
+    ``σ_α²`` and correlation time ``τ_c``: over intervals longer than ``τ_c`` the rate change
+    of both has the variance ``2 σ_α² τ_c Δt`` (the zero-frequency PSD of an exponentially
+    correlated ``α``), so ``q_α = 2 σ_α² τ_c``. For a motion whose acceleration is dominated by
+    one frequency ``f``, ``σ_jerk = 2π f σ_α``, and ``τ_c = σ_α / σ_jerk = 1 / (2π f)``:
+
+        ``q_α = 2 σ_α³ / σ_jerk``
+
+    Parameters
+    ----------
+    accel_rms_rad_s2 : float
+        RMS angular acceleration per axis (rad/s²).
+    jerk_rms_rad_s3 : float
+        RMS angular jerk per axis (rad/s³), > 0.
+    """
+    a = finite_float('accel_rms_rad_s2', accel_rms_rad_s2)
+    j = finite_float('jerk_rms_rad_s3', jerk_rms_rad_s3, positive=True)
+    if a <= 0:
+        raise LctFfError(f'accel_rms_rad_s2 must be > 0, got {a!r}')
+    return 2.0 * a ** 3 / j
 
 
 def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
@@ -210,6 +291,19 @@ def _attitude_matrix(q) -> np.ndarray:
         [2 * (q3 * q1 + q2 * q4), 2 * (q3 * q2 - q1 * q4), -s1 - s2 + s3 + s4]])
 
 
+def _inv3_sym(S: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive-definite 3x3 (adjugate; ``np.linalg.inv`` costs more
+    than the rest of a gyro update at this size)."""
+    (a, b, c), (_, d, e), (_, _, f) = S.tolist()
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * A + b * B + c * C
+    if not det > 0.0:
+        raise np.linalg.LinAlgError('innovation covariance not positive definite')
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    r = 1.0 / det
+    return np.array(((A * r, B * r, C * r), (B * r, D * r, E * r), (C * r, E * r, F * r)))
+
+
 def _rotvec(q):
     """Rotation vector of the 4-tuple ``q`` (sign-aligned, angle in [0, π])."""
     q1, q2, q3, q4 = q
@@ -221,25 +315,30 @@ def _rotvec(q):
 
 
 class _State:
-    """Filter state at one instant (mean and covariance)."""
+    """Filter state at one instant (mean and covariance); ``w`` is the rate estimate of the
+    rate model (None without rate states)."""
 
-    __slots__ = ('q', 'b', 's', 'P')
+    __slots__ = ('q', 'b', 's', 'P', 'w')
 
-    def __init__(self, q, b, s, P):
-        self.q, self.b, self.s, self.P = q, b, s, P
+    def __init__(self, q, b, s, P, w=None):
+        self.q, self.b, self.s, self.P, self.w = q, b, s, P, w
 
     def copy(self) -> _State:
         return _State(self.q, self.b.copy(), None if self.s is None else self.s.copy(),
-                      self.P.copy())
+                      self.P.copy(), self.w)
 
 
 class _Node:
-    """A point of the history: a gyro sample (or an update instant) and the state after it."""
+    """A point of the history: a gyro sample (or an update instant) and the state after it.
 
-    __slots__ = ('t', 'w', 'meas', 'state')
+    ``rg`` is the variance (rad²/s²) of the sample's white noise per axis, used by the rate
+    model's gyro update; None for an update instant between samples (no gyro measurement).
+    """
 
-    def __init__(self, t, w, meas=None, state=None):
-        self.t, self.w, self.meas, self.state = t, w, meas, state
+    __slots__ = ('t', 'w', 'meas', 'state', 'rg')
+
+    def __init__(self, t, w, meas=None, state=None, rg=None):
+        self.t, self.w, self.meas, self.state, self.rg = t, w, meas, state, rg
 
 
 class Mekf:
@@ -266,6 +365,12 @@ class Mekf:
                                         c.scale_rw_per_sqrt_s ** 2)
         self._ra = c.adcs_noise_rad ** 2
         self._rj = c.adcs_latency_jitter_s ** 2
+        self._rate = c.rate_states
+        self._qa = c.angular_accel_psd_rad2_s3
+        self._bs = c.bias_slice
+        self._rg_last = None            # the last regular sample's noise variance
+        self._last_sample_t = None
+        self._I3 = np.eye(3)
         self._eye = np.eye(self._n)
         self._F = np.eye(self._n)      # Φ, rewritten in place each step (matmul copies it)
         self._dt = None
@@ -304,6 +409,15 @@ class Mekf:
         return None if st is None else st.b.copy()
 
     @property
+    def rate_rad_s(self) -> np.ndarray | None:
+        """The rate model's angular-rate estimate (body, rad/s); without rate states the last
+        bias-corrected gyro rate. None before the first update."""
+        st = self._now()
+        if st is None:
+            return None
+        return np.array(st.w if st.w is not None else self._corrected(st, self._hist[-1].w))
+
+    @property
     def scale(self) -> np.ndarray | None:
         st = self._now()
         return None if st is None or st.s is None else st.s.copy()
@@ -331,6 +445,17 @@ class Mekf:
         """Φ's constant blocks and the discrete process noise ``Q`` for a step ``dt``."""
         n = self._n
         Q = np.zeros((n, n))
+        if self._rate:
+            # rate model: ω̇ = η_α (PSD q_α), β̇ = η_u; δθ̇ ≈ δω over the step
+            qa = self._qa
+            for i in range(3):
+                Q[i, i] = qa * dt ** 3 / 3.0
+                Q[i, i + 3] = Q[i + 3, i] = 0.5 * qa * dt * dt
+                Q[i + 3, i + 3] = qa * dt
+                Q[i + 6, i + 6] = self._qu * dt
+            self._Q = Q
+            self._dt = dt
+            return
         qa = self._qv * dt + self._qu * dt ** 3 / 3.0                  # Farrenkopf
         qab = -0.5 * self._qu * dt * dt
         for i in range(3):
@@ -342,8 +467,14 @@ class Mekf:
         self._Q = Q
         self._dt = dt
 
-    def _step(self, st: _State, w0, w1, dt: float, count: bool = True) -> _State:
-        """Propagate ``st`` over ``dt`` between samples ``w0`` and ``w1`` (new state)."""
+    def _step(self, st: _State, w0, w1, dt: float, count: bool = True, rg=None) -> _State:
+        """Propagate ``st`` over ``dt`` between samples ``w0`` and ``w1`` (new state).
+
+        The rate model propagates with its rate state and then, when ``rg`` is given (``w1``
+        is a gyro sample), fuses ``w1`` as a measurement of ``ω + β``.
+        """
+        if self._rate:
+            return self._step_rate(st, w1, dt, count, rg)
         if dt <= 0.0:
             return st.copy()
         if count and dt > self.config.gap_s:
@@ -363,13 +494,51 @@ class Mekf:
         P += self._Q
         return _State(q, st.b, st.s, P)
 
+    def _step_rate(self, st: _State, w1, dt: float, count: bool, rg) -> _State:
+        """The rate model's step: constant-rate kinematics (Eq 6 with ``ω̂``), then the gyro
+        update ``z = ω̃ − (ω̂ + β̂)``, ``H = [0 I I]``, ``R = rg I``."""
+        P = st.P
+        q = st.q
+        m = st.w
+        if dt > 0.0:
+            if count and dt > self.config.gap_s:
+                self.gaps += 1
+            e = _exp_rotvec(m[0] * dt, m[1] * dt, m[2] * dt)
+            q = _unit4(_qmul(e, q))                                   # Eq 6 with ω̂
+            F = self._F
+            F[:3, :3] = _attitude_matrix(e)
+            F[0, 3] = F[1, 4] = F[2, 5] = dt
+            if self._dt is None or abs(dt - self._dt) > 1e-9 * dt:
+                self._set_dt(dt)
+            P = F @ P @ F.T
+            P += self._Q
+        elif rg is None:
+            return st.copy()
+        b = st.b
+        if rg is not None:
+            ph = P[:, 3:6] + P[:, 6:9]                                # P Hᵀ
+            S = ph[3:6] + ph[6:9]
+            S[0, 0] += rg
+            S[1, 1] += rg
+            S[2, 2] += rg
+            K = ph @ _inv3_sym(S)
+            z = np.array((w1[0] - m[0] - b[0], w1[1] - m[1] - b[1], w1[2] - m[2] - b[2]))
+            dx = K @ z
+            P = P - K @ ph.T
+            P += P.T                                                  # symmetrise
+            P *= 0.5
+            q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), q))
+            m = (m[0] + dx[3], m[1] + dx[4], m[2] + dx[5])
+            b = b + dx[6:9]
+        return _State(q, b, None, P, m)
+
     def _apply(self, st: _State, meas, count: bool = True) -> _State:
         """ADCS update of ``st`` with ``meas = (q_adcs tuple, w_meas)`` (new state).
 
         ``count`` is False when a stored update is applied again after a replay.
         """
         q_m, w = meas
-        c = self._corrected(st, w)
+        c = st.w if self._rate else self._corrected(st, w)
         z = _rotvec(_qmul(q_m, (-st.q[0], -st.q[1], -st.q[2], st.q[3])))
         R = self._ra * np.eye(3)
         if self._rj > 0.0:
@@ -404,7 +573,10 @@ class Mekf:
             P = (vecs * np.maximum(vals, 1e-12 * float(np.max(np.abs(vals))))) @ vecs.T
             P = 0.5 * (P + P.T)
         q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), st.q))      # reset
-        b = st.b + dx[3:6]
+        b = st.b + dx[self._bs]
+        if self._rate:
+            self.updates += count
+            return _State(q, b, None, P, (st.w[0] + dx[3], st.w[1] + dx[4], st.w[2] + dx[5]))
         s = None if st.s is None else st.s + dx[6:9]
         self.updates += count
         return _State(q, b, s, P)
@@ -429,9 +601,9 @@ class Mekf:
             self.stale_samples += 1
             return self.attitude
         last = self._hist[-1] if self._hist else None
-        node = _Node(t, w)
+        node = _Node(t, w, rg=self._sample_variance(t))
         if last is not None and last.state is not None:
-            node.state = self._step(last.state, last.w, w, t - last.t)
+            node.state = self._step(last.state, last.w, w, t - last.t, rg=node.rg)
         self._hist.append(node)
         while self._pending and self._pending[0][0] <= t:
             t_m, q = self._pending.popleft()
@@ -439,6 +611,18 @@ class Mekf:
         self._prune(t)
         node = self._hist[-1]
         return None if node.state is None else np.array(node.state.q)
+
+    def _sample_variance(self, t: float) -> float | None:
+        """Variance of one gyro sample's white noise, ``σ_v² / T`` with ``T`` the sample
+        interval (the rate model's gyro ``R``); an interval longer than ``gap_s`` (lost samples,
+        not a longer average) keeps the previous value."""
+        if not self._rate:
+            return None
+        prev = self._last_sample_t
+        self._last_sample_t = t
+        if prev is not None and 0.0 < t - prev <= self.config.gap_s:
+            self._rg_last = self._qv / (t - prev)
+        return self._rg_last if self._rg_last is not None else self._qv / self.config.gap_s
 
     def update(self, t_stamp_s, q_adcs) -> bool:
         """Fuse the ADCS quaternion ``q_adcs`` stamped ``t_stamp_s`` (s).
@@ -519,8 +703,9 @@ class Mekf:
         while hist and hist[0].t <= t_m:
             hist.popleft()
         P0 = c.initial_covariance()
-        st = _State(q, np.array(c.initial_bias_rad_s, dtype=float),
-                    np.zeros(3) if c.estimate_scale else None, P0)
+        b0 = np.array(c.initial_bias_rad_s, dtype=float)
+        st = _State(q, b0, np.zeros(3) if c.estimate_scale else None, P0,
+                    (w_m[0] - b0[0], w_m[1] - b0[1], w_m[2] - b0[2]) if self._rate else None)
         node = _Node(t_m, w_m, meas=(q, w_m))
         node.state = self._apply(st, node.meas)
         hist.appendleft(node)
@@ -533,7 +718,8 @@ class Mekf:
         prev = hist[k]
         for i in range(k + 1, len(hist)):
             node = hist[i]
-            st = self._step(prev.state, prev.w, node.w, node.t - prev.t, count=False)
+            st = self._step(prev.state, prev.w, node.w, node.t - prev.t, count=False,
+                            rg=node.rg)
             if node.meas is not None:
                 st = self._apply(st, node.meas, count=False)
             else:
@@ -576,7 +762,6 @@ class MekfTrack:
     counters: dict
 
 
-_BIAS_DIAG = (np.array([3, 4, 5]), np.array([3, 4, 5]))
 
 
 def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
@@ -616,6 +801,7 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
     cov = np.full((m, 3, 3), np.nan)
     bias = np.full((m, 3), np.nan)
     bvar = np.full((m, 3), np.nan)
+    bi = np.arange(config.bias_slice.start, config.bias_slice.stop)
     first = np.searchsorted(t, ta, side='left')           # update k goes before sample first[k]
     k = 0
     for i in range(m):
@@ -628,7 +814,7 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
             q_out[i] = q
             cov[i] = st.P[:3, :3]
             bias[i] = st.b
-            bvar[i] = st.P[_BIAS_DIAG]
+            bvar[i] = st.P[bi, bi]
     while k < ta.size:
         f.update(ta[k], qa[k])
         k += 1

@@ -16,12 +16,17 @@ stamped with that sample's time.
   ``covariance_every_n`` samples. Feed it statically calibrated rates (calibrator
   ``mode: static``): the MEKF estimates the bias itself. A covariance that stops being
   positive definite is an ERROR on ``/diagnostics``.
+- ``method: mekf_rate`` — the same filter with angular-rate states (``MekfConfig.rate_states``):
+  the rate follows a random walk driven by an angular acceleration of PSD
+  ``mekf_angular_accel_psd_rad2_s3`` and every gyro sample is a measurement of rate plus bias;
+  same topics and diagnostics as ``mekf``.
 
 Arrival order does not change the estimate: the propagator keeps the last
 ``replay_window_s`` of gyro samples and, on an ADCS update stamped ``t_k``, resets at ``t_k``
 and re-propagates the samples stamped after it (an ADCS message delayed by latency, or overtaken
 by a gyro sample, still resets at its own sample time). Samples stamped before the last reset
-that arrive after it are not published (they belong to an older propagation arc; counted).
+that arrive after it are not published (they belong to an older propagation arc; counted;
+quaternion and linear only: the MEKF orders samples and updates by their stamps itself).
 Nor are the estimates of an arc the node joined in its middle (its first gyro sample more than
 ``gyro_max_gap_s`` after the update: started or restarted inside the arc, so the samples since
 the update were never received; ``skipped_partial_arc``): the first estimate after a start is
@@ -73,8 +78,9 @@ DEG = math.pi / 180.0
 
 PARAMS = [
     Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro), linear '
-          '(Eq 4-5, ADCS extrapolation) or mekf (multiplicative EKF with gyro-bias states and '
-          'a covariance; beyond the paper).', choices=('quaternion', 'linear', 'mekf'),
+          '(Eq 4-5, ADCS extrapolation), mekf (multiplicative EKF with gyro-bias states and '
+          'a covariance; beyond the paper) or mekf_rate (the MEKF with angular-rate states and '
+          'the gyro as a measurement).', choices=('quaternion', 'linear', 'mekf', 'mekf_rate'),
           read_only=True),
     Param('adcs_max_age_s', 1.5, 'ADCS attitude older than this (s, at the latest gyro stamp) '
           'is stale: the node keeps propagating on the gyro and reports DEGRADED.',
@@ -100,7 +106,12 @@ PARAMS = [
           '(s).', min_value=0.0, max_value=1.0, read_only=True),
     Param('mekf_initial_bias_sigma_rad_s', 0.5 * DEG, 'MEKF: 1-sigma of the initial bias '
           '(rad/s).', min_value=1e-12, max_value=10.0, read_only=True),
-    Param('mekf_estimate_scale', False, 'MEKF: add scale-factor states.', read_only=True),
+    Param('mekf_estimate_scale', False, 'MEKF: add scale-factor states (not with '
+          'mekf_rate).', read_only=True),
+    Param('mekf_angular_accel_psd_rad2_s3', 3.5e-6, 'mekf_rate: PSD of the angular '
+          'acceleration driving the rate states (rad^2/s^3), 2 sigma_accel^3 / sigma_jerk of '
+          'the expected motion (default: the Table 4 case 2 bursts).', min_value=1e-15,
+          max_value=100.0, read_only=True),
     Param('covariance_every_n', 1, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
           'sample (0: never).', min_value=0, max_value=100000),
     Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
@@ -112,8 +123,12 @@ PARAMS = [
 
 def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
-    if values['method'] == 'mekf':
+    if values['method'] in MEKF_METHODS:
         _mekf_config(values)            # LctFfError names the bad combination
+
+
+#: the methods run by :class:`lct_ff.core.mekf.Mekf`
+MEKF_METHODS = ('mekf', 'mekf_rate')
 
 
 def _mekf_config(values: dict) -> MekfConfig:
@@ -140,7 +155,7 @@ class AttitudePropagatorNode(LctNode):
         self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
         self.cov_pub = self.cov_writer = None
         self.cov_count = 0
-        if self.method == 'mekf':
+        if self.method in MEKF_METHODS:
             # frame of the pose: the reference frame the attitude is relative to
             self.cov_pub = self.create_publisher(PoseWithCovarianceStamped,
                                                  Topics.LCT_ATTITUDE_COVARIANCE, STREAM_QOS)
@@ -156,7 +171,7 @@ class AttitudePropagatorNode(LctNode):
         if self.method == 'quaternion':
             self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'],
                                                   gap_s=self.params['gyro_max_gap_s'])
-        elif self.method == 'mekf':
+        elif self.method in MEKF_METHODS:
             self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
         else:
             self.estimator = LinearExtrapolator()
@@ -178,12 +193,17 @@ class AttitudePropagatorNode(LctNode):
         if got is None:
             return
         t_ns, q = got
-        if self.method == 'mekf':
+        if self.method in MEKF_METHODS:
             # the MEKF orders updates and samples by their stamps itself (an update valid after
             # the newest sample waits inside it)
             if self.estimator.update(self.time.s(t_ns), q):
                 self.reset_ns = t_ns
                 self.resets += 1
+                if (self.last_pub_ns is None and self.estimator.ready
+                        and self.last_gyro_ns is not None):
+                    # the first update came after gyro samples of its own time or later: the
+                    # estimate at the newest of them (as for the quaternion method)
+                    self._publish(self.last_gyro_ns, self.estimator.attitude)
             return
         if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
             # gyro samples older than the update may still be on their way (the gyro stream
@@ -225,11 +245,15 @@ class AttitudePropagatorNode(LctNode):
         self.last_gyro_ns = t_ns
         while self.pending and self.pending[0][0] <= t_ns:
             self._reset(*self.pending.popleft())
-        if self.reset_ns is not None and t_ns < self.reset_ns:
+        if (self.method not in MEKF_METHODS and self.reset_ns is not None
+                and t_ns < self.reset_ns):
             self.skipped_old += 1           # cannot happen with an ordered gyro stream
             return
+        # (the MEKF takes an update valid after its newest sample as pending and the samples
+        # before it in stamp order: an ADCS message that overtook the gyro stream, e.g. while
+        # the driver catches up after a stall, must not make the node drop those samples)
         t_s = self.time.s(t_ns)
-        if self.method in ('quaternion', 'mekf'):
+        if self.method in ('quaternion',) + MEKF_METHODS:
             # before the first ADCS update this only holds the rate (returns None)
             q = self.estimator.propagate(t_s, omega)
             if q is not None and self.method == 'quaternion' and not self.estimator.arc_complete:
@@ -272,7 +296,7 @@ class AttitudePropagatorNode(LctNode):
                   'skipped_before_reset': self.skipped_old,
                   'skipped_partial_arc': self.skipped_partial,
                   'age_s/adcs': 'none' if age is None else age}
-        if self.method == 'mekf':
+        if self.method in MEKF_METHODS:
             e = self.estimator
             values.update({'mekf/updates': e.updates, 'mekf/rejected_updates': e.rejected_updates,
                            'mekf/stale_updates': e.stale_updates,

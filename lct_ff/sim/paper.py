@@ -50,7 +50,7 @@ PAPER_TABLE2 = {
     'quaternion': {'rmse_eps_deg': {'full': 0.0262, 'dynamic': 0.0282, 'tracking': 0.0248},
                    'rmse_alpha_deg': {'full': 0.0211, 'dynamic': 0.0226, 'tracking': 0.0203}},
 }
-METHODS = ('linear', 'quaternion', 'mekf')
+METHODS = ('linear', 'quaternion', 'mekf', 'mekf_rate')
 #: the MEKF of this run: the ADCS is the truth, so its noise is set just above zero; the gyro
 #: has no bias, so the bias walk is small (the bias states still absorb the ARW)
 PAPER_MEKF_ADCS_NOISE_DEG = 1e-5
@@ -358,6 +358,16 @@ def paper_mekf_config(sc: PaperScenario):
                       initial_bias_sigma_rad_s=0.01 * math.pi / 180)
 
 
+def paper_mekf_rate_config(sc: PaperScenario):
+    """:func:`paper_mekf_config` with the rate states, ``q_α`` from the Eq 19 motion's RMS
+    acceleration and jerk over the run (:func:`lct_ff.sim.scenario.acceleration_statistics`)."""
+    from lct_ff.sim.scenario import acceleration_statistics
+    stats = acceleration_statistics(sc.motion, 0.0, sc.duration_s)
+    return replace(paper_mekf_config(sc), rate_states=True,
+                   angular_accel_psd_rad2_s3=stats['angular_accel_psd_rad2_s3'],
+                   initial_rate_sigma_rad_s=0.01)
+
+
 class _Clock:
     """Wall (perf_counter) and CPU (process_time) seconds since the last mark."""
 
@@ -412,6 +422,10 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
         from lct_ff.core.mekf import mekf_batch
         est['mekf'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_config(sc)).q
         timing['mekf'], cpu['mekf'] = clock.lap()
+    if 'mekf_rate' in methods:
+        from lct_ff.core.mekf import mekf_batch
+        est['mekf_rate'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_rate_config(sc)).q
+        timing['mekf_rate'], cpu['mekf_rate'] = clock.lap()
     est = {m: est[m] for m in methods}
 
     # --- fine-grid truth and the metrics, fused; optionally in threads over parts of the
@@ -590,7 +604,7 @@ def format_table2(result: dict, paper: Mapping = PAPER_TABLE2) -> str:
             f'{"alpha meas.":>11}{"paper":>9}{"ratio":>8}')
     lines += [head, '-' * len(head)]
     names = {'linear': 'Linear extrapolation', 'quaternion': 'Quaternion propagation',
-             'mekf': 'MEKF (beyond paper)'}
+             'mekf': 'MEKF (beyond paper)', 'mekf_rate': 'MEKF + rate states'}
     for m, res in result['methods'].items():
         for k in windows:
             pk = 'full' if k == 'full_1000s' else k

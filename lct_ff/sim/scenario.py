@@ -18,8 +18,8 @@ import numpy as np
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'as_times',
-           'motion_from_file', 'scenario_motion']
+__all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'acceleration_statistics',
+           'as_times', 'motion_from_file', 'scenario_motion']
 
 #: the named scenarios of the source nodes, the emulators and the bench
 SCENARIOS = ('paper', 'case1', 'case2', 'hil', 'turntable', 'hold', 'file')
@@ -175,6 +175,33 @@ class ConstantRate:
 
     def omega_dot_body_rad_s2(self, t_s) -> np.ndarray:
         return np.zeros((as_times(t_s).size, 3))
+
+
+def acceleration_statistics(motion, t0_s: float, t1_s: float, dt_s: float = 0.005) -> dict:
+    """RMS angular acceleration and jerk per axis of ``motion`` over ``[t0_s, t1_s]``.
+
+    From the true rate on a ``dt_s`` grid by central differences (the bench motions have no
+    content above 1 Hz, so 5 ms resolves them). ``accel_rms_rad_s2`` and ``jerk_rms_rad_s3``
+    are the RMS over the three axes pooled (the rate model's ``q_α`` is the same per axis:
+    :func:`lct_ff.core.mekf.angular_accel_psd_for`), ``angular_accel_psd_rad2_s3`` is that
+    ``q_α``.
+    """
+    t0, t1 = finite_float('t0_s', t0_s), finite_float('t1_s', t1_s)
+    dt = finite_float('dt_s', dt_s, positive=True)
+    if not t1 > t0 + 4 * dt:
+        raise LctFfError(f'need t1_s > t0_s + 4 dt_s, got [{t0}, {t1}] with dt_s {dt}')
+    from lct_ff.core.mekf import angular_accel_psd_for
+    t = np.arange(t0, t1 + 0.5 * dt, dt)
+    w = np.asarray(motion.omega_body_rad_s(t), dtype=float)
+    a = np.gradient(w, dt, axis=0)
+    j = np.gradient(a, dt, axis=0)
+    a_rms, j_rms = float(np.sqrt(np.mean(a * a))), float(np.sqrt(np.mean(j * j)))
+    if not (a_rms > 0 and j_rms > 0):
+        raise LctFfError(f'the motion has no angular acceleration or jerk over [{t0}, {t1}] s '
+                         f'(accel_rms {a_rms}, jerk_rms {j_rms}): set the rate model\'s '
+                         f'angular_accel_psd_rad2_s3 directly')
+    return {'accel_rms_rad_s2': a_rms, 'jerk_rms_rad_s3': j_rms,
+            'angular_accel_psd_rad2_s3': angular_accel_psd_for(a_rms, j_rms)}
 
 
 # --------------------------------------------------------------------------------------------

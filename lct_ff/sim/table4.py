@@ -13,7 +13,9 @@ at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
    ``quaternion_online_limited`` (Eq 3 with the Fig 3 rate-change gate); beyond the paper,
    ``mekf`` (:mod:`lct_ff.core.mekf`: attitude and bias states, the ADCS applied at its
    validity time ``stamp − latency`` and re-propagated), configured from the bench
-   (:func:`mekf_config_for`).
+   (:func:`mekf_config_for`); ``mekf_rate``, the same filter with angular-rate states (the
+   gyro as a measurement, a random-walk rate whose ``q_α`` comes from the scenario's
+   acceleration statistics, :func:`lct_ff.sim.scenario.acceleration_statistics`).
 4. Errors at the 200 Hz terminal outputs: the Eq 9 Euler angles of the error rotation
    ``δq = q̂ ⊗ q_true⁻¹`` (Eq 20), absolute values of all three axes pooled; Table 4's
    ``μθ`` and ``σθ`` are their mean and standard deviation (deg).
@@ -46,7 +48,7 @@ from lct_ff.sim.cases import (
 DEG = np.pi / 180.0
 
 METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited',
-           'mekf')
+           'mekf', 'mekf_rate')
 #: the MEKF's bias random walk on the bench (deg/s/√s): tracks the warm-up drift (up to
 #: 1.2e-4 deg/s per s) and the static-calibration residuals; chosen by a sweep over
 #: 1e-5 … 3e-3 (docs/estimation.md)
@@ -144,6 +146,18 @@ def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
                       initial_bias_sigma_rad_s=0.5 * DEG)
 
 
+def mekf_rate_config_for(bench: BenchConfig, motion, duration_s: float,
+                         bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
+                         ) -> MekfConfig:
+    """:func:`mekf_config_for` with the rate states; ``q_α`` from the RMS acceleration and
+    jerk of ``motion`` over the run (:func:`lct_ff.core.mekf.angular_accel_psd_for`)."""
+    from lct_ff.sim.scenario import acceleration_statistics
+    stats = acceleration_statistics(motion, 0.0, duration_s)
+    return replace(mekf_config_for(bench, bias_rw_deg_s_sqrt_s), rate_states=True,
+                   angular_accel_psd_rad2_s3=stats['angular_accel_psd_rad2_s3'],
+                   initial_rate_sigma_rad_s=max(stats['accel_rms_rad_s2'], 1e-4))
+
+
 def body_error_rad(q_est, q_true) -> np.ndarray:
     """``δθ = rotvec(q_true ⊗ q̂⁻¹)`` (rad), the MEKF's error state, shape ``(N, 3)``."""
     return quat_to_rotvec(error_quaternion(q_true, q_est))
@@ -215,9 +229,10 @@ class Table4Result:
             p = paper.get(m)
             ptxt = f'{p[0]:.4f} / {p[1]:.4f}' if p else '-'
             lines.append(f'  {m:28s} {s["mean_deg"]:13.5f} {s["std_deg"]:15.5f}   {ptxt}')
-        if self.mekf:
-            k = self.mekf
-            lines.append(f'  mekf consistency: mean NEES {k["nees_mean"]:.2f} (3 dof), '
+        for name, k in (('mekf', self.mekf), ('mekf_rate', self.mekf.get('rate'))):
+            if not k or 'nees_mean' not in k:
+                continue
+            lines.append(f'  {name} consistency: mean NEES {k["nees_mean"]:.2f} (3 dof), '
                          f'{100 * k["in_band"]:.1f} % of samples inside the 95 % chi2 band '
                          f'[{k["band"][0]:.3f}, {k["band"][1]:.3f}] ({100 * k["above"]:.1f} % '
                          f'above, {100 * k["below"]:.1f} % below)')
@@ -274,16 +289,24 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
     if bad or not methods:
         raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
     consistency = {}
-    if 'mekf' in methods:
-        track = mekf_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs,
-                           mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s))
-        est['mekf'] = track.q
-        consistency = nees_summary(body_error_rad(track.q[ev], q_true[ev]),
-                                   track.attitude_cov_rad2[ev])
-        consistency['counters'] = track.counters
+    for name in ('mekf', 'mekf_rate'):
+        if name not in methods:
+            continue
+        cfg = (mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s) if name == 'mekf' else
+               mekf_rate_config_for(bench, config.motion(), config.duration_s,
+                                    config.mekf_bias_rw_deg_s_sqrt_s))
+        track = mekf_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs, cfg)
+        est[name] = track.q
+        c = nees_summary(body_error_rad(track.q[ev], q_true[ev]), track.attitude_cov_rad2[ev])
+        c['counters'] = track.counters
         # the MEKF's bias is measured minus true: the bias to add is its negative
-        consistency['bias_error_rms_deg_s'] = (np.sqrt(np.mean(
+        c['bias_error_rms_deg_s'] = (np.sqrt(np.mean(
             (-track.bias_rad_s[ev] - bias_true[ev]) ** 2, axis=0)) / DEG).tolist()
+        if name == 'mekf':
+            consistency.update(c)
+        else:
+            c['angular_accel_psd_rad2_s3'] = cfg.angular_accel_psd_rad2_s3
+            consistency['rate'] = c
     errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in methods}
     return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in methods},
                         calibration=calib, accepted=accepted, rejected=rejected,
