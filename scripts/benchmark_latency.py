@@ -23,6 +23,8 @@ core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
     .venv/bin/python scripts/benchmark_latency.py --wakeup-us 0 none # PM QoS request or not
     .venv/bin/python scripts/benchmark_latency.py --rates 1000 --modes composed \
         --methods quaternion mekf        # the MEKF against the paper's propagation, same run
+    .venv/bin/python scripts/benchmark_latency.py --rates 1000 --modes composed \
+        --methods quaternion mekf mekf_rate --adcs-latency 0.2   # late ADCS: re-propagation
 """
 from __future__ import annotations
 
@@ -51,9 +53,19 @@ METHOD_OVERRIDES = {
 }
 
 
+def _overrides(method: str, adcs_latency_s: float) -> dict:
+    """The method's node settings plus, with a late ADCS, the source's latency (the stamp
+    stays the sample time, so every propagator re-propagates the samples that came meanwhile)."""
+    out = {k: dict(v) for k, v in METHOD_OVERRIDES[method].items()}
+    if adcs_latency_s > 0:
+        out.setdefault('adcs_source', {})['latency_s'] = adcs_latency_s
+    return out
+
+
 def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
             rt_priority: int, chain_cpus: str, handoff: bool = True,
-            wakeup_us: int | None = 0, method: str = 'quaternion') -> dict:
+            wakeup_us: int | None = 0, method: str = 'quaternion',
+            adcs_latency_s: float = 0.0) -> dict:
     import tempfile
 
     from lct_ff.bench import BenchOptions, run_bench
@@ -63,7 +75,7 @@ def run_one(rate_hz: float, composed: bool, duration_s: float, executor: str,
             duration_s=duration_s, rate_hz=rate_hz, composed=composed, executor=executor,
             offline=False, quiet=True, rt_priority=rt_priority, chain_cpus=chain_cpus,
             handoff=handoff, cpu_wakeup_latency_us=wakeup_us, run_dir=Path(run_dir),
-            extra_overrides=METHOD_OVERRIDES[method],
+            extra_overrides=_overrides(method, adcs_latency_s),
             # the end of the chain: a sample lost anywhere is missing here
             monitor_topics=('/fsm/command', '/adcs/attitude')))
     cmd = s['topics']['/fsm/command']
@@ -110,6 +122,10 @@ def main(argv=None) -> int:
                         'interleaved, so they see the same host load')
     p.add_argument('--repeat', type=int, default=1,
                    help='run the whole set this many times (rounds interleave the rows)')
+    p.add_argument('--adcs-latency', type=float, default=0.0, metavar='S',
+                   help='publish each ADCS attitude S s after its sample time (adcs_source '
+                        'latency_s; default 0): every method then re-propagates S s of samples '
+                        'at each update')
     p.add_argument('--json', type=Path, default=None)
     args = p.parse_args(argv)
     try:
@@ -124,11 +140,12 @@ def main(argv=None) -> int:
               f'wake-up {wake} for {args.duration:g} s ...', file=sys.stderr, flush=True)
         try:
             rows.append(run_one(rate, mode == 'composed', args.duration, args.executor, rt,
-                                cpus, handoff == 'on', wake, method))
+                                cpus, handoff == 'on', wake, method, args.adcs_latency))
         except LctFfError as exc:        # e.g. a node that did not answer on a starved host
             print(f'  row failed: {exc}', file=sys.stderr, flush=True)
     print(f'\nlct_ff bench latency (gyro stamp -> FSM command), {args.duration:g} s per row, '
-          f'{args.executor} executor, {os.cpu_count()} cores, load avg '
+          f'{args.executor} executor, ADCS latency {args.adcs_latency:g} s, '
+          f'{os.cpu_count()} cores, load avg '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}')
     print(f'{"rate":>6} {"mode":<14} {"method":<10} '
           f'{"chain":>5} {"rt":>3} {"hand":>4} {"wake":>4} '

@@ -3,7 +3,8 @@
 
 What the attitude_propagator node adds per gyro sample when ``method: mekf``: CPU time of
 ``Mekf.propagate`` (attitude, 6x6 covariance) and of the reference-axes covariance for the
-``/lct/attitude_covariance`` message, against ``QuaternionPropagator.propagate``, and the cost
+``/lct/attitude_covariance`` message, and of ``method: mekf_rate`` (9 states, a gyro update per
+sample), against ``QuaternionPropagator.propagate``, and the cost
 of one ADCS update that re-propagates ``--latency`` s of samples at ``--rate-hz``. CPU time
 (``process_time``) and the ratio are the figures that hold on a busy machine.
 
@@ -40,8 +41,8 @@ def main(argv=None) -> int:
     print(f'load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs); '
           f'{n} samples at {fs:g} Hz, ADCS at 1 Hz, MEKF latency {args.latency:g} s')
     q0 = np.array([0.0, 0.0, 0.0, 1.0])
-    res = {'quaternion': [], 'mekf': [], 'mekf+cov': []}
-    upd = []
+    res = {'quaternion': [], 'mekf': [], 'mekf+cov': [], 'mekf_rate': []}
+    upd = {'mekf': [], 'mekf_rate': []}
     for _ in range(args.repeat):
         qp = QuaternionPropagator()
         qp.reset(0.0, q0)
@@ -51,8 +52,9 @@ def main(argv=None) -> int:
                 qp.reset(t[i], q0)
             qp.propagate(t[i], w[i])
         res['quaternion'].append((time.process_time() - c0) / n * 1e6)
-        for key in ('mekf', 'mekf+cov'):
-            f = Mekf(MekfConfig(adcs_latency_s=args.latency))
+        for key in ('mekf', 'mekf+cov', 'mekf_rate'):
+            f = Mekf(MekfConfig(adcs_latency_s=args.latency, rate_states=key == 'mekf_rate',
+                                angular_accel_psd_rad2_s3=3.5e-6))
             lag = int(round(args.latency * fs))
             c0 = time.process_time()
             u = 0.0
@@ -66,17 +68,18 @@ def main(argv=None) -> int:
                     covariance_in_reference_axes(q, f.attitude_covariance_rad2)
             total = time.process_time() - c0
             res[key].append((total - u) / n * 1e6)
-            if key == 'mekf':
-                upd.append(u / max(1, f.updates) * 1e3)
+            if key in upd:
+                upd[key].append(u / max(1, f.updates) * 1e3)
     for k, v in res.items():
         print(f'{k:12s} per sample: CPU best {min(v):6.1f} us, median {statistics.median(v):6.1f} '
               f'us (x{statistics.median(v) / statistics.median(res["quaternion"]):.1f} '
               f'quaternion)')
-    print(f'one ADCS update re-propagating {args.latency:g} s ({int(args.latency * fs)} samples): '
-          f'CPU median {statistics.median(upd):.2f} ms')
+    for key, v in upd.items():
+        print(f'{key}: one ADCS update re-propagating {args.latency:g} s '
+              f'({int(args.latency * fs)} samples): CPU median {statistics.median(v):.2f} ms')
     extra = statistics.median(res['mekf+cov']) - statistics.median(res['quaternion'])
-    print(f'extra CPU at {fs:g} Hz: {extra * fs / 1e4:.1f} % of one core '
-          f'(+ {statistics.median(upd) / 10:.2f} % for the updates)')
+    print(f'mekf: extra CPU at {fs:g} Hz: {extra * fs / 1e4:.1f} % of one core '
+          f'(+ {statistics.median(upd["mekf"]) / 10:.2f} % for the updates)')
     print(f'load average at end: {os.getloadavg()[0]:.1f}')
     return 0
 
