@@ -108,16 +108,21 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
     before it (the gyro driver catching up after a stall): every sample still gets its
     attitude, equal to the core's, and none is skipped (the node once dropped them); so does
     a sample that came before the first update of its own stamp."""
-    params = write_params(tmp_path, {'attitude_propagator': {
+    params = write_params(tmp_path, {'/overtook/attitude_propagator': {
         'method': 'mekf_rate', 'mekf_angular_accel_psd_rad2_s3': 1e-6,
         'covariance_every_n': 0}})
-    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
+    # in a namespace of its own: the node of the test before (same name, same topics) may
+    # still be in the discovery data, and a publisher matched to it would lose the first
+    # samples to the new one
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path,
+                       ros_args=['-r', '__ns:=/overtook'])
+    name = 'overtook/attitude_propagator'
     try:
         att = []
-        sub_att = ros.node.create_subscription(QuaternionStamped, '/lct/attitude', att.append,
-                                               STREAM_QOS)
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        sub_att = ros.node.create_subscription(QuaternionStamped, '/overtook/lct/attitude',
+                                               att.append, STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/overtook/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/overtook/gyro/rate')
         ros.wait_matched(pub_adcs, 1, 30.0)
         ros.wait_matched(pub_gyro, 1, 30.0)
         ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
@@ -133,7 +138,7 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
 
         def adcs_count(k):
             def seen():
-                st = ros.diagnostics('attitude_propagator')
+                st = ros.diagnostics(name)
                 return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= k
             return seen
         expected = {}
@@ -147,7 +152,7 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
         # gyro sample 0 before the first update of its own stamp: its estimate is published
         # when the update comes (the node once lost it)
         gyro(0)
-        ros.wait(lambda: int((ros.diagnostics('attitude_propagator') or {}).get(
+        ros.wait(lambda: int((ros.diagnostics(name) or {}).get(
             'values', {}).get('count/gyro/rate', 0)) >= 1, 15.0, 'gyro sample 0 counted')
         pub_adcs.publish(convert.quaternion_stamped(T0, quat_from_rotvec(0 * rate), 'hexapod'))
         ref.update(0.0, quat_from_rotvec(0 * rate))
@@ -172,8 +177,8 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
         for t, q_ref in expected.items():
             _, q = convert.quaternion_from_msg(got[t])
             np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-12)
-        ros.wait(lambda: (ros.diagnostics('attitude_propagator') or {}).get('values', {}).get(
-            'skipped_before_reset') == '0' and int(ros.diagnostics('attitude_propagator')[
+        ros.wait(lambda: (ros.diagnostics(name) or {}).get('values', {}).get(
+            'skipped_before_reset') == '0' and int(ros.diagnostics(name)[
                 'values'].get('mekf/updates', 0)) == 2, 15.0, 'diagnostics: 2 updates, 0 skipped')
     finally:
         assert node.stop() == 0, node.output()

@@ -291,10 +291,11 @@ def _attitude_matrix(q) -> np.ndarray:
         [2 * (q3 * q1 + q2 * q4), 2 * (q3 * q2 - q1 * q4), -s1 - s2 + s3 + s4]])
 
 
-def _inv3_sym(S: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive-definite 3x3 (adjugate; ``np.linalg.inv`` costs more
-    than the rest of a gyro update at this size)."""
+def _inv3_sym(S: np.ndarray, add: float = 0.0) -> np.ndarray:
+    """Inverse of ``S + add I`` for a symmetric positive-definite 3x3 ``S`` (adjugate;
+    ``np.linalg.inv`` costs more than the rest of a gyro update at this size)."""
     (a, b, c), (_, d, e), (_, _, f) = S.tolist()
+    a, d, f = a + add, d + add, f + add
     A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
     det = a * A + b * B + c * C
     if not det > 0.0:
@@ -517,19 +518,16 @@ class Mekf:
         b = st.b
         if rg is not None:
             ph = P[:, 3:6] + P[:, 6:9]                                # P Hᵀ
-            S = ph[3:6] + ph[6:9]
-            S[0, 0] += rg
-            S[1, 1] += rg
-            S[2, 2] += rg
-            K = ph @ _inv3_sym(S)
-            z = np.array((w1[0] - m[0] - b[0], w1[1] - m[1] - b[1], w1[2] - m[2] - b[2]))
-            dx = K @ z
+            K = ph @ _inv3_sym(ph[3:6] + ph[6:9], rg)                 # S = H P Hᵀ + R
+            b0, b1, b2 = b.tolist()
+            dxa = K @ np.array((w1[0] - m[0] - b0, w1[1] - m[1] - b1, w1[2] - m[2] - b2))
             P = P - K @ ph.T
             P += P.T                                                  # symmetrise
             P *= 0.5
+            dx = dxa.tolist()
             q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), q))
             m = (m[0] + dx[3], m[1] + dx[4], m[2] + dx[5])
-            b = b + dx[6:9]
+            b = b + dxa[6:9]
         return _State(q, b, None, P, m)
 
     def _apply(self, st: _State, meas, count: bool = True) -> _State:

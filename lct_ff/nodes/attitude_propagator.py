@@ -112,8 +112,9 @@ PARAMS = [
           'acceleration driving the rate states (rad^2/s^3), 2 sigma_accel^3 / sigma_jerk of '
           'the expected motion (default: the Table 4 case 2 bursts).', min_value=1e-15,
           max_value=100.0, read_only=True),
-    Param('covariance_every_n', 1, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
-          'sample (0: never).', min_value=0, max_value=100000),
+    Param('covariance_every_n', 10, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
+          'sample (0: never; default 10: 20 Hz at 200 Hz, 100 Hz at 1 kHz, where a message '
+          'per sample would double what the node publishes).', min_value=0, max_value=100000),
     Param('frame_id', 'lct_body', 'Frame id written on /lct/attitude (the LCT body frame; '
           'the attitude is of this frame relative to the ADCS reference frame).',
           read_only=True),
