@@ -99,10 +99,9 @@ def _case_runner(case: str, seed: int, method: str, base=None):
 
 
 def _paper_runner(seed: int, method: str, base=None):
-    from lct_ff.sim.paper import PaperScenario, run_paper
-    if method not in ('linear', 'quaternion', 'mekf'):
-        raise LctFfError(f"method must be 'linear', 'quaternion' or 'mekf' for paper, got "
-                         f'{method!r}')
+    from lct_ff.sim.paper import METHODS, PaperScenario, run_paper
+    if method not in METHODS:
+        raise LctFfError(f'method must be one of {METHODS} for paper, got {method!r}')
     sc0 = base if base is not None else PaperScenario(seed=seed)
     g = sc0.gyro
     have = {s for s in ('arw', 'dynamics', 'quantisation')
