@@ -368,16 +368,18 @@ def test_covariance_is_consistent_on_the_case2_bench():
     assert res.methods['mekf_rate']['mean_deg'] < 0.95 * mekf
 
 
-def test_bench_offline_twin_runs_the_mekf():
-    """lct-ff bench --config config/bench_mekf.yaml compares the node with mekf_batch."""
+@pytest.mark.parametrize('config, method', [('bench_mekf.yaml', 'mekf'),
+                                            ('bench_mekf_rate.yaml', 'mekf_rate')])
+def test_bench_offline_twin_runs_the_mekf(config, method):
+    """lct-ff bench --config config/bench_mekf[_rate].yaml compares the node with mekf_batch."""
     from pathlib import Path
 
     from lct_ff.bench import GRAPH, merged_parameters
     from lct_ff.sim.offline import offline_pipeline
-    cfg = Path(__file__).resolve().parents[1] / 'config' / 'bench_mekf.yaml'
+    cfg = Path(__file__).resolve().parents[1] / 'config' / config
     params = merged_parameters(cfg, GRAPH)
-    assert params['attitude_propagator']['method'] == 'mekf'
+    assert params['attitude_propagator']['method'] == method
     res = offline_pipeline(params, (5.0, 20.0))
-    assert res['method'] == 'mekf' and res['samples'] == 3001
+    assert res['method'] == method and res['samples'] == 3001
     # case 2 bursts: the MEKF holds the pointing error at the ARW level (0.02 deg/sqrt(s))
     assert 0.001 < res['rmse_alpha_deg'] < 0.03
