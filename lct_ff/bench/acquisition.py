@@ -174,6 +174,8 @@ def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
     summary['executor'] = opts.executor
     summary['run_dir'] = str(g.run_dir)
     summary['namespace'] = opts.namespace
+    summary['foreign_publishers'] = {t: sorted(who) for t, who in
+                                     getattr(g, 'foreign', {}).items()}
     summary['acquisition'] = score(g.monitor, g.epoch_ns, trials, starts_ns, answered_ns,
                                    acq.offline, opts.quiet)
     return summary
