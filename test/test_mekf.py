@@ -103,6 +103,11 @@ def test_node_parameters_select_the_rate_model():
     cfg = config_from_parameters({'method': 'mekf_rate', 'mekf_angular_accel_psd_rad2_s3': 2e-6})
     assert cfg.rate_states and cfg.angular_accel_psd_rad2_s3 == 2e-6 and cfg.n_states == 9
     assert not config_from_parameters({'method': 'mekf'}).rate_states
+    # without the parameter the core takes the node's default (the offline twin of a bench
+    # that does not set it runs the filter the node runs)
+    from lct_ff.nodes.attitude_propagator import PARAMS
+    default = {p.name: p.default for p in PARAMS}['mekf_angular_accel_psd_rad2_s3']
+    assert config_from_parameters({'method': 'mekf_rate'}).angular_accel_psd_rad2_s3 == default
 
 
 # ------------------------------------------------------------------------------ forms agree

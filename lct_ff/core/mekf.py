@@ -70,6 +70,9 @@ __all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'angular_accel_psd_for',
            'covariance_in_reference_axes', 'mekf_batch', 'nees']
 
 DEG = math.pi / 180.0
+#: default ``q_α`` of the rate model (rad²/s³): :func:`angular_accel_psd_for` of the Table 4
+#: case 2 bursts (RMS acceleration 2.5e-3 rad/s², jerk 8.9e-3 rad/s³); the node's default too
+DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = 3.5e-6
 
 
 @dataclass(frozen=True)
@@ -126,7 +129,7 @@ class MekfConfig:
     scale_rw_per_sqrt_s: float = 1e-6
     initial_scale_sigma: float = 0.01
     rate_states: bool = False
-    angular_accel_psd_rad2_s3: float = 1e-7
+    angular_accel_psd_rad2_s3: float = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
     initial_rate_sigma_rad_s: float = 0.01
     innovation_gate: float = 100.0
     history_s: float = 2.0

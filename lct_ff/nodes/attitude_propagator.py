@@ -49,6 +49,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vect
 import numpy as np
 
 from lct_ff.core.mekf import (
+    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
     Mekf,
     MekfConfig,
     config_from_parameters,
@@ -108,9 +109,10 @@ PARAMS = [
           '(rad/s).', min_value=1e-12, max_value=10.0, read_only=True),
     Param('mekf_estimate_scale', False, 'MEKF: add scale-factor states (not with '
           'mekf_rate).', read_only=True),
-    Param('mekf_angular_accel_psd_rad2_s3', 3.5e-6, 'mekf_rate: PSD of the angular '
-          'acceleration driving the rate states (rad^2/s^3), 2 sigma_accel^3 / sigma_jerk of '
-          'the expected motion (default: the Table 4 case 2 bursts).', min_value=1e-15,
+    Param('mekf_angular_accel_psd_rad2_s3', DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
+          'mekf_rate: PSD of the angular acceleration driving the rate states (rad^2/s^3), '
+          '2 sigma_accel^3 / sigma_jerk of the expected motion (default: the Table 4 case 2 '
+          'bursts).', min_value=1e-15,
           max_value=100.0, read_only=True),
     Param('covariance_every_n', 10, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
           'sample (0: never; default 10: 20 Hz at 200 Hz, 100 Hz at 1 kHz, where a message '
