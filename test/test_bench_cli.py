@@ -1,11 +1,14 @@
 """``lct-ff bench --composed`` end to end through the CLI: all nodes in one process, the JSON
 summary has the documented shape, the run loses nothing and stops cleanly."""
 import json
+import shlex
+import signal
 import subprocess
 import sys
 
+import psutil
 import pytest
-from ros_helpers import CLI_CODE, ROOT
+from ros_helpers import CLI_CODE, ROOT, poll_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -29,3 +32,66 @@ def test_composed_bench_through_the_cli(tmp_path):
     # same scenario and seed offline: the estimates are the same samples (see test_bench.py)
     assert s['rmse_alpha_deg'] == pytest.approx(s['rmse_alpha_offline_deg'], rel=0.01)
     assert s['fsm_saturated'] is not None and s['latency_ms']['n'] > 0
+
+
+def _start_bench(tmp_path, ignore_sigint=False):
+    """A 120 s bench through the CLI, in its own namespace; returns (process, node processes)
+    once its graph has formed (the start-up line on stderr). ``ignore_sigint``: started with
+    SIGINT ignored, as bash starts a background job (``trap '' INT`` survives the exec)."""
+    log = open(tmp_path / 'bench.err', 'w')
+    cmd = [sys.executable, '-c', CLI_CODE, 'bench', '--duration', '120', '--no-record',
+           '--namespace', f'sig_{tmp_path.name[-12:]}', '--no-ff-off-run',
+           '--run-dir', str(tmp_path / 'run')]
+    if ignore_sigint:
+        cmd = ['/bin/sh', '-c', "trap '' INT; exec " + shlex.join(cmd)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log, text=True)
+    assert poll_until(lambda: 'graph formed' in (tmp_path / 'bench.err').read_text()
+                      or p.poll() is not None, 180.0), 'no graph after 180 s'
+    assert p.poll() is None, (tmp_path / 'bench.err').read_text()[-3000:]
+    nodes = [c for c in psutil.Process(p.pid).children() if 'lct_ff.nodes' in ' '.join(
+        c.cmdline())]
+    assert len(nodes) >= 5, [c.cmdline() for c in nodes]
+    return p, nodes
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize('sig, code', [('SIGINT', 130), ('SIGTERM', 143)])
+def test_a_signal_to_the_bench_process_alone_stops_the_run_and_its_nodes(tmp_path, sig, code):
+    """``kill -INT <bench pid>`` (not the terminal's process group): the run ends early, every
+    node is stopped, the exit status is the shell's for that signal. SIGINT is also ignored
+    at start here, as bash does for a background job, and still stops the run."""
+    p, nodes = _start_bench(tmp_path, ignore_sigint=sig == 'SIGINT')
+    try:
+        p.send_signal(getattr(signal, sig))
+        assert p.wait(timeout=60) == code, (tmp_path / 'bench.err').read_text()[-3000:]
+        _, alive = psutil.wait_procs(nodes, timeout=30)
+        assert not alive, [c.cmdline() for c in alive]
+        assert 'interrupted by' in (tmp_path / 'bench.err').read_text()
+    finally:
+        _kill_all(p, nodes)
+
+
+def _kill_all(p, nodes) -> None:
+    """A failed check must not leave a graph publishing for the tests after it."""
+    for proc in nodes:
+        try:
+            proc.kill()
+        except psutil.NoSuchProcess:
+            pass
+    if p.poll() is None:
+        p.kill()
+        p.wait()
+
+
+@pytest.mark.timeout(400)
+def test_nodes_of_a_bench_killed_hard_stop_on_their_own(tmp_path):
+    """SIGKILL (an OOM kill, a test's timeout) gives the bench no chance to stop its nodes: the
+    kernel's parent-death signal does (runner.die_with_parent), so none is left publishing."""
+    p, nodes = _start_bench(tmp_path)
+    try:
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        _, alive = psutil.wait_procs(nodes, timeout=30)
+        assert not alive, [c.cmdline() for c in alive]
+    finally:
+        _kill_all(p, nodes)

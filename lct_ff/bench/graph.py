@@ -83,10 +83,21 @@ def _log(opts: BenchOptions, text: str) -> None:
 
 
 def _child_env(domain_id: int | None) -> dict:
+    from lct_ff.nodes.runner import PARENT_PID_ENV
     env = apply_safe_defaults(os.environ.copy())
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
+    env[PARENT_PID_ENV] = str(os.getpid())       # the nodes end if this process dies
     return env
+
+
+class BenchInterrupted(LctFfError):
+    """SIGINT or SIGTERM reached the bench process: the nodes were stopped, nothing summarised."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f'interrupted by {signal.Signals(self.signum).name}: the nodes were '
+                         f'stopped')
 
 
 def _commands(opts: BenchOptions, params_file: Path,
@@ -205,6 +216,15 @@ class BenchGraph:
         from rclpy.experimental import EventsExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
+        # SIGINT/SIGTERM end the run in order (spin_until raises BenchInterrupted, __exit__
+        # stops the nodes), also when the shell started the bench with SIGINT ignored (a
+        # background job): installed after rclpy's, which would only shut the context down
+        self.signalled = None
+        self._old_handlers = {}
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old_handlers[sig] = signal.signal(sig, self._on_signal)
         names = {spec.name for spec in self.opts.specs}
         # the optical head's topics only when it runs (else they would count as lost)
         absent = [t for n, extra in NODE_ENDPOINTS.items() if n not in names for t in extra
@@ -374,10 +394,18 @@ class BenchGraph:
                                  f'its log ({self.run_dir / (name + ".log")}) ends:\n'
                                  + self.log_text(name))
 
+    def _on_signal(self, signum, _frame) -> None:
+        self.signalled = signum
+
     def spin_until(self, cond, timeout_s: float, check: bool = True) -> bool:
-        """Spin the monitor until ``cond()`` or the timeout; True if the condition held."""
+        """Spin the monitor until ``cond()`` or the timeout; True if the condition held.
+
+        Raises :class:`BenchInterrupted` once SIGINT or SIGTERM has reached the process.
+        """
         deadline = time.monotonic() + timeout_s
         while not cond():
+            if self.signalled is not None:
+                raise BenchInterrupted(self.signalled)
             if time.monotonic() > deadline:
                 return False
             self.executor.spin_once(timeout_sec=0.05)
@@ -391,6 +419,9 @@ class BenchGraph:
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
+        for sig, old in getattr(self, '_old_handlers', {}).items():
+            signal.signal(sig, old)
+        self._old_handlers = {}
         for key in self._hooks_started:
             try:
                 self.hook_stats[key] = self.opts.hooks[key].stop()

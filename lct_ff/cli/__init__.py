@@ -83,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except LctFfError as exc:
         print(f'lct-ff {args.command}: error: {exc}', file=sys.stderr)
-        return 2
+        # a run stopped by a signal ends as the shell expects of one (130 SIGINT, 143 SIGTERM)
+        signum = getattr(exc, 'signum', None)
+        return 128 + signum if signum else 2
 
 
 if __name__ == '__main__':

@@ -103,8 +103,34 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
         return 0
 
 
+#: set by a parent that starts node processes (``lct-ff bench``): the parent's pid
+PARENT_PID_ENV = 'LCT_FF_PARENT_PID'
+
+
+def die_with_parent() -> None:
+    """Have the kernel send this process SIGTERM when the parent named in
+    ``LCT_FF_PARENT_PID`` dies (Linux ``PR_SET_PDEATHSIG``).
+
+    A bench killed hard (SIGKILL, an OOM kill, a test's timeout) would otherwise leave its
+    nodes running, publishing on the same topics and domain: the next graph there would take
+    their samples as its own. SIGTERM is the orderly stop (rclpy's handler). If the parent is
+    already gone when this runs, the process ends at once. Elsewhere than Linux: nothing.
+    """
+    want = os.environ.get(PARENT_PID_ENV, '')
+    if not want.isdigit():
+        return
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(want):           # the parent died before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
     apply_safe_defaults()
+    die_with_parent()
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
     # before anything parses the ROS arguments: rcl would raise on a missing or broken file
