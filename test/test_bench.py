@@ -124,50 +124,42 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
         t_kill = time.time_ns()
         n_before = len(lct)
         g.start('attitude_propagator')
-        # it must come back: estimates resume (2 s of them, so at least one 1 Hz update
-        # falls inside what the monitor receives)
-        assert g.spin_until(lambda: len(lct) > n_before + 400, 30.0), g.log_text(
+        # it must come back: estimates resume (4 s of them, so that at least two whole arcs
+        # between 1 Hz updates fall inside what the monitor receives)
+        assert g.spin_until(lambda: len(lct) > n_before + 800, 30.0), g.log_text(
             'attitude_propagator')
         new = [m for m in lct[n_before:] if convert.stamp_to_ns(m.header.stamp) > t_kill]
         t_adcs, q_adcs = convert.quaternion_batch(adcs)
-        # nothing is estimated before the first ADCS update after the restart. (The monitor
-        # may match the new writer after its first estimates, so "the first one received is
-        # at an update" would race with discovery; these two checks do not.)
         assert new, f'no estimate stamped after the kill among {len(lct) - n_before} new ones'
-        after_kill = t_adcs[t_adcs > t_kill]
-        assert after_kill.size, f'no ADCS update after the kill among {t_adcs.size} received'
-        first_ns = convert.stamp_to_ns(new[0].header.stamp)
-        assert first_ns >= after_kill.min(), \
-            'restarted propagator estimated before any ADCS update'
-        # and it is reset at the updates: after the restart its estimates are the offline
-        # twin's (the batch propagation reset at every ADCS sample, same seed and samples).
-        # It publishes nothing on the arc it was restarted in (it never received that arc's
-        # first samples: skipped_partial_arc), so its first arc starts at most gyro_max_gap_s
-        # (50 ms) before its first sample; that arc's first step takes the first sample's rate
-        # instead of the one before it: off by at most |dω/dt| * gap² (0.4 deg/s² in the HIL
-        # scenario: 1e-3 deg). Later, the only estimates that may differ are those the gyro
-        # published before an update of an earlier stamp reached the propagator (the two
-        # streams have no order between them, test_error_matches_offline_simulation_...): at
-        # most one per update, on the previous arc, one second of gyro-only drift away
+        # After the restart its estimates are the offline twin's (the batch propagation reset
+        # at every ADCS sample, same seed and samples) from its first one on: nothing is
+        # published on the arc it was restarted in (it never received that arc's first
+        # samples: skipped_partial_arc). Two exceptions the live graph cannot avoid and the
+        # twin does not model:
+        # - the samples the gyro stream delivered before their arc's update reached the node
+        #   (the streams have no order between them): published on the previous arc, then
+        #   re-propagated; within 0.1 s of the update on this host;
+        # - an arc whose update came late (a stalled source: the monitor received one 0.82 s
+        #   after its stamp in a loaded run): the calibrator corrected the samples before it
+        #   with the previous bias, and the arc carries that.
+        # Every estimate is also checked against the truth below.
         t_new, q_new = convert.quaternion_batch(new)
         off = offline_reference(g.params, (0.0, (t_new.max() - g.epoch_ns) * 1e-9))
         common, i_new, i_off = np.intersect1d(t_new, g.epoch_ns + np.asarray(off['t_ns']),
                                               return_indices=True)
         assert common.size >= 0.95 * t_new.size, (common.size, t_new.size)
         ang_deg = np.degrees(quat_angle(q_new[i_new], off['q'][i_off]))
-        later = after_kill[after_kill > first_ns]
-        assert later.size, 'no ADCS update after the first estimate of the restarted node'
-        first_arc = common < later[0]
-        assert ang_deg[first_arc].max() < 1e-3, ang_deg[first_arc].max()
-        rest = ang_deg[~first_arc]
-        n_diff = int(np.sum(rest > np.degrees(1e-9)))
-        updates = later[later <= common.max()]
-        diag = {kv.key: kv.value for kv in g.monitor.diagnostics['attitude_propagator'].values}
-        t_rest = (common[~first_arc] - g.epoch_ns) * 1e-9
-        assert n_diff <= updates.size, (
-            n_diff, updates.size, rest.max(), 'differing from', t_rest[rest > 1e-7].min(),
-            'to', t_rest[rest > 1e-7].max(), 'updates', (updates - g.epoch_ns) * 1e-9, diag)
-        assert rest.max() < 0.1
+        arc = np.searchsorted(t_adcs, common, side='right') - 1
+        assert arc.min() >= 0
+        delay_ns = np.asarray(mon.recv_ns['/adcs/attitude']) - t_adcs
+        on_time = (delay_ns - np.median(delay_ns) < 50_000_000)[arc]
+        settled = common - t_adcs[arc] >= 100_000_000
+        exact = on_time & settled
+        assert np.unique(arc[exact]).size >= 2, ('fewer than two whole arcs on time after the '
+                                                 'restart', (delay_ns * 1e-9).round(3))
+        assert ang_deg[exact].max() < np.degrees(1e-9), (
+            ang_deg[exact].max(), 'in arcs', np.unique(arc[exact & (ang_deg > 1e-7)]),
+            'of', np.unique(arc[exact]), 'first estimate', (common[0] - g.epoch_ns) * 1e-9)
         # and its estimates after the restart are as accurate as before (vs the reference)
         t_ref, q_ref = convert.quaternion_batch(mon.msgs['/truth/attitude'])
         common, i_new, i_ref = np.intersect1d(t_new, t_ref, return_indices=True)

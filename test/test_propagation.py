@@ -172,7 +172,7 @@ def test_bad_input_raises_named_errors(call, match):
 @pytest.mark.parametrize('first_sample_after_update_s, complete', [
     (-0.2, True),       # the stream was running before the update
     (0.0, True),        # a sample at the update itself
-    (0.03, True),       # within gap_s: the first step takes the first sample's rate (batch too)
+    (0.005, False),     # one period late: the sample of the update itself is missing
     (0.2, False),       # joined 0.2 s into the arc: the samples since the update are missing
 ])
 def test_an_arc_joined_in_its_middle_is_not_complete(first_sample_after_update_s, complete):

@@ -249,10 +249,10 @@ class QuaternionPropagator:
     ``gaps``.
 
     ``arc_complete`` tells whether the propagator holds the gyro stream from the current
-    update on: False when its first sample came more than ``gap_s`` after the update (a node
-    started, or restarted, in the middle of an arc). Such an arc starts with one step across
-    samples it never received. (Within ``gap_s`` the first step uses the first sample's rate,
-    as the batch form does for the first sample of a stream.)
+    update on: False when its first sample came after the update (a node started, or
+    restarted, in the middle of an arc). Such an arc starts with one step across samples it
+    never received, with one noisy rate (at the paper's noise, 0.28 deg/s per sample: a
+    millidegree over tens of ms), and is not the batch propagation of the same stamps.
     """
 
     def __init__(self, history_s: float = 2.0, gap_s: float = 0.05):
@@ -296,9 +296,9 @@ class QuaternionPropagator:
 
     @property
     def arc_complete(self) -> bool:
-        """True when the gyro stream was taken from (near) the current update on (see above)."""
+        """True when a gyro sample at or before the current update was taken (see above)."""
         return (self._t_reset is not None and self._first_sample_t is not None
-                and self._first_sample_t <= self._t_reset + self.gap_s)
+                and self._first_sample_t <= self._t_reset)
 
     @property
     def time_since_reset_s(self) -> float | None:

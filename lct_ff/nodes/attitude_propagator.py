@@ -27,10 +27,10 @@ and re-propagates the samples stamped after it (an ADCS message delayed by laten
 by a gyro sample, still resets at its own sample time). Samples stamped before the last reset
 that arrive after it are not published (they belong to an older propagation arc; counted;
 quaternion and linear only: the MEKF orders samples and updates by their stamps itself).
-Nor are the estimates of an arc the node joined in its middle (its first gyro sample more than
-``gyro_max_gap_s`` after the update: started or restarted inside the arc, so the samples since
-the update were never received; ``skipped_partial_arc``): the first estimate after a start is
-on the first complete arc.
+Nor are the estimates of an arc the node joined in its middle (its first gyro sample stamped
+after the update: started or restarted inside the arc, so the samples since the update were
+never received; ``skipped_partial_arc``): the first estimate after a start is on the first
+complete arc.
 An update that arrives *before* the gyro samples preceding its stamp waits until the gyro
 stream reaches its stamp, so every sample is propagated on the arc its stamp belongs to and the
 output equals the offline batch propagation whatever the arrival order.
