@@ -114,7 +114,11 @@ def test_fsm_commands_counted(summary):
     assert 0 < summary['fsm_saturated'] <= summary['fsm_commands']
 
 
-def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
+def test_killed_propagator_resumes_from_the_histories(tmp_path):
+    """SIGKILL and restart of the propagator: it resumes from the latest update and the gyro
+    samples since, taken from the publishers' transient-local histories, or from a live update
+    if that comes first (it used to wait for the next update in every case); either way its
+    estimates are the offline twin's."""
     opts = BenchOptions(duration_s=60.0, run_dir=tmp_path, quiet=True)
     with BenchGraph(opts) as g:
         mon = g.monitor
@@ -131,11 +135,16 @@ def test_killed_propagator_recovers_at_next_adcs_update(tmp_path):
         new = [m for m in lct[n_before:] if convert.stamp_to_ns(m.header.stamp) > t_kill]
         t_adcs, q_adcs = convert.quaternion_batch(adcs)
         assert new, f'no estimate stamped after the kill among {len(lct) - n_before} new ones'
+        # it logged how it started: from the histories, or on a live update that came first
+        # (discovery decides which; test_nodes_restart.py proves the resume exact)
+        log = g.log_text_full('attitude_propagator').split('[attitude_propagator]: spinning')
+        assert ('start-up: resumed from the history' in log[-1]
+                or 'start-up: the node publishes on live data' in log[-1]), log[-1]
         # After the restart its estimates are the offline twin's (the batch propagation reset
-        # at every ADCS sample, same seed and samples) from its first one on: nothing is
-        # published on the arc it was restarted in (it never received that arc's first
-        # samples: skipped_partial_arc). Two exceptions the live graph cannot avoid and the
-        # twin does not model:
+        # at every ADCS sample, same seed and samples) from its first one on: the arc it was
+        # restarted in is either complete from the histories (the update, a gyro sample before
+        # it and every one since) or not published at all (skipped_partial_arc). Two
+        # exceptions the live graph cannot avoid and the twin does not model:
         # - the samples the gyro stream delivered before their arc's update reached the node
         #   (the streams have no order between them): published on the previous arc, then
         #   re-propagated; within 0.1 s of the update on this host;

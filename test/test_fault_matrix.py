@@ -1,8 +1,9 @@
 """The fault matrix (issue 14, item 7) in a short run: each class against one live graph.
 
 ``scripts/fault_matrix.py`` runs every input and every chain node; this run takes two inputs
-(the raw gyro stream and the latched target), a shorter flood and one restart (the
-calibrator, whose bias must survive it), so that it fits in a test. The assertions are the
+(the raw gyro stream and the latched target), a shorter flood and a restart of every chain
+node (the calibrator's bias must survive it, the propagator resumes from the publishers'
+histories), so that it fits in a test. The assertions are the
 ones that must hold on any host: nothing dies, every output is within limits, every bad
 message that reached a node is counted, a single bad message costs no command, the output
 the bias is restored exactly. How many commands a fault costs and how fast the output
@@ -22,7 +23,7 @@ pytestmark = pytest.mark.ros
 def rows(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('faults')
     rows = faults.run_matrix(run_dir, inputs=['gyro_raw', 'target'],
-                             restart_nodes=['gyro_calibrator'], flood_s=0.5,
+                             restart_nodes=list(faults.RESTART_NODES), flood_s=0.5,
                              flood_rate_hz=2000.0)
     print(faults.format_table(rows))
     return rows
@@ -38,7 +39,7 @@ def test_every_row_alive_and_in_limits(rows):
     # lost commands and recovery times depend on the host (a loaded 2-core machine delays
     # commands past 50 ms and stalls processes for seconds): the script reports them;
     # test_nodes_faults.py proves the outputs of single faults exact
-    assert len(rows) == 2 * 3 + 5 + 1 + 1
+    assert len(rows) == 2 * 3 + 5 + len(faults.RESTART_NODES) + 1
     for r in rows:
         assert r.alive and r.in_limits, r.cells()
 
@@ -62,12 +63,9 @@ def test_flood_counted_and_output_back(rows, topic):
     assert m, r.cells()
     counted, sent = int(m[1]), int(m[2])
     assert sent == r.extra['flood_sent'] >= 900, r.cells()
-    # a latched topic (depth 1) keeps only the newest of a burst: what reaches the node is
-    # counted; on the stream every message reaches it (queue of 500, cheap rejects)
-    if topic == '/gyro/rate_raw':
-        assert counted == sent, r.cells()
-    else:
-        assert 1 <= counted <= sent, r.cells()
+    # every message reaches the node (queues of 500 on the stream and on the latched
+    # target, cheap rejects) and is counted
+    assert counted == sent, r.cells()
 
 
 def test_restart_restores_the_bias_exactly(rows):
@@ -76,6 +74,19 @@ def test_restart_restores_the_bias_exactly(rows):
     assert r.extra['bias_difference_rad_s'] <= 1e-9, r.cells()
     # a bias was learned (mode online): the equality is not that of two defaults
     assert max(abs(b) for b in r.extra['bias_rad_s']) > 1e-6, r.extra
+
+
+@pytest.mark.parametrize('node', faults.RESTART_NODES)
+def test_restart_output_back_with_its_timeline(rows, node):
+    r = _row(rows, 'SIGKILL', node)
+    # the restarted process logged its start-up split, and commands came back after it
+    assert r.extra['spinning_s'] is not None and r.extra['imports_s'] is not None, r.extra
+    assert r.extra['first_command_s'] is not None, r.extra
+    if node == 'attitude_propagator':
+        # it logged how it started: from the histories, or on a live update that came first
+        # (which depends on discovery times; test_nodes_restart.py proves the resume exact)
+        assert r.extra['propagator_start'] in ('resumed from the histories',
+                                               'on a live update'), r.extra
 
 
 @pytest.mark.parametrize('label, code, text', [

@@ -424,6 +424,7 @@ class FaultMatrix:
             from lct_ff.bench.config import SOURCES
             self.g.start(name, self._restart_command(name) if name in SOURCES else None)
             row = Row('SIGKILL + restart', name)
+            log_from = len(self.g.log_text_full(name))
             if name == 'gyro_calibrator':
                 n_bias = len(self.g.monitor.msgs['/gyro/bias'])
                 self.g.spin_until(lambda n=n_bias: self._bias_after(n) is not None, 60.0)
@@ -445,6 +446,18 @@ class FaultMatrix:
             self._finish(row, t0, t_start)
             st = self.g.monitor.diagnostics.get(name)
             row.extra['status_after'] = (st.message if st is not None else 'none')
+            # where the time went: the process's own start-up (its log line), the first
+            # command stamped after the restart, then steady output (recovery)
+            row.extra.update(restart_timeline(self.g.log_text_full(name)[log_from:],
+                                              self.out, t_start))
+            tl = row.extra
+            parts = [f'spinning {tl["spinning_s"]:.2f} s' if tl['spinning_s'] is not None
+                     else 'no start-up line',
+                     f'first command {tl["first_command_s"]:.2f} s'
+                     if tl['first_command_s'] is not None else 'no command']
+            if tl.get('propagator_start'):
+                parts.append(tl['propagator_start'])
+            row.counted = (row.counted + '; ' if row.counted != '-' else '') + ', '.join(parts)
 
     def _class_params(self) -> None:
         """A node started into the live graph with a bad params file."""
@@ -558,6 +571,34 @@ class FaultMatrix:
 
 
 _CHAIN_DIAG = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander')
+
+
+def restart_timeline(log: str, out: Output, t_start_ns: int) -> dict:
+    """A restart row's timeline (s after the restart): ``spinning_s``, the process's start-up
+    as it logged it (:func:`lct_ff.nodes.runner.process_age_s`: Python and imports,
+    ``rclpy.init``, nodes; the rest of a recovery is discovery and the node's own wait);
+    ``first_command_s``, the first ``/fsm/command`` received stamped after the restart; and
+    for the propagator how it started (``propagator_start``: resumed from the histories, or
+    not)."""
+    import re
+    m = re.search(r'spinning ([0-9.]+) s after the process started \(Python and imports '
+                  r'([0-9.]+) s, rclpy.init ([0-9.]+) s, nodes ([0-9.]+) s\)', log)
+    tl = {'spinning_s': None, 'imports_s': None, 'rclpy_init_s': None, 'nodes_s': None}
+    if m:
+        tl.update(spinning_s=float(m.group(1)), imports_s=float(m.group(2)),
+                  rclpy_init_s=float(m.group(3)), nodes_s=float(m.group(4)))
+    t, recv, _ = out.arrays()
+    after = (t > t_start_ns) & (recv > t_start_ns)
+    tl['first_command_s'] = (float(recv[after].min() - t_start_ns) * 1e-9
+                             if after.any() else None)
+    m = re.search(r'start-up: (resumed from the history|the node publishes on live data|'
+                  r'no usable history)[^\n]*', log)
+    if m:
+        tl['propagator_start'] = {'resumed from the history': 'resumed from the histories',
+                                  'the node publishes on live data': 'on a live update',
+                                  'no usable history': 'no usable history'}[m.group(1)]
+        tl['propagator_start_detail'] = m.group(0)
+    return tl
 
 #: the classes, in the order they run
 CLASSES = ('future', 'frame', 'flood', 'params', 'restart', 'merged')

@@ -384,8 +384,15 @@ class BenchGraph:
         return p.wait(timeout=10.0)
 
     def log_text(self, name: str) -> str:
+        return self.log_text_full(name)[-3000:]
+
+    def log_text_full(self, name: str) -> str:
+        """The whole log of ``name`` so far (every run of it: a restart appends)."""
+        log = self._logs.get(name)
+        if log is not None and not log.closed:
+            log.flush()
         path = self.run_dir / f'{name}.log'
-        return path.read_text()[-3000:] if path.is_file() else ''
+        return path.read_text() if path.is_file() else ''
 
     def check_alive(self) -> None:
         for name, p in self.procs.items():

@@ -43,8 +43,8 @@ from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import load_plugins
 from lct_ff.nodes.base import (
     CONTROL_QOS,
-    LATCHED_QOS,
     STREAM_QOS,
+    TARGET_SUB_QOS,
     LctNode,
     TimeBase,
     Topics,
@@ -196,7 +196,8 @@ class FsmCommanderNode(LctNode):
         # serialized (convert's CDR fast path): no message objects at the stream rate
         self.create_subscription(QuaternionStamped, Topics.LCT_ATTITUDE, self.on_attitude,
                                  CONTROL_QOS, raw=True)
-        self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target, LATCHED_QOS)
+        self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target,
+                                 TARGET_SUB_QOS)
 
     def _target_from_params(self) -> np.ndarray:
         q = np.asarray(self.params['target_attitude'], float)

@@ -27,8 +27,9 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     ADCS_QOS,
+    ADCS_SUB_QOS,
     ESTIMATOR_QOS,
-    STREAM_QOS,
+    HISTORY_STREAM_QOS,
     LctNode,
     TimeBase,
     Topics,
@@ -177,13 +178,14 @@ class GyroCalibratorNode(LctNode):
         self.raw_gate, self.adcs_gate = make_gates(self, 2)
         self.raw_frame = frame_of(self.params['raw_frame_id'])
         self.adcs_frame = frame_of(self.params['adcs_frame_id'])
-        self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE, STREAM_QOS)
+        self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE,
+                                              HISTORY_STREAM_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
         # serialized (convert's CDR fast path): no message objects at the stream rate
         self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, ESTIMATOR_QOS,
                                  raw=True)
-        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_QOS)
+        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_SUB_QOS)
 
     def _state_key(self) -> dict:
         """What a saved bias belongs to: the mode and the static calibration it corrects."""

@@ -27,6 +27,10 @@ process directly, as rclcpp's intra-process communication does:
 - a callback must not keep a reference to a delivered message (the publisher may refill the
   same object for its next sample); lct_ff's nodes convert to arrays at once.
 
+Subscriptions that only look into publishers' histories at start-up (marked
+``lct_history_of``: the restarted propagator's, :mod:`lct_ff.nodes.attitude_propagator`) are
+destroyed instead (a composed graph starts together) and their owner told so.
+
 A publisher from outside the process on a linked topic is not heard (a composed graph owns its
 topics); topics without a local publisher (``/lct/target_attitude``, ``/clock``) stay on DDS.
 """
@@ -52,7 +56,14 @@ def link_local(nodes) -> dict[str, int]:
     for node in nodes:
         for p in node.publishers:
             pubs[p.topic_name].append(p)
-        for s in node.subscriptions:
+        for s in list(node.subscriptions):
+            unlinked = getattr(s, 'lct_history_of', None)
+            if unlinked is not None:
+                # a look into publishers' histories at start-up (the propagator's restart
+                # path): a composed graph starts together, there is no history to take
+                node.destroy_subscription(s)
+                unlinked()
+                continue
             subs[s.topic_name].append((node, s))
     linked = {}
     for topic, publishers in pubs.items():

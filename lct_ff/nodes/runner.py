@@ -27,6 +27,9 @@
   CPUs poll instead of halting); ``lct-ff bench`` holds 0 itself for its run by default.
 - Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
   SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
+- Start-up: once spinning, the process logs one INFO line with its age (from the kernel's
+  process start time) split into Python start and imports, ``rclpy.init`` and node construction
+  (:func:`process_age_s`): a restarted node's own share of a recovery time.
 - Latency: after start-up the heap is collected once and frozen (``gc.freeze()``), so the
   collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
@@ -40,6 +43,7 @@ import gc
 import os
 import signal
 import sys
+import time
 
 from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
@@ -214,6 +218,16 @@ def _files_setting(argv: list[str], text: str) -> str:
     return f' (set in {", ".join(files)})' if files else ''
 
 
+def process_age_s() -> float | None:
+    """Seconds since the kernel started this process (Linux ``/proc``; None elsewhere)."""
+    try:
+        with open('/proc/self/stat') as f:
+            start_ticks = int(f.read().rsplit(')', 1)[1].split()[19])
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
 def _run(node_classes, argv: list[str], opts) -> int:
     """:func:`run_nodes` once the process is placed: construct, link, spin, tear down."""
     import rclpy
@@ -222,10 +236,12 @@ def _run(node_classes, argv: list[str], opts) -> int:
     from lct_ff.nodes.params import ParameterStartupError
 
     _quiet_python_sigint()
+    t_imported = process_age_s()
     try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rclpy's RCLInvalidROSArgsError has no public base
         return _ros_args_error(exc, '+'.join(c.NODE_NAME for c in node_classes))
+    t_init = process_age_s()
     nodes = []
     try:
         for cls in node_classes:
@@ -260,6 +276,12 @@ def _run(node_classes, argv: list[str], opts) -> int:
     # collector only the objects made while running (messages are freed by refcount)
     gc.collect()
     gc.freeze()
+    t_ready = process_age_s()
+    if None not in (t_imported, t_init, t_ready):
+        nodes[0].get_logger().info(
+            f'spinning {t_ready:.3f} s after the process started (Python and imports '
+            f'{t_imported:.3f} s, rclpy.init {t_init - t_imported:.3f} s, nodes '
+            f'{t_ready - t_init:.3f} s)')
     try:
         while rclpy.ok():
             try:

@@ -220,9 +220,18 @@ class SimGyroBackend:
         self.next_n = 0                    # next sample index to release
 
     def start_at(self, now_ns: int) -> None:
-        """Release only samples after ``now_ns`` (the model still runs from the epoch)."""
+        """Release only samples after ``now_ns``, the sensor model starting there too.
+
+        A driver (re)started after the epoch resumes from now: the model's filters start in
+        their steady state for the true rate at that time (as a sensor that has been running)
+        with new noise, instead of re-running the model from the epoch (1.1 s of CPU after a
+        10-minute run, growing with the run). The motion, a function of scenario time, is the
+        same as for an uninterrupted driver.
+        """
         if now_ns > self.epoch_ns:
             self.next_n = int((now_ns - self.epoch_ns) // self.period_ns + 1)
+            if self._k_fine == 0:
+                self._k_fine = self.next_n * self.fine_per_sample
 
     def _generate(self, n_until: int) -> None:
         """Run the model until sample ``n_until`` (inclusive) has been produced."""
