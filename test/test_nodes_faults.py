@@ -107,7 +107,9 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
         _wait_diag(ros, 'attitude_propagator',
                    lambda d: d['values'].get('pending_updates') == '1'
                    or d['values'].get('resets') == '1')
-        for k in range(1, 41):
+        # the stream from the update's own stamp on (an arc whose first samples the node never
+        # got is not published: attitude_propagator, skipped_partial_arc)
+        for k in range(0, 40):
             t = t0 + k * DT
             if k == 10:       # far future on each input, and wrong frames
                 pub_gyro.publish(convert.vector3_stamped(Y2038_NS, w, 'lct_body'))
