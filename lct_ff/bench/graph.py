@@ -334,7 +334,6 @@ class BenchGraph:
         for t, who in found.items():
             self.foreign.setdefault(t, set()).update(who)
         if found:
-            import sys
             print(f'bench: WARNING: other publishers on this graph\'s topics (ROS_DOMAIN_ID '
                   f'{self.env.get("ROS_DOMAIN_ID", "0")}, namespace {self.opts.namespace}): '
                   f'{found}; their samples mix with this run\'s. Stop them, or run with '
