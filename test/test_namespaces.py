@@ -69,11 +69,13 @@ def test_ns_remap_moves_the_node_and_its_topics(tmp_path):
         def gyro_sample(k):
             gyro.publish(convert.vector3_stamped(T0 + k * DT, [0.0, 0.0, 0.01], 'lct_body'))
         # the two topics are separate streams: a gyro sample handled before the ADCS update is
-        # (rightly) not propagated, so sentinel samples go first until one comes back
-        k0 = 0
+        # (rightly) not propagated, so sentinel samples go first until one comes back. They
+        # start at the update's own stamp: an arc whose first samples the node never received
+        # is not published (skipped_partial_arc)
+        k0 = -1
         while not out:
             k0 += 1
-            assert k0 <= 100, 'no attitude for 100 sentinel samples'
+            assert k0 <= 100, 'no attitude for 101 sentinel samples'
             gyro_sample(k0)
             end = time.monotonic() + 0.2
             while not out and time.monotonic() < end:
