@@ -186,6 +186,20 @@ class RosTestContext:
                     return status_to_dict(st)
         return None
 
+    def wait_diagnostics(self, node_name: str, cond, timeout_s: float = 20.0) -> dict:
+        """Spin until the latest ``/diagnostics`` status of ``node_name`` satisfies ``cond``;
+        returns it. At the deadline the AssertionError shows the last report seen."""
+        box = {}
+
+        def ok():
+            box['d'] = self.diagnostics(node_name)
+            return box['d'] is not None and cond(box['d'])
+        try:
+            self.wait(ok, timeout_s, f'{node_name} diagnostics condition')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
+        return box['d']
+
     def set_parameters(self, node_name: str, params: dict, timeout_s: float = 15.0):
         """Set parameters on a remote node; returns the list of SetParametersResult."""
         from rcl_interfaces.srv import SetParameters

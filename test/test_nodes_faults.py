@@ -45,24 +45,10 @@ def ros():
     ctx.close()
 
 
-def _wait_diag(ros, node, cond, timeout_s=20.0):
-    box = {}
-
-    def ok():
-        d = ros.diagnostics(node)
-        box['d'] = d
-        return d is not None and cond(d)
-    try:
-        ros.wait(ok, timeout_s, f'{node} diagnostics condition')
-    except AssertionError as exc:
-        raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
-    return box['d']
-
-
 def _fresh(ros, node):
     """Wait for the first report of a node just started (not the one of an earlier test)."""
     ros.received['/diagnostics'].clear()
-    _wait_diag(ros, node, lambda d: True, 30.0)
+    ros.wait_diagnostics(node, lambda d: True, 30.0)
 
 
 def _was_error(ros, node, text):
@@ -104,9 +90,9 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
         pub_adcs.publish(convert.quaternion_stamped(t0, q0, 'hexapod'))
         ref.reset(0.0, q0)
         # the update must be there before the gyro: wait until it was counted
-        _wait_diag(ros, 'attitude_propagator',
-                   lambda d: d['values'].get('pending_updates') == '1'
-                   or d['values'].get('resets') == '1')
+        ros.wait_diagnostics('attitude_propagator',
+                             lambda d: d['values'].get('pending_updates') == '1'
+                             or d['values'].get('resets') == '1')
         # the stream from the update's own stamp on (an arc whose first samples the node never
         # got is not published: attitude_propagator, skipped_partial_arc)
         for k in range(0, 40):
@@ -123,8 +109,8 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
             [t for t, _ in expected]
         np.testing.assert_allclose(convert.quaternion_batch(out[:40])[1],
                                    [q for _, q in expected], rtol=0, atol=1e-15)
-        d = _wait_diag(ros, 'attitude_propagator',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 4)
+        d = ros.wait_diagnostics('attitude_propagator',
+                                 lambda d: int(d['values'].get('rejected', 0)) >= 4)
         v = d['values']
         assert (v['rejected/gyro_future'], v['rejected/adcs_future'],
                 v['rejected/gyro_frame'], v['rejected/adcs_frame']) == ('1', '1', '1', '1')
@@ -164,8 +150,8 @@ def test_calibrator_far_future_adcs_does_not_stop_the_bias_windows(ros, tmp_path
             pub_adcs.publish(convert.quaternion_stamped(t0 + s * 10 ** 9, _q(rate * s),
                                                         'hexapod'))
             ros.wait(lambda n=s + 1: len(bias) >= n, 20.0, f'{s + 1} bias messages')
-        d = _wait_diag(ros, 'gyro_calibrator',
-                       lambda d: d['values'].get('windows_accepted') == '5')
+        d = ros.wait_diagnostics('gyro_calibrator',
+                                 lambda d: d['values'].get('windows_accepted') == '5')
         np.testing.assert_allclose(convert.vector3_batch(bias[-1:])[1][0], rate, atol=1e-9)
         v = d['values']
         assert (v['rejected/adcs_future'], v['rejected/gyro_future'],
@@ -186,13 +172,13 @@ def test_commander_target_not_locked_by_a_far_future_stamp(ros, tmp_path):
         ros.wait_matched(pub_target, 1, 30.0)
         t0 = _t0()
         pub_target.publish(convert.quaternion_stamped(Y2038_NS, _q([0, 0.02, 0]), 'hexapod'))
-        _wait_diag(ros, 'fsm_commander',
-                   lambda d: d['values'].get('rejected/target_future') == '1')
+        ros.wait_diagnostics('fsm_commander',
+                             lambda d: d['values'].get('rejected/target_future') == '1')
         pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'lct_body'))
-        _wait_diag(ros, 'fsm_commander',
-                   lambda d: d['values'].get('rejected/target_frame') == '1')
+        ros.wait_diagnostics('fsm_commander',
+                             lambda d: d['values'].get('rejected/target_frame') == '1')
         pub_target.publish(convert.quaternion_stamped(t0, _q([0, 0.01, 0]), 'hexapod'))
-        _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
+        ros.wait_diagnostics('fsm_commander', lambda d: d['values']['target_source'] == 'topic')
         assert _was_error(ros, 'fsm_commander', 'target attitude stamped')
         cmds = _received(ros, Vector3Stamped, '/fsm/command')
         cmds.clear()
@@ -203,8 +189,8 @@ def test_commander_target_not_locked_by_a_far_future_stamp(ros, tmp_path):
         ros.wait(lambda: len(cmds) >= 10, 20.0, '10 commands')
         assert [convert.stamp_to_ns(m.header.stamp) for m in cmds] == \
             [t0 + k * DT for k in range(2, 12)]
-        d = _wait_diag(ros, 'fsm_commander',
-                       lambda d: d['values'].get('rejected/attitude_frame') == '1')
+        d = ros.wait_diagnostics('fsm_commander',
+                                 lambda d: d['values'].get('rejected/attitude_frame') == '1')
         assert d['values']['rejected/attitude_future'] == '1'
     finally:
         assert node.stop() == 0, node.output()
@@ -224,7 +210,7 @@ def test_empty_expected_frame_accepts_any(ros, tmp_path):
         for k, frame in enumerate(['lct_body', 'x', 'a much longer frame name', 'é']):
             pub.publish(convert.quaternion_stamped(t0 + k * DT, _q([0, 0, 0]), frame))
         ros.wait(lambda: len(cmds) >= 4, 20.0, '4 commands')
-        d = _wait_diag(ros, 'fsm_commander', lambda d: d['values'].get('commands') == '4')
+        d = ros.wait_diagnostics('fsm_commander', lambda d: d['values'].get('commands') == '4')
         assert d['values']['rejected'] == '0'
     finally:
         assert node.stop() == 0, node.output()

@@ -51,19 +51,6 @@ def _stop(ros, node):
     node.destroy_node()
 
 
-def _wait_diag(ros, name, cond, timeout_s=15.0):
-    box = {}
-
-    def ok():
-        box['d'] = ros.diagnostics(name)
-        return box['d'] is not None and cond(box['d'])
-    try:
-        ros.wait(ok, timeout_s, f'{name} diagnostics condition')
-    except AssertionError as exc:
-        raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
-    return box['d']
-
-
 def _k(msg) -> int:
     return (convert.stamp_to_ns(msg.header.stamp) - T0) // DT
 
@@ -103,8 +90,9 @@ def test_subscription_keeps_handling_messages_after_exceptions(ros):
         assert (errors.total, dict(errors.counts)) == (3, {topic: 3})
         assert errors.last == f'{topic}: RuntimeError: fault at message 17'
 
-        d = _wait_diag(ros, SubscriberNode.NODE_NAME,
-                       lambda d: d['values'].get('callback_errors') == '3')
+        d = ros.wait_diagnostics(SubscriberNode.NODE_NAME,
+                                 lambda d: d['values'].get('callback_errors') == '3',
+                                 timeout_s=15.0)
         v = d['values']
         assert v[f'callback_errors/{topic.lstrip("/")}'] == '3'   # no '//' in a key
         assert v['last_callback_error'] == f'{topic}: RuntimeError: fault at message 17'
@@ -142,8 +130,9 @@ def test_timer_keeps_ticking_after_exceptions(ros):
                                                          if t not in fail_at]
         name = 'timer/TimerNode.on_tick'
         assert dict(node.callback_errors.counts) == {name: 3}
-        d = _wait_diag(ros, TimerNode.NODE_NAME,
-                       lambda d: d['values'].get('callback_errors') == '3')
+        d = ros.wait_diagnostics(TimerNode.NODE_NAME,
+                                 lambda d: d['values'].get('callback_errors') == '3',
+                                 timeout_s=15.0)
         assert d['values'][f'callback_errors/{name}'] == '3'
         assert d['values']['last_callback_error'] == \
             f'{name}: ZeroDivisionError: division by zero'
@@ -315,8 +304,9 @@ def test_real_calibrator_process_survives_a_core_fault(probe, tmp_path):
         assert [_k(m) for m in out] == [k for k in range(n) if k not in fail_at]
         assert node.proc.poll() is None
 
-        d = _wait_diag(ros, 'gyro_calibrator',
-                       lambda d: d['values'].get('callback_errors') == str(len(fail_at)))
+        d = ros.wait_diagnostics('gyro_calibrator',
+                                 lambda d: d['values'].get('callback_errors') == str(len(fail_at)),
+                                 timeout_s=15.0)
         v = d['values']
         assert v['callback_errors/gyro/rate_raw'] == str(len(fail_at))
         assert v['last_callback_error'].startswith(     # the node's relative topic name

@@ -46,20 +46,6 @@ def _bad_quaternion_msgs(t_ns):
     return out
 
 
-def _wait_diag(ros, node, cond, timeout_s=20.0):
-    box = {}
-
-    def ok():
-        d = ros.diagnostics(node)
-        box['d'] = d
-        return d is not None and cond(d)
-    try:
-        ros.wait(ok, timeout_s, f'{node} diagnostics condition')
-    except AssertionError as exc:
-        raise AssertionError(f'{exc}; last report: {box.get("d")}') from None
-    return box['d']
-
-
 def _stamp_box(ros, topic):
     return ros.received.setdefault(topic, [])
 
@@ -128,8 +114,8 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
         q1 = _q([0.1, 0.21, -0.29])
         t1 = T0 + 42 * DT
         pub_adcs.publish(convert.quaternion_stamped(t1, q1, 'hexapod'))
-        _wait_diag(ros, 'attitude_propagator',
-                   lambda d: d['values'].get('pending_updates') == '1')
+        ros.wait_diagnostics('attitude_propagator',
+                             lambda d: d['values'].get('pending_updates') == '1')
         for k in range(40, 60):
             if k == 42:
                 ref.reset(t_s(t1), q1)
@@ -141,8 +127,8 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
         # the node runs the same arithmetic on the same good samples
         np.testing.assert_allclose(q_got, np.array([q for _, q in expected]), rtol=0,
                                    atol=1e-15)
-        d = _wait_diag(ros, 'attitude_propagator',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 8)
+        d = ros.wait_diagnostics('attitude_propagator',
+                                 lambda d: int(d['values'].get('rejected', 0)) >= 8)
         v = d['values']
         assert v['rejected/gyro_out_of_range'] == '1'
         assert (v['rejected/gyro_malformed'], v['rejected/gyro_duplicate'],
@@ -153,7 +139,7 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
         for k in list(range(60, 100)) + list(range(130, 200)):
             good_gyro(k)
         feed.sync(60 + 40 + 70)
-        d = _wait_diag(ros, 'attitude_propagator', lambda d: 'DEGRADED' in d['message'])
+        d = ros.wait_diagnostics('attitude_propagator', lambda d: 'DEGRADED' in d['message'])
         assert d['level'] == 'WARN' and d['values']['degraded'] == 'True'
         assert int(d['values']['gyro_gaps']) == 1
         assert float(d['values']['gyro_gap_max_s']) == pytest.approx(0.155, abs=1e-9)
@@ -196,8 +182,8 @@ def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
         np.testing.assert_array_equal(t_got, T0 + np.arange(30) * DT)
         # Eq 2 per sample in the node and in batch here: equal to rounding
         np.testing.assert_allclose(w_got, cal.apply(raw), rtol=0, atol=1e-16)
-        d = _wait_diag(ros, 'gyro_calibrator',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 6)
+        d = ros.wait_diagnostics('gyro_calibrator',
+                                 lambda d: int(d['values'].get('rejected', 0)) >= 6)
         v = d['values']
         assert v['rejected/gyro_out_of_range'] == '1'
         assert (v['rejected/gyro_malformed'], v['rejected/gyro_backwards'],
@@ -249,8 +235,8 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
         assert np.all(np.abs(mech[:, :2]) <= cfg.theta_mech_max_rad)
         assert np.all((dac[:, :2] >= cfg.dac_min) & (dac[:, :2] <= cfg.dac_max))
         assert dac[12, 2] != 0.0                 # the limit flags of the clamped sample
-        d = _wait_diag(ros, 'fsm_commander',
-                       lambda d: int(d['values'].get('rejected', 0)) >= 4)
+        d = ros.wait_diagnostics('fsm_commander',
+                                 lambda d: int(d['values'].get('rejected', 0)) >= 4)
         v = d['values']
         assert (v['rejected/attitude_malformed'], v['rejected/attitude_duplicate']) == ('3', '1')
         assert int(v['saturated']) >= 1 and v['target_source'] == 'parameter'
@@ -258,11 +244,11 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
         # kept; a good one replaces it for the next commands
         bad_target = _bad_quaternion_msgs(T0)[0]
         pub_target.publish(bad_target)
-        _wait_diag(ros, 'fsm_commander',
-                   lambda d: d['values'].get('rejected/target_malformed') == '1')
+        ros.wait_diagnostics('fsm_commander',
+                             lambda d: d['values'].get('rejected/target_malformed') == '1')
         target = _q([0.0, 0.01, 0.0])
         pub_target.publish(convert.quaternion_stamped(T0 + 1, target, 'hexapod'))
-        _wait_diag(ros, 'fsm_commander', lambda d: d['values']['target_source'] == 'topic')
+        ros.wait_diagnostics('fsm_commander', lambda d: d['values']['target_source'] == 'topic')
         for k in range(20, 25):
             t = T0 + k * DT
             pub.publish(convert.quaternion_stamped(t, _q(rotvecs[5]), 'lct_body'))
@@ -303,8 +289,8 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
         ros.wait(lambda: len(dac) >= n_dac0 + 10, 20.0, '10 sent commands')
         sent = [convert.stamp_to_ns(m.header.stamp) for m in dac[n_dac0:]]
         assert sent == fresh                       # none of the stale ones, all fresh ones
-        d = _wait_diag(ros, 'fsm_commander',
-                       lambda d: d['values'].get('stale_commands_withheld') == '10')
+        d = ros.wait_diagnostics('fsm_commander',
+                                 lambda d: d['values'].get('stale_commands_withheld') == '10')
         assert d['values']['commands_sent'] == '10'
     finally:
         assert node.stop() == 0, node.output()
