@@ -159,6 +159,59 @@ def test_propagator_started_into_a_running_graph_resumes_from_the_histories(
         assert node.stop() == 0, node.output()
 
 
+
+@pytest.mark.ros
+def test_adcs_history_after_the_first_live_sample_resumes_from_its_newest_update(ros, tmp_path):
+    """The ADCS publisher is matched after the gyro stream (discovery orders nothing): its
+    history of three updates arrives once the node looks into the histories, one message per
+    callback. The rebuild waits for the burst to settle and starts from the newest update;
+    it used to start from the first one received and propagate on it across the later updates
+    (a constant 0.04 deg off the offline twin for a whole arc on the bench)."""
+    topic_ns = '/rlate'
+    name = f'{topic_ns[1:]}/attitude_propagator'
+    pub_gyro = ros.publisher(Vector3Stamped, f'{topic_ns}/gyro/rate', HISTORY_STREAM_QOS)
+    ref = QuaternionPropagator()
+    n_hist, k_updates = 60, (5, 25, 45)
+    q_updates = [_q([0.1, 0.2, -0.3]), _q([0.12, 0.19, -0.31]), _q([0.13, 0.18, -0.33])]
+    for k in range(n_hist):
+        pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, _rate(k), 'lct_body'))
+        ref.propagate(k * DT * 1e-9, _rate(k))
+    out = ros.received.setdefault(f'{topic_ns}/lct/attitude', [])
+    ros.subscribe(QuaternionStamped, f'{topic_ns}/lct/attitude')
+    params = write_params(tmp_path, {'attitude_propagator': {}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path,
+                       ros_args=['-r', f'__ns:={topic_ns}'])
+    expected = {}
+
+    def live(k):
+        pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, _rate(k), 'lct_body'))
+        expected[T0 + k * DT] = ref.propagate(k * DT * 1e-9, _rate(k))
+    try:
+        ros.wait_matched(pub_gyro, 2, 30.0)
+        live(n_hist)
+        _diag(ros, name, lambda v: v.get('restart/state') == 'looking into the histories')
+        # published at once: before the node's readers match, so history only
+        pub_adcs = ros.publisher(QuaternionStamped, f'{topic_ns}/adcs/attitude', ADCS_QOS)
+        for k, q in zip(k_updates, q_updates):
+            pub_adcs.publish(convert.quaternion_stamped(T0 + k * DT, q, 'hexapod'))
+            ref.reset(k * DT * 1e-9, q)   # replays the samples after it, as the node does
+        expected.clear()      # the first live sample's estimate is not published
+        v = _diag(ros, name, lambda v: v.get('restart/state', '').startswith('resumed'))
+        assert float(v['restart/adcs_age_s']) == pytest.approx(
+            (n_hist - k_updates[-1]) * DT * 1e-9, abs=1e-12), v['restart/state']
+        for k in range(n_hist + 1, n_hist + 40):
+            live(k)
+        ros.wait(lambda: len(out) >= 39, 30.0, f'39 estimates ({len(out)})')
+        stamps, q = convert.quaternion_batch(out)
+        assert stamps.tolist() == sorted(expected)
+        np.testing.assert_allclose(q, np.array([expected[t] for t in stamps.tolist()]),
+                                   rtol=0, atol=1e-15)
+        assert int(v['restart/replayed_samples']) == n_hist
+        assert node.proc.poll() is None
+    finally:
+        assert node.stop() == 0, node.output()
+
+
 def test_restarted_sim_gyro_resumes_from_now_not_from_the_epoch():
     """A driver restarted 10 min after the epoch models the sensor from now: its first samples
     are the next grid stamps after now, the model starts there (nothing computed for the past),

@@ -40,7 +40,9 @@ for the next ADCS update. It runs on live data at once (publishing nothing on th
 in its middle, see above) and, for its first moments (at most :data:`BOOTSTRAP_WAIT_S`), also
 subscribes the publishers' histories (transient local: the latest ``/adcs/attitude`` updates
 and the last :data:`lct_ff.nodes.base.STREAM_DEPTH` ``/gyro/rate`` samples, see
-:mod:`lct_ff.nodes.base`). Once the history holds an update, a gyro sample before it (the rate
+:mod:`lct_ff.nodes.base`). Once the ADCS history has been quiet for :data:`HISTORY_SETTLE_S`
+(its messages reach the node one per callback, other callbacks between them: the newest update
+of the burst must be in) and the history holds an update, a gyro sample before it (the rate
 of the first step) and every sample from it to the first live one, the node rebuilds its state:
 a fresh estimator fed the update and the samples since, history then live, through the same
 path as live data (counted once). Its next estimate is then the one an uninterrupted
@@ -97,6 +99,12 @@ DEG = math.pi / 180.0
 #: clock, from its first live gyro sample; a reliable late joiner gets the history after a
 #: heartbeat round trip, 0.1-1 s on the loaded 2-core host)
 BOOTSTRAP_WAIT_S = 2.0
+
+#: how long the ADCS history must have been quiet (s of the node clock) before the rebuild
+#: picks its newest update: the publisher sends its history in one burst, but the node takes
+#: the messages one per callback, other callbacks between them, so the first update of the
+#: burst is not the newest (a rebuild on it propagated a whole arc past the next update)
+HISTORY_SETTLE_S = 0.05
 
 PARAMS = [
     Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro), linear '
@@ -399,7 +407,10 @@ class _Bootstrap:
         self.replayed = 0
         self.adcs_age_s: float | None = None
         self._next_check_ns = 0
+        self._adcs_settled_ns = 0
         self._drop_timer = None
+        self._settle_timer = node.create_timer(HISTORY_SETTLE_S, self._on_settled)
+        self._settle_timer.cancel()
         self.subs = [
             node.create_subscription(QuaternionStamped, Topics.ADCS, self.on_hist_adcs,
                                      BOOTSTRAP_ADCS_QOS),
@@ -418,6 +429,14 @@ class _Bootstrap:
     def on_hist_adcs(self, msg: QuaternionStamped) -> None:
         if self.active:
             self.hist_adcs.append(msg)
+            # the rest of the burst first (HISTORY_SETTLE_S), then the check on the timer
+            self._adcs_settled_ns = self.node.now_ns() + int(HISTORY_SETTLE_S * 1e9)
+            self._settle_timer.reset()
+
+    def _on_settled(self) -> None:
+        self._settle_timer.cancel()
+        self._adcs_settled_ns = 0            # the timer is the node clock's too
+        if self.active:
             self._check(force=True)
 
     def on_hist_gyro(self, msg: bytes) -> None:
@@ -446,7 +465,8 @@ class _Bootstrap:
     def _check(self, force: bool = False) -> None:
         # sorting the history costs ~1 ms: at most every 20 ms, and at every ADCS update
         now = self.node.now_ns()
-        if self.first_live_ns is None or (not force and now < self._next_check_ns):
+        if (self.first_live_ns is None or now < self._adcs_settled_ns
+                or (not force and now < self._next_check_ns)):
             return
         self._next_check_ns = now + 20_000_000
         t_k = self._usable()
@@ -531,6 +551,7 @@ class _Bootstrap:
             self.node.destroy_subscription(sub)
         self.subs = []
         self.node.destroy_timer(self._drop_timer)
+        self.node.destroy_timer(self._settle_timer)
 
     def status(self) -> dict:
         return {'restart/state': ('looking into the histories' if self.active
