@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import signal
 import sys
 import tempfile
 
@@ -87,3 +88,30 @@ def progress_bar(iterable=None, *, stream=None, **kwargs):
     on_terminal = bool(isatty and isatty())
     kwargs['disable'] = bool(kwargs.get('disable')) or not on_terminal
     return tqdm(iterable, file=stream, **kwargs)
+
+
+#: set by a parent that starts child processes (``lct-ff bench``: the nodes, the emulators):
+#: the parent's pid
+PARENT_PID_ENV = 'LCT_FF_PARENT_PID'
+
+
+def die_with_parent() -> None:
+    """Have the kernel send this process SIGTERM when the parent named in
+    ``LCT_FF_PARENT_PID`` dies (Linux ``PR_SET_PDEATHSIG``).
+
+    A bench killed hard (SIGKILL, an OOM kill, a test's timeout) would otherwise leave its
+    nodes running, publishing on the same topics and domain (the next graph there would take
+    their samples as its own), and its emulators serving their pseudo-terminal and TCP port.
+    SIGTERM is the orderly stop (rclpy's handler, the emulators' own). If the parent is
+    already gone when this runs, the process ends at once. Elsewhere than Linux: nothing.
+    """
+    want = os.environ.get(PARENT_PID_ENV, '')
+    if not want.isdigit():
+        return
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(want):           # the parent died before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)

@@ -1,6 +1,7 @@
 """``lct-ff bench --composed`` end to end through the CLI: all nodes in one process, the JSON
 summary has the documented shape, the run loses nothing and stops cleanly."""
 import json
+import re
 import shlex
 import signal
 import subprocess
@@ -34,14 +35,15 @@ def test_composed_bench_through_the_cli(tmp_path):
     assert s['fsm_saturated'] is not None and s['latency_ms']['n'] > 0
 
 
-def _start_bench(tmp_path, ignore_sigint=False):
+def _start_bench(tmp_path, ignore_sigint=False, extra=()):
     """A 120 s bench through the CLI, in its own namespace; returns (process, node processes)
     once its graph has formed (the start-up line on stderr). ``ignore_sigint``: started with
     SIGINT ignored, as bash starts a background job (``trap '' INT`` survives the exec)."""
     log = open(tmp_path / 'bench.err', 'w')
     cmd = [sys.executable, '-c', CLI_CODE, 'bench', '--duration', '120', '--no-record',
-           '--namespace', f'sig_{tmp_path.name[-12:]}', '--no-ff-off-run',
-           '--run-dir', str(tmp_path / 'run')]
+           '--namespace', 'sig_' + re.sub('_+', '_', tmp_path.name[-12:]).strip('_'),
+           '--no-ff-off-run',
+           '--run-dir', str(tmp_path / 'run'), *extra]
     if ignore_sigint:
         cmd = ['/bin/sh', '-c', "trap '' INT; exec " + shlex.join(cmd)]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log, text=True)
@@ -69,6 +71,23 @@ def test_a_signal_to_the_bench_process_alone_stops_the_run_and_its_nodes(tmp_pat
         assert 'interrupted by' in (tmp_path / 'bench.err').read_text()
     finally:
         _kill_all(p, nodes)
+
+
+@pytest.mark.timeout(400)
+def test_emulators_of_a_bench_killed_hard_stop_on_their_own(tmp_path):
+    """The same for ``--hil-emulated``: the emulator process (hexapod TCP server, terminal on a
+    pseudo-terminal) gets the parent-death signal too, so no port is left serving."""
+    p, nodes = _start_bench(tmp_path, extra=['--hil-emulated'])
+    emulators = [c for c in psutil.Process(p.pid).children()
+                 if 'lct_ff.drivers.hil' in ' '.join(c.cmdline())]
+    try:
+        assert len(emulators) == 1, [c.cmdline() for c in psutil.Process(p.pid).children()]
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        _, alive = psutil.wait_procs(nodes + emulators, timeout=30)
+        assert not alive, [c.cmdline() for c in alive]
+    finally:
+        _kill_all(p, nodes + emulators)
 
 
 def _kill_all(p, nodes) -> None:

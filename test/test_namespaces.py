@@ -30,7 +30,7 @@ def test_normalize_namespace(given, ns):
     assert normalize_namespace(given) == ns
 
 
-@pytest.mark.parametrize('bad', ['/2a', '/a-b', '/a b', '/a//b'])
+@pytest.mark.parametrize('bad', ['/2a', '/a-b', '/a b', '/a//b', '/sig__x'])
 def test_bad_namespace_is_named(bad):
     with pytest.raises(LctFfError, match='not a valid ROS namespace'):
         normalize_namespace(bad)

@@ -67,7 +67,7 @@ class HilEmulation:
 
         Called before the node processes start; the motion waits for :meth:`set_epoch`.
         """
-        from lct_ff.env import apply_safe_defaults
+        from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults
         self.run_dir = Path(run_dir)
         gyro = params.get('gyro_driver', {})
         self.scenario = gyro.get('scenario', 'paper')
@@ -88,8 +88,9 @@ class HilEmulation:
                '--rate-hz', str(self.rate_hz), '--drift-ppm', str(self.drift_ppm),
                '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction)]
         self._log = open(self.run_dir / 'emulators.log', 'w')
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=apply_safe_defaults(os.environ.copy()))
+        env = apply_safe_defaults(os.environ.copy())
+        env[PARENT_PID_ENV] = str(os.getpid())      # it ends if this process dies
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env)
         deadline = time.monotonic() + self.ready_timeout_s
         while not ready.is_file():
             if self.proc.poll() is not None:

@@ -21,6 +21,8 @@ import threading
 
 import numpy as np
 
+from lct_ff.env import die_with_parent
+
 NS_PER_S = 1_000_000_000
 
 
@@ -43,6 +45,7 @@ def serve(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--corrupt', type=float, default=0.0)
     args = ap.parse_args(argv)
+    die_with_parent()          # a bench killed hard must not leave the emulators serving
     from lct_ff.drivers.emulators import (
         HexapodEmulator,
         MotionTruth,

@@ -144,14 +144,16 @@ def normalize_namespace(namespace: str) -> str:
     """``''``, ``'/'``, ``'bench'`` or ``'/bench/'`` as a ROS namespace (``'/'``, ``'/bench'``).
 
     Raises :class:`LctFfError` naming the value if it is not a valid ROS namespace (tokens of
-    letters, digits and underscores, not starting with a digit).
+    letters, digits and underscores, not starting with a digit), or contains ``__``: rmw
+    accepts that, but the remapping ``-r __ns:=...`` that hands it to a node does not parse
+    (ROS names must not repeat underscores; ``__`` starts a remapping keyword).
     """
     import re
     ns = '/' + str(namespace).strip().strip('/')
-    if ns != '/' and not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns):
+    if ns != '/' and (not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns) or '__' in ns):
         raise LctFfError(f'namespace {namespace!r} is not a valid ROS namespace (expected '
                          f'/name[/name...], each name of letters, digits and _, not starting '
-                         f'with a digit)')
+                         f'with a digit, no repeated _)')
     return ns
 
 

@@ -45,7 +45,7 @@ import signal
 import sys
 import time
 
-from lct_ff.env import apply_safe_defaults
+from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults, die_with_parent  # noqa: F401
 from lct_ff.errors import LctFfError
 
 EXECUTORS = ('events', 'single')
@@ -105,31 +105,6 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
         # SIGINT before rclpy's handler was installed (while checking the files or
         # importing): the process had not started, so it simply ends
         return 0
-
-
-#: set by a parent that starts node processes (``lct-ff bench``): the parent's pid
-PARENT_PID_ENV = 'LCT_FF_PARENT_PID'
-
-
-def die_with_parent() -> None:
-    """Have the kernel send this process SIGTERM when the parent named in
-    ``LCT_FF_PARENT_PID`` dies (Linux ``PR_SET_PDEATHSIG``).
-
-    A bench killed hard (SIGKILL, an OOM kill, a test's timeout) would otherwise leave its
-    nodes running, publishing on the same topics and domain: the next graph there would take
-    their samples as its own. SIGTERM is the orderly stop (rclpy's handler). If the parent is
-    already gone when this runs, the process ends at once. Elsewhere than Linux: nothing.
-    """
-    want = os.environ.get(PARENT_PID_ENV, '')
-    if not want.isdigit():
-        return
-    try:
-        import ctypes
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != int(want):           # the parent died before the request took effect
-        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
