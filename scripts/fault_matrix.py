@@ -47,6 +47,9 @@ def main() -> int:
                              flood_rate_hz=a.flood_rate_hz,
                              progress=lambda t: print(t, file=sys.stderr, flush=True))
     print(faults.format_table(rows))
+    if any('trace' in r.extra for r in rows):
+        print('\nRestart timelines (s after the restart; docs/nodes.md, "Restarts"):\n')
+        print(faults.format_timelines(rows))
     print(f'\n{len(rows)} rows in {time.monotonic() - t0:.0f} s; load average before '
           f'{load0}, after {faults.load_average()}')
     if a.json:

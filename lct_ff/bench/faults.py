@@ -422,7 +422,12 @@ class FaultMatrix:
             # a source needs the epoch in its file (it was -1 at the start); the others
             # restart exactly as they started
             from lct_ff.bench.config import SOURCES
-            self.g.start(name, self._restart_command(name) if name in SOURCES else None)
+            from lct_ff.nodes.base import STARTUP_TRACE_ENV
+            env, self.g.env = self.g.env, {**self.g.env, STARTUP_TRACE_ENV: '1'}
+            try:          # the restarted process logs its start-up events (restart_timeline)
+                self.g.start(name, self._restart_command(name) if name in SOURCES else None)
+            finally:
+                self.g.env = env
             row = Row('SIGKILL + restart', name)
             log_from = len(self.g.log_text_full(name))
             if name == 'gyro_calibrator':
@@ -449,7 +454,7 @@ class FaultMatrix:
             # where the time went: the process's own start-up (its log line), the first
             # command stamped after the restart, then steady output (recovery)
             row.extra.update(restart_timeline(self.g.log_text_full(name)[log_from:],
-                                              self.out, t_start))
+                                              self.out, t_start, self.g.monitor))
             tl = row.extra
             parts = [f'spinning {tl["spinning_s"]:.2f} s' if tl['spinning_s'] is not None
                      else 'no start-up line',
@@ -573,13 +578,25 @@ class FaultMatrix:
 _CHAIN_DIAG = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander')
 
 
-def restart_timeline(log: str, out: Output, t_start_ns: int) -> dict:
+#: topics whose first message after a restart the timeline reports (as the monitor got it)
+TIMELINE_TOPICS = ('/gyro/rate_raw', '/gyro/rate', '/adcs/attitude', '/lct/attitude',
+                   '/fsm/command')
+
+
+def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> dict:
     """A restart row's timeline (s after the restart): ``spinning_s``, the process's start-up
     as it logged it (:func:`lct_ff.nodes.runner.process_age_s`: Python and imports,
     ``rclpy.init``, nodes; the rest of a recovery is discovery and the node's own wait);
     ``first_command_s``, the first ``/fsm/command`` received stamped after the restart; and
     for the propagator how it started (``propagator_start``: resumed from the histories, or
-    not)."""
+    not).
+
+    ``trace``: the restarted process's start-up trace (``LCT_FF_STARTUP_TRACE``,
+    :mod:`lct_ff.nodes.base`: each subscription and publisher matched, first message in,
+    first publish; process ages, s), and with ``monitor`` ``monitor_first``: per topic of
+    :data:`TIMELINE_TOPICS` the first message stamped after the restart and when the
+    monitor received it (s after the restart).
+    """
     import re
     m = re.search(r'spinning ([0-9.]+) s after the process started \(Python and imports '
                   r'([0-9.]+) s, rclpy.init ([0-9.]+) s, nodes ([0-9.]+) s\)', log)
@@ -598,7 +615,57 @@ def restart_timeline(log: str, out: Output, t_start_ns: int) -> dict:
                                   'the node publishes on live data': 'on a live update',
                                   'no usable history': 'no usable history'}[m.group(1)]
         tl['propagator_start_detail'] = m.group(0)
+    tl['trace'] = {ev: float(age) for ev, age in
+                   re.findall(r'start-up trace: (.+?) ([0-9.]+) s\n', log)}
+    if monitor is not None:
+        from lct_ff.nodes import convert
+        first = {}
+        for topic in TIMELINE_TOPICS:
+            msgs, recv = monitor.msgs.get(topic, []), monitor.recv_ns.get(topic, [])
+            n = min(len(msgs), len(recv))
+            for msg, r in zip(msgs[n - 1::-1], recv[n - 1::-1]):  # newest first, to the restart
+                if r <= t_start_ns:
+                    break
+                t = convert.stamp_to_ns(msg.header.stamp)
+                if t > t_start_ns:
+                    first[topic] = {'stamp_s': (t - t_start_ns) * 1e-9,
+                                    'received_s': (r - t_start_ns) * 1e-9}
+        tl['monitor_first'] = first
     return tl
+
+
+def format_timelines(rows) -> str:
+    """The restart rows' timelines (:func:`restart_timeline`) as a markdown table: s after
+    the restart, process events as the process's age."""
+    out = ['| node | spinning (imports / rclpy.init / nodes) | matched (last) | first in | '
+           'first out | monitor: first /gyro/rate, /lct/attitude, /fsm/command received | '
+           'next ADCS stamp | recovery |', '|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        tl = r.extra
+        if 'trace' not in tl:
+            continue
+        tr = tl['trace']
+        matched = [v for k, v in tr.items() if k.endswith(' matched')]
+        ins = [v for k, v in tr.items() if k.startswith('first message on ')
+               and 'parameter' not in k and 'clock' not in k]
+        outs = [v for k, v in tr.items() if k.startswith('first publish on ')
+                and 'diagnostics' not in k]
+        mon = tl.get('monitor_first', {})
+
+        def f(v):
+            return '-' if v is None else f'{v:.3f}'
+
+        def rec(topic, mon=mon):
+            return f(mon[topic]['received_s']) if topic in mon else '-'
+        spin = (f'{tl["spinning_s"]:.2f} ({tl["imports_s"]:.2f} / {tl["rclpy_init_s"]:.2f} / '
+                f'{tl["nodes_s"]:.2f})' if tl.get('spinning_s') is not None else '-')
+        out.append(f'| {r.target} | {spin} | {f(max(matched) if matched else None)} '
+                   f'({len(matched)}) | {f(min(ins) if ins else None)} | '
+                   f'{f(min(outs) if outs else None)} | {rec("/gyro/rate")}, '
+                   f'{rec("/lct/attitude")}, {rec("/fsm/command")} | '
+                   f'{f(mon["/adcs/attitude"]["stamp_s"]) if "/adcs/attitude" in mon else "-"}'
+                   f' | {f(r.recovery_s)} |')
+    return '\n'.join(out)
 
 #: the classes, in the order they run
 CLASSES = ('future', 'frame', 'flood', 'params', 'restart', 'merged')

@@ -182,10 +182,12 @@ class GyroCalibratorNode(LctNode):
                                               HISTORY_STREAM_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, Topics.GYRO_BIAS, ADCS_QOS)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
-        # serialized (convert's CDR fast path): no message objects at the stream rate
+        # serialized (convert's CDR fast path): no message objects at the stream rate, nor
+        # on the 1 Hz ADCS input, whose deep queue must drain a flood of bad messages fast
         self.create_subscription(Vector3Stamped, Topics.GYRO_RAW, self.on_raw, ESTIMATOR_QOS,
                                  raw=True)
-        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_SUB_QOS)
+        self.create_subscription(QuaternionStamped, Topics.ADCS, self.on_adcs, ADCS_SUB_QOS,
+                                 raw=True)
 
     def _state_key(self) -> dict:
         """What a saved bias belongs to: the mode and the static calibration it corrects."""
@@ -233,7 +235,7 @@ class GyroCalibratorNode(LctNode):
         if new_bias is not None:
             self._save(t_ns)
 
-    def on_adcs(self, msg: QuaternionStamped) -> None:
+    def on_adcs(self, msg: bytes | QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
                            'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
                            on_resync=self._new_arc)

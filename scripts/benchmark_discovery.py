@@ -1,0 +1,235 @@
+#!/usr/bin/env python3
+"""Where a restarted node's first seconds go: start-up and Fast DDS discovery, per profile.
+
+A running graph is stood in for by one long-lived process (``old``): it publishes
+``/bench_discovery/in`` at 200 Hz (RELIABLE, VOLATILE, depth 10, serialized
+``Vector3Stamped``, as lct_ff's streams) and subscribes ``/bench_discovery/out``. A node
+restarted into it (``new``, a fresh interpreter each time, started ``--repeat`` times) imports
+rclpy and numpy, initialises, builds its node, subscribes ``in`` and republishes every sample
+on ``out``: it needs both directions of discovery, as a chain node does. Each run SIGKILLs the
+previous new process and starts the next one at once (the fault matrix's restart). Printed per
+Fast DDS profile, as median and range over the repeats, seconds after the spawn of the new
+process:
+
+- ``imported``, ``init``, ``node``, ``spinning``: the process's own start-up;
+- ``sub matched`` / ``pub matched``: rmw's matched events of the new process's subscription
+  and publisher (discovery done, in each direction);
+- ``first in``: the first sample received; ``first out at old``: the first republished sample
+  received back by the old process (the figure a restart's recovery is made of).
+
+Profiles (``--profiles``): ``shipped`` is ``lct_ff/data/fastdds_profile.xml``; ``default`` is
+Fast DDS's own (no XML); ``announce_0.1`` is the shipped one with the periodic participant
+announcement every 0.1 s instead of 1 s. Every participant (old and new) uses the profile of
+its row. Only 127.0.0.1 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+
+    .venv/bin/python scripts/benchmark_discovery.py [--repeat 5] [--profiles shipped default]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+TOPIC_IN, TOPIC_OUT = '/bench_discovery/in', '/bench_discovery/out'
+EVENTS = ('imported', 'init', 'node', 'spinning', 'sub matched', 'pub matched', 'first in',
+          'first out at old')
+
+
+def _profile_text(name: str) -> str:
+    shipped = (ROOT / 'lct_ff' / 'data' / 'fastdds_profile.xml').read_text()
+    if name == 'shipped':
+        return shipped
+    if name == 'default':
+        return ('<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
+                '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><participant '
+                'profile_name="p" is_default_profile="true"><rtps/></participant></profiles>\n')
+    if name in ('udp', 'shm_check_0.1'):
+        desc = ('<transport_descriptor><transport_id>t</transport_id><type>UDPv4</type>'
+                '<interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>'
+                '</transport_descriptor>' if name == 'udp' else
+                '<transport_descriptor><transport_id>t</transport_id><type>SHM</type>'
+                '<healthy_check_timeout_ms>100</healthy_check_timeout_ms>'
+                '</transport_descriptor><transport_descriptor><transport_id>u</transport_id>'
+                '<type>UDPv4</type></transport_descriptor>')
+        ids = '<transport_id>t</transport_id>' + (
+            '<transport_id>u</transport_id>' if name != 'udp' else '')
+        out = shipped.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/'
+                              'fastRTPS_Profiles">',
+                              '<profiles xmlns="http://www.eprosima.com/XMLSchemas/'
+                              f'fastRTPS_Profiles"><transport_descriptors>{desc}'
+                              '</transport_descriptors>')
+        return out.replace('<rtps>', f'<rtps><userTransports>{ids}</userTransports>'
+                           '<useBuiltinTransports>false</useBuiltinTransports>')
+    if name.startswith('announce_'):
+        period_ns = round(float(name.split('_', 1)[1]) * 1e9)
+        return shipped.replace('<leaseAnnouncement><sec>1</sec></leaseAnnouncement>',
+                               f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
+                               '</nanosec></leaseAnnouncement>')
+    raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>)')
+
+
+def _qos(reader: bool = False):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    best_effort = reader and os.environ.get('BENCH_DISCOVERY_READER') == 'best_effort'
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                      else ReliabilityPolicy.RELIABLE)
+
+
+def role_old() -> int:
+    """Publish ``in`` at 200 Hz; print ``echo <run> <wall ns>`` at the first sample of every
+    run id on ``out`` (the run id travels in ``vector.x``)."""
+    from geometry_msgs.msg import Vector3Stamped
+    import rclpy
+
+    from lct_ff.nodes import convert
+    rclpy.init()
+    node = rclpy.create_node('bench_discovery_old')
+    pub = node.create_publisher(Vector3Stamped, TOPIC_IN, _qos())
+    writer = convert.Vector3StampedWriter('bench')
+    seen = set()
+
+    def on_out(msg: bytes) -> None:
+        run = int(convert.vector3_from_msg(msg)[1][0])
+        if run not in seen:
+            seen.add(run)
+            print(f'echo {run} {time.time_ns()}', flush=True)
+    node.create_subscription(Vector3Stamped, TOPIC_OUT, on_out, _qos(), raw=True)
+    node.create_timer(0.005, lambda: pub.publish(writer.fill(time.time_ns(), (0, 0, 0))))
+    print('ready', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, Exception):  # noqa: BLE001 - stopped by the parent
+        pass
+    return 0
+
+
+def role_new(run: int) -> int:
+    """The restarted node: prints one JSON line of event wall times (ns) and exits."""
+    t = {'imported': 0}
+    from geometry_msgs.msg import Vector3Stamped
+    import numpy  # noqa: F401 - what every lct_ff node imports
+    import rclpy
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+
+    from lct_ff.nodes import convert
+    t['imported'] = time.time_ns()
+    rclpy.init()
+    t['init'] = time.time_ns()
+    node = rclpy.create_node(f'bench_discovery_new_{run}')
+    writer = convert.Vector3StampedWriter('bench')
+
+    def mark(name):
+        return lambda *_: t.setdefault(name, time.time_ns())
+    pub = node.create_publisher(Vector3Stamped, TOPIC_OUT, _qos(),
+                                event_callbacks=PublisherEventCallbacks(
+                                    matched=mark('pub matched')))
+
+    def on_in(msg: bytes) -> None:
+        t.setdefault('first in', time.time_ns())
+        pub.publish(writer.fill(time.time_ns(), (run, 0, 0)))
+    node.create_subscription(Vector3Stamped, TOPIC_IN, on_in, _qos(True), raw=True,
+                             event_callbacks=SubscriptionEventCallbacks(
+                                 matched=mark('sub matched')))
+    t['node'] = time.time_ns()
+    t['spinning'] = time.time_ns()
+    printed = False
+    try:
+        while True:          # as a node: until stopped (SIGKILL by the parent, the restart)
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if not printed and 'first in' in t and time.time_ns() - t['first in'] > 0.3e9:
+                print(json.dumps(t), flush=True)
+                printed = True
+    except (KeyboardInterrupt, Exception):  # noqa: BLE001 - stopped by the parent
+        return 0
+
+
+def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0) -> list[dict]:
+    env = dict(env)
+    if profile.endswith('/be'):      # the new process's subscription best effort
+        profile = profile[:-3]
+        env['BENCH_DISCOVERY_READER'] = 'best_effort'
+    text = _profile_text(profile)
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)
+    tmp.write(text)
+    tmp.close()
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = tmp.name
+    me = [sys.executable, str(Path(__file__).resolve())]
+    old = subprocess.Popen(me + ['--role', 'old'], stdout=subprocess.PIPE, text=True, env=env)
+    rows = []
+    new = None
+    try:
+        assert old.stdout.readline().strip() == 'ready'
+        time.sleep(3.0)          # past the old participant's initial announcements
+        for run in range(repeat + 1):
+            if new is not None:  # the restart: SIGKILL and start again (at once by default)
+                new.kill()
+                new.wait(10)
+                time.sleep(gap_s)
+            t_spawn = time.time_ns()
+            new = subprocess.Popen(me + ['--role', 'new', '--run', str(run)], env=env,
+                                   stdout=subprocess.PIPE, text=True)
+            ev = json.loads(new.stdout.readline())
+            line = old.stdout.readline().split()      # the old process's echo of this run
+            if line[:2] == ['echo', str(run)]:
+                ev['first out at old'] = int(line[2])
+            if run:              # run 0 is the first start, not a restart
+                rows.append({k: (v - t_spawn) * 1e-9 for k, v in ev.items()})
+    finally:
+        for p in (new, old):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(10)
+        os.unlink(tmp.name)
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--role', choices=('old', 'new'), help=argparse.SUPPRESS)
+    ap.add_argument('--run', type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument('--repeat', type=int, default=5)
+    ap.add_argument('--profiles', nargs='+', default=['shipped', 'announce_0.1'])
+    ap.add_argument('--gap-s', type=float, default=0.0,
+                    help='wait this long between the SIGKILL and the restart')
+    ap.add_argument('--json', type=Path)
+    a = ap.parse_args()
+    from lct_ff.env import apply_safe_defaults
+    if a.role == 'old':
+        apply_safe_defaults()
+        return role_old()
+    if a.role == 'new':
+        apply_safe_defaults()
+        return role_new(a.run)
+    env = apply_safe_defaults(dict(os.environ))
+    result = {'load_before': os.getloadavg()}
+    print(f'load average {os.getloadavg()}')
+    print('| profile | ' + ' | '.join(EVENTS) + ' |')
+    print('|---' * (len(EVENTS) + 1) + '|')
+    for profile in a.profiles:
+        rows = measure(profile, a.repeat, env, a.gap_s)
+        result[profile] = rows
+        cells = []
+        for e in EVENTS:
+            v = [r[e] for r in rows if e in r]
+            cells.append(f'{statistics.median(v):.3f} ({min(v):.2f}-{max(v):.2f})' if v
+                         else '-')
+        print(f'| {profile} | ' + ' | '.join(cells) + ' |', flush=True)
+    result['load_after'] = os.getloadavg()
+    print(f'load average {os.getloadavg()}')
+    if a.json:
+        a.json.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
