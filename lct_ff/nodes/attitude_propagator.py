@@ -193,16 +193,18 @@ class AttitudePropagatorNode(LctNode):
                                                  Topics.LCT_ATTITUDE_COVARIANCE, STREAM_QOS)
             self.cov_writer = convert.PoseWithCovarianceStampedWriter(self.params['frame_id'])
         self.boot = _Bootstrap(self)
+        # serialized too (the 1 Hz ADCS input): its deep queue must drain a flood of bad
+        # messages fast, and building message objects costs several times the CDR fast path
         self.adcs_sub = self.create_subscription(QuaternionStamped, Topics.ADCS,
-                                                 self.on_adcs_live, ADCS_SUB_QOS)
+                                                 self.on_adcs_live, ADCS_SUB_QOS, raw=True)
         # serialized (convert's CDR fast path): no message objects at the stream rate
         self.gyro_sub = self.create_subscription(Vector3Stamped, Topics.GYRO_RATE,
                                                  self.on_gyro_live, ESTIMATOR_QOS, raw=True)
 
     # ---------------------------------------------------------------------------------------
-    def on_adcs_live(self, msg: QuaternionStamped) -> None:
+    def on_adcs_live(self, msg: bytes) -> None:
         if self.boot.active:
-            self.boot.live_adcs.append(msg)
+            self.boot.on_live_adcs(msg)
         self.on_adcs(msg)
 
     def on_gyro_live(self, msg: bytes) -> None:
@@ -231,7 +233,7 @@ class AttitudePropagatorNode(LctNode):
                     gate.reset()        # the other input's stamps are on the old line too
 
     # ---------------------------------------------------------------------------------------
-    def on_adcs(self, msg: QuaternionStamped) -> None:
+    def on_adcs(self, msg: bytes | QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
                            'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
                            on_resync=self._new_arc)
@@ -397,9 +399,9 @@ class _Bootstrap:
         self.node = node
         self.active = True
         self.publish_from_ns = -1          # estimates stamped earlier are not published
-        self.live_adcs: list = []
+        self.live_adcs: list[tuple[int, bytes]] = []
         self.live_gyro: list[tuple[int, bytes]] = []
-        self.hist_adcs: list = []
+        self.hist_adcs: list[tuple[int, bytes]] = []
         self.hist_gyro: list[tuple[int, bytes]] = []
         self.first_live_ns: int | None = None
         self.first_live_clock_ns = 0
@@ -413,22 +415,33 @@ class _Bootstrap:
         self._settle_timer.cancel()
         self.subs = [
             node.create_subscription(QuaternionStamped, Topics.ADCS, self.on_hist_adcs,
-                                     BOOTSTRAP_ADCS_QOS),
+                                     BOOTSTRAP_ADCS_QOS, raw=True),
             node.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_hist_gyro,
                                      BOOTSTRAP_GYRO_QOS, raw=True)]
         for sub in self.subs:            # composed (lct_ff.nodes.inprocess): not linked
             sub.lct_history_of = self._composed
 
     @staticmethod
-    def _stamp(msg: bytes) -> int | None:
+    def _stamp(msg: bytes, n: int = 3) -> int | None:
+        """The stamp of a serialized gyro rate (``n`` = 3) or ADCS attitude (4), or None."""
         try:
-            return convert.stamped_from_cdr(msg, 3, 'gyro rate', Vector3Stamped)[0]
+            return convert.stamped_from_cdr(
+                msg, n, 'gyro rate' if n == 3 else 'ADCS attitude',
+                Vector3Stamped if n == 3 else QuaternionStamped)[0]
         except Exception:           # noqa: BLE001 - malformed: the normal path counts it
             return None
 
-    def on_hist_adcs(self, msg: QuaternionStamped) -> None:
+    def on_live_adcs(self, msg: bytes) -> None:
+        """Before the node handles ``msg``: keep a copy for the rebuild."""
+        t = self._stamp(msg, 4)
+        if t is not None:
+            self.live_adcs.append((t, msg))
+
+    def on_hist_adcs(self, msg: bytes) -> None:
         if self.active:
-            self.hist_adcs.append(msg)
+            t = self._stamp(msg, 4)
+            if t is not None:
+                self.hist_adcs.append((t, msg))
             # the rest of the burst first (HISTORY_SETTLE_S), then the check on the timer
             self._adcs_settled_ns = self.node.now_ns() + int(HISTORY_SETTLE_S * 1e9)
             self._settle_timer.reset()
@@ -484,8 +497,7 @@ class _Bootstrap:
         start = len(stamps) - 1        # the oldest sample of the contiguous run up to first
         while start > 0 and stamps[start] - stamps[start - 1] <= gap_ns:
             start -= 1
-        for msg in sorted(self.hist_adcs, key=lambda m: -convert.stamp_to_ns(m.header.stamp)):
-            t_k = convert.stamp_to_ns(msg.header.stamp)
+        for t_k in sorted((t for t, _ in self.hist_adcs), reverse=True):
             if stamps[start] < t_k < first:
                 return t_k
         return None
@@ -496,8 +508,8 @@ class _Bootstrap:
         if not self.hist_gyro:
             return 'no gyro history'
         first = self.first_live_ns
-        ages = ', '.join(f'{(first - convert.stamp_to_ns(m.header.stamp)) * 1e-9:.3f}'
-                         for m in self.hist_adcs[-3:])
+        ages = ', '.join(f'{(first - t) * 1e-9:.3f}'
+                         for t, _ in self.hist_adcs[-3:])
         older = [t for t, _ in self.hist_gyro if t < first]
         span = (f'{(first - min(older)) * 1e-9:.3f}-{(first - max(older)) * 1e-9:.3f} s'
                 if older else 'none')
@@ -514,7 +526,7 @@ class _Bootstrap:
         window_ns = node.params['replay_window_s'] * 1e9
         gyro = {t: m for t, m in self.hist_gyro if t_k - window_ns <= t < first}
         gyro.update((t, m) for t, m in self.live_gyro)
-        adcs = {convert.stamp_to_ns(m.header.stamp): m for m in self.hist_adcs + self.live_adcs}
+        adcs = dict(self.hist_adcs + self.live_adcs)
         adcs = {t: m for t, m in adcs.items() if t >= t_k}
         node._new_arc()
         node.adcs_gate.reset()
