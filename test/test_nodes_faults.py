@@ -81,7 +81,7 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
         pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
         ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
         t0 = _t0()
         ref = QuaternionPropagator()
         expected = []

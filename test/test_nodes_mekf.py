@@ -38,7 +38,7 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
                                                '/lct/attitude_covariance', cov.append, STREAM_QOS)
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
         pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
         ros.wait_matched(pub_gyro, 1, 30.0)
         ros.wait(lambda: sub_att.get_publisher_count() >= 1 and sub_cov.get_publisher_count() >= 1,
                  30.0, 'attitude and covariance publishers matched')
@@ -123,7 +123,7 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
                                                att.append, STREAM_QOS)
         pub_adcs = ros.publisher(QuaternionStamped, '/overtook/adcs/attitude', ADCS_QOS)
         pub_gyro = ros.publisher(Vector3Stamped, '/overtook/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
         ros.wait_matched(pub_gyro, 1, 30.0)
         ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
         ros.subscribe(DiagnosticArray, '/diagnostics')

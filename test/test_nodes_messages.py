@@ -72,7 +72,7 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
         ros.subscribe(QuaternionStamped, '/lct/attitude')
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
         pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
         ros.wait_matched(pub_gyro, 1, 30.0)
         feed = Feeder(ros, '/lct/attitude')
         ref = QuaternionPropagator()
@@ -308,7 +308,7 @@ def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
                                      STREAM_QOS)
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
         pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
         ros.wait_matched(pub_gyro, 1, 30.0)
         ros.wait(lambda: ros.node.count_publishers('/lct/attitude') >= 1, 30.0, 'propagator')
         ref = LinearExtrapolator()
