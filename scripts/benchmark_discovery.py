@@ -122,6 +122,12 @@ def role_new(run: int) -> int:
 
     from lct_ff.nodes import convert
     t['imported'] = time.time_ns()
+    if os.environ.get('BENCH_DISCOVERY_HOLD_ID') == '1':
+        # a participant made first takes the killed process's participant id (its ports):
+        # the measured one then has another
+        hold = rclpy.Context()
+        rclpy.init(context=hold)
+        rclpy.create_node('bench_discovery_hold', context=hold)
     rclpy.init()
     t['init'] = time.time_ns()
     node = rclpy.create_node(f'bench_discovery_new_{run}')
@@ -157,6 +163,9 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0) -> list[di
     if profile.endswith('/be'):      # the new process's subscription best effort
         profile = profile[:-3]
         env['BENCH_DISCOVERY_READER'] = 'best_effort'
+    if profile.endswith('/hold'):    # the new process's participant on another id
+        profile = profile[:-5]
+        env['BENCH_DISCOVERY_HOLD_ID'] = '1'
     text = _profile_text(profile)
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)

@@ -36,7 +36,6 @@ import socket
 import time
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from lct_ff.core.quaternion import quat_canonical, quat_from_euler_321
 from lct_ff.drivers.terminal_link import Backoff
@@ -92,7 +91,11 @@ def quat_from_uvw(uvw_deg, convention: str = 'xyz') -> np.ndarray:
     if convention == 'xyz':
         return quat_from_euler_321(rad)
     # scipy: the rotation that takes body vectors to the hexapod frame; its quaternion is ours
-    # (Λ(q) = R.as_matrix().T, see lct_ff.core.quaternion)
+    # (Λ(q) = R.as_matrix().T, see lct_ff.core.quaternion). Imported here, not with the
+    # module: every source node loads this module (lct_ff.nodes.hardware_backends) and
+    # scipy.spatial costs 0.3-1 s of start-up, the largest part of a restarted driver's;
+    # HexapodConfig imports it when it is configured (not at the first sample)
+    from scipy.spatial.transform import Rotation
     flat = rad.reshape(-1, 3)
     if convention in ('zyx', 'ZYX'):
         flat = flat[:, ::-1]      # angle order follows the axis order: W, V, U
@@ -163,6 +166,8 @@ class HexapodConfig:
         if self.rotation_convention not in ROTATION_CONVENTIONS:
             raise LctFfError(f'rotation_convention must be one of {ROTATION_CONVENTIONS}, '
                              f'got {self.rotation_convention!r}')
+        if self.rotation_convention != 'xyz':
+            import scipy.spatial.transform  # noqa: F401 - quat_from_uvw's, before the first pose
 
 
 @dataclass(frozen=True)
