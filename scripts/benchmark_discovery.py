@@ -45,13 +45,26 @@ EVENTS = ('imported', 'init', 'node', 'spinning', 'sub matched', 'pub matched', 
 
 
 def _profile_text(name: str) -> str:
-    shipped = (ROOT / 'lct_ff' / 'data' / 'fastdds_profile.xml').read_text()
+    """The XML of profile ``name``: ``shipped``, ``default`` or the shipped one changed by
+    ``+``-joined variants (``announce_<s>``, ``udp``, ``shm_check_0.1``)."""
+    text = (ROOT / 'lct_ff' / 'data' / 'fastdds_profile.xml').read_text()
+    for part in name.split('+'):
+        text = _variant(text, part)
+    return text
+
+
+def _variant(shipped: str, name: str) -> str:
     if name == 'shipped':
         return shipped
     if name == 'default':
         return ('<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
                 '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><participant '
                 'profile_name="p" is_default_profile="true"><rtps/></participant></profiles>\n')
+    if name.startswith('announce_'):
+        period_ns = round(float(name.split('_', 1)[1]) * 1e9)
+        return shipped.replace('<leaseAnnouncement><sec>1</sec></leaseAnnouncement>',
+                               f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
+                               '</nanosec></leaseAnnouncement>')
     if name in ('udp', 'shm_check_0.1'):
         desc = ('<transport_descriptor><transport_id>t</transport_id><type>UDPv4</type>'
                 '<interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>'
