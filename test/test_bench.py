@@ -72,7 +72,10 @@ def test_every_topic_at_nominal_rate_without_loss(summary):
         # expected there: a host stall shows as 'withheld', never as 'lost')
         assert e['count'] == e['expected'], (topic, e)
         assert e['count'] + e.get('withheld', 0) >= 19.7 * 200, (topic, e)
-        assert e['rate_hz'] == pytest.approx(200.0, rel=1e-6), (topic, e)
+        # (with withheld commands the published stamps have holes by design; count ==
+        # expected above already says every other stamp of the grid is there)
+        if not e.get('withheld'):
+            assert e['rate_hz'] == pytest.approx(200.0, rel=1e-6), (topic, e)
     for topic in ('/adcs/attitude', '/gyro/bias'):
         e = summary['topics'][topic]
         assert e['lost'] == 0 and e['count'] == e['expected'] == 20, (topic, e)
