@@ -218,3 +218,42 @@ def test_public_lfilter_is_used_when_the_core_is_unavailable(monkeypatch):
     y, z = gyro_model._lfilter(b, a, x, 0, np.zeros((3, 3)))
     y2, z2 = signal.lfilter(b, a, x, axis=0, zi=np.zeros((3, 3)))
     assert np.array_equal(y, y2) and np.array_equal(z, z2)
+
+
+def test_a_step_rounded_by_far_grid_times_gets_the_stored_discretisation():
+    """A grid 10 minutes from t = 0 measures its 1e-4 s step with ~1e-11 relative rounding
+    (what a restarted driver's sensor sees): within STORED_STEP_RTOL it is the stored step,
+    so the default model keeps its stored filters; further off it is computed."""
+    from scipy import signal
+    t = (6_000_000 + np.arange(3)) * 1e-4
+    dt = float(t[1] - t[0])
+    assert dt != 1e-4 and abs(dt - 1e-4) < gyro_model.STORED_STEP_RTOL * 1e-4
+    cfg = GyroModelConfig()
+    for a, b in zip(cfg.discrete_filter(dt, 'foh'), cfg.discrete_filter(1e-4, 'foh')):
+        assert np.array_equal(a, b)
+    # the exact discretisation at the rounded step differs from the stored one by no more
+    # than the step itself does (1e-11 relative here)
+    b_exact, a_exact, _ = signal.cont2discrete(cfg.transfer_function(), dt, method='foh')
+    b_stored, _ = cfg.discrete_filter(dt, 'foh')
+    np.testing.assert_allclose(b_stored, np.ravel(b_exact) / a_exact[0], rtol=1e-8)
+    off = 1e-4 * (1 + 1e-6)
+    assert gyro_model._stored_step(off) == off
+    assert not np.array_equal(cfg.discrete_filter(off, 'foh')[0],
+                              cfg.discrete_filter(1e-4, 'foh')[0])
+
+
+def test_sensor_started_far_from_t0_does_not_import_scipy_signal():
+    """The restarted driver's case, in a fresh interpreter: no scipy.signal (1-2.6 s)."""
+    import subprocess
+    import sys
+    code = ('import sys, numpy as np\n'
+            'from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor\n'
+            's = GyroSensor(GyroModelConfig(), np.random.default_rng(1))\n'
+            't = (6_000_000 + np.arange(2001)) * 1e-4\n'
+            'ts, w = s.step(t, np.full((t.size, 3), 0.01))\n'
+            'assert ts.size == 41 and np.all(np.isfinite(w)), (ts.size, w)\n'
+            'print("scipy.signal" in sys.modules)\n')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'False'

@@ -578,7 +578,8 @@ class FaultMatrix:
 _CHAIN_DIAG = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander')
 
 
-#: topics whose first message after a restart the timeline reports (as the monitor got it)
+#: topics whose first message after a restart the timeline reports (as the monitor got it,
+#: where it subscribes them)
 TIMELINE_TOPICS = ('/gyro/rate_raw', '/gyro/rate', '/adcs/attitude', '/lct/attitude',
                    '/fsm/command')
 
@@ -637,9 +638,9 @@ def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> di
 def format_timelines(rows) -> str:
     """The restart rows' timelines (:func:`restart_timeline`) as a markdown table: s after
     the restart, process events as the process's age."""
-    out = ['| node | spinning (imports / rclpy.init / nodes) | matched (last) | first in | '
-           'first out | monitor: first /gyro/rate, /lct/attitude, /fsm/command received | '
-           'next ADCS stamp | recovery |', '|---|---|---|---|---|---|---|---|']
+    out = ['| node | spinning (imports / rclpy.init / nodes) | matched (last of n) | first in '
+           '| first out | first /fsm/command received | recovery |',
+           '|---|---|---|---|---|---|---|']
     for r in rows:
         tl = r.extra
         if 'trace' not in tl:
@@ -649,7 +650,7 @@ def format_timelines(rows) -> str:
         ins = [v for k, v in tr.items() if k.startswith('first message on ')
                and 'parameter' not in k and 'clock' not in k]
         outs = [v for k, v in tr.items() if k.startswith('first publish on ')
-                and 'diagnostics' not in k]
+                and 'diagnostics' not in k and 'parameter_events' not in k]
         mon = tl.get('monitor_first', {})
 
         def f(v):
@@ -661,10 +662,8 @@ def format_timelines(rows) -> str:
                 f'{tl["nodes_s"]:.2f})' if tl.get('spinning_s') is not None else '-')
         out.append(f'| {r.target} | {spin} | {f(max(matched) if matched else None)} '
                    f'({len(matched)}) | {f(min(ins) if ins else None)} | '
-                   f'{f(min(outs) if outs else None)} | {rec("/gyro/rate")}, '
-                   f'{rec("/lct/attitude")}, {rec("/fsm/command")} | '
-                   f'{f(mon["/adcs/attitude"]["stamp_s"]) if "/adcs/attitude" in mon else "-"}'
-                   f' | {f(r.recovery_s)} |')
+                   f'{f(min(outs) if outs else None)} | {rec("/fsm/command")} | '
+                   f'{f(r.recovery_s)} |')
     return '\n'.join(out)
 
 #: the classes, in the order they run

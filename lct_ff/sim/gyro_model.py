@@ -123,6 +123,28 @@ def _lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
     return _signal().lfilter_zi(b, a)
 
 
+#: a fine-grid step this close (relative) to a stored one is that one (:func:`_stored_step`)
+STORED_STEP_RTOL = 1e-9
+
+
+def _stored_step(dt_s: float) -> float:
+    """``dt_s``, or the step of a stored discretisation within :data:`STORED_STEP_RTOL` of it.
+
+    A sensor measures its step from the grid times, ``t[1] - t[0]``: on a grid far from
+    t = 0 (a driver restarted 10 minutes into a run starts at k = 6e6 fine steps) that carries
+    the rounding of the times, ~1e-11 relative, so the default model would miss its stored
+    filters and import scipy.signal (1-2.6 s of a restarted driver's start-up here) for a
+    discretisation that differs by as little. The stored one is the one an uninterrupted run
+    uses.
+    """
+    dt_s = float(dt_s)
+    for key in _STORED_FILTERS:
+        step = float.fromhex(key[2])
+        if abs(dt_s - step) <= STORED_STEP_RTOL * step:
+            return step
+    return dt_s
+
+
 def _hex(values) -> tuple[str, ...]:
     return tuple(float(v).hex() for v in np.ravel(values))
 
@@ -351,7 +373,7 @@ class GyroModelConfig:
         (:data:`_STORED_FILTERS`, the same bits) so that it runs without scipy.signal.
         """
         num, den = self.transfer_function()
-        stored = _STORED_FILTERS.get((_hex(num), _hex(den), float(dt_s).hex(), method))
+        stored = _STORED_FILTERS.get((_hex(num), _hex(den), _stored_step(dt_s).hex(), method))
         if stored is not None:
             return _unhex(stored[0]), _unhex(stored[1])
         b, a, _ = _signal().cont2discrete((num, den), float(dt_s), method=method)
