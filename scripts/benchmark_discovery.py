@@ -30,6 +30,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import signal
 import statistics
 import subprocess
 import sys
@@ -171,7 +172,8 @@ def role_new(run: int) -> int:
         return 0
 
 
-def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0) -> list[dict]:
+def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
+            stop_signal=signal.SIGKILL) -> list[dict]:
     env = dict(env)
     if profile.endswith('/be'):      # the new process's subscription best effort
         profile = profile[:-3]
@@ -194,7 +196,7 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0) -> list[di
         time.sleep(3.0)          # past the old participant's initial announcements
         for run in range(repeat + 1):
             if new is not None:  # the restart: SIGKILL and start again (at once by default)
-                new.kill()
+                new.send_signal(stop_signal)
                 new.wait(10)
                 time.sleep(gap_s)
             t_spawn = time.time_ns()
@@ -223,6 +225,9 @@ def main() -> int:
     ap.add_argument('--profiles', nargs='+', default=['shipped', 'announce_0.1'])
     ap.add_argument('--gap-s', type=float, default=0.0,
                     help='wait this long between the SIGKILL and the restart')
+    ap.add_argument('--stop', choices=('kill', 'int'), default='kill',
+                    help='how the previous new process is stopped: SIGKILL (a crash) or '
+                    'SIGINT (an orderly stop)')
     ap.add_argument('--json', type=Path)
     a = ap.parse_args()
     from lct_ff.env import apply_safe_defaults
@@ -238,7 +243,8 @@ def main() -> int:
     print('| profile | ' + ' | '.join(EVENTS) + ' |')
     print('|---' * (len(EVENTS) + 1) + '|')
     for profile in a.profiles:
-        rows = measure(profile, a.repeat, env, a.gap_s)
+        rows = measure(profile, a.repeat, env, a.gap_s,
+                       signal.SIGKILL if a.stop == 'kill' else signal.SIGINT)
         result[profile] = rows
         cells = []
         for e in EVENTS:
