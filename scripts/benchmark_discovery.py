@@ -66,12 +66,12 @@ def _variant(shipped: str, name: str) -> str:
         return shipped.replace('<leaseAnnouncement><sec>1</sec></leaseAnnouncement>',
                                f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
                                '</nanosec></leaseAnnouncement>')
-    if name in ('udp', 'shm_check_0.1'):
+    if name == 'udp' or name.startswith('shm_check_'):
         desc = ('<transport_descriptor><transport_id>t</transport_id><type>UDPv4</type>'
                 '<interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>'
                 '</transport_descriptor>' if name == 'udp' else
                 '<transport_descriptor><transport_id>t</transport_id><type>SHM</type>'
-                '<healthy_check_timeout_ms>100</healthy_check_timeout_ms>'
+                f'<healthy_check_timeout_ms>{_check_ms(name)}</healthy_check_timeout_ms>'
                 '</transport_descriptor><transport_descriptor><transport_id>u</transport_id>'
                 '<type>UDPv4</type></transport_descriptor>')
         ids = '<transport_id>t</transport_id>' + (
@@ -89,6 +89,10 @@ def _variant(shipped: str, name: str) -> str:
                                f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
                                '</nanosec></leaseAnnouncement>')
     raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>)')
+
+
+def _check_ms(name: str) -> int:
+    return round(float(name.rsplit('_', 1)[1]) * 1000) if name.startswith('shm_check_') else 0
 
 
 def _qos(reader: bool = False):
