@@ -18,11 +18,18 @@ process:
   received back by the old process (the figure a restart's recovery is made of).
 
 Profiles (``--profiles``): ``shipped`` is ``lct_ff/data/fastdds_profile.xml``; ``default`` is
-Fast DDS's own (no XML); ``announce_0.1`` is the shipped one with the periodic participant
-announcement every 0.1 s instead of 1 s. Every participant (old and new) uses the profile of
-its row. Only 127.0.0.1 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+Fast DDS's own settings; variants of the shipped one, joined with ``+``: ``announce_<s>`` (the
+periodic participant announcement every <s> s instead of 1 s), ``udp`` (UDPv4 on 127.0.0.1
+only, no shared memory), ``shm_check_<s>`` (the shared-memory transport's port health-check
+timeout <s> s instead of 1 s, next to the default UDPv4). Suffixes: ``/be`` (the new process
+subscribes best effort), ``/hold`` (the new process's participant takes another participant
+id), ``/ds`` (a Fast DDS discovery server, ``fast-discovery-server`` on 127.0.0.1, for every
+process). Every participant (old and new) uses the profile of its row. ``--stop int`` stops
+the previous process with SIGINT instead of SIGKILL; ``--gap-s`` waits before the restart.
+Only 127.0.0.1 is used for discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 
-    .venv/bin/python scripts/benchmark_discovery.py [--repeat 5] [--profiles shipped default]
+    .venv/bin/python scripts/benchmark_discovery.py [--repeat 5] [--stop kill|int]
+        [--profiles shipped shm_check_0.25 shipped/ds ...] [--json OUT]
 """
 from __future__ import annotations
 
@@ -89,6 +96,21 @@ def _variant(shipped: str, name: str) -> str:
                                f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
                                '</nanosec></leaseAnnouncement>')
     raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>)')
+
+
+def _discovery_server(env: dict):
+    """``fast-discovery-server`` (shipped with the Fast DDS wheels) on 127.0.0.1, port
+    11811 + the domain id; returns (process, the ROS_DISCOVERY_SERVER value)."""
+    port = 11811 + int(env.get('ROS_DOMAIN_ID', '0'))
+    venv = Path(sys.prefix)
+    libs = [str(venv / 'lib'), *map(str, (venv / 'lib').glob('python3*/site-packages/'
+                                                              'ros_rmw_fastrtps_cpp.libs'))]
+    server_env = dict(env, LD_LIBRARY_PATH=':'.join(libs))
+    proc = subprocess.Popen([str(venv / 'bin' / 'fast-discovery-server'), '-i', '0', '-l',
+                             '127.0.0.1', '-p', str(port)], env=server_env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(1.0)
+    return proc, f'127.0.0.1:{port}'
 
 
 def _check_ms(name: str) -> int:
@@ -185,6 +207,10 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
     if profile.endswith('/hold'):    # the new process's participant on another id
         profile = profile[:-5]
         env['BENCH_DISCOVERY_HOLD_ID'] = '1'
+    server = None
+    if profile.endswith('/ds'):      # Fast DDS discovery server on 127.0.0.1
+        profile = profile[:-3]
+        server, env['ROS_DISCOVERY_SERVER'] = _discovery_server(env)
     text = _profile_text(profile)
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)
@@ -213,7 +239,7 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
             if run:              # run 0 is the first start, not a restart
                 rows.append({k: (v - t_spawn) * 1e-9 for k, v in ev.items()})
     finally:
-        for p in (new, old):
+        for p in (new, old, server):
             if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(10)
