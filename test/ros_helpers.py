@@ -157,6 +157,7 @@ class RosTestContext:
             self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
+        self.subscriptions: dict[str, list] = {}
 
     def spin(self, timeout_s: float = 0.02) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
@@ -164,7 +165,19 @@ class RosTestContext:
     def subscribe(self, msg_type, topic: str, qos=None):
         from lct_ff.nodes.base import STREAM_QOS
         box = self.received.setdefault(topic, [])
-        return self.node.create_subscription(msg_type, topic, box.append, qos or STREAM_QOS)
+        sub = self.node.create_subscription(msg_type, topic, box.append, qos or STREAM_QOS)
+        self.subscriptions.setdefault(topic, []).append(sub)
+        return sub
+
+    def wait_publishers(self, topic: str, n: int = 1, timeout_s: float = 30.0) -> None:
+        """Spin until every subscription of this context on ``topic`` has matched ``n``
+        publishers. Stronger than the graph's ``count_publishers``: that sees a publisher as
+        soon as its participant is announced, before its writer has matched our reader, and
+        a volatile writer drops what it sends before then."""
+        subs = self.subscriptions.get(topic, [])
+        assert subs, f'no subscription on {topic} in this context'
+        self.wait(lambda: all(s.get_publisher_count() >= n for s in subs), timeout_s,
+                  f'{n} matched publisher(s) on {topic}')
 
     def publisher(self, msg_type, topic: str, qos=None):
         from lct_ff.nodes.base import STREAM_QOS

@@ -265,19 +265,19 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
     (the codes the mirror gets); it is counted, and still published on /fsm/command."""
     node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
                        overrides={'pattern': 'none', 'max_command_age_s': 2.0},
-                       log_dir=tmp_path)
+                       log_dir=tmp_path, ros_args=['-r', '__ns:=/stale'])
     try:
-        for topic in ('/fsm/command', '/fsm/dac'):
-            if topic not in ros.received:          # one subscription per topic per module
-                ros.subscribe(Vector3Stamped, topic)
-        cmd, dac = ros.received['/fsm/command'], ros.received['/fsm/dac']
-        n_cmd0, n_dac0 = len(cmd), len(dac)
-        pub = ros.publisher(QuaternionStamped, '/lct/attitude')
+        # its own namespace: no publisher of an earlier test's commander is still matched
+        # to these readers when the wait below looks at them
+        for topic in ('/stale/fsm/command', '/stale/fsm/dac'):
+            ros.subscribe(Vector3Stamped, topic)
+        cmd, dac = ros.received['/stale/fsm/command'], ros.received['/stale/fsm/dac']
+        pub = ros.publisher(QuaternionStamped, '/stale/lct/attitude')
         ros.wait_matched(pub, 1, 30.0)
-        # the node's two outputs must have found this probe before anything is sent
-        ros.wait(lambda: ros.node.count_publishers('/fsm/dac') >= 1
-                 and ros.node.count_publishers('/fsm/command') >= 1, 30.0,
-                 'fsm_commander publishers')
+        # the node's two outputs must have matched this probe's readers before anything is
+        # sent (a volatile writer drops what it sends before)
+        ros.wait_publishers('/stale/fsm/dac')
+        ros.wait_publishers('/stale/fsm/command')
         now = time.time_ns()
         # 10 samples from 2.6 s ago (a backlog, as in the issue), then 10 fresh ones (2 s of
         # margin for a loaded host)
@@ -285,11 +285,11 @@ def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
         fresh = [now + k * DT for k in range(10)]
         for t in old + fresh:
             pub.publish(convert.quaternion_stamped(t, _q([0.0, 1e-4, 0.0]), 'lct_body'))
-        ros.wait(lambda: len(cmd) >= n_cmd0 + 20, 20.0, '20 computed commands')
-        ros.wait(lambda: len(dac) >= n_dac0 + 10, 20.0, '10 sent commands')
-        sent = [convert.stamp_to_ns(m.header.stamp) for m in dac[n_dac0:]]
+        ros.wait(lambda: len(cmd) >= 20, 20.0, '20 computed commands')
+        ros.wait(lambda: len(dac) >= 10, 20.0, '10 sent commands')
+        sent = [convert.stamp_to_ns(m.header.stamp) for m in dac]
         assert sent == fresh                       # none of the stale ones, all fresh ones
-        d = ros.wait_diagnostics('fsm_commander',
+        d = ros.wait_diagnostics('stale/fsm_commander',
                                  lambda d: d['values'].get('stale_commands_withheld') == '10')
         assert d['values']['commands_sent'] == '10'
     finally:
