@@ -50,6 +50,8 @@ METHOD_OVERRIDES = {
     'mekf': {'attitude_propagator': {'method': 'mekf'}, 'gyro_calibrator': {'mode': 'static'}},
     'mekf_rate': {'attitude_propagator': {'method': 'mekf_rate'},
                   'gyro_calibrator': {'mode': 'static'}},
+    'mekf_harmonic': {'attitude_propagator': {'method': 'mekf_harmonic'},
+                      'gyro_calibrator': {'mode': 'static'}},
 }
 
 

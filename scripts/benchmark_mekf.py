@@ -3,8 +3,10 @@
 
 What the attitude_propagator node adds per gyro sample when ``method: mekf``: CPU time of
 ``Mekf.propagate`` (attitude, 6x6 covariance) and of the reference-axes covariance for the
-``/lct/attitude_covariance`` message, and of ``method: mekf_rate`` (9 states, a gyro update per
-sample), against ``QuaternionPropagator.propagate``, and the cost
+``/lct/attitude_covariance`` message, of ``method: mekf_rate`` (9 states, a gyro update per
+sample) and of ``method: mekf_harmonic`` (18 states, its default 0.25-0.7 Hz band and 16 s
+window: the frequencies are identified at every update from 16 s on, which counts in the update
+cost), against ``QuaternionPropagator.propagate``, and the cost
 of one ADCS update that re-propagates ``--latency`` s of samples at ``--rate-hz``. CPU time
 (``process_time``) and the ratio are the figures that hold on a busy machine.
 
@@ -41,8 +43,8 @@ def main(argv=None) -> int:
     print(f'load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs); '
           f'{n} samples at {fs:g} Hz, ADCS at 1 Hz, MEKF latency {args.latency:g} s')
     q0 = np.array([0.0, 0.0, 0.0, 1.0])
-    res = {'quaternion': [], 'mekf': [], 'mekf+cov': [], 'mekf_rate': []}
-    upd = {'mekf': [], 'mekf_rate': []}
+    res = {'quaternion': [], 'mekf': [], 'mekf+cov': [], 'mekf_rate': [], 'mekf_harmonic': []}
+    upd = {'mekf': [], 'mekf_rate': [], 'mekf_harmonic': []}
     for _ in range(args.repeat):
         qp = QuaternionPropagator()
         qp.reset(0.0, q0)
@@ -52,9 +54,11 @@ def main(argv=None) -> int:
                 qp.reset(t[i], q0)
             qp.propagate(t[i], w[i])
         res['quaternion'].append((time.process_time() - c0) / n * 1e6)
-        for key in ('mekf', 'mekf+cov', 'mekf_rate'):
-            f = Mekf(MekfConfig(adcs_latency_s=args.latency, rate_states=key == 'mekf_rate',
-                                angular_accel_psd_rad2_s3=3.5e-6))
+        for key in ('mekf', 'mekf+cov', 'mekf_rate', 'mekf_harmonic'):
+            f = Mekf(MekfConfig(adcs_latency_s=args.latency,
+                                rate_states=key in ('mekf_rate', 'mekf_harmonic'),
+                                rate_model='harmonic' if key == 'mekf_harmonic' else
+                                'random_walk', angular_accel_psd_rad2_s3=3.5e-6))
             lag = int(round(args.latency * fs))
             c0 = time.process_time()
             u = 0.0

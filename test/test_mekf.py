@@ -10,6 +10,7 @@ from lct_ff.core.mekf import (
     config_from_parameters,
     mekf_batch,
     nees,
+    spectral_lines,
 )
 from lct_ff.core.quaternion import (
     error_quaternion,
@@ -63,6 +64,16 @@ def _config(**kw):
     ({'rate_states': 1}, 'rate_states'),
     ({'rate_states': True, 'angular_accel_psd_rad2_s3': 0.0}, 'angular_accel_psd'),
     ({'angular_accel_psd_rad2_s3': float('inf')}, 'angular_accel_psd'),
+    ({'rate_model': 'spline'}, 'rate_model'),
+    ({'rate_model': 'harmonic'}, 'needs rate_states'),
+    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': (0.7, 0.25)},
+     'harmonic_band_hz'),
+    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': 0.5},
+     'harmonic_band_hz'),
+    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_window_s': 4.0},
+     'two periods'),
+    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_coherence_s': 0.0},
+     'harmonic_coherence_s'),
 ])
 def test_config_rejects_bad_values(kw, match):
     with pytest.raises(LctFfError, match=match):
@@ -388,3 +399,130 @@ def test_bench_offline_twin_runs_the_mekf(config, method):
     assert res['method'] == method and res['samples'] == 3001
     # case 2 bursts: the MEKF holds the pointing error at the ARW level (0.02 deg/sqrt(s))
     assert 0.001 < res['rmse_alpha_deg'] < 0.03
+
+
+# ------------------------------------------------------------------------------ harmonic model
+#: two lines per axis inside the Case 2 band (Hz) and their amplitudes (deg/s)
+LINES_HZ = np.array([[0.31, 0.52], [0.27, 0.61], [0.44, 0.66]])
+LINE_AMP_DEG_S = (0.05, 0.03)
+
+
+def _line_rate(t):
+    ph = np.array([[0.3, 1.1], [2.0, 0.4], [4.0, 5.5]])
+    return DEG * sum(LINE_AMP_DEG_S[j] * np.sin(2 * np.pi * LINES_HZ[:, j] * t[:, None]
+                                                 + ph[:, j]) for j in range(2))
+
+
+def _line_record(duration_s, *, latency_s=0.2, seed=0, bias_deg_s=(0.05, -0.03, 0.02)):
+    """The Case 2 kind of motion: two sinusoids per axis; gyro with bias and the paper's ARW,
+    1 Hz ADCS ``latency_s`` old with 0.0005 deg noise."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * FS) + 1
+    t = np.arange(n) / FS
+    w = _line_rate(t)
+    q = integrate_attitude(t, w, q0=np.array([0, 0, 0, 1.0]))
+    meas = w + np.asarray(bias_deg_s) * DEG + rng.normal(0.0, 0.02 * DEG * np.sqrt(FS), (n, 3))
+    ta = np.arange(1.0, duration_s, 1.0)
+    k = np.round((ta - latency_s) * FS).astype(int)
+    qa = quat_multiply(quat_from_rotvec(rng.normal(0, 0.0005 * DEG, (ta.size, 3))), q[k])
+    return t, q, meas, ta, qa
+
+
+def _harmonic_config(**kw):
+    rms = DEG * np.sqrt(0.5 * sum(a * a for a in LINE_AMP_DEG_S))
+    return _config(rate_states=True, rate_model='harmonic', harmonic_band_hz=(0.25, 0.7),
+                   harmonic_rate_sigma_rad_s=rms, **kw)
+
+
+def test_spectral_lines_finds_two_lines_in_gyro_noise():
+    """16 s of 200 Hz samples with the paper's ARW (0.28 deg/s per sample) and two lines of
+    0.05 and 0.03 deg/s per axis: both lines within 0.01 Hz (the bins are 0.0625 Hz wide)."""
+    rng = np.random.default_rng(5)
+    t = np.arange(int(16 * FS)) / FS
+    y = _line_rate(t) + 0.3 * DEG + rng.normal(0, 0.02 * DEG * np.sqrt(FS), (t.size, 3))
+    f = spectral_lines(y, 1 / FS, (0.25, 0.7), 16.0)
+    np.testing.assert_allclose(np.sort(f, axis=1), LINES_HZ, atol=0.01)
+    # the stronger line comes first
+    np.testing.assert_allclose(f[:, 0], LINES_HZ[:, 0], atol=0.01)
+
+
+@pytest.mark.parametrize('latency_s', [0.0, 0.225])
+def test_harmonic_model_per_sample_equals_batch(latency_s):
+    t, _, w, ta, qa = _line_record(30.0, latency_s=latency_s, seed=3)
+    cfg = _harmonic_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01,
+                           harmonic_window_s=8.0)
+    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
+    tr = mekf_batch(t, w, ta, qa, cfg)
+    np.testing.assert_array_equal(q1, tr.q)
+    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
+    assert f.updates == tr.counters['updates'] == ta.size
+    # retuned at every update once the window was full (from 8 s on)
+    assert f.retunes == tr.counters['retunes'] == np.count_nonzero(ta - latency_s >= 8.0)
+    assert f.covariance.shape == (18, 18) and f.frequencies_hz.shape == (3, 2)
+    np.testing.assert_array_equal(f.rate_rad_s, f._now().w)
+    assert Mekf(_config()).frequencies_hz is None
+
+
+def test_harmonic_model_against_truth():
+    """On two lines per axis the harmonic model identifies the frequencies and, with the rate
+    known to a fraction of one sample's noise, leaves well under the random-walk rate model's
+    attitude error; the bias is found and the covariance is not over-confident."""
+    bias = np.array([0.05, -0.03, 0.02])
+    t, q, w, ta, qa = _line_record(150.0, bias_deg_s=bias, latency_s=0.2, seed=1)
+    # lines of constant amplitude: a coherence of 20 s (the bursts' default is 5 s, which
+    # also follows their 2 s ramps)
+    f = Mekf(_harmonic_config(adcs_latency_s=0.2, harmonic_coherence_s=20.0))
+    rate_err = []
+    late = t > 50.0
+    k = 0
+    q_h = np.full((t.size, 4), np.nan)
+    for i in range(t.size):
+        while k < ta.size and ta[k] <= t[i]:
+            f.update(ta[k], qa[k])
+            k += 1
+        q_h[i] = f.propagate(t[i], w[i])
+        if late[i]:
+            rate_err.append(f.rate_rad_s - _line_rate(t[i:i + 1])[0])
+    rw = mekf_batch(t, w, ta, qa, _config(
+        rate_states=True, adcs_latency_s=0.2, angular_accel_psd_rad2_s3=angular_accel_psd_for(
+            DEG * 0.05 * 2 * np.pi * 0.45 / np.sqrt(2),
+            DEG * 0.05 * (2 * np.pi * 0.45) ** 2 / np.sqrt(2))))
+    err = quat_to_rotvec(error_quaternion(q[late], q_h[late]))
+    err_rw = quat_to_rotvec(error_quaternion(q[late], rw.q[late]))
+    rms, rms_rw = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(err_rw ** 2))
+    assert rms < 0.6 * rms_rw, (rms / DEG, rms_rw / DEG)
+    np.testing.assert_allclose(np.sort(f.frequencies_hz, axis=1), LINES_HZ, atol=0.01)
+    # one sample: 0.28 deg/s; the oscillators' rate is under a tenth of that (the amplitudes
+    # may wander over the coherence time, which sets that floor)
+    assert np.sqrt(np.mean(np.square(rate_err))) < 0.028 * DEG
+    np.testing.assert_allclose(f.bias_rad_s, bias * DEG, atol=2e-3 * DEG)
+    tr = mekf_batch(t, w, ta, qa, f.config)
+    np.testing.assert_array_equal(tr.q[late], q_h[late])
+    n = nees(err, tr.attitude_cov_rad2[late])
+    assert np.mean(n > 9.3484036) < 0.05
+    assert 1.5 < np.mean(n) < 3.5
+
+
+def test_node_parameters_select_the_harmonic_model():
+    cfg = config_from_parameters({'method': 'mekf_harmonic',
+                                  'mekf_harmonic_band_hz': [0.2, 0.8],
+                                  'mekf_harmonic_window_s': 12.0})
+    assert cfg.harmonic and cfg.rate_states and cfg.n_states == 18
+    assert cfg.harmonic_band_hz == (0.2, 0.8) and cfg.harmonic_window_s == 12.0
+    assert not config_from_parameters({'method': 'mekf_rate'}).harmonic
+
+
+def test_harmonic_model_meets_the_case2_goal():
+    """Issue 15's Case 2 goal, <= 0.0098 deg mean |Euler error| (30 % below online-limited),
+    on the simulated bench with the ADCS 0.2-0.25 s old; the band, spread, window and
+    coherence come from the scenario's documented motion (mekf_harmonic_config_for)."""
+    from lct_ff.sim.table4 import Table4Config, run_table4
+    res = run_table4(Table4Config(case='case2', seed=0),
+                     methods=('quaternion_online_limited', 'mekf_harmonic'))
+    m = res.methods['mekf_harmonic']['mean_deg']
+    assert m <= 0.0098 and m <= 0.7 * res.methods['quaternion_online_limited']['mean_deg']
+    h = res.mekf['harmonic']
+    assert h['samples'] == 116_001 and h['counters']['updates'] == 601
+    assert h['counters']['retunes'] >= 580 and h['band_hz'] == [0.25, 0.7]
+    # measured 94.3 % in the 95 % band (mean NEES 2.38, 1.4 % above it); docs/estimation.md
+    assert h['in_band'] >= 0.93 and h['above'] < 0.025, h

@@ -182,3 +182,72 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
                 'values'].get('mekf/updates', 0)) == 2, 15.0, 'diagnostics: 2 updates, 0 skipped')
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
+    """method: mekf_harmonic in a node process: /lct/attitude equals the core filter fed with
+    the same stamps, through the frequency retunes (a 2-5 Hz band and a 1 s window, so that
+    a short synthetic record retunes at every update after the first second)."""
+    latency = 0.1
+    harm = {'mekf_harmonic_band_hz': [2.0, 5.0], 'mekf_harmonic_window_s': 1.0,
+            'mekf_harmonic_coherence_s': 2.0, 'mekf_harmonic_rate_sigma_rad_s': 0.01}
+    params = write_params(tmp_path, {'/harmonic/attitude_propagator': {
+        'method': 'mekf_harmonic', 'mekf_adcs_latency_s': latency, 'covariance_every_n': 0,
+        **harm}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path,
+                       ros_args=['-r', '__ns:=/harmonic'])
+    name = 'harmonic/attitude_propagator'
+    try:
+        att = []
+        sub_att = ros.node.create_subscription(QuaternionStamped, '/harmonic/lct/attitude',
+                                               att.append, STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/harmonic/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/harmonic/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
+        ros.subscribe(DiagnosticArray, '/diagnostics')
+        rng = np.random.default_rng(2)
+        n = 900
+        t_s = np.arange(n) * DT * 1e-9
+        w_true = 0.01 * np.column_stack([np.sin(2 * np.pi * 3.1 * t_s),
+                                         np.sin(2 * np.pi * 2.6 * t_s + 1.0),
+                                         np.sin(2 * np.pi * 4.2 * t_s + 2.0)])
+        w = w_true + rng.normal(0, 0.005, (n, 3))
+        ang = np.cumsum(w_true, axis=0) * DT * 1e-9
+        adcs = {k: quat_from_rotvec(ang[max(k - 20, 0)]) for k in (0, 220, 420, 620, 820)}
+        from lct_ff.core.mekf import config_from_parameters
+        cfg = config_from_parameters({'method': 'mekf_harmonic', 'mekf_adcs_latency_s': latency,
+                                      'mekf_bias_rw_rad_per_s_sqrt_s': 1e-3 * DEG,
+                                      'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **harm})
+        ref = Mekf(cfg)
+        expected = {}
+        pub_adcs.publish(convert.quaternion_stamped(T0, adcs[0], 'hexapod'))
+        ref.update(0.0, adcs[0])
+
+        def adcs_seen():
+            st = ros.diagnostics(name)
+            return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= 1
+        ros.wait(adcs_seen, 15.0, 'the first ADCS update counted by the node')
+        for k in range(n):
+            t = T0 + k * DT
+            if k in adcs and k > 0:
+                pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
+                ref.update((t - T0) * 1e-9, adcs[k])
+            pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+            q = ref.propagate((t - T0) * 1e-9, w[k])
+            if q is not None:
+                expected[t] = q
+            if (k + 1) % 100 == 0:
+                ros.wait(lambda t=t: any(convert.stamp_to_ns(m.header.stamp) == t for m in att),
+                         30.0, f'the attitude of gyro sample {k}')
+        assert ref.retunes == 4              # every update after the first second of samples
+        late = T0 + 850 * DT
+        got = {convert.stamp_to_ns(m.header.stamp): m for m in att}
+        stamps = [t for t in expected if t >= late]
+        assert len(stamps) == n - 850 and all(t in got for t in stamps)
+        for t in stamps:
+            _, q = convert.quaternion_from_msg(got[t])
+            np.testing.assert_allclose(q, expected[t], rtol=0, atol=1e-12)
+    finally:
+        assert node.stop() == 0, node.output()

@@ -51,6 +51,34 @@ With a small ``q_α`` the rate is smoothed over many samples and tied to the ADC
 history; with a large one the filter follows the gyro and tends to the classic MEKF.
 :func:`angular_accel_psd_for` sets ``q_α`` from the motion's acceleration statistics.
 
+Harmonic rate model (``MekfConfig.rate_model = 'harmonic'``; method ``mekf_harmonic``)
+-------------------------------------------------------------------------------------
+For a motion made of sinusoids inside a known band (the Table 4 Case 2 bursts: two sinusoids
+per axis between 0.25 and 0.7 Hz), a random-walk rate throws away what makes the motion
+predictable. The harmonic model writes each axis's rate as the sum of two rotating
+oscillators whose frequencies the filter *identifies* from its own recent gyro samples:
+
+- states ``x = [δθ, δh, δβ]``, ``h`` = 12 oscillator states (axis ``a``, oscillator ``j``,
+  component ``c`` at index ``3 + 4a + 2j + c``), ``ω_a = h[a,0,0] + h[a,1,0]``;
+  ``ḣ_aj = [[−λ, −ω_aj], [ω_aj, −λ]] h_aj + η`` (``λ = 1/harmonic_coherence_s``, stationary
+  variance ``σ_h²/2`` per component with ``σ_h = harmonic_rate_sigma_rad_s``, so the driving
+  PSD is ``λ σ_h²``), ``β̇ = η_u``;
+- kinematics ``q ← exp(ω̄ Δt) ⊗ q`` with ``ω̄`` the mean of the rate before and after the
+  oscillators' step (trapezoid), ``Φ_θθ = Λ(exp(ω̄ Δt))``, ``Φ_θh = Δt (C + C Φ_hh)/2``
+  (``C`` picks the first components);
+- every gyro sample ``z = ω̃ − (ω̂ + β̂)``, ``R = σ_v²/T I``; the ADCS update, latency and
+  re-propagation as above;
+- the frequencies ``ω_aj = 2π f_aj``: at every applied ADCS update (once the buffer spans
+  ``harmonic_window_s``), the two strongest lines per axis of the periodogram of the last
+  ``harmonic_window_s`` of gyro samples inside ``harmonic_band_hz`` (block means to about
+  ten samples per period of the band's top, Hann window, parabolic peak interpolation, the
+  second line at least ``1.5 / harmonic_window_s`` from the first); each oscillator keeps the
+  nearer new line. A retune changes the rotation ahead, never the state, and uses only
+  samples already received, so the filter stays causal and per-sample = batch.
+
+The oscillators forget their amplitude over ``harmonic_coherence_s``: a burst that stops, or
+a line that moves, costs a few seconds of a poorer rate, not a wrong one forever.
+
 :class:`Mekf` is the per-sample form (nodes); :func:`mekf_batch` runs whole records through
 the same arithmetic (offline runs) and agrees with it exactly (tested).
 """
@@ -66,8 +94,9 @@ from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['MekfConfig', 'Mekf', 'MekfTrack', 'angular_accel_psd_for',
-           'covariance_in_reference_axes', 'mekf_batch', 'nees']
+__all__ = ['RATE_MODELS', 'MekfConfig', 'Mekf', 'MekfTrack', 'angular_accel_psd_for',
+           'covariance_in_reference_axes', 'harmonic_settings', 'mekf_batch', 'nees',
+           'spectral_lines']
 
 DEG = math.pi / 180.0
 #: default ``q_α`` of the rate model (rad²/s³): :func:`angular_accel_psd_for` of the Table 4
@@ -109,6 +138,18 @@ class MekfConfig:
         :func:`angular_accel_psd_for`).
     initial_rate_sigma_rad_s : float
         1-σ of the first rate estimate (used with ``rate_states``).
+    rate_model : {'random_walk', 'harmonic'}
+        The motion model of the rate states (with ``rate_states``): a random walk driven by
+        ``angular_accel_psd_rad2_s3``, or two identified oscillators per axis (module
+        docstring, "Harmonic rate model").
+    harmonic_band_hz : (float, float)
+        Band (Hz) searched for the oscillators' frequencies (``rate_model='harmonic'``).
+    harmonic_window_s : float
+        Length (s) of the gyro record whose periodogram gives the frequencies.
+    harmonic_coherence_s : float
+        Time (s) over which an oscillator forgets its amplitude (``1/λ``).
+    harmonic_rate_sigma_rad_s : float
+        RMS rate per axis of the motion (rad/s): the oscillators' stationary spread.
     innovation_gate : float
         Largest accepted normalised innovation squared (χ², 3 dof).
     history_s : float
@@ -131,6 +172,11 @@ class MekfConfig:
     rate_states: bool = False
     angular_accel_psd_rad2_s3: float = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
     initial_rate_sigma_rad_s: float = 0.01
+    rate_model: str = 'random_walk'
+    harmonic_band_hz: tuple = (0.25, 0.7)
+    harmonic_window_s: float = 16.0
+    harmonic_coherence_s: float = 5.0
+    harmonic_rate_sigma_rad_s: float = 0.05 * DEG
     innovation_gate: float = 100.0
     history_s: float = 2.0
     gap_s: float = 0.05
@@ -166,6 +212,29 @@ class MekfConfig:
         if self.rate_states and self.estimate_scale:
             raise LctFfError('MekfConfig: rate_states and estimate_scale cannot be combined '
                              '(the rate model has no scale-factor states)')
+        if self.rate_model not in RATE_MODELS:
+            raise LctFfError(f'MekfConfig.rate_model must be one of {RATE_MODELS}, got '
+                             f'{self.rate_model!r}')
+        if self.rate_model == 'harmonic':
+            if not self.rate_states:
+                raise LctFfError("MekfConfig: rate_model 'harmonic' needs rate_states=True")
+            try:
+                lo, hi = (float(x) for x in self.harmonic_band_hz)
+            except (TypeError, ValueError):
+                raise LctFfError(f'MekfConfig.harmonic_band_hz must be (low, high) in Hz, got '
+                                 f'{self.harmonic_band_hz!r}') from None
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
+                raise LctFfError(f'MekfConfig.harmonic_band_hz must be (low, high) with '
+                                 f'0 < low < high, got {self.harmonic_band_hz!r}')
+            object.__setattr__(self, 'harmonic_band_hz', (lo, hi))
+            for name in ('harmonic_window_s', 'harmonic_coherence_s',
+                         'harmonic_rate_sigma_rad_s'):
+                object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
+                                                            getattr(self, name), positive=True))
+            if self.harmonic_window_s * lo < 2.0:
+                raise LctFfError(f'MekfConfig.harmonic_window_s ({self.harmonic_window_s} s) '
+                                 f'must hold at least two periods of the band\'s low edge '
+                                 f'({lo} Hz), i.e. >= {2.0 / lo:g} s')
         if self.rate_states and not (self.angular_accel_psd_rad2_s3 > 0
                                      and self.initial_rate_sigma_rad_s > 0):
             raise LctFfError(f'MekfConfig: rate_states needs angular_accel_psd_rad2_s3 > 0 and '
@@ -174,23 +243,55 @@ class MekfConfig:
                              f'{self.initial_rate_sigma_rad_s!r}')
 
     @property
+    def harmonic(self) -> bool:
+        return self.rate_states and self.rate_model == 'harmonic'
+
+    @property
     def n_states(self) -> int:
+        if self.harmonic:
+            return 18
         return 9 if (self.estimate_scale or self.rate_states) else 6
 
     @property
     def bias_slice(self) -> slice:
         """Where the bias states are in the error state."""
+        if self.harmonic:
+            return slice(15, 18)
         return slice(6, 9) if self.rate_states else slice(3, 6)
 
     def initial_covariance(self) -> np.ndarray:
         """``P₀`` (attitude block without ``R``: the first update adds it)."""
         d = [self.initial_attitude_sigma_rad ** 2] * 3
-        if self.rate_states:
+        if self.harmonic:
+            d += [0.5 * self.harmonic_rate_sigma_rad_s ** 2] * 12
+        elif self.rate_states:
             d += [self.initial_rate_sigma_rad_s ** 2] * 3
         d += [self.initial_bias_sigma_rad_s ** 2] * 3
         if self.estimate_scale:
             d += [self.initial_scale_sigma ** 2] * 3
         return np.diag(d)
+
+
+#: motion models of the rate states (:attr:`MekfConfig.rate_model`)
+RATE_MODELS = ('random_walk', 'harmonic')
+#: the harmonic model's periodogram window and coherence, in periods of the band's low edge
+#: (Case 2, 0.25 Hz: 16 s and 5 s; chosen on Table 4 Case 2 seed 0, docs/estimation.md)
+HARMONIC_WINDOW_PERIODS = 4.0
+HARMONIC_COHERENCE_PERIODS = 1.25
+
+
+def harmonic_settings(band_hz, rate_rms_rad_s: float) -> dict:
+    """:class:`MekfConfig` fields of the harmonic rate model for a motion whose sinusoids lie
+    in ``band_hz`` (Hz) with an RMS rate per axis of ``rate_rms_rad_s``: window
+    :data:`HARMONIC_WINDOW_PERIODS` and coherence :data:`HARMONIC_COHERENCE_PERIODS` periods
+    of the band's low edge. Use as ``dataclasses.replace(config, **harmonic_settings(...))``.
+    """
+    lo, hi = (finite_float('band_hz', f, positive=True) for f in band_hz)
+    return {'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': (lo, hi),
+            'harmonic_window_s': HARMONIC_WINDOW_PERIODS / lo,
+            'harmonic_coherence_s': HARMONIC_COHERENCE_PERIODS / lo,
+            'harmonic_rate_sigma_rad_s': finite_float('rate_rms_rad_s', rate_rms_rad_s,
+                                                      positive=True)}
 
 
 #: ``attitude_propagator`` parameter name -> :class:`MekfConfig` field
@@ -203,6 +304,10 @@ PARAMETER_FIELDS = {
     'mekf_initial_bias_sigma_rad_s': 'initial_bias_sigma_rad_s',
     'mekf_estimate_scale': 'estimate_scale',
     'mekf_angular_accel_psd_rad2_s3': 'angular_accel_psd_rad2_s3',
+    'mekf_harmonic_band_hz': 'harmonic_band_hz',
+    'mekf_harmonic_window_s': 'harmonic_window_s',
+    'mekf_harmonic_coherence_s': 'harmonic_coherence_s',
+    'mekf_harmonic_rate_sigma_rad_s': 'harmonic_rate_sigma_rad_s',
     'replay_window_s': 'history_s',
     'gyro_max_gap_s': 'gap_s',
 }
@@ -211,9 +316,14 @@ PARAMETER_FIELDS = {
 def config_from_parameters(values: dict) -> MekfConfig:
     """The :class:`MekfConfig` of an ``attitude_propagator`` parameter mapping (the keys of
     :data:`PARAMETER_FIELDS` that are present; the others keep their defaults;
-    ``method: mekf_rate`` sets ``rate_states``)."""
+    ``method: mekf_rate`` sets ``rate_states``, ``method: mekf_harmonic`` also
+    ``rate_model='harmonic'``)."""
     kw = {f: values[k] for k, f in PARAMETER_FIELDS.items() if k in values}
-    kw['rate_states'] = values.get('method') == 'mekf_rate'
+    if 'harmonic_band_hz' in kw:
+        kw['harmonic_band_hz'] = tuple(kw['harmonic_band_hz'])
+    kw['rate_states'] = values.get('method') in ('mekf_rate', 'mekf_harmonic')
+    if values.get('method') == 'mekf_harmonic':
+        kw['rate_model'] = 'harmonic'
     return MekfConfig(**kw)
 
 
@@ -320,16 +430,63 @@ def _rotvec(q):
 
 class _State:
     """Filter state at one instant (mean and covariance); ``w`` is the rate estimate of the
-    rate model (None without rate states)."""
+    rate model (None without rate states), ``h`` the harmonic model's 12 oscillator states."""
 
-    __slots__ = ('q', 'b', 's', 'P', 'w')
+    __slots__ = ('q', 'b', 's', 'P', 'w', 'h')
 
-    def __init__(self, q, b, s, P, w=None):
-        self.q, self.b, self.s, self.P, self.w = q, b, s, P, w
+    def __init__(self, q, b, s, P, w=None, h=None):
+        self.q, self.b, self.s, self.P, self.w, self.h = q, b, s, P, w, h
 
     def copy(self) -> _State:
         return _State(self.q, self.b.copy(), None if self.s is None else self.s.copy(),
-                      self.P.copy(), self.w)
+                      self.P.copy(), self.w, None if self.h is None else self.h.copy())
+
+
+#: the harmonic model's rate picks ``C``: ω_a = h[3 + 4a] + h[3 + 4a + 2] (in the error state)
+_H_RATE = tuple((3 + 4 * a, 5 + 4 * a) for a in range(3))
+
+
+def _harmonic_rate(h) -> tuple:
+    return (float(h[0] + h[2]), float(h[4] + h[6]), float(h[8] + h[10]))
+
+
+def spectral_lines(y, dt_s: float, band_hz, window_s: float) -> np.ndarray:
+    """The two strongest lines (Hz) per column of ``y`` (M, 3) inside ``band_hz``.
+
+    Block means down to about ten samples per period of the band's top (the lines lie far
+    below that Nyquist limit), then a Hann-windowed periodogram zero-padded to bins of
+    ~0.002 Hz, parabolic interpolation of the log peak; the second line is the strongest one
+    at least ``1.5 / window_s`` from the first. Returns shape (3, 2).
+    """
+    y = np.asarray(y, dtype=float)
+    lo, hi = band_hz
+    dec = max(1, int(1.0 / (10.0 * hi * dt_s)))
+    m = (y.shape[0] // dec) * dec
+    yd = y[y.shape[0] - m:].reshape(m // dec, dec, y.shape[1]).mean(axis=1)
+    dtd = dt_s * dec
+    n = yd.shape[0]
+    nfft = 1 << int(math.ceil(math.log2(max(4 * n, 1.0 / (0.002 * dtd)))))
+    spec = np.abs(np.fft.rfft((yd - yd.mean(axis=0)) * np.hanning(n)[:, None], nfft,
+                              axis=0)) ** 2
+    f = np.fft.rfftfreq(nfft, dtd)
+    inband = np.nonzero((f >= lo) & (f <= hi))[0]
+    out = np.empty((y.shape[1], 2))
+    sep = 1.5 / window_s
+    for a in range(y.shape[1]):
+        p = spec[inband, a].copy()
+        for j in range(2):
+            g = int(inband[int(np.argmax(p))])
+            d = 0.0
+            if 0 < g < f.size - 1:
+                lm, mid, hm = np.log(spec[g - 1:g + 2, a] + 1e-300)
+                curv = lm - 2.0 * mid + hm
+                if curv < 0:
+                    d = 0.5 * (lm - hm) / curv
+            out[a, j] = f[g] + d * (f[1] - f[0])
+            p[np.abs(f[inband] - out[a, j]) < sep] = -np.inf
+            if not np.any(np.isfinite(p)):          # a band narrower than the separation
+                p = spec[inband, a].copy()
+    return out
 
 
 class _Node:
@@ -372,6 +529,16 @@ class Mekf:
         self._rate = c.rate_states
         self._qa = c.angular_accel_psd_rad2_s3
         self._bs = c.bias_slice
+        self._harm = c.harmonic
+        if self._harm:
+            lo, hi = c.harmonic_band_hz
+            # before the first retune: two lines spread over the band
+            self._freqs = np.tile([lo + (hi - lo) / 3.0, lo + 2.0 * (hi - lo) / 3.0], (3, 1))
+            self._harm_dirty = True
+            self._gt: deque = deque()          # the gyro record the frequencies come from
+            self._gw: deque = deque()
+            self._g_first = None
+            self.retunes = 0
         self._rg_last = None            # the last regular sample's noise variance
         self._last_sample_t = None
         self._I3 = np.eye(3)
@@ -471,12 +638,99 @@ class Mekf:
         self._Q = Q
         self._dt = dt
 
+    def _set_harmonic(self, dt: float) -> None:
+        """The harmonic model's ``Φ`` blocks and ``Q`` for a step ``dt`` at the current
+        frequencies."""
+        c = self.config
+        lam = 1.0 / c.harmonic_coherence_s
+        decay = math.exp(-lam * dt)
+        Fh = np.zeros((12, 12))
+        for a in range(3):
+            for j in range(2):
+                th = 2.0 * math.pi * float(self._freqs[a, j]) * dt
+                co, si = math.cos(th) * decay, math.sin(th) * decay
+                i = 4 * a + 2 * j
+                Fh[i, i], Fh[i, i + 1], Fh[i + 1, i], Fh[i + 1, i + 1] = co, -si, si, co
+        C = np.zeros((3, 12))
+        for a in range(3):
+            C[a, 4 * a] = C[a, 4 * a + 2] = 1.0
+        F = np.eye(18)
+        F[3:15, 3:15] = Fh
+        F[:3, 3:15] = 0.5 * dt * (C + C @ Fh)        # δθ += Δt (δω_k + δω_k+1) / 2
+        Q = np.zeros((18, 18))
+        vj = 0.5 * c.harmonic_rate_sigma_rad_s ** 2
+        for i in range(3, 15):
+            Q[i, i] = vj * (1.0 - decay * decay)      # keeps the stationary variance σ_h²/2
+        for i in range(15, 18):
+            Q[i, i] = self._qu * dt
+        self._F, self._Fh, self._Q, self._dt = F, Fh, Q, dt
+        self._harm_dirty = False
+
+    def _step_harmonic(self, st: _State, w1, dt: float, count: bool, rg) -> _State:
+        """The harmonic model's step: the oscillators rotate, the attitude follows the mean
+        rate (trapezoid), then the gyro update ``z = ω̃ − (ω̂ + β̂)``, ``R = rg I``."""
+        P, q, h = st.P, st.q, st.h
+        if dt > 0.0:
+            if count and dt > self.config.gap_s:
+                self.gaps += 1
+            if self._harm_dirty or self._dt is None or abs(dt - self._dt) > 1e-9 * dt:
+                self._set_harmonic(dt)
+            h1 = self._Fh @ h
+            m0, m1 = _harmonic_rate(h), _harmonic_rate(h1)
+            e = _exp_rotvec(0.5 * (m0[0] + m1[0]) * dt, 0.5 * (m0[1] + m1[1]) * dt,
+                            0.5 * (m0[2] + m1[2]) * dt)
+            q = _unit4(_qmul(e, q))                                   # Eq 6 with ω̄
+            F = self._F
+            F[:3, :3] = _attitude_matrix(e)
+            P = F @ P @ F.T
+            P += self._Q
+            h = h1
+        elif rg is None:
+            return st.copy()
+        b = st.b
+        if rg is not None:
+            ph = P[:, (3, 7, 11)] + P[:, (5, 9, 13)] + P[:, 15:18]    # P Hᵀ
+            K = ph @ _inv3_sym(ph[(3, 7, 11), :] + ph[(5, 9, 13), :] + ph[15:18], rg)
+            m = _harmonic_rate(h)
+            b0, b1, b2 = b.tolist()
+            dxa = K @ np.array((w1[0] - m[0] - b0, w1[1] - m[1] - b1, w1[2] - m[2] - b2))
+            P = P - K @ ph.T
+            P += P.T
+            P *= 0.5
+            q = _unit4(_qmul(_exp_rotvec(float(dxa[0]), float(dxa[1]), float(dxa[2])), q))
+            h = h + dxa[3:15]
+            b = b + dxa[15:18]
+        return _State(q, b, None, P, _harmonic_rate(h), h)
+
+    def _retune(self) -> None:
+        """New oscillator frequencies from the last ``harmonic_window_s`` of gyro samples
+        (:func:`spectral_lines`); each oscillator takes the nearer of the two new lines."""
+        c = self.config
+        gt = self._gt
+        if len(gt) < 16 or self._g_first is None or gt[-1] - self._g_first < c.harmonic_window_s:
+            return
+        dt = (gt[-1] - gt[0]) / (len(gt) - 1)
+        new = spectral_lines(np.array(self._gw), dt, c.harmonic_band_hz, c.harmonic_window_s)
+        old = self._freqs
+        swap = (np.abs(new[:, 0] - old[:, 1]) + np.abs(new[:, 1] - old[:, 0])
+                < np.abs(new[:, 0] - old[:, 0]) + np.abs(new[:, 1] - old[:, 1]))
+        self._freqs = np.where(swap[:, None], new[:, ::-1], new)
+        self._harm_dirty = True
+        self.retunes += 1
+
+    @property
+    def frequencies_hz(self) -> np.ndarray | None:
+        """The harmonic model's oscillator frequencies (3 axes × 2, Hz); None otherwise."""
+        return self._freqs.copy() if self._harm else None
+
     def _step(self, st: _State, w0, w1, dt: float, count: bool = True, rg=None) -> _State:
         """Propagate ``st`` over ``dt`` between samples ``w0`` and ``w1`` (new state).
 
         The rate model propagates with its rate state and then, when ``rg`` is given (``w1``
         is a gyro sample), fuses ``w1`` as a measurement of ``ω + β``.
         """
+        if self._harm:
+            return self._step_harmonic(st, w1, dt, count, rg)
         if self._rate:
             return self._step_rate(st, w1, dt, count, rg)
         if dt <= 0.0:
@@ -575,6 +829,10 @@ class Mekf:
             P = 0.5 * (P + P.T)
         q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), st.q))      # reset
         b = st.b + dx[self._bs]
+        if self._harm:
+            self.updates += count
+            h = st.h + dx[3:15]
+            return _State(q, b, None, P, _harmonic_rate(h), h)
         if self._rate:
             self.updates += count
             return _State(q, b, None, P, (st.w[0] + dx[3], st.w[1] + dx[4], st.w[2] + dx[5]))
@@ -603,6 +861,14 @@ class Mekf:
             return self.attitude
         last = self._hist[-1] if self._hist else None
         node = _Node(t, w, rg=self._sample_variance(t))
+        if self._harm:
+            self._gt.append(t)
+            self._gw.append(w)
+            if self._g_first is None:
+                self._g_first = t
+            while self._gt[0] < t - self.config.harmonic_window_s:
+                self._gt.popleft()
+                self._gw.popleft()
         if last is not None and last.state is not None:
             node.state = self._step(last.state, last.w, w, t - last.t, rg=node.rg)
         self._hist.append(node)
@@ -682,6 +948,8 @@ class Mekf:
             node.state = self._apply(self._step(a.state, a.w, w_m, t_m - a.t), node.meas)
             hist.insert(j + 1, node)
             k = j + 1
+        if self._harm and self.updates > before:
+            self._retune()                    # the steps after the update use the new lines
         self._replay(k)
         return self.updates > before
 
@@ -705,8 +973,12 @@ class Mekf:
             hist.popleft()
         P0 = c.initial_covariance()
         b0 = np.array(c.initial_bias_rad_s, dtype=float)
-        st = _State(q, b0, np.zeros(3) if c.estimate_scale else None, P0,
-                    (w_m[0] - b0[0], w_m[1] - b0[1], w_m[2] - b0[2]) if self._rate else None)
+        if self._harm:                    # no phase from one sample: the amplitudes start at 0
+            st = _State(q, b0, None, P0, (0.0, 0.0, 0.0), np.zeros(12))
+        else:
+            st = _State(q, b0, np.zeros(3) if c.estimate_scale else None, P0,
+                        (w_m[0] - b0[0], w_m[1] - b0[1], w_m[2] - b0[2]) if self._rate
+                        else None)
         node = _Node(t_m, w_m, meas=(q, w_m))
         node.state = self._apply(st, node.meas)
         hist.appendleft(node)
@@ -822,6 +1094,8 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
     counters = {name: getattr(f, name) for name in (
         'updates', 'rejected_updates', 'stale_updates', 'stale_samples', 'replayed_samples',
         'gaps', 'not_positive_definite')}
+    if config.harmonic:
+        counters['retunes'] = f.retunes
     return MekfTrack(q=q_out, attitude_cov_rad2=cov, bias_rad_s=bias, bias_var_rad2_s2=bvar,
                      counters=counters)
 

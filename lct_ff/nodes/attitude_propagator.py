@@ -20,6 +20,10 @@ stamped with that sample's time.
   the rate follows a random walk driven by an angular acceleration of PSD
   ``mekf_angular_accel_psd_rad2_s3`` and every gyro sample is a measurement of rate plus bias;
   same topics and diagnostics as ``mekf``.
+- ``method: mekf_harmonic`` — the rate states as two oscillators per axis whose frequencies the
+  filter identifies once a second from its last ``mekf_harmonic_window_s`` of gyro samples
+  inside ``mekf_harmonic_band_hz`` (``MekfConfig.rate_model = 'harmonic'``): for motions made
+  of sinusoids in a known band (the Table 4 case 2 bursts); same topics and diagnostics.
 
 Arrival order does not change the estimate: the propagator keeps the last
 ``replay_window_s`` of gyro samples and, on an ADCS update stamped ``t_k``, resets at ``t_k``
@@ -109,8 +113,10 @@ HISTORY_SETTLE_S = 0.05
 PARAMS = [
     Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro), linear '
           '(Eq 4-5, ADCS extrapolation), mekf (multiplicative EKF with gyro-bias states and '
-          'a covariance; beyond the paper) or mekf_rate (the MEKF with angular-rate states and '
-          'the gyro as a measurement).', choices=('quaternion', 'linear', 'mekf', 'mekf_rate'),
+          'a covariance; beyond the paper), mekf_rate (the MEKF with angular-rate states and '
+          'the gyro as a measurement) or mekf_harmonic (rate states as identified '
+          'oscillators in a known band).',
+          choices=('quaternion', 'linear', 'mekf', 'mekf_rate', 'mekf_harmonic'),
           read_only=True),
     Param('adcs_max_age_s', 1.5, 'ADCS attitude older than this (s, at the latest gyro stamp) '
           'is stale: the node keeps propagating on the gyro and reports DEGRADED.',
@@ -143,6 +149,16 @@ PARAMS = [
           '2 sigma_accel^3 / sigma_jerk of the expected motion (default: the Table 4 case 2 '
           'bursts).', min_value=1e-15,
           max_value=100.0, read_only=True),
+    Param('mekf_harmonic_band_hz', [0.25, 0.7], 'mekf_harmonic: [low, high] band (Hz) '
+          'searched for the motion\'s sinusoids (default: the Table 4 case 2 bursts).',
+          length=2, read_only=True),
+    Param('mekf_harmonic_window_s', 16.0, 'mekf_harmonic: gyro record (s) whose periodogram '
+          'gives the frequencies; at least two periods of the band\'s low edge.',
+          min_value=0.1, max_value=3600.0, read_only=True),
+    Param('mekf_harmonic_coherence_s', 5.0, 'mekf_harmonic: time (s) over which an '
+          'oscillator forgets its amplitude.', min_value=0.01, max_value=1e5, read_only=True),
+    Param('mekf_harmonic_rate_sigma_rad_s', 0.05 * DEG, 'mekf_harmonic: RMS rate per axis '
+          'of the expected motion (rad/s).', min_value=1e-9, max_value=100.0, read_only=True),
     Param('covariance_every_n', 10, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
           'sample (0: never; default 10: 20 Hz at 200 Hz, 100 Hz at 1 kHz, where a message '
           'per sample would double what the node publishes).', min_value=0, max_value=100000),
@@ -160,7 +176,7 @@ def _validate(values: dict) -> None:
 
 
 #: the methods run by :class:`lct_ff.core.mekf.Mekf`
-MEKF_METHODS = ('mekf', 'mekf_rate')
+MEKF_METHODS = ('mekf', 'mekf_rate', 'mekf_harmonic')
 
 
 def _mekf_config(values: dict) -> MekfConfig:

@@ -25,9 +25,9 @@ def offline_pipeline(params: dict, window_s) -> dict:
     Eq 3), propagation reset at every ADCS sample
     (:func:`lct_ff.core.propagation.quaternion_propagation_batch`,
     :func:`~lct_ff.core.propagation.linear_extrapolation_batch` or, for ``method: mekf``,
-    :func:`lct_ff.core.mekf.mekf_batch`, also for ``mekf_rate``). Returns the RMSE of the
-    pointing error α (deg, Eq 21-22) at the gyro sample times within ``window_s = [t0, t1]``
-    (s from the epoch).
+    :func:`lct_ff.core.mekf.mekf_batch`, also for ``mekf_rate`` and ``mekf_harmonic``).
+    Returns the RMSE of the pointing error α (deg, Eq 21-22) at the gyro sample times within
+    ``window_s = [t0, t1]`` (s from the epoch).
     """
     from lct_ff.core.calibration import StaticCalibration
     from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
@@ -73,7 +73,7 @@ def offline_pipeline(params: dict, window_s) -> dict:
     method = prop.get('method', 'quaternion')
     if method == 'quaternion':
         q_out = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_body)
-    elif method in ('mekf', 'mekf_rate'):
+    elif method in ('mekf', 'mekf_rate', 'mekf_harmonic'):
         from lct_ff.core.mekf import config_from_parameters, mekf_batch
         q_out = mekf_batch(t_g, w_body, t_adcs, q_adcs, config_from_parameters(prop)).q
     else:

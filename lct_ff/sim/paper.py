@@ -50,7 +50,7 @@ PAPER_TABLE2 = {
     'quaternion': {'rmse_eps_deg': {'full': 0.0262, 'dynamic': 0.0282, 'tracking': 0.0248},
                    'rmse_alpha_deg': {'full': 0.0211, 'dynamic': 0.0226, 'tracking': 0.0203}},
 }
-METHODS = ('linear', 'quaternion', 'mekf', 'mekf_rate')
+METHODS = ('linear', 'quaternion', 'mekf', 'mekf_rate', 'mekf_harmonic')
 #: the MEKF of this run: the ADCS is the truth, so its noise is set just above zero; the gyro
 #: has no bias, so the bias walk is small (the bias states still absorb the ARW)
 PAPER_MEKF_ADCS_NOISE_DEG = 1e-5
@@ -368,6 +368,21 @@ def paper_mekf_rate_config(sc: PaperScenario):
                    initial_rate_sigma_rad_s=0.01)
 
 
+def paper_mekf_harmonic_config(sc: PaperScenario):
+    """:func:`paper_mekf_config` with the harmonic rate model: the band is Eq 19's frequency
+    ``f`` widened by 25 % each way (one line per axis), window and coherence from the band
+    (:func:`lct_ff.core.mekf.harmonic_settings`), the spread the motion's RMS rate over the
+    run."""
+    from lct_ff.core.mekf import harmonic_settings
+    from lct_ff.sim.scenario import rate_rms_rad_s
+    f_hz = sc.motion.frequency_rad_s / (2 * math.pi)
+    if not f_hz > 0:
+        raise LctFfError(f'mekf_harmonic needs a motion frequency > 0, got frequency_rad_s '
+                         f'{sc.motion.frequency_rad_s!r}')
+    return replace(paper_mekf_config(sc), **harmonic_settings(
+        (0.8 * f_hz, 1.25 * f_hz), rate_rms_rad_s(sc.motion, 0.0, sc.duration_s)))
+
+
 class _Clock:
     """Wall (perf_counter) and CPU (process_time) seconds since the last mark."""
 
@@ -426,6 +441,11 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
         from lct_ff.core.mekf import mekf_batch
         est['mekf_rate'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_rate_config(sc)).q
         timing['mekf_rate'], cpu['mekf_rate'] = clock.lap()
+    if 'mekf_harmonic' in methods:
+        from lct_ff.core.mekf import mekf_batch
+        est['mekf_harmonic'] = mekf_batch(t_g, w_g, t_adcs, q_adcs,
+                                          paper_mekf_harmonic_config(sc)).q
+        timing['mekf_harmonic'], cpu['mekf_harmonic'] = clock.lap()
     est = {m: est[m] for m in methods}
 
     # --- fine-grid truth and the metrics, fused; optionally in threads over parts of the
@@ -604,7 +624,8 @@ def format_table2(result: dict, paper: Mapping = PAPER_TABLE2) -> str:
             f'{"alpha meas.":>11}{"paper":>9}{"ratio":>8}')
     lines += [head, '-' * len(head)]
     names = {'linear': 'Linear extrapolation', 'quaternion': 'Quaternion propagation',
-             'mekf': 'MEKF (beyond paper)', 'mekf_rate': 'MEKF + rate states'}
+             'mekf': 'MEKF (beyond paper)', 'mekf_rate': 'MEKF + rate states',
+             'mekf_harmonic': 'MEKF + harmonic rate'}
     for m, res in result['methods'].items():
         for k in windows:
             pk = 'full' if k == 'full_1000s' else k

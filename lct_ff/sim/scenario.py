@@ -204,6 +204,17 @@ def acceleration_statistics(motion, t0_s: float, t1_s: float, dt_s: float = 0.00
             'angular_accel_psd_rad2_s3': angular_accel_psd_for(a_rms, j_rms)}
 
 
+def rate_rms_rad_s(motion, t0_s: float, t1_s: float, dt_s: float = 0.005) -> float:
+    """RMS body rate per axis (rad/s, three axes pooled) of ``motion`` over ``[t0_s, t1_s]``
+    (the harmonic rate model's spread, :func:`lct_ff.core.mekf.harmonic_settings`)."""
+    t0, t1 = finite_float('t0_s', t0_s), finite_float('t1_s', t1_s)
+    dt = finite_float('dt_s', dt_s, positive=True)
+    if not t1 > t0 + dt:
+        raise LctFfError(f'need t1_s > t0_s + dt_s, got [{t0}, {t1}] with dt_s {dt}')
+    w = np.asarray(motion.omega_body_rad_s(np.arange(t0, t1 + 0.5 * dt, dt)), dtype=float)
+    return float(np.sqrt(np.mean(w * w)))
+
+
 # --------------------------------------------------------------------------------------------
 # named scenarios
 # --------------------------------------------------------------------------------------------

@@ -15,7 +15,9 @@ at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
    validity time ``stamp − latency`` and re-propagated), configured from the bench
    (:func:`mekf_config_for`); ``mekf_rate``, the same filter with angular-rate states (the
    gyro as a measurement, a random-walk rate whose ``q_α`` comes from the scenario's
-   acceleration statistics, :func:`lct_ff.sim.scenario.acceleration_statistics`).
+   acceleration statistics, :func:`lct_ff.sim.scenario.acceleration_statistics`);
+   ``mekf_harmonic``, the rate states as two identified oscillators per axis inside the
+   motion's documented band (Case 2 only: :func:`mekf_harmonic_config_for`).
 4. Errors at the 200 Hz terminal outputs: the Eq 9 Euler angles of the error rotation
    ``δq = q̂ ⊗ q_true⁻¹`` (Eq 20), absolute values of all three axes pooled; Table 4's
    ``μθ`` and ``σθ`` are their mean and standard deviation (deg).
@@ -48,7 +50,10 @@ from lct_ff.sim.cases import (
 DEG = np.pi / 180.0
 
 METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited',
-           'mekf', 'mekf_rate')
+           'mekf', 'mekf_rate', 'mekf_harmonic')
+#: the MEKF methods, and the key of each one's consistency block in ``Table4Result.mekf``
+#: (``mekf``'s is the block itself)
+MEKF_KEYS = {'mekf': None, 'mekf_rate': 'rate', 'mekf_harmonic': 'harmonic'}
 #: the MEKF's bias random walk on the bench (deg/s/√s): tracks the warm-up drift (up to
 #: 1.2e-4 deg/s per s) and the static-calibration residuals; chosen by a sweep over
 #: 1e-5 … 3e-3 (docs/estimation.md)
@@ -158,6 +163,35 @@ def mekf_rate_config_for(bench: BenchConfig, motion, duration_s: float,
                    initial_rate_sigma_rad_s=max(stats['accel_rms_rad_s2'], 1e-4))
 
 
+def motion_band_hz(motion) -> tuple:
+    """The frequency band (Hz) a motion documents: ``BurstManoeuvre.freq_hz`` (its sinusoids'
+    uniform ranges) or, for ``SlowSinusoids``, ``1 / period_s`` widened by 25 % each way."""
+    if getattr(motion, 'freq_hz', None) is not None:
+        f = np.asarray(motion.freq_hz, dtype=float)
+        return float(f.min()), float(f.max())
+    if getattr(motion, 'period_s', None) is not None:
+        f = 1.0 / np.asarray(motion.period_s, dtype=float)
+        return float(0.8 * f.min()), float(1.25 * f.max())
+    raise LctFfError(f'mekf_harmonic needs a motion with a documented frequency band '
+                     f'(freq_hz or period_s), got {type(motion).__name__}')
+
+
+def mekf_harmonic_config_for(bench: BenchConfig, motion, duration_s: float,
+                             bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
+                             ) -> MekfConfig:
+    """:func:`mekf_config_for` with the harmonic rate model (``mekf_harmonic``).
+
+    The band is the motion's documented one (:func:`motion_band_hz`; Case 2: 0.25-0.7 Hz),
+    the oscillators' spread the motion's RMS rate over the run, window and coherence from the
+    band (:func:`lct_ff.core.mekf.harmonic_settings`: 16 s and 5 s for Case 2).
+    """
+    from lct_ff.core.mekf import harmonic_settings
+    from lct_ff.sim.scenario import rate_rms_rad_s
+    return replace(mekf_config_for(bench, bias_rw_deg_s_sqrt_s),
+                   **harmonic_settings(motion_band_hz(motion),
+                                       rate_rms_rad_s(motion, 0.0, duration_s)))
+
+
 def body_error_rad(q_est, q_true) -> np.ndarray:
     """``δθ = rotvec(q_true ⊗ q̂⁻¹)`` (rad), the MEKF's error state, shape ``(N, 3)``."""
     return quat_to_rotvec(error_quaternion(q_true, q_est))
@@ -229,7 +263,8 @@ class Table4Result:
             p = paper.get(m)
             ptxt = f'{p[0]:.4f} / {p[1]:.4f}' if p else '-'
             lines.append(f'  {m:28s} {s["mean_deg"]:13.5f} {s["std_deg"]:15.5f}   {ptxt}')
-        for name, k in (('mekf', self.mekf), ('mekf_rate', self.mekf.get('rate'))):
+        for name, k in (('mekf', self.mekf), ('mekf_rate', self.mekf.get('rate')),
+                        ('mekf_harmonic', self.mekf.get('harmonic'))):
             if not k or 'nees_mean' not in k:
                 continue
             lines.append(f'  {name} consistency: mean NEES {k["nees_mean"]:.2f} (3 dof), '
@@ -289,12 +324,17 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
     if bad or not methods:
         raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
     consistency = {}
-    for name in ('mekf', 'mekf_rate'):
+    for name in MEKF_KEYS:
         if name not in methods:
             continue
-        cfg = (mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s) if name == 'mekf' else
-               mekf_rate_config_for(bench, config.motion(), config.duration_s,
-                                    config.mekf_bias_rw_deg_s_sqrt_s))
+        if name == 'mekf':
+            cfg = mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s)
+        elif name == 'mekf_rate':
+            cfg = mekf_rate_config_for(bench, config.motion(), config.duration_s,
+                                       config.mekf_bias_rw_deg_s_sqrt_s)
+        else:
+            cfg = mekf_harmonic_config_for(bench, config.motion(), config.duration_s,
+                                           config.mekf_bias_rw_deg_s_sqrt_s)
         track = mekf_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs, cfg)
         est[name] = track.q
         c = nees_summary(body_error_rad(track.q[ev], q_true[ev]), track.attitude_cov_rad2[ev])
@@ -304,9 +344,15 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
             (-track.bias_rad_s[ev] - bias_true[ev]) ** 2, axis=0)) / DEG).tolist()
         if name == 'mekf':
             consistency.update(c)
-        else:
+        elif name == 'mekf_rate':
             c['angular_accel_psd_rad2_s3'] = cfg.angular_accel_psd_rad2_s3
             consistency['rate'] = c
+        else:
+            c['band_hz'] = list(cfg.harmonic_band_hz)
+            c['window_s'] = cfg.harmonic_window_s
+            c['coherence_s'] = cfg.harmonic_coherence_s
+            c['rate_sigma_deg_s'] = cfg.harmonic_rate_sigma_rad_s / DEG
+            consistency['harmonic'] = c
     errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in methods}
     return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in methods},
                         calibration=calib, accepted=accepted, rejected=rejected,
