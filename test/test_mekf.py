@@ -469,7 +469,7 @@ def test_harmonic_model_against_truth():
     attitude error; the bias is found and the covariance is not over-confident."""
     bias = np.array([0.05, -0.03, 0.02])
     t, q, w, ta, qa = _line_record(150.0, bias_deg_s=bias, latency_s=0.2, seed=1)
-    # lines of constant amplitude: a coherence of 20 s (the bursts' default is 5 s, which
+    # lines of constant amplitude: a coherence of 20 s (the bursts' default is 2.5 s, which
     # also follows their 2 s ramps)
     f = Mekf(_harmonic_config(adcs_latency_s=0.2, harmonic_coherence_s=20.0))
     rate_err = []
@@ -524,5 +524,7 @@ def test_harmonic_model_meets_the_case2_goal():
     h = res.mekf['harmonic']
     assert h['samples'] == 116_001 and h['counters']['updates'] == 601
     assert h['counters']['retunes'] >= 580 and h['band_hz'] == [0.25, 0.7]
-    # measured 94.3 % in the 95 % band (mean NEES 2.38, 1.4 % above it); docs/estimation.md
-    assert h['in_band'] >= 0.93 and h['above'] < 0.025, h
+    # and issue 15's consistency goal on that run: the NEES inside the two-sided 95 % band
+    # for >= 95 % of the samples (measured 95.1 %, mean 2.40, 1.1 % above, 3.8 % below)
+    assert h['in_band'] >= 0.95, h
+    assert 2.0 < h['nees_mean'] < 3.5 and h['above'] < 0.025 and h['below'] < 0.05, h

@@ -175,7 +175,7 @@ class MekfConfig:
     rate_model: str = 'random_walk'
     harmonic_band_hz: tuple = (0.25, 0.7)
     harmonic_window_s: float = 16.0
-    harmonic_coherence_s: float = 5.0
+    harmonic_coherence_s: float = 2.5
     harmonic_rate_sigma_rad_s: float = 0.05 * DEG
     innovation_gate: float = 100.0
     history_s: float = 2.0
@@ -275,9 +275,9 @@ class MekfConfig:
 #: motion models of the rate states (:attr:`MekfConfig.rate_model`)
 RATE_MODELS = ('random_walk', 'harmonic')
 #: the harmonic model's periodogram window and coherence, in periods of the band's low edge
-#: (Case 2, 0.25 Hz: 16 s and 5 s; chosen on Table 4 Case 2 seed 0, docs/estimation.md)
+#: (Case 2, 0.25 Hz: 16 s and 2.5 s; chosen on Table 4 Case 2 seed 0, docs/estimation.md)
 HARMONIC_WINDOW_PERIODS = 4.0
-HARMONIC_COHERENCE_PERIODS = 1.25
+HARMONIC_COHERENCE_PERIODS = 0.625
 
 
 def harmonic_settings(band_hz, rate_rms_rad_s: float) -> dict:

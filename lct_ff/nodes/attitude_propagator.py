@@ -155,7 +155,7 @@ PARAMS = [
     Param('mekf_harmonic_window_s', 16.0, 'mekf_harmonic: gyro record (s) whose periodogram '
           'gives the frequencies; at least two periods of the band\'s low edge.',
           min_value=0.1, max_value=3600.0, read_only=True),
-    Param('mekf_harmonic_coherence_s', 5.0, 'mekf_harmonic: time (s) over which an '
+    Param('mekf_harmonic_coherence_s', 2.5, 'mekf_harmonic: time (s) over which an '
           'oscillator forgets its amplitude.', min_value=0.01, max_value=1e5, read_only=True),
     Param('mekf_harmonic_rate_sigma_rad_s', 0.05 * DEG, 'mekf_harmonic: RMS rate per axis '
           'of the expected motion (rad/s).', min_value=1e-9, max_value=100.0, read_only=True),

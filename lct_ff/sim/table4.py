@@ -183,7 +183,7 @@ def mekf_harmonic_config_for(bench: BenchConfig, motion, duration_s: float,
 
     The band is the motion's documented one (:func:`motion_band_hz`; Case 2: 0.25-0.7 Hz),
     the oscillators' spread the motion's RMS rate over the run, window and coherence from the
-    band (:func:`lct_ff.core.mekf.harmonic_settings`: 16 s and 5 s for Case 2).
+    band (:func:`lct_ff.core.mekf.harmonic_settings`: 16 s and 2.5 s for Case 2).
     """
     from lct_ff.core.mekf import harmonic_settings
     from lct_ff.sim.scenario import rate_rms_rad_s
