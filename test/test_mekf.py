@@ -385,9 +385,11 @@ def test_covariance_is_consistent_on_the_case2_bench():
 
 
 @pytest.mark.parametrize('config, method', [('bench_mekf.yaml', 'mekf'),
-                                            ('bench_mekf_rate.yaml', 'mekf_rate')])
+                                            ('bench_mekf_rate.yaml', 'mekf_rate'),
+                                            ('bench_mekf_harmonic.yaml', 'mekf_harmonic')])
 def test_bench_offline_twin_runs_the_mekf(config, method):
-    """lct-ff bench --config config/bench_mekf[_rate].yaml compares the node with mekf_batch."""
+    """lct-ff bench --config config/bench_mekf[_rate|_harmonic].yaml compares the node with
+    mekf_batch."""
     from pathlib import Path
 
     from lct_ff.bench import GRAPH, merged_parameters
