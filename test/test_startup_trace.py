@@ -53,6 +53,13 @@ def _run_calibrator(ros, tmp_path, monkeypatch, traced: bool) -> str:
             except AssertionError:
                 continue
         assert len(got) > n0, 'no /gyro/rate came back'
+        if traced:
+            # the matched events are event callbacks the executor runs when it gets to them,
+            # not in order with the data (seen logged after the first message, and the
+            # publisher's not at all before the stop): wait for them before stopping
+            want = ('subscription gyro/rate_raw matched', 'publisher gyro/rate matched')
+            ros.wait(lambda: all(f'start-up trace: {e}' in node.output() for e in want), 20.0,
+                     f'{want} in the log')
     finally:
         assert node.stop() == 0, node.output()
     return node.output()
@@ -64,9 +71,9 @@ def test_traced_node_logs_match_first_message_and_first_publish(ros, tmp_path, m
     for event in ('subscription gyro/rate_raw matched', 'first message on gyro/rate_raw',
                   'publisher gyro/rate matched', 'first publish on gyro/rate'):
         assert event in ages, (event, sorted(ages))
-    # in causal order: matched before the first message, which is before its output
-    assert (ages['subscription gyro/rate_raw matched'] <= ages['first message on gyro/rate_raw']
-            <= ages['first publish on gyro/rate'])
+    # the first message before its output (one thread); a matched event is logged when its
+    # callback runs, which the executor does not order with the data
+    assert ages['first message on gyro/rate_raw'] <= ages['first publish on gyro/rate']
     assert all(0.0 < a < 60.0 for a in ages.values())
 
 
