@@ -260,6 +260,60 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
         assert node.stop() == 0, node.output()
 
 
+
+@pytest.mark.parametrize('method', ['quaternion', 'linear'])
+def test_first_update_after_gyro_samples_publishes_each_of_them(ros, tmp_path, method):
+    """The first ADCS update reaches the node after gyro samples of its own stamp and later
+    (a first update a few samples late, as across the two-host split): every one of them gets
+    its estimate, equal to the batch, in stamp order. The node used to publish the newest
+    only, and the others were lost on the chain."""
+    from lct_ff.core.propagation import LinearExtrapolator
+    ns = f'/first_{method}'
+    node = NodeProcess('attitude_propagator', overrides={'method': method}, log_dir=tmp_path,
+                       ros_args=['-r', f'__ns:={ns}'])
+    try:
+        ros.subscribe(QuaternionStamped, f'{ns}/lct/attitude')
+        out = ros.received[f'{ns}/lct/attitude']
+        pub_gyro = ros.publisher(Vector3Stamped, f'{ns}/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, f'{ns}/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)     # live and start-up history subscriptions
+        ros.wait_publishers(f'{ns}/lct/attitude')
+        ref = QuaternionPropagator() if method == 'quaternion' else LinearExtrapolator()
+        w = np.array([0.01, -0.02, 0.03])
+        q1 = _q([0.1, 0.2, -0.3])
+
+        def gyro(k):
+            pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, w * (1 + 0.1 * k), 'lct_body'))
+            if method == 'quaternion':
+                return ref.propagate(k * DT * 1e-9, w * (1 + 0.1 * k))
+            return ref.estimate(k * DT * 1e-9) if ref.ready else None
+        for k in range(5):
+            gyro(k)
+        ros.wait_diagnostics(f'{ns[1:]}/attitude_propagator',
+                             lambda d: d['values'].get('count/gyro/rate') == '5')
+        # the update at sample 1: samples 1-4 are on its arc, sample 0 gives the held rate
+        pub_adcs.publish(convert.quaternion_stamped(T0 + DT, q1, 'hexapod'))
+        ref.reset(DT * 1e-9, q1)
+        if method == 'quaternion':
+            expected = dict(zip((T0 + k * DT for k in range(1, 5)), ref.replayed))
+        else:
+            expected = {T0 + k * DT: ref.estimate(k * DT * 1e-9) for k in range(1, 5)}
+        ros.wait(lambda: len(out) >= 4, 20.0, f'4 estimates ({len(out)})')
+        for k in range(5, 10):
+            expected[T0 + k * DT] = gyro(k)
+        ros.wait(lambda: len(out) >= 9, 20.0, f'9 estimates ({len(out)})')
+        d = ros.wait_diagnostics(f'{ns[1:]}/attitude_propagator',
+                                 lambda d: d['values'].get('count/lct/attitude') == '9')
+        assert d['values']['method'] == method
+        stamps, q = convert.quaternion_batch(out)
+        assert stamps.tolist() == [T0 + k * DT for k in range(1, 10)]
+        np.testing.assert_allclose(q, np.array([expected[t] for t in stamps.tolist()]),
+                                   rtol=0, atol=1e-15)
+    finally:
+        assert node.stop() == 0, node.output()
+
+
 def test_fsm_commander_withholds_stale_commands(ros, tmp_path):
     """A command computed from a sample older than max_command_age_s never reaches /fsm/dac
     (the codes the mirror gets); it is counted, and still published on /fsm/command."""

@@ -274,6 +274,9 @@ class QuaternionPropagator:
         self.stale_samples = 0
         self.stale_resets = 0
         self.replayed_samples = 0
+        #: the estimates (x, y, z, w) of the samples the last ``reset`` propagated again, in
+        #: stamp order: a node that could not publish them before (no update yet) can now
+        self.replayed: list[np.ndarray] = []
         self._first_sample_t = None  # time (s) of the first gyro sample this instance took
 
     @property
@@ -308,7 +311,8 @@ class QuaternionPropagator:
     def reset(self, t_s, q) -> bool:
         """Restart from the ADCS quaternion ``q`` at ``t_s``; False when older than the last one.
 
-        Buffered gyro samples stamped at or after ``t_s`` are propagated again from it.
+        Buffered gyro samples stamped at or after ``t_s`` are propagated again from it; their
+        estimates are in :attr:`replayed`.
         """
         t = _time(t_s)
         q = _unit(q)
@@ -324,9 +328,11 @@ class QuaternionPropagator:
             else:
                 replay.append((ts, w))
         self._q, self._t, self._t_reset, self._omega = q, t, t, held
+        self.replayed = []
         for ts, w in replay:
             self._advance(ts, w)
             self.replayed_samples += 1
+            self.replayed.append(self._q.copy())
         return True
 
     def propagate(self, t_s, omega_body_rad_s) -> np.ndarray | None:

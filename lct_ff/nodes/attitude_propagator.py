@@ -243,6 +243,8 @@ class AttitudePropagatorNode(LctNode):
         self.last_pub_ns: int | None = None
         self.pending: deque[tuple[int, object]] = deque()
         self.last_gyro_ns: int | None = None
+        # stamps of the gyro samples taken before the first update (no estimate yet)
+        self.unpublished: deque[int] = deque()
         if t_ns is not None:
             for gate in (self.adcs_gate, self.gyro_gate):
                 if gate.last_ns is not None and gate.last_ns > t_ns:
@@ -265,7 +267,8 @@ class AttitudePropagatorNode(LctNode):
                 if (self.last_pub_ns is None and self.estimator.ready
                         and self.last_gyro_ns is not None):
                     # the first update came after gyro samples of its own time or later: the
-                    # estimate at the newest of them (as for the quaternion method)
+                    # estimate at the newest of them (the MEKF keeps no per-sample estimates
+                    # of a re-propagation; the quaternion and linear methods publish each)
                     self._publish(self.last_gyro_ns, self.estimator.attitude)
             return
         if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
@@ -276,14 +279,26 @@ class AttitudePropagatorNode(LctNode):
             return
         self._reset(t_ns, q)
         if self.last_pub_ns is None:
-            # the first update arrived after gyro samples of its own time or later: publish
-            # the estimate at the newest of them (the replayed state, or the extrapolation)
-            if self.method == 'quaternion':
-                if self.estimator.arc_complete:
-                    self._publish(self.last_gyro_ns, self.estimator.attitude)
-            else:
-                self._publish(self.last_gyro_ns,
-                              self.estimator.estimate(self.time.s(self.last_gyro_ns)))
+            self._publish_first_arc(t_ns)
+
+    def _publish_first_arc(self, t_k_ns: int) -> None:
+        """The first update arrived after gyro samples of its own time or later: publish the
+        estimate of each of them, in stamp order (the replayed states, or the extrapolation).
+        It used to publish the newest one only, so the others were never published (a sample
+        lost on the chain whenever the first update reached the node a sample or more late)."""
+        stamps = [t for t in self.unpublished if t >= t_k_ns]
+        self.unpublished.clear()
+        if self.method == 'quaternion':
+            if not self.estimator.arc_complete:
+                return
+            # both are the newest samples of the same stream, so they pair from the end
+            est = self.estimator.replayed
+            n = min(len(stamps), len(est))
+            for t, q in zip(stamps[len(stamps) - n:], est[len(est) - n:]):
+                self._publish(t, q)
+        else:
+            for t in stamps:
+                self._publish(t, self.estimator.estimate(self.time.s(t)))
 
     def _reset(self, t_ns: int, q) -> None:
         # the quaternion propagator re-propagates samples already received with later stamps
@@ -329,6 +344,11 @@ class AttitudePropagatorNode(LctNode):
             q = self.estimator.estimate(t_s) if self.reset_ns is not None else None
         if q is not None:
             self._publish(t_ns, q)
+        elif self.method not in MEKF_METHODS:
+            self.unpublished.append(t_ns)
+            oldest = t_ns - self.params['replay_window_s'] * 1e9
+            while self.unpublished and self.unpublished[0] < oldest:
+                self.unpublished.popleft()
 
     def _publish(self, t_ns: int, q) -> None:
         if t_ns < self.boot.publish_from_ns:
