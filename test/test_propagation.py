@@ -134,6 +134,11 @@ def test_late_adcs_update_is_applied_at_its_own_time(record):
     batch = quaternion_propagation_batch(t_a, q_a, t_g, w)
     np.testing.assert_array_equal(prop.attitude, batch[-1])
     assert prop.replayed_samples == 10 * 60               # 60 samples re-run per late update
+    # the last reset's re-propagated estimates are the batch's at the samples after it
+    t_k, est = prop.reset_time_s, prop.replayed
+    after = np.nonzero(t_g >= t_k)[0][:len(est)]
+    assert len(est) == 60
+    np.testing.assert_array_equal(np.array(est), batch[after])
 
 
 def test_stale_input_is_ignored_and_counted():
