@@ -115,6 +115,25 @@ class AxisModel:
         return self.phi, self.Qd, self.h_gyro, self.c_rate
 
 
+def _clone_angle(x, P) -> None:
+    """Stochastic cloning (in place): the last state becomes a copy of the angle ``φ`` (state
+    0) at the ADCS sample's validity time, correlated with it as the covariance says."""
+    x[:, -1] = x[:, 0]
+    P[:, -1, :] = P[:, 0, :]
+    P[:, :, -1] = P[:, :, 0]
+    P[:, -1, -1] = P[:, 0, 0]
+
+
+def _update_clone(x, P, z, r):
+    """The delayed ADCS measurement ``z`` (per axis, rad) of the cloned angle with variance
+    ``r`` (rad², per axis): Kalman update of every state through the clone's correlations."""
+    S = P[:, -1, -1] + r
+    K = P[:, :, -1] / S[:, None]
+    x = x + K * (z - x[:, -1])[:, None]
+    P = P - K[:, :, None] * P[:, -1, None, :]
+    return x, 0.5 * (P + np.swapaxes(P, 1, 2))
+
+
 def run_axis_filter(model, t_g, y, t_a, z, age_s, sigma_a, sigma_jitter_s, sigma_v,
                     known_rate=None):
     """Run one per-axis filter on all three axes at once; returns ``φ̂`` (N, 3).
@@ -162,22 +181,13 @@ def run_axis_filter(model, t_g, y, t_a, z, age_s, sigma_a, sigma_jitter_s, sigma
             P = P - K[:, :, None] * PH[:, None, :]
         j = clone_at.get(k)
         if j is not None:                               # clone φ at the validity time
-            x[:, -1] = x[:, 0]
-            P[:, -1, :] = P[:, 0, :]
-            P[:, :, -1] = P[:, :, 0]
-            P[:, -1, -1] = P[:, 0, 0]
+            _clone_angle(x, P)
             rate_at_clone = (known_rate[k] if known_rate is not None else
                              x[:, :n - 1] @ c_rate)
             pending = j
         j = arrive_at.get(k)
         if j is not None and pending == j:
-            r = sigma_a ** 2 + (sigma_jitter_s * rate_at_clone) ** 2
-            S = P[:, -1, -1] + r
-            K = P[:, :, -1] / S[:, None]
-            innov = z[j] - x[:, -1]
-            x = x + K * innov[:, None]
-            P = P - K[:, :, None] * P[:, -1, None, :]
-            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            x, P = _update_clone(x, P, z[j], sigma_a ** 2 + (sigma_jitter_s * rate_at_clone) ** 2)
             started = True
         out[k] = x[:, 0] if started else np.nan
     return out
@@ -288,20 +298,12 @@ def run_generating_filter(gm: GeneratingModel, t_g, y, t_a, z, age_s, sigma_a, s
         P = P - K[:, :, None] * PH[:, None, :]
         j = clone_at.get(k)
         if j is not None:
-            x[:, -1] = x[:, 0]
-            P[:, -1, :] = P[:, 0, :]
-            P[:, :, -1] = P[:, :, 0]
-            P[:, -1, -1] = P[:, 0, 0]
+            _clone_angle(x, P)
             rate_at_clone = np.einsum('ai,ai->a', x[:, 1:5], gm.basis[k])
             pending = j
         j = arrive_at.get(k)
         if j is not None and pending == j:
-            r = sigma_a ** 2 + (sigma_jitter_s * rate_at_clone) ** 2
-            S = P[:, -1, -1] + r
-            K = P[:, :, -1] / S[:, None]
-            x = x + K * (z[j] - x[:, -1])[:, None]
-            P = P - K[:, :, None] * P[:, -1, None, :]
-            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            x, P = _update_clone(x, P, z[j], sigma_a ** 2 + (sigma_jitter_s * rate_at_clone) ** 2)
             started = True
         out[k] = x[:, 0] if started else np.nan
     return out
