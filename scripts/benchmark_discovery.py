@@ -90,12 +90,8 @@ def _variant(shipped: str, name: str) -> str:
                               '</transport_descriptors>')
         return out.replace('<rtps>', f'<rtps><userTransports>{ids}</userTransports>'
                            '<useBuiltinTransports>false</useBuiltinTransports>')
-    if name.startswith('announce_'):
-        period_ns = round(float(name.split('_', 1)[1]) * 1e9)
-        return shipped.replace('<leaseAnnouncement><sec>1</sec></leaseAnnouncement>',
-                               f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
-                               '</nanosec></leaseAnnouncement>')
-    raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>)')
+    raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>, udp, '
+                     'shm_check_<s>)')
 
 
 def _discovery_server(env: dict):

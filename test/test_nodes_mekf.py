@@ -25,6 +25,40 @@ def ros():
     ctx.close()
 
 
+def _feed_paced(ros, node_name, pub_adcs, pub_gyro, ref, adcs, w, att, value=lambda q: q):
+    """Feed gyro samples ``w`` (one per DT from T0) and the ADCS updates ``adcs`` ({sample
+    index: quaternion}) to the node and to the reference filter ``ref``; returns {stamp:
+    value(q)} of the reference's estimates.
+
+    The two topics are separate streams: the first update goes first and is seen by the node
+    (its diagnostics count it) before any gyro sample, as the reference has it. Paced in
+    bursts of 100 samples, each waited for on ``att`` (the node's /lct/attitude): the
+    estimator's gyro queue is 500 deep by design (a longer burst would drop samples before the
+    node sees them).
+    """
+    expected = {}
+    pub_adcs.publish(convert.quaternion_stamped(T0, adcs[0], 'hexapod'))
+    ref.update(0.0, adcs[0])
+
+    def adcs_seen():
+        st = ros.diagnostics(node_name)
+        return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= 1
+    ros.wait(adcs_seen, 15.0, 'the first ADCS update counted by the node')
+    for k in range(len(w)):
+        t = T0 + k * DT
+        if k in adcs and k > 0:
+            pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
+            ref.update((t - T0) * 1e-9, adcs[k])
+        pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+        q = ref.propagate((t - T0) * 1e-9, w[k])
+        if q is not None:
+            expected[t] = value(q)
+        if (k + 1) % 100 == 0:
+            ros.wait(lambda t=t: any(convert.stamp_to_ns(m.header.stamp) == t for m in att),
+                     30.0, f'the attitude of gyro sample {k}')
+    return expected
+
+
 def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path):
     latency = 0.1
     params = write_params(tmp_path, {'attitude_propagator': {
@@ -51,31 +85,10 @@ def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path)
                               bias_rw_rad_per_s_sqrt_s=1e-3 * DEG,
                               adcs_noise_rad=0.0005 * DEG, adcs_latency_s=latency,
                               initial_bias_sigma_rad_s=0.5 * DEG))
-        expected = {}
-        # the two topics are separate streams: the first update goes first and is seen by the
-        # node (its diagnostics count it) before any gyro sample, as the reference has it
         ros.subscribe(DiagnosticArray, '/diagnostics')
-        pub_adcs.publish(convert.quaternion_stamped(T0, adcs[0], 'hexapod'))
-        ref.update(0.0, adcs[0])
-
-        def adcs_seen():
-            st = ros.diagnostics('attitude_propagator')
-            return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= 1
-        ros.wait(adcs_seen, 15.0, 'the first ADCS update counted by the node')
-        for k in range(n):
-            t = T0 + k * DT
-            if k in adcs and k > 0:
-                pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
-                ref.update((t - T0) * 1e-9, adcs[k])
-            pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
-            q = ref.propagate((t - T0) * 1e-9, w[k])
-            if q is not None:
-                expected[t] = (q, covariance_in_reference_axes(q, ref.attitude_covariance_rad2))
-            if (k + 1) % 100 == 0:
-                # paced in bursts of 100: the estimator's gyro queue is 500 deep by design
-                # (a longer burst would drop samples before the node sees them)
-                ros.wait(lambda t=t: any(convert.stamp_to_ns(m.header.stamp) == t for m in att),
-                         30.0, f'the attitude of gyro sample {k}')
+        expected = _feed_paced(
+            ros, 'attitude_propagator', pub_adcs, pub_gyro, ref, adcs, w, att,
+            lambda q: (q, covariance_in_reference_axes(q, ref.attitude_covariance_rad2)))
         ros.wait(lambda: any(convert.stamp_to_ns(m.header.stamp) == T0 + (n - 1) * DT
                              for m in cov), 30.0, 'the last covariance')
         # after the last update and its re-propagation the outputs depend on the stamps only
@@ -221,26 +234,7 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
                                       'mekf_bias_rw_rad_per_s_sqrt_s': 1e-3 * DEG,
                                       'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **harm})
         ref = Mekf(cfg)
-        expected = {}
-        pub_adcs.publish(convert.quaternion_stamped(T0, adcs[0], 'hexapod'))
-        ref.update(0.0, adcs[0])
-
-        def adcs_seen():
-            st = ros.diagnostics(name)
-            return st is not None and int(st['values'].get('count/adcs/attitude', 0)) >= 1
-        ros.wait(adcs_seen, 15.0, 'the first ADCS update counted by the node')
-        for k in range(n):
-            t = T0 + k * DT
-            if k in adcs and k > 0:
-                pub_adcs.publish(convert.quaternion_stamped(t, adcs[k], 'hexapod'))
-                ref.update((t - T0) * 1e-9, adcs[k])
-            pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
-            q = ref.propagate((t - T0) * 1e-9, w[k])
-            if q is not None:
-                expected[t] = q
-            if (k + 1) % 100 == 0:
-                ros.wait(lambda t=t: any(convert.stamp_to_ns(m.header.stamp) == t for m in att),
-                         30.0, f'the attitude of gyro sample {k}')
+        expected = _feed_paced(ros, name, pub_adcs, pub_gyro, ref, adcs, w, att)
         assert ref.retunes == 4              # every update after the first second of samples
         late = T0 + 850 * DT
         got = {convert.stamp_to_ns(m.header.stamp): m for m in att}
