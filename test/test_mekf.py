@@ -530,3 +530,31 @@ def test_harmonic_model_meets_the_case2_goal():
     # for >= 95 % of the samples (measured 95.1 %, mean 2.40, 1.1 % above, 3.8 % below)
     assert h['in_band'] >= 0.95, h
     assert 2.0 < h['nees_mean'] < 3.5 and h['above'] < 0.025 and h['below'] < 0.05, h
+
+
+@pytest.mark.parametrize('rate_states', [False, True])
+def test_attitudes_at_gives_each_samples_estimate_after_a_late_first_update(rate_states):
+    """A first update that reaches the filter after samples of its own time and later: the
+    re-propagated state of each of those samples equals what the filter gives when the update
+    comes in stamp order; times that are not samples, or before the update, give None."""
+    cfg = MekfConfig(rate_states=rate_states)
+    rng = np.random.default_rng(3)
+    t = np.arange(8) * 0.005
+    w = rng.normal(0.0, 0.02, (8, 3))
+    q1 = quat_from_rotvec([0.1, -0.2, 0.05])
+    late, on_time = Mekf(cfg), Mekf(cfg)
+    for k in range(8):
+        assert late.propagate(t[k], w[k]) is None
+    assert late.attitudes_at(t) == [None] * 8          # no update yet
+    assert late.update(t[2], q1)
+    want = {}
+    for k in range(8):
+        q = on_time.propagate(t[k], w[k])
+        if k == 2:
+            assert on_time.update(t[2], q1)
+            q = on_time.attitude
+        want[k] = q
+    got = late.attitudes_at(list(t) + [t[2] + 0.001])
+    assert got[:2] == [None, None] and got[8] is None
+    for k in range(2, 8):
+        np.testing.assert_array_equal(got[k], want[k])

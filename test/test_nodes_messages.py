@@ -261,13 +261,18 @@ def test_fsm_commander_rejects_bad_messages_and_clamps_commands(ros, tmp_path):
 
 
 
-@pytest.mark.parametrize('method', ['quaternion', 'linear'])
+@pytest.mark.parametrize('method', ['quaternion', 'linear', 'mekf', 'mekf_rate'])
 def test_first_update_after_gyro_samples_publishes_each_of_them(ros, tmp_path, method):
     """The first ADCS update reaches the node after gyro samples of its own stamp and later
     (a first update a few samples late, as across the two-host split): every one of them gets
     its estimate, equal to the batch, in stamp order. The node used to publish the newest
-    only, and the others were lost on the chain."""
+    only, and the others were lost on the chain. For the MEKF the reference takes the same
+    inputs in stamp order (the update before the samples after it): a late update must give
+    the same estimates as one on time."""
+    from lct_ff.core.mekf import Mekf, config_from_parameters
     from lct_ff.core.propagation import LinearExtrapolator
+    from lct_ff.nodes.attitude_propagator import PARAMS
+    mekf = method.startswith('mekf')
     ns = f'/first_{method}'
     node = NodeProcess('attitude_propagator', overrides={'method': method}, log_dir=tmp_path,
                        ros_args=['-r', f'__ns:={ns}'])
@@ -279,25 +284,37 @@ def test_first_update_after_gyro_samples_publishes_each_of_them(ros, tmp_path, m
         ros.wait_matched(pub_gyro, 1, 30.0)
         ros.wait_matched(pub_adcs, 2, 30.0)     # live and start-up history subscriptions
         ros.wait_publishers(f'{ns}/lct/attitude')
-        ref = QuaternionPropagator() if method == 'quaternion' else LinearExtrapolator()
+        if mekf:
+            ref = Mekf(config_from_parameters({**{p.name: p.default for p in PARAMS},
+                                               'method': method}))
+        else:
+            ref = QuaternionPropagator() if method == 'quaternion' else LinearExtrapolator()
         w = np.array([0.01, -0.02, 0.03])
         q1 = _q([0.1, 0.2, -0.3])
 
-        def gyro(k):
-            pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, w * (1 + 0.1 * k), 'lct_body'))
-            if method == 'quaternion':
+        def ref_step(k):
+            if method == 'quaternion' or mekf:
                 return ref.propagate(k * DT * 1e-9, w * (1 + 0.1 * k))
             return ref.estimate(k * DT * 1e-9) if ref.ready else None
+
+        def gyro(k, to_ref=True):
+            pub_gyro.publish(convert.vector3_stamped(T0 + k * DT, w * (1 + 0.1 * k), 'lct_body'))
+            return ref_step(k) if to_ref else None
         for k in range(5):
-            gyro(k)
+            gyro(k, to_ref=not mekf or k < 2)   # the MEKF reference takes 2-4 after the update
         ros.wait_diagnostics(f'{ns[1:]}/attitude_propagator',
                              lambda d: d['values'].get('count/gyro/rate') == '5')
         # the update at sample 1: samples 1-4 are on its arc, sample 0 gives the held rate
         pub_adcs.publish(convert.quaternion_stamped(T0 + DT, q1, 'hexapod'))
-        ref.reset(DT * 1e-9, q1)
-        if method == 'quaternion':
+        if mekf:
+            assert ref.update(DT * 1e-9, q1)    # in stamp order: after sample 1, before 2-4
+            expected = {T0 + DT: ref.attitude}
+            expected.update({T0 + k * DT: ref_step(k) for k in range(2, 5)})
+        elif method == 'quaternion':
+            ref.reset(DT * 1e-9, q1)
             expected = dict(zip((T0 + k * DT for k in range(1, 5)), ref.replayed))
         else:
+            ref.reset(DT * 1e-9, q1)
             expected = {T0 + k * DT: ref.estimate(k * DT * 1e-9) for k in range(1, 5)}
         ros.wait(lambda: len(out) >= 4, 20.0, f'4 estimates ({len(out)})')
         for k in range(5, 10):

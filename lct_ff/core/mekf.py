@@ -573,6 +573,22 @@ class Mekf:
         st = self._now()
         return None if st is None else np.array(st.q)
 
+    def attitudes_at(self, times_s) -> list[np.ndarray | None]:
+        """The estimate ``q̂`` (scalar-last) at each gyro-sample time of ``times_s`` (s).
+
+        A re-propagation after an update keeps the state of every sample still in the
+        history, so a caller can publish each of them (e.g. the samples received before the
+        first update reached it). None for a time that is not a sample of the history, or
+        that has no state yet (before the first update's validity instant). The times are
+        compared exactly: pass the same floats given to :meth:`propagate`.
+        """
+        at = {n.t: n.state.q for n in self._hist if n.state is not None}
+        out = []
+        for t in times_s:
+            q = at.get(float(t))
+            out.append(None if q is None else np.array(q))
+        return out
+
     @property
     def bias_rad_s(self) -> np.ndarray | None:
         """Current bias estimate ``β̂`` (measured minus true, rad/s)."""

@@ -264,12 +264,8 @@ class AttitudePropagatorNode(LctNode):
             if self.estimator.update(self.time.s(t_ns), q):
                 self.reset_ns = t_ns
                 self.resets += 1
-                if (self.last_pub_ns is None and self.estimator.ready
-                        and self.last_gyro_ns is not None):
-                    # the first update came after gyro samples of its own time or later: the
-                    # estimate at the newest of them (the MEKF keeps no per-sample estimates
-                    # of a re-propagation; the quaternion and linear methods publish each)
-                    self._publish(self.last_gyro_ns, self.estimator.attitude)
+                if self.last_pub_ns is None and self.estimator.ready:
+                    self._publish_first_arc(t_ns)
             return
         if self.last_gyro_ns is None or self.last_gyro_ns < t_ns:
             # gyro samples older than the update may still be on their way (the gyro stream
@@ -283,9 +279,19 @@ class AttitudePropagatorNode(LctNode):
 
     def _publish_first_arc(self, t_k_ns: int) -> None:
         """The first update arrived after gyro samples of its own time or later: publish the
-        estimate of each of them, in stamp order (the replayed states, or the extrapolation).
-        It used to publish the newest one only, so the others were never published (a sample
-        lost on the chain whenever the first update reached the node a sample or more late)."""
+        estimate of each of them, in stamp order (the replayed states, the MEKF's re-propagated
+        history, or the extrapolation). It used to publish the newest one only, so the others
+        were never published (a sample lost on the chain whenever the first update reached the
+        node a sample or more late)."""
+        if self.method in MEKF_METHODS:
+            # every sample from the update's validity instant (stamp − latency) on has a state
+            stamps = list(self.unpublished)
+            self.unpublished.clear()
+            est = self.estimator.attitudes_at([self.time.s(t) for t in stamps])
+            for t, q in zip(stamps, est):
+                if q is not None:
+                    self._publish(t, q)
+            return
         stamps = [t for t in self.unpublished if t >= t_k_ns]
         self.unpublished.clear()
         if self.method == 'quaternion':
@@ -344,7 +350,7 @@ class AttitudePropagatorNode(LctNode):
             q = self.estimator.estimate(t_s) if self.reset_ns is not None else None
         if q is not None:
             self._publish(t_ns, q)
-        elif self.method not in MEKF_METHODS:
+        else:
             self.unpublished.append(t_ns)
             oldest = t_ns - self.params['replay_window_s'] * 1e9
             while self.unpublished and self.unpublished[0] < oldest:
