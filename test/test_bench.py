@@ -95,19 +95,38 @@ def test_nodes_stop_cleanly_and_report_health(summary):
 
 
 def test_error_matches_offline_simulation_of_same_scenario_and_seed(summary):
+    """The graph runs the same arithmetic on the same samples as the batch code, so every
+    estimate is the offline twin's but for arrival order: the streams have no order between
+    them, and a gyro sample that reaches the propagator before the ADCS update stamped at or
+    before it is published on the previous arc (then re-propagated; what was published
+    stays). At 1 Hz updates on an idle host that is the sample at an update's own stamp now and
+    then; on a loaded host an update can come tenths of a second late (87 samples in one arc
+    at load 12). Each such sample must be the offline twin's estimate of that *previous* arc
+    (propagated across the update without a reset) to 1e-9 rad, in the leading run of its arc;
+    every other sample the twin's own estimate to 1e-9 rad, whatever the load.
+    """
     match = summary['offline_match']
     assert match['samples'] == summary['rmse_alpha_samples'] >= 19.7 * 200
-    # the graph runs the same arithmetic on the same samples as the batch code; the only
-    # sample that can differ is the one stamped at an ADCS update when it reaches the
-    # propagator before that update (it is then propagated on the previous arc): at most
-    # one sample per ADCS update
-    n_updates = summary['topics']['/adcs/attitude']['count']
+    # the calibrator's online bias never changed in this run (offline: no interval accepted on
+    # the paper's swing), so an update late at the calibrator changes no rate the propagator
+    # gets: arrival order acts on the propagator alone
+    assert summary['offline']['bias_updates_accepted'] == 0, summary['offline']
+    assert match['other_differences'] == 0, match
     n_diff = round((1 - match['fraction_equal_1e-9_rad']) * match['samples'])
-    assert n_diff <= n_updates, match
-    # such a sample is off by at most one second of gyro-only drift (~0.05 deg here)
+    assert n_diff == match['published_before_update'], match
+    assert match['late_arcs'] <= summary['topics']['/adcs/attitude']['count'], match
+    # such a sample is off by the gyro-only drift of its previous arc, a second and the
+    # update's delay (~0.05 deg here)
     assert match['max_difference_deg'] < 0.1
-    assert summary['rmse_alpha_deg'] == pytest.approx(summary['rmse_alpha_offline_deg'],
-                                                      rel=0.01)
+    # and the RMSE α is the twin's as published (late samples on their previous arc), to
+    # 1e-6: the truth the ADCS source publishes and the twin's agree to ~1e-9 of the RMSE.
+    # Equal to the twin's own when no update was late. (It was compared with the twin's own
+    # within 1 %, which late samples on a loaded host exceed: 38 of 2361 samples in two arcs
+    # of a source held back 0.2-0.4 s raised it by 5.5 %, every one of them accounted for.)
+    assert summary['rmse_alpha_deg'] == pytest.approx(
+        match['rmse_alpha_offline_as_published_deg'], rel=1e-6)
+    if not match['published_before_update']:
+        assert match['rmse_alpha_offline_as_published_deg'] == summary['rmse_alpha_offline_deg']
 
 
 def test_fsm_commands_counted(summary):

@@ -46,6 +46,12 @@ def format_summary(s: dict) -> str:
                      f'{100 * match["fraction_equal_1e-9_rad"]:.2f} % of {match["samples"]} '
                      f'samples within 1e-9 rad, largest difference '
                      f'{match["max_difference_deg"]:.2e} deg')
+        if 'published_before_update' in match:
+            lines.append(f'  of which published before their ADCS update reached the '
+                         f'propagator (on the previous arc, as the offline twin of that arc): '
+                         f'{match["published_before_update"]} in {match["late_arcs"]} arcs '
+                         f'(up to {match["longest_late_run_s"]:.3f} s after the update); '
+                         f'other differences: {match["other_differences"]}')
     lines.append(f'FSM commands (whole run, by the commander): {s.get("fsm_commands")}, '
                  f'saturated (a limit shaped the command): {s.get("fsm_saturated")}, '
                  f'withheld as stale (older than max_command_age_s, never sent): '

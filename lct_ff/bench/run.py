@@ -2,6 +2,8 @@
 scores and the offline comparison, in one summary dict."""
 from __future__ import annotations
 
+import numpy as np
+
 from lct_ff.bench.graph import BenchGraph, BenchOptions
 from lct_ff.bench.stats import compare_with_offline, offline_reference, summarise
 
@@ -36,6 +38,7 @@ def run_bench(opts: BenchOptions) -> dict:
     if opts.offline:
         off = offline_reference(g.params, summary['window_s'])
         summary['rmse_alpha_offline_deg'] = off['rmse_alpha_deg']
-        summary['offline'] = {k: v for k, v in off.items() if k not in ('t_ns', 'q')}
+        summary['offline'] = {k: v for k, v in off.items()
+                              if not isinstance(v, np.ndarray)}
         summary['offline_match'] = compare_with_offline(g.monitor, g.epoch_ns, off)
     return summary

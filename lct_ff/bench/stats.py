@@ -22,8 +22,21 @@ def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
     """Per-sample agreement of /lct/attitude with the offline estimate at the same stamps.
 
     Returns the number of common samples, the fraction equal within 1e-9 rad (the graph runs
-    the same arithmetic on the same samples; only an ADCS update overtaken by a gyro sample of
-    its own time differs) and the largest angle between the two (deg).
+    the same arithmetic on the same samples) and the largest angle between the two (deg).
+
+    The streams have no order between them, so a gyro sample can reach the propagator before
+    the ADCS update stamped at or before it (at 1 Hz updates that is the sample at the update's
+    own stamp now and then; on a loaded host, when the update is late, several): the node
+    publishes it on the previous arc and re-propagates it once the update arrives, and what it
+    published stays. With the offline estimate of that previous arc (``off['q_prev_arc']``,
+    quaternion method) every differing sample is accounted for:
+    ``published_before_update`` counts those equal (1e-9 rad) to the previous arc's estimate
+    in the leading run of their arc (``late_arcs`` arcs, the longest run
+    ``longest_late_run_s`` from the update's stamp to its last sample), and
+    ``other_differences`` every other differing sample (0 when the graph is the offline twin
+    up to arrival order); ``rmse_alpha_offline_as_published_deg`` is the twin's RMSE α over
+    the same samples with those late ones on their previous arc (the graph's RMSE α, to
+    rounding, when ``other_differences`` is 0).
     """
     from lct_ff.core.quaternion import quat_angle
     from lct_ff.nodes import convert
@@ -32,10 +45,39 @@ def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
     common, il, io = np.intersect1d(t_l, t_o, return_indices=True)
     if common.size == 0:
         return {'samples': 0}
-    ang = quat_angle(q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True), off['q'][io])
-    return {'samples': int(common.size),
-            'fraction_equal_1e-9_rad': round(float(np.mean(ang <= 1e-9)), 6),
-            'max_difference_deg': float(np.degrees(ang.max()))}
+    q_pub = q_l[il] / np.linalg.norm(q_l[il], axis=1, keepdims=True)
+    ang = quat_angle(q_pub, off['q'][io])
+    out = {'samples': int(common.size),
+           'fraction_equal_1e-9_rad': round(float(np.mean(ang <= 1e-9)), 6),
+           'max_difference_deg': float(np.degrees(ang.max()))}
+    differs = ang > 1e-9
+    if off.get('q_prev_arc') is None or 't_adcs_ns' not in off:
+        return out
+    t_k = epoch_ns + np.asarray(off['t_adcs_ns'], np.int64)
+    arc = np.searchsorted(t_k, common, side='right') - 1
+    prev = off['q_prev_arc'][io]
+    as_prev = np.full(common.size, np.inf)              # the first arc has no previous one
+    has = ~np.isnan(prev[:, 0])
+    as_prev[has] = quat_angle(q_pub[has], prev[has])
+    late = np.zeros(common.size, dtype=bool)
+    runs = []
+    for k in np.unique(arc[differs]):
+        idx = np.nonzero(arc == k)[0]              # this arc's samples, in stamp order
+        n = 0
+        while n < idx.size and differs[idx[n]] and as_prev[idx[n]] <= 1e-9:
+            n += 1
+        if n:
+            late[idx[:n]] = True
+            runs.append((common[idx[n - 1]] - t_k[k]) * 1e-9)
+    if off.get('alpha_prev_arc_rad') is not None:
+        # the offline twin as the graph published it: its RMSE α over the same samples
+        alpha = np.where(late, off['alpha_prev_arc_rad'][io], off['alpha_rad'][io])
+        out['rmse_alpha_offline_as_published_deg'] = float(
+            np.degrees(np.sqrt(np.mean(alpha ** 2))))
+    out.update({'published_before_update': int(late.sum()), 'late_arcs': len(runs),
+                'longest_late_run_s': round(max(runs), 4) if runs else 0.0,
+                'other_differences': int(np.sum(differs & ~late))})
+    return out
 
 
 def grid_losses(t_ns: np.ndarray, epoch_ns: int, period_ns: float, t0_ns: int,

@@ -71,8 +71,10 @@ def offline_pipeline(params: dict, window_s) -> dict:
         max_interval_s=cal.get('max_interval_s', d.max_interval_s)))
     w_body = w_cal + track.bias_at(t_g)                       # Eq 3: the bias is added
     method = prop.get('method', 'quaternion')
+    q_prev_arc = None
     if method == 'quaternion':
         q_out = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_body)
+        q_prev_arc = _previous_arc(t_adcs, q_adcs, t_g, w_body)
     elif method in ('mekf', 'mekf_rate', 'mekf_harmonic'):
         from lct_ff.core.mekf import config_from_parameters, mekf_batch
         q_out = mekf_batch(t_g, w_body, t_adcs, q_adcs, config_from_parameters(prop)).q
@@ -81,8 +83,35 @@ def offline_pipeline(params: dict, window_s) -> dict:
     k = np.rint(t_g / ref_dt).astype(np.int64)
     sel = (t_g >= window_s[0] - 1e-9) & (t_g <= window_s[1] + 1e-9) & ~np.isnan(q_out[:, 0])
     alpha = pointing_error_angle(q_out[sel], truth.q[k[sel]])
+    alpha_prev = None
+    if q_prev_arc is not None:
+        alpha_prev = np.full(alpha.size, np.nan)         # the first arc has no previous one
+        has = ~np.isnan(q_prev_arc[sel][:, 0])
+        alpha_prev[has] = pointing_error_angle(q_prev_arc[sel][has], truth.q[k[sel]][has])
     return {'rmse_alpha_deg': float(np.degrees(np.sqrt(np.mean(alpha ** 2)))),
             'samples': int(sel.sum()), 'method': method, 'note': note,
             'bias_updates_accepted': int(np.sum(track.accepted)),
             # the estimates themselves, for a per-sample comparison (stamps from the epoch)
-            't_ns': np.rint(t_g[sel] * NS_PER_S).astype(np.int64), 'q': q_out[sel]}
+            't_ns': np.rint(t_g[sel] * NS_PER_S).astype(np.int64), 'q': q_out[sel],
+            # what a node publishes for a sample that reached it before its arc's update
+            # (quaternion method; None otherwise), and the update stamps
+            'q_prev_arc': None if q_prev_arc is None else q_prev_arc[sel],
+            'alpha_rad': alpha, 'alpha_prev_arc_rad': alpha_prev,
+            't_adcs_ns': np.rint(t_adcs * NS_PER_S).astype(np.int64)}
+
+
+def _previous_arc(t_adcs, q_adcs, t_g, w_body) -> np.ndarray:
+    """Each sample's estimate propagated from the update *before* its arc's, across that
+    arc's own update without a reset (NaN in the first arc): what the propagator node
+    publishes for a sample that reaches it before the update stamped at or before it (it then
+    re-propagates, but what it published stays). Two batch propagations, each reset at every
+    other update, give it for the odd and the even arcs."""
+    from lct_ff.core.propagation import quaternion_propagation_batch
+    arc = np.searchsorted(t_adcs, t_g, side='right') - 1
+    out = np.full((t_g.size, 4), np.nan)
+    for parity in (0, 1):
+        keep = np.arange(parity, t_adcs.size, 2)       # resets at updates of this parity
+        q = quaternion_propagation_batch(t_adcs[keep], q_adcs[keep], t_g, w_body)
+        sel = (arc >= 1) & (arc % 2 == 1 - parity)     # arcs starting at the other parity
+        out[sel] = q[sel]
+    return out
