@@ -233,6 +233,35 @@ class RosTestContext:
         rclpy.try_shutdown(context=self.context)
 
 
+def holds_wakeup_request(pid: int | None = None) -> bool:
+    """Whether process ``pid`` (default: this one) has ``/dev/cpu_dma_latency`` open: its CPU
+    wake-up latency request lasts exactly that long. The limit in force is the minimum over
+    every process's request, so another bench on the host (another test run) can hold it
+    while this one has released its own."""
+    from lct_ff.nodes.runner import CPU_DMA_LATENCY
+    fd_dir = f'/proc/{pid or os.getpid()}/fd'
+    for fd in os.listdir(fd_dir):
+        try:
+            if os.readlink(os.path.join(fd_dir, fd)) == CPU_DMA_LATENCY:
+                return True
+        except OSError:                  # closed while listed
+            continue
+    return False
+
+
+def other_wakeup_request_held() -> bool:
+    """Whether another process (one whose descriptors this one may read) holds a CPU wake-up
+    latency request (:func:`holds_wakeup_request`)."""
+    for pid in os.listdir('/proc'):
+        if pid.isdigit() and int(pid) != os.getpid():
+            try:
+                if holds_wakeup_request(int(pid)):
+                    return True
+            except OSError:               # gone, or not ours to read
+                continue
+    return False
+
+
 def wakeup_limit_in_force_us():
     """The kernel's current CPU wake-up latency limit (us), or None where it cannot be read."""
     import struct

@@ -8,9 +8,10 @@ import time
 
 import numpy as np
 import pytest
-from ros_helpers import wakeup_limit_in_force_us
+from ros_helpers import holds_wakeup_request, other_wakeup_request_held, wakeup_limit_in_force_us
 
-from lct_ff.bench import BenchGraph, BenchOptions, format_summary, offline_reference, run_bench
+from lct_ff.bench import BenchGraph, BenchOptions, format_summary, run_bench
+from lct_ff.core.propagation import quaternion_propagation_batch
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.nodes import convert
 
@@ -56,8 +57,12 @@ def test_cpu_wakeup_latency_held_for_the_run_or_refusal_reported(summary):
     else:
         assert place['cpu_wakeup_latency_us'] == 0
         assert place['cpu_wakeup_latency'].endswith('held (/dev/cpu_dma_latency; idle CPUs poll)')
-    # released with the bench (2e9 us: the kernel's 'no limit'; None: not readable here)
-    assert wakeup_limit_in_force_us() in (None, 2_000_000_000)
+    # released with the bench: this process no longer holds the request (the limit in force
+    # may still be another process's, e.g. a concurrent test run's bench: compared only when
+    # no other request is held, 2e9 us being the kernel's 'no limit')
+    assert not holds_wakeup_request()
+    limit = wakeup_limit_in_force_us()
+    assert limit in (None, 2_000_000_000) or other_wakeup_request_held(), limit
 
 
 def test_every_topic_at_nominal_rate_without_loss(summary):
@@ -140,7 +145,7 @@ def test_killed_propagator_resumes_from_the_histories(tmp_path):
     """SIGKILL and restart of the propagator: it resumes from the latest update and the gyro
     samples since, taken from the publishers' transient-local histories, or from a live update
     if that comes first (it used to wait for the next update in every case); either way its
-    estimates are the offline twin's."""
+    estimates are the batch propagation of the inputs it got."""
     opts = BenchOptions(duration_s=60.0, run_dir=tmp_path, quiet=True)
     with BenchGraph(opts) as g:
         mon = g.monitor
@@ -162,24 +167,27 @@ def test_killed_propagator_resumes_from_the_histories(tmp_path):
         log = g.log_text_full('attitude_propagator').split('[attitude_propagator]: spinning')
         assert ('start-up: resumed from the history' in log[-1]
                 or 'start-up: the node publishes on live data' in log[-1]), log[-1]
-        # After the restart its estimates are the offline twin's (the batch propagation reset
-        # at every ADCS sample, same seed and samples) from its first one on: the arc it was
-        # restarted in is either complete from the histories (the update, a gyro sample before
-        # it and every one since) or not published at all (skipped_partial_arc). Two
-        # exceptions the live graph cannot avoid and the twin does not model:
-        # - the samples the gyro stream delivered before their arc's update reached the node
-        #   (the streams have no order between them): published on the previous arc, then
-        #   re-propagated; within 0.1 s of the update on this host;
-        # - an arc whose update came late (a stalled source: the monitor received one 0.82 s
-        #   after its stamp in a loaded run): the calibrator corrected the samples before it
-        #   with the previous bias, and the arc carries that.
+        # After the restart its estimates are the batch propagation (Eq 6-7, reset at every
+        # ADCS update) of the very inputs the graph carried, /adcs/attitude and /gyro/rate as
+        # the monitor received them, from its first one on: the arc it was restarted in is
+        # either complete from the histories (the update, a gyro sample before it and every
+        # one since) or not published at all (skipped_partial_arc). (Not the offline twin's:
+        # a calibrator that gets an update after gyro samples past its stamp corrects those
+        # with the previous bias, a difference of the calibrator's, not of the restart: 4e-5
+        # deg in an arc whose update the monitor had on time, in a run beside another suite.)
+        # One exception the live graph cannot avoid: the samples the gyro stream delivered
+        # before their arc's update reached the propagator (the streams have no order
+        # between them) are published on the previous arc, then re-propagated; within 0.1 s
+        # of the update on this host unless the update came late (a stalled source: the
+        # monitor received one 0.82 s after its stamp in a loaded run).
         # Every estimate is also checked against the truth below.
         t_new, q_new = convert.quaternion_batch(new)
-        off = offline_reference(g.params, (0.0, (t_new.max() - g.epoch_ns) * 1e-9))
-        common, i_new, i_off = np.intersect1d(t_new, g.epoch_ns + np.asarray(off['t_ns']),
-                                              return_indices=True)
+        t_rate, w_rate = convert.vector3_batch(mon.msgs['/gyro/rate'])
+        q_in = quaternion_propagation_batch((t_adcs - g.epoch_ns) * 1e-9, q_adcs,
+                                            (t_rate - g.epoch_ns) * 1e-9, w_rate)
+        common, i_new, i_in = np.intersect1d(t_new, t_rate, return_indices=True)
         assert common.size >= 0.95 * t_new.size, (common.size, t_new.size)
-        ang_deg = np.degrees(quat_angle(q_new[i_new], off['q'][i_off]))
+        ang_deg = np.degrees(quat_angle(q_new[i_new], q_in[i_in]))
         arc = np.searchsorted(t_adcs, common, side='right') - 1
         assert arc.min() >= 0
         delay_ns = np.asarray(mon.recv_ns['/adcs/attitude']) - t_adcs

@@ -10,7 +10,14 @@ import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import pytest
-from ros_helpers import ROOT, RosTestContext, wait_until, wakeup_limit_in_force_us
+from ros_helpers import (
+    ROOT,
+    RosTestContext,
+    holds_wakeup_request,
+    other_wakeup_request_held,
+    wait_until,
+    wakeup_limit_in_force_us,
+)
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
@@ -315,7 +322,7 @@ def test_no_handoff_option_and_environment():
 
 def test_cpu_wakeup_latency_is_in_force_while_held_and_gone_after_release():
     from lct_ff.nodes.runner import CpuWakeupLatency
-    before = wakeup_limit_in_force_us()
+    assert not holds_wakeup_request()
     w = CpuWakeupLatency(0)
     report = w.acquire()
     if not w.held:                             # no privilege: refused, and said so
@@ -324,12 +331,16 @@ def test_cpu_wakeup_latency_is_in_force_while_held_and_gone_after_release():
     try:
         assert report == ('CPU wake-up latency limit 0 us held (/dev/cpu_dma_latency; '
                           'idle CPUs poll)')
-        assert wakeup_limit_in_force_us() == 0
+        assert wakeup_limit_in_force_us() == 0 and holds_wakeup_request()
         assert w.acquire() == report           # idempotent: still one request
     finally:
         w.release()
     assert not w.held and w.report() == 'CPU wake-up latency: kernel default'
-    assert wakeup_limit_in_force_us() == before
+    # released: this process holds no request (the limit in force is the minimum over every
+    # process's, so another test run's bench on the host may still hold one)
+    assert not holds_wakeup_request()
+    limit = wakeup_limit_in_force_us()
+    assert limit in (None, 2_000_000_000) or other_wakeup_request_held(), limit
 
 
 @pytest.mark.parametrize('value', [-1, 2_000_000_001, 1.5, '0'])
