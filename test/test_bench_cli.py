@@ -114,3 +114,19 @@ def test_nodes_of_a_bench_killed_hard_stop_on_their_own(tmp_path):
         assert not alive, [c.cmdline() for c in alive]
     finally:
         _kill_all(p, nodes)
+
+
+@pytest.mark.parametrize('rate_hz, hold_s', [(200.0, 0.005), (1000.0, 0.005), (50.0, 0.02),
+                                             (10.0, 0.1), (300.0, 2 / 300.0)])
+def test_rate_option_keeps_the_gyro_noise_hold_on_the_sample_grid(tmp_path, rate_hz, hold_s):
+    """``--rate-hz``: the gyro model's noise hold time (5 ms) must be a whole number of sample
+    periods, or the gyro driver refuses its parameters (``--rate-hz 50`` used to end the bench
+    with that error): kept where it is one, else rounded to the nearest, at least one."""
+    from lct_ff.bench import BenchGraph, BenchOptions
+    from lct_ff.sim.gyro_model import GyroModelConfig
+    from lct_ff.sim.streams import gyro_model_config
+    g = BenchGraph(BenchOptions(rate_hz=rate_hz, run_dir=tmp_path, quiet=True))
+    gyro = g.params['gyro_driver']
+    assert gyro['rate_hz'] == rate_hz
+    assert gyro.get('noise_ts_s', GyroModelConfig.noise_ts_s) == pytest.approx(hold_s, rel=1e-12)
+    gyro_model_config(gyro)                      # the driver's own check: accepted

@@ -2,11 +2,22 @@
 both run at full rate, lose nothing and hear nothing of the other; ``lct-ff topic list`` sees
 both graphs complete while they run.
 
-Two multi-process graphs overload this 2-core host (commands ~0.2 s behind their samples), yet
-every stream keeps its full rate. Crosstalk would show in each run's own figures: a second
-stream on a node's input doubles its counts or is rejected by the stamp gate (``rejected`` on
-/diagnostics), and the estimate would no longer match the offline simulation of its own
-scenario and seed.
+Crosstalk would show in each run's own figures: a second stream on a node's input doubles its
+counts or is rejected by the stamp gate (``rejected`` on /diagnostics), and the estimate would
+no longer match the offline simulation of its own scenario and seed.
+
+The graphs run at 50 Hz (``--rate-hz 50``): what is proven here is isolation, which does not
+depend on the rate, and two 200 Hz graphs overload this 2-core host: one 200 Hz graph's nodes
+take 0.65 core, the bench process watching it (a subscription per topic) about as much again
+(15.6 s of CPU in a 15.8 s ``lct-ff bench --duration 10`` at load 8, set-up and offline twin
+included), so two need more than the two cores. At 200 Hz the commanders fell ~0.2 s behind
+their samples, withheld most commands as stale and once, at a high load, dropped 245 samples
+from their bounded /lct/attitude queues, which this test cannot tell from crosstalk. At 50 Hz
+the nodes of both graphs take 0.6 core together (0.27-0.30 each, measured here and by this
+test's runs), their monitors a quarter of the 200 Hz traffic: a loaded host still carries
+them without loss, and the zero-loss, exact-count and isolation assertions stay as they were.
+The lossless 200 Hz chain is proven by test_bench.py, one graph at a time. No FF-off rerun
+(``--no-ff-off-run``): it is not what this test is about.
 """
 import json
 import subprocess
@@ -19,6 +30,7 @@ from ros_helpers import CLI_CODE, ROOT, RosTestContext, run_cli
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 STREAMS = ('/gyro/rate_raw', '/gyro/rate', '/lct/attitude', '/fsm/command', '/fsm/dac')
+RATE_HZ = 50
 
 
 @pytest.mark.timeout(400)
@@ -28,6 +40,7 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
         procs[ns] = subprocess.Popen(
             # 14 node processes start at once: more than the default 90 s on a loaded host
             [sys.executable, '-c', CLI_CODE, 'bench', '--namespace', ns, '--duration', '12',
+             '--rate-hz', str(RATE_HZ), '--no-ff-off-run',
              '--startup-timeout', '240',
              '--json', str(tmp_path / f'{ns}.json'), '--no-record', '--quiet',
              '--output-dir', str(tmp_path / ns)],
@@ -69,17 +82,24 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
         for topic in STREAMS[:-1]:
             e = s['topics'][topic]
             # every sample of its own grid, once: nothing lost, nothing of the other graph
-            assert e['lost'] == 0 and e['count'] == e['expected'] >= 11.7 * 200, (ns, topic, e)
+            assert e['lost'] == 0 and e['count'] == e['expected'] >= 11.7 * RATE_HZ, (ns, topic, e)
             assert e['duplicates'] == 0, (ns, topic, e)
         # /fsm/dac is the copy of what reached the actuator: fsm_commander withholds a command
-        # older than its stale limit (20 ms), which two graphs on this 2-core host often are,
-        # so it may have fewer; never one twice or off the grid
+        # older than its stale limit (20 ms), which a loaded host can make them, so it may
+        # have fewer; never one twice or off the grid
         dac = s['topics']['/fsm/dac']
         assert dac['duplicates'] == 0 and dac['count'] + dac['lost'] == dac['expected']
         chain = {k: v for k, v in s['chain_lost'].items() if not k.endswith('/fsm/dac')}
         assert chain == {k: 0 for k in chain}
         assert s['rejected'] == {k: 0 for k in s['rejected']}, (ns, s['rejected'])
-        assert s['rmse_alpha_deg'] == pytest.approx(s['rmse_alpha_offline_deg'], rel=0.01)
+        # against the twin as published: samples that reached the propagator before their
+        # (late) update are on their previous arc, exactly (test_bench.py)
+        match = s['offline_match']
+        assert match['published_before_update'] + match['other_differences'] == round(
+            (1 - match['fraction_equal_1e-9_rad']) * match['samples']), match
+        assert s['rmse_alpha_deg'] == pytest.approx(
+            match['rmse_alpha_offline_as_published_deg'], rel=0.01), match
+        print(ns, 'CPU % of one core:', s['cpu_percent_total'], s['cpu_percent_of_one_core'])
 
 
 @pytest.mark.timeout(200)

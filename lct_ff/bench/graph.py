@@ -126,6 +126,18 @@ def _commands(opts: BenchOptions, params_file: Path,
 CHAIN_ONE_CORE_MAX_HZ = 250.0
 
 
+def _noise_hold_on_grid(gyro: dict, rate_hz: float) -> None:
+    """``--rate-hz``: the gyro model's noise hold time must be a whole number of sample
+    periods (0.005 s is one at 200 Hz, five at 1 kHz, none at 50 Hz); one that is not becomes
+    the nearest whole number of them, at least one (the noise PSD, hence its density, stays:
+    :class:`lct_ff.sim.gyro_model.GyroModelConfig`)."""
+    from lct_ff.sim.gyro_model import GyroModelConfig
+    ts = float(gyro.get('noise_ts_s', GyroModelConfig.noise_ts_s))
+    n = ts * rate_hz
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        gyro['noise_ts_s'] = max(1, round(n)) / rate_hz
+
+
 def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set]:
     """``(CPUs of the chain's processes, CPUs of the other nodes)``; empty sets: no pinning.
 
@@ -188,6 +200,8 @@ class BenchGraph:
         self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
         self.wakeup_held = False
         self.params = merged_parameters(bench_file, opts.specs, overrides)
+        if opts.rate_hz is not None:
+            _noise_hold_on_grid(self.params.get('gyro_driver', {}), float(opts.rate_hz))
         from lct_ff.bench.pointing import link_parameters
         link_parameters(self.params)         # the optical head shares the commander's chain
         bench = self.params.pop('bench')

@@ -26,7 +26,8 @@ def register(subparsers) -> None:
     p.add_argument('--duration', type=float, default=None, metavar='S',
                    help='run length from the epoch, s (default: duration_s of the config, 45)')
     p.add_argument('--rate-hz', type=float, default=None, metavar='R',
-                   help='gyro and reference rate, Hz (default: the config, 200)')
+                   help='gyro and reference rate, Hz (default: the config, 200); the gyro '
+                   "noise hold time is rounded to a whole number of its periods")
     p.add_argument('--composed', action='store_true',
                    help='all nodes in one process on one executor')
     p.add_argument('--executor', choices=('events', 'single'), default='events',
