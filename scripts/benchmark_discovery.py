@@ -37,11 +37,14 @@ import argparse
 import json
 import os
 from pathlib import Path
+import queue
+import re
 import signal
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,11 +57,15 @@ EVENTS = ('imported', 'init', 'node', 'spinning', 'sub matched', 'pub matched', 
 
 def _profile_text(name: str) -> str:
     """The XML of profile ``name``: ``shipped``, ``default`` or the shipped one changed by
-    ``+``-joined variants (``announce_<s>``, ``udp``, ``shm_check_0.1``)."""
+    ``+``-joined variants (``announce_<s>``, ``shm``, ``previous``, ``udp``, ``shm_check_0.1``)."""
     text = (ROOT / 'lct_ff' / 'data' / 'fastdds_profile.xml').read_text()
     for part in name.split('+'):
         text = _variant(text, part)
     return text
+
+
+_LOCATORS = re.compile(r'<defaultUnicastLocatorList>.*?</defaultUnicastLocatorList>', re.S)
+_ANNOUNCE = re.compile(r'<leaseAnnouncement>.*?</leaseAnnouncement>', re.S)
 
 
 def _variant(shipped: str, name: str) -> str:
@@ -68,12 +75,17 @@ def _variant(shipped: str, name: str) -> str:
         return ('<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
                 '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><participant '
                 'profile_name="p" is_default_profile="true"><rtps/></participant></profiles>\n')
+    if name == 'previous':       # the profile before user data moved to UDP (h14e)
+        return _variant(_variant(shipped, 'shm'), 'announce_1')
+    if name == 'shm':            # user data on shared memory (Fast DDS's default locators)
+        return _LOCATORS.sub('', shipped)
     if name.startswith('announce_'):
         period_ns = round(float(name.split('_', 1)[1]) * 1e9)
-        return shipped.replace('<leaseAnnouncement><sec>1</sec></leaseAnnouncement>',
-                               f'<leaseAnnouncement><sec>0</sec><nanosec>{period_ns}'
-                               '</nanosec></leaseAnnouncement>')
+        return _ANNOUNCE.sub(f'<leaseAnnouncement><sec>{period_ns // 10**9}</sec><nanosec>'
+                             f'{period_ns % 10**9}</nanosec></leaseAnnouncement>', shipped)
     if name == 'udp' or name.startswith('shm_check_'):
+        # NB: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps appends its own SHM
+        # and UDPv4 transports to these, so neither removes or replaces rmw's shared memory
         desc = ('<transport_descriptor><transport_id>t</transport_id><type>UDPv4</type>'
                 '<interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>'
                 '</transport_descriptor>' if name == 'udp' else
@@ -90,8 +102,8 @@ def _variant(shipped: str, name: str) -> str:
                               '</transport_descriptors>')
         return out.replace('<rtps>', f'<rtps><userTransports>{ids}</userTransports>'
                            '<useBuiltinTransports>false</useBuiltinTransports>')
-    raise SystemExit(f'unknown profile {name!r} (shipped, default, announce_<s>, udp, '
-                     'shm_check_<s>)')
+    raise SystemExit(f'unknown profile {name!r} (shipped, default, previous, shm, '
+                     'announce_<s>, udp, shm_check_<s>)')
 
 
 def _discovery_server(env: dict):
@@ -120,6 +132,15 @@ def _qos(reader: bool = False):
                       else ReliabilityPolicy.RELIABLE)
 
 
+def _fastdds_warnings_to_stdout() -> None:
+    """Fast DDS's log at Warning verbosity (its default is Error) on this process's stdout:
+    the shared-memory transport reports there when it finds a port it writes to dead
+    (``SHM Port <n> failure: the port is marked as not ok!``)."""
+    import ctypes
+    lib = ctypes.CDLL('libfastrtps.so.2.14', mode=ctypes.RTLD_GLOBAL)
+    lib._ZN8eprosima7fastdds3dds3Log12SetVerbosityENS2_4KindE(1)      # Log::Kind::Warning
+
+
 def role_old() -> int:
     """Publish ``in`` at 200 Hz; print ``echo <run> <wall ns>`` at the first sample of every
     run id on ``out`` (the run id travels in ``vector.x``)."""
@@ -128,6 +149,8 @@ def role_old() -> int:
 
     from lct_ff.nodes import convert
     rclpy.init()
+    if os.environ.get('BENCH_DISCOVERY_FASTDDS_LOG') == '1':
+        _fastdds_warnings_to_stdout()
     node = rclpy.create_node('bench_discovery_old')
     pub = node.create_publisher(Vector3Stamped, TOPIC_IN, _qos())
     writer = convert.Vector3StampedWriter('bench')
@@ -151,6 +174,14 @@ def role_old() -> int:
 def role_new(run: int) -> int:
     """The restarted node: prints one JSON line of event wall times (ns) and exits."""
     t = {'imported': 0}
+    if os.environ.get('BENCH_DISCOVERY_FRESH_ID') == '1':
+        # a participant id (hence UDP and shared-memory port numbers) no earlier process of
+        # this benchmark used: the killed process's ports are not reused
+        path = Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'])
+        fresh = path.with_name(f'{path.stem}_run{run}.xml')
+        fresh.write_text(path.read_text().replace(
+            '<rtps>', f'<rtps><participantID>{2 + run}</participantID>', 1))
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(fresh)
     from geometry_msgs.msg import Vector3Stamped
     import numpy  # noqa: F401 - what every lct_ff node imports
     import rclpy
@@ -194,6 +225,57 @@ def role_new(run: int) -> int:
         return 0
 
 
+def role_idle() -> int:
+    """A participant with one node and nothing else, spinning until stopped."""
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node(f'bench_discovery_idle_{os.getpid()}')
+    print('ready', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, Exception):  # noqa: BLE001 - stopped by the parent
+        pass
+    return 0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` (``/proc/<pid>/stat``)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def idle_cpu(profile: str, n: int, seconds: float, env: dict) -> float:
+    """CPU per idle participant (ms per s) over ``seconds``, ``n`` of them on ``profile``,
+    measured after their initial announcements are over: what the periodic discovery
+    traffic costs."""
+    env = dict(env)
+    tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)
+    tmp.write(_profile_text(profile))
+    tmp.close()
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = tmp.name
+    me = [sys.executable, str(Path(__file__).resolve())]
+    procs = [subprocess.Popen(me + ['--role', 'idle'], stdout=subprocess.PIPE, text=True,
+                              env=env) for _ in range(n)]
+    try:
+        for p in procs:
+            assert p.stdout.readline().strip() == 'ready'
+        time.sleep(3.0)          # initial announcements (20 x 0.1 s) over
+        c0 = [_cpu_s(p.pid) for p in procs]
+        time.sleep(seconds)
+        c1 = [_cpu_s(p.pid) for p in procs]
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(10)
+        os.unlink(tmp.name)
+    return statistics.mean(b - a for a, b in zip(c0, c1)) / seconds * 1e3
+
+
 def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
             stop_signal=signal.SIGKILL) -> list[dict]:
     env = dict(env)
@@ -203,6 +285,9 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
     if profile.endswith('/hold'):    # the new process's participant on another id
         profile = profile[:-5]
         env['BENCH_DISCOVERY_HOLD_ID'] = '1'
+    if profile.endswith('/fresh'):   # the new process never reuses a killed one's ports
+        profile = profile[:-6]
+        env['BENCH_DISCOVERY_FRESH_ID'] = '1'
     server = None
     if profile.endswith('/ds'):      # Fast DDS discovery server on 127.0.0.1
         profile = profile[:-3]
@@ -215,10 +300,20 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = tmp.name
     me = [sys.executable, str(Path(__file__).resolve())]
     old = subprocess.Popen(me + ['--role', 'old'], stdout=subprocess.PIPE, text=True, env=env)
+    echoes: queue.Queue = queue.Queue()
+    fastdds_log = []            # (wall ns at receipt, line): the old process's Fast DDS log
+
+    def read_old():
+        for raw in old.stdout:
+            if raw.startswith(('echo', 'ready')):
+                echoes.put(raw.split())
+            elif raw.strip():
+                fastdds_log.append((time.time_ns(), raw.strip()))
+    threading.Thread(target=read_old, daemon=True).start()
     rows = []
     new = None
     try:
-        assert old.stdout.readline().strip() == 'ready'
+        assert echoes.get(timeout=60) == ['ready']
         time.sleep(3.0)          # past the old participant's initial announcements
         for run in range(repeat + 1):
             if new is not None:  # the restart: SIGKILL and start again (at once by default)
@@ -229,31 +324,57 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
             new = subprocess.Popen(me + ['--role', 'new', '--run', str(run)], env=env,
                                    stdout=subprocess.PIPE, text=True)
             ev = json.loads(new.stdout.readline())
-            line = old.stdout.readline().split()      # the old process's echo of this run
+            line = echoes.get(timeout=60)             # the old process's echo of this run
             if line[:2] == ['echo', str(run)]:
                 ev['first out at old'] = int(line[2])
             if run:              # run 0 is the first start, not a restart
-                rows.append({k: (v - t_spawn) * 1e-9 for k, v in ev.items()})
+                log = [(round((t - t_spawn) * 1e-9, 3), text) for t, text in fastdds_log
+                       if t >= t_spawn]
+                fastdds_log.clear()
+                rows.append({k: (v - t_spawn) * 1e-9 for k, v in ev.items()}
+                            | {'spawn_wall_s': t_spawn * 1e-9, 'pid': new.pid,
+                               'fastdds_log_at_old': log})
+            fastdds_log.clear()
     finally:
         for p in (new, old, server):
             if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(10)
-        os.unlink(tmp.name)
+        for path in Path(tmp.name).parent.glob(Path(tmp.name).stem + '*.xml'):
+            path.unlink()
     return rows
+
+
+def _collapse_log(log: list) -> dict:
+    """Fast DDS log lines without colours and their own timestamp, each distinct text with
+    the times (s after the spawn) it was printed at."""
+    import re
+    out: dict = {}
+    for t_s, text in log:
+        text = re.sub(r'\x1b\[[0-9;]*m', '', text)
+        text = re.sub(r'^\d{4}-\d\d-\d\d [\d:.]+ ', '', text)
+        out.setdefault(text, []).append(t_s)
+    return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--role', choices=('old', 'new'), help=argparse.SUPPRESS)
+    ap.add_argument('--role', choices=('old', 'new', 'idle'), help=argparse.SUPPRESS)
     ap.add_argument('--run', type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument('--repeat', type=int, default=5)
-    ap.add_argument('--profiles', nargs='+', default=['shipped', 'announce_0.1'])
+    ap.add_argument('--profiles', nargs='+', default=['previous', 'shipped'])
     ap.add_argument('--gap-s', type=float, default=0.0,
                     help='wait this long between the SIGKILL and the restart')
     ap.add_argument('--stop', choices=('kill', 'int'), default='kill',
                     help='how the previous new process is stopped: SIGKILL (a crash) or '
                     'SIGINT (an orderly stop)')
+    ap.add_argument('--fastdds-log', action='store_true',
+                    help="print the old process's Fast DDS warnings per restart (s after the "
+                    'spawn), e.g. when its shared-memory transport finds a port dead')
+    ap.add_argument('--idle-cpu', type=int, metavar='N', default=0,
+                    help='instead: CPU (ms/s) per idle participant, N of them, per profile')
+    ap.add_argument('--idle-s', type=float, default=10.0,
+                    help='how long --idle-cpu measures')
     ap.add_argument('--json', type=Path)
     a = ap.parse_args()
     from lct_ff.env import apply_safe_defaults
@@ -263,7 +384,19 @@ def main() -> int:
     if a.role == 'new':
         apply_safe_defaults()
         return role_new(a.run)
+    if a.role == 'idle':
+        apply_safe_defaults()
+        return role_idle()
     env = apply_safe_defaults(dict(os.environ))
+    if a.idle_cpu:
+        print(f'load average {os.getloadavg()}')
+        for profile in a.profiles:
+            print(f'{profile}: {idle_cpu(profile, a.idle_cpu, a.idle_s, env):.2f} ms CPU per s '
+                  f'per idle participant ({a.idle_cpu} participants)', flush=True)
+        print(f'load average {os.getloadavg()}')
+        return 0
+    if a.fastdds_log:
+        env['BENCH_DISCOVERY_FASTDDS_LOG'] = '1'
     result = {'load_before': os.getloadavg()}
     print(f'load average {os.getloadavg()}')
     print('| profile | ' + ' | '.join(EVENTS) + ' |')
@@ -278,6 +411,11 @@ def main() -> int:
             cells.append(f'{statistics.median(v):.3f} ({min(v):.2f}-{max(v):.2f})' if v
                          else '-')
         print(f'| {profile} | ' + ' | '.join(cells) + ' |', flush=True)
+        if a.fastdds_log:
+            for i, r in enumerate(rows, 1):
+                for text, times in _collapse_log(r['fastdds_log_at_old']).items():
+                    print(f'  restart {i}: {len(times)} x from {times[0]:.3f} to '
+                          f'{times[-1]:.3f} s: {text}')
     result['load_after'] = os.getloadavg()
     print(f'load average {os.getloadavg()}')
     if a.json:
