@@ -17,19 +17,28 @@ process:
 - ``first in``: the first sample received; ``first out at old``: the first republished sample
   received back by the old process (the figure a restart's recovery is made of).
 
-Profiles (``--profiles``): ``shipped`` is ``lct_ff/data/fastdds_profile.xml``; ``default`` is
-Fast DDS's own settings; variants of the shipped one, joined with ``+``: ``announce_<s>`` (the
-periodic participant announcement every <s> s instead of 1 s), ``udp`` (UDPv4 on 127.0.0.1
-only, no shared memory), ``shm_check_<s>`` (the shared-memory transport's port health-check
-timeout <s> s instead of 1 s, next to the default UDPv4). Suffixes: ``/be`` (the new process
+Profiles (``--profiles``, default ``previous shipped``): ``shipped`` is
+``lct_ff/data/fastdds_profile.xml`` (user data on UDPv4, announcements every 0.2 s);
+``previous`` the profile before that change (user data on shared memory, announcements every
+1 s); ``default`` is Fast DDS's own settings; variants of the shipped one, joined with ``+``:
+``shm`` (user data on shared memory), ``announce_<s>`` (the periodic participant announcement
+every <s> s), ``udp`` and ``shm_check_<s>`` (a UDPv4 transport on 127.0.0.1, or a
+shared-memory one with a port health-check timeout of <s> s; NB under
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps appends its own shared-memory and
+UDPv4 transports, so neither removes rmw's shared memory). Suffixes: ``/be`` (the new process
 subscribes best effort), ``/hold`` (the new process's participant takes another participant
-id), ``/ds`` (a Fast DDS discovery server, ``fast-discovery-server`` on 127.0.0.1, for every
-process). Every participant (old and new) uses the profile of its row. ``--stop int`` stops
-the previous process with SIGINT instead of SIGKILL; ``--gap-s`` waits before the restart.
-Only 127.0.0.1 is used for discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+id), ``/fresh`` (the new process takes a participant id, so port numbers, no earlier process
+of the run used), ``/ds`` (a Fast DDS discovery server, ``fast-discovery-server`` on
+127.0.0.1, for every process). Every participant (old and new) uses the profile of its row.
+``--stop int`` stops the previous process with SIGINT instead of SIGKILL; ``--gap-s`` waits
+before the restart; ``--fastdds-log`` prints the old process's Fast DDS warnings per restart
+(its shared-memory transport's, e.g.); ``--idle-cpu N`` instead measures the CPU of N idle
+participants per profile (what the periodic announcements cost). Only 127.0.0.1 is used for
+discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 
     .venv/bin/python scripts/benchmark_discovery.py [--repeat 5] [--stop kill|int]
-        [--profiles shipped shm_check_0.25 shipped/ds ...] [--json OUT]
+        [--profiles previous shipped shm/fresh shipped/ds ...] [--fastdds-log] [--json OUT]
+    .venv/bin/python scripts/benchmark_discovery.py --idle-cpu 8 --profiles previous shipped
 """
 from __future__ import annotations
 
