@@ -95,8 +95,9 @@ def test_unplug_is_reported_and_replug_reconnects(pty_port, link):
     assert link.stats()['disconnects'] == 1 and link.last_error
     assert link.send(fr.FsmDac(0.0, 0.0)) is False            # dropped, no exception
     assert link.stats()['tx_dropped'] == 1
-    time.sleep(0.3)                            # several backoff periods with the port absent
-    assert link.stats()['open_failures'] >= 1
+    # several reopen attempts with the port absent (backoff 0.02 s doubling): on a loaded host
+    # the link's thread may take longer than the 0.3 s this used to sleep
+    assert _wait(lambda: link.stats()['open_failures'] >= 2, 30.0), link.stats()
     pty_port.plug()                                # a new pty behind the same path
     assert _wait(lambda: link.connected)
     pty_port.write(b''.join(_gyro(i) for i in range(10, 15)))

@@ -16,7 +16,8 @@ import pytest
 
 from lct_ff.bench import faults
 
-pytestmark = pytest.mark.ros
+# the matrix is one live graph through 17 faults and 5 restarts: minutes on a loaded host
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(900)]
 
 
 @pytest.fixture(scope='module')

@@ -140,7 +140,7 @@ def test_propagator_rejects_bad_messages_and_keeps_estimate(ros, tmp_path):
             good_gyro(k)
         feed.sync(60 + 40 + 70)
         d = ros.wait_diagnostics('attitude_propagator', lambda d: 'DEGRADED' in d['message'])
-        assert d['level'] == 'WARN' and d['values']['degraded'] == 'True'
+        assert d['level'] == 'WARN' and d['values']['degraded'] == 'True', (d, node.output())
         assert int(d['values']['gyro_gaps']) == 1
         assert float(d['values']['gyro_gap_max_s']) == pytest.approx(0.155, abs=1e-9)
         np.testing.assert_allclose(convert.quaternion_batch(feed.out[-1:])[1][0],

@@ -146,6 +146,35 @@ def test_process_exits_2_with_one_line(tmp_path, text, expect):
     assert expect in lines[0] and 'Traceback' not in r.stderr + r.stdout
 
 
+#: a gyro_driver process that gets SIGINT just before rclpy.init installs its handler
+_SIGINT_DURING_SET_UP = """
+import os, signal, sys
+import rclpy
+from lct_ff.nodes.gyro_driver import main
+init = rclpy.init
+def interrupted_init(*args, **kwargs):
+    os.kill(os.getpid(), signal.SIGINT)    # delivered here, in the main thread
+    return init(*args, **kwargs)
+rclpy.init = interrupted_init
+sys.exit(main(['gyro_driver', '--ros-args', '-p', 'epoch_ns:=-1']))
+"""
+
+
+@pytest.mark.ros
+def test_sigint_before_rclpy_init_stops_the_node_cleanly():
+    """A SIGINT that comes while the node sets up, before rclpy installs its handler (here:
+    just before ``rclpy.init``), is the orderly stop: exit 0 before spinning, no traceback. It
+    used to be swallowed, and the node spun on (a loaded host delays the set-up enough for a
+    test's SIGINT, sent once the params-file warning is out, to land there)."""
+    try:
+        r = subprocess.run([sys.executable, '-c', _SIGINT_DURING_SET_UP], cwd=ROOT,
+                           env=child_env(), capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f'the node spun on after the SIGINT: {exc.stderr}') from None
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert 'spinning' not in r.stdout + r.stderr and 'Traceback' not in r.stderr, r.stderr
+
+
 @pytest.mark.ros
 def test_process_warns_on_a_misspelt_name_and_strict_exits_2(tmp_path):
     typo = tmp_path / 'typo.yaml'

@@ -241,3 +241,21 @@ def test_restarted_sim_gyro_resumes_from_now_not_from_the_epoch():
     rate = np.abs(np.array([w for _, w, _ in samples])).max()
     # the steady-state start follows the slowly varying paper motion closely from the start
     assert diff.max() <= 1e-3 * max(rate, 1e-3), (diff.max(), rate)
+
+
+@pytest.mark.ros
+def test_settle_timer_handed_out_after_the_start_up_ended_is_harmless(ros):
+    """The executor can hand out the history-settle timer in the same wait as the timer that
+    ends the start-up and destroys it: its callback then runs on a destroyed timer. It used to
+    call ``cancel()`` on it and raise (InvalidHandle, a callback error, ERROR on /diagnostics
+    for 5 s; seen on a loaded host); now it returns."""
+    from lct_ff.nodes.attitude_propagator import AttitudePropagatorNode
+    node = AttitudePropagatorNode(context=ros.context)
+    try:
+        boot = node.boot
+        boot.end('ended by the test')
+        boot._drop_history_subscriptions()      # what the 0 s timer does next
+        boot._on_settled()                     # the settle timer's callback, handed out late
+        assert not boot.active and boot.subs == []
+    finally:
+        node.destroy_node()

@@ -334,8 +334,9 @@ class FaultMatrix:
         end = time.monotonic() + seconds
         self.g.spin_until(lambda: time.monotonic() >= end, seconds + 5.0)
 
-    def _wait_diag(self, seconds: float = 2.5) -> None:
-        """Until every node has published /diagnostics after now (1 Hz)."""
+    def _wait_diag(self, seconds: float = 20.0) -> None:
+        """Until every node has published /diagnostics after now (1 Hz; the bound is for a
+        stalled host, where a report can come seconds late)."""
         t = time.time_ns()
         at = self.g.monitor.diagnostics_at
         self.g.spin_until(lambda: all(at.get(n, 0) > t for n in _CHAIN_DIAG), seconds + 2.0)
@@ -359,11 +360,13 @@ class FaultMatrix:
 
     def _counted(self, inp: Input, reason: str, before: dict, sent: int) -> str:
         # /diagnostics is 1 Hz and late on a loaded host: until every receiver counted all
-        # that was sent, or 10 s, then one more report (a flood's count may still grow)
+        # that was sent, or 60 s (a node working through a flood's queue on a host at load
+        # 10+ takes seconds; the bound costs nothing when the count is in), then one more
+        # report (a flood's count may still grow)
         self._wait_diag()
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 60.0
         self.g.spin_until(lambda: time.monotonic() > deadline or all(
-            self._counts(inp, reason)[n] - before[n] >= sent for n in inp.nodes), 15.0)
+            self._counts(inp, reason)[n] - before[n] >= sent for n in inp.nodes), 65.0)
         self._wait_diag()
         after = self._counts(inp, reason)
         parts = [f'{after[n] - before[n]}/{sent} {n}' for n in inp.nodes]

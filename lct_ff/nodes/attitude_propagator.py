@@ -489,10 +489,14 @@ class _Bootstrap:
             self._settle_timer.reset()
 
     def _on_settled(self) -> None:
+        if not self.active:
+            # ended: the timer may be destroyed already (the executor can hand out a timer
+            # that was ready in the same wait as the one destroying it; on a loaded host it
+            # did, and cancel() on it raised)
+            return
         self._settle_timer.cancel()
         self._adcs_settled_ns = 0            # the timer is the node clock's too
-        if self.active:
-            self._check(force=True)
+        self._check(force=True)
 
     def on_hist_gyro(self, msg: bytes) -> None:
         if not self.active:

@@ -108,6 +108,11 @@ def run_nodes(node_classes, argv: list[str] | None = None, prog: str | None = No
 
 
 def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
+    # first: a SIGINT from here to rclpy.init (whose handler takes over) is kept and honoured
+    # once the context exists, not lost (a node stopped while it checked its params files
+    # used to spin on) nor a KeyboardInterrupt in the middle of the set-up
+    _EARLY_SIGINT.clear()
+    _quiet_python_sigint()
     apply_safe_defaults()
     die_with_parent()
     argv = list(sys.argv if argv is None else argv)
@@ -216,6 +221,10 @@ def _run(node_classes, argv: list[str], opts) -> int:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rclpy's RCLInvalidROSArgsError has no public base
         return _ros_args_error(exc, '+'.join(c.NODE_NAME for c in node_classes))
+    if _EARLY_SIGINT:
+        # SIGINT before rclpy's handler was in place: the orderly stop, now
+        rclpy.try_shutdown()
+        return 0
     t_init = process_age_s()
     nodes = []
     try:
@@ -436,11 +445,18 @@ def _quiet_python_sigint() -> None:
     raises KeyboardInterrupt at whatever line runs at that moment, e.g. between a bag write
     and the writer's bookkeeping, and the summary the recorder then writes points at the wrong
     offsets (seen once: a bag whose summary read fine but whose messages hit EndOfFile). With a
-    quiet previous handler the stop is always the orderly one.
+    quiet previous handler the stop is always the orderly one. Installed at the start of the
+    set-up, before ``rclpy.init``: a SIGINT then is kept (``_EARLY_SIGINT``) and stops the
+    process once the context exists.
     """
     import threading
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, lambda _signum, _frame: None)
+        signal.signal(signal.SIGINT, lambda signum, _frame: _EARLY_SIGINT.append(signum))
+
+
+#: SIGINTs the quiet handler took (:func:`_quiet_python_sigint`): one that came before
+#: ``rclpy.init`` installed its own handler stops the process once the context exists
+_EARLY_SIGINT: list[int] = []
 
 
 def _teardown(nodes) -> None:
