@@ -15,6 +15,7 @@ listed in ``GLUE`` would be left out of both ROS checks; there are none now (the
 the hardware backends with the nodes lives in ``lct_ff.nodes.hardware_backends``).
 """
 import ast
+import functools
 import inspect
 import json
 from pathlib import Path
@@ -185,18 +186,27 @@ def layering_violations(root: Path, package: str = 'lct_ff') -> list[str]:
                   if (p.suffix == '.py') or (p.is_dir() and (p / '__init__.py').is_file())}
     out = []
     for path in sorted(pkg_dir.rglob('*.py')):
-        rel = path.relative_to(Path(root)).with_suffix('')
-        module = '.'.join(rel.parts).removesuffix('.__init__')
-        own = _floor(package, module, top_levels)
-        tree = ast.parse(path.read_text(), filename=str(path))
-        for line, name, how in _imported_names(tree, module, path.name == '__init__.py',
-                                              package):
-            target = _floor(package, name, top_levels)
-            if target is not None and target[0] > own[0]:
-                out.append(f'{path.relative_to(root)}:{line}: {module} (floor {own[0]}, '
-                           f'{own[1]}) imports {name} (floor {target[0]}, {target[1]}) '
-                           f'[{how}]')
+        out += _file_violations(str(path.relative_to(Path(root))), path.read_text(), package,
+                                frozenset(top_levels))
     return sorted(set(out))
+
+
+@functools.cache
+def _file_violations(rel: str, text: str, package: str, top_levels: frozenset) -> tuple:
+    """:func:`layering_violations` of one file (``rel``: its path from the root), memoised on
+    its text: the checker's tests run it on copies of the tree with one file changed, and
+    parsing every file again for each took most of their time."""
+    module = '.'.join(Path(rel).with_suffix('').parts).removesuffix('.__init__')
+    own = _floor(package, module, top_levels)
+    tree = ast.parse(text, filename=rel)
+    out = []
+    for line, name, how in _imported_names(tree, module, Path(rel).name == '__init__.py',
+                                          package):
+        target = _floor(package, name, top_levels)
+        if target is not None and target[0] > own[0]:
+            out.append(f'{rel}:{line}: {module} (floor {own[0]}, {own[1]}) imports {name} '
+                       f'(floor {target[0]}, {target[1]}) [{how}]')
+    return tuple(out)
 
 
 def test_every_top_level_module_has_a_floor():
