@@ -23,7 +23,9 @@ def paper_result():
     sc = PaperScenario()
     sc = dataclasses.replace(sc, duration_s=1000.0,
                              windows_s={**sc.windows_s, 'full_1000s': (0.0, 1000.0)})
-    return run_paper(sc)
+    # the two estimators of Table 2 only: the three MEKFs (per-sample Python, 94 % of the run's
+    # time) are not read here and are tested on their own (test_mekf.py, test_cli_simulate)
+    return run_paper(sc, methods=('linear', 'quaternion'))
 
 
 @pytest.mark.slow
@@ -56,7 +58,7 @@ def test_fused_pipeline_equals_the_reference_pipeline(r):
     # batch estimators, chunked metrics); only truth rounding (~1e-14 rad) differs
     sc = PaperScenario(duration_s=30.0, seed=7,
                        windows_s={'full': (0.0, 30.0), 'a': (0.0, 12.3456), 'b': (12.3456, 30.0)})
-    fast = run_paper(sc, r=r)
+    fast = run_paper(sc, r=r, methods=('linear', 'quaternion'))
     tr = truth_from_motion(sc.motion, sc.duration_s, sc.dt_truth_s)
     t_g, w_g = GyroSensor(sc.gyro, np.random.default_rng(sc.seed)).step(
         tr.t_s, tr.omega_body_rad_s)
@@ -77,9 +79,11 @@ def test_fused_pipeline_equals_the_reference_pipeline(r):
 
 def test_same_seed_same_result_other_seed_other_noise():
     sc = PaperScenario(duration_s=20.0, windows_s={'full': (0.0, 20.0)})
-    a = run_paper(sc)['methods']['quaternion']['rmse_eps_deg']['full']
-    b = run_paper(sc)['methods']['quaternion']['rmse_eps_deg']['full']
-    c = run_paper(dataclasses.replace(sc, seed=2))['methods']['quaternion']['rmse_eps_deg']
+    q = ('quaternion',)           # the estimator read here (the MEKFs: test_scenario_overrides)
+    a = run_paper(sc, methods=q)['methods']['quaternion']['rmse_eps_deg']['full']
+    b = run_paper(sc, methods=q)['methods']['quaternion']['rmse_eps_deg']['full']
+    c = run_paper(dataclasses.replace(sc, seed=2), methods=q)['methods']['quaternion'][
+        'rmse_eps_deg']
     assert a == b and c['full'] != a
 
 
@@ -89,7 +93,8 @@ def test_scenario_overrides_and_series():
     assert sc.motion.amplitude_rad_s == 0.1 and sc.motion.phase_rad == (0.0, 1.0, 2.0)
     # windows are clipped to the shorter run
     assert sc.windows_s == {'full': (0.0, 10.0), 'dynamic': (0.0, 10.0)}
-    res = run_paper(sc, series=True)
+    res = run_paper(sc, series=True)           # every method, the MEKFs too
+    assert set(res['methods']) == {'linear', 'quaternion', 'mekf', 'mekf_rate', 'mekf_harmonic'}
     assert res['series']['t_s'].shape == (10,)
     assert res['series']['linear']['alpha_deg'].shape == (10,)
     assert res['scenario']['seed'] == 3
@@ -114,8 +119,10 @@ def test_bad_scenario_values_are_named(values, match):
 
 def test_threaded_scoring_equals_single_thread():
     sc = PaperScenario(duration_s=60.0, windows_s={'full': (0.0, 60.0), 'a': (10.0, 33.3)})
-    one = run_paper(sc, workers=1)['methods']
-    two = run_paper(sc, workers=3)['methods']
+    # the scoring is the same code for every method's estimate: the two of Table 2
+    one = run_paper(sc, workers=1, methods=('linear', 'quaternion'))['methods']
+    two = run_paper(sc, workers=3, methods=('linear', 'quaternion'))['methods']
+    assert set(one) == {'linear', 'quaternion'}
     for m in one:
         for k in ('full', 'a'):
             # the partial sums are added in another order: agreement to rounding
