@@ -17,7 +17,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 def test_composed_bench_through_the_cli(tmp_path):
     out = tmp_path / 'summary.json'
     res = subprocess.run([sys.executable, '-c', CLI_CODE, 'bench', '--composed', '--duration',
-                          '8', '--json', str(out), '--no-record', '--quiet',
+                          '8', '--json', str(out), '--no-record', '--quiet', '--no-ff-off-run',
                           '--run-dir', str(tmp_path / 'run')],
                          cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
@@ -30,8 +30,10 @@ def test_composed_bench_through_the_cli(tmp_path):
         assert {'rate_hz', 'count'} <= set(e)
         assert e['lost'] == 0 and e['count'] == e['expected'] >= 7.7 * 200, (topic, e)
     assert s['chain_lost'] == {k: 0 for k in s['chain_lost']}
-    # same scenario and seed offline: the estimates are the same samples (see test_bench.py)
-    assert s['rmse_alpha_deg'] == pytest.approx(s['rmse_alpha_offline_deg'], rel=0.01)
+    # same scenario and seed offline: the estimates are the same samples, those that reached
+    # the propagator before their (late) update on their previous arc (see test_bench.py)
+    assert s['rmse_alpha_deg'] == pytest.approx(
+        s['offline_match']['rmse_alpha_offline_as_published_deg'], rel=0.01), s['offline_match']
     assert s['fsm_saturated'] is not None and s['latency_ms']['n'] > 0
 
 

@@ -17,6 +17,7 @@ def summary(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('hil')
     out = tmp / 'summary.json'
     r = run_cli('bench', '--hil-emulated', '--duration', str(DURATION_S), '--json', str(out),
+                '--no-ff-off-run',
                 '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'emulated HIL' in r.stdout

@@ -239,7 +239,8 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
         bag = tmp_path / 'bag'
         bench = subprocess.Popen(
             [sys.executable, '-c', CLI_CODE, 'bench', '--duration', '40', '--no-offline',
-             '--quiet', '--record', str(bag), '--run-dir', str(tmp_path / 'run')],
+             '--no-ff-off-run', '--quiet', '--record', str(bag),
+             '--run-dir', str(tmp_path / 'run')],
             cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)
         ctx.wait(lambda: len(published['/fsm/command']) >= 50 or bench.poll() is not None,

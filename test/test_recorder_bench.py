@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.timeout(240)
 def test_bench_records_then_regress_and_analyze(tmp_path):
     bag = tmp_path / 'run'
-    out = run_cli('bench', '--duration', '2', '--no-offline', '--quiet', '--record', str(bag),
+    out = run_cli('bench', '--duration', '2', '--no-offline', '--no-ff-off-run', '--quiet',
+                  '--record', str(bag),
                   '--run-dir', str(tmp_path / 'rundir'), timeout=200)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert f'bag: {bag}' in out.stdout
