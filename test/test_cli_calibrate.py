@@ -65,7 +65,9 @@ def test_static_from_mcap_bag(tmp_path, capsys):
     from lct_ff.bag.writer import BagWriter
     from lct_ff.nodes.convert import quaternion_stamped, vector3_stamped
     from lct_ff.sim.truth import integrate_attitude
-    p = TurntableProfile(hold_s=10.0, rest_s=2.0)
+    # 3 s holds (noise-free rates: the fit's error is the ramps' differencing, 7e-6 in C, as
+    # against 2e-6 with 10 s holds; a third of the bag to write and read)
+    p = TurntableProfile(hold_s=3.0, rest_s=1.0)
     t = np.arange(0.0, p.duration_s, 0.005)
     w = p.omega_body_rad_s(t)
     q = integrate_attitude(t, w)

@@ -359,12 +359,19 @@ def test_batch_checks_its_arrays():
 
 
 # ------------------------------------------------------------------------------ the bench
-def test_covariance_is_consistent_on_the_case2_bench():
+@pytest.fixture(scope='module')
+def case2_seed0():
+    """The 600 s Case 2 run of seed 0, every method: read by the consistency and the harmonic
+    tests below (each ran it on its own; the per-sample MEKFs take most of a minute)."""
+    from lct_ff.sim.table4 import Table4Config, run_table4
+    return run_table4(Table4Config(case='case2', seed=0))
+
+
+def test_covariance_is_consistent_on_the_case2_bench(case2_seed0):
     """NEES of the attitude error inside the two-sided 95 % χ²(3) band for >= 95 % of the
     600 s Case 2 run (the simulated bench: gyro model with drift, ADCS with 0.2-0.25 s age and
     noise), and the MEKF at least as good as the paper's best method there."""
-    from lct_ff.sim.table4 import Table4Config, run_table4
-    res = run_table4(Table4Config(case='case2', seed=0))
+    res = case2_seed0
     k = res.mekf
     assert k['samples'] == 116_001                       # 20 s ... 600 s at 200 Hz
     assert k['in_band'] >= 0.95, k
@@ -514,13 +521,11 @@ def test_node_parameters_select_the_harmonic_model():
     assert not config_from_parameters({'method': 'mekf_rate'}).harmonic
 
 
-def test_harmonic_model_meets_the_case2_goal():
+def test_harmonic_model_meets_the_case2_goal(case2_seed0):
     """Issue 15's Case 2 goal, <= 0.0098 deg mean |Euler error| (30 % below online-limited),
     on the simulated bench with the ADCS 0.2-0.25 s old; the band, spread, window and
     coherence come from the scenario's documented motion (mekf_harmonic_config_for)."""
-    from lct_ff.sim.table4 import Table4Config, run_table4
-    res = run_table4(Table4Config(case='case2', seed=0),
-                     methods=('quaternion_online_limited', 'mekf_harmonic'))
+    res = case2_seed0
     m = res.methods['mekf_harmonic']['mean_deg']
     assert m <= 0.0098 and m <= 0.7 * res.methods['quaternion_online_limited']['mean_deg']
     h = res.mekf['harmonic']
