@@ -10,4 +10,6 @@ from lct_ff.env import apply_safe_defaults, domain_id_for_run
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(domain_id_for_run())
-apply_safe_defaults()
+# the test process observes the graph it starts (its probes count what arrives); the nodes it
+# starts take the chain's profile from their own apply_safe_defaults
+apply_safe_defaults(observer=True)

@@ -9,8 +9,14 @@ that are *unset* are filled in, so an operator's explicit settings always win:
   when running from a checkout, else a per-user temporary directory.
 - ``AMENT_PREFIX_PATH``: ``ament_index_python`` finds the installed ``share/lct_ff`` through it;
   default the running interpreter's prefix (the virtual environment).
-- ``FASTRTPS_DEFAULT_PROFILES_FILE``: the shipped Fast DDS profile with fast initial discovery
-  announcements (localhost discovery in ~0.1 s instead of ~3 s).
+- ``FASTRTPS_DEFAULT_PROFILES_FILE``: one of the two shipped Fast DDS profiles (fast discovery
+  announcements). A node of the control chain gets ``fastdds_profile.xml`` (user data on UDP, so
+  a node restarted after a crash receives at once); a process that only observes (``observer``:
+  the recorder, the Foxglove bridge, ``lct-ff`` itself, test probes) gets
+  ``fastdds_profile_observer.xml`` (user data over shared memory, whose deep queue a starved
+  reader needs so that nothing recorded or counted is lost). Either replaces the other, so a
+  child process started from an observer's environment gets its own; an operator's own file
+  wins over both.
 - ``ROS_DOMAIN_ID``: only when a domain id is passed (tests pick a distinct one per run).
 """
 from __future__ import annotations
@@ -26,11 +32,14 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 CHECKOUT_DIR = PACKAGE_DIR.parent if (PACKAGE_DIR.parent / 'package.xml').is_file() else None
 
 _FASTDDS_PROFILE_NAME = 'fastdds_profile.xml'
+_FASTDDS_OBSERVER_PROFILE_NAME = 'fastdds_profile_observer.xml'
 
 
-def fastdds_profile_path() -> Path:
-    """Path of the shipped Fast DDS profile (package data, present in source and install)."""
-    return PACKAGE_DIR / 'data' / _FASTDDS_PROFILE_NAME
+def fastdds_profile_path(observer: bool = False) -> Path:
+    """Path of a shipped Fast DDS profile (package data, present in source and install): the
+    control chain's, or with ``observer`` the one for processes that only observe."""
+    return PACKAGE_DIR / 'data' / (_FASTDDS_OBSERVER_PROFILE_NAME if observer
+                                   else _FASTDDS_PROFILE_NAME)
 
 
 def default_log_dir() -> Path:
@@ -40,7 +49,8 @@ def default_log_dir() -> Path:
     return Path(tempfile.gettempdir()) / f'lct_ff-{os.getuid()}' / 'ros'
 
 
-def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = None) -> dict:
+def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = None,
+                        observer: bool = False) -> dict:
     """Fill in safe ROS 2 environment defaults where unset; return the mapping.
 
     Parameters
@@ -50,6 +60,10 @@ def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = 
         environment of a child process).
     domain_id : int, optional
         ``ROS_DOMAIN_ID`` to set when unset (0..101, the range Fast DDS maps to valid ports).
+    observer : bool
+        The process only observes the graph (records, monitors, bridges): the observer
+        profile (user data over shared memory) instead of the control chain's. A shipped
+        profile already set is replaced by the one asked for; any other file is kept.
     """
     env = os.environ if environ is None else environ
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -58,9 +72,10 @@ def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = 
         log_dir.mkdir(parents=True, exist_ok=True)
         env['ROS_LOG_DIR'] = str(log_dir)
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
-    profile = fastdds_profile_path()
-    if profile.is_file():
-        env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
+    profile = fastdds_profile_path(observer)
+    shipped = {str(fastdds_profile_path(False)), str(fastdds_profile_path(True))}
+    if profile.is_file() and env.get('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile)) in shipped:
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     if domain_id is not None:
         if not 0 <= int(domain_id) <= 101:
             from lct_ff.errors import LctFfError

@@ -5,10 +5,14 @@ A writer process publishes ``--topics`` ``std_msgs/Int64`` topics at ``--rate-hz
 keep-last 10: lct_ff's stream history) to a reader process with a RELIABLE, keep-last 500
 subscription on each (a recorder). The reader is stopped with SIGSTOP ``--rounds`` times for
 each ``--stops`` duration (1.5 s apart) and prints how many samples it lost (gaps in each
-topic's counter). Run it with ``FASTRTPS_DEFAULT_PROFILES_FILE`` set to compare profiles
-(unset: the shipped one); docs/nodes.md, "Where a restart's time goes", has the figures.
+topic's counter). Unset, ``FASTRTPS_DEFAULT_PROFILES_FILE`` is chosen per role as lct_ff does
+(``lct_ff.env``): the writer on the chain's profile, the reader on the observers' (``--reader
+observer``, a recorder's) or on the chain's (``--reader chain``, a chain node's); set, it
+is used by both (to compare other profiles). docs/nodes.md, "Where a restart's time goes", has
+the figures.
 
     .venv/bin/python scripts/benchmark_starve.py [--stops 0.1 0.25 0.5] [--topics 10]
+        [--reader observer|chain]
 """
 from __future__ import annotations
 
@@ -74,21 +78,25 @@ def main() -> int:
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--topics', type=int, default=10)
     ap.add_argument('--rate-hz', type=float, default=200.0)
+    ap.add_argument('--reader', choices=('observer', 'chain'), default='observer',
+                    help="the reader's role: its shipped Fast DDS profile")
     a = ap.parse_args()
+    given = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
     from lct_ff.env import apply_safe_defaults
-    apply_safe_defaults()
+    apply_safe_defaults(observer=a.role == 'reader' and a.reader == 'observer')
     if a.role == 'writer':
         return role_writer(a.topics, a.rate_hz)
     if a.role == 'reader':
         return role_reader(a.topics, a.seconds)
     me = [sys.executable, str(Path(__file__).resolve()), '--topics', str(a.topics)]
-    print(f'load average {os.getloadavg()}; profile '
-          f'{os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")}')
+    print(f'load average {os.getloadavg()}; reader {a.reader}; profile '
+          f'{given or "per role (lct_ff.env)"}')
     print('| stop s | rounds | lost | received |\n|---|---|---|---|')
     for stop_s in a.stops:
         seconds = 5.0 + a.rounds * (stop_s + 1.5) + 1.0
         w = subprocess.Popen(me + ['--role', 'writer', '--rate-hz', str(a.rate_hz)])
-        r = subprocess.Popen(me + ['--role', 'reader', '--seconds', str(seconds)],
+        r = subprocess.Popen(me + ['--role', 'reader', '--seconds', str(seconds),
+                                   '--reader', a.reader],
                              stdout=subprocess.PIPE, text=True)
         try:
             time.sleep(5.0)      # discovered and flowing

@@ -17,6 +17,28 @@ def test_defaults_on_empty_environment(tmp_path):
     assert e['ROS_LOG_DIR']
 
 
+def test_each_role_gets_its_shipped_profile_and_an_operators_file_wins(tmp_path):
+    chain, observer = str(lenv.fastdds_profile_path()), str(lenv.fastdds_profile_path(True))
+    assert chain != observer and lenv.fastdds_profile_path(True).is_file()
+    e = lenv.apply_safe_defaults({}, observer=True)
+    assert e['FASTRTPS_DEFAULT_PROFILES_FILE'] == observer
+    # a node started from an observer's environment (lct-ff bench, a test) gets the chain's,
+    # and an observer started from a node's the observer's
+    child = lenv.apply_safe_defaults({'FASTRTPS_DEFAULT_PROFILES_FILE': observer})
+    assert child['FASTRTPS_DEFAULT_PROFILES_FILE'] == chain
+    child = lenv.apply_safe_defaults({'FASTRTPS_DEFAULT_PROFILES_FILE': chain}, observer=True)
+    assert child['FASTRTPS_DEFAULT_PROFILES_FILE'] == observer
+    own = str(tmp_path / 'site.xml')
+    for role in (False, True):
+        e = lenv.apply_safe_defaults({'FASTRTPS_DEFAULT_PROFILES_FILE': own}, observer=role)
+        assert e['FASTRTPS_DEFAULT_PROFILES_FILE'] == own
+
+
+def test_only_the_recorder_and_the_bridge_observe():
+    from lct_ff.nodes.runner import OBSERVER_NODES
+    assert OBSERVER_NODES == {'recorder', 'live_bridge'}
+
+
 def test_explicit_settings_win():
     given = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF', 'ROS_LOG_DIR': '/x', 'ROS_DOMAIN_ID': '7',
              'AMENT_PREFIX_PATH': '/opt/y'}

@@ -52,6 +52,24 @@ def test_shipped_profile_user_data_on_udp_and_announcements_every_0_2_s():
     assert lease_s == 5.0 and lease_s / announce_s >= 25
 
 
+def test_observer_profile_is_the_shipped_one_without_its_locator_list():
+    """The observers' profile (the recorder, the bridge, lct-ff, test probes) receives user
+    data over Fast DDS's default transports, shared memory first, whose deep queue a stalled
+    reader needs (nothing recorded lost); every other setting is the chain's."""
+    def canonical(path, drop_locators):
+        root = ET.parse(path).getroot()
+        rtps = root.find("f:participant[@is_default_profile='true']/f:rtps", NS)
+        found = rtps.findall('f:defaultUnicastLocatorList', NS)
+        if drop_locators:
+            assert len(found) == 1
+            rtps.remove(found[0])
+        else:
+            assert found == []
+        return ET.canonicalize(ET.tostring(root), strip_text=True)
+    assert (canonical(lenv.fastdds_profile_path(True), False)
+            == canonical(lenv.fastdds_profile_path(), True))
+
+
 _MAPS_SCRIPT = SCRIPT_HEAD + r'''
 from std_msgs.msg import Int64
 rclpy.init()
@@ -80,9 +98,12 @@ def _own_shm_ports(profile: Path) -> list[str]:
 def test_rmw_applies_the_profile_no_shared_memory_port(tmp_path):
     shipped = lenv.fastdds_profile_path()
     assert _own_shm_ports(shipped) == []
-    # control: the same profile without its locator list listens on a shared-memory port of
-    # its own (Fast DDS's default), so the check above can fail
+    # control, and the observers' profile: without the locator list a participant listens on a
+    # shared-memory port of its own (Fast DDS's default), so the check above can fail
     shm = tmp_path / 'shm_profile.xml'
     shm.write_text(re.sub(r'<defaultUnicastLocatorList>.*?</defaultUnicastLocatorList>', '',
                           shipped.read_text(), flags=re.S))
     assert any(re.search(r'fastrtps_port\d+$', p) for p in _own_shm_ports(shm))
+    observer = tmp_path / 'observer.xml'     # a copy: the child's apply_safe_defaults would
+    observer.write_text(lenv.fastdds_profile_path(observer=True).read_text())  # swap the path
+    assert any(re.search(r'fastrtps_port\d+$', p) for p in _own_shm_ports(observer))

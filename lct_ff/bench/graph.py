@@ -178,7 +178,7 @@ class BenchGraph:
     stop_timeout_s = 10.0
 
     def __init__(self, opts: BenchOptions):
-        apply_safe_defaults()
+        apply_safe_defaults(observer=True)      # this process monitors; its nodes are chain's
         self.opts = opts
         bench_file = Path(opts.config) if opts.config else config_dir() / 'bench.yaml'
         if not bench_file.is_file():

@@ -75,7 +75,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from lct_ff.env import apply_safe_defaults
-    apply_safe_defaults()
+    # lct-ff observes (topic tools, the bench's monitor): the observer profile; the nodes it
+    # starts get the chain's from their own apply_safe_defaults
+    apply_safe_defaults(observer=True)
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)

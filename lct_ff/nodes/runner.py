@@ -50,6 +50,10 @@ from lct_ff.errors import LctFfError
 
 EXECUTORS = ('events', 'single')
 
+#: nodes that only observe the graph: a process of these alone takes the observer Fast DDS
+#: profile (user data over shared memory: a stalled recorder loses nothing; lct_ff.env)
+OBSERVER_NODES = frozenset({'recorder', 'live_bridge'})
+
 
 def _parse(argv: list[str], prog: str):
     from rclpy.utilities import remove_ros_args
@@ -113,7 +117,8 @@ def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
     # used to spin on) nor a KeyboardInterrupt in the middle of the set-up
     _EARLY_SIGINT.clear()
     _quiet_python_sigint()
-    apply_safe_defaults()
+    # a process of observers only (the recorder, the Foxglove bridge) keeps shared memory
+    apply_safe_defaults(observer=all(c.NODE_NAME in OBSERVER_NODES for c in node_classes))
     die_with_parent()
     argv = list(sys.argv if argv is None else argv)
     prog = prog or '+'.join(c.NODE_NAME for c in node_classes)
