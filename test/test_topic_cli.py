@@ -136,8 +136,10 @@ time.sleep(30)
 
 @pytest.mark.timeout(120)
 def test_bag_record_sigkill_recover_loses_at_most_last_chunk(tmp_path):
-    """The recorder (via ``lct-ff bag record``) killed with SIGKILL after it received every
+    """The recorder (via ``lct-ff bag record``) killed with SIGKILL after it wrote every
     message: ``lct-ff bag recover`` returns a valid bag missing at most the open chunk."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ros_helpers import RosTestContext
     chunk, n = 4096, 1000
     bag = tmp_path / 'killed'
     rec = subprocess.Popen([sys.executable, '-c', CLI_CODE, 'bag', 'record', '/count', '-o',
@@ -145,11 +147,17 @@ def test_bag_record_sigkill_recover_loses_at_most_last_chunk(tmp_path):
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pub = subprocess.Popen([sys.executable, '-c', COUNTER.format(root=str(ROOT), n=n)],
                            env=child_env(), stdout=subprocess.PIPE, text=True)
+    ros = RosTestContext('bag_kill_probe')
     try:
-        # every sample acknowledged = received by the recorder, so what the bag lacks was
-        # lost by the kill, not by the transport
+        ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+        # every sample acknowledged = received by the recorder's reader, and then every one
+        # handed to its bag writer (its own count on /diagnostics: an acknowledged sample can
+        # still wait in the reader's queue on a loaded host), so what the bag lacks was lost
+        # by the kill, not by the transport or the queue
         assert pub.stdout.readline().strip() == 'acked'
+        ros.wait_diagnostics('recorder', lambda d: d['values'].get('messages') == str(n), 30.0)
     finally:
+        ros.close()
         rec.send_signal(signal.SIGKILL)
         rec.wait(timeout=10)
         pub.kill()
