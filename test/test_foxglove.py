@@ -126,6 +126,12 @@ def check_bag_in_foxglove(node: str, bag_dir: Path) -> dict:
         py_first.setdefault(raw.topic, (raw, msg))
         py_last[raw.topic] = (raw, msg)
     for topic in counts:
+        if not counts[topic]:
+            # a channel the recorder opened that got no message (it subscribed to
+            # /parameter_events after the last event, seen in a full-suite run): counted 0 by
+            # both readers above, nothing to compare
+            assert topic not in py_first, topic
+            continue
         for fox, (raw, msg) in ((first[topic], py_first[topic]), (last[topic], py_last[topic])):
             assert int(fox['log_time_ns']) == raw.log_time_ns, topic
             assert same(fox['message'], plain(msg)), (topic, fox['message'], plain(msg))
