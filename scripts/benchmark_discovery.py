@@ -172,6 +172,11 @@ def role_old() -> int:
             print(f'echo {run} {time.time_ns()}', flush=True)
     node.create_subscription(Vector3Stamped, TOPIC_OUT, on_out, _qos(), raw=True)
     node.create_timer(0.005, lambda: pub.publish(writer.fill(time.time_ns(), (0, 0, 0))))
+    return _serve(rclpy, node)
+
+
+def _serve(rclpy, node) -> int:
+    """Say ``ready`` to the parent, then spin ``node`` until the parent stops this process."""
     print('ready', flush=True)
     try:
         rclpy.spin(node)
@@ -239,12 +244,7 @@ def role_idle() -> int:
     import rclpy
     rclpy.init()
     node = rclpy.create_node(f'bench_discovery_idle_{os.getpid()}')
-    print('ready', flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, Exception):  # noqa: BLE001 - stopped by the parent
-        pass
-    return 0
+    return _serve(rclpy, node)
 
 
 def _cpu_s(pid: int) -> float:
