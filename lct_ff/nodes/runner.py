@@ -220,7 +220,6 @@ def _run(node_classes, argv: list[str], opts) -> int:
 
     from lct_ff.nodes.params import ParameterStartupError
 
-    _quiet_python_sigint()
     t_imported = process_age_s()
     try:
         rclpy.init(args=argv)
