@@ -77,6 +77,13 @@ _LOCATORS = re.compile(r'<defaultUnicastLocatorList>.*?</defaultUnicastLocatorLi
 _ANNOUNCE = re.compile(r'<leaseAnnouncement>.*?</leaseAnnouncement>', re.S)
 
 
+def _profile_file(name: str) -> str:
+    """Profile ``name`` written to a temporary XML file; its path (the caller removes it)."""
+    with tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False) as tmp:
+        tmp.write(_profile_text(name))
+    return tmp.name
+
+
 def _variant(shipped: str, name: str) -> str:
     if name == 'shipped':
         return shipped
@@ -258,10 +265,7 @@ def idle_cpu(profile: str, n: int, seconds: float, env: dict) -> float:
     measured after their initial announcements are over: what the periodic discovery
     traffic costs."""
     env = dict(env)
-    tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)
-    tmp.write(_profile_text(profile))
-    tmp.close()
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = tmp.name
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = path = _profile_file(profile)
     me = [sys.executable, str(Path(__file__).resolve())]
     procs = [subprocess.Popen(me + ['--role', 'idle'], stdout=subprocess.PIPE, text=True,
                               env=env) for _ in range(n)]
@@ -281,7 +285,7 @@ def idle_cpu(profile: str, n: int, seconds: float, env: dict) -> float:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(10)
-        os.unlink(tmp.name)
+        os.unlink(path)
     return statistics.mean(b - a for a, b in zip(c0, c1)) / seconds * 1e3
 
 
@@ -301,12 +305,7 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
     if profile.endswith('/ds'):      # Fast DDS discovery server on 127.0.0.1
         profile = profile[:-3]
         server, env['ROS_DISCOVERY_SERVER'] = _discovery_server(env)
-    text = _profile_text(profile)
-    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
-    tmp = tempfile.NamedTemporaryFile('w', suffix='.xml', delete=False)
-    tmp.write(text)
-    tmp.close()
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = tmp.name
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = path = _profile_file(profile)
     me = [sys.executable, str(Path(__file__).resolve())]
     old = subprocess.Popen(me + ['--role', 'old'], stdout=subprocess.PIPE, text=True, env=env)
     echoes: queue.Queue = queue.Queue()
@@ -349,15 +348,14 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
             if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(10)
-        for path in Path(tmp.name).parent.glob(Path(tmp.name).stem + '*.xml'):
-            path.unlink()
+        for f in Path(path).parent.glob(Path(path).stem + '*.xml'):   # and /fresh's copies
+            f.unlink()
     return rows
 
 
 def _collapse_log(log: list) -> dict:
     """Fast DDS log lines without colours and their own timestamp, each distinct text with
     the times (s after the spawn) it was printed at."""
-    import re
     out: dict = {}
     for t_s, text in log:
         text = re.sub(r'\x1b\[[0-9;]*m', '', text)
