@@ -732,8 +732,13 @@ class FsmFeedForward:
         off = off.reshape(-1, 2)[0]
         return off if np.all(np.isfinite(off)) else np.zeros(2)
 
-    def step(self, t_s: float, q_lct, q_target) -> FsmCommand:
-        """One command at time ``t_s`` (s) from the LCT attitude and the target attitude."""
+    def step(self, t_s: float, q_lct, q_target, offset_rad=None) -> FsmCommand:
+        """One command at time ``t_s`` (s) from the LCT attitude and the target attitude.
+
+        ``offset_rad`` (2,), when given, takes the place of the pattern in the Fig 2 sum: the
+        offset of a PAT controller (:mod:`lct_ff.core.pat`: the search pattern around its
+        centre, or the tracking controller's output). A non-finite offset counts as zero.
+        """
         flags = Limit.NONE
         try:
             t = float(t_s)
@@ -752,7 +757,12 @@ class FsmFeedForward:
             flags |= Limit.INVALID_INPUT
         if time_ok and self.t_start_s is None:
             self.t_start_s = t
-        pattern = self._pattern(t) if time_ok else np.zeros(2)
+        if offset_rad is not None:
+            pattern = np.asarray(offset_rad, float).reshape(-1)[:2]
+            if pattern.shape != (2,) or not np.all(np.isfinite(pattern)):
+                pattern = np.zeros(2)
+        else:
+            pattern = self._pattern(t) if time_ok else np.zeros(2)
         # Fig 2: pattern + compensation (= pattern − error)
         req = ((pattern[0] - err[0], pattern[1] - err[1]) if self.compensate
                else (float(pattern[0]), float(pattern[1])))

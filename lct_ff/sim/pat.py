@@ -1,0 +1,338 @@
+"""Pointing, acquisition and tracking offline: the whole Fig 2 loop, sample by sample.
+
+Per sample ``k`` of the gyro grid (``t_k = k / rate_hz``):
+
+1. the optical head (:class:`lct_ff.sim.optical_head.OpticalHead`: mirror dynamics, exact
+   optics, the beacon seen from the steered line of sight) reads the spot offset and the
+   received power at ``t_k`` for the true attitude; a blocked beacon (the bench's fault) is
+   zero power;
+2. the QPD splits the power over its quadrants with noise (:mod:`lct_ff.sim.qpd`); the PAT
+   controller reads the sum and the offset from the normalised differences
+   (:mod:`lct_ff.core.qpd`) with its own calibrated spot width, and steps its state machine
+   (:class:`lct_ff.core.pat.PatMachine`);
+3. the feed-forward chain (:class:`lct_ff.core.fsm.FsmFeedForward`) computes the command of
+   ``t_k`` from the attitude estimate, with the PAT offset of reading ``k − command_delay``
+   in the pattern's place (Fig 2: offset − pointing error), and the mirror gets the DAC codes
+   ``dac_latency_s`` later.
+
+The loop delay is then ``(command_delay + 1) / rate_hz`` plus the mirror's lag: the
+``loop_delay_s`` the tracking controller is designed for. The live graph has the same
+structure (``pat`` node, ``fsm_commander``, ``optical_head``) with the host's latencies in place
+of these constants; this is its offline twin.
+
+The attitude knowledge is the acquisition Monte-Carlo's ``arw`` model (ADCS reset at 1 Hz with
+0.001 deg per axis, the gyro's angle random walk between;
+:func:`lct_ff.sim.acquisition.knowledge_error_rotvec`) or ``ideal``.
+
+Two experiments:
+
+- :func:`acquisition_trials`: the Monte-Carlo's trials (beacon uniform in the FOU, sinusoidal
+  body drift, :func:`lct_ff.sim.acquisition.trial_draws`), searched from the FOU centre with
+  and without the feed-forward: time to ``acquired`` and the fraction acquired in one period.
+- :func:`tracking_runs`: the Section IV.C HIL manoeuvre with the spot centred at the start
+  (acquired at once), the beacon blocked for ``block_s`` half way: residual and time in FOV
+  during ``track`` with/without feed-forward and with/without the tracking loop (without it
+  the offset stays where it was acquired: the feed-forward alone), the re-acquisition time
+  after the block and the link losses per minute.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+
+from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
+from lct_ff.core.pat import PatMachine, PatSettings, PatState, QpdSample, design_pi
+from lct_ff.core.qpd import normalised_differences, offset_from_differences
+from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
+from lct_ff.errors import LctFfError
+from lct_ff.sim.acquisition import (
+    AcquisitionConfig,
+    knowledge_error_rotvec,
+    los_fsm,
+    trial_draws,
+)
+from lct_ff.sim.hil_experiment import HilManoeuvre
+from lct_ff.sim.optical_head import OpticalHead, OpticalHeadConfig
+from lct_ff.sim.qpd import SPOT_SIGMA_FOV_FRACTION, quadrant_signals
+from lct_ff.sim.truth import integrate_attitude
+
+__all__ = ['PatSimConfig', 'acquisition_trials', 'default_pat_settings', 'run_loop',
+           'tracking_runs']
+
+
+@dataclass(frozen=True)
+class PatSimConfig:
+    """The offline loop's constants (the emulated hardware and the knowledge budget)."""
+
+    rate_hz: float = 200.0
+    fov_half_angle_deg: float = 0.025
+    in_fov_threshold: float = 0.3
+    qpd_noise: float = 0.02
+    spot_sigma_fov_fraction: float = SPOT_SIGMA_FOV_FRACTION
+    command_delay: int = 2
+    dac_latency_s: float = 0.001
+    knowledge: str = 'arw'
+    adcs_rate_hz: float = 1.0
+    adcs_sigma_deg: float = 0.001
+    gyro_arw_deg_rt_s: float = 0.02
+    mirror_bandwidth_hz: float = 100.0
+    mirror_damping: float = 0.7
+
+    def __post_init__(self):
+        if self.knowledge not in ('arw', 'ideal'):
+            raise LctFfError(f"knowledge must be 'arw' or 'ideal', got {self.knowledge!r}")
+        c = self.command_delay
+        if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c <= 100:
+            raise LctFfError(f'command_delay must be an integer within 0..100, got {c!r}')
+
+    @property
+    def loop_delay_s(self) -> float:
+        return (self.command_delay + 1) / self.rate_hz
+
+    @property
+    def spot_sigma_rad(self) -> float:
+        return self.spot_sigma_fov_fraction * math.radians(self.fov_half_angle_deg)
+
+    def head(self, beacon_lab=None, fsm: FsmChainConfig | None = None) -> OpticalHeadConfig:
+        return OpticalHeadConfig(fov_half_angle_rad=math.radians(self.fov_half_angle_deg),
+                                 tracking_threshold=self.in_fov_threshold, qpd_noise=0.0,
+                                 mirror_bandwidth_hz=self.mirror_bandwidth_hz,
+                                 mirror_damping=self.mirror_damping,
+                                 beacon_lab=beacon_lab, fsm=fsm or FsmChainConfig())
+
+    def acquisition_config(self, fou_deg: float, n_trials: int, seed: int,
+                           pattern: str = 'spiral') -> AcquisitionConfig:
+        return AcquisitionConfig(fou_half_angle_deg=fou_deg, pattern=pattern,
+                                 n_trials=n_trials, seed=seed, rate_hz=self.rate_hz,
+                                 qpd_fov_half_deg=self.fov_half_angle_deg,
+                                 qpd_threshold=self.in_fov_threshold, qpd_noise=self.qpd_noise,
+                                 knowledge=self.knowledge, adcs_rate_hz=self.adcs_rate_hz,
+                                 adcs_sigma_deg=self.adcs_sigma_deg,
+                                 gyro_arw_deg_rt_s=self.gyro_arw_deg_rt_s)
+
+
+def default_pat_settings(sim: PatSimConfig, fou_deg: float, pattern: str = 'spiral',
+                         **kw) -> PatSettings:
+    """PAT settings for a FOU: the Monte-Carlo's pattern pitch and a PI designed for the loop."""
+    acq = sim.acquisition_config(fou_deg, 1, 0, pattern)
+    pitch = 2.0 * acq.detection_radius_rad * (1.0 - acq.overlap)
+    loop, _ = design_pi(sim.rate_hz, sim.mirror_bandwidth_hz, sim.mirror_damping,
+                        sim.loop_delay_s)
+    reacq = min(math.radians(fou_deg), max(math.radians(0.05), 1.5 * pitch))
+    return PatSettings(acquire_threshold=sim.in_fov_threshold, pattern=pattern,
+                       fou_half_angle_rad=math.radians(fou_deg), pattern_pitch_rad=pitch,
+                       reacq_fou_rad=reacq, loop=loop, **kw)
+
+
+def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSettings | None,
+             *, compensate: bool = True, blocked=None, rng=None, stop_when=None,
+             fsm: FsmChainConfig | None = None) -> dict:
+    """One closed-loop run (module doc); returns per-sample arrays and the machine.
+
+    ``settings`` None: no PAT controller, the offset stays zero (the feed-forward alone, the
+    optical head's hold). ``blocked`` (N,) bool: the beacon is blocked at those samples.
+    ``stop_when(k, machine) -> bool`` ends the run early (e.g. at acquisition).
+    """
+    t = np.asarray(t_s, float)
+    n = t.size
+    fsm = fsm or FsmChainConfig()
+    head = OpticalHead(sim.head(tuple(beacon_lab), fsm))
+    ff = FsmFeedForward(fsm, None, compensate=compensate)
+    machine = PatMachine(settings, t0_s=float(t[0])) if settings is not None else None
+    rng = rng if rng is not None else np.random.default_rng(0)
+    z = rng.standard_normal((n, 4))
+    sigma_true, sigma_cal = sim.spot_sigma_rad, (
+        sim.spot_sigma_rad if settings is None else sim.spot_sigma_rad)
+    blocked = np.zeros(n, bool) if blocked is None else np.asarray(blocked, bool)
+    out = {'t_s': t, 'offset_rad': np.full((n, 2), np.nan), 'sum': np.zeros(n),
+           'state': np.full(n, -1, np.int8), 'pat_offset_rad': np.zeros((n, 2)),
+           'valid': np.zeros(n, bool)}
+    offsets = np.zeros((n, 2))
+    d = sim.command_delay
+    last = n
+    for k in range(n):
+        tk = float(t[k])
+        r = head.observe(tk, q_true[k])
+        power = 0.0 if (blocked[k] or not r.valid) else float(r.sum_signal)
+        quads = quadrant_signals(r.offset_rad[None] if r.valid else np.zeros((1, 2)),
+                                 np.array([power]), sigma_true, sim.qpd_noise, z[k])
+        diff, ssum = normalised_differences(quads)
+        s = float(ssum[0])
+        out['sum'][k] = s
+        out['valid'][k] = r.valid
+        if r.valid:
+            out['offset_rad'][k] = r.offset_rad
+        if machine is not None:
+            e = offset_from_differences(diff[0], sigma_cal)
+            po = machine.step(tk, QpdSample(tk, s, tuple(e), valid=bool(r.valid) or k == 0))
+            offsets[k] = po.offset_rad
+            out['state'][k] = int(po.state)
+        cmd_off = offsets[k - d] if (machine is not None and k >= d) else (
+            offsets[0] if machine is not None else np.zeros(2))
+        out['pat_offset_rad'][k] = cmd_off
+        cmd = ff.step(tk, q_est[k], IDENTITY, offset_rad=cmd_off)
+        head.apply_dac(tk + sim.dac_latency_s, cmd.dac)
+        if stop_when is not None and machine is not None and stop_when(k, machine):
+            last = k + 1
+            break
+    for key in ('t_s', 'offset_rad', 'sum', 'state', 'pat_offset_rad', 'valid'):
+        out[key] = out[key][:last]
+    out['residual_rad'] = np.hypot(out['offset_rad'][:, 0], out['offset_rad'][:, 1])
+    out['in_fov'] = out['valid'] & (out['sum'] >= sim.in_fov_threshold)
+    out['machine'] = machine
+    out['ff_saturated'] = ff.n_saturated
+    return out
+
+
+def _estimate(sim: PatSimConfig, t, q_true, rng) -> np.ndarray:
+    acq = sim.acquisition_config(0.1, 1, 0)
+    err = knowledge_error_rotvec(rng, t, 1, acq)[:, 0]
+    return quat_multiply(quat_from_rotvec(err), q_true)
+
+
+def _quantiles(x) -> dict:
+    x = np.asarray([v for v in x if np.isfinite(v)], float)
+    if not x.size:
+        return {'median': None, 'p90': None, 'n': 0}
+    return {'median': round(float(np.median(x)), 4), 'p90': round(float(np.quantile(x, 0.9)), 4),
+            'n': int(x.size)}
+
+
+def acquisition_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: int = 0,
+                       pattern: str = 'spiral', progress=None) -> dict:
+    """Time to ``acquired`` per trial, with and without feed-forward (module doc).
+
+    A trial runs one pattern period; its time is the reading that made the state
+    ``acquired`` (inf when none). Returns per-column ``acquisition_time_s`` (median, p90 over
+    the acquired trials), ``acquired_fraction`` and the per-trial times.
+    """
+    settings = default_pat_settings(sim, fou_deg, pattern)
+    acq = sim.acquisition_config(fou_deg, n_trials, seed, pattern)
+    beacon, drift = trial_draws(acq)
+    period = settings.full_pattern.period_s
+    t = np.arange(int(round(period * sim.rate_hz)) + 1) / sim.rate_hz
+    times = {True: np.full(n_trials, np.inf), False: np.full(n_trials, np.inf)}
+    axis = fsm_axis = FsmChainConfig().axis_matrix
+    for i in range(n_trials):
+        w, wd = drift.omega(t, i)
+        q_true = integrate_attitude(t, w, IDENTITY, wd)
+        q_est = _estimate(sim, t, q_true, np.random.default_rng([seed, i, 1]))
+        b_lab = fsm_axis.T @ los_fsm(beacon[i])
+        for ff in (True, False):
+            res = run_loop(sim, t, q_true, q_est, b_lab, settings, compensate=ff,
+                           rng=np.random.default_rng([seed, i, 2, int(ff)]),
+                           stop_when=lambda k, m: m.n_acquisitions > 0)
+            m = res['machine']
+            hit = [tr[0] for tr in m.transitions if tr[2] == 'acquired']
+            if hit:
+                times[ff][i] = hit[0] - t[0]
+        if progress is not None:
+            progress(i)
+    del axis
+    out = {'fou_deg': fou_deg, 'pattern': pattern, 'period_s': period, 'n_trials': n_trials}
+    for ff, key in ((True, 'ff'), (False, 'no_ff')):
+        tt = times[ff]
+        out[key] = {'acquisition_time_s': _quantiles(tt[tt <= period]),
+                    'acquired_fraction': round(float(np.mean(tt <= period)), 4),
+                    'times_s': [round(float(v), 4) if np.isfinite(v) else None for v in tt]}
+    a, b = out['ff']['acquisition_time_s']['median'], out['no_ff']['acquisition_time_s']['median']
+    out['median_time_ratio_ff_over_no_ff'] = (round(a / b, 4) if a and b else None)
+    return out
+
+
+def _track_metrics(res: dict, t0_s: float, exclude) -> dict:
+    t = res['t_s']
+    win = (t >= t0_s) & ~exclude
+    st = res['state']
+    if res['machine'] is not None:
+        sel = win & (st == int(PatState.TRACK))
+    else:
+        sel = win
+    r = res['residual_rad'][sel]
+    r = np.where(np.isfinite(r), r, np.inf)
+    fin = r[np.isfinite(r)]
+    return {'tracking_residual_rms_urad': (round(float(np.sqrt(np.mean(fin ** 2))) * 1e6, 2)
+                                           if fin.size else None),
+            'time_in_fov_fraction': (round(float(np.mean(res['in_fov'][sel])), 5)
+                                     if sel.any() else None),
+            'samples': int(sel.sum())}
+
+
+def tracking_runs(sim: PatSimConfig, n_runs: int, duration_s: float = 20.0, seed: int = 0,
+                  block_s: float = 2.0, fou_deg: float = 0.1, progress=None) -> dict:
+    """The HIL manoeuvre tracked with and without feed-forward and the loop (module doc)."""
+    if not duration_s > 2.0 * block_s + 4.0:
+        raise LctFfError(f'duration_s ({duration_s:g}) must exceed 2 block_s + 4 s')
+    settings = default_pat_settings(sim, fou_deg)
+    t = np.arange(int(round(duration_s * sim.rate_hz)) + 1) / sim.rate_hz
+    b0, b1 = duration_s / 2.0, duration_s / 2.0 + block_s
+    blocked = (t >= b0) & (t < b1)
+    # the block and what follows until the link is back are scored separately
+    cols = {(ff, loop): [] for ff in (True, False) for loop in (True, False)}
+    reacq, losses, track_min = [], 0, 0.0
+    b_lab = FsmChainConfig().axis_matrix.T @ np.array([0.0, 0.0, 1.0])
+    keep = None
+    for i in range(n_runs):
+        man = HilManoeuvre(duration_s=duration_s, seed=seed + 7 + i)
+        w = man.omega_body_rad_s(t)
+        q_true = integrate_attitude(t, w, IDENTITY, man.omega_dot_body_rad_s2(t))
+        q_est = _estimate(sim, t, q_true, np.random.default_rng([seed, i, 3]))
+        for ff in (True, False):
+            for loop in (True, False):
+                res = run_loop(sim, t, q_true, q_est, b_lab, settings if loop else None,
+                               compensate=ff, blocked=blocked,
+                               rng=np.random.default_rng([seed, i, 4, int(ff)]))
+                excl = blocked.copy()
+                if loop:
+                    m = res['machine']
+                    back = [tr[0] for tr in m.transitions if tr[2] == 'acquired' and tr[0] >= b1]
+                    t_back = back[0] if back else math.inf
+                    excl |= (t >= b0) & (t < t_back)
+                    if ff:
+                        reacq.append(t_back - b1)
+                        # losses other than the injected block's
+                        lost = [tr[0] for tr in m.transitions if tr[2] == 'lost'
+                                and not b0 <= tr[0] < b1 + 0.5]
+                        losses += len(lost)
+                        track_min += float(np.sum(res['state'] == int(PatState.TRACK))) / \
+                            sim.rate_hz / 60.0
+                        if keep is None:
+                            keep = {'t_s': t, 'blocked': blocked}
+                cols[(ff, loop)].append(_track_metrics(res, 1.0, excl))
+                if i == 0:
+                    keep = keep or {}
+                    keep[(ff, loop)] = res
+        if progress is not None:
+            progress(i)
+
+    def pool(rows):
+        r = [x for x in rows if x['samples']]
+        if not r:
+            return {'tracking_residual_rms_urad': None, 'time_in_fov_fraction': None}
+        n = np.array([x['samples'] for x in r], float)
+        rms = np.array([x['tracking_residual_rms_urad'] or np.nan for x in r])
+        fov = np.array([x['time_in_fov_fraction'] for x in r])
+        return {'tracking_residual_rms_urad': round(float(np.sqrt(np.nansum(n * rms ** 2)
+                                                                 / n.sum())), 2),
+                'time_in_fov_fraction': round(float(np.sum(n * fov) / n.sum()), 5),
+                'runs': len(r)}
+    out = {'n_runs': n_runs, 'duration_s': duration_s, 'block_s': block_s,
+           'block_start_s': b0, 'loop': settings.loop.__dict__ | {},
+           'ff_loop': pool(cols[(True, True)]), 'ff_only': pool(cols[(True, False)]),
+           'loop_only': pool(cols[(False, True)]), 'neither': pool(cols[(False, False)]),
+           'reacquisition_time_s': _quantiles(reacq) | {
+               'max': round(float(max(reacq)), 4) if reacq else None,
+               'all_s': [round(float(v), 4) for v in reacq]},
+           'link_losses_per_min': round(losses / track_min, 4) if track_min else None,
+           'link_losses': losses, 'track_minutes': round(track_min, 3)}
+    a, b = out['ff_loop']['tracking_residual_rms_urad'], out['ff_only'][
+        'tracking_residual_rms_urad']
+    out['residual_ratio_ff_only_over_ff_loop'] = round(b / a, 3) if a and b else None
+    out['_keep'] = keep
+    return out
+
+
+def replace_settings(settings: PatSettings, **kw) -> PatSettings:
+    return replace(settings, **kw)
