@@ -258,3 +258,11 @@ def test_qpd_round_trip_and_noise():
     # no light: NaN offsets, never a number made up
     d, s = normalised_differences(np.zeros((1, 4)))
     assert s[0] == 0 and np.all(np.isnan(d))
+
+
+def test_default_loop_is_the_design_for_the_default_mirror():
+    d = TrackingLoopSettings()
+    s, m = design_pi(d.rate_hz, d.mirror_bandwidth_hz, d.mirror_damping, d.loop_delay_s)
+    assert s.kp == d.kp and s.ki_per_s == pytest.approx(d.ki_per_s, rel=0.05)
+    md = check_loop(d)
+    assert md.phase_margin_deg >= 50.0 and md.gain_margin_db >= 6.0

@@ -47,6 +47,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 import enum
+import functools
 import math
 
 import numpy as np
@@ -162,10 +163,15 @@ class LoopMargins:
 
 def _mirror_discrete(s: TrackingLoopSettings):
     """ZOH discretisation of ``ω²/(s² + 2ζω s + ω²)`` at the loop rate: (num, den) in z."""
+    return _zoh_mirror(s.mirror_bandwidth_hz, s.mirror_damping, s.period_s)
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_mirror(bw_hz: float, damping: float, period_s: float):
     from scipy import signal
-    w = 2.0 * math.pi * s.mirror_bandwidth_hz
-    num, den, _ = signal.cont2discrete(([w * w], [1.0, 2.0 * s.mirror_damping * w, w * w]),
-                                       s.period_s, method='zoh')
+    w = 2.0 * math.pi * bw_hz
+    num, den, _ = signal.cont2discrete(([w * w], [1.0, 2.0 * damping * w, w * w]), period_s,
+                                       method='zoh')
     return np.atleast_1d(np.squeeze(num)), np.atleast_1d(den)
 
 
@@ -245,25 +251,39 @@ def design_pi(rate_hz: float, mirror_bandwidth_hz: float, mirror_damping: float,
     integrator (type 1: no steady error for a constant offset, a bounded one for a constant
     drift) whose crossover is about ``ki``; the proportional part adds a phase lead of about
     ``atan(kp)`` there and sets the gain at high frequency (``kp < 1`` keeps a gain margin).
-    ``ki`` and ``kp`` are scanned on a grid and the fastest pair meeting both margins is kept.
+    For each ``kp`` of a short list the largest ``ki`` meeting both margins is found by
+    bisection (the margins shrink as ``ki`` grows); the pair with the highest crossover wins.
     Returns the settings and their margins. ``extra``: other :class:`TrackingLoopSettings`
     fields (``offset_limit_rad``).
     """
+    def ok(kp: float, ki: float):
+        cand = TrackingLoopSettings(kp=kp, ki_per_s=ki, rate_hz=rate_hz,
+                                    mirror_bandwidth_hz=mirror_bandwidth_hz,
+                                    mirror_damping=mirror_damping, loop_delay_s=loop_delay_s,
+                                    min_phase_margin_deg=phase_margin_deg,
+                                    min_gain_margin_db=gain_margin_db, **extra)
+        m = loop_margins(cand, n_freq=3000)
+        good = (m.stable and m.phase_margin_deg >= phase_margin_deg
+                and m.gain_margin_db >= gain_margin_db)
+        return good, cand, m
+
     best = None
     for kp in (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7):
-        for ki in np.geomspace(0.5, 2.0 * math.pi * rate_hz / 4.0, 60):
-            cand = TrackingLoopSettings(kp=kp, ki_per_s=float(ki), rate_hz=rate_hz,
-                                        mirror_bandwidth_hz=mirror_bandwidth_hz,
-                                        mirror_damping=mirror_damping,
-                                        loop_delay_s=loop_delay_s,
-                                        min_phase_margin_deg=phase_margin_deg,
-                                        min_gain_margin_db=gain_margin_db, **extra)
-            m = loop_margins(cand, n_freq=3000)
-            if not (m.stable and m.phase_margin_deg >= phase_margin_deg
-                    and m.gain_margin_db >= gain_margin_db):
-                break                       # faster integrators only lose margin
-            if best is None or m.crossover_hz > best[1].crossover_hz:
-                best = (cand, m)
+        # the margins shrink as the integrator speeds up: bisect on log ki
+        lo, hi = math.log(0.5), math.log(2.0 * math.pi * rate_hz / 4.0)
+        good, cand, m = ok(kp, math.exp(lo))
+        if not good:
+            continue
+        found = (cand, m)
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            good, cand, m = ok(kp, math.exp(mid))
+            if good:
+                lo, found = mid, (cand, m)
+            else:
+                hi = mid
+        if best is None or found[1].crossover_hz > best[1].crossover_hz:
+            best = found
     if best is None:
         raise LctFfError(f'no PI meets {phase_margin_deg:g} deg phase margin for '
                          f'mirror_bandwidth_hz={mirror_bandwidth_hz:g} at rate_hz={rate_hz:g} '

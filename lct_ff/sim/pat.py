@@ -2,10 +2,11 @@
 
 Per sample ``k`` of the gyro grid (``t_k = k / rate_hz``):
 
-1. the optical head (:class:`lct_ff.sim.optical_head.OpticalHead`: mirror dynamics, exact
-   optics, the beacon seen from the steered line of sight) reads the spot offset and the
-   received power at ``t_k`` for the true attitude; a blocked beacon (the bench's fault) is
-   zero power;
+1. the as-built plant (:mod:`lct_ff.sim.plant`: its own DAC inverse, mirror, telescope and
+   mounting, true parameters drawn from config/plant.yaml, no code of the commander) behind
+   the optical head's second-order mirror (:class:`lct_ff.sim.optical_head.MirrorDynamics`)
+   gives the spot offset and the received power (the optical head's sum envelope) at ``t_k``
+   for the true attitude; a blocked beacon (the bench's fault) is zero power;
 2. the QPD splits the power over its quadrants with noise (:mod:`lct_ff.sim.qpd`); the PAT
    controller reads the sum and the offset from the normalised differences
    (:mod:`lct_ff.core.qpd`) with its own calibrated spot width, and steps its state machine
@@ -38,6 +39,7 @@ Two experiments:
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import functools
 import math
 
 import numpy as np
@@ -54,7 +56,15 @@ from lct_ff.sim.acquisition import (
     trial_draws,
 )
 from lct_ff.sim.hil_experiment import HilManoeuvre
-from lct_ff.sim.optical_head import OpticalHead, OpticalHeadConfig
+from lct_ff.sim.optical_head import MirrorDynamics, OpticalHeadConfig
+from lct_ff.sim.plant import (
+    PlantParams,
+    beacon_optical,
+    load_plant,
+    mech_from_codes,
+    optical_angles,
+    rest_beacon_lab,
+)
 from lct_ff.sim.qpd import SPOT_SIGMA_FOV_FRACTION, quadrant_signals
 from lct_ff.sim.truth import integrate_attitude
 
@@ -113,23 +123,121 @@ class PatSimConfig:
                                  gyro_arw_deg_rt_s=self.gyro_arw_deg_rt_s)
 
 
+@functools.lru_cache(maxsize=8)
+def _designed_loop(rate_hz, bw_hz, damping, delay_s):
+    return design_pi(rate_hz, bw_hz, damping, delay_s)[0]
+
+
 def default_pat_settings(sim: PatSimConfig, fou_deg: float, pattern: str = 'spiral',
                          **kw) -> PatSettings:
     """PAT settings for a FOU: the Monte-Carlo's pattern pitch and a PI designed for the loop."""
     acq = sim.acquisition_config(fou_deg, 1, 0, pattern)
     pitch = 2.0 * acq.detection_radius_rad * (1.0 - acq.overlap)
-    loop, _ = design_pi(sim.rate_hz, sim.mirror_bandwidth_hz, sim.mirror_damping,
-                        sim.loop_delay_s)
+    loop = _designed_loop(sim.rate_hz, sim.mirror_bandwidth_hz, sim.mirror_damping,
+                          sim.loop_delay_s)
     reacq = min(math.radians(fou_deg), max(math.radians(0.05), 1.5 * pitch))
     return PatSettings(acquire_threshold=sim.in_fov_threshold, pattern=pattern,
                        fou_half_angle_rad=math.radians(fou_deg), pattern_pitch_rad=pitch,
                        reacq_fou_rad=reacq, loop=loop, **kw)
 
 
+def optical_angles_fast(plant: PlantParams, dx: float, dy: float) -> tuple[float, float]:
+    """:func:`lct_ff.sim.plant.optical_angles` for one pair of mechanical angles, in scalar
+    ``math`` arithmetic (the loop's per-sample path; tested equal to the plant's to 1e-13).
+
+    The rest normal ``ẑ`` turned about the leaning y hinge ``(−sin ε, cos ε, 0)`` by ``δy`` is
+    ``(cos ε sin δy, sin ε sin δy, cos δy)``; then about x̂ by ``s + δx``; the beam reflects,
+    ``r = ẑ − 2 n_z n``, and the telescope frame of the plant reads its angles.
+    """
+    eps = plant.non_orthogonality_rad
+    sdy, cdy = math.sin(dy), math.cos(dy)
+    n1x, n1y, n1z = math.cos(eps) * sdy, math.sin(eps) * sdy, cdy
+    a = plant.fold_angle_rad + dx
+    ca, sa = math.cos(a), math.sin(a)
+    nx, ny, nz = n1x, n1y * ca - n1z * sa, n1y * sa + n1z * ca
+    rx, ry, rz = -2.0 * nz * nx, -2.0 * nz * ny, 1.0 - 2.0 * nz * nz
+    e_x, e_y, _ = _telescope_axes(plant.fold_angle_nominal_rad)
+    tx = math.asin(max(-1.0, min(1.0, rx * e_x[0] + ry * e_x[1] + rz * e_x[2])))
+    ty = math.asin(max(-1.0, min(1.0, rx * e_y[0] + ry * e_y[1] + rz * e_y[2])))
+    scale = (1.0 + plant.distortion_per_rad2 * (tx * tx + ty * ty)) / plant.magnification
+    return tx * scale, ty * scale
+
+
+@functools.lru_cache(maxsize=16)
+def _telescope_axes(fold_nominal_rad: float):
+    """The plant's telescope frame (its own function, read once per fold angle)."""
+    from lct_ff.sim.plant import _telescope_frame
+    return tuple(tuple(float(c) for c in v) for v in _telescope_frame(fold_nominal_rad))
+
+
+def spot_from_phi(phi, v) -> tuple[tuple[float, float], float]:
+    """Spot offset (gimbal angles of ``R(φ)ᵀ v``) and its angle to the line of sight, scalar
+    (:func:`lct_ff.sim.plant.spot_offset` and :func:`~lct_ff.sim.plant.residual_rad`):
+    with ``w = R(φ)ᵀ v`` and ``ℓ = R(φ) ẑ``, ``ℓ·v = w_z`` and ``|ℓ × v| = |(w_x, w_y)|``."""
+    px, py = phi
+    cx, sx, cy, sy = math.cos(px), math.sin(px), math.cos(py), math.sin(py)
+    x1, y1, z1 = v[0], cx * v[1] + sx * v[2], -sx * v[1] + cx * v[2]
+    wx, wy, wz = cy * x1 - sy * z1, y1, sy * x1 + cy * z1
+    off = (math.atan2(-wy, wz), math.asin(max(-1.0, min(1.0, wx))))
+    return off, math.atan2(math.hypot(wx, wy), wz)
+
+
+class PlantHead:
+    """The as-built plant behind the mirror dynamics, read as the optical head reads it.
+
+    ``apply_dac(t, codes)``: the codes reach the mirror driver at ``t`` (the plant's own DAC
+    inverse gives the commanded angles, the second-order mirror follows);
+    ``observe(t, v_opt) -> (offset (2,), power)``: the spot offset and the noise-free sum
+    envelope (zero outside the FOV) for the beacon direction ``v_opt`` in the optical frame
+    (:func:`lct_ff.sim.plant.beacon_optical` of the true attitude, batched by the caller);
+    before any command the power is zero and the offset NaN.
+    """
+
+    def __init__(self, plant: PlantParams, head: OpticalHeadConfig):
+        self.plant = plant
+        self.head = head
+        self.mirror = MirrorDynamics(head)
+        self.n_commands = 0
+        self._fov = head.fov_half_angle_rad
+        self._two_sig2 = 2.0 * head.spot_sigma_rad ** 2
+
+    def apply_dac(self, t_s: float, codes) -> None:
+        c = np.asarray(codes, float)
+        if c.shape == (2,) and np.all(np.isfinite(c)):
+            self.mirror.command(t_s, mech_from_codes(self.plant, c))
+            self.n_commands += 1
+
+    def observe(self, t_s: float, v_opt):
+        if not self.n_commands:
+            return np.full(2, np.nan), 0.0
+        mech = self.mirror.position(t_s)
+        phi = optical_angles_fast(self.plant, float(mech[0]), float(mech[1]))
+        off, rho = spot_from_phi(phi, v_opt)
+        power = math.exp(-rho * rho / self._two_sig2) if rho <= self._fov else 0.0
+        return np.array(off), power
+
+
+@functools.lru_cache(maxsize=4)
+def as_built_plant(path: str | None = None) -> PlantParams:
+    """The true plant of a plant file (default config/plant.yaml)."""
+    return load_plant(path).draw()
+
+
+def beacon_at_offset(plant: PlantParams, beta_rad) -> np.ndarray:
+    """Lab direction of a beacon ``β`` (2,) rad ex-aperture from the as-built boresight at
+    rest (mirror at its rest codes, body at the identity)."""
+    mech = mech_from_codes(plant, np.array(plant.rest_codes, float))
+    phi0 = optical_angles(plant, mech)
+    return plant.opt_from_body.T @ los_fsm(phi0 + np.asarray(beta_rad, float))
+
+
 def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSettings | None,
              *, compensate: bool = True, blocked=None, rng=None, stop_when=None,
-             fsm: FsmChainConfig | None = None) -> dict:
+             fsm: FsmChainConfig | None = None, plant: PlantParams | None = None) -> dict:
     """One closed-loop run (module doc); returns per-sample arrays and the machine.
+
+    ``beacon_lab`` the beacon's lab direction (:func:`beacon_at_offset`); ``plant`` the true
+    plant (default :func:`as_built_plant`).
 
     ``settings`` None: no PAT controller, the offset stays zero (the feed-forward alone, the
     optical head's hold). ``blocked`` (N,) bool: the beacon is blocked at those samples.
@@ -138,7 +246,9 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
     t = np.asarray(t_s, float)
     n = t.size
     fsm = fsm or FsmChainConfig()
-    head = OpticalHead(sim.head(tuple(beacon_lab), fsm))
+    plant = plant if plant is not None else as_built_plant()
+    head = PlantHead(plant, sim.head(None, fsm))
+    v_opt = beacon_optical(plant, q_true, beacon_lab)       # the beacon, batched
     ff = FsmFeedForward(fsm, None, compensate=compensate)
     machine = PatMachine(settings, t0_s=float(t[0])) if settings is not None else None
     rng = rng if rng is not None else np.random.default_rng(0)
@@ -154,19 +264,20 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
     last = n
     for k in range(n):
         tk = float(t[k])
-        r = head.observe(tk, q_true[k])
-        power = 0.0 if (blocked[k] or not r.valid) else float(r.sum_signal)
-        quads = quadrant_signals(r.offset_rad[None] if r.valid else np.zeros((1, 2)),
+        off_true, p_true = head.observe(tk, v_opt[k])
+        valid = bool(np.all(np.isfinite(off_true)))
+        power = 0.0 if (blocked[k] or not valid) else p_true
+        quads = quadrant_signals(off_true[None] if valid else np.zeros((1, 2)),
                                  np.array([power]), sigma_true, sim.qpd_noise, z[k])
         diff, ssum = normalised_differences(quads)
         s = float(ssum[0])
         out['sum'][k] = s
-        out['valid'][k] = r.valid
-        if r.valid:
-            out['offset_rad'][k] = r.offset_rad
+        out['valid'][k] = valid
+        if valid:
+            out['offset_rad'][k] = off_true
         if machine is not None:
             e = offset_from_differences(diff[0], sigma_cal)
-            po = machine.step(tk, QpdSample(tk, s, tuple(e), valid=bool(r.valid) or k == 0))
+            po = machine.step(tk, QpdSample(tk, s, tuple(e), valid=valid or k == 0))
             offsets[k] = po.offset_rad
             out['state'][k] = int(po.state)
         cmd_off = offsets[k - d] if (machine is not None and k >= d) else (
@@ -214,12 +325,12 @@ def acquisition_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: i
     period = settings.full_pattern.period_s
     t = np.arange(int(round(period * sim.rate_hz)) + 1) / sim.rate_hz
     times = {True: np.full(n_trials, np.inf), False: np.full(n_trials, np.inf)}
-    axis = fsm_axis = FsmChainConfig().axis_matrix
+    plant = as_built_plant()
     for i in range(n_trials):
         w, wd = drift.omega(t, i)
         q_true = integrate_attitude(t, w, IDENTITY, wd)
         q_est = _estimate(sim, t, q_true, np.random.default_rng([seed, i, 1]))
-        b_lab = fsm_axis.T @ los_fsm(beacon[i])
+        b_lab = beacon_at_offset(plant, beacon[i])
         for ff in (True, False):
             res = run_loop(sim, t, q_true, q_est, b_lab, settings, compensate=ff,
                            rng=np.random.default_rng([seed, i, 2, int(ff)]),
@@ -230,7 +341,6 @@ def acquisition_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: i
                 times[ff][i] = hit[0] - t[0]
         if progress is not None:
             progress(i)
-    del axis
     out = {'fou_deg': fou_deg, 'pattern': pattern, 'period_s': period, 'n_trials': n_trials}
     for ff, key in ((True, 'ff'), (False, 'no_ff')):
         tt = times[ff]
@@ -272,7 +382,7 @@ def tracking_runs(sim: PatSimConfig, n_runs: int, duration_s: float = 20.0, seed
     # the block and what follows until the link is back are scored separately
     cols = {(ff, loop): [] for ff in (True, False) for loop in (True, False)}
     reacq, losses, track_min = [], 0, 0.0
-    b_lab = FsmChainConfig().axis_matrix.T @ np.array([0.0, 0.0, 1.0])
+    b_lab = rest_beacon_lab(as_built_plant())
     keep = None
     for i in range(n_runs):
         man = HilManoeuvre(duration_s=duration_s, seed=seed + 7 + i)
