@@ -18,6 +18,7 @@ NODES = [
     'fsm_commander = lct_ff.nodes.fsm_commander:main',
     'live_bridge = lct_ff.nodes.live_bridge:main',
     'optical_head = lct_ff.nodes.optical_head:main',
+    'pat = lct_ff.nodes.pat:main',
 ]
 
 setup(

@@ -137,6 +137,9 @@ class Topics:
     TARGET = 'lct/target_attitude'
     FSM_COMMAND = 'fsm/command'
     FSM_DAC = 'fsm/dac'
+    PAT_OFFSET = 'pat/offset'
+    PAT_STATE = 'pat/state'
+    QPD_SIGNALS = 'optical/qpd_signals'
     DIAGNOSTICS = '/diagnostics'
 
 

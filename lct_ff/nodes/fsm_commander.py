@@ -124,6 +124,13 @@ PARAMS = [
           min_value=1e-4, max_value=10.0),
     Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
           read_only=True),
+    Param('offset_source', 'pattern', 'What is summed with the compensation (Fig 2): pattern '
+          '(this node\'s own search pattern, or none) or pat (the latest pat/offset of the PAT '
+          'node: its search pattern or tracking output; held when none arrives).',
+          choices=('pattern', 'pat'), read_only=True),
+    Param('pat_offset_timeout_s', 0.1, 'WARN when the latest pat/offset is older than this '
+          '(s, host clock); the offset is held, never extrapolated.', min_value=1e-3,
+          max_value=3600.0),
     Param('frame_id', 'fsm', 'Frame id of /fsm/command and /fsm/dac.', read_only=True),
 ] + input_params({'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
                   'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference '
@@ -146,6 +153,9 @@ def _validate(values: dict) -> None:
     _pattern(values)
     as_quaternion(values['target_attitude'], 'parameter target_attitude',
                   tol=convert.WIRE_UNIT_NORM_TOL)
+    if values['offset_source'] == 'pat' and values['pattern'] != 'none':
+        raise LctFfError(f"offset_source 'pat' takes the PAT node's offset in the pattern's "
+                         f"place: parameter 'pattern' must be 'none', got {values['pattern']!r}")
     if values['output'] not in OUTPUTS:
         raise LctFfError(f"parameter 'output' = {values['output']!r} is not one of "
                          f'{", ".join(sorted(OUTPUTS))}')
@@ -198,6 +208,15 @@ class FsmCommanderNode(LctNode):
                                  CONTROL_QOS, raw=True)
         self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target,
                                  TARGET_SUB_QOS)
+        # Fig 2's other input: the PAT node's offset (search pattern or tracking output)
+        self.pat_offset = None
+        self.pat_state = -1
+        self.pat_offset_rx_ns: int | None = None
+        self.n_pat_offsets = 0
+        if self.params['offset_source'] == 'pat':
+            (self.pat_gate,) = make_gates(self, 1)
+            self.create_subscription(Vector3Stamped, Topics.PAT_OFFSET, self.on_pat_offset,
+                                     STREAM_QOS, raw=True)
 
     def _target_from_params(self) -> np.ndarray:
         q = np.asarray(self.params['target_attitude'], float)
@@ -223,6 +242,20 @@ class FsmCommanderNode(LctNode):
         self.q_target = got[1]
         self.target_source = 'topic'
 
+    def on_pat_offset(self, msg: bytes) -> None:
+        got = accept_input(self.diag, self.pat_gate, msg, convert.vector3_from_msg,
+                           'PAT offset', 'pat_offset', Topics.PAT_OFFSET)
+        if got is None:
+            return
+        _, v = got
+        if not (math.isfinite(v[0]) and math.isfinite(v[1])):
+            self.diag.reject('pat_offset_non_finite', f'non-finite PAT offset {v[:2]}')
+            return
+        self.pat_offset = (float(v[0]), float(v[1]))
+        self.pat_state = int(v[2]) if math.isfinite(v[2]) else -1
+        self.pat_offset_rx_ns = time.monotonic_ns()
+        self.n_pat_offsets += 1
+
     def on_attitude(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gate, msg, convert.quaternion_from_msg,
                            'LCT attitude', 'attitude', Topics.LCT_ATTITUDE,
@@ -230,7 +263,12 @@ class FsmCommanderNode(LctNode):
         if got is None:
             return
         t_ns, q = got
-        cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
+        if self.params['offset_source'] == 'pat':
+            # the latest PAT offset (zero until the first): Fig 2's summing junction
+            cmd = self.ff.step(self.time.s(t_ns), q, self.q_target,
+                               offset_rad=self.pat_offset or (0.0, 0.0))
+        else:
+            cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
         now_ns = self.send_clock_ns()
         fresh = self.stale.check(t_ns, now_ns) if self.stale_rule else True
@@ -276,8 +314,16 @@ class FsmCommanderNode(LctNode):
         values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
         if not self.get_parameter('use_sim_time').value:
             values.update(self.latency.summary())
+        if self.params['offset_source'] == 'pat':
+            age = ((time.monotonic_ns() - self.pat_offset_rx_ns) * 1e-9
+                   if self.pat_offset_rx_ns is not None else math.inf)
+            values.update({'pat/offsets': self.n_pat_offsets, 'pat/state': self.pat_state,
+                           'pat/offset_age_s': round(age, 4) if math.isfinite(age) else -1.0})
         if self.ff.n_steps == 0:
             return WARN, 'waiting for /lct/attitude', values
+        if self.params['offset_source'] == 'pat' and age > self.params['pat_offset_timeout_s']:
+            return WARN, (f'no pat/offset for {age:.3f} s: the last offset is held' if
+                          math.isfinite(age) else 'no pat/offset yet: offset zero'), values
         if self.last_withheld_ns is not None and \
                 (time.time_ns() - self.last_withheld_ns) < STALE_WARN_S * 1e9:
             return WARN, (f'{self.stale.n_withheld} stale commands withheld (older than '

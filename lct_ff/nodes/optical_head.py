@@ -9,7 +9,16 @@ the gyro grid ``epoch + k / rate_hz`` (the stamps of the gyro samples in simulat
 - ``optical/qpd`` (Vector3Stamped, frame ``qpd``): x the normalised sum signal, y the in-FOV
   flag (1.0 when the sum is at or above ``tracking_threshold``, else 0.0), z the status (0 ok,
   1 no FSM command yet, 2 the last FSM command is older than ``fsm_timeout_s``): a missing
-  input is reported and never counted as in FOV.
+  input is reported and never counted as in FOV;
+- ``optical/qpd_signals`` (Vector3Stamped, frame ``qpd``): what the tracking sensor gives, x, y
+  the normalised quadrant differences ``(A + D − B − C)/Σ``, ``(A + B − C − D)/Σ`` (0 when
+  the sum is not positive or the reading is invalid), z the sum ``Σ`` (the same number as
+  ``optical/qpd``'s x); the quadrants are a Gaussian spot of ``spot_sigma_deg`` with the sum
+  noise split over them (:func:`lct_ff.sim.qpd.qpd_readout`).
+
+A blocked beacon (a fault for the PAT tests and ``lct-ff bench --pat``): ``block_windows_s``
+(pairs ``[start, end, ...]`` in seconds from the epoch) or ``beacon_blocked: true`` at run time;
+a blocked reading has no light (sum = noise only).
 
 All the mathematics is :class:`lct_ff.sim.optical_head.OpticalHeadStream` (DAC → Eq 18
 inverse → second-order mirror → exact fold-mirror optics → spot against the lab-fixed beacon →
@@ -49,6 +58,7 @@ from lct_ff.sim.optical_head import (
     OpticalHeadConfig,
     OpticalHeadStream,
 )
+from lct_ff.sim.qpd import qpd_readout
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 from lct_ff.sim.streams import TruthStream
 
@@ -56,6 +66,7 @@ SPOT_TOPIC = 'optical/spot_offset'
 #: grid points per timer tick
 TICKS_EVERY = 10
 QPD_TOPIC = 'optical/qpd'
+SIGNALS_TOPIC = 'optical/qpd_signals'
 
 _CHAIN = FsmChainConfig().to_params()
 _HEAD = OpticalHeadConfig()
@@ -117,6 +128,12 @@ PARAMS = [
           'fsm_commander).', length=4, read_only=True),
     Param('frame_id', 'qpd', 'Frame id of optical/spot_offset and optical/qpd.',
           read_only=True),
+    Param('spot_sigma_deg', 0.01, 'Angular width of the spot on the QPD quadrants (deg, '
+          'ex-aperture): sets the normalised differences of optical/qpd_signals.',
+          min_value=1e-7, max_value=5.0, read_only=True),
+    Param('block_windows_s', [0.0, 0.0], 'Beacon blocked over [start, end) pairs (s from the '
+          'epoch), flat list; [0, 0] = never.', read_only=True),
+    Param('beacon_blocked', False, 'Block the beacon now (a fault injected at run time).'),
 ]
 
 
@@ -129,8 +146,22 @@ def head_config(values: dict) -> OpticalHeadConfig:
     return OpticalHeadConfig.from_params({k: values[k] for k in HEAD_KEYS}, fsm)
 
 
+def block_windows(values: dict) -> np.ndarray:
+    """The ``block_windows_s`` pairs as an (M, 2) array (LctFfError naming a bad one)."""
+    w = np.asarray(values['block_windows_s'], float)
+    if w.size % 2 or not np.all(np.isfinite(w)):
+        raise LctFfError(f"parameter 'block_windows_s' must be [start, end] pairs of finite "
+                         f"seconds, got {list(values['block_windows_s'])!r}")
+    w = w.reshape(-1, 2)
+    if np.any(w[:, 1] < w[:, 0]):
+        raise LctFfError(f"parameter 'block_windows_s': a window ends before it starts: "
+                         f'{w[w[:, 1] < w[:, 0]].tolist()}')
+    return w[w[:, 1] > w[:, 0]]
+
+
 def _validate(values: dict) -> None:
     head_config(values)
+    block_windows(values)
     scenario_motion(values['scenario'], values['scenario_file'])
     frame_param_check('frame_id', values['frame_id'])
 
@@ -165,8 +196,14 @@ class OpticalHeadNode(EpochSource, LctNode):
         frame = self.params['frame_id']
         self.pub_spot = self.create_publisher(Vector3Stamped, SPOT_TOPIC, STREAM_QOS)
         self.pub_qpd = self.create_publisher(Vector3Stamped, QPD_TOPIC, STREAM_QOS)
+        self.pub_sig = self.create_publisher(Vector3Stamped, SIGNALS_TOPIC, STREAM_QOS)
         self.w_spot = convert.Vector3StampedWriter(frame)
         self.w_qpd = convert.Vector3StampedWriter(frame)
+        self.w_sig = convert.Vector3StampedWriter(frame)
+        self.head_cfg = head_config(self.params.values)
+        self.blocks_ns = block_windows(self.params.values)
+        self.spot_sigma = math.radians(self.params['spot_sigma_deg'])
+        self.n_blocked = 0
         self.diag = Diagnostics(self, self._status)
         self.n_read = self.n_in_fov = 0
         self.n_no_fsm = self.n_fsm_stale = self.n_rejected = 0
@@ -205,14 +242,31 @@ class OpticalHeadNode(EpochSource, LctNode):
         now = self.now_ns()
         if not self.backend_ready(now):
             return
-        for _, t_ns, r, status in self.backend.poll(now):
+        got = self.backend.poll(now)
+        if not got:
+            return
+        ks = np.array([k for k, _, _, _ in got], np.int64)
+        t_all = np.array([t for _, t, _, _ in got], np.int64)
+        rel_s = (t_all - self.backend.epoch_ns) * 1e-9
+        blocked = np.full(ks.size, bool(self.params['beacon_blocked']))
+        for a, b in self.blocks_ns:
+            blocked |= (rel_s >= a) & (rel_s < b)
+        ro = qpd_readout(np.array([r.offset_rad for _, _, r, _ in got]),
+                         np.array([r.residual_rad for _, _, r, _ in got]),
+                         np.array([r.valid for _, _, r, _ in got]), blocked, ks,
+                         self.head_cfg, self.params['seed'], self.spot_sigma)
+        for i, (_, t_ns, r, status) in enumerate(got):
+            in_fov = bool(ro['in_fov'][i])
             self.pub_spot.publish(self.w_spot.fill(
                 t_ns, (r.offset_rad[0], r.offset_rad[1], r.residual_rad)))
             self.pub_qpd.publish(self.w_qpd.fill(
-                t_ns, (r.sum_signal, 1.0 if r.in_fov else 0.0, float(status))))
+                t_ns, (float(ro['sum'][i]), 1.0 if in_fov else 0.0, float(status))))
+            self.pub_sig.publish(self.w_sig.fill(
+                t_ns, (float(ro['diff'][i, 0]), float(ro['diff'][i, 1]), float(ro['sum'][i]))))
             self.diag.count(QPD_TOPIC, t_ns)
             self.n_read += 1
-            self.n_in_fov += bool(r.in_fov)
+            self.n_in_fov += in_fov
+            self.n_blocked += bool(blocked[i])
             self.n_no_fsm += status == STATUS_NO_FSM
             self.n_fsm_stale += status == STATUS_FSM_STALE
             if r.valid:
@@ -226,7 +280,7 @@ class OpticalHeadNode(EpochSource, LctNode):
                   'residual_rms_urad': (math.sqrt(self.sum_sq / self.n_valid) * 1e6
                                         if self.n_valid else float('nan')),
                   'missing_fsm/none_yet': self.n_no_fsm, 'missing_fsm/stale': self.n_fsm_stale,
-                  'rejected_dac': self.n_rejected}
+                  'rejected_dac': self.n_rejected, 'beacon_blocked_readings': self.n_blocked}
         if self.backend is None:
             return WARN, 'waiting for the epoch (or the first /clock)', values
         if self.last_status == STATUS_FSM_STALE:
