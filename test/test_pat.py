@@ -266,3 +266,59 @@ def test_default_loop_is_the_design_for_the_default_mirror():
     assert s.kp == d.kp and s.ki_per_s == pytest.approx(d.ki_per_s, rel=0.05)
     md = check_loop(d)
     assert md.phase_margin_deg >= 50.0 and md.gain_margin_db >= 6.0
+
+
+def test_jump_filter_leaves_out_knowledge_steps_only_while_engaged():
+    from lct_ff.core.pat import JumpFilterSettings, KnowledgeJumpFilter
+    t = np.arange(0, 5.0, 0.005)
+    ramp = np.stack([1e-4 * t, -5e-5 * t], -1)             # body motion: 20 µrad/s
+    steps = np.zeros_like(ramp)
+    for k, t_jump in enumerate((1.0, 2.0, 3.0, 4.0)):
+        steps[t >= t_jump] += np.array([3e-4, -2e-4]) * (-1) ** k
+    err = ramp + steps
+    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6))
+    out = np.array([f.filter(x, e, True) for x, e in zip(t, err)])
+    assert f.n_jumps == 4
+    # the motion goes through, the steps do not (no leak here): the output is the ramp, less
+    # the one sample of motion inside each step
+    n_before = np.searchsorted([1.0, 2.0, 3.0, 4.0], t + 1e-9, side='right')[:, None]
+    np.testing.assert_allclose(out, ramp - n_before * np.array([1e-4, -5e-5]) * 0.005,
+                               atol=1e-9)       # the 1e6 s leak: < 1e-9 over 5 s
+    # not engaged: the absolute error, untouched
+    g = KnowledgeJumpFilter()
+    out = np.array([g.filter(x, e, False) for x, e in zip(t, err)])
+    np.testing.assert_array_equal(out, err)
+    assert g.n_jumps == 0
+    # the leak: an absorbed step decays with leak_s (to e^-1 after leak_s)
+    h = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=2.0))
+    h.filter(0.0, np.zeros(2), True)
+    h.filter(0.005, np.array([1e-3, 0.0]), True)
+    got = h.filter(2.005, np.array([1e-3, 0.0]), False)
+    assert got[0] == pytest.approx(1e-3 - 1e-3 * math.exp(-1.0), rel=1e-9)
+
+
+@pytest.mark.parametrize('kw, match', [(dict(jump_rad=0.0), 'jump_rad'),
+                                       (dict(leak_s=-1.0), 'leak_s')])
+def test_bad_jump_filter_settings(kw, match):
+    from lct_ff.core.pat import JumpFilterSettings
+    with pytest.raises(LctFfError, match=match):
+        JumpFilterSettings(**kw)
+
+
+def test_feed_forward_takes_the_offset_and_the_error_filter():
+    from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
+    from lct_ff.core.quaternion import quat_from_rotvec
+    q = quat_from_rotvec(np.array([0.0, 2e-3, -1e-3]))
+    a = FsmFeedForward(FsmChainConfig()).step(0.0, q, [0, 0, 0, 1.0])
+    b = FsmFeedForward(FsmChainConfig()).step(0.0, q, [0, 0, 0, 1.0], offset_rad=(1e-4, 0.0))
+    c = FsmFeedForward(FsmChainConfig()).step(0.0, q, [0, 0, 0, 1.0], offset_rad=(1e-4, 0.0),
+                                              error_filter=lambda e: np.zeros(2))
+    np.testing.assert_allclose(b.theta_optical_requested_rad,
+                               a.theta_optical_requested_rad + [1e-4, 0.0], atol=1e-15)
+    # the filter changes what is compensated, not the reported error
+    np.testing.assert_allclose(c.theta_optical_requested_rad, [1e-4, 0.0], atol=1e-15)
+    np.testing.assert_array_equal(c.theta_error_rad, a.theta_error_rad)
+    # a NaN offset counts as zero, a NaN filter output as no filter
+    d = FsmFeedForward(FsmChainConfig()).step(0.0, q, [0, 0, 0, 1.0], offset_rad=(np.nan, 0),
+                                              error_filter=lambda e: e * np.nan)
+    np.testing.assert_array_equal(d.theta_optical_requested_rad, a.theta_optical_requested_rad)

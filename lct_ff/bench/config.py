@@ -15,8 +15,8 @@ import yaml
 from lct_ff.env import CHECKOUT_DIR, apply_safe_defaults
 from lct_ff.errors import LctFfError
 
-__all__ = ['CHAIN', 'GRAPH', 'GRAPH_ENDPOINTS', 'RECORDER', 'SOURCES', 'STREAMS', 'NodeSpec',
-           'config_dir', 'merged_parameters', 'read_ros_yaml', 'reference_rate_for',
+__all__ = ['CHAIN', 'GRAPH', 'GRAPH_ENDPOINTS', 'PAT', 'RECORDER', 'SOURCES', 'STREAMS',
+           'NodeSpec', 'config_dir', 'merged_parameters', 'read_ros_yaml', 'reference_rate_for',
            'write_ros_yaml']
 
 
@@ -76,6 +76,7 @@ STREAMS = {
     '/gyro/bias': ('adcs_source', 'adcs_rate_hz'),
     '/optical/spot_offset': ('gyro_driver', 'rate_hz'),
     '/optical/qpd': ('gyro_driver', 'rate_hz'),
+    '/pat/offset': ('gyro_driver', 'rate_hz'),
 }
 #: the nodes that take the common epoch
 SOURCES = ('adcs_source', 'gyro_driver', 'optical_head')
@@ -90,7 +91,11 @@ GRAPH_ENDPOINTS = {
 NODE_ENDPOINTS = {
     'optical_head': {'/fsm/dac': (1, 1), '/optical/spot_offset': (1, 0),
                      '/optical/qpd': (1, 0)},
+    # the PAT node (lct-ff bench --pat): its offset to fsm_commander (offset_source: pat)
+    'pat': {'/pat/offset': (1, 1)},
 }
+#: the PAT node, added to the graph by ``lct-ff bench --pat``
+PAT = NodeSpec('pat', 'lct_ff.nodes.pat', 'PatNode', ('pat.yaml',))
 
 
 def graph_endpoints(names) -> dict:

@@ -33,7 +33,8 @@ class Monitor:
                  '/lct/attitude': QuaternionStamped, '/gyro/rate_raw': Vector3Stamped,
                  '/gyro/rate': Vector3Stamped, '/fsm/command': Vector3Stamped,
                  '/fsm/dac': Vector3Stamped, '/gyro/bias': Vector3Stamped,
-                 '/optical/spot_offset': Vector3Stamped, '/optical/qpd': Vector3Stamped}
+                 '/optical/spot_offset': Vector3Stamped, '/optical/qpd': Vector3Stamped,
+                 '/pat/offset': Vector3Stamped}
         if topics is not None:
             unknown = set(topics) - set(types)
             if unknown:

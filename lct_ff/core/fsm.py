@@ -732,12 +732,16 @@ class FsmFeedForward:
         off = off.reshape(-1, 2)[0]
         return off if np.all(np.isfinite(off)) else np.zeros(2)
 
-    def step(self, t_s: float, q_lct, q_target, offset_rad=None) -> FsmCommand:
+    def step(self, t_s: float, q_lct, q_target, offset_rad=None,
+             error_filter=None) -> FsmCommand:
         """One command at time ``t_s`` (s) from the LCT attitude and the target attitude.
 
         ``offset_rad`` (2,), when given, takes the place of the pattern in the Fig 2 sum: the
         offset of a PAT controller (:mod:`lct_ff.core.pat`: the search pattern around its
         centre, or the tracking controller's output). A non-finite offset counts as zero.
+        ``error_filter(err) -> err`` (2,), when given, changes the pointing error the
+        compensation uses (:class:`lct_ff.core.pat.KnowledgeJumpFilter` while tracking);
+        ``theta_error_rad`` stays the chain's error.
         """
         flags = Limit.NONE
         try:
@@ -763,8 +767,13 @@ class FsmFeedForward:
                 pattern = np.zeros(2)
         else:
             pattern = self._pattern(t) if time_ok else np.zeros(2)
+        comp = err
+        if error_filter is not None and self.compensate:
+            f = np.asarray(error_filter(np.array(err, float)), float).reshape(-1)
+            if f.shape == (2,) and np.all(np.isfinite(f)):
+                comp = (float(f[0]), float(f[1]))
         # Fig 2: pattern + compensation (= pattern − error)
-        req = ((pattern[0] - err[0], pattern[1] - err[1]) if self.compensate
+        req = ((pattern[0] - comp[0], pattern[1] - comp[1]) if self.compensate
                else (float(pattern[0]), float(pattern[1])))
         mx, my, f_mech = fast_optical_exa_to_mech(req[0], req[1], self.config)
         flags |= Limit(f_mech)

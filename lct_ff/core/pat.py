@@ -655,3 +655,66 @@ class PatMachine:
                 'losses': self.n_losses, 'stale_events': self.n_stale,
                 'saturated': self.controller.n_saturated,
                 'controller_updates': self.controller.n_updates}
+
+
+# --------------------------------------------------------------------------------------------
+# the feed-forward while tracking: the knowledge resets' steps left out
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class JumpFilterSettings:
+    """Settings of :class:`KnowledgeJumpFilter` (frozen, validated).
+
+    Parameters
+    ----------
+    jump_rad : float
+        A per-sample change of the pointing error larger than this (rad, FSM x/y norm) is a
+        knowledge reset, not motion (> 0). 100 µrad is 1.1 deg/s at 200 Hz, ten times the
+        worst-case body rate, and ~6 σ of the gyro noise's per-sample increment.
+    leak_s : float
+        The absorbed steps decay with this time constant (s, > 0): the tracking loop follows
+        the slow ramp, and the mirror range is never used up by accumulated steps.
+    """
+
+    jump_rad: float = 1e-4
+    leak_s: float = 10.0
+
+    def __post_init__(self):
+        for name in ('jump_rad', 'leak_s'):
+            object.__setattr__(self, name, finite_float(name, getattr(self, name),
+                                                        positive=True))
+
+
+class KnowledgeJumpFilter:
+    """The pointing error the feed-forward compensates while the tracking loop is closed.
+
+    The attitude estimate jumps at every ADCS update (the knowledge error since the last one
+    is corrected at once). The body did not move: while the QPD loop holds the beacon, such a
+    step sent to the mirror only kicks the spot (by up to the knowledge error, as large as
+    the FOV), which the loop must then pull back. ``filter(t, err, engaged)`` returns
+    ``err − bias``: while ``engaged`` (``acquired``/``track``) a per-sample change beyond
+    ``jump_rad`` is added to ``bias`` (not commanded); the bias decays with ``leak_s``
+    always, so after the loop lets go the absolute feed-forward returns smoothly. Counted in
+    ``n_jumps``.
+    """
+
+    def __init__(self, settings: JumpFilterSettings | None = None):
+        self.s = settings or JumpFilterSettings()
+        self.bias = np.zeros(2)
+        self.prev: np.ndarray | None = None
+        self.t_prev: float | None = None
+        self.n_jumps = 0
+
+    def filter(self, t_s: float, err_rad, engaged: bool) -> np.ndarray:
+        e = np.asarray(err_rad, float)
+        if e.shape != (2,) or not np.all(np.isfinite(e)):
+            return e
+        if self.t_prev is not None and t_s > self.t_prev:
+            self.bias = self.bias * math.exp(-(t_s - self.t_prev) / self.s.leak_s)
+        if self.prev is not None and engaged:
+            d = e - self.prev
+            if math.hypot(d[0], d[1]) > self.s.jump_rad:
+                self.bias = self.bias + d
+                self.n_jumps += 1
+        self.prev = e.copy()
+        self.t_prev = t_s
+        return e - self.bias

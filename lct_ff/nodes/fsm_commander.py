@@ -35,6 +35,7 @@ from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 
 from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
+from lct_ff.core.pat import JumpFilterSettings, KnowledgeJumpFilter
 from lct_ff.core.patterns import pattern_from_params
 from lct_ff.core.quaternion import as_quaternion
 from lct_ff.core.staleness import DEFAULT_MAX_COMMAND_AGE_S, StaleCommandGuard, StalePolicy
@@ -128,6 +129,14 @@ PARAMS = [
           '(this node\'s own search pattern, or none) or pat (the latest pat/offset of the PAT '
           'node: its search pattern or tracking output; held when none arrives).',
           choices=('pattern', 'pat'), read_only=True),
+    Param('ff_jump_filter', True, 'With offset_source pat, while the PAT node reports '
+          'acquired/track: leave the attitude knowledge resets\' steps out of the compensation '
+          '(lct_ff.core.pat.KnowledgeJumpFilter; the QPD loop holds the beacon, the body did '
+          'not move).', read_only=True),
+    Param('ff_jump_rad', 1e-4, 'A per-sample change of the pointing error beyond this (rad) '
+          'is a knowledge reset.', min_value=1e-7, max_value=0.1, read_only=True),
+    Param('ff_jump_leak_s', 10.0, 'The steps left out decay with this time constant (s).',
+          min_value=1e-3, max_value=1e5, read_only=True),
     Param('pat_offset_timeout_s', 0.1, 'WARN when the latest pat/offset is older than this '
           '(s, host clock); the offset is held, never extrapolated.', min_value=1e-3,
           max_value=3600.0),
@@ -213,7 +222,11 @@ class FsmCommanderNode(LctNode):
         self.pat_state = -1
         self.pat_offset_rx_ns: int | None = None
         self.n_pat_offsets = 0
+        self.jump_filter = None
         if self.params['offset_source'] == 'pat':
+            if self.params['ff_jump_filter']:
+                self.jump_filter = KnowledgeJumpFilter(JumpFilterSettings(
+                    self.params['ff_jump_rad'], self.params['ff_jump_leak_s']))
             (self.pat_gate,) = make_gates(self, 1)
             self.create_subscription(Vector3Stamped, Topics.PAT_OFFSET, self.on_pat_offset,
                                      STREAM_QOS, raw=True)
@@ -265,8 +278,15 @@ class FsmCommanderNode(LctNode):
         t_ns, q = got
         if self.params['offset_source'] == 'pat':
             # the latest PAT offset (zero until the first): Fig 2's summing junction
-            cmd = self.ff.step(self.time.s(t_ns), q, self.q_target,
-                               offset_rad=self.pat_offset or (0.0, 0.0))
+            t_s = self.time.s(t_ns)
+            efilt = None
+            if self.jump_filter is not None:
+                engaged = self.pat_state in (1, 2)          # acquired, track
+
+                def efilt(e, t_s=t_s, engaged=engaged):
+                    return self.jump_filter.filter(t_s, e, engaged)
+            cmd = self.ff.step(t_s, q, self.q_target, offset_rad=self.pat_offset or (0.0, 0.0),
+                               error_filter=efilt)
         else:
             cmd = self.ff.step(self.time.s(t_ns), q, self.q_target)
         mech, dac = cmd.theta_mech_rad, cmd.dac
@@ -318,6 +338,8 @@ class FsmCommanderNode(LctNode):
             age = ((time.monotonic_ns() - self.pat_offset_rx_ns) * 1e-9
                    if self.pat_offset_rx_ns is not None else math.inf)
             values.update({'pat/offsets': self.n_pat_offsets, 'pat/state': self.pat_state,
+                           'pat/knowledge_steps_left_out': (self.jump_filter.n_jumps if
+                                                            self.jump_filter else 0),
                            'pat/offset_age_s': round(age, 4) if math.isfinite(age) else -1.0})
         if self.ff.n_steps == 0:
             return WARN, 'waiting for /lct/attitude', values

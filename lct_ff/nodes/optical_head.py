@@ -134,6 +134,9 @@ PARAMS = [
     Param('block_windows_s', [0.0, 0.0], 'Beacon blocked over [start, end) pairs (s from the '
           'epoch), flat list; [0, 0] = never.', read_only=True),
     Param('beacon_blocked', False, 'Block the beacon now (a fault injected at run time).'),
+    Param('ticks_every', TICKS_EVERY, 'Grid points read per timer tick: 10 saves wake-ups; 1 '
+          'hands each reading on as soon as it is due (a tracking loop closes through it).',
+          min_value=1, max_value=100, read_only=True),
 ]
 
 
@@ -213,7 +216,7 @@ class OpticalHeadNode(EpochSource, LctNode):
         # the ticker runs at a tenth of the reading rate: each tick reads the ~10 grid points
         # that became due (readings are made eval_delay_s behind, so the tick phase does not
         # change them), a tenth of the wake-ups
-        self.period_ns = TICKS_EVERY * round(1e9 / self.params['rate_hz'])
+        self.period_ns = self.params['ticks_every'] * round(1e9 / self.params['rate_hz'])
         self.create_subscription(Vector3Stamped, 'fsm/dac', self.on_dac, STREAM_QOS, raw=True)
         self.init_epoch()
 

@@ -76,6 +76,9 @@ class AcquisitionTrials:
         Length of the rate blend at the start of a gap (s), < the gap.
     axis_map : 9 ints
         Eq 10 axis map (the fsm_commander's), row-major.
+    track_s : float
+        Time added to each window after its pattern periods (s, >= 0): the link tracks there
+        (``lct-ff bench --pat``); 0 for the acquisition windows of ``--acquire``.
     """
 
     n_trials: int
@@ -90,6 +93,7 @@ class AcquisitionTrials:
     align_hz: float = 1.0
     blend_s: float = 0.2
     axis_map: tuple = tuple(int(v) for v in np.asarray(PAPER_AXIS_MAP).ravel())
+    track_s: float = 0.0
 
     def __post_init__(self):
         n = self.n_trials
@@ -105,6 +109,9 @@ class AcquisitionTrials:
         if not (isinstance(self.lead_s, (int, float)) and math.isfinite(self.lead_s)
                 and self.lead_s >= 0):
             raise LctFfError(f'lead_s must be a finite number >= 0, got {self.lead_s!r}')
+        if not (isinstance(self.track_s, (int, float)) and math.isfinite(self.track_s)
+                and 0 <= self.track_s <= 3600):
+            raise LctFfError(f'track_s must be within [0, 3600] s, got {self.track_s!r}')
         if self.blend_s >= self.min_gap_s / 2:
             raise LctFfError(f'blend_s ({self.blend_s:g}) must be shorter than half the gap '
                              f'({self.min_gap_s:g} s)')
@@ -145,8 +152,8 @@ class AcquisitionTrials:
     # ------------------------------------------------------------------ schedule
     @property
     def window_s(self) -> float:
-        """Length of a scored window (s): ``trial_periods`` pattern periods."""
-        return self.trial_periods * self.period_s
+        """Length of a scored window (s): ``trial_periods`` pattern periods (+ ``track_s``)."""
+        return self.trial_periods * self.period_s + float(self.track_s)
 
     @property
     def spacing_s(self) -> float:
@@ -251,7 +258,7 @@ class AcquisitionTrials:
                 'drift_model': self.drift_model, 'trial_periods': self.trial_periods,
                 'rate_hz': self.rate_hz, 'lead_s': self.lead_s, 'min_gap_s': self.min_gap_s,
                 'align_hz': self.align_hz, 'blend_s': self.blend_s,
-                'axis_map': list(self.axis_map)}
+                'axis_map': list(self.axis_map), 'track_s': float(self.track_s)}
 
 
 # --------------------------------------------------------------------------------------------

@@ -45,7 +45,15 @@ import math
 import numpy as np
 
 from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
-from lct_ff.core.pat import PatMachine, PatSettings, PatState, QpdSample, design_pi
+from lct_ff.core.pat import (
+    JumpFilterSettings,
+    KnowledgeJumpFilter,
+    PatMachine,
+    PatSettings,
+    PatState,
+    QpdSample,
+    design_pi,
+)
 from lct_ff.core.qpd import normalised_differences, offset_from_differences
 from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
@@ -68,8 +76,8 @@ from lct_ff.sim.plant import (
 from lct_ff.sim.qpd import SPOT_SIGMA_FOV_FRACTION, quadrant_signals
 from lct_ff.sim.truth import integrate_attitude
 
-__all__ = ['PatSimConfig', 'acquisition_trials', 'default_pat_settings', 'run_loop',
-           'tracking_runs']
+__all__ = ['PatSimConfig', 'acquisition_trials', 'aggregate', 'default_pat_settings',
+           'pat_trials', 'run_loop', 'score_trial', 'tracking_runs']
 
 
 @dataclass(frozen=True)
@@ -84,6 +92,9 @@ class PatSimConfig:
     command_delay: int = 2
     dac_latency_s: float = 0.001
     knowledge: str = 'arw'
+    #: the feed-forward leaves out the knowledge resets' steps while tracking (None: Fig 2
+    #: as printed, the absolute feed-forward always)
+    jump_filter: JumpFilterSettings | None = JumpFilterSettings()
     adcs_rate_hz: float = 1.0
     adcs_sigma_deg: float = 0.001
     gyro_arw_deg_rt_s: float = 0.02
@@ -260,6 +271,8 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
            'state': np.full(n, -1, np.int8), 'pat_offset_rad': np.zeros((n, 2)),
            'valid': np.zeros(n, bool)}
     offsets = np.zeros((n, 2))
+    states = np.full(n, -1, int)
+    jf = KnowledgeJumpFilter(sim.jump_filter) if sim.jump_filter is not None else None
     d = sim.command_delay
     last = n
     for k in range(n):
@@ -279,11 +292,20 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
             e = offset_from_differences(diff[0], sigma_cal)
             po = machine.step(tk, QpdSample(tk, s, tuple(e), valid=valid or k == 0))
             offsets[k] = po.offset_rad
+            states[k] = int(po.state)
             out['state'][k] = int(po.state)
         cmd_off = offsets[k - d] if (machine is not None and k >= d) else (
             offsets[0] if machine is not None else np.zeros(2))
         out['pat_offset_rad'][k] = cmd_off
-        cmd = ff.step(tk, q_est[k], IDENTITY, offset_rad=cmd_off)
+        # the commander knows the state that came with the offset it uses
+        st_cmd = states[k - d] if (machine is not None and k >= d) else -1
+        efilt = None
+        if jf is not None and machine is not None:
+            engaged = st_cmd in (int(PatState.ACQUIRED), int(PatState.TRACK))
+
+            def efilt(e, tk=tk, engaged=engaged):
+                return jf.filter(tk, e, engaged)
+        cmd = ff.step(tk, q_est[k], IDENTITY, offset_rad=cmd_off, error_filter=efilt)
         head.apply_dac(tk + sim.dac_latency_s, cmd.dac)
         if stop_when is not None and machine is not None and stop_when(k, machine):
             last = k + 1
@@ -294,6 +316,7 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
     out['in_fov'] = out['valid'] & (out['sum'] >= sim.in_fov_threshold)
     out['machine'] = machine
     out['ff_saturated'] = ff.n_saturated
+    out['ff_jumps_left_out'] = jf.n_jumps if jf is not None else 0
     return out
 
 
@@ -446,3 +469,129 @@ def tracking_runs(sim: PatSimConfig, n_runs: int, duration_s: float = 20.0, seed
 
 def replace_settings(settings: PatSettings, **kw) -> PatSettings:
     return replace(settings, **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# trials with tracking and a block: one scoring for the live graph and its offline twin
+# --------------------------------------------------------------------------------------------
+def score_trial(t_rel_s, state, residual_rad, in_fov, period_s: float, block_s=None,
+                loss_guard_s: float = 0.5) -> dict:
+    """The figures of one trial from its per-reading series (time from the window start).
+
+    ``state`` the PAT state per reading (-1: no reading), ``residual_rad`` the true spot
+    offset's magnitude, ``in_fov`` the sum at or above the in-FOV threshold. ``block_s``
+    ``(start, end)`` of the beacon block (s from the window start) or None.
+
+    - ``acquisition_time_s``: the first reading in ``acquired`` (inf when none within one
+      pattern period);
+    - track figures over the readings in ``track`` from the acquisition on, leaving out the
+      block and the time until re-acquisition: ``track_n``, ``track_sq_sum`` (Σ residual²),
+      ``track_in_fov_n``;
+    - ``reacquisition_time_s``: from the block's end to the first ``acquired`` after it, when
+      the link was in ``track`` at the block's start (else None);
+    - ``losses``: ``track -> lost`` transitions other than the block's (from its start to
+      ``loss_guard_s`` after its end), ``track_s`` the time in ``track``.
+    """
+    t = np.asarray(t_rel_s, float)
+    st = np.asarray(state, int)
+    rho = np.asarray(residual_rad, float)
+    fov = np.asarray(in_fov, bool)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    acq = np.flatnonzero(st == int(PatState.ACQUIRED))
+    t_acq = float(t[acq[0]]) if acq.size else math.inf
+    out = {'acquisition_time_s': t_acq if t_acq <= period_s + 1e-9 else math.inf}
+    excl = np.zeros(t.size, bool)
+    out['reacquisition_time_s'] = None
+    if block_s is not None:
+        b0, b1 = block_s
+        before = np.flatnonzero(t < b0)
+        was_tracking = before.size and st[before[-1]] == int(PatState.TRACK)
+        back = np.flatnonzero((t >= b1) & (st == int(PatState.ACQUIRED)))
+        t_back = float(t[back[0]]) if back.size else math.inf
+        excl = (t >= b0) & (t < t_back)
+        if was_tracking:
+            out['reacquisition_time_s'] = t_back - b1
+    sel = (t >= t_acq) & ~excl & (st == int(PatState.TRACK)) & np.isfinite(rho)
+    out['track_n'] = int(sel.sum())
+    out['track_sq_sum'] = float(np.sum(rho[sel] ** 2))
+    out['track_in_fov_n'] = int(np.sum(fov[sel]))
+    trans = np.flatnonzero((st[1:] == int(PatState.LOST)) & (st[:-1] == int(PatState.TRACK))) + 1
+    t_loss = t[trans]
+    if block_s is not None:
+        t_loss = t_loss[~((t_loss >= block_s[0]) & (t_loss < block_s[1] + loss_guard_s))]
+    out['losses'] = int(t_loss.size)
+    out['track_s'] = float(np.sum(st == int(PatState.TRACK)) * dt)
+    return out
+
+
+def aggregate(rows: list, period_s: float) -> dict:
+    """The column figures of a set of trials (:func:`score_trial` rows)."""
+    tt = np.array([r['acquisition_time_s'] for r in rows], float)
+    n = len(rows)
+    acquired = np.isfinite(tt)
+    frac = float(acquired.mean()) if n else math.nan
+    tn = sum(r['track_n'] for r in rows)
+    re = [r['reacquisition_time_s'] for r in rows if r['reacquisition_time_s'] is not None]
+    track_min = sum(r['track_s'] for r in rows) / 60.0
+    times = tt[acquired]
+    out = {'n_trials': n,
+           'acquired_fraction': round(frac, 4),
+           'acquired_fraction_se': round(math.sqrt(max(frac * (1 - frac), 1e-12) / n), 4),
+           'acquisition_time_s': _quantiles(times),
+           # the standard error of a median, normal approximation: 1.2533 s / sqrt(n)
+           'acquisition_time_median_se_s': (round(1.2533 * float(np.std(times, ddof=1))
+                                                  / math.sqrt(times.size), 4)
+                                            if times.size > 1 else None),
+           'tracking_residual_rms_urad': (round(math.sqrt(sum(r['track_sq_sum'] for r in rows)
+                                                          / tn) * 1e6, 2) if tn else None),
+           'time_in_fov_fraction': (round(sum(r['track_in_fov_n'] for r in rows) / tn, 5)
+                                    if tn else None),
+           'reacquisition_time_s': _quantiles(re) | {
+               'max': round(float(max(re)), 4) if re else None,
+               'within_one_period': (round(float(np.mean(np.array(re) <= period_s)), 4)
+                                     if re else None)},
+           'link_losses': int(sum(r['losses'] for r in rows)),
+           'link_losses_per_min': (round(sum(r['losses'] for r in rows) / track_min, 4)
+                                   if track_min > 0 else None),
+           'track_minutes': round(track_min, 3),
+           'times_s': [round(float(v), 4) if np.isfinite(v) else None for v in tt]}
+    return out
+
+
+def pat_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: int = 0,
+               pattern: str = 'spiral', track_s: float = 0.0, block=None,
+               settings: PatSettings | None = None, compensate: bool = True,
+               progress=None, keep: int | None = None) -> dict:
+    """The Monte-Carlo's trials through the offline loop: search from the FOU centre for one
+    pattern period, then ``track_s`` more, the beacon blocked over ``block`` ``(start, end)``
+    (s from the trial start) when given. Returns :func:`aggregate` of the trials plus
+    ``rows`` (and ``kept``: the series of trial ``keep``)."""
+    settings = settings or default_pat_settings(sim, fou_deg, pattern)
+    acq = sim.acquisition_config(fou_deg, n_trials, seed, pattern)
+    beacon, drift = trial_draws(acq)
+    period = settings.full_pattern.period_s
+    t = np.arange(int(round((period + track_s) * sim.rate_hz)) + 1) / sim.rate_hz
+    blocked = np.zeros(t.size, bool) if block is None else (t >= block[0]) & (t < block[1])
+    plant = as_built_plant()
+    rows, kept = [], None
+    for i in range(n_trials):
+        w, wd = drift.omega(t, i)
+        q_true = integrate_attitude(t, w, IDENTITY, wd)
+        q_est = _estimate(sim, t, q_true, np.random.default_rng([seed, i, 1]))
+        b_lab = beacon_at_offset(plant, beacon[i])
+        stop = (lambda k, m: m.n_acquisitions > 0) if track_s == 0 else None
+        res = run_loop(sim, t, q_true, q_est, b_lab, settings, compensate=compensate,
+                       blocked=blocked, rng=np.random.default_rng([seed, i, 2, int(compensate)]),
+                       stop_when=stop)
+        rows.append(score_trial(res['t_s'], res['state'], res['residual_rad'], res['in_fov'],
+                                period, block))
+        if keep == i:
+            kept = res | {'blocked': blocked[:res['t_s'].size]}
+        if progress is not None:
+            progress(i)
+    out = aggregate(rows, period) | {'period_s': period, 'fou_deg': fou_deg,
+                                     'pattern': pattern, 'compensate': compensate}
+    out['rows'] = rows
+    if kept is not None:
+        out['kept'] = kept
+    return out
