@@ -81,3 +81,11 @@ def test_acquisition_with_and_without_feed_forward():
             assert v is None or 0.0 < v <= 3.2
     # seeded: the same figures again
     assert acquisition_trials(PatSimConfig(), 0.1, 3, seed=0)['ff'] == a['ff']
+
+
+def test_a_trial_does_not_depend_on_how_long_it_runs():
+    sim = PatSimConfig()
+    a = acquisition_trials(sim, 0.1, 2, seed=4)
+    from lct_ff.sim.pat import pat_trials
+    b = pat_trials(sim, 0.1, 2, seed=4, track_s=1.0)
+    assert b['times_s'] == a['ff']['times_s']

@@ -84,6 +84,12 @@ def register(subparsers) -> None:
         'time to acquire beside lct-ff acquire for the same FOU, pattern, seed and trials')
     acq.add_argument('--acquire', action='store_true',
                      help='run acquisition trials instead of the pointing scenario')
+    acq.add_argument('--pat', action='store_true',
+                     help='pointing, acquisition and tracking: the trials searched by the PAT '
+                          'node, then tracked, the beacon blocked for 2 s, with and without '
+                          'the feed-forward, beside the offline twin (JSON key pat; '
+                          'docs/pat.md); takes --trials (default 10), --fou-deg (default '
+                          '0.2), --pattern, --seed, --drift')
     acq.add_argument('--trials', type=int, default=None, metavar='N',
                      help='acquisition trials (default 20; each about one pattern period)')
     acq.add_argument('--fou-deg', type=float, default=None, metavar='F',
@@ -129,13 +135,34 @@ NOT_WITH_ACQUIRE = {'duration': '--duration (the trials set the run length)',
                     'static': '--static'}
 
 
+def _pat_options(args):
+    """The :class:`lct_ff.bench.pat.PatOptions` of the arguments, or None."""
+    if not getattr(args, 'pat', False):
+        return None
+    if args.acquire:
+        raise LctFfError('--pat and --acquire are two different runs: give one')
+    bad = [text for k, text in NOT_WITH_ACQUIRE.items() if getattr(args, k, None)
+           and k != 'no_ff_off_run']
+    if args.trial_periods is not None:
+        bad.append('--trial-periods (a PAT window is one period of search, then tracking)')
+    if bad:
+        raise LctFfError(f'--pat cannot be combined with {", ".join(bad)}')
+    from lct_ff.bench.pat import PatOptions
+    kw = {'n_trials': args.trials, 'seed': args.seed, 'fou_half_angle_deg': args.fou_deg,
+          'pattern': args.pattern, 'drift_model': args.drift}
+    return PatOptions(**{k: v for k, v in kw.items() if v is not None},
+                      offline=not args.no_offline, ff_off_run=not args.no_ff_off_run)
+
+
 def _acquire_options(args):
     """The :class:`lct_ff.bench.acquisition.AcquireOptions` of the arguments, or None."""
+    if getattr(args, 'pat', False):
+        return None
     if not args.acquire:
         given = [f'--{k.replace("_", "-")}' for k in ACQUIRE_ONLY
                  if getattr(args, k, None) is not None]
         if given:
-            raise LctFfError(f'{", ".join(given)} only with --acquire')
+            raise LctFfError(f'{", ".join(given)} only with --acquire or --pat')
         return None
     bad = [text for k, text in NOT_WITH_ACQUIRE.items() if getattr(args, k, None)]
     if bad:
@@ -151,6 +178,7 @@ def _acquire_options(args):
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
+    pat = _pat_options(args)
     from lct_ff.nodes.base import normalize_namespace
     namespace = normalize_namespace(args.namespace)
     run_dir = args.run_dir or default_run_dir(namespace)
@@ -177,6 +205,16 @@ def run(args) -> int:
                         offline=not args.no_offline, quiet=args.quiet, specs=specs,
                         extra_overrides=overrides, namespace=namespace,
                         startup_timeout_s=args.startup_timeout)
+    if pat is not None:
+        from lct_ff.bench.pat import format_pat, run_pat_bench
+        summary = run_pat_bench(opts, pat)
+        print(format_summary(summary))
+        print(format_pat(summary['pat']))
+        if args.json is not None:
+            write_json(summary, args.json)
+            print(f'summary written to {args.json}')
+        print(f'run written to {run_dir}')
+        return 0
     if acquire is not None:
         from lct_ff.bench.acquisition import format_acquisition, run_acquire_bench
         summary = run_acquire_bench(opts, acquire)

@@ -59,7 +59,6 @@ from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.acquisition import (
     AcquisitionConfig,
-    knowledge_error_rotvec,
     los_fsm,
     trial_draws,
 )
@@ -321,9 +320,25 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
 
 
 def _estimate(sim: PatSimConfig, t, q_true, rng) -> np.ndarray:
-    acq = sim.acquisition_config(0.1, 1, 0)
-    err = knowledge_error_rotvec(rng, t, 1, acq)[:, 0]
-    return quat_multiply(quat_from_rotvec(err), q_true)
+    """The ``arw`` knowledge model of :func:`lct_ff.sim.acquisition.knowledge_error_rotvec`
+    (ADCS error at each 1 Hz update, the gyro's angle random walk since), with the ADCS errors
+    and the walk drawn from two streams of ``rng``'s seed sequence: a trial's knowledge error
+    does not depend on how long it runs."""
+    if sim.knowledge == 'ideal':
+        return q_true
+    g_adcs, g_walk = (np.random.default_rng(s) for s in rng.bit_generator.seed_seq.spawn(2))
+    dt = np.diff(t, prepend=t[0])
+    seg = np.floor((t - t[0]) * sim.adcs_rate_hz + 1e-9).astype(int)
+    arw = math.radians(sim.gyro_arw_deg_rt_s)
+    inc = g_walk.standard_normal((t.size, 3)) * (arw * np.sqrt(dt))[:, None]
+    new_seg = np.concatenate([[True], seg[1:] != seg[:-1]])
+    inc[new_seg] = 0.0
+    walk = np.cumsum(inc, axis=0)
+    start = np.maximum.accumulate(np.where(new_seg, np.arange(t.size), 0))
+    walk -= walk[start]
+    n_seg = int(seg.max()) + 1
+    adcs = g_adcs.standard_normal((max(n_seg, 1), 3)) * math.radians(sim.adcs_sigma_deg)
+    return quat_multiply(quat_from_rotvec(walk + adcs[seg]), q_true)
 
 
 def _quantiles(x) -> dict:
