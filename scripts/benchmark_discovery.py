@@ -163,7 +163,7 @@ def role_old() -> int:
     from geometry_msgs.msg import Vector3Stamped
     import rclpy
 
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     rclpy.init()
     if os.environ.get('BENCH_DISCOVERY_FASTDDS_LOG') == '1':
         _fastdds_warnings_to_stdout()
@@ -208,7 +208,7 @@ def role_new(run: int) -> int:
     import rclpy
     from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     t['imported'] = time.time_ns()
     if os.environ.get('BENCH_DISCOVERY_HOLD_ID') == '1':
         # a participant made first takes the killed process's participant id (its ports):

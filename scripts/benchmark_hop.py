@@ -57,8 +57,8 @@ def role(name: str, wire: str, spin: str, rate_hz: float, duration_s: float) -> 
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from lct_ff.nodes import convert
-    from lct_ff.nodes.base import STREAM_QOS
+    from lct_ff.ros import convert
+    from lct_ff.ros.timing import STREAM_QOS
     rclpy.init()
     node = rclpy.create_node(f'hop_{name}')
     executor = EventsExecutor()

@@ -41,8 +41,8 @@ def main() -> int:
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from lct_ff.nodes import convert
     from lct_ff.nodes.gyro_calibrator import GyroCalibratorNode
+    from lct_ff.ros import convert
     rclpy.init()
     cal = GyroCalibratorNode()
     probe = rclpy.create_node('benchmark_reject')

@@ -26,7 +26,7 @@ import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lct_ff.nodes.runner import CpuWakeupLatency  # noqa: E402
+from lct_ff.ros.runner import CpuWakeupLatency  # noqa: E402
 
 THRESHOLDS_MS = (0.5, 1.0, 2.0, 5.0)
 

@@ -145,8 +145,8 @@ class MinuteChecker:
 
     def check(self, end_ns: int) -> dict:
         from lct_ff.bench import grid_losses
-        from lct_ff.nodes import convert
-        from lct_ff.nodes.diagnostics import status_to_dict
+        from lct_ff.ros import convert
+        from lct_ff.ros.diagnostics import status_to_dict
         m = self.next_minute
         t0 = self.g.epoch_ns + m * 60_000_000_000
         # [t0, t0 + 60 s): the grid point at t0 + 60 s is the next minute's (1 ms less: the
@@ -257,7 +257,7 @@ def run_config(rate_hz: float, composed: bool, minutes: float, sample_s: float,
                     checker.check(g.end_ns)
             sampler.sample(time.monotonic() - t_epoch)
             nodes = {}
-            from lct_ff.nodes.diagnostics import status_to_dict
+            from lct_ff.ros.diagnostics import status_to_dict
             for name, st in g.monitor.diagnostics.items():
                 d = status_to_dict(st)
                 nodes[name] = {'level': d['level'], 'message': d['message']}

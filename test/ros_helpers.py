@@ -163,7 +163,7 @@ class RosTestContext:
         self.executor.spin_once(timeout_sec=timeout_s)
 
     def subscribe(self, msg_type, topic: str, qos=None):
-        from lct_ff.nodes.base import STREAM_QOS
+        from lct_ff.ros.timing import STREAM_QOS
         box = self.received.setdefault(topic, [])
         sub = self.node.create_subscription(msg_type, topic, box.append, qos or STREAM_QOS)
         self.subscriptions.setdefault(topic, []).append(sub)
@@ -180,7 +180,7 @@ class RosTestContext:
                   f'{n} matched publisher(s) on {topic}')
 
     def publisher(self, msg_type, topic: str, qos=None):
-        from lct_ff.nodes.base import STREAM_QOS
+        from lct_ff.ros.timing import STREAM_QOS
         return self.node.create_publisher(msg_type, topic, qos or STREAM_QOS)
 
     def wait(self, cond, timeout_s: float, what: str = 'condition') -> None:
@@ -192,7 +192,7 @@ class RosTestContext:
 
     def diagnostics(self, node_name: str) -> dict | None:
         """The latest ``/diagnostics`` status of ``node_name`` as a dict (needs a subscription)."""
-        from lct_ff.nodes.diagnostics import status_to_dict
+        from lct_ff.ros.diagnostics import status_to_dict
         for arr in reversed(self.received.get('/diagnostics', [])):
             for st in arr.status:
                 if st.name == node_name:
@@ -238,7 +238,7 @@ def holds_wakeup_request(pid: int | None = None) -> bool:
     wake-up latency request lasts exactly that long. The limit in force is the minimum over
     every process's request, so another bench on the host (another test run) can hold it
     while this one has released its own."""
-    from lct_ff.nodes.runner import CPU_DMA_LATENCY
+    from lct_ff.ros.runner import CPU_DMA_LATENCY
     fd_dir = f'/proc/{pid or os.getpid()}/fd'
     for fd in os.listdir(fd_dir):
         try:
@@ -266,7 +266,7 @@ def wakeup_limit_in_force_us():
     """The kernel's current CPU wake-up latency limit (us), or None where it cannot be read."""
     import struct
 
-    from lct_ff.nodes.runner import CPU_DMA_LATENCY
+    from lct_ff.ros.runner import CPU_DMA_LATENCY
     try:
         fd = os.open(CPU_DMA_LATENCY, os.O_RDONLY)
     except OSError:

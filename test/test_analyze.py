@@ -183,7 +183,7 @@ def test_gaps_per_publisher_and_no_latency_without_header(tmp_path):
     from rcl_interfaces.msg import Log
 
     from lct_ff.bag.analysis import format_report
-    from lct_ff.nodes.convert import ns_to_stamp
+    from lct_ff.ros.convert import ns_to_stamp
     path = tmp_path / 'diag'
     with BagWriter(path) as w:
         w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')

@@ -13,7 +13,7 @@ from ros_helpers import holds_wakeup_request, other_wakeup_request_held, wakeup_
 from lct_ff.bench import BenchGraph, BenchOptions, format_summary, run_bench
 from lct_ff.core.propagation import quaternion_propagation_batch
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -10,7 +10,7 @@ import pytest
 from lct_ff.bench.stats import compare_with_offline
 from lct_ff.core.propagation import QuaternionPropagator, quaternion_propagation_batch
 from lct_ff.core.quaternion import quat_angle
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.sim.offline import _previous_arc
 
 RATE_HZ = 200

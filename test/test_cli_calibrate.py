@@ -63,7 +63,7 @@ def test_static_from_mcap_bag(tmp_path, capsys):
     from rclpy.serialization import serialize_message
 
     from lct_ff.bag.writer import BagWriter
-    from lct_ff.nodes.convert import quaternion_stamped, vector3_stamped
+    from lct_ff.ros.convert import quaternion_stamped, vector3_stamped
     from lct_ff.sim.truth import integrate_attitude
     # 3 s holds (noise-free rates: the fit's error is the ramps' differencing, 7e-6 in C, as
     # against 2e-6 with 10 s holds; a third of the bag to write and read)
@@ -148,7 +148,7 @@ def test_static_yaml_is_the_calibrator_nodes_parameter_file(tmp_path):
     from geometry_msgs.msg import Vector3Stamped
     from ros_helpers import NodeProcess, RosTestContext
 
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     csv = write_static_csv(tmp_path / 'run.csv', seed=3)
     out = tmp_path / 'calib.yaml'
     assert main(['calibrate', 'static', '--input', str(csv), '--output', str(out)]) == 0

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 
 
 @pytest.mark.parametrize('t_ns', [0, 1, 999_999_999, 1_000_000_000, 1_765_000_000_123_456_789])

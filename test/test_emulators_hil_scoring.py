@@ -9,7 +9,7 @@ import pytest
 from lct_ff.bench.hil import HilEmulation
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.drivers.emulators import MotionTruth
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.sim.scenario import scenario_motion
 
 EPOCH_NS = 1_800_000_000_000_000_000

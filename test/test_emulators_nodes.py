@@ -13,8 +13,8 @@ from ros_helpers import NodeProcess, RosTestContext
 
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers.emulators import MotionTruth, PtyPort, TerminalEmulator
-from lct_ff.nodes import convert
-from lct_ff.nodes.diagnostics import status_to_dict
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import status_to_dict
 from lct_ff.sim.scenario import ConstantRate
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(180)]

@@ -35,7 +35,7 @@ def test_each_role_gets_its_shipped_profile_and_an_operators_file_wins(tmp_path)
 
 
 def test_only_the_recorder_and_the_bridge_observe():
-    from lct_ff.nodes.runner import OBSERVER_NODES
+    from lct_ff.ros.runner import OBSERVER_NODES
     assert OBSERVER_NODES == {'recorder', 'live_bridge'}
 
 

@@ -37,13 +37,13 @@ from lct_ff.bag.reader import bag_files, bag_info, iter_decoded, recover
 from lct_ff.core import frames
 from lct_ff.core.fsm import FsmChainConfig
 from lct_ff.core.metrics import error_vectors
-from lct_ff.nodes import convert
 from lct_ff.nodes.live_bridge import (
     FRAMES_CHANNEL,
     POINTING_CHANNEL,
     POINTING_SCHEMA,
     SCENE_CHANNEL,
 )
+from lct_ff.ros import convert
 
 NODE_DIR = ROOT / 'test' / 'node'
 BENCH_BAG = ROOT / 'test' / 'data' / 'bench_bag'

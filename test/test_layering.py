@@ -1,13 +1,13 @@
 """The layers of lct_ff: one direction of imports, and no ROS in the pure packages.
 
 Floors from the bottom (docs/architecture.md): the ground (``lct_ff``, ``lct_ff.errors``,
-``lct_ff.env``) -> ``core`` -> ``sim`` -> ``drivers``, ``bag`` (one floor) -> ``nodes`` ->
-``bench`` -> ``cli``. A module imports only from its own floor or below. Checked statically for
-every module of the package, every import it makes wherever it stands (module level or inside a
-function), relative imports resolved, and module names given as whole strings (``importlib.
-import_module('lct_ff....')``, ``python -m lct_ff....``, ``'lct_ff.x:Class'`` entries) counted
-as imports too. A test proves the checker fails on deliberately wrong imports in a copy of the
-tree.
+``lct_ff.env``) -> ``core`` -> ``sim`` -> ``drivers``, ``bag`` (one floor) -> ``ros`` (the node
+framework) -> ``nodes`` -> ``bench`` -> ``cli``. A module imports only from its own floor or
+below. Checked statically for every module of the package, every import it makes wherever it
+stands (module level or inside a function), relative imports resolved, and module names given
+as whole strings (``importlib.import_module('lct_ff....')``, ``python -m lct_ff....``,
+``'lct_ff.x:Class'`` entries) counted as imports too. A test proves the checker fails on
+deliberately wrong imports in a copy of the tree.
 
 core, sim, drivers and bag run in processes without rclpy (offline tools, the emulators, the
 bag reader): checked statically and at run time, package by package. Modules of those packages
@@ -135,8 +135,8 @@ def test_detector_recognises_ros_modules():
 #: floor of each top-level name of the package (ground = 0); a module imports only from its
 #: own floor or below
 FLOORS = {'__init__': 0, 'errors': 0, 'env': 0, 'core': 1, 'sim': 2, 'drivers': 3, 'bag': 3,
-          'nodes': 4, 'bench': 5, 'cli': 6}
-# a whole string naming a module of the package ('lct_ff.nodes.convert', 'lct_ff.x.y:Class')
+          'ros': 4, 'nodes': 5, 'bench': 6, 'cli': 7}
+# a whole string naming a module of the package ('lct_ff.ros.convert', 'lct_ff.x.y:Class')
 _MODULE_STRING = re.compile(r'^(?P<mod>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?::[A-Za-z_]\w*)?$')
 
 
@@ -213,7 +213,7 @@ def test_every_top_level_module_has_a_floor():
     tops = {p.stem for p in PKG.iterdir()
             if p.suffix == '.py' or (p.is_dir() and (p / '__init__.py').is_file())}
     assert tops <= set(FLOORS), f'no floor for {sorted(tops - set(FLOORS))}'
-    assert {'core', 'sim', 'drivers', 'bag', 'nodes', 'bench', 'cli'} <= tops
+    assert {'core', 'sim', 'drivers', 'bag', 'ros', 'nodes', 'bench', 'cli'} <= tops
 
 
 def test_imports_go_one_direction():
@@ -232,7 +232,7 @@ def _tree_copy(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize('where, source, target', [
     # a pure module reaching up to the nodes, at module level
-    ('core/_bad.py', 'from lct_ff.nodes import convert\n', 'lct_ff.nodes'),
+    ('core/_bad.py', 'from lct_ff.ros import convert\n', 'lct_ff.ros'),
     # lazily, inside a function (the old sim -> cli circle)
     ('sim/_bad.py', 'def f():\n    from lct_ff.cli.simulate import load_scenario_file\n'
      '    return load_scenario_file\n', 'lct_ff.cli.simulate'),

@@ -15,8 +15,8 @@ import pytest
 from ros_helpers import NodeProcess, RosTestContext
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import ADCS_QOS, Topics, normalize_namespace, resolved
+from lct_ff.ros import convert
+from lct_ff.ros.timing import ADCS_QOS, Topics, normalize_namespace, resolved
 
 pytestmark = pytest.mark.ros
 

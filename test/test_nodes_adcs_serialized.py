@@ -15,8 +15,8 @@ import pytest
 from rclpy.serialization import serialize_message
 from ros_helpers import RosTestContext
 
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import Topics
+from lct_ff.ros import convert
+from lct_ff.ros.timing import Topics
 
 pytestmark = pytest.mark.ros
 

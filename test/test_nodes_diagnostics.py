@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from lct_ff.nodes.diagnostics import LatencyHistogram, RateMeter, level_int
+from lct_ff.ros.diagnostics import LatencyHistogram, RateMeter, level_int
 
 
 @pytest.mark.parametrize('period_ns, n', [(5_000_000, 1000), (1_000_000, 5000),

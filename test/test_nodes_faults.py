@@ -22,8 +22,8 @@ from ros_helpers import NodeProcess, RosTestContext, write_params
 
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import ADCS_QOS, LATCHED_QOS, RESYNC_AFTER
+from lct_ff.ros import convert
+from lct_ff.ros.timing import ADCS_QOS, LATCHED_QOS, RESYNC_AFTER
 
 pytestmark = pytest.mark.ros
 
@@ -54,7 +54,7 @@ def _fresh(ros, node):
 def _was_error(ros, node, text):
     """Some report of ``node`` had level ERROR with ``text`` in its message (the level lasts
     FAULT_WINDOW_S after a fault: a loaded host may take longer to reach the next check)."""
-    from lct_ff.nodes.diagnostics import status_to_dict
+    from lct_ff.ros.diagnostics import status_to_dict
     return any(d['level'] == 'ERROR' and text in d['message']
                for arr in ros.received['/diagnostics'] for st in arr.status
                if st.name == node for d in [status_to_dict(st)])

@@ -1,4 +1,4 @@
-"""The callback guard of every lct_ff node (``lct_ff.nodes.base.guarded``, wired in by
+"""The callback guard of every lct_ff node (``lct_ff.ros.timing.guarded``, wired in by
 ``LctNode.create_subscription`` / ``create_timer``): an unexpected exception in a subscription
 or timer callback is counted per callback, reported on /diagnostics (ERROR while recent) and
 logged once with its traceback, and the node keeps handling the next messages and ticks.
@@ -15,9 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.subscription import Subscription
 from ros_helpers import ROOT, NodeProcess, RosTestContext
 
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import SUBSCRIPTION_NARGS, TIMER_NARGS, LctNode, guarded
-from lct_ff.nodes.diagnostics import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import (
     CALLBACK_ERROR_WINDOW_S,
     ERROR,
     OK,
@@ -26,6 +25,7 @@ from lct_ff.nodes.diagnostics import (
     Diagnostics,
     level_int,
 )
+from lct_ff.ros.timing import SUBSCRIPTION_NARGS, TIMER_NARGS, LctNode, guarded
 
 pytestmark = pytest.mark.ros
 

@@ -1,5 +1,5 @@
 """The latency plumbing of the nodes: direct in-process delivery between composed nodes
-(``lct_ff.nodes.inprocess.link_local``), the sources' GridTicker thread, and the runner's
+(``lct_ff.ros.inprocess.link_local``), the sources' GridTicker thread, and the runner's
 ``--rt-priority`` option. Real rclpy (Fast DDS) in the test process; real node processes for
 the command-line checks."""
 import os
@@ -20,9 +20,9 @@ from ros_helpers import (
 )
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import STREAM_QOS, GridTicker, LctNode
-from lct_ff.nodes.inprocess import CALLBACK_LOCK, link_local
+from lct_ff.ros import convert
+from lct_ff.ros.inprocess import CALLBACK_LOCK, link_local
+from lct_ff.ros.timing import STREAM_QOS, GridTicker, LctNode
 
 pytestmark = pytest.mark.ros
 
@@ -172,7 +172,7 @@ def test_rt_priority_out_of_range_exits_2_naming_the_option(value):
 
 def test_set_realtime_makes_every_later_thread_fifo_or_says_why_not():
     code = ('import os, threading\n'
-            'from lct_ff.nodes.runner import set_realtime\n'
+            'from lct_ff.ros.runner import set_realtime\n'
             'print(set_realtime(7))\n'
             'out = []\n'
             't = threading.Thread(target=lambda: out.append(os.sched_getscheduler(0)))\n'
@@ -231,7 +231,7 @@ def test_set_cpus_pins_existing_and_later_threads():
     cpu = max(os.sched_getaffinity(0))
     code = ('import os, threading\n'
             'import numpy  # starts its BLAS threads at import\n'
-            'from lct_ff.nodes.runner import set_cpus\n'
+            'from lct_ff.ros.runner import set_cpus\n'
             f'print(set_cpus("{cpu}"))\n'
             'out = []\n'
             't = threading.Thread(target=lambda: out.append(os.sched_getaffinity(0)))\n'
@@ -265,9 +265,9 @@ def test_bench_placement_rule():
 @pytest.mark.parametrize('enabled', [True, False])
 def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, enabled):
     """Calibrator and propagator yield right after each sample they publish, only then."""
-    from lct_ff.nodes import base
     from lct_ff.nodes.attitude_propagator import AttitudePropagatorNode
     from lct_ff.nodes.gyro_calibrator import GyroCalibratorNode
+    from lct_ff.ros import timing as base
     yields = []
     monkeypatch.setattr(os, 'sched_yield', lambda: yields.append(time.monotonic_ns()))
     base.set_handoff(enabled)
@@ -310,7 +310,7 @@ def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, ena
 
 
 def test_no_handoff_option_and_environment():
-    from lct_ff.nodes.runner import _parse
+    from lct_ff.ros.runner import _parse
     assert _parse(['n'], 'n').no_handoff is False
     assert _parse(['n', '--no-handoff'], 'n').no_handoff is True
     os.environ['LCT_FF_HANDOFF'] = '0'
@@ -321,7 +321,7 @@ def test_no_handoff_option_and_environment():
 
 
 def test_cpu_wakeup_latency_is_in_force_while_held_and_gone_after_release():
-    from lct_ff.nodes.runner import CpuWakeupLatency
+    from lct_ff.ros.runner import CpuWakeupLatency
     assert not holds_wakeup_request()
     w = CpuWakeupLatency(0)
     report = w.acquire()
@@ -345,7 +345,7 @@ def test_cpu_wakeup_latency_is_in_force_while_held_and_gone_after_release():
 
 @pytest.mark.parametrize('value', [-1, 2_000_000_001, 1.5, '0'])
 def test_cpu_wakeup_latency_refuses_bad_limits_naming_them(value):
-    from lct_ff.nodes.runner import CpuWakeupLatency
+    from lct_ff.ros.runner import CpuWakeupLatency
     with pytest.raises(LctFfError, match=f'0..2000000000 us, got {value!r}'):
         CpuWakeupLatency(value)
 

@@ -74,7 +74,7 @@ def test_bad_parameter_refused_at_construction(ros, module, overrides, needle):
 
     from rclpy.parameter import Parameter
 
-    from lct_ff.nodes.params import ParameterStartupError
+    from lct_ff.ros.params import ParameterStartupError
     cls = getattr(importlib.import_module(f'lct_ff.nodes.{module}'), NODE_CLASSES[module])
     with pytest.raises(ParameterStartupError) as info:
         cls(context=ros.context,

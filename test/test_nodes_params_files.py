@@ -8,8 +8,8 @@ import sys
 import pytest
 from ros_helpers import ROOT, NodeProcess, child_env
 
-from lct_ff.nodes.params import ParamsFileError, check_params_files
-from lct_ff.nodes.runner import declared_params
+from lct_ff.ros.params import ParamsFileError, check_params_files
+from lct_ff.ros.runner import declared_params
 
 
 def _nodes(*names):

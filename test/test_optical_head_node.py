@@ -9,7 +9,7 @@ import pytest
 from ros_helpers import NodeProcess, RosTestContext
 
 from lct_ff.core.quaternion import attitude_matrix
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.sim.optical_head import STATUS_FSM_STALE, STATUS_NO_FSM, STATUS_OK, OpticalHeadConfig
 from lct_ff.sim.scenario import scenario_motion
 from lct_ff.sim.truth import truth_from_motion

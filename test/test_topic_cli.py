@@ -236,7 +236,7 @@ def test_yaml_layout_bytes_as_integers_and_no_arr():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sensor_msgs.msg import Imu
 
-    from lct_ff.nodes.msgtext import get_field, value_to_csv, value_to_yaml
+    from lct_ff.ros.msgtext import get_field, value_to_csv, value_to_yaml
     d = DiagnosticArray(status=[DiagnosticStatus(level=DiagnosticStatus.WARN, name='n')])
     text = value_to_yaml(d)
     assert '- level: 1\n  name: n\n' in text and "b'" not in text
@@ -264,7 +264,7 @@ def test_yaml_layout_bytes_as_integers_and_no_arr():
 def test_pub_values_are_checked(values, match):
     from geometry_msgs.msg import QuaternionStamped
 
-    from lct_ff.nodes.msgtext import set_fields
+    from lct_ff.ros.msgtext import set_fields
     with pytest.raises(LctFfError, match=match):
         set_fields(QuaternionStamped(), values)
 
@@ -339,7 +339,7 @@ def test_topic_pub_once_reaches_a_latched_subscriber_and_rate():
     from geometry_msgs.msg import QuaternionStamped
     from ros_helpers import RosTestContext
 
-    from lct_ff.nodes.base import LATCHED_QOS
+    from lct_ff.ros.timing import LATCHED_QOS
     ros = RosTestContext('pub_probe')
     try:
         got = ros.received.setdefault('/cli/target', [])

@@ -1,7 +1,7 @@
 """Bag topics as numpy arrays (no ROS needed: decoded from the stored ``ros2msg`` schemas).
 
 Runs on ``mcap_ros2``'s decoded objects, not on rclpy messages, so analysis works on any
-machine with numpy; :mod:`lct_ff.nodes.convert` remains the one place that converts *rclpy*
+machine with numpy; :mod:`lct_ff.ros.convert` remains the one place that converts *rclpy*
 messages. The field mapping is the same: quaternions ``[x, y, z, w]``, vectors ``[x, y, z]``,
 times as integer nanoseconds.
 """

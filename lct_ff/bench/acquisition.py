@@ -183,7 +183,7 @@ def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
 
 def live_times(monitor, epoch_ns: int, trials) -> tuple[np.ndarray, dict]:
     """Acquisition time per trial from the optical head's readings as the monitor got them."""
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     from lct_ff.sim.acquisition_trials import trial_times
     cfg = trials.config
     rate = trials.rate_hz

@@ -159,10 +159,10 @@ def declared_only(params: dict, specs) -> dict:
     """``params`` with each node's block cut to the names that node declares: the bench
     merges the shared ``/**`` values (scenario, seed, epoch_ns) into every block, and a node
     warns about a name its own block sets but it does not declare
-    (:func:`lct_ff.nodes.params.check_params_files`)."""
+    (:func:`lct_ff.ros.params.check_params_files`)."""
     import importlib
 
-    from lct_ff.nodes.runner import declared_params
+    from lct_ff.ros.runner import declared_params
     out = dict(params)
     for spec in specs:
         if spec.name in params:

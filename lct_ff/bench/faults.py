@@ -112,7 +112,7 @@ INPUTS = {
 class Injector:
     """Publishers of bad messages on the graph's input topics, in the bench process.
 
-    Messages are prebuilt CDR bytes (``lct_ff.nodes.convert``'s writers) published raw, so a
+    Messages are prebuilt CDR bytes (``lct_ff.ros.convert``'s writers) published raw, so a
     flood of 5000 msg/s costs the injector little; it runs in its own thread, paced on the
     wall clock.
     """
@@ -120,7 +120,7 @@ class Injector:
     def __init__(self, node):
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
-        from lct_ff.nodes.base import ADCS_QOS, LATCHED_QOS, STREAM_QOS
+        from lct_ff.ros.timing import ADCS_QOS, LATCHED_QOS, STREAM_QOS
         self.node = node
         self.pubs = {}
         for name, inp in INPUTS.items():
@@ -136,7 +136,7 @@ class Injector:
     def message(name: str, t_ns: int, bad: str = '', frame: str | None = None) -> bytes:
         """One serialized message for input ``name`` at ``t_ns``: ``bad`` = '' (a valid
         value), 'nan'."""
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         inp = INPUTS[name]
         frame = inp.frame if frame is None else frame
         if inp.kind == 'vector':
@@ -184,7 +184,7 @@ class Output:
     def arrays(self):
         """Stamps, receipt times (ns) and values of every command so far (converted once:
         the monitor must keep up with the graph while the matrix judges it)."""
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/fsm/command']
         n0, n1 = len(self._t), len(msgs)
         if n1 > n0:
@@ -234,7 +234,7 @@ def diag_values(graph, node: str) -> dict:
 
 
 def diag_level(graph, node: str) -> int:
-    from lct_ff.nodes.diagnostics import level_int
+    from lct_ff.ros.diagnostics import level_int
     st = graph.monitor.diagnostics.get(node)
     return -1 if st is None else level_int(st.level)
 
@@ -425,7 +425,7 @@ class FaultMatrix:
             # a source needs the epoch in its file (it was -1 at the start); the others
             # restart exactly as they started
             from lct_ff.bench.config import SOURCES
-            from lct_ff.nodes.base import STARTUP_TRACE_ENV
+            from lct_ff.ros.timing import STARTUP_TRACE_ENV
             env, self.g.env = self.g.env, {**self.g.env, STARTUP_TRACE_ENV: '1'}
             try:          # the restarted process logs its start-up events (restart_timeline)
                 self.g.start(name, self._restart_command(name) if name in SOURCES else None)
@@ -568,12 +568,12 @@ class FaultMatrix:
             return self._last_bias()
 
     def _last_bias(self):
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/gyro/bias']
         return convert.vector3_batch(msgs[-1:])[1][0] if msgs else None
 
     def _bias_after(self, n: int):
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/gyro/bias'][n:]
         return convert.vector3_batch(msgs[:1])[1][0] if msgs else None
 
@@ -589,14 +589,14 @@ TIMELINE_TOPICS = ('/gyro/rate_raw', '/gyro/rate', '/adcs/attitude', '/lct/attit
 
 def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> dict:
     """A restart row's timeline (s after the restart): ``spinning_s``, the process's start-up
-    as it logged it (:func:`lct_ff.nodes.runner.process_age_s`: Python and imports,
+    as it logged it (:func:`lct_ff.ros.runner.process_age_s`: Python and imports,
     ``rclpy.init``, nodes; the rest of a recovery is discovery and the node's own wait);
     ``first_command_s``, the first ``/fsm/command`` received stamped after the restart; and
     for the propagator how it started (``propagator_start``: resumed from the histories, or
     not).
 
     ``trace``: the restarted process's start-up trace (``LCT_FF_STARTUP_TRACE``,
-    :mod:`lct_ff.nodes.base`: each subscription and publisher matched, first message in,
+    :mod:`lct_ff.ros.timing`: each subscription and publisher matched, first message in,
     first publish; process ages, s), and with ``monitor`` ``monitor_first``: per topic of
     :data:`TIMELINE_TOPICS` the first message stamped after the restart and when the
     monitor received it (s after the restart).
@@ -622,7 +622,7 @@ def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> di
     tl['trace'] = {ev: float(age) for ev, age in
                    re.findall(r'start-up trace: (.+?) ([0-9.]+) s\n', log)}
     if monitor is not None:
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         first = {}
         for topic in TIMELINE_TOPICS:
             msgs, recv = monitor.msgs.get(topic, []), monitor.recv_ns.get(topic, [])

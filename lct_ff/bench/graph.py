@@ -52,10 +52,10 @@ class BenchOptions:
     #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
     chain_cpus: str = 'auto'
     #: CPU wake-up latency limit (us) the bench holds while it runs (Linux PM QoS,
-    #: :class:`lct_ff.nodes.runner.CpuWakeupLatency`; 0: idle CPUs poll); None: no request
+    #: :class:`lct_ff.ros.runner.CpuWakeupLatency`; 0: idle CPUs poll); None: no request
     cpu_wakeup_latency_us: int | None = 0
     #: the chain's nodes yield the CPU after each sample they pass on
-    #: (:func:`lct_ff.nodes.base.hand_off`); False starts them with ``--no-handoff``
+    #: (:func:`lct_ff.ros.timing.hand_off`); False starts them with ``--no-handoff``
     handoff: bool = True
     lead_s: float | None = None
     startup_timeout_s: float = 90.0
@@ -83,7 +83,7 @@ def _log(opts: BenchOptions, text: str) -> None:
 
 
 def _child_env(domain_id: int | None) -> dict:
-    from lct_ff.nodes.runner import PARENT_PID_ENV
+    from lct_ff.ros.runner import PARENT_PID_ENV
     env = apply_safe_defaults(os.environ.copy())
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
@@ -149,7 +149,7 @@ def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set
     14 runs <= 3 ms), 26.5-32 % CPU pinned, against 1.25-1.45 ms, 2.5-4.1 ms (3 of 8) and
     31-36 % unpinned. The bench process itself moves to the other CPUs while it watches.
     """
-    from lct_ff.nodes.runner import available_cpus
+    from lct_ff.ros.runner import available_cpus
     allowed = set(os.sched_getaffinity(0))
     if chain_cpus == 'none':
         return set(), set()
@@ -195,7 +195,7 @@ class BenchGraph:
                              f'{opts.rt_priority}')
         self.wakeup = None
         if opts.cpu_wakeup_latency_us is not None:
-            from lct_ff.nodes.runner import CpuWakeupLatency
+            from lct_ff.ros.runner import CpuWakeupLatency
             self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
         self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
         self.wakeup_held = False
@@ -216,7 +216,7 @@ class BenchGraph:
         self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
         self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
                                            for h in opts.hooks.values()])
-        from lct_ff.nodes.base import normalize_namespace
+        from lct_ff.ros.timing import normalize_namespace
         opts.namespace = normalize_namespace(opts.namespace)
         self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -276,7 +276,7 @@ class BenchGraph:
             if self.placement[1]:
                 # the monitor (this process) with the other nodes, off the chain's core; the
                 # node processes are started, so they did not inherit this mask
-                from lct_ff.nodes.runner import pin_process
+                from lct_ff.ros.runner import pin_process
                 self._own_mask = os.sched_getaffinity(0)
                 pin_process(self.placement[1])
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
@@ -292,7 +292,7 @@ class BenchGraph:
         watched = set(self.monitor.subs)
         names = {spec.name for spec in self.opts.specs}
 
-        # composed nodes reach each other's topics directly (lct_ff.nodes.inprocess): only
+        # composed nodes reach each other's topics directly (lct_ff.ros.inprocess): only
         # the subscribers of topics published outside the process are visible on DDS
         direct = self.opts.composed
         endpoints = graph_endpoints(names)
@@ -435,7 +435,7 @@ class BenchGraph:
 
     def __exit__(self, *exc) -> None:
         if self._own_mask:
-            from lct_ff.nodes.runner import pin_process
+            from lct_ff.ros.runner import pin_process
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
@@ -492,7 +492,7 @@ class BenchGraph:
         """Spin until the last command of the window has arrived and every node has reported
         on /diagnostics after the end of the run (its counters then cover the whole window),
         or ``timeout_s``."""
-        from lct_ff.nodes import convert
+        from lct_ff.ros import convert
         last_ns = self.end_ns - int(0.2 * 1e9)
         box = self.monitor.msgs.get('/fsm/dac') or self.monitor.msgs['/fsm/command']
         names = [s.name for s in self.opts.specs]

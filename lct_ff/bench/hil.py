@@ -31,7 +31,7 @@ import numpy as np
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.sim.scenario import scenario_motion
 
 __all__ = ['HilEmulation', 'format_hil']

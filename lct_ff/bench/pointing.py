@@ -98,7 +98,7 @@ def _grid(params: dict) -> float:
 
 def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
     """The three figures from the optical head's readings as received (see module doc)."""
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     if not msgs.get(QPD):
         return {'readings': 0, 'note': 'no optical head readings (optical_head not running?)'}
     t_q, v_q = convert.vector3_batch(msgs[QPD])
@@ -129,7 +129,7 @@ def offline_pointing(monitor, epoch_ns: int, t1_ns: int, params: dict,
                      compensate: bool = True) -> tuple[dict, dict]:
     """The optical head model fed offline with the same scenario, seed and command timing."""
     from lct_ff.core.quaternion import IDENTITY
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     from lct_ff.sim.hil_experiment import latency_price, pointing_metrics, pointing_offline
     from lct_ff.sim.offline import offline_pipeline
     from lct_ff.sim.optical_head import qpd_noise_at

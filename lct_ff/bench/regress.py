@@ -148,8 +148,8 @@ def _recorded(bag, topics) -> dict[str, list]:
     from rclpy.serialization import deserialize_message
 
     from lct_ff.bag.reader import bag_info, iter_raw
-    from lct_ff.nodes.convert import stamp_to_ns
     from lct_ff.nodes.recorder import import_message_type
+    from lct_ff.ros.convert import stamp_to_ns
     info = bag_info(bag)
     present = [t for t in topics if t in info.topics]
     classes = {t: import_message_type(info.topics[t].type) for t in present}
@@ -166,7 +166,7 @@ def _order_keys(new_msgs, recorded, fallback) -> list[tuple[int, object]]:
     the message with the same stamp (when the live graph's arrival order is known), else
     ``fallback(stamp)``; never decreasing, since DDS delivers one writer's samples in the
     order they were published."""
-    from lct_ff.nodes.convert import stamp_to_ns
+    from lct_ff.ros.convert import stamp_to_ns
     log_of = {stamp: log for log, stamp, _ in recorded}
     out = []
     last = None
@@ -218,7 +218,7 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
                 (prop.on_adcs if kind == 0 else prop.on_gyro)(msg)
             atts = list(cap.get('/lct/attitude', []))
             # stage 3: commander, with the recorded target updates
-            from lct_ff.nodes.convert import stamp_to_ns
+            from lct_ff.ros.convert import stamp_to_ns
             rate_key_by_stamp = {stamp_to_ns(m.header.stamp): rate_key[id(m)] for m in rates}
             keyed = _order_keys(atts, rec['/lct/attitude'],
                                 lambda s: rate_key_by_stamp.get(s, 0) + 1)
@@ -226,7 +226,7 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
                             + [(k, 1, m) for k, m in keyed], key=lambda e: (e[0], e[1]))
             # the re-run checks the chain's arithmetic, not the recording's timing: each command
             # is "sent" at its sample's stamp, so the stale-command rule withholds none
-            from lct_ff.nodes.convert import quaternion_from_msg
+            from lct_ff.ros.convert import quaternion_from_msg
             now = [0]
             fsm.send_clock_ns = lambda: now[0]
             for _, kind, msg in events:
@@ -243,7 +243,7 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
 
 
 def _arrays(topic: str, msgs) -> tuple[np.ndarray, np.ndarray]:
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     if not msgs:
         return np.zeros(0, np.int64), np.zeros((0, 4 if 'attitude' in topic else 3))
     if topic in ('/lct/attitude', '/truth/attitude'):
@@ -296,7 +296,7 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
     """
     from lct_ff.bag.reader import bag_info, iter_raw
     from lct_ff.env import apply_safe_defaults, domain_id_for_run
-    from lct_ff.nodes.convert import stamp_to_ns
+    from lct_ff.ros.convert import stamp_to_ns
     rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude', '/gyro/rate_raw'))
     info = bag_info(bag)
     inputs = [t for t in INPUT_TOPICS if t in info.topics]

@@ -39,7 +39,7 @@ def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
     rounding, when ``other_differences`` is 0).
     """
     from lct_ff.core.quaternion import quat_angle
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
     t_o = epoch_ns + np.asarray(off['t_ns'], np.int64)
     common, il, io = np.intersect1d(t_l, t_o, return_indices=True)
@@ -98,8 +98,8 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
     in flight when the nodes are stopped are not losses).
     """
     from lct_ff.core.quaternion import pointing_error_angle
-    from lct_ff.nodes import convert
-    from lct_ff.nodes.diagnostics import status_to_dict
+    from lct_ff.ros import convert
+    from lct_ff.ros.diagnostics import status_to_dict
 
     t0 = epoch_ns
     t1 = epoch_ns + int((duration_s - 0.2) * 1e9)

@@ -111,7 +111,7 @@ def _inner(spec: dict) -> dict:
            'window_s': s['window_s'], 'rate_hz': g.rate_hz,
            'cpu_percent_of_one_core': {k: round(v, 2) for k, v in cpu.items()},
            'host_of': spec['host_of']}
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     seen = {t: {convert.stamp_to_ns(m.header.stamp) for m in g.monitor.msgs.get(t, [])}
             for t in RECORDED_STREAMS}
     out['recorder'] = bag_check(bag, g.epoch_ns, s['window_s'], seen)

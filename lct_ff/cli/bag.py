@@ -21,7 +21,7 @@ def _yaml_list(items) -> str:
 
 
 def _run_node(cls, params: dict[str, object]) -> int:
-    from lct_ff.nodes.runner import run_nodes
+    from lct_ff.ros.runner import run_nodes
     argv = [f'lct-ff bag {cls.NODE_NAME}', '--ros-args']
     for k, v in params.items():
         if isinstance(v, bool):

@@ -49,7 +49,7 @@ def register(subparsers) -> None:
                    help='make no CPU wake-up latency request (the kernel default idle states)')
     p.add_argument('--no-handoff', action='store_true',
                    help='the chain nodes do not yield the CPU after passing a sample on '
-                        '(lct_ff.nodes.base.hand_off; for comparison)')
+                        '(lct_ff.ros.timing.hand_off; for comparison)')
     p.add_argument('--json', type=Path, default=None, metavar='OUT',
                    help='write the summary as JSON')
     p.add_argument('--output-dir', '--run-dir', dest='run_dir', type=Path, default=None,
@@ -151,7 +151,7 @@ def _acquire_options(args):
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
-    from lct_ff.nodes.base import normalize_namespace
+    from lct_ff.ros.timing import normalize_namespace
     namespace = normalize_namespace(args.namespace)
     run_dir = args.run_dir or default_run_dir(namespace)
     run_dir.mkdir(parents=True, exist_ok=True)

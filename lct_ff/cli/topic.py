@@ -33,12 +33,12 @@ DEFAULT_TRUNCATE_LENGTH = 128
 
 def message_to_dict(msg):
     """A generated ROS message as plain Python (dicts, lists, numbers, strings)."""
-    from lct_ff.nodes.msgtext import message_to_ordered
+    from lct_ff.ros.msgtext import message_to_ordered
     return message_to_ordered(msg)
 
 
 def message_to_yaml(msg) -> str:
-    from lct_ff.nodes.msgtext import value_to_yaml
+    from lct_ff.ros.msgtext import value_to_yaml
     return value_to_yaml(msg)
 
 
@@ -104,7 +104,7 @@ def cmd_info(args) -> int:
 # --------------------------------------------------------------------------------------------
 def echo_formatter(args):
     """``msg -> text`` for ``echo`` from its options (field, csv, truncation, no_arr/no_str)."""
-    from lct_ff.nodes.msgtext import get_field, value_to_csv, value_to_yaml
+    from lct_ff.ros.msgtext import get_field, value_to_csv, value_to_yaml
     trunc = None if args.full_length else args.truncate_length
     kw = {'truncate_length': trunc, 'no_arr': args.no_arr, 'no_str': args.no_str}
 
@@ -134,8 +134,8 @@ def cmd_echo(args) -> int:
     try:
         g.subscribe(args.topic, on_msg, args.timeout)
         if args.field:      # a wrong field is reported before the first message arrives
-            from lct_ff.nodes.msgtext import get_field
             from lct_ff.nodes.recorder import import_message_type
+            from lct_ff.ros.msgtext import get_field
             get_field(import_message_type(g.type_of(full_name(args.topic)))(), args.field)
         deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
         while g.context.ok() and (want == 0 or count[0] < want) \
@@ -269,11 +269,11 @@ def cmd_bw(args) -> int:
 # --------------------------------------------------------------------------------------------
 def build_message(type_name: str, values: str, now_ns: int):
     """A ``type_name`` message filled from the YAML mapping ``values`` (see
-    :func:`lct_ff.nodes.msgtext.set_fields`)."""
+    :func:`lct_ff.ros.msgtext.set_fields`)."""
     import yaml
 
-    from lct_ff.nodes.msgtext import set_fields
     from lct_ff.nodes.recorder import import_message_type
+    from lct_ff.ros.msgtext import set_fields
     try:
         cls = import_message_type(type_name)
     except LctFfError as exc:

@@ -2,8 +2,9 @@
 
 ``adcs_source``, ``gyro_driver``, ``gyro_calibrator``, ``attitude_propagator`` and
 ``fsm_commander`` (one module each, ``main()`` = the console command / ``ros2 run``
-executable), the shared helpers (:mod:`.convert` — the only message <-> ndarray code,
-:mod:`.params`, :mod:`.diagnostics`, :mod:`.runner`, :mod:`.base`), the source backends'
-registry (:mod:`.backend_registry`; the hardware ones from :mod:`lct_ff.drivers` join it in
-:mod:`.hardware_backends`) and :mod:`.composed` (several nodes in one process).
+executable), the source backends' registry (:mod:`.backend_registry`; the hardware ones from
+:mod:`lct_ff.drivers` join it in :mod:`.hardware_backends`), :mod:`.probe` (a short-lived
+node watching a running graph) and :mod:`.composed` (several nodes in one process). What the
+nodes share (conversion, parameters, diagnostics, the runner, the node base class) is the
+floor below, :mod:`lct_ff.ros`.
 """

@@ -17,9 +17,12 @@ import sys
 from geometry_msgs.msg import QuaternionStamped
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import ADCS_BACKENDS, adcs_samples, load_plugins
-from lct_ff.nodes.base import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import (
     ADCS_QOS,
     EPOCH_DESCRIPTION,
     STREAM_QOS,
@@ -29,9 +32,6 @@ from lct_ff.nodes.base import (
     frame_param_check,
     plugin_specs,
 )
-from lct_ff.nodes.diagnostics import Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
 PARAMS = [

@@ -43,8 +43,8 @@ Restart: a propagator started into a running graph (after a crash, ``SIGKILL``) 
 for the next ADCS update. It runs on live data at once (publishing nothing on the arc it joined
 in its middle, see above) and, for its first moments (at most :data:`BOOTSTRAP_WAIT_S`), also
 subscribes the publishers' histories (transient local: the latest ``/adcs/attitude`` updates
-and the last :data:`lct_ff.nodes.base.STREAM_DEPTH` ``/gyro/rate`` samples, see
-:mod:`lct_ff.nodes.base`). Once the ADCS history has been quiet for :data:`HISTORY_SETTLE_S`
+and the last :data:`lct_ff.ros.timing.STREAM_DEPTH` ``/gyro/rate`` samples, see
+:mod:`lct_ff.ros.timing`). Once the ADCS history has been quiet for :data:`HISTORY_SETTLE_S`
 (its messages reach the node one per callback, other callbacks between them: the newest update
 of the burst must be in) and the history holds an update, a gyro sample before it (the rate
 of the first step) and every sample from it to the first live one, the node rebuilds its state:
@@ -76,8 +76,11 @@ from lct_ff.core.mekf import (
     covariance_in_reference_axes,
 )
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import (
     ADCS_SUB_QOS,
     BOOTSTRAP_ADCS_QOS,
     BOOTSTRAP_GYRO_QOS,
@@ -93,9 +96,6 @@ from lct_ff.nodes.base import (
     input_params,
     make_gates,
 )
-from lct_ff.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
 
 DEG = math.pi / 180.0
 
@@ -460,7 +460,7 @@ class _Bootstrap:
                                      BOOTSTRAP_ADCS_QOS, raw=True),
             node.create_subscription(Vector3Stamped, Topics.GYRO_RATE, self.on_hist_gyro,
                                      BOOTSTRAP_GYRO_QOS, raw=True)]
-        for sub in self.subs:            # composed (lct_ff.nodes.inprocess): not linked
+        for sub in self.subs:            # composed (lct_ff.ros.inprocess): not linked
             sub.lct_history_of = self._composed
 
     @staticmethod

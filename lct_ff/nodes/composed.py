@@ -3,7 +3,7 @@
 ``python -m lct_ff.nodes.composed --nodes module:Class,module:Class [--executor events|single]
 --ros-args --params-file FILE`` constructs each node class (in the given order) in one rclpy
 context and spins them all on a single executor; intra-process hops then avoid the network
-stack. Shutdown as in :mod:`lct_ff.nodes.runner`.
+stack. Shutdown as in :mod:`lct_ff.ros.runner`.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import importlib
 import sys
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.runner import run_nodes
+from lct_ff.ros.runner import run_nodes
 
 #: the bench graph's node classes, used when --nodes is not given
 DEFAULT_NODES = ('lct_ff.nodes.adcs_source:AdcsSourceNode',

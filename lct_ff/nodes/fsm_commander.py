@@ -39,9 +39,12 @@ from lct_ff.core.patterns import pattern_from_params
 from lct_ff.core.quaternion import as_quaternion
 from lct_ff.core.staleness import DEFAULT_MAX_COMMAND_AGE_S, StaleCommandGuard, StalePolicy
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import load_plugins
-from lct_ff.nodes.base import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import (
     CONTROL_QOS,
     STREAM_QOS,
     TARGET_SUB_QOS,
@@ -55,9 +58,6 @@ from lct_ff.nodes.base import (
     make_gates,
     plugin_specs,
 )
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}

@@ -24,8 +24,11 @@ import numpy as np
 from lct_ff.core.calibration import StaticCalibration
 from lct_ff.core.online_bias import OnlineBiasConfig, OnlineBiasEstimator
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import (
     ADCS_QOS,
     ADCS_SUB_QOS,
     ESTIMATOR_QOS,
@@ -40,9 +43,6 @@ from lct_ff.nodes.base import (
     input_params,
     make_gates,
 )
-from lct_ff.nodes.diagnostics import OK, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
 
 _DEFAULT_BIAS = OnlineBiasConfig()
 

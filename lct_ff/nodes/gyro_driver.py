@@ -21,9 +21,12 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import Temperature
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plugins
-from lct_ff.nodes.base import (
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import (
     EPOCH_DESCRIPTION,
     STREAM_QOS,
     EpochSource,
@@ -33,9 +36,6 @@ from lct_ff.nodes.base import (
     hand_off,
     plugin_specs,
 )
-from lct_ff.nodes.diagnostics import Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
 from lct_ff.sim.gyro_model import GyroModelConfig
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 from lct_ff.sim.streams import gyro_model_config

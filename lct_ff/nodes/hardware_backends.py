@@ -8,7 +8,7 @@ The drivers know nothing of the nodes; this module, on the nodes' floor, adds
 
 to the registries of :mod:`lct_ff.nodes.backend_registry` and
 :mod:`lct_ff.nodes.fsm_commander`. Each factory declares its own parameters on the node
-(read-only, with descriptors, through :class:`lct_ff.nodes.params.ParameterSet`), so they
+(read-only, with descriptors, through :class:`lct_ff.ros.params.ParameterSet`), so they
 appear in ``config/*.yaml`` like any other. It is imported only inside a node process.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from lct_ff.drivers.hexapod import DEFAULT_PORT, ROTATION_CONVENTIONS, HexapodCo
 from lct_ff.drivers.terminal_link import LinkConfig
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import register_backend
-from lct_ff.nodes.params import Param, ParameterSet, ParameterStartupError
+from lct_ff.ros.params import Param, ParameterSet, ParameterStartupError
 
 NS_PER_S = 1_000_000_000
 
@@ -67,7 +67,7 @@ class _NodeGyroBackend:
         return self.inner.poll(now_ns / NS_PER_S)
 
     def wait_for_data(self, timeout_s: float) -> bool:
-        """The node's ticker waits here (:class:`lct_ff.nodes.base.DataTicker`)."""
+        """The node's ticker waits here (:class:`lct_ff.ros.timing.DataTicker`)."""
         return self.inner.wait_for_data(timeout_s)
 
     def diagnostics(self) -> dict:
@@ -204,7 +204,7 @@ def serial_fsm_output_factory(node):
 
 
 # what each factory declares, for the params-file check before a node starts
-# (lct_ff.nodes.params.check_params_files)
+# (lct_ff.ros.params.check_params_files)
 serial_gyro_factory.param_specs = _serial_gyro_specs
 hexapod_adcs_factory.param_specs = _hexapod_specs
 serial_fsm_output_factory.param_specs = _serial_params

@@ -28,12 +28,12 @@ from lct_ff.bag.playback import (
 from lct_ff.bag.qos import adapt_to_offers
 from lct_ff.bag.select import TopicFilter
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import LctNode
-from lct_ff.nodes.diagnostics import OK, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.recorder import import_message_type
-from lct_ff.nodes.runner import main_for
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import LctNode
 
 PARAMS = [
     Param('bag', '', 'Bag directory (or .mcap file) to play.', read_only=True),
@@ -104,7 +104,7 @@ class PlayerNode(LctNode):
         try:
             topics = played_topics(self.bag, self.settings)
         except LctFfError as exc:
-            from lct_ff.nodes.params import ParameterStartupError
+            from lct_ff.ros.params import ParameterStartupError
             raise ParameterStartupError(f"parameter 'bag': {exc}") from None
         self.pubs = {}
         for out_name, (type_name, offers, _src) in topics.items():

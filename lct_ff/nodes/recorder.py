@@ -23,10 +23,10 @@ from lct_ff.bag.msgdef import full_definition, has_header_first, header_stamp_ns
 from lct_ff.bag.qos import adapt_to_offers, qos_dict
 from lct_ff.bag.select import TopicFilter
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.base import LctNode
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import LctNode
 
 #: MCAP metadata record holding the run's parameter files ({path: YAML text})
 PARAMETERS_METADATA = 'lct_ff.parameters'

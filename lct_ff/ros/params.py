@@ -6,7 +6,7 @@ with a ``ParameterDescriptor`` (description, ``FloatingPointRange`` / ``IntegerR
 ``config/*.yaml`` / ``-p`` overrides at start-up (range, choices, and the node's combination
 check), and installs an ``add_on_set_parameters_callback`` that refuses a bad change at run time
 with the same message. A bad value at start-up raises :class:`ParameterStartupError`; the run
-helper (:mod:`lct_ff.nodes.runner`) prints it and exits with status 2.
+helper (:mod:`lct_ff.ros.runner`) prints it and exits with status 2.
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from rclpy.exceptions import (
 from rclpy.parameter import Parameter
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.inprocess import CALLBACK_LOCK
+from lct_ff.ros.inprocess import CALLBACK_LOCK
 
 
 class ParameterStartupError(LctFfError):

@@ -58,9 +58,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.convert import frame_id_bytes
-from lct_ff.nodes.diagnostics import OK, WARN, CallbackErrors
-from lct_ff.nodes.inprocess import CALLBACK_LOCK
+from lct_ff.ros.convert import frame_id_bytes
+from lct_ff.ros.diagnostics import OK, WARN, CallbackErrors
+from lct_ff.ros.inprocess import CALLBACK_LOCK
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
 STREAM_DEPTH = 2000
@@ -253,7 +253,7 @@ def input_params(frames: dict[str, tuple[str, str]]) -> list:
     An empty expected frame accepts any (hand-made bags); the check itself is
     :func:`accept_input`.
     """
-    from lct_ff.nodes.params import Param
+    from lct_ff.ros.params import Param
     out = [Param('max_future_s', MAX_FUTURE_S, 'An input stamped more than this (s) ahead of '
                  'the node clock (ROS time: /clock under use_sim_time) is rejected, counted '
                  'and reported as ERROR for a while; 0 = no limit.', min_value=0.0,
@@ -292,7 +292,7 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     of the gate are faults (the node reports ERROR for a while); after a re-synchronisation
     ``on_resync(t_ns)`` runs before the message is accepted, so the node can drop what it
     built on the old time line. The reject path is cheap (no formatting beyond the reason's
-    detail, the log throttled by the node's :class:`~lct_ff.nodes.diagnostics.Diagnostics`):
+    detail, the log throttled by the node's :class:`~lct_ff.ros.diagnostics.Diagnostics`):
     a flood of bad messages costs little more than the messages themselves.
     """
     try:
@@ -337,19 +337,19 @@ def guarded(node, name: str, fn, nargs: tuple[int, ...] | None = None):
     """``fn`` wrapped so that an unexpected exception does not leave the executor.
 
     An ``Exception`` raised by ``fn`` is counted in ``node.callback_errors``
-    (:class:`~lct_ff.nodes.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
+    (:class:`~lct_ff.ros.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
     with the traceback the first time ``name`` raises and afterwards one line at most every
     :data:`CALLBACK_ERROR_LOG_PERIOD_S` per ``name``; the call then returns ``None``.
     Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit),
     ``ExternalShutdownException``, and anything raised once the node's context is no longer
-    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.nodes.runner` ends
+    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.ros.runner` ends
     quietly on it).
 
     The wrapper keeps ``fn``'s signature (``functools.wraps``: rclpy inspects it to decide
     whether a subscription callback gets the MessageInfo) and takes exactly the first count
     of ``nargs`` that signature accepts, so the success path is one call frame and a
     try block: no ``*args`` tuple, no clock read. The call holds
-    :data:`lct_ff.nodes.inprocess.CALLBACK_LOCK` (ticker threads and the executor never run
+    :data:`lct_ff.ros.inprocess.CALLBACK_LOCK` (ticker threads and the executor never run
     callbacks of one process at once). Coroutine functions are returned unwrapped (the executor
     awaits them; no lct_ff node has one).
     """
@@ -443,8 +443,8 @@ _STARTUP_TRACE = os.environ.get(STARTUP_TRACE_ENV, '0') == '1'
 
 def _trace_once(node, event: str):
     """A function that logs ``start-up trace: <event> <age> s`` (the process's age,
-    :func:`lct_ff.nodes.runner.process_age_s`) the first time it is called, then nothing."""
-    from lct_ff.nodes.runner import process_age_s
+    :func:`lct_ff.ros.runner.process_age_s`) the first time it is called, then nothing."""
+    from lct_ff.ros.runner import process_age_s
     done = []
 
     def mark(*_args) -> None:
@@ -527,7 +527,7 @@ class LctNode(Node):
 
 def plugin_specs(factories) -> list:
     """The parameters the registered ``factories`` declare when used (their
-    ``param_specs()``), for the params-file check (:func:`lct_ff.nodes.runner.
+    ``param_specs()``), for the params-file check (:func:`lct_ff.ros.runner.
     declared_params`)."""
     return [spec for f in factories if f is not None
             for spec in getattr(f, 'param_specs', list)()]

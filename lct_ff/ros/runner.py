@@ -5,21 +5,21 @@
   file exits 2 with one line naming the file; an undeclared name warns with the closest
   declared one (``--strict-params``: exit 2). A bad ROS argument exits 2 with one line.
 - Start-up: :func:`lct_ff.env.apply_safe_defaults` first, then ``rclpy.init``; a node whose
-  parameters are invalid raises :class:`~lct_ff.nodes.params.ParameterStartupError` in its
+  parameters are invalid raises :class:`~lct_ff.ros.params.ParameterStartupError` in its
   constructor, which is printed (naming the parameter) and turned into exit status 2.
 - Spin: ``rclpy.experimental.EventsExecutor`` by default (about twice as fast as the
   SingleThreadedExecutor here), spun in one-second slices
   (``spin_until_future_complete(Future(), timeout_sec=1.0)`` while ``rclpy.ok()``): each slice
   dispatches all events in C++, and a signal or the context shutdown ends it at once.
   ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor. An
-  exception in a callback is caught by the node's guard (:func:`lct_ff.nodes.base.guarded`);
+  exception in a callback is caught by the node's guard (:func:`lct_ff.ros.timing.guarded`);
   only one that raced the shutdown reaches the loop, which then ends quietly.
 - Composed (several nodes in one process): topics published and subscribed inside the process
-  are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
+  are delivered directly (:mod:`lct_ff.ros.inprocess`); ``--dds-only`` turns that off.
 - Placement: ``--cpus LIST`` (env ``LCT_FF_CPUS``) pins every thread of the process to those
   CPUs (:func:`set_cpus`); ``lct-ff bench`` uses it to give the gyro-to-FSM chain a core.
 - Hand-off: after publishing a sample for the next node of the chain, a node yields its CPU
-  (:func:`lct_ff.nodes.base.hand_off`), so the sample goes down the chain first;
+  (:func:`lct_ff.ros.timing.hand_off`), so the sample goes down the chain first;
   ``--no-handoff`` (env ``LCT_FF_HANDOFF=0``) turns it off; composed nodes linked directly
   do not need it.
 - CPU wake-up latency: ``--cpu-wakeup-latency-us N`` (env ``LCT_FF_CPU_WAKEUP_LATENCY_US``)
@@ -61,7 +61,7 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--nodes', help=argparse.SUPPRESS)  # consumed by lct_ff.nodes.composed
     parser.add_argument('--dds-only', action='store_true',
                         help='composed nodes talk over DDS only (no direct in-process '
-                             'delivery; see lct_ff.nodes.inprocess)')
+                             'delivery; see lct_ff.ros.inprocess)')
     parser.add_argument('--rt-priority', type=int,
                         default=int(os.environ.get('LCT_FF_RT_PRIORITY', '0') or 0),
                         help='run every thread of the process SCHED_FIFO at this priority '
@@ -78,7 +78,7 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--no-handoff', action='store_true',
                         default=os.environ.get('LCT_FF_HANDOFF', '1') == '0',
                         help='do not yield the CPU after publishing a chain sample '
-                             '(lct_ff.nodes.base.hand_off; env LCT_FF_HANDOFF=0)')
+                             '(lct_ff.ros.timing.hand_off; env LCT_FF_HANDOFF=0)')
     parser.add_argument('--strict-params', action='store_true',
                         default=os.environ.get('LCT_FF_STRICT_PARAMS', '0') == '1',
                         help='a name in a params file that the node does not declare is an '
@@ -172,9 +172,9 @@ def declared_params(cls) -> list:
 
 
 def check_params(node_classes, argv: list[str], prog: str, strict: bool) -> int:
-    """The params files checked before rclpy reads them (:func:`lct_ff.nodes.params.
+    """The params files checked before rclpy reads them (:func:`lct_ff.ros.params.
     check_params_files`): warnings printed, 2 after the one-line error, else 0."""
-    from lct_ff.nodes.params import ParamsFileError, check_params_files
+    from lct_ff.ros.params import ParamsFileError, check_params_files
     try:
         nodes = [(cls.NODE_NAME, declared_params(cls)) for cls in node_classes]
         for warning in check_params_files(argv, nodes, strict):
@@ -189,7 +189,7 @@ def _files_setting(argv: list[str], text: str) -> str:
     """``; set in FILE`` for the params files that set a parameter named in ``text``."""
     import re
 
-    from lct_ff.nodes.params import params_files
+    from lct_ff.ros.params import params_files
     names = set(re.findall(r"'([A-Za-z_][A-Za-z0-9_.]*)'", text))
     files = []
     for path in params_files(argv):
@@ -218,7 +218,7 @@ def _run(node_classes, argv: list[str], opts) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from lct_ff.nodes.params import ParameterStartupError
+    from lct_ff.ros.params import ParameterStartupError
 
     t_imported = process_age_s()
     try:
@@ -247,10 +247,10 @@ def _run(node_classes, argv: list[str], opts) -> int:
         # down under it): the orderly stop, not a traceback
         _teardown(nodes)
         return 0
-    from lct_ff.nodes.base import set_handoff
+    from lct_ff.ros.timing import set_handoff
     set_handoff(not opts.no_handoff)
     if len(nodes) > 1 and not opts.dds_only:
-        from lct_ff.nodes.inprocess import link_local
+        from lct_ff.ros.inprocess import link_local
         linked = link_local(nodes)
         nodes[0].get_logger().info('direct in-process delivery: ' + (', '.join(
             f'{t} ({n} local subscribers)' for t, n in sorted(linked.items())) or 'none'))

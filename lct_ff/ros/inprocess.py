@@ -3,8 +3,8 @@
 Callback lock
 -------------
 A node process runs callbacks on two kinds of thread: the executor's (subscriptions, timers,
-services) and, for a source node on wall-clock time, its :class:`~lct_ff.nodes.base.GridTicker`
-(or, for a device on its own clock, :class:`~lct_ff.nodes.base.DataTicker`)
+services) and, for a source node on wall-clock time, its :class:`~lct_ff.ros.timing.GridTicker`
+(or, for a device on its own clock, :class:`~lct_ff.ros.timing.DataTicker`)
 thread. :data:`CALLBACK_LOCK` (re-entrant, process-wide) is held around every callback of
 both kinds, so node state (an estimator, a backend, counters) is never touched by two threads
 at once. Uncontended it costs ~0.1 µs.
@@ -13,7 +13,7 @@ Direct delivery (``lct-ff bench --composed``)
 ---------------------------------------------
 rclpy has no intra-process transport: a message between two nodes of one process is
 serialised, handed to Fast DDS, queued, taken and converted back to Python, ~0.1 ms of CPU per
-hop. :func:`link_local` (called by :func:`lct_ff.nodes.runner.run_nodes` when several nodes
+hop. :func:`link_local` (called by :func:`lct_ff.ros.runner.run_nodes` when several nodes
 share a process) connects every topic that has both a publisher and subscribers in the
 process directly, as rclcpp's intra-process communication does:
 
