@@ -58,7 +58,7 @@ def role(name: str, wire: str, spin: str, rate_hz: float, duration_s: float) -> 
     from rclpy.experimental import EventsExecutor
 
     from lct_ff.ros import convert
-    from lct_ff.ros.timing import STREAM_QOS
+    from lct_ff.ros.qos import STREAM_QOS
     rclpy.init()
     node = rclpy.create_node(f'hop_{name}')
     executor = EventsExecutor()

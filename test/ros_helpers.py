@@ -163,7 +163,7 @@ class RosTestContext:
         self.executor.spin_once(timeout_sec=timeout_s)
 
     def subscribe(self, msg_type, topic: str, qos=None):
-        from lct_ff.ros.timing import STREAM_QOS
+        from lct_ff.ros.qos import STREAM_QOS
         box = self.received.setdefault(topic, [])
         sub = self.node.create_subscription(msg_type, topic, box.append, qos or STREAM_QOS)
         self.subscriptions.setdefault(topic, []).append(sub)
@@ -180,7 +180,7 @@ class RosTestContext:
                   f'{n} matched publisher(s) on {topic}')
 
     def publisher(self, msg_type, topic: str, qos=None):
-        from lct_ff.ros.timing import STREAM_QOS
+        from lct_ff.ros.qos import STREAM_QOS
         return self.node.create_publisher(msg_type, topic, qos or STREAM_QOS)
 
     def wait(self, cond, timeout_s: float, what: str = 'condition') -> None:

@@ -280,3 +280,160 @@ def test_checker_refuses_a_package_without_a_floor(tmp_path):
     (root / 'lct_ff' / 'cli' / '_x.py').write_text('import lct_ff.extra\n')
     with pytest.raises(AssertionError, match='lct_ff.extra has no floor'):
         layering_violations(root)
+
+
+# --------------------------------------------------------------------------------------------
+# no import circles between files
+# --------------------------------------------------------------------------------------------
+def import_graph(root: Path, package: str = 'lct_ff') -> dict[str, dict[str, str]]:
+    """``{module: {imported module: 'file:line'}}`` for every module of ``root/package``.
+
+    Every ``import`` statement counts, at module level or inside a function (a lazy import
+    that closes a circle still ties the two files: neither can be understood, tested or moved
+    without the other), relative imports resolved. ``from pkg import name`` is an edge to
+    ``pkg.name`` when that is a module, else to ``pkg``; an import names the deepest module of
+    the package it reaches (``lct_ff.ros.convert``, not also ``lct_ff.ros``: a package's
+    ``__init__`` running first is Python's order, not a dependency of the importer). Module
+    names in strings (a registry's plugin list) do not count here: they are loaded at run time
+    by the registry, the inversion that keeps the registry free of its plugins (the floors
+    still check them, :func:`layering_violations`).
+    """
+    root = Path(root)
+    files = {'.'.join(p.relative_to(root).with_suffix('').parts).removesuffix('.__init__'): p
+             for p in sorted((root / package).rglob('*.py'))}
+    graph: dict[str, dict[str, str]] = {}
+    for module, path in files.items():
+        rel = str(path.relative_to(root))
+        graph[module] = {}
+        for line, name in _file_imports(rel, path.read_text(), path.name == '__init__.py'):
+            while name and name not in files:   # an attribute (``lct_ff.errors.LctFfError``)
+                name = name.rpartition('.')[0]
+            if name and name != module and name.split('.')[0] == package:
+                graph[module].setdefault(name, f'{rel}:{line}')
+    return graph
+
+
+@functools.cache
+def _file_imports(rel: str, text: str, is_package: bool) -> tuple:
+    """(line, module name) of every import statement in one file, relative ones resolved."""
+    module = '.'.join(Path(rel).with_suffix('').parts).removesuffix('.__init__')
+    here = module.split('.') if is_package else module.split('.')[:-1]
+    out = []
+    for node in ast.walk(ast.parse(text, filename=rel)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[:len(here) - node.level + 1]
+                mod = '.'.join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ''
+            # the submodule when ``name`` is one (resolved against the files by the caller:
+            # ``pkg.name`` falls back to ``pkg`` when ``name`` is an attribute)
+            out += [(node.lineno, f'{mod}.{a.name}' if a.name != '*' else mod)
+                    for a in node.names]
+    return tuple(out)
+
+
+def import_circles(root: Path, package: str = 'lct_ff') -> list[str]:
+    """Every set of modules that import each other in a circle (the strongly connected
+    components of :func:`import_graph` with more than one module), each as a readable line
+    naming the modules and the import that ties each to the next in the set."""
+    graph = import_graph(root, package)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components = []
+    # Tarjan's algorithm, iterative (the graph is a few hundred modules deep at most, but
+    # recursion limits are no business of a layering test)
+    for start in graph:
+        if start in index:
+            continue
+        work = [(start, iter(graph[start]))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, successors = work[-1]
+            w = next(successors, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(graph[w])))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                component = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    component.append(w)
+                    if w == v:
+                        break
+                if len(component) > 1:
+                    components.append(sorted(component))
+    out = []
+    for component in sorted(components):
+        ties = [f'{a} -> {b} ({where})' for a in component
+                for b, where in sorted(graph[a].items()) if b in component]
+        out.append(f'{len(component)} modules in a circle: {", ".join(component)}; '
+                   + '; '.join(ties))
+    return out
+
+
+def test_no_import_circles():
+    """No two files of the package import each other, directly or through others."""
+    circles = import_circles(PKG.parent)
+    assert not circles, 'import circles:\n' + '\n'.join(circles)
+
+
+def test_import_graph_sees_the_imports_it_must():
+    graph = import_graph(PKG.parent)
+    # module level, from-import of a submodule, function-local, relative-free package names
+    assert 'lct_ff.ros.convert' in graph['lct_ff.nodes.gyro_driver']
+    assert 'lct_ff.ros.timing' in graph['lct_ff.ros.runner']           # inside a function
+    assert 'lct_ff.ros.runner' in graph['lct_ff.ros.node']             # inside a function
+    assert 'lct_ff.errors' in graph['lct_ff.core.validation']          # an attribute's module
+    assert 'lct_ff.ros' not in graph['lct_ff.nodes.gyro_driver']       # the deepest module only
+
+
+@pytest.mark.parametrize('files, circle', [
+    # two files, each importing the other inside a function (the old base <-> runner)
+    ({'ros/_a.py': 'def f():\n    from lct_ff.ros._b import g\n    return g\n',
+      'ros/_b.py': 'def g():\n    from lct_ff.ros import _a\n    return _a\n'},
+     ['lct_ff.ros._a', 'lct_ff.ros._b']),
+    # three files, relative imports, one at module level (the old sim circle's shape)
+    ({'sim/_a.py': 'from ._b import x\n', 'sim/_b.py': 'from . import _c\nx = 1\n',
+      'sim/_c.py': 'def h():\n    import lct_ff.sim._a\n'},
+     ['lct_ff.sim._a', 'lct_ff.sim._b', 'lct_ff.sim._c']),
+    # an existing module made to import one that imports it (appended: sim.truth uses
+    # core.validation; core.validation now reaches sim.truth lazily)
+    ({'core/validation.py': 'def _late():\n    from lct_ff.sim import truth\n    return truth\n'},
+     ['lct_ff.core.validation', 'lct_ff.sim.truth']),
+])
+def test_circle_checker_finds_a_circle(tmp_path, files, circle):
+    root = _tree_copy(tmp_path)
+    assert import_circles(root) == []                  # the copy is as clean as the tree
+    for where, source in files.items():
+        with open(root / 'lct_ff' / where, 'a') as f:
+            f.write(source)
+    circles = import_circles(root)
+    assert len(circles) == 1, circles
+    assert circles[0].startswith(f'{len(circle)} modules in a circle: {", ".join(circle)};'), \
+        circles
+
+
+def test_circle_checker_accepts_a_chain_and_string_names(tmp_path):
+    root = _tree_copy(tmp_path)
+    (root / 'lct_ff' / 'sim' / '_a.py').write_text('from lct_ff.sim import _b\n')
+    (root / 'lct_ff' / 'sim' / '_b.py').write_text('from lct_ff.sim._c import x\n')
+    # _c names _a only in a string (a plugin list): no circle
+    (root / 'lct_ff' / 'sim' / '_c.py').write_text("x = 1\nPLUGINS = ('lct_ff.sim._a',)\n")
+    assert import_circles(root) == []

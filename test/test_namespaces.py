@@ -16,7 +16,8 @@ from ros_helpers import NodeProcess, RosTestContext
 
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
-from lct_ff.ros.timing import ADCS_QOS, Topics, normalize_namespace, resolved
+from lct_ff.ros.qos import ADCS_QOS
+from lct_ff.ros.topics import Topics, normalize_namespace, resolved
 
 pytestmark = pytest.mark.ros
 

@@ -16,7 +16,7 @@ from rclpy.serialization import serialize_message
 from ros_helpers import RosTestContext
 
 from lct_ff.ros import convert
-from lct_ff.ros.timing import Topics
+from lct_ff.ros.topics import Topics
 
 pytestmark = pytest.mark.ros
 

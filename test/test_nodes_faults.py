@@ -23,7 +23,8 @@ from ros_helpers import NodeProcess, RosTestContext, write_params
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
 from lct_ff.ros import convert
-from lct_ff.ros.timing import ADCS_QOS, LATCHED_QOS, RESYNC_AFTER
+from lct_ff.ros.gates import RESYNC_AFTER
+from lct_ff.ros.qos import ADCS_QOS, LATCHED_QOS
 
 pytestmark = pytest.mark.ros
 

@@ -1,4 +1,4 @@
-"""The callback guard of every lct_ff node (``lct_ff.ros.timing.guarded``, wired in by
+"""The callback guard of every lct_ff node (``lct_ff.ros.guard.guarded``, wired in by
 ``LctNode.create_subscription`` / ``create_timer``): an unexpected exception in a subscription
 or timer callback is counted per callback, reported on /diagnostics (ERROR while recent) and
 logged once with its traceback, and the node keeps handling the next messages and ticks.
@@ -25,7 +25,8 @@ from lct_ff.ros.diagnostics import (
     Diagnostics,
     level_int,
 )
-from lct_ff.ros.timing import SUBSCRIPTION_NARGS, TIMER_NARGS, LctNode, guarded
+from lct_ff.ros.guard import SUBSCRIPTION_NARGS, TIMER_NARGS, guarded
+from lct_ff.ros.node import LctNode
 
 pytestmark = pytest.mark.ros
 

@@ -22,7 +22,9 @@ from ros_helpers import (
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.inprocess import CALLBACK_LOCK, link_local
-from lct_ff.ros.timing import STREAM_QOS, GridTicker, LctNode
+from lct_ff.ros.node import LctNode
+from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.timing import GridTicker
 
 pytestmark = pytest.mark.ros
 
@@ -267,10 +269,10 @@ def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, ena
     """Calibrator and propagator yield right after each sample they publish, only then."""
     from lct_ff.nodes.attitude_propagator import AttitudePropagatorNode
     from lct_ff.nodes.gyro_calibrator import GyroCalibratorNode
-    from lct_ff.ros import timing as base
+    from lct_ff.ros import timing
     yields = []
     monkeypatch.setattr(os, 'sched_yield', lambda: yields.append(time.monotonic_ns()))
-    base.set_handoff(enabled)
+    timing.set_handoff(enabled)
     nodes = []
     try:
         cal = GyroCalibratorNode(context=ros.context)
@@ -297,7 +299,7 @@ def test_chain_nodes_hand_off_once_per_sample_they_pass_on(ros, monkeypatch, ena
             prop.on_gyro(bytes(w_body.fill(T0 + k * 5_000_000, (0.01, 0.0, 0.0))))
         n_prop = len(yields) - n_cal
     finally:
-        base.set_handoff(True)
+        timing.set_handoff(True)
         for n in nodes:
             n.close()
             n.destroy_node()

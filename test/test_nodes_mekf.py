@@ -9,7 +9,7 @@ from ros_helpers import NodeProcess, RosTestContext, write_params
 from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
 from lct_ff.core.quaternion import quat_from_rotvec
 from lct_ff.ros import convert
-from lct_ff.ros.timing import ADCS_QOS, STREAM_QOS
+from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
 
 pytestmark = pytest.mark.ros
 

@@ -16,7 +16,7 @@ from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
 from lct_ff.ros import convert
-from lct_ff.ros.timing import ADCS_QOS, LATCHED_QOS
+from lct_ff.ros.qos import ADCS_QOS, LATCHED_QOS
 
 pytestmark = pytest.mark.ros
 
@@ -374,7 +374,7 @@ def test_linear_propagator_extrapolates_the_adcs_attitudes(ros, tmp_path):
     node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path)
     try:
         out = []
-        from lct_ff.ros.timing import STREAM_QOS
+        from lct_ff.ros.qos import STREAM_QOS
         ros.node.create_subscription(QuaternionStamped, '/lct/attitude', out.append,
                                      STREAM_QOS)
         pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)

@@ -20,7 +20,7 @@ from ros_helpers import NodeProcess, RosTestContext, write_params
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
 from lct_ff.ros import convert
-from lct_ff.ros.timing import ADCS_QOS, HISTORY_STREAM_QOS, STREAM_QOS
+from lct_ff.ros.qos import ADCS_QOS, HISTORY_STREAM_QOS, STREAM_QOS
 
 T0 = 1_000_000_000_000          # synthetic stamps (1000 s), far from the wall clock
 DT = 5_000_000                  # 200 Hz

@@ -74,7 +74,7 @@ def test_adcs_source_rate_latency_and_epoch(ros, tmp_path):
     try:
         recv = []
         adcs = ros.received.setdefault('/adcs/attitude', [])
-        from lct_ff.ros.timing import ADCS_QOS
+        from lct_ff.ros.qos import ADCS_QOS
         ros.node.create_subscription(
             QuaternionStamped, '/adcs/attitude',
             lambda m: (adcs.append(m), recv.append(time.time_ns())), ADCS_QOS)
@@ -109,7 +109,7 @@ def test_gyro_driver_follows_sim_time_from_clock(ros, tmp_path):
                        log_dir=tmp_path)
     try:
         box = []        # its own subscription (the module's probe may already have one)
-        from lct_ff.ros.timing import STREAM_QOS
+        from lct_ff.ros.qos import STREAM_QOS
         ros.node.create_subscription(Vector3Stamped, '/gyro/rate_raw', box.append, STREAM_QOS)
         clock = ros.publisher(Clock, '/clock', 10)
         ros.wait_matched(clock, 1, 30.0)

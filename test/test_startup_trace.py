@@ -1,4 +1,4 @@
-"""The opt-in start-up trace (``LCT_FF_STARTUP_TRACE=1``, lct_ff.ros.timing) and the restart
+"""The opt-in start-up trace (``LCT_FF_STARTUP_TRACE=1``, lct_ff.ros.node) and the restart
 timeline the fault matrix builds from it (lct_ff.bench.faults.restart_timeline).
 
 With the variable set, a node logs once per subscription its first match and its first
@@ -14,7 +14,7 @@ from ros_helpers import NodeProcess, RosTestContext
 
 from lct_ff.bench import faults
 from lct_ff.ros import convert
-from lct_ff.ros.timing import STARTUP_TRACE_ENV
+from lct_ff.ros.node import STARTUP_TRACE_ENV
 
 pytestmark = pytest.mark.ros
 

@@ -339,7 +339,7 @@ def test_topic_pub_once_reaches_a_latched_subscriber_and_rate():
     from geometry_msgs.msg import QuaternionStamped
     from ros_helpers import RosTestContext
 
-    from lct_ff.ros.timing import LATCHED_QOS
+    from lct_ff.ros.qos import LATCHED_QOS
     ros = RosTestContext('pub_probe')
     try:
         got = ros.received.setdefault('/cli/target', [])

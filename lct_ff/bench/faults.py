@@ -120,7 +120,7 @@ class Injector:
     def __init__(self, node):
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
-        from lct_ff.ros.timing import ADCS_QOS, LATCHED_QOS, STREAM_QOS
+        from lct_ff.ros.qos import ADCS_QOS, LATCHED_QOS, STREAM_QOS
         self.node = node
         self.pubs = {}
         for name, inp in INPUTS.items():
@@ -425,7 +425,7 @@ class FaultMatrix:
             # a source needs the epoch in its file (it was -1 at the start); the others
             # restart exactly as they started
             from lct_ff.bench.config import SOURCES
-            from lct_ff.ros.timing import STARTUP_TRACE_ENV
+            from lct_ff.ros.node import STARTUP_TRACE_ENV
             env, self.g.env = self.g.env, {**self.g.env, STARTUP_TRACE_ENV: '1'}
             try:          # the restarted process logs its start-up events (restart_timeline)
                 self.g.start(name, self._restart_command(name) if name in SOURCES else None)
@@ -596,7 +596,7 @@ def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> di
     not).
 
     ``trace``: the restarted process's start-up trace (``LCT_FF_STARTUP_TRACE``,
-    :mod:`lct_ff.ros.timing`: each subscription and publisher matched, first message in,
+    :mod:`lct_ff.ros.node`: each subscription and publisher matched, first message in,
     first publish; process ages, s), and with ``monitor`` ``monitor_first``: per topic of
     :data:`TIMELINE_TOPICS` the first message stamped after the restart and when the
     monitor received it (s after the restart).

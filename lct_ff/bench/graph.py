@@ -216,7 +216,7 @@ class BenchGraph:
         self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
         self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
                                            for h in opts.hooks.values()])
-        from lct_ff.ros.timing import normalize_namespace
+        from lct_ff.ros.topics import normalize_namespace
         opts.namespace = normalize_namespace(opts.namespace)
         self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
         self.run_dir.mkdir(parents=True, exist_ok=True)

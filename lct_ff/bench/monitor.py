@@ -21,7 +21,7 @@ class Monitor:
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         import rclpy
 
-        from lct_ff.ros.timing import ADCS_QOS, STREAM_QOS
+        from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
 
         # in the bench's namespace: the topics below (keyed by their root names, '/gyro/rate')
         # are subscribed relative, so they resolve to /NS/gyro/rate

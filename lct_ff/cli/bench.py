@@ -151,7 +151,7 @@ def _acquire_options(args):
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
-    from lct_ff.ros.timing import normalize_namespace
+    from lct_ff.ros.topics import normalize_namespace
     namespace = normalize_namespace(args.namespace)
     run_dir = args.run_dir or default_run_dir(namespace)
     run_dir.mkdir(parents=True, exist_ok=True)

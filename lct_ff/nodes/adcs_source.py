@@ -20,18 +20,12 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import ADCS_BACKENDS, adcs_samples, load_plugins
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import Diagnostics
+from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    ADCS_QOS,
-    EPOCH_DESCRIPTION,
-    STREAM_QOS,
-    EpochSource,
-    LctNode,
-    Topics,
-    frame_param_check,
-    plugin_specs,
-)
+from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
+from lct_ff.ros.topics import Topics
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
 PARAMS = [

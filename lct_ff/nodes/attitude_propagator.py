@@ -43,8 +43,8 @@ Restart: a propagator started into a running graph (after a crash, ``SIGKILL``) 
 for the next ADCS update. It runs on live data at once (publishing nothing on the arc it joined
 in its middle, see above) and, for its first moments (at most :data:`BOOTSTRAP_WAIT_S`), also
 subscribes the publishers' histories (transient local: the latest ``/adcs/attitude`` updates
-and the last :data:`lct_ff.ros.timing.STREAM_DEPTH` ``/gyro/rate`` samples, see
-:mod:`lct_ff.ros.timing`). Once the ADCS history has been quiet for :data:`HISTORY_SETTLE_S`
+and the last :data:`lct_ff.ros.qos.STREAM_DEPTH` ``/gyro/rate`` samples, see
+:mod:`lct_ff.ros.qos`). Once the ADCS history has been quiet for :data:`HISTORY_SETTLE_S`
 (its messages reach the node one per callback, other callbacks between them: the newest update
 of the burst must be in) and the history holds an update, a gyro sample before it (the rate
 of the first step) and every sample from it to the first live one, the node rebuilds its state:
@@ -78,24 +78,19 @@ from lct_ff.core.mekf import (
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import ERROR, OK, WARN, Diagnostics
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
-from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
+from lct_ff.ros.qos import (
     ADCS_SUB_QOS,
     BOOTSTRAP_ADCS_QOS,
     BOOTSTRAP_GYRO_QOS,
     ESTIMATOR_QOS,
     STREAM_QOS,
-    LctNode,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    hand_off,
-    input_params,
-    make_gates,
 )
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import TimeBase, hand_off
+from lct_ff.ros.topics import Topics
 
 DEG = math.pi / 180.0
 

@@ -42,22 +42,13 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import load_plugins
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import CONTROL_QOS, STREAM_QOS, TARGET_SUB_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    CONTROL_QOS,
-    STREAM_QOS,
-    TARGET_SUB_QOS,
-    LctNode,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    input_params,
-    make_gates,
-    plugin_specs,
-)
+from lct_ff.ros.timing import TimeBase
+from lct_ff.ros.topics import Topics
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}

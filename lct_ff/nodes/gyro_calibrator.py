@@ -26,23 +26,13 @@ from lct_ff.core.online_bias import OnlineBiasConfig, OnlineBiasEstimator
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, Diagnostics
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import ADCS_QOS, ADCS_SUB_QOS, ESTIMATOR_QOS, HISTORY_STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    ADCS_QOS,
-    ADCS_SUB_QOS,
-    ESTIMATOR_QOS,
-    HISTORY_STREAM_QOS,
-    LctNode,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    hand_off,
-    input_params,
-    make_gates,
-)
+from lct_ff.ros.timing import TimeBase, hand_off
+from lct_ff.ros.topics import Topics
 
 _DEFAULT_BIAS = OnlineBiasConfig()
 

@@ -24,18 +24,13 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plugins
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import Diagnostics
+from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    EPOCH_DESCRIPTION,
-    STREAM_QOS,
-    EpochSource,
-    LctNode,
-    Topics,
-    frame_param_check,
-    hand_off,
-    plugin_specs,
-)
+from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
+from lct_ff.ros.timing import hand_off
+from lct_ff.ros.topics import Topics
 from lct_ff.sim.gyro_model import GyroModelConfig
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 from lct_ff.sim.streams import gyro_model_config

@@ -49,9 +49,9 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.recorder import import_message_type
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param, ParameterSet, ParameterStartupError
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import LctNode
 
 FRAMES_CHANNEL = '/foxglove/frames'
 SCENE_CHANNEL = '/foxglove/scene'

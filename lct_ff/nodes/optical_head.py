@@ -34,15 +34,11 @@ from lct_ff.core.fsm import FsmChainConfig
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    EPOCH_DESCRIPTION,
-    STREAM_QOS,
-    EpochSource,
-    LctNode,
-    frame_param_check,
-)
+from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
 from lct_ff.sim.optical_head import (
     STATUS_FSM_STALE,
     STATUS_NO_FSM,

@@ -31,9 +31,9 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.recorder import import_message_type
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, Diagnostics
+from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import LctNode
 
 PARAMS = [
     Param('bag', '', 'Bag directory (or .mcap file) to play.', read_only=True),

@@ -24,9 +24,9 @@ from lct_ff.bag.qos import adapt_to_offers, qos_dict
 from lct_ff.bag.select import TopicFilter
 from lct_ff.errors import LctFfError
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import LctNode
 
 #: MCAP metadata record holding the run's parameter files ({path: YAML text})
 PARAMETERS_METADATA = 'lct_ff.parameters'

@@ -4,7 +4,7 @@ Each node owns one :class:`Diagnostics`; it counts what the node published and r
 publishes a ``DiagnosticStatus`` named after the node (with its namespace outside the root
 namespace: ``bench/gyro_driver``) once a second. Keys are flat strings
 (``rate_hz/gyro/rate``, ``rejected/nan``, ``age_s/adcs``) so a monitor can parse them.
-Unexpected exceptions caught in the node's callbacks (:func:`lct_ff.ros.timing.guarded`) are
+Unexpected exceptions caught in the node's callbacks (:func:`lct_ff.ros.guard.guarded`) are
 kept in the node's :class:`CallbackErrors` and merged into every report.
 """
 from __future__ import annotations
@@ -122,7 +122,7 @@ _ERROR_TEXT_MAX = 240
 class CallbackErrors:
     """Unexpected exceptions caught in one node's callbacks, by callback name.
 
-    Filled by the guard's error path only (:func:`lct_ff.ros.timing.guarded`); keeps the
+    Filled by the guard's error path only (:func:`lct_ff.ros.guard.guarded`); keeps the
     text of the last exception, never the exception (its traceback would hold the frames and
     the message alive). :meth:`apply` adds the keys to a report and sets its level:
 

@@ -12,7 +12,7 @@
   (``spin_until_future_complete(Future(), timeout_sec=1.0)`` while ``rclpy.ok()``): each slice
   dispatches all events in C++, and a signal or the context shutdown ends it at once.
   ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor. An
-  exception in a callback is caught by the node's guard (:func:`lct_ff.ros.timing.guarded`);
+  exception in a callback is caught by the node's guard (:func:`lct_ff.ros.guard.guarded`);
   only one that raced the shutdown reaches the loop, which then ends quietly.
 - Composed (several nodes in one process): topics published and subscribed inside the process
   are delivered directly (:mod:`lct_ff.ros.inprocess`); ``--dds-only`` turns that off.

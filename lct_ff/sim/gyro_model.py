@@ -41,9 +41,8 @@ import sys
 import numpy as np
 
 from lct_ff.core.quaternion import attitude_matrix, quat_from_rotvec
-from lct_ff.core.validation import coerce_positive_fields
+from lct_ff.core.validation import as_times, coerce_positive_fields
 from lct_ff.errors import LctFfError
-from lct_ff.sim.scenario import as_times
 
 __all__ = ['SENSITIVITY_LSB_PER_DPS', 'GyroModelConfig', 'GyroSensor', 'counts_from_rate',
            'gain_matrix', 'rate_from_counts', 'simulate_gyro']

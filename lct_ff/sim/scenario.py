@@ -15,11 +15,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from lct_ff.core.validation import finite_float
+from lct_ff.core.validation import as_times, finite_float
 from lct_ff.errors import LctFfError
 
 __all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'acceleration_statistics',
-           'as_times', 'motion_from_file', 'scenario_motion']
+           'motion_from_file', 'scenario_motion']
 
 #: the named scenarios of the source nodes, the emulators and the bench
 SCENARIOS = ('paper', 'case1', 'case2', 'hil', 'turntable', 'hold', 'file')
@@ -31,16 +31,6 @@ class Motion(Protocol):
 
     def omega_body_rad_s(self, t_s) -> np.ndarray:  # pragma: no cover - protocol
         ...
-
-
-def as_times(t_s, name: str = 't_s') -> np.ndarray:
-    """``t_s`` as a finite 1-D float array (a scalar becomes length 1), else LctFfError."""
-    t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    if t.ndim != 1:
-        raise LctFfError(f'{name} must be a scalar or 1-D array of times (s), got shape {t.shape}')
-    if not np.all(np.isfinite(t)):
-        raise LctFfError(f'{name} must be finite, got a non-finite time')
-    return t
 
 
 @dataclass(frozen=True)

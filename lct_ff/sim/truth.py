@@ -38,8 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lct_ff.core.quaternion import IDENTITY, as_quaternion, as_vector3
+from lct_ff.core.validation import as_times
 from lct_ff.errors import LctFfError
-from lct_ff.sim.scenario import as_times
 
 __all__ = ['TruthChunk', 'TruthRecord', 'check_uniform_grid', 'grid_indices',
            'integrate_attitude', 'iter_truth', 'rotvec_increments', 'truth_from_motion']
