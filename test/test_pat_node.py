@@ -9,7 +9,7 @@ import pytest
 from ros_helpers import NodeProcess, RosTestContext
 from std_msgs.msg import String
 
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.nodes.pat import STATE_QOS
 
 pytestmark = pytest.mark.ros

@@ -224,7 +224,7 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
 
 def live_rows(monitor, epoch_ns: int, trials, pat: PatOptions) -> list:
     """:func:`lct_ff.sim.pat.score_trial` of every trial from the monitored topics."""
-    from lct_ff.nodes import convert
+    from lct_ff.ros import convert
     from lct_ff.sim.pat import score_trial
     rate = trials.rate_hz
     n_k = int(round(trials.duration_s * rate)) + 1

@@ -47,21 +47,15 @@ from lct_ff.core.pat import (
     loop_margins,
 )
 from lct_ff.core.qpd import offset_from_differences
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import (
-    STREAM_QOS,
-    LctNode,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    input_params,
-    make_gates,
-)
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import TimeBase
+from lct_ff.ros.topics import Topics
 
 SIGNALS_TOPIC = Topics.QPD_SIGNALS
 OFFSET_TOPIC = Topics.PAT_OFFSET
