@@ -9,8 +9,8 @@ import pytest
 from ros_helpers import NodeProcess, RosTestContext
 from std_msgs.msg import String
 
-from lct_ff.ros import convert
 from lct_ff.nodes.pat import STATE_QOS
+from lct_ff.ros import convert
 
 pytestmark = pytest.mark.ros
 PERIOD_NS = 5_000_000
