@@ -24,9 +24,9 @@ def main(argv=None) -> int:
     ap.add_argument('png', type=Path, help='output PNG')
     ap.add_argument('--fou-deg', type=float, default=0.2)
     ap.add_argument('--trial', type=int, default=None,
-                    help='trial index (default: the first of the first 10 that the '
-                         'feed-forward acquires sooner, or acquires and the bare pattern '
-                         'does not)')
+                    help='trial index (default: of the first 10, the one the feed-forward '
+                         'acquires furthest ahead of the bare pattern, a miss counting as '
+                         'one period)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--track-s', type=float, default=6.0)
     args = ap.parse_args(argv)
@@ -47,8 +47,8 @@ def main(argv=None) -> int:
         b = pat_trials(sim, args.fou_deg, 10, args.seed, settings=settings, compensate=False)
         ta, tb = np.array(a['times_s'], float), np.array(b['times_s'], float)
         ta[np.isnan(ta)], tb[np.isnan(tb)] = np.inf, np.inf
-        better = np.flatnonzero(np.isfinite(ta) & (ta < tb))
-        trial = int(better[0]) if better.size else 0
+        gain = np.where(np.isfinite(ta), np.minimum(tb, period) - ta, -np.inf)
+        trial = int(np.argmax(gain))
     runs = {}
     for ff in (True, False):
         r = pat_trials(sim, args.fou_deg, trial + 1, args.seed, track_s=args.track_s,

@@ -33,7 +33,7 @@ import numpy as np
 
 from lct_ff.errors import LctFfError
 
-__all__ = ['PatOptions', 'format_pat', 'run_pat_bench']
+__all__ = ['PatOptions', 'format_pat', 'offline_pat', 'run_pat_bench']
 
 OFFSET = '/pat/offset'
 SPOT = '/optical/spot_offset'
@@ -68,6 +68,9 @@ class PatOptions:
             raise LctFfError(f'--fou-deg must be within (0, 1] deg, got {fou!r}')
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise LctFfError(f'--seed must be an integer >= 0, got {self.seed!r}')
+        h = self.hil_runs
+        if isinstance(h, bool) or not isinstance(h, int) or not 0 <= h <= 1000:
+            raise LctFfError(f'--hil-runs must be an integer within 0..1000, got {h!r}')
         if not self.block_after_s + self.block_s + 1.0 <= self.track_s:
             raise LctFfError(f'track_s ({self.track_s:g}) must leave 1 s after the block '
                              f'({self.block_after_s:g} + {self.block_s:g} s)')
@@ -296,17 +299,58 @@ def _ratios(ff: dict, no: dict) -> dict:
     return out
 
 
+def make_trials(pat: PatOptions):
+    from lct_ff.sim.acquisition_trials import AcquisitionTrials
+    return AcquisitionTrials(
+        n_trials=pat.n_trials, seed=pat.seed, fou_half_angle_deg=pat.fou_half_angle_deg,
+        pattern=pat.pattern, drift_model=pat.drift_model, rate_hz=200.0, track_s=pat.track_s)
+
+
+def _config(trials, pat: PatOptions) -> dict:
+    b0, b1 = _block(trials, pat)
+    return {'n_trials': pat.n_trials, 'seed': pat.seed,
+            'fou_half_angle_deg': pat.fou_half_angle_deg, 'pattern': pat.pattern,
+            'drift_model': pat.drift_model, 'period_s': trials.period_s,
+            'track_s': pat.track_s, 'block_s': [b0, b1], 'loop_delay_s': pat.loop_delay_s}
+
+
+def offline_pat(pat: PatOptions, columns=(True, False), params: dict | None = None,
+                quiet: bool = True) -> dict:
+    """The offline twin of ``--pat`` (no ROS): the same trials and PAT settings through the
+    offline loop (:func:`lct_ff.sim.pat.pat_trials`), and the HIL manoeuvre tracked
+    (:func:`lct_ff.sim.pat.tracking_runs`). ``params``: the PAT node's parameters (default:
+    :func:`pat_parameters` for the optical head's defaults)."""
+    from lct_ff.core.pat import PatSettings, loop_margins
+    from lct_ff.sim.pat import PatSimConfig, pat_trials, tracking_runs
+    trials = make_trials(pat)
+    params = params or pat_parameters(trials, pat, {})
+    settings = PatSettings.from_params(params)
+    b0, b1 = _block(trials, pat)
+    sim = PatSimConfig(command_delay=max(0, int(round(pat.loop_delay_s * 200.0)) - 1))
+    out = {'config': _config(trials, pat), 'pat_params': params,
+           'loop_margins': loop_margins(settings.loop).to_dict(), 'offline': {}}
+    for ff in columns:
+        _log(quiet, f'pat offline: {pat.n_trials} trials, feed-forward {"on" if ff else "off"}')
+        r = pat_trials(sim, pat.fou_half_angle_deg, pat.n_trials, pat.seed, pat.pattern,
+                       track_s=pat.track_s, block=(b0, b1), settings=settings, compensate=ff)
+        r.pop('rows')
+        out['offline']['ff' if ff else 'no_ff'] = r
+    if 'no_ff' in out['offline']:
+        out['ratios_offline'] = _ratios(out['offline']['ff'], out['offline']['no_ff'])
+    if pat.hil_runs:
+        _log(quiet, f'pat offline: the HIL manoeuvre tracked ({pat.hil_runs} x 20 s, '
+                    'with/without FF and loop)')
+        hil = tracking_runs(PatSimConfig(command_delay=sim.command_delay), pat.hil_runs,
+                            duration_s=20.0, seed=pat.seed, fou_deg=pat.fou_half_angle_deg)
+        hil.pop('_keep')
+        out['hil_tracking_offline'] = hil
+    return out
+
+
 def run_pat_bench(opts, pat: PatOptions) -> dict:
     """Both live runs, the offline twin and the offline HIL tracking; the bench summary with
     ``pat``."""
-    from lct_ff.nodes.pat import PARAMS as PAT_PARAMS
-    from lct_ff.nodes.pat import pat_settings
-    from lct_ff.sim.acquisition_trials import AcquisitionTrials
-    from lct_ff.sim.pat import PatSimConfig, aggregate, pat_trials, tracking_runs
-
-    trials = AcquisitionTrials(
-        n_trials=pat.n_trials, seed=pat.seed, fou_half_angle_deg=pat.fou_half_angle_deg,
-        pattern=pat.pattern, drift_model=pat.drift_model, rate_hz=200.0, track_s=pat.track_s)
+    trials = make_trials(pat)
     _log(opts.quiet, f'pat: {pat.n_trials} trials, {pat.pattern} over ±'
                      f'{pat.fou_half_angle_deg:g}° FOU (period {trials.period_s:g} s) + '
                      f'{pat.track_s:g} s tracking, beacon blocked {pat.block_s:g} s; '
@@ -315,53 +359,30 @@ def run_pat_bench(opts, pat: PatOptions) -> dict:
     for ff in ((True, False) if pat.ff_off_run else (True,)):
         runs[ff] = _one_run(opts, trials, pat, ff)
     period = trials.period_s
+    from lct_ff.sim.pat import aggregate
     live = {('ff' if ff else 'no_ff'): aggregate(r['rows'], period) for ff, r in runs.items()}
     summary = runs[True]['summary']
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
-    summary['run_dir'] = runs[True]['summary']['run_dir']
     if False in runs:
         summary['run_dir_ff_off'] = runs[False]['summary']['run_dir']
         summary['nodes_ff_off'] = runs[False]['summary'].get('nodes')
         summary['exit_codes_ff_off'] = runs[False]['summary'].get('exit_codes')
-    b0, b1 = _block(trials, pat)
-    out = {'config': {'n_trials': pat.n_trials, 'seed': pat.seed,
-                      'fou_half_angle_deg': pat.fou_half_angle_deg, 'pattern': pat.pattern,
-                      'drift_model': pat.drift_model, 'period_s': period,
-                      'track_s': pat.track_s, 'block_s': [b0, b1],
-                      'loop_delay_s': pat.loop_delay_s},
-           'pat_params': runs[True]['pat_params'],
+    from lct_ff.core.pat import PatSettings, loop_margins
+    params = runs[True]['pat_params']
+    out = {'config': _config(trials, pat), 'pat_params': params,
+           'loop_margins': loop_margins(PatSettings.from_params(params).loop).to_dict(),
            'control_late': {('ff' if ff else 'no_ff'): r['control_late']
                             for ff, r in runs.items()},
            'live': live}
-    values = {p.name: p.default for p in PAT_PARAMS}
-    values.update(runs[True]['pat_params'])
-    settings = pat_settings(values)
-    from lct_ff.core.pat import loop_margins
-    out['loop_margins'] = loop_margins(settings.loop).to_dict()
     if 'no_ff' in live:
         out['ratios'] = _ratios(live['ff'], live['no_ff'])
     if pat.offline:
         _log(opts.quiet, 'pat: the offline twin of the same trials ...')
-        sim = PatSimConfig(command_delay=max(0, int(round(pat.loop_delay_s * 200.0)) - 1))
-        offline = {}
-        for ff in runs:
-            r = pat_trials(sim, pat.fou_half_angle_deg, pat.n_trials, pat.seed, pat.pattern,
-                           track_s=pat.track_s, block=(b0, b1), settings=settings,
-                           compensate=ff)
-            r.pop('rows')
-            offline['ff' if ff else 'no_ff'] = r
-        out['offline'] = offline
-        out['comparison'] = {k: _compare(live[k], offline[k]) for k in live}
-        if 'no_ff' in offline:
-            out['ratios_offline'] = _ratios(offline['ff'], offline['no_ff'])
-        if pat.hil_runs:
-            _log(opts.quiet, f'pat: the HIL manoeuvre tracked offline ({pat.hil_runs} x 20 s, '
-                             'with/without FF and loop) ...')
-            hil = tracking_runs(PatSimConfig(command_delay=sim.command_delay), pat.hil_runs,
-                                duration_s=20.0, seed=pat.seed,
-                                fou_deg=pat.fou_half_angle_deg)
-            hil.pop('_keep')
-            out['hil_tracking_offline'] = hil
+        off = offline_pat(pat, tuple(runs), params, opts.quiet)
+        for k in ('offline', 'ratios_offline', 'hil_tracking_offline'):
+            if k in off:
+                out[k] = off[k]
+        out['comparison'] = {k: _compare(live[k], out['offline'][k]) for k in live}
     summary['pat'] = out
     return summary
 
@@ -373,7 +394,8 @@ def _f(v, nd=3) -> str:
 def format_pat(p: dict) -> str:
     """Lines for the printed summary."""
     c = p['config']
-    lines = [f'PAT through the live graph ({c["n_trials"]} trials, seed {c["seed"]}, '
+    where = 'the live graph' if 'live' in p else 'the offline loop'
+    lines = [f'PAT through {where} ({c["n_trials"]} trials, seed {c["seed"]}, '
              f'{c["pattern"]} over ±{c["fou_half_angle_deg"]:g}° FOU, period '
              f'{c["period_s"]:g} s, then {c["track_s"]:g} s tracking, beacon blocked '
              f'{c["block_s"][0]:g}-{c["block_s"][1]:g} s into each window):']
@@ -405,6 +427,13 @@ def format_pat(p: dict) -> str:
         lines.append(f'  feed-forward (live): acquired fraction {r["acquired_fraction_ff"]:.3f} '
                      f'vs {r["acquired_fraction_no_ff"]:.3f}; median time over all trials '
                      f'{_f(r["median_time_all_trials_ff_s"])} vs '
+                     f'{_f(r["median_time_all_trials_no_ff_s"])} s (ratio '
+                     f'{_f(r["median_time_ratio_ff_over_no_ff"])})')
+    r = p.get('ratios_offline')
+    if r:
+        lines.append(f'  feed-forward (offline): acquired fraction '
+                     f'{r["acquired_fraction_ff"]:.3f} vs {r["acquired_fraction_no_ff"]:.3f}; '
+                     f'median time over all trials {_f(r["median_time_all_trials_ff_s"])} vs '
                      f'{_f(r["median_time_all_trials_no_ff_s"])} s (ratio '
                      f'{_f(r["median_time_ratio_ff_over_no_ff"])})')
     for k, cmp in (p.get('comparison') or {}).items():

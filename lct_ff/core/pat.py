@@ -444,6 +444,41 @@ class PatSettings:
         check_loop(self.loop)
         _ = self.full_pattern      # validates the pattern geometry
 
+    #: the tracking-loop fields among the ROS-style parameters (:meth:`from_params`)
+    LOOP_KEYS = ('kp', 'ki_per_s', 'rate_hz', 'mirror_bandwidth_hz', 'mirror_damping',
+                 'loop_delay_s', 'min_phase_margin_deg', 'min_gain_margin_db')
+
+    @classmethod
+    def from_params(cls, values) -> PatSettings:
+        """From a ROS-style parameter dict (the ``pat`` node's names, ``_deg`` angles, as in
+        config/pat.yaml); missing keys take the defaults. LctFfError names a bad value."""
+        d = cls()
+        dl = d.loop
+        v = dict(values)
+
+        def get(key, default):
+            return v.get(key, default)
+        loop = TrackingLoopSettings(
+            offset_limit_rad=math.radians(get('offset_limit_deg',
+                                              math.degrees(dl.offset_limit_rad))),
+            **{k: get(k, getattr(dl, k)) for k in cls.LOOP_KEYS})
+        return cls(
+            acquire_threshold=get('acquire_threshold', d.acquire_threshold),
+            loss_threshold=get('loss_threshold', d.loss_threshold),
+            detect_samples=get('detect_samples', d.detect_samples),
+            track_confirm_s=get('track_confirm_s', d.track_confirm_s),
+            lost_after_s=get('lost_after_s', d.lost_after_s),
+            lost_hold_s=get('lost_hold_s', d.lost_hold_s),
+            stale_after_s=get('stale_after_s', d.stale_after_s),
+            pattern=get('pattern', d.pattern),
+            fou_half_angle_rad=math.radians(get('fou_half_angle_deg',
+                                                math.degrees(d.fou_half_angle_rad))),
+            pattern_pitch_rad=math.radians(get('pattern_pitch_deg',
+                                               math.degrees(d.pattern_pitch_rad))),
+            pattern_period_s=get('pattern_period_s', d.pattern_period_s),
+            reacq_fou_rad=math.radians(get('reacq_fou_deg', math.degrees(d.reacq_fou_rad))),
+            reacq_search_s=get('reacq_search_s', d.reacq_search_s), loop=loop)
+
     @property
     def full_pattern(self):
         return make_pattern(self.pattern, self.fou_half_angle_rad, self.pattern_pitch_rad, 0.0,

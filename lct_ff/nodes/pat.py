@@ -127,24 +127,9 @@ PARAMS = [
     Param('frame_id', 'fsm', 'Frame id of pat/offset.', read_only=True),
 ] + input_params({'qpd_frame_id': ('qpd', 'optical/qpd_signals (the QPD)')})
 
-LOOP_KEYS = ('kp', 'ki_per_s', 'rate_hz', 'mirror_bandwidth_hz', 'mirror_damping',
-             'loop_delay_s', 'min_phase_margin_deg', 'min_gain_margin_db')
-
-
 def pat_settings(values: dict) -> PatSettings:
     """The :class:`PatSettings` of the node's parameters (LctFfError naming the bad one)."""
-    loop = TrackingLoopSettings(offset_limit_rad=math.radians(values['offset_limit_deg']),
-                                **{k: values[k] for k in LOOP_KEYS})
-    return PatSettings(
-        acquire_threshold=values['acquire_threshold'], loss_threshold=values['loss_threshold'],
-        detect_samples=values['detect_samples'], track_confirm_s=values['track_confirm_s'],
-        lost_after_s=values['lost_after_s'], lost_hold_s=values['lost_hold_s'],
-        stale_after_s=values['stale_after_s'], pattern=values['pattern'],
-        fou_half_angle_rad=math.radians(values['fou_half_angle_deg']),
-        pattern_pitch_rad=math.radians(values['pattern_pitch_deg']),
-        pattern_period_s=values['pattern_period_s'],
-        reacq_fou_rad=math.radians(values['reacq_fou_deg']),
-        reacq_search_s=values['reacq_search_s'], loop=loop)
+    return PatSettings.from_params(values)
 
 
 def _validate(values: dict) -> None:
