@@ -1,14 +1,15 @@
 """One PAT trial with and without the feed-forward: spot offset, sum signal, state (Fig 7b-like).
 
 The offline loop (:func:`lct_ff.sim.pat.pat_trials`: the as-built plant, the QPD's quadrant
-read-out, the PAT state machine and tracking PI, the feed-forward chain) runs trial ``--trial``
-of the Monte-Carlo's draws at ``--fou-deg``: one pattern period of search from the FOU centre,
-then ``--track-s`` of tracking with the beacon blocked for 2 s one second after the search
-period. Columns: with the feed-forward, without. Rows: the spot offset on the QPD (the true
-pointing residual, mdeg), the normalised sum signal with the acquisition and loss thresholds
-(as Fig 7b: the sum against the threshold), and the PAT state.
+read-out, the PAT state machine and tracking PI, the feed-forward chain), with the settings of
+``lct-ff pat``, runs trial ``--trial`` of the Monte-Carlo's draws at ``--fou-deg``: one
+pattern period of search from the FOU centre, then ``--track-s`` of tracking with the beacon
+blocked for 2 s one second after the search period. Columns: with the feed-forward, without.
+Rows: the spot offset on the QPD (the true pointing residual, mdeg), the normalised sum signal
+with the acquisition and loss thresholds (as Fig 7b: the sum against the threshold), and the
+PAT state.
 
-    .venv/bin/python scripts/pat_figure.py --fou-deg 0.2 --trial 2 docs/img/pat_trial.png
+    .venv/bin/python scripts/pat_figure.py --fou-deg 0.2 --trial 1 docs/img/pat_trial.png
 """
 from __future__ import annotations
 
@@ -23,10 +24,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('png', type=Path, help='output PNG')
     ap.add_argument('--fou-deg', type=float, default=0.2)
-    ap.add_argument('--trial', type=int, default=None,
-                    help='trial index (default: of the first 10, the one the feed-forward '
-                         'acquires furthest ahead of the bare pattern, a miss counting as '
-                         'one period)')
+    ap.add_argument('--trial', type=int, default=1,
+                    help='trial index (default 1: at ±0.2 deg, seed 0, the feed-forward '
+                         'acquires it in 2.6 s, the bare pattern not in the period)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--track-s', type=float, default=6.0)
     args = ap.parse_args(argv)
@@ -34,21 +34,18 @@ def main(argv=None) -> int:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from lct_ff.core.pat import PatState
-    from lct_ff.sim.pat import PatSimConfig, default_pat_settings, pat_trials
+    from lct_ff.bench.pat import PatOptions, make_trials, pat_parameters
+    from lct_ff.core.pat import PatSettings, PatState
+    from lct_ff.sim.pat import PatSimConfig, pat_trials
 
-    sim = PatSimConfig()
-    settings = default_pat_settings(sim, args.fou_deg)
+    # the settings of lct-ff pat / lct-ff bench --pat (the PI designed for a 25 ms loop)
+    opts = PatOptions(n_trials=args.trial + 1, seed=args.seed,
+                      fou_half_angle_deg=args.fou_deg, track_s=args.track_s)
+    settings = PatSettings.from_params(pat_parameters(make_trials(opts), opts, {}))
+    sim = PatSimConfig(command_delay=max(0, int(round(opts.loop_delay_s * 200.0)) - 1))
     period = settings.full_pattern.period_s
-    block = (period + 1.0, period + 3.0)
+    block = (period + opts.block_after_s, period + opts.block_after_s + opts.block_s)
     trial = args.trial
-    if trial is None:
-        a = pat_trials(sim, args.fou_deg, 10, args.seed, settings=settings, compensate=True)
-        b = pat_trials(sim, args.fou_deg, 10, args.seed, settings=settings, compensate=False)
-        ta, tb = np.array(a['times_s'], float), np.array(b['times_s'], float)
-        ta[np.isnan(ta)], tb[np.isnan(tb)] = np.inf, np.inf
-        gain = np.where(np.isfinite(ta), np.minimum(tb, period) - ta, -np.inf)
-        trial = int(np.argmax(gain))
     runs = {}
     for ff in (True, False):
         r = pat_trials(sim, args.fou_deg, trial + 1, args.seed, track_s=args.track_s,
