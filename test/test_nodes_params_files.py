@@ -109,7 +109,7 @@ def test_sections_match_the_node_name_with_its_namespace(tmp_path, key, applies)
 def test_the_shipped_configs_pass_strictly():
     import glob
     names = ['adcs_source', 'gyro_driver', 'gyro_calibrator', 'attitude_propagator',
-             'fsm_commander', 'recorder', 'player']
+             'fsm_commander', 'recorder', 'player', 'pat']
     nodes = _nodes(*names)
     for path in sorted(glob.glob(str(ROOT / 'config' / '*.yaml'))):
         argv = ['--params-file', path]
