@@ -296,6 +296,9 @@ def _ratios(ff: dict, no: dict) -> dict:
     out['median_time_ratio_ff_over_no_ff'] = (round(a / b, 4) if math.isfinite(a)
                                               and math.isfinite(b) and b > 0 else
                                               (0.0 if math.isfinite(a) else None))
+    ra, rb = ff['restricted_mean_time_s'], no['restricted_mean_time_s']
+    out['restricted_mean_time_ff_s'], out['restricted_mean_time_no_ff_s'] = ra, rb
+    out['restricted_mean_ratio_ff_over_no_ff'] = round(ra / rb, 4) if ra and rb else None
     return out
 
 
@@ -414,6 +417,7 @@ def format_pat(p: dict) -> str:
     rows = [('acquired fraction', lambda a: a['acquired_fraction'], 3),
             ('time to acquire, median (s)', lambda a: a['acquisition_time_s']['median'], 3),
             ('time to acquire, p90 (s)', lambda a: a['acquisition_time_s']['p90'], 3),
+            ('restricted mean E[min(T, period)]', lambda a: a['restricted_mean_time_s'], 3),
             ('track residual RMS (µrad)', lambda a: a['tracking_residual_rms_urad'], 1),
             ('time in FOV during track', lambda a: a['time_in_fov_fraction'], 4),
             ('re-acquisition, median (s)', lambda a: a['reacquisition_time_s']['median'], 3),
@@ -428,14 +432,16 @@ def format_pat(p: dict) -> str:
                      f'vs {r["acquired_fraction_no_ff"]:.3f}; median time over all trials '
                      f'{_f(r["median_time_all_trials_ff_s"])} vs '
                      f'{_f(r["median_time_all_trials_no_ff_s"])} s (ratio '
-                     f'{_f(r["median_time_ratio_ff_over_no_ff"])})')
+                     f'{_f(r["median_time_ratio_ff_over_no_ff"])}), restricted mean ratio '
+                     f'{_f(r["restricted_mean_ratio_ff_over_no_ff"])}')
     r = p.get('ratios_offline')
     if r:
         lines.append(f'  feed-forward (offline): acquired fraction '
                      f'{r["acquired_fraction_ff"]:.3f} vs {r["acquired_fraction_no_ff"]:.3f}; '
                      f'median time over all trials {_f(r["median_time_all_trials_ff_s"])} vs '
                      f'{_f(r["median_time_all_trials_no_ff_s"])} s (ratio '
-                     f'{_f(r["median_time_ratio_ff_over_no_ff"])})')
+                     f'{_f(r["median_time_ratio_ff_over_no_ff"])}), restricted mean ratio '
+                     f'{_f(r["restricted_mean_ratio_ff_over_no_ff"])}')
     for k, cmp in (p.get('comparison') or {}).items():
         lines.append(f'  live − offline ({k}): acquired fraction '
                      f'{cmp["acquired_fraction_difference"]:+.3f} (SE '

@@ -553,6 +553,10 @@ def aggregate(rows: list, period_s: float) -> dict:
            'acquired_fraction': round(frac, 4),
            'acquired_fraction_se': round(math.sqrt(max(frac * (1 - frac), 1e-12) / n), 4),
            'acquisition_time_s': _quantiles(times),
+           # E[min(T, period)]: a failure counts as the whole period (lct-ff acquire's
+           # restricted mean), comparable between columns of different success rates
+           'restricted_mean_time_s': (round(float(np.mean(np.minimum(tt, period_s))), 4)
+                                      if n else None),
            # the standard error of a median, normal approximation: 1.2533 s / sqrt(n)
            'acquisition_time_median_se_s': (round(1.2533 * float(np.std(times, ddof=1))
                                                   / math.sqrt(times.size), 4)
