@@ -29,6 +29,8 @@ def main(argv=None) -> int:
                          'acquires it in 2.6 s, the bare pattern not in the period)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--track-s', type=float, default=6.0)
+    ap.add_argument('--trials', type=int, default=20,
+                    help='the draws of this many trials, as lct-ff pat --trials (default 20)')
     args = ap.parse_args(argv)
     import matplotlib
     matplotlib.use('Agg')
@@ -39,7 +41,7 @@ def main(argv=None) -> int:
     from lct_ff.sim.pat import PatSimConfig, pat_trials
 
     # the settings of lct-ff pat / lct-ff bench --pat (the PI designed for a 25 ms loop)
-    opts = PatOptions(n_trials=args.trial + 1, seed=args.seed,
+    opts = PatOptions(n_trials=args.trials, seed=args.seed,
                       fou_half_angle_deg=args.fou_deg, track_s=args.track_s)
     settings = PatSettings.from_params(pat_parameters(make_trials(opts), opts, {}))
     sim = PatSimConfig(command_delay=max(0, int(round(opts.loop_delay_s * 200.0)) - 1))
@@ -48,8 +50,9 @@ def main(argv=None) -> int:
     trial = args.trial
     runs = {}
     for ff in (True, False):
-        r = pat_trials(sim, args.fou_deg, trial + 1, args.seed, track_s=args.track_s,
-                       block=block, settings=settings, compensate=ff, keep=trial)
+        r = pat_trials(sim, args.fou_deg, args.trials, args.seed, track_s=args.track_s,
+                       block=block, settings=settings, compensate=ff, keep=trial,
+                       only=(trial,))
         runs[ff] = r
     fig, ax = plt.subplots(3, 2, figsize=(12, 8), sharex=True,
                            gridspec_kw={'height_ratios': [2, 2, 1]})
@@ -78,7 +81,7 @@ def main(argv=None) -> int:
         for a in (a0, a1, a2):
             a.axvspan(*block, color='0.85', zorder=0)
             a.axvline(period, color='0.5', ls='--', lw=0.6)
-        row = runs[ff]['rows'][trial]
+        row = runs[ff]['rows'][0]
         acq = row['acquisition_time_s']
         a0.set_title(f'{"with" if ff else "without"} feed-forward: acquired '
                      + (f'at {acq:.2f} s' if math.isfinite(acq) else 'not in the period')

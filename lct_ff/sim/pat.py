@@ -580,11 +580,12 @@ def aggregate(rows: list, period_s: float) -> dict:
 def pat_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: int = 0,
                pattern: str = 'spiral', track_s: float = 0.0, block=None,
                settings: PatSettings | None = None, compensate: bool = True,
-               progress=None, keep: int | None = None) -> dict:
+               progress=None, keep: int | None = None, only=None) -> dict:
     """The Monte-Carlo's trials through the offline loop: search from the FOU centre for one
     pattern period, then ``track_s`` more, the beacon blocked over ``block`` ``(start, end)``
     (s from the trial start) when given. Returns :func:`aggregate` of the trials plus
-    ``rows`` (and ``kept``: the series of trial ``keep``)."""
+    ``rows`` (and ``kept``: the series of trial ``keep``). ``only``: run these trial indices
+    alone (the draws are still those of ``n_trials``: a trial's beacon depends on the count)."""
     settings = settings or default_pat_settings(sim, fou_deg, pattern)
     acq = sim.acquisition_config(fou_deg, n_trials, seed, pattern)
     beacon, drift = trial_draws(acq)
@@ -593,7 +594,7 @@ def pat_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: int = 0,
     blocked = np.zeros(t.size, bool) if block is None else (t >= block[0]) & (t < block[1])
     plant = as_built_plant()
     rows, kept = [], None
-    for i in range(n_trials):
+    for i in (range(n_trials) if only is None else only):
         w, wd = drift.omega(t, i)
         q_true = integrate_attitude(t, w, IDENTITY, wd)
         q_est = _estimate(sim, t, q_true, np.random.default_rng([seed, i, 1]))
