@@ -157,7 +157,7 @@ def test_trials_through_the_commander_and_optical_head_reproduce_the_monte_carlo
     m = AcquisitionTrials(n_trials=8, seed=0)
     chain = FsmChainConfig()
     head_cfg = OpticalHeadConfig(qpd_noise=0.0, fov_half_angle_rad=math.radians(
-        m.config.qpd_fov_half_deg), tracking_threshold=m.config.qpd_threshold, fsm=chain)
+        m.config.qpd_fov_half_deg), tracking_threshold=m.config.qpd_threshold)   # the ideal plant
     t = _grid(m)
     w, wd = m._omega_both(t)
     q_all = integrate_attitude(t, w, IDENTITY, wd)

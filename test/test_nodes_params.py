@@ -38,7 +38,10 @@ BAD_STARTUP = [
     ('optical_head', {'mirror_bandwidth_hz': float('inf')}, 'mirror_bandwidth_hz'),
     ('optical_head', {'tracking_threshold': 1.0}, 'tracking_threshold'),
     ('optical_head', {'beacon_lab': [float('nan'), 0.0, 0.0]}, 'beacon_lab'),
-    ('optical_head', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
+    ('optical_head', {'plant_file': 'test/data/plant_nan.yaml'},
+     'dac_coeffs_x.nominal must be finite'),
+    ('optical_head', {'plant_file': 'test/data/plant_bad_stops.yaml'}, 'stop_deg y'),
+    ('optical_head', {'plant_file': '/nonexistent/plant.yaml'}, 'cannot read plant file'),
     ('optical_head', {'scenario': 'loop'}, "'scenario'"),
 ]
 

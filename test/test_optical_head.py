@@ -18,6 +18,7 @@ from lct_ff.sim.optical_head import (
     spot_offset_rad,
     step_response,
 )
+from lct_ff.sim.plant import PlantParams
 
 CFG = OpticalHeadConfig()
 
@@ -34,11 +35,10 @@ CFG = OpticalHeadConfig()
     ({'mirror_bandwidth_hz': float('inf')}, 'mirror_bandwidth_hz'),
     ({'mirror_damping': 1.0}, 'mirror_damping'),
     ({'mirror_damping': 0.01}, 'mirror_damping'),
-    ({'mirror_stop_rad': float('nan')}, 'mirror_stop_rad'),
     ({'beacon_lab': (0.0, 0.0, 0.0)}, 'beacon_lab'),
     ({'beacon_lab': (1.0, float('nan'), 0.0)}, 'beacon_lab'),
     ({'beacon_lab': 'x'}, 'beacon_lab'),
-    ({'fsm': {}}, 'fsm'),
+    ({'plant': {}}, 'plant'),
 ])
 def test_bad_config_names_the_field(kw, name):
     with pytest.raises(LctFfError, match=name):
@@ -46,11 +46,12 @@ def test_bad_config_names_the_field(kw, name):
 
 
 def test_from_params_degrees_and_unknown_keys():
-    c = OpticalHeadConfig.from_params({'fov_half_angle_deg': 0.05, 'mirror_stop_deg': 0.0,
+    c = OpticalHeadConfig.from_params({'fov_half_angle_deg': 0.05,
                                        'beacon_lab': [0.0, 0.0, 0.0], 'mirror_damping': 0.5})
     assert c.fov_half_angle_rad == pytest.approx(math.radians(0.05), rel=1e-15)
-    assert c.mirror_stop_rad == c.fsm.theta_mech_max_rad
-    assert c.beacon_lab == (-1.0, 0.0, 0.0)          # Tᵀ ẑ: hexapod −x (Eq 10)
+    assert np.array_equal(c.mirror_stop_rad, c.plant.stop_rad)
+    # the line of sight at rest at the identity: Tᵀ ẑ, hexapod −x (Eq 10), for the ideal plant
+    assert np.allclose(c.beacon_lab, (-1.0, 0.0, 0.0), rtol=0, atol=1e-15)
     with pytest.raises(LctFfError, match='bogus'):
         OpticalHeadConfig.from_params({'bogus': 1})
 
@@ -102,7 +103,7 @@ def test_per_sample_and_batch_mirror_agree():
 
 
 def test_mirror_stops_and_time_order():
-    cfg = OpticalHeadConfig(mirror_stop_rad=0.01, mirror_damping=0.2)
+    cfg = OpticalHeadConfig(plant=PlantParams(stop_rad=(0.01, 0.01)), mirror_damping=0.2)
     mirror = MirrorDynamics(cfg)
     mirror.command(0.0, (0.0099, -0.0099))
     peaks = np.array([mirror.position(t) for t in np.linspace(0, 0.02, 200)])
@@ -115,7 +116,7 @@ def test_mirror_stops_and_time_order():
 
 def test_dac_codes_come_back_as_the_commanded_angles():
     mech = np.array([0.01, -0.02])
-    dac = dac_from_mech(mech, CFG.fsm.dac_coeffs)          # Eq 18 (unrounded)
+    dac = dac_from_mech(mech, np.array(CFG.plant.dac_coeffs))   # Eq 18 (unrounded)
     head = OpticalHead(CFG)
     head.apply_dac(0.0, dac)
     r = head.observe(1.0, IDENTITY)
@@ -144,8 +145,8 @@ def test_feed_forward_keeps_the_spot_centred_end_to_end():
     t = np.arange(1600) / 200.0
     rate = np.radians([0.02, 0.06, -0.08])
     q = quat_from_rotvec(np.outer(t, rate))
-    on = feed_forward_batch(CFG.fsm, t, q, IDENTITY, None, compensate=True)
-    off = feed_forward_batch(CFG.fsm, t, q, IDENTITY, None, compensate=False)
+    on = feed_forward_batch(FsmChainConfig(), t, q, IDENTITY, None, compensate=True)
+    off = feed_forward_batch(FsmChainConfig(), t, q, IDENTITY, None, compensate=False)
     r_on = optical_head_batch(CFG, t, q, t, on.dac)
     r_off = optical_head_batch(CFG, t, q, t, off.dac)
     body = np.linalg.norm(rate[1:]) * t                    # the boresight angle (hexapod y, z)
@@ -201,9 +202,19 @@ def test_per_sample_and_batch_heads_agree_with_noise():
     assert 0.2 < b['in_fov'].mean() < 1.0                  # both branches exercised
 
 
-def test_default_chain_is_shared():
-    fsm = FsmChainConfig(magnification=3.0)
-    assert OpticalHeadConfig(fsm=fsm).fsm.magnification == 3.0
+def test_the_head_does_not_follow_a_wrong_commander():
+    # a commander that assumes M = 5.5 against a plant of M = 5 steers 10 % too far: the spot
+    # walks off by 10 % of the compensated motion (the head shares no chain parameter)
+    t = np.arange(1600) / 200.0
+    rate = np.radians([0.0, 0.06, -0.08])
+    q = quat_from_rotvec(np.outer(t, rate))
+    good = feed_forward_batch(FsmChainConfig(), t, q, IDENTITY)
+    wrong = feed_forward_batch(FsmChainConfig(magnification=5.5), t, q, IDENTITY)
+    r_good = optical_head_batch(CFG, t, q, t, good.dac)['residual_rad']
+    r_wrong = optical_head_batch(CFG, t, q, t, wrong.dac)['residual_rad']
+    body = np.linalg.norm(rate) * t[-1]
+    assert r_wrong[-1] == pytest.approx(body * (5.5 / 5.0 - 1), rel=0.02)
+    assert r_good[-1] < 0.05 * r_wrong[-1]
 
 
 def test_batch_fsm_timeout_matches_the_stream():

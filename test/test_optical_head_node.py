@@ -63,7 +63,8 @@ def test_readings_follow_the_scenario_and_missing_fsm_is_not_in_fov(ros, tmp_pat
         # of the scenario's exact truth at the stamp
         truth = truth_from_motion(scenario_motion('hil'), (t[-1] - epoch) * 1e-9 + 1.0, 0.005)
         k = (t[ok] - epoch) // PERIOD_NS
-        b0 = np.asarray(OpticalHeadConfig().beacon_lab)
+        from lct_ff.sim.plant import load_plant
+        b0 = np.asarray(OpticalHeadConfig(plant=load_plant().draw()).beacon_lab)
         bore = np.einsum('nji,j->ni', attitude_matrix(truth.q[k]), b0)
         angle = np.arccos(np.clip(bore @ b0, -1.0, 1.0))
         np.testing.assert_allclose(s[ok, 2], angle, rtol=0, atol=2e-7)

@@ -1,10 +1,11 @@
 """The bench's ``pointing`` block: where the beam landed, from the live graph and offline.
 
 :class:`PointingHook` is a bench hook (``BenchOptions.hooks['pointing']``). Before the nodes
-start it gives the ``optical_head`` node the fsm_commander's chain parameters and the gyro rate
-(one source for both); after the run it reads ``/optical/spot_offset`` and ``/optical/qpd`` as
-the monitor received them and computes, over the pointing window (from ``WINDOW_START_S`` after
-the epoch to the end of the analysis window):
+start it gives the ``optical_head`` node the gyro rate (its reading grid); the optical head runs
+the as-built plant of its ``plant_file`` and shares nothing with the commander. After the run
+it reads ``/optical/spot_offset`` and ``/optical/qpd`` as the monitor received them and
+computes, over the pointing window (from ``WINDOW_START_S`` after the epoch to the end of the
+analysis window):
 
 - ``residual_rms_urad``, ``residual_p95_urad`` (the spot offset on the QPD as an angle) and
   ``in_fov_fraction`` (readings with the sum at or above the tracking threshold; a reading with
@@ -20,7 +21,6 @@ the epoch to the end of the analysis window):
 """
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -30,33 +30,27 @@ import numpy as np
 WINDOW_START_S = 1.0
 SPOT = '/optical/spot_offset'
 QPD = '/optical/qpd'
-#: the FSM chain parameters the optical head shares with fsm_commander
-CHAIN_KEYS = ('axis_map', 'magnification', 'static_angle_deg', 'theta_mech_max_deg',
-              'slew_rate_max_rad_s', 'dac_min', 'dac_max', 'dac_round', 'dac_coeffs_x',
-              'dac_coeffs_y')
-HEAD_KEYS = ('fov_half_angle_deg', 'tracking_threshold', 'qpd_noise', 'mirror_bandwidth_hz',
-             'mirror_damping', 'mirror_stop_deg', 'beacon_lab')
 
 
 def link_parameters(params: dict) -> None:
-    """Give ``optical_head`` the fsm_commander's chain and the gyro rate (in place)."""
+    """Give ``optical_head`` the gyro rate (in place): it reads on the gyro grid."""
     head = params.get('optical_head')
     if head is None:
         return
-    fsm = params.get('fsm_commander', {})
-    for k in CHAIN_KEYS:
-        if k in fsm:
-            head[k] = copy.deepcopy(fsm[k])   # no shared lists: the parameter file has no aliases
     head['rate_hz'] = float(params.get('gyro_driver', {}).get('rate_hz', 200.0))
 
 
 def head_configs(params: dict):
-    """``(FsmChainConfig, OpticalHeadConfig)`` of the merged parameters (node defaults filled)."""
+    """``(FsmChainConfig, OpticalHeadConfig)`` of the merged parameters (node defaults filled):
+    the commander's chain from its block, the optical head (as-built plant) from its own."""
+    from lct_ff.nodes.fsm_commander import PARAMS as FSM_PARAMS
+    from lct_ff.nodes.fsm_commander import _chain
     from lct_ff.nodes.optical_head import PARAMS, head_config
     values = {p.name: p.default for p in PARAMS}
     values.update(params.get('optical_head', {}))
-    head = head_config(values)
-    return head.fsm, head
+    fsm_values = {p.name: p.default for p in FSM_PARAMS}
+    fsm_values.update(params.get('fsm_commander', {}))
+    return _chain(fsm_values), head_config(values)
 
 
 class PointingHook:

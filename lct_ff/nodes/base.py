@@ -137,6 +137,8 @@ class Topics:
     TARGET = 'lct/target_attitude'
     FSM_COMMAND = 'fsm/command'
     FSM_DAC = 'fsm/dac'
+    OPTICAL_SPOT = 'optical/spot_offset'
+    OPTICAL_QPD = 'optical/qpd'
     DIAGNOSTICS = '/diagnostics'
 
 

@@ -1,7 +1,11 @@
 """``optical_head``: the emulated optical ground support equipment and QPD (where the beam lands).
 
-Subscribes ``fsm/dac`` (Vector3Stamped: x, y DAC codes, the codes the mirror gets; a command is
-applied when it arrives here, which stands in for the wire to the mirror driver). Publishes, on
+Subscribes ``fsm/dac`` (Vector3Stamped, frame ``dac_frame_id``: x, y DAC codes, the codes the
+mirror gets; a command is applied when it arrives here, which stands in for the wire to the
+mirror driver). Every command passes the input gate of every node
+(:func:`lct_ff.nodes.base.accept_input`): a malformed or non-finite message, a wrong
+``frame_id`` or a stamp that is in the future, repeated or going backwards is rejected and
+counted on ``/diagnostics``, never applied. Publishes, on
 the gyro grid ``epoch + k / rate_hz`` (the stamps of the gyro samples in simulation):
 
 - ``optical/spot_offset`` (Vector3Stamped, frame ``qpd``): x, y the spot offset on the QPD as
@@ -11,15 +15,17 @@ the gyro grid ``epoch + k / rate_hz`` (the stamps of the gyro samples in simulat
   1 no FSM command yet, 2 the last FSM command is older than ``fsm_timeout_s``): a missing
   input is reported and never counted as in FOV.
 
-All the mathematics is :class:`lct_ff.sim.optical_head.OpticalHeadStream` (DAC → Eq 18
-inverse → second-order mirror → exact fold-mirror optics → spot against the lab-fixed beacon →
-QPD); the true attitude is the scenario's exact motion from the common epoch (``epoch_ns``,
+All the mathematics is :class:`lct_ff.sim.optical_head.OpticalHeadStream` on the as-built plant
+:mod:`lct_ff.sim.plant` (DAC → the true actuator response → second-order mirror → reflection
+off the true mirror normal, telescope, mounting → spot against the lab-fixed beacon → QPD); the
+true attitude is the scenario's exact motion from the common epoch (``epoch_ns``,
 set by the bench like the sources'), the same motion the simulated sources and the hexapod
 emulator move through. A scenario that moves the beacon (``scenario: file`` with an
 ``acquisition_trials`` file, ``lct-ff bench --acquire``) sets the beacon per trial, over
 ``beacon_lab``. Readings are made ``eval_delay_s`` behind real time so that every command
-applied before a grid point has arrived when that point is read. The FSM chain parameters (DAC
-polynomial, telescope, fold angle, axis map) are the fsm_commander's (the bench copies them).
+applied before a grid point has arrived when that point is read. The plant's true parameters
+come from ``plant_file`` (config/plant.yaml: nominal values and tolerances, drawn
+deterministically); the node reads nothing of the commander's.
 """
 from __future__ import annotations
 
@@ -30,15 +36,18 @@ import time
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 
-from lct_ff.core.fsm import FsmChainConfig
-from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
 from lct_ff.nodes.base import (
     EPOCH_DESCRIPTION,
     STREAM_QOS,
     EpochSource,
     LctNode,
+    Topics,
+    accept_input,
+    frame_of,
     frame_param_check,
+    input_params,
+    make_gates,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
@@ -49,22 +58,20 @@ from lct_ff.sim.optical_head import (
     OpticalHeadConfig,
     OpticalHeadStream,
 )
+from lct_ff.sim.plant import load_plant
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 from lct_ff.sim.streams import TruthStream
 
-SPOT_TOPIC = 'optical/spot_offset'
+SPOT_TOPIC = Topics.OPTICAL_SPOT
 #: grid points per timer tick
 TICKS_EVERY = 10
-QPD_TOPIC = 'optical/qpd'
+QPD_TOPIC = Topics.OPTICAL_QPD
 
-_CHAIN = FsmChainConfig().to_params()
 _HEAD = OpticalHeadConfig()
-#: the FSM chain parameters shared with fsm_commander (same names, same defaults)
-CHAIN_KEYS = ('axis_map', 'magnification', 'static_angle_deg', 'theta_mech_max_deg',
-              'slew_rate_max_rad_s', 'dac_min', 'dac_max', 'dac_round', 'dac_coeffs_x',
-              'dac_coeffs_y')
 HEAD_KEYS = ('fov_half_angle_deg', 'tracking_threshold', 'qpd_noise', 'mirror_bandwidth_hz',
-             'mirror_damping', 'mirror_stop_deg', 'beacon_lab')
+             'mirror_damping', 'beacon_lab')
+#: a DAC code beyond this is not a code (a 32-bit DAC's range with margin): rejected
+MAX_ABS_CODE = 2.0 ** 33
 
 PARAMS = [
     Param('backend', 'sim', 'Where the true attitude comes from: sim (the scenario\'s exact '
@@ -93,46 +100,29 @@ PARAMS = [
           'second-order response (Hz).', min_value=1e-3, max_value=1e5, read_only=True),
     Param('mirror_damping', _HEAD.mirror_damping, 'Damping ratio of that response.',
           min_value=0.05, max_value=0.95, read_only=True),
-    Param('mirror_stop_deg', 0.0, 'Mechanical stops (deg); 0 = theta_mech_max_deg.',
-          min_value=0.0, max_value=15.0, read_only=True),
     Param('beacon_lab', [0.0, 0.0, 0.0], 'Beacon direction in the lab frame; [0, 0, 0] = the '
-          'boresight at the identity attitude (spot centred at the start).', length=3,
-          read_only=True),
-    Param('axis_map', list(_CHAIN['axis_map']), 'Eq 10 axis map (as fsm_commander).', length=9,
-          read_only=True),
-    Param('magnification', float(_CHAIN['magnification']), 'Eq 11 magnification (as '
-          'fsm_commander).', min_value=0.01, max_value=1000.0, read_only=True),
-    Param('static_angle_deg', math.degrees(_CHAIN['static_angle_rad']), 'Fold angle (deg, as '
-          'fsm_commander).', min_value=10.0, max_value=80.0, read_only=True),
-    Param('theta_mech_max_deg', math.degrees(_CHAIN['theta_mech_max_rad']), 'Mechanical range '
-          '(deg, as fsm_commander).', min_value=1e-4, max_value=15.0, read_only=True),
-    Param('slew_rate_max_rad_s', float(_CHAIN['slew_rate_max_rad_s']), 'As fsm_commander.',
-          min_value=1e-6, max_value=1e4, read_only=True),
-    Param('dac_min', float(_CHAIN['dac_min']), 'As fsm_commander.', read_only=True),
-    Param('dac_max', float(_CHAIN['dac_max']), 'As fsm_commander.', read_only=True),
-    Param('dac_round', bool(_CHAIN['dac_round']), 'As fsm_commander.', read_only=True),
-    Param('dac_coeffs_x', list(_CHAIN['dac_coeffs_x']), 'Eq 18 polynomial, x (as '
-          'fsm_commander).', length=4, read_only=True),
-    Param('dac_coeffs_y', list(_CHAIN['dac_coeffs_y']), 'Eq 18 polynomial, y (as '
-          'fsm_commander).', length=4, read_only=True),
+          'line of sight with the mirror at its rest codes at the identity attitude (spot '
+          'centred at the start).', length=3, read_only=True),
+    Param('plant_file', '', 'The as-built plant (nominal values, tolerances, seed of the '
+          'draw; docs/optical_head.md); empty = config/plant.yaml.', read_only=True),
     Param('frame_id', 'qpd', 'Frame id of optical/spot_offset and optical/qpd.',
           read_only=True),
-]
+] + input_params({'dac_frame_id': ('fsm', 'fsm/dac (the FSM frame)')})
 
 
 def head_config(values: dict) -> OpticalHeadConfig:
-    """The :class:`OpticalHeadConfig` of the node's parameters (LctFfError naming the bad one)."""
-    try:
-        fsm = FsmChainConfig.from_params({k: values[k] for k in CHAIN_KEYS})
-    except LctFfError as exc:
-        raise LctFfError(f'FSM chain parameters: {exc}') from None
-    return OpticalHeadConfig.from_params({k: values[k] for k in HEAD_KEYS}, fsm)
+    """The :class:`OpticalHeadConfig` of the node's parameters (LctFfError naming the bad one):
+    the QPD and mirror settings on the as-built plant of ``plant_file``."""
+    plant = load_plant(values.get('plant_file') or None).draw()
+    return OpticalHeadConfig.from_params({k: values[k] for k in HEAD_KEYS}, plant)
 
 
 def _validate(values: dict) -> None:
     head_config(values)
     scenario_motion(values['scenario'], values['scenario_file'])
     frame_param_check('frame_id', values['frame_id'])
+    if values['dac_frame_id']:
+        frame_param_check('dac_frame_id', values['dac_frame_id'])
 
 
 def _sim_backend(node, params: dict, epoch_ns: int) -> OpticalHeadStream:
@@ -177,7 +167,10 @@ class OpticalHeadNode(EpochSource, LctNode):
         # that became due (readings are made eval_delay_s behind, so the tick phase does not
         # change them), a tenth of the wake-ups
         self.period_ns = TICKS_EVERY * round(1e9 / self.params['rate_hz'])
-        self.create_subscription(Vector3Stamped, 'fsm/dac', self.on_dac, STREAM_QOS, raw=True)
+        self.dac_gate, = make_gates(self, 1)
+        self.dac_frame = frame_of(self.params['dac_frame_id'])
+        self.create_subscription(Vector3Stamped, Topics.FSM_DAC, self.on_dac, STREAM_QOS,
+                                 raw=True)
         self.init_epoch()
 
     def _validate(self, values: dict) -> None:
@@ -189,17 +182,17 @@ class OpticalHeadNode(EpochSource, LctNode):
 
     def on_dac(self, msg: bytes) -> None:
         t_arrive = self._arrival_ns()
-        try:
-            _, v = convert.vector3_from_msg(msg)
-        except LctFfError as exc:
+        # the one input path (base.accept_input): decode (finite), frame, size, stamp gate
+        got = accept_input(self.diag, self.dac_gate, msg, convert.vector3_from_msg,
+                           'FSM DAC codes', 'dac', Topics.FSM_DAC, max_abs=MAX_ABS_CODE,
+                           frame=self.dac_frame)
+        if got is None:
             self.n_rejected += 1
-            self.diag.reject('dac_malformed', str(exc))
             return
         if self.backend is None:
             return
-        if not self.backend.apply_dac(t_arrive, np.asarray(v[:2], float)):
-            self.n_rejected += 1
-            self.diag.reject('dac_malformed', f'non-finite DAC codes {v[:2]}')
+        _, v = got
+        self.backend.apply_dac(t_arrive, np.asarray(v[:2], float))
 
     def on_tick(self) -> None:
         now = self.now_ns()

@@ -1,28 +1,27 @@
 """Optical head emulator: where the beam really lands, given the true attitude and the FSM DAC.
 
-The model closes the optical loop the feed-forward chain (:mod:`lct_ff.core.fsm`) is built for.
+The model closes the optical loop the feed-forward commander is built for, on the *as-built*
+plant (:mod:`lct_ff.sim.plant`, true parameters from config/plant.yaml): nothing here shares the
+commander's code or parameters, so an error in its chain or its calibration is not forgiven.
 Per evaluation instant ``t``:
 
 1. **Mirror input.** The DAC codes last *applied* at or before ``t`` (a command is applied when
    it reaches the mirror driver, not at its sample stamp) become commanded mechanical angles
-   through the inverse of the Eq 18 polynomial (:func:`lct_ff.core.fsm.mech_from_dac`).
+   through the plant's true DAC response (:func:`lct_ff.sim.plant.mech_from_codes`).
 2. **Mirror dynamics.** Each axis follows its command as a second-order system
    ``ÿ + 2ζω ẏ + ω² y = ω² u`` (``ω = 2π · mirror_bandwidth_hz``, ``ζ = mirror_damping``) with
    the command held between updates (zero-order hold); the result is exact for piecewise-constant
-   input (closed-form transition matrix). The actual angle is clipped at the mechanical stops
-   ``±mirror_stop_rad`` (output clamp; the commander keeps commands inside the range, so only an
-   overshoot can reach the stops).
-3. **Optics.** Actual mechanical angles → ex-aperture optical angles ``φ`` through the exact
-   fold-mirror reflection and the telescope (Eq 11-17,
-   :func:`lct_ff.core.fsm.mech_to_optical_exa`).
-   The QPD shares the steered path, so its line of sight in the FSM frame is
-   ``Rx(φx) Ry(φy) ẑ`` (the convention of :mod:`lct_ff.sim.acquisition`).
+   input (closed-form transition matrix). The actual angle is clipped at the plant's
+   mechanical stops (output clamp: only an overshoot can reach them).
+3. **Optics.** Actual mechanical angles → the line of sight through the as-built mirror (vector
+   reflection off the true normal), telescope and mounting (:mod:`lct_ff.sim.plant`).
 4. **Beacon.** The optical ground support equipment's beacon is fixed in the lab (hexapod base)
-   frame, direction ``beacon_lab``; in the FSM frame it is ``v = T Λ(q_true) beacon_lab``
-   (Eq 8 attitude matrix, Eq 10 axis map ``T``). By default the beacon lies on the boresight at
-   the identity attitude (``Tᵀ ẑ``): the spot is centred at the start (Section IV.C).
-5. **QPD.** The spot offset is the beacon direction seen from the steered line of sight,
-   ``offset = angles(R(φ)ᵀ v)`` (rad, ex-aperture x/y; ``ρ = |offset|`` is the pointing residual).
+   frame, direction ``beacon_lab``; in the optical frame it is ``v = R_opt_from_body Λ(q_true)
+   beacon_lab`` with the plant's true mounting. By default the beacon is where the line of sight
+   points with the mirror at its rest codes at the identity attitude: the spot is centred at the
+   start (Section IV.C).
+5. **QPD.** The spot offset is the beacon direction seen from the steered line of sight
+   (rad, ex-aperture x/y; ``ρ = |offset|`` is the pointing residual).
    The normalised sum signal is ``S = exp(−ρ²/2σ²)`` with ``σ = fov/2`` inside the field of view
    and 0 outside, plus optional Gaussian noise; *in FOV* means ``S >= tracking_threshold``
    (Fig 7b: the sum against the tracking threshold). The same QPD model as the acquisition
@@ -40,10 +39,10 @@ import math
 
 import numpy as np
 
-from lct_ff.core.fsm import FsmChainConfig, mech_from_dac, mech_to_optical_exa
-from lct_ff.core.quaternion import _attitude_matrix
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
+from lct_ff.sim import plant as P
+from lct_ff.sim.plant import PlantParams
 
 #: relative size below which the tail of a step response is treated as settled (batch form)
 SETTLED = 1e-14
@@ -66,13 +65,12 @@ class OpticalHeadConfig:
         Natural frequency of the mirror's second-order response (Hz), in (0, 1e5].
     mirror_damping : float
         Damping ratio ζ of that response, in [0.05, 0.95] (an underdamped mirror).
-    mirror_stop_rad : float or None
-        Mechanical stops (rad, per axis); None = the chain's ``theta_mech_max_rad``.
     beacon_lab : 3 floats or None
-        Beacon direction in the lab frame (normalised here); None = the boresight at the
-        identity attitude, ``Tᵀ ẑ`` (hexapod −x with the Eq 10 map).
-    fsm : FsmChainConfig
-        The chain whose DAC polynomial, telescope, fold angle and axis map the head shares.
+        Beacon direction in the lab frame (normalised here); None = the line of sight with the
+        mirror at the plant's rest codes at the identity attitude (spot centred at the start).
+    plant : PlantParams
+        The as-built plant's true parameters (:func:`lct_ff.sim.plant.load_plant` ``.draw()``);
+        the mechanical stops are its ``stop_rad``.
     """
 
     fov_half_angle_rad: float = math.radians(0.025)
@@ -80,13 +78,12 @@ class OpticalHeadConfig:
     qpd_noise: float = 0.0
     mirror_bandwidth_hz: float = 100.0
     mirror_damping: float = 0.7
-    mirror_stop_rad: float | None = None
     beacon_lab: tuple | None = None
-    fsm: FsmChainConfig = field(default_factory=FsmChainConfig)
+    plant: PlantParams = field(default_factory=PlantParams)
 
     def __post_init__(self):
-        if not isinstance(self.fsm, FsmChainConfig):
-            raise LctFfError(f'fsm must be an FsmChainConfig, got {type(self.fsm).__name__}')
+        if not isinstance(self.plant, PlantParams):
+            raise LctFfError(f'plant must be a PlantParams, got {type(self.plant).__name__}')
         fov = finite_float('fov_half_angle_rad', self.fov_half_angle_rad, positive=True)
         if fov > math.radians(5.0):
             raise LctFfError(f'fov_half_angle_rad must be <= 5 deg (a tracking sensor), got '
@@ -111,13 +108,8 @@ class OpticalHeadConfig:
             raise LctFfError(f'mirror_damping must be within [0.05, 0.95] (underdamped '
                              f'second-order mirror), got {self.mirror_damping!r}')
         object.__setattr__(self, 'mirror_damping', z)
-        stop = self.fsm.theta_mech_max_rad if self.mirror_stop_rad is None else \
-            finite_float('mirror_stop_rad', self.mirror_stop_rad, positive=True)
-        if stop > math.radians(15.0):
-            raise LctFfError(f'mirror_stop_rad must be <= 15 deg, got {self.mirror_stop_rad!r}')
-        object.__setattr__(self, 'mirror_stop_rad', float(stop))
         if self.beacon_lab is None:
-            b = self.fsm.axis_matrix.T @ np.array([0.0, 0.0, 1.0])
+            b = P.rest_beacon_lab(self.plant)
         else:
             b = np.asarray(self.beacon_lab, float) if not isinstance(
                 self.beacon_lab, str) else np.zeros(0)
@@ -126,6 +118,16 @@ class OpticalHeadConfig:
                                  f'{self.beacon_lab!r}')
             b = b / np.linalg.norm(b)
         object.__setattr__(self, 'beacon_lab', tuple(float(x) for x in b))
+
+    @property
+    def rest_mech_rad(self) -> np.ndarray:
+        """Mechanical angles (2,) rad of the plant's rest codes: the mirror before any command."""
+        return P.mech_from_codes(self.plant, np.array(self.plant.rest_codes))
+
+    @property
+    def mirror_stop_rad(self) -> np.ndarray:
+        """The plant's mechanical stops (2,) rad, per axis."""
+        return np.array(self.plant.stop_rad)
 
     @property
     def spot_sigma_rad(self) -> float:
@@ -150,25 +152,22 @@ class OpticalHeadConfig:
         return math.log(amp / SETTLED) / (z * w)
 
     @classmethod
-    def from_params(cls, params: dict, fsm: FsmChainConfig | None = None) -> OpticalHeadConfig:
+    def from_params(cls, params: dict, plant: PlantParams | None = None) -> OpticalHeadConfig:
         """Build from a ROS-style parameter dict (``_deg`` keys as in config/optical_head.yaml)."""
         p = dict(params)
         kw = {}
         if 'fov_half_angle_deg' in p:
             kw['fov_half_angle_rad'] = math.radians(float(p.pop('fov_half_angle_deg')))
-        if 'mirror_stop_deg' in p:
-            v = float(p.pop('mirror_stop_deg'))
-            kw['mirror_stop_rad'] = None if v == 0.0 else math.radians(v)
         if 'beacon_lab' in p:
             b = list(p.pop('beacon_lab'))
             kw['beacon_lab'] = None if not any(b) else tuple(b)
         for k in ('fov_half_angle_rad', 'tracking_threshold', 'qpd_noise',
-                  'mirror_bandwidth_hz', 'mirror_damping', 'mirror_stop_rad'):
+                  'mirror_bandwidth_hz', 'mirror_damping'):
             if k in p:
                 kw[k] = p.pop(k)
         if p:
             raise LctFfError(f'unknown optical head parameter(s): {", ".join(sorted(p))}')
-        return cls(fsm=fsm or FsmChainConfig(), **kw)
+        return cls(plant=plant or PlantParams(), **kw)
 
 
 # --------------------------------------------------------------------------------------------
@@ -271,33 +270,19 @@ def mirror_response_batch(cfg: OpticalHeadConfig, t_cmd_s, theta_cmd_rad, t_eval
 # --------------------------------------------------------------------------------------------
 # optics and QPD
 # --------------------------------------------------------------------------------------------
-def _rot_back(phi, v):
-    """``R(φ)ᵀ v`` with ``R = Rx(φx) Ry(φy)`` (the steering of :func:`los_fsm`), (..., 3)."""
-    px, py = phi[..., 0], phi[..., 1]
-    cx, sx, cy, sy = np.cos(px), np.sin(px), np.cos(py), np.sin(py)
-    # Rxᵀ first, then Ryᵀ
-    x1, y1, z1 = v[..., 0], cx * v[..., 1] + sx * v[..., 2], -sx * v[..., 1] + cx * v[..., 2]
-    return np.stack([cy * x1 - sy * z1, y1, sy * x1 + cy * z1], -1)
-
-
-def spot_offset_rad(q_true, theta_optical_exa_rad, cfg: OpticalHeadConfig,
+def spot_offset_rad(q_true, theta_mech_rad, cfg: OpticalHeadConfig,
                     beacon_lab=None) -> np.ndarray:
     """Spot offset (..., 2) rad on the QPD: the beacon seen from the steered line of sight.
 
-    ``q_true`` (..., 4) the true terminal attitude (lab → body, Eq 8), ``theta_optical_exa_rad``
-    (..., 2) the mirror's actual ex-aperture optical angles. Zero when the beam points at the
-    beacon; ``|offset|`` is the angle between them. ``beacon_lab`` (..., 3) unit lab directions
-    per sample (a beacon that moves, e.g. between acquisition trials); default
-    ``cfg.beacon_lab``.
+    ``q_true`` (..., 4) the true terminal attitude (lab → body, Eq 8), ``theta_mech_rad``
+    (..., 2) the mirror's actual mechanical angles (the plant turns them into the line of
+    sight). Zero when the beam points at the beacon; ``x, y`` the extra ex-aperture steering
+    (gimbal angles) that would centre the spot. ``beacon_lab`` (..., 3) unit lab directions per
+    sample (a beacon that moves, e.g. between acquisition trials); default ``cfg.beacon_lab``.
     """
-    lam = _attitude_matrix(np.asarray(q_true, float))
     b = np.asarray(cfg.beacon_lab if beacon_lab is None else beacon_lab, float)
-    v_body = np.einsum('...ij,...j->...i', lam, b)
-    v_fsm = np.einsum('ij,...j->...i', cfg.fsm.axis_matrix, v_body)
-    w = _rot_back(np.asarray(theta_optical_exa_rad, float), v_fsm)
-    # the angles of los_fsm (lct_ff.sim.acquisition.angles_from_los_fsm)
-    return np.stack([np.arctan2(-w[..., 1], w[..., 2]),
-                     np.arcsin(np.clip(w[..., 0], -1.0, 1.0))], -1)
+    return P.spot_offset(cfg.plant, np.asarray(q_true, float),
+                         np.asarray(theta_mech_rad, float), b)
 
 
 def qpd_sum(rho_rad, cfg: OpticalHeadConfig) -> np.ndarray:
@@ -331,14 +316,14 @@ class OpticalHead:
 
     def __init__(self, cfg: OpticalHeadConfig, rng: np.random.Generator | None = None):
         self.cfg = cfg
-        self.mirror = MirrorDynamics(cfg)
+        # the mirror rests where its rest codes put it (it was aligned on the beacon there)
+        self.mirror = MirrorDynamics(cfg, cfg.rest_mech_rad)
         self.rng = rng
         self.n_commands = 0
 
     def mech_from_dac(self, dac) -> np.ndarray:
-        """Eq 18 inverse per axis: commanded mechanical angles (2,) of the DAC codes (2,)."""
-        return mech_from_dac(np.asarray(dac, float), self.cfg.fsm.dac_coeffs,
-                             self.cfg.fsm.theta_mech_max_rad)
+        """The plant's true DAC response: mechanical angles (2,) the codes (2,) command."""
+        return P.mech_from_codes(self.cfg.plant, np.asarray(dac, float))
 
     def apply_dac(self, t_s: float, dac) -> bool:
         """The mirror driver receives DAC codes (2,) at ``t_s``; False (ignored) if not finite."""
@@ -364,8 +349,7 @@ class OpticalHead:
             return QpdReading(t_s, nan2, math.nan, 0.0, False, nan2, False)
         q = q / np.linalg.norm(q)
         mech = self.mirror.position(t_s)
-        phi = mech_to_optical_exa(mech, self.cfg.fsm)
-        off = spot_offset_rad(q, phi, self.cfg)
+        off = spot_offset_rad(q, mech, self.cfg)
         rho = float(np.hypot(off[0], off[1]))
         s = float(qpd_sum(rho, self.cfg))
         if self.cfg.qpd_noise > 0:
@@ -377,9 +361,8 @@ class OpticalHead:
 
 
 def mech_from_dac_batch(dac, cfg: OpticalHeadConfig) -> np.ndarray:
-    """Eq 18 inverse for codes (N, 2): commanded mechanical angles (N, 2) rad."""
-    d = np.asarray(dac, float).reshape(-1, 2)
-    return mech_from_dac(d, cfg.fsm.dac_coeffs, cfg.fsm.theta_mech_max_rad)
+    """The plant's DAC response for codes (N, 2): commanded mechanical angles (N, 2) rad."""
+    return P.mech_from_codes(cfg.plant, np.asarray(dac, float).reshape(-1, 2))
 
 
 def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
@@ -407,7 +390,7 @@ def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
     ok_cmd = np.all(np.isfinite(d), axis=1)
     t_cmd, d = t_cmd[ok_cmd], d[ok_cmd]
     mech_cmd = mech_from_dac_batch(d, cfg) if d.size else np.zeros((0, 2))
-    mech = mirror_response_batch(cfg, t_cmd, mech_cmd, t_ev)
+    mech = mirror_response_batch(cfg, t_cmd, mech_cmd, t_ev, cfg.rest_mech_rad)
     norm = np.linalg.norm(q, axis=1)
     valid = np.all(np.isfinite(q), axis=1) & (norm > 1e-9)
     n_in = np.searchsorted(t_cmd, t_ev, side='right')
@@ -416,8 +399,7 @@ def optical_head_batch(cfg: OpticalHeadConfig, t_eval_s, q_true, t_cmd_s, dac,
         valid &= (t_ev - t_cmd[np.maximum(n_in - 1, 0)]) <= fsm_timeout_s
     qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
                   np.array([0.0, 0.0, 0.0, 1.0]))
-    phi = mech_to_optical_exa(mech, cfg.fsm)
-    off = spot_offset_rad(qn, phi, cfg)
+    off = spot_offset_rad(qn, mech, cfg)
     rho = np.hypot(off[:, 0], off[:, 1])
     s = qpd_sum(rho, cfg)
     if noise is not None and cfg.qpd_noise > 0:
@@ -522,8 +504,8 @@ class OpticalHeadStream:
             n_due += 1
         due = self._pending[:n_due]
         self._pending = self._pending[n_due:]
-        mech_cmd = (mech_from_dac(np.array([d for _, d in due]), self.cfg.fsm.dac_coeffs,
-                                  self.cfg.fsm.theta_mech_max_rad) if due else np.zeros((0, 2)))
+        mech_cmd = (P.mech_from_codes(self.cfg.plant, np.array([d for _, d in due]))
+                    if due else np.zeros((0, 2)))
         mirror = self.head.mirror
         mech = np.empty((ks.size, 2))
         status = np.full(ks.size, STATUS_OK)
@@ -547,9 +529,8 @@ class OpticalHeadStream:
         valid = (status == STATUS_OK) & np.all(np.isfinite(q), axis=1) & (norm > 1e-9)
         qn = np.where(valid[:, None], q / np.where(norm > 1e-9, norm, 1.0)[:, None],
                       np.array([0.0, 0.0, 0.0, 1.0]))
-        phi = mech_to_optical_exa(np.where(valid[:, None], mech, 0.0), self.cfg.fsm)
         beacon = None if self.beacon_at is None else np.asarray(self.beacon_at(ks), float)
-        off = spot_offset_rad(qn, phi, self.cfg, beacon)
+        off = spot_offset_rad(qn, np.where(valid[:, None], mech, 0.0), self.cfg, beacon)
         rho = np.hypot(off[:, 0], off[:, 1])
         ssum = qpd_sum(rho, self.cfg)
         if noise is not None:
