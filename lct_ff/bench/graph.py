@@ -203,7 +203,11 @@ class BenchGraph:
         if opts.rate_hz is not None:
             _noise_hold_on_grid(self.params.get('gyro_driver', {}), float(opts.rate_hz))
         from lct_ff.bench.pointing import link_parameters
-        link_parameters(self.params)         # the optical head shares the commander's chain
+        link_parameters(self.params)         # the optical head's reading grid
+        from lct_ff.bench.calibration import apply_calibration
+        # the commander's mounting and the gyro's static calibration: from the bench's
+        # calibration file (made by lct-ff calibrate bench on these devices), never the truth
+        self.calibration = apply_calibration(self.params, bench_file)
         bench = self.params.pop('bench')
         self.rate_hz = float(self.params.get('gyro_driver', {}).get('rate_hz', 200.0))
         # checked now: a bad --chain-cpus must fail before any process starts

@@ -18,6 +18,7 @@ def run_bench(opts: BenchOptions) -> dict:
     summary['cpu_percent_of_one_core'] = {k: round(v, 2) for k, v in cpu.items()}
     summary['cpu_percent_total'] = round(sum(cpu.values()), 2)
     summary['exit_codes'] = g.exit_codes
+    summary['calibration'] = g.calibration
     summary['foreign_publishers'] = {t: sorted(who) for t, who in g.foreign.items()}
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
     summary['executor'] = opts.executor

@@ -10,6 +10,11 @@
   ``t,fsm_x,fsm_y,gyro_x,gyro_y,gyro_z`` (s, rad/s); prints ``R_est``, the completed rotation and
   the angles ``R = Rx(α) Ry(β) Rz(γ)``.
 
+- ``lct-ff calibrate bench [--config config/bench.yaml] [--output FILE]``: both, on the
+  simulated bench's own devices (the turntable profile through the gyro emulator, a tracking
+  manoeuvre through the as-built optical plant): writes the calibration file ``lct-ff bench``
+  loads (``bench: calibration_file``) and prints each fit's error against the truth.
+
 Lines starting with ``#`` in a CSV are ignored; columns may come in any order.
 """
 from __future__ import annotations
@@ -62,6 +67,34 @@ def _cmd_mounting(args) -> int:
         print(f'wrote {args.json}')
     return 0
 
+def _cmd_bench(args) -> int:
+    from lct_ff.bench.calibration import make_calibration, write_calibration
+    from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
+    bench_file = Path(args.config) if args.config else config_dir() / 'bench.yaml'
+    if not bench_file.is_file():
+        raise LctFfError(f'bench config {bench_file} does not exist')
+    params = merged_parameters(bench_file, GRAPH)
+    if args.output:
+        output = Path(args.output)
+    else:
+        from lct_ff.bench.calibration import calibration_path
+        output = calibration_path(bench_file, params.get('bench', {}))
+        if output is None:
+            raise LctFfError(f'{bench_file} names no bench: calibration_file; give --output')
+    cal = make_calibration(params, seed=args.seed)
+    cmd = f'lct-ff calibrate bench --config {bench_file} --output {output} --seed {args.seed}'
+    write_calibration(cal, output, cmd)
+    r = cal.report
+    print(f'static calibration (turntable profile through the gyro emulator): max |C - C_true| '
+          f'{r["static"]["c_error_max"]:.2e}, max |b - b_true| '
+          f'{r["static"]["b_error_max_rad_s"]:.2e} rad/s')
+    print(f'mounting (Table 3 fit on {r["mounting"]["duration_s"]:g} s of tracking data from '
+          f'the plant): error {r["mounting"]["error_mdeg"]:.1f} mdeg against the truth '
+          f'(as-built misalignment {r["mounting"]["misalignment_mdeg"]:.1f} mdeg from nominal)')
+    print(f'wrote {output} (gyro device {cal.gyro_device}, plant device {cal.plant_device})')
+    return 0
+
+
 def register(subparsers) -> None:
     """Add ``calibrate static`` and ``calibrate mounting`` to the ``lct-ff`` parser."""
     from lct_ff.bag.calibrate import MOUNTING_COLUMNS, STATIC_COLUMNS
@@ -89,3 +122,16 @@ def register(subparsers) -> None:
     m.add_argument('--calibration', help='static calibration YAML: take the axis signs from '
                                          'its reflection (det C < 0), if any')
     m.set_defaults(func=_cmd_mounting)
+    b = sub.add_parser('bench', help='calibrate the simulated bench: the static gyro '
+                       'calibration and the FSM mounting fitted on data from its emulated '
+                       'devices; writes the file lct-ff bench loads',
+                       description='Runs the turntable profile through the gyro emulator and '
+                                   'fits Eq 2, then a tracking manoeuvre through the as-built '
+                                   'optical plant and the gyro and fits Eq 24-26; writes '
+                                   'gyro_calibrator static_c/static_b_rad_s and fsm_commander '
+                                   'fsm_from_body with the devices they belong to.')
+    b.add_argument('--config', help='bench config (default config/bench.yaml)')
+    b.add_argument('--output', help='calibration file (default: the config\'s '
+                                    'bench: calibration_file)')
+    b.add_argument('--seed', type=int, default=0, help='seed of the calibration runs\' noise')
+    b.set_defaults(func=_cmd_bench)

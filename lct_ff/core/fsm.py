@@ -128,6 +128,11 @@ class FsmChainConfig:
         Largest mechanical angular rate per axis (rad/s).
     dac_round : bool
         Round DAC codes to integers (a real DAC takes integer codes).
+    fsm_from_body : 9 floats (row-major 3x3) or None
+        The calibrated mounting: a proper rotation taking body (hexapod) coordinates into FSM
+        coordinates, ``θ_err,fsm = fsm_from_body @ θ_hxp`` in place of ``axis_map`` (the
+        transpose of the Table 3 fit's ``R_gyro_from_fsm``, Eq 24-26, with the gyro frame the
+        body frame after the static calibration). None (or all zeros): the nominal ``axis_map``.
     """
 
     axis_map: tuple = PAPER_AXIS_MAP
@@ -140,6 +145,7 @@ class FsmChainConfig:
     dac_max: float = 65535.0
     slew_rate_max_rad_s: float = 20.0
     dac_round: bool = True
+    fsm_from_body: tuple | None = None
 
     def __post_init__(self):
         amap = np.asarray(self.axis_map, dtype=float) if not isinstance(
@@ -172,6 +178,23 @@ class FsmChainConfig:
         object.__setattr__(self, 'dac_min', lo)
         object.__setattr__(self, 'dac_max', hi)
         object.__setattr__(self, 'dac_round', bool(self.dac_round))
+        if self.fsm_from_body is not None:
+            m = np.asarray(self.fsm_from_body, dtype=float) if not isinstance(
+                self.fsm_from_body, str) else np.zeros(0)
+            if m.size != 9 or not np.all(np.isfinite(m)):
+                raise LctFfError(f'fsm_from_body must be 9 finite numbers (3x3 row-major), got '
+                                 f'{self.fsm_from_body!r}')
+            m = m.reshape(3, 3)
+            if not np.any(m):
+                object.__setattr__(self, 'fsm_from_body', None)
+            else:
+                err = float(np.abs(m @ m.T - np.eye(3)).max())
+                if err > 1e-6 or np.linalg.det(m) < 0:
+                    raise LctFfError(f'fsm_from_body must be a proper rotation (M Mᵀ = I within '
+                                     f'1e-6, det +1), got {m.ravel().tolist()} '
+                                     f'(|M Mᵀ − I| = {err:.2e}, det {np.linalg.det(m):+.4f})')
+                object.__setattr__(self, 'fsm_from_body',
+                                   tuple(tuple(float(v) for v in row) for row in m))
         for name in ('dac_coeffs_x', 'dac_coeffs_y'):
             c = _coeffs(name, getattr(self, name))
             object.__setattr__(self, name, c)
@@ -188,6 +211,14 @@ class FsmChainConfig:
     def axis_matrix(self) -> np.ndarray:
         """``axis_map`` as a float (3, 3) array (Eq 10)."""
         return np.asarray(self.axis_map, dtype=float)
+
+    @property
+    def pointing_matrix(self) -> tuple:
+        """The map of Eq 10 the chain applies (3x3 float tuple): the calibrated
+        ``fsm_from_body`` when given, else the nominal ``axis_map``."""
+        if self.fsm_from_body is not None:
+            return self.fsm_from_body
+        return tuple(tuple(float(v) for v in row) for row in self.axis_map)
 
     @property
     def dac_coeffs(self) -> np.ndarray:
@@ -214,6 +245,8 @@ class FsmChainConfig:
                 if rad in p:
                     raise LctFfError(f'give either {deg} or {rad}, not both')
                 p[rad] = math.radians(finite_float(deg, p.pop(deg)))
+        if 'fsm_from_body' in p and not np.any(np.asarray(p['fsm_from_body'], float)):
+            p['fsm_from_body'] = None            # all zeros (the ROS default): not calibrated
         if 'axis_map' in p:
             flat = np.asarray(p['axis_map'], dtype=float).ravel()
             if flat.size != 9:
@@ -226,6 +259,8 @@ class FsmChainConfig:
         """The inverse of :meth:`from_params` (flat ``axis_map``, angles in rad)."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
         out['axis_map'] = [int(v) for row in self.axis_map for v in row]
+        out['fsm_from_body'] = ([0.0] * 9 if self.fsm_from_body is None
+                                else [float(v) for row in self.fsm_from_body for v in row])
         for key in ('dac_coeffs_x', 'dac_coeffs_y'):
             out[key] = [float(v) for v in out[key]]
         return out
@@ -698,6 +733,7 @@ class FsmFeedForward:
         if pattern is not None and not callable(getattr(pattern, 'offset_rad', None)):
             raise LctFfError('pattern must provide offset_rad(t_s) -> (N, 2)')
         self.config = config
+        self._pmap = config.pointing_matrix        # Eq 10 (or the calibrated mounting)
         self.pattern = pattern
         self.compensate = bool(compensate)
         self._t_start_arg = t_start_s
@@ -745,7 +781,7 @@ class FsmFeedForward:
         if q1 is None or q2 is None:
             err = self._err_prev
         else:
-            err = fast_pointing_error_fsm(q1, q2, self.config.axis_map)   # Eq 8-10
+            err = fast_pointing_error_fsm(q1, q2, self._pmap)   # Eq 8-10
             self._err_prev = err
         time_ok = math.isfinite(t) and (self._t_prev is None or t > self._t_prev)
         if not math.isfinite(t):
@@ -846,7 +882,7 @@ def feed_forward_batch(config: FsmChainConfig, t_s, q_lct, q_target, pattern_off
     q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
     if q1.shape[0] != t.size:
         raise LctFfError(f'q_lct has {q1.shape[0]} samples, t_s has {t.size}')
-    err = hxp_to_fsm(pointing_error_hxp(q1, q2), config.axis_map)[..., :2]
+    err = hxp_to_fsm(pointing_error_hxp(q1, q2), config.pointing_matrix)[..., :2]
     pat = np.zeros_like(err) if pattern_offset_rad is None else np.broadcast_to(
         np.asarray(pattern_offset_rad, float), err.shape)
     requested = superpose(pat, err, compensate)   # Fig 2

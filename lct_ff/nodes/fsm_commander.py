@@ -78,13 +78,16 @@ _CHAIN = FsmChainConfig().to_params()
 #: chain parameters (names as in config/fsm.yaml; FsmChainConfig.from_params converts _deg)
 CHAIN_KEYS = ('axis_map', 'magnification', 'static_angle_deg', 'theta_mech_max_deg',
               'slew_rate_max_rad_s', 'dac_min', 'dac_max', 'dac_round', 'dac_coeffs_x',
-              'dac_coeffs_y')
+              'dac_coeffs_y', 'fsm_from_body')
 PATTERN_KEYS = ('pattern', 'fou_half_angle_deg', 'pattern_footprint_deg', 'pattern_overlap',
                 'pattern_period_s')
 
 PARAMS = [
     Param('axis_map', list(_CHAIN['axis_map']), 'Eq 10 signed axis permutation, hexapod -> '
           'FSM, 9 integers row-major.', length=9, read_only=True),
+    Param('fsm_from_body', [0.0] * 9, 'Calibrated mounting (row-major 3x3 proper rotation, '
+          'body -> FSM), used in place of axis_map; all zeros = the nominal axis_map. Written '
+          'by lct-ff calibrate bench (the Table 3 fit, Eq 24-26).', length=9, read_only=True),
     Param('magnification', float(_CHAIN['magnification']), 'Telescope angular magnification '
           'M of Eq 11.', min_value=0.01, max_value=1000.0, read_only=True),
     Param('static_angle_deg', math.degrees(_CHAIN['static_angle_rad']), 'Static fold angle of '
