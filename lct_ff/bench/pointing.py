@@ -15,7 +15,16 @@ analysis window):
   offline_pipeline`, same scenario and seed) and each command applied when the monitor received
   it on ``/fsm/dac`` (a command never received is withheld), with the same sum-signal noise;
 - ``latency_price``: that offline loop at zero latency, at constant latencies and at the
-  latency distribution this run measured (:func:`lct_ff.sim.hil_experiment.latency_price`).
+  latency distribution this run measured (:func:`lct_ff.sim.hil_experiment.latency_price`);
+- ``plant: as_built`` (the optical head scores the commander on config/plant.yaml's drawn
+  plant) and ``fov_curve``: the in-FOV fraction of the live residuals for FOV half-angles of
+  10 to 100 mdeg (:data:`lct_ff.sim.hil_experiment.FOV_CURVE_MDEG`, the noise-free QPD test at
+  the tracking threshold), with the feed-forward and, after :func:`merge_ff_off`, without it;
+- ``budget``: the offline loop's residual RMS with each error source turned off in turn
+  (:func:`lct_ff.sim.hil_experiment.pointing_budget`): calibration (the commander given the
+  true mounting and the calibrator the true static calibration), the as-built plant's other
+  deviations (DAC, magnification, distortion, fold angle, hinge), estimation (the true attitude),
+  latency (none) and mirror dynamics (an instant mirror); ``none`` is every source off.
 
 :func:`merge_ff_off` folds a paired run with the feed-forward off into ``..._ff_off`` keys.
 """
@@ -78,8 +87,10 @@ class PointingHook:
     def summarise_monitor(self, monitor, epoch_ns: int, t1_ns: int) -> dict:
         out = live_pointing(monitor.msgs, epoch_ns, t1_ns, self.params)
         if self.offline and out.get('readings'):
-            out['offline'], out['latency_price'] = offline_pointing(
+            out['offline'], out['latency_price'], budget = offline_pointing(
                 monitor, epoch_ns, t1_ns, self.params, self.compensate)
+            if budget:
+                out['budget'] = budget
             live, off = out.get('residual_rms_urad'), out['offline'].get('residual_rms_urad')
             if live and off:
                 out['live_vs_offline_rms_ratio'] = round(live / off, 4)
@@ -108,7 +119,11 @@ def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
     sel_s = (t_s >= t0) & (t_s <= t1_ns)
     res = v_s[sel_s, 2]
     res = res[np.isfinite(res)]
-    out = {'readings': int(sel.sum()), 'expected_readings': expected,
+    from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG, fov_curve
+    head = params.get('optical_head', {})
+    thr = float(head.get('tracking_threshold', 0.3))
+    all_res = v_s[sel_s, 2]
+    out = {'plant': 'as_built', 'readings': int(sel.sum()), 'expected_readings': expected,
            'invalid_readings': int(np.sum(status != 0)),
            'in_fov_fraction': round(float(in_fov.sum() / expected), 4) if expected else None,
            'residual_rms_urad': round(float(np.sqrt(np.mean(res ** 2)) * 1e6), 2)
@@ -116,11 +131,17 @@ def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
            'residual_p95_urad': round(float(np.percentile(res, 95) * 1e6), 2)
            if res.size else None,
            'window_s': [WINDOW_START_S, (t1_ns - epoch_ns) * 1e-9]}
+    if expected and all_res.size:
+        out['fov_curve'] = {'half_angle_mdeg': list(FOV_CURVE_MDEG),
+                            'in_fov_ff_on': [round(v, 4) for v in fov_curve(
+                                all_res, thr, FOV_CURVE_MDEG, expected)],
+                            'tracking_threshold': thr,
+                            'paper_hil_in_fov': 0.633}
     return out
 
 
 def offline_pointing(monitor, epoch_ns: int, t1_ns: int, params: dict,
-                     compensate: bool = True) -> tuple[dict, dict]:
+                     compensate: bool = True) -> tuple[dict, dict, dict]:
     """The optical head model fed offline with the same scenario, seed and command timing."""
     from lct_ff.core.quaternion import IDENTITY
     from lct_ff.nodes import convert
@@ -181,7 +202,62 @@ def offline_pointing(monitor, epoch_ns: int, t1_ns: int, params: dict,
             'residual_rms_urad_by_latency_ms': {
                 f'{r["latency_ms"]:g}': _r(r['residual_rms_urad']) for r in ideal['constant']},
             'urad_per_ms': _r(ideal['urad_per_ms'], 3)}
-    return offline, price
+    budget = error_budget(params, t, off['q'], q_true, fsm, head, lat, window, t_end_s,
+                          noise, timeout) if compensate else {}
+    return offline, price, budget
+
+
+def error_budget(params, t, q_est, q_true, fsm, head, lat, window, t_end_s, noise,
+                 timeout) -> dict:
+    """The ``budget`` block (module doc): each error source of the offline loop turned off."""
+    import copy
+    from dataclasses import replace
+
+    from lct_ff.core.calibration import StaticCalibration
+    from lct_ff.sim.hil_experiment import pointing_budget
+    from lct_ff.sim.offline import offline_pipeline
+    from lct_ff.sim.plant import load_plant
+    from lct_ff.sim.streams import gyro_model_config
+    gyro = gyro_model_config(params['gyro_driver'])
+    truth_cal = StaticCalibration.from_error_model(np.asarray(gyro.gain_matrix),
+                                                   np.asarray(gyro.offset_rad_s))
+    p2 = copy.deepcopy(params)
+    p2['gyro_calibrator'].update(truth_cal.to_ros_parameters())
+    q_est_truecal = offline_pipeline(p2, [0.0, t_end_s])['q']
+    fsm_truecal = replace(fsm, fsm_from_body=tuple(map(tuple, head.plant.opt_from_body)))
+    spec = load_plant(params.get('optical_head', {}).get('plant_file') or None)
+    # the plant with only its mounting as built (the part calibration is for)
+    head_mount = replace(head, plant=spec.draw_only(('mounting_deg',)), beacon_lab=None)
+    head_instant = replace(head, mirror_bandwidth_hz=1e5)
+    base = dict(q_est=q_est, fsm=fsm, head=head, latency_s=lat, noise=noise,
+                fsm_timeout_s=timeout)
+    runs = {'full': base,
+            'calibration': {**base, 'q_est': q_est_truecal, 'fsm': fsm_truecal},
+            'plant': {**base, 'head': replace(head_mount, qpd_noise=head.qpd_noise)},
+            'estimation': {**base, 'q_est': q_true},
+            'latency': {**base, 'latency_s': 0.0},
+            'mirror_dynamics': {**base, 'head': head_instant},
+            'none': {**base, 'q_est': q_true, 'fsm': fsm_truecal, 'latency_s': 0.0,
+                     'head': replace(head_mount, mirror_bandwidth_hz=1e5)}}
+    b = pointing_budget(t, q_true, window, runs=runs)
+    # each source alone on top of "none" (the other sources off)
+    none = runs['none']
+    alone_runs = {'full': none,
+                  # the mounting fit's error (the static calibration's acts through the
+                  # estimate, which is off here)
+                  'calibration': {**none, 'fsm': fsm},
+                  'plant': {**none, 'head': replace(head, mirror_bandwidth_hz=1e5)},
+                  'estimation': {**none, 'q_est': q_est_truecal},
+                  'latency': {**none, 'latency_s': lat},
+                  'mirror_dynamics': {**none, 'head': head_mount}}
+    alone = pointing_budget(t, q_true, window, runs=alone_runs)['off_urad']
+    return {'residual_rms_urad': _r(b['full_urad']),
+            'without_urad': {k: _r(v) for k, v in b['off_urad'].items()},
+            'share_urad': {k: _r(v) for k, v in b['share_urad'].items()},
+            'alone_urad': {k: _r(v) for k, v in alone.items()},
+            'note': 'offline twin; without: that source off; share = sqrt(full^2 - '
+                    'without^2); alone: only that source on; none = every source off (the '
+                    'chain\'s own small-angle geometry, Eq 9-10: roll about the beam)'}
 
 
 def _r(v, nd: int = 2):
@@ -197,6 +273,12 @@ def merge_ff_off(on: dict | None, off: dict) -> dict:
     out = dict(on or {})
     for k in FF_OFF_KEYS:
         out[f'{k}_ff_off'] = off.get(k)
+    if off.get('fov_curve'):
+        curve = dict(out.get('fov_curve') or off['fov_curve'])
+        curve['in_fov_ff_off'] = off['fov_curve']['in_fov_ff_on']
+        if not on or not on.get('fov_curve'):
+            curve['in_fov_ff_on'] = None
+        out['fov_curve'] = curve
     if off.get('offline'):
         out.setdefault('offline', {})
         for k in FF_OFF_KEYS:
@@ -216,8 +298,10 @@ def format_pointing(p: dict) -> str:
         return (f'residual RMS {rms:.1f} µrad, p95 {p95:.1f} µrad, in FOV '
                 f'{100 * fov:.1f} % of the time' if rms is not None else
                 f'in FOV {100 * fov:.1f} %')
-    lines = ['pointing (optical head: spot on the QPD, from '
-             f'{p.get("window_s", [WINDOW_START_S])[0]:g} s; the paper\'s HIL: 63.3 % in FOV):']
+    lines = [f'pointing (optical head on the {p.get("plant", "as_built").replace("_", "-")} '
+             'plant: spot on the QPD, from '
+             f'{p.get("window_s", [WINDOW_START_S])[0]:g} s; the paper\'s HIL: 63.3 % in FOV, '
+             'for a QPD FOV the paper does not give):']
     if p.get('readings'):
         lines.append(f'  feed-forward on:  {fig(p)}')
     if 'residual_rms_urad_ff_off' in p:
@@ -229,6 +313,27 @@ def format_pointing(p: dict) -> str:
                         else ''))
     if p.get('live_vs_offline_rms_ratio'):
         lines.append(f'  live / offline residual RMS: {p["live_vs_offline_rms_ratio"]:.4f}')
+    curve = p.get('fov_curve')
+    if curve:
+        def row(vals):
+            return ' '.join('   -  ' if v is None else f'{100 * v:5.1f}' for v in vals)
+        lines.append('  in FOV (%) by QPD FOV half-angle (mdeg): '
+                     + ' '.join(f'{a:5g}' for a in curve['half_angle_mdeg']))
+        if curve.get('in_fov_ff_on') is not None:
+            lines.append('    feed-forward on                          ' + row(
+                curve['in_fov_ff_on']))
+        if curve.get('in_fov_ff_off') is not None:
+            lines.append('    feed-forward off                         ' + row(
+                curve['in_fov_ff_off']))
+    budget = p.get('budget')
+    if budget:
+        lines.append(f'  error budget (offline twin, residual RMS {budget["residual_rms_urad"]}'
+                     ' µrad): without ' + ', '.join(
+                         f'{k.replace("_", " ")} {v} µrad' for k, v in
+                         budget['without_urad'].items()))
+        if budget.get('alone_urad'):
+            lines.append('    each source alone (the others off): ' + ', '.join(
+                f'{k.replace("_", " ")} {v} µrad' for k, v in budget['alone_urad'].items()))
     price = p.get('latency_price') or {}
     if price.get('residual_rms_urad_by_latency_ms'):
         by = price['residual_rms_urad_by_latency_ms']
@@ -246,3 +351,51 @@ def format_pointing(p: dict) -> str:
                                      ideal['residual_rms_urad_by_latency_ms'].items())
                          + f'; {ideal.get("urad_per_ms")} µrad per ms')
     return '\n'.join(lines)
+
+
+def bench_parameters(bench_file=None, overrides: dict | None = None) -> dict:
+    """The merged parameters a bench run of ``bench_file`` gives its nodes (calibration file
+    applied, the optical head on the gyro grid): what the offline twin needs, without a run."""
+    from pathlib import Path
+
+    from lct_ff.bench.calibration import apply_calibration
+    from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
+    path = Path(bench_file) if bench_file else config_dir() / 'bench.yaml'
+    params = merged_parameters(path, GRAPH, overrides)
+    link_parameters(params)
+    apply_calibration(params, path)
+    return params
+
+
+def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
+                 budget: bool = False) -> dict:
+    """The pointing figures of the offline twin of a bench (no live run): the estimates of the
+    same scenario and seed through the commander's chain and the as-built plant, every command
+    applied ``latency_s`` after its stamp; with ``budget``, the error budget too."""
+    from lct_ff.core.quaternion import IDENTITY
+    from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline
+    from lct_ff.sim.offline import offline_pipeline
+    from lct_ff.sim.optical_head import qpd_noise_at
+    from lct_ff.sim.scenario import scenario_motion
+    from lct_ff.sim.truth import truth_from_motion
+    off = offline_pipeline(params, [0.0, duration_s])
+    t = np.asarray(off['t_ns'], np.int64) * 1e-9
+    gyro = params['gyro_driver']
+    motion = scenario_motion(gyro['scenario'], gyro.get('scenario_file', ''))
+    period_s = _grid(params) * 1e-9
+    truth = truth_from_motion(motion, duration_s + 1.0, period_s)
+    k = np.rint(t / period_s).astype(np.int64)
+    q_true = truth.q[k]
+    fsm, head = head_configs(params)
+    noise = qpd_noise_at(int(params.get('optical_head', {}).get('seed', 1)), k) \
+        if head.qpd_noise > 0 else None
+    window = (WINDOW_START_S, duration_s)
+    res = pointing_offline(t, off['q'], q_true, fsm=fsm, head=head, latency_s=latency_s,
+                           q_target=IDENTITY, noise=noise)
+    out = {k2: (_r(v) if k2 != 'in_fov_fraction' else round(v, 4))
+           for k2, v in pointing_metrics(res, window).items()
+           if k2 in ('residual_rms_urad', 'residual_p95_urad', 'in_fov_fraction')}
+    if budget:
+        out['budget'] = error_budget(params, t, off['q'], q_true, fsm, head, latency_s,
+                                     window, duration_s, noise, None)
+    return out

@@ -248,3 +248,58 @@ def latency_price(t_s, q_est, q_true, *, fsm: FsmChainConfig, head: OpticalHeadC
     y = np.array([r['residual_rms_urad'] for r in rows], float)
     slope = float(np.polyfit(x, y, 1)[0]) if len(rows) >= 2 else None
     return {'constant': rows, 'measured': measured, 'urad_per_ms': slope}
+
+
+# --------------------------------------------------------------------------------------------
+# the headline without one chosen FOV, and what the residual is made of
+# --------------------------------------------------------------------------------------------
+#: FOV half-angles (mdeg, ex-aperture) of the in-FOV curve: 10 to 100 mdeg
+FOV_CURVE_MDEG = (10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0)
+
+
+def tracking_radius_rad(fov_half_angle_rad, threshold: float) -> np.ndarray:
+    """Radius within which the noise-free sum signal ``exp(−ρ²/2σ²)``, ``σ = fov/2``, is at
+    least ``threshold`` (capped at the FOV): the optical head's in-FOV test."""
+    fov = np.asarray(fov_half_angle_rad, float)
+    return np.minimum(fov, 0.5 * fov * np.sqrt(2.0 * np.log(1.0 / float(threshold))))
+
+
+def fov_curve(residual_rad, threshold: float, half_angles_mdeg=FOV_CURVE_MDEG,
+              expected: int | None = None) -> list[float]:
+    """In-FOV fraction of a residual series for each FOV half-angle (noise-free QPD test).
+
+    ``residual_rad`` (N,), NaN for an invalid reading (never in FOV); ``expected``: the number
+    of readings the window should hold (missing ones count as out of FOV; default N).
+    """
+    r = np.asarray(residual_rad, float)
+    n = r.size if expected is None else int(expected)
+    if n <= 0:
+        raise LctFfError('no readings for the FOV curve')
+    radius = tracking_radius_rad(np.radians(np.asarray(half_angles_mdeg, float) * 1e-3),
+                                 threshold)
+    ok = r[np.isfinite(r)]
+    return [float(np.sum(ok <= rad) / n) for rad in radius]
+
+
+def pointing_budget(t_s, q_true, window_s, *, runs: dict) -> dict:
+    """The residual RMS of the offline loop with each error source turned off in turn.
+
+    ``runs``: ``{name: kwargs of pointing_offline (without t_s, q_true)}`` with a ``'full'``
+    entry (every source on) and one entry per source with that source off (and ``'none'``,
+    every source off: what the chain's own geometry leaves). Returns ``{'full_urad',
+    'off': {name: rms_urad}, 'share_urad': {name: √(full² − off²)} (negative when turning the
+    source off makes it worse)}``.
+    """
+    rms = {}
+    for name, kw in runs.items():
+        m = pointing_metrics(pointing_offline(t_s, q_true=q_true, **kw), window_s)
+        rms[name] = m['residual_rms_urad']
+    full = rms['full']
+    share = {}
+    for name, v in rms.items():
+        if name in ('full', 'none') or v is None:
+            continue
+        d = full ** 2 - v ** 2
+        share[name] = float(np.sign(d) * np.sqrt(abs(d)))
+    return {'full_urad': full, 'off_urad': {k: v for k, v in rms.items() if k != 'full'},
+            'share_urad': share}

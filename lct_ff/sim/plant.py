@@ -448,6 +448,12 @@ class PlantSpec:
         """The plant with every true value equal to its nominal value."""
         return self.params(self.values(0.0))
 
+    def draw_only(self, keys) -> PlantParams:
+        """The as-built plant with only ``keys`` at their true values, the rest nominal (an
+        error budget turns the other deviations off)."""
+        full, nom = self.values(1.0), self.values(0.0)
+        return self.params({k: (full[k] if k in keys else nom[k]) for k in PLANT_KEYS})
+
     def nominal_chain_params(self) -> dict:
         """The nominal values as fsm_commander parameters (for comparison in tests/docs)."""
         n = self.nominal
