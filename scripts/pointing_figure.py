@@ -17,8 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lct_ff.bench.config import GRAPH, config_dir, merged_parameters  # noqa: E402
-from lct_ff.bench.pointing import WINDOW_START_S, head_configs, link_parameters  # noqa: E402
+from lct_ff.bench.config import config_dir  # noqa: E402
+from lct_ff.bench.pointing import WINDOW_START_S, bench_parameters, head_configs  # noqa: E402
 from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline  # noqa: E402
 from lct_ff.sim.offline import offline_pipeline  # noqa: E402
 from lct_ff.sim.optical_head import qpd_noise_at  # noqa: E402
@@ -32,9 +32,8 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, default=30.0)
     ap.add_argument('--plot', type=Path, default=None)
     args = ap.parse_args(argv)
-    params = merged_parameters(args.config, GRAPH)
+    params = bench_parameters(args.config)        # with the bench's calibration file
     params.pop('bench')
-    link_parameters(params)
     off = offline_pipeline(params, [0.0, args.duration])
     t = np.asarray(off['t_ns']) * 1e-9
     gyro = params['gyro_driver']

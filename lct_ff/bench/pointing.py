@@ -368,10 +368,12 @@ def bench_parameters(bench_file=None, overrides: dict | None = None) -> dict:
 
 
 def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
-                 budget: bool = False) -> dict:
+                 budget: bool = False, compensate: bool = True,
+                 residuals: bool = False) -> dict:
     """The pointing figures of the offline twin of a bench (no live run): the estimates of the
     same scenario and seed through the commander's chain and the as-built plant, every command
-    applied ``latency_s`` after its stamp; with ``budget``, the error budget too."""
+    applied ``latency_s`` after its stamp; with ``budget``, the error budget too; with
+    ``residuals``, the window's residual series (rad) and the FOV curve."""
     from lct_ff.core.quaternion import IDENTITY
     from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline
     from lct_ff.sim.offline import offline_pipeline
@@ -391,10 +393,16 @@ def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
         if head.qpd_noise > 0 else None
     window = (WINDOW_START_S, duration_s)
     res = pointing_offline(t, off['q'], q_true, fsm=fsm, head=head, latency_s=latency_s,
-                           q_target=IDENTITY, noise=noise)
+                           q_target=IDENTITY, noise=noise, compensate=compensate)
     out = {k2: (_r(v) if k2 != 'in_fov_fraction' else round(v, 4))
            for k2, v in pointing_metrics(res, window).items()
            if k2 in ('residual_rms_urad', 'residual_p95_urad', 'in_fov_fraction')}
+    if residuals:
+        from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG, fov_curve
+        sel = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+        out['residual_rad'] = res['residual_rad'][sel]
+        out['fov_curve'] = fov_curve(out['residual_rad'], head.tracking_threshold,
+                                     FOV_CURVE_MDEG)
     if budget:
         out['budget'] = error_budget(params, t, off['q'], q_true, fsm, head, latency_s,
                                      window, duration_s, noise, None)
