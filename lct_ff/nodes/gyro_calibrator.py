@@ -213,7 +213,16 @@ class GyroCalibratorNode(LctNode):
     def _on_change(self, changed: dict) -> None:
         if {'static_c', 'static_b_rad_s'} & changed.keys():
             self.calibration = _calibration(self.params.values)
-            self.get_logger().info('static calibration replaced at run time')
+            # the learned bias and the half-filled averaging windows belong to the old
+            # calibration: the saved bias now carries the new key, and the estimate restarts
+            # from a bias saved for this calibration, else from the configured initial one
+            self.state.key = self._state_key()
+            restored, _ = self.state.load()
+            self.restored = restored is not None
+            self._new_arc(bias_rad_s=restored if restored is not None
+                          else _bias_config(self.params.values).initial_bias_rad_s)
+            self.get_logger().info('static calibration replaced at run time: online bias '
+                                   + ('restored for it' if self.restored else 'restarted'))
 
     def on_raw(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.raw_gate, msg, convert.vector3_from_msg,
