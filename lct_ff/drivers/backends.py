@@ -31,7 +31,11 @@ import numpy as np
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers.clock_sync import ClockSync, ClockSyncConfig, McuClockUnwrapper
 from lct_ff.drivers.hexapod import HexapodClient, HexapodConfig
-from lct_ff.drivers.iam20380 import rate_rad_s_from_counts, temperature_c_from_counts
+from lct_ff.drivers.iam20380 import (
+    check_full_scale,
+    rate_rad_s_from_counts,
+    temperature_c_from_counts,
+)
 from lct_ff.drivers.terminal_link import LinkConfig, TerminalLink
 from lct_ff.errors import LctFfError
 
@@ -72,13 +76,17 @@ class SerialGyroBackend:
         mapping settles. Processing them would only produce commands from old data (the
         ``fsm_commander`` withholds those too, but the backlog would delay the live samples
         behind it). None: keep every sample.
+    full_scale_dps : int, optional
+        The full-scale range the gyro is configured for. A frame whose ``FS_SEL`` reports
+        another range is dropped and counted (``fs_mismatch``), and :attr:`fs_error` says
+        which (never a silently mis-scaled rate). None: any range, scaled by its ``FS_SEL``.
     """
 
     GYRO_FRAME_BYTES = fr.HEADER_SIZE + 10 + fr.CRC_SIZE + 2      # COBS overhead + delimiter
 
     def __init__(self, link_config: LinkConfig, clock_config: ClockSyncConfig | None = None,
                  *, link: TerminalLink | None = None, started_at_s: float | None = None,
-                 max_sample_age_s: float | None = None):
+                 max_sample_age_s: float | None = None, full_scale_dps: int | None = None):
         if clock_config is None:
             clock_config = ClockSyncConfig(
                 min_latency_s=link_config.frame_time_s(self.GYRO_FRAME_BYTES))
@@ -92,6 +100,9 @@ class SerialGyroBackend:
         self._held: list = []
         self._last_opens = 0
         self.started_at_s = started_at_s
+        self.full_scale_dps = None if full_scale_dps is None else int(full_scale_dps)
+        self.fs_mismatch = 0
+        self.fs_error = ''
         if max_sample_age_s is not None and not (math.isfinite(max_sample_age_s)
                                                  and max_sample_age_s > 0):
             raise LctFfError(f'max_sample_age_s must be a positive number of seconds or None, '
@@ -130,6 +141,13 @@ class SerialGyroBackend:
         out = []
         for t_mcu_s, frame in self._held:
             msg = frame.message
+            if self.full_scale_dps is not None:
+                try:
+                    check_full_scale(self.full_scale_dps, msg.fs_sel)
+                except LctFfError as exc:
+                    self.fs_mismatch += 1
+                    self.fs_error = str(exc)
+                    continue
             out.append(GyroReading(
                 t_s=self.clock.to_host(t_mcu_s),
                 omega_sensor_rad_s=rate_rad_s_from_counts(msg.counts, msg.fs_sel),
@@ -177,7 +195,8 @@ class SerialGyroBackend:
                  discarded_before_start=self.discarded_before_start,
                  discarded_stale=self.discarded_stale,
                  clock_drift_ppm=self.clock.drift_ppm if self.clock.synced else math.nan,
-                 clock_refits=self.clock.refits, mcu_wraps=self.unwrap.wraps)
+                 clock_refits=self.clock.refits, mcu_wraps=self.unwrap.wraps,
+                 fs_mismatch=self.fs_mismatch)
         if self.status is not None:
             d.update(mcu_rx_ok=self.status.rx_ok, mcu_rx_bad=self.status.rx_bad)
         return d

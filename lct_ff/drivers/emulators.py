@@ -35,6 +35,7 @@ from lct_ff.core.quaternion import euler_321_from_quat
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers import iam20380 as iam
 from lct_ff.errors import LctFfError
+from lct_ff.sim import gyro_model
 
 LOCALHOST = '127.0.0.1'
 
@@ -332,11 +333,11 @@ class TerminalEmulator:
         self.port.plug()
 
     def _make_sensor(self):
-        from lct_ff.sim import gyro_model
         # band-limited noise held for one sample period (the paper's Ts = 5 ms at 200 Hz)
         gcfg = gyro_model.GyroModelConfig(sample_rate_hz=self.config.rate_hz,
                                           noise_ts_s=1.0 / self.config.rate_hz,
-                                          full_scale_dps=iam.full_scale_dps(self.config.fs_sel))
+                                          full_scale_dps=gyro_model.FS_SEL_DPS[
+                                              self.config.fs_sel])
         return gyro_model.GyroSensor(gcfg, self._sensor_rng)
 
     def _run(self) -> None:
@@ -396,7 +397,8 @@ class TerminalEmulator:
         cfg = self.config
         out = bytearray()
         for t_host, w in due:
-            counts = iam.counts_from_rate_rad_s(w, cfg.fs_sel)
+            # the emulated sensor's own scaling (lct_ff.sim.gyro_model), not the driver's
+            counts = gyro_model.counts_from_rate(w, gyro_model.FS_SEL_DPS[cfg.fs_sel])
             temp = iam.temp_counts_from_c(cfg.temperature_c)
             t_mcu = self.mcu_time_us(t_host)
             msg = fr.GyroSample(counts=tuple(int(c) for c in counts), temp_counts=int(temp),

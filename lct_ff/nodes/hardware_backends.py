@@ -79,6 +79,8 @@ class _NodeGyroBackend:
         link = self.inner.link
         if not link.connected:
             return f'serial port {link.config.port} disconnected ({link.last_error})'
+        if self.inner.fs_error:
+            return self.inner.fs_error
         if not self.inner.clock.settled:
             return 'waiting for the MCU clock mapping (first second of samples)'
         return ''
@@ -116,7 +118,8 @@ def serial_gyro_factory(node, params: dict, epoch_ns: int):
     clock = ClockSyncConfig(bin_s=p['clock_bin_s'], window_bins=int(p['clock_window_bins']),
                             min_latency_s=lat)
     return _NodeGyroBackend(SerialGyroBackend(link, clock,
-                                              max_sample_age_s=p['max_sample_age_s']))
+                                              max_sample_age_s=p['max_sample_age_s'],
+                                              full_scale_dps=params['full_scale_dps']))
 
 
 # --------------------------------------------------------------------------------------------

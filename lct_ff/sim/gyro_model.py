@@ -49,8 +49,11 @@ __all__ = ['SENSITIVITY_LSB_PER_DPS', 'GyroModelConfig', 'GyroSensor', 'counts_f
            'gain_matrix', 'rate_from_counts', 'simulate_gyro']
 
 DEG = math.pi / 180.0
-#: IAM-20380 sensitivity scale factor per full-scale range (datasheet), LSB/(deg/s)
+#: IAM-20380 sensitivity scale factor per full-scale range (datasheet), LSB/(deg/s): the
+#: emulated device's constants (the driver, lct_ff.drivers.iam20380, carries its own)
 SENSITIVITY_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
+#: the emulated device's FS_SEL register values -> full-scale range (deg/s)
+FS_SEL_DPS = (250, 500, 1000, 2000)
 COUNT_MIN, COUNT_MAX = -32768, 32767
 
 
