@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lct_ff.bench.pointing import bench_parameters, offline_twin  # noqa: E402
+from lct_ff.bench.twin import bench_parameters, offline_twin  # noqa: E402
 from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG  # noqa: E402
 
 PAPER_IN_FOV = 0.633

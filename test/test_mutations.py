@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from lct_ff.bench.config import config_dir
-from lct_ff.bench.pointing import bench_parameters, offline_twin
+from lct_ff.bench.twin import bench_parameters, offline_twin
 from lct_ff.errors import LctFfError
 
 DURATION_S = 30.0

@@ -3,7 +3,7 @@
 Subscribes ``fsm/dac`` (Vector3Stamped, frame ``dac_frame_id``: x, y DAC codes, the codes the
 mirror gets; a command is applied when it arrives here, which stands in for the wire to the
 mirror driver). Every command passes the input gate of every node
-(:func:`lct_ff.nodes.base.accept_input`): a malformed or non-finite message, a wrong
+(:func:`lct_ff.ros.gates.accept_input`): a malformed or non-finite message, a wrong
 ``frame_id`` or a stamp that is in the future, repeated or going backwards is rejected and
 counted on ``/diagnostics``, never applied. Publishes, on
 the gyro grid ``epoch + k / rate_hz`` (the stamps of the gyro samples in simulation):
@@ -36,22 +36,15 @@ import time
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 
-from lct_ff.nodes import convert
-from lct_ff.nodes.base import (
-    EPOCH_DESCRIPTION,
-    STREAM_QOS,
-    EpochSource,
-    LctNode,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    input_params,
-    make_gates,
-)
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.runner import main_for
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
+from lct_ff.ros.topics import Topics
 from lct_ff.sim.optical_head import (
     STATUS_FSM_STALE,
     STATUS_NO_FSM,
