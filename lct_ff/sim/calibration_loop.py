@@ -9,13 +9,12 @@ module produces what a user would have after calibrating the bench hardware, fro
    quantisation); :func:`lct_ff.core.calibration.fit_static_calibration` fits ``C``, ``b``
    against the table's rate (its encoders), as on the real bench.
 2. **Mounting (Section IV.B.1, Table 3, Eq 24-26).** The body turns about all three nominal
-   axes (three sinusoids of equal angle amplitude and incommensurate periods: the roll about
-   the beam, which the FSM cannot see, is excited as much as the other two, so the least-squares
-   fit of Eq 24 is not biased by it; equal *rate* amplitudes, and whole numbers of cycles in the
-   fit window, so that the three are uncorrelated there). The terminal keeps the beacon centred
-   on the QPD by steering the mirror (an ideal tracker on the as-built plant,
-   :mod:`lct_ff.sim.plant`); it
-   knows its mirror only through the DAC codes it sent and its *nominal* chain, so its FSM-frame
+   axes (:class:`MountingManoeuvre`: the roll about the beam, which the FSM cannot see, is
+   excited as much as the other two, with equal rate amplitudes and whole numbers of cycles in
+   the fit window, so that the least-squares fit of Eq 24 is not biased by it). The terminal
+   keeps the beacon centred on the QPD by steering the mirror (an ideal tracker on the as-built
+   plant, :mod:`lct_ff.sim.plant`); it knows its mirror only through the DAC codes it sent and
+   its *nominal* chain, so its FSM-frame
    rates are ``ω_fsm = −dφ_nom/dt`` of those angles (the beacon moves opposite to the body). The
    gyro emulator measures the same motion; the static calibration of step 1 corrects it; then
    :func:`lct_ff.core.mounting.reconstruct_mounting` fits ``R_gyro_from_fsm``. The commander's
