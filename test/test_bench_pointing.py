@@ -76,3 +76,49 @@ def test_latency_price_is_reported(summary):
     # with ideal knowledge the residual is the mirror lag and latency: it grows with latency
     assert by['0'] < by['5'] < by['20']
     assert price['measured']['residual_rms_urad'] > 0
+
+
+def test_the_headline_is_scored_on_the_as_built_plant_over_a_range_of_fovs(summary):
+    p = summary['pointing']
+    assert p['plant'] == 'as_built'
+    assert summary['calibration']['file'].endswith('bench_calibration.yaml')
+    c = p['fov_curve']
+    assert len(c['half_angle_mdeg']) >= 8
+    assert c['half_angle_mdeg'][0] == 10.0 and c['half_angle_mdeg'][-1] == 100.0
+    on, off = c['in_fov_ff_on'], c['in_fov_ff_off']
+    assert all(b >= a for a, b in zip(on, on[1:])) and all(b >= a for a, b in zip(off, off[1:]))
+    assert all(a >= b for a, b in zip(on, off))          # the feed-forward never loses
+    # the curve's 25 mdeg point is the pointing block's FOV (noise-free test vs noisy sum)
+    i = c['half_angle_mdeg'].index(25.0)
+    assert abs(on[i] - p['in_fov_fraction']) < 0.05
+    b = p['budget']
+    assert set(b['without_urad']) == {'calibration', 'plant', 'estimation', 'latency',
+                                      'mirror_dynamics', 'none'}
+    # on this bench the estimate's error dominates; every source off leaves the chain's
+    # small-angle geometry, far below the residual
+    assert b['without_urad']['estimation'] < 0.3 * b['residual_rms_urad']
+    assert b['without_urad']['none'] < b['without_urad']['estimation']
+
+
+@pytest.fixture(scope='module')
+def wrong_magnification(tmp_path_factory):
+    """The issue's example: config/bench.yaml plus only fsm_commander magnification 5.5."""
+    from lct_ff.bench.config import config_dir
+    tmp = tmp_path_factory.mktemp('magnification')
+    cfg = tmp / 'C.yaml'
+    cfg.write_text((config_dir() / 'bench.yaml').read_text()
+                   + 'fsm_commander:\n  ros__parameters:\n    magnification: 5.5\n')
+    out = tmp / 'summary.json'
+    r = run_cli('bench', '--config', str(cfg), '--duration', str(DURATION_S), '--json',
+                str(out), '--run-dir', str(tmp / 'run'), '--no-record', '--quiet',
+                '--no-ff-off-run', timeout=560)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_a_wrong_magnification_is_caught_live(summary, wrong_magnification):
+    _clean(summary)
+    _clean(wrong_magnification)
+    good = summary['pointing']['residual_rms_urad']
+    bad = wrong_magnification['pointing']['residual_rms_urad']
+    assert bad >= 1.5 * good, (good, bad)

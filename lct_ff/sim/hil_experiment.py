@@ -297,8 +297,8 @@ def pointing_budget(t_s, q_true, window_s, *, runs: dict) -> dict:
     full = rms['full']
     share = {}
     for name, v in rms.items():
-        if name in ('full', 'none') or v is None:
-            continue
+        if name in ('full', 'none') or v is None or full is None:
+            continue            # no valid reading (every command withheld): nothing to split
         d = full ** 2 - v ** 2
         share[name] = float(np.sign(d) * np.sqrt(abs(d)))
     return {'full_urad': full, 'off_urad': {k: v for k, v in rms.items() if k != 'full'},
