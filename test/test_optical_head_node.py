@@ -79,3 +79,40 @@ def test_readings_follow_the_scenario_and_missing_fsm_is_not_in_fov(ros, tmp_pat
         assert int(d['values']['missing_fsm/stale']) > 0
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_dac_input_goes_through_the_gate(ros, tmp_path):
+    """fsm/dac passes the common input gate: another frame_id, non-finite codes and a repeated
+    stamp are rejected and counted, never applied (the readings stay 'no FSM command')."""
+    epoch = (time.time_ns() // 1_000_000 + 6_000) * 1_000_000
+    node = NodeProcess('optical_head', ['config/optical_head.yaml'], overrides={
+        'epoch_ns': epoch, 'qpd_noise': 0.0}, log_dir=tmp_path)
+    try:
+        pub = ros.publisher(Vector3Stamped, 'fsm/dac')
+        ros.wait_matched(pub, 1, 60.0)
+        qpd = ros.received['optical/qpd']
+        ros.wait(lambda: len(qpd) >= 10, 60.0, 'readings (the backend is up)')
+        t = time.time_ns()
+        pub.publish(convert.vector3_stamped(t, (32768.0, 32768.0, 0.0), 'lab'))   # frame
+        pub.publish(convert.vector3_stamped(t + 1, (float('nan'), 32768.0, 0.0), 'fsm'))
+        pub.publish(convert.vector3_stamped(t + 2, (32768.0, 32768.0, 0.0), 'fsm'))
+        pub.publish(convert.vector3_stamped(t + 2, (32768.0, 32768.0, 0.0), 'fsm'))  # repeat
+
+        def counted(d):
+            v = d['values']
+            return (int(v.get('rejected/dac_frame', 0)) >= 1
+                    and int(v.get('rejected/dac_malformed', 0)) >= 1
+                    and int(v.get('rejected/dac_duplicate', 0)) >= 1)
+        d = ros.wait_diagnostics('optical_head', counted, 30.0)
+        assert int(d['values']['rejected_dac']) == 3
+        # the one good command (t + 2) was applied: readings after it are valid
+        stamps = lambda: [convert.stamp_to_ns(m.header.stamp) for m in qpd]   # noqa: E731
+        ros.wait(lambda: stamps()[-1] > t + 300_000_000, 30.0, 'readings after the commands')
+        v = convert.vector3_batch(list(qpd))[1]
+        ts = np.array(stamps())
+        before = v[ts < t - 10_000_000, 2]
+        assert before.size and np.all(before == STATUS_NO_FSM)
+        after = v[(ts > t + 20_000_000) & (ts < t + 90_000_000), 2]
+        assert after.size and np.all(after == STATUS_OK)
+    finally:
+        assert node.stop() == 0, node.output()
