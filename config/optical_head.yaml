@@ -1,9 +1,10 @@
 # optical_head: the emulated OGSE beacon and QPD, where the beam lands (docs/optical_head.md)
 #   ros2 run lct_ff optical_head --ros-args --params-file config/optical_head.yaml
-# The FSM chain parameters (DAC polynomial, telescope, fold angle, axis map) default to
-# config/fsm.yaml's values; the bench copies the fsm_commander's. Values are illustrative,
-# chosen from the paper's statements (Section II.A: divergence of tens of mdeg, FOV about ten
-# times the divergence; Section IV.C: spot centred at the start), not from a device.
+# The optical plant it emulates (mirror, telescope, mounting, DAC response) is the as-built one
+# of plant_file (config/plant.yaml: nominal values and tolerances); it reads none of the
+# commander's parameters. QPD values are illustrative, chosen from the paper's statements
+# (Section II.A: divergence of tens of mdeg, FOV about ten times the divergence; Section IV.C:
+# spot centred at the start), not from a device; the paper does not give its QPD's FOV.
 optical_head:
   ros__parameters:
     backend: sim                 # the scenario's exact motion from the epoch
@@ -19,6 +20,7 @@ optical_head:
     qpd_noise: 0.02              # sum-signal noise (the acquisition model's)
     mirror_bandwidth_hz: 100.0   # second-order mirror response
     mirror_damping: 0.7
-    mirror_stop_deg: 0.0         # 0 = theta_mech_max_deg
-    beacon_lab: [0.0, 0.0, 0.0]  # 0 = on the boresight at the identity attitude
+    beacon_lab: [0.0, 0.0, 0.0]  # 0 = the line of sight at rest, identity attitude
+    plant_file: ''               # '' = config/plant.yaml (the mechanical stops are there)
     frame_id: qpd
+    dac_frame_id: fsm            # expected frame_id of fsm/dac (the input gate)

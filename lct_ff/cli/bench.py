@@ -148,6 +148,18 @@ def _acquire_options(args):
                           offline=not args.no_offline)
 
 
+def _format_calibration(cal: dict | None) -> str:
+    """The calibration line of the printed summary."""
+    if not cal or not cal.get('file'):
+        return ('calibration: none (the commander on the nominal axis_map, the calibrator on '
+                'its own static_c)')
+    m = ((cal.get('report') or {}).get('mounting') or {})
+    s = ((cal.get('report') or {}).get('static') or {})
+    return (f'calibration: {cal["file"]} (gyro {cal["gyro_device"]}, plant '
+            f'{cal["plant_device"]}): mounting fit {m.get("error_mdeg", float("nan")):.1f} '
+            f'mdeg from the truth, static C within {s.get("c_error_max", float("nan")):.1e}')
+
+
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
@@ -221,6 +233,7 @@ def run(args) -> int:
         summary['pointing'] = merge_ff_off(None, summary.get('pointing', {}))
     print(format_summary(summary))
     print(format_pointing(summary.get('pointing')))
+    print(_format_calibration(summary.get('calibration')))
     if 'ff_off_run' in summary:
         print('node health (feed-forward off run): ' + ', '.join(
             f'{n} {d["level"]} ({d["message"]})'

@@ -60,9 +60,10 @@ import numpy as np
 from lct_ff.core.quaternion import _attitude_matrix
 from lct_ff.errors import LctFfError
 
-__all__ = ['PLANT_KEYS', 'PlantParams', 'PlantSpec', 'default_plant_file', 'load_plant',
-           'los_optical', 'mech_from_codes', 'mirror_normal_true', 'optical_angles',
-           'spot_offset', 'beacon_optical', 'residual_rad']
+__all__ = ['PLANT_KEYS', 'PlantParams', 'PlantSpec', 'beacon_optical', 'default_plant_file',
+           'load_plant', 'los_optical', 'mech_from_codes', 'mirror_normal_true',
+           'optical_angles', 'plant_spec_from_dict', 'residual_rad', 'rest_beacon_lab',
+           'spot_offset']
 
 DEG = math.pi / 180.0
 
