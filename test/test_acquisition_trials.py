@@ -189,3 +189,28 @@ def test_trials_through_the_commander_and_optical_head_reproduce_the_monte_carlo
     assert np.array_equal(live <= m.window_s, hit)
     d = live[hit] - off[hit]
     assert np.all((d >= -1e-9) & (d <= 0.010 + 1e-9)), d
+
+
+def test_trial_beacons_sit_at_the_monte_carlo_offset_from_the_plants_boresight():
+    """On the ideal plant the optical head's trial beacons are the scenario's; on the as-built
+    plant (mounting off by ~0.2 deg) each sits at the Monte-Carlo's offset from the plant's own
+    rest line of sight, so a trial asks the same search of the commander."""
+    from lct_ff.sim import plant as P
+    from lct_ff.sim.optical_head import trial_beacon_at
+    m = AcquisitionTrials(n_trials=6, seed=0)
+    period = 1.0 / m.rate_hz
+    k = np.rint(np.asarray(m.switch_s) / period).astype(int) + 1
+    ideal = OpticalHeadConfig()
+    np.testing.assert_allclose(trial_beacon_at(ideal, m, period)(k),
+                               m.beacon_lab_at(k * period), rtol=0, atol=1e-12)
+    drawn = OpticalHeadConfig(plant=P.load_plant().draw())
+    b = trial_beacon_at(drawn, m, period)(k)
+    rest = P.mech_from_codes(drawn.plant, np.array(drawn.plant.rest_codes))
+    off = P.spot_offset(drawn.plant, m.start_attitudes, np.broadcast_to(rest, (6, 2)), b)
+    np.testing.assert_allclose(off, m.beacon_fsm_rad, rtol=0, atol=1e-12)
+    # the scenario's own (nominal-frame) beacons would be off by the misalignment
+    off_nom = P.spot_offset(drawn.plant, m.start_attitudes, np.broadcast_to(rest, (6, 2)),
+                            m.beacon_lab_at(k * period))
+    assert np.abs(off_nom - m.beacon_fsm_rad).max() > 1e-3
+    before = trial_beacon_at(drawn, m, period)(np.array([0]))
+    np.testing.assert_allclose(before[0], drawn.beacon_lab, rtol=0, atol=0)

@@ -50,6 +50,7 @@ from lct_ff.sim.optical_head import (
     STATUS_NO_FSM,
     OpticalHeadConfig,
     OpticalHeadStream,
+    trial_beacon_at,
 )
 from lct_ff.sim.plant import load_plant
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
@@ -123,13 +124,13 @@ def _sim_backend(node, params: dict, epoch_ns: int) -> OpticalHeadStream:
     motion = scenario_motion(params['scenario'], params['scenario_file'])
     truth = TruthStream(motion, period_ns, block=max(8, int(params['rate_hz'] // 4)))
     beacon_at = None
+    cfg = head_config(params)
     if hasattr(motion, 'beacon_lab_at'):
-        # a scenario that moves the beacon (the acquisition trials): it overrides beacon_lab
-        period_s = period_ns * 1e-9
-
-        def beacon_at(k):
-            return motion.beacon_lab_at(np.asarray(k, float) * period_s)
-    return OpticalHeadStream(head_config(params), truth.at, epoch_ns, period_ns,
+        # a scenario that moves the beacon (the acquisition trials): it overrides beacon_lab.
+        # Each trial's beacon sits at the Monte-Carlo's offset from *this plant's* rest line of
+        # sight (its true mounting), at the trial's start attitude
+        beacon_at = trial_beacon_at(cfg, motion, period_ns * 1e-9)
+    return OpticalHeadStream(cfg, truth.at, epoch_ns, period_ns,
                              eval_delay_ns=round(params['eval_delay_s'] * 1e9),
                              fsm_timeout_ns=round(params['fsm_timeout_s'] * 1e9),
                              noise_seed=params['seed'], beacon_at=beacon_at)

@@ -285,6 +285,23 @@ def spot_offset_rad(q_true, theta_mech_rad, cfg: OpticalHeadConfig,
                          np.asarray(theta_mech_rad, float), b)
 
 
+def trial_beacon_at(cfg: OpticalHeadConfig, trials, period_s: float):
+    """``beacon_at(k) -> (N, 3)`` for a scenario that moves the beacon between acquisition
+    trials (:class:`lct_ff.sim.acquisition_trials.AcquisitionTrials`: ``start_attitudes``,
+    ``beacon_fsm_rad``, ``switch_s``): trial ``i``'s beacon at the Monte-Carlo's ex-aperture
+    offset from *this plant's* rest line of sight (its true mounting) at the trial's start
+    attitude, from ``switch_s[i]`` on; before the first switch ``cfg.beacon_lab``."""
+    beacons = P.beacon_lab_at_offset(cfg.plant, trials.start_attitudes, trials.beacon_fsm_rad)
+    rest = np.asarray(cfg.beacon_lab)
+    switch = np.asarray(trials.switch_s, float)
+
+    def beacon_at(k):
+        t = np.atleast_1d(np.asarray(k, float)) * period_s
+        i = np.searchsorted(switch, t, side='right') - 1
+        return np.where((i >= 0)[:, None], beacons[np.maximum(i, 0)], rest)
+    return beacon_at
+
+
 def qpd_sum(rho_rad, cfg: OpticalHeadConfig) -> np.ndarray:
     """Noise-free normalised sum signal at off-axis angle ``ρ`` (0 outside the FOV)."""
     rho = np.asarray(rho_rad, float)

@@ -63,7 +63,7 @@ from lct_ff.errors import LctFfError
 __all__ = ['PLANT_KEYS', 'PlantParams', 'PlantSpec', 'beacon_optical', 'default_plant_file',
            'load_plant', 'los_optical', 'mech_from_codes', 'mirror_normal_true',
            'optical_angles', 'plant_spec_from_dict', 'residual_rad', 'rest_beacon_lab',
-           'spot_offset']
+           'beacon_lab_at_offset', 'spot_offset']
 
 DEG = math.pi / 180.0
 
@@ -365,6 +365,29 @@ def rest_beacon_lab(plant: PlantParams) -> np.ndarray:
     the body at the identity attitude (the bench's set-up, Section IV.C)."""
     mech = mech_from_codes(plant, np.array(plant.rest_codes))
     return plant.opt_from_body.T @ los_optical(plant, mech)
+
+
+def beacon_lab_at_offset(plant: PlantParams, q0, offset_rad) -> np.ndarray:
+    """Lab directions (..., 3) of beacons at ex-aperture offsets ``offset_rad`` (..., 2,
+    gimbal angles) from the rest line of sight, with the body at ``q0`` (..., 4): the
+    as-built form of an acquisition trial's beacon (the offset is the Monte-Carlo's, the
+    boresight the plant's own)."""
+    mech = mech_from_codes(plant, np.array(plant.rest_codes))
+    phi0 = optical_angles(plant, mech)
+    off = np.asarray(offset_rad, float)
+    # the offset applied in the frame steered to the rest line of sight: R(φ0) R(β) ẑ
+    v_opt = _gimbal_forward(phi0, _gimbal_vector(off))
+    v_body = np.einsum('ji,...j->...i', plant.opt_from_body, v_opt)
+    lam = _attitude_matrix(np.asarray(q0, float))
+    return np.einsum('...ji,...j->...i', lam, v_body)
+
+
+def _gimbal_forward(phi, v):
+    """``Rx(φx) Ry(φy) v`` (the inverse of :func:`_gimbal_back`)."""
+    px, py = phi[..., 0], phi[..., 1]
+    cx, sx, cy, sy = np.cos(px), np.sin(px), np.cos(py), np.sin(py)
+    x1, y1, z1 = cy * v[..., 0] + sy * v[..., 2], v[..., 1], -sy * v[..., 0] + cy * v[..., 2]
+    return np.stack([x1, cx * y1 - sx * z1, sx * y1 + cx * z1], -1)
 
 
 def beacon_optical(plant: PlantParams, q_true, beacon_lab) -> np.ndarray:
