@@ -18,7 +18,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lct_ff.bench.config import config_dir  # noqa: E402
-from lct_ff.bench.pointing import WINDOW_START_S, bench_parameters, head_configs  # noqa: E402
+from lct_ff.bench.pointing import WINDOW_START_S, head_configs  # noqa: E402
+from lct_ff.bench.twin import bench_parameters  # noqa: E402
 from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline  # noqa: E402
 from lct_ff.sim.offline import offline_pipeline  # noqa: E402
 from lct_ff.sim.optical_head import qpd_noise_at  # noqa: E402
