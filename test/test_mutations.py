@@ -61,16 +61,23 @@ MUTATIONS = {
 }
 
 
-def _twin(fsm_overrides: dict | None) -> dict:
+@pytest.fixture(scope='module')
+def estimate():
+    """The offline estimate of the default bench: the mutations change only the commander."""
+    from lct_ff.sim.offline import offline_pipeline
+    return offline_pipeline(bench_parameters(), [0.0, DURATION_S])
+
+
+def _twin(fsm_overrides: dict | None, estimate) -> dict:
     params = bench_parameters()
     if fsm_overrides:
         params['fsm_commander'].update(fsm_overrides)   # after the calibration file
-    return offline_twin(params, DURATION_S, LATENCY_S)
+    return offline_twin(params, DURATION_S, LATENCY_S, estimate=estimate)
 
 
 @pytest.fixture(scope='module')
-def baseline():
-    return _twin(None)
+def baseline(estimate):
+    return _twin(None, estimate)
 
 
 def test_baseline_is_the_paper_like_headline(baseline):
@@ -81,8 +88,8 @@ def test_baseline_is_the_paper_like_headline(baseline):
 
 
 @pytest.mark.parametrize('name', list(MUTATIONS))
-def test_each_mutation_is_caught(baseline, name):
-    got = _twin(MUTATIONS[name]())
+def test_each_mutation_is_caught(baseline, estimate, name):
+    got = _twin(MUTATIONS[name](), estimate)
     ratio = got['residual_rms_urad'] / baseline['residual_rms_urad']
     assert ratio >= 1.5, f'{name}: residual {got["residual_rms_urad"]} µrad, only {ratio:.2f}x'
     assert got['in_fov_fraction'] < baseline['in_fov_fraction']

@@ -38,18 +38,21 @@ def bench_parameters(bench_file=None, overrides: dict | None = None) -> dict:
 
 def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
                  budget: bool = False, compensate: bool = True,
-                 residuals: bool = False) -> dict:
+                 residuals: bool = False, estimate: dict | None = None) -> dict:
     """The pointing figures of the offline twin of a bench (no live run): the estimates of the
     same scenario and seed through the commander's chain and the as-built plant, every command
     applied ``latency_s`` after its stamp; with ``budget``, the error budget too; with
-    ``residuals``, the window's residual series (rad) and the FOV curve."""
+    ``residuals``, the window's residual series (rad) and the FOV curve. ``estimate``: the
+    offline estimate of these parameters (:func:`lct_ff.sim.offline.offline_pipeline` over
+    ``[0, duration_s]``) when already computed (configurations that differ only in the
+    commander share it)."""
     from lct_ff.core.quaternion import IDENTITY
     from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline
     from lct_ff.sim.offline import offline_pipeline
     from lct_ff.sim.optical_head import qpd_noise_at
     from lct_ff.sim.scenario import scenario_motion
     from lct_ff.sim.truth import truth_from_motion
-    off = offline_pipeline(params, [0.0, duration_s])
+    off = estimate if estimate is not None else offline_pipeline(params, [0.0, duration_s])
     t = np.asarray(off['t_ns'], np.int64) * 1e-9
     gyro = params['gyro_driver']
     motion = scenario_motion(gyro['scenario'], gyro.get('scenario_file', ''))
