@@ -144,12 +144,21 @@ def test_as_built_plant_differs_by_what_the_tolerances_predict(spec):
     scale = np.abs(want).max()
     assert scale > 20e-6                        # the tolerances matter at the 10 µrad level
     assert np.abs(got - want).max() <= 0.03 * scale
-    # the full draw (with the geometric terms) stays within the tolerances' bound
+    # the geometric terms of the full draw: the y hinge's lean ε turns a y deflection into an
+    # x one, δφx = (2/M) ε δy to first order; the fold angle's error δs changes the y gain by
+    # δs·tan s (and tilts the beam, which the rest alignment removes)
     true = spec.draw()
     full = (P.optical_angles(true, P.mech_from_codes(true, dac))
             - P.optical_angles(true, P.mech_from_codes(true, rest))
             - F.mech_to_optical_exa(mech, cfg))
-    assert np.abs(full - got).max() <= 2 * math.radians(0.05) * 0.0873 * 2 + 1e-6
+    geo = full - got
+    th = P.mech_from_codes(true, dac)
+    pred_x = 2.0 / true.magnification * true.non_orthogonality_rad * th[:, 1]
+    assert np.abs(pred_x).max() > 1e-6
+    assert np.abs(geo[:, 0] - pred_x).max() <= 0.05 * np.abs(pred_x).max()
+    ds = true.fold_angle_rad - true.fold_angle_nominal_rad
+    phi_y = np.abs(F.mech_to_optical_exa(mech, cfg)[:, 1]).max()
+    assert np.abs(geo[:, 1]).max() <= 4 * abs(ds) * phi_y
 
 
 def test_mounting_misalignment_is_a_rotation_of_the_optical_frame(spec):
