@@ -26,16 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lct_ff.bench.twin import bench_parameters, offline_twin  # noqa: E402
+from lct_ff.bench.twin import bench_parameters, commander_mutations, offline_twin  # noqa: E402
 from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG  # noqa: E402
 
 PAPER_IN_FOV = 0.633
-
-
-def _mutations():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-    from test_mutations import MUTATIONS
-    return MUTATIONS
 
 
 def main(argv=None) -> int:
@@ -69,9 +63,9 @@ def main(argv=None) -> int:
         print('  each source alone:   ' + json.dumps(b['alone_urad']))
     rows = []
     base = on['residual_rms_urad']
-    for name, fn in _mutations().items():
+    for name, overrides in commander_mutations(params).items():
         p = bench_parameters(args.config)
-        p['fsm_commander'].update(fn())
+        p['fsm_commander'].update(overrides)
         m = offline_twin(p, args.duration, lat)
         rows.append((name, m['residual_rms_urad'], m['in_fov_fraction']))
     print(f'mutation table (default: {base} µrad, in FOV {100 * on["in_fov_fraction"]:.1f} %):')

@@ -19,7 +19,7 @@ from lct_ff.bench.pointing import (
     link_parameters,
 )
 
-__all__ = ['bench_parameters', 'offline_twin']
+__all__ = ['COMMANDER_MUTATIONS', 'bench_parameters', 'commander_mutations', 'offline_twin']
 
 
 def bench_parameters(bench_file=None, overrides: dict | None = None) -> dict:
@@ -79,3 +79,35 @@ def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
         out['budget'] = error_budget(params, t, off['q'], q_true, fsm, head, latency_s,
                                      window, duration_s, noise, None)
     return out
+
+
+def commander_mutations(params: dict) -> dict:
+    """``{name: fsm_commander overrides}``: one error each on the commander's side, applied
+    after the calibration file of ``params`` (the merged bench parameters). The as-built plant
+    must catch every one (test/test_mutations.py): a sign flipped in the mounting (x), x and y
+    swapped, the magnification ×1.10, the DAC's linear coefficient ×1.10 (both axes), the
+    mounting rotation transposed."""
+    fsm = params['fsm_commander']
+    m = np.reshape(fsm['fsm_from_body'], (3, 3)) if np.any(fsm.get('fsm_from_body', 0)) \
+        else np.asarray(fsm['axis_map'], float).reshape(3, 3)
+    dac = {}
+    for k in ('dac_coeffs_x', 'dac_coeffs_y'):
+        c = [float(v) for v in fsm[k]]
+        c[1] *= 1.10
+        dac[k] = c
+    return {
+        # det stays +1 (a mirrored matrix is refused outright): the x error's sign flipped
+        'sign flipped (x of the mounting)': {
+            'fsm_from_body': (np.diag([-1.0, 1.0, -1.0]) @ m).ravel().tolist()},
+        'x/y swapped': {'fsm_from_body': (np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0],
+                                                    [0.0, 0.0, -1.0]]) @ m).ravel().tolist()},
+        'magnification x 1.10': {'magnification': 1.10 * float(fsm['magnification'])},
+        'DAC linear coefficient x 1.10': dac,
+        'mounting rotation transposed': {'fsm_from_body': m.T.ravel().tolist()},
+    }
+
+
+#: the names of :func:`commander_mutations`, in order
+COMMANDER_MUTATIONS = ('sign flipped (x of the mounting)', 'x/y swapped',
+                       'magnification x 1.10', 'DAC linear coefficient x 1.10',
+                       'mounting rotation transposed')
