@@ -90,8 +90,12 @@ def test_dac_input_goes_through_the_gate(ros, tmp_path):
     try:
         pub = ros.publisher(Vector3Stamped, 'fsm/dac')
         ros.wait_matched(pub, 1, 60.0)
-        qpd = ros.received['optical/qpd']
-        ros.wait(lambda: len(qpd) >= 10, 60.0, 'readings (the backend is up)')
+        box = ros.received['optical/qpd']
+        n0 = len(box)                               # an earlier test's node's readings
+
+        def qpd():                                  # this node's readings only
+            return box[n0:]
+        ros.wait(lambda: len(qpd()) >= 10, 60.0, 'readings (the backend is up)')
         t = time.time_ns()
         pub.publish(convert.vector3_stamped(t, (32768.0, 32768.0, 0.0), 'lab'))   # frame
         pub.publish(convert.vector3_stamped(t + 1, (float('nan'), 32768.0, 0.0), 'fsm'))
@@ -107,9 +111,10 @@ def test_dac_input_goes_through_the_gate(ros, tmp_path):
         assert int(d['values']['rejected_dac']) == 3
         # the one good command (t + 2) was applied: a valid reading follows it (when it
         # arrived depends on the host), none came before the commands
-        ros.wait(lambda: any(m.vector.z == STATUS_OK for m in qpd), 30.0, 'a valid reading')
-        v = convert.vector3_batch(list(qpd))[1]
-        ts = np.array([convert.stamp_to_ns(m.header.stamp) for m in qpd])
+        ros.wait(lambda: any(m.vector.z == STATUS_OK for m in qpd()), 30.0, 'a valid reading')
+        got = qpd()
+        v = convert.vector3_batch(got)[1]
+        ts = np.array([convert.stamp_to_ns(m.header.stamp) for m in got])
         before = v[ts < t - 10_000_000, 2]
         assert before.size and np.all(before == STATUS_NO_FSM)
         assert ts[v[:, 2] == STATUS_OK].min() > t - 10_000_000
