@@ -94,3 +94,16 @@ def test_the_matching_full_scale_passes(tmp_path):
     assert be.fs_mismatch == 0 and be.fs_error == ''
     w = np.array([r.omega_sensor_rad_s for r in got])
     np.testing.assert_allclose(w.mean(0), (0.1, -0.05, 0.02), atol=0.01)
+
+
+def test_the_emulated_gyro_carries_the_as_built_errors(tmp_path):
+    """The terminal emulator's sensor has the gain and offset it is given (the bench passes
+    gyro_driver's, so the bench calibration fits the emulated HIL gyro too)."""
+    g = (1.004, 0.0015, 0.001, -0.0005, 0.997, 0.002, -0.0018, -0.0015, 1.002)
+    truth = MotionTruth(ConstantRate(rate_rad_s=(0.0, 0.0, 0.0)), t_epoch_s=time.time(),
+                        duration_s=5.0, dt_s=1e-3)
+    emu = TerminalEmulator(tmp_path / 'ttyLCT', truth, TerminalEmulatorConfig(
+        gain_matrix=g, offset_rad_s=(9e-4, -6e-4, 4e-4)))
+    cfg = emu._make_sensor().config
+    np.testing.assert_array_equal(np.ravel(cfg.gain_matrix), g)
+    np.testing.assert_array_equal(cfg.offset_rad_s, (9e-4, -6e-4, 4e-4))

@@ -86,7 +86,12 @@ class HilEmulation:
                '--scenario', self.scenario, '--scenario-file', self.scenario_file,
                '--duration', str(self.duration_s + 10.0),
                '--rate-hz', str(self.rate_hz), '--drift-ppm', str(self.drift_ppm),
-               '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction)]
+               '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction),
+               # the emulated gyro is the bench's as-built one (its calibration file fits it)
+               '--gain-matrix', ','.join(repr(float(v)) for v in np.ravel(
+                   gyro.get('gain_matrix', np.eye(3)))),
+               '--offset-rad-s', ','.join(repr(float(v)) for v in gyro.get(
+                   'offset_rad_s', (0.0, 0.0, 0.0)))]
         self._log = open(self.run_dir / 'emulators.log', 'w')
         env = apply_safe_defaults(os.environ.copy())
         env[PARENT_PID_ENV] = str(os.getpid())      # it ends if this process dies

@@ -224,6 +224,10 @@ class TerminalEmulatorConfig:
         Fine grid of the sensor dynamics (s); the sample period must be a multiple of it.
     history : int
         Samples and host frames kept for inspection (older ones are forgotten).
+    gain_matrix, offset_rad_s : 9 and 3 floats
+        The emulated gyro's as-built Eq 1 errors (row-major ``A``; ``o`` in rad/s): the bench
+        passes the ``gyro_driver`` block's, so a static calibration fitted on that gyro fits
+        this one too. Identity and zero by default.
     """
     rate_hz: float = 200.0
     fs_sel: int = 0
@@ -235,6 +239,8 @@ class TerminalEmulatorConfig:
     chunk_s: float = 0.05
     sensor_dt_s: float = 1e-4
     history: int = 200_000
+    gain_matrix: tuple = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    offset_rad_s: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 8000.0):
@@ -336,6 +342,9 @@ class TerminalEmulator:
         # band-limited noise held for one sample period (the paper's Ts = 5 ms at 200 Hz)
         gcfg = gyro_model.GyroModelConfig(sample_rate_hz=self.config.rate_hz,
                                           noise_ts_s=1.0 / self.config.rate_hz,
+                                          gain_matrix=np.reshape(self.config.gain_matrix,
+                                                                 (3, 3)),
+                                          offset_rad_s=tuple(self.config.offset_rad_s),
                                           full_scale_dps=gyro_model.FS_SEL_DPS[
                                               self.config.fs_sel])
         return gyro_model.GyroSensor(gcfg, self._sensor_rng)

@@ -44,6 +44,9 @@ def serve(argv=None) -> int:
     ap.add_argument('--drift-ppm', type=float, default=40.0)
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--corrupt', type=float, default=0.0)
+    ap.add_argument('--gain-matrix', default='1,0,0,0,1,0,0,0,1',
+                    help="the gyro's as-built Eq 1 gain, 9 numbers row-major")
+    ap.add_argument('--offset-rad-s', default='0,0,0', help="the gyro's Eq 1 offset (rad/s)")
     args = ap.parse_args(argv)
     die_with_parent()          # a bench killed hard must not leave the emulators serving
     from lct_ff.drivers.emulators import (
@@ -60,7 +63,9 @@ def serve(argv=None) -> int:
     hexapod = HexapodEmulator(truth.pose_at).start()
     terminal = TerminalEmulator(args.link, truth, TerminalEmulatorConfig(
         rate_hz=args.rate_hz, mcu_drift_ppm=args.drift_ppm, seed=args.seed,
-        corrupt_fraction=args.corrupt)).start()
+        corrupt_fraction=args.corrupt,
+        gain_matrix=tuple(float(v) for v in args.gain_matrix.split(',')),
+        offset_rad_s=tuple(float(v) for v in args.offset_rad_s.split(',')))).start()
     tmp = Path(args.ready_file + '.tmp')
     tmp.write_text(json.dumps({'hexapod_port': hexapod.port, 'link': args.link,
                                'pty': terminal.port.slave_name}))
