@@ -48,7 +48,7 @@ def test_merge_and_print_the_curve_and_budget():
     assert p['fov_curve']['in_fov_ff_on'] == [0.25, 0.64]
     assert p['fov_curve']['in_fov_ff_off'] == [0.04, 0.05]
     text = format_pointing(p)
-    assert 'as-built plant' in text and 'the paper does not give' in text
+    assert 'plant: as_built' in text and 'the paper does not give' in text
     assert '64.0' in text and '5.0' in text and 'without estimation 28.5 µrad' in text
 
 

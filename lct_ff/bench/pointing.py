@@ -298,10 +298,9 @@ def format_pointing(p: dict) -> str:
         return (f'residual RMS {rms:.1f} µrad, p95 {p95:.1f} µrad, in FOV '
                 f'{100 * fov:.1f} % of the time' if rms is not None else
                 f'in FOV {100 * fov:.1f} %')
-    lines = [f'pointing (optical head on the {p.get("plant", "as_built").replace("_", "-")} '
-             'plant: spot on the QPD, from '
-             f'{p.get("window_s", [WINDOW_START_S])[0]:g} s; the paper\'s HIL: 63.3 % in FOV, '
-             'for a QPD FOV the paper does not give):']
+    lines = [f'pointing (plant: {p.get("plant", "as_built")}, the optical head\'s spot on the '
+             f'QPD from {p.get("window_s", [WINDOW_START_S])[0]:g} s; the paper\'s HIL: 63.3 % '
+             'in FOV, for a QPD FOV the paper does not give):']
     if p.get('readings'):
         lines.append(f'  feed-forward on:  {fig(p)}')
     if 'residual_rms_urad_ff_off' in p:
