@@ -35,6 +35,7 @@ from lct_ff.core.quaternion import euler_321_from_quat
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers import iam20380 as iam
 from lct_ff.errors import LctFfError
+from lct_ff.sim import gyro_model
 
 LOCALHOST = '127.0.0.1'
 
@@ -223,6 +224,10 @@ class TerminalEmulatorConfig:
         Fine grid of the sensor dynamics (s); the sample period must be a multiple of it.
     history : int
         Samples and host frames kept for inspection (older ones are forgotten).
+    gain_matrix, offset_rad_s : 9 and 3 floats
+        The emulated gyro's as-built Eq 1 errors (row-major ``A``; ``o`` in rad/s): the bench
+        passes the ``gyro_driver`` block's, so a static calibration fitted on that gyro fits
+        this one too. Identity and zero by default.
     """
     rate_hz: float = 200.0
     fs_sel: int = 0
@@ -234,6 +239,8 @@ class TerminalEmulatorConfig:
     chunk_s: float = 0.05
     sensor_dt_s: float = 1e-4
     history: int = 200_000
+    gain_matrix: tuple = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    offset_rad_s: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 8000.0):
@@ -332,11 +339,14 @@ class TerminalEmulator:
         self.port.plug()
 
     def _make_sensor(self):
-        from lct_ff.sim import gyro_model
         # band-limited noise held for one sample period (the paper's Ts = 5 ms at 200 Hz)
         gcfg = gyro_model.GyroModelConfig(sample_rate_hz=self.config.rate_hz,
                                           noise_ts_s=1.0 / self.config.rate_hz,
-                                          full_scale_dps=iam.full_scale_dps(self.config.fs_sel))
+                                          gain_matrix=np.reshape(self.config.gain_matrix,
+                                                                 (3, 3)),
+                                          offset_rad_s=tuple(self.config.offset_rad_s),
+                                          full_scale_dps=gyro_model.FS_SEL_DPS[
+                                              self.config.fs_sel])
         return gyro_model.GyroSensor(gcfg, self._sensor_rng)
 
     def _run(self) -> None:
@@ -396,7 +406,8 @@ class TerminalEmulator:
         cfg = self.config
         out = bytearray()
         for t_host, w in due:
-            counts = iam.counts_from_rate_rad_s(w, cfg.fs_sel)
+            # the emulated sensor's own scaling (lct_ff.sim.gyro_model), not the driver's
+            counts = gyro_model.counts_from_rate(w, gyro_model.FS_SEL_DPS[cfg.fs_sel])
             temp = iam.temp_counts_from_c(cfg.temperature_c)
             t_mcu = self.mcu_time_us(t_host)
             msg = fr.GyroSample(counts=tuple(int(c) for c in counts), temp_counts=int(temp),

@@ -25,9 +25,11 @@ class Topics:
     TARGET = 'lct/target_attitude'
     FSM_COMMAND = 'fsm/command'
     FSM_DAC = 'fsm/dac'
+    OPTICAL_SPOT = 'optical/spot_offset'
+    OPTICAL_QPD = 'optical/qpd'
+    QPD_SIGNALS = 'optical/qpd_signals'
     PAT_OFFSET = 'pat/offset'
     PAT_STATE = 'pat/state'
-    QPD_SIGNALS = 'optical/qpd_signals'
     DIAGNOSTICS = '/diagnostics'
 
 

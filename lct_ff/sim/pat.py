@@ -115,12 +115,12 @@ class PatSimConfig:
     def spot_sigma_rad(self) -> float:
         return self.spot_sigma_fov_fraction * math.radians(self.fov_half_angle_deg)
 
-    def head(self, beacon_lab=None, fsm: FsmChainConfig | None = None) -> OpticalHeadConfig:
+    def head(self, plant: PlantParams, beacon_lab=None) -> OpticalHeadConfig:
         return OpticalHeadConfig(fov_half_angle_rad=math.radians(self.fov_half_angle_deg),
                                  tracking_threshold=self.in_fov_threshold, qpd_noise=0.0,
                                  mirror_bandwidth_hz=self.mirror_bandwidth_hz,
                                  mirror_damping=self.mirror_damping,
-                                 beacon_lab=beacon_lab, fsm=fsm or FsmChainConfig())
+                                 beacon_lab=beacon_lab, plant=plant)
 
     def acquisition_config(self, fou_deg: float, n_trials: int, seed: int,
                            pattern: str = 'spiral') -> AcquisitionConfig:
@@ -257,7 +257,7 @@ def run_loop(sim: PatSimConfig, t_s, q_true, q_est, beacon_lab, settings: PatSet
     n = t.size
     fsm = fsm or FsmChainConfig()
     plant = plant if plant is not None else as_built_plant()
-    head = PlantHead(plant, sim.head(None, fsm))
+    head = PlantHead(plant, sim.head(plant))
     v_opt = beacon_optical(plant, q_true, beacon_lab)       # the beacon, batched
     ff = FsmFeedForward(fsm, None, compensate=compensate)
     machine = PatMachine(settings, t0_s=float(t[0])) if settings is not None else None
