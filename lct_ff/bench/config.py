@@ -95,7 +95,7 @@ NODE_ENDPOINTS = {
     'pat': {'/pat/offset': (1, 1)},
 }
 #: the PAT node, added to the graph by ``lct-ff bench --pat``
-PAT = NodeSpec('pat', 'lct_ff.nodes.pat', 'PatNode', ('pat.yaml',), chain=True)
+PAT = NodeSpec('pat', 'lct_ff.nodes.pat', 'PatNode', ('pat.yaml',))
 
 
 def graph_endpoints(names) -> dict:

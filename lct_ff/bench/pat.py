@@ -173,10 +173,10 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
     from lct_ff.bench.config import PAT
     from lct_ff.bench.graph import BenchGraph
     from lct_ff.bench.stats import summarise
-    # the optical head closes the tracking loop here: it runs with the chain (its CPUs and,
-    # with --rt-priority, SCHED_FIFO), as the PAT node does
-    specs = [replace(s, chain=True) if s.name == 'optical_head' else s for s in opts.specs]
-    o = replace(opts, specs=[*specs, PAT], hooks={
+    # the PAT node and the optical head stay off the chain's SCHED_FIFO (--rt-priority): in
+    # one run on a host at load 80 the PAT node, SCHED_FIFO, took 70 % of the chain's core
+    # after the run (cause not found; alone under SCHED_FIFO it takes 8 %)
+    o = replace(opts, specs=[*opts.specs, PAT], hooks={
         **opts.hooks, 'pat': PatHook(trials, pat, compensate)}, offline=False)
     g = BenchGraph(o)
     g.duration_s = trials.duration_s + 0.5
