@@ -210,7 +210,12 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
         for i, name, b in sent:
             fut = b['future']
             if not fut.done():
-                raise LctFfError(f'{name} never answered the parameter request of trial {i}')
+                # a stalled host: the trial ran with the previous target or search start
+                _log(opts.quiet, f'pat: WARNING {name} never answered the parameter request '
+                                 f'of trial {i} (listed in control_late)')
+                if i not in late:
+                    late.append(i)
+                continue
             for r in fut.result().results:
                 if not r.successful:
                     raise LctFfError(f'{name} refused {b["params"]}: {r.reason}')
