@@ -301,9 +301,9 @@ def _ratios(ff: dict, no: dict) -> dict:
     a, b = _median_all(ff), _median_all(no)
     out['median_time_all_trials_ff_s'] = round(a, 4) if math.isfinite(a) else None
     out['median_time_all_trials_no_ff_s'] = round(b, 4) if math.isfinite(b) else None
+    # None when either median is a failure (more than half the trials not acquired)
     out['median_time_ratio_ff_over_no_ff'] = (round(a / b, 4) if math.isfinite(a)
-                                              and math.isfinite(b) and b > 0 else
-                                              (0.0 if math.isfinite(a) else None))
+                                              and math.isfinite(b) and b > 0 else None)
     ra, rb = ff['restricted_mean_time_s'], no['restricted_mean_time_s']
     out['restricted_mean_time_ff_s'], out['restricted_mean_time_no_ff_s'] = ra, rb
     out['restricted_mean_ratio_ff_over_no_ff'] = round(ra / rb, 4) if ra and rb else None
