@@ -2,7 +2,8 @@
 ``LctNode.create_subscription`` / ``create_timer``): an unexpected exception in a subscription
 or timer callback is counted per callback, reported on /diagnostics (ERROR while recent) and
 logged once with its traceback, and the node keeps handling the next messages and ticks.
-KeyboardInterrupt, SystemExit and shutdown still propagate, and the callback's signature (the
+KeyboardInterrupt, SystemExit and ExternalShutdownException still propagate, an exception that
+raced the shutdown is dropped without a word, and the callback's signature (the
 MessageInfo argument) is kept. In-process nodes run on both executors the runner offers; the
 last test faults a real gyro_calibrator process."""
 import inspect
@@ -223,8 +224,9 @@ def test_interrupts_and_shutdown_propagate(ros, exc_type):
         node.destroy_node()
 
 
-def test_an_exception_after_shutdown_propagates_uncounted():
-    # a publish that races the shutdown: the runner's spin loop ends quietly on it
+def test_an_exception_after_shutdown_is_dropped_uncounted_and_unlogged(capfd):
+    # a publish that races the shutdown ("publisher's context is invalid") is the ordinary
+    # stop: re-raised, the EventsExecutor would log it as FATAL with a traceback
     context = rclpy.Context()
     rclpy.init(context=context)
     node = LctNode(context=context)
@@ -234,10 +236,12 @@ def test_an_exception_after_shutdown_propagates_uncounted():
     wrapped = guarded(node, 'timer/fn', fn, TIMER_NARGS)
     wrapped()
     assert node.callback_errors.total == 1
+    capfd.readouterr()
     rclpy.shutdown(context=context)
-    with pytest.raises(RuntimeError, match='context is invalid'):
-        wrapped()
+    assert wrapped() is None
     assert node.callback_errors.total == 1
+    out, err = capfd.readouterr()
+    assert 'context is invalid' not in out + err and 'Traceback' not in out + err
     node.destroy_node()
 
 

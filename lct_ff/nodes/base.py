@@ -340,10 +340,12 @@ def guarded(node, name: str, fn, nargs: tuple[int, ...] | None = None):
     (:class:`~lct_ff.nodes.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
     with the traceback the first time ``name`` raises and afterwards one line at most every
     :data:`CALLBACK_ERROR_LOG_PERIOD_S` per ``name``; the call then returns ``None``.
-    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit),
-    ``ExternalShutdownException``, and anything raised once the node's context is no longer
-    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.nodes.runner` ends
-    quietly on it).
+    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit) and
+    ``ExternalShutdownException``. Anything raised once the node's context is no longer ok
+    (a publish that raced the shutdown: "publisher's context is invalid") is the ordinary
+    stop, not a fault: it is dropped without a word. Re-raising it would not end anything
+    sooner: the EventsExecutor catches what a callback raises and logs it as FATAL with a
+    traceback, on every other Ctrl-C; the spin loop ends on the shut-down context anyway.
 
     The wrapper keeps ``fn``'s signature (``functools.wraps``: rclpy inspects it to decide
     whether a subscription callback gets the MessageInfo) and takes exactly the first count
@@ -410,9 +412,12 @@ def _accepted_nargs(fn, nargs) -> int | None:
 
 
 def _callback_failed(node, name: str, exc: Exception) -> bool:
-    """The guard's error path: True if ``exc`` must propagate, else counted and logged."""
-    if isinstance(exc, ExternalShutdownException) or not rclpy.ok(context=node.context):
+    """The guard's error path: True if ``exc`` must propagate, else counted and logged
+    (or, raced with the shutdown, dropped: :func:`guarded`)."""
+    if isinstance(exc, ExternalShutdownException):
         return True
+    if not rclpy.ok(context=node.context):
+        return False
     errors = getattr(node, 'callback_errors', None)
     if errors is None:
         errors = node.callback_errors = CallbackErrors()
@@ -596,6 +601,7 @@ class GridTicker:
         import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
+        self._context = node.context
         self.period_ns, self.epoch_ns, self.offset_ns = int(period_ns), int(epoch_ns), \
             int(offset_ns)
         self._stop = False
@@ -628,7 +634,9 @@ class GridTicker:
                 break
             try:
                 self._callback()          # guarded: counted, logged, and the ticker goes on
-            except Exception:             # re-raised by the guard only after shutdown
+            except Exception:             # ExternalShutdownException only
+                break
+            if not self._context.ok():    # SIGINT/SIGTERM: the process is stopping
                 break
             # the next grid point still ahead (a late wake-up skips the missed ticks)
             k = max(k + 1, next_due())
@@ -660,6 +668,7 @@ class DataTicker:
         import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
+        self._context = node.context
         self._wait = wait_for_data
         self.timeout_s = float(timeout_s)
         self._stop = False
@@ -674,7 +683,9 @@ class DataTicker:
                 break
             try:
                 self._callback()
-            except Exception:             # re-raised by the guard only after shutdown
+            except Exception:             # ExternalShutdownException only
+                break
+            if not self._context.ok():    # SIGINT/SIGTERM: the process is stopping
                 break
 
     def cancel(self) -> None:

@@ -13,7 +13,7 @@
   dispatches all events in C++, and a signal or the context shutdown ends it at once.
   ``--executor single`` (or ``LCT_FF_EXECUTOR=single``) selects the SingleThreadedExecutor. An
   exception in a callback is caught by the node's guard (:func:`lct_ff.nodes.base.guarded`);
-  only one that raced the shutdown reaches the loop, which then ends quietly.
+  one that raced the shutdown is dropped there, and the loop ends on the shut-down context.
 - Composed (several nodes in one process): topics published and subscribed inside the process
   are delivered directly (:mod:`lct_ff.nodes.inprocess`); ``--dds-only`` turns that off.
 - Placement: ``--cpus LIST`` (env ``LCT_FF_CPUS``) pins every thread of the process to those
@@ -34,7 +34,9 @@
   collector never rescans the ~80k start-up objects (a ~20 ms pause) while samples flow.
 - Stop: rclpy's signal handlers (SIGINT and SIGTERM) shut the context down; the loop ends, every
   node's :meth:`LctNode.close` releases its resources, nodes are destroyed and
-  ``rclpy.try_shutdown()`` runs. Exit status 0.
+  ``rclpy.try_shutdown()`` runs; further SIGINT/SIGTERM (launch and the terminal both send
+  one) are then ignored (:func:`_ignore_late_signals`). Exit status 0, no FATAL and no
+  traceback: a callback that raced the shutdown is dropped by the guard.
 """
 from __future__ import annotations
 
@@ -228,6 +230,7 @@ def _run(node_classes, argv: list[str], opts) -> int:
     if _EARLY_SIGINT:
         # SIGINT before rclpy's handler was in place: the orderly stop, now
         rclpy.try_shutdown()
+        _ignore_late_signals()
         return 0
     t_init = process_age_s()
     nodes = []
@@ -246,6 +249,7 @@ def _run(node_classes, argv: list[str], opts) -> int:
         # SIGINT / SIGTERM while a node was being built (rclpy's handler shut the context
         # down under it): the orderly stop, not a traceback
         _teardown(nodes)
+        _ignore_late_signals()
         return 0
     from lct_ff.nodes.base import set_handoff
     set_handoff(not opts.no_handoff)
@@ -287,7 +291,27 @@ def _run(node_classes, argv: list[str], opts) -> int:
         except Exception:  # noqa: BLE001 - a failing executor shutdown must not skip cleanup
             pass
         _teardown(nodes)
+        _ignore_late_signals()
     return 0
+
+
+def _ignore_late_signals() -> None:
+    """After the orderly stop: a further SIGINT or SIGTERM changes nothing, so ignore them.
+
+    ``ros2 launch`` and a terminal's Ctrl-C both signal the node (the terminal the whole
+    process group, launch each child again), so a second SIGINT often arrives a few ms after
+    the first, while Python is exiting. rclpy's handler stays installed after
+    ``try_shutdown`` (only ``rclpy.shutdown`` of the default context removes it), but
+    Python's finalisation resets to SIG_DFL every signal that has a Python-level handler
+    (SIGINT: :func:`_quiet_python_sigint`'s), and that second SIGINT then killed the process
+    ("process has died ... exit code -2" in launch, 6 of 24 exits over 4 runs). An ignored
+    signal is left ignored by the finalisation. Only here, once every node is torn down, so
+    the stop itself still goes through rclpy (SIGKILL still ends a process that hangs).
+    """
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
 
 
 def parse_cpus(text: str) -> set[int]:
