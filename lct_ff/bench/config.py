@@ -37,6 +37,9 @@ class NodeSpec:
     chain : bool
         On the gyro-to-FSM chain: placed on the chain's CPUs (``BenchOptions.chain_cpus``) and
         run SCHED_FIFO when the bench is given ``rt_priority``.
+    managed : bool
+        A lifecycle node (:class:`lct_ff.nodes.lifecycle.ManagedNode`): the bench starts it
+        with ``autostart`` false and brings it up through configure and activate itself.
     """
 
     name: str
@@ -44,19 +47,21 @@ class NodeSpec:
     class_name: str
     config: tuple[str, ...] = ()
     chain: bool = False
+    managed: bool = False
 
 
 #: the simulated bench graph, in data-flow order
 GRAPH: list[NodeSpec] = [
-    NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',)),
+    NodeSpec('adcs_source', 'lct_ff.nodes.adcs_source', 'AdcsSourceNode', ('adcs_source.yaml',),
+             managed=True),
     NodeSpec('gyro_driver', 'lct_ff.nodes.gyro_driver', 'GyroDriverNode', ('gyro_driver.yaml',),
-             chain=True),
+             chain=True, managed=True),
     NodeSpec('gyro_calibrator', 'lct_ff.nodes.gyro_calibrator', 'GyroCalibratorNode',
              ('calibration.yaml', 'gyro_calibrator.yaml'), chain=True),
     NodeSpec('attitude_propagator', 'lct_ff.nodes.attitude_propagator',
              'AttitudePropagatorNode', ('attitude_propagator.yaml',), chain=True),
     NodeSpec('fsm_commander', 'lct_ff.nodes.fsm_commander', 'FsmCommanderNode',
-             ('fsm.yaml', 'fsm_commander.yaml'), chain=True),
+             ('fsm.yaml', 'fsm_commander.yaml'), chain=True, managed=True),
     NodeSpec('optical_head', 'lct_ff.nodes.optical_head', 'OpticalHeadNode',
              ('optical_head.yaml',)),
 ]

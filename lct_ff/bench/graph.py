@@ -3,8 +3,8 @@
 :class:`BenchOptions` says what was asked for; :class:`BenchGraph` merges the parameters
 (:mod:`lct_ff.bench.config`), starts every node of the graph as its own process (or all in one,
 ``composed``) with the chain's processes on their CPUs (:func:`placement`), waits until the graph
-has formed, sets the common epoch on the sources, runs, drains, and stops every process with
-SIGINT.
+has formed, brings the managed (lifecycle) nodes up through configure and activate, sets the
+common epoch on the sources, runs, drains, and stops every process with SIGINT.
 """
 from __future__ import annotations
 
@@ -270,9 +270,14 @@ class BenchGraph:
                                               declared_only(self.params, self.opts.specs),
                                               self.opts.namespace)
             self.env = _child_env(None)
+            managed = [s.name for s in self.opts.specs if s.managed]
             for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
-                self.start(name, cmd)
+                # the managed nodes wait unconfigured (bring_up); a restart later (start())
+                # takes its autostart default and comes up at once, as before
+                wait = name in managed or (name == 'composed' and managed)
+                self.start(name, cmd + (['-p', 'autostart:=false'] if wait else []))
             self.wait_ready(self.opts.startup_timeout_s)
+            self.bring_up(managed)
             if self.placement[1]:
                 # the monitor (this process) with the other nodes, off the chain's core; the
                 # node processes are started, so they did not inherit this mask
@@ -317,6 +322,35 @@ class BenchGraph:
                              f'subscribers) per topic: {state}')
         _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
         self.check_foreign_publishers()
+
+    def bring_up(self, names: list[str]) -> None:
+        """The managed nodes ``names`` through ``configure`` (all of them: every device
+        checked before anything moves), then ``activate``, with their lifecycle services
+        (:mod:`lct_ff.nodes.lifecycle`). A refused transition raises :class:`LctFfError`
+        with the node's log, which says why (a device absent)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        node = self.monitor.node
+        clients = {n: node.create_client(ChangeState, f'{n}/change_state') for n in names}
+        try:
+            for label, tid in (('configure', Transition.TRANSITION_CONFIGURE),
+                               ('activate', Transition.TRANSITION_ACTIVATE)):
+                for name, client in clients.items():
+                    if not self.spin_until(client.service_is_ready, 30.0):
+                        raise LctFfError(f'{name} offers no lifecycle service ({name}/'
+                                         'change_state)')
+                    future = client.call_async(ChangeState.Request(
+                        transition=Transition(id=tid)))
+                    if not self.spin_until(future.done, 30.0):
+                        raise LctFfError(f'{name} did not answer the {label} request')
+                    if not future.result().success:
+                        raise LctFfError(f'{name} refused to {label}; its log ends:\n'
+                                         + self.log_text(name))
+        finally:
+            for client in clients.values():
+                node.destroy_client(client)
+        if names:
+            _log(self.opts, f'bench: {", ".join(names)} configured and active')
 
     def foreign_publishers(self) -> dict[str, list[str]]:
         """Publishers of the graph's own topics that are not the graph's nodes.

@@ -723,6 +723,22 @@ class FsmFeedForward:
         self._t_prev = None
         self.t_start_s = self._t_start_arg
 
+    def park(self, theta_mech_rad) -> tuple[np.ndarray, np.ndarray]:
+        """The mirror parked at ``theta_mech_rad`` (2,) mechanical (rad), clamped to the range:
+        returns ``(mech_rad, dac)`` for that angle (Eq 18 and the DAC clamp, as every
+        command). The time line restarts (:meth:`restart_time`): the next :meth:`step` is
+        the first of a new one, from the parked angle, as at start-up."""
+        th = np.asarray(theta_mech_rad, float).ravel()
+        if th.size != 2 or not np.all(np.isfinite(th)):
+            raise LctFfError(f'park angle must be 2 finite mechanical angles (rad), got '
+                             f'{theta_mech_rad!r}')
+        lim = self.config.theta_mech_max_rad
+        mech = np.clip(th, -lim, lim)
+        dac, mech_out, _flags = _dac_stage(mech, self.config)
+        self._mech_prev = (float(mech_out[0]), float(mech_out[1]))
+        self.restart_time()
+        return np.asarray(mech_out, float), np.asarray(dac, float)
+
     def _pattern(self, t_s: float) -> np.ndarray:
         # before its start (a start set ahead, e.g. the next acquisition trial) the pattern
         # holds its origin: the centre of the FOU

@@ -23,13 +23,12 @@ from lct_ff.nodes.base import (
     ADCS_QOS,
     EPOCH_DESCRIPTION,
     STREAM_QOS,
-    EpochSource,
-    LctNode,
     Topics,
     frame_param_check,
     plugin_specs,
 )
 from lct_ff.nodes.diagnostics import Diagnostics
+from lct_ff.nodes.lifecycle import LIFECYCLE_PARAMS, ManagedSource
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
@@ -53,7 +52,7 @@ PARAMS = [
           max_value=2 ** 31 - 1, read_only=True),
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
           read_only=True),
-]
+] + LIFECYCLE_PARAMS
 
 
 def _validate(values: dict) -> None:
@@ -69,7 +68,7 @@ def _validate(values: dict) -> None:
     frame_param_check('reference_frame', values['reference_frame'])
 
 
-class AdcsSourceNode(EpochSource, LctNode):
+class AdcsSourceNode(ManagedSource):
     """Thin node over an ADCS backend (``poll(now_ns) -> (truth, adcs)``)."""
 
     NODE_NAME = 'adcs_source'
@@ -90,11 +89,12 @@ class AdcsSourceNode(EpochSource, LctNode):
         self.pub_adcs = self.create_publisher(QuaternionStamped, Topics.ADCS, ADCS_QOS)
         self.w_truth = convert.QuaternionStampedWriter(self.params['reference_frame'])
         self.w_adcs = convert.QuaternionStampedWriter(self.params['reference_frame'])
-        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.diag = Diagnostics(self, self.lifecycle_status(self._status),
+                                hardware_id=self.params['backend'])
         self.max_batch = 0
         self.late_ticks = 0
         self.period_ns = round(1e9 / self.params['reference_rate_hz'])
-        self.init_epoch()
+        self.init_source()            # then configure + activate with autostart
 
     def _validate(self, values: dict) -> None:
         _validate(values)

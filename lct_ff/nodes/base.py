@@ -769,6 +769,13 @@ class EpochSource:
         # set it ahead: its first-call costs (~15 ms) then delay no sample
         self.prepare_backend()
         self.epoch_ns = epoch_ns
+        self.start_ticker()
+        self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
+
+    def start_ticker(self) -> None:
+        """The ticker of the running backend (at start, and again when a managed source is
+        re-activated: :class:`lct_ff.nodes.lifecycle.ManagedSource`)."""
+        epoch_ns = self.epoch_ns
         self._stop_timer()
         wait = getattr(self.backend, 'wait_for_data', None)
         if wait is not None and not self.get_parameter('use_sim_time').value:
@@ -776,7 +783,6 @@ class EpochSource:
             self.timer = DataTicker(self, wait, self.on_tick, DATA_TICKER_TIMEOUT_S)
         else:
             self.timer = create_grid_timer(self, self.period_ns, epoch_ns, self.on_tick)
-        self.get_logger().info(f'{self.params["backend"]} backend started, epoch {epoch_ns} ns')
 
     def prepare_backend(self) -> None:
         """Let a backend that computes samples in blocks (the sim backends' ``prepare()``)

@@ -23,7 +23,16 @@ polynomial, DAC range) with a search pattern from :mod:`lct_ff.core.patterns` su
 
 Output seam: parameter ``output`` (read-only) selects where DAC codes go besides the topic;
 ``none`` by default. A driver registers itself with :func:`register_output`
-(``factory(node) -> object with send(t_ns, dac, limits) and close()``).
+(``factory(node) -> object with send(t_ns, dac, limits) and close()``; optional
+``factory.probe(node)``, the device check, and ``factory.declare(node)``, its parameters).
+
+Managed node (:mod:`lct_ff.nodes.lifecycle`): configure opens the output (a serial port that is
+absent fails it: the node stays unconfigured and says why); only an *active* commander sends
+anything (attitude samples that arrive otherwise are counted and dropped: no ``/fsm/command``,
+no ``/fsm/dac``, nothing to the output); deactivate parks the mirror first: the DAC codes of
+``park_angle_deg`` (mechanical, clamped to the range) go to the output and on ``/fsm/dac``
+(with ``/fsm/command``, stamped with the node clock), and the mirror holds there; cleanup
+closes the output. ``autostart`` (default true) configures and activates at start-up.
 """
 from __future__ import annotations
 
@@ -45,7 +54,6 @@ from lct_ff.nodes.base import (
     CONTROL_QOS,
     STREAM_QOS,
     TARGET_SUB_QOS,
-    LctNode,
     TimeBase,
     Topics,
     accept_input,
@@ -56,6 +64,8 @@ from lct_ff.nodes.base import (
     plugin_specs,
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.nodes.inprocess import CALLBACK_LOCK
+from lct_ff.nodes.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 
@@ -125,9 +135,11 @@ PARAMS = [
     Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
           read_only=True),
     Param('frame_id', 'fsm', 'Frame id of /fsm/command and /fsm/dac.', read_only=True),
-] + input_params({'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
-                  'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference '
-                                                 'frame)')})
+    Param('park_angle_deg', [0.0, 0.0], 'Mechanical mirror angle [x, y] (deg) the mirror is '
+          'parked at on deactivate (a safe angle; within theta_mech_max_deg).', length=2),
+] + LIFECYCLE_PARAMS + input_params({
+    'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
+    'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference frame)')})
 
 
 def _chain(values: dict) -> FsmChainConfig:
@@ -146,13 +158,18 @@ def _validate(values: dict) -> None:
     _pattern(values)
     as_quaternion(values['target_attitude'], 'parameter target_attitude',
                   tol=convert.WIRE_UNIT_NORM_TOL)
+    lim = values['theta_mech_max_deg']
+    park = values['park_angle_deg']
+    if not all(math.isfinite(a) and abs(a) <= lim for a in park):
+        raise LctFfError(f"parameter 'park_angle_deg' = {list(park)} must be 2 finite angles "
+                         f"within +-theta_mech_max_deg ({lim:g} deg)")
     if values['output'] not in OUTPUTS:
         raise LctFfError(f"parameter 'output' = {values['output']!r} is not one of "
                          f'{", ".join(sorted(OUTPUTS))}')
     frame_param_check('frame_id', values['frame_id'])
 
 
-class FsmCommanderNode(LctNode):
+class FsmCommanderNode(ManagedNode):
     """Thin node over :class:`lct_ff.core.fsm.FsmFeedForward`."""
 
     NODE_NAME = 'fsm_commander'
@@ -172,11 +189,15 @@ class FsmCommanderNode(LctNode):
         self.time = TimeBase()
         if self.params['pattern_start_ns'] > 0:
             self._set_pattern_start(self.params['pattern_start_ns'])
-        factory = OUTPUTS[self.params['output']]
-        self.output = factory(self) if factory is not None else None
+        #: the output sink, opened at configure (lifecycle); None before and for output none
+        self.output = None
+        #: True while active: only then does a command reach /fsm/dac and the output
+        self.commanding = False
+        self.inactive_drops = 0
+        self.parks = 0
         self.q_target = self._target_from_params()
         self.target_source = 'parameter'
-        self.diag = Diagnostics(self, self._status)
+        self.diag = Diagnostics(self, self.lifecycle_status(self._status))
         self.gate, self.target_gate = make_gates(self, 2)
         self.attitude_frame = frame_of(self.params['attitude_frame_id'])
         self.target_frame = frame_of(self.params['target_frame_id'])
@@ -198,6 +219,57 @@ class FsmCommanderNode(LctNode):
                                  CONTROL_QOS, raw=True)
         self.create_subscription(QuaternionStamped, Topics.TARGET, self.on_target,
                                  TARGET_SUB_QOS)
+        declare = getattr(OUTPUTS[self.params['output']], 'declare', None)
+        if declare is not None:
+            declare(self)             # the output's parameters: a bad one is a start-up error
+        self.start_lifecycle()        # configure + activate now with autostart
+
+    # ------------------------------------------------------------------ lifecycle
+    def configure_node(self) -> None:
+        factory = OUTPUTS[self.params['output']]
+        if factory is None:
+            return
+        probe = getattr(factory, 'probe', None)
+        if probe is not None:
+            probe(self)               # LctFfError naming the absent device
+        self.output = factory(self)
+
+    def activate_node(self) -> None:
+        with CALLBACK_LOCK:
+            self.commanding = True
+
+    def deactivate_node(self) -> None:
+        with CALLBACK_LOCK:           # no command in flight on another thread meanwhile
+            self.commanding = False
+            self.park()
+
+    def cleanup_node(self) -> None:
+        with CALLBACK_LOCK:
+            self.commanding = False
+            if self.output is not None:
+                self.output.close()
+                self.output = None
+
+    def park(self) -> None:
+        """The mirror to ``park_angle_deg``: its DAC codes to the output and on ``/fsm/dac``
+        (``/fsm/command`` too), stamped with the node clock; the next command starts a new
+        time line from there (:meth:`lct_ff.core.fsm.FsmFeedForward.park`)."""
+        mech, dac = self.ff.park(np.radians(self.params['park_angle_deg']))
+        if self.params['pattern_start_ns'] > 0:
+            self._set_pattern_start(self.params['pattern_start_ns'])
+        t_ns = self.now_ns()
+        if self.output is not None:
+            self.output.send(t_ns, dac, 0)
+        self.pub_cmd.publish(self.w_cmd.fill(t_ns, (mech[0], mech[1], 0.0)))
+        self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], 0.0)))
+        self.parks += 1
+        self.get_logger().info(
+            f'mirror parked at {np.degrees(mech).round(6).tolist()} deg mechanical '
+            f'(DAC {dac.tolist()})')
+
+    def inactive_text(self) -> str:
+        return (f'no output; mirror parked at {list(self.params["park_angle_deg"])} deg'
+                if self.parks else 'no output')
 
     def _target_from_params(self) -> np.ndarray:
         q = np.asarray(self.params['target_attitude'], float)
@@ -224,6 +296,9 @@ class FsmCommanderNode(LctNode):
         self.target_source = 'topic'
 
     def on_attitude(self, msg: bytes) -> None:
+        if not self.commanding:       # not active (lifecycle): nothing reaches the mirror
+            self.inactive_drops += 1
+            return
         got = accept_input(self.diag, self.gate, msg, convert.quaternion_from_msg,
                            'LCT attitude', 'attitude', Topics.LCT_ATTITUDE,
                            frame=self.attitude_frame, on_resync=self._restart_time)
@@ -270,6 +345,7 @@ class FsmCommanderNode(LctNode):
                   'compensate': self.ff.compensate,
                   'stale_commands_withheld': self.stale.n_withheld,
                   'commands_sent': self.stale.n_sent, 'stale_rule': self.stale_rule,
+                  'parks': self.parks, 'attitudes_dropped_inactive': self.inactive_drops,
                   # the oldest source sample of a command let through, at the check (ms)
                   'max_age_sent_ms': (round(self.stale.max_age_sent_s * 1e3, 3)
                                       if self.stale.n_sent else float('nan'))}
@@ -286,9 +362,6 @@ class FsmCommanderNode(LctNode):
             return WARN, f'{self.ff.n_saturated} of {self.ff.n_steps} commands limited', values
         return OK, 'commanding', values
 
-    def close(self) -> None:
-        if self.output is not None:
-            self.output.close()
 
 
 main = main_for(FsmCommanderNode)

@@ -26,14 +26,13 @@ from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plug
 from lct_ff.nodes.base import (
     EPOCH_DESCRIPTION,
     STREAM_QOS,
-    EpochSource,
-    LctNode,
     Topics,
     frame_param_check,
     hand_off,
     plugin_specs,
 )
 from lct_ff.nodes.diagnostics import Diagnostics
+from lct_ff.nodes.lifecycle import LIFECYCLE_PARAMS, ManagedSource
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 from lct_ff.sim.gyro_model import GyroModelConfig
@@ -87,7 +86,7 @@ PARAMS = [
     Param('dynamics', bool(_M.dynamics), 'Apply the sensor dynamics H(s).', read_only=True),
     Param('frame_id', 'gyro', 'Frame id of the published samples (sensor frame).',
           read_only=True),
-]
+] + LIFECYCLE_PARAMS
 
 
 def _validate(values: dict) -> None:
@@ -107,7 +106,7 @@ def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
 
 
-class GyroDriverNode(EpochSource, LctNode):
+class GyroDriverNode(ManagedSource):
     """Thin node over a gyro backend (``poll(now_ns) -> [(t_ns, omega, temperature_c)]``)."""
 
     NODE_NAME = 'gyro_driver'
@@ -127,13 +126,14 @@ class GyroDriverNode(EpochSource, LctNode):
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
         self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
-        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.diag = Diagnostics(self, self.lifecycle_status(self._status),
+                                hardware_id=self.params['backend'])
         self.max_batch = 0
         self.catchup_ticks = 0
         self.last_temp_ns = None
         self.temp_period_ns = round(1e9 / self.params['temperature_rate_hz'])
         self.period_ns = round(1e9 / self.params['rate_hz'])
-        self.init_epoch()
+        self.init_source()            # then configure + activate with autostart
 
     def _validate(self, values: dict) -> None:
         _validate(values)

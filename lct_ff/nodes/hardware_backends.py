@@ -27,7 +27,25 @@ NS_PER_S = 1_000_000_000
 
 
 def _param_set(node, specs, validate=None):
-    return ParameterSet(node, specs, validate)
+    """The backend's parameters on ``node``, declared once: a managed node declares them in its
+    constructor (``factory.declare``: a bad value is a start-up error, exit 2), checks the
+    device at configure (``factory.probe``) and builds the backend at activate, again after a
+    cleanup."""
+    cache = node.__dict__.setdefault('_backend_param_sets', {})
+    key = tuple(s.name for s in specs)
+    if key not in cache:
+        cache[key] = ParameterSet(node, specs, validate)
+    return cache[key]
+
+
+def _probe_tcp(host: str, port: int, timeout_s: float, what: str) -> None:
+    """Configure's check of a TCP device: it accepts a connection (closed at once)."""
+    import socket
+    try:
+        socket.create_connection((host, int(port)), timeout=max(timeout_s, 0.5)).close()
+    except OSError as exc:
+        raise LctFfError(f'{what} {host}:{port} does not answer ({exc.strerror or exc})') \
+            from None
 
 
 def _serial_params():
@@ -82,6 +100,10 @@ class _NodeGyroBackend:
         if not self.inner.clock.settled:
             return 'waiting for the MCU clock mapping (first second of samples)'
         return ''
+
+    def start_at(self, now_ns: int) -> None:
+        """Publish from now on (a re-activated node): what the link queued before is dropped."""
+        self.inner.start(now_ns / NS_PER_S)
 
     def close(self) -> None:
         self.inner.close()
@@ -140,6 +162,11 @@ class _NodeAdcsBackend:
 
     def diagnostics(self) -> dict:
         return _flat(self.inner.diagnostics())
+
+    def start_at(self, now_ns: int) -> None:
+        """Publish from now on (a re-activated node): the readings taken meanwhile are
+        dropped."""
+        self.inner.poll(now_ns / NS_PER_S)
 
     def close(self) -> None:
         self.inner.close()
@@ -203,11 +230,37 @@ def serial_fsm_output_factory(node):
     return SerialFsmOutput(LinkConfig(p['serial_port'], int(p['serial_baudrate'])), lo, hi)
 
 
+def _probe_serial_gyro(node) -> None:
+    from lct_ff.nodes.lifecycle import device_present
+    device_present(_param_set(node, _serial_gyro_specs())['serial_port'], 'gyro serial port')
+
+
+def _probe_hexapod(node) -> None:
+    from lct_ff.nodes.lifecycle import device_present
+    p = _param_set(node, _hexapod_specs())
+    _probe_tcp(p['hexapod_host'], p['hexapod_port'], p['hexapod_timeout_s'],
+               'hexapod controller')
+    if p['forward_serial_port']:
+        device_present(p['forward_serial_port'], 'ADCS forwarding serial port')
+
+
+def _probe_serial_fsm(node) -> None:
+    from lct_ff.nodes.lifecycle import device_present
+    device_present(_param_set(node, _serial_params())['serial_port'], 'FSM serial port')
+
+
 # what each factory declares, for the params-file check before a node starts
-# (lct_ff.nodes.params.check_params_files)
+# (lct_ff.nodes.params.check_params_files); ``declare``: the parameters on the node (its
+# constructor); ``probe``: the device check of the lifecycle's configure (LctFfError: absent)
 serial_gyro_factory.param_specs = _serial_gyro_specs
 hexapod_adcs_factory.param_specs = _hexapod_specs
 serial_fsm_output_factory.param_specs = _serial_params
+serial_gyro_factory.declare = lambda node: _param_set(node, _serial_gyro_specs())
+hexapod_adcs_factory.declare = lambda node: _param_set(node, _hexapod_specs())
+serial_fsm_output_factory.declare = lambda node: _param_set(node, _serial_params())
+serial_gyro_factory.probe = _probe_serial_gyro
+hexapod_adcs_factory.probe = _probe_hexapod
+serial_fsm_output_factory.probe = _probe_serial_fsm
 
 
 def _register() -> None:
