@@ -148,6 +148,22 @@ class ManagedNode(LifecycleNodeMixin, LctNode):
         return 'no output'
 
     # ------------------------------------------------------------------ rclpy's callbacks
+    def _LifecycleNodeMixin__on_change_state(self, req, resp):  # noqa: N802 - rclpy's name
+        """The ``~/change_state`` service: rclpy's, except that a transition the current state
+        does not have (``ros2 lifecycle set /gyro_driver activate`` while unconfigured) is
+        refused (``success`` false, one WARN line) instead of raising out of the executor,
+        which ended the node process with a traceback. (rclpy looks this method up by its
+        mangled name when it creates the service.)"""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        try:
+            return LifecycleNodeMixin._LifecycleNodeMixin__on_change_state(self, req, resp)
+        except _rclpy.RCLError:
+            what = req.transition.label or f'id {req.transition.id}'
+            self.get_logger().warning(f'transition {what} refused: not a transition of the '
+                                      f'{self.lifecycle_state} state')
+            resp.success = False
+            return resp
+
     def _transition(self, what: str, fn) -> TransitionCallbackReturn:
         try:
             fn()

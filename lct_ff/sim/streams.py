@@ -122,6 +122,8 @@ class SimAdcsBackend:
             k = (now_ns - self.epoch_ns) // self.ref_period_ns + 1
             self.next_truth_k = int(k)
             self.next_adcs_j = int(-(-k // self.adcs_every))
+            # a running backend resumed: updates sampled before now are not released late
+            self._pending_adcs = [a for a in self._pending_adcs if a[0] >= now_ns]
 
     def poll(self, now_ns: int):
         if now_ns < self.epoch_ns:
@@ -232,6 +234,10 @@ class SimGyroBackend:
             self.next_n = int((now_ns - self.epoch_ns) // self.period_ns + 1)
             if self._k_fine == 0:
                 self._k_fine = self.next_n * self.fine_per_sample
+            # a running backend resumed (a re-activated driver): the block generated ahead
+            # before the pause is in the past now
+            keep = self._t_ns >= self.epoch_ns + self.next_n * self.period_ns
+            self._t_ns, self._omega = self._t_ns[keep], self._omega[keep]
 
     def _generate(self, n_until: int) -> None:
         """Run the model until sample ``n_until`` (inclusive) has been produced."""
