@@ -12,6 +12,12 @@ commander's) with the same parameter files: ``config/<node>.yaml`` of each node,
 - ``rate_hz``: gyro and reference rate (default 200.0);
 - ``use_sim_time``: follow ``/clock`` (replay).
 
+The managed (lifecycle) nodes, :data:`MANAGED`, start with ``autostart`` false and are brought
+up here as ``lct-ff bench`` does: each is configured as soon as its lifecycle service answers,
+and activated once that configure has succeeded (a failed configure, a device absent, leaves it
+unconfigured, saying why in its log). A later ``ros2 lifecycle set /fsm_commander deactivate``
+stays in force: only the first configure triggers an activation.
+
 The list below must match ``lct_ff.bench.GRAPH`` (a test checks it).
 """
 import os
@@ -19,10 +25,14 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
 from launch_ros.parameter_descriptions import ParameterValue
+from lifecycle_msgs.msg import Transition
 
 #: (executable, parameter files under config/), in data-flow order, as lct_ff.bench.GRAPH
 NODES = [
@@ -33,6 +43,17 @@ NODES = [
     ('fsm_commander', ['fsm.yaml', 'fsm_commander.yaml']),
     ('optical_head', ['optical_head.yaml']),
 ]
+
+#: the nodes that declare ``epoch_ns`` (the simulated motion's time origin)
+EPOCH_NODES = ('adcs_source', 'gyro_driver', 'optical_head')
+
+#: the lifecycle nodes of NODES (lct_ff.bench.GRAPH's ``managed``)
+MANAGED = ('adcs_source', 'gyro_driver', 'fsm_commander')
+
+
+def _change(node, transition_id):
+    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                       transition_id=transition_id))
 
 
 def generate_launch_description():
@@ -52,12 +73,29 @@ def generate_launch_description():
     for name, files in NODES:
         params = [os.path.join(config, f) for f in files]
         params.append(os.path.join(config, 'bench.yaml'))
-        extra = {'epoch_ns': epoch, 'use_sim_time': sim_time}
+        extra = {'use_sim_time': sim_time}
+        if name in EPOCH_NODES:
+            extra['epoch_ns'] = epoch
         if name in ('gyro_driver', 'optical_head'):
             extra['rate_hz'] = rate
         if name == 'adcs_source':
             extra['reference_rate_hz'] = rate
+        if name not in MANAGED:
+            params.append(extra)
+            nodes.append(Node(package='lct_ff', executable=name, name=name, output='screen',
+                              parameters=params, emulate_tty=True))
+            continue
+        extra['autostart'] = False
         params.append(extra)
-        nodes.append(Node(package='lct_ff', executable=name, name=name, output='screen',
-                          parameters=params, emulate_tty=True))
+        node = LifecycleNode(package='lct_ff', executable=name, name=name, namespace='',
+                             output='screen', parameters=params, emulate_tty=True)
+        nodes += [
+            node,
+            # activate after the first successful configure only (handle_once): a user's
+            # later deactivate / cleanup + configure is not undone
+            RegisterEventHandler(OnStateTransition(
+                target_lifecycle_node=node, start_state='configuring', goal_state='inactive',
+                entities=[_change(node, Transition.TRANSITION_ACTIVATE)], handle_once=True)),
+            _change(node, Transition.TRANSITION_CONFIGURE),
+        ]
     return LaunchDescription(args + nodes)

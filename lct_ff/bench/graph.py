@@ -96,8 +96,17 @@ class BenchInterrupted(LctFfError):
 
     def __init__(self, signum: int):
         self.signum = int(signum)
+        #: exit status of every node process once stopped (:meth:`BenchGraph.__exit__`)
+        self.exit_codes: dict = {}
         super().__init__(f'interrupted by {signal.Signals(self.signum).name}: the nodes were '
                          f'stopped')
+
+    def stopped(self, exit_codes: dict) -> None:
+        """The nodes' exit codes, once they are known, into the message."""
+        self.exit_codes = dict(exit_codes)
+        bad = {n: c for n, c in self.exit_codes.items() if c != 0}
+        self.args = (f'{self.args[0]} ({len(self.exit_codes)} processes, '
+                     + (f'not all cleanly: {bad})' if bad else 'every one exited 0)'),)
 
 
 def _commands(opts: BenchOptions, params_file: Path,
@@ -285,8 +294,8 @@ class BenchGraph:
                 self._own_mask = os.sched_getaffinity(0)
                 pin_process(self.placement[1])
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
-        except BaseException:
-            self.__exit__(None, None, None)
+        except BaseException as err:
+            self.__exit__(type(err), err, err.__traceback__)
             raise
         return self
 
@@ -473,6 +482,8 @@ class BenchGraph:
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
+        if exc and isinstance(exc[1], BenchInterrupted):
+            exc[1].stopped(self.exit_codes)
         for sig, old in getattr(self, '_old_handlers', {}).items():
             signal.signal(sig, old)
         self._old_handlers = {}
