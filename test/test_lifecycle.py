@@ -65,7 +65,7 @@ class Lifecycle:
 def _diag_after(ros, name: str, t_ns: int, cond=lambda d: True, timeout_s: float = 20.0):
     """The first ``/diagnostics`` report of ``name`` made (header stamp, the node's clock)
     after ``t_ns`` (host time) that meets ``cond``; reports come at 1 Hz."""
-    from lct_ff.nodes.diagnostics import status_to_dict
+    from lct_ff.ros.diagnostics import status_to_dict
     box = {}
 
     def ok():
