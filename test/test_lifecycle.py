@@ -1,4 +1,4 @@
-"""The managed nodes (``gyro_driver``, ``adcs_source``, ``fsm_commander``: lct_ff.nodes.lifecycle)
+"""The managed nodes (``gyro_driver``, ``adcs_source``, ``fsm_commander``; lct_ff.ros.lifecycle)
 driven through every transition with the lifecycle services, from this test process (rclpy
 clients of lifecycle_msgs' ChangeState / GetState), each node its own process: nothing is
 published while a node is not active, the commander parks the mirror at ``park_angle_deg`` on
@@ -21,8 +21,8 @@ import pytest
 from ros_helpers import ROOT, NodeProcess, RosTestContext
 import yaml
 
-from lct_ff.nodes import convert
-from lct_ff.nodes.lifecycle import AUTOSTART_RETRY_S
+from lct_ff.ros import convert
+from lct_ff.ros.lifecycle import AUTOSTART_RETRY_S
 
 CONFIG = ROOT / 'config'
 

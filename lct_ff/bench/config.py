@@ -38,7 +38,7 @@ class NodeSpec:
         On the gyro-to-FSM chain: placed on the chain's CPUs (``BenchOptions.chain_cpus``) and
         run SCHED_FIFO when the bench is given ``rt_priority``.
     managed : bool
-        A lifecycle node (:class:`lct_ff.nodes.lifecycle.ManagedNode`): the bench starts it
+        A lifecycle node (:class:`lct_ff.ros.lifecycle.ManagedNode`): the bench starts it
         with ``autostart`` false and brings it up through configure and activate itself.
     """
 

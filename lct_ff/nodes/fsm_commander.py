@@ -26,7 +26,7 @@ Output seam: parameter ``output`` (read-only) selects where DAC codes go besides
 (``factory(node) -> object with send(t_ns, dac, limits) and close()``; optional
 ``factory.probe(node)``, the device check, and ``factory.declare(node)``, its parameters).
 
-Managed node (:mod:`lct_ff.nodes.lifecycle`): configure opens the output (a serial port that is
+Managed node (:mod:`lct_ff.ros.lifecycle`): configure opens the output (a serial port that is
 absent fails it: the node stays unconfigured and says why); only an *active* commander sends
 anything (attitude samples that arrive otherwise are counted and dropped: no ``/fsm/command``,
 no ``/fsm/dac``, nothing to the output); deactivate parks the mirror first: the DAC codes of
@@ -49,25 +49,17 @@ from lct_ff.core.quaternion import as_quaternion
 from lct_ff.core.staleness import DEFAULT_MAX_COMMAND_AGE_S, StaleCommandGuard, StalePolicy
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import load_plugins
-from lct_ff.nodes.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.inprocess import CALLBACK_LOCK
+from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedNode
+from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import CONTROL_QOS, STREAM_QOS, TARGET_SUB_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.timing import (
-    CONTROL_QOS,
-    STREAM_QOS,
-    TARGET_SUB_QOS,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    input_params,
-    make_gates,
-    plugin_specs,
-)
+from lct_ff.ros.timing import TimeBase
+from lct_ff.ros.topics import Topics
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}

@@ -231,12 +231,12 @@ def serial_fsm_output_factory(node):
 
 
 def _probe_serial_gyro(node) -> None:
-    from lct_ff.nodes.lifecycle import device_present
+    from lct_ff.ros.lifecycle import device_present
     device_present(_param_set(node, _serial_gyro_specs())['serial_port'], 'gyro serial port')
 
 
 def _probe_hexapod(node) -> None:
-    from lct_ff.nodes.lifecycle import device_present
+    from lct_ff.ros.lifecycle import device_present
     p = _param_set(node, _hexapod_specs())
     _probe_tcp(p['hexapod_host'], p['hexapod_port'], p['hexapod_timeout_s'],
                'hexapod controller')
@@ -245,7 +245,7 @@ def _probe_hexapod(node) -> None:
 
 
 def _probe_serial_fsm(node) -> None:
-    from lct_ff.nodes.lifecycle import device_present
+    from lct_ff.ros.lifecycle import device_present
     device_present(_param_set(node, _serial_params())['serial_port'], 'FSM serial port')
 
 

@@ -1,6 +1,6 @@
 """Managed (lifecycle) lct_ff nodes: the hardware-facing ones come up in steps.
 
-:class:`ManagedNode` is an :class:`~lct_ff.ros.timing.LctNode` with the ROS 2 node lifecycle
+:class:`ManagedNode` is an :class:`~lct_ff.ros.node.LctNode` with the ROS 2 node lifecycle
 (``rclpy.lifecycle``: the ``~/change_state``, ``~/get_state``, ... services and
 ``~/transition_event``, so ``ros2 lifecycle`` and launch_ros drive it). What each state means
 for an lct_ff node:
@@ -41,9 +41,11 @@ from lifecycle_msgs.msg import State
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 
 from lct_ff.errors import LctFfError
-from lct_ff.ros.timing import EpochSource, LctNode
 from lct_ff.ros.diagnostics import ERROR, WARN
+from lct_ff.ros.inprocess import CALLBACK_LOCK  # noqa: F401 - named in the docstring
+from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param
+from lct_ff.ros.sources import EpochSource
 
 #: seconds between configure attempts under ``autostart`` after a failed one
 AUTOSTART_RETRY_S = 2.0
@@ -251,7 +253,7 @@ def device_present(path: str, what: str) -> None:
 
 
 class ManagedSource(EpochSource, ManagedNode):
-    """A source node (:class:`~lct_ff.ros.timing.EpochSource`: ``gyro_driver``,
+    """A source node (:class:`~lct_ff.ros.sources.EpochSource`: ``gyro_driver``,
     ``adcs_source``) with the lifecycle.
 
     configure: the backend's device check (its factory's ``probe``, when it has one: the
