@@ -98,12 +98,55 @@ def test_installed_executable_runs(install, tmp_path):
         cwd=tmp_path, capture_output=True, text=True).stdout
 
 
+def _launch_table(name: str):
+    tree = ast.parse((ROOT / 'launch' / 'bench.launch.py').read_text())
+    return next(ast.literal_eval(n.value) for n in ast.walk(tree)
+                if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == name)
+
+
 def test_launch_file_starts_the_bench_graph():
     # launch_ros is not on PyPI: check the file's node table against the bench graph
     from lct_ff.bench import GRAPH
-    tree = ast.parse((ROOT / 'launch' / 'bench.launch.py').read_text())
-    table = next(ast.literal_eval(n.value) for n in ast.walk(tree)
-                 if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == 'NODES')
+    table = _launch_table('NODES')
     assert [(name, list(files)) for name, files in table] == \
         [(s.name, list(s.config)) for s in GRAPH]
     assert set(_node_names()) >= {name for name, _ in table}
+
+
+def test_launch_file_manages_exactly_the_lifecycle_nodes():
+    # the launch file brings up through the transitions the nodes that are lifecycle nodes,
+    # as lct-ff bench does (NodeSpec.managed), and every one of them is one
+    import importlib
+
+    from lct_ff.bench import GRAPH
+    from lct_ff.ros.lifecycle import ManagedNode
+    managed = {s.name for s in GRAPH if s.managed}
+    assert set(_launch_table('MANAGED')) == managed
+    for s in GRAPH:
+        cls = getattr(importlib.import_module(s.module), s.class_name)
+        assert issubclass(cls, ManagedNode) == (s.name in managed), s.name
+
+
+def test_real_ros2_tools_find_the_colcon_install(install):
+    # the ROS 2 command-line tools are not on PyPI: only where LCT_FF_ROS2CLI_VENV names a
+    # venv with them (test_ros2_tools.py runs them against the pip install)
+    venv = os.environ.get('LCT_FF_ROS2CLI_VENV')
+    if not venv or not (Path(venv) / 'bin' / 'ros2').is_file():
+        pytest.skip('set LCT_FF_ROS2CLI_VENV to a venv with the ROS 2 command-line tools '
+                    '(docs/nodes.md, "With the ROS 2 tools")')
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('PYTHONPATH', '_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'VIRTUAL_ENV')}
+    env.update(PATH=f'{Path(venv) / "bin"}:{env.get("PATH", "")}',
+               AMENT_PREFIX_PATH=f'{install}:{venv}')
+    ros2 = str(Path(venv) / 'bin' / 'ros2')
+    res = subprocess.run([ros2, 'pkg', 'executables', 'lct_ff'], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert sorted(res.stdout.split('\n')[:-1]) == sorted(f'lct_ff {n}' for n in _node_names())
+    res = subprocess.run([ros2, 'pkg', 'prefix', 'lct_ff'], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert res.stdout.strip() == str(install)
+    # the installed launch file loads under the real launch_ros and declares its arguments
+    res = subprocess.run([ros2, 'launch', 'lct_ff', 'bench.launch.py', '--show-args'], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert all(f"'{a}'" in res.stdout for a in ('epoch_ns', 'rate_hz', 'use_sim_time'))
