@@ -141,7 +141,9 @@ def test_real_ros2_tools_find_the_colcon_install(install):
     ros2 = str(Path(venv) / 'bin' / 'ros2')
     res = subprocess.run([ros2, 'pkg', 'executables', 'lct_ff'], env=env, capture_output=True,
                          text=True, timeout=60)
-    assert sorted(res.stdout.split('\n')[:-1]) == sorted(f'lct_ff {n}' for n in _node_names())
+    # colcon installs the CLI's entry point beside the nodes' (setup.cfg's install_scripts)
+    assert sorted(res.stdout.split('\n')[:-1]) == sorted(
+        f'lct_ff {n}' for n in _node_names() + ['lct-ff'])
     res = subprocess.run([ros2, 'pkg', 'prefix', 'lct_ff'], env=env, capture_output=True,
                          text=True, timeout=60)
     assert res.stdout.strip() == str(install)
