@@ -27,9 +27,10 @@ Each ``/diagnostics`` status of a managed node carries ``lifecycle_state``; whil
 active its level and message say so (unconfigured: WARN, or ERROR with the reason after a failed
 configure; inactive: WARN).
 
-Transitions run in the executor (a service request) or at start-up, under the process's
-callback lock (:data:`lct_ff.ros.inprocess.CALLBACK_LOCK`) except where a node stops a
-ticker thread (which takes that lock itself). An exception in a transition callback fails the
+Transitions run in the executor (a service request) or at start-up. The commander changes
+its state under the process's callback lock (:data:`lct_ff.ros.inprocess.CALLBACK_LOCK`: a
+command in flight on a ticker thread of a composed process); a source stops (joins) its
+ticker thread before it touches the backend. An exception in a transition callback fails the
 transition with an ERROR log instead of rclpy's silent ``ERROR`` return.
 """
 from __future__ import annotations
@@ -42,7 +43,6 @@ from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 
 from lct_ff.errors import LctFfError
 from lct_ff.ros.diagnostics import ERROR, WARN
-from lct_ff.ros.inprocess import CALLBACK_LOCK  # noqa: F401 - named in the docstring
 from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param
 from lct_ff.ros.sources import EpochSource
