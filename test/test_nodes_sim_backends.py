@@ -70,6 +70,30 @@ def test_gyro_late_poll_returns_every_due_sample_once():
     assert b.poll(EPOCH + 502_000_000) == []
 
 
+def test_resumed_backends_release_nothing_from_before_the_resume():
+    # a re-activated source (lct_ff.ros.lifecycle.ManagedSource) calls start_at(now) on its
+    # running backend: the block the gyro generated ahead before the pause, and ADCS updates
+    # held back by the latency, are in the past then and must not come out
+    p = {'rate_hz': 1000.0, 'fine_step_s': 1e-4, 'temperature_c': 25.0, 'scenario': 'hold',
+         'scenario_file': '', 'seed': 1, 'block_s': 0.05}
+    g = SimGyroBackend(p, EPOCH)
+    assert len(g.poll(EPOCH + 10_000_000)) == 11
+    g.prepare()                                  # 50 ms generated ahead
+    resume = EPOCH + 2_000_500_000               # resumed 2 s later, mid-period
+    g.start_at(resume)
+    out = [t for t, _, _ in g.poll(EPOCH + 2_100_000_000)]
+    assert out == [EPOCH + k * 1_000_000 for k in range(2001, 2101)]
+    a = SimAdcsBackend(_adcs_params(latency_s=0.25), EPOCH)
+    truth, adcs = a.poll(EPOCH + 1_100_000_000)  # the update of t = 1 s is held (latency)
+    assert [t for t, _ in adcs] == [EPOCH] and len(truth) == 221
+    a.start_at(EPOCH + 3_000_000_000)
+    truth, adcs = a.poll(EPOCH + 3_300_000_000)
+    assert [t for t, _ in truth][0] == EPOCH + 3_005_000_000
+    assert [t for t, _ in adcs] == []            # the held 1 s update is gone; 3 s = resume
+    truth, adcs = a.poll(EPOCH + 4_300_000_000)
+    assert [t for t, _ in adcs] == [EPOCH + 4_000_000_000]
+
+
 def _released(polled) -> list:
     """``(stamp, values)`` of every sample a backend released, in order (ADCS polls return
     ``(truth, adcs)``; gyro polls one list)."""
