@@ -18,6 +18,7 @@ COMMAND_MODULES: list[str] = [
     'lct_ff.cli.sweep',
     'lct_ff.cli.allan',
     'lct_ff.cli.acquire',
+    'lct_ff.cli.campaign',
     'lct_ff.cli.fsm',
     'lct_ff.cli.calibrate',
     'lct_ff.cli.bag',

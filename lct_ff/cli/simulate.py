@@ -76,7 +76,8 @@ def _paper(args: argparse.Namespace) -> dict:
         else:
             windows['full_1000s'] = (0.0, 1000.0)
         sc = dataclasses.replace(sc, duration_s=max(sc.duration_s, 1000.0), windows_s=windows)
-    res = run_paper(sc, progress=not args.no_progress, series=bool(args.plot))
+    res = run_paper(sc, progress=not args.no_progress, series=bool(args.plot),
+                    methods=_methods(args, PAPER_DEFAULT_METHODS, 'paper'))
     series = res.pop('series', None)
     table = format_table2(res)
     table += ('\ntime, s (wall / CPU): '
@@ -95,10 +96,37 @@ def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
         values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
         if args.seed is not None:
             values = {**values, 'seed': args.seed}
-        res = run_table4(config_from_mapping(case, values))
+        from lct_ff.sim.table4 import METHODS
+        res = run_table4(config_from_mapping(case, values),
+                         methods=_methods(args, METHODS, case))
         return {'table': res.format_table(), 'json': res.to_json_dict(),
                 'plot': lambda path: plot_table4(res, path)}
     return run
+
+
+#: the paper scenario's estimators unless ``--methods`` says otherwise: the two of Table 2.
+#: The MEKF family runs per sample (``lct_ff.core.mekf``) and costs ~20x the rest of the run,
+#: so it is opt-in (``--methods all`` or by name).
+PAPER_DEFAULT_METHODS = ('linear', 'quaternion')
+
+
+def _methods(args: argparse.Namespace, default: tuple, scenario: str) -> tuple:
+    """``--methods`` of ``scenario`` (``all``: every method it has), else ``default``."""
+    chosen = getattr(args, 'methods', None)
+    if not chosen:
+        return tuple(default)
+    if scenario == 'paper':
+        from lct_ff.sim.paper import METHODS as known
+    else:
+        from lct_ff.sim.table4 import METHODS as known
+    names = [m for item in chosen for m in item.split(',') if m]
+    if names == ['all']:
+        return tuple(known)
+    bad = [m for m in names if m not in known]
+    if bad or not names:
+        raise LctFfError(f'--methods {" ".join(chosen)!r}: unknown method(s) {bad} for '
+                         f'{scenario}; expected some of {list(known)} or all')
+    return tuple(dict.fromkeys(names))
 
 
 #: scenario name -> callable(args) -> {"table": str, "json": dict, "plot": callable(path)}
@@ -230,4 +258,9 @@ def register(subparsers) -> None:
     p.add_argument('--method', default=None,
                    help='estimator of the budget (default: quaternion_online_limited for '
                         'case1/case2, quaternion for paper; mekf and the others work too)')
+    p.add_argument('--methods', nargs='+', metavar='NAME',
+                   help='estimators to run (names or comma lists; all = every one). Default: '
+                        'paper: linear quaternion (Table 2; the MEKFs mekf, mekf_rate, '
+                        'mekf_harmonic take ~20x longer, so they run on request only); '
+                        'case1/case2: all')
     p.set_defaults(func=_run)

@@ -21,11 +21,33 @@ import numpy as np
 from lct_ff.errors import LctFfError
 from lct_ff.sim.paper import PaperScenario, run_paper
 
-__all__ = ['PAPER_CROSSOVER_DEG_S2', 'run_sweep', 'format_sweep', 'plot_sweep']
+__all__ = ['PAPER_CROSSOVER_DEG_S2', 'run_sweep', 'sweep_point', 'format_sweep', 'plot_sweep']
 
 #: the paper's claim (Section IV.A): gyro propagation wins above ~0.04 deg/s²
 PAPER_CROSSOVER_DEG_S2 = 0.04
 DEFAULT_AMPLITUDES_RAD_S = tuple(np.round(np.geomspace(1e-3, 5e-2, 9), 6))
+
+
+def sweep_point(amplitude_rad_s: float, *, duration_s: float = 200.0,
+                eval_from_s: float = 10.0, seed: int = 1,
+                base: PaperScenario | None = None) -> dict:
+    """One point of the sweep: both estimators' ``rmse_alpha_deg`` and ``rmse_eps_deg`` over
+    ``[eval_from_s, duration_s)`` for the undamped motion of amplitude ``G`` (rad/s), keyed
+    ``linear_rmse_alpha_deg``, ..., and its peak acceleration ``G f`` (deg/s² per axis)."""
+    base = base or PaperScenario()
+    if not 0 <= eval_from_s < duration_s:
+        raise LctFfError(f'eval_from_s ({eval_from_s}) must lie in [0, duration_s = '
+                         f'{duration_s})')
+    motion = replace(base.motion, amplitude_rad_s=float(amplitude_rad_s), damping_per_s=0.0)
+    sc = replace(base, motion=motion, duration_s=duration_s, seed=seed,
+                 windows_s={'eval': (eval_from_s, duration_s)})
+    res = run_paper(sc, methods=('linear', 'quaternion'))
+    out = {'peak_accel_deg_s2': math.degrees(float(amplitude_rad_s)
+                                             * base.motion.frequency_rad_s)}
+    for m in ('linear', 'quaternion'):
+        for metric in ('rmse_alpha_deg', 'rmse_eps_deg'):
+            out[f'{m}_{metric}'] = res['methods'][m][metric]['eval']
+    return out
 
 
 def run_sweep(amplitudes_rad_s=DEFAULT_AMPLITUDES_RAD_S, *, duration_s: float = 200.0,
@@ -63,14 +85,12 @@ def run_sweep(amplitudes_rad_s=DEFAULT_AMPLITUDES_RAD_S, *, duration_s: float = 
         from tqdm import tqdm
         bar = tqdm(total=amps.size, desc='sweep', unit='run', leave=False)
     for g in amps:
-        motion = replace(base.motion, amplitude_rad_s=float(g), damping_per_s=0.0)
-        sc = replace(base, motion=motion, duration_s=duration_s, seed=seed,
-                     windows_s={'eval': (eval_from_s, duration_s)})
-        res = run_paper(sc, methods=('linear', 'quaternion'))
+        point = sweep_point(float(g), duration_s=duration_s, eval_from_s=eval_from_s,
+                            seed=seed, base=base)
         rows.append({'amplitude_rad_s': float(g),
-                     'peak_accel_deg_s2': math.degrees(float(g) * f),
-                     'linear': res['methods']['linear'][metric]['eval'],
-                     'quaternion': res['methods']['quaternion'][metric]['eval']})
+                     'peak_accel_deg_s2': point['peak_accel_deg_s2'],
+                     'linear': point[f'linear_{metric}'],
+                     'quaternion': point[f'quaternion_{metric}']})
         if bar is not None:
             bar.update(1)
     if bar is not None:

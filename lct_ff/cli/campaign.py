@@ -1,0 +1,91 @@
+"""``lct-ff campaign SPEC.yaml``: a grid of parameters x seeds over an offline experiment, on Dask.
+
+The spec and the experiments: :mod:`lct_ff.sim.campaign`; the cluster: :mod:`lct_ff.sim.
+campaign_dask`; the user's guide: docs/campaigns.md. Writes into ``--out`` (default
+``campaigns/<spec name>``): ``cells.jsonl`` as cells finish, then ``results.csv``,
+``results.json`` (spec, versions, columns) and one ``plot_*.png`` per swept pair. A re-run
+with the same folder computes only the cells it does not hold yet.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import sys
+import time
+
+from lct_ff.errors import LctFfError
+
+
+def _run(args) -> int:
+    from lct_ff.sim.campaign import ResultStore, load_spec, plot_campaign, write_table
+    if args.workers is not None and args.workers < 1:
+        raise LctFfError(f'--workers must be >= 1, got {args.workers}')
+    if args.workers is not None and args.scheduler:
+        raise LctFfError('--workers sets the size of the local cluster; with --scheduler the '
+                         'cluster has the workers it has')
+    if args.connect_timeout <= 0 or args.connect_timeout > 60:
+        raise LctFfError(f'--connect-timeout must be in (0, 60] s, got {args.connect_timeout}')
+    spec = load_spec(args.spec)
+    out = Path(args.out) if args.out else Path('campaigns') / Path(args.spec).stem
+    store = ResultStore(out)
+    cells = spec.cells()
+    done = store.finished()
+    todo = [c for c in cells if c.id not in done]
+    results = {c.id: done[c.id] for c in cells if c.id in done}
+    print(f'campaign {args.spec}: {spec.experiment}, {len(cells)} cells '
+          f'({len(cells) // len(spec.seeds)} grid points x {len(spec.seeds)} seeds); '
+          f'{len(cells) - len(todo)} already in {out}, {len(todo)} to run', flush=True)
+    t0 = time.perf_counter()
+    info = {}
+    if todo:
+        from lct_ff.sim.campaign_dask import run_cells
+
+        def ready(i):
+            info.update(i)
+            store.open()
+            print(f'cluster: {i["scheduler"]} with {i["workers"]} worker(s)', flush=True)
+
+        def got(cell, res):
+            store.add(res, cell.key)
+            results[cell.id] = res
+
+        try:
+            run_cells(todo, got, scheduler=args.scheduler, workers=args.workers,
+                      connect_timeout_s=args.connect_timeout,
+                      progress=not args.no_progress, on_ready=ready)
+        finally:
+            store.close()
+    elif not out.is_dir():
+        out.mkdir(parents=True)
+    wall = time.perf_counter() - t0
+    table = write_table(spec, results, out, extra={'last_run': {
+        'cells_run': len(todo), 'wall_s': wall, **info}})
+    plots = plot_campaign(spec, results, out)
+    print(f'{len(todo)} cell(s) run in {wall:.1f} s; table: {table}')
+    for p in plots:
+        print(f'plot: {p}')
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        'campaign', help='a grid of parameters x seeds over an offline experiment, on Dask',
+        description='Run every cell (grid point x seed) of a campaign spec on Dask: a local '
+                    'cluster of processes by default, or an existing cluster (--scheduler). '
+                    'Results: one CSV table (+ JSON sidecar with the spec and versions) and a '
+                    'plot per swept pair; a re-run skips finished cells. Spec format: '
+                    'docs/campaigns.md, example config/campaigns/acquisition_fou_arw.yaml.')
+    p.add_argument('spec', metavar='SPEC.yaml', help='the campaign spec')
+    p.add_argument('--out', metavar='DIR',
+                   help='output folder (default: campaigns/<spec file name without .yaml>)')
+    p.add_argument('--workers', type=int, metavar='N',
+                   help='worker processes of the local cluster (default: one per CPU core)')
+    p.add_argument('--scheduler', metavar='tcp://HOST:PORT',
+                   help='use the existing Dask cluster of this scheduler instead')
+    p.add_argument('--connect-timeout', type=float, default=5.0, metavar='S',
+                   help='seconds to wait for --scheduler to answer')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.set_defaults(func=_run)
+
+
+if __name__ == '__main__':          # pragma: no cover
+    sys.exit('run as: lct-ff campaign SPEC.yaml')

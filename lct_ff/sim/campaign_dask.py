@@ -1,0 +1,157 @@
+"""Running a campaign's cells on Dask (``dask.distributed``).
+
+- **Cluster.** By default a :class:`distributed.LocalCluster` of worker *processes* on this
+  machine (``workers`` of them, one thread each, bound to 127.0.0.1, no dashboard): no set-up.
+  With ``scheduler="tcp://HOST:PORT"`` the cells go to an existing cluster (``dask scheduler``
+  and ``dask worker`` started by the user, every worker with the same lct_ff importable).
+- **Reaching the scheduler.** The address is probed first with a bounded handshake (Dask's own
+  connect waits for ever on a port that accepts but never answers): a scheduler that does not
+  answer within ``connect_timeout_s`` is an :class:`~lct_ff.errors.LctFfError` naming the
+  address, raised before anything is written.
+- **One task per cell**, keyed by the cell's id. A worker that dies takes its running cells
+  with it; the scheduler gives them to another worker (up to Dask's
+  ``distributed.scheduler.allowed-failures`` times per cell). Each future is read once and
+  each result written once, so no cell is counted twice.
+- Every worker must report the client's lct_ff, numpy and scipy versions (the results depend on
+  them); a mismatch is an error.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+
+from lct_ff.errors import LctFfError
+
+__all__ = ['probe_scheduler', 'run_cells']
+
+#: a worker that does not show up on an existing scheduler within this long is an error
+WAIT_FOR_WORKERS_S = 30.0
+
+
+def _first_bytes(address: str, timeout_s: float) -> None:
+    """A Dask scheduler speaks first (its handshake) on a new TCP connection: wait for that
+    with the socket module alone, before paying for ``distributed``'s import (seconds on a
+    loaded machine), so a dead address fails fast."""
+    import socket
+    import time
+    from urllib.parse import urlsplit
+    u = urlsplit(address)
+    if u.scheme not in ('tcp', 'tls') or not u.hostname or u.port is None:
+        raise LctFfError(f'bad scheduler address {address!r}: expected tcp://HOST:PORT')
+    t_end = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((u.hostname, u.port), timeout=timeout_s) as s:
+            s.settimeout(max(0.01, t_end - time.monotonic()))
+            if not s.recv(1):
+                raise ConnectionResetError('closed the connection at once')
+    except (OSError, TimeoutError) as exc:
+        why = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+        raise LctFfError(f'scheduler {address} does not answer (no Dask scheduler reached in '
+                         f'{timeout_s:g} s; {why}); start one with "dask scheduler" or leave '
+                         f'--scheduler out for a local cluster') from None
+
+
+def probe_scheduler(address: str, timeout_s: float = 5.0) -> dict:
+    """Connect to ``address``, ask its identity, return it; LctFfError if it does not answer
+    within ``timeout_s`` or is not a Dask scheduler."""
+    if address.startswith('tcp://'):
+        _first_bytes(address, timeout_s)
+    from distributed.comm import connect
+
+    async def go():
+        comm = await connect(address, timeout=timeout_s)
+        try:
+            await comm.write({'op': 'identity', 'reply': True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        ident = asyncio.run(asyncio.wait_for(go(), timeout_s))
+    except (OSError, TimeoutError) as exc:
+        why = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+        raise LctFfError(f'scheduler {address} does not answer (no Dask scheduler reached in '
+                         f'{timeout_s:g} s; {why}); start one with "dask scheduler" or leave '
+                         f'--scheduler out for a local cluster') from None
+    except ValueError as exc:           # a malformed address
+        raise LctFfError(f'bad scheduler address {address!r}: {exc}') from None
+    if not isinstance(ident, dict) or ident.get('type') != 'Scheduler':
+        raise LctFfError(f'{address} answered but is not a Dask scheduler ({ident!r:.80})')
+    return ident
+
+
+def _worker_versions() -> dict:
+    from lct_ff.sim.campaign import versions
+    v = versions()
+    return {k: v[k] for k in ('lct_ff', 'numpy', 'scipy')}
+
+
+def run_cells(cells: list, on_result, *, scheduler: str | None = None,
+              workers: int | None = None, connect_timeout_s: float = 5.0,
+              progress: bool = True, on_ready=None) -> dict:
+    """Compute ``cells`` (:class:`lct_ff.sim.campaign.Cell`) on Dask.
+
+    ``on_ready(info)`` is called once the cluster is up (before the first cell is submitted:
+    the caller creates its output there); ``on_result(cell, result)`` once per finished cell,
+    in completion order. Returns ``{"workers": n, "scheduler": address}``.
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    from lct_ff.env import progress_bar
+    from lct_ff.sim.campaign import run_cell
+    cluster = None
+    if scheduler is not None:
+        probe_scheduler(scheduler, connect_timeout_s)
+        try:
+            client = Client(scheduler, timeout=connect_timeout_s)
+        except OSError as exc:
+            raise LctFfError(f'scheduler {scheduler} does not answer: {exc}') from None
+    else:
+        n = int(workers or os.cpu_count() or 1)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host='127.0.0.1', dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    try:
+        if scheduler is not None:
+            try:
+                client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+            except TimeoutError:
+                raise LctFfError(f'scheduler {scheduler} has no workers (none within '
+                                 f'{WAIT_FOR_WORKERS_S:g} s); start some with "dask worker '
+                                 f'{scheduler}"') from None
+        mine = _worker_versions()
+        for addr, v in client.run(_worker_versions).items():
+            if v != mine:
+                raise LctFfError(f'worker {addr} runs {v}, this client {mine}: every worker '
+                                 f'needs the same lct_ff, numpy and scipy')
+        info = {'scheduler': client.scheduler.address,
+                'workers': len(client.scheduler_info()['workers'])}
+        if on_ready is not None:
+            on_ready(info)
+        by_key = {}
+        futures = []
+        for c in cells:
+            f = client.submit(run_cell, c.to_dict(), key=f'lct-ff-cell-{c.id}', pure=False)
+            by_key[f.key] = c
+            futures.append(f)
+        bar = progress_bar(total=len(futures), desc=f'campaign ({info["workers"]} workers)',
+                           unit='cell', disable=not progress)
+        try:
+            for fut in as_completed(futures):
+                c = by_key[fut.key]
+                try:
+                    res = fut.result()
+                except Exception as exc:    # the experiment raised (or the cell's workers died)
+                    raise LctFfError(f'cell {c.index} ({c.id}) failed: '
+                                     f'{type(exc).__name__}: {exc}') from None
+                on_result(c, res)
+                bar.update(1)
+        finally:
+            bar.close()
+        return info
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

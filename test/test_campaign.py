@@ -1,0 +1,259 @@
+"""``lct-ff campaign``: spec validation, worker-count independence, resuming, a worker killed
+mid-campaign, an unreachable scheduler.
+
+The campaigns run as real processes on real Dask clusters on 127.0.0.1 (a LocalCluster of
+worker processes, or a ``dask scheduler`` and ``dask worker`` processes started here); the
+cells are tiny (few trials, short holds) so the file stays fast.
+"""
+import csv
+import json
+import os
+from pathlib import Path
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from ros_helpers import child_env, run_cli, wait_until
+import yaml
+
+from lct_ff.cli import main
+from lct_ff.sim.acquisition import AcquisitionConfig, run_acquisition
+from lct_ff.sim.campaign import load_spec, parse_spec, run_cell
+
+#: acquisition cells of a few ms each: 'arw' knowledge, short hold, two trials
+FAST = {'experiment': 'acquisition', 'trials': 2, 'seeds': [0, 1],
+        'fixed': {'knowledge': 'arw', 'hold_s': 2.0},
+        'grid': {'fou_half_angle_deg': [0.1, 0.2], 'pattern': ['spiral', 'grid']}}
+
+
+def _spec(tmp_path, doc, name='spec.yaml'):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def _rows(out: Path) -> list[dict]:
+    with open(out / 'results.csv', newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def _journal_ids(out: Path) -> list[str]:
+    return [json.loads(line)['id'] for line in (out / 'cells.jsonl').read_text().splitlines()]
+
+
+@pytest.mark.parametrize('change,match', [
+    ({'experiment': 'acquisitions'}, "unknown experiment 'acquisitions'"),
+    ({'experiment': None}, 'unknown experiment None'),
+    ({'trails': 3}, "unknown key(s) ['trails']"),
+    ({'grid': {}}, 'grid is empty'),
+    ({'grid': {'fou_half_angle_deg': []}}, 'grid.fou_half_angle_deg is empty'),
+    ({'grid': {'fou_deg': [0.1]}}, "unknown acquisition parameter(s) ['fou_deg'] in grid"),
+    ({'fixed': {'knowledg': 'arw'}}, "['knowledg'] in fixed"),
+    ({'grid': {'fou_half_angle_deg': 0.1}}, 'grid.fou_half_angle_deg must be a list'),
+    ({'grid': {'fou_half_angle_deg': [0.1, 0.1]}}, 'grid.fou_half_angle_deg repeats'),
+    ({'trials': 0}, 'trials must be a positive integer, got 0'),
+    ({'trials': -5}, 'trials must be a positive integer, got -5'),
+    ({'trials': 2.5}, 'trials must be a positive integer, got 2.5'),
+    ({'seeds': []}, 'seeds must be a non-empty list'),
+    ({'seeds': {'count': 0}}, 'seeds.count must be a positive integer, got 0'),
+    ({'seeds': [1, 1]}, 'repeats a seed'),
+    ({'seeds': [-1]}, 'seeds: -1 is not an integer >= 0'),
+    ({'seeding': 'random'}, "seeding must be one of ('common', 'per_cell')"),
+    ({'methods': ['linear']}, 'methods does not apply to acquisition'),
+    ({'grid': {'fou_half_angle_deg': [0.1, -0.2]}},
+     'fou_half_angle_deg=-0.2: fou_half_angle_deg must be a positive number'),
+    ({'grid': {'pattern': ['spiral', 'zigzag']}}, "pattern must be 'spiral' or 'grid'"),
+    ({'experiment': 'table4', 'trials': None, 'fixed': {}, 'grid': {'case': ['case3']}},
+     "case must be one of ('case1', 'case2')"),
+    ({'experiment': 'table4', 'trials': None, 'fixed': {}, 'grid': {'duration_s': [60]}},
+     "table4 needs ['case']"),
+    ({'experiment': 'table4', 'trials': None, 'fixed': {}, 'grid': {'case': ['case1']},
+      'methods': ['linear', 'kalman']}, "unknown table4 method(s) ['kalman']"),
+    ({'experiment': 'sweep', 'trials': None, 'fixed': {},
+      'grid': {'amplitude_rad_s': [0.01, 0]}}, 'amplitude_rad_s must be a positive number'),
+])
+def test_bad_specs_exit_2_naming_the_problem(tmp_path, capsys, change, match):
+    doc = {**FAST, **change}
+    doc = {k: v for k, v in doc.items() if v is not None or k == 'experiment'}
+    out = tmp_path / 'out'
+    rc = main(['campaign', str(_spec(tmp_path, doc)), '--out', str(out), '--no-progress'])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith('lct-ff campaign: error:') and err.count('\n') == 1, err
+    assert match in err, err
+    assert not out.exists()                                     # nothing written
+
+
+def test_missing_and_invalid_files_and_options(tmp_path, capsys):
+    assert main(['campaign', str(tmp_path / 'nope.yaml')]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('grid: [unclosed\n')
+    assert main(['campaign', str(bad)]) == 2
+    assert 'not valid YAML' in capsys.readouterr().err
+    f = _spec(tmp_path, FAST)
+    assert main(['campaign', str(f), '--workers', '0']) == 2
+    assert '--workers must be >= 1, got 0' in capsys.readouterr().err
+
+
+def test_cells_are_seeded_by_their_key_and_match_lct_ff_acquire():
+    spec = load_spec(Path(__file__).resolve().parents[1] / 'config' / 'campaigns'
+                     / 'acquisition_fou_arw.yaml')
+    cells = spec.cells()
+    assert len(cells) == 2 * 3 * 2 and len({c.id for c in cells}) == len(cells)
+    # common random numbers: a cell's seed is the spec's; per_cell: derived from the key
+    c = cells[3]
+    assert c.seed == c.replicate_seed == spec.seeds[c.index % 2]
+    per = parse_spec({**spec.source, 'seeding': 'per_cell'})
+    seeds = [x.seed for x in per.cells()]
+    assert len(set(seeds)) == len(seeds) and per.cells()[3].id != c.id
+    assert seeds == [x.seed for x in per.cells()]                 # deterministic
+    # a cell is `lct-ff acquire` at that grid point and seed (same draws, same numbers)
+    small = parse_spec({**FAST, 'seeds': [3]})
+    cell = small.cells()[1]
+    got = run_cell(cell.to_dict())['metrics']
+    ref, _ = run_acquisition(AcquisitionConfig(n_trials=2, seed=3, knowledge='arw', hold_s=2.0,
+                                               fou_half_angle_deg=cell.params[
+                                                   'fou_half_angle_deg'],
+                                               pattern=cell.params['pattern']))
+    assert got['compensated_p_acquire'] == ref['compensated']['p_acquire']
+    assert got['uncompensated_time_in_fov'] == ref['uncompensated']['time_in_fov']
+
+
+def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path):
+    f = _spec(tmp_path, FAST)
+    outs = {}
+    for n in (1, 2):
+        outs[n] = tmp_path / f'w{n}'
+        r = run_cli('campaign', str(f), '--out', str(outs[n]), '--workers', str(n),
+                    '--no-progress', timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert f'with {n} worker(s)' in r.stdout and '8 to run' in r.stdout
+    text1 = (outs[1] / 'results.csv').read_text()
+    assert text1 == (outs[2] / 'results.csv').read_text()         # byte for byte
+    rows = _rows(outs[1])
+    assert [int(r['cell']) for r in rows] == list(range(8))
+    assert {r['pattern'] for r in rows} == {'spiral', 'grid'}
+    meta = json.loads((outs[1] / 'results.json').read_text())
+    assert meta['spec'] == FAST and meta['versions']['distributed'] and meta['n_rows'] == 8
+    assert (outs[1] / 'plot_fou_half_angle_deg_by_pattern.png').read_bytes()[:4] == b'\x89PNG'
+    # the same spec again: nothing to run, no cluster started, the same table
+    r = run_cli('campaign', str(f), '--out', str(outs[1]), '--no-progress', timeout=60)
+    assert r.returncode == 0 and '8 already in' in r.stdout and '0 to run' in r.stdout
+    assert 'cluster:' not in r.stdout
+    assert (outs[1] / 'results.csv').read_text() == text1
+    # one more grid value: only its cells run; the journal holds every cell once
+    f2 = _spec(tmp_path, {**FAST, 'grid': {**FAST['grid'],
+                                           'fou_half_angle_deg': [0.1, 0.2, 0.3]}}, 'more.yaml')
+    r = run_cli('campaign', str(f2), '--out', str(outs[1]), '--workers', '1',
+                '--no-progress', timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert '8 already in' in r.stdout and '4 to run' in r.stdout
+    ids = _journal_ids(outs[1])
+    assert len(ids) == len(set(ids)) == 12
+    rows = _rows(outs[1])
+    assert len(rows) == 12
+    old = {r['cell_id']: r for r in _rows(outs[2])}
+    for r in rows:                        # the reused cells are the 2-worker run's numbers
+        if r['cell_id'] in old:
+            assert {k: v for k, v in r.items() if k != 'cell'} == \
+                {k: v for k, v in old[r['cell_id']].items() if k != 'cell'}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_scheduler_fails_within_10_s_and_writes_nothing(tmp_path):
+    f = _spec(tmp_path, FAST)
+    silent = socket.socket()                  # accepts connections, never says a word
+    silent.bind(('127.0.0.1', 0))
+    silent.listen()
+    try:
+        for port, what in ((_free_port(), 'nothing listens'),
+                           (silent.getsockname()[1], 'a silent listener')):
+            out = tmp_path / f'out{port}'
+            t0 = time.monotonic()
+            r = run_cli('campaign', str(f), '--out', str(out), '--scheduler',
+                        f'tcp://127.0.0.1:{port}', '--no-progress', timeout=30)
+            took = time.monotonic() - t0
+            assert r.returncode == 2, (what, r.stderr)
+            err = r.stderr.strip().splitlines()
+            assert len(err) == 1 and f'scheduler tcp://127.0.0.1:{port} does not answer' \
+                in err[0], (what, r.stderr)
+            assert took <= 10.0, (what, took)
+            assert not out.exists(), what
+    finally:
+        silent.close()
+
+
+def test_a_worker_killed_mid_campaign_has_its_cells_rerun_once(tmp_path):
+    # 6 cells of ~0.3-1 s on an existing cluster: a scheduler and two workers without a
+    # nanny (a killed worker stays dead), all on 127.0.0.1
+    doc = {'experiment': 'acquisition', 'trials': 3, 'seeds': [0, 1, 2],
+           'fixed': {'knowledge': 'gyro', 'hold_s': 4.0},
+           'grid': {'fou_half_angle_deg': [0.1, 0.15]}}
+    f = _spec(tmp_path, doc)
+    sched_file = tmp_path / 'scheduler.json'
+    env = child_env()
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [sys.executable, '-m', 'distributed.cli.dask_scheduler', '--host', '127.0.0.1',
+             '--port', '0', '--no-dashboard', '--scheduler-file', str(sched_file)],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        wait_until(lambda: sched_file.is_file() and sched_file.stat().st_size > 0, 30,
+                   what='the scheduler file')
+        address = json.loads(sched_file.read_text())['address']
+        for i in range(2):
+            procs.append(subprocess.Popen(
+                [sys.executable, '-m', 'distributed.cli.dask_worker', address, '--nthreads',
+                 '1', '--no-nanny', '--host', '127.0.0.1', '--no-dashboard', '--name',
+                 f'w{i}'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+        with Client(address, timeout=10) as client:
+            client.wait_for_workers(2, timeout=60)
+            pids = client.run(os.getpid)                 # worker address -> pid
+            out = tmp_path / 'out'
+            camp = subprocess.Popen(
+                [sys.executable, '-m', 'lct_ff.cli', 'campaign', str(f), '--out', str(out),
+                 '--scheduler', address, '--no-progress'], env=env, stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE, text=True)
+            procs.append(camp)
+            # kill the first worker seen running a cell
+            victim = {}
+
+            def busy():
+                for addr, keys in client.processing().items():
+                    if keys and addr in pids:
+                        victim['addr'], victim['keys'] = addr, list(keys)
+                        return True
+                return camp.poll() is not None
+            wait_until(busy, 60, what='a worker running a cell')
+            assert camp.poll() is None, camp.communicate()
+            os.kill(pids[victim['addr']], signal.SIGKILL)
+            stdout, stderr = camp.communicate(timeout=120)
+            assert camp.returncode == 0, stderr
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
+    rows = _rows(out)
+    ids = _journal_ids(out)
+    assert len(rows) == 6 and len(ids) == len(set(ids)) == 6       # every cell, once
+    killed = {k.removeprefix('lct-ff-cell-') for k in victim['keys']}
+    assert killed <= set(ids)                           # the killed worker's cells were re-run
+    spec = load_spec(f)
+    by_id = {r['cell_id']: r for r in rows}
+    for c in spec.cells():        # and their numbers are those of the cell run on its own
+        if c.id in killed:
+            ref = run_cell(c.to_dict())['metrics']
+            assert float(by_id[c.id]['compensated_p_acquire']) == ref['compensated_p_acquire']
+            assert float(by_id[c.id]['compensated_time_in_fov']) == \
+                ref['compensated_time_in_fov']
