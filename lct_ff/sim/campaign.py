@@ -668,6 +668,8 @@ def plot_campaign(spec: CampaignSpec, results: dict, out_dir) -> list:
                 ax.set_xticks(np.arange(len(xs)), [_label(v) for v in xs])
             ax.set_xlabel(x)
             ax.set_ylabel(metric)
+            if 'p_acquire' in metric:              # probabilities: one scale for all panels
+                ax.set_ylim(0.0, 1.02)
             ax.grid(True, alpha=0.3)
             if y:
                 ax.legend(fontsize=7)

@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Benchmark of ``lct-ff campaign``: the same campaign on 1 and on 2 local Dask workers.
+
+A 2-cell x 20-trial acquisition campaign (FOU ±0.1 and ±0.2 deg, the default gyro knowledge,
+one seed) runs as a whole ``lct-ff campaign`` process with ``--workers 1`` and with
+``--workers 2``, alternated ``--repeat`` times, each into a fresh folder. The script checks
+the two tables are identical, then prints per run the whole-process wall time and the time the
+campaign itself took (first cell submitted to last result, as the command prints it), their
+medians and ranges, the ratio 2 workers / 1 worker per pair and the load average before and
+after. Goal: 2 workers <= 0.6x the time of 1 worker. The machine is shared: a busy core makes
+the 2-worker run wait for it, so read the ratio with the load average beside it.
+
+    .venv/bin/python scripts/benchmark_campaign.py [--repeat 3] [--trials 20]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SPEC = """experiment: acquisition
+trials: {trials}
+seeds: [0]
+fixed: {{pattern: spiral, knowledge: gyro}}
+grid: {{fou_half_angle_deg: [0.1, 0.2]}}
+"""
+
+
+def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple[float, float]:
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, '-m', 'lct_ff.cli', 'campaign', str(spec), '--out',
+                        str(out), '--workers', str(workers), '--no-progress'], env=env,
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f'campaign failed ({workers} workers): {r.stderr.strip()}')
+    m = re.search(r'cell\(s\) run in ([0-9.]+) s', r.stdout)
+    return wall, float(m.group(1))
+
+
+def _spread(xs) -> str:
+    return f'{statistics.median(xs):.2f} ({min(xs):.2f}-{max(xs):.2f})'
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument('--repeat', type=int, default=3, help='alternated pairs (3)')
+    ap.add_argument('--trials', type=int, default=20, help='trials per cell (20)')
+    args = ap.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix='bench_campaign_'))
+    spec = tmp / 'spec.yaml'
+    spec.write_text(SPEC.format(trials=args.trials))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    load0 = Path('/proc/loadavg').read_text().split()[:3]
+    print(f'2 cells x {args.trials} trials, {args.repeat} alternated pairs on '
+          f'{os.cpu_count()} cores; load average at start {" ".join(load0)}')
+    res = {1: [], 2: []}
+    for i in range(args.repeat):
+        for n in ((1, 2) if i % 2 == 0 else (2, 1)):
+            res[n].append(_run(spec, tmp / f'r{i}w{n}', n, env))
+            print(f'  pair {i}: {n} worker(s): whole process {res[n][-1][0]:.2f} s, '
+                  f'campaign {res[n][-1][1]:.2f} s', flush=True)
+        a = (tmp / f'r{i}w1' / 'results.csv').read_text()
+        b = (tmp / f'r{i}w2' / 'results.csv').read_text()
+        if a != b:
+            print('the 1- and 2-worker tables differ: no timing is reported')
+            return 1
+    load1 = Path('/proc/loadavg').read_text().split()[:3]
+    print('tables identical for 1 and 2 workers in every pair')
+    for j, what in ((0, 'whole process'), (1, 'campaign (cluster up -> last cell)')):
+        one = [r[j] for r in res[1]]
+        two = [r[j] for r in res[2]]
+        ratio = [b / a for a, b in zip(one, two)]
+        print(f'{what}: 1 worker {_spread(one)} s, 2 workers {_spread(two)} s; ratio '
+              f'2/1 median {statistics.median(ratio):.3f} (range {min(ratio):.3f}-'
+              f'{max(ratio):.3f})')
+    ratio = [b[0] / a[0] for a, b in zip(res[1], res[2])]
+    print(f'load average at end {" ".join(load1)}')
+    print('goal (whole process, 2 workers <= 0.6x 1 worker, median): '
+          + ('met' if statistics.median(ratio) <= 0.6 else 'NOT met'))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
