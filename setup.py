@@ -31,6 +31,8 @@ setup(
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'config', 'scenarios'),
          glob('config/scenarios/*.yaml')),
+        (os.path.join('share', package_name, 'config', 'campaigns'),
+         glob('config/campaigns/*.yaml')),
         (os.path.join('share', package_name, 'config', 'foxglove'),
          glob('config/foxglove/*.json')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*')),

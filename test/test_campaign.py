@@ -257,3 +257,35 @@ def test_a_worker_killed_mid_campaign_has_its_cells_rerun_once(tmp_path):
             assert float(by_id[c.id]['compensated_p_acquire']) == ref['compensated_p_acquire']
             assert float(by_id[c.id]['compensated_time_in_fov']) == \
                 ref['compensated_time_in_fov']
+
+
+def test_table4_paper_and_sweep_cells_are_their_experiments():
+    from lct_ff.sim.paper import PaperScenario, run_paper
+    from lct_ff.sim.sweep import run_sweep
+    from lct_ff.sim.table4 import config_from_mapping, run_table4
+    t4 = parse_spec({'experiment': 'table4', 'seeds': [4], 'methods': ['linear',
+                                                                      'quaternion_online'],
+                     'fixed': {'duration_s': 40.0, 'eval_from_s': 5.0},
+                     'grid': {'case': ['case1', 'case2']}}).cells()[1]
+    got = run_cell(t4.to_dict())['metrics']
+    ref = run_table4(config_from_mapping('case2', {'duration_s': 40.0, 'eval_from_s': 5.0,
+                                                   'seed': 4}),
+                     methods=('linear', 'quaternion_online')).methods
+    assert got == {f'{m}_{k}_deg': ref[m][f'{k}_deg'] for m in ref for k in ('mean', 'std')}
+    pa = parse_spec({'experiment': 'paper', 'seeds': [2], 'grid': {'amplitude_rad_s': [0.1]},
+                     'fixed': {'duration_s': 20.0}}).cells()[0]
+    got = run_cell(pa.to_dict())['metrics']
+    ref = run_paper(PaperScenario.from_mapping({'amplitude_rad_s': 0.1, 'duration_s': 20.0,
+                                                'seed': 2}), methods=('linear', 'quaternion'))
+    assert got['quaternion_rmse_eps_deg_full'] == \
+        ref['methods']['quaternion']['rmse_eps_deg']['full']
+    assert got['linear_rmse_alpha_deg_dynamic'] == \
+        ref['methods']['linear']['rmse_alpha_deg']['dynamic']
+    sw = parse_spec({'experiment': 'sweep', 'seeds': [1], 'grid': {'amplitude_rad_s': [
+        0.003, 0.012]}, 'fixed': {'duration_s': 30.0, 'eval_from_s': 5.0}}).cells()
+    rows = run_sweep([0.003, 0.012], duration_s=30.0, eval_from_s=5.0, seed=1)['rows']
+    for cell, row in zip(sw, rows):
+        got = run_cell(cell.to_dict())['metrics']
+        assert got['linear_rmse_alpha_deg'] == row['linear']
+        assert got['quaternion_rmse_alpha_deg'] == row['quaternion']
+        assert got['peak_accel_deg_s2'] == row['peak_accel_deg_s2']

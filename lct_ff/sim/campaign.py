@@ -171,7 +171,19 @@ def _sweep_run(params, seed, options) -> dict:
     return sweep_point(g, **kw)
 
 
-BUDGET_KEYS = ('scenario', 'method')
+BUDGET_KEYS = ('scenario', 'method', 'duration_s')
+
+
+def _budget_base(params, seed):
+    """The scenario the budget starts from: the default one, or ``duration_s`` long."""
+    sc = params.get('scenario', 'case2')
+    if 'duration_s' not in params:
+        return None
+    if sc == 'paper':
+        from lct_ff.sim.paper import PaperScenario
+        return PaperScenario.from_mapping({'duration_s': params['duration_s'], 'seed': seed})
+    from lct_ff.sim.table4 import config_from_mapping
+    return config_from_mapping(sc, {'duration_s': params['duration_s'], 'seed': seed})
 
 
 def _budget_check(params, seed, options):
@@ -186,11 +198,13 @@ def _budget_check(params, seed, options):
             from lct_ff.sim.table4 import METHODS
         if m not in METHODS:
             raise LctFfError(f'method must be one of {METHODS} for {sc}, got {m!r}')
+    _budget_base(params, seed)
 
 
 def _budget_run(params, seed, options) -> dict:
     from lct_ff.sim.budget import SOURCES, run_budget
-    res = run_budget(params.get('scenario', 'case2'), method=params.get('method'), seed=seed)
+    res = run_budget(params.get('scenario', 'case2'), method=params.get('method'), seed=seed,
+                     base=_budget_base(params, seed))
     out = {'total_deg': res['total_deg'], 'none_deg': res['none_deg'],
            'closure': res['closure']}
     rows = {r['source']: r for r in res['rows']}
