@@ -5,7 +5,7 @@ A 2-cell x 20-trial acquisition campaign (FOU ±0.1 and ±0.2 deg, the default g
 one seed) runs as a whole ``lct-ff campaign`` process with ``--workers 1`` and with
 ``--workers 2``, alternated ``--repeat`` times, each into a fresh folder. The script checks
 the two tables are identical, then prints per run the whole-process wall time and the time the
-campaign itself took (first cell submitted to last result, as the command prints it), their
+cells took once the cluster was up (as the command prints it), their
 medians and ranges, the ratio 2 workers / 1 worker per pair and the load average before and
 after. Goal: 2 workers <= 0.6x the time of 1 worker. The machine is shared: a busy core makes
 the 2-worker run wait for it, so read the ratio with the load average beside it.
@@ -42,7 +42,7 @@ def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple[float, float]:
     wall = time.perf_counter() - t0
     if r.returncode != 0:
         raise SystemExit(f'campaign failed ({workers} workers): {r.stderr.strip()}')
-    m = re.search(r'cell\(s\) run in ([0-9.]+) s', r.stdout)
+    m = re.search(r'cells ([0-9.]+) s\)', r.stdout)
     return wall, float(m.group(1))
 
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         for n in ((1, 2) if i % 2 == 0 else (2, 1)):
             res[n].append(_run(spec, tmp / f'r{i}w{n}', n, env))
             print(f'  pair {i}: {n} worker(s): whole process {res[n][-1][0]:.2f} s, '
-                  f'campaign {res[n][-1][1]:.2f} s', flush=True)
+                  f'cells {res[n][-1][1]:.2f} s', flush=True)
         a = (tmp / f'r{i}w1' / 'results.csv').read_text()
         b = (tmp / f'r{i}w2' / 'results.csv').read_text()
         if a != b:
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
             return 1
     load1 = Path('/proc/loadavg').read_text().split()[:3]
     print('tables identical for 1 and 2 workers in every pair')
-    for j, what in ((0, 'whole process'), (1, 'campaign (cluster up -> last cell)')):
+    for j, what in ((0, 'whole process'), (1, 'cells (cluster up -> last result)')):
         one = [r[j] for r in res[1]]
         two = [r[j] for r in res[2]]
         ratio = [b / a for a, b in zip(one, two)]

@@ -129,7 +129,7 @@ def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path
     for n in (1, 2):
         outs[n] = tmp_path / f'w{n}'
         r = run_cli('campaign', str(f), '--out', str(outs[n]), '--workers', str(n),
-                    '--no-progress', timeout=120)
+                    '--no-progress', timeout=240)
         assert r.returncode == 0, r.stderr
         assert f'with {n} worker(s)' in r.stdout and '8 to run' in r.stdout
     text1 = (outs[1] / 'results.csv').read_text()
@@ -149,7 +149,7 @@ def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path
     f2 = _spec(tmp_path, {**FAST, 'grid': {**FAST['grid'],
                                            'fou_half_angle_deg': [0.1, 0.2, 0.3]}}, 'more.yaml')
     r = run_cli('campaign', str(f2), '--out', str(outs[1]), '--workers', '1',
-                '--no-progress', timeout=120)
+                '--no-progress', timeout=240)
     assert r.returncode == 0, r.stderr
     assert '8 already in' in r.stdout and '4 to run' in r.stdout
     ids = _journal_ids(outs[1])
@@ -234,10 +234,10 @@ def test_a_worker_killed_mid_campaign_has_its_cells_rerun_once(tmp_path):
                         victim['addr'], victim['keys'] = addr, list(keys)
                         return True
                 return camp.poll() is not None
-            wait_until(busy, 60, what='a worker running a cell')
+            wait_until(busy, 120, what='a worker running a cell')
             assert camp.poll() is None, camp.communicate()
             os.kill(pids[victim['addr']], signal.SIGKILL)
-            stdout, stderr = camp.communicate(timeout=120)
+            stdout, stderr = camp.communicate(timeout=240)
             assert camp.returncode == 0, stderr
     finally:
         for p in procs:

@@ -40,7 +40,7 @@ def _run(args) -> int:
         from lct_ff.sim.campaign_dask import run_cells
 
         def ready(i):
-            info.update(i)
+            info.update(i, cluster_start_s=time.perf_counter() - t0)
             store.open()
             print(f'cluster: {i["scheduler"]} with {i["workers"]} worker(s)', flush=True)
 
@@ -60,7 +60,10 @@ def _run(args) -> int:
     table = write_table(spec, results, out, extra={'last_run': {
         'cells_run': len(todo), 'wall_s': wall, **info}})
     plots = plot_campaign(spec, results, out)
-    print(f'{len(todo)} cell(s) run in {wall:.1f} s; table: {table}')
+    up = info.get('cluster_start_s')
+    print(f'{len(todo)} cell(s) run in {wall:.1f} s'
+          + (f' (cluster up after {up:.1f} s, cells {wall - up:.1f} s)' if up is not None
+             else '') + f'; table: {table}')
     for p in plots:
         print(f'plot: {p}')
     return 0
