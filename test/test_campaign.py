@@ -41,7 +41,14 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _journal_ids(out: Path) -> list[str]:
-    return [json.loads(line)['id'] for line in (out / 'cells.jsonl').read_text().splitlines()]
+    """Cell ids of the journal's complete lines, repeats kept."""
+    ids = []
+    for line in (out / 'cells.jsonl').read_text().splitlines():
+        try:
+            ids.append(json.loads(line)['id'])
+        except json.JSONDecodeError:
+            pass
+    return ids
 
 
 @pytest.mark.parametrize('change,match', [
@@ -124,43 +131,41 @@ def test_cells_are_seeded_by_their_key_and_match_lct_ff_acquire():
 
 
 def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path):
-    f = _spec(tmp_path, FAST)
-    outs = {}
-    for n in (1, 2):
-        outs[n] = tmp_path / f'w{n}'
-        r = run_cli('campaign', str(f), '--out', str(outs[n]), '--workers', str(n),
-                    '--no-progress', timeout=240)
-        assert r.returncode == 0, r.stderr
-        assert f'with {n} worker(s)' in r.stdout and '8 to run' in r.stdout
-    text1 = (outs[1] / 'results.csv').read_text()
-    assert text1 == (outs[2] / 'results.csv').read_text()         # byte for byte
-    rows = _rows(outs[1])
-    assert [int(r['cell']) for r in rows] == list(range(8))
-    assert {r['pattern'] for r in rows} == {'spiral', 'grid'}
-    meta = json.loads((outs[1] / 'results.json').read_text())
-    assert meta['spec'] == FAST and meta['versions']['distributed'] and meta['n_rows'] == 8
-    assert (outs[1] / 'plot_fou_half_angle_deg_by_pattern.png').read_bytes()[:4] == b'\x89PNG'
-    # the same spec again: nothing to run, no cluster started, the same table
-    r = run_cli('campaign', str(f), '--out', str(outs[1]), '--no-progress', timeout=60)
-    assert r.returncode == 0 and '8 already in' in r.stdout and '0 to run' in r.stdout
-    assert 'cluster:' not in r.stdout
-    assert (outs[1] / 'results.csv').read_text() == text1
-    # one more grid value: only its cells run; the journal holds every cell once
-    f2 = _spec(tmp_path, {**FAST, 'grid': {**FAST['grid'],
-                                           'fou_half_angle_deg': [0.1, 0.2, 0.3]}}, 'more.yaml')
-    r = run_cli('campaign', str(f2), '--out', str(outs[1]), '--workers', '1',
-                '--no-progress', timeout=240)
+    # 12 cells on 1 worker; then a folder holding 7 of them (and a line torn by a crash) is
+    # finished on 2 workers: it runs only the 5 missing cells, and the tables are identical
+    spec = {**FAST, 'grid': {**FAST['grid'], 'fou_half_angle_deg': [0.1, 0.2, 0.3]}}
+    f = _spec(tmp_path, spec)
+    one, two = tmp_path / 'w1', tmp_path / 'w2'
+    r = run_cli('campaign', str(f), '--out', str(one), '--workers', '1', '--no-progress',
+                timeout=240)
     assert r.returncode == 0, r.stderr
-    assert '8 already in' in r.stdout and '4 to run' in r.stdout
-    ids = _journal_ids(outs[1])
-    assert len(ids) == len(set(ids)) == 12
-    rows = _rows(outs[1])
-    assert len(rows) == 12
-    old = {r['cell_id']: r for r in _rows(outs[2])}
-    for r in rows:                        # the reused cells are the 2-worker run's numbers
-        if r['cell_id'] in old:
-            assert {k: v for k, v in r.items() if k != 'cell'} == \
-                {k: v for k, v in old[r['cell_id']].items() if k != 'cell'}
+    assert 'with 1 worker(s)' in r.stdout and '12 to run' in r.stdout
+    lines = (one / 'cells.jsonl').read_text().splitlines(keepends=True)
+    two.mkdir()
+    (two / 'cells.jsonl').write_text(''.join(lines[:7]) + lines[7][:40])
+    r = run_cli('campaign', str(f), '--out', str(two), '--workers', '2', '--no-progress',
+                timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert 'with 2 worker(s)' in r.stdout and '7 already in' in r.stdout \
+        and '5 to run' in r.stdout
+    text = (one / 'results.csv').read_text()
+    assert (two / 'results.csv').read_text() == text                # byte for byte
+    ids = _journal_ids(two)
+    assert len(ids) == len(set(ids)) == 12                          # the torn line skipped
+    pids = {json.loads(x)['pid'] for x in (two / 'cells.jsonl').read_text().splitlines()[8:]}
+    assert len(pids) == 2                                          # both workers computed
+    rows = _rows(one)
+    assert [int(x['cell']) for x in rows] == list(range(12))
+    assert {x['pattern'] for x in rows} == {'spiral', 'grid'}
+    meta = json.loads((one / 'results.json').read_text())
+    assert meta['spec'] == spec and meta['versions']['distributed'] and meta['n_rows'] == 12
+    assert (one / 'plot_fou_half_angle_deg_by_pattern.png').read_bytes()[:4] == b'\x89PNG'
+    # the same spec again: nothing to run, no cluster started, the same table
+    r = run_cli('campaign', str(f), '--out', str(one), '--no-progress', timeout=60)
+    assert r.returncode == 0 and '12 already in' in r.stdout and '0 to run' in r.stdout
+    assert 'cluster:' not in r.stdout
+    assert (one / 'results.csv').read_text() == text
+    assert len(_journal_ids(one)) == 12                             # nothing appended
 
 
 def _free_port() -> int:

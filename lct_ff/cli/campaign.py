@@ -52,6 +52,11 @@ def _run(args) -> int:
             run_cells(todo, got, scheduler=args.scheduler, workers=args.workers,
                       connect_timeout_s=args.connect_timeout,
                       progress=not args.no_progress, on_ready=ready)
+        except KeyboardInterrupt:
+            err = LctFfError(f'interrupted: {len(results)} of {len(cells)} cells are kept in '
+                             f'{store.path}; the same command resumes the campaign')
+            err.signum = 2                      # exit 130, as a shell expects after Ctrl-C
+            raise err from None
         finally:
             store.close()
     elif not out.is_dir():
