@@ -106,6 +106,13 @@ def test_missing_and_invalid_files_and_options(tmp_path, capsys):
     assert '--workers must be >= 1, got 0' in capsys.readouterr().err
 
 
+def test_every_shipped_spec_is_valid():
+    specs = sorted((Path(__file__).resolve().parents[1] / 'config' / 'campaigns').glob('*.yaml'))
+    assert len(specs) >= 2
+    for p in specs:
+        assert load_spec(p).cells()
+
+
 def test_cells_are_seeded_by_their_key_and_match_lct_ff_acquire():
     spec = load_spec(Path(__file__).resolve().parents[1] / 'config' / 'campaigns'
                      / 'acquisition_fou_arw.yaml')
