@@ -15,6 +15,7 @@ the 2-worker run wait for it, so read the ratio with the load average beside it.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 from pathlib import Path
 import re
@@ -34,7 +35,7 @@ grid: {{fou_half_angle_deg: [0.1, 0.2]}}
 """
 
 
-def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple[float, float]:
+def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple:
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, '-m', 'lct_ff.cli', 'campaign', str(spec), '--out',
                         str(out), '--workers', str(workers), '--no-progress'], env=env,
@@ -43,7 +44,11 @@ def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple[float, float]:
     if r.returncode != 0:
         raise SystemExit(f'campaign failed ({workers} workers): {r.stderr.strip()}')
     m = re.search(r'cells ([0-9.]+) s\)', r.stdout)
-    return wall, float(m.group(1))
+    per_worker = {}
+    for line in (out / 'cells.jsonl').read_text().splitlines():
+        rec = json.loads(line)
+        per_worker[rec['pid']] = per_worker.get(rec['pid'], 0.0) + rec['cpu_s']
+    return wall, float(m.group(1)), sum(per_worker.values()), max(per_worker.values())
 
 
 def _spread(xs) -> str:
@@ -66,8 +71,10 @@ def main(argv=None) -> int:
     for i in range(args.repeat):
         for n in ((1, 2) if i % 2 == 0 else (2, 1)):
             res[n].append(_run(spec, tmp / f'r{i}w{n}', n, env))
-            print(f'  pair {i}: {n} worker(s): whole process {res[n][-1][0]:.2f} s, '
-                  f'cells {res[n][-1][1]:.2f} s', flush=True)
+            w, c, cpu, busiest = res[n][-1]
+            print(f'  pair {i}: {n} worker(s): whole process {w:.2f} s, cells {c:.2f} s; '
+                  f'CPU of the cells {cpu:.2f} s, of the busiest worker {busiest:.2f} s',
+                  flush=True)
         a = (tmp / f'r{i}w1' / 'results.csv').read_text()
         b = (tmp / f'r{i}w2' / 'results.csv').read_text()
         if a != b:
@@ -83,7 +90,16 @@ def main(argv=None) -> int:
               f'2/1 median {statistics.median(ratio):.3f} (range {min(ratio):.3f}-'
               f'{max(ratio):.3f})')
     ratio = [b[0] / a[0] for a, b in zip(res[1], res[2])]
+    cpu_ratio = [b[3] / a[3] for a, b in zip(res[1], res[2])]
+    print(f'CPU of the busiest worker, 2 workers / 1 worker: median '
+          f'{statistics.median(cpu_ratio):.3f} (the wall-time ratio cores to spare would give '
+          f'for the cells)')
     print(f'load average at end {" ".join(load1)}')
+    ag = Path('/proc/self/autogroup')
+    if ag.is_file():
+        print(f'scheduler autogroup of this session: {ag.read_text().strip()} (with '
+              f'autogroups on, a session gets one fair share of the CPU however many '
+              f'processes it runs)')
     print('goal (whole process, 2 workers <= 0.6x 1 worker, median): '
           + ('met' if statistics.median(ratio) <= 0.6 else 'NOT met'))
     return 0
