@@ -90,18 +90,31 @@ import math
 
 import numpy as np
 
+from lct_ff.core import harmonic as _hm
 from lct_ff.core.quaternion import as_quaternion, as_vector3
+from lct_ff.core.spectral import significant_lines, spectral_lines
+from lct_ff.core.tuning import (
+    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
+    DEFAULT_RATE_SIGMA_RAD_S,
+    IDENTIFICATION_WINDOW_S,
+    SEARCH_BAND_HZ,
+    angular_accel_psd_for,
+    bias_walk_from_instability,
+    harmonic_settings,
+)
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['RATE_MODELS', 'MekfConfig', 'Mekf', 'MekfTrack', 'angular_accel_psd_for',
-           'covariance_in_reference_axes', 'harmonic_settings', 'mekf_batch', 'nees',
-           'spectral_lines']
+# (angular_accel_psd_for, bias_walk_from_instability, harmonic_settings: lct_ff.core.tuning;
+# spectral_lines, significant_lines: lct_ff.core.spectral; importable from here as before)
+__all__ = ['DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'RATE_MODELS', 'MekfConfig', 'Mekf',
+           'MekfTrack', 'angular_accel_psd_for', 'bias_walk_from_instability',
+           'config_from_parameters', 'covariance_in_reference_axes', 'harmonic_settings',
+           'mekf_batch', 'nees', 'significant_lines', 'spectral_lines']
 
 DEG = math.pi / 180.0
-#: default ``q_α`` of the rate model (rad²/s³): :func:`angular_accel_psd_for` of the Table 4
-#: case 2 bursts (RMS acceleration 2.5e-3 rad/s², jerk 8.9e-3 rad/s³); the node's default too
-DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = 3.5e-6
+#: motion models of the rate states (:attr:`MekfConfig.rate_model`)
+RATE_MODELS = ('random_walk', 'harmonic')
 
 
 @dataclass(frozen=True)
@@ -173,10 +186,14 @@ class MekfConfig:
     angular_accel_psd_rad2_s3: float = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
     initial_rate_sigma_rad_s: float = 0.01
     rate_model: str = 'random_walk'
-    harmonic_band_hz: tuple = (0.25, 0.7)
-    harmonic_window_s: float = 16.0
+    harmonic_band_hz: tuple = SEARCH_BAND_HZ
+    harmonic_window_s: float = IDENTIFICATION_WINDOW_S
     harmonic_coherence_s: float = 2.5
-    harmonic_rate_sigma_rad_s: float = 0.05 * DEG
+    harmonic_rate_sigma_rad_s: float = DEFAULT_RATE_SIGMA_RAD_S
+    identify_online: bool = True
+    consistency_window: int = 10
+    consistency_false_alarm: float = 1e-3
+    recover_after_rejections: int = 3
     innovation_gate: float = 100.0
     history_s: float = 2.0
     gap_s: float = 0.05
@@ -231,10 +248,24 @@ class MekfConfig:
                          'harmonic_rate_sigma_rad_s'):
                 object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
                                                             getattr(self, name), positive=True))
-            if self.harmonic_window_s * lo < 2.0:
-                raise LctFfError(f'MekfConfig.harmonic_window_s ({self.harmonic_window_s} s) '
-                                 f'must hold at least two periods of the band\'s low edge '
-                                 f'({lo} Hz), i.e. >= {2.0 / lo:g} s')
+            if self.harmonic_window_s < 4.0:
+                raise LctFfError(f'MekfConfig.harmonic_window_s must be >= 4 s (the line '
+                                 f'search resolves 1/window), got {self.harmonic_window_s}')
+        if not isinstance(self.identify_online, (bool, np.bool_)):
+            raise LctFfError(f'MekfConfig.identify_online must be a bool, got '
+                             f'{self.identify_online!r}')
+        object.__setattr__(self, 'identify_online', bool(self.identify_online))
+        if not (isinstance(self.consistency_window, (int, np.integer))
+                and self.consistency_window >= 2):
+            raise LctFfError(f'MekfConfig.consistency_window must be an integer >= 2 updates, '
+                             f'got {self.consistency_window!r}')
+        if not 0 < self.consistency_false_alarm < 0.5:
+            raise LctFfError(f'MekfConfig.consistency_false_alarm must be in (0, 0.5), got '
+                             f'{self.consistency_false_alarm!r}')
+        if not (isinstance(self.recover_after_rejections, (int, np.integer))
+                and self.recover_after_rejections >= 1):
+            raise LctFfError(f'MekfConfig.recover_after_rejections must be an integer >= 1, '
+                             f'got {self.recover_after_rejections!r}')
         if self.rate_states and not (self.angular_accel_psd_rad2_s3 > 0
                                      and self.initial_rate_sigma_rad_s > 0):
             raise LctFfError(f'MekfConfig: rate_states needs angular_accel_psd_rad2_s3 > 0 and '
@@ -262,36 +293,15 @@ class MekfConfig:
     def initial_covariance(self) -> np.ndarray:
         """``P₀`` (attitude block without ``R``: the first update adds it)."""
         d = [self.initial_attitude_sigma_rad ** 2] * 3
-        if self.harmonic:
-            d += [0.5 * self.harmonic_rate_sigma_rad_s ** 2] * 12
+        if self.harmonic:            # starts in the walk fallback: the rate on oscillator 0
+            for _ in range(3):
+                d += [self.initial_rate_sigma_rad_s ** 2, 0.0, 0.0, 0.0]
         elif self.rate_states:
             d += [self.initial_rate_sigma_rad_s ** 2] * 3
         d += [self.initial_bias_sigma_rad_s ** 2] * 3
         if self.estimate_scale:
             d += [self.initial_scale_sigma ** 2] * 3
         return np.diag(d)
-
-
-#: motion models of the rate states (:attr:`MekfConfig.rate_model`)
-RATE_MODELS = ('random_walk', 'harmonic')
-#: the harmonic model's periodogram window and coherence, in periods of the band's low edge
-#: (Case 2, 0.25 Hz: 16 s and 2.5 s; chosen on Table 4 Case 2 seed 0, docs/estimation.md)
-HARMONIC_WINDOW_PERIODS = 4.0
-HARMONIC_COHERENCE_PERIODS = 0.625
-
-
-def harmonic_settings(band_hz, rate_rms_rad_s: float) -> dict:
-    """:class:`MekfConfig` fields of the harmonic rate model for a motion whose sinusoids lie
-    in ``band_hz`` (Hz) with an RMS rate per axis of ``rate_rms_rad_s``: window
-    :data:`HARMONIC_WINDOW_PERIODS` and coherence :data:`HARMONIC_COHERENCE_PERIODS` periods
-    of the band's low edge. Use as ``dataclasses.replace(config, **harmonic_settings(...))``.
-    """
-    lo, hi = (finite_float('band_hz', f, positive=True) for f in band_hz)
-    return {'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': (lo, hi),
-            'harmonic_window_s': HARMONIC_WINDOW_PERIODS / lo,
-            'harmonic_coherence_s': HARMONIC_COHERENCE_PERIODS / lo,
-            'harmonic_rate_sigma_rad_s': finite_float('rate_rms_rad_s', rate_rms_rad_s,
-                                                      positive=True)}
 
 
 #: ``attitude_propagator`` parameter name -> :class:`MekfConfig` field
@@ -308,6 +318,7 @@ PARAMETER_FIELDS = {
     'mekf_harmonic_window_s': 'harmonic_window_s',
     'mekf_harmonic_coherence_s': 'harmonic_coherence_s',
     'mekf_harmonic_rate_sigma_rad_s': 'harmonic_rate_sigma_rad_s',
+    'mekf_identify_online': 'identify_online',
     'replay_window_s': 'history_s',
     'gyro_max_gap_s': 'gap_s',
 }
@@ -325,45 +336,6 @@ def config_from_parameters(values: dict) -> MekfConfig:
     if values.get('method') == 'mekf_harmonic':
         kw['rate_model'] = 'harmonic'
     return MekfConfig(**kw)
-
-
-def angular_accel_psd_for(accel_rms_rad_s2: float, jerk_rms_rad_s3: float) -> float:
-    """``q_α`` (rad²/s³) of the rate model for a motion of known acceleration statistics.
-
-    A random-walk rate ``ω̇ = η_α`` stands for an angular acceleration ``α(t)`` of variance
-    ``σ_α²`` and correlation time ``τ_c``: over intervals longer than ``τ_c`` the rate change
-    of both has the variance ``2 σ_α² τ_c Δt`` (the zero-frequency PSD of an exponentially
-    correlated ``α``), so ``q_α = 2 σ_α² τ_c``. For a motion whose acceleration is dominated by
-    one frequency ``f``, ``σ_jerk = 2π f σ_α``, and ``τ_c = σ_α / σ_jerk = 1 / (2π f)``:
-
-        ``q_α = 2 σ_α³ / σ_jerk``
-
-    Parameters
-    ----------
-    accel_rms_rad_s2 : float
-        RMS angular acceleration per axis (rad/s²).
-    jerk_rms_rad_s3 : float
-        RMS angular jerk per axis (rad/s³), > 0.
-    """
-    a = finite_float('accel_rms_rad_s2', accel_rms_rad_s2)
-    j = finite_float('jerk_rms_rad_s3', jerk_rms_rad_s3, positive=True)
-    if a <= 0:
-        raise LctFfError(f'accel_rms_rad_s2 must be > 0, got {a!r}')
-    return 2.0 * a ** 3 / j
-
-
-def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
-    """Rate random walk ``σ_u`` (rad/s/√s) whose Allan line meets a bias-instability floor.
-
-    The Allan deviation of a rate random walk is ``σ_u √(τ/3)``; this returns the ``σ_u`` that
-    reaches ``bias_instability_rad_s`` at ``tau_s`` (the correlation time over which the bias
-    is to be tracked), the usual way to turn a flicker floor into a Kalman-filter walk.
-    """
-    b = finite_float('bias_instability_rad_s', bias_instability_rad_s)
-    t = finite_float('tau_s', tau_s, positive=True)
-    if b < 0:
-        raise LctFfError(f'bias_instability_rad_s must be >= 0, got {b!r}')
-    return b * math.sqrt(3.0 / t)
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,53 +414,6 @@ class _State:
                       self.P.copy(), self.w, None if self.h is None else self.h.copy())
 
 
-#: the harmonic model's rate picks ``C``: ω_a = h[3 + 4a] + h[3 + 4a + 2] (in the error state)
-_H_RATE = tuple((3 + 4 * a, 5 + 4 * a) for a in range(3))
-
-
-def _harmonic_rate(h) -> tuple:
-    return (float(h[0] + h[2]), float(h[4] + h[6]), float(h[8] + h[10]))
-
-
-def spectral_lines(y, dt_s: float, band_hz, window_s: float) -> np.ndarray:
-    """The two strongest lines (Hz) per column of ``y`` (M, 3) inside ``band_hz``.
-
-    Block means down to about ten samples per period of the band's top (the lines lie far
-    below that Nyquist limit), then a Hann-windowed periodogram zero-padded to bins of
-    ~0.002 Hz, parabolic interpolation of the log peak; the second line is the strongest one
-    at least ``1.5 / window_s`` from the first. Returns shape (3, 2).
-    """
-    y = np.asarray(y, dtype=float)
-    lo, hi = band_hz
-    dec = max(1, int(1.0 / (10.0 * hi * dt_s)))
-    m = (y.shape[0] // dec) * dec
-    yd = y[y.shape[0] - m:].reshape(m // dec, dec, y.shape[1]).mean(axis=1)
-    dtd = dt_s * dec
-    n = yd.shape[0]
-    nfft = 1 << int(math.ceil(math.log2(max(4 * n, 1.0 / (0.002 * dtd)))))
-    spec = np.abs(np.fft.rfft((yd - yd.mean(axis=0)) * np.hanning(n)[:, None], nfft,
-                              axis=0)) ** 2
-    f = np.fft.rfftfreq(nfft, dtd)
-    inband = np.nonzero((f >= lo) & (f <= hi))[0]
-    out = np.empty((y.shape[1], 2))
-    sep = 1.5 / window_s
-    for a in range(y.shape[1]):
-        p = spec[inband, a].copy()
-        for j in range(2):
-            g = int(inband[int(np.argmax(p))])
-            d = 0.0
-            if 0 < g < f.size - 1:
-                lm, mid, hm = np.log(spec[g - 1:g + 2, a] + 1e-300)
-                curv = lm - 2.0 * mid + hm
-                if curv < 0:
-                    d = 0.5 * (lm - hm) / curv
-            out[a, j] = f[g] + d * (f[1] - f[0])
-            p[np.abs(f[inband] - out[a, j]) < sep] = -np.inf
-            if not np.any(np.isfinite(p)):          # a band narrower than the separation
-                p = spec[inband, a].copy()
-    return out
-
-
 class _Node:
     """A point of the history: a gyro sample (or an update instant) and the state after it.
 
@@ -530,15 +455,30 @@ class Mekf:
         self._qa = c.angular_accel_psd_rad2_s3
         self._bs = c.bias_slice
         self._harm = c.harmonic
-        if self._harm:
-            lo, hi = c.harmonic_band_hz
-            # before the first retune: two lines spread over the band
-            self._freqs = np.tile([lo + (hi - lo) / 3.0, lo + 2.0 * (hi - lo) / 3.0], (3, 1))
-            self._harm_dirty = True
-            self._gt: deque = deque()          # the gyro record the frequencies come from
+        # online identification from a sliding window of gyro samples: the harmonic model's
+        # lines and spreads, and (identify_online) the rate model's q_α
+        self._ident = self._harm or (self._rate and c.identify_online)
+        self.retunes = 0
+        self.identification = 'insufficient data (0 s)' if self._ident else 'off'
+        if self._ident:
+            self._gt: deque = deque()          # the gyro record the settings come from
             self._gw: deque = deque()
             self._g_first = None
-            self.retunes = 0
+        if self._harm:
+            # no line before the window is full: the walk fallback (the rate-state model)
+            self._freqs = np.zeros((3, 2))
+            self._modes = [[_hm.WALK, _hm.OFF] for _ in range(3)]
+            self._sigma_h = c.harmonic_rate_sigma_rad_s
+            self._harm_dirty = True
+            self._C = _hm.rate_pick()
+            self._nis_win: deque = deque(maxlen=c.consistency_window)
+            from scipy.stats import chi2
+            self._nis_limit = float(chi2.ppf(1.0 - c.consistency_false_alarm,
+                                             3 * c.consistency_window))
+            self._cool_until = -math.inf
+            self.fallbacks = 0
+        self._rejected_row = 0
+        self.recoveries = 0
         self._rg_last = None            # the last regular sample's noise variance
         self._last_sample_t = None
         self._I3 = np.eye(3)
@@ -656,27 +596,16 @@ class Mekf:
 
     def _set_harmonic(self, dt: float) -> None:
         """The harmonic model's ``Φ`` blocks and ``Q`` for a step ``dt`` at the current
-        frequencies."""
+        frequencies and modes (:mod:`lct_ff.core.harmonic`)."""
         c = self.config
-        lam = 1.0 / c.harmonic_coherence_s
-        decay = math.exp(-lam * dt)
-        Fh = np.zeros((12, 12))
-        for a in range(3):
-            for j in range(2):
-                th = 2.0 * math.pi * float(self._freqs[a, j]) * dt
-                co, si = math.cos(th) * decay, math.sin(th) * decay
-                i = 4 * a + 2 * j
-                Fh[i, i], Fh[i, i + 1], Fh[i + 1, i], Fh[i + 1, i + 1] = co, -si, si, co
-        C = np.zeros((3, 12))
-        for a in range(3):
-            C[a, 4 * a] = C[a, 4 * a + 2] = 1.0
+        Fh = _hm.transition(self._freqs, self._modes, dt, c.harmonic_coherence_s)
+        C = self._C
         F = np.eye(18)
         F[3:15, 3:15] = Fh
         F[:3, 3:15] = 0.5 * dt * (C + C @ Fh)        # δθ += Δt (δω_k + δω_k+1) / 2
         Q = np.zeros((18, 18))
-        vj = 0.5 * c.harmonic_rate_sigma_rad_s ** 2
-        for i in range(3, 15):
-            Q[i, i] = vj * (1.0 - decay * decay)      # keeps the stationary variance σ_h²/2
+        Q[range(3, 15), range(3, 15)] = _hm.process_noise(
+            self._modes, dt, c.harmonic_coherence_s, self._sigma_h, self._qa)
         for i in range(15, 18):
             Q[i, i] = self._qu * dt
         self._F, self._Fh, self._Q, self._dt = F, Fh, Q, dt
@@ -692,7 +621,7 @@ class Mekf:
             if self._harm_dirty or self._dt is None or abs(dt - self._dt) > 1e-9 * dt:
                 self._set_harmonic(dt)
             h1 = self._Fh @ h
-            m0, m1 = _harmonic_rate(h), _harmonic_rate(h1)
+            m0, m1 = _hm.harmonic_rate(h), _hm.harmonic_rate(h1)
             e = _exp_rotvec(0.5 * (m0[0] + m1[0]) * dt, 0.5 * (m0[1] + m1[1]) * dt,
                             0.5 * (m0[2] + m1[2]) * dt)
             q = _unit4(_qmul(e, q))                                   # Eq 6 with ω̄
@@ -707,7 +636,7 @@ class Mekf:
         if rg is not None:
             ph = P[:, (3, 7, 11)] + P[:, (5, 9, 13)] + P[:, 15:18]    # P Hᵀ
             K = ph @ _inv3_sym(ph[(3, 7, 11), :] + ph[(5, 9, 13), :] + ph[15:18], rg)
-            m = _harmonic_rate(h)
+            m = _hm.harmonic_rate(h)
             b0, b1, b2 = b.tolist()
             dxa = K @ np.array((w1[0] - m[0] - b0, w1[1] - m[1] - b1, w1[2] - m[2] - b2))
             P = P - K @ ph.T
@@ -716,28 +645,120 @@ class Mekf:
             q = _unit4(_qmul(_exp_rotvec(float(dxa[0]), float(dxa[1]), float(dxa[2])), q))
             h = h + dxa[3:15]
             b = b + dxa[15:18]
-        return _State(q, b, None, P, _harmonic_rate(h), h)
+        return _State(q, b, None, P, _hm.harmonic_rate(h), h)
 
-    def _retune(self) -> None:
-        """New oscillator frequencies from the last ``harmonic_window_s`` of gyro samples
-        (:func:`spectral_lines`); each oscillator takes the nearer of the two new lines."""
+    def _retune(self):
+        """Identify the motion-dependent settings from the last ``harmonic_window_s`` of gyro
+        samples (at every ADCS update; only samples already received, so causal).
+
+        - too little data (the window not yet full): the walk fallback, said in
+          :attr:`identification`;
+        - ``identify_online``: ``q_α`` and the oscillators' spread from the window's motion
+          statistics (:func:`lct_ff.core.spectral.motion_statistics`);
+        - harmonic model: the consistency monitor first (the last ``consistency_window``
+          ADCS NIS summed beyond their χ² quantile while lines are on: the lines stop
+          explaining the data, every axis falls back to the walk for a window), then the
+          significant lines of the window (:func:`significant_lines`): two, one or none per
+          axis (none: the walk); each oscillator keeps the nearer new line.
+
+        Returns the mode change ``(T, add)`` of :func:`lct_ff.core.harmonic.mode_change` to
+        apply to the state at the update, or None.
+        """
         c = self.config
         gt = self._gt
-        if len(gt) < 16 or self._g_first is None or gt[-1] - self._g_first < c.harmonic_window_s:
-            return
-        dt = (gt[-1] - gt[0]) / (len(gt) - 1)
-        new = spectral_lines(np.array(self._gw), dt, c.harmonic_band_hz, c.harmonic_window_s)
-        old = self._freqs
-        swap = (np.abs(new[:, 0] - old[:, 1]) + np.abs(new[:, 1] - old[:, 0])
-                < np.abs(new[:, 0] - old[:, 0]) + np.abs(new[:, 1] - old[:, 1]))
-        self._freqs = np.where(swap[:, None], new[:, ::-1], new)
-        self._harm_dirty = True
         self.retunes += 1
+        span = (gt[-1] - self._g_first) if gt else 0.0
+        old = [list(m) for m in self._modes] if self._harm else None
+        if self._harm and (len(self._nis_win) == self._nis_win.maxlen
+                           and sum(self._nis_win) > self._nis_limit
+                           and any(_hm.LINE in m for m in self._modes)):
+            self.fallbacks += 1
+            self._cool_until = gt[-1] + c.harmonic_window_s
+            self._nis_win.clear()
+        if len(gt) < 64 or span < c.harmonic_window_s:
+            self.identification = (f'insufficient data ({span:.1f} of '
+                                   f'{c.harmonic_window_s:g} s): rate-state model')
+            new = [[_hm.WALK, _hm.OFF] for _ in range(3)] if self._harm else None
+        else:
+            from lct_ff.core.spectral import motion_statistics
+            dt = (gt[-1] - gt[0]) / (len(gt) - 1)
+            w = np.array(self._gw)
+            if c.identify_online:
+                st = motion_statistics(w, dt)
+                if st.accel_rms_rad_s2 > 0 and st.jerk_rms_rad_s3 > 0:
+                    self._qa = angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
+                    self._sigma_h = max(st.rate_rms_rad_s, 1e-3 * DEG)
+                    self._dt = None                  # Q again at the next step
+                    self._harm_dirty = True
+            if not self._harm:
+                self.identification = 'identified'
+                return None
+            ls = significant_lines(w, dt, c.harmonic_band_hz)
+            new = []
+            for a in range(3):
+                f = ls.frequencies_hz[a]
+                n = int(np.sum(np.isfinite(f)))
+                if n == 2:
+                    o = self._freqs[a]
+                    if (self._modes[a] == [_hm.LINE, _hm.LINE]
+                            and abs(f[0] - o[1]) + abs(f[1] - o[0])
+                            < abs(f[0] - o[0]) + abs(f[1] - o[1])):
+                        f = f[::-1]
+                    self._freqs[a] = f
+                    new.append([_hm.LINE, _hm.LINE])
+                elif n == 1:
+                    self._freqs[a] = (f[0], 0.0)
+                    new.append([_hm.LINE, _hm.OFF])
+                else:
+                    self._freqs[a] = (0.0, 0.0)
+                    new.append([_hm.WALK, _hm.OFF])
+            if gt[-1] < self._cool_until:
+                new = [[_hm.WALK, _hm.OFF] for _ in range(3)]
+                self._freqs[:] = 0.0
+                self.identification = ('inconsistent: the lines stopped explaining the data, '
+                                       'rate-state model')
+            elif ls.any:
+                self.identification = 'lines ' + '; '.join(
+                    ' '.join(f'{x:.3f}' for x in row if np.isfinite(x)) or '-'
+                    for row in ls.frequencies_hz) + ' Hz'
+            else:
+                self.identification = 'no significant line: rate-state model'
+            self._harm_dirty = True
+        if not self._harm or new == old:
+            return None
+        self._modes = new
+        self._harm_dirty = True
+        self._nis_win.clear()
+        return _hm.mode_change(old, new, self._sigma_h)
+
+    def _transform(self, st: _State, tr) -> _State:
+        """The state after the oscillator mode change ``tr = (T, add)``."""
+        T, add = tr
+        M = np.eye(18)
+        M[3:15, 3:15] = T
+        P = M @ st.P @ M.T
+        P[range(3, 15), range(3, 15)] += add
+        h = T @ st.h
+        return _State(st.q, st.b.copy(), None, 0.5 * (P + P.T), _hm.harmonic_rate(h), h)
+
+    @property
+    def modes(self) -> list | None:
+        """The harmonic model's oscillator modes (3 axes × 2 of line / walk / off)."""
+        return [list(m) for m in self._modes] if self._harm else None
+
+    @property
+    def angular_accel_psd_rad2_s3(self) -> float:
+        """The ``q_α`` in use (identified online when ``identify_online``)."""
+        return self._qa
 
     @property
     def frequencies_hz(self) -> np.ndarray | None:
-        """The harmonic model's oscillator frequencies (3 axes × 2, Hz); None otherwise."""
-        return self._freqs.copy() if self._harm else None
+        """The harmonic model's oscillator frequencies (3 axes × 2, Hz; NaN where an
+        oscillator is not on a line); None otherwise."""
+        if not self._harm:
+            return None
+        on = np.array([[m == _hm.LINE for m in row] for row in self._modes])
+        return np.where(on, self._freqs, np.nan)
 
     def _step(self, st: _State, w0, w1, dt: float, count: bool = True, rg=None) -> _State:
         """Propagate ``st`` over ``dt`` between samples ``w0`` and ``w1`` (new state).
@@ -808,7 +829,8 @@ class Mekf:
 
         ``count`` is False when a stored update is applied again after a replay.
         """
-        q_m, w = meas
+        q_m, w = meas[0], meas[1]
+        force = len(meas) > 2 and meas[2]
         c = st.w if self._rate else self._corrected(st, w)
         z = _rotvec(_qmul(q_m, (-st.q[0], -st.q[1], -st.q[2], st.q[3])))
         R = self._ra * np.eye(3)
@@ -816,45 +838,72 @@ class Mekf:
             wv = np.array(c)
             R += self._rj * np.outer(wv, wv)
         P = st.P
+        gate = self.config.innovation_gate
+        if force:
+            # updates rejected in a row: the attitude is lost, not the measurement wrong;
+            # widen the attitude covariance by the innovation so this one is taken
+            P = P.copy()
+            P[:3, :3] += np.outer(z, z) + R
+            self.recoveries += count
         S = P[:3, :3] + R
         try:
             s_inv = np.linalg.inv(S)
         except np.linalg.LinAlgError:
-            self.rejected_updates += count
+            self._rejected(count, gate)
             return st
         nis = float(z @ s_inv @ z)
         if count:
             self.last_nis = nis
-        if not nis <= self.config.innovation_gate:
-            self.rejected_updates += count
+        if not nis <= gate:
+            self._rejected(count, gate)
             return st
+        if count:
+            self._rejected_row = 0
+            if self._harm:
+                self._nis_win.append(nis)
         K = P[:, :3] @ s_inv
         dx = K @ z
         ikh = self._eye.copy()
         ikh[:, :3] -= K
         P = ikh @ P @ ikh.T + K @ R @ K.T                              # Joseph form
         P = 0.5 * (P + P.T)
+        # (the harmonic model's oscillators that are off hold exactly zero rows: checked on
+        # the states in use)
+        on = np.nonzero(np.diag(P) > 0.0)[0] if self._harm else slice(None)
+        Pa = P[np.ix_(on, on)] if self._harm else P
         try:
-            np.linalg.cholesky(P)
+            np.linalg.cholesky(Pa)
             self.covariance_ok = True
         except np.linalg.LinAlgError:
             self.not_positive_definite += count
             self.covariance_ok = False
-            vals, vecs = np.linalg.eigh(P)
-            P = (vecs * np.maximum(vals, 1e-12 * float(np.max(np.abs(vals))))) @ vecs.T
-            P = 0.5 * (P + P.T)
+            vals, vecs = np.linalg.eigh(Pa)
+            Pa = (vecs * np.maximum(vals, 1e-12 * float(np.max(np.abs(vals))))) @ vecs.T
+            Pa = 0.5 * (Pa + Pa.T)
+            if self._harm:
+                P = P.copy()
+                P[np.ix_(on, on)] = Pa
+            else:
+                P = Pa
         q = _unit4(_qmul(_exp_rotvec(dx[0], dx[1], dx[2]), st.q))      # reset
         b = st.b + dx[self._bs]
         if self._harm:
             self.updates += count
             h = st.h + dx[3:15]
-            return _State(q, b, None, P, _harmonic_rate(h), h)
+            return _State(q, b, None, P, _hm.harmonic_rate(h), h)
         if self._rate:
             self.updates += count
             return _State(q, b, None, P, (st.w[0] + dx[3], st.w[1] + dx[4], st.w[2] + dx[5]))
         s = None if st.s is None else st.s + dx[6:9]
         self.updates += count
         return _State(q, b, s, P)
+
+    def _rejected(self, count: bool, gate: float) -> None:
+        if count:
+            self.rejected_updates += 1
+            self._rejected_row += 1
+            if self._harm:
+                self._nis_win.append(gate)
 
     # ------------------------------------------------------------------ public per-sample API
     def propagate(self, t_s, omega_meas_rad_s) -> np.ndarray | None:
@@ -877,7 +926,7 @@ class Mekf:
             return self.attitude
         last = self._hist[-1] if self._hist else None
         node = _Node(t, w, rg=self._sample_variance(t))
-        if self._harm:
+        if self._ident:
             self._gt.append(t)
             self._gw.append(w)
             if self._g_first is None:
@@ -947,10 +996,11 @@ class Mekf:
             self.stale_updates += 1
             return False
         before = self.updates
+        force = self._rejected_row >= self.config.recover_after_rejections
         if hist[j].t == t_m and hist[j].meas is None:
             # a gyro sample at the validity instant: update its (propagated) state
             k = j
-            hist[k].meas = (q, hist[k].w)
+            hist[k].meas = (q, hist[k].w, force)
             hist[k].state = self._apply(hist[k].state, hist[k].meas)
         else:
             a = hist[j]
@@ -960,12 +1010,14 @@ class Mekf:
                 w_m = tuple(a.w[i] + f * (b.w[i] - a.w[i]) for i in range(3))
             else:
                 w_m = a.w
-            node = _Node(t_m, w_m, meas=(q, w_m))
+            node = _Node(t_m, w_m, meas=(q, w_m, force))
             node.state = self._apply(self._step(a.state, a.w, w_m, t_m - a.t), node.meas)
             hist.insert(j + 1, node)
             k = j + 1
-        if self._harm and self.updates > before:
-            self._retune()                    # the steps after the update use the new lines
+        if self._ident:
+            tr = self._retune()               # the steps after the update use the new model
+            if tr is not None:
+                hist[k].state = self._transform(hist[k].state, tr)
         self._replay(k)
         return self.updates > before
 
@@ -989,8 +1041,10 @@ class Mekf:
             hist.popleft()
         P0 = c.initial_covariance()
         b0 = np.array(c.initial_bias_rad_s, dtype=float)
-        if self._harm:                    # no phase from one sample: the amplitudes start at 0
-            st = _State(q, b0, None, P0, (0.0, 0.0, 0.0), np.zeros(12))
+        if self._harm:                    # the walk fallback: the measured rate on oscillator 0
+            h0 = np.zeros(12)
+            h0[[0, 4, 8]] = np.asarray(w_m) - b0
+            st = _State(q, b0, None, P0, _hm.harmonic_rate(h0), h0)
         else:
             st = _State(q, b0, np.zeros(3) if c.estimate_scale else None, P0,
                         (w_m[0] - b0[0], w_m[1] - b0[1], w_m[2] - b0[2]) if self._rate
@@ -1110,8 +1164,11 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
     counters = {name: getattr(f, name) for name in (
         'updates', 'rejected_updates', 'stale_updates', 'stale_samples', 'replayed_samples',
         'gaps', 'not_positive_definite')}
-    if config.harmonic:
+    counters['recoveries'] = f.recoveries
+    if f._ident:
         counters['retunes'] = f.retunes
+    if config.harmonic:
+        counters['fallbacks'] = f.fallbacks
     return MekfTrack(q=q_out, attitude_cov_rad2=cov, bias_rad_s=bias, bias_var_rad2_s2=bvar,
                      counters=counters)
 

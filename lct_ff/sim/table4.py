@@ -16,8 +16,13 @@ at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
    (:func:`mekf_config_for`); ``mekf_rate``, the same filter with angular-rate states (the
    gyro as a measurement, a random-walk rate whose ``q_α`` comes from the scenario's
    acceleration statistics, :func:`lct_ff.sim.scenario.acceleration_statistics`);
-   ``mekf_harmonic``, the rate states as two identified oscillators per axis inside the
-   motion's documented band (Case 2 only: :func:`mekf_harmonic_config_for`).
+   ``mekf_harmonic``, the rate states as up to two oscillators per axis on the lines the
+   filter finds itself in its sliding gyro window (none: the rate-state model), and ``auto``,
+   which follows whichever of ``linear``, ``quaternion_online_limited`` and
+   ``mekf_harmonic`` predicted the last ADCS attitudes best
+   (:func:`lct_ff.core.tuning.auto_choice`). Every estimator setting that depends on the
+   motion comes from the calibrated gyro record (:func:`estimator_configs`), never from the
+   motion generator.
 4. Errors at the 200 Hz terminal outputs: the Eq 9 Euler angles of the error rotation
    ``δq = q̂ ⊗ q_true⁻¹`` (Eq 20), absolute values of all three axes pooled; Table 4's
    ``μθ`` and ``σθ`` are their mean and standard deviation (deg).
@@ -50,7 +55,9 @@ from lct_ff.sim.cases import (
 DEG = np.pi / 180.0
 
 METHODS = ('linear', 'quaternion_static', 'quaternion_online', 'quaternion_online_limited',
-           'mekf', 'mekf_rate', 'mekf_harmonic')
+           'mekf', 'mekf_rate', 'mekf_harmonic', 'auto')
+#: what ``auto`` chooses between (its prior, before enough updates, is the last)
+AUTO_CANDIDATES = ('linear', 'quaternion_online_limited', 'mekf_harmonic')
 #: the MEKF methods, and the key of each one's consistency block in ``Table4Result.mekf``
 #: (``mekf``'s is the block itself)
 MEKF_KEYS = {'mekf': None, 'mekf_rate': 'rate', 'mekf_harmonic': 'harmonic'}
@@ -96,6 +103,10 @@ class Table4Config:
         Temperature of the static calibration run.
     mekf_bias_rw_deg_s_sqrt_s : float
         The MEKF's bias random walk (deg/s/√s).
+    motion_spec : dict or None
+        A ``motion:`` mapping (:mod:`lct_ff.sim.motions`); None: the case's own motion.
+    motion_seed : int or None
+        The motion draw (None: ``seed``, so a seed sweep redraws motion and noise).
     """
 
     case: str = 'case1'
@@ -108,6 +119,8 @@ class Table4Config:
     temperature: TemperatureProfile = field(default_factory=TemperatureProfile.warm_up)
     calibration_temperature_c: float = 25.0
     mekf_bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
+    motion_spec: dict | None = None
+    motion_seed: int | None = None
 
     def __post_init__(self):
         if self.case not in CASES:
@@ -118,11 +131,19 @@ class Table4Config:
         if not (np.isfinite(self.eval_from_s) and self.eval_from_s >= 1.0):
             raise LctFfError(f'eval_from_s must be >= 1 s, got {self.eval_from_s!r}')
 
+    @property
+    def motion_draw(self) -> int:
+        return self.seed if self.motion_seed is None else int(self.motion_seed)
+
     def motion(self):
-        """The scenario's motion (deterministic: the same manoeuvre for every seed)."""
+        """The scenario's motion: ``motion_spec`` drawn with :attr:`motion_draw`, else Case 1's
+        sinusoids or Case 2's bursts (drawn with :attr:`motion_draw`)."""
+        if self.motion_spec is not None:
+            from lct_ff.sim.motions import motion_from_spec
+            return motion_from_spec(self.motion_spec, self.duration_s, self.motion_draw)
         if self.case == 'case1':
             return SlowSinusoids()
-        return BurstManoeuvre(duration_s=self.duration_s)
+        return BurstManoeuvre(duration_s=self.duration_s, seed=self.motion_draw)
 
     def bias_config(self, mode: str) -> OnlineBiasConfig:
         return OnlineBiasConfig(mode=mode, window_updates=self.window_updates,
@@ -151,45 +172,28 @@ def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
                       initial_bias_sigma_rad_s=0.5 * DEG)
 
 
-def mekf_rate_config_for(bench: BenchConfig, motion, duration_s: float,
-                         bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
-                         ) -> MekfConfig:
-    """:func:`mekf_config_for` with the rate states; ``q_α`` from the RMS acceleration and
-    jerk of ``motion`` over the run (:func:`lct_ff.core.mekf.angular_accel_psd_for`)."""
-    from lct_ff.sim.scenario import acceleration_statistics
-    stats = acceleration_statistics(motion, 0.0, duration_s)
-    return replace(mekf_config_for(bench, bias_rw_deg_s_sqrt_s), rate_states=True,
-                   angular_accel_psd_rad2_s3=stats['angular_accel_psd_rad2_s3'],
-                   initial_rate_sigma_rad_s=max(stats['accel_rms_rad_s2'], 1e-4))
+def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
+                      bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S) -> dict:
+    """The MEKF family's settings from what a user has: the bench (gyro ARW, ADCS noise and
+    latency: data sheet, Allan deviation, the ADCS interface) and the calibrated gyro record
+    of the run (:func:`lct_ff.core.tuning.identify_estimator`: ``q_α`` and the oscillators'
+    initial spread, as ``lct-ff calibrate estimator`` finds them in a bag). The harmonic
+    model searches the motion-neutral :data:`lct_ff.core.tuning.SEARCH_BAND_HZ` and
+    identifies its lines online. No argument describes the motion.
 
-
-def motion_band_hz(motion) -> tuple:
-    """The frequency band (Hz) a motion documents: ``BurstManoeuvre.freq_hz`` (its sinusoids'
-    uniform ranges) or, for ``SlowSinusoids``, ``1 / period_s`` widened by 25 % each way."""
-    if getattr(motion, 'freq_hz', None) is not None:
-        f = np.asarray(motion.freq_hz, dtype=float)
-        return float(f.min()), float(f.max())
-    if getattr(motion, 'period_s', None) is not None:
-        f = 1.0 / np.asarray(motion.period_s, dtype=float)
-        return float(0.8 * f.min()), float(1.25 * f.max())
-    raise LctFfError(f'mekf_harmonic needs a motion with a documented frequency band '
-                     f'(freq_hz or period_s), got {type(motion).__name__}')
-
-
-def mekf_harmonic_config_for(bench: BenchConfig, motion, duration_s: float,
-                             bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S
-                             ) -> MekfConfig:
-    """:func:`mekf_config_for` with the harmonic rate model (``mekf_harmonic``).
-
-    The band is the motion's documented one (:func:`motion_band_hz`; Case 2: 0.25-0.7 Hz),
-    the oscillators' spread the motion's RMS rate over the run, window and coherence from the
-    band (:func:`lct_ff.core.mekf.harmonic_settings`: 16 s and 2.5 s for Case 2).
+    Returns ``{"mekf": MekfConfig, "mekf_rate": ..., "mekf_harmonic": ..., "identification":
+    EstimatorIdentification}``.
     """
-    from lct_ff.core.mekf import harmonic_settings
-    from lct_ff.sim.scenario import rate_rms_rad_s
-    return replace(mekf_config_for(bench, bias_rw_deg_s_sqrt_s),
-                   **harmonic_settings(motion_band_hz(motion),
-                                       rate_rms_rad_s(motion, 0.0, duration_s)))
+    from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
+    ident = identify_estimator(t_gyro_s, omega_cal_rad_s)
+    base = mekf_config_for(bench, bias_rw_deg_s_sqrt_s)
+    fields = ident.config_fields()
+    rate = replace(base, rate_states=True, identify_online=False,
+                   angular_accel_psd_rad2_s3=fields['angular_accel_psd_rad2_s3'],
+                   initial_rate_sigma_rad_s=fields['initial_rate_sigma_rad_s'])
+    harm = replace(rate, identify_online=True,
+                   **harmonic_settings(SEARCH_BAND_HZ, fields['harmonic_rate_sigma_rad_s']))
+    return {'mekf': base, 'mekf_rate': rate, 'mekf_harmonic': harm, 'identification': ident}
 
 
 def body_error_rad(q_est, q_true) -> np.ndarray:
@@ -324,20 +328,18 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
     if bad or not methods:
         raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
     consistency = {}
+    need = set(methods) | (set(AUTO_CANDIDATES) if 'auto' in methods else set())
+    cfgs = estimator_configs(bench, t_g, w_cal, config.mekf_bias_rw_deg_s_sqrt_s) \
+        if need & set(MEKF_KEYS) else {}
+    nees_frac = {}
     for name in MEKF_KEYS:
-        if name not in methods:
+        if name not in need:
             continue
-        if name == 'mekf':
-            cfg = mekf_config_for(bench, config.mekf_bias_rw_deg_s_sqrt_s)
-        elif name == 'mekf_rate':
-            cfg = mekf_rate_config_for(bench, config.motion(), config.duration_s,
-                                       config.mekf_bias_rw_deg_s_sqrt_s)
-        else:
-            cfg = mekf_harmonic_config_for(bench, config.motion(), config.duration_s,
-                                           config.mekf_bias_rw_deg_s_sqrt_s)
+        cfg = cfgs[name]
         track = mekf_batch(t_g, w_cal, rec.t_adcs_s, rec.q_adcs, cfg)
         est[name] = track.q
         c = nees_summary(body_error_rad(track.q[ev], q_true[ev]), track.attitude_cov_rad2[ev])
+        nees_frac[name] = c['in_band']
         c['counters'] = track.counters
         # the MEKF's bias is measured minus true: the bias to add is its negative
         c['bias_error_rms_deg_s'] = (np.sqrt(np.mean(
@@ -348,16 +350,68 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
             c['angular_accel_psd_rad2_s3'] = cfg.angular_accel_psd_rad2_s3
             consistency['rate'] = c
         else:
-            c['band_hz'] = list(cfg.harmonic_band_hz)
+            c['search_band_hz'] = list(cfg.harmonic_band_hz)
             c['window_s'] = cfg.harmonic_window_s
             c['coherence_s'] = cfg.harmonic_coherence_s
-            c['rate_sigma_deg_s'] = cfg.harmonic_rate_sigma_rad_s / DEG
+            c['initial_rate_sigma_deg_s'] = cfg.harmonic_rate_sigma_rad_s / DEG
             consistency['harmonic'] = c
+    if cfgs:
+        ident = cfgs['identification']
+        consistency['identification'] = {
+            'angular_accel_psd_rad2_s3': ident.angular_accel_psd_rad2_s3,
+            'accel_rms_deg_s2': ident.accel_rms_rad_s2 / DEG,
+            'rate_rms_deg_s': ident.rate_rms_rad_s / DEG,
+            'lines_hz': ident.lines_hz, 'paper_rule': ident.choice}
+    if 'auto' in methods:
+        est['auto'], consistency['auto'] = auto_estimate(
+            t_g, rec.t_adcs_s, rec.q_adcs, {m: est[m] for m in AUTO_CANDIDATES},
+            cfgs['mekf'].adcs_latency_s)
     errors = {m: euler_error_deg(est[m][ev], q_true[ev]) for m in methods}
-    return Table4Result(config=config, methods={m: error_stats(errors[m]) for m in methods},
+    stats = {m: error_stats(errors[m]) for m in methods}
+    for m in methods:
+        stats[m]['max_deg'] = float(np.max(errors[m]))
+        if m in nees_frac:
+            stats[m]['nees_in_bounds_fraction'] = nees_frac[m]
+    return Table4Result(config=config, methods=stats,
                         calibration=calib, accepted=accepted, rejected=rejected,
                         bias_true_rad_s=bias_true, bias_track=tracks, t_eval_s=t_g[ev],
                         errors_deg=errors, mekf=consistency)
+
+
+def auto_estimate(t_gyro_s, t_adcs_s, q_adcs, candidates: dict, latency_s: float):
+    """The ``auto`` estimate: after each ADCS update, the candidate whose predictions of the
+    last updates were best (:func:`lct_ff.core.tuning.auto_choice`).
+
+    A candidate's prediction of update ``k`` is its published estimate at the gyro sample
+    just before the update's validity time ``stamp − latency_s`` (all of them made before the
+    update was received); the choice after update ``k`` holds from its stamp to the next.
+    Returns the estimate (M, 4) and ``{"choice_fraction": {name: fraction of samples}}``.
+    """
+    from lct_ff.core.tuning import auto_choice
+    t = np.asarray(t_gyro_s, dtype=float)
+    ta = np.asarray(t_adcs_s, dtype=float)
+    names = list(candidates)
+    i_pred = np.searchsorted(t, ta - latency_s, side='left') - 1
+    ok = i_pred >= 0
+    innov = {}
+    for n in names:
+        e = np.full(ta.size, np.nan)
+        q = candidates[n][np.maximum(i_pred, 0)]
+        good = ok & np.all(np.isfinite(q), axis=1)
+        if np.any(good):
+            e[good] = np.sum(quat_to_rotvec(error_quaternion(q[good], q_adcs[good])) ** 2,
+                             axis=1)
+        innov[n] = e
+    choice = auto_choice(innov, prior=names[-1])
+    # the choice after update k applies from its stamp on (samples stamped >= t_k)
+    k_of = np.searchsorted(ta, t, side='right') - 1
+    pick = np.where(k_of >= 0, choice[np.maximum(k_of, 0)], len(names) - 1)
+    out = np.empty((t.size, 4))
+    for j, n in enumerate(names):
+        m = pick == j
+        out[m] = candidates[n][m]
+    return out, {'choice_fraction': {n: float(np.mean(pick == j)) for j, n in enumerate(names)},
+                 'switches': int(np.count_nonzero(np.diff(choice)))}
 
 
 def with_overrides(config: Table4Config, **kw) -> Table4Config:
@@ -371,7 +425,7 @@ def with_overrides(config: Table4Config, **kw) -> Table4Config:
 #: keys a ``--scenario-file`` may set for case1/case2
 SCENARIO_KEYS = ('duration_s', 'eval_from_s', 'window_updates', 'rate_change_threshold_deg_s',
                  'adcs_latency_s', 'adcs_jitter_s', 'adcs_noise_deg', 'seed',
-                 'mekf_bias_rw_deg_s_sqrt_s')
+                 'mekf_bias_rw_deg_s_sqrt_s', 'motion', 'motion_seed')
 
 
 def config_from_mapping(case: str, values: dict) -> Table4Config:
@@ -386,13 +440,23 @@ def config_from_mapping(case: str, values: dict) -> Table4Config:
             kw['rate_change_threshold_rad_s'] = float(v) * DEG
         elif k.startswith('adcs_'):
             bench_kw[k] = float(v)
-        elif k in ('window_updates', 'seed'):
+        elif k == 'motion':
+            if not isinstance(v, dict):
+                raise LctFfError(f'scenario motion must be a mapping, got {v!r}')
+            kw['motion_spec'] = dict(v)
+            if 'seed' in v and 'motion_seed' not in values:
+                kw['motion_seed'] = int(v['seed'])
+        elif k in ('window_updates', 'seed', 'motion_seed'):
+            if v is None:
+                continue
             kw[k] = int(v)
         else:
             kw[k] = float(v)
     if bench_kw:
         kw['bench'] = replace(BenchConfig(), **bench_kw)
-    return Table4Config(case=case, **kw)
+    cfg = Table4Config(case=case, **kw)
+    cfg.motion()                         # a bad motion mapping fails here, naming the value
+    return cfg
 
 
 def plot_table4(result: Table4Result, path) -> None:

@@ -1,0 +1,228 @@
+"""Rules that turn what a user has (gyro data sheet or Allan deviation, a recorded gyro stream)
+into the estimators' motion-dependent settings, and the ``auto`` choice between estimators.
+
+Why a module of its own: these are the *identification rules* (which numbers the filter gets,
+and from which data), separate from the filter (:mod:`lct_ff.core.mekf`), the oscillator
+model (:mod:`lct_ff.core.harmonic`) and the spectral tools (:mod:`lct_ff.core.spectral`).
+Every function here takes measured data or a property of the gyro, never a description of
+the motion: the simulation builds its estimators through these functions from the simulated
+calibrated gyro stream, as a user builds them from a bag (``lct-ff calibrate estimator``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from lct_ff.core.validation import finite_float
+from lct_ff.errors import LctFfError
+
+__all__ = ['AUTO_CHOICES', 'DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'DEFAULT_RATE_SIGMA_RAD_S',
+           'IDENTIFICATION_WINDOW_S', 'LINEAR_ACCEL_LIMIT_RAD_S2', 'SEARCH_BAND_HZ',
+           'EstimatorIdentification', 'angular_accel_psd_for', 'auto_choice',
+           'bias_walk_from_instability', 'harmonic_settings', 'identify_estimator',
+           'paper_rule']
+
+DEG = math.pi / 180.0
+
+#: ``q_α`` (rad²/s³) before anything is identified: the rate of a slowly manoeuvring terminal
+#: changes by ~0.01 deg/s over a second (a neutral start, replaced from the data)
+DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = (0.01 * DEG) ** 2
+#: the harmonic model's oscillator spread before anything is identified (rad/s)
+DEFAULT_RATE_SIGMA_RAD_S = 0.05 * DEG
+#: the gyro record (s) the harmonic model searches for lines (online, sliding)
+IDENTIFICATION_WINDOW_S = 32.0
+#: the band searched for lines (Hz): from a few periods per window to well below the rates at
+#: which a 1 Hz ADCS fix is many periods old; the low edge is raised to what the window
+#: resolves (:func:`lct_ff.core.spectral.significant_lines`)
+SEARCH_BAND_HZ = (0.05, 5.0)
+#: the paper's rule (Section IV.C): linear extrapolation beats gyro propagation below about
+#: 0.04 deg/s² of angular acceleration
+LINEAR_ACCEL_LIMIT_RAD_S2 = 0.04 * DEG
+#: the estimators ``auto`` chooses between
+AUTO_CHOICES = ('linear', 'quaternion', 'mekf')
+
+
+def harmonic_settings(band_hz, rate_rms_rad_s: float) -> dict:
+    """:class:`~lct_ff.core.mekf.MekfConfig` fields of the harmonic rate model searching
+    ``band_hz`` (Hz) with an initial oscillator spread ``rate_rms_rad_s``; the window is
+    :data:`IDENTIFICATION_WINDOW_S`. Use as ``dataclasses.replace(config, **...)``."""
+    lo, hi = (finite_float('band_hz', f, positive=True) for f in band_hz)
+    return {'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': (lo, hi),
+            'harmonic_window_s': IDENTIFICATION_WINDOW_S,
+            'harmonic_rate_sigma_rad_s': finite_float('rate_rms_rad_s', rate_rms_rad_s,
+                                                      positive=True)}
+
+
+def angular_accel_psd_for(accel_rms_rad_s2: float, jerk_rms_rad_s3: float) -> float:
+    """``q_α`` (rad²/s³) of the rate model for a motion of known acceleration statistics.
+
+    A random-walk rate ``ω̇ = η_α`` stands for an angular acceleration ``α(t)`` of variance
+    ``σ_α²`` and correlation time ``τ_c``: over intervals longer than ``τ_c`` the rate change
+    of both has the variance ``2 σ_α² τ_c Δt`` (the zero-frequency PSD of an exponentially
+    correlated ``α``), so ``q_α = 2 σ_α² τ_c``. For a motion whose acceleration is dominated by
+    one frequency ``f``, ``σ_jerk = 2π f σ_α``, and ``τ_c = σ_α / σ_jerk = 1 / (2π f)``:
+
+        ``q_α = 2 σ_α³ / σ_jerk``
+
+    Parameters
+    ----------
+    accel_rms_rad_s2 : float
+        RMS angular acceleration per axis (rad/s²).
+    jerk_rms_rad_s3 : float
+        RMS angular jerk per axis (rad/s³), > 0.
+    """
+    a = finite_float('accel_rms_rad_s2', accel_rms_rad_s2)
+    j = finite_float('jerk_rms_rad_s3', jerk_rms_rad_s3, positive=True)
+    if a <= 0:
+        raise LctFfError(f'accel_rms_rad_s2 must be > 0, got {a!r}')
+    return 2.0 * a ** 3 / j
+
+
+def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
+    """Rate random walk ``σ_u`` (rad/s/√s) whose Allan line meets a bias-instability floor.
+
+    The Allan deviation of a rate random walk is ``σ_u √(τ/3)``; this returns the ``σ_u`` that
+    reaches ``bias_instability_rad_s`` at ``tau_s`` (the correlation time over which the bias
+    is to be tracked), the usual way to turn a flicker floor into a Kalman-filter walk.
+    """
+    b = finite_float('bias_instability_rad_s', bias_instability_rad_s)
+    t = finite_float('tau_s', tau_s, positive=True)
+    if b < 0:
+        raise LctFfError(f'bias_instability_rad_s must be >= 0, got {b!r}')
+    return b * math.sqrt(3.0 / t)
+
+
+@dataclass(frozen=True)
+class EstimatorIdentification:
+    """What :func:`identify_estimator` found in a gyro record.
+
+    Attributes
+    ----------
+    angular_accel_psd_rad2_s3 : float
+        ``q_α`` of the rate model (:func:`angular_accel_psd_for` of the measured RMS
+        acceleration and jerk), or :data:`DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3` when the record
+        shows no motion above the noise.
+    rate_sigma_rad_s : float
+        RMS rate of the motion per axis (the harmonic model's initial spread).
+    accel_rms_rad_s2, jerk_rms_rad_s3, rate_rms_rad_s : float
+        The measured statistics (noise removed).
+    lines_hz : list
+        Per axis, the significant lines of the last :data:`IDENTIFICATION_WINDOW_S` of the
+        record (informational: the filter identifies its lines online).
+    choice : str
+        The paper's rule on the measured acceleration (:func:`paper_rule`).
+    duration_s : float
+    """
+
+    angular_accel_psd_rad2_s3: float
+    rate_sigma_rad_s: float
+    accel_rms_rad_s2: float
+    jerk_rms_rad_s3: float
+    rate_rms_rad_s: float
+    lines_hz: list
+    choice: str
+    duration_s: float
+
+    def config_fields(self) -> dict:
+        """The :class:`~lct_ff.core.mekf.MekfConfig` fields it sets."""
+        return {'angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
+                'initial_rate_sigma_rad_s': max(self.accel_rms_rad_s2, 1e-4),
+                'harmonic_rate_sigma_rad_s': self.rate_sigma_rad_s}
+
+    def parameters(self) -> dict:
+        """The ``attitude_propagator`` parameters it sets (``lct-ff calibrate estimator``)."""
+        return {'mekf_angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
+                'mekf_harmonic_rate_sigma_rad_s': self.rate_sigma_rad_s}
+
+
+def paper_rule(accel_rms_rad_s2: float) -> str:
+    """``linear`` below :data:`LINEAR_ACCEL_LIMIT_RAD_S2` of RMS angular acceleration, else
+    ``mekf`` (the gyro-driven family)."""
+    return 'linear' if accel_rms_rad_s2 < LINEAR_ACCEL_LIMIT_RAD_S2 else 'mekf'
+
+
+def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFICATION_WINDOW_S
+                       ) -> EstimatorIdentification:
+    """Identify the motion-dependent estimator settings from a calibrated gyro record.
+
+    ``t_s`` (M,) stamps (s, nearly uniform), ``omega_rad_s`` (M, 3) statically calibrated
+    rates (rad/s). A record shorter than ``min_duration_s`` raises :class:`LctFfError` (too
+    little data to say anything about the motion).
+    """
+    from lct_ff.core.spectral import motion_statistics, significant_lines
+    t = np.asarray(t_s, dtype=float)
+    w = np.asarray(omega_rad_s, dtype=float)
+    if t.ndim != 1 or w.shape != (t.size, 3) or t.size < 64:
+        raise LctFfError(f'need t_s (M >= 64,) and omega_rad_s (M, 3), got {t.shape} and '
+                         f'{w.shape}')
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(w))):
+        raise LctFfError('the gyro record holds non-finite values')
+    span = float(t[-1] - t[0])
+    if span < min_duration_s:
+        raise LctFfError(f'the gyro record spans {span:.1f} s; identification needs at least '
+                         f'{min_duration_s:g} s')
+    dt = span / (t.size - 1)
+    st = motion_statistics(w, dt)
+    if st.accel_rms_rad_s2 > 0 and st.jerk_rms_rad_s3 > 0:
+        qa = angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
+    else:
+        qa = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
+    n = int(round(IDENTIFICATION_WINDOW_S / dt))
+    ls = significant_lines(w[-n:], dt, SEARCH_BAND_HZ)
+    lines = [[float(f) for f in row if np.isfinite(f)] for row in ls.frequencies_hz]
+    return EstimatorIdentification(
+        angular_accel_psd_rad2_s3=float(qa),
+        rate_sigma_rad_s=float(max(st.rate_rms_rad_s, 1e-3 * DEG)),
+        accel_rms_rad_s2=st.accel_rms_rad_s2, jerk_rms_rad_s3=st.jerk_rms_rad_s3,
+        rate_rms_rad_s=st.rate_rms_rad_s, lines_hz=lines, choice=paper_rule(st.accel_rms_rad_s2),
+        duration_s=span)
+
+
+def auto_choice(innovation_sq: dict, window: int = 10, prior: str = 'mekf') -> np.ndarray:
+    """The ``auto`` estimator's choice after each ADCS update (batch form of
+    :class:`AutoSelector`).
+
+    ``innovation_sq`` maps each candidate to its squared attitude innovation (rad²) at every
+    ADCS update ``k`` (its prediction just before the update against the ADCS attitude, NaN
+    where it had none). After update ``k`` the choice is the candidate of the smallest mean
+    over the last ``window`` finite values (ties: the order of the mapping); ``prior`` until
+    every candidate has ``window // 2`` values. Returns the index into the mapping per update.
+    """
+    names = list(innovation_sq)
+    x = np.array([np.asarray(innovation_sq[n], dtype=float) for n in names])
+    sel = AutoSelector(names, window=window, prior=prior)
+    out = np.empty(x.shape[1], dtype=int)
+    for k in range(x.shape[1]):
+        out[k] = names.index(sel.add(x[:, k]))
+    return out
+
+
+class AutoSelector:
+    """Per-update form of :func:`auto_choice`: :meth:`add` the candidates' squared
+    innovations of one ADCS update, get the candidate to use until the next one."""
+
+    def __init__(self, names, window: int = 10, prior: str = 'mekf'):
+        from collections import deque
+        self.names = list(names)
+        if prior not in self.names:
+            raise LctFfError(f'prior {prior!r} is not one of the candidates {self.names}')
+        if int(window) < 2:
+            raise LctFfError(f'window must be >= 2 updates, got {window!r}')
+        self.window = int(window)
+        self._hist = [deque(maxlen=self.window) for _ in self.names]
+        self.choice = prior
+        self.switches = 0
+
+    def add(self, innovation_sq) -> str:
+        for h, v in zip(self._hist, innovation_sq):
+            if np.isfinite(v):
+                h.append(float(v))
+        if all(len(h) >= self.window // 2 for h in self._hist):
+            means = [sum(h) / len(h) for h in self._hist]
+            new = self.names[int(np.argmin(means))]
+            if new != self.choice:
+                self.switches += 1
+            self.choice = new
+        return self.choice
