@@ -150,3 +150,37 @@ def axis_signs_from_calibration(path) -> tuple[tuple[float, float, float] | None
     if axis is None:
         return None, None
     return tuple(float(v) for v in np.diag(s)), axis
+
+
+def identify_estimator_from_bag(path, gyro_topic: str = '/gyro/rate'):
+    """:func:`lct_ff.core.tuning.identify_estimator` of the calibrated gyro stream of a bag
+    (``gyro_topic``, the propagator's input: Vector3Stamped, rad/s, header stamps)."""
+    from lct_ff.bag.extract import load_streams
+    from lct_ff.core.tuning import identify_estimator
+    streams = load_streams(path, [gyro_topic])
+    gyro = streams.get(gyro_topic)
+    n = len(gyro) if gyro else 0
+    if n < 64:
+        raise LctFfError(f'{path}: need the calibrated gyro stream {gyro_topic} (got {n} '
+                         f'messages)')
+    order = np.argsort(gyro.stamp_ns, kind='stable')
+    t = (gyro.stamp_ns[order] - gyro.stamp_ns[order][0]) * 1e-9
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    return identify_estimator(t[keep], gyro.values[order][keep])
+
+
+def write_estimator_yaml(ident, output, source) -> None:
+    """The ``attitude_propagator`` parameter file of an identification (the node loads it
+    with ``--params-file``); the identified statistics as comments."""
+    import yaml
+    deg = 180.0 / np.pi
+    head = (f'# lct-ff calibrate estimator {source}: identified from {ident.duration_s:.1f} s '
+            f'of the calibrated gyro stream\n'
+            f'# motion: rate RMS {ident.rate_rms_rad_s * deg:.4g} deg/s, acceleration RMS '
+            f'{ident.accel_rms_rad_s2 * deg:.4g} deg/s^2, jerk RMS '
+            f'{ident.jerk_rms_rad_s3 * deg:.4g} deg/s^3\n'
+            f'# lines in the last window (Hz, per axis): {ident.lines_hz}\n'
+            f'# the paper\'s rule on that acceleration: {ident.choice}\n')
+    body = {'attitude_propagator': {'ros__parameters': {
+        k: float(v) for k, v in ident.parameters().items()}}}
+    Path(output).write_text(head + yaml.safe_dump(body, sort_keys=False))

@@ -10,6 +10,10 @@
   ``t,fsm_x,fsm_y,gyro_x,gyro_y,gyro_z`` (s, rad/s); prints ``R_est``, the completed rotation and
   the angles ``R = Rx(α) Ry(β) Rz(γ)``.
 
+- ``lct-ff calibrate estimator BAG [-o estimator.yaml]``: the motion-dependent MEKF settings
+  identified from the bag's calibrated ``/gyro/rate`` (``lct_ff.core.tuning``), as the
+  ``attitude_propagator`` parameter file.
+
 Lines starting with ``#`` in a CSV are ignored; columns may come in any order.
 """
 from __future__ import annotations
@@ -62,6 +66,24 @@ def _cmd_mounting(args) -> int:
         print(f'wrote {args.json}')
     return 0
 
+def _cmd_estimator(args) -> int:
+    from lct_ff.bag.calibrate import identify_estimator_from_bag, write_estimator_yaml
+    ident = identify_estimator_from_bag(args.bag, args.gyro_topic)
+    deg = 180.0 / 3.141592653589793
+    print(f'{args.bag}: {ident.duration_s:.1f} s of {args.gyro_topic}')
+    print(f'  rate RMS {ident.rate_rms_rad_s * deg:.4g} deg/s, acceleration RMS '
+          f'{ident.accel_rms_rad_s2 * deg:.4g} deg/s^2, jerk RMS '
+          f'{ident.jerk_rms_rad_s3 * deg:.4g} deg/s^3')
+    print(f'  mekf_angular_accel_psd_rad2_s3 {ident.angular_accel_psd_rad2_s3:.4g}, '
+          f'mekf_harmonic_rate_sigma_rad_s {ident.rate_sigma_rad_s:.4g}')
+    print(f'  significant lines (Hz, last window, per axis): {ident.lines_hz}')
+    print(f"  the paper's rule: {ident.choice}")
+    if args.output:
+        write_estimator_yaml(ident, args.output, args.bag)
+        print(f'wrote {args.output}')
+    return 0
+
+
 def register(subparsers) -> None:
     """Add ``calibrate static`` and ``calibrate mounting`` to the ``lct-ff`` parser."""
     from lct_ff.bag.calibrate import MOUNTING_COLUMNS, STATIC_COLUMNS
@@ -89,3 +111,12 @@ def register(subparsers) -> None:
     m.add_argument('--calibration', help='static calibration YAML: take the axis signs from '
                                          'its reflection (det C < 0), if any')
     m.set_defaults(func=_cmd_mounting)
+    e = sub.add_parser('estimator', help='identify the MEKF family\'s motion settings from '
+                       'a bag', description='Identify the motion-dependent estimator '
+                       'settings (q_alpha, the oscillator spread; the lines for information) '
+                       'from the calibrated gyro stream of a bag, and write the '
+                       'attitude_propagator parameter YAML.')
+    e.add_argument('bag', help='MCAP bag (file or rosbag2 directory)')
+    e.add_argument('--output', '-o', help='write the attitude_propagator parameter YAML here')
+    e.add_argument('--gyro-topic', default='/gyro/rate', help='calibrated gyro topic')
+    e.set_defaults(func=_cmd_estimator)

@@ -95,6 +95,11 @@ def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
         values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
         if args.seed is not None:
             values = {**values, 'seed': args.seed}
+        if getattr(args, 'motion_seed', None) is not None:
+            values = {**values, 'motion_seed': args.motion_seed}
+        elif args.seed is not None:
+            # --seed redraws the motion too, unless --motion-seed says otherwise
+            values = {**values, 'motion_seed': args.seed}
         res = run_table4(config_from_mapping(case, values))
         return {'table': res.format_table(), 'json': res.to_json_dict(),
                 'plot': lambda path: plot_table4(res, path)}
@@ -213,7 +218,12 @@ def register(subparsers) -> None:
     p.add_argument('--scenario-file', metavar='FILE.yaml',
                    help='YAML with a "scenario:" mapping overriding the scenario values '
                         '(see config/scenarios/paper.yaml, installed under share/lct_ff)')
-    p.add_argument('--seed', type=int, help='noise seed (overrides the scenario file)')
+    p.add_argument('--seed', type=int, help='noise seed (overrides the scenario file); for '
+                   'case1/case2 also the motion draw unless --motion-seed is given')
+    p.add_argument('--motion-seed', type=int, default=None,
+                   help='case1/case2: the motion draw (default: --seed, else the scenario '
+                        "file's motion.seed, else its seed); see docs/estimation.md, "
+                        '"Motions as data"')
     p.add_argument('--full-reading', choices=('auto', '800', '1000', 'both'), default='auto',
                    help="reading of Table 2's 'Full' column: 800 = [0, 800) s of the 800 s "
                         'run; 1000 = [0, 1000) s of a 1000 s run; both = 800 plus '

@@ -83,7 +83,7 @@ def mode_change(old_modes, new_modes, rate_sigma_rad_s: float):
     """The error-state map when an axis's oscillators change mode (or number of lines).
 
     Returns ``(T, add)``: the new oscillator states are ``T h`` (12×12), and ``add`` (12,) is
-    the variance given to the components started from nothing (``σ_h²/2`` for a line's).
+    the variance given to the components of a line that starts (``σ_h²/2`` each).
     An axis that changes keeps its rate on its first oscillator's first component, so the
     attitude prediction does not jump; everything else of that axis restarts at zero. Axes
     that do not change map to themselves.
@@ -99,9 +99,9 @@ def mode_change(old_modes, new_modes, rate_sigma_rad_s: float):
         for j in range(2):
             i = b + 2 * j
             if new_modes[a][j] == LINE:
-                add[i + 1] = 0.5 * rate_sigma_rad_s ** 2
-                if j == 1:
-                    add[i] = 0.5 * rate_sigma_rad_s ** 2
+                # a line's amplitude and phase are unknown when it starts (the rate kept on
+                # the first component is a starting value, not a measured phase)
+                add[i] = add[i + 1] = 0.5 * rate_sigma_rad_s ** 2
         if new_modes[a][0] == OFF:                       # (not used: the first is never off)
             T[b, b] = T[b, b + 2] = 0.0
     return T, add

@@ -608,6 +608,10 @@ class Mekf:
             self._modes, dt, c.harmonic_coherence_s, self._sigma_h, self._qa)
         for i in range(15, 18):
             Q[i, i] = self._qu * dt
+        for a in range(3):
+            if self._modes[a][0] == _hm.WALK:      # the rate model's attitude terms
+                Q[a, a] = self._qa * dt ** 3 / 3.0
+                Q[a, 3 + 4 * a] = Q[3 + 4 * a, a] = 0.5 * self._qa * dt * dt
         self._F, self._Fh, self._Q, self._dt = F, Fh, Q, dt
         self._harm_dirty = False
 

@@ -20,7 +20,7 @@ from lct_ff.errors import LctFfError
 
 __all__ = ['AUTO_CHOICES', 'DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'DEFAULT_RATE_SIGMA_RAD_S',
            'IDENTIFICATION_WINDOW_S', 'LINEAR_ACCEL_LIMIT_RAD_S2', 'SEARCH_BAND_HZ',
-           'EstimatorIdentification', 'angular_accel_psd_for', 'auto_choice',
+           'AutoSelector', 'EstimatorIdentification', 'angular_accel_psd_for', 'auto_choice',
            'bias_walk_from_instability', 'harmonic_settings', 'identify_estimator',
            'paper_rule']
 
@@ -33,10 +33,12 @@ DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = (0.01 * DEG) ** 2
 DEFAULT_RATE_SIGMA_RAD_S = 0.05 * DEG
 #: the gyro record (s) the harmonic model searches for lines (online, sliding)
 IDENTIFICATION_WINDOW_S = 32.0
-#: the band searched for lines (Hz): from a few periods per window to well below the rates at
-#: which a 1 Hz ADCS fix is many periods old; the low edge is raised to what the window
-#: resolves (:func:`lct_ff.core.spectral.significant_lines`)
-SEARCH_BAND_HZ = (0.05, 5.0)
+#: the band searched for lines (Hz): up to the ADCS rate (a line faster than the 1 Hz fixes
+#: turns several times between two of them, and the random-walk rate with its identified
+#: ``q_α`` follows it from the gyro better than an oscillator whose phase must be carried
+#: over a whole interval); the low edge is raised to what the window resolves
+#: (:func:`lct_ff.core.spectral.significant_lines`)
+SEARCH_BAND_HZ = (0.05, 1.0)
 #: the paper's rule (Section IV.C): linear extrapolation beats gyro propagation below about
 #: 0.04 deg/s² of angular acceleration
 LINEAR_ACCEL_LIMIT_RAD_S2 = 0.04 * DEG

@@ -191,7 +191,9 @@ def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
     rate = replace(base, rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=fields['angular_accel_psd_rad2_s3'],
                    initial_rate_sigma_rad_s=fields['initial_rate_sigma_rad_s'])
-    harm = replace(rate, identify_online=True,
+    # the lines online (its own sliding window); q_α and the spread from the record, like
+    # mekf_rate's, so that without a line it is mekf_rate
+    harm = replace(rate, identify_online=False,
                    **harmonic_settings(SEARCH_BAND_HZ, fields['harmonic_rate_sigma_rad_s']))
     return {'mekf': base, 'mekf_rate': rate, 'mekf_harmonic': harm, 'identification': ident}
 
