@@ -1,6 +1,6 @@
 # The simulated bench with the harmonic-rate MEKF (`lct-ff bench --config config/bench_mekf_harmonic.yaml`;
 # docs/estimation.md, "The harmonic rate model"): the Table 4
-# case 2 manoeuvre, the calibrator in static mode (the MEKF estimates the bias itself), and the
+# case 2 manoeuvre (the filter is told nothing about it), the calibrator in static mode (the MEKF estimates the bias itself), and the
 # propagator's MEKF publishing /lct/attitude_covariance. The ADCS source publishes each attitude
 # 0.2 s after its sample time, stamped at the sample time: the MEKF applies it at its stamp and
 # propagates the gyro samples that came in meanwhile again (mekf_adcs_latency_s stays 0 because
@@ -24,10 +24,10 @@ gyro_calibrator:
 attitude_propagator:
   ros__parameters:
     method: mekf_harmonic
-    mekf_harmonic_band_hz: [0.25, 0.7]       # the case 2 bursts (BurstManoeuvre.freq_hz)
-    mekf_harmonic_window_s: 16.0              # 4 periods of the band's low edge
-    mekf_harmonic_coherence_s: 2.5            # 0.625 periods
-    mekf_harmonic_rate_sigma_rad_s: 0.000807  # the bursts' RMS rate (0.046 deg/s)
+    # nothing about the motion: the filter runs the rate-state model until its 32 s gyro
+    # window is full, then searches it for significant lines at every ADCS update (the
+    # motion-neutral defaults); lct-ff calibrate estimator BAG -o estimator.yaml gives q_alpha
+    # and the oscillator spread of a recording, loaded with a second --params-file
     mekf_adcs_latency_s: 0.0
     covariance_every_n: 1
 bench:

@@ -199,10 +199,10 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
 
 def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
     """method: mekf_harmonic in a node process: /lct/attitude equals the core filter fed with
-    the same stamps, through the frequency retunes (a 2-5 Hz band and a 1 s window, so that
-    a short synthetic record retunes at every update after the first second)."""
+    the same stamps, through the identification (a 2-5 Hz band and a 4 s window, so that the
+    short synthetic record fills it by the last update, which finds the three lines)."""
     latency = 0.1
-    harm = {'mekf_harmonic_band_hz': [2.0, 5.0], 'mekf_harmonic_window_s': 1.0,
+    harm = {'mekf_harmonic_band_hz': [2.0, 5.0], 'mekf_harmonic_window_s': 4.0,
             'mekf_harmonic_coherence_s': 2.0, 'mekf_harmonic_rate_sigma_rad_s': 0.01}
     params = write_params(tmp_path, {'/harmonic/attitude_propagator': {
         'method': 'mekf_harmonic', 'mekf_adcs_latency_s': latency, 'covariance_every_n': 0,
@@ -235,7 +235,9 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
                                       'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **harm})
         ref = Mekf(cfg)
         expected = _feed_paced(ros, name, pub_adcs, pub_gyro, ref, adcs, w, att)
-        assert ref.retunes == 4              # every update after the first second of samples
+        assert ref.retunes == 5              # every update (the first four: too little data)
+        np.testing.assert_allclose(np.nanmax(ref.frequencies_hz, axis=1), [3.1, 2.6, 4.2],
+                                   atol=0.05)
         late = T0 + 850 * DT
         got = {convert.stamp_to_ns(m.header.stamp): m for m in att}
         stamps = [t for t in expected if t >= late]

@@ -115,6 +115,9 @@ __all__ = ['DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'RATE_MODELS', 'MekfConfig', 'Me
 DEG = math.pi / 180.0
 #: motion models of the rate states (:attr:`MekfConfig.rate_model`)
 RATE_MODELS = ('random_walk', 'harmonic')
+#: a line the harmonic model follows is kept while its peak ratio stays above this fraction
+#: of the detection threshold (hysteresis of :meth:`Mekf._retune`)
+KEEP_LINE_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -700,8 +703,17 @@ class Mekf:
             ls = significant_lines(w, dt, c.harmonic_band_hz)
             new = []
             for a in range(3):
-                f = ls.frequencies_hz[a]
-                n = int(np.sum(np.isfinite(f)))
+                # hysteresis: a line the axis follows is kept while its peak stays above
+                # KEEP_LINE_FRACTION of the threshold (a new one must pass it whole), so a
+                # line near the threshold does not restart the axis every other second
+                had = sum(m == _hm.LINE for m in self._modes[a])
+                r = ls.ratio[a]
+                n = int(np.sum(np.isfinite(ls.frequencies_hz[a])))
+                keep = int(np.sum(np.nan_to_num(r[:had], nan=0.0)
+                                  > KEEP_LINE_FRACTION * ls.threshold))
+                if keep == had and n < had:
+                    n = had
+                f = ls.candidates_hz[a]
                 if n == 2:
                     o = self._freqs[a]
                     if (self._modes[a] == [_hm.LINE, _hm.LINE]
@@ -732,7 +744,6 @@ class Mekf:
             return None
         self._modes = new
         self._harm_dirty = True
-        self._nis_win.clear()
         return _hm.mode_change(old, new, self._sigma_h)
 
     def _transform(self, st: _State, tr) -> _State:
@@ -846,7 +857,11 @@ class Mekf:
         if force:
             # updates rejected in a row: the attitude is lost, not the measurement wrong;
             # widen the attitude covariance by the innovation so this one is taken
+            # (uncorrelated with the other states, so the jump does not leak into the bias or
+            # the rate)
             P = P.copy()
+            P[:3, 3:] = 0.0
+            P[3:, :3] = 0.0
             P[:3, :3] += np.outer(z, z) + R
             self.recoveries += count
         S = P[:3, :3] + R

@@ -122,7 +122,10 @@ class LineSearch:
     ratio : ndarray (3, max_lines)
         Each candidate's peak over its local background mean (the test statistic).
     threshold : float
-        The ratio a line had to beat (``ln(N / α)``).
+        The ratio a line had to beat (:func:`line_threshold`).
+    candidates_hz : ndarray (3, max_lines)
+        The peaks tested, accepted or not (NaN where the search stopped), so that a caller
+        may keep a line it already follows at a lower ratio (hysteresis).
     band_hz : (float, float)
         The band searched.
     """
@@ -131,6 +134,7 @@ class LineSearch:
     ratio: np.ndarray
     threshold: float
     band_hz: tuple
+    candidates_hz: np.ndarray = None
 
     @property
     def counts(self) -> np.ndarray:
@@ -205,8 +209,9 @@ def significant_lines(y, dt_s: float, band_hz, *, max_lines: int = 2,
     thr = line_threshold(n_search, false_alarm)
     freqs = np.full((y.shape[1], max_lines), np.nan)
     ratio = np.full((y.shape[1], max_lines), np.nan)
+    cand = np.full((y.shape[1], max_lines), np.nan)
     if inband.size == 0:
-        return LineSearch(freqs, ratio, thr, (lo, hi))
+        return LineSearch(freqs, ratio, thr, (lo, hi), cand)
     for a in range(y.shape[1]):
         bg = np.interp(f[inband], f_nat, background[:, a])
         r = spec[inband, a] / np.maximum(bg, 1e-300)
@@ -215,11 +220,14 @@ def significant_lines(y, dt_s: float, band_hz, *, max_lines: int = 2,
             if not np.isfinite(r[g]):
                 break
             ratio[a, j] = r[g]
-            if r[g] <= thr:
+            cand[a, j] = _refine(f, spec[:, a], int(inband[g]))
+            r[np.abs(f[inband] - cand[a, j]) < 2.0 * df_nat] = -np.inf
+        # accepted: the leading candidates above the threshold
+        for j in range(max_lines):
+            if not ratio[a, j] > thr:
                 break
-            freqs[a, j] = _refine(f, spec[:, a], int(inband[g]))
-            r[np.abs(f[inband] - freqs[a, j]) < 2.0 * df_nat] = -np.inf
-    return LineSearch(freqs, ratio, thr, (lo, hi))
+            freqs[a, j] = cand[a, j]
+    return LineSearch(freqs, ratio, thr, (lo, hi), cand)
 
 
 @dataclass(frozen=True)

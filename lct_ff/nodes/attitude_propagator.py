@@ -68,12 +68,18 @@ import sys
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vector3Stamped
 import numpy as np
 
+from lct_ff.core.auto import AutoEstimator
 from lct_ff.core.mekf import (
-    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
     Mekf,
     MekfConfig,
     config_from_parameters,
     covariance_in_reference_axes,
+)
+from lct_ff.core.tuning import (
+    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
+    DEFAULT_RATE_SIGMA_RAD_S,
+    IDENTIFICATION_WINDOW_S,
+    SEARCH_BAND_HZ,
 )
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes import convert
@@ -114,9 +120,11 @@ PARAMS = [
     Param('method', 'quaternion', 'Propagation method: quaternion (Eq 6-7, gyro), linear '
           '(Eq 4-5, ADCS extrapolation), mekf (multiplicative EKF with gyro-bias states and '
           'a covariance; beyond the paper), mekf_rate (the MEKF with angular-rate states and '
-          'the gyro as a measurement) or mekf_harmonic (rate states as identified '
-          'oscillators in a known band).',
-          choices=('quaternion', 'linear', 'mekf', 'mekf_rate', 'mekf_harmonic'),
+          'the gyro as a measurement), mekf_harmonic (rate states as oscillators on the lines '
+          'identified in the gyro stream, the rate-state model without one) or auto (linear, '
+          'quaternion and mekf_harmonic side by side, the output from whichever predicted the '
+          'last ADCS attitudes best; the choice on /diagnostics).',
+          choices=('quaternion', 'linear', 'mekf', 'mekf_rate', 'mekf_harmonic', 'auto'),
           read_only=True),
     Param('adcs_max_age_s', 1.5, 'ADCS attitude older than this (s, at the latest gyro stamp) '
           'is stale: the node keeps propagating on the gyro and reports DEGRADED.',
@@ -145,20 +153,26 @@ PARAMS = [
     Param('mekf_estimate_scale', False, 'MEKF: add scale-factor states (not with '
           'mekf_rate).', read_only=True),
     Param('mekf_angular_accel_psd_rad2_s3', DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
-          'mekf_rate: PSD of the angular acceleration driving the rate states (rad^2/s^3), '
-          '2 sigma_accel^3 / sigma_jerk of the expected motion (default: the Table 4 case 2 '
-          'bursts).', min_value=1e-15,
-          max_value=100.0, read_only=True),
-    Param('mekf_harmonic_band_hz', [0.25, 0.7], 'mekf_harmonic: [low, high] band (Hz) '
-          'searched for the motion\'s sinusoids (default: the Table 4 case 2 bursts).',
+          'mekf_rate/mekf_harmonic: PSD of the angular acceleration driving the rate states '
+          '(rad^2/s^3) until the gyro window identifies it (mekf_identify_online), or for '
+          'good; lct-ff calibrate estimator BAG finds it in a recording (default: a '
+          'motion-neutral 3e-8).', min_value=1e-15, max_value=100.0, read_only=True),
+    Param('mekf_identify_online', True, 'mekf_rate/mekf_harmonic: identify q_alpha and the '
+          'oscillator spread from the sliding gyro window at every ADCS update (false: keep '
+          'the parameters, e.g. from lct-ff calibrate estimator).', read_only=True),
+    Param('mekf_harmonic_band_hz', list(SEARCH_BAND_HZ), 'mekf_harmonic: [low, high] band '
+          '(Hz) searched for significant lines in the gyro window (motion-neutral default: '
+          'from what the window resolves up to the 1 Hz ADCS rate).',
           length=2, read_only=True),
-    Param('mekf_harmonic_window_s', 16.0, 'mekf_harmonic: gyro record (s) whose periodogram '
-          'gives the frequencies; at least two periods of the band\'s low edge.',
-          min_value=0.1, max_value=3600.0, read_only=True),
+    Param('mekf_harmonic_window_s', IDENTIFICATION_WINDOW_S, 'mekf_harmonic: sliding gyro '
+          'window (s) searched for lines; until it is full the filter runs the rate-state '
+          'model and says so on /diagnostics.',
+          min_value=4.0, max_value=3600.0, read_only=True),
     Param('mekf_harmonic_coherence_s', 2.5, 'mekf_harmonic: time (s) over which an '
           'oscillator forgets its amplitude.', min_value=0.01, max_value=1e5, read_only=True),
-    Param('mekf_harmonic_rate_sigma_rad_s', 0.05 * DEG, 'mekf_harmonic: RMS rate per axis '
-          'of the expected motion (rad/s).', min_value=1e-9, max_value=100.0, read_only=True),
+    Param('mekf_harmonic_rate_sigma_rad_s', DEFAULT_RATE_SIGMA_RAD_S, 'mekf_harmonic: RMS '
+          'rate per axis (rad/s) the oscillators start with (identified online with '
+          'mekf_identify_online).', min_value=1e-9, max_value=100.0, read_only=True),
     Param('covariance_every_n', 10, 'MEKF: publish /lct/attitude_covariance every n-th gyro '
           'sample (0: never; default 10: 20 Hz at 200 Hz, 100 Hz at 1 kHz, where a message '
           'per sample would double what the node publishes).', min_value=0, max_value=100000),
@@ -175,11 +189,14 @@ def _validate(values: dict) -> None:
         _mekf_config(values)            # LctFfError names the bad combination
 
 
-#: the methods run by :class:`lct_ff.core.mekf.Mekf`
-MEKF_METHODS = ('mekf', 'mekf_rate', 'mekf_harmonic')
+#: the methods run by :class:`lct_ff.core.mekf.Mekf` (auto: :class:`AutoEstimator`, which
+#: orders its inputs the same way)
+MEKF_METHODS = ('mekf', 'mekf_rate', 'mekf_harmonic', 'auto')
 
 
 def _mekf_config(values: dict) -> MekfConfig:
+    if values.get('method') == 'auto':
+        values = {**values, 'method': 'mekf_harmonic'}
     return config_from_parameters(values)
 
 
@@ -234,6 +251,10 @@ class AttitudePropagatorNode(LctNode):
         if self.method == 'quaternion':
             self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'],
                                                   gap_s=self.params['gyro_max_gap_s'])
+        elif self.method == 'auto':
+            self.estimator = AutoEstimator(
+                _mekf_config({p.name: self.params[p.name] for p in PARAMS}),
+                history_s=self.params['replay_window_s'], gap_s=self.params['gyro_max_gap_s'])
         elif self.method in MEKF_METHODS:
             self.estimator = Mekf(_mekf_config({p.name: self.params[p.name] for p in PARAMS}))
         else:
@@ -388,8 +409,22 @@ class AttitudePropagatorNode(LctNode):
                   'skipped_partial_arc': self.skipped_partial,
                   'age_s/adcs': 'none' if age is None else age}
         values.update(self.boot.status())
+        note = ''
+        if self.method == 'auto':
+            values.update({'auto/choice': self.estimator.choice,
+                           'auto/switches': self.estimator.switches})
+            note = f'; auto: {self.estimator.choice}'
         if self.method in MEKF_METHODS:
-            e = self.estimator
+            e = self.estimator.mekf if self.method == 'auto' else self.estimator
+            if e.config.rate_states:
+                values['mekf/identification'] = e.identification
+                values['mekf/angular_accel_psd_rad2_s3'] = e.angular_accel_psd_rad2_s3
+                values['mekf/recoveries'] = e.recoveries
+                if e.config.harmonic:
+                    values['mekf/fallbacks'] = e.fallbacks
+                    values['mekf/modes'] = ' '.join('/'.join(m) for m in e.modes)
+                if self.method != 'mekf_rate' or e.config.identify_online:
+                    note += f'; {e.identification}'
             values.update({'mekf/updates': e.updates, 'mekf/rejected_updates': e.rejected_updates,
                            'mekf/stale_updates': e.stale_updates,
                            'mekf/not_positive_definite': e.not_positive_definite,
@@ -415,8 +450,8 @@ class AttitudePropagatorNode(LctNode):
                 problems.append(f'gyro silent for {wall_gap:.2f} s')
         values['degraded'] = bool(problems)
         if problems:
-            return WARN, '; '.join(problems), values
-        return OK, 'propagating', values
+            return WARN, '; '.join(problems) + note, values
+        return OK, 'propagating' + note, values
 
 
 class _Mute:

@@ -243,6 +243,9 @@ class Table4Result:
         c = self.config
         return {
             'scenario': c.case, 'seed': c.seed, 'duration_s': c.duration_s,
+            'motion_seed': c.motion_draw,
+            'motion': dict(c.motion_spec) if c.motion_spec is not None else {
+                'kind': 'sinusoids (Case 1 default)' if c.case == 'case1' else 'bursts'},
             'eval_from_s': c.eval_from_s,
             'methods': self.methods,
             'online': {'window_updates': c.window_updates,
