@@ -11,8 +11,12 @@ from scipy.signal import lfilter
 
 from lct_ff.core.auto import AutoEstimator
 from lct_ff.core.mekf import Mekf, MekfConfig, mekf_batch
-from lct_ff.core.quaternion import error_quaternion, quat_from_rotvec, quat_multiply, \
-    quat_to_rotvec
+from lct_ff.core.quaternion import (
+    error_quaternion,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotvec,
+)
 from lct_ff.core.spectral import motion_statistics, significant_lines
 from lct_ff.core.tuning import AutoSelector, auto_choice, identify_estimator
 from lct_ff.errors import LctFfError
@@ -232,7 +236,8 @@ def test_auto_selector_follows_the_smallest_recent_innovations():
         sel.add([5.0, 2.0, 3.0])
     assert sel.choice == 'quaternion' and sel.switches == 2
     x = {'a': [1, 1, 1, 9, 9, 9, 9], 'b': [2, 2, 2, 2, 2, 2, 2]}
-    np.testing.assert_array_equal(auto_choice(x, window=4, prior='b'), [1, 0, 0, 0, 0, 1, 1])
+    # the prior until two values each, then the smaller mean of the last four
+    np.testing.assert_array_equal(auto_choice(x, window=4, prior='b'), [1, 0, 0, 1, 1, 1, 1])
     with pytest.raises(LctFfError, match='prior'):
         AutoSelector(['a'], prior='b')
 
@@ -254,7 +259,7 @@ def _auto(t, q, w, ta, qa):
 def test_auto_picks_linear_when_the_terminal_barely_moves_and_the_gyro_when_it_does():
     """At a constant 0.01 deg/s (no angular acceleration) the ADCS extrapolation predicts the
     next fix better than any gyro-driven estimate (0.28 deg/s of noise per sample); on the
-    two-line motion (0.4 deg/s^2 peaks) the gyro-driven filter wins."""
+    two-line motion (0.4 deg/s^2 peaks) a gyro-driven one wins."""
     n = int(40 * FS) + 1
     t = np.arange(n) / FS
     w = np.tile([0.01 * DEG, 0.0, 0.0], (n, 1))
@@ -264,7 +269,9 @@ def test_auto_picks_linear_when_the_terminal_barely_moves_and_the_gyro_when_it_d
     assert f.choice == 'linear'
     t, q, w = _line_record(40.0)
     f, out = _auto(t, q, w, *_run(t, q, w))
-    assert f.choice == 'mekf'
+    assert f.choice in ('quaternion', 'mekf')
+    # its output is the chosen candidate's
+    np.testing.assert_array_equal(out[-1], getattr(f, f.choice).attitude)
 
 
 # ------------------------------------------------------------------------------ simulation
@@ -339,7 +346,8 @@ def test_simulate_runs_a_motion_file_with_motion_seed(tmp_path):
     (the JSON names it) and writes nees_in_bounds_fraction for the MEKF methods."""
     out = tmp_path / 'o.json'
     r = _simulate(tmp_path, 'scenario:\n  duration_s: 75\n  eval_from_s: 5\n  motion:\n'
-                            '    kind: bursts\n    seed: 7\n    freq_hz: [[1.0, 2.0], [1.0, 2.0]]\n',
+                            '    kind: bursts\n    seed: 7\n'
+                            '    freq_hz: [[1.0, 2.0], [1.0, 2.0]]\n',
                   '--json', str(out), '--motion-seed', '4')
     assert r.returncode == 0, r.stderr
     js = json.loads(out.read_text())

@@ -44,8 +44,9 @@ class AutoEstimator:
         ADCS updates the choice averages over.
     """
 
-    def __init__(self, mekf_config: MekfConfig = MekfConfig(), history_s: float = 2.0,
+    def __init__(self, mekf_config: MekfConfig | None = None, history_s: float = 2.0,
                  gap_s: float = 0.05, window: int = 10):
+        mekf_config = MekfConfig() if mekf_config is None else mekf_config
         if not isinstance(mekf_config, MekfConfig):
             raise LctFfError(f'mekf_config must be a MekfConfig, got {mekf_config!r}')
         self.linear = LinearExtrapolator()

@@ -11,12 +11,12 @@ The significance test (:func:`significant_lines`): for a stationary Gaussian rat
 spectrum ``S(f)`` (white gyro noise, a random-walk or Gauss-Markov rate), each bin of a
 Hann-windowed periodogram is ``S(f) E`` with ``E`` exponential of mean 1, so the ratio of a
 bin to the local mean of its neighbours exceeds ``x`` with probability ``e^{-x}``. A line is
-accepted only where that ratio beats ``ln(N / α)`` (``N`` independent bins searched, ``α``
-the false-alarm probability of the whole search, Bonferroni), so a record without a sinusoid
-yields no line in all but ``α`` of the windows. The local mean is the running median of the
-periodogram of the bins on either side (the larger of the two halves, :func:`_background`) divided by
-``ln 2`` (the median of an exponential): a line, a few bins wide, does not move the median. That estimate
-is itself noisy, so the exponential tail becomes ``(1 + x/ν)^(−ν)`` (:func:`line_threshold`);
+accepted only where that ratio beats a threshold set for a false-alarm probability ``α`` of
+the whole search (``N`` candidate peaks, Bonferroni), so a record without a sinusoid yields no
+line in all but ``α`` of the windows. The local mean is the median of the bins on either side
+(the larger of the two halves, :func:`_background`) divided by ``ln 2`` (the median of an
+exponential): a line, a few bins wide, does not move it. That estimate is itself noisy, so
+the exponential tail becomes ``(1 + x/ν)^(−ν)`` (:func:`line_threshold`);
 checked on white noise and on a Gauss-Markov rate in the tests.
 """
 from __future__ import annotations

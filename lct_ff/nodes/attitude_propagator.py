@@ -77,13 +77,13 @@ from lct_ff.core.mekf import (
     config_from_parameters,
     covariance_in_reference_axes,
 )
+from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.core.tuning import (
     DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
     DEFAULT_RATE_SIGMA_RAD_S,
     IDENTIFICATION_WINDOW_S,
     SEARCH_BAND_HZ,
 )
-from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.nodes._propagator_bootstrap import _Bootstrap
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import ERROR, OK, WARN, Diagnostics
