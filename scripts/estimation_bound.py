@@ -392,8 +392,8 @@ def run_row(row: str, case: str, seed: int, *, bias_known: bool, on_time: bool,
         from dataclasses import replace
 
         from lct_ff.core.mekf import mekf_batch
-        from lct_ff.sim.table4 import mekf_harmonic_config_for
-        hc = mekf_harmonic_config_for(bench, motion, cfg.duration_s)
+        from lct_ff.sim.table4 import estimator_configs
+        hc = estimator_configs(bench, t_g, y)['mekf_harmonic']
         if bias_known:                              # pin the bias states at the true bias
             hc = replace(hc, initial_bias_sigma_rad_s=1e-9 * DEG, bias_rw_rad_per_s_sqrt_s=0.0)
         q = mekf_batch(t_g, y, rec.t_adcs_s, rec.q_adcs, hc).q

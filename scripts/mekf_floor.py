@@ -34,6 +34,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 
+def _oracle_rate_config(cfg):
+    """The rate model with q_α from the true motion's statistics (an oracle: this script
+    measures floors; the simulation identifies q_α from the gyro record)."""
+    from dataclasses import replace
+
+    from lct_ff.sim.scenario import acceleration_statistics
+    st = acceleration_statistics(cfg.motion(), 0.0, cfg.duration_s)
+    return replace(mekf_config_for(cfg.bench), rate_states=True, identify_online=False,
+                   angular_accel_psd_rad2_s3=st['angular_accel_psd_rad2_s3'],
+                   initial_rate_sigma_rad_s=max(st['accel_rms_rad_s2'], 1e-4))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--cases', nargs='+', default=['case1', 'case2'])
@@ -47,7 +59,7 @@ def main(argv=None) -> int:
     from lct_ff.core.mekf import mekf_batch
     from lct_ff.core.propagation import euler_step, quaternion_propagation_batch
     from lct_ff.sim.cases import simulate_bench
-    from lct_ff.sim.table4 import Table4Config, euler_error_deg, mekf_rate_config_for, run_table4
+    from lct_ff.sim.table4 import Table4Config, euler_error_deg, mekf_config_for, run_table4
     deg = np.pi / 180.0
     for case in args.cases:
         for seed in args.seeds:
@@ -79,7 +91,7 @@ def main(argv=None) -> int:
                         causal[i] = q
             ok = ev & np.isfinite(causal[:, 0])
             # the rate model with oracle inputs: exact attitude, known bias
-            rate_cfg = replace(mekf_rate_config_for(cfg.bench, cfg.motion(), cfg.duration_s),
+            rate_cfg = replace(_oracle_rate_config(cfg),
                                adcs_noise_rad=1e-6 * deg, adcs_latency_jitter_s=0.0,
                                initial_bias_sigma_rad_s=1e-9 * deg,
                                bias_rw_rad_per_s_sqrt_s=0.0)
@@ -97,7 +109,7 @@ def main(argv=None) -> int:
                   + ', '.join(f'{m} {v["mean_deg"]:.5f}' for m, v in res.methods.items()),
                   flush=True)
             w_cal = res.calibration.apply(rec.omega_raw_rad_s)
-            bench_cfg = mekf_rate_config_for(cfg.bench, cfg.motion(), cfg.duration_s)
+            bench_cfg = _oracle_rate_config(cfg)
             for psd in args.psd:
                 q = mekf_batch(tg, w_cal, ta, rec.q_adcs,
                                replace(bench_cfg, angular_accel_psd_rad2_s3=psd)).q

@@ -70,8 +70,11 @@ def _config(**kw):
      'harmonic_band_hz'),
     ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_band_hz': 0.5},
      'harmonic_band_hz'),
-    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_window_s': 4.0},
-     'two periods'),
+    ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_window_s': 3.0},
+     'harmonic_window_s must be >= 4 s'),
+    ({'consistency_window': 1}, 'consistency_window'),
+    ({'recover_after_rejections': 0}, 'recover_after_rejections'),
+    ({'identify_online': 'yes'}, 'identify_online'),
     ({'rate_states': True, 'rate_model': 'harmonic', 'harmonic_coherence_s': 0.0},
      'harmonic_coherence_s'),
 ])
@@ -459,14 +462,16 @@ def test_spectral_lines_finds_two_lines_in_gyro_noise():
 def test_harmonic_model_per_sample_equals_batch(latency_s):
     t, _, w, ta, qa = _line_record(30.0, latency_s=latency_s, seed=3)
     cfg = _harmonic_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01,
-                           harmonic_window_s=8.0)
+                           harmonic_window_s=16.0)
     q1, c1, f = _per_sample(t, w, ta, qa, cfg)
     tr = mekf_batch(t, w, ta, qa, cfg)
     np.testing.assert_array_equal(q1, tr.q)
     np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
     assert f.updates == tr.counters['updates'] == ta.size
-    # retuned at every update once the window was full (from 8 s on)
-    assert f.retunes == tr.counters['retunes'] == np.count_nonzero(ta - latency_s >= 8.0)
+    # the window looked at after every update but the first (which initialises); lines on
+    # once it was full (from 16 s on)
+    assert f.retunes == tr.counters['retunes'] == ta.size - 1
+    assert np.all(np.isfinite(f.frequencies_hz[:, 0]))
     assert f.covariance.shape == (18, 18) and f.frequencies_hz.shape == (3, 2)
     np.testing.assert_array_equal(f.rate_rad_s, f._now().w)
     assert Mekf(_config()).frequencies_hz is None
@@ -480,7 +485,8 @@ def test_harmonic_model_against_truth():
     t, q, w, ta, qa = _line_record(150.0, bias_deg_s=bias, latency_s=0.2, seed=1)
     # lines of constant amplitude: a coherence of 20 s (the bursts' default is 2.5 s, which
     # also follows their 2 s ramps)
-    f = Mekf(_harmonic_config(adcs_latency_s=0.2, harmonic_coherence_s=20.0))
+    f = Mekf(_harmonic_config(adcs_latency_s=0.2, harmonic_coherence_s=20.0,
+                              harmonic_window_s=64.0))
     rate_err = []
     late = t > 50.0
     k = 0

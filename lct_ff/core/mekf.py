@@ -742,9 +742,15 @@ class Mekf:
             self._harm_dirty = True
         if not self._harm or new == old:
             return None
+        if not any(_hm.LINE in m for m in old):
+            self._nis_win.clear()             # the lines are judged from when they start
         self._modes = new
         self._harm_dirty = True
         return _hm.mode_change(old, new, self._sigma_h)
+
+    def _lines_on(self) -> bool:
+        """Whether any oscillator follows a line (the monitor judges only the lines)."""
+        return any(_hm.LINE in m for m in self._modes)
 
     def _transform(self, st: _State, tr) -> _State:
         """The state after the oscillator mode change ``tr = (T, add)``."""
@@ -878,7 +884,7 @@ class Mekf:
             return st
         if count:
             self._rejected_row = 0
-            if self._harm:
+            if self._harm and self._lines_on():
                 self._nis_win.append(nis)
         K = P[:, :3] @ s_inv
         dx = K @ z
@@ -921,7 +927,7 @@ class Mekf:
         if count:
             self.rejected_updates += 1
             self._rejected_row += 1
-            if self._harm:
+            if self._harm and self._lines_on():
                 self._nis_win.append(gate)
 
     # ------------------------------------------------------------------ public per-sample API

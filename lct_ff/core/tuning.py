@@ -26,9 +26,11 @@ __all__ = ['AUTO_CHOICES', 'DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'DEFAULT_RATE_SI
 
 DEG = math.pi / 180.0
 
-#: ``q_α`` (rad²/s³) before anything is identified: the rate of a slowly manoeuvring terminal
-#: changes by ~0.01 deg/s over a second (a neutral start, replaced from the data)
-DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = (0.01 * DEG) ** 2
+#: ``q_α`` (rad²/s³) before anything is identified: a conservative start, the rate may change
+#: by 0.1 deg/s (the bench's whole rate range) within a second; too large only makes the rate
+#: model follow the gyro more closely (towards the classic MEKF), too small would make it
+#: over-confident. Replaced from the data (online window, or ``lct-ff calibrate estimator``)
+DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3 = (0.1 * DEG) ** 2
 #: the harmonic model's oscillator spread before anything is identified (rad/s)
 DEFAULT_RATE_SIGMA_RAD_S = 0.05 * DEG
 #: the gyro record (s) the harmonic model searches for lines (online, sliding)

@@ -358,29 +358,25 @@ def paper_mekf_config(sc: PaperScenario):
                       initial_bias_sigma_rad_s=0.01 * math.pi / 180)
 
 
-def paper_mekf_rate_config(sc: PaperScenario):
-    """:func:`paper_mekf_config` with the rate states, ``q_α`` from the Eq 19 motion's RMS
-    acceleration and jerk over the run (:func:`lct_ff.sim.scenario.acceleration_statistics`)."""
-    from lct_ff.sim.scenario import acceleration_statistics
-    stats = acceleration_statistics(sc.motion, 0.0, sc.duration_s)
-    return replace(paper_mekf_config(sc), rate_states=True,
-                   angular_accel_psd_rad2_s3=stats['angular_accel_psd_rad2_s3'],
+def paper_mekf_rate_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
+    """:func:`paper_mekf_config` with the rate states, ``q_α`` identified from the gyro record
+    of the run (:func:`lct_ff.core.tuning.identify_estimator`; nothing from Eq 19's
+    parameters)."""
+    from lct_ff.core.tuning import identify_estimator
+    ident = identify_estimator(t_gyro_s, omega_rad_s)
+    return replace(paper_mekf_config(sc), rate_states=True, identify_online=False,
+                   angular_accel_psd_rad2_s3=ident.angular_accel_psd_rad2_s3,
                    initial_rate_sigma_rad_s=0.01)
 
 
-def paper_mekf_harmonic_config(sc: PaperScenario):
-    """:func:`paper_mekf_config` with the harmonic rate model: the band is Eq 19's frequency
-    ``f`` widened by 25 % each way (one line per axis), window and coherence from the band
-    (:func:`lct_ff.core.mekf.harmonic_settings`), the spread the motion's RMS rate over the
-    run."""
-    from lct_ff.core.mekf import harmonic_settings
-    from lct_ff.sim.scenario import rate_rms_rad_s
-    f_hz = sc.motion.frequency_rad_s / (2 * math.pi)
-    if not f_hz > 0:
-        raise LctFfError(f'mekf_harmonic needs a motion frequency > 0, got frequency_rad_s '
-                         f'{sc.motion.frequency_rad_s!r}')
-    return replace(paper_mekf_config(sc), **harmonic_settings(
-        (0.8 * f_hz, 1.25 * f_hz), rate_rms_rad_s(sc.motion, 0.0, sc.duration_s)))
+def paper_mekf_harmonic_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
+    """:func:`paper_mekf_rate_config` with the harmonic rate model on the motion-neutral search
+    band (:data:`lct_ff.core.tuning.SEARCH_BAND_HZ`); its lines are identified online, and
+    Eq 19's 0.016 Hz lies below what its window resolves, so it runs the rate-state model."""
+    from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
+    ident = identify_estimator(t_gyro_s, omega_rad_s)
+    return replace(paper_mekf_rate_config(sc, t_gyro_s, omega_rad_s),
+                   **harmonic_settings(SEARCH_BAND_HZ, ident.rate_sigma_rad_s))
 
 
 class _Clock:
@@ -439,12 +435,13 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
         timing['mekf'], cpu['mekf'] = clock.lap()
     if 'mekf_rate' in methods:
         from lct_ff.core.mekf import mekf_batch
-        est['mekf_rate'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_rate_config(sc)).q
+        est['mekf_rate'] = mekf_batch(t_g, w_g, t_adcs, q_adcs,
+                                      paper_mekf_rate_config(sc, t_g, w_g)).q
         timing['mekf_rate'], cpu['mekf_rate'] = clock.lap()
     if 'mekf_harmonic' in methods:
         from lct_ff.core.mekf import mekf_batch
         est['mekf_harmonic'] = mekf_batch(t_g, w_g, t_adcs, q_adcs,
-                                          paper_mekf_harmonic_config(sc)).q
+                                          paper_mekf_harmonic_config(sc, t_g, w_g)).q
         timing['mekf_harmonic'], cpu['mekf_harmonic'] = clock.lap()
     est = {m: est[m] for m in methods}
 
