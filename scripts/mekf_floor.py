@@ -40,6 +40,7 @@ def _oracle_rate_config(cfg):
     from dataclasses import replace
 
     from lct_ff.sim.scenario import acceleration_statistics
+    from lct_ff.sim.table4 import mekf_config_for
     st = acceleration_statistics(cfg.motion(), 0.0, cfg.duration_s)
     return replace(mekf_config_for(cfg.bench), rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=st['angular_accel_psd_rad2_s3'],
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
     from lct_ff.core.mekf import mekf_batch
     from lct_ff.core.propagation import euler_step, quaternion_propagation_batch
     from lct_ff.sim.cases import simulate_bench
-    from lct_ff.sim.table4 import Table4Config, euler_error_deg, mekf_config_for, run_table4
+    from lct_ff.sim.table4 import Table4Config, euler_error_deg, run_table4
     deg = np.pi / 180.0
     for case in args.cases:
         for seed in args.seeds:

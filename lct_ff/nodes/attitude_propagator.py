@@ -141,7 +141,8 @@ PARAMS = [
           'mekf_rate/mekf_harmonic: PSD of the angular acceleration driving the rate states '
           '(rad^2/s^3) until the gyro window identifies it (mekf_identify_online), or for '
           'good; lct-ff calibrate estimator BAG finds it in a recording (default: a '
-          'conservative 3e-6: the rate may change by 0.1 deg/s within a second).', min_value=1e-15, max_value=100.0, read_only=True),
+          'conservative 3e-6: the rate may change by 0.1 deg/s within a second).',
+          min_value=1e-15, max_value=100.0, read_only=True),
     Param('mekf_identify_online', True, 'mekf_rate/mekf_harmonic: identify q_alpha and the '
           'oscillator spread from the sliding gyro window at every ADCS update (false: keep '
           'the parameters, e.g. from lct-ff calibrate estimator).', read_only=True),
