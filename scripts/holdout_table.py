@@ -6,7 +6,7 @@ Every estimator setting that depends on the motion comes from the calibrated gyr
 and noise from the seed), and a separate seed range (``--aside``, from 1000) is reported
 apart.
 
-    .venv/bin/python scripts/holdout_table.py --duration 150 --draws 5 --case2-draws 10 \\
+    .venv/bin/python scripts/holdout_table.py --duration 100 --draws 5 --case2-draws 10 \\
         --aside 2 --json holdout.json --plot docs/img/holdout.png
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ FAMILIES = {
                        'frequency_rad_s': [0.08, 0.12], 'damping_per_s': 0.01}),
     'hil': ('case2', {'kind': 'hil'}),
 }
-METHODS = ('linear', 'quaternion_online_limited', 'mekf', 'mekf_rate', 'mekf_harmonic', 'auto')
+METHODS = ('linear', 'quaternion_online_limited', 'mekf_rate', 'mekf_harmonic', 'auto')
 BASE = 'quaternion_online_limited'
 
 
@@ -99,7 +99,7 @@ def plot(summary: dict, path: str) -> None:
 def main(argv=None) -> int:
     from tqdm import tqdm
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    p.add_argument('--duration', type=float, default=150.0, help='run length (s)')
+    p.add_argument('--duration', type=float, default=100.0, help='run length (s)')
     p.add_argument('--draws', type=int, default=5, help='motion draws per family')
     p.add_argument('--case2-draws', type=int, default=10, help='draws of the case2 family')
     p.add_argument('--aside', type=int, default=2, help='draws kept aside (seeds 1000+)')

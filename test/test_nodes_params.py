@@ -26,8 +26,8 @@ BAD_STARTUP = [
     ('attitude_propagator', {'adcs_max_age_s': -1.0}, 'adcs_max_age_s'),
     ('attitude_propagator', {'gyro_max_gap_s': 1}, 'gyro_max_gap_s'),  # integer, not float
     ('attitude_propagator', {'method': 'mekf', 'mekf_adcs_latency_s': 3.0}, 'history_s'),
-    ('attitude_propagator', {'method': 'mekf_harmonic', 'mekf_harmonic_window_s': 4.0},
-     'two periods'),
+    ('attitude_propagator', {'method': 'mekf_harmonic', 'mekf_harmonic_band_hz': [0.7, 0.25]},
+     'harmonic_band_hz'),
     ('fsm_commander', {'magnification': -1.0}, 'magnification'),
     ('fsm_commander', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
     ('fsm_commander', {'target_attitude': [0.0, 0.0, 0.0, 0.0]}, 'target_attitude'),

@@ -128,6 +128,7 @@ class EstimatorIdentification:
     lines_hz: list
     choice: str
     duration_s: float
+    note: str = 'identified'
 
     def config_fields(self) -> dict:
         """The :class:`~lct_ff.core.mekf.MekfConfig` fields it sets."""
@@ -147,13 +148,14 @@ def paper_rule(accel_rms_rad_s2: float) -> str:
     return 'linear' if accel_rms_rad_s2 < LINEAR_ACCEL_LIMIT_RAD_S2 else 'mekf'
 
 
-def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFICATION_WINDOW_S
-                       ) -> EstimatorIdentification:
+def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFICATION_WINDOW_S,
+                       strict: bool = True) -> EstimatorIdentification:
     """Identify the motion-dependent estimator settings from a calibrated gyro record.
 
     ``t_s`` (M,) stamps (s, nearly uniform), ``omega_rad_s`` (M, 3) statically calibrated
     rates (rad/s). A record shorter than ``min_duration_s`` raises :class:`LctFfError` (too
-    little data to say anything about the motion).
+    little data to say anything about the motion), or with ``strict=False`` gives the neutral
+    defaults with a :attr:`EstimatorIdentification.note` saying so.
     """
     from lct_ff.core.spectral import motion_statistics, significant_lines
     t = np.asarray(t_s, dtype=float)
@@ -165,8 +167,16 @@ def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFI
         raise LctFfError('the gyro record holds non-finite values')
     span = float(t[-1] - t[0])
     if span < min_duration_s:
-        raise LctFfError(f'the gyro record spans {span:.1f} s; identification needs at least '
-                         f'{min_duration_s:g} s')
+        if strict:
+            raise LctFfError(f'the gyro record spans {span:.1f} s; identification needs at '
+                             f'least {min_duration_s:g} s')
+        # too little data: the neutral start, said in the result
+        return EstimatorIdentification(
+            angular_accel_psd_rad2_s3=DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
+            rate_sigma_rad_s=DEFAULT_RATE_SIGMA_RAD_S, accel_rms_rad_s2=math.nan,
+            jerk_rms_rad_s3=math.nan, rate_rms_rad_s=math.nan, lines_hz=[[], [], []],
+            choice='mekf', duration_s=span,
+            note=f'too little data ({span:.1f} of {min_duration_s:g} s): neutral settings')
     dt = span / (t.size - 1)
     st = motion_statistics(w, dt)
     if st.accel_rms_rad_s2 > 0 and st.jerk_rms_rad_s3 > 0:

@@ -363,7 +363,7 @@ def paper_mekf_rate_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     of the run (:func:`lct_ff.core.tuning.identify_estimator`; nothing from Eq 19's
     parameters)."""
     from lct_ff.core.tuning import identify_estimator
-    ident = identify_estimator(t_gyro_s, omega_rad_s)
+    ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_config(sc), rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=ident.angular_accel_psd_rad2_s3,
                    initial_rate_sigma_rad_s=0.01)
@@ -374,7 +374,7 @@ def paper_mekf_harmonic_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     band (:data:`lct_ff.core.tuning.SEARCH_BAND_HZ`); its lines are identified online, and
     Eq 19's 0.016 Hz lies below what its window resolves, so it runs the rate-state model."""
     from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
-    ident = identify_estimator(t_gyro_s, omega_rad_s)
+    ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_rate_config(sc, t_gyro_s, omega_rad_s),
                    **harmonic_settings(SEARCH_BAND_HZ, ident.rate_sigma_rad_s))
 

@@ -185,7 +185,7 @@ def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
     EstimatorIdentification}``.
     """
     from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
-    ident = identify_estimator(t_gyro_s, omega_cal_rad_s)
+    ident = identify_estimator(t_gyro_s, omega_cal_rad_s, strict=False)
     base = mekf_config_for(bench, bias_rw_deg_s_sqrt_s)
     fields = ident.config_fields()
     rate = replace(base, rate_states=True, identify_online=False,
@@ -366,7 +366,7 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
             'angular_accel_psd_rad2_s3': ident.angular_accel_psd_rad2_s3,
             'accel_rms_deg_s2': ident.accel_rms_rad_s2 / DEG,
             'rate_rms_deg_s': ident.rate_rms_rad_s / DEG,
-            'lines_hz': ident.lines_hz, 'paper_rule': ident.choice}
+            'lines_hz': ident.lines_hz, 'paper_rule': ident.choice, 'note': ident.note}
     if 'auto' in methods:
         est['auto'], consistency['auto'] = auto_estimate(
             t_g, rec.t_adcs_s, rec.q_adcs, {m: est[m] for m in AUTO_CANDIDATES},
