@@ -5,7 +5,8 @@ same for every method: ``scripts/benchmark_latency.py --methods ...`` times the 
 Each estimator object is driven exactly as the node drives it (``propagate`` per sample,
 ``update`` per 1 Hz ADCS attitude) on the Case 2 kind of motion with the paper's gyro noise;
 the harmonic filter searches its 32 s window for lines at every update (the line search is
-part of its cost). Prints µs per sample, the ratio to quaternion, and the load average.
+part of its cost). Prints CPU µs per sample (process time, so that other processes on a
+loaded host slow it less than wall time), the ratio to quaternion, and the load average.
 
     .venv/bin/python scripts/benchmark_estimators.py --duration 60 --repeat 3
 """
@@ -57,7 +58,7 @@ def _time(method: str, rec) -> float:
     e = _estimator(method)
     tl, wl = t.tolist(), [tuple(r) for r in w.tolist()]
     k = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for i in range(len(tl)):
         while k < ta.size and ta[k] <= tl[i]:
             if method in ('quaternion', 'linear'):
@@ -70,7 +71,7 @@ def _time(method: str, rec) -> float:
                 e.estimate(tl[i])
         else:
             e.propagate(tl[i], wl[i])
-    return (time.perf_counter() - t0) / len(tl) * 1e6
+    return (time.process_time() - t0) / len(tl) * 1e6
 
 
 def main(argv=None) -> int:

@@ -8,6 +8,8 @@ apart.
 
     .venv/bin/python scripts/holdout_table.py --duration 100 --draws 5 --case2-draws 10 \\
         --aside 2 --json holdout.json --plot docs/img/holdout.png
+
+(``--families`` splits the runs over processes, ``--merge a.json b.json ...`` joins them.)
 """
 from __future__ import annotations
 
@@ -106,7 +108,18 @@ def main(argv=None) -> int:
     p.add_argument('--families', nargs='*', default=list(FAMILIES))
     p.add_argument('--json')
     p.add_argument('--plot')
+    p.add_argument('--merge', nargs='+', metavar='JSON',
+                   help='no runs: merge the --json files of runs split by --families')
     a = p.parse_args(argv)
+    if a.merge:
+        res = {'test': {}, 'aside': {}}
+        for path in a.merge:
+            with open(path) as fh:
+                d = json.load(fh)
+            for part in res:
+                res[part].update(d['runs'][part])
+            a.duration = d['duration_s']
+        return _report(a, res)
     jobs = []
     for fam in a.families:
         n = a.case2_draws if fam == 'case2' else a.draws
@@ -115,6 +128,10 @@ def main(argv=None) -> int:
     res = {'test': {}, 'aside': {}}
     for fam, seed, part in tqdm(jobs, desc='runs', unit='run'):
         res[part].setdefault(fam, []).append(run(fam, seed, a.duration))
+    return _report(a, res)
+
+
+def _report(a, res) -> int:
     summary = {part: {f: summarise(r) for f, r in res[part].items()} for part in res}
     print(table(summary['test'], f'draws 0.. ({a.duration:g} s runs), ratio to {BASE}, '
                                  '(min NEES in bounds)'))

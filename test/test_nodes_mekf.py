@@ -235,7 +235,8 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
                                       'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **harm})
         ref = Mekf(cfg)
         expected = _feed_paced(ros, name, pub_adcs, pub_gyro, ref, adcs, w, att)
-        assert ref.retunes == 5              # every update (the first four: too little data)
+        assert ref.retunes == 4              # every update after the first (too little data
+        #                                      until the last)
         np.testing.assert_allclose(np.nanmax(ref.frequencies_hz, axis=1), [3.1, 2.6, 4.2],
                                    atol=0.05)
         late = T0 + 850 * DT

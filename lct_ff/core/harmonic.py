@@ -13,8 +13,9 @@ component. An oscillator is in one of three modes:
 - ``LINE``: as above, at an identified frequency ``ω = 2π f``;
 - ``WALK``: the rate-state model's random walk (``ċ = η_α``, PSD ``q_α``; ``s`` off), which
   each axis falls back to when no line is identified or the lines stop explaining the data;
-- ``OFF``: states held at zero with zero covariance (an axis with one line, or the second
-  oscillator of a walking axis).
+- ``OFF``: states held at zero with zero covariance (the second oscillator of a walking
+  axis). An axis with one line runs it beside a walk (``LINE``, ``WALK``), so that what the
+  line does not explain still has a model.
 
 Layout in the error state: oscillator ``j`` of axis ``a``, component ``k`` at
 ``3 + 4a + 2j + k``; the rate of axis ``a`` is ``h[4a] + h[4a + 2]``.
@@ -84,9 +85,9 @@ def mode_change(old_modes, new_modes, rate_sigma_rad_s: float):
 
     Returns ``(T, add)``: the new oscillator states are ``T h`` (12×12), and ``add`` (12,) is
     the variance given to the components of a line that starts (``σ_h²/2`` each).
-    An axis that changes keeps its rate on its first oscillator's first component, so the
-    attitude prediction does not jump; everything else of that axis restarts at zero. Axes
-    that do not change map to themselves.
+    An axis that changes keeps its rate (on its walk if it has one, else on its first
+    oscillator's first component), so the attitude prediction does not jump; everything else
+    of that axis restarts at zero. Axes that do not change map to themselves.
     """
     T = np.eye(12)
     add = np.zeros(12)
@@ -95,13 +96,14 @@ def mode_change(old_modes, new_modes, rate_sigma_rad_s: float):
             continue
         b = 4 * a
         T[b:b + 4, b:b + 4] = 0.0
-        T[b, b] = T[b, b + 2] = 1.0                       # c_0 ← c_0 + c_1 (the rate)
+        # the rate (c_0 + c_1) goes to the axis's walk if it has one, else to oscillator 0
+        walk = [j for j in range(2) if new_modes[a][j] == WALK]
+        k = b + 2 * (walk[0] if walk else 0)
+        T[k, b] = T[k, b + 2] = 1.0
         for j in range(2):
             i = b + 2 * j
             if new_modes[a][j] == LINE:
                 # a line's amplitude and phase are unknown when it starts (the rate kept on
-                # the first component is a starting value, not a measured phase)
+                # its first component, when it has no walk, is a start, not a measured phase)
                 add[i] = add[i + 1] = 0.5 * rate_sigma_rad_s ** 2
-        if new_modes[a][0] == OFF:                       # (not used: the first is never off)
-            T[b, b] = T[b, b + 2] = 0.0
     return T, add

@@ -612,9 +612,11 @@ class Mekf:
         for i in range(15, 18):
             Q[i, i] = self._qu * dt
         for a in range(3):
-            if self._modes[a][0] == _hm.WALK:      # the rate model's attitude terms
-                Q[a, a] = self._qa * dt ** 3 / 3.0
-                Q[a, 3 + 4 * a] = Q[3 + 4 * a, a] = 0.5 * self._qa * dt * dt
+            for j in range(2):
+                if self._modes[a][j] == _hm.WALK:  # the rate model's attitude terms
+                    i = 3 + 4 * a + 2 * j
+                    Q[a, a] = self._qa * dt ** 3 / 3.0
+                    Q[a, i] = Q[i, a] = 0.5 * self._qa * dt * dt
         self._F, self._Fh, self._Q, self._dt = F, Fh, Q, dt
         self._harm_dirty = False
 
@@ -724,7 +726,7 @@ class Mekf:
                     new.append([_hm.LINE, _hm.LINE])
                 elif n == 1:
                     self._freqs[a] = (f[0], 0.0)
-                    new.append([_hm.LINE, _hm.OFF])
+                    new.append([_hm.LINE, _hm.WALK])     # the walk takes the rest
                 else:
                     self._freqs[a] = (0.0, 0.0)
                     new.append([_hm.WALK, _hm.OFF])
