@@ -353,7 +353,6 @@ def run_row(row: str, case: str, seed: int, *, bias_known: bool, on_time: bool,
     """One row of the ladder on one seed: ``{"mean_deg", "std_deg"}`` (Table 4's μθ, σθ)."""
     from lct_ff.core.quaternion import quat_from_rotvec, quat_to_rotvec
     from lct_ff.sim.cases import _group_delay_s
-    from lct_ff.sim.scenario import acceleration_statistics
     from lct_ff.sim.table4 import BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S, error_stats, euler_error_deg
     cfg, bench, rec, w_cal, bias_true = bench_inputs(case, seed, on_time)
     g = bench.gyro
@@ -369,11 +368,12 @@ def run_row(row: str, case: str, seed: int, *, bias_known: bool, on_time: bool,
     sb0 = 0.5 * DEG
     motion = cfg.motion()
     if row == 'rate random walk':
-        st = acceleration_statistics(motion, 0.0, cfg.duration_s)
-        a = st['accel_rms_rad_s2']
-        model = AxisModel(np.zeros((1, 1)), np.array([[st['angular_accel_psd_rad2_s3']]]),
-                          np.array([1.0]), np.array([[max(a, 1e-4) ** 2]]), q_b, sb0, dt,
-                          bias_known)
+        # q_α as the core mekf_rate has it: identified from the calibrated gyro record
+        from lct_ff.sim.table4 import estimator_configs
+        rc = estimator_configs(bench, t_g, y)['mekf_rate']
+        model = AxisModel(np.zeros((1, 1)), np.array([[rc.angular_accel_psd_rad2_s3]]),
+                          np.array([1.0]), np.array([[rc.initial_rate_sigma_rad_s ** 2]]),
+                          q_b, sb0, dt, bias_known)
         phi = run_axis_filter(model, t_g, y, rec.t_adcs_s, z, age, sa, sj, sigma_v)
     elif row == 'band-pass rate':
         lo, hi = motion.freq_hz[0]
