@@ -56,7 +56,10 @@ def test_results_are_deterministic_and_json_ready():
     assert r.methods == run_table4(cfg).methods
     d = json.loads(json.dumps(r.to_json_dict()))
     assert set(d['methods']) == set(METHODS)
-    assert all(set(v) == {'mean_deg', 'std_deg'} for v in d['methods'].values())
+    assert all({'mean_deg', 'std_deg', 'max_deg'} <= set(v) for v in d['methods'].values())
+    # the methods with a covariance also give the fraction of NEES samples in the 95 % band
+    assert {m for m, v in d['methods'].items() if 'nees_in_bounds_fraction' in v} == {
+        'mekf', 'mekf_rate', 'mekf_harmonic'}
     assert d['online']['accepted']['quaternion_online'] > \
         d['online']['accepted']['quaternion_online_limited'] > 0
     assert 'case2' in r.format_table()
