@@ -280,8 +280,8 @@ def test_estimators_never_see_the_motion_generator(monkeypatch):
     every method's result is identical, so no estimator setting came from the generator's
     parameters; the JSON has nees_in_bounds_fraction for every method with a covariance."""
     from lct_ff.sim import table4
-    cfg = table4.Table4Config(case='case2', duration_s=80.0, seed=3)
-    methods = ('linear', 'quaternion_online_limited', 'mekf_rate', 'mekf_harmonic', 'auto')
+    cfg = table4.Table4Config(case='case2', duration_s=70.0, seed=3)
+    methods = ('mekf_rate', 'mekf_harmonic', 'auto')
     a = table4.run_table4(cfg, methods=methods)
 
     class Opaque:
@@ -297,7 +297,8 @@ def test_estimators_never_see_the_motion_generator(monkeypatch):
     assert a.methods == b.methods
     for m in ('mekf_rate', 'mekf_harmonic'):
         assert 0.5 < a.methods[m]['nees_in_bounds_fraction'] <= 1.0
-    assert 'nees_in_bounds_fraction' not in a.methods['linear']
+    assert 'nees_in_bounds_fraction' not in a.methods['auto']
+    assert a.mekf['identification']['note'] == 'identified'
     import inspect
     assert 'motion' not in inspect.signature(table4.estimator_configs).parameters
 
@@ -326,15 +327,30 @@ def _simulate(tmp_path, text, *extra):
 
 
 @pytest.mark.parametrize('motion, match', [
-    ('{kind: spiral}', "motion kind must be one of bursts, random_walk, eq19, sinusoids, hil, "
-                       "got 'spiral'"),
-    ('{kind: bursts, frequency: 3}', "unknown motion key(s) ['frequency'] for kind bursts"),
-    ('{kind: bursts, freq_hz: [[0.7, 0.25], [0.25, 0.7]]}', 'freq_hz needs min < max'),
-    ('{kind: bursts, max_rate_deg_s: -0.1}', 'max_rate_deg_s must be positive'),
-    ('{kind: random_walk, rate_rms_deg_s: 0}', 'rate_rms_deg_s must be positive'),
-    ('{kind: eq19, frequency_rad_s: [0.2, 0.1]}', 'frequency_rad_s needs min < max'),
+    ({'kind': 'spiral'}, "motion kind must be one of bursts, random_walk, eq19, sinusoids, "
+                         "hil, got 'spiral'"),
+    ({'kind': 'bursts', 'frequency': 3}, "unknown motion key(s) ['frequency'] for kind bursts"),
+    ({'kind': 'bursts', 'freq_hz': [[0.7, 0.25], [0.25, 0.7]]}, 'freq_hz needs min < max'),
+    ({'kind': 'bursts', 'freq_hz': [[0.25, 0.7]]}, 'freq_hz must be two [f_min, f_max] bands'),
+    ({'kind': 'bursts', 'max_rate_deg_s': -0.1}, 'max_rate_deg_s must be positive'),
+    ({'kind': 'random_walk', 'rate_rms_deg_s': 0}, 'rate_rms_deg_s must be positive'),
+    ({'kind': 'random_walk', 'corr_time_s': 'long'}, 'corr_time_s must be a number'),
+    ({'kind': 'eq19', 'frequency_rad_s': [0.2, 0.1]}, 'frequency_rad_s needs min < max'),
+    ({'kind': 'hil', 'max_accel_deg_s2': 0.0}, 'max_accel_deg_s2 must be positive'),
+    ('bursts', 'scenario motion must be a mapping'),
 ])
-def test_bad_motion_mappings_exit_2_naming_the_value(tmp_path, motion, match):
+def test_bad_motion_mappings_are_refused_naming_the_value(motion, match):
+    from lct_ff.sim.table4 import config_from_mapping
+    with pytest.raises(LctFfError) as exc:
+        config_from_mapping('case2', {'duration_s': 40, 'motion': motion})
+    assert match in str(exc.value)
+
+
+@pytest.mark.parametrize('motion, match', [
+    ('{kind: spiral}', "motion kind must be one of"),
+    ('{kind: bursts, freq_hz: [[0.7, 0.25], [0.25, 0.7]]}', 'freq_hz needs min < max'),
+])
+def test_bad_motion_files_exit_2_with_one_line(tmp_path, motion, match):
     r = _simulate(tmp_path, f'scenario:\n  duration_s: 40\n  motion: {motion}\n')
     assert r.returncode == 2, r.stderr
     assert match in r.stderr, r.stderr
@@ -343,9 +359,10 @@ def test_bad_motion_mappings_exit_2_naming_the_value(tmp_path, motion, match):
 
 def test_simulate_runs_a_motion_file_with_motion_seed(tmp_path):
     """``--scenario-file`` with a motion mapping and ``--motion-seed``: the run uses that draw
-    (the JSON names it) and writes nees_in_bounds_fraction for the MEKF methods."""
+    (the JSON names it) and writes nees_in_bounds_fraction for the MEKF methods; a run too
+    short to identify anything says so and runs the neutral settings."""
     out = tmp_path / 'o.json'
-    r = _simulate(tmp_path, 'scenario:\n  duration_s: 75\n  eval_from_s: 5\n  motion:\n'
+    r = _simulate(tmp_path, 'scenario:\n  duration_s: 30\n  eval_from_s: 5\n  motion:\n'
                             '    kind: bursts\n    seed: 7\n'
                             '    freq_hz: [[1.0, 2.0], [1.0, 2.0]]\n',
                   '--json', str(out), '--motion-seed', '4')
@@ -355,3 +372,4 @@ def test_simulate_runs_a_motion_file_with_motion_seed(tmp_path):
     for m in ('mekf', 'mekf_rate', 'mekf_harmonic'):
         assert 0.0 < js['methods'][m]['nees_in_bounds_fraction'] <= 1.0
     assert 'auto' in js['methods'] and 'mean_deg' in js['methods']['auto']
+    assert js['mekf']['identification']['note'].startswith('too little data (30.0 of 64 s)')

@@ -132,8 +132,9 @@ class EstimatorIdentification:
 
     def config_fields(self) -> dict:
         """The :class:`~lct_ff.core.mekf.MekfConfig` fields it sets."""
+        a = self.accel_rms_rad_s2
         return {'angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
-                'initial_rate_sigma_rad_s': max(self.accel_rms_rad_s2, 1e-4),
+                'initial_rate_sigma_rad_s': max(a, 1e-4) if math.isfinite(a) else 0.01,
                 'harmonic_rate_sigma_rad_s': self.rate_sigma_rad_s}
 
     def parameters(self) -> dict:
