@@ -373,3 +373,39 @@ def test_simulate_runs_a_motion_file_with_motion_seed(tmp_path):
         assert 0.0 < js['methods'][m]['nees_in_bounds_fraction'] <= 1.0
     assert 'auto' in js['methods'] and 'mean_deg' in js['methods']['auto']
     assert js['mekf']['identification']['note'].startswith('too little data (30.0 of 64 s)')
+
+
+def test_calibrate_estimator_reads_a_bag_and_writes_the_node_parameters(tmp_path, capsys):
+    """``lct-ff calibrate estimator BAG -o F``: the settings identify_estimator finds in the
+    same samples, as an attitude_propagator parameter file; a bag too short exits 2."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import serialize_message
+    import yaml
+
+    from lct_ff.bag.writer import BagWriter
+    from lct_ff.cli import main
+    t, _, w = _line_record(70.0)
+
+    def bag(path, n):
+        with BagWriter(path) as wr:
+            wr.add_topic('/gyro/rate', 'geometry_msgs/msg/Vector3Stamped')
+            for ti, wi in zip(t[:n], w[:n]):
+                m = Vector3Stamped()
+                t_ns = 10**12 + int(round(ti * 1e9))
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 10**9)
+                m.vector.x, m.vector.y, m.vector.z = (float(x) for x in wi)
+                wr.write('/gyro/rate', serialize_message(m), t_ns, t_ns)
+        return path
+
+    out = tmp_path / 'est.yaml'
+    assert main(['calibrate', 'estimator', str(bag(tmp_path / 'b', t.size)), '-o',
+                 str(out)]) == 0
+    got = yaml.safe_load(out.read_text())['attitude_propagator']['ros__parameters']
+    ref = identify_estimator(np.round(t * 1e9) * 1e-9, w)
+    np.testing.assert_allclose(got['mekf_angular_accel_psd_rad2_s3'],
+                               ref.angular_accel_psd_rad2_s3, rtol=1e-6)
+    np.testing.assert_allclose(got['mekf_harmonic_rate_sigma_rad_s'], ref.rate_sigma_rad_s,
+                               rtol=1e-6)
+    assert 'lines in the last window' in out.read_text()
+    assert main(['calibrate', 'estimator', str(bag(tmp_path / 'c', 4000))]) == 2
+    assert 'identification needs at least 64 s' in capsys.readouterr().err
