@@ -53,31 +53,34 @@ history; with a large one the filter follows the gyro and tends to the classic M
 
 Harmonic rate model (``MekfConfig.rate_model = 'harmonic'``; method ``mekf_harmonic``)
 -------------------------------------------------------------------------------------
-For a motion made of sinusoids inside a known band (the Table 4 Case 2 bursts: two sinusoids
-per axis between 0.25 and 0.7 Hz), a random-walk rate throws away what makes the motion
-predictable. The harmonic model writes each axis's rate as the sum of two rotating
-oscillators whose frequencies the filter *identifies* from its own recent gyro samples:
+The rate states become up to two damped rotating oscillators per axis
+(:mod:`lct_ff.core.harmonic`: 12 oscillator states, error state ``[δθ, δh, δβ]``) on the
+lines the filter finds in its own sliding window of gyro samples:
 
-- states ``x = [δθ, δh, δβ]``, ``h`` = 12 oscillator states (axis ``a``, oscillator ``j``,
-  component ``c`` at index ``3 + 4a + 2j + c``), ``ω_a = h[a,0,0] + h[a,1,0]``;
-  ``ḣ_aj = [[−λ, −ω_aj], [ω_aj, −λ]] h_aj + η`` (``λ = 1/harmonic_coherence_s``, stationary
-  variance ``σ_h²/2`` per component with ``σ_h = harmonic_rate_sigma_rad_s``, so the driving
-  PSD is ``λ σ_h²``), ``β̇ = η_u``;
-- kinematics ``q ← exp(ω̄ Δt) ⊗ q`` with ``ω̄`` the mean of the rate before and after the
-  oscillators' step (trapezoid), ``Φ_θθ = Λ(exp(ω̄ Δt))``, ``Φ_θh = Δt (C + C Φ_hh)/2``
-  (``C`` picks the first components);
-- every gyro sample ``z = ω̃ − (ω̂ + β̂)``, ``R = σ_v²/T I``; the ADCS update, latency and
-  re-propagation as above;
-- the frequencies ``ω_aj = 2π f_aj``: at every applied ADCS update (once the buffer spans
-  ``harmonic_window_s``), the two strongest lines per axis of the periodogram of the last
-  ``harmonic_window_s`` of gyro samples inside ``harmonic_band_hz`` (block means to about
-  ten samples per period of the band's top, Hann window, parabolic peak interpolation, the
-  second line at least ``1.5 / harmonic_window_s`` from the first); each oscillator keeps the
-  nearer new line. A retune changes the rotation ahead, never the state, and uses only
-  samples already received, so the filter stays causal and per-sample = batch.
+- at every ADCS update (only samples already received: causal, per-sample = batch) the last
+  ``harmonic_window_s`` are searched for *significant* lines inside ``harmonic_band_hz``
+  (:func:`lct_ff.core.spectral.significant_lines`); an axis with two lines runs two
+  oscillators, with one a line beside a random walk, with none the rate-state model's walk
+  (so without a line this filter is the rate-state filter); a line already followed is kept
+  while its peak stays above :data:`KEEP_LINE_FRACTION` of the threshold; with
+  ``identify_online`` the walk's ``q_α`` and the oscillators' spread come from the same
+  window (:func:`lct_ff.core.spectral.motion_statistics`);
+- until the window is full, the walk with the configured ``q_α`` (:attr:`Mekf.identification`
+  says so);
+- a consistency monitor: while a line is followed, the last ``consistency_window`` ADCS NIS
+  values are summed and tested against their χ² quantile; beyond it every axis falls back to
+  the walk for a window (:attr:`Mekf.fallbacks`);
+- kinematics ``q ← exp(ω̄ Δt) ⊗ q`` with ``ω̄`` the mean rate before and after the
+  oscillators' step (trapezoid), ``Φ_θh = Δt (C + C Φ_hh)/2``; gyro and ADCS updates,
+  latency and re-propagation as for the rate model.
 
-The oscillators forget their amplitude over ``harmonic_coherence_s``: a burst that stops, or
-a line that moves, costs a few seconds of a poorer rate, not a wrong one forever.
+Every model: after ``recover_after_rejections`` updates in a row refused by the innovation
+gate the next one is taken with the attitude covariance widened by its innovation
+(:attr:`Mekf.recoveries`), so a filter that lost the attitude comes back.
+
+Why this module holds the filter only: the oscillator model, the spectral identification and
+the rules that turn data into settings (:mod:`lct_ff.core.tuning`) each have a module of
+their own; their public names stay importable from here.
 
 :class:`Mekf` is the per-sample form (nodes); :func:`mekf_batch` runs whole records through
 the same arithmetic (offline runs) and agrees with it exactly (tested).
