@@ -168,7 +168,19 @@ class MekfConfig:
     harmonic_coherence_s : float
         Time (s) over which an oscillator forgets its amplitude (``1/λ``).
     harmonic_rate_sigma_rad_s : float
-        RMS rate per axis of the motion (rad/s): the oscillators' stationary spread.
+        RMS rate per axis of the motion (rad/s): the oscillators' stationary spread (the start
+        value with ``identify_online``).
+    identify_online : bool
+        Identify ``q_α`` and the spread from the sliding gyro window at every ADCS update
+        (rate and harmonic models); False keeps the configured values.
+    consistency_window : int
+        ADCS updates the harmonic model's consistency monitor sums the NIS over.
+    consistency_false_alarm : float
+        Its χ² tail probability (0.001: the lines are dropped when the sum exceeds the
+        99.9 % quantile of a χ² with ``3 consistency_window`` degrees of freedom).
+    recover_after_rejections : int
+        Updates refused in a row by the gate after which the next is taken with a widened
+        attitude covariance.
     innovation_gate : float
         Largest accepted normalised innovation squared (χ², 3 dof).
     history_s : float
