@@ -14,8 +14,8 @@ at up to 0.1 deg/s and 0.4 deg/s²) and one seed:
    ``mekf`` (:mod:`lct_ff.core.mekf`: attitude and bias states, the ADCS applied at its
    validity time ``stamp − latency`` and re-propagated), configured from the bench
    (:func:`mekf_config_for`); ``mekf_rate``, the same filter with angular-rate states (the
-   gyro as a measurement, a random-walk rate whose ``q_α`` comes from the scenario's
-   acceleration statistics, :func:`lct_ff.sim.scenario.acceleration_statistics`);
+   gyro as a measurement, a random-walk rate whose ``q_α`` comes from the acceleration
+   statistics of the calibrated gyro record, :func:`lct_ff.core.tuning.identify_estimator`);
    ``mekf_harmonic``, the rate states as up to two oscillators per axis on the lines the
    filter finds itself in its sliding gyro window (none: the rate-state model), and ``auto``,
    which follows whichever of ``linear``, ``quaternion_online_limited`` and
