@@ -3,8 +3,8 @@
 :class:`BenchOptions` says what was asked for; :class:`BenchGraph` merges the parameters
 (:mod:`lct_ff.bench.config`), starts every node of the graph as its own process (or all in one,
 ``composed``) with the chain's processes on their CPUs (:func:`placement`), waits until the graph
-has formed, sets the common epoch on the sources, runs, drains, and stops every process with
-SIGINT.
+has formed, brings the managed (lifecycle) nodes up through configure and activate, sets the
+common epoch on the sources, runs, drains, and stops every process with SIGINT.
 """
 from __future__ import annotations
 
@@ -96,8 +96,17 @@ class BenchInterrupted(LctFfError):
 
     def __init__(self, signum: int):
         self.signum = int(signum)
+        #: exit status of every node process once stopped (:meth:`BenchGraph.__exit__`)
+        self.exit_codes: dict = {}
         super().__init__(f'interrupted by {signal.Signals(self.signum).name}: the nodes were '
                          f'stopped')
+
+    def stopped(self, exit_codes: dict) -> None:
+        """The nodes' exit codes, once they are known, into the message."""
+        self.exit_codes = dict(exit_codes)
+        bad = {n: c for n, c in self.exit_codes.items() if c != 0}
+        self.args = (f'{self.args[0]} ({len(self.exit_codes)} processes, '
+                     + (f'not all cleanly: {bad})' if bad else 'every one exited 0)'),)
 
 
 def _commands(opts: BenchOptions, params_file: Path,
@@ -270,9 +279,14 @@ class BenchGraph:
                                               declared_only(self.params, self.opts.specs),
                                               self.opts.namespace)
             self.env = _child_env(None)
+            managed = [s.name for s in self.opts.specs if s.managed]
             for name, cmd in _commands(self.opts, self.params_file, self.rate_hz):
-                self.start(name, cmd)
+                # the managed nodes wait unconfigured (bring_up); a restart later (start())
+                # takes its autostart default and comes up at once, as before
+                wait = name in managed or (name == 'composed' and managed)
+                self.start(name, cmd + (['-p', 'autostart:=false'] if wait else []))
             self.wait_ready(self.opts.startup_timeout_s)
+            self.bring_up(managed)
             if self.placement[1]:
                 # the monitor (this process) with the other nodes, off the chain's core; the
                 # node processes are started, so they did not inherit this mask
@@ -280,8 +294,8 @@ class BenchGraph:
                 self._own_mask = os.sched_getaffinity(0)
                 pin_process(self.placement[1])
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
-        except BaseException:
-            self.__exit__(None, None, None)
+        except BaseException as err:
+            self.__exit__(type(err), err, err.__traceback__)
             raise
         return self
 
@@ -317,6 +331,35 @@ class BenchGraph:
                              f'subscribers) per topic: {state}')
         _log(self.opts, f'bench: graph formed in {time.monotonic() - t0:.1f} s')
         self.check_foreign_publishers()
+
+    def bring_up(self, names: list[str]) -> None:
+        """The managed nodes ``names`` through ``configure`` (all of them: every device
+        checked before anything moves), then ``activate``, with their lifecycle services
+        (:mod:`lct_ff.ros.lifecycle`). A refused transition raises :class:`LctFfError`
+        with the node's log, which says why (a device absent)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        node = self.monitor.node
+        clients = {n: node.create_client(ChangeState, f'{n}/change_state') for n in names}
+        try:
+            for label, tid in (('configure', Transition.TRANSITION_CONFIGURE),
+                               ('activate', Transition.TRANSITION_ACTIVATE)):
+                for name, client in clients.items():
+                    if not self.spin_until(client.service_is_ready, 30.0):
+                        raise LctFfError(f'{name} offers no lifecycle service ({name}/'
+                                         'change_state)')
+                    future = client.call_async(ChangeState.Request(
+                        transition=Transition(id=tid)))
+                    if not self.spin_until(future.done, 30.0):
+                        raise LctFfError(f'{name} did not answer the {label} request')
+                    if not future.result().success:
+                        raise LctFfError(f'{name} refused to {label}; its log ends:\n'
+                                         + self.log_text(name))
+        finally:
+            for client in clients.values():
+                node.destroy_client(client)
+        if names:
+            _log(self.opts, f'bench: {", ".join(names)} configured and active')
 
     def foreign_publishers(self) -> dict[str, list[str]]:
         """Publishers of the graph's own topics that are not the graph's nodes.
@@ -439,6 +482,8 @@ class BenchGraph:
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
+        if exc and isinstance(exc[1], BenchInterrupted):
+            exc[1].stopped(self.exit_codes)
         for sig, old in getattr(self, '_old_handlers', {}).items():
             signal.signal(sig, old)
         self._old_handlers = {}
