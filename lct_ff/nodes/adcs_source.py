@@ -20,11 +20,12 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import ADCS_BACKENDS, adcs_samples, load_plugins
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import Diagnostics
-from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
+from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedSource
+from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
+from lct_ff.ros.sources import EPOCH_DESCRIPTION
 from lct_ff.ros.topics import Topics
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
@@ -47,7 +48,7 @@ PARAMS = [
           max_value=2 ** 31 - 1, read_only=True),
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
           read_only=True),
-]
+] + LIFECYCLE_PARAMS
 
 
 def _validate(values: dict) -> None:
@@ -63,7 +64,7 @@ def _validate(values: dict) -> None:
     frame_param_check('reference_frame', values['reference_frame'])
 
 
-class AdcsSourceNode(EpochSource, LctNode):
+class AdcsSourceNode(ManagedSource):
     """Thin node over an ADCS backend (``poll(now_ns) -> (truth, adcs)``)."""
 
     NODE_NAME = 'adcs_source'
@@ -84,11 +85,12 @@ class AdcsSourceNode(EpochSource, LctNode):
         self.pub_adcs = self.create_publisher(QuaternionStamped, Topics.ADCS, ADCS_QOS)
         self.w_truth = convert.QuaternionStampedWriter(self.params['reference_frame'])
         self.w_adcs = convert.QuaternionStampedWriter(self.params['reference_frame'])
-        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.diag = Diagnostics(self, self.lifecycle_status(self._status),
+                                hardware_id=self.params['backend'])
         self.max_batch = 0
         self.late_ticks = 0
         self.period_ns = round(1e9 / self.params['reference_rate_hz'])
-        self.init_epoch()
+        self.init_source()            # then configure + activate with autostart
 
     def _validate(self, values: dict) -> None:
         _validate(values)
