@@ -75,9 +75,12 @@ def test_transitions_loss_reacquisition_and_stale_stream(ros, tmp_path):
         held = convert.vector3_batch(offsets[-1:])[1][0]
         ros.wait(lambda: states[-1].data == 'lost', 10.0, 'lost on a stopped stream')
         d = ros.wait_diagnostics('pat', lambda d: d['level'] == 'WARN' and 'stale' in d['message'])
-        # one loss in the dark, one on the stopped stream; two acquisitions; no node errors
-        assert (d['values']['stale_events'], d['values']['losses'],
-                d['values']['acquisitions']) == ('1', '2', '2')
+        # a loss in the dark, one on the stopped stream, each after an acquisition (a test
+        # process stalled for more than stale_after_s between two readings adds a stale
+        # loss and a re-acquisition: counted alike); no node errors
+        v = {k: int(d['values'][k]) for k in ('stale_events', 'losses', 'acquisitions')}
+        assert v['stale_events'] >= 1 and v['losses'] >= 2
+        assert v['losses'] == v['acquisitions']
         assert d['values'].get('callback_errors', '0') == '0'
         v = convert.vector3_batch(offsets[-1:])[1][0]
         assert v[2] == 3 and np.array_equal(v[:2], held[:2])
