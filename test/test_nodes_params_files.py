@@ -2,6 +2,7 @@
 node starts. A bad value in any file, a missing or unparsable file: exit 2 with one line
 naming the file, the parameter and what was expected, no traceback. A name the node does not
 declare: a warning with the closest declared name; ``--strict-params`` makes it exit 2."""
+from pathlib import Path
 import subprocess
 import sys
 
@@ -111,7 +112,13 @@ def test_the_shipped_configs_pass_strictly():
     names = ['adcs_source', 'gyro_driver', 'gyro_calibrator', 'attitude_propagator',
              'fsm_commander', 'recorder', 'player']
     nodes = _nodes(*names)
+    # not params files: the bench calibration (read by the bench, checked by
+    # test_bench_calibration.py) and the as-built plant (the optical head's plant_file,
+    # checked by test_plant.py)
+    not_params = {ROOT / 'config' / 'bench_calibration.yaml', ROOT / 'config' / 'plant.yaml'}
     for path in sorted(glob.glob(str(ROOT / 'config' / '*.yaml'))):
+        if Path(path) in not_params:
+            continue
         argv = ['--params-file', path]
         for name, specs in nodes:
             # a file names the nodes it configures; bench.yaml also a 'bench' block
