@@ -1,4 +1,5 @@
-"""The MEKF (lct_ff.core.mekf): per-sample = batch, latency handling, truth, consistency."""
+"""The MEKF (lct_ff.core.mekf): latency handling, truth, consistency (per sample and batch
+against an independent filter: test_mekf_independent.py)."""
 import numpy as np
 import pytest
 
@@ -138,38 +139,10 @@ def _per_sample(t, w, ta, qa, cfg):
     return out, cov, f
 
 
-@pytest.mark.parametrize('latency_s, scale', [(0.0, False), (0.225, False), (0.1, True)])
-def test_per_sample_equals_batch(latency_s, scale):
-    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
-    cfg = _config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01, estimate_scale=scale)
-    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
-    tr = mekf_batch(t, w, ta, qa, cfg)
-    np.testing.assert_array_equal(q1, tr.q)
-    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
-    assert f.updates == tr.counters['updates'] == ta.size
-    if latency_s:
-        # every update re-ran the samples between its validity time and its stamp
-        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
-
-
 def _rate_config(amp_deg_s=2.0, **kw):
     # the _record motion: sinusoidal rates of amplitude amp_deg_s at about 0.25 rad/s
     return _config(rate_states=True, angular_accel_psd_rad2_s3=angular_accel_psd_for(
         amp_deg_s * DEG * 0.25 / np.sqrt(2), amp_deg_s * DEG * 0.25 ** 2 / np.sqrt(2)), **kw)
-
-
-@pytest.mark.parametrize('latency_s', [0.0, 0.225])
-def test_rate_model_per_sample_equals_batch(latency_s):
-    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
-    cfg = _rate_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01)
-    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
-    tr = mekf_batch(t, w, ta, qa, cfg)
-    np.testing.assert_array_equal(q1, tr.q)
-    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
-    assert f.updates == tr.counters['updates'] == ta.size
-    assert f.rate_rad_s.shape == (3,) and f.covariance.shape == (9, 9)
-    if latency_s:
-        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
 
 
 @pytest.mark.parametrize('rate', [False, True])
@@ -453,23 +426,6 @@ def test_spectral_lines_finds_two_lines_in_gyro_noise():
     np.testing.assert_allclose(np.sort(f, axis=1), LINES_HZ, atol=0.01)
     # the stronger line comes first
     np.testing.assert_allclose(f[:, 0], LINES_HZ[:, 0], atol=0.01)
-
-
-@pytest.mark.parametrize('latency_s', [0.0, 0.225])
-def test_harmonic_model_per_sample_equals_batch(latency_s):
-    t, _, w, ta, qa = _line_record(30.0, latency_s=latency_s, seed=3)
-    cfg = _harmonic_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01,
-                           harmonic_window_s=8.0)
-    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
-    tr = mekf_batch(t, w, ta, qa, cfg)
-    np.testing.assert_array_equal(q1, tr.q)
-    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
-    assert f.updates == tr.counters['updates'] == ta.size
-    # retuned at every update once the window was full (from 8 s on)
-    assert f.retunes == tr.counters['retunes'] == np.count_nonzero(ta - latency_s >= 8.0)
-    assert f.covariance.shape == (18, 18) and f.frequencies_hz.shape == (3, 2)
-    np.testing.assert_array_equal(f.rate_rad_s, f._now().w)
-    assert Mekf(_config()).frequencies_hz is None
 
 
 def test_harmonic_model_against_truth():
