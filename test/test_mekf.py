@@ -379,8 +379,13 @@ def test_bench_offline_twin_runs_the_mekf(config, method):
     assert params['attitude_propagator']['method'] == method
     res = offline_pipeline(params, (5.0, 20.0))
     assert res['method'] == method and res['samples'] == 3001
-    # case 2 bursts: the MEKF holds the pointing error at the ARW level (0.02 deg/sqrt(s))
-    assert 0.001 < res['rmse_alpha_deg'] < 0.03
+    # case 2 bursts: the MEKF holds the pointing error at the ARW level. The ADCS fix is
+    # 0.2-1.2 s old (mean 0.7 s), so the floor of one axis is 0.02 deg/sqrt(s) * sqrt(0.7 s)
+    # = 0.0167 deg; 15 fixes leave the RMS ~15 % from it (seed 1: 0.0200, 0.0206 and 0.0163
+    # for mekf, mekf_rate, mekf_harmonic). Half to 1.5 times the floor: a filter that lost the
+    # ADCS (the gyro's bias integrated between fixes) or one that copied the truth fails
+    floor = 0.02 * np.sqrt(0.7)
+    assert 0.5 * floor < res['rmse_alpha_deg'] < 1.5 * floor, res['rmse_alpha_deg']
 
 
 # ------------------------------------------------------------------------------ harmonic model
