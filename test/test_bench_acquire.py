@@ -10,34 +10,58 @@ from ros_helpers import run_cli
 N_TRIALS = 8
 
 
-@pytest.fixture(scope='module')
-def summary(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('acquire')
-    out = tmp / 'summary.json'
+#: fewest trials the host must leave alone for the comparison to be made
+MIN_CLEAN = 5
+
+
+def _disturbed(summary) -> set:
+    a = summary['acquisition']
+    return set(a['trials_disturbed_by_the_host']) | set(a['control_late'])
+
+
+def _run(tmp, name):
+    out = tmp / f'{name}.json'
     r = run_cli('bench', '--acquire', '--trials', str(N_TRIALS), '--json', str(out),
-                '--run-dir', str(tmp / 'run'), '--no-record', '--quiet', timeout=400)
+                '--run-dir', str(tmp / name), '--no-record', '--quiet', timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'acquisition through the live graph' in r.stdout
     assert 'acquisition probability' in r.stdout
     return json.loads(out.read_text())
 
 
-#: fewest trials the host must leave alone for the comparison to be made
-MIN_CLEAN = 5
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    """One bench run; a second one when the host disturbed more than N_TRIALS - MIN_CLEAN
+    trials of the first (see _comparison), with the disturbed trials of every run made."""
+    tmp = tmp_path_factory.mktemp('acquire')
+    s = _run(tmp, 'run1')
+    s['disturbed_per_run'] = [sorted(_disturbed(s))]
+    if N_TRIALS - len(_disturbed(s)) < MIN_CLEAN:
+        again = _run(tmp, 'run2')
+        again['disturbed_per_run'] = s['disturbed_per_run'] + [sorted(_disturbed(again))]
+        s = again
+    return s
 
 
-def _comparison(a):
+def _comparison(summary):
     """The comparison over every trial, or, when the host stalled the graph in some windows
     (readings missing or invalid, commands withheld as stale: the mirror held) or a trial's
     target and pattern were set late, over the trials it left alone (a stall is independent of
-    the trial's geometry, so both columns lose the same trials without bias); skip when fewer
-    than MIN_CLEAN remain: the run then measured the host, not the loop."""
-    bad = set(a['trials_disturbed_by_the_host']) | set(a['control_late'])
+    the trial's geometry, so both columns lose the same trials without bias). Fewer than
+    MIN_CLEAN left in every run made: the run measured the host, not the loop, and the test
+    fails with the figures rather than passing by not running."""
+    a = summary['acquisition']
+    bad = _disturbed(summary)
     if not bad:
         return a['comparison']
     if N_TRIALS - len(bad) < MIN_CLEAN:
-        pytest.skip(f'host stalled the graph: trials {a["trials_disturbed_by_the_host"]} '
-                    f'disturbed, {a["control_late"]} set late')
+        with open('/proc/loadavg') as f:
+            load = ' '.join(f.read().split()[:3])
+        pytest.fail(f'host stalled the graph in each of {len(summary["disturbed_per_run"])} '
+                    f'runs (trials disturbed or set late per run: '
+                    f'{summary["disturbed_per_run"]}; fewer than {MIN_CLEAN} of {N_TRIALS} '
+                    f'left; load average {load}): the live-vs-Monte-Carlo comparison was not '
+                    f'made. Last run: {a["comparison"]}')
     return a['comparison_undisturbed']
 
 
@@ -53,7 +77,7 @@ def test_live_acquisition_agrees_with_the_monte_carlo(summary):
     assert a['lct_ff_acquire']['n_trials'] == N_TRIALS
     # the offline column is lct-ff acquire's own p_acquire (window = one period)
     assert a['offline']['acquisition_probability'] == a['lct_ff_acquire']['p_acquire']
-    cmp = _comparison(a)
+    cmp = _comparison(summary)
     # the issue's criterion, within one Monte-Carlo standard error of the difference: both
     # columns are Monte-Carlo estimates with their own knowledge-error and QPD-noise draws
     # (the estimator's error, ~0.019 deg RMS in both, is as large as the 0.019 deg detection

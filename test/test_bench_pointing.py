@@ -12,27 +12,52 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(600)]
 DURATION_S = 12.0
 
 
-@pytest.fixture(scope='module')
-def summary(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('pointing')
-    out = tmp / 'summary.json'
+def _stalls(summary) -> tuple[int, int]:
+    """(commands withheld as stale, readings without an FSM command) of one run."""
+    return (summary.get('stale_commands_withheld') or 0,
+            summary['pointing'].get('invalid_readings', 0))
+
+
+def _run(tmp, name):
+    out = tmp / f'{name}.json'
     r = run_cli('bench', '--duration', str(DURATION_S), '--json', str(out), '--run-dir',
-                str(tmp / 'run'), '--no-record', '--quiet', timeout=560)
+                str(tmp / name), '--no-record', '--quiet', timeout=560)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'feed-forward off:' in r.stdout and 'feed-forward on:' in r.stdout
     return json.loads(out.read_text())
 
 
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    """One bench run; a second one when the host stalled the first (see _clean), and the
+    stalls of every run made, for the failure message."""
+    tmp = tmp_path_factory.mktemp('pointing')
+    s = _run(tmp, 'run1')
+    s['stalls_per_run'] = [_stalls(s)]
+    if any(s['stalls_per_run'][0]):
+        again = _run(tmp, 'run2')
+        again['stalls_per_run'] = s['stalls_per_run'] + [_stalls(again)]
+        s = again
+    return s
+
+
 def _clean(summary):
-    """Skip when the host stalled the graph: commands withheld as stale, or readings made
-    without an FSM command. The optical head then applies commands when its own (stalled)
-    callback runs, the offline model when the monitor received them, and the two loops differ
-    by the host's stalls, not by the model."""
-    withheld = summary.get('stale_commands_withheld') or 0
-    invalid = summary['pointing'].get('invalid_readings', 0)
+    """Fail when the host stalled the graph in every run made: commands withheld as stale, or
+    readings made without an FSM command. The optical head then applies commands when its own
+    (stalled) callback runs, the offline model when the monitor received them, and the two
+    loops differ by the host's stalls, not by the model; the comparison is not made, and the
+    run says so as a failure (with its figures) rather than passing by not running."""
+    withheld, invalid = _stalls(summary)
     if withheld or invalid:
-        pytest.skip(f'host stalled the graph: {withheld} commands withheld as stale, '
-                    f'{invalid} readings without an FSM command')
+        with open('/proc/loadavg') as f:
+            load = f.read().split()[:3]
+        p = summary['pointing']
+        pytest.fail(f'host stalled the graph in each of {len(summary["stalls_per_run"])} '
+                    f'runs (withheld, invalid readings per run: {summary["stalls_per_run"]}; '
+                    f'load average {" ".join(load)}): the live-vs-offline comparison was not '
+                    f'made. Figures of the last run: residual {p["residual_rms_urad"]:.1f} urad '
+                    f'(offline {p["offline"]["residual_rms_urad"]:.1f}), in FOV '
+                    f'{p["in_fov_fraction"]:.3f} (offline {p["offline"]["in_fov_fraction"]:.3f})')
 
 
 def test_live_pointing_agrees_with_the_offline_model(summary):
