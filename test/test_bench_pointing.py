@@ -52,12 +52,17 @@ def _clean(summary):
         with open('/proc/loadavg') as f:
             load = f.read().split()[:3]
         p = summary['pointing']
+        off = p.get('offline') or {}
         pytest.fail(f'host stalled the graph in each of {len(summary["stalls_per_run"])} '
                     f'runs (withheld, invalid readings per run: {summary["stalls_per_run"]}; '
                     f'load average {" ".join(load)}): the live-vs-offline comparison was not '
-                    f'made. Figures of the last run: residual {p["residual_rms_urad"]:.1f} urad '
-                    f'(offline {p["offline"]["residual_rms_urad"]:.1f}), in FOV '
-                    f'{p["in_fov_fraction"]:.3f} (offline {p["offline"]["in_fov_fraction"]:.3f})')
+                    f'made. Figures of the last run: residual {_f(p.get("residual_rms_urad"))} '
+                    f'urad (offline {_f(off.get("residual_rms_urad"))}), in FOV '
+                    f'{_f(p.get("in_fov_fraction"))} (offline {_f(off.get("in_fov_fraction"))})')
+
+
+def _f(x) -> str:
+    return 'n/a' if x is None else f'{x:.3g}'
 
 
 def test_live_pointing_agrees_with_the_offline_model(summary):
