@@ -15,6 +15,8 @@ import time
 
 import yaml
 
+from lct_ff.bench.proc import stop as stop_process
+
 ROOT = Path(__file__).resolve().parents[1]
 #: ``[sys.executable, '-c', CLI_CODE, *args]`` runs ``lct-ff *args`` from this checkout
 CLI_CODE = 'import sys; from lct_ff.cli import main; sys.exit(main())'
@@ -116,15 +118,8 @@ class NodeProcess:
 
     def stop(self, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
         """Send ``sig`` and wait (bounded); SIGKILL if it does not exit in time."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-                raise AssertionError(
-                    f'{self.cmd} did not exit {timeout_s} s after {sig!r}') from None
+        if self.proc.poll() is None and isinstance(stop_process(self.proc, sig, timeout_s), str):
+            raise AssertionError(f'{self.cmd} did not exit {timeout_s} s after {sig!r}')
         self._log.close()
         return self.proc.returncode
 

@@ -30,6 +30,7 @@ from lct_ff.bench.config import (
     write_ros_yaml,
 )
 from lct_ff.bench.monitor import Monitor
+from lct_ff.bench.proc import stop_all
 from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
 
@@ -513,17 +514,9 @@ def _cpu_s(proc) -> float:
 
 
 def _stop(procs, logs: dict, timeout_s: float = 10.0) -> dict:
-    for _, p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout_s
-    codes = {}
-    for name, p in procs:
-        try:
-            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+    procs = list(procs)
+    codes = dict(zip((name for name, _ in procs),
+                     stop_all((p for _, p in procs), timeout_s=timeout_s)))
     for log in logs.values():
         log.close()
     return codes

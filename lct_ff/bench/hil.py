@@ -21,13 +21,13 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
 
 import numpy as np
 
+from lct_ff.bench.proc import stop
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
 from lct_ff.errors import LctFfError
@@ -120,14 +120,8 @@ class HilEmulation:
 
     def stop(self) -> dict:
         """Stop the emulators; return their counters."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
         if self.proc is not None:
+            stop(self.proc)
             self._log.close()
             if self.stats_file.is_file():
                 self.stats = json.loads(self.stats_file.read_text())

@@ -25,10 +25,10 @@ import os
 from pathlib import Path
 import re
 import shutil
-import signal
 import subprocess
 import time
 
+from lct_ff.bench.proc import stop, stop_all
 from lct_ff.errors import LctFfError
 
 #: every namespace and veth this module makes starts with this (so leftovers can be found)
@@ -188,16 +188,7 @@ class HostPair:
 
     def close(self) -> None:
         """Stop the processes started here (SIGINT, then SIGKILL), delete both namespaces."""
-        for p in self._procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10.0
-        for p in self._procs:
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_all(self._procs)
         self._procs.clear()
         if self._up:
             for role in self.roles:
@@ -288,12 +279,7 @@ class Capture:
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+            stop(self.proc)
             self.proc.stderr.close()
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 from contextlib import contextmanager
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import tempfile
@@ -37,6 +36,7 @@ import numpy as np
 import yaml
 
 from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
+from lct_ff.bench.proc import stop_all
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.probe import GraphProbe
 
@@ -377,14 +377,8 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
         graph.spin(0.2)
     finally:
         graph.close()
-        for _name, p, _log in reversed(procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for _name, p, log in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all([p for _name, p, _log in reversed(procs)], timeout_s=15.0)
+        for _name, _p, log in procs:
             log.close()
     new = _recorded(out_bag, OUTPUT_TOPICS)
     return ({t: [m for _, _, m in new[t]] for t in OUTPUT_TOPICS},

@@ -33,6 +33,7 @@ import tempfile
 import time
 
 from lct_ff.bench.netns import Capture, HostPair, remove_stale, summarise_capture
+from lct_ff.bench.proc import wait_or_kill
 from lct_ff.errors import LctFfError
 
 #: the nodes of each PC; the optical head (the optical GSE and QPD of the bench, standing in
@@ -236,12 +237,7 @@ def _run_inner(pair: HostPair, spec: dict, timeout_s: float) -> dict:
         p = pair.popen('terminal', [sys.executable, '-m', 'lct_ff.bench.two_hosts', '--inner',
                                     str(spec_file)], env=env, stdout=log,
                        stderr=subprocess.STDOUT)
-        try:
-            code = p.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-            code = 'timeout'
+        code = wait_or_kill(p, timeout_s)
     if code != 0 or not out_json.is_file():
         raise LctFfError(f'the graph in the namespaces failed ({code}); its log '
                          f'({run_dir / "inner.log"}) ends:\n'
