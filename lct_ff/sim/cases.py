@@ -25,6 +25,7 @@ from lct_ff.core.mounting import rotation_gyro_from_fsm
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
+from lct_ff.sim.manoeuvres import point_to_point_knots
 from lct_ff.sim.truth import integrate_attitude
 from lct_ff.sim.turntable import TurntableProfile
 
@@ -86,7 +87,9 @@ class HexapodManoeuvre:
     ``step_deg`` along a random direction (clipped to the cube); each move is a
     synchronised trapezoid (all axes start and stop together) with the dominant axis at
     ``max_rate_deg_s`` and ``max_accel_deg_s2``, followed by a random pause. Rates are
-    piecewise linear (constant acceleration segments), so the 0.4 deg/s² is exact.
+    piecewise linear (constant acceleration segments), so the 0.4 deg/s² is exact. The
+    generator is :func:`lct_ff.sim.manoeuvres.point_to_point_knots` (``region='cube'``),
+    shared with the HIL experiment's :class:`~lct_ff.sim.hil_experiment.HilManoeuvre`.
 
     Parameters
     ----------
@@ -120,37 +123,13 @@ class HexapodManoeuvre:
         lo, hi = (float(x) for x in self.pause_s)
         if not (0 <= lo <= hi and np.isfinite(hi)):
             raise LctFfError(f'pause_s must be (lo, hi) with 0 <= lo <= hi, got {self.pause_s!r}')
-        rng = np.random.default_rng(self.seed)
-        v, a = self.max_rate_deg_s, self.max_accel_deg_s2
-        pos = np.zeros(3)
-        t_knots, w_knots = [0.0], [np.zeros(3)]
-        t = 0.0
-        while t < self.duration_s:
-            direction = rng.normal(size=3)
-            direction /= np.max(np.abs(direction))
-            target = np.clip(pos + direction * rng.uniform(*self.step_deg),
-                             -self.half_range_deg, self.half_range_deg)
-            d = target - pos
-            dist = float(np.max(np.abs(d)))
-            if dist < 1e-3:
-                continue
-            unit = d / dist                           # dominant axis moves at ±1
-            if dist >= v * v / a:                     # trapezoid: ramp, cruise, ramp
-                t_ramp, t_cruise, peak = v / a, dist / v - v / a, v
-            else:                                     # triangle
-                t_ramp, t_cruise, peak = np.sqrt(dist / a), 0.0, np.sqrt(dist * a)
-            for dt, w in ((t_ramp, peak), (t_cruise, peak), (t_ramp, 0.0)):
-                if dt > 0:
-                    t += dt
-                    t_knots.append(t)
-                    w_knots.append(unit * w)
-            pause = rng.uniform(lo, hi)
-            t += pause
-            t_knots.append(t)
-            w_knots.append(np.zeros(3))
-            pos = target
-        object.__setattr__(self, '_t', np.array(t_knots))
-        object.__setattr__(self, '_w', np.array(w_knots) * DEG)
+        t_k, w_k = point_to_point_knots(
+            np.random.default_rng(self.seed), duration_s=self.duration_s,
+            max_rate_deg_s=self.max_rate_deg_s, max_accel_deg_s2=self.max_accel_deg_s2,
+            half_range_deg=self.half_range_deg, step_deg=(s_lo, s_hi), pause_s=(lo, hi),
+            region='cube')
+        object.__setattr__(self, '_t', t_k)
+        object.__setattr__(self, '_w', w_k)
 
     def omega_body_rad_s(self, t_s) -> np.ndarray:
         t = np.asarray(t_s, dtype=float)

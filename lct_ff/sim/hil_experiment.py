@@ -27,6 +27,7 @@ import numpy as np
 from lct_ff.core.fsm import FsmChainConfig, feed_forward_batch
 from lct_ff.core.quaternion import IDENTITY
 from lct_ff.errors import LctFfError
+from lct_ff.sim.manoeuvres import point_to_point_knots
 from lct_ff.sim.optical_head import OpticalHeadConfig, optical_head_batch
 
 DEG = np.pi / 180.0
@@ -99,39 +100,13 @@ class HilManoeuvre:
         if not (np.isfinite(hold) and hold >= 0):
             raise LctFfError(f'start_hold_s must be >= 0, got {self.start_hold_s!r}')
         object.__setattr__(self, 'start_hold_s', hold)
-        rng = np.random.default_rng(int(self.seed))
-        v, a = self.max_rate_deg_s, self.max_accel_deg_s2
-        pos = np.zeros(3)
-        t = hold
-        t_knots, w_knots = [0.0, t], [np.zeros(3), np.zeros(3)]
-        while t < self.duration_s:
-            # a random direction and length, pulled back inside the ball when it would leave
-            d = rng.normal(size=3)
-            d /= np.linalg.norm(d)
-            target = pos + d * rng.uniform(*self.step_deg)
-            r = np.linalg.norm(target)
-            if r > self.range_deg:
-                target *= self.range_deg / r
-            step = target - pos
-            dist = float(np.linalg.norm(step))
-            if dist < 1e-3:
-                continue
-            unit = step / dist
-            if dist >= v * v / a:                 # trapezoid: ramp, cruise, ramp
-                t_ramp, t_cruise, peak = v / a, dist / v - v / a, v
-            else:                                 # triangle
-                t_ramp, t_cruise, peak = float(np.sqrt(dist / a)), 0.0, float(np.sqrt(dist * a))
-            for dt, w in ((t_ramp, peak), (t_cruise, peak), (t_ramp, 0.0)):
-                if dt > 0:
-                    t += dt
-                    t_knots.append(t)
-                    w_knots.append(unit * w)
-            t += float(rng.uniform(*self.pause_s))
-            t_knots.append(t)
-            w_knots.append(np.zeros(3))
-            pos = target
-        object.__setattr__(self, '_t', np.array(t_knots))
-        object.__setattr__(self, '_w', np.array(w_knots) * DEG)
+        t_k, w_k = point_to_point_knots(
+            np.random.default_rng(int(self.seed)), duration_s=self.duration_s,
+            max_rate_deg_s=self.max_rate_deg_s, max_accel_deg_s2=self.max_accel_deg_s2,
+            half_range_deg=self.range_deg, step_deg=self.step_deg, pause_s=self.pause_s,
+            region='ball', start_hold_s=hold)
+        object.__setattr__(self, '_t', t_k)
+        object.__setattr__(self, '_w', w_k)
 
     def omega_body_rad_s(self, t_s) -> np.ndarray:
         """Body rate (N, 3) rad/s at ``t_s`` (piecewise linear)."""
