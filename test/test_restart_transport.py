@@ -4,7 +4,7 @@ restart's time goes"): user data on UDPv4, participant announcements every 0.2 s
 A process restarted after SIGKILL takes the killed one's port numbers. With Fast DDS's
 shared-memory transport for user data, a running writer kept pushing into the killed reader's
 orphaned shared-memory port until its port watchdog (1 s period) noticed: the restarted reader
-had matched but received nothing for 1-2 s (measured by ``scripts/benchmark_discovery.py``; a
+had matched but received nothing for 1-2 s (measured by ``scripts/benchmark.py discovery``; a
 time, so not asserted here). These tests check that the shipped profile carries the settings
 and that rmw applies them: a participant on it listens on no shared-memory port, while the same
 profile without its locator list does (the control that shows the check can fail).

@@ -1,4 +1,4 @@
-"""Start-up: no node module loads scipy at import (figures: scripts/benchmark_startup.py).
+"""Start-up: no node module loads scipy at import (figures: scripts/benchmark.py startup).
 
 scipy.signal drags in scipy.stats, interpolate and optimize (about 1 s), any other scipy
 subpackage its array-API layer (about 0.5 s); the code that needs them imports them on first

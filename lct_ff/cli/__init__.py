@@ -59,7 +59,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     Each command module imports what its command needs (numpy, yaml, rclpy, foxglove, ...);
     registering only the command being run keeps ``lct-ff simulate`` from paying for all of
-    them (``scripts/benchmark_startup.py``). ``lct-ff --help`` and an unknown name get all.
+    them (``scripts/benchmark.py startup``). ``lct-ff --help`` and an unknown name get all.
     """
     parser = argparse.ArgumentParser(
         prog='lct-ff',

@@ -34,7 +34,7 @@ from lct_ff.errors import LctFfError
 def _rotation():
     """:class:`scipy.spatial.transform.Rotation`, imported on first use: the import costs about
     0.5 s of CPU (scipy's array-API layer), more than the live_bridge node's whole start-up
-    budget (``scripts/benchmark_startup.py``)."""
+    budget (``scripts/benchmark.py startup``)."""
     from scipy.spatial.transform import Rotation
     return Rotation
 

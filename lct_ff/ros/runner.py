@@ -377,7 +377,7 @@ class CpuWakeupLatency:
     polls instead of halting: it wakes at once, at the price of a busy core while idle (power,
     and on a VM host CPU). On the 2-core bench VM a sleeping thread woke more than 0.5 ms late
     in 0.7-0.9 % of wake-ups with the kernel's default idle states and in 0.04-0.34 % with a
-    0 us limit (``scripts/benchmark_wakeup.py``, idle machine); in paired bench runs the
+    0 us limit (``scripts/benchmark.py wakeup``, idle machine); in paired bench runs the
     200 Hz graph's p99 fell from 3.4-3.8 to 2.1-2.7 ms and its CPU from 43-44 to 32-34 % of a
     core (the halt/wake path is charged to the process that wakes: docs/nodes.md).
     :meth:`acquire` returns a one-line report; without the privilege (the device is root's)

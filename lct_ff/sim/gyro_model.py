@@ -60,7 +60,7 @@ def _signal():
     machine, more than the whole paper run's start-up budget); a node or a CLI command that
     never filters (the hardware gyro driver, ``--help``) should not pay that at start-up, and
     the default model does not need it at all (:data:`_STORED_FILTERS`, :func:`_lfilter`).
-    See ``scripts/benchmark_startup.py``.
+    See ``scripts/benchmark.py startup``.
     """
     from scipy import signal
     return signal

@@ -8,7 +8,7 @@ load average. As a baseline measured in the same process the script also times a
 ``numpy.cumsum`` pass over the same three axes (the least any Allan computation must do), so
 the ratio is comparable between a busy and an idle machine.
 
-    .venv/bin/python scripts/benchmark_allan.py [--repeat 5] [--hours 1]
+    .venv/bin/python scripts/benchmark.py allan [--repeat 5] [--hours 1]
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import statistics
 import sys
 import time
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

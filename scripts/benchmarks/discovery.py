@@ -36,9 +36,9 @@ before the restart; ``--fastdds-log`` prints the old process's Fast DDS warnings
 participants per profile (what the periodic announcements cost). Only 127.0.0.1 is used for
 discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 
-    .venv/bin/python scripts/benchmark_discovery.py [--repeat 5] [--stop kill|int]
+    .venv/bin/python scripts/benchmark.py discovery [--repeat 5] [--stop kill|int]
         [--profiles previous shipped shm/fresh shipped/ds ...] [--fastdds-log] [--json OUT]
-    .venv/bin/python scripts/benchmark_discovery.py --idle-cpu 8 --profiles previous shipped
+    .venv/bin/python scripts/benchmark.py discovery --idle-cpu 8 --profiles previous shipped
 """
 from __future__ import annotations
 
@@ -56,8 +56,10 @@ import tempfile
 import threading
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+
+from lct_ff.bench.proc import stop_all  # noqa: E402
 
 TOPIC_IN, TOPIC_OUT = '/bench_discovery/in', '/bench_discovery/out'
 EVENTS = ('imported', 'init', 'node', 'spinning', 'sub matched', 'pub matched', 'first in',
@@ -277,14 +279,7 @@ def idle_cpu(profile: str, n: int, seconds: float, env: dict) -> float:
         time.sleep(seconds)
         c1 = [_cpu_s(p.pid) for p in procs]
     finally:
-        for p in procs:
-            p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(10)
+        stop_all(procs)
         os.unlink(path)
     return statistics.mean(b - a for a, b in zip(c0, c1)) / seconds * 1e3
 
@@ -344,10 +339,7 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
                                'fastdds_log_at_old': log})
             fastdds_log.clear()
     finally:
-        for p in (new, old, server):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                p.wait(10)
+        stop_all([p for p in (new, old, server) if p is not None], signal.SIGTERM)
         for f in Path(path).parent.glob(Path(path).stem + '*.xml'):   # and /fresh's copies
             f.unlink()
     return rows

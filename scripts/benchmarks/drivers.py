@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Numbers for docs/hardware.md: frame codec cost, clock-mapping accuracy, pty end to end.
 
-    .venv/bin/python scripts/benchmark_drivers.py [--pty-seconds 20]
+    .venv/bin/python scripts/benchmark.py drivers [--pty-seconds 20]
 
 1. Encode / decode cost per gyro frame, clean and with 10 % of frames hit by a bit flip.
 2. Clock mapping over a 10 min simulated record at 200 Hz: MCU crystal 40 ppm off with a
@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

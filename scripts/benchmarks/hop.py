@@ -12,8 +12,8 @@ callback, host clock):
   (``convert.Vector3StampedWriter``), the subscriber is ``raw=True`` and decodes them
   (``convert.vector3_from_msg``).
 
-    .venv/bin/python scripts/benchmark_hop.py                 # 10 s per variant
-    .venv/bin/python scripts/benchmark_hop.py --rate-hz 1000 --duration 5
+    .venv/bin/python scripts/benchmark.py hop                 # 10 s per variant
+    .venv/bin/python scripts/benchmark.py hop --rate-hz 1000 --duration 5
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import subprocess
 import sys
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402

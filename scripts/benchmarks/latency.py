@@ -15,15 +15,15 @@ For each configuration (rate x multi-process/composed) it runs ``lct-ff bench`` 
 Targets (issue 5, 2 cores): 200 Hz multi-process: no loss, p99 <= 3 ms, graph < 40 % of one
 core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
 
-    .venv/bin/python scripts/benchmark_latency.py                 # all four, 20 s each
-    .venv/bin/python scripts/benchmark_latency.py --rates 200 --modes multi --duration 45
-    .venv/bin/python scripts/benchmark_latency.py --rt-priority 0 20   # without and with RT
-    .venv/bin/python scripts/benchmark_latency.py --chain-cpus auto none  # pinned and not
-    .venv/bin/python scripts/benchmark_latency.py --handoff on off   # with and without yield
-    .venv/bin/python scripts/benchmark_latency.py --wakeup-us 0 none # PM QoS request or not
-    .venv/bin/python scripts/benchmark_latency.py --rates 1000 --modes composed \
+    .venv/bin/python scripts/benchmark.py latency                 # all four, 20 s each
+    .venv/bin/python scripts/benchmark.py latency --rates 200 --modes multi --duration 45
+    .venv/bin/python scripts/benchmark.py latency --rt-priority 0 20   # without and with RT
+    .venv/bin/python scripts/benchmark.py latency --chain-cpus auto none  # pinned and not
+    .venv/bin/python scripts/benchmark.py latency --handoff on off   # with and without yield
+    .venv/bin/python scripts/benchmark.py latency --wakeup-us 0 none # PM QoS request or not
+    .venv/bin/python scripts/benchmark.py latency --rates 1000 --modes composed \
         --methods quaternion mekf        # the MEKF against the paper's propagation, same run
-    .venv/bin/python scripts/benchmark_latency.py --rates 1000 --modes composed \
+    .venv/bin/python scripts/benchmark.py latency --rates 1000 --modes composed \
         --methods quaternion mekf mekf_rate --adcs-latency 0.2   # late ADCS: re-propagation
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ import os
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402
 from lct_ff.errors import LctFfError  # noqa: E402

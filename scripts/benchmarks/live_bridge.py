@@ -8,7 +8,7 @@ bridge's CPU (% of one core) over the window, the same for the bench's five node
 summary (the baseline of the same run, so the ratio holds on a busy host), the messages the
 client decoded per second, and whether the bench lost anything. Run from the checkout:
 
-    .venv/bin/python scripts/benchmark_live_bridge.py --duration 30 --repeat 3
+    .venv/bin/python scripts/benchmark.py live_bridge --duration 30 --repeat 3
 """
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ import os
 from pathlib import Path
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -26,8 +25,11 @@ import time
 
 import psutil
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+
+from lct_ff.bench.proc import stop  # noqa: E402
+
 CLI = 'import sys; from lct_ff.cli import main; sys.exit(main())'
 
 
@@ -74,11 +76,9 @@ def one_round(duration_s: float, window_s: float, tmp: Path) -> dict:
                 / window_s, 'channels': len(result['counts']), 'errors': result['errors'],
                 'bench': report}
     finally:
-        if bench is not None and bench.poll() is None:
-            bench.send_signal(signal.SIGINT)      # it stops its nodes; a SIGKILL orphans them
-            bench.wait(timeout=60)
-        bridge.send_signal(signal.SIGINT)
-        bridge.wait(timeout=20)
+        if bench is not None:
+            stop(bench, timeout_s=60.0)           # it stops its nodes; a SIGKILL orphans them
+        stop(bridge, timeout_s=20.0)
 
 
 def _bench_cpu(report: dict):

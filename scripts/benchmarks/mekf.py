@@ -10,7 +10,7 @@ cost), against ``QuaternionPropagator.propagate``, and the cost
 of one ADCS update that re-propagates ``--latency`` s of samples at ``--rate-hz``. CPU time
 (``process_time``) and the ratio are the figures that hold on a busy machine.
 
-    .venv/bin/python scripts/benchmark_mekf.py [--rate-hz 1000] [--seconds 20] [--latency 0.2]
+    .venv/bin/python scripts/benchmark.py mekf [--rate-hz 1000] [--seconds 20] [--latency 0.2]
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ import statistics
 import sys
 import time
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

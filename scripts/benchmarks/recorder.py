@@ -7,7 +7,7 @@ loopback, LOCALHOST discovery, a domain id of its own), publishes ``--rate`` mes
 String) on eight topics, waits until every reliable sample is acknowledged, stops the recorder
 with SIGINT and counts what the bag holds per topic. Prints the achieved rate and the loss.
 
-    .venv/bin/python scripts/benchmark_recorder.py --rate 6000 --duration 10
+    .venv/bin/python scripts/benchmark.py recorder --rate 6000 --duration 10
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ import sys
 import tempfile
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402

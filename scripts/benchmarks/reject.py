@@ -15,7 +15,7 @@ The callback is the calibrator's ``on_adcs`` (decode, frame check, count), the r
 the flood. Rounds alternate the two forms (``--rounds``), so a change of load hits both;
 printed: median and range of µs per message, and the ratio message / raw per round.
 
-    .venv/bin/python scripts/benchmark_reject.py [--n 5000] [--rounds 5]
+    .venv/bin/python scripts/benchmark.py reject [--n 5000] [--rounds 5]
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ import statistics
 import sys
 import time
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 
 def main() -> int:

@@ -5,7 +5,7 @@ Prints per-stage wall times (best and median of ``--repeat`` runs), the CPU time
 run, and the peak memory (tracemalloc peak of one extra run, and the process's max RSS).
 Goal (issue 2): total <= 1.5 s wall on the 2-core machine, peak < 2 GiB.
 
-    .venv/bin/python scripts/benchmark_sim.py [--repeat 5] [--duration 800]
+    .venv/bin/python scripts/benchmark.py sim [--repeat 5] [--duration 800]
 
 The machine is shared: the load average at the start is printed, and the CPU time of the
 process is given next to the wall time (wall >> CPU means other processes held the cores).
@@ -21,7 +21,7 @@ import sys
 import time
 import tracemalloc
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.env import apply_safe_defaults  # noqa: E402
 

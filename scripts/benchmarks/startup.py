@@ -19,7 +19,7 @@ load, CPU times far less. On an idle machine the two agree (all of this is singl
 
 Goals (issue 12): every node module imports in under 0.5 s; ratio <= 1.3.
 
-    .venv/bin/python scripts/benchmark_startup.py [--repeat 7] [--skip-simulate]
+    .venv/bin/python scripts/benchmark.py startup [--repeat 7] [--skip-simulate]
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ import subprocess
 import sys
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SIMULATE_ARGV = ['simulate', '--scenario', 'paper', '--full-reading', '800']
 NODE_GOAL_S = 0.5
 RATIO_GOAL = 1.3

@@ -11,7 +11,7 @@ observer``, a recorder's) or on the chain's (``--reader chain``, a chain node's)
 is used by both (to compare other profiles). docs/nodes.md, "Where a restart's time goes", has
 the figures.
 
-    .venv/bin/python scripts/benchmark_starve.py [--stops 0.1 0.25 0.5] [--topics 10]
+    .venv/bin/python scripts/benchmark.py starve [--stops 0.1 0.25 0.5] [--topics 10]
         [--reader observer|chain]
 """
 from __future__ import annotations
@@ -25,8 +25,10 @@ import subprocess
 import sys
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+
+from lct_ff.bench.proc import stop_all  # noqa: E402
 
 
 def role_writer(topics: int, rate_hz: float) -> int:
@@ -108,13 +110,7 @@ def main() -> int:
             res = json.loads(r.stdout.readline())
             print(f'| {stop_s} | {a.rounds} | {res["lost"]} | {res["received"]} |', flush=True)
         finally:
-            w.send_signal(signal.SIGINT)
-            for p in (w, r):
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(10)
+            stop_all([w, r])        # the reader ends by itself once it has printed
     print(f'load average {os.getloadavg()}')
     return 0
 

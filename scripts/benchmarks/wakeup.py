@@ -12,8 +12,8 @@ later than 0.5, 1, 2 and 5 ms.
 This is the floor under every hop of the node graph: each gyro sample wakes the driver's
 ticker on an idle core, and a late wake-up there is latency the sample never recovers.
 
-    .venv/bin/python scripts/benchmark_wakeup.py                  # 20 s per CPU and mode
-    .venv/bin/python scripts/benchmark_wakeup.py --duration 60 --limit-us 10
+    .venv/bin/python scripts/benchmark.py wakeup                  # 20 s per CPU and mode
+    .venv/bin/python scripts/benchmark.py wakeup --duration 60 --limit-us 10
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.ros.runner import CpuWakeupLatency  # noqa: E402
 
