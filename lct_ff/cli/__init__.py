@@ -26,6 +26,7 @@ COMMAND_MODULES: list[str] = [
     'lct_ff.cli.live',
     'lct_ff.cli.analyze',
     'lct_ff.cli.regress',
+    'lct_ff.cli.report',
 ]
 
 

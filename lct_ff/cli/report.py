@@ -1,0 +1,391 @@
+"""``lct-ff report``: run the measurements and write ``docs/results.md`` (tables and figures).
+
+``lct-ff report [--quick] [--output docs/results.md] [--img-dir docs/img/results]
+[--only KEY ...]`` runs every registered section (:data:`SECTIONS`) and writes one Markdown
+file whose header names the machine, the load average, the date and the ``git describe`` of
+the run. ``--quick`` runs each section at a small size (for CI: the same code paths and the
+same keys, fewer seconds and trials). ``lct-ff report --check README.md`` checks, without
+running anything, that every figure the README cites exists in the results file.
+
+A section is one small function registered with :func:`section`; it gets a :class:`Run`
+(quick or full, where to put figures) and returns a :class:`Part`: its Markdown, the figure
+files it wrote, and its *keys* (``section.name`` -> the value as printed). Every section ends
+with a table of its keys; a README cites a figure as ``<!--result:KEY-->VALUE`` (see
+docs/testing.md), and :func:`check_citations` finds the cited keys missing from a results
+file.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+import json
+import os
+from pathlib import Path
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+from lct_ff.errors import LctFfError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class Run:
+    """What a section is asked for: ``quick`` (CI size) or full, and where figures go."""
+
+    quick: bool
+    img_dir: Path
+    progress: bool = True
+    out_dir: Path = Path('.')       # where the results file goes (figure links are relative)
+
+
+@dataclass
+class Part:
+    """What a section returns: its Markdown, the figures it wrote, and its keys."""
+
+    markdown: str
+    keys: dict[str, str] = field(default_factory=dict)
+    figures: list[Path] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Section:
+    key: str
+    title: str
+    fn: Callable[[Run], Part]
+
+
+#: key -> section, in the order they appear in the results file
+SECTIONS: dict[str, Section] = {}
+
+
+def section(key: str, title: str):
+    """Register ``fn(run) -> Part`` as the section ``key`` (its keys start with ``key.``)."""
+    if not re.fullmatch(r'[a-z][a-z0-9_]*', key):
+        raise ValueError(f'section key must be [a-z][a-z0-9_]*, got {key!r}')
+
+    def deco(fn: Callable[[Run], Part]):
+        SECTIONS[key] = Section(key, title, fn)
+        return fn
+    return deco
+
+
+def _f(x, fmt: str = '.4f') -> str:
+    if x is None or (isinstance(x, float) and x != x):
+        return 'n/a'
+    return format(x, fmt)
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    out = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    out += ['| ' + ' | '.join(r) + ' |' for r in rows]
+    return '\n'.join(out)
+
+
+# ============================================================================================
+# sections
+# ============================================================================================
+@section('table2', 'Table 2: the Section IV.A simulation (`lct-ff simulate --scenario paper`)')
+def _table2(run: Run) -> Part:
+    import dataclasses
+
+    from lct_ff.cli.simulate import plot_pointing_errors
+    from lct_ff.sim.paper import METHODS, PAPER_TABLE2, PaperScenario, run_paper
+    sc = PaperScenario()
+    if run.quick:       # 30 s of the same motion (every method: the same keys as a full run)
+        sc = dataclasses.replace(sc, duration_s=30.0, windows_s={
+            'full': (0.0, 30.0), 'dynamic': (0.0, 15.0), 'tracking': (15.0, 30.0)})
+    res = run_paper(sc, progress=run.progress, series=True, methods=METHODS)
+    fig = run.img_dir / 'table2_pointing_errors.png'
+    plot_pointing_errors(res.pop('series'), sc.windows_s, fig)
+    keys, rows = {}, []
+    for m, r in res['methods'].items():
+        for w in r['rmse_eps_deg']:
+            e, a = r['rmse_eps_deg'][w], r['rmse_alpha_deg'][w]
+            pe = PAPER_TABLE2.get(m, {}).get('rmse_eps_deg', {}).get(w)
+            pa = PAPER_TABLE2.get(m, {}).get('rmse_alpha_deg', {}).get(w)
+            keys[f'table2.{m}.{w}.eps_deg'] = _f(e)
+            keys[f'table2.{m}.{w}.alpha_deg'] = _f(a)
+            rows.append([m, f'{w} [{sc.windows_s[w][0]:g}, {sc.windows_s[w][1]:g}) s', _f(e),
+                         _f(pe), _f(e / pe if pe else None, '.3f'), _f(a), _f(pa),
+                         _f(a / pa if pa else None, '.3f')])
+    md = _table(['method', 'window', '‖RMSE ε‖ deg', 'paper', 'ratio', 'RMSE α deg', 'paper',
+                 'ratio'], rows)
+    md += f'\n\nseed {sc.seed}, {sc.duration_s:g} s, truth step {sc.dt_truth_s:g} s.'
+    return Part(md, keys, [fig])
+
+
+@section('table4', 'Table 4: Case 1 and Case 2 on the simulated bench '
+                   '(`lct-ff simulate --scenario case1|case2`)')
+def _table4(run: Run) -> Part:
+    from lct_ff.sim.table4 import METHODS, PAPER_TABLE4, Table4Config, plot_table4, run_table4
+    keys, md, figs = {}, [], []
+    for case in ('case1', 'case2'):
+        # quick: 20 s evaluated after the 20 s the online window takes to fill
+        cfg = Table4Config(case=case, seed=0, duration_s=40.0 if run.quick else 600.0)
+        res = run_table4(cfg, methods=METHODS)
+        rows = []
+        for m, st in res.methods.items():
+            p = PAPER_TABLE4[case].get(m)
+            keys[f'table4.{case}.{m}.mean_deg'] = _f(st['mean_deg'], '.5f')
+            keys[f'table4.{case}.{m}.std_deg'] = _f(st['std_deg'], '.5f')
+            rows.append([m, _f(st['mean_deg'], '.5f'), _f(st['std_deg'], '.5f'),
+                         f'{p[0]:.4f} / {p[1]:.4f}' if p else '-'])
+        fig = run.img_dir / f'table4_{case}.png'
+        plot_table4(res, fig)
+        figs.append(fig)
+        md.append(f'**{case}** (seed 0, {cfg.duration_s:g} s, evaluated from '
+                  f'{cfg.eval_from_s:g} s)\n\n'
+                  + _table(['method', 'μθ deg', 'σθ deg', 'paper HIL μ / σ'], rows))
+    return Part('\n\n'.join(md), keys, figs)
+
+
+@section('calibration', 'Calibration: the static fit (Eq 2) and Table 3 (mounting, Eq 24-26)')
+def _calibration(run: Run) -> Part:
+    import numpy as np
+
+    from lct_ff.core.calibration import DEG, paper_eq23
+    from lct_ff.core.mounting import angle_errors_deg, reconstruct_mounting
+    from lct_ff.sim.cases import BenchConfig, mounting_record, static_calibration_run
+    from lct_ff.sim.turntable import TurntableProfile
+    truth = paper_eq23()
+    hold_s = 3.0 if run.quick else 20.0
+    prof = TurntableProfile(hold_s=hold_s)
+    r = static_calibration_run(BenchConfig(), np.random.default_rng(100), prof)
+    dC = float(np.abs(r.calibration.C - truth.C).max())
+    db = float(np.abs(r.calibration.b_rad_s - truth.b_rad_s).max() / DEG)
+    angles = np.array([30.0, 75.0, 130.0])
+    length = 90.0 if run.quick else 180.0
+    f, g = mounting_record(angles, duration_s=length, noise_scale=1.0,
+                           rng=np.random.default_rng(0))
+    est = reconstruct_mounting(f, g).angles_deg
+    err = angle_errors_deg(est, angles) * 1e3
+    keys = {'calibration.static.max_dC': _f(dC, '.2e'),
+            'calibration.static.sigma_C': _f(float(r.sigma_C.max()), '.2e'),
+            'calibration.static.max_db_deg_s': _f(db, '.2e'),
+            'calibration.static.sigma_b_deg_s': _f(float(r.sigma_b_rad_s.max() / DEG), '.2e')}
+    for name, e in zip(('alpha', 'beta', 'gamma'), err):
+        keys[f'calibration.table3.{name}_error_mdeg'] = _f(float(e), '+.1f')
+    md = (f'Static fit of the Eq 23 unit through the IAM-20380 model (paper noise, turntable '
+          f'holds of {hold_s:g} s, {prof.duration_s:.0f} s record, seed 100):\n\n'
+          + _table(['', 'largest error', 'largest reported 1-σ'],
+                   [['C (a.u.)', keys['calibration.static.max_dC'],
+                     keys['calibration.static.sigma_C']],
+                    ['b (deg/s)', keys['calibration.static.max_db_deg_s'],
+                     keys['calibration.static.sigma_b_deg_s']]])
+          + f'\n\nTable 3: mounting angles (30, 75, 130) deg reconstructed from a {length:g} s '
+            'swept record at the paper\'s noise (seed 0):\n\n'
+          + _table(['angle', 'true deg', 'estimated deg', 'error mdeg'],
+                   [[n, f'{t:g}', f'{e:.4f}', f'{d:+.1f}']
+                    for n, t, e, d in zip(('α', 'β', 'γ'), angles, est, err)]))
+    return Part(md, keys)
+
+
+def _cli(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    r = subprocess.run([sys.executable, '-m', 'lct_ff.cli', *args], env=env, text=True,
+                       capture_output=True, timeout=timeout_s)
+    if r.returncode != 0:
+        raise LctFfError(f'lct-ff {" ".join(args)} failed ({r.returncode}): '
+                         f'{(r.stderr or r.stdout)[-1500:]}')
+    return r
+
+
+@section('bench', 'The live bench (`lct-ff bench`): pointing with and without feed-forward, '
+                  'latency, losses')
+def _bench(run: Run) -> Part:
+    duration = 4.0 if run.quick else 60.0
+    with tempfile.TemporaryDirectory(prefix='lct_ff_report_') as tmp:
+        out = Path(tmp) / 'bench.json'
+        args = ['bench', '--duration', str(duration), '--json', str(out), '--run-dir',
+                str(Path(tmp) / 'run'), '--no-record', '--quiet']
+        _cli(args, timeout_s=600.0 + 4 * duration)
+        s = json.loads(out.read_text())
+    p = s['pointing']
+    lat = s.get('latency_ms') or {}
+    lost = sum(int(t.get('lost') or 0) for t in s['topics'].values())
+    keys = {
+        'bench.duration_s': _f(s['duration_s'], 'g'),
+        'bench.in_fov_ff_on': _f(p.get('in_fov_fraction'), '.3f'),
+        'bench.in_fov_ff_off': _f(p.get('in_fov_fraction_ff_off'), '.3f'),
+        'bench.residual_rms_urad_ff_on': _f(p.get('residual_rms_urad'), '.1f'),
+        'bench.residual_rms_urad_ff_off': _f(p.get('residual_rms_urad_ff_off'), '.1f'),
+        'bench.rmse_alpha_deg': _f(s.get('rmse_alpha_deg'), '.5f'),
+        'bench.rmse_alpha_offline_deg': _f(s.get('rmse_alpha_offline_deg'), '.5f'),
+        'bench.latency_median_ms': _f(lat.get('median'), '.3f'),
+        'bench.latency_p99_ms': _f(lat.get('p99'), '.3f'),
+        'bench.messages_lost': str(lost),
+        'bench.stale_commands_withheld': str(s.get('stale_commands_withheld') or 0),
+    }
+    rows = [[t, _f(e.get('rate_hz'), '.2f'), str(e.get('count')), str(e.get('lost'))]
+            for t, e in s['topics'].items()]
+    md = (f'{duration:g} s run of the default graph ({s.get("mode")}, {s.get("executor")} '
+          'executor). In FOV is the fraction of optical-head readings with the spot on the '
+          "QPD (the paper's HIL: 63.3 % with feed-forward); latency is gyro stamp -> FSM "
+          'command sent. Commands withheld as stale mean the host stalled the graph: read '
+          'the pointing figures of such a run as the host\'s, not the loop\'s.\n\n'
+          + _table(['topic', 'rate Hz', 'received', 'lost'], rows))
+    return Part(md, keys)
+
+
+@section('acquisition', 'Acquisition trials (`lct-ff acquire`): with and without feed-forward')
+def _acquisition(run: Run) -> Part:
+    from lct_ff.sim.acquisition import TABLE_CASES, markdown_table, run_cases
+    cases, _ = run_cases(TABLE_CASES, progress=run.progress, keep=TABLE_CASES[0],
+                         n_trials=5 if run.quick else 200, seed=0)
+    keys = {}
+    for c in cases:
+        cfg = c['config']
+        tag = f'fou{round(cfg["fou_half_angle_deg"] * 1000):d}mdeg_{cfg["pattern"]}'
+        for side, short in (('compensated', 'ff'), ('uncompensated', 'no_ff')):
+            keys[f'acquisition.{tag}.{short}.p_acquire'] = _f(c[side]['p_acquire'], '.3f')
+            keys[f'acquisition.{tag}.{short}.mean_time_s'] = _f(c[side].get('mean_time_s'),
+                                                                 '.3f')
+    return Part(f'{cfg["n_trials"]} trials per case, seed 0.\n\n' + markdown_table(cases), keys)
+
+
+# ============================================================================================
+# the file
+# ============================================================================================
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f'{platform.system()} {platform.release()}, {cpu}, {os.cpu_count()} CPUs'
+
+
+def _describe() -> str:
+    try:
+        return subprocess.run(['git', 'describe', '--always', '--dirty', '--tags'], cwd=ROOT,
+                              capture_output=True, text=True, timeout=10).stdout.strip() or '?'
+    except (OSError, subprocess.SubprocessError):
+        return '?'
+
+
+def _load() -> str:
+    return ' '.join(f'{x:.2f}' for x in os.getloadavg())
+
+
+def generate(run: Run, only=None) -> tuple[str, dict]:
+    """The results file's text and ``{section: seconds}`` for the sections ``only`` (all)."""
+    from lct_ff.env import progress_bar
+    run.img_dir.mkdir(parents=True, exist_ok=True)
+    keys = list(only or SECTIONS)
+    unknown = [k for k in keys if k not in SECTIONS]
+    if unknown:
+        raise LctFfError(f'unknown section {unknown[0]!r}; expected one of {", ".join(SECTIONS)}')
+    load0, t_start = _load(), time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
+    body, seconds = [], {}
+    for k in progress_bar(keys, desc='lct-ff report', unit='section', disable=not run.progress):
+        sec = SECTIONS[k]
+        t0 = time.monotonic()
+        part = sec.fn(run)
+        seconds[k] = time.monotonic() - t0
+        bad = [n for n in part.keys if not n.startswith(f'{k}.')]
+        if bad:
+            raise LctFfError(f'section {k!r} returned keys outside it: {bad}')
+        text = [f'## {sec.title}', '', part.markdown, '']
+        for fig in part.figures:
+            text += [f'![{fig.stem}]({os.path.relpath(fig, run.out_dir)})', '']
+        text += ['Keys (cite as `<!--result:KEY-->VALUE`):', '',
+                 _table(['key', 'value'], [[f'`{n}`', v] for n, v in part.keys.items()]),
+                 f'\n_{seconds[k]:.0f} s_', '']
+        body.append('\n'.join(text))
+    head = ['# Results', '',
+            'Generated by `lct-ff report' + (' --quick' if run.quick else '') + '`; do not '
+            'edit by hand (run the command again). Timings depend on the machine and its '
+            'load; correctness figures do not.', '',
+            _table(['', ''], [['date', t_start], ['git describe', _describe()],
+                              ['machine', _machine()],
+                              ['load average (1, 5, 15 min) at start', load0],
+                              ['load average at end', _load()],
+                              ['mode', 'quick (CI size)' if run.quick else 'full'],
+                              ['sections', ', '.join(f'{k} ({s:.0f} s)'
+                                                     for k, s in seconds.items())]]), '']
+    return '\n'.join(head + body), seconds
+
+
+# ============================================================================================
+# citations
+# ============================================================================================
+_KEY_ROW = re.compile(r'^\| `([a-z0-9_.+-]+)` \| (.*?) \|$', re.M)
+#: ``<!--result:KEY-->VALUE``: VALUE is the number written right after the marker (signed,
+#: decimal, exponent: ``0.0262``, ``-6.4``, ``+65.5``, ``6.88e-04``) or ``n/a``
+_CITE = re.compile(r'<!--result:([a-z0-9_.+-]+)-->([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?|n/a)?')
+
+
+def result_keys(results_text: str) -> dict[str, str]:
+    """Every key of a results file (its sections' key tables) -> its value."""
+    return dict(_KEY_ROW.findall(results_text))
+
+
+def citations(text: str) -> list[tuple[str, str]]:
+    """Every ``<!--result:KEY-->VALUE`` of ``text`` as (KEY, VALUE)."""
+    return _CITE.findall(text)
+
+
+def check_citations(text: str, results_text: str, *, values: bool = False) -> list[str]:
+    """Problems of the citations in ``text`` against a results file: a cited key it does not
+    have, and with ``values`` a cited value that differs from the one it gives."""
+    have = result_keys(results_text)
+    out = []
+    for key, value in citations(text):
+        if key not in have:
+            out.append(f'{key}: cited, not in the results file')
+        elif values and value != have[key]:
+            out.append(f'{key}: cited as {value!r}, the results file gives {have[key]!r}')
+    return out
+
+
+# ============================================================================================
+# command
+# ============================================================================================
+def _run(args) -> int:
+    out = Path(args.output)
+    if args.check is not None:
+        if not out.is_file():
+            raise LctFfError(f'--check needs the results file {out}; run lct-ff report first')
+        problems = check_citations(Path(args.check).read_text(), out.read_text(),
+                                   values=args.values)
+        for p in problems:
+            print(p)
+        print(f'{len(citations(Path(args.check).read_text()))} citations in {args.check}, '
+              f'{len(problems)} problems')
+        return 1 if problems else 0
+    img = Path(args.img_dir) if args.img_dir else out.parent / 'img' / 'results'
+    run = Run(quick=args.quick, img_dir=img, progress=not args.quiet, out_dir=out.parent)
+    text, seconds = generate(run, args.only)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f'wrote {out} ({len(result_keys(text))} keys; '
+          + ', '.join(f'{k} {s:.0f} s' for k, s in seconds.items()) + ')')
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser('report', help='run the measurements and write docs/results.md',
+                              description=__doc__.split('\n\n')[0])
+    p.add_argument('--quick', action='store_true',
+                   help='CI size: every section, at a small size (shorter runs, fewer trials)')
+    p.add_argument('--output', default=str(Path('docs') / 'results.md'), metavar='FILE.md',
+                   help='results file (default: docs/results.md)')
+    p.add_argument('--img-dir', default=None, metavar='DIR',
+                   help='figures (default: img/results beside the results file)')
+    p.add_argument('--only', nargs='+', metavar='SECTION',
+                   help=f'only these sections, of: {", ".join(SECTIONS)}')
+    p.add_argument('--check', metavar='README.md', default=None,
+                   help='run nothing: check that every <!--result:KEY--> cited in this file '
+                        'is a key of --output (exit 1 if not)')
+    p.add_argument('--values', action='store_true',
+                   help='with --check: the cited values must also equal the results file\'s')
+    p.add_argument('--quiet', action='store_true', help='no progress bars')
+    p.set_defaults(func=_run)
