@@ -16,8 +16,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lct_ff.core.mekf import Mekf, MekfConfig, angular_accel_psd_for, mekf_batch
-from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
-from lct_ff.sim.truth import integrate_attitude
 
 DEG = np.pi / 180.0
 FS = 200.0
@@ -33,27 +31,35 @@ COV_RTOL = 1e-7
 
 # ------------------------------------------------------------------------------ the records
 def _record(duration_s, *, latency_s, seed, scale=(0.0, 0.0, 0.0), amp_deg_s=2.0):
-    """Truth on the 200 Hz grid, a gyro with bias, scale error and white noise, 1 Hz ADCS
-    stamped ``latency_s`` after its validity instant."""
+    """Truth on the 200 Hz grid (integrated here with scipy, trapezoidal rate per step), a
+    gyro with bias, scale error and white noise, 1 Hz ADCS stamped ``latency_s`` after its
+    validity instant."""
     rng = np.random.default_rng(seed)
-    n = int(duration_s * FS) + 1
-    t = np.arange(n) / FS
-    w = amp_deg_s * DEG * np.column_stack([np.sin(0.3 * t), np.cos(0.2 * t + 1.0),
-                                           np.sin(0.25 * t + 2.0)])
-    q = integrate_attitude(t, w, q0=np.array([0, 0, 0, 1.0]))
-    meas = (w * (1.0 + np.asarray(scale)) + np.array([0.05, -0.03, 0.02]) * DEG
-            + rng.normal(0.0, 0.02 * DEG * np.sqrt(FS), (n, 3)))
+    t = np.arange(int(duration_s * FS) + 1) / FS
+    phase = np.array([[0.3, 0.0], [0.2, 1.0 + np.pi / 2], [0.25, 2.0]])     # sin(a t + b)
+    w = amp_deg_s * DEG * np.sin(np.outer(t, phase[:, 0]) + phase[:, 1])
+    steps = Rotation.from_rotvec(0.5 * (w[:-1] + w[1:]) / FS)
+    rots = [Rotation.identity()]
+    for k in range(len(steps)):
+        rots.append(rots[-1] * steps[k])
+    q = Rotation.concatenate(rots).as_quat()
+    bias = np.deg2rad([0.05, -0.03, 0.02])
+    gyro = w * (1.0 + np.asarray(scale)) + bias + rng.normal(
+        0.0, 0.02 * DEG * np.sqrt(FS), w.shape)
     ta = np.arange(1.0, duration_s, 1.0)
-    k = np.round((ta - latency_s) * FS).astype(int)
-    qa = quat_multiply(quat_from_rotvec(rng.normal(0, 0.0005 * DEG, (ta.size, 3))), q[k])
-    return t, q, meas, ta, qa
+    at = np.round((ta - latency_s) * FS).astype(int)
+    noise = Rotation.from_rotvec(rng.normal(0, 0.0005 * DEG, (ta.size, 3)))
+    qa = (Rotation.from_quat(q[at]) * noise).as_quat()
+    return t, q, gyro, ta, qa
+
+
+#: filter settings from the record's own sensor figures (ARW, ADCS noise) and a loose bias prior
+SETTINGS = {'arw_rad_per_sqrt_s': 0.02 * DEG, 'bias_rw_rad_per_s_sqrt_s': 1e-5 * DEG,
+            'adcs_noise_rad': 0.0005 * DEG, 'initial_bias_sigma_rad_s': 0.2 * DEG}
 
 
 def _config(**kw):
-    base = dict(arw_rad_per_sqrt_s=0.02 * DEG, bias_rw_rad_per_s_sqrt_s=1e-5 * DEG,
-                adcs_noise_rad=0.0005 * DEG, initial_bias_sigma_rad_s=0.2 * DEG)
-    base.update(kw)
-    return MekfConfig(**base)
+    return MekfConfig(**(SETTINGS | kw))
 
 
 # ------------------------------------------------------------------------------ the reference
