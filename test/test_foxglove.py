@@ -14,7 +14,6 @@ import math
 import os
 from pathlib import Path
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -34,6 +33,7 @@ from ros_helpers import (
 
 from lct_ff.bag import BagWriterSettings
 from lct_ff.bag.reader import bag_files, bag_info, iter_decoded, recover
+from lct_ff.bench.proc import stop as stop_process
 from lct_ff.core import frames
 from lct_ff.core.fsm import FsmChainConfig
 from lct_ff.core.metrics import error_vectors
@@ -354,14 +354,9 @@ def test_live_bench_in_foxglove_and_its_bag(node_tools, tmp_path):
         # the bag of this run has every topic the layout plots (the optical head's too)
         check_layout(check_bag_in_foxglove(node_tools, bag))
     finally:
-        if bench is not None and bench.poll() is None:
+        if bench is not None:
             # SIGINT: the bench stops its node processes (a SIGKILL would orphan them)
-            bench.send_signal(signal.SIGINT)
-            try:
-                bench.wait(60)
-            except subprocess.TimeoutExpired:
-                bench.kill()
-                bench.wait(10)
+            stop_process(bench, timeout_s=60.0)
         assert bridge.stop() == 0, bridge.output()[-3000:]
         ctx.close()
 
