@@ -236,7 +236,7 @@ def _bench(run: Run) -> Part:
 def _acquisition(run: Run) -> Part:
     from lct_ff.sim.acquisition import TABLE_CASES, markdown_table, run_cases
     cases, _ = run_cases(TABLE_CASES, progress=run.progress, keep=TABLE_CASES[0],
-                         n_trials=5 if run.quick else 200, seed=0)
+                         n_trials=5 if run.quick else 100, seed=0)
     keys = {}
     for c in cases:
         cfg = c['config']
