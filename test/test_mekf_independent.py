@@ -354,3 +354,17 @@ def test_harmonic_model_retunes_at_every_update_once_its_window_is_full():
     assert f.covariance.shape == (18, 18) and f.frequencies_hz.shape == (3, 2)
     np.testing.assert_array_equal(f.rate_rad_s, f._now().w)
     assert Mekf(_config()).frequencies_hz is None
+
+
+@pytest.mark.parametrize('kw', [{}, {'rate_states': True},
+                                {'rate_states': True, 'rate_model': 'harmonic'}])
+def test_every_model_counts_one_gap_per_long_step(kw):
+    """A step longer than gap_s (lost samples) is counted once, in every rate model (the
+    mutation check found the harmonic model's count untested)."""
+    f = Mekf(_config(**kw))
+    t = [i / FS for i in range(40)] + [0.3 + i / FS for i in range(10)]   # 0.105 s gap
+    for i, ti in enumerate(t):
+        f.propagate(ti, [0.0, 0.0, 0.0])
+        if i == 0:
+            f.update(ti, [0.0, 0.0, 0.0, 1.0])
+    assert f.gaps == 1
