@@ -223,7 +223,13 @@ def _bench(run: Run) -> Part:
     }
     rows = [[t, _f(e.get('rate_hz'), '.2f'), str(e.get('count')), str(e.get('lost'))]
             for t, e in s['topics'].items()]
-    md = (f'{duration:g} s run of the default graph ({s.get("mode")}, {s.get("executor")} '
+    stalled = int(keys['bench.stale_commands_withheld']) + int(p.get('invalid_readings') or 0)
+    keys['bench.host_stalled'] = str(int(stalled > 0))
+    warn = (f'**The host stalled this run** ({keys["bench.stale_commands_withheld"]} commands '
+            f'withheld as stale, {p.get("invalid_readings") or 0} readings without a command, '
+            f'load average {_load()}): its pointing and latency figures are the host\'s.\n\n'
+            if stalled else '')
+    md = warn + (f'{duration:g} s run of the default graph ({s.get("mode")}, {s.get("executor")} '
           'executor). In FOV is the fraction of optical-head readings with the spot on the '
           "QPD (the paper's HIL: 63.3 % with feed-forward); latency is gyro stamp -> FSM "
           'command sent. Commands withheld as stale mean the host stalled the graph: read '
