@@ -1,4 +1,5 @@
-"""The MEKF (lct_ff.core.mekf): per-sample = batch, latency handling, truth, consistency."""
+"""The MEKF (lct_ff.core.mekf): latency handling, truth, consistency (per sample and batch
+against an independent filter: test_mekf_independent.py)."""
 import numpy as np
 import pytest
 
@@ -141,38 +142,10 @@ def _per_sample(t, w, ta, qa, cfg):
     return out, cov, f
 
 
-@pytest.mark.parametrize('latency_s, scale', [(0.0, False), (0.225, False), (0.1, True)])
-def test_per_sample_equals_batch(latency_s, scale):
-    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
-    cfg = _config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01, estimate_scale=scale)
-    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
-    tr = mekf_batch(t, w, ta, qa, cfg)
-    np.testing.assert_array_equal(q1, tr.q)
-    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
-    assert f.updates == tr.counters['updates'] == ta.size
-    if latency_s:
-        # every update re-ran the samples between its validity time and its stamp
-        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
-
-
 def _rate_config(amp_deg_s=2.0, **kw):
     # the _record motion: sinusoidal rates of amplitude amp_deg_s at about 0.25 rad/s
     return _config(rate_states=True, angular_accel_psd_rad2_s3=angular_accel_psd_for(
         amp_deg_s * DEG * 0.25 / np.sqrt(2), amp_deg_s * DEG * 0.25 ** 2 / np.sqrt(2)), **kw)
-
-
-@pytest.mark.parametrize('latency_s', [0.0, 0.225])
-def test_rate_model_per_sample_equals_batch(latency_s):
-    t, _, w, ta, qa = _record(20.0, latency_s=latency_s, seed=3)
-    cfg = _rate_config(adcs_latency_s=latency_s, adcs_latency_jitter_s=0.01)
-    q1, c1, f = _per_sample(t, w, ta, qa, cfg)
-    tr = mekf_batch(t, w, ta, qa, cfg)
-    np.testing.assert_array_equal(q1, tr.q)
-    np.testing.assert_array_equal(c1, tr.attitude_cov_rad2)
-    assert f.updates == tr.counters['updates'] == ta.size
-    assert f.rate_rad_s.shape == (3,) and f.covariance.shape == (9, 9)
-    if latency_s:
-        assert tr.counters['replayed_samples'] >= (ta.size - 1) * int(latency_s * FS)
 
 
 @pytest.mark.parametrize('rate', [False, True])
@@ -411,8 +384,13 @@ def test_bench_offline_twin_runs_the_mekf(config, method):
     assert params['attitude_propagator']['method'] == method
     res = offline_pipeline(params, (5.0, 20.0))
     assert res['method'] == method and res['samples'] == 3001
-    # case 2 bursts: the MEKF holds the pointing error at the ARW level (0.02 deg/sqrt(s))
-    assert 0.001 < res['rmse_alpha_deg'] < 0.03
+    # case 2 bursts: the MEKF holds the pointing error at the ARW level. The ADCS fix is
+    # 0.2-1.2 s old (mean 0.7 s), so the floor of one axis is 0.02 deg/sqrt(s) * sqrt(0.7 s)
+    # = 0.0167 deg; 15 fixes leave the RMS ~15 % from it (seed 1: 0.0200, 0.0206 and 0.0163
+    # for mekf, mekf_rate, mekf_harmonic). Half to 1.5 times the floor: a filter that lost the
+    # ADCS (the gyro's bias integrated between fixes) or one that copied the truth fails
+    floor = 0.02 * np.sqrt(0.7)
+    assert 0.5 * floor < res['rmse_alpha_deg'] < 1.5 * floor, res['rmse_alpha_deg']
 
 
 # ------------------------------------------------------------------------------ harmonic model

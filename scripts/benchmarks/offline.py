@@ -19,7 +19,7 @@ the wall and CPU time of each process (median, min-max over the repeats), the ra
 lct-ff / baseline per repeat pair (median and spread) and the load average before and after.
 Goal: ratio <= 0.2.
 
-    .venv/bin/python scripts/benchmark_offline.py [--repeat 5] [--mekf]
+    .venv/bin/python scripts/benchmark.py offline [--repeat 5] [--mekf]
 
 ``--mekf`` also times ``--methods all`` once (the MEKF family on request).
 """
@@ -36,7 +36,7 @@ import sys
 import tempfile
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 METHODS = ('linear', 'quaternion')

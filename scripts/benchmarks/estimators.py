@@ -1,6 +1,6 @@
 """Cost per gyro sample of the estimators the ``attitude_propagator`` runs, at 200 Hz and
 1 kHz, as ratios to ``quaternion`` in the same run (the node adds its message handling, the
-same for every method: ``scripts/benchmark_latency.py --methods ...`` times the whole node).
+same for every method: ``scripts/benchmark.py latency --methods ...`` times the whole node).
 
 Each estimator object is driven exactly as the node drives it (``propagate`` per sample,
 ``update`` per 1 Hz ADCS attitude) on the Case 2 kind of motion with the paper's gyro noise;
@@ -8,7 +8,7 @@ the harmonic filter searches its 32 s window for lines at every update (the line
 part of its cost). Prints CPU µs per sample (process time, so that other processes on a
 loaded host slow it less than wall time), the ratio to quaternion, and the load average.
 
-    .venv/bin/python scripts/benchmark_estimators.py --duration 60 --repeat 3
+    .venv/bin/python scripts/benchmark.py estimators --duration 60 --repeat 3
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..'))
 
 DEG = np.pi / 180.0
 METHODS = ('quaternion', 'linear', 'mekf', 'mekf_rate', 'mekf_harmonic', 'auto')
