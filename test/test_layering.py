@@ -1,13 +1,13 @@
 """The layers of lct_ff: one direction of imports, and no ROS in the pure packages.
 
 Floors from the bottom (docs/architecture.md): the ground (``lct_ff``, ``lct_ff.errors``,
-``lct_ff.env``) -> ``core`` -> ``sim`` -> ``drivers``, ``bag`` (one floor) -> ``nodes`` ->
-``bench`` -> ``cli``. A module imports only from its own floor or below. Checked statically for
-every module of the package, every import it makes wherever it stands (module level or inside a
-function), relative imports resolved, and module names given as whole strings (``importlib.
-import_module('lct_ff....')``, ``python -m lct_ff....``, ``'lct_ff.x:Class'`` entries) counted
-as imports too. A test proves the checker fails on deliberately wrong imports in a copy of the
-tree.
+``lct_ff.env``, ``lct_ff.realtime``) -> ``core`` -> ``sim`` -> ``drivers``, ``bag`` (one floor)
+-> ``nodes`` -> ``bench`` -> ``cli``. A module imports only from its own floor or below.
+Checked statically for every module of the package, every import it makes wherever it stands
+(module level or inside a function), relative imports resolved, and module names given as whole
+strings (``importlib.import_module('lct_ff....')``, ``python -m lct_ff....``,
+``'lct_ff.x:Class'`` entries) counted as imports too. A test proves the checker fails on
+deliberately wrong imports in a copy of the tree.
 
 core, sim, drivers and bag run in processes without rclpy (offline tools, the emulators, the
 bag reader): checked statically and at run time, package by package. Modules of those packages
@@ -134,8 +134,8 @@ def test_detector_recognises_ros_modules():
 # --------------------------------------------------------------------------------------------
 #: floor of each top-level name of the package (ground = 0); a module imports only from its
 #: own floor or below
-FLOORS = {'__init__': 0, 'errors': 0, 'env': 0, 'core': 1, 'sim': 2, 'drivers': 3, 'bag': 3,
-          'nodes': 4, 'bench': 5, 'cli': 6}
+FLOORS = {'__init__': 0, 'errors': 0, 'env': 0, 'realtime': 0, 'core': 1, 'sim': 2,
+          'drivers': 3, 'bag': 3, 'nodes': 4, 'bench': 5, 'cli': 6}
 # a whole string naming a module of the package ('lct_ff.nodes.convert', 'lct_ff.x.y:Class')
 _MODULE_STRING = re.compile(r'^(?P<mod>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?::[A-Za-z_]\w*)?$')
 

@@ -45,9 +45,13 @@ class BenchOptions:
     rate_hz: float | None = None
     composed: bool = False
     executor: str = 'events'
-    #: SCHED_FIFO priority of the chain's processes (NodeSpec.chain; the whole process
-    #: when composed); 0 = normal scheduling
-    rt_priority: int = 0
+    #: the chain nodes' ``thread_priority`` parameter (NodeSpec.chain: SCHED_FIFO of the
+    #: threads that run their callbacks, lct_ff.nodes.realtime); 0 = normal scheduling; None =
+    #: the nodes' default (50) or the config file's
+    rt_priority: int | None = None
+    #: CPU-bound processes at normal priority run beside the graph for the run (the load
+    #: benchmark, :class:`lct_ff.bench.load.CompetingLoad`); 0 = none
+    competing_load: int = 0
     #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
     #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
     chain_cpus: str = 'auto'
@@ -106,9 +110,8 @@ def _commands(opts: BenchOptions, params_file: Path,
     if opts.namespace.strip('/'):
         ros[1:1] = ['-r', f'__ns:={opts.namespace}']
     exe = ['--executor', opts.executor]
-    # options of the chain's processes only
-    chain_opts = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
-    chain_opts += [] if opts.handoff else ['--no-handoff']
+    # options of the chain's processes only (their real-time policy is a node parameter)
+    chain_opts = [] if opts.handoff else ['--no-handoff']
     chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
     on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
     elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
@@ -174,8 +177,9 @@ class BenchGraph:
     :meth:`kill` / :meth:`start` to restart one node mid-run.
     """
 
-    #: seconds a node has after SIGINT before it is killed (and reported as killed)
-    stop_timeout_s = 10.0
+    #: seconds a node has after SIGINT before it is killed (and reported as killed); a chain
+    #: node ends itself 1.5 s after the request at the latest (lct_ff.realtime's deadline)
+    stop_timeout_s = 5.0
 
     def __init__(self, opts: BenchOptions):
         apply_safe_defaults(observer=True)      # this process monitors; its nodes are chain's
@@ -190,9 +194,17 @@ class BenchGraph:
             overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
             overrides.setdefault('adcs_source', {})['reference_rate_hz'] = \
                 reference_rate_for(float(opts.rate_hz))
-        if not 0 <= opts.rt_priority <= 99:
-            raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
-                             f'{opts.rt_priority}')
+        if opts.rt_priority is not None:
+            if not 0 <= opts.rt_priority <= 99:
+                raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
+                                 f'{opts.rt_priority}')
+            for spec in opts.specs:
+                if spec.chain:       # the same parameter a user sets with ros2 run -p
+                    overrides.setdefault(spec.name, {})['thread_priority'] = \
+                        int(opts.rt_priority)
+        if not 0 <= opts.competing_load <= 64:
+            raise LctFfError(f'--competing-load must be within 0..64 processes, got '
+                             f'{opts.competing_load}')
         self.wakeup = None
         if opts.cpu_wakeup_latency_us is not None:
             from lct_ff.nodes.runner import CpuWakeupLatency
@@ -222,6 +234,7 @@ class BenchGraph:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict = {}
+        self.load = None            # the competing load (opts.competing_load)
         self.exit_codes: dict = {}
 
     # ------------------------------------------------------------------ lifecycle
@@ -260,6 +273,14 @@ class BenchGraph:
                 self.wakeup_report = self.wakeup.acquire()
                 self.wakeup_held = self.wakeup.held
                 _log(self.opts, f'bench: {self.wakeup_report}')
+            if self.opts.competing_load:
+                # running before the first node starts, as a build the bench shares a host
+                # with would be; bounded by the longest the run can take
+                from lct_ff.bench.load import CompetingLoad
+                limit = self.opts.startup_timeout_s + self.lead_s + self.duration_s + 180.0
+                self.load = CompetingLoad(self.opts.competing_load, limit).start()
+                _log(self.opts, f'bench: {self.opts.competing_load} CPU-bound process(es) '
+                                f'running beside the graph (at most {limit:g} s)')
             for key, hook in self.opts.hooks.items():
                 self._hooks_started.append(key)
                 hook.prepare(self.params, self.duration_s, self.run_dir)
@@ -439,6 +460,15 @@ class BenchGraph:
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
+        killed = [n for n, c in self.exit_codes.items() if isinstance(c, str)]
+        if killed:
+            print(f'bench: WARNING: {", ".join(killed)} did not end within '
+                  f'{self.stop_timeout_s:g} s of SIGINT and was killed (see '
+                  f'{", ".join(str(self.run_dir / (n + ".log")) for n in killed)})',
+                  file=sys.stderr, flush=True)
+        if self.load is not None:
+            self.load.stop()
+            self.load = None
         for sig, old in getattr(self, '_old_handlers', {}).items():
             signal.signal(sig, old)
         self._old_handlers = {}

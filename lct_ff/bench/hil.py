@@ -32,6 +32,7 @@ from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
 from lct_ff.errors import LctFfError
 from lct_ff.nodes import convert
+from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY
 from lct_ff.sim.scenario import scenario_motion
 
 __all__ = ['HilEmulation', 'format_hil']
@@ -86,7 +87,10 @@ class HilEmulation:
                '--scenario', self.scenario, '--scenario-file', self.scenario_file,
                '--duration', str(self.duration_s + 10.0),
                '--rate-hz', str(self.rate_hz), '--drift-ppm', str(self.drift_ppm),
-               '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction)]
+               '--seed', str(int(gyro.get('seed', 1))), '--corrupt', str(self.corrupt_fraction),
+               # the emulated MCU and hexapod are part of the chain's timing: real-time as the
+               # gyro driver is (its thread_priority parameter)
+               '--rt-priority', str(int(gyro.get('thread_priority', DEFAULT_THREAD_PRIORITY)))]
         self._log = open(self.run_dir / 'emulators.log', 'w')
         env = apply_safe_defaults(os.environ.copy())
         env[PARENT_PID_ENV] = str(os.getpid())      # it ends if this process dies

@@ -12,7 +12,10 @@ def format_summary(s: dict) -> str:
     place = s.get('placement') or {}
     where = (f', chain on CPU {",".join(map(str, place["chain_cpus"]))}'
              if place.get('chain_cpus') else '')
-    where += f', SCHED_FIFO {place["rt_priority"]}' if place.get('rt_priority') else ''
+    where += (f', SCHED_FIFO {place["rt_priority"]} requested' if place.get('rt_priority')
+              else ', normal scheduling')
+    if s.get('competing_load'):
+        where += f', beside {s["competing_load"]} CPU-bound process(es)'
     where += ', no hand-off' if place.get('handoff') is False else ''
     if place.get('cpu_wakeup_latency_us') is not None:
         where += f', CPU wake-up latency ≤ {place["cpu_wakeup_latency_us"]} µs'
@@ -65,6 +68,12 @@ def format_summary(s: dict) -> str:
     if cpu:
         lines.append('CPU (% of one core): ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items())
                      + f'; total {s.get("cpu_percent_total", 0):.1f}')
+    rt = {n: d.get('values', {}).get('realtime') for n, d in sorted(s.get('nodes', {}).items())
+          if d.get('values', {}).get('realtime')}
+    if rt:
+        lines.append('real time (as granted): ' + '; '.join(f'{n} {v}' for n, v in rt.items()))
+    if s.get('loadavg'):
+        lines.append(f'load average at the end of the run (1 5 15 min): {s["loadavg"]}')
     lines.append('node health: ' + ', '.join(
         f'{n} {d["level"]} ({d["message"]})' for n, d in sorted(s.get('nodes', {}).items())))
     return '\n'.join(lines)

@@ -12,18 +12,23 @@ __all__ = ['run_bench']
 
 def run_bench(opts: BenchOptions) -> dict:
     """Run the simulated bench and return the summary (see :func:`summarise`)."""
+    from lct_ff.bench.load import loadavg
     with BenchGraph(opts) as g:
         cpu = g.run()
+        load = loadavg()                  # at the end of the run, the load still running
     summary = summarise(g.monitor, g.params, g.epoch_ns, g.duration_s)
     summary['cpu_percent_of_one_core'] = {k: round(v, 2) for k, v in cpu.items()}
     summary['cpu_percent_total'] = round(sum(cpu.values()), 2)
     summary['exit_codes'] = g.exit_codes
+    summary['loadavg'] = load
+    summary['competing_load'] = opts.competing_load
     summary['foreign_publishers'] = {t: sorted(who) for t, who in g.foreign.items()}
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
     summary['executor'] = opts.executor
     chain, other = g.placement
     summary['placement'] = {'chain_cpus': sorted(chain), 'other_cpus': sorted(other),
-                            'rt_priority': opts.rt_priority, 'handoff': opts.handoff,
+                            'rt_priority': _thread_priority(g.params, opts),
+                            'handoff': opts.handoff,
                             'cpu_wakeup_latency_us': (opts.cpu_wakeup_latency_us
                                                       if g.wakeup_held else None),
                             'cpu_wakeup_latency': g.wakeup_report}
@@ -42,3 +47,13 @@ def run_bench(opts: BenchOptions) -> dict:
                               if not isinstance(v, np.ndarray)}
         summary['offline_match'] = compare_with_offline(g.monitor, g.epoch_ns, off)
     return summary
+
+
+def _thread_priority(params: dict, opts: BenchOptions) -> int:
+    """The chain nodes' ``thread_priority`` as the run set it (the nodes' default when
+    neither the options nor the config file name it)."""
+    from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY
+    chain = [s.name for s in opts.specs if s.chain]
+    values = [int(params.get(n, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
+              for n in chain]
+    return max(values, default=0)

@@ -37,10 +37,17 @@ def register(subparsers) -> None:
                         'commander; the whole process with --composed); the other nodes get '
                         'the rest. auto (default): the last CPU when the chain fits on one '
                         'core (composed, or up to 250 Hz), else no pinning; none: no pinning')
-    p.add_argument('--rt-priority', type=int, default=0, metavar='N',
-                   help='run the gyro-to-FSM chain (driver, calibrator, propagator, '
-                        'commander; the whole process with --composed) SCHED_FIFO at '
-                        'priority N (1-99; default 0: normal scheduling)')
+    p.add_argument('--rt-priority', type=int, default=None, metavar='N',
+                   help="the chain nodes' thread_priority parameter: their callback and "
+                        'sample threads (driver, calibrator, propagator, commander, optical '
+                        'head; and the HIL emulator\'s) run SCHED_FIFO at priority N (1-99; '
+                        '0: normal scheduling; default: the nodes\' own, 50). Refused '
+                        'without CAP_SYS_NICE, with a warning: docs/realtime.md')
+    p.add_argument('--competing-load', type=int, default=0, metavar='N',
+                   help='the load benchmark: run the bench quiet, then beside N CPU-bound '
+                        'processes at normal priority (started and stopped by the bench), '
+                        'and print withheld commands, latency p50/p99, time in FOV and node '
+                        'health of both side by side (no paired feed-forward-off runs)')
     p.add_argument('--cpu-wakeup-latency-us', type=int, default=0, metavar='N',
                    help='CPU wake-up latency limit held while the bench runs (Linux PM QoS, '
                         '/dev/cpu_dma_latency; default 0: idle CPUs poll instead of halting, '
@@ -203,6 +210,8 @@ def run(args) -> int:
         return h
 
     opts.hooks = hooks(not args.ff_off)
+    if args.competing_load:
+        return _load_benchmark(args, opts, hooks, run_dir)
     summary = run_bench(opts)
     if not (args.ff_off or args.no_ff_off_run or args.static):
         # the paired run: same scenario, seed and graph with the feed-forward off (not
@@ -246,4 +255,44 @@ def run(args) -> int:
         write_json(summary, args.json)
         print(f'summary written to {args.json}')
     print(f'run written to {run_dir}')
+    return 0
+
+
+def _load_benchmark(args, opts, hooks, run_dir: Path) -> int:
+    """``--competing-load N``: the bench quiet, then beside N CPU-bound processes; both
+    summaries and the comparison (:mod:`lct_ff.bench.load`)."""
+    from dataclasses import replace
+
+    from lct_ff.bench import format_summary, run_bench, write_json
+    from lct_ff.bench.load import format_load_comparison, load_figures
+    from lct_ff.bench.pointing import format_pointing
+    if args.competing_load < 0 or args.competing_load > 64:
+        raise LctFfError(f'--competing-load must be within 0..64 processes, got '
+                         f'{args.competing_load}')
+    if args.ff_off or args.acquire or args.static:
+        raise LctFfError('--competing-load runs the default bench: drop --ff-off, --acquire '
+                         'and --static')
+    runs = {}
+    for name, n in (('quiet', 0), ('loaded', args.competing_load)):
+        sub = run_dir / name
+        o = replace(opts, hooks=hooks(True), run_dir=sub, competing_load=n,
+                    offline=opts.offline and name == 'quiet')
+        if o.specs and any(s.name == 'recorder' for s in o.specs):
+            o.extra_overrides = {**o.extra_overrides,
+                                 'recorder': {**o.extra_overrides.get('recorder', {}),
+                                              'output': str(sub / 'bag')}}
+        runs[name] = run_bench(o)
+        print(f'--- {name} run ({n} competing process(es)) ---')
+        print(format_summary(runs[name]))
+        print(format_pointing(runs[name].get('pointing')))
+        if args.hil_emulated:
+            from lct_ff.bench.hil import format_hil
+            print(format_hil(runs[name]['hil']))
+    figs = {k: load_figures(v) for k, v in runs.items()}
+    print()
+    print(format_load_comparison(figs['quiet'], figs['loaded'], args.competing_load))
+    if args.json is not None:
+        write_json({'load_benchmark': figs, 'runs': runs}, args.json)
+        print(f'summary written to {args.json}')
+    print(f'runs written to {run_dir}')
     return 0

@@ -35,6 +35,7 @@ from lct_ff.core.quaternion import euler_321_from_quat
 from lct_ff.drivers import frames as fr
 from lct_ff.drivers import iam20380 as iam
 from lct_ff.errors import LctFfError
+from lct_ff.realtime import PROCESS
 
 LOCALHOST = '127.0.0.1'
 
@@ -340,6 +341,8 @@ class TerminalEmulator:
         return gyro_model.GyroSensor(gcfg, self._sensor_rng)
 
     def _run(self) -> None:
+        # the MCU's sampling clock: real-time when the process asks for it (lct_ff.realtime)
+        PROCESS.adopt_current_thread('terminal-emulator')
         cfg = self.config
         dt = cfg.sensor_dt_s
         n_chunk = max(2, int(round(cfg.chunk_s / dt)))
@@ -545,6 +548,7 @@ class HexapodEmulator:
             self._threads.append(t)
 
     def _serve(self, conn: socket.socket) -> None:
+        PROCESS.adopt_current_thread('hexapod')     # its replies stamp the ADCS readings
         buf = b''
         try:
             while not self._stop.is_set():

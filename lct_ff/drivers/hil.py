@@ -44,8 +44,27 @@ def serve(argv=None) -> int:
     ap.add_argument('--drift-ppm', type=float, default=40.0)
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--corrupt', type=float, default=0.0)
+    ap.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                    help='SCHED_FIFO priority of the emulator threads that stream the gyro '
+                         'and answer the hexapod poller, with the memory locked (0: normal '
+                         'scheduling); refused with a note without the privilege')
     args = ap.parse_args(argv)
     die_with_parent()          # a bench killed hard must not leave the emulators serving
+    from lct_ff.errors import LctFfError
+    from lct_ff.realtime import PROCESS, RealtimeConfig
+    try:
+        rt = RealtimeConfig(thread_priority=args.rt_priority,
+                            lock_memory=args.rt_priority > 0, exit_deadline_s=0.0)
+    except LctFfError as exc:
+        print(f'lct_ff.drivers.hil: error: --rt-priority: {exc}', file=sys.stderr)
+        return 2
+    # before the emulators start: their threads adopt the policy as they start (the same
+    # per-thread scheduling and watchdog as the chain's nodes: lct_ff.realtime)
+    refused = PROCESS.configure(rt, on_demote=lambda text: print(
+        f'lct_ff.drivers.hil: real-time watchdog: {text}; normal scheduling now',
+        file=sys.stderr, flush=True))
+    print(f'lct_ff.drivers.hil: {refused or "real time: " + PROCESS.report()}',
+          file=sys.stderr, flush=True)
     from lct_ff.drivers.emulators import (
         HexapodEmulator,
         MotionTruth,
@@ -85,7 +104,8 @@ def serve(argv=None) -> int:
              else None,
              'hexapod_calls': hexapod.calls, 'hexapod_connections': hexapod.connections,
              'terminal_write_lateness_us': _pct_us(snap['write_lateness_s']),
-             'pty_bytes_dropped': terminal.port.bytes_dropped}
+             'pty_bytes_dropped': terminal.port.bytes_dropped,
+             'realtime': PROCESS.report()}
     Path(args.stats_file).write_text(json.dumps(stats))
     return 0
 

@@ -28,6 +28,7 @@ import serial
 
 from lct_ff.drivers import frames as fr
 from lct_ff.errors import LctFfError
+from lct_ff.realtime import PROCESS
 
 
 @dataclass(frozen=True)
@@ -235,6 +236,9 @@ class TerminalLink:
 
     # ---------------------------------------------------------------------------- receive
     def _run(self) -> None:
+        # it delivers the gyro frames: real-time in a process that asks for it (the serial
+        # gyro_driver: lct_ff.realtime)
+        PROCESS.adopt_current_thread('serial-reader')
         while not self._stop.is_set():
             try:
                 self._step()

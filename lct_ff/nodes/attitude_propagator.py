@@ -95,6 +95,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 
 DEG = math.pi / 180.0
@@ -167,6 +168,7 @@ PARAMS = [
           read_only=True),
 ] + input_params({'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)'),
                   'gyro_frame_id': ('lct_body', '/gyro/rate (the LCT body frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

@@ -61,6 +61,7 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.convert import frame_id_bytes
 from lct_ff.nodes.diagnostics import OK, WARN, CallbackErrors
 from lct_ff.nodes.inprocess import CALLBACK_LOCK
+from lct_ff.realtime import PROCESS
 
 #: samples kept per stream topic: 2 s at the highest supported rate (1 kHz)
 STREAM_DEPTH = 2000
@@ -614,6 +615,7 @@ class GridTicker:
     def _run(self) -> None:
         import time as _time
         self._set_timer_slack()
+        PROCESS.adopt_current_thread('ticker')      # it produces the samples: real-time
         period, base = self.period_ns, self.epoch_ns + self.offset_ns
 
         def next_due() -> int:               # index of the first grid point not yet passed
@@ -668,6 +670,7 @@ class DataTicker:
         self._thread.start()
 
     def _run(self) -> None:
+        PROCESS.adopt_current_thread('ticker')      # it produces the samples: real-time
         while not self._stop:
             self._wait(self.timeout_s)
             if self._stop:

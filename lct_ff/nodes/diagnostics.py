@@ -280,6 +280,10 @@ class Diagnostics:
         errors = getattr(self._node, 'callback_errors', None)    # LctNode: always present
         if errors is not None:
             level, message = errors.apply(level, message, kv)
+        # a chain node: the process's real-time state (lct_ff.nodes.realtime.realtime_status)
+        realtime = getattr(self._node, 'realtime_status', None)
+        if realtime is not None:
+            level, message = realtime(level, message, kv)
         return DiagnosticStatus(level=level, name=status_name(self._node), message=message,
                                 hardware_id=self._hardware_id, values=kv)
 

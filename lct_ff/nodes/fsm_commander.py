@@ -57,6 +57,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
@@ -128,6 +129,7 @@ PARAMS = [
 ] + input_params({'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
                   'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference '
                                                  'frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _chain(values: dict) -> FsmChainConfig:

@@ -42,6 +42,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import OK, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 
 _DEFAULT_BIAS = OnlineBiasConfig()
@@ -76,6 +77,7 @@ PARAMS = [
           'bias it had learned; empty = none.', read_only=True),
 ] + input_params({'raw_frame_id': ('gyro', '/gyro/rate_raw (the gyro sensor frame)'),
                   'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _calibration(values: dict) -> StaticCalibration:

@@ -35,6 +35,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 from lct_ff.sim.gyro_model import GyroModelConfig
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
@@ -88,6 +89,7 @@ PARAMS = [
     Param('frame_id', 'gyro', 'Frame id of the published samples (sensor frame).',
           read_only=True),
 ]
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

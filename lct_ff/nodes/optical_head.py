@@ -42,6 +42,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 from lct_ff.sim.optical_head import (
     STATUS_FSM_STALE,
@@ -118,6 +119,7 @@ PARAMS = [
     Param('frame_id', 'qpd', 'Frame id of optical/spot_offset and optical/qpd.',
           read_only=True),
 ]
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def head_config(values: dict) -> OpticalHeadConfig:

@@ -25,8 +25,12 @@
 - CPU wake-up latency: ``--cpu-wakeup-latency-us N`` (env ``LCT_FF_CPU_WAKEUP_LATENCY_US``)
   holds a Linux PM QoS limit while the process runs (:class:`CpuWakeupLatency`; 0 = idle
   CPUs poll instead of halting); ``lct-ff bench`` holds 0 itself for its run by default.
-- Real time: ``--rt-priority N`` (env ``LCT_FF_RT_PRIORITY``) runs every thread of the process
-  SCHED_FIFO at priority N (:func:`set_realtime`); refused without the privilege, with a note.
+- Real time: a process whose nodes declare ``thread_priority`` (the chain's) makes the thread
+  that spins the executor and the nodes' ticker / reader threads SCHED_FIFO once the nodes and
+  the executor exist (:func:`lct_ff.nodes.realtime.start_realtime`; the middleware's threads,
+  started by then, keep normal scheduling), locks its memory, and runs the real-time watchdog
+  and the stop deadline (:mod:`lct_ff.realtime`: a shutdown request ends the process within
+  2 s even if a callback never returns).
 - Start-up: once spinning, the process logs one INFO line with its age (from the kernel's
   process start time) split into Python start and imports, ``rclpy.init`` and node construction
   (:func:`process_age_s`): a restarted node's own share of a recovery time.
@@ -62,11 +66,6 @@ def _parse(argv: list[str], prog: str):
     parser.add_argument('--dds-only', action='store_true',
                         help='composed nodes talk over DDS only (no direct in-process '
                              'delivery; see lct_ff.nodes.inprocess)')
-    parser.add_argument('--rt-priority', type=int,
-                        default=int(os.environ.get('LCT_FF_RT_PRIORITY', '0') or 0),
-                        help='run every thread of the process SCHED_FIFO at this priority '
-                             '(1-99; 0 = normal scheduling, the default; env '
-                             'LCT_FF_RT_PRIORITY)')
     parser.add_argument('--cpus', default=os.environ.get('LCT_FF_CPUS', ''),
                         help='pin every thread of the process to these CPUs ("1", "0,2-3"; '
                              'default: no pinning; env LCT_FF_CPUS)')
@@ -131,13 +130,12 @@ def _run_nodes(node_classes, argv: list[str] | None, prog: str | None) -> int:
         opts = _parse(argv, prog)
     except Exception as exc:  # noqa: BLE001 - rclpy's RCLInvalidROSArgsError has no public base
         return _ros_args_error(exc, prog)
-    # before rclpy.init: the DDS and ticker threads created later inherit mask and policy
-    placement = [(set_cpus, opts.cpus), (set_realtime, opts.rt_priority)]
+    # before rclpy.init: the DDS and ticker threads created later inherit the mask (the
+    # real-time policy is set per thread later: lct_ff.nodes.realtime.start_realtime)
     wakeup = None
     try:
-        for apply, value in placement:
-            if value:
-                print(f'{prog}: {apply(value)}', file=sys.stderr)
+        if opts.cpus:
+            print(f'{prog}: {set_cpus(opts.cpus)}', file=sys.stderr)
         if opts.cpu_wakeup_latency_us is not None:
             wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
             print(f'{prog}: {wakeup.acquire()}', file=sys.stderr)
@@ -219,6 +217,7 @@ def _run(node_classes, argv: list[str], opts) -> int:
     from rclpy.executors import ExternalShutdownException
 
     from lct_ff.nodes.params import ParameterStartupError
+    from lct_ff.nodes.realtime import realtime_config, start_realtime
 
     t_imported = process_age_s()
     try:
@@ -234,6 +233,7 @@ def _run(node_classes, argv: list[str], opts) -> int:
     try:
         for cls in node_classes:
             nodes.append(cls())
+        rt_config = realtime_config(nodes)      # a bad cpu_affinity: exit 2 like any parameter
     except ParameterStartupError as exc:
         name = cls.NODE_NAME
         print(f'{name}: error: invalid parameter: {exc}{_files_setting(argv, str(exc))}',
@@ -259,6 +259,17 @@ def _run(node_classes, argv: list[str], opts) -> int:
     executor = make_executor(opts.executor)
     for node in nodes:
         executor.add_node(node)
+    if rt_config is not None:
+        # now: every middleware thread exists (and stays SCHED_OTHER); this thread spins the
+        # executor (the callbacks), the tickers adopt the policy when they start. This also
+        # arms the stop deadline: once the context is shut down (SIGINT/SIGTERM) the process
+        # has 1.5 s to end before lct_ff.realtime ends it (a callback that never returns)
+        try:
+            start_realtime(nodes, nodes[0].context, rt_config)
+        except ParameterStartupError as exc:
+            print(f'{nodes[0].get_name()}: error: invalid parameter: {exc}', file=sys.stderr)
+            _teardown(nodes)
+            return 2
     # a full garbage collection of a node process (~80k objects: rclpy, numpy, scipy) takes
     # ~20 ms, a stall of four 200 Hz samples; freezing what start-up created leaves the
     # collector only the objects made while running (messages are freed by refcount)
@@ -344,24 +355,6 @@ def pin_process(cpus: set[int]) -> None:
         except OSError:              # a thread that ended meanwhile
             pass
     os.sched_setaffinity(0, cpus)
-
-
-def set_realtime(priority: int) -> str:
-    """Make the calling thread (and the threads it creates later) SCHED_FIFO at ``priority``.
-
-    A woken real-time thread preempts ordinary ones at once: on the 2-core bench machine this
-    is what keeps the gyro-to-FSM chain's tail short while a recorder, a monitor or a build
-    competes for the cores (docs/nodes.md). Linux throttles real-time threads to 95 % of each
-    second (``sched_rt_runtime_us``), so a faulty node cannot lock the machine up. Returns a
-    one-line report; refusal (no CAP_SYS_NICE, not Linux) leaves normal scheduling.
-    """
-    if not 1 <= priority <= 99:
-        raise LctFfError(f'--rt-priority must be 1..99 (0 = off), got {priority}')
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, AttributeError, OSError) as exc:
-        return f'real-time priority {priority} refused ({exc}); normal scheduling'
-    return f'SCHED_FIFO priority {priority}'
 
 
 #: Linux PM QoS: a system-wide CPU wake-up latency limit, in force while the file is open

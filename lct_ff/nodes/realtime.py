@@ -1,0 +1,108 @@
+"""The real-time parameters of the gyro-to-FSM chain's nodes, and their wiring to the process.
+
+Every chain node (gyro_driver, gyro_calibrator, attitude_propagator, fsm_commander,
+optical_head) declares :data:`REALTIME_PARAMS` (read-only, like ros2_control's controller
+manager): ``thread_priority`` (default 50: ``SCHED_FIFO``), ``lock_memory`` (default true:
+``mlockall``), ``cpu_affinity`` (default empty: no pinning). :func:`start_realtime` (called by
+the runner once the nodes and the executor exist, from the thread that will spin them) makes
+that thread and the nodes' ticker / reader threads real-time (:mod:`lct_ff.realtime`: per
+thread, never the middleware's), logs one WARN line when the host refuses and one INFO line
+with what it got, and puts the state on ``/diagnostics`` (:func:`realtime_status`: key
+``realtime``; ERROR for good once the watchdog has dropped the threads to normal scheduling).
+Several nodes in one process (composed) share one policy: the highest priority asked for, the
+memory locked if any asks, the first affinity given.
+"""
+from __future__ import annotations
+
+from lct_ff.errors import LctFfError
+from lct_ff.nodes.diagnostics import ERROR
+from lct_ff.nodes.params import Param, ParameterStartupError
+from lct_ff.realtime import PROCESS, RealtimeConfig, parse_cpu_list
+
+#: default SCHED_FIFO priority of the chain's callback threads (ros2_control's default too);
+#: below the kernel's own threaded interrupts (50 with PREEMPT_RT) is not needed on a
+#: non-RT kernel, and it leaves 51..99 to anything more urgent on the host
+DEFAULT_THREAD_PRIORITY = 50
+
+REALTIME_PARAMS = [
+    Param('thread_priority', DEFAULT_THREAD_PRIORITY,
+          'SCHED_FIFO priority of the threads that run this node\'s callbacks and produce its '
+          'samples (not the middleware\'s threads); 0 = normal scheduling. Refused without '
+          'CAP_SYS_NICE or an rtprio limit (one warning; the node runs on): docs/realtime.md.',
+          min_value=0, max_value=99, read_only=True),
+    Param('lock_memory', True,
+          'Lock the process memory (mlockall MCL_CURRENT|MCL_FUTURE): no page fault or '
+          'swap-in in a callback. Refused without CAP_IPC_LOCK or an unlimited memlock limit.',
+          read_only=True),
+    Param('cpu_affinity', '',
+          'CPUs of the real-time threads ("1", "0,2-3"); empty = no pinning (the process '
+          'mask).', read_only=True),
+]
+
+REALTIME_NAMES = frozenset(p.name for p in REALTIME_PARAMS)
+
+
+def realtime_config(nodes) -> RealtimeConfig | None:
+    """The process's :class:`RealtimeConfig` from the nodes that declare the parameters
+    (None: none does). A bad ``cpu_affinity`` raises :class:`ParameterStartupError`."""
+    asking = [n for n in nodes if n.has_parameter('thread_priority')]
+    if not asking:
+        return None
+    prio = max(int(n.get_parameter('thread_priority').value) for n in asking)
+    lock = any(bool(n.get_parameter('lock_memory').value) for n in asking)
+    affinity: tuple[int, ...] = ()
+    for n in asking:
+        try:
+            cpus = parse_cpu_list(n.get_parameter('cpu_affinity').value,
+                                  f"parameter 'cpu_affinity' of {n.get_name()}")
+        except LctFfError as exc:
+            raise ParameterStartupError(str(exc)) from None
+        affinity = affinity or cpus
+    try:
+        return RealtimeConfig(thread_priority=prio, lock_memory=lock, cpu_affinity=affinity)
+    except LctFfError as exc:
+        raise ParameterStartupError(str(exc)) from None
+
+
+def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str | None:
+    """Apply the nodes' real-time parameters to this process (see the module docstring).
+
+    Call from the thread that spins the executor, after the nodes and the executor exist (the
+    middleware's threads are all started by then and keep normal scheduling). Returns the
+    process's report, or None when no node asks for real time.
+    """
+    config = config if config is not None else realtime_config(nodes)
+    if config is None:
+        return None
+    logger = nodes[0].get_logger()
+    asking = [n for n in nodes if n.has_parameter('thread_priority')]
+
+    def on_demote(text: str) -> None:
+        logger.error(f'real-time watchdog: {text}; its threads now run with normal '
+                     f'scheduling (the chain may miss deadlines: find the busy callback)')
+
+    PROCESS.adopt_current_thread('executor')
+    try:
+        warning = PROCESS.configure(config, running=context.ok, on_demote=on_demote)
+    except LctFfError as exc:
+        raise ParameterStartupError(str(exc)) from None
+    if warning:
+        logger.warning(warning)
+    for n in asking:
+        n.realtime_status = realtime_status
+    report = PROCESS.report()
+    logger.info(f'real time: {report}')
+    return report
+
+
+def realtime_status(level, message: str, kv: list):
+    """Merge the process's real-time state into a node's ``/diagnostics`` status: key
+    ``realtime``; ERROR (for good) once the watchdog dropped the threads to normal
+    scheduling."""
+    from diagnostic_msgs.msg import KeyValue
+    kv.append(KeyValue(key='realtime', value=PROCESS.report()))
+    kv.append(KeyValue(key='realtime/peak_core_share', value=f'{PROCESS.peak_share:.3f}'))
+    if PROCESS.demoted:
+        return ERROR, (f'real-time watchdog: {PROCESS.demoted}; dropped to normal scheduling; '
+                       f'{message}')
+    return level, message
