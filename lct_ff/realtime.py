@@ -10,7 +10,9 @@ directly. docs/realtime.md is the user's side (permissions, what is real-time an
   ticker / reader threads that produce its samples. Threads the middleware starts (Fast DDS's
   asynchronous writer, its event and discovery threads) keep the policy they were created with,
   normal scheduling: one of them inheriting ``SCHED_FIFO`` from the main thread once spun on the
-  chain's core for minutes and starved the node of its own shutdown.
+  chain's core for minutes and starved the node of its own shutdown. The policy is set with
+  ``SCHED_RESET_ON_FORK``: a thread an adopted one creates later (rclpy's, a library's) starts
+  with normal scheduling instead of inheriting it.
 - Refusal is not fatal: without ``CAP_SYS_NICE`` (and an ``RLIMIT_RTPRIO`` below the priority)
   or without the right to lock the memory, :meth:`RealtimeProcess.configure` returns one line
   saying what was refused and how to allow it, and everything runs on with normal scheduling.
@@ -46,6 +48,10 @@ __all__ = ['CAP_IPC_LOCK', 'CAP_SYS_NICE', 'RealtimeConfig', 'RealtimeProcess', 
 CAP_IPC_LOCK = 14
 CAP_SYS_NICE = 23
 
+#: SCHED_FIFO, not inherited by the threads (or processes) the thread creates
+FIFO_NO_INHERIT = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0) \
+    if hasattr(os, 'SCHED_FIFO') else 0
+
 #: the watchdog's sampling period (s)
 WATCHDOG_PERIOD_S = 0.1
 
@@ -53,10 +59,10 @@ POLICY_NAMES = {0: 'SCHED_OTHER', 1: 'SCHED_FIFO', 2: 'SCHED_RR', 3: 'SCHED_BATC
                 5: 'SCHED_IDLE', 6: 'SCHED_DEADLINE', 7: 'SCHED_EXT'}
 
 #: how to allow what was refused (one line, in the refusal's text)
-HOW_TO_ALLOW = ("allow it with 'USER - rtprio 99' and 'USER - memlock unlimited' in "
-                "/etc/security/limits.conf (log in again), or run the container with "
-                "--cap-add=sys_nice --cap-add=ipc_lock (docker: or --ulimit rtprio=99 "
-                "--ulimit memlock=-1); silence it with thread_priority:=0 lock_memory:=false")
+HOW_TO_ALLOW = ("To allow it: 'USER - rtprio 99' and 'USER - memlock unlimited' in "
+                "/etc/security/limits.conf (then log in again), or a container run with "
+                "--cap-add=sys_nice --cap-add=ipc_lock (or --ulimit rtprio=99 --ulimit "
+                "memlock=-1); to silence it: thread_priority:=0 lock_memory:=false")
 
 
 def parse_cpu_list(text: str, what: str = 'cpu_affinity') -> tuple[int, ...]:
@@ -175,6 +181,32 @@ def thread_names(pid: int | str = 'self') -> dict[int, str]:
     return out
 
 
+#: Fast DDS's default port mapping (RTPS: PB + DG * domain + d1/d3 + PG * participant id)
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN, RTPS_PARTICIPANT_GAIN = 7400, 250, 2
+RTPS_META_UNICAST_OFFSET, RTPS_USER_UNICAST_OFFSET = 10, 11
+
+
+def fastdds_user_data_threads(domain_id: int, pid: int | str = 'self') -> list[int]:
+    """Threads of a process that receive Fast DDS *user data* (the topics' samples).
+
+    Fast DDS names each reception thread after its port (``dds.udp.18411``, ``dds.shm.18411``).
+    With the default port mapping a participant's user-data unicast port is
+    ``7400 + 250 * domain + 11 + 2 * participant_id`` and its discovery (metatraffic) port the
+    even one below it; only the former carry samples. Every other Fast DDS thread (discovery
+    reception, ``dds.ev`` timed events, ``dds.asyn`` writer, ``dds.shm.wdog``) is left out; a
+    profile with other port parameters matches nothing (the executor is still real-time).
+    """
+    base = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * int(domain_id) + RTPS_USER_UNICAST_OFFSET
+    out = []
+    for tid, name in thread_names(pid).items():
+        kind, _, port = name.rpartition('.')
+        if kind in ('dds.udp', 'dds.shm') and port.isdigit():
+            offset = int(port) - base
+            if offset >= 0 and offset % RTPS_PARTICIPANT_GAIN == 0 and offset < 2 * 120:
+                out.append(tid)
+    return sorted(out)
+
+
 def thread_cpu_ns(tid: int) -> int | None:
     """Nanoseconds thread ``tid`` of this process has run (``schedstat``; ``stat`` ticks as a
     fallback); None when it is gone."""
@@ -210,6 +242,15 @@ def _mlockall() -> None:
         return
     err = ctypes.get_errno()
     raise OSError(err, os.strerror(err))
+
+
+def _set_thread_name(name: str) -> None:
+    """The calling thread's kernel name (``comm``, 15 bytes; Linux ``PR_SET_NAME``)."""
+    try:
+        import ctypes
+        ctypes.CDLL(None).prctl(15, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _limit_text(value: int) -> str:
@@ -258,7 +299,9 @@ class RealtimeProcess:
         try:
             if cfg.cpu_affinity:
                 os.sched_setaffinity(tid, cfg.cpu_affinity)
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(cfg.thread_priority))
+            # RESET_ON_FORK: a thread this one creates later (rclpy's, Fast DDS's, a
+            # library's) starts with normal scheduling instead of inheriting SCHED_FIFO
+            os.sched_setscheduler(tid, FIFO_NO_INHERIT, os.sched_param(cfg.thread_priority))
         except ProcessLookupError:             # a thread that ended meanwhile
             pass
 
@@ -336,7 +379,7 @@ class RealtimeProcess:
         if not refused:
             return None
         return (f'real time refused: {"; ".join(refused)}; running with '
-                f'{"normal scheduling" if not self.active else "the rest granted"}. To '
+                f'{"normal scheduling" if not self.active else "the rest granted"}. '
                 f'{HOW_TO_ALLOW}')
 
     def report(self) -> str:
@@ -381,9 +424,10 @@ class RealtimeProcess:
 
     def _watch(self) -> None:
         cfg = self.config
+        _set_thread_name('rt-watchdog')           # as top -H and /proc show it
         if self.active:
             try:                                   # above the threads it watches
-                os.sched_setscheduler(0, os.SCHED_FIFO,
+                os.sched_setscheduler(0, FIFO_NO_INHERIT,
                                       os.sched_param(min(99, cfg.thread_priority + 1)))
             except OSError:
                 pass

@@ -460,12 +460,6 @@ class BenchGraph:
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
-        killed = [n for n, c in self.exit_codes.items() if isinstance(c, str)]
-        if killed:
-            print(f'bench: WARNING: {", ".join(killed)} did not end within '
-                  f'{self.stop_timeout_s:g} s of SIGINT and was killed (see '
-                  f'{", ".join(str(self.run_dir / (n + ".log")) for n in killed)})',
-                  file=sys.stderr, flush=True)
         if self.load is not None:
             self.load.stop()
             self.load = None
@@ -554,6 +548,12 @@ def _stop(procs, logs: dict, timeout_s: float = 10.0) -> dict:
         except subprocess.TimeoutExpired:
             p.kill()
             codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+    killed = [n for n, c in codes.items() if isinstance(c, str)]
+    if killed:
+        # said at once, by name: a node that ignores SIGINT is a fault of its own
+        print(f'bench: WARNING: {", ".join(killed)} did not end within {timeout_s:g} s of '
+              f'SIGINT and {"was" if len(killed) == 1 else "were"} killed', file=sys.stderr,
+              flush=True)
     for log in logs.values():
         log.close()
     return codes

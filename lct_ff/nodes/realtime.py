@@ -17,7 +17,7 @@ from __future__ import annotations
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.diagnostics import ERROR
 from lct_ff.nodes.params import Param, ParameterStartupError
-from lct_ff.realtime import PROCESS, RealtimeConfig, parse_cpu_list
+from lct_ff.realtime import PROCESS, RealtimeConfig, fastdds_user_data_threads, parse_cpu_list
 
 #: default SCHED_FIFO priority of the chain's callback threads (ros2_control's default too);
 #: below the kernel's own threaded interrupts (50 with PREEMPT_RT) is not needed on a
@@ -82,6 +82,10 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str 
                      f'scheduling (the chain may miss deadlines: find the busy callback)')
 
     PROCESS.adopt_current_thread('executor')
+    # the thread that receives the chain's samples and hands them to the executor (Fast DDS's
+    # user-data reception; not its discovery, event, writer or watchdog threads)
+    for tid in fastdds_user_data_threads(domain_id()):
+        PROCESS.adopt(tid, 'dds-user-data-receive')
     try:
         warning = PROCESS.configure(config, running=context.ok, on_demote=on_demote)
     except LctFfError as exc:
@@ -93,6 +97,13 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str 
     report = PROCESS.report()
     logger.info(f'real time: {report}')
     return report
+
+
+def domain_id() -> int:
+    """This process's ROS domain (``ROS_DOMAIN_ID``, 0 when unset)."""
+    import os
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    return int(text) if text.isdigit() else 0
 
 
 def realtime_status(level, message: str, kv: list):
