@@ -1,6 +1,6 @@
 """The latency plumbing of the nodes: direct in-process delivery between composed nodes
-(``lct_ff.nodes.inprocess.link_local``), the sources' GridTicker thread, and the runner's
-``--rt-priority`` option. Real rclpy (Fast DDS) in the test process; real node processes for
+(``lct_ff.nodes.inprocess.link_local``), the sources' GridTicker thread, and the chain nodes'
+``thread_priority`` parameter. Real rclpy (Fast DDS) in the test process; real node processes for
 the command-line checks."""
 import os
 import subprocess
@@ -164,26 +164,12 @@ def _run(args, env=None, timeout=60):
 
 
 @pytest.mark.parametrize('value', ['150', '-3'])
-def test_rt_priority_out_of_range_exits_2_naming_the_option(value):
-    res = _run(['--rt-priority', value])
+def test_thread_priority_out_of_range_exits_2_naming_the_parameter(value):
+    """The real-time policy is a node parameter (lct_ff.nodes.realtime), range-checked like
+    any other."""
+    res = _run(['--ros-args', '-p', f'thread_priority:={value}'])
     assert res.returncode == 2, res.stderr
-    assert '--rt-priority must be 1..99' in res.stderr and value in res.stderr
-
-
-def test_set_realtime_makes_every_later_thread_fifo_or_says_why_not():
-    code = ('import os, threading\n'
-            'from lct_ff.nodes.runner import set_realtime\n'
-            'print(set_realtime(7))\n'
-            'out = []\n'
-            't = threading.Thread(target=lambda: out.append(os.sched_getscheduler(0)))\n'
-            't.start(); t.join()\n'
-            'print(os.sched_getscheduler(0) == os.SCHED_FIFO, out[0] == os.SCHED_FIFO,\n'
-            '      os.sched_getparam(0).sched_priority)\n')
-    report, state = _python(code)
-    if report.startswith('real-time priority 7 refused'):
-        assert state == 'False False 0'          # no privilege: normal scheduling, said so
-    else:
-        assert report == 'SCHED_FIFO priority 7' and state == 'True True 7'
+    assert "'thread_priority'" in res.stderr and value in res.stderr
 
 
 def test_composed_node_process_reports_its_direct_topics():
