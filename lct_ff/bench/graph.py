@@ -502,15 +502,52 @@ class BenchGraph:
         gc.collect()
         gc.freeze()
         gc.disable()
+        monitor_rt = self._monitor_realtime()
         try:
             self.spin_until(progress, self.duration_s + 60.0)
         finally:
             gc.enable()
+            if monitor_rt is not None:
+                monitor_rt.demote_quietly()
+                monitor_rt.stop_watchdog()
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
         self.drain()
         self.check_foreign_publishers()      # one that joined during the run
         return cpu
+
+    #: the monitor's SCHED_FIFO priority below the chain's: it never delays a chain thread
+    MONITOR_PRIORITY_BELOW_CHAIN = 10
+
+    def _monitor_realtime(self):
+        """Make this process's monitor real-time for the run (its executor thread and Fast
+        DDS's user-data reception), below the chain's priority and off the chain's CPU.
+
+        The monitor is the instrument: the time in the FOV counts the optical head's readings
+        *as received here*, so a monitor starved by the load it measures (the competing
+        processes, other users of the host) reports readings it never got as time out of the
+        FOV. Below the chain, it never delays a chain thread; its watchdog (the same as the
+        nodes': lct_ff.realtime) drops it to normal scheduling if it ever runs away. Returns
+        the state to undo after the run, or None (no real time asked for, or refused).
+        """
+        from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY, domain_id
+        from lct_ff.realtime import RealtimeConfig, RealtimeProcess, fastdds_user_data_threads
+        chain = [s.name for s in self.opts.specs if s.chain]
+        prio = max((int(self.params.get(n, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
+                    for n in chain), default=0)
+        if prio <= self.MONITOR_PRIORITY_BELOW_CHAIN:
+            return None
+        rt = RealtimeProcess()
+        rt.adopt_current_thread('bench-monitor')
+        for tid in fastdds_user_data_threads(domain_id()):
+            rt.adopt(tid, 'dds-user-data-receive')
+        refused = rt.configure(RealtimeConfig(
+            thread_priority=prio - self.MONITOR_PRIORITY_BELOW_CHAIN, lock_memory=False,
+            exit_deadline_s=0.0))
+        if refused:
+            _log(self.opts, f'bench: monitor: {refused}')
+            return None
+        return rt
 
     def drain(self, timeout_s: float = 4.0) -> None:
         """Spin until the last command of the window has arrived and every node has reported
