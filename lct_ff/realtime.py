@@ -222,6 +222,8 @@ def thread_cpu_ns(tid: int) -> int | None:
 
 #: mlockall flags (linux/mman.h)
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+#: glibc mallopt parameters (malloc.h)
+M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
 
 
 def _mlockall() -> None:
@@ -236,12 +238,18 @@ def _mlockall() -> None:
     """
     import ctypes
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
-        return
-    if ctypes.get_errno() == 22 and libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
-        return
-    err = ctypes.get_errno()
-    raise OSError(err, os.strerror(err))
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0 and not (
+            ctypes.get_errno() == 22 and libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0):
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+    # glibc: memory freed stays in the heap (never trimmed back to the kernel) and no block
+    # is served by its own mmap, so once the node has warmed up an allocation in a callback
+    # (numpy's arrays) reuses locked pages instead of faulting in fresh ones, each of which
+    # may wait for the kernel to reclaim memory (the usual real-time Linux recipe)
+    mallopt = getattr(libc, 'mallopt', None)
+    if mallopt is not None:
+        mallopt(M_TRIM_THRESHOLD, -1)
+        mallopt(M_MMAP_MAX, 0)
 
 
 def _set_thread_name(name: str) -> None:

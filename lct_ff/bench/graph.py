@@ -129,6 +129,18 @@ def _commands(opts: BenchOptions, params_file: Path,
 CHAIN_ONE_CORE_MAX_HZ = 250.0
 
 
+def realtime_specs(specs) -> list:
+    """The nodes of ``specs`` that declare the real-time parameters (``thread_priority``:
+    the chain's, and the sources that feed it; not the recorder)."""
+    import importlib
+    out = []
+    for s in specs:
+        params = getattr(importlib.import_module(s.module), 'PARAMS', ())
+        if any(p.name == 'thread_priority' for p in params):
+            out.append(s)
+    return out
+
+
 def _noise_hold_on_grid(gyro: dict, rate_hz: float) -> None:
     """``--rate-hz``: the gyro model's noise hold time must be a whole number of sample
     periods (0.005 s is one at 200 Hz, five at 1 kHz, none at 50 Hz); one that is not becomes
@@ -198,10 +210,9 @@ class BenchGraph:
             if not 0 <= opts.rt_priority <= 99:
                 raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
                                  f'{opts.rt_priority}')
-            for spec in opts.specs:
-                if spec.chain:       # the same parameter a user sets with ros2 run -p
-                    overrides.setdefault(spec.name, {})['thread_priority'] = \
-                        int(opts.rt_priority)
+            for spec in realtime_specs(opts.specs):
+                # the same parameter a user sets with ros2 run -p
+                overrides.setdefault(spec.name, {})['thread_priority'] = int(opts.rt_priority)
         if not 0 <= opts.competing_load <= 64:
             raise LctFfError(f'--competing-load must be within 0..64 processes, got '
                              f'{opts.competing_load}')
@@ -532,9 +543,9 @@ class BenchGraph:
         """
         from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY, domain_id
         from lct_ff.realtime import RealtimeConfig, RealtimeProcess, fastdds_user_data_threads
-        chain = [s.name for s in self.opts.specs if s.chain]
-        prio = max((int(self.params.get(n, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
-                    for n in chain), default=0)
+        prio = max((int(self.params.get(s.name, {}).get('thread_priority',
+                                                         DEFAULT_THREAD_PRIORITY))
+                    for s in realtime_specs(self.opts.specs)), default=0)
         if prio <= self.MONITOR_PRIORITY_BELOW_CHAIN:
             return None
         rt = RealtimeProcess()

@@ -50,10 +50,10 @@ def run_bench(opts: BenchOptions) -> dict:
 
 
 def _thread_priority(params: dict, opts: BenchOptions) -> int:
-    """The chain nodes' ``thread_priority`` as the run set it (the nodes' default when
+    """The nodes' ``thread_priority`` as the run set it (the nodes' default when
     neither the options nor the config file name it)."""
+    from lct_ff.bench.graph import realtime_specs
     from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY
-    chain = [s.name for s in opts.specs if s.chain]
-    values = [int(params.get(n, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
-              for n in chain]
+    values = [int(params.get(s.name, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
+              for s in realtime_specs(opts.specs)]
     return max(values, default=0)

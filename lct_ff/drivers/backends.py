@@ -34,6 +34,7 @@ from lct_ff.drivers.hexapod import HexapodClient, HexapodConfig
 from lct_ff.drivers.iam20380 import rate_rad_s_from_counts, temperature_c_from_counts
 from lct_ff.drivers.terminal_link import LinkConfig, TerminalLink
 from lct_ff.errors import LctFfError
+from lct_ff.realtime import PROCESS
 
 
 @dataclass(frozen=True)
@@ -252,6 +253,9 @@ class HexapodAdcsBackend:
         self._thread.start()
 
     def _run(self) -> None:
+        # its request/reply midpoint stamps the ADCS reading: real-time in a process that
+        # asks for it (adcs_source's thread_priority: lct_ff.realtime)
+        PROCESS.adopt_current_thread('hexapod-poller')
         next_t = time.monotonic()
         while not self._stop.is_set():
             try:

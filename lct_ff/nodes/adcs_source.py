@@ -31,6 +31,7 @@ from lct_ff.nodes.base import (
 )
 from lct_ff.nodes.diagnostics import Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
+from lct_ff.nodes.realtime import REALTIME_PARAMS
 from lct_ff.nodes.runner import main_for
 from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
@@ -54,6 +55,9 @@ PARAMS = [
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
           read_only=True),
 ]
+# real-time as the chain: its ADCS updates reset the propagator, and in simulation its truth
+# stream is the plant the optical head points against (a starved source was seconds late)
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:
