@@ -6,13 +6,15 @@ directly. docs/realtime.md is the user's side (permissions, what is real-time an
 
 - Per thread, never per process: only the threads that *adopt* the policy
   (:meth:`RealtimeProcess.adopt_current_thread`, or :meth:`~RealtimeProcess.adopt` with a
-  native thread id) run ``SCHED_FIFO``: the executor thread that runs a node's callbacks and the
-  ticker / reader threads that produce its samples. Threads the middleware starts (Fast DDS's
-  asynchronous writer, its event and discovery threads) keep the policy they were created with,
-  normal scheduling: one of them inheriting ``SCHED_FIFO`` from the main thread once spun on the
-  chain's core for minutes and starved the node of its own shutdown. The policy is set with
-  ``SCHED_RESET_ON_FORK``: a thread an adopted one creates later (rclpy's, a library's) starts
-  with normal scheduling instead of inheriting it.
+  native thread id) run ``SCHED_FIFO``: the executor thread that runs a node's callbacks, the
+  ticker / reader threads that produce its samples, and of the middleware's only the two a
+  sample or its publisher waits on (``lct_ff.nodes.realtime``: Fast DDS's user-data reception
+  and, one priority below, its timed-events thread, which holds a reliable writer's lock while
+  it sends heartbeats). Fast DDS's asynchronous writer, discovery and shared-memory watchdog
+  threads keep normal scheduling: the writer thread inheriting ``SCHED_FIFO`` from a
+  whole-process policy once spun on the chain's core for minutes and starved the node of its
+  own shutdown. The policy is set with ``SCHED_RESET_ON_FORK``: a thread an adopted one
+  creates later (rclpy's, a library's) starts with normal scheduling instead of inheriting it.
 - Refusal is not fatal: without ``CAP_SYS_NICE`` (and an ``RLIMIT_RTPRIO`` below the priority)
   or without the right to lock the memory, :meth:`RealtimeProcess.configure` returns one line
   saying what was refused and how to allow it, and everything runs on with normal scheduling.
@@ -43,7 +45,8 @@ import time
 from lct_ff.errors import LctFfError
 
 __all__ = ['CAP_IPC_LOCK', 'CAP_SYS_NICE', 'RealtimeConfig', 'RealtimeProcess', 'PROCESS',
-           'has_capability', 'parse_cpu_list', 'thread_names', 'thread_policy']
+           'fastdds_event_threads', 'fastdds_user_data_threads', 'has_capability',
+           'parse_cpu_list', 'thread_names', 'thread_policy']
 
 CAP_IPC_LOCK = 14
 CAP_SYS_NICE = 23
@@ -207,6 +210,11 @@ def fastdds_user_data_threads(domain_id: int, pid: int | str = 'self') -> list[i
     return sorted(out)
 
 
+def fastdds_event_threads(pid: int | str = 'self') -> list[int]:
+    """Fast DDS's timed-events threads (``dds.ev.<n>``) of a process."""
+    return sorted(t for t, n in thread_names(pid).items() if n.startswith('dds.ev.'))
+
+
 def thread_cpu_ns(tid: int) -> int | None:
     """Nanoseconds thread ``tid`` of this process has run (``schedstat``; ``stat`` ticks as a
     fallback); None when it is gone."""
@@ -279,6 +287,7 @@ class RealtimeProcess:
         self.config: RealtimeConfig | None = None
         #: adopted threads: ``{tid: role}``
         self.threads: dict[int, str] = {}
+        self._below: dict[int, int] = {}
         #: the policy is in force for adopted threads (configured, allowed, not demoted)
         self.active = False
         self.refused: list[str] = []
@@ -296,20 +305,24 @@ class RealtimeProcess:
         """The calling thread runs the process's real-time work (callbacks, samples)."""
         self.adopt(threading.get_native_id(), role)
 
-    def adopt(self, tid: int, role: str) -> None:
+    def adopt(self, tid: int, role: str, below: int = 0) -> None:
+        """Thread ``tid`` runs real-time work: ``below`` priority levels under the
+        configured one (at least 1)."""
         with self._lock:
             self.threads[int(tid)] = role
+            self._below[int(tid)] = int(below)
             if self.active:
                 self._apply(int(tid))
 
     def _apply(self, tid: int) -> None:
         cfg = self.config
+        prio = max(1, cfg.thread_priority - self._below.get(tid, 0))
         try:
             if cfg.cpu_affinity:
                 os.sched_setaffinity(tid, cfg.cpu_affinity)
             # RESET_ON_FORK: a thread this one creates later (rclpy's, Fast DDS's, a
             # library's) starts with normal scheduling instead of inheriting SCHED_FIFO
-            os.sched_setscheduler(tid, FIFO_NO_INHERIT, os.sched_param(cfg.thread_priority))
+            os.sched_setscheduler(tid, FIFO_NO_INHERIT, os.sched_param(prio))
         except ProcessLookupError:             # a thread that ended meanwhile
             pass
 

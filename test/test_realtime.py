@@ -115,9 +115,10 @@ def test_user_data_threads_are_told_from_discovery_by_their_port(monkeypatch):
 @needs_fifo
 def test_only_the_callback_threads_of_a_running_node_are_fifo(tmp_path):
     """gyro_calibrator with its defaults: the executor thread (the main one) and the thread
-    that receives its samples run SCHED_FIFO 50, the watchdog 51; every other thread (Fast
-    DDS's discovery reception, timed events, asynchronous writer, shared-memory watchdog,
-    rclpy's and numpy's) keeps normal scheduling. SIGINT then ends it within 2 s, status 0."""
+    that receives its samples run SCHED_FIFO 50, Fast DDS's timed-events thread 49, the
+    watchdog 51; every other thread (Fast DDS's discovery reception, asynchronous writer and
+    shared-memory watchdog, rclpy's and numpy's) keeps normal scheduling. SIGINT then ends it
+    within 2 s, status 0."""
     node = NodeProcess('gyro_calibrator', log_dir=tmp_path)
     try:
         log = _wait_log(node, 'spinning ')
@@ -127,15 +128,19 @@ def test_only_the_callback_threads_of_a_running_node_are_fifo(tmp_path):
         th = _threads(node.pid)
         fifo = {t: v for t, v in th.items() if v[1] == 'SCHED_FIFO'}
         user = fastdds_user_data_threads(_domain(), node.pid)
+        events = [t for t, v in th.items() if v[0].startswith('dds.ev.')]
         watchdog = [t for t, v in th.items() if v[0] == 'rt-watchdog']
-        assert len(user) == 1 and len(watchdog) == 1, th
+        assert len(user) == 1 and len(events) == 1 and len(watchdog) == 1, th
         assert fifo == {node.pid: (th[node.pid][0], 'SCHED_FIFO', 50),
                         user[0]: (th[user[0]][0], 'SCHED_FIFO', 50),
+                        events[0]: (th[events[0]][0], 'SCHED_FIFO', 49),
                         watchdog[0]: ('rt-watchdog', 'SCHED_FIFO', 51)}, th
-        dds_others = {v[0] for t, v in th.items() if v[0].startswith('dds.') and t != user[0]}
-        # the threads the middleware runs for itself are there, and normal
-        assert any(n.startswith('dds.asyn') for n in dds_others), th
-        assert any(n.startswith('dds.ev') for n in dds_others), th
+        normal = {v[0] for t, v in th.items() if t not in fifo}
+        # the threads the middleware runs for itself are there, and normal: the asynchronous
+        # writer, the discovery reception, the shared-memory watchdog
+        assert any(n.startswith('dds.asyn') for n in normal), th
+        assert any(n.startswith('dds.udp.') for n in normal), th
+        assert 'dds.shm.wdog' in normal, th
         assert len(th) - len(fifo) >= 6, th
         with open(f'/proc/{node.pid}/status') as f:
             assert int(next(ln for ln in f if ln.startswith('VmLck:')).split()[1]) > 0

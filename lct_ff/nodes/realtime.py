@@ -1,23 +1,32 @@
 """The real-time parameters of the gyro-to-FSM chain's nodes, and their wiring to the process.
 
 Every chain node (gyro_driver, gyro_calibrator, attitude_propagator, fsm_commander,
-optical_head) declares :data:`REALTIME_PARAMS` (read-only, like ros2_control's controller
+optical_head) and adcs_source (its updates reset the propagator; in simulation its truth stream
+is the plant) declares :data:`REALTIME_PARAMS` (read-only, like ros2_control's controller
 manager): ``thread_priority`` (default 50: ``SCHED_FIFO``), ``lock_memory`` (default true:
 ``mlockall``), ``cpu_affinity`` (default empty: no pinning). :func:`start_realtime` (called by
 the runner once the nodes and the executor exist, from the thread that will spin them) makes
 that thread and the nodes' ticker / reader threads real-time (:mod:`lct_ff.realtime`: per
-thread, never the middleware's), logs one WARN line when the host refuses and one INFO line
-with what it got, and puts the state on ``/diagnostics`` (:func:`realtime_status`: key
-``realtime``; ERROR for good once the watchdog has dropped the threads to normal scheduling).
-Several nodes in one process (composed) share one policy: the highest priority asked for, the
-memory locked if any asks, the first affinity given.
-"""
-from __future__ import annotations
+thread), and of Fast DDS's threads the two the chain waits on: the user-data reception (it
+hands each sample to the executor) and, one priority below, the timed-events thread (it holds a
+reliable writer's lock while it sends heartbeats: at normal priority, preempted by other load
+while holding it, it stalled the publishing callbacks for 15-35 ms). It logs one WARN line when
+the host refuses and one INFO line with what it got, and puts the state on ``/diagnostics``
+(:func:`realtime_status`: key ``realtime``; ERROR for good once the watchdog has dropped the
+threads to normal scheduling). Several nodes in one process (composed) share one policy: the
+highest priority asked for, the memory locked if any asks, the first affinity given. """ from
+__future__ import annotations
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.diagnostics import ERROR
 from lct_ff.nodes.params import Param, ParameterStartupError
-from lct_ff.realtime import PROCESS, RealtimeConfig, fastdds_user_data_threads, parse_cpu_list
+from lct_ff.realtime import (
+    PROCESS,
+    RealtimeConfig,
+    fastdds_event_threads,
+    fastdds_user_data_threads,
+    parse_cpu_list,
+)
 
 #: default SCHED_FIFO priority of the chain's callback threads (ros2_control's default too);
 #: below the kernel's own threaded interrupts (50 with PREEMPT_RT) is not needed on a
@@ -86,6 +95,11 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str 
     # user-data reception; not its discovery, event, writer or watchdog threads)
     for tid in fastdds_user_data_threads(domain_id()):
         PROCESS.adopt(tid, 'dds-user-data-receive')
+    # one below the chain: it holds a reliable writer's lock while it sends heartbeats; at
+    # normal priority, preempted by other load while holding it, it stalled the callbacks
+    # that publish (priority inversion: docs/realtime.md)
+    for tid in fastdds_event_threads():
+        PROCESS.adopt(tid, 'dds-timed-events', below=1)
     try:
         warning = PROCESS.configure(config, running=context.ok, on_demote=on_demote)
     except LctFfError as exc:
