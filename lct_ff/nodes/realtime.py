@@ -14,8 +14,9 @@ while holding it, it stalled the publishing callbacks for 15-35 ms). It logs one
 the host refuses and one INFO line with what it got, and puts the state on ``/diagnostics``
 (:func:`realtime_status`: key ``realtime``; ERROR for good once the watchdog has dropped the
 threads to normal scheduling). Several nodes in one process (composed) share one policy: the
-highest priority asked for, the memory locked if any asks, the first affinity given. """ from
-__future__ import annotations
+highest priority asked for, the memory locked if any asks, the first affinity given.
+"""
+from __future__ import annotations
 
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.diagnostics import ERROR
