@@ -532,6 +532,7 @@ class HexapodEmulator:
         self.start()
 
     def _accept(self) -> None:
+        PROCESS.adopt_current_thread('hexapod')     # Python code 10 times a second
         while not self._stop.is_set():
             try:
                 conn, _ = self._srv.accept()

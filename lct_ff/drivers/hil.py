@@ -59,7 +59,11 @@ def serve(argv=None) -> int:
         print(f'lct_ff.drivers.hil: error: --rt-priority: {exc}', file=sys.stderr)
         return 2
     # before the emulators start: their threads adopt the policy as they start (the same
-    # per-thread scheduling and watchdog as the chain's nodes: lct_ff.realtime)
+    # per-thread scheduling and watchdog as the chain's nodes: lct_ff.realtime). This thread
+    # too: it runs Python code 200 times a second (the epoch poll below), and a thread at
+    # normal priority preempted while it holds the interpreter lock would hold up the
+    # real-time ones waiting for that lock
+    PROCESS.adopt_current_thread('main')
     refused = PROCESS.configure(rt, on_demote=lambda text: print(
         f'lct_ff.drivers.hil: real-time watchdog: {text}; normal scheduling now',
         file=sys.stderr, flush=True))
@@ -91,6 +95,7 @@ def serve(argv=None) -> int:
     while not done.wait(0.005):
         if truth.t_epoch_s is None and epoch_file.is_file():
             truth.set_epoch(int(epoch_file.read_text()) / NS_PER_S)
+    realtime_report = PROCESS.report()        # while its threads still run
     terminal.stop()
     hexapod.stop()
     snap = terminal.snapshot()
@@ -105,7 +110,7 @@ def serve(argv=None) -> int:
              'hexapod_calls': hexapod.calls, 'hexapod_connections': hexapod.connections,
              'terminal_write_lateness_us': _pct_us(snap['write_lateness_s']),
              'pty_bytes_dropped': terminal.port.bytes_dropped,
-             'realtime': PROCESS.report()}
+             'realtime': realtime_report}
     Path(args.stats_file).write_text(json.dumps(stats))
     return 0
 
