@@ -8,7 +8,7 @@ directly. docs/realtime.md is the user's side (permissions, what is real-time an
   (:meth:`RealtimeProcess.adopt_current_thread`, or :meth:`~RealtimeProcess.adopt` with a
   native thread id) run ``SCHED_FIFO``: the executor thread that runs a node's callbacks, the
   ticker / reader threads that produce its samples, and of the middleware's only the two a
-  sample or its publisher waits on (``lct_ff.nodes.realtime``: Fast DDS's user-data reception
+  sample or its publisher waits on (``lct_ff.ros.realtime``: Fast DDS's user-data reception
   and, one priority below, its timed-events thread, which holds a reliable writer's lock while
   it sends heartbeats). Fast DDS's asynchronous writer, discovery and shared-memory watchdog
   threads keep normal scheduling: the writer thread inheriting ``SCHED_FIFO`` from a

@@ -1,4 +1,4 @@
-"""Real-time scheduling of the chain's nodes (lct_ff.realtime, lct_ff.nodes.realtime).
+"""Real-time scheduling of the chain's nodes (lct_ff.realtime, lct_ff.ros.realtime).
 
 Real node processes (the runner, the EventsExecutor, Fast DDS), inspected from outside through
 ``/proc``: which threads of a running node are SCHED_FIFO (the executor and the user-data
@@ -22,7 +22,7 @@ import pytest
 from ros_helpers import ROOT, NodeProcess, RosTestContext, poll_until
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
+from lct_ff.ros import convert
 from lct_ff.realtime import (
     CAP_SYS_NICE,
     RealtimeConfig,

@@ -53,7 +53,7 @@ def _thread_priority(params: dict, opts: BenchOptions) -> int:
     """The nodes' ``thread_priority`` as the run set it (the nodes' default when
     neither the options nor the config file name it)."""
     from lct_ff.bench.graph import realtime_specs
-    from lct_ff.nodes.realtime import DEFAULT_THREAD_PRIORITY
+    from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY
     values = [int(params.get(s.name, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
               for s in realtime_specs(opts.specs)]
     return max(values, default=0)

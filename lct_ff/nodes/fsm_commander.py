@@ -39,26 +39,17 @@ from lct_ff.core.patterns import pattern_from_params
 from lct_ff.core.quaternion import as_quaternion
 from lct_ff.core.staleness import DEFAULT_MAX_COMMAND_AGE_S, StaleCommandGuard, StalePolicy
 from lct_ff.errors import LctFfError
-from lct_ff.nodes import convert
 from lct_ff.nodes.backend_registry import load_plugins
-from lct_ff.nodes.base import (
-    CONTROL_QOS,
-    STREAM_QOS,
-    TARGET_SUB_QOS,
-    LctNode,
-    TimeBase,
-    Topics,
-    accept_input,
-    frame_of,
-    frame_param_check,
-    input_params,
-    make_gates,
-    plugin_specs,
-)
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
-from lct_ff.nodes.params import Param, ParameterSet
-from lct_ff.nodes.realtime import REALTIME_PARAMS
-from lct_ff.nodes.runner import main_for
+from lct_ff.ros import convert
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics, LatencyHistogram
+from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
+from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
+from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.qos import CONTROL_QOS, STREAM_QOS, TARGET_SUB_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
+from lct_ff.ros.runner import main_for
+from lct_ff.ros.timing import TimeBase
+from lct_ff.ros.topics import Topics
 
 #: output sinks for DAC codes: name -> factory(node) -> sink with send(t_ns, dac, limits), close()
 OUTPUTS: dict = {'none': None}

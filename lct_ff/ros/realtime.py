@@ -19,8 +19,6 @@ highest priority asked for, the memory locked if any asks, the first affinity gi
 from __future__ import annotations
 
 from lct_ff.errors import LctFfError
-from lct_ff.nodes.diagnostics import ERROR
-from lct_ff.nodes.params import Param, ParameterStartupError
 from lct_ff.realtime import (
     PROCESS,
     RealtimeConfig,
@@ -28,6 +26,8 @@ from lct_ff.realtime import (
     fastdds_user_data_threads,
     parse_cpu_list,
 )
+from lct_ff.ros.diagnostics import ERROR
+from lct_ff.ros.params import Param, ParameterStartupError
 
 #: default SCHED_FIFO priority of the chain's callback threads (ros2_control's default too);
 #: below the kernel's own threaded interrupts (50 with PREEMPT_RT) is not needed on a
