@@ -133,7 +133,9 @@ NOT_WITH_ACQUIRE = {'duration': '--duration (the trials set the run length)',
                     'ff_off': '--ff-off (the trials run the pattern with the feed-forward)',
                     'no_ff_off_run': '--no-ff-off-run (there is no paired run)',
                     'hil_emulated': '--hil-emulated (the trials need the simulated sources)',
-                    'static': '--static'}
+                    'static': '--static',
+                    'competing_load': '--competing-load (the load benchmark runs the default '
+                                      'bench)'}
 
 
 def _acquire_options(args):
