@@ -22,7 +22,6 @@ import pytest
 from ros_helpers import ROOT, NodeProcess, RosTestContext, poll_until
 
 from lct_ff.errors import LctFfError
-from lct_ff.ros import convert
 from lct_ff.realtime import (
     CAP_SYS_NICE,
     RealtimeConfig,
@@ -32,6 +31,7 @@ from lct_ff.realtime import (
     thread_names,
     thread_policy,
 )
+from lct_ff.ros import convert
 
 T0 = 1_000_000_000_000          # 1000 s: synthetic stamps, far in the node clock's past
 DT = 5_000_000                  # 200 Hz
