@@ -84,6 +84,11 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str 
     config = config if config is not None else realtime_config(nodes)
     if config is None:
         return None
+    if any(not n.has_parameter('thread_priority') for n in nodes):
+        # composed with an observer (the recorder closing its bag): no forced end, which
+        # could cut the bag's summary short
+        from dataclasses import replace
+        config = replace(config, exit_deadline_s=0.0)
     logger = nodes[0].get_logger()
     asking = [n for n in nodes if n.has_parameter('thread_priority')]
 
