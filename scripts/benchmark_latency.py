@@ -17,7 +17,7 @@ core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
 
     .venv/bin/python scripts/benchmark_latency.py                 # all four, 20 s each
     .venv/bin/python scripts/benchmark_latency.py --rates 200 --modes multi --duration 45
-    .venv/bin/python scripts/benchmark_latency.py --rt-priority 0 20   # without and with RT
+    .venv/bin/python scripts/benchmark_latency.py --rt-priority 0 50   # without and with RT
     .venv/bin/python scripts/benchmark_latency.py --chain-cpus auto none  # pinned and not
     .venv/bin/python scripts/benchmark_latency.py --handoff on off   # with and without yield
     .venv/bin/python scripts/benchmark_latency.py --wakeup-us 0 none # PM QoS request or not
@@ -103,9 +103,10 @@ def main(argv=None) -> int:
                    default=['multi', 'composed'])
     p.add_argument('--duration', type=float, default=20.0, help='s per configuration')
     p.add_argument('--executor', choices=('events', 'single'), default='events')
-    p.add_argument('--rt-priority', type=int, nargs='+', default=[0], metavar='N',
-                   help='SCHED_FIFO priority of the chain (0 = normal scheduling); several '
-                        'values run every configuration once per value')
+    p.add_argument('--rt-priority', type=int, nargs='+', default=[50], metavar='N',
+                   help="the nodes' thread_priority (SCHED_FIFO of their callback threads; "
+                        '0 = normal scheduling; default 50, the nodes\' own); several values '
+                        'run every configuration once per value')
     p.add_argument('--chain-cpus', nargs='+', default=['auto'], metavar='auto|none|LIST',
                    help="the chain's CPUs (lct-ff bench --chain-cpus); several values run every "
                         'configuration once per value')
