@@ -32,6 +32,7 @@ from lct_ff.bench.config import (
 from lct_ff.bench.monitor import Monitor
 from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
+from lct_ff.ros.runner import OBSERVER_NODES
 
 __all__ = ['CHAIN_ONE_CORE_MAX_HZ', 'BenchGraph', 'BenchOptions', 'placement']
 
@@ -129,6 +130,10 @@ def _commands(opts: BenchOptions, params_file: Path,
 CHAIN_ONE_CORE_MAX_HZ = 250.0
 
 
+#: an observer node's thread_priority below the chain's (lct_ff.ros.realtime)
+OBSERVER_BELOW_CHAIN = 10
+
+
 def realtime_specs(specs) -> list:
     """The nodes of ``specs`` that declare the real-time parameters (``thread_priority``:
     the chain's, and the sources that feed it; not the recorder)."""
@@ -211,8 +216,11 @@ class BenchGraph:
                 raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
                                  f'{opts.rt_priority}')
             for spec in realtime_specs(opts.specs):
-                # the same parameter a user sets with ros2 run -p
-                overrides.setdefault(spec.name, {})['thread_priority'] = int(opts.rt_priority)
+                # the same parameter a user sets with ros2 run -p; an observer (the recorder)
+                # keeps its place below the chain
+                below = OBSERVER_BELOW_CHAIN if spec.name in OBSERVER_NODES else 0
+                overrides.setdefault(spec.name, {})['thread_priority'] = (
+                    max(1, int(opts.rt_priority) - below) if opts.rt_priority else 0)
         if not 0 <= opts.competing_load <= 64:
             raise LctFfError(f'--competing-load must be within 0..64 processes, got '
                              f'{opts.competing_load}')

@@ -26,6 +26,7 @@ from lct_ff.errors import LctFfError
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
 from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.realtime import OBSERVER_REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 
 #: MCAP metadata record holding the run's parameter files ({path: YAML text})
@@ -60,6 +61,8 @@ PARAMS = [
           f'{PARAMETERS_METADATA!r}) besides every --params-file the process was started '
           'with, so `lct-ff regress` re-runs with the parameters of the run.', read_only=True),
 ]
+# real-time below the chain, memory not locked: lct_ff.ros.realtime.OBSERVER_REALTIME_PARAMS
+PARAMS += OBSERVER_REALTIME_PARAMS
 
 
 def _validate(values: dict) -> None:

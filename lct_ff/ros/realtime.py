@@ -34,20 +34,33 @@ from lct_ff.ros.params import Param, ParameterStartupError
 #: non-RT kernel, and it leaves 51..99 to anything more urgent on the host
 DEFAULT_THREAD_PRIORITY = 50
 
-REALTIME_PARAMS = [
-    Param('thread_priority', DEFAULT_THREAD_PRIORITY,
-          'SCHED_FIFO priority of the threads that run this node\'s callbacks and produce its '
-          'samples (not the middleware\'s threads); 0 = normal scheduling. Refused without '
-          'CAP_SYS_NICE or an rtprio limit (one warning; the node runs on): docs/realtime.md.',
-          min_value=0, max_value=99, read_only=True),
-    Param('lock_memory', True,
-          'Lock the process memory (mlockall MCL_CURRENT|MCL_FUTURE): no page fault or '
-          'swap-in in a callback. Refused without CAP_IPC_LOCK or an unlimited memlock limit.',
-          read_only=True),
-    Param('cpu_affinity', '',
-          'CPUs of the real-time threads ("1", "0,2-3"); empty = no pinning (the process '
-          'mask).', read_only=True),
-]
+def realtime_params(priority: int = DEFAULT_THREAD_PRIORITY, lock_memory: bool = True) -> list:
+    """The three real-time parameters, with a node's own defaults."""
+    return [
+        Param('thread_priority', int(priority),
+              'SCHED_FIFO priority of the threads that run this node\'s callbacks and produce '
+              'its samples (and of the middleware\'s reception and timed-events threads, '
+              'not its others); 0 = normal scheduling. Refused without CAP_SYS_NICE or an '
+              'rtprio limit (one warning; the node runs on): docs/realtime.md.',
+              min_value=0, max_value=99, read_only=True),
+        Param('lock_memory', bool(lock_memory),
+              'Lock the process memory (mlockall MCL_CURRENT|MCL_FUTURE|MCL_ONFAULT): no page '
+              'fault or swap-in in a callback. Refused without CAP_IPC_LOCK or an unlimited '
+              'memlock limit.', read_only=True),
+        Param('cpu_affinity', '',
+              'CPUs of the real-time threads ("1", "0,2-3"); empty = no pinning (the process '
+              'mask).', read_only=True),
+    ]
+
+
+#: the chain's nodes and adcs_source
+REALTIME_PARAMS = realtime_params()
+
+#: the recorder: below the chain (it never delays a chain thread), but not at normal
+#: priority, where a recorder preempted by other load while it holds a shared-memory port's
+#: lock stalled the chain's writers (14-30 % of the commands withheld beside two CPU hogs,
+#: none without the recorder); its memory is not locked (its buffers come and go)
+OBSERVER_REALTIME_PARAMS = realtime_params(DEFAULT_THREAD_PRIORITY - 10, lock_memory=False)
 
 REALTIME_NAMES = frozenset(p.name for p in REALTIME_PARAMS)
 
@@ -74,7 +87,8 @@ def realtime_config(nodes) -> RealtimeConfig | None:
         raise ParameterStartupError(str(exc)) from None
 
 
-def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str | None:
+def start_realtime(nodes, context, config: RealtimeConfig | None = None,
+                   force_exit: bool = True) -> str | None:
     """Apply the nodes' real-time parameters to this process (see the module docstring).
 
     Call from the thread that spins the executor, after the nodes and the executor exist (the
@@ -84,8 +98,8 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None) -> str 
     config = config if config is not None else realtime_config(nodes)
     if config is None:
         return None
-    if any(not n.has_parameter('thread_priority') for n in nodes):
-        # composed with an observer (the recorder closing its bag): no forced end, which
+    if not force_exit:
+        # a process with an observer (the recorder closing its bag): no forced end, which
         # could cut the bag's summary short
         from dataclasses import replace
         config = replace(config, exit_deadline_s=0.0)

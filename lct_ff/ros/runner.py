@@ -263,9 +263,11 @@ def _run(node_classes, argv: list[str], opts) -> int:
         # now: every middleware thread exists (and stays SCHED_OTHER); this thread spins the
         # executor (the callbacks), the tickers adopt the policy when they start. This also
         # arms the stop deadline: once the context is shut down (SIGINT/SIGTERM) the process
-        # has 1.5 s to end before lct_ff.realtime ends it (a callback that never returns)
+        # has 1.5 s to end before lct_ff.realtime ends it (a callback that never returns;
+        # not a process with an observer, whose bag must be closed whatever it takes)
         try:
-            start_realtime(nodes, nodes[0].context, rt_config)
+            start_realtime(nodes, nodes[0].context, rt_config, force_exit=not any(
+                n.NODE_NAME in OBSERVER_NODES for n in nodes))
         except ParameterStartupError as exc:
             print(f'{nodes[0].get_name()}: error: invalid parameter: {exc}', file=sys.stderr)
             _teardown(nodes)
