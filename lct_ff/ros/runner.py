@@ -25,12 +25,13 @@
 - CPU wake-up latency: ``--cpu-wakeup-latency-us N`` (env ``LCT_FF_CPU_WAKEUP_LATENCY_US``)
   holds a Linux PM QoS limit while the process runs (:class:`CpuWakeupLatency`; 0 = idle
   CPUs poll instead of halting); ``lct-ff bench`` holds 0 itself for its run by default.
-- Real time: a process whose nodes declare ``thread_priority`` (the chain's) makes the thread
-  that spins the executor and the nodes' ticker / reader threads SCHED_FIFO once the nodes and
-  the executor exist (:func:`lct_ff.ros.realtime.start_realtime`; the middleware's threads,
-  started by then, keep normal scheduling), locks its memory, and runs the real-time watchdog
-  and the stop deadline (:mod:`lct_ff.realtime`: a shutdown request ends the process within
-  2 s even if a callback never returns).
+- Real time: a process whose nodes declare ``thread_priority`` (the chain's, adcs_source, the
+  recorder) makes the thread that spins the executor and the nodes' ticker / reader threads
+  SCHED_FIFO once the nodes and the executor exist (:func:`lct_ff.ros.realtime.start_realtime`;
+  of the middleware's threads, started by then, only the user-data reception and the timed
+  events), locks its memory, and runs the real-time watchdog and the stop deadline
+  (:mod:`lct_ff.realtime`: a shutdown request ends the process within 2 s even if a callback
+  never returns; not a process with an observer). docs/realtime.md.
 - Start-up: once spinning, the process logs one INFO line with its age (from the kernel's
   process start time) split into Python start and imports, ``rclpy.init`` and node construction
   (:func:`process_age_s`): a restarted node's own share of a recovery time.
