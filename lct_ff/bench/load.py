@@ -98,6 +98,9 @@ def load_figures(summary: dict) -> dict:
         'latency_p50_ms': lat.get('median'),
         'latency_p99_ms': lat.get('p99'),
         'in_fov_percent': _in_fov(point),
+        # the longest gap between two gyro samples the propagator saw (s)
+        'gyro_gap_max_s': _float(nodes.get('attitude_propagator', {}).get('values', {})
+                                 .get('gyro_gap_max_s')),
         'nodes_not_ok': {n: f'{d["level"]} ({d["message"]})' for n, d in nodes.items()
                          if d.get('level') != 'OK'},
         'realtime': {n: d.get('values', {}).get('realtime') for n, d in nodes.items()
@@ -105,6 +108,13 @@ def load_figures(summary: dict) -> dict:
         'exit_codes': summary.get('exit_codes'),
         'loadavg': summary.get('loadavg'),
     }
+
+
+def _float(text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
 
 
 def _in_fov(point: dict):
@@ -120,7 +130,8 @@ def format_load_comparison(quiet: dict, loaded: dict, n: int) -> str:
     rows = [('FSM commands sent', 'fsm_commands', 'd'), ('withheld as stale', 'withheld', 'd'),
             ('withheld %', 'withheld_percent', '.3f'),
             ('latency p50 ms', 'latency_p50_ms', '.2f'),
-            ('latency p99 ms', 'latency_p99_ms', '.2f'), ('in FOV %', 'in_fov_percent', '.2f')]
+            ('latency p99 ms', 'latency_p99_ms', '.2f'), ('in FOV %', 'in_fov_percent', '.2f'),
+            ('longest gyro gap s', 'gyro_gap_max_s', '.3f')]
     lines = [f'load benchmark: the default bench quiet and beside {n} CPU-bound process(es) at '
              f'normal priority', f'{"":<22} {"quiet":>12} {"loaded":>12}']
     for label, key, fmt in rows:
