@@ -307,3 +307,28 @@ def test_competing_load_is_bounded_and_stopped():
     short.stop()
     with pytest.raises(LctFfError, match='--competing-load must be within 0..64'):
         CompetingLoad(-1, 1.0)
+
+
+def test_load_figures_and_their_comparison():
+    from lct_ff.bench.load import format_load_comparison, load_figures
+
+    def summary(sent, withheld, p99, fov, level='OK'):
+        return {'fsm_commands': sent, 'stale_commands_withheld': withheld,
+                'latency_ms': {'median': 1.2, 'p99': p99},
+                'pointing': {'in_fov_fraction': fov}, 'loadavg': '2.00 1.50 1.00',
+                'nodes': {'fsm_commander': {'level': level, 'message': 'm', 'values': {
+                    'realtime': 'SCHED_FIFO 50 on executor thread(s)'}},
+                          'attitude_propagator': {'level': 'OK', 'message': 'ok',
+                                                  'values': {'gyro_gap_max_s': '0.005'}}}}
+    quiet = load_figures(summary(9000, 0, 3.0, 0.633))
+    loaded = load_figures(summary(8991, 9, 4.5, 0.628, level='WARN'))
+    # withheld commands were never sent: the share is of every command computed
+    assert loaded['withheld_percent'] == pytest.approx(100 * 9 / 9000)
+    assert loaded['in_fov_percent'] == pytest.approx(62.8)
+    assert loaded['gyro_gap_max_s'] == pytest.approx(0.005)
+    assert loaded['nodes_not_ok'] == {'fsm_commander': 'WARN (m)'}
+    text = format_load_comparison(quiet, loaded, 2)
+    assert 'withheld 0.100 % (goal < 0.1)' in text and 'p99 4.50 ms (goal <= 5)' in text
+    assert 'in FOV -0.50 points vs quiet (goal within 1)' in text
+    assert 'node health (quiet): every node OK' in text
+    assert 'node health (loaded): fsm_commander WARN (m)' in text
