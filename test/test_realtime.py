@@ -321,8 +321,8 @@ def test_load_figures_and_their_comparison():
                           'attitude_propagator': {'level': 'OK', 'message': 'ok',
                                                   'values': {'gyro_gap_max_s': '0.005'}}}}
     quiet = load_figures(summary(9000, 0, 3.0, 0.633))
-    loaded = load_figures(summary(8991, 9, 4.5, 0.628, level='WARN'))
-    # withheld commands were never sent: the share is of every command computed
+    loaded = load_figures(summary(9000, 9, 4.5, 0.628, level='WARN'))
+    # the commander's count includes the withheld commands (computed, never sent)
     assert loaded['withheld_percent'] == pytest.approx(100 * 9 / 9000)
     assert loaded['in_fov_percent'] == pytest.approx(62.8)
     assert loaded['gyro_gap_max_s'] == pytest.approx(0.005)

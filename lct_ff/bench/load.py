@@ -87,14 +87,14 @@ def load_figures(summary: dict) -> dict:
     """The figures the load benchmark compares, from a :func:`lct_ff.bench.run.run_bench`
     summary."""
     lat = summary.get('latency_ms') or {}
-    sent = summary.get('fsm_commands') or 0
+    computed = summary.get('fsm_commands') or 0        # by the commander, withheld included
     withheld = summary.get('stale_commands_withheld') or 0
     point = summary.get('pointing') or {}
     nodes = summary.get('nodes') or {}
     return {
-        'fsm_commands': sent,
+        'fsm_commands': computed,
         'withheld': withheld,
-        'withheld_percent': 100.0 * withheld / max(1, sent + withheld),
+        'withheld_percent': 100.0 * withheld / max(1, computed),
         'latency_p50_ms': lat.get('median'),
         'latency_p99_ms': lat.get('p99'),
         'in_fov_percent': _in_fov(point),
@@ -127,7 +127,8 @@ def format_load_comparison(quiet: dict, loaded: dict, n: int) -> str:
     """The quiet and the loaded run side by side (figures of :func:`load_figures`)."""
     def f(v, fmt):
         return '-' if v is None else format(v, fmt)
-    rows = [('FSM commands sent', 'fsm_commands', 'd'), ('withheld as stale', 'withheld', 'd'),
+    rows = [('FSM commands computed', 'fsm_commands', 'd'),
+            ('withheld as stale', 'withheld', 'd'),
             ('withheld %', 'withheld_percent', '.3f'),
             ('latency p50 ms', 'latency_p50_ms', '.2f'),
             ('latency p99 ms', 'latency_p99_ms', '.2f'), ('in FOV %', 'in_fov_percent', '.2f'),
