@@ -29,10 +29,10 @@ directly. docs/realtime.md is the user's side (permissions, what is real-time an
   (:attr:`RealtimeProcess.demoted`). Linux's own guard (``kernel.sched_rt_runtime_us``) is off
   on some hosts (1000000 here), so this is the one that keeps a busy loop from owning a core.
 - The stop deadline: the same thread watches ``running()`` (the ROS context); once it turns
-  false it drops every adopted thread to normal scheduling at once (the shutdown work must
-  not wait behind a real-time callback) and, if the process still exists
-  ``exit_deadline_s`` later, dumps every thread's Python stack to stderr and ends the process
-  (``os._exit(1)``): SIGINT ends a node within 2 s whatever its callbacks do.
+  false, if the process still exists ``exit_deadline_s`` later, it dumps every thread's Python
+  stack to stderr and ends the process (``os._exit(1)``): SIGINT ends a node within 2 s
+  whatever its callbacks do. The threads keep their policy until then (the teardown runs in
+  the executor thread; at normal priority on a loaded host it outlasted the deadline).
 """
 from __future__ import annotations
 
@@ -461,9 +461,10 @@ class RealtimeProcess:
             self._stop.wait(max(0.0, next_t - time.monotonic()))
             now = time.monotonic()
             if stop_at is None and self._running is not None and not self._running():
-                # the stop: nothing of this process is real-time any more, and it has
-                # exit_deadline_s to end on its own
-                self.demote_quietly()
+                # the stop: the process has exit_deadline_s to end on its own. Its threads
+                # keep their policy meanwhile: the teardown (destroying the node's entities)
+                # runs in the executor thread and, at normal priority on a loaded host, took
+                # longer than the deadline
                 stop_at = now + cfg.exit_deadline_s if cfg.exit_deadline_s else None
                 if stop_at is None:
                     return

@@ -242,8 +242,8 @@ def test_watchdog_drops_a_runaway_callback_and_reports_error(probe, tmp_path):
 def test_sigint_ends_a_node_within_2_s_while_a_realtime_callback_never_returns(probe,
                                                                               tmp_path):
     """SIGINT while the executor thread (SCHED_FIFO) spins in a callback that would take a
-    minute: the stop deadline drops it to normal scheduling, dumps the stacks and ends the
-    process 1.5 s after the shutdown request (status 1, said in the log)."""
+    minute: the stop deadline dumps the stacks and ends the process 1.5 s after the shutdown
+    request (status 1, said in the log)."""
     from busy_gyro_calibrator import STUCK_X
     ros = probe
     node = NodeProcess('gyro_calibrator', log_dir=tmp_path, script=BUSY)

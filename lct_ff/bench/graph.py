@@ -279,6 +279,9 @@ class BenchGraph:
                                exclude=absent)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
+        # real-time from here to the end of the run: graph formation, the epoch requests and
+        # the run itself (the node processes started from here do not inherit it)
+        self._monitor_rt = self._monitor_realtime()
         self.epoch_ns = self.end_ns = None
         self.foreign: dict[str, set] = {}
         self.hook_stats: dict = {}
@@ -474,6 +477,7 @@ class BenchGraph:
         return True
 
     def __exit__(self, *exc) -> None:
+        self._end_monitor_realtime()
         if self._own_mask:
             from lct_ff.ros.runner import pin_process
             pin_process(self._own_mask)
@@ -521,26 +525,29 @@ class BenchGraph:
         gc.collect()
         gc.freeze()
         gc.disable()
-        monitor_rt = self._monitor_realtime()
         try:
             self.spin_until(progress, self.duration_s + 60.0)
         finally:
             gc.enable()
-            if monitor_rt is not None:
-                monitor_rt.demote_quietly()
-                monitor_rt.stop_watchdog()
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
         self.drain()
+        self._end_monitor_realtime()         # what follows (the offline twin) is heavy
         self.check_foreign_publishers()      # one that joined during the run
         return cpu
+
+    def _end_monitor_realtime(self) -> None:
+        rt, self._monitor_rt = getattr(self, '_monitor_rt', None), None
+        if rt is not None:
+            rt.demote_quietly()
+            rt.stop_watchdog()
 
     #: the monitor's SCHED_FIFO priority below the chain's: it never delays a chain thread
     MONITOR_PRIORITY_BELOW_CHAIN = 10
 
     def _monitor_realtime(self):
-        """Make this process's monitor real-time for the run (its executor thread and Fast
-        DDS's user-data reception), below the chain's priority and off the chain's CPU.
+        """Make this process's monitor real-time until the run is over (its executor thread
+        and Fast DDS's user-data reception), below the chain's priority.
 
         The monitor is the instrument: the time in the FOV counts the optical head's readings
         *as received here*, so a monitor starved by the load it measures (the competing
