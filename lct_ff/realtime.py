@@ -299,6 +299,7 @@ class RealtimeProcess:
         self._running = None
         self._stop = threading.Event()
         self._on_demote = None
+        self._stop_requested_at: float | None = None
 
     # ------------------------------------------------------------------ threads
     def adopt_current_thread(self, role: str) -> None:
@@ -460,6 +461,9 @@ class RealtimeProcess:
             next_t += WATCHDOG_PERIOD_S
             self._stop.wait(max(0.0, next_t - time.monotonic()))
             now = time.monotonic()
+            requested = self._stop_requested_at
+            if stop_at is None and requested is not None and cfg.exit_deadline_s:
+                stop_at = requested + cfg.exit_deadline_s        # from the signal itself
             if stop_at is None and self._running is not None and not self._running():
                 # the stop: the process has exit_deadline_s to end on its own. Its threads
                 # keep their policy meanwhile: the teardown (destroying the node's entities)
@@ -489,6 +493,13 @@ class RealtimeProcess:
                     self.demote(f'its real-time threads used {100 * share:.0f} % of a core '
                                 f'for {t1 - t0:.1f} s, limit {100 * cfg.max_share:.0f} %')
                     history.clear()
+
+    def request_stop(self) -> None:
+        """The process was asked to stop (SIGINT): the stop deadline runs from now, even
+        before the ROS context is shut down (rclpy does that in a thread of normal priority,
+        which a loaded host can hold up). Safe to call from a signal handler."""
+        if self._stop_requested_at is None:
+            self._stop_requested_at = time.monotonic()
 
     def demote_quietly(self) -> None:
         """At shutdown: every adopted thread to normal scheduling (no report)."""

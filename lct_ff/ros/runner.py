@@ -451,7 +451,15 @@ def _quiet_python_sigint() -> None:
     """
     import threading
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, lambda signum, _frame: _EARLY_SIGINT.append(signum))
+        signal.signal(signal.SIGINT, _on_quiet_sigint)
+
+
+def _on_quiet_sigint(signum, _frame) -> None:
+    _EARLY_SIGINT.append(signum)
+    # the real-time stop deadline runs from the signal (lct_ff.realtime.RealtimeProcess.
+    # request_stop): a no-op in a process that did not configure real time
+    from lct_ff.realtime import PROCESS
+    PROCESS.request_stop()
 
 
 #: SIGINTs the quiet handler took (:func:`_quiet_python_sigint`): one that came before
