@@ -522,9 +522,15 @@ class BenchGraph:
 
         # the monitor keeps every message (no reference cycles): no collector pauses meanwhile
         import gc
+        # the collection at normal priority: at the monitor's real-time priority it kept the
+        # monitor's own reception from draining its shared-memory queue for that long, and the
+        # chain's writers, which push into it, stalled (hundreds of commands withheld at the
+        # start of a loaded run)
+        self._end_monitor_realtime()
         gc.collect()
         gc.freeze()
         gc.disable()
+        self._monitor_rt = self._monitor_realtime()
         try:
             self.spin_until(progress, self.duration_s + 60.0)
         finally:
