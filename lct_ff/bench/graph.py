@@ -279,9 +279,7 @@ class BenchGraph:
                                exclude=absent)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
-        # real-time from here to the end of the run: graph formation, the epoch requests and
-        # the run itself (the node processes started from here do not inherit it)
-        self._monitor_rt = self._monitor_realtime()
+        self._monitor_rt = None              # real-time for the run: _monitor_realtime
         self.epoch_ns = self.end_ns = None
         self.foreign: dict[str, set] = {}
         self.hook_stats: dict = {}
@@ -552,8 +550,8 @@ class BenchGraph:
     MONITOR_PRIORITY_BELOW_CHAIN = 10
 
     def _monitor_realtime(self):
-        """Make this process's monitor real-time until the run is over (its executor thread
-        and Fast DDS's user-data reception), below the chain's priority.
+        """Make this process's monitor real-time for the run (its executor thread and Fast
+        DDS's user-data reception), below the chain's priority and off the chain's CPU.
 
         The monitor is the instrument: the time in the FOV counts the optical head's readings
         *as received here*, so a monitor starved by the load it measures (the competing
