@@ -32,6 +32,7 @@ from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
+from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY
 from lct_ff.sim.scenario import scenario_motion
 
 __all__ = ['HilEmulation', 'format_hil']
@@ -91,7 +92,10 @@ class HilEmulation:
                '--gain-matrix', ','.join(repr(float(v)) for v in np.ravel(
                    gyro.get('gain_matrix', np.eye(3)))),
                '--offset-rad-s', ','.join(repr(float(v)) for v in gyro.get(
-                   'offset_rad_s', (0.0, 0.0, 0.0)))]
+                   'offset_rad_s', (0.0, 0.0, 0.0))),
+               # the emulated MCU and hexapod are part of the chain's timing: real-time as the
+               # gyro driver is (its thread_priority parameter)
+               '--rt-priority', str(int(gyro.get('thread_priority', DEFAULT_THREAD_PRIORITY)))]
         self._log = open(self.run_dir / 'emulators.log', 'w')
         env = apply_safe_defaults(os.environ.copy())
         env[PARENT_PID_ENV] = str(os.getpid())      # it ends if this process dies

@@ -95,6 +95,7 @@ from lct_ff.ros.qos import (
     ESTIMATOR_QOS,
     STREAM_QOS,
 )
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.timing import TimeBase, hand_off
 from lct_ff.ros.topics import Topics
@@ -167,6 +168,7 @@ PARAMS = [
           read_only=True),
 ] + input_params({'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)'),
                   'gyro_frame_id': ('lct_body', '/gyro/rate (the LCT body frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

@@ -57,6 +57,7 @@ from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import CONTROL_QOS, STREAM_QOS, TARGET_SUB_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.timing import TimeBase
 from lct_ff.ros.topics import Topics
@@ -135,6 +136,7 @@ PARAMS = [
 ] + LIFECYCLE_PARAMS + input_params({
     'attitude_frame_id': ('lct_body', '/lct/attitude (the LCT body frame)'),
     'target_frame_id': ('hexapod', '/lct/target_attitude (the ADCS reference frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _chain(values: dict) -> FsmChainConfig:

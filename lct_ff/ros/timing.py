@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 
+from lct_ff.realtime import PROCESS
 from lct_ff.ros.guard import TIMER_NARGS, _callable_name, guarded
 
 
@@ -84,6 +85,7 @@ class GridTicker:
     def _run(self) -> None:
         import time as _time
         self._set_timer_slack()
+        PROCESS.adopt_current_thread('ticker')      # it produces the samples: real-time
         period, base = self.period_ns, self.epoch_ns + self.offset_ns
 
         def next_due() -> int:               # index of the first grid point not yet passed
@@ -141,6 +143,7 @@ class DataTicker:
         self._thread.start()
 
     def _run(self) -> None:
+        PROCESS.adopt_current_thread('ticker')      # it produces the samples: real-time
         while not self._stop:
             self._wait(self.timeout_s)
             if self._stop:
