@@ -8,7 +8,13 @@ import re
 import pytest
 from ros_helpers import run_cli
 
-from lct_ff.cli.report import SECTIONS, check_citations, citations, result_keys
+from lct_ff.cli.report import (
+    SECTIONS,
+    check_citations,
+    citations,
+    merge_sections,
+    result_keys,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,6 +38,27 @@ def test_citations_are_found_and_checked():
         "bench.in_fov_ff_on: cited as '0.612', the results file gives '0.633'",
         'bench.lost: cited, not in the results file']
     assert check_citations('no citations here', RESULTS) == []
+
+
+def _file(header: str, sections: dict[str, str]) -> str:
+    return header + '\n\n' + ''.join(
+        f'## {SECTIONS[k].title}\n\n{body}\n\n| `{k}.x` | {body} |\n\n' for k, body in sections.items())
+
+
+def test_only_replaces_its_sections_and_keeps_the_rest():
+    """``--only`` re-runs some sections: the others stay as the earlier file had them, in the
+    registry's order, and the header says which were kept."""
+    keys = list(SECTIONS)
+    old = _file('# Results old', {keys[0]: '1', keys[1]: '2', keys[2]: '3'})
+    new = _file('# Results new', {keys[1]: '20'})
+    merged = merge_sections(old, new)
+    assert merged.startswith('# Results new')
+    assert result_keys(merged) == {f'{keys[0]}.x': '1', f'{keys[1]}.x': '20',
+                                   f'{keys[2]}.x': '3'}
+    titles = re.findall(r'^## (.*)$', merged, re.M)
+    assert titles == [SECTIONS[k].title for k in keys[:3]]
+    assert f'kept from the earlier file (their own header gave its date): {keys[0]}, {keys[2]}' \
+        in merged
 
 
 def test_check_exits_1_naming_the_missing_key(tmp_path):

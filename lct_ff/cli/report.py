@@ -221,6 +221,16 @@ def _bench(run: Run) -> Part:
         'bench.messages_lost': str(lost),
         'bench.stale_commands_withheld': str(s.get('stale_commands_withheld') or 0),
     }
+    curve = p.get('fov_curve') or {}
+    for i, a in enumerate(curve.get('half_angle_mdeg') or []):
+        for side in ('ff_on', 'ff_off'):
+            vals = curve.get(f'in_fov_{side}')
+            if vals is not None:
+                keys[f'bench.fov{a:g}mdeg.in_fov_{side}'] = _f(vals[i], '.3f')
+    budget = p.get('budget') or {}
+    for kind in ('without', 'alone'):
+        for k, v in (budget.get(f'{kind}_urad') or {}).items():
+            keys[f'bench.budget.{kind}.{k}_urad'] = _f(v, '.1f')
     rows = [[t, _f(e.get('rate_hz'), '.2f'), str(e.get('count')), str(e.get('lost'))]
             for t, e in s['topics'].items()]
     stalled = int(keys['bench.stale_commands_withheld']) + int(p.get('invalid_readings') or 0)
@@ -330,6 +340,31 @@ _KEY_ROW = re.compile(r'^\| `([a-z0-9_.+-]+)` \| (.*?) \|$', re.M)
 _CITE = re.compile(r'<!--result:([a-z0-9_.+-]+)-->([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?|n/a)?')
 
 
+def _split(text: str) -> tuple[str, dict[str, str]]:
+    """A results file as (its header, {section title: that section's text})."""
+    head, *parts = re.split(r'^(?=## )', text, flags=re.M)
+    return head, {p.split('\n', 1)[0][3:]: p for p in parts}
+
+
+def merge_sections(old_text: str, new_text: str) -> str:
+    """``old_text`` with the sections ``new_text`` has replaced by its versions (new ones
+    added in registry order), under ``new_text``'s header; the header's ``sections`` row
+    says which sections this run made and which come from the earlier file."""
+    _, old = _split(old_text)
+    head, new = _split(new_text)
+    order = [sec.title for sec in SECTIONS.values()]
+    merged = {**old, **new}
+    kept = [t for t in old if t not in new]
+    if kept:
+        head = head.rstrip('\n') + ('\n\nSections not re-run by this command, kept from the '
+                                    'earlier file (their own header gave its date): '
+                                    + ', '.join(k for k, sec in SECTIONS.items()
+                                                if sec.title in kept) + '.\n\n')
+    titles = sorted(merged, key=lambda t: order.index(t) if t in order else len(order))
+    return head + ''.join(merged[t] if merged[t].endswith('\n') else merged[t] + '\n'
+                          for t in titles)
+
+
 def result_keys(results_text: str) -> dict[str, str]:
     """Every key of a results file (its sections' key tables) -> its value."""
     return dict(_KEY_ROW.findall(results_text))
@@ -371,6 +406,8 @@ def _run(args) -> int:
     img = Path(args.img_dir) if args.img_dir else out.parent / 'img' / 'results'
     run = Run(quick=args.quick, img_dir=img, progress=not args.quiet, out_dir=out.parent)
     text, seconds = generate(run, args.only)
+    if args.only and out.is_file():
+        text = merge_sections(out.read_text(), text)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f'wrote {out} ({len(result_keys(text))} keys; '
