@@ -42,7 +42,8 @@ def test_citations_are_found_and_checked():
 
 def _file(header: str, sections: dict[str, str]) -> str:
     return header + '\n\n' + ''.join(
-        f'## {SECTIONS[k].title}\n\n{body}\n\n| `{k}.x` | {body} |\n\n' for k, body in sections.items())
+        f'## {SECTIONS[k].title}\n\n{body}\n\n| `{k}.x` | {body} |\n\n'
+        for k, body in sections.items())
 
 
 def test_only_replaces_its_sections_and_keeps_the_rest():
