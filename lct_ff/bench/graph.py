@@ -30,8 +30,10 @@ from lct_ff.bench.config import (
     write_ros_yaml,
 )
 from lct_ff.bench.monitor import Monitor
+from lct_ff.bench.proc import stop_all
 from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
+from lct_ff.ros.runner import OBSERVER_NODES
 
 __all__ = ['CHAIN_ONE_CORE_MAX_HZ', 'BenchGraph', 'BenchOptions', 'placement']
 
@@ -45,9 +47,13 @@ class BenchOptions:
     rate_hz: float | None = None
     composed: bool = False
     executor: str = 'events'
-    #: SCHED_FIFO priority of the chain's processes (NodeSpec.chain; the whole process
-    #: when composed); 0 = normal scheduling
-    rt_priority: int = 0
+    #: the chain nodes' ``thread_priority`` parameter (NodeSpec.chain: SCHED_FIFO of the
+    #: threads that run their callbacks, lct_ff.ros.realtime); 0 = normal scheduling; None =
+    #: the nodes' default (50) or the config file's
+    rt_priority: int | None = None
+    #: CPU-bound processes at normal priority run beside the graph for the run (the load
+    #: benchmark, :class:`lct_ff.bench.load.CompetingLoad`); 0 = none
+    competing_load: int = 0
     #: CPUs of the chain's processes: 'auto' (see :func:`placement`), 'none', or a list
     #: such as '1' or '2-3'; the other nodes get the remaining allowed CPUs
     chain_cpus: str = 'auto'
@@ -115,9 +121,8 @@ def _commands(opts: BenchOptions, params_file: Path,
     if opts.namespace.strip('/'):
         ros[1:1] = ['-r', f'__ns:={opts.namespace}']
     exe = ['--executor', opts.executor]
-    # options of the chain's processes only
-    chain_opts = ['--rt-priority', str(opts.rt_priority)] if opts.rt_priority else []
-    chain_opts += [] if opts.handoff else ['--no-handoff']
+    # options of the chain's processes only (their real-time policy is a node parameter)
+    chain_opts = [] if opts.handoff else ['--no-handoff']
     chain_cpus, other_cpus = placement(opts.chain_cpus, opts.composed, rate_hz)
     on_chain = ['--cpus', _cpu_list(chain_cpus)] if chain_cpus else []
     elsewhere = ['--cpus', _cpu_list(other_cpus)] if other_cpus else []
@@ -133,6 +138,22 @@ def _commands(opts: BenchOptions, params_file: Path,
 #: multi-process chains at or below this gyro rate fit on one core (~27 % of it at 200 Hz;
 #: at 1 kHz they need ~110 % and are left to the scheduler)
 CHAIN_ONE_CORE_MAX_HZ = 250.0
+
+
+#: an observer node's thread_priority below the chain's (lct_ff.ros.realtime)
+OBSERVER_BELOW_CHAIN = 10
+
+
+def realtime_specs(specs) -> list:
+    """The nodes of ``specs`` that declare the real-time parameters (``thread_priority``:
+    the chain's, and the sources that feed it; not the recorder)."""
+    import importlib
+    out = []
+    for s in specs:
+        params = getattr(importlib.import_module(s.module), 'PARAMS', ())
+        if any(p.name == 'thread_priority' for p in params):
+            out.append(s)
+    return out
 
 
 def _noise_hold_on_grid(gyro: dict, rate_hz: float) -> None:
@@ -183,8 +204,9 @@ class BenchGraph:
     :meth:`kill` / :meth:`start` to restart one node mid-run.
     """
 
-    #: seconds a node has after SIGINT before it is killed (and reported as killed)
-    stop_timeout_s = 10.0
+    #: seconds a node has after SIGINT before it is killed (and reported as killed); a chain
+    #: node ends itself 1.5 s after the request at the latest (lct_ff.realtime's deadline)
+    stop_timeout_s = 5.0
 
     def __init__(self, opts: BenchOptions):
         apply_safe_defaults(observer=True)      # this process monitors; its nodes are chain's
@@ -199,9 +221,19 @@ class BenchGraph:
             overrides.setdefault('gyro_driver', {})['rate_hz'] = float(opts.rate_hz)
             overrides.setdefault('adcs_source', {})['reference_rate_hz'] = \
                 reference_rate_for(float(opts.rate_hz))
-        if not 0 <= opts.rt_priority <= 99:
-            raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
-                             f'{opts.rt_priority}')
+        if opts.rt_priority is not None:
+            if not 0 <= opts.rt_priority <= 99:
+                raise LctFfError(f'--rt-priority must be within 0..99 (0 = off), got '
+                                 f'{opts.rt_priority}')
+            for spec in realtime_specs(opts.specs):
+                # the same parameter a user sets with ros2 run -p; an observer (the recorder)
+                # keeps its place below the chain
+                below = OBSERVER_BELOW_CHAIN if spec.name in OBSERVER_NODES else 0
+                overrides.setdefault(spec.name, {})['thread_priority'] = (
+                    max(1, int(opts.rt_priority) - below) if opts.rt_priority else 0)
+        if not 0 <= opts.competing_load <= 64:
+            raise LctFfError(f'--competing-load must be within 0..64 processes, got '
+                             f'{opts.competing_load}')
         self.wakeup = None
         if opts.cpu_wakeup_latency_us is not None:
             from lct_ff.ros.runner import CpuWakeupLatency
@@ -235,6 +267,7 @@ class BenchGraph:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict = {}
+        self.load = None            # the competing load (opts.competing_load)
         self.exit_codes: dict = {}
 
     # ------------------------------------------------------------------ lifecycle
@@ -260,6 +293,7 @@ class BenchGraph:
                                exclude=absent)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.monitor.node)
+        self._monitor_rt = None              # real-time for the run: _monitor_realtime
         self.epoch_ns = self.end_ns = None
         self.foreign: dict[str, set] = {}
         self.hook_stats: dict = {}
@@ -273,6 +307,14 @@ class BenchGraph:
                 self.wakeup_report = self.wakeup.acquire()
                 self.wakeup_held = self.wakeup.held
                 _log(self.opts, f'bench: {self.wakeup_report}')
+            if self.opts.competing_load:
+                # running before the first node starts, as a build the bench shares a host
+                # with would be; bounded by the longest the run can take
+                from lct_ff.bench.load import CompetingLoad
+                limit = self.opts.startup_timeout_s + self.lead_s + self.duration_s + 180.0
+                self.load = CompetingLoad(self.opts.competing_load, limit).start()
+                _log(self.opts, f'bench: {self.opts.competing_load} CPU-bound process(es) '
+                                f'running beside the graph (at most {limit:g} s)')
             for key, hook in self.opts.hooks.items():
                 self._hooks_started.append(key)
                 hook.prepare(self.params, self.duration_s, self.run_dir)
@@ -481,6 +523,7 @@ class BenchGraph:
         return True
 
     def __exit__(self, *exc) -> None:
+        self._end_monitor_realtime()
         if self._own_mask:
             from lct_ff.ros.runner import pin_process
             pin_process(self._own_mask)
@@ -488,6 +531,9 @@ class BenchGraph:
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
         if exc and isinstance(exc[1], BenchInterrupted):
             exc[1].stopped(self.exit_codes)
+        if self.load is not None:
+            self.load.stop()
+            self.load = None
         for sig, old in getattr(self, '_old_handlers', {}).items():
             signal.signal(sig, old)
         self._old_handlers = {}
@@ -524,9 +570,15 @@ class BenchGraph:
 
         # the monitor keeps every message (no reference cycles): no collector pauses meanwhile
         import gc
+        # the collection at normal priority: at the monitor's real-time priority it kept the
+        # monitor's own reception from draining its shared-memory queue for that long, and the
+        # chain's writers, which push into it, stalled (hundreds of commands withheld at the
+        # start of a loaded run)
+        self._end_monitor_realtime()
         gc.collect()
         gc.freeze()
         gc.disable()
+        self._monitor_rt = self._monitor_realtime()
         try:
             self.spin_until(progress, self.duration_s + 60.0)
         finally:
@@ -534,8 +586,48 @@ class BenchGraph:
         cpu = {name: 100.0 * (_cpu_s(pp) - cpu0[name]) / (time.monotonic() - wall0)
                for name, pp in ps.items()}
         self.drain()
+        self._end_monitor_realtime()         # what follows (the offline twin) is heavy
         self.check_foreign_publishers()      # one that joined during the run
         return cpu
+
+    def _end_monitor_realtime(self) -> None:
+        rt, self._monitor_rt = getattr(self, '_monitor_rt', None), None
+        if rt is not None:
+            rt.demote_quietly()
+            rt.stop_watchdog()
+
+    #: the monitor's SCHED_FIFO priority below the chain's: it never delays a chain thread
+    MONITOR_PRIORITY_BELOW_CHAIN = 10
+
+    def _monitor_realtime(self):
+        """Make this process's monitor real-time for the run (its executor thread and Fast
+        DDS's user-data reception), below the chain's priority and off the chain's CPU.
+
+        The monitor is the instrument: the time in the FOV counts the optical head's readings
+        *as received here*, so a monitor starved by the load it measures (the competing
+        processes, other users of the host) reports readings it never got as time out of the
+        FOV. Below the chain, it never delays a chain thread; its watchdog (the same as the
+        nodes': lct_ff.realtime) drops it to normal scheduling if it ever runs away. Returns
+        the state to undo after the run, or None (no real time asked for, or refused).
+        """
+        from lct_ff.realtime import RealtimeConfig, RealtimeProcess, fastdds_user_data_threads
+        from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY, domain_id
+        prio = max((int(self.params.get(s.name, {}).get('thread_priority',
+                                                         DEFAULT_THREAD_PRIORITY))
+                    for s in realtime_specs(self.opts.specs)), default=0)
+        if prio <= self.MONITOR_PRIORITY_BELOW_CHAIN:
+            return None
+        rt = RealtimeProcess()
+        rt.adopt_current_thread('bench-monitor')
+        for tid in fastdds_user_data_threads(domain_id()):
+            rt.adopt(tid, 'dds-user-data-receive')
+        refused = rt.configure(RealtimeConfig(
+            thread_priority=prio - self.MONITOR_PRIORITY_BELOW_CHAIN, lock_memory=False,
+            exit_deadline_s=0.0))
+        if refused:
+            _log(self.opts, f'bench: monitor: {refused}')
+            return None
+        return rt
 
     def drain(self, timeout_s: float = 4.0) -> None:
         """Spin until the last command of the window has arrived and every node has reported
@@ -562,17 +654,15 @@ def _cpu_s(proc) -> float:
 
 
 def _stop(procs, logs: dict, timeout_s: float = 10.0) -> dict:
-    for _, p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout_s
-    codes = {}
-    for name, p in procs:
-        try:
-            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = f'killed (no exit {timeout_s:g} s after SIGINT): {p.wait()}'
+    procs = list(procs)
+    codes = dict(zip((name for name, _ in procs),
+                     stop_all((p for _, p in procs), timeout_s=timeout_s)))
+    killed = [n for n, c in codes.items() if isinstance(c, str)]
+    if killed:
+        # said at once, by name: a node that ignores SIGINT is a fault of its own
+        print(f'bench: WARNING: {", ".join(killed)} did not end within {timeout_s:g} s of '
+              f'SIGINT and {"was" if len(killed) == 1 else "were"} killed', file=sys.stderr,
+              flush=True)
     for log in logs.values():
         log.close()
     return codes

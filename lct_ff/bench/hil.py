@@ -21,17 +21,18 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
 
 import numpy as np
 
+from lct_ff.bench.proc import stop
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
+from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY
 from lct_ff.sim.scenario import scenario_motion
 
 __all__ = ['HilEmulation', 'format_hil']
@@ -91,7 +92,10 @@ class HilEmulation:
                '--gain-matrix', ','.join(repr(float(v)) for v in np.ravel(
                    gyro.get('gain_matrix', np.eye(3)))),
                '--offset-rad-s', ','.join(repr(float(v)) for v in gyro.get(
-                   'offset_rad_s', (0.0, 0.0, 0.0)))]
+                   'offset_rad_s', (0.0, 0.0, 0.0))),
+               # the emulated MCU and hexapod are part of the chain's timing: real-time as the
+               # gyro driver is (its thread_priority parameter)
+               '--rt-priority', str(int(gyro.get('thread_priority', DEFAULT_THREAD_PRIORITY)))]
         self._log = open(self.run_dir / 'emulators.log', 'w')
         env = apply_safe_defaults(os.environ.copy())
         env[PARENT_PID_ENV] = str(os.getpid())      # it ends if this process dies
@@ -125,14 +129,8 @@ class HilEmulation:
 
     def stop(self) -> dict:
         """Stop the emulators; return their counters."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
         if self.proc is not None:
+            stop(self.proc)
             self._log.close()
             if self.stats_file.is_file():
                 self.stats = json.loads(self.stats_file.read_text())

@@ -24,6 +24,7 @@ from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedSource
 from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.sources import EPOCH_DESCRIPTION
 from lct_ff.ros.topics import Topics
@@ -49,6 +50,9 @@ PARAMS = [
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
           read_only=True),
 ] + LIFECYCLE_PARAMS
+# real-time as the chain: its ADCS updates reset the propagator, and in simulation its truth
+# stream is the plant the optical head points against (a starved source was seconds late)
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

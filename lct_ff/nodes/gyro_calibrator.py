@@ -30,6 +30,7 @@ from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import ADCS_QOS, ADCS_SUB_QOS, ESTIMATOR_QOS, HISTORY_STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.timing import TimeBase, hand_off
 from lct_ff.ros.topics import Topics
@@ -66,6 +67,7 @@ PARAMS = [
           'bias it had learned; empty = none.', read_only=True),
 ] + input_params({'raw_frame_id': ('gyro', '/gyro/rate_raw (the gyro sensor frame)'),
                   'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _calibration(values: dict) -> StaticCalibration:

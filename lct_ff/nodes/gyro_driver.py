@@ -28,6 +28,7 @@ from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedSource
 from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.sources import EPOCH_DESCRIPTION
 from lct_ff.ros.timing import hand_off
@@ -84,6 +85,7 @@ PARAMS = [
     Param('frame_id', 'gyro', 'Frame id of the published samples (sensor frame).',
           read_only=True),
 ] + LIFECYCLE_PARAMS
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

@@ -52,6 +52,7 @@ from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
 from lct_ff.ros.topics import Topics
@@ -123,6 +124,7 @@ PARAMS = [
           'hands each reading on as soon as it is due (a tracking loop closes through it).',
           min_value=1, max_value=100, read_only=True),
 ] + input_params({'dac_frame_id': ('fsm', 'fsm/dac (the FSM frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def head_config(values: dict) -> OpticalHeadConfig:
