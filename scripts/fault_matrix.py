@@ -48,7 +48,7 @@ def main() -> int:
                              progress=lambda t: print(t, file=sys.stderr, flush=True))
     print(faults.format_table(rows))
     if any('trace' in r.extra for r in rows):
-        print('\nRestart timelines (s after the restart; docs/nodes.md, "Restarts"):\n')
+        print('\nRestart timelines (s after the restart; docs/faults.md, "Restarts"):\n')
         print(faults.format_timelines(rows))
     print(f'\n{len(rows)} rows in {time.monotonic() - t0:.0f} s; load average before '
           f'{load0}, after {faults.load_average()}')

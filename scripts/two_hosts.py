@@ -6,7 +6,7 @@ machine at the same time) and once split as a hardware bench splits (bench PC: a
 gyro_driver, recorder; terminal PC: gyro_calibrator, attitude_propagator, fsm_commander), with
 LOCALHOST discovery and ROS_STATIC_PEERS only, captures the traffic in both namespaces and on
 the machine's own interfaces, and prints rates, losses, latencies and what the captures saw
-(:mod:`lct_ff.bench.two_hosts`; docs/nodes.md, "Two hosts").
+(:mod:`lct_ff.bench.two_hosts`; docs/bench.md, "Two hosts").
 
     sudo .venv/bin/python scripts/two_hosts.py --duration 30
     sudo .venv/bin/python scripts/two_hosts.py --duration 30 --no-baseline --json out.json

@@ -1,4 +1,4 @@
-"""The Fast DDS profile that makes a restart after a crash quick (docs/nodes.md, "Where a
+"""The Fast DDS profile that makes a restart after a crash quick (docs/faults.md, "Where a
 restart's time goes"): user data on UDPv4, participant announcements every 0.2 s.
 
 A process restarted after SIGKILL takes the killed one's port numbers. With Fast DDS's

@@ -9,7 +9,7 @@ crosses); nothing multicast, broadcast, IPv6 or ARP anywhere; nothing but RTPS (
 answers to discovery probes, and IP fragments) on the wire; nothing with the veth's addresses
 on the machine's own interfaces; and the namespaces are gone afterwards, also when a run
 fails. Skipped, saying why, only where namespaces cannot be created (not root, no iproute2 or
-tcpdump). The cross-host latency is a figure for docs/nodes.md (scripts/two_hosts.py), not a
+tcpdump). The cross-host latency is a figure for docs/bench.md (scripts/two_hosts.py), not a
 timed assertion.
 """
 from __future__ import annotations

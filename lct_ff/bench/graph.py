@@ -175,7 +175,7 @@ def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set
     the rest, when the chain fits on one core (composed, or multi-process at up to
     :data:`CHAIN_ONE_CORE_MAX_HZ`); otherwise nothing is pinned. ``'none'``: nothing is
     pinned. A list (``'1'``, ``'2-3'``): the chain gets those CPUs, the other nodes the rest.
-    Measured on 2 cores at 200 Hz (docs/nodes.md): median 1.03-1.32 ms, p99 2.3-3.9 ms (10 of
+    Measured on 2 cores at 200 Hz (docs/latency.md): median 1.03-1.32 ms, p99 2.3-3.9 ms (10 of
     14 runs <= 3 ms), 26.5-32 % CPU pinned, against 1.25-1.45 ms, 2.5-4.1 ms (3 of 8) and
     31-36 % unpinned. The bench process itself moves to the other CPUs while it watches.
     """

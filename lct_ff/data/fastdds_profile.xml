@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- lct_ff's Fast DDS participant and writer settings (docs/nodes.md, "Restarts" and
+<!-- lct_ff's Fast DDS participant and writer settings (docs/faults.md, "Restarts" and
      "Where a restart's time goes"). Set through FASTRTPS_DEFAULT_PROFILES_FILE by
      lct_ff.env.apply_safe_defaults; an operator's own FASTRTPS_DEFAULT_PROFILES_FILE wins.
 

@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- lct_ff's Fast DDS profile for the processes that observe the graph rather than control
      the mirror: the recorder, the Foxglove bridge, `lct-ff` (bench monitor, topic tools) and the
-     test probes (docs/nodes.md, "Observers keep shared memory"). lct_ff.env.apply_safe_defaults
+     test probes (docs/faults.md, "Observers keep shared memory"). lct_ff.env.apply_safe_defaults
      sets it for those (observer=True) and fastdds_profile.xml for every other process; an
      operator's own FASTRTPS_DEFAULT_PROFILES_FILE wins over both.
 

@@ -17,7 +17,7 @@ nodes subscribe with ``raw=True`` and decode with :func:`vector3_from_msg` /
 :func:`quaternion_from_msg`, which take either a message or its bytes. That skips building
 four Python message objects per sample on each side (rosidl's ``__init__`` and field
 setters) and rclpy's conversion: a 200 Hz hop costs ~35 % less CPU in the subscriber and
-~20 % less in the publisher (docs/nodes.md). The layout is plain CDR (XCDR1, what
+~20 % less in the publisher (docs/latency.md, "wire format"). The layout is plain CDR (XCDR1, what
 rmw_fastrtps writes), little or big endian by the encapsulation header; anything else is
 decoded through ``rclpy.serialization``. Tests check both directions against rclpy's own
 serialization for every frame-id length modulo 8.

@@ -11,7 +11,7 @@ from lct_ff.errors import LctFfError
 from lct_ff.ros.diagnostics import CallbackErrors
 from lct_ff.ros.guard import SUBSCRIPTION_NARGS, TIMER_NARGS, _callable_name, guarded
 
-#: ``LCT_FF_STARTUP_TRACE=1``: every node logs its start-up events (docs/nodes.md, "Restarts")
+#: ``LCT_FF_STARTUP_TRACE=1``: every node logs its start-up events (docs/faults.md, "Restarts")
 STARTUP_TRACE_ENV = 'LCT_FF_STARTUP_TRACE'
 _STARTUP_TRACE = os.environ.get(STARTUP_TRACE_ENV, '0') == '1'
 

@@ -26,7 +26,7 @@ QoS (why)
   ``attitude_propagator`` takes the latest update from the publisher's history at once
   (:data:`BOOTSTRAP_ADCS_QOS`) instead of waiting up to a second for the next one. ``/gyro/rate``
   is published TRANSIENT_LOCAL too (:data:`HISTORY_STREAM_QOS`), so the restarted propagator can
-  re-propagate from that update to now (docs/nodes.md, "Restarts"). The nodes subscribe both
+  re-propagate from that update to now (docs/faults.md, "Restarts"). The nodes subscribe both
   topics VOLATILE for the live data, which matches any publisher (a volatile one too: a bag
   recorded before, ``ros2 topic pub``).
 - The nodes' own subscriptions to the 1 Hz and latched inputs are deep (:data:`ADCS_SUB_QOS`,
@@ -85,7 +85,7 @@ ADCS_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOW_RATE_SUB_DE
 TARGET_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOW_RATE_SUB_DEPTH,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: the restarted propagator's one-off look into the publishers' histories (docs/nodes.md,
+#: the restarted propagator's one-off look into the publishers' histories (docs/faults.md,
 #: "Restarts"): the latest ADCS updates (the histories of every publisher of the topic share
 #: the reader's queue: a second publisher's ten must not push out the source's), and the gyro
 #: samples since

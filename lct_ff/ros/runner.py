@@ -361,7 +361,7 @@ def set_cpus(text: str) -> str:
     On the 2-core bench machine the gyro-to-FSM chain on one core of its own is faster and
     cheaper than spread over both: a node woken by the previous stage runs on the core that
     stage just left, without an inter-processor wake-up of an idle virtual CPU, and with warm
-    caches (docs/nodes.md). Returns a one-line report; CPUs this process may not use raise
+    caches (docs/latency.md). Returns a one-line report; CPUs this process may not use raise
     :class:`LctFfError` naming them.
     """
     cpus = available_cpus(text, '--cpus')
@@ -399,7 +399,7 @@ class CpuWakeupLatency:
     in 0.7-0.9 % of wake-ups with the kernel's default idle states and in 0.04-0.34 % with a
     0 us limit (``scripts/benchmark.py wakeup``, idle machine); in paired bench runs the
     200 Hz graph's p99 fell from 3.4-3.8 to 2.1-2.7 ms and its CPU from 43-44 to 32-34 % of a
-    core (the halt/wake path is charged to the process that wakes: docs/nodes.md).
+    core (the halt/wake path is charged to the process that wakes: docs/latency.md).
     :meth:`acquire` returns a one-line report; without the privilege (the device is root's)
     the request is refused with a note and the kernel's default stays.
     """
@@ -452,7 +452,7 @@ def _spin_slice(executor, kind: str, slice_s: float = 1.0) -> None:
     ``spin_until_future_complete`` on a future that never completes is asio's
     ``io_context.run_for``, which a signal or the context shutdown stops. A ``spin_once`` per
     event costs a Python round trip per message instead (~25 % more CPU per received message
-    at 200 Hz; docs/nodes.md). The SingleThreadedExecutor's loop is Python anyway.
+    at 200 Hz; docs/latency.md). The SingleThreadedExecutor's loop is Python anyway.
     """
     if kind == 'events':
         from rclpy.task import Future

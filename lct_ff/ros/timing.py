@@ -183,7 +183,7 @@ def hand_off() -> None:
     chain depth-first. Without it the scheduler often lets the publisher run on when the chain
     shares a core: at every whole second the calibrator handled the ADCS update (~0.8 ms)
     before the propagator got that second's gyro sample, whose command then took 2.6 ms
-    instead of 1.1 ms (docs/nodes.md, "Latency path"). With nothing else runnable the call
+    instead of 1.1 ms (docs/latency.md). With nothing else runnable the call
     returns at once (~1 µs). Off when composed nodes are linked directly (their subscribers
     ran inside ``publish()`` already) and with ``--no-handoff``.
     """

@@ -8,7 +8,7 @@ each ``--stops`` duration (1.5 s apart) and prints how many samples it lost (gap
 topic's counter). Unset, ``FASTRTPS_DEFAULT_PROFILES_FILE`` is chosen per role as lct_ff does
 (``lct_ff.env``): the writer on the chain's profile, the reader on the observers' (``--reader
 observer``, a recorder's) or on the chain's (``--reader chain``, a chain node's); set, it
-is used by both (to compare other profiles). docs/nodes.md, "Where a restart's time goes", has
+is used by both (to compare other profiles). docs/faults.md, "Where a restart's time goes", has
 the figures.
 
     .venv/bin/python scripts/benchmark.py starve [--stops 0.1 0.25 0.5] [--topics 10]
