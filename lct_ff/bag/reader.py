@@ -12,7 +12,7 @@ from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 import yaml
@@ -91,15 +91,24 @@ def iter_decoded(path, topics: Iterable[str] | None = None) -> Iterator[tuple[Ra
 
 
 def read_metadata(path, name: str) -> dict[str, str] | None:
-    """The MCAP metadata record ``name`` of a bag (first file holding it), or None."""
+    """The MCAP metadata record ``name`` of a bag (first file holding it), or None.
+
+    A file without a summary (its writer was killed, or the disk filled) is read front to
+    back up to its first damaged record (:func:`scan_complete`): the metadata records are
+    written at the start of every file, so they survive any later damage.
+    """
     for f in bag_files(path):
         with open(f, 'rb') as fh:
             try:
                 for m in make_reader(fh).iter_metadata():
                     if m.name == name:
                         return dict(m.metadata)
-            except (McapError, EOFError, ValueError):
                 continue
+            except (McapError, EOFError, ValueError):
+                pass
+        found = scan_complete(f)[6].get(name)
+        if found is not None:
+            return found
     return None
 
 
@@ -276,22 +285,29 @@ class RecoveryReport:
     chunks: int
     lost_bytes: int
     stop_reason: str
+    #: names of the metadata records carried over (``lct_ff.parameters``: the run's files)
+    metadata: tuple = ()
 
     def format(self) -> str:
+        kept = ', '.join(self.metadata) if self.metadata else 'none'
         return (f'recovered {self.messages} messages in {self.chunks} complete chunks from '
-                f'{self.source} into {self.output}; {self.lost_bytes} trailing bytes '
-                f'unreadable ({self.stop_reason})')
+                f'{self.source} into {self.output}; metadata kept: {kept}; '
+                f'{self.lost_bytes} trailing bytes unreadable ({self.stop_reason})')
 
 
-def scan_complete(path) -> tuple[list[Schema], list[Channel], list[Message], int, int, str]:
+def scan_complete(path) -> tuple[list[Schema], list[Channel], list[Message], int, int, str,
+                                 dict[str, dict[str, str]]]:
     """Read a possibly truncated MCAP file front to back, stopping at the first damaged record.
 
     Returns schemas, channels, messages of every complete (CRC-valid) chunk, the chunk count,
-    the offset where good data ends and why reading stopped.
+    the number of bytes after the last good record, why reading stopped, and the metadata
+    records read (``{name: {key: value}}``, e.g. ``lct_ff.parameters``; the first of each
+    name).
     """
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     messages: list[Message] = []
+    metadata: dict[str, dict[str, str]] = {}
     chunks = 0
     good_end = 0
     reason = 'end of file'
@@ -307,6 +323,8 @@ def scan_complete(path) -> tuple[list[Schema], list[Channel], list[Message], int
                         channels[r.id] = r
                     elif isinstance(r, Message):
                         messages.append(r)
+                    elif isinstance(r, Metadata):
+                        metadata.setdefault(r.name, dict(r.metadata))
                 chunks += isinstance(rec, Chunk)
                 good_end = fh.tell()
         except (McapError, EOFError, ValueError, OSError, RuntimeError) as exc:
@@ -316,7 +334,7 @@ def scan_complete(path) -> tuple[list[Schema], list[Channel], list[Message], int
             reason = f'{type(exc).__name__}: {exc}'
         size = fh.seek(0, 2)
     return list(schemas.values()), list(channels.values()), messages, chunks, \
-        max(0, size - good_end), reason
+        max(0, size - good_end), reason, metadata
 
 
 def recover(path, output=None, settings: BagWriterSettings | None = None) -> RecoveryReport:
@@ -335,9 +353,14 @@ def recover(path, output=None, settings: BagWriterSettings | None = None) -> Rec
     if not src.is_file():
         raise LctFfError(f'{str(src)!r} is not a file')
     out = Path(output) if output else src.with_name(src.stem + '_recovered')
-    schemas, channels, messages, chunks, lost, reason = scan_complete(src)
+    schemas, channels, messages, chunks, lost, reason, metadata = scan_complete(src)
     by_schema = {s.id: s for s in schemas}
     writer = BagWriter(out, settings or BagWriterSettings(flush_period_s=0.0))
+    # the run's own records (lct_ff.parameters: what `lct-ff regress` re-runs with); the
+    # rosbag2 record describes the damaged file and is written afresh at close
+    for name, data in metadata.items():
+        if name != 'rosbag2':
+            writer.add_metadata(name, data)
     topic_of: dict[int, str] = {}
     for ch in channels:
         s = by_schema.get(ch.schema_id)
@@ -354,7 +377,8 @@ def recover(path, output=None, settings: BagWriterSettings | None = None) -> Rec
             writer.write(topic_of[m.channel_id], m.data, m.log_time, m.publish_time)
             n += 1
     writer.close()
-    return RecoveryReport(src, out, n, chunks, lost, reason)
+    return RecoveryReport(src, out, n, chunks, lost, reason,
+                          tuple(k for k in metadata if k != 'rosbag2'))
 
 
 def _has_summary(path: Path) -> bool:
@@ -386,7 +410,7 @@ def recover_bag_dir(bag_dir) -> list[RecoveryReport]:
             f.rename(broken)
             shutil.move(str(next((Path(tmp) / 'r').glob('*.mcap'))), f)
         reports.append(RecoveryReport(f, f, report.messages, report.chunks,
-                                      report.lost_bytes, report.stop_reason))
+                                      report.lost_bytes, report.stop_reason, report.metadata))
     topics: dict[str, TopicInfo] = {}
     rows = []
     for f in files:
