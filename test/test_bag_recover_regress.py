@@ -5,11 +5,11 @@ from __future__ import annotations
 import shutil
 
 import pytest
+from test_regress import BAG
 
 from lct_ff.bag import bag_info
 from lct_ff.bag.reader import read_metadata, recover, recover_bag_dir
 from lct_ff.cli import main as cli_main
-from test_regress import BAG
 
 PARAMS = 'lct_ff.parameters'
 

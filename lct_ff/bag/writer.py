@@ -10,7 +10,19 @@ Crash safety: chunks go straight to the operating system (no user-space buffer),
 killed with SIGKILL leaves every complete chunk on disk; :func:`lct_ff.bag.reader.recover`
 turns such a file into a valid bag. ``flush_period_s`` bounds how much recent data a crash
 can cost when traffic is slow to fill a chunk.
+
+A full disk (``ENOSPC``, or any ``OSError`` of a write): a failed write is cut back off the
+file (``ftruncate`` to where it began; a failed message index takes its chunk with it), so the
+file holds only whole records and the writer's own state still matches it; the message being
+written stays in the open chunk. :meth:`BagWriter.close_after_error` then frees the space held
+back at the start (``reserve_bytes``, a preallocated file beside the bag) and finishes the
+bag normally: the last chunk, the summary, ``metadata.yaml``, and a metadata record
+``lct_ff.recording`` saying the recording is incomplete and why (:data:`RECORDING_METADATA`).
+MCAP data-section CRCs are not written (0, "not computed", as rosbag2's MCAP writer does by
+default): a cut-back write would otherwise have been counted into it; every chunk keeps its
+own CRC.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -26,6 +38,11 @@ from lct_ff.bag.qos import dump_qos_list
 from lct_ff.errors import LctFfError
 
 METADATA_VERSION = 9
+#: metadata record of a recording that stopped early (``complete: 'false'``, ``reason``,
+#: ``stopped_at_ns``): written by :meth:`BagWriter.close_after_error`
+RECORDING_METADATA = 'lct_ff.recording'
+#: name of the space held back in the bag directory until the bag is closed
+RESERVE_NAME = '.lct_ff_reserve'
 ROS_DISTRO = 'jazzy'
 LIBRARY = 'lct_ff bag writer (mcap python)'
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -50,6 +67,10 @@ class BagWriterSettings:
     flush_period_s : float
         Close the open chunk once it holds messages older than this (log time, s); 0 = only
         when full.
+    reserve_bytes : int or None
+        Disk space held back (a preallocated file in the bag directory) so that a bag can
+        still be closed with its last chunk and summary when the disk fills; None = four
+        chunks and 1 MiB (the summary of ~10,000 chunks), 0 = none.
     """
 
     compression: str = 'zstd'
@@ -57,6 +78,13 @@ class BagWriterSettings:
     max_file_size_bytes: int = 0
     max_file_duration_s: float = 0.0
     flush_period_s: float = 1.0
+    reserve_bytes: int | None = None
+
+    @property
+    def reserve(self) -> int:
+        if self.reserve_bytes is not None:
+            return int(self.reserve_bytes)
+        return 4 * int(self.chunk_size_bytes) + (1 << 20)
 
     def __post_init__(self):
         if self.compression not in _COMPRESSION:
@@ -70,6 +98,8 @@ class BagWriterSettings:
             raise LctFfError(f'max_file_duration_s {self.max_file_duration_s!r} must be >= 0')
         if not float(self.flush_period_s) >= 0.0:
             raise LctFfError(f'flush_period_s {self.flush_period_s!r} must be >= 0')
+        if self.reserve_bytes is not None and int(self.reserve_bytes) < 0:
+            raise LctFfError(f'reserve_bytes {self.reserve_bytes!r} must be >= 0 or None')
 
 
 @dataclass
@@ -93,14 +123,39 @@ class _RawFile:
     def __init__(self, path: Path):
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._pos = 0
+        #: the first OSError of a write; from then on the bytes wait in ``_pending``
+        self.error: OSError | None = None
+        self._pending: list[bytes] = []
+
+    def _write_all(self, view: memoryview) -> None:
+        while view:
+            try:
+                n = os.write(self._fd, view)
+            except OSError as exc:
+                # the rest waits in memory, so the stream mcap knows stays whole: its
+                # offsets, the chunk it already took out of its builder, the CRCs
+                self.error = exc
+                self._pending.append(bytes(view))
+                return
+            view = view[n:]
 
     def write(self, data) -> int:
-        view = memoryview(data)
-        while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
-            self._pos += n
+        if self.error is None:
+            self._write_all(memoryview(data))
+        else:
+            self._pending.append(bytes(data))
+        self._pos += len(data)
         return len(data)
+
+    def retry(self) -> None:
+        """Write what waits since the error (after space was freed); raises OSError if the
+        disk still refuses it."""
+        pending, self._pending, self.error = self._pending, [], None
+        for i, data in enumerate(pending):
+            self._write_all(memoryview(data))
+            if self.error is not None:
+                self._pending.extend(pending[i + 1:])
+                raise self.error
 
     def tell(self) -> int:
         return self._pos
@@ -207,7 +262,34 @@ class BagWriter:
         self._chunk_first_ns: int | None = None
         self._closed = False
         self._extra_metadata: dict[str, dict[str, str]] = {}
+        #: the first OSError of a write (the recording stopped there), else None
+        self.error: OSError | None = None
+        #: after :meth:`close_after_error`: whether the bag could be finished
+        self.closed_ok = True
+        self._reserve_path = self.bag_dir / RESERVE_NAME
+        self.reserved = self._reserve(self.settings.reserve)
         self._open_file()
+
+    def _reserve(self, n: int) -> int:
+        """Hold ``n`` bytes of the bag's filesystem back (0 if none could be held)."""
+        if n <= 0:
+            return 0
+        try:
+            fd = os.open(self._reserve_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                os.posix_fallocate(fd, 0, n)
+            finally:
+                os.close(fd)
+            return n
+        except (OSError, AttributeError):
+            self._release_reserve()
+            return 0
+
+    def _release_reserve(self) -> None:
+        try:
+            self._reserve_path.unlink()
+        except OSError:
+            pass
 
     # -- files ------------------------------------------------------------------------------
     @property
@@ -234,8 +316,9 @@ class BagWriter:
         meta = dump_metadata(self._metadata())
         w.add_metadata('rosbag2', {'serialized_metadata': meta})
         w.finish()
-        self._stream.close()
         self._writer = None
+        if self._stream.error is None:      # else it waits for close_after_error
+            self._stream.close()
 
     def _register(self, t: TopicInfo) -> None:
         if t.type not in self._schema_ids:
@@ -316,6 +399,8 @@ class BagWriter:
         t = self.topics.get(topic)
         if t is None:
             raise LctFfError(f'topic {topic!r} was not declared with add_topic')
+        if self.error is not None:
+            raise LctFfError(f'bag writer stopped after a write error ({self.error})')
         log_time_ns = int(log_time_ns)
         self._maybe_split(log_time_ns)
         seq = self._sequence[topic] = self._sequence[topic] + 1
@@ -326,6 +411,14 @@ class BagWriter:
         t.message_count += 1
         self._files[-1].add(log_time_ns)
         self._maybe_flush(log_time_ns)
+        self._check_stream()
+
+    def _check_stream(self) -> None:
+        """Raise the stream's write error (once): the message is in the bag's stream, held in
+        memory until :meth:`close_after_error` writes it."""
+        if self.error is None and self._stream is not None and self._stream.error is not None:
+            self.error = self._stream.error
+            raise self.error
 
     def _maybe_flush(self, log_time_ns: int) -> None:
         if self._chunk_first_ns is None:
@@ -343,12 +436,16 @@ class BagWriter:
                     and log_time_ns - f.start_ns >= s.max_file_duration_s * 1e9)
         if too_big or too_long:
             self._close_file()
+            if self._stream.error is not None:
+                self.error = self._stream.error
+                raise self.error
             self._open_file()
 
     def flush(self) -> None:
         """Close the open chunk and hand it to the kernel (survives a SIGKILL after this)."""
-        if self._writer is not None:
+        if self._writer is not None and self.error is None:
             self._writer.flush()
+            self._check_stream()
         self._chunk_first_ns = None
 
     @property
@@ -364,12 +461,50 @@ class BagWriter:
                              [(f.path, f.start_ns, f.end_ns, f.count) for f in self._files])
 
     def close(self) -> Path:
-        """Finish the last file and write ``metadata.yaml``; returns the bag directory."""
-        if not self._closed:
+        """Finish the last file and write ``metadata.yaml``; returns the bag directory.
+
+        After a write error (or one while finishing) this is :meth:`close_after_error`."""
+        if self.error is None and not self._closed:
             self._close_file()
-            (self.bag_dir / 'metadata.yaml').write_text(dump_metadata(self._metadata()))
-            self._closed = True
+            if self._stream.error is None:
+                (self.bag_dir / 'metadata.yaml').write_text(dump_metadata(self._metadata()))
+                self._closed = True
+                self._release_reserve()
+            else:
+                self.error = self._stream.error
+        if self.error is not None:
+            self.close_after_error()
         return self.bag_dir
+
+    def close_after_error(self, reason: str = '', stopped_at_ns: int | None = None) -> bool:
+        """Finish the bag after a write error: free the reserve, write what waited in memory
+        (the open chunk, the message that met the full disk), a :data:`RECORDING_METADATA`
+        record (incomplete: ``reason``), the summary and ``metadata.yaml``. True if the bag is
+        complete and readable; False if even that failed (the file then holds every chunk
+        written before: ``lct-ff bag recover``)."""
+        if self._closed:
+            return self.closed_ok
+        self._closed = True
+        self._release_reserve()
+        self.closed_ok = False
+        try:
+            self._stream.retry()
+            if self._writer is not None:
+                self._writer.add_metadata(RECORDING_METADATA, {
+                    'complete': 'false',
+                    'reason': reason or f'write error: {self.error}',
+                    'stopped_at_ns': str(int(stopped_at_ns if stopped_at_ns is not None
+                                             else time.time_ns()))})
+                self._close_file()
+                self._stream.retry()
+            (self.bag_dir / 'metadata.yaml').write_text(dump_metadata(self._metadata()))
+            self.closed_ok = True
+        except Exception:  # noqa: BLE001 - OSError, or mcap refusing a half-finished file
+            pass
+        finally:
+            self._stream.close()
+            self._writer = None
+        return self.closed_ok
 
     def __enter__(self):
         return self

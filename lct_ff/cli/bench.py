@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+import sys
 
 from lct_ff.errors import LctFfError
 
@@ -148,6 +149,25 @@ def _acquire_options(args):
                           offline=not args.no_offline)
 
 
+def bag_problem(bag) -> str:
+    """Why the bench's bag does not hold the whole run ('' if it does): the recorder stopped
+    on a write error (its ``lct_ff.recording`` record), or the bag has no summary or no
+    ``metadata.yaml`` (the recorder died)."""
+    from lct_ff.bag.reader import bag_info, read_metadata
+    from lct_ff.bag.writer import RECORDING_METADATA
+    bag = Path(bag)
+    mark = read_metadata(bag, RECORDING_METADATA) if bag.is_dir() else None
+    if mark and mark.get('complete') == 'false':
+        return f'the recorder stopped early: {mark.get("reason", "unknown reason")}'
+    if not (bag / 'metadata.yaml').is_file():
+        return f'no metadata.yaml in {bag} (the recorder did not close it: lct-ff bag recover)'
+    try:
+        bag_info(bag)
+    except LctFfError as exc:
+        return f'{exc} (lct-ff bag recover {bag})'
+    return ''
+
+
 def run(args) -> int:
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
@@ -229,6 +249,12 @@ def run(args) -> int:
         from lct_ff.bench.hil import format_hil
         print(format_hil(summary['hil']))
     if bag is not None:
+        problem = bag_problem(bag)
+        if problem:
+            # a bag that lost part of the run must not look like a good one
+            print(f'bag: {bag} is INCOMPLETE: {problem}', file=sys.stderr)
+            print(f'bag: {bag} INCOMPLETE ({problem})')
+            return 1
         print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')
     if args.static:
         from lct_ff.bag.allan import run_allan

@@ -7,12 +7,24 @@ offer (:func:`lct_ff.bag.qos.adapt_to_offers`), so no publisher is refused, with
 ``queue_depth``. Log time = receive time (wall clock), publish time = ``header.stamp`` where
 the message starts with a Header. Writing is done by :class:`lct_ff.bag.BagWriter`;
 SIGINT/SIGTERM end the spin loop and :meth:`RecorderNode.close` finishes the bag.
+
+A full disk is an error, once: the first ``OSError`` of a write (``ENOSPC``, ``EDQUOT``,
+``EIO``, ``EFBIG``) stops the recording; the bag is closed at once with its last chunk,
+summary, ``metadata.yaml`` and a ``lct_ff.recording`` record saying it is incomplete
+(:meth:`lct_ff.bag.BagWriter.close_after_error`, using the space the writer held back); one
+ERROR line names the bag, the error and the free space; ``/diagnostics`` reports ERROR
+("recording stopped") from then on, with the messages dropped since. The node and the graph
+keep running. Before that, the free space is checked every ``space_check_period_s``: WARN
+(logged once, then on ``/diagnostics``) when it is below ``low_space_bytes`` or below
+``low_space_s`` seconds of recording at the rate measured since the last check.
 """
 from __future__ import annotations
 
 from datetime import datetime
 import importlib
+import os
 from pathlib import Path
+import shutil
 import sys
 import time
 
@@ -24,7 +36,7 @@ from lct_ff.bag.qos import adapt_to_offers, qos_dict
 from lct_ff.bag.select import TopicFilter
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.base import LctNode
-from lct_ff.nodes.diagnostics import OK, WARN, Diagnostics
+from lct_ff.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from lct_ff.nodes.params import Param, ParameterSet
 from lct_ff.nodes.runner import main_for
 
@@ -56,6 +68,14 @@ PARAMS = [
           min_value=0.05, max_value=60.0, read_only=True),
     Param('queue_depth', 1000, 'Subscription history depth (messages) per topic.',
           min_value=1, max_value=100000, read_only=True),
+    Param('low_space_bytes', 100_000_000, 'WARN when the bag\'s filesystem has less free '
+          'space than this (bytes); 0 = no byte threshold.', min_value=0, max_value=1 << 50,
+          read_only=True),
+    Param('low_space_s', 60.0, 'WARN when the free space lasts less than this long (s) at '
+          'the measured recording rate; 0 = no time threshold.', min_value=0.0,
+          max_value=1e7, read_only=True),
+    Param('space_check_period_s', 1.0, 'How often the free space is checked (s).',
+          min_value=0.05, max_value=3600.0, read_only=True),
     Param('embed_files', [''], 'Parameter files stored in the bag (MCAP metadata '
           f'{PARAMETERS_METADATA!r}) besides every --params-file the process was started '
           'with, so `lct-ff regress` re-runs with the parameters of the run.', read_only=True),
@@ -121,13 +141,78 @@ class RecorderNode(LctNode):
         self.skipped: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
+        #: the write error that stopped the recording (its ERROR line), else ''
+        self.failed = ''
+        self.dropped_after_error = 0
+        self.low_space = ''
+        self._space_last = (time.monotonic(), self._bytes_written())
         self.diag = Diagnostics(self, self._status)
         self.discover()
         self.create_timer(p['discovery_period_s'], self.discover)
         if p['flush_period_s'] > 0:
             # a quiet graph must not keep a chunk in memory forever
-            self.create_timer(p['flush_period_s'], self.writer.flush)
+            self.create_timer(p['flush_period_s'], self._flush)
+        self.create_timer(p['space_check_period_s'], self.check_space)
         self.get_logger().info(f'recording into {self.bag_dir}')
+        self.check_space()
+
+    def _bytes_written(self) -> int:
+        return sum(f.stat().st_size for f in self.writer.files if f.exists())
+
+    def free_bytes(self) -> int | None:
+        try:
+            return shutil.disk_usage(self.bag_dir).free
+        except OSError:
+            return None
+
+    def check_space(self) -> None:
+        """The low-space warning (module docstring): before the disk is full."""
+        if self.failed or self._closed:
+            return
+        free = self.free_bytes()
+        now, written = time.monotonic(), self._bytes_written()
+        t0, w0 = self._space_last
+        self._space_last = (now, written)
+        if free is None:
+            return
+        rate = (written - w0) / (now - t0) if now > t0 else 0.0
+        p = self.params
+        usable = free           # the writer's reserve is allocated: not counted in it
+        lasts_s = usable / rate if rate > 0 else float('inf')
+        reasons = []
+        if p['low_space_bytes'] and usable < p['low_space_bytes']:
+            reasons.append(f'below {p["low_space_bytes"] / 1e6:g} MB')
+        if p['low_space_s'] and lasts_s < p['low_space_s']:
+            reasons.append(f'{lasts_s:.0f} s of recording at {rate / 1e3:.0f} kB/s')
+        text = (f'low disk space for {self.bag_dir}: {usable / 1e6:.1f} MB free ('
+                + ', '.join(reasons) + ')') if reasons else ''
+        if text and not self.low_space:
+            self.get_logger().warning(text)
+        self.low_space = text
+
+    def _flush(self) -> None:
+        if self.failed or self._closed:
+            return
+        try:
+            self.writer.flush()
+        except OSError as exc:
+            self._write_failed(exc, 'flush')
+
+    def _write_failed(self, exc: OSError, topic: str) -> None:
+        """The first write error: close the bag (readable, marked incomplete), ERROR once."""
+        free = self.free_bytes()
+        stopped = time.time_ns()
+        reason = (f'{os.strerror(exc.errno) if exc.errno else exc} writing {topic} '
+                  f'({exc.__class__.__name__} errno {exc.errno})')
+        ok = self.writer.close_after_error(reason, stopped)
+        n = self.writer.message_count
+        state = (f'the bag is closed with its summary and metadata ({n} messages), '
+                 f'marked incomplete' if ok else
+                 f'the bag could not be finished either: lct-ff bag recover {self.bag_dir}')
+        self.failed = (f'recording stopped: {reason} in {self.writer.current_path}; '
+                       f'{"unknown" if free is None else f"{free} bytes"} free on its '
+                       f'filesystem; {state}; later messages are dropped')
+        self.get_logger().error(self.failed)
 
     def _embed_parameter_files(self, files: list[str]) -> None:
         data = {}
@@ -140,11 +225,16 @@ class RecorderNode(LctNode):
             self.writer.add_metadata(PARAMETERS_METADATA, data)
 
     def _status(self):
-        level = WARN if self.skipped else OK
-        msg = (f'recording {len(self.subscriptions_by_topic)} topics'
-               + (f'; {len(self.skipped)} skipped' if self.skipped else ''))
-        values = {'bag': str(self.bag_dir), 'messages': self.writer.message_count}
+        values = {'bag': str(self.bag_dir), 'messages': self.writer.message_count,
+                  'free_bytes': self.free_bytes() or 0,
+                  'dropped_after_error': self.dropped_after_error}
         values.update({f'skipped/{t}': r for t, r in self.skipped.items()})
+        if self.failed:
+            return ERROR, self.failed, values
+        level = WARN if self.skipped or self.low_space else OK
+        msg = (f'recording {len(self.subscriptions_by_topic)} topics'
+               + (f'; {len(self.skipped)} skipped' if self.skipped else '')
+               + (f'; {self.low_space}' if self.low_space else ''))
         return level, msg, values
 
     def discover(self) -> None:
@@ -216,10 +306,16 @@ class RecorderNode(LctNode):
         write = self.writer.write
 
         def on_raw(data: bytes, _name=name, _stamped=stamped) -> None:
+            if self.failed:
+                self.dropped_after_error += 1
+                return
             t_ns = time.time_ns()
             publish = header_stamp_ns(data) if _stamped else None
             try:
                 write(_name, data, t_ns, publish)
+            except OSError as exc:      # a full disk: once (module docstring)
+                self._write_failed(exc, _name)
+                return
             except LctFfError as exc:   # writer closed during shutdown
                 self.get_logger().warning(f'dropped a message on {_name}: {exc}',
                                           throttle_duration_sec=5.0)
@@ -236,7 +332,16 @@ class RecorderNode(LctNode):
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            bag = self.writer.close()
+            if self.failed:
+                print(f'[recorder] {self.failed}; {self.dropped_after_error} messages dropped '
+                      'since', file=sys.stderr, flush=True)
+                return
+            try:
+                bag = self.writer.close()
+            except OSError as exc:      # the disk filled at the very end
+                self._write_failed(exc, 'the summary')
+                print(f'[recorder] {self.failed}', file=sys.stderr, flush=True)
+                return
             # rclpy's context is already shut down here: /rosout is gone, print instead
             print(f'[recorder] closed {bag}: {self.writer.message_count} messages on '
                   f'{len(self.counts)} topics', file=sys.stderr, flush=True)
