@@ -150,7 +150,10 @@ def test_calibrator_far_future_adcs_does_not_stop_the_bias_windows(ros, tmp_path
                 pub_raw.publish(convert.vector3_stamped(t0 + s * 10 ** 9 + 1, [0.0] * 3, 'x'))
             pub_adcs.publish(convert.quaternion_stamped(t0 + s * 10 ** 9, _q(rate * s),
                                                         'hexapod'))
-            ros.wait(lambda n=s + 1: len(bias) >= n, 20.0, f'{s + 1} bias messages')
+            # /gyro/bias of an update goes out once the raw stream has reached its stamp (the
+            # first one with the samples of the next second, each later one at once)
+            if s:
+                ros.wait(lambda n=s + 1: len(bias) >= n, 20.0, f'{s + 1} bias messages')
         d = ros.wait_diagnostics('gyro_calibrator',
                                  lambda d: d['values'].get('windows_accepted') == '5')
         np.testing.assert_allclose(convert.vector3_batch(bias[-1:])[1][0], rate, atol=1e-9)

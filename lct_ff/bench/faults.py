@@ -59,21 +59,41 @@ class Row:
     recovery_s: float | None = 0.0
     note: str = ''
     extra: dict = field(default_factory=dict)
+    #: commands sent (``/fsm/dac``) whose estimate was off the truth by more than
+    #: ``bound_deg`` at their stamp (None: not judged)
+    bad: int | None = None
+    sent: int = 0
+    bound_deg: float | None = None
+    max_error_deg: float | None = None
+    #: from the fault until every command sent stays inside the no-fault band (2x its p99)
+    band_recovery_s: float | None = None
 
     def cells(self) -> list[str]:
         rec = 'never' if self.recovery_s is None else f'{self.recovery_s:.3f} s'
         lost = f'{self.lost} of {self.expected}' if self.expected else str(self.lost)
+        if self.bad is None:
+            bad = '-'
+        else:
+            bad = (f'{self.bad} of {self.sent} (> {self.bound_deg:.3g} deg; max '
+                   f'{self.max_error_deg:.3g})' if self.max_error_deg is not None
+                   else f'{self.bad} of {self.sent}')
+        band = ('-' if self.bad is None else 'never' if self.band_recovery_s is None
+                else f'{self.band_recovery_s:.2f} s')
         return [self.fault, self.target, 'yes' if self.alive else 'NO', self.counted,
-                'yes' if self.in_limits else 'NO', lost, rec]
+                'yes' if self.in_limits else 'NO', bad, lost, rec, band]
 
     def to_dict(self) -> dict:
         return {'fault': self.fault, 'target': self.target, 'alive': self.alive,
                 'counted': self.counted, 'in_limits': self.in_limits, 'lost': self.lost,
                 'expected': self.expected, 'recovery_s': self.recovery_s, 'note': self.note,
-                **self.extra}
+                'bad_commands': self.bad, 'commands_sent': self.sent,
+                'bound_deg': self.bound_deg, 'max_error_deg': self.max_error_deg,
+                'band_recovery_s': self.band_recovery_s, **self.extra}
 
 
-HEADER = ['fault', 'input / node', 'alive', 'counted', 'output in limits', 'lost', 'recovery']
+HEADER = ['fault', 'input / node', 'alive', 'what the diagnostics said (counted)',
+          'output in limits', 'commands sent with error above bound', 'lost',
+          'recovery (steady output)', 'error back in the no-fault band']
 
 
 def format_table(rows) -> str:
@@ -228,6 +248,59 @@ class Output:
                 'in_limits': in_limits, 'recovery_s': recovery}
 
 
+class Pointing:
+    """The commands *sent* (``/fsm/dac``: a withheld one is not published there) against the
+    truth: the estimate (``/lct/attitude``) each was computed from, at its stamp, against
+    ``/truth/attitude`` at the same stamp (the source publishes the reference on the gyro
+    grid; the truth is never clock-stepped)."""
+
+    def __init__(self, graph):
+        self.g = graph
+        self._n = {t: 0 for t in ('/fsm/dac', '/lct/attitude', '/truth/attitude')}
+        self._dac: list[int] = []
+        self._est: dict[int, np.ndarray] = {}
+        self._truth: dict[int, np.ndarray] = {}
+
+    def _update(self) -> None:
+        from lct_ff.ros import convert
+        m = self.g.monitor.msgs
+        for topic in self._n:
+            msgs = m[topic]
+            n0, n1 = self._n[topic], len(msgs)
+            if n1 <= n0:
+                continue
+            self._n[topic] = n1
+            if topic == '/fsm/dac':
+                t, _ = convert.vector3_batch(msgs[n0:n1])
+                self._dac.extend(int(x) for x in t)
+            else:
+                t, q = convert.quaternion_batch(msgs[n0:n1])
+                box = self._est if topic == '/lct/attitude' else self._truth
+                box.update(zip((int(x) for x in t), q))
+
+    def errors(self, t0_ns: int, t1_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """Stamps and errors (rad) of the commands sent in [t0, t1] with a known truth."""
+        from lct_ff.core.quaternion import quat_angle
+        self._update()
+        ts = [t for t in self._dac if t0_ns <= t <= t1_ns and t in self._est
+              and t in self._truth]
+        if not ts:
+            return np.zeros(0, np.int64), np.zeros(0)
+        est = np.array([self._est[t] for t in ts])
+        tru = np.array([self._truth[t] for t in ts])
+        return np.asarray(ts, np.int64), np.asarray(quat_angle(est, tru), float)
+
+
+def band_recovery(t: np.ndarray, err: np.ndarray, t_ref_ns: int, band_rad: float):
+    """Seconds from ``t_ref`` to the first command sent after which every one stays inside
+    the band (0 if none left it; None if the last one is still outside)."""
+    out = np.nonzero((err > band_rad) & (t >= t_ref_ns))[0]
+    if out.size == 0:
+        return 0.0
+    after = t[t > t[out[-1]]]
+    return None if after.size == 0 else max(0.0, (after[0] - t_ref_ns) * 1e-9)
+
+
 def diag_values(graph, node: str) -> dict:
     st = graph.monitor.diagnostics.get(node)
     return {kv.key: kv.value for kv in st.values} if st is not None else {}
@@ -276,7 +349,8 @@ class FaultMatrix:
     def run(self) -> list[Row]:
         from lct_ff.bench import BenchGraph, BenchOptions
         opts = BenchOptions(duration_s=3600.0, run_dir=self.run_dir, quiet=True,
-                            monitor_topics=('/fsm/command', '/gyro/bias', '/adcs/attitude'),
+                            monitor_topics=('/fsm/command', '/gyro/bias', '/adcs/attitude',
+                                            '/fsm/dac', '/lct/attitude', '/truth/attitude'),
                             # online: every covered window is accepted, so there is a
                             # learned bias for the restart to keep (online_limited rejects
                             # most windows of the paper's motion)
@@ -302,11 +376,53 @@ class FaultMatrix:
             steady = g.spin_until(lambda: self._steady_since(time.time_ns() - int(2e9)), 60.0)
             self.note = '' if steady else 'output not steady before the faults (host load)'
             self._progress(f'before the faults: {self._last_2s()}')
+            self.pointing = Pointing(g)
+            self._baseline()
             for cls in self.classes:
                 getattr(self, f'_class_{cls}')()
         return self.rows
 
     # ------------------------------------------------------------------ helpers
+    def _baseline(self) -> None:
+        """The no-fault band: the p99 of the error of the commands sent in the 5 s before the
+        first fault (``band`` = 2x it)."""
+        t0 = time.time_ns()
+        self._wait(BASELINE_S)
+        _, err = self.pointing.errors(t0, time.time_ns() - int(0.3e9))
+        self.p99_rad = float(np.quantile(err, 0.99)) if err.size else math.nan
+        self.band_rad = 2.0 * self.p99_rad
+        self._progress(f'no-fault band: p99 {math.degrees(self.p99_rad):.4f} deg over '
+                       f'{err.size} commands sent; band (2x) {math.degrees(self.band_rad):.4f}'
+                       ' deg')
+
+    def _judge_pointing(self, row: Row, t0_ns: int, t1_ns: int, bound_rad: float) -> None:
+        t, err = self.pointing.errors(t0_ns, t1_ns)
+        row.sent = int(err.size)
+        row.bad = int((err > bound_rad).sum())
+        row.bound_deg = math.degrees(bound_rad)
+        row.max_error_deg = float(np.degrees(err.max())) if err.size else None
+        row.band_recovery_s = band_recovery(t, err, t0_ns, self.band_rad)
+
+    def _set_params(self, node: str, params: dict) -> int:
+        """Set parameters of a graph node; the host time (ns) its answer arrived."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.g.monitor.node.create_client(SetParameters, f'{node}/set_parameters')
+        try:
+            if not self.g.spin_until(client.service_is_ready, 30.0):
+                raise LctFfError(f'{node} offers no parameter service')
+            req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in params.items()])
+            future = client.call_async(req)
+            if not self.g.spin_until(future.done, 30.0):
+                raise LctFfError(f'{node} did not answer a parameter request')
+            for r in future.result().results:
+                if not r.successful:
+                    raise LctFfError(f'{node} refused {params}: {r.reason}')
+            return time.time_ns()
+        finally:
+            self.g.monitor.node.destroy_client(client)
+
     def _steady_since(self, t_ns: int) -> bool:
         now = time.monotonic()
         if now < getattr(self, '_next_check', 0.0):
@@ -344,14 +460,17 @@ class FaultMatrix:
     def _alive(self) -> bool:
         return all(p.poll() is None for p in self.g.procs.values())
 
-    def _finish(self, row: Row, t0_ns: int, t_ref_ns: int) -> None:
+    def _finish(self, row: Row, t0_ns: int, t_ref_ns: int, bound_rad: float | None = None,
+                wait_s: float = STEADY_S + 2.0) -> None:
         # the window: the fault and STEADY_S + 2 s after it (recovery needs STEADY_S)
-        self._wait(STEADY_S + 2.0)
+        self._wait(wait_s)
         t1 = time.time_ns() - int(0.3e9)
         j = self.out.judge(t0_ns, t1, t_ref_ns)
         row.alive = row.alive and self._alive()
         row.in_limits, row.lost, row.expected = j['in_limits'], j['lost'], j['expected']
         row.recovery_s = j['recovery_s']
+        if bound_rad is not None:
+            self._judge_pointing(row, t0_ns, t1, bound_rad)
         self.rows.append(row)
         self._progress(' | '.join(row.cells()))
 
@@ -518,6 +637,111 @@ class FaultMatrix:
         row.extra['recovered_all_bits'] = ok
         self._finish(row, t0, t0)
 
+    def _class_clock_step(self) -> None:
+        """The clock of each source stepped by +-0.5 s, +-5 s, +-1 h (its stamps then go on
+        steadily from the new value): no command sent from an estimate off by more than
+        :data:`CLOCK_STEP_BOUND_DEG`; the error back inside the no-fault band within 5 s."""
+        for source, inp, nodes in CLOCK_STEP_SOURCES:
+            offset = 0.0
+            for new in CLOCK_STEP_OFFSETS_S:
+                step = new - offset
+                before = {n: int(diag_values(self.g, n).get(f'events/{inp}_clock_step', 0))
+                          for n in nodes}
+                t0 = self._set_params(source, {'clock_offset_s': float(new)})
+                offset = new
+                topic = '/adcs/attitude' if inp == 'adcs' else '/gyro/rate_raw'
+                row = Row(f'clock step {step:+g} s', f'{source} ({topic})')
+                self._finish(row, t0, t0, math.radians(CLOCK_STEP_BOUND_DEG),
+                             wait_s=CLOCK_STEP_WINDOW_S)
+                self._wait_diag()
+                said = []
+                for n in nodes:
+                    v = diag_values(self.g, n)
+                    k = int(v.get(f'events/{inp}_clock_step', 0)) - before[n]
+                    ev = v.get('last_event', '')
+                    size = ev.split('clock step of ')[1].split(' s')[0] if 'clock step of ' \
+                        in ev else '?'
+                    said.append(f'{n}: {k} step ({size} s)')
+                row.counted = '; '.join(said)
+                row.extra['step_s'] = step
+
+    def _class_saturation(self) -> None:
+        """One second of gyro samples at full scale (``gyro_driver`` ``fault_full_scale_s``):
+        flagged by the driver, the estimate marked invalid, nothing sent from it."""
+        before = int(diag_values(self.g, 'attitude_propagator').get('gyro_saturated_samples',
+                                                                    0))
+        t0 = self._set_params('gyro_driver', {'fault_full_scale_s': SATURATION_S})
+        row = Row(f'gyro at full scale {SATURATION_S:g} s', 'gyro_driver (/gyro/rate_raw)')
+        self._finish(row, t0, t0 + int(SATURATION_S * 1e9), self.band_rad,
+                     wait_s=SATURATION_S + 4.0)
+        self._wait_diag()
+        drv = diag_values(self.g, 'gyro_driver')
+        prop = diag_values(self.g, 'attitude_propagator')
+        n = int(prop.get('gyro_saturated_samples', 0)) - before
+        row.counted = (f'driver flagged {drv.get("flagged_samples", "?")}; propagator: {n} '
+                       f'flagged samples, estimate invalid until the next ADCS update')
+        self._set_params('gyro_driver', {'fault_full_scale_s': 0.0})
+
+    def _class_disk_full(self) -> None:
+        """A recorder writing into a small filesystem of its own (a tmpfs mounted here) until
+        it is full: ERROR once, a readable bag marked incomplete, the graph keeps running."""
+        import shutil
+        row = Row('disk full (recorder)', f'tmpfs {DISK_FULL_BYTES >> 20} MiB')
+        mnt = self.run_dir / 'small_disk'
+        mnt.mkdir(exist_ok=True)
+        r = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={DISK_FULL_BYTES}', 'tmpfs',
+                            str(mnt)], capture_output=True, text=True)
+        if r.returncode != 0:
+            row.counted = f'skipped: cannot mount a tmpfs ({r.stderr.strip() or "not root"})'
+            self.rows.append(row)
+            self._progress(' | '.join(row.cells()))
+            return
+        bag = mnt / 'bag'
+        log_path = self.run_dir / 'recorder_disk_full.log'
+        try:
+            with open(log_path, 'w') as log:
+                t0 = time.time_ns()
+                p = subprocess.Popen(
+                    [sys.executable, '-m', 'lct_ff.nodes.recorder', '--ros-args',
+                     '-p', f'output:={bag}', '-p', 'compression:=none',
+                     '-p', 'exclude_regex:=/rosout|/parameter_events'],
+                    stdout=log, stderr=subprocess.STDOUT, env=self.g.env)
+
+                def failed():
+                    st = self.g.monitor.diagnostics.get('recorder')
+                    return p.poll() is not None or (st is not None and st.message.startswith(
+                        'recording stopped'))
+                self.g.spin_until(failed, 90.0)
+                t_err = time.time_ns()
+                self._wait(3.0)
+                alive = p.poll() is None
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+            text = log_path.read_text()
+            from lct_ff.bag.reader import bag_info, read_metadata
+            from lct_ff.bag.writer import RECORDING_METADATA
+            errors = [ln for ln in text.splitlines() if '[ERROR]' in ln]
+            try:
+                n = bag_info(bag).message_count
+                mark = read_metadata(bag, RECORDING_METADATA) or {}
+                readable = f'bag readable, {n} messages, complete: {mark.get("complete", "?")}'
+            except Exception as exc:  # noqa: BLE001 - reported in the row
+                readable = f'bag NOT readable: {exc}'
+            warned = 'low disk space' in text
+            row.alive = alive
+            row.counted = (f'{len(errors)} ERROR line(s)'
+                           + (f' ("{errors[0].split("]: ", 1)[-1][:90]}...")' if errors else '')
+                           + f'; {readable}; low-space WARN before: '
+                           f'{"yes" if warned else "no"}; exit {p.returncode}')
+            row.extra.update(error_lines=len(errors), low_space_warned=warned)
+            self._finish(row, t0, t_err)
+        finally:
+            subprocess.run(['umount', '-l', str(mnt)], capture_output=True)
+            shutil.rmtree(mnt, ignore_errors=True)
+
     def _start_node(self, cmd: list[str]) -> tuple:
         """Run ``cmd`` (a node); one that keeps running (a warning only) is stopped with
         SIGINT 3 s after its warning. Returns (exit code or 'ran (...)', stderr)."""
@@ -670,7 +894,25 @@ def format_timelines(rows) -> str:
     return '\n'.join(out)
 
 #: the classes, in the order they run
-CLASSES = ('future', 'frame', 'flood', 'params', 'restart', 'merged')
+CLASSES = ('future', 'frame', 'flood', 'params', 'restart', 'merged', 'clock_step',
+           'saturation', 'disk_full')
+
+#: the no-fault band is measured over this long before the first fault (s)
+BASELINE_S = 5.0
+#: clock steps: (source node, receivers' reject prefix, receiving nodes)
+CLOCK_STEP_SOURCES = (('adcs_source', 'adcs', ('gyro_calibrator', 'attitude_propagator')),
+                      ('gyro_driver', 'gyro', ('gyro_calibrator',)))
+#: the source's clock error set in turn: steps of +0.5, -0.5, +5, -5, +3600, -3600 s
+CLOCK_STEP_OFFSETS_S = (0.5, 0.0, 5.0, 0.0, 3600.0, 0.0)
+#: no command sent from an estimate off by more than this during a clock step (deg)
+CLOCK_STEP_BOUND_DEG = 0.2
+#: how long each clock-step row watches (s): the step confirmed (3 samples: 3 s at 1 Hz),
+#: the next complete arc, and the error back in the band within 5 s
+CLOCK_STEP_WINDOW_S = 8.0
+#: the saturation: this long at full scale (s)
+SATURATION_S = 1.0
+#: the filesystem the disk-full recorder fills (bytes)
+DISK_FULL_BYTES = 8 << 20
 #: the chain nodes the restart class kills
 RESTART_NODES = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander', 'gyro_driver',
                  'adcs_source')

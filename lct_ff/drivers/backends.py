@@ -48,6 +48,8 @@ class GyroReading:
     temperature_c: float
     seq: int
     fs_sel: int
+    #: the frame's own status bits (:data:`lct_ff.drivers.frames.GYRO_FLAG_FIFO_OVERFLOW`)
+    flags: int = 0
 
 
 class SerialGyroBackend:
@@ -134,7 +136,7 @@ class SerialGyroBackend:
                 t_s=self.clock.to_host(t_mcu_s),
                 omega_sensor_rad_s=rate_rad_s_from_counts(msg.counts, msg.fs_sel),
                 temperature_c=float(temperature_c_from_counts(msg.temp_counts)),
-                seq=frame.seq, fs_sel=msg.fs_sel))
+                seq=frame.seq, fs_sel=msg.fs_sel, flags=msg.flags))
         self._held.clear()
         out = self._discard_old(out, time.time() if now_s is None else now_s)
         self.samples += len(out)

@@ -5,10 +5,15 @@
   is the sensor model's (:func:`lct_ff.sim.gyro_model.rate_from_counts` /
   :func:`~lct_ff.sim.gyro_model.counts_from_rate`), so the emulator and the driver quantise
   exactly as the simulation does.
+- Validity (:class:`SampleValidity`): a sample with an axis at or near full scale is flagged
+  (the true rate may be beyond it), as is every axis of a sample whose frame reports a FIFO
+  overflow; a flagged axis is published as ``±inf`` (REP 117: beyond the measurement range).
 - Temperature: ``TEMP_OUT`` signed 16-bit, ``T = (TEMP_OUT - RoomTemp_Offset) / 326.8 + 25`` °C
   with ``RoomTemp_Offset = 0`` LSB (datasheet typical values).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -55,3 +60,56 @@ def temp_counts_from_c(temperature_c) -> np.ndarray:
     c = np.rint((np.asarray(temperature_c, dtype=float) - TEMP_ROOM_C)
                 * TEMP_SENSITIVITY_LSB_PER_C + TEMP_ROOM_OFFSET_LSB)
     return np.clip(c, -32768, 32767).astype(np.int16)
+
+
+class SampleValidity:
+    """Flags gyro samples that must not reach the estimate (the driver's sample path).
+
+    Parameters
+    ----------
+    full_scale_dps : int
+        The configured range (sim backend); a serial reading carries its frame's ``FS_SEL``.
+    fraction : float
+        An axis at or beyond ``fraction`` of the full scale is flagged (0.99: the last 1 %,
+        where the sensor may already have clipped).
+    """
+
+    def __init__(self, full_scale_dps: float, fraction: float = 0.99):
+        self.full_scale_dps = float(full_scale_dps)
+        self.fraction = float(fraction)
+        self.flagged = 0
+        self.overflow = 0
+        self.last_ns: int | None = None
+
+    def flags(self, polled, samples, fault_end_ns: int | None = None) -> list:
+        """Per sample: None (valid) or the rate to publish (flagged axes ``±inf``).
+        ``fault_end_ns``: samples stamped before it read the full scale on every axis (an
+        injected saturation, ``gyro_driver`` parameter ``fault_full_scale_s``)."""
+        from lct_ff.drivers.frames import GYRO_FLAG_FIFO_OVERFLOW
+        out = []
+        for reading, (t_ns, omega, _temp) in zip(polled, samples):
+            fs_sel = getattr(reading, 'fs_sel', None)
+            fs = full_scale_dps(fs_sel) if fs_sel is not None else self.full_scale_dps
+            w = np.array(omega, dtype=float)
+            if fault_end_ns is not None and t_ns < fault_end_ns:
+                w = np.where(w < 0, -1.0, 1.0) * float(
+                    rate_rad_s_from_counts(32767, fs_sel_from_dps(int(fs))))
+            mask = np.abs(w) >= self.fraction * fs * math.pi / 180.0
+            if int(getattr(reading, 'flags', 0)) & GYRO_FLAG_FIFO_OVERFLOW:
+                mask[:] = True
+                self.overflow += 1
+            if mask.any():
+                w[mask] = np.copysign(np.inf, w[mask])
+                self.flagged += 1
+                self.last_ns = int(t_ns)
+                out.append(w)
+            else:
+                out.append(None)
+        return out
+
+    def message(self) -> str:
+        return (f'{self.flagged} samples flagged at full scale or invalid (last stamped '
+                f'{self.last_ns} ns): published as +-inf, the estimate on them is invalid')
+
+    def status(self) -> dict:
+        return {'flagged_samples': self.flagged, 'fifo_overflow_samples': self.overflow}

@@ -47,6 +47,10 @@ PARAMS = [
           max_value=2 ** 31 - 1, read_only=True),
     Param('reference_frame', 'hexapod', 'Frame id of both topics (the reference frame).',
           read_only=True),
+    Param('clock_offset_s', 0.0, 'Error of this source\'s clock (s), added to every stamp it '
+          'publishes on /adcs/attitude (not to the truth): a step of it is a clock step of '
+          'the source, as when its computer\'s clock is corrected. Fault injection '
+          '(lct_ff.bench.faults); 0 in operation.', min_value=-1e6, max_value=1e6),
 ]
 
 
@@ -111,9 +115,10 @@ class AdcsSourceNode(EpochSource, LctNode):
         for t_ns, q in truth:
             self.pub_truth.publish(self.w_truth.fill(t_ns, q))
             self.diag.count(Topics.TRUTH, t_ns)
+        offset = int(round(self.params['clock_offset_s'] * 1e9))
         for t_ns, q in adcs:
-            self.pub_adcs.publish(self.w_adcs.fill(t_ns, q))
-            self.diag.count(Topics.ADCS, t_ns)
+            self.pub_adcs.publish(self.w_adcs.fill(t_ns + offset, q))
+            self.diag.count(Topics.ADCS, t_ns + offset)
         self.max_batch = max(self.max_batch, len(truth))
         if len(truth) > 1:
             self.late_ticks += 1

@@ -183,6 +183,8 @@ class AttitudePropagatorNode(LctNode):
         self.gyro_frame = frame_of(self.params['gyro_frame_id'])
         self._new_arc()
         self.resets = self.gyro_gaps = self.skipped_old = self.skipped_partial = 0
+        self.saturated = self.skipped_saturated = 0
+        self.saturated_last_ns: int | None = None
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
         self.writer = convert.QuaternionStampedWriter(self.params['frame_id'])
@@ -214,8 +216,12 @@ class AttitudePropagatorNode(LctNode):
         self.on_gyro(msg)
 
     def _new_arc(self, t_ns: int | None = None) -> None:
-        """Start from nothing: at start-up, and when a stamp gate re-synchronised (the state
-        was built on a time line the inputs no longer follow); the next ADCS update resets."""
+        """Start from nothing: at start-up, and when a stamp gate re-synchronised or confirmed
+        a clock step of an input (the state was built on a time line the inputs no longer
+        follow, or on samples stamped on the stepped clock before the step was confirmed): the
+        estimator re-initialises from the next ADCS update on the new time line, and nothing
+        is published until it has a complete arc (the commander sends nothing meanwhile: the
+        mirror holds its last command)."""
         if self.method == 'quaternion':
             self.estimator = QuaternionPropagator(history_s=self.params['replay_window_s'],
                                                   gap_s=self.params['gyro_max_gap_s'])
@@ -243,6 +249,17 @@ class AttitudePropagatorNode(LctNode):
         if got is None:
             return
         t_ns, q = got
+        if self.saturated_last_ns is not None and t_ns <= self.saturated_last_ns:
+            # an update from before the end of a saturation: the samples after it are unknown
+            self.skipped_saturated += 1
+            return
+        if (self.method not in MEKF_METHODS and self.last_gyro_ns is not None
+                and t_ns < self.last_gyro_ns - self.params['replay_window_s'] * 1e9):
+            # older than the gyro history: a reset there would integrate the missing samples
+            # with one held rate (a source whose clock stepped back before the step is
+            # confirmed, a message stuck for seconds); the estimate goes on on the gyro
+            self.diag.reject('adcs_older_than_history', t_ns)
+            return
         if self.method in MEKF_METHODS:
             # the MEKF orders updates and samples by their stamps itself (an update valid after
             # the newest sample waits inside it)
@@ -299,13 +316,26 @@ class AttitudePropagatorNode(LctNode):
         self.resets += 1
 
     def on_gyro(self, msg: bytes) -> None:
-        got = accept_input(self.diag, self.gyro_gate, msg, convert.vector3_from_msg,
+        got = accept_input(self.diag, self.gyro_gate, msg, convert.rate_from_msg,
                            'gyro rate', 'gyro', Topics.GYRO_RATE,
                            max_abs=self.params['max_rate_rad_s'], frame=self.gyro_frame,
-                           on_resync=self._new_arc)
+                           on_resync=self._new_arc, saturation=True)
         if got is None:
             return
         t_ns, omega = got
+        if convert.is_saturated(omega):
+            # the driver flagged it (at full scale): the motion since the last update is
+            # unknown, so is the estimate; start again from the next update after it, publish
+            # nothing meanwhile (the commander sends nothing: the mirror holds its command)
+            if self.saturated_last_ns is None or (self.reset_ns is not None
+                                                  and self.reset_ns > self.saturated_last_ns):
+                self.get_logger().warning(
+                    f'gyro saturated at {t_ns} ns (flagged by the driver): estimate invalid, '
+                    'nothing published until the next ADCS update after the saturation')
+            self.saturated += 1
+            self.saturated_last_ns = t_ns
+            self._new_arc()
+            return
         if self.last_gyro_ns is not None:
             gap_s = (t_ns - self.last_gyro_ns) * 1e-9
             self.max_gap_s = max(self.max_gap_s, gap_s)
@@ -388,6 +418,14 @@ class AttitudePropagatorNode(LctNode):
                 return (ERROR, 'MEKF covariance stopped being positive definite '
                         f'({e.not_positive_definite} times); repaired, estimate suspect',
                         values)
+        values['gyro_saturated_samples'] = self.saturated
+        values['adcs_skipped_saturated'] = self.skipped_saturated
+        sat = self.saturated_last_ns
+        if sat is not None and (self.reset_ns is None or self.reset_ns <= sat):
+            values['degraded'] = True
+            return WARN, (f'DEGRADED: gyro saturated ({self.saturated} samples flagged by the '
+                          f'driver, the last stamped {sat} ns): estimate invalid, nothing '
+                          'published until the next ADCS update after it'), values
         if self.reset_ns is None:
             return WARN, 'waiting for the first ADCS attitude', values
         problems = []

@@ -9,10 +9,17 @@ StaticCalibration`, parameters ``static_c`` row-major and ``static_b_rad_s``), i
 then :class:`lct_ff.core.online_bias.OnlineBiasEstimator` (``mode``: ``static``, ``online``,
 ``online_limited``) estimates the residual bias from the ADCS attitude increments (Eq 3), and
 the published rate is the statically calibrated rate plus that bias (Eq 3 defines ``b`` as
-reference minus gyro). ``/gyro/bias`` carries the estimate in force at each ADCS update.
+reference minus gyro). ``/gyro/bias`` carries, stamped with each ADCS update ``t_k``, the
+estimate that applies from ``t_k`` on: it is published once the raw gyro stream has reached
+``t_k`` (the interval ending there is then evaluated), whichever of the two inputs arrived
+first. Its value is therefore a function of the stamped inputs alone, not of their arrival
+order, and ``lct-ff regress`` reproduces it exactly from any bag (publishing at the update's
+arrival instead gave the old or the new estimate depending on a race between the ADCS and the
+gyro processes, which a loaded host lost differently at the calibrator and at the recorder).
 """
 from __future__ import annotations
 
+from collections import deque
 import dataclasses
 import json
 import os
@@ -25,7 +32,7 @@ from lct_ff.core.calibration import StaticCalibration
 from lct_ff.core.online_bias import OnlineBiasConfig, OnlineBiasEstimator
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
-from lct_ff.ros.diagnostics import OK, Diagnostics
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
 from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
@@ -35,6 +42,9 @@ from lct_ff.ros.timing import TimeBase, hand_off
 from lct_ff.ros.topics import Topics
 
 _DEFAULT_BIAS = OnlineBiasConfig()
+
+#: the rate published for a sample the driver flagged (every axis: the calibration mixes them)
+SATURATED = (float('inf'), float('inf'), float('inf'))
 
 PARAMS = [
     Param('mode', _DEFAULT_BIAS.mode, 'Bias estimation: static (C, b only), online (Eq 3 '
@@ -166,6 +176,8 @@ class GyroCalibratorNode(LctNode):
             self.get_logger().info(f'bias {restored.tolist()} rad/s restored from '
                                    f'{self.params["state_file"]}')
         self.raw_gate, self.adcs_gate = make_gates(self, 2)
+        self.saturated = 0
+        self.last_saturated_ns: int | None = None
         self.raw_frame = frame_of(self.params['raw_frame_id'])
         self.adcs_frame = frame_of(self.params['adcs_frame_id'])
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RATE,
@@ -195,6 +207,9 @@ class GyroCalibratorNode(LctNode):
             config = dataclasses.replace(config, initial_bias_rad_s=np.asarray(bias_rad_s))
         self.estimator = OnlineBiasEstimator(config)
         self.time = TimeBase()
+        #: ADCS stamps whose /gyro/bias waits for the raw stream to reach them
+        self.bias_due: deque[int] = deque()
+        self.last_raw_ns: int | None = None
         if t_ns is not None:
             for gate in (self.raw_gate, self.adcs_gate):
                 if gate.last_ns is not None and gate.last_ns > t_ns:
@@ -206,24 +221,38 @@ class GyroCalibratorNode(LctNode):
             self.get_logger().info('static calibration replaced at run time')
 
     def on_raw(self, msg: bytes) -> None:
-        got = accept_input(self.diag, self.raw_gate, msg, convert.vector3_from_msg,
+        got = accept_input(self.diag, self.raw_gate, msg, convert.rate_from_msg,
                            'raw gyro rate', 'gyro', Topics.GYRO_RAW,
                            max_abs=self.params['max_rate_rad_s'], frame=self.raw_frame,
-                           on_resync=self._new_arc)
+                           on_resync=self._new_arc, saturation=True)
         if got is None:
             return
         t_ns, omega_raw = got
+        if convert.is_saturated(omega_raw):
+            # flagged by the driver (at full scale): passed on flagged, kept out of the bias
+            # windows (the interval it falls in is then not covered: rejected)
+            self.saturated += 1
+            self.last_saturated_ns = self.last_raw_ns = t_ns
+            self.pub_rate.publish(self.w_rate.fill(t_ns, SATURATED))
+            hand_off()
+            self.diag.count(Topics.GYRO_RATE, t_ns)
+            if self.bias_due:
+                self._publish_due_bias()
+            return
         omega_cal = self.calibration.apply(omega_raw)
         # corrected with the bias known before this sample: an update it completes (one that
         # arrived first and waited for it) corrects the next samples, as when the sample
         # arrives first (OnlineBiasTrack.bias_at)
         omega_body = self.estimator.correct(omega_cal)
         new_bias = self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
+        self.last_raw_ns = t_ns
         self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
         hand_off()                   # the next node first (base.hand_off)
         self.diag.count(Topics.GYRO_RATE, t_ns)
         if new_bias is not None:
             self._save(t_ns)
+        if self.bias_due:
+            self._publish_due_bias()
 
     def on_adcs(self, msg: bytes | QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
@@ -234,9 +263,21 @@ class GyroCalibratorNode(LctNode):
         t_ns, q = got
         if self.estimator.on_adcs(self.time.s(t_ns), q) is not None:
             self._save(t_ns)
-        self.pub_bias.publish(convert.vector3_stamped(t_ns, self.estimator.bias_rad_s,
-                                                      self.params['frame_id']))
-        self.diag.count(Topics.GYRO_BIAS, t_ns)
+        self.bias_due.append(t_ns)
+        self._publish_due_bias()
+
+    def _publish_due_bias(self) -> None:
+        """Publish ``/gyro/bias`` for every waiting update the raw stream has reached (module
+        docstring); without raw samples, at most ``max_pending_updates`` wait (the estimator
+        gives up on older intervals too) and the oldest goes out with the current estimate."""
+        limit = self.estimator.config.max_pending_updates
+        last = self.last_raw_ns
+        while self.bias_due and ((last is not None and self.bias_due[0] <= last)
+                                 or len(self.bias_due) > limit):
+            t_ns = self.bias_due.popleft()
+            self.pub_bias.publish(convert.vector3_stamped(t_ns, self.estimator.bias_rad_s,
+                                                          self.params['frame_id']))
+            self.diag.count(Topics.GYRO_BIAS, t_ns)
 
     def _save(self, t_ns: int) -> None:
         error = self.state.save(self.estimator.bias_rad_s, t_ns)
@@ -251,7 +292,12 @@ class GyroCalibratorNode(LctNode):
                   'windows_accepted': self.estimator.accepted,
                   'windows_rejected': self.estimator.rejected,
                   'last_window': self.estimator.last_reason or 'none',
-                  'bias_restored': self.restored, 'state_saves': self.state.saves}
+                  'bias_restored': self.restored, 'state_saves': self.state.saves,
+                  'gyro_saturated_samples': self.saturated}
+        if self.last_saturated_ns is not None and self.last_raw_ns is not None and \
+                self.last_raw_ns - self.last_saturated_ns < 5e9:
+            return WARN, (f'gyro at full scale: {self.saturated} samples flagged by the driver '
+                          '(passed on flagged, kept out of the bias windows)'), values
         return OK, f'calibrating ({self.params["mode"]})', values
 
 

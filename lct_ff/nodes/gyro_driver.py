@@ -20,10 +20,11 @@ import sys
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import Temperature
 
+from lct_ff.drivers.iam20380 import SampleValidity
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plugins
 from lct_ff.ros import convert
-from lct_ff.ros.diagnostics import Diagnostics
+from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
 from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
@@ -82,6 +83,18 @@ PARAMS = [
     Param('dynamics', bool(_M.dynamics), 'Apply the sensor dynamics H(s).', read_only=True),
     Param('frame_id', 'gyro', 'Frame id of the published samples (sensor frame).',
           read_only=True),
+    Param('clock_offset_s', 0.0, 'Error of this source\'s clock (s), added to every stamp it '
+          'publishes on /gyro/rate_raw (not to the truth): a step of it is a clock step of '
+          'the source, as when its computer\'s clock is corrected. Fault injection '
+          '(lct_ff.bench.faults); 0 in operation.', min_value=-1e6, max_value=1e6),
+    Param('saturation_fraction', 0.99, 'A sample with an axis at or beyond this fraction of '
+          'the full-scale range (the configured one, or the frame\'s FS_SEL on the serial '
+          'path) is flagged: that axis is published as +-inf (beyond the measurement range, '
+          'REP 117), and the estimate built on it is marked invalid downstream.',
+          min_value=0.5, max_value=1.0, read_only=True),
+    Param('fault_full_scale_s', 0.0, 'Fault injection: the next this many seconds of samples '
+          'read the full scale on every axis (a saturated sensor); set at run time, it resets '
+          'itself. 0 in operation.', min_value=0.0, max_value=60.0),
 ]
 
 
@@ -118,7 +131,8 @@ class GyroDriverNode(EpochSource, LctNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         load_plugins()
-        self.params = ParameterSet(self, PARAMS, self._validate, on_change=self.epoch_changed)
+        self._fault_request_s = 0.0
+        self.params = ParameterSet(self, PARAMS, self._validate, on_change=self._on_change)
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
         self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
@@ -128,6 +142,9 @@ class GyroDriverNode(EpochSource, LctNode):
         self.last_temp_ns = None
         self.temp_period_ns = round(1e9 / self.params['temperature_rate_hz'])
         self.period_ns = round(1e9 / self.params['rate_hz'])
+        self.validity = SampleValidity(self.params['full_scale_dps'],
+                                       self.params['saturation_fraction'])
+        self._fault_end_ns = None
         self.init_epoch()
 
     def _validate(self, values: dict) -> None:
@@ -138,12 +155,17 @@ class GyroDriverNode(EpochSource, LctNode):
         now = self.now_ns()
         if not self.backend_ready(now):
             return
-        samples = gyro_samples(self.backend.poll(now))
+        polled = self.backend.poll(now)
+        samples = gyro_samples(polled)
         frame = self.params['frame_id']
-        for t_ns, omega, _temp in samples:
-            self.pub_rate.publish(self.w_rate.fill(t_ns, omega))
+        offset = int(round(self.params['clock_offset_s'] * 1e9))
+        flags = self.validity.flags(polled, samples, self._fault_until(samples))
+        for (t_ns, omega, _temp), flagged in zip(samples, flags):
+            if flagged is not None:
+                omega = flagged                       # the flagged axes are +-inf
+            self.pub_rate.publish(self.w_rate.fill(t_ns + offset, omega))
             hand_off()                   # the next node first (base.hand_off)
-            self.diag.count(Topics.GYRO_RAW, t_ns)
+            self.diag.count(Topics.GYRO_RAW, t_ns + offset)
         if len(samples) > 1:
             self.catchup_ticks += 1
         self.max_batch = max(self.max_batch, len(samples))
@@ -155,10 +177,30 @@ class GyroDriverNode(EpochSource, LctNode):
                 self.last_temp_ns = t_ns
         self.prepare_backend()             # the next block, off the latency path
 
+    def _fault_until(self, samples) -> int | None:
+        """The injected full-scale fault (``fault_full_scale_s``): its end stamp while it
+        lasts (armed at the first sample after the parameter was set)."""
+        if self._fault_request_s > 0 and samples:
+            self._fault_end_ns = samples[0][0] + int(self._fault_request_s * 1e9)
+            self._fault_request_s = 0.0
+        end = self._fault_end_ns
+        if end is not None and samples and samples[0][0] >= end:
+            self._fault_end_ns = end = None
+        return end
+
+    def _on_change(self, changed: dict) -> None:
+        self.epoch_changed(changed)
+        if changed.get('fault_full_scale_s', 0.0) > 0:
+            self._fault_request_s = float(changed['fault_full_scale_s'])
+
     def _status(self):
         values = {'backend': self.params['backend'], 'catchup_ticks': self.catchup_ticks,
                   'max_samples_per_tick': self.max_batch}
-        return self.source_status(values)
+        values.update(self.validity.status())
+        level, message, values = self.source_status(values)
+        if self.validity.flagged and level == OK:
+            level, message = WARN, self.validity.message()
+        return level, message, values
 
 
 main = main_for(GyroDriverNode)

@@ -138,6 +138,26 @@ def vector3_from_msg(msg: Vector3Stamped | bytes,
     return t_ns, np.array((x, y, z))
 
 
+def rate_from_msg(msg: Vector3Stamped | bytes, name: str = 'rate') -> tuple[int, np.ndarray]:
+    """:func:`vector3_from_msg` for a gyro rate, which may carry the driver's saturation mark:
+    a component of ``±inf`` is a sample at (or near) full scale (REP 117's convention for a
+    reading beyond the measurement range); NaN still raises :class:`LctFfError`."""
+    if isinstance(msg, bytes):
+        t_ns, (x, y, z) = stamped_from_cdr(msg, 3, name, Vector3Stamped)
+    else:
+        mv = msg.vector
+        x, y, z = mv.x, mv.y, mv.z
+        t_ns = stamp_to_ns(msg.header.stamp)
+    if math.isnan(x) or math.isnan(y) or math.isnan(z):
+        raise LctFfError(f'{name} must be a number (+-inf: at full scale), got {[x, y, z]}')
+    return t_ns, np.array((x, y, z))
+
+
+def is_saturated(v) -> bool:
+    """Whether a decoded rate carries the saturation mark (a component of ``±inf``)."""
+    return math.isinf(v[0]) or math.isinf(v[1]) or math.isinf(v[2])
+
+
 def vector3_stamped(t_ns: int, v, frame_id: str) -> Vector3Stamped:
     """A ``Vector3Stamped`` with stamp ``t_ns``, frame and ``v = [x, y, z]`` (z may be 0)."""
     msg = Vector3Stamped()

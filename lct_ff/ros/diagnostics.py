@@ -198,6 +198,9 @@ class Diagnostics:
         self.last_fault = ''
         self.last_fault_s: float | None = None
         self._fault_logged_s = -math.inf
+        self.events: Counter[str] = Counter()
+        self.last_event = ''
+        self.last_event_s: float | None = None
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = node.create_timer(period_s, self.publish)
         self.reports = 0
@@ -254,6 +257,15 @@ class Diagnostics:
             self._fault_logged_s = now
             self._node.get_logger().error(text)
 
+    def event(self, text: str, key: str) -> None:
+        """A rare event the node handled but the operator must know of (a clock step on an
+        input): logged at WARN every time, counted as ``events/<key>``, and the node reports
+        WARN naming it for :data:`FAULT_WINDOW_S`."""
+        self.events[key] += 1
+        self.last_event = text
+        self.last_event_s = time.monotonic()
+        self._node.get_logger().warning(text)
+
     def status(self) -> DiagnosticStatus:
         level, message, values = OK, 'ok', {}
         if self._status_fn is not None:
@@ -268,7 +280,13 @@ class Diagnostics:
         if self._last_reject is not None:
             kv.append(KeyValue(key='last_reject', value=self.last_reject))
         kv += [KeyValue(key=f'faults/{k}', value=str(n)) for k, n in self.faults.items()]
+        kv += [KeyValue(key=f'events/{k}', value=str(n)) for k, n in self.events.items()]
         kv += [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+        if self.last_event_s is not None:
+            age = time.monotonic() - self.last_event_s
+            kv.append(KeyValue(key='last_event', value=self.last_event))
+            if age < FAULT_WINDOW_S and level_int(level) < 1:
+                level, message = WARN, f'{self.last_event} ({age:.1f} s ago); {message}'
         if self.rejected and level_int(level) == 0:
             level, message = WARN, f'{message}; rejected {sum(self.rejected.values())} inputs'
         if self.last_fault_s is not None:

@@ -1,0 +1,131 @@
+"""Clock steps on an input: the stamp gate confirms a step after ``step_samples`` steady
+samples on the new time line, measures it, and maps the stamps back onto the node's time
+line (exact on a regular source), for steps of +-0.5 s, +-5 s and +-1 h on a 200 Hz gyro and a
+1 Hz ADCS; stray stamps and bursts of old samples are no step."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lct_ff.ros.gates import CLOCK_STEP_SAMPLES, StampGate
+
+S = 1_000_000_000
+
+
+def _run(period_ns: int, step_ns: int, n_before: int = 40, n_after: int = 40, seed: int = 0,
+         jitter_ns: int = 2_000_000):
+    """Feed a gate a source on a regular grid whose clock steps by ``step_ns`` after
+    ``n_before`` samples; each sample arrives 0.2-``jitter`` ms after its true time."""
+    rng = np.random.default_rng(seed)
+    t0 = 1_800_000_000 * S
+    clock = [0]
+    group: list = []
+    gate = StampGate(lambda: clock[0], int(0.1 * S), group)
+    # the node's other input, on the true clock (the gyro beside the ADCS)
+    peer = StampGate(lambda: clock[0], int(0.1 * S), group)
+    out = []
+    for k in range(n_before + n_after):
+        true = t0 + k * period_ns
+        clock[0] = true + 100_000 + int(rng.uniform(0, jitter_ns))
+        assert peer.check(true - 1_000_000 + k) is None
+        clock[0] = true + 200_000 + int(rng.uniform(0, jitter_ns))
+        stamp = true + (step_ns if k >= n_before else 0)
+        out.append((k, true, gate.check(stamp), gate.mapped_ns))
+    return gate, out
+
+
+@pytest.mark.parametrize('period_ns', [5_000_000, S], ids=['gyro 200 Hz', 'ADCS 1 Hz'])
+@pytest.mark.parametrize('step_s', [0.5, -0.5, 5.0, -5.0, 3600.0, -3600.0])
+def test_step_is_confirmed_measured_and_mapped_exactly(period_ns, step_s):
+    step = int(step_s * S)
+    gate, out = _run(period_ns, step)
+    n_before = 40
+    reasons = [r for _, _, r, _ in out]
+    assert all(r is None for r in reasons[:n_before])
+    # refused until the step_samples-th sample on the new line, which is accepted; a step
+    # back shorter than the ADCS period keeps the stamps increasing: they look late, are
+    # taken as late samples, and the third confirms the step all the same
+    refused = ('future' if step > 0 else None if -step < period_ns else 'backwards')
+    assert reasons[n_before:n_before + CLOCK_STEP_SAMPLES - 1] == \
+        [refused] * (CLOCK_STEP_SAMPLES - 1)
+    assert reasons[n_before + CLOCK_STEP_SAMPLES - 1] == 'step'
+    assert all(r is None for r in reasons[n_before + CLOCK_STEP_SAMPLES:])
+    # measured exactly (snapped to the source's grid), and every later stamp mapped onto
+    # the true sample time
+    assert gate.steps == 1 and gate.last_step_ns == step and gate.step_ns == step
+    for k, true, _r, mapped in out[n_before + CLOCK_STEP_SAMPLES - 1:]:
+        assert mapped == true, (k, mapped - true)
+
+
+def test_step_and_back_again():
+    """The clock corrected, then corrected back: two steps, the mapping back to zero."""
+    t0, p = 1_800_000_000 * S, 5_000_000
+    clock = [0]
+    gate = StampGate(lambda: clock[0], int(0.1 * S))
+    reasons, mapped = [], []
+    for k in range(200):
+        true = t0 + k * p
+        clock[0] = true + 300_000
+        off = -5 * S if 50 <= k < 120 else 0
+        reasons.append(gate.check(true + off))
+        mapped.append(gate.mapped_ns - true)
+    assert reasons.count('step') == 2 and gate.step_ns == 0
+    assert [m for m, r in zip(mapped, reasons) if r in (None, 'step')] == \
+        [0] * (200 - 2 * (CLOCK_STEP_SAMPLES - 1))
+
+
+@pytest.mark.parametrize('case', ['one far-future stamp', 'a burst of old samples',
+                                  'stray old stamps'])
+def test_no_step_without_a_steady_new_line(case):
+    t0, p = 1_800_000_000 * S, 5_000_000
+    clock = [0]
+    gate = StampGate(lambda: clock[0], int(0.1 * S))
+    for k in range(50):
+        clock[0] = t0 + k * p + 300_000
+        assert gate.check(t0 + k * p) is None
+    now = t0 + 50 * p + 300_000
+    clock[0] = now
+    if case == 'one far-future stamp':
+        bad = [(2 ** 31 - 1) * S]
+    elif case == 'a burst of old samples':
+        # samples of 2 s ago, arriving together: their offsets from the clock differ by a
+        # period each, nothing steady
+        bad = [t0 + 50 * p - 2 * S + i * 50_000_000 for i in range(10)]
+    else:
+        bad = [t0 - S * 7, t0 - S * 3, t0 - S * 11, t0 - S]
+    reasons = [gate.check(b) for b in bad]
+    assert 'step' not in reasons and gate.steps == 0
+    # and the live stream goes on as before
+    clock[0] = t0 + 51 * p + 300_000
+    assert gate.check(t0 + 51 * p) is None and gate.mapped_ns == t0 + 51 * p
+
+
+def test_step_detection_off():
+    t0, p = 1_800_000_000 * S, S
+    clock = [0]
+    gate = StampGate(lambda: clock[0], int(0.1 * S), step_samples=0)
+    for k in range(20):
+        clock[0] = t0 + k * p + 300_000
+        r = gate.check(t0 + k * p - (5 * S if k >= 10 else 0))
+        # refused until the shifted stamps pass the last one again (14: equal to it)
+        assert r == (None if k < 10 or k >= 15 else 'duplicate' if k == 14 else 'backwards'), k
+    assert gate.steps == 0
+
+
+def test_a_lagging_node_is_no_clock_step():
+    """A node that falls 5 s behind all its inputs (a stalled host) sees every stamp 5 s old:
+    the same for both inputs, so no step, and every stamp accepted as it is."""
+    t0, p = 1_800_000_000 * S, S
+    clock = [0]
+    group: list = []
+    adcs = StampGate(lambda: clock[0], int(0.1 * S), group)
+    gyro = StampGate(lambda: clock[0], int(0.1 * S), group)
+    for k in range(40):
+        lag = 5 * S if k >= 20 else 0
+        for j in range(0, 200, 20):
+            t = t0 + k * p + j * 5_000_000
+            clock[0] = t + 300_000 + lag
+            assert gyro.check(t) is None
+        clock[0] = t0 + k * p + 400_000 + lag + 995_000_000
+        assert adcs.check(t0 + k * p + 995_000_000) is None, k
+    assert adcs.steps == 0 and gyro.steps == 0
