@@ -129,3 +129,75 @@ def test_a_lagging_node_is_no_clock_step():
         clock[0] = t0 + k * p + 400_000 + lag + 995_000_000
         assert adcs.check(t0 + k * p + 995_000_000) is None, k
     assert adcs.steps == 0 and gyro.steps == 0
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_propagator_through_an_adcs_clock_step_back(tmp_path):
+    """The issue's case on a real propagator process: the ADCS clock steps back 5 s and goes
+    on. Before, the shifted updates passed the gate again 5 s later and reset the propagator
+    to attitudes older than its gyro history. Now every published estimate equals the exact
+    propagation (the gyro here is exact), the step is reported with its size, and the
+    estimate resumes on the new time base."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from ros_helpers import NodeProcess, RosTestContext, write_params
+
+    from lct_ff.core.propagation import QuaternionPropagator
+    from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
+    from lct_ff.ros import convert
+    from lct_ff.ros.qos import ADCS_QOS
+    ros = RosTestContext('clock_step_probe')
+    ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
+        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
+    dt = 5_000_000
+    try:
+        out = ros.received.setdefault('/lct/attitude', [])
+        ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)
+        import time
+        # in real time (a step is told from a lagging node by the arrival times): sample k
+        # is published at start + k dt, stamped 0.2 s before
+        start = time.monotonic()
+        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+        w = np.array([0.01, -0.02, 0.03])
+        ref = QuaternionPropagator()
+        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+        truth = {}
+        for k in range(0, 2001):                    # 10 s at 200 Hz
+            t = t0 + k * dt
+            truth[t] = ref.propagate(k * dt * 1e-9, w) if k else ref.propagate(0.0, w)
+        step = -5 * S
+        for k in range(0, 2001):
+            t = t0 + k * dt
+            while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
+                time.sleep(0.0005)
+            if k % 200 == 0:                        # the ADCS, 1 Hz; its clock steps at 5 s
+                stamp = t + (step if k >= 1000 else 0)
+                pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
+            pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
+            if k % 20 == 0:
+                ros.spin(0.0)                      # the probe takes what arrived
+        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + 2000 * dt,
+                 20.0, 'the last attitude')
+        d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
+            d['values'].get('events/adcs_clock_step', 0)) == 1)
+        assert 'clock step of -5.000000 s' in d['values']['last_event']
+        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+        est = convert.quaternion_batch(out)[1]
+        err = quat_angle(est, np.array([truth[t] for t in stamps]))
+        # every estimate published is the exact one (no reset to a 5 s old attitude)
+        assert err.max() < 1e-9, np.degrees(err.max())
+        # published through the step on the gyro (the stepped updates refused: older than
+        # the gyro history, then backwards), re-initialised at the third stepped update (7 s),
+        # which, mapped back onto the gyro's time line, starts the new arc at once: every
+        # sample has its estimate
+        assert np.array_equal(stamps, t0 + np.arange(2001) * dt)
+        assert int(d['values']['resets']) >= 8
+    finally:
+        assert node.stop() == 0, node.output()
+        ros.close()

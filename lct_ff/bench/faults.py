@@ -379,7 +379,15 @@ class FaultMatrix:
             self.pointing = Pointing(g)
             self._baseline()
             for cls in self.classes:
-                getattr(self, f'_class_{cls}')()
+                try:
+                    getattr(self, f'_class_{cls}')()
+                except LctFfError as exc:
+                    # one class that cannot run (a node that does not answer on a host at
+                    # load 30) must not hide the others: a row says why
+                    row = Row(f'{cls} (not run)', '-', alive=self._alive(),
+                              counted=f'class failed: {exc}')
+                    self.rows.append(row)
+                    self._progress(' | '.join(row.cells()))
         return self.rows
 
     # ------------------------------------------------------------------ helpers
