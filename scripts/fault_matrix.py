@@ -1,16 +1,23 @@
 #!/usr/bin/env python3
-"""Every fault class of issue 14 against a live graph; prints the table.
+"""Every fault class against a live graph, in one command; prints the table.
 
-    .venv/bin/python scripts/fault_matrix.py [--classes future frame flood params restart merged]
-        [--inputs gyro_raw gyro_rate adcs lct_attitude target] [--restart-nodes NODE ...]
-        [--flood-s 2] [--flood-rate-hz 5000] [--json OUT] [--run-dir DIR]
+    .venv/bin/python scripts/fault_matrix.py [--classes future frame flood params restart merged
+        clock_step saturation disk_full] [--inputs gyro_raw gyro_rate adcs lct_attitude target]
+        [--restart-nodes NODE ...] [--flood-s 2] [--flood-rate-hz 5000] [--json OUT]
+        [--run-dir DIR]
 
-The graph is the simulated bench (five node processes, 200 Hz, the paper scenario); the
-faults come from an injector in this process (lct_ff.bench.faults). Columns: alive (every
-node process runs after the fault), counted (what the nodes counted of what was sent, on
-/diagnostics), output in limits (every /fsm/command finite and within the mechanical range),
-lost (grid stamps without a command in the row's window), recovery (from the end of the
-fault, or the restart, to steady output: every command for 1 s, none later than 50 ms).
+The graph is the simulated bench (five node processes, 200 Hz); the faults come from an
+injector in this process (lct_ff.bench.faults), from the sources' fault-injection parameters
+(clock_offset_s: clock steps of +-0.5 s, +-5 s, +-1 h on the ADCS and the gyro;
+fault_full_scale_s: 1 s at full scale) or from a recorder filling a tmpfs mounted for it (root;
+the row says why when it cannot). Columns: alive (every node process runs after the fault),
+what the diagnostics said (what the nodes counted and reported on /diagnostics), output in
+limits (every /fsm/command finite and within the mechanical range), commands sent with error
+above bound (every /fsm/dac command of the row against /truth/attitude at its stamp: 0.2 deg
+for the clock steps, 2x the no-fault p99 measured before the first fault for the saturation),
+lost (grid stamps without a command), recovery (from the end of the fault to steady output:
+every command for 1 s, none later than 50 ms) and the error back in the no-fault band (from the
+fault until every command sent stays within 2x the no-fault p99).
 """
 from __future__ import annotations
 

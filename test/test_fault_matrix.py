@@ -23,7 +23,12 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(900)]
 @pytest.fixture(scope='module')
 def rows(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('faults')
-    rows = faults.run_matrix(run_dir, inputs=['gyro_raw', 'target'],
+    # the classes of bad messages, parameters and restarts (the clock-step, saturation and
+    # disk-full classes are proven at node level: test_clock_steps.py, test_saturation.py,
+    # test_recorder_disk_full.py; the script runs them live)
+    rows = faults.run_matrix(run_dir, classes=('future', 'frame', 'flood', 'params',
+                                               'restart', 'merged'),
+                             inputs=['gyro_raw', 'target'],
                              restart_nodes=list(faults.RESTART_NODES), flood_s=0.5,
                              flood_rate_hz=2000.0)
     print(faults.format_table(rows))
