@@ -25,11 +25,12 @@ from lct_ff.errors import LctFfError
 from lct_ff.nodes.backend_registry import GYRO_BACKENDS, gyro_samples, load_plugins
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
-from lct_ff.ros.node import LctNode, frame_param_check, plugin_specs
+from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedSource
+from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
 from lct_ff.ros.runner import main_for
-from lct_ff.ros.sources import EPOCH_DESCRIPTION, EpochSource
+from lct_ff.ros.sources import EPOCH_DESCRIPTION
 from lct_ff.ros.timing import hand_off
 from lct_ff.ros.topics import Topics
 from lct_ff.sim.gyro_model import GyroModelConfig
@@ -95,7 +96,7 @@ PARAMS = [
     Param('fault_full_scale_s', 0.0, 'Fault injection: the next this many seconds of samples '
           'read the full scale on every axis (a saturated sensor); set at run time, it resets '
           'itself. 0 in operation.', min_value=0.0, max_value=60.0),
-]
+] + LIFECYCLE_PARAMS
 
 
 def _validate(values: dict) -> None:
@@ -115,7 +116,7 @@ def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
 
 
-class GyroDriverNode(EpochSource, LctNode):
+class GyroDriverNode(ManagedSource):
     """Thin node over a gyro backend (``poll(now_ns) -> [(t_ns, omega, temperature_c)]``)."""
 
     NODE_NAME = 'gyro_driver'
@@ -136,7 +137,8 @@ class GyroDriverNode(EpochSource, LctNode):
         self.pub_rate = self.create_publisher(Vector3Stamped, Topics.GYRO_RAW, STREAM_QOS)
         self.pub_temp = self.create_publisher(Temperature, Topics.GYRO_TEMPERATURE, 10)
         self.w_rate = convert.Vector3StampedWriter(self.params['frame_id'])
-        self.diag = Diagnostics(self, self._status, hardware_id=self.params['backend'])
+        self.diag = Diagnostics(self, self.lifecycle_status(self._status),
+                                hardware_id=self.params['backend'])
         self.max_batch = 0
         self.catchup_ticks = 0
         self.last_temp_ns = None
@@ -145,7 +147,7 @@ class GyroDriverNode(EpochSource, LctNode):
         self.validity = SampleValidity(self.params['full_scale_dps'],
                                        self.params['saturation_fraction'])
         self._fault_end_ns = None
-        self.init_epoch()
+        self.init_source()            # then configure + activate with autostart
 
     def _validate(self, values: dict) -> None:
         _validate(values)

@@ -32,10 +32,12 @@ def guarded(node, name: str, fn, nargs: tuple[int, ...] | None = None):
     (:class:`~lct_ff.ros.diagnostics.CallbackErrors`, under ``name``) and logged at ERROR,
     with the traceback the first time ``name`` raises and afterwards one line at most every
     :data:`CALLBACK_ERROR_LOG_PERIOD_S` per ``name``; the call then returns ``None``.
-    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit),
-    ``ExternalShutdownException``, and anything raised once the node's context is no longer
-    ok (a publish that raced the shutdown: the spin loop of :mod:`lct_ff.ros.runner` ends
-    quietly on it).
+    Re-raised instead: ``BaseException`` (KeyboardInterrupt, SystemExit) and
+    ``ExternalShutdownException``. Anything raised once the node's context is no longer ok
+    (a publish that raced the shutdown: "publisher's context is invalid") is the ordinary
+    stop, not a fault: it is dropped without a word. Re-raising it would not end anything
+    sooner: the EventsExecutor catches what a callback raises and logs it as FATAL with a
+    traceback, on every other Ctrl-C; the spin loop ends on the shut-down context anyway.
 
     The wrapper keeps ``fn``'s signature (``functools.wraps``: rclpy inspects it to decide
     whether a subscription callback gets the MessageInfo) and takes exactly the first count
@@ -102,9 +104,12 @@ def _accepted_nargs(fn, nargs) -> int | None:
 
 
 def _callback_failed(node, name: str, exc: Exception) -> bool:
-    """The guard's error path: True if ``exc`` must propagate, else counted and logged."""
-    if isinstance(exc, ExternalShutdownException) or not rclpy.ok(context=node.context):
+    """The guard's error path: True if ``exc`` must propagate, else counted and logged
+    (or, raced with the shutdown, dropped: :func:`guarded`)."""
+    if isinstance(exc, ExternalShutdownException):
         return True
+    if not rclpy.ok(context=node.context):
+        return False
     errors = getattr(node, 'callback_errors', None)
     if errors is None:
         errors = node.callback_errors = CallbackErrors()

@@ -65,6 +65,7 @@ class GridTicker:
         import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
+        self._context = node.context
         self.period_ns, self.epoch_ns, self.offset_ns = int(period_ns), int(epoch_ns), \
             int(offset_ns)
         self._stop = False
@@ -97,7 +98,9 @@ class GridTicker:
                 break
             try:
                 self._callback()          # guarded: counted, logged, and the ticker goes on
-            except Exception:             # re-raised by the guard only after shutdown
+            except Exception:             # ExternalShutdownException only
+                break
+            if not self._context.ok():    # SIGINT/SIGTERM: the process is stopping
                 break
             # the next grid point still ahead (a late wake-up skips the missed ticks)
             k = max(k + 1, next_due())
@@ -129,6 +132,7 @@ class DataTicker:
         import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
+        self._context = node.context
         self._wait = wait_for_data
         self.timeout_s = float(timeout_s)
         self._stop = False
@@ -143,7 +147,9 @@ class DataTicker:
                 break
             try:
                 self._callback()
-            except Exception:             # re-raised by the guard only after shutdown
+            except Exception:             # ExternalShutdownException only
+                break
+            if not self._context.ok():    # SIGINT/SIGTERM: the process is stopping
                 break
 
     def cancel(self) -> None:
