@@ -183,8 +183,11 @@ class StampGate:
             # steady: increasing, the same offset from the node clock, and each stamp
             # increment matched by the arrival increment to half of it (a burst of old
             # samples arrives at once)
+            # (the last only where the offsets cannot tell: a dense source, whose burst
+            # spreads its offsets by less than the tolerance)
+            inc = raw - r1
             if (raw <= r1 or abs((raw - now) - (r0 - n0)) > tol
-                    or abs((raw - r1) - (now - n1)) > 0.5 * (raw - r1)):
+                    or (inc < 2 * tol and abs(inc - (now - n1)) > 0.5 * inc)):
                 self._cand.clear()       # not the same steady line: start again from here
         self._cand.append((raw, now))
         if len(self._cand) < self.step_samples:
