@@ -211,6 +211,10 @@ class StampGate:
             # of periods off the measured one, and it is exact if the grid held
             k = round((first - step - ref) / period)
             step = first - (ref + max(k, 1) * period)
+            if step == 0:
+                # on the source's own grid after all: late samples, no step
+                self._cand.clear()
+                return None
         self._cand.clear()
         self.step_ns += step
         self.last_step_ns = step
