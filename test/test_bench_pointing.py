@@ -12,27 +12,57 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(600)]
 DURATION_S = 12.0
 
 
-@pytest.fixture(scope='module')
-def summary(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('pointing')
-    out = tmp / 'summary.json'
+def _stalls(summary) -> tuple[int, int]:
+    """(commands withheld as stale, readings without an FSM command) of one run."""
+    return (summary.get('stale_commands_withheld') or 0,
+            summary['pointing'].get('invalid_readings', 0))
+
+
+def _run(tmp, name):
+    out = tmp / f'{name}.json'
     r = run_cli('bench', '--duration', str(DURATION_S), '--json', str(out), '--run-dir',
-                str(tmp / 'run'), '--no-record', '--quiet', timeout=560)
+                str(tmp / name), '--no-record', '--quiet', timeout=560)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'feed-forward off:' in r.stdout and 'feed-forward on:' in r.stdout
     return json.loads(out.read_text())
 
 
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    """One bench run; a second one when the host stalled the first (see _clean), and the
+    stalls of every run made, for the failure message."""
+    tmp = tmp_path_factory.mktemp('pointing')
+    s = _run(tmp, 'run1')
+    s['stalls_per_run'] = [_stalls(s)]
+    if any(s['stalls_per_run'][0]):
+        again = _run(tmp, 'run2')
+        again['stalls_per_run'] = s['stalls_per_run'] + [_stalls(again)]
+        s = again
+    return s
+
+
 def _clean(summary):
-    """Skip when the host stalled the graph: commands withheld as stale, or readings made
-    without an FSM command. The optical head then applies commands when its own (stalled)
-    callback runs, the offline model when the monitor received them, and the two loops differ
-    by the host's stalls, not by the model."""
-    withheld = summary.get('stale_commands_withheld') or 0
-    invalid = summary['pointing'].get('invalid_readings', 0)
+    """Fail when the host stalled the graph in every run made: commands withheld as stale, or
+    readings made without an FSM command. The optical head then applies commands when its own
+    (stalled) callback runs, the offline model when the monitor received them, and the two
+    loops differ by the host's stalls, not by the model; the comparison is not made, and the
+    run says so as a failure (with its figures) rather than passing by not running."""
+    withheld, invalid = _stalls(summary)
     if withheld or invalid:
-        pytest.skip(f'host stalled the graph: {withheld} commands withheld as stale, '
-                    f'{invalid} readings without an FSM command')
+        with open('/proc/loadavg') as f:
+            load = f.read().split()[:3]
+        p = summary['pointing']
+        off = p.get('offline') or {}
+        pytest.fail(f'host stalled the graph in each of {len(summary["stalls_per_run"])} '
+                    f'runs (withheld, invalid readings per run: {summary["stalls_per_run"]}; '
+                    f'load average {" ".join(load)}): the live-vs-offline comparison was not '
+                    f'made. Figures of the last run: residual {_f(p.get("residual_rms_urad"))} '
+                    f'urad (offline {_f(off.get("residual_rms_urad"))}), in FOV '
+                    f'{_f(p.get("in_fov_fraction"))} (offline {_f(off.get("in_fov_fraction"))})')
+
+
+def _f(x) -> str:
+    return 'n/a' if x is None else f'{x:.3g}'
 
 
 def test_live_pointing_agrees_with_the_offline_model(summary):
@@ -76,3 +106,49 @@ def test_latency_price_is_reported(summary):
     # with ideal knowledge the residual is the mirror lag and latency: it grows with latency
     assert by['0'] < by['5'] < by['20']
     assert price['measured']['residual_rms_urad'] > 0
+
+
+def test_the_headline_is_scored_on_the_as_built_plant_over_a_range_of_fovs(summary):
+    p = summary['pointing']
+    assert p['plant'] == 'as_built'
+    assert summary['calibration']['file'].endswith('bench_calibration.yaml')
+    c = p['fov_curve']
+    assert len(c['half_angle_mdeg']) >= 8
+    assert c['half_angle_mdeg'][0] == 10.0 and c['half_angle_mdeg'][-1] == 100.0
+    on, off = c['in_fov_ff_on'], c['in_fov_ff_off']
+    assert all(b >= a for a, b in zip(on, on[1:])) and all(b >= a for a, b in zip(off, off[1:]))
+    assert all(a >= b for a, b in zip(on, off))          # the feed-forward never loses
+    # the curve's 25 mdeg point is the pointing block's FOV (noise-free test vs noisy sum)
+    i = c['half_angle_mdeg'].index(25.0)
+    assert abs(on[i] - p['in_fov_fraction']) < 0.05
+    b = p['budget']
+    assert set(b['without_urad']) == {'calibration', 'plant', 'estimation', 'latency',
+                                      'mirror_dynamics', 'none'}
+    # on this bench the estimate's error dominates; every source off leaves the chain's
+    # small-angle geometry, far below the residual
+    assert b['without_urad']['estimation'] < 0.3 * b['residual_rms_urad']
+    assert b['without_urad']['none'] < b['without_urad']['estimation']
+
+
+@pytest.fixture(scope='module')
+def wrong_magnification(tmp_path_factory):
+    """The issue's example: config/bench.yaml plus only fsm_commander magnification 5.5."""
+    from lct_ff.bench.config import config_dir
+    tmp = tmp_path_factory.mktemp('magnification')
+    cfg = tmp / 'C.yaml'
+    cfg.write_text((config_dir() / 'bench.yaml').read_text()
+                   + 'fsm_commander:\n  ros__parameters:\n    magnification: 5.5\n')
+    out = tmp / 'summary.json'
+    r = run_cli('bench', '--config', str(cfg), '--duration', str(DURATION_S), '--json',
+                str(out), '--run-dir', str(tmp / 'run'), '--no-record', '--quiet',
+                '--no-ff-off-run', timeout=560)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_a_wrong_magnification_is_caught_live(summary, wrong_magnification):
+    _clean(summary)
+    _clean(wrong_magnification)
+    good = summary['pointing']['residual_rms_urad']
+    bad = wrong_magnification['pointing']['residual_rms_urad']
+    assert bad >= 1.5 * good, (good, bad)

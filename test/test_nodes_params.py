@@ -26,8 +26,8 @@ BAD_STARTUP = [
     ('attitude_propagator', {'adcs_max_age_s': -1.0}, 'adcs_max_age_s'),
     ('attitude_propagator', {'gyro_max_gap_s': 1}, 'gyro_max_gap_s'),  # integer, not float
     ('attitude_propagator', {'method': 'mekf', 'mekf_adcs_latency_s': 3.0}, 'history_s'),
-    ('attitude_propagator', {'method': 'mekf_harmonic', 'mekf_harmonic_window_s': 4.0},
-     'two periods'),
+    ('attitude_propagator', {'method': 'mekf_harmonic', 'mekf_harmonic_band_hz': [0.7, 0.25]},
+     'harmonic_band_hz'),
     ('fsm_commander', {'magnification': -1.0}, 'magnification'),
     ('fsm_commander', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
     ('fsm_commander', {'target_attitude': [0.0, 0.0, 0.0, 0.0]}, 'target_attitude'),
@@ -38,7 +38,10 @@ BAD_STARTUP = [
     ('optical_head', {'mirror_bandwidth_hz': float('inf')}, 'mirror_bandwidth_hz'),
     ('optical_head', {'tracking_threshold': 1.0}, 'tracking_threshold'),
     ('optical_head', {'beacon_lab': [float('nan'), 0.0, 0.0]}, 'beacon_lab'),
-    ('optical_head', {'dac_coeffs_x': [0.0, 1.0, 0.0, -1.0e9]}, 'dac_coeffs_x'),
+    ('optical_head', {'plant_file': 'test/data/plant_nan.yaml'},
+     'dac_coeffs_x.nominal must be finite'),
+    ('optical_head', {'plant_file': 'test/data/plant_bad_stops.yaml'}, 'stop_deg y'),
+    ('optical_head', {'plant_file': '/nonexistent/plant.yaml'}, 'cannot read plant file'),
     ('optical_head', {'scenario': 'loop'}, "'scenario'"),
 ]
 

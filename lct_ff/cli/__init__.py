@@ -27,6 +27,7 @@ COMMAND_MODULES: list[str] = [
     'lct_ff.cli.live',
     'lct_ff.cli.analyze',
     'lct_ff.cli.regress',
+    'lct_ff.cli.report',
 ]
 
 
@@ -60,7 +61,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     Each command module imports what its command needs (numpy, yaml, rclpy, foxglove, ...);
     registering only the command being run keeps ``lct-ff simulate`` from paying for all of
-    them (``scripts/benchmark_startup.py``). ``lct-ff --help`` and an unknown name get all.
+    them (``scripts/benchmark.py startup``). ``lct-ff --help`` and an unknown name get all.
     """
     parser = argparse.ArgumentParser(
         prog='lct-ff',

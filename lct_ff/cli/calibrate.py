@@ -10,6 +10,14 @@
   ``t,fsm_x,fsm_y,gyro_x,gyro_y,gyro_z`` (s, rad/s); prints ``R_est``, the completed rotation and
   the angles ``R = Rx(α) Ry(β) Rz(γ)``.
 
+- ``lct-ff calibrate bench [--config config/bench.yaml] [--output FILE]``: both, on the
+  simulated bench's own devices (the turntable profile through the gyro emulator, a tracking
+  manoeuvre through the as-built optical plant): writes the calibration file ``lct-ff bench``
+  loads (``bench: calibration_file``) and prints each fit's error against the truth.
+- ``lct-ff calibrate estimator BAG [-o estimator.yaml]``: the motion-dependent MEKF settings
+  identified from the bag's calibrated ``/gyro/rate`` (``lct_ff.core.tuning``), as the
+  ``attitude_propagator`` parameter file.
+
 Lines starting with ``#`` in a CSV are ignored; columns may come in any order.
 """
 from __future__ import annotations
@@ -62,6 +70,53 @@ def _cmd_mounting(args) -> int:
         print(f'wrote {args.json}')
     return 0
 
+
+def _cmd_bench(args) -> int:
+    from lct_ff.bench.calibration import make_calibration, write_calibration
+    from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
+    bench_file = Path(args.config) if args.config else config_dir() / 'bench.yaml'
+    if not bench_file.is_file():
+        raise LctFfError(f'bench config {bench_file} does not exist')
+    params = merged_parameters(bench_file, GRAPH)
+    if args.output:
+        output = Path(args.output)
+    else:
+        from lct_ff.bench.calibration import calibration_path
+        output = calibration_path(bench_file, params.get('bench', {}))
+        if output is None:
+            raise LctFfError(f'{bench_file} names no bench: calibration_file; give --output')
+    cal = make_calibration(params, seed=args.seed)
+    cmd = f'lct-ff calibrate bench --config {bench_file} --output {output} --seed {args.seed}'
+    write_calibration(cal, output, cmd)
+    r = cal.report
+    print(f'static calibration (turntable profile through the gyro emulator): max |C - C_true| '
+          f'{r["static"]["c_error_max"]:.2e}, max |b - b_true| '
+          f'{r["static"]["b_error_max_rad_s"]:.2e} rad/s')
+    print(f'mounting (Table 3 fit on {r["mounting"]["duration_s"]:g} s of tracking data from '
+          f'the plant): error {r["mounting"]["error_mdeg"]:.1f} mdeg against the truth '
+          f'(as-built misalignment {r["mounting"]["misalignment_mdeg"]:.1f} mdeg from nominal)')
+    print(f'wrote {output} (gyro device {cal.gyro_device}, plant device {cal.plant_device})')
+    return 0
+
+
+def _cmd_estimator(args) -> int:
+    from lct_ff.bag.calibrate import identify_estimator_from_bag, write_estimator_yaml
+    ident = identify_estimator_from_bag(args.bag, args.gyro_topic)
+    deg = 180.0 / 3.141592653589793
+    print(f'{args.bag}: {ident.duration_s:.1f} s of {args.gyro_topic}')
+    print(f'  rate RMS {ident.rate_rms_rad_s * deg:.4g} deg/s, acceleration RMS '
+          f'{ident.accel_rms_rad_s2 * deg:.4g} deg/s^2, jerk RMS '
+          f'{ident.jerk_rms_rad_s3 * deg:.4g} deg/s^3')
+    print(f'  mekf_angular_accel_psd_rad2_s3 {ident.angular_accel_psd_rad2_s3:.4g}, '
+          f'mekf_harmonic_rate_sigma_rad_s {ident.rate_sigma_rad_s:.4g}')
+    print(f'  significant lines (Hz, last window, per axis): {ident.lines_hz}')
+    print(f"  the paper's rule: {ident.choice}")
+    if args.output:
+        write_estimator_yaml(ident, args.output, args.bag)
+        print(f'wrote {args.output}')
+    return 0
+
+
 def register(subparsers) -> None:
     """Add ``calibrate static`` and ``calibrate mounting`` to the ``lct-ff`` parser."""
     from lct_ff.bag.calibrate import MOUNTING_COLUMNS, STATIC_COLUMNS
@@ -89,3 +144,25 @@ def register(subparsers) -> None:
     m.add_argument('--calibration', help='static calibration YAML: take the axis signs from '
                                          'its reflection (det C < 0), if any')
     m.set_defaults(func=_cmd_mounting)
+    b = sub.add_parser('bench', help='calibrate the simulated bench: the static gyro '
+                       'calibration and the FSM mounting fitted on data from its emulated '
+                       'devices; writes the file lct-ff bench loads',
+                       description='Runs the turntable profile through the gyro emulator and '
+                                   'fits Eq 2, then a tracking manoeuvre through the as-built '
+                                   'optical plant and the gyro and fits Eq 24-26; writes '
+                                   'gyro_calibrator static_c/static_b_rad_s and fsm_commander '
+                                   'fsm_from_body with the devices they belong to.')
+    b.add_argument('--config', help='bench config (default config/bench.yaml)')
+    b.add_argument('--output', help='calibration file (default: the config\'s '
+                                    'bench: calibration_file)')
+    b.add_argument('--seed', type=int, default=0, help='seed of the calibration runs\' noise')
+    b.set_defaults(func=_cmd_bench)
+    e = sub.add_parser('estimator', help='identify the MEKF family\'s motion settings from '
+                       'a bag', description='Identify the motion-dependent estimator '
+                       'settings (q_alpha, the oscillator spread; the lines for information) '
+                       'from the calibrated gyro stream of a bag, and write the '
+                       'attitude_propagator parameter YAML.')
+    e.add_argument('bag', help='MCAP bag (file or rosbag2 directory)')
+    e.add_argument('--output', '-o', help='write the attitude_propagator parameter YAML here')
+    e.add_argument('--gyro-topic', default='/gyro/rate', help='calibrated gyro topic')
+    e.set_defaults(func=_cmd_estimator)

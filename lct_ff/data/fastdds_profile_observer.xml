@@ -8,7 +8,7 @@
      It is fastdds_profile.xml without its user-data locator list (test_restart_transport
      checks that nothing else differs): user data reaches these readers over Fast DDS's
      default transports, shared memory first. A starved reader then has the shared-memory port's
-     deep queue rather than one UDP socket's OS-default buffer (scripts/benchmark_starve.py:
+     deep queue rather than one UDP socket's OS-default buffer (scripts/benchmark.py starve:
      0.25 s stops at 2000 msg/s lost 3 samples on shared memory, 552 on UDP), so nothing is lost
      from a bag or a monitor's count while the host stalls it. The price is the chain nodes'
      fast restart, which an observer does not need: a restarted observer may wait 1-2 s for its

@@ -44,8 +44,34 @@ def serve(argv=None) -> int:
     ap.add_argument('--drift-ppm', type=float, default=40.0)
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--corrupt', type=float, default=0.0)
+    ap.add_argument('--gain-matrix', default='1,0,0,0,1,0,0,0,1',
+                    help="the gyro's as-built Eq 1 gain, 9 numbers row-major")
+    ap.add_argument('--offset-rad-s', default='0,0,0', help="the gyro's Eq 1 offset (rad/s)")
+    ap.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                    help='SCHED_FIFO priority of the emulator threads that stream the gyro '
+                         'and answer the hexapod poller, with the memory locked (0: normal '
+                         'scheduling); refused with a note without the privilege')
     args = ap.parse_args(argv)
     die_with_parent()          # a bench killed hard must not leave the emulators serving
+    from lct_ff.errors import LctFfError
+    from lct_ff.realtime import PROCESS, RealtimeConfig
+    try:
+        rt = RealtimeConfig(thread_priority=args.rt_priority,
+                            lock_memory=args.rt_priority > 0, exit_deadline_s=0.0)
+    except LctFfError as exc:
+        print(f'lct_ff.drivers.hil: error: --rt-priority: {exc}', file=sys.stderr)
+        return 2
+    # before the emulators start: their threads adopt the policy as they start (the same
+    # per-thread scheduling and watchdog as the chain's nodes: lct_ff.realtime). This thread
+    # too: it runs Python code 200 times a second (the epoch poll below), and a thread at
+    # normal priority preempted while it holds the interpreter lock would hold up the
+    # real-time ones waiting for that lock
+    PROCESS.adopt_current_thread('main')
+    refused = PROCESS.configure(rt, on_demote=lambda text: print(
+        f'lct_ff.drivers.hil: real-time watchdog: {text}; normal scheduling now',
+        file=sys.stderr, flush=True))
+    print(f'lct_ff.drivers.hil: {refused or "real time: " + PROCESS.report()}',
+          file=sys.stderr, flush=True)
     from lct_ff.drivers.emulators import (
         HexapodEmulator,
         MotionTruth,
@@ -60,7 +86,9 @@ def serve(argv=None) -> int:
     hexapod = HexapodEmulator(truth.pose_at).start()
     terminal = TerminalEmulator(args.link, truth, TerminalEmulatorConfig(
         rate_hz=args.rate_hz, mcu_drift_ppm=args.drift_ppm, seed=args.seed,
-        corrupt_fraction=args.corrupt)).start()
+        corrupt_fraction=args.corrupt,
+        gain_matrix=tuple(float(v) for v in args.gain_matrix.split(',')),
+        offset_rad_s=tuple(float(v) for v in args.offset_rad_s.split(',')))).start()
     tmp = Path(args.ready_file + '.tmp')
     tmp.write_text(json.dumps({'hexapod_port': hexapod.port, 'link': args.link,
                                'pty': terminal.port.slave_name}))
@@ -72,6 +100,7 @@ def serve(argv=None) -> int:
     while not done.wait(0.005):
         if truth.t_epoch_s is None and epoch_file.is_file():
             truth.set_epoch(int(epoch_file.read_text()) / NS_PER_S)
+    realtime_report = PROCESS.report()        # while its threads still run
     terminal.stop()
     hexapod.stop()
     snap = terminal.snapshot()
@@ -85,7 +114,8 @@ def serve(argv=None) -> int:
              else None,
              'hexapod_calls': hexapod.calls, 'hexapod_connections': hexapod.connections,
              'terminal_write_lateness_us': _pct_us(snap['write_lateness_s']),
-             'pty_bytes_dropped': terminal.port.bytes_dropped}
+             'pty_bytes_dropped': terminal.port.bytes_dropped,
+             'realtime': realtime_report}
     Path(args.stats_file).write_text(json.dumps(stats))
     return 0
 

@@ -37,6 +37,7 @@ from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import ADCS_QOS, ADCS_SUB_QOS, ESTIMATOR_QOS, HISTORY_STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.timing import TimeBase, hand_off
 from lct_ff.ros.topics import Topics
@@ -76,6 +77,7 @@ PARAMS = [
           'bias it had learned; empty = none.', read_only=True),
 ] + input_params({'raw_frame_id': ('gyro', '/gyro/rate_raw (the gyro sensor frame)'),
                   'adcs_frame_id': ('hexapod', '/adcs/attitude (the ADCS reference frame)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _calibration(values: dict) -> StaticCalibration:
@@ -218,7 +220,16 @@ class GyroCalibratorNode(LctNode):
     def _on_change(self, changed: dict) -> None:
         if {'static_c', 'static_b_rad_s'} & changed.keys():
             self.calibration = _calibration(self.params.values)
-            self.get_logger().info('static calibration replaced at run time')
+            # the learned bias and the half-filled averaging windows belong to the old
+            # calibration: the saved bias now carries the new key, and the estimate restarts
+            # from a bias saved for this calibration, else from the configured initial one
+            self.state.key = self._state_key()
+            restored, _ = self.state.load()
+            self.restored = restored is not None
+            self._new_arc(bias_rad_s=restored if restored is not None
+                          else _bias_config(self.params.values).initial_bias_rad_s)
+            self.get_logger().info('static calibration replaced at run time: online bias '
+                                   + ('restored for it' if self.restored else 'restarted'))
 
     def on_raw(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.raw_gate, msg, convert.rate_from_msg,

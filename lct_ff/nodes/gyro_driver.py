@@ -29,6 +29,7 @@ from lct_ff.ros.lifecycle import LIFECYCLE_PARAMS, ManagedSource
 from lct_ff.ros.node import frame_param_check, plugin_specs
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.sources import EPOCH_DESCRIPTION
 from lct_ff.ros.timing import hand_off
@@ -97,6 +98,7 @@ PARAMS = [
           'read the full scale on every axis (a saturated sensor); set at run time, it resets '
           'itself. 0 in operation.', min_value=0.0, max_value=60.0),
 ] + LIFECYCLE_PARAMS
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 
 def _validate(values: dict) -> None:

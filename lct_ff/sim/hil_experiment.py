@@ -27,6 +27,7 @@ import numpy as np
 from lct_ff.core.fsm import FsmChainConfig, feed_forward_batch
 from lct_ff.core.quaternion import IDENTITY
 from lct_ff.errors import LctFfError
+from lct_ff.sim.manoeuvres import point_to_point_knots
 from lct_ff.sim.optical_head import OpticalHeadConfig, optical_head_batch
 
 DEG = np.pi / 180.0
@@ -99,39 +100,13 @@ class HilManoeuvre:
         if not (np.isfinite(hold) and hold >= 0):
             raise LctFfError(f'start_hold_s must be >= 0, got {self.start_hold_s!r}')
         object.__setattr__(self, 'start_hold_s', hold)
-        rng = np.random.default_rng(int(self.seed))
-        v, a = self.max_rate_deg_s, self.max_accel_deg_s2
-        pos = np.zeros(3)
-        t = hold
-        t_knots, w_knots = [0.0, t], [np.zeros(3), np.zeros(3)]
-        while t < self.duration_s:
-            # a random direction and length, pulled back inside the ball when it would leave
-            d = rng.normal(size=3)
-            d /= np.linalg.norm(d)
-            target = pos + d * rng.uniform(*self.step_deg)
-            r = np.linalg.norm(target)
-            if r > self.range_deg:
-                target *= self.range_deg / r
-            step = target - pos
-            dist = float(np.linalg.norm(step))
-            if dist < 1e-3:
-                continue
-            unit = step / dist
-            if dist >= v * v / a:                 # trapezoid: ramp, cruise, ramp
-                t_ramp, t_cruise, peak = v / a, dist / v - v / a, v
-            else:                                 # triangle
-                t_ramp, t_cruise, peak = float(np.sqrt(dist / a)), 0.0, float(np.sqrt(dist * a))
-            for dt, w in ((t_ramp, peak), (t_cruise, peak), (t_ramp, 0.0)):
-                if dt > 0:
-                    t += dt
-                    t_knots.append(t)
-                    w_knots.append(unit * w)
-            t += float(rng.uniform(*self.pause_s))
-            t_knots.append(t)
-            w_knots.append(np.zeros(3))
-            pos = target
-        object.__setattr__(self, '_t', np.array(t_knots))
-        object.__setattr__(self, '_w', np.array(w_knots) * DEG)
+        t_k, w_k = point_to_point_knots(
+            np.random.default_rng(int(self.seed)), duration_s=self.duration_s,
+            max_rate_deg_s=self.max_rate_deg_s, max_accel_deg_s2=self.max_accel_deg_s2,
+            half_range_deg=self.range_deg, step_deg=self.step_deg, pause_s=self.pause_s,
+            region='ball', start_hold_s=hold)
+        object.__setattr__(self, '_t', t_k)
+        object.__setattr__(self, '_w', w_k)
 
     def omega_body_rad_s(self, t_s) -> np.ndarray:
         """Body rate (N, 3) rad/s at ``t_s`` (piecewise linear)."""
@@ -248,3 +223,58 @@ def latency_price(t_s, q_est, q_true, *, fsm: FsmChainConfig, head: OpticalHeadC
     y = np.array([r['residual_rms_urad'] for r in rows], float)
     slope = float(np.polyfit(x, y, 1)[0]) if len(rows) >= 2 else None
     return {'constant': rows, 'measured': measured, 'urad_per_ms': slope}
+
+
+# --------------------------------------------------------------------------------------------
+# the headline without one chosen FOV, and what the residual is made of
+# --------------------------------------------------------------------------------------------
+#: FOV half-angles (mdeg, ex-aperture) of the in-FOV curve: 10 to 100 mdeg
+FOV_CURVE_MDEG = (10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0)
+
+
+def tracking_radius_rad(fov_half_angle_rad, threshold: float) -> np.ndarray:
+    """Radius within which the noise-free sum signal ``exp(−ρ²/2σ²)``, ``σ = fov/2``, is at
+    least ``threshold`` (capped at the FOV): the optical head's in-FOV test."""
+    fov = np.asarray(fov_half_angle_rad, float)
+    return np.minimum(fov, 0.5 * fov * np.sqrt(2.0 * np.log(1.0 / float(threshold))))
+
+
+def fov_curve(residual_rad, threshold: float, half_angles_mdeg=FOV_CURVE_MDEG,
+              expected: int | None = None) -> list[float]:
+    """In-FOV fraction of a residual series for each FOV half-angle (noise-free QPD test).
+
+    ``residual_rad`` (N,), NaN for an invalid reading (never in FOV); ``expected``: the number
+    of readings the window should hold (missing ones count as out of FOV; default N).
+    """
+    r = np.asarray(residual_rad, float)
+    n = r.size if expected is None else int(expected)
+    if n <= 0:
+        raise LctFfError('no readings for the FOV curve')
+    radius = tracking_radius_rad(np.radians(np.asarray(half_angles_mdeg, float) * 1e-3),
+                                 threshold)
+    ok = r[np.isfinite(r)]
+    return [float(np.sum(ok <= rad) / n) for rad in radius]
+
+
+def pointing_budget(t_s, q_true, window_s, *, runs: dict) -> dict:
+    """The residual RMS of the offline loop with each error source turned off in turn.
+
+    ``runs``: ``{name: kwargs of pointing_offline (without t_s, q_true)}`` with a ``'full'``
+    entry (every source on) and one entry per source with that source off (and ``'none'``,
+    every source off: what the chain's own geometry leaves). Returns ``{'full_urad',
+    'off': {name: rms_urad}, 'share_urad': {name: √(full² − off²)} (negative when turning the
+    source off makes it worse)}``.
+    """
+    rms = {}
+    for name, kw in runs.items():
+        m = pointing_metrics(pointing_offline(t_s, q_true=q_true, **kw), window_s)
+        rms[name] = m['residual_rms_urad']
+    full = rms['full']
+    share = {}
+    for name, v in rms.items():
+        if name in ('full', 'none') or v is None or full is None:
+            continue            # no valid reading (every command withheld): nothing to split
+        d = full ** 2 - v ** 2
+        share[name] = float(np.sign(d) * np.sqrt(abs(d)))
+    return {'full_urad': full, 'off_urad': {k: v for k, v in rms.items() if k != 'full'},
+            'share_urad': share}

@@ -10,7 +10,7 @@ medians and ranges, the ratio 2 workers / 1 worker per pair and the load average
 after. Goal: 2 workers <= 0.6x the time of 1 worker. The machine is shared: a busy core makes
 the 2-worker run wait for it, so read the ratio with the load average beside it.
 
-    .venv/bin/python scripts/benchmark_campaign.py [--repeat 3] [--trials 20]
+    .venv/bin/python scripts/benchmark.py campaign [--repeat 3] [--trials 20]
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 SPEC = """experiment: acquisition
 trials: {trials}
