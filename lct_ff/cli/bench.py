@@ -96,8 +96,8 @@ def register(subparsers) -> None:
                      help='pointing, acquisition and tracking: the trials searched by the PAT '
                           'node, then tracked, the beacon blocked for 2 s, with and without '
                           'the feed-forward, beside the offline twin (JSON key pat; '
-                          'docs/pat.md); takes --trials (default 10), --fou-deg (default '
-                          '0.2), --pattern, --seed, --drift')
+                          'docs/pat.md); takes --trials (10 with --pat), --fou-deg (0.2), '
+                          '--pattern, --seed, --drift')
     acq.add_argument('--trials', type=int, default=None, metavar='N',
                      help='acquisition trials (default 20; each about one pattern period)')
     acq.add_argument('--fou-deg', type=float, default=None, metavar='F',
