@@ -130,25 +130,46 @@ def test_the_headline_is_scored_on_the_as_built_plant_over_a_range_of_fovs(summa
     assert b['without_urad']['none'] < b['without_urad']['estimation']
 
 
-@pytest.fixture(scope='module')
-def wrong_magnification(tmp_path_factory):
-    """The issue's example: config/bench.yaml plus only fsm_commander magnification 5.5."""
+#: the mutation pair runs the default bench's length: a 10 % magnification error scales the
+#: feed-forward's own amplitude, which the HIL manoeuvre builds up over its 30 s (over the
+#: first 12 s it adds about a third to the residual, over 30 s it doubles it offline)
+MUTATION_DURATION_S = 30.0
+
+
+def _mutation_run(tmp, name, extra_yaml: str = ''):
+    """One run of the config; once more when the host stalled it (as ``summary``)."""
     from lct_ff.bench.config import config_dir
+    cfg = tmp / f'{name}.yaml'
+    cfg.write_text((config_dir() / 'bench.yaml').read_text() + extra_yaml)
+    stalls = []
+    for attempt in range(2):
+        out = tmp / f'{name}{attempt}.json'
+        r = run_cli('bench', '--config', str(cfg), '--duration', str(MUTATION_DURATION_S),
+                    '--json', str(out), '--run-dir', str(tmp / f'{name}{attempt}'),
+                    '--no-record', '--quiet', '--no-ff-off-run', timeout=560)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        s = json.loads(out.read_text())
+        stalls.append(_stalls(s))
+        if not any(stalls[-1]):
+            break
+    s['stalls_per_run'] = stalls
+    return s
+
+
+@pytest.fixture(scope='module')
+def magnification_pair(tmp_path_factory):
+    """The example that must hold: config/bench.yaml as it is, and config/bench.yaml plus only
+    fsm_commander magnification 5.5, each the default bench's length."""
     tmp = tmp_path_factory.mktemp('magnification')
-    cfg = tmp / 'C.yaml'
-    cfg.write_text((config_dir() / 'bench.yaml').read_text()
-                   + 'fsm_commander:\n  ros__parameters:\n    magnification: 5.5\n')
-    out = tmp / 'summary.json'
-    r = run_cli('bench', '--config', str(cfg), '--duration', str(DURATION_S), '--json',
-                str(out), '--run-dir', str(tmp / 'run'), '--no-record', '--quiet',
-                '--no-ff-off-run', timeout=560)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    return json.loads(out.read_text())
+    good = _mutation_run(tmp, 'default')
+    bad = _mutation_run(tmp, 'C', 'fsm_commander:\n  ros__parameters:\n    magnification: 5.5\n')
+    return good, bad
 
 
-def test_a_wrong_magnification_is_caught_live(summary, wrong_magnification):
-    _clean(summary)
-    _clean(wrong_magnification)
-    good = summary['pointing']['residual_rms_urad']
-    bad = wrong_magnification['pointing']['residual_rms_urad']
+def test_a_wrong_magnification_is_caught_live(magnification_pair):
+    good_run, bad_run = magnification_pair
+    _clean(good_run)
+    _clean(bad_run)
+    good = good_run['pointing']['residual_rms_urad']
+    bad = bad_run['pointing']['residual_rms_urad']
     assert bad >= 1.5 * good, (good, bad)
