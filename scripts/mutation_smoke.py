@@ -37,18 +37,24 @@ CORE = 'lct_ff/core'
 #: take minutes and are left out)
 TESTS = {
     'allan': ['test/test_allan.py'],
+    'auto': ['test/test_identification.py', '-k', 'auto'],
     'calibration': ['test/test_calibration.py'],
     'frames': ['test/test_frames.py'],
+    'harmonic': ['test/test_mekf_independent.py', 'test/test_identification.py'],
     'fsm': ['test/test_fsm.py'],
     'mekf': ['test/test_mekf_independent.py', 'test/test_mekf.py',
              '-k', 'not case2 and not offline_twin'],
     'metrics': ['test/test_metrics.py'],
     'mounting': ['test/test_mounting.py'],
     'online_bias': ['test/test_online_bias.py'],
+    'pat': ['test/test_pat.py'],
     'patterns': ['test/test_patterns.py'],
     'propagation': ['test/test_propagation.py'],
+    'qpd': ['test/test_pat.py'],
     'quaternion': ['test/test_quaternion.py'],
+    'spectral': ['test/test_identification.py'],
     'staleness': ['test/test_staleness.py'],
+    'tuning': ['test/test_identification.py'],
     'validation': ['test/test_calibration.py', 'test/test_mekf_independent.py'],
 }
 

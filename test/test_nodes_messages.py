@@ -168,8 +168,10 @@ def test_calibrator_rejects_bad_messages_and_calibrates_the_rest(ros, tmp_path):
         for k in range(30):
             pub_raw.publish(convert.vector3_stamped(T0 + k * DT, raw[k], 'gyro'))
             if k == 5:
+                # NaN is malformed; ±inf is the driver's 'beyond full scale' flag, which the
+                # calibrator passes on (test_saturation.py)
                 bad = convert.vector3_stamped(T0 + k * DT + 1, raw[k], 'gyro')
-                bad.vector.z = math.inf
+                bad.vector.z = math.nan
                 pub_raw.publish(bad)
                 pub_raw.publish(convert.vector3_stamped(T0 + (k - 1) * DT, raw[k], 'gyro'))
                 pub_raw.publish(convert.vector3_stamped(T0 + k * DT + 2, [0, -1e9, 0], 'gyro'))
