@@ -328,32 +328,24 @@ def test_rate_model_matches_the_textbook_filter(latency_s):
     assert f.rate_rad_s.shape == (3,) and f.covariance.shape == (9, 9)
 
 
-def test_harmonic_model_matches_the_textbook_filter():
-    """The oscillator arithmetic with the frequencies held: a 40 s periodogram window on a
-    20 s record leaves the filter at its starting frequencies (no retune); the retune itself
-    is tested against known lines in test_mekf.py."""
+def test_harmonic_model_without_lines_is_the_textbook_rate_filter():
+    """Until its identification window holds a significant line the harmonic model runs the
+    rate-state model: on a 20 s record with a 40 s window it must equal the rate-state MEKF,
+    which in turn matches the textbook filter. (The oscillators with lines on are checked
+    against known lines and against the truth in test_mekf.py and test_identification.py.)"""
+    from dataclasses import replace
     t, q, w, ta, qa = _record(20.0, latency_s=0.225, seed=4, amp_deg_s=0.05)
     cfg = _config(rate_states=True, rate_model='harmonic', harmonic_band_hz=(0.25, 0.7),
                   harmonic_window_s=40.0, harmonic_rate_sigma_rad_s=0.05 * DEG,
                   adcs_latency_s=0.225, adcs_latency_jitter_s=0.01)
-    freqs = Mekf(cfg).frequencies_hz
-    _, f = _compare(t, q, w, ta, qa, cfg, harmonic_freqs_hz=freqs)
-    assert f.retunes == 0
-    np.testing.assert_array_equal(f.frequencies_hz, freqs)
-
-
-def test_harmonic_model_retunes_at_every_update_once_its_window_is_full():
-    """With an 8 s periodogram window the frequencies are identified again at every applied
-    update whose validity instant has 8 s of gyro samples behind it."""
-    t, _, w, ta, qa = _record(14.0, latency_s=0.225, seed=4, amp_deg_s=0.05)
-    cfg = _config(rate_states=True, rate_model='harmonic', harmonic_band_hz=(0.25, 0.7),
-                  harmonic_window_s=8.0, adcs_latency_s=0.225)
+    rate_cfg = replace(cfg, rate_model='random_walk')
+    tr_rate, _ = _compare(t, q, w, ta, qa, rate_cfg)
+    tr = mekf_batch(t, w, ta, qa, cfg)
+    m = np.isfinite(tr_rate.q[:, 0])
+    assert np.array_equal(np.isfinite(tr.q[:, 0]), m) and m.sum() > 0.7 * t.size
+    assert np.max(_angle(tr.q[m], tr_rate.q[m])) < 1e-12
     _, f = _per_sample(t, w, ta, qa, cfg)
-    assert f.updates == ta.size
-    assert f.retunes == np.count_nonzero(ta - 0.225 >= 8.0)
-    assert f.covariance.shape == (18, 18) and f.frequencies_hz.shape == (3, 2)
-    np.testing.assert_array_equal(f.rate_rad_s, f._now().w)
-    assert Mekf(_config()).frequencies_hz is None
+    assert f.covariance.shape == (18, 18) and not np.any(np.isfinite(f.frequencies_hz))
 
 
 @pytest.mark.parametrize('kw', [{}, {'rate_states': True},
