@@ -27,6 +27,8 @@ import signal
 import sys
 import tempfile
 
+from lct_ff.errors import LctFfError
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: the checkout root when running from a source tree, else None
 CHECKOUT_DIR = PACKAGE_DIR.parent if (PACKAGE_DIR.parent / 'package.xml').is_file() else None
@@ -78,7 +80,6 @@ def apply_safe_defaults(environ: dict | None = None, *, domain_id: int | None = 
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     if domain_id is not None:
         if not 0 <= int(domain_id) <= 101:
-            from lct_ff.errors import LctFfError
             raise LctFfError(f'ROS_DOMAIN_ID {domain_id!r} is outside 0..101')
         env.setdefault('ROS_DOMAIN_ID', str(int(domain_id)))
     return env
@@ -97,6 +98,7 @@ def progress_bar(iterable=None, *, stream=None, **kwargs):
     there the bar is disabled (the work and its result are unchanged). ``disable=True`` in
     ``kwargs`` always wins.
     """
+    # lazy: tqdm is slow to import; only progress_bar() needs it
     from tqdm import tqdm
     stream = sys.stderr if stream is None else stream
     isatty = getattr(stream, 'isatty', None)
@@ -124,6 +126,7 @@ def die_with_parent() -> None:
     if not want.isdigit():
         return
     try:
+        # lazy: ctypes takes ~5 ms to import; only die_with_parent() needs it
         import ctypes
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # SET_PDEATHSIG
     except (OSError, AttributeError):

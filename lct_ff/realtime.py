@@ -37,7 +37,9 @@ directly. docs/realtime.md is the user's side (permissions, what is real-time an
 from __future__ import annotations
 
 from dataclasses import dataclass
+import faulthandler
 import os
+import resource
 import sys
 import threading
 import time
@@ -244,6 +246,7 @@ def _mlockall() -> None:
     later costs one minor fault. Kernels before 4.4 refuse the flag (EINVAL): then the plain
     form.
     """
+    # lazy: ctypes takes ~5 ms to import; only _mlockall() needs it
     import ctypes
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0 and not (
@@ -263,6 +266,7 @@ def _mlockall() -> None:
 def _set_thread_name(name: str) -> None:
     """The calling thread's kernel name (``comm``, 15 bytes; Linux ``PR_SET_NAME``)."""
     try:
+        # lazy: ctypes takes ~5 ms to import; only _set_thread_name() needs it
         import ctypes
         ctypes.CDLL(None).prctl(15, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0)
     except (OSError, AttributeError):
@@ -270,7 +274,6 @@ def _set_thread_name(name: str) -> None:
 
 
 def _limit_text(value: int) -> str:
-    import resource
     return 'unlimited' if value == resource.RLIM_INFINITY else str(value)
 
 
@@ -348,7 +351,6 @@ class RealtimeProcess:
         deadline; None: no deadline). ``on_demote(text)`` is called (from the watchdog thread)
         when the watchdog drops the threads to normal scheduling.
         """
-        import resource
         with self._lock:
             self.config = config
             self._running = running
@@ -509,7 +511,6 @@ class RealtimeProcess:
                 self._normal(t)
 
     def _force_exit(self) -> None:
-        import faulthandler
         print(f'{os.path.basename(sys.argv[0] or "node")} (pid {os.getpid()}): did not end '
               f'within {self.config.exit_deadline_s:g} s of the shutdown request; ending it '
               f'now (exit status 1). Stacks of its threads:', file=sys.stderr, flush=True)

@@ -54,7 +54,10 @@ def read_rates(path, topic: str = '/gyro/rate_raw', progress: bool = False
         raise LctFfError(f'{str(p)!r} does not exist (expected a bag or a t,x,y,z CSV)')
     if p.is_file() and p.suffix.lower() == '.csv':
         return _read_csv(p)
+    # lazy: lct_ff.bag.extract loads mcap, yaml at import; only read_rates() needs it
     from lct_ff.bag.extract import load_streams
+
+    # lazy: lct_ff.bag.reader loads mcap, yaml at import; only read_rates() needs it
     from lct_ff.bag.reader import bag_info
     info = bag_info(p)
     if topic not in info.topics:
@@ -75,8 +78,10 @@ def run_allan(path, topic: str = '/gyro/rate_raw', *, nominal_rate_hz=None,
 
 def plot_allan(res: AllanResult, path, title: str = '') -> None:
     """Log-log ADEV per axis (deg/h and deg/s), the fitted curve and its N, B, K lines."""
+    # lazy: matplotlib is slow to import; only plot_allan() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_allan() needs it
     import matplotlib.pyplot as plt
     deg = 180.0 / math.pi
     tau = res.tau_s

@@ -258,8 +258,10 @@ def format_report(report: dict) -> str:
 
 def plot_report(report: dict, out_dir) -> list[Path]:
     """PNG figures: error over time, FSM command and saturation, bias estimate over time."""
+    # lazy: matplotlib is slow to import; only plot_report() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_report() needs it
     import matplotlib.pyplot as plt
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -325,6 +327,7 @@ def _break_gaps(t: np.ndarray, *ys: np.ndarray, factor: float = 3.0):
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    # lazy: matplotlib is slow to import; only _save() needs it
     import matplotlib.pyplot as plt
     plt.close(fig)
     return path

@@ -18,6 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from lct_ff.core.calibration import (
+    DEG,
+    ExcitationConfig,
+    StaticCalibration,
+    fit_static_calibration,
+    handedness_split,
+)
+from lct_ff.core.online_bias import adcs_interval_rates
+from lct_ff.core.tuning import identify_estimator
 from lct_ff.errors import LctFfError
 
 __all__ = ['MOUNTING_COLUMNS', 'STATIC_COLUMNS', 'axis_signs_from_calibration', 'fit_static',
@@ -71,8 +80,8 @@ def read_static_bag(path, gyro_topic='/gyro/rate_raw', truth_topic='/truth/attit
     ``truth_topic`` (the mean body rate of each increment, at its midpoint) interpolated to the
     gyro stamps; times in s from the first stamp of either.
     """
+    # lazy: lct_ff.bag.extract loads mcap, yaml at import; only read_static_bag() needs it
     from lct_ff.bag.extract import load_streams
-    from lct_ff.core.online_bias import adcs_interval_rates
     streams = load_streams(path, [gyro_topic, truth_topic])
     gyro, truth = streams.get(gyro_topic), streams.get(truth_topic)
     n_gyro, n_truth = (len(gyro) if gyro else 0), (len(truth) if truth else 0)
@@ -113,14 +122,12 @@ def fit_static(path, min_levels: int = 3, gyro_topic='/gyro/rate_raw',
                truth_topic='/truth/attitude'):
     """The Eq 2 least-squares fit (:func:`lct_ff.core.calibration.fit_static_calibration`) of
     the rates in ``path`` (CSV or bag), requiring ``min_levels`` rate levels per axis."""
-    from lct_ff.core.calibration import ExcitationConfig, fit_static_calibration
     ref, meas = static_rates(path, gyro_topic, truth_topic)
     return fit_static_calibration(ref, meas, excitation=ExcitationConfig(min_levels=min_levels))
 
 
 def write_static_yaml(res, output, source) -> None:
     """The ``gyro_calibrator`` parameter YAML of a fit, its provenance and quality as comments."""
-    from lct_ff.core.calibration import DEG
     s = res.sigma_C
     comments = [f'lct-ff calibrate static --input {source}',
                 f'{res.n_samples} samples; rate levels per axis {res.rate_levels}',
@@ -145,7 +152,6 @@ def axis_signs_from_calibration(path) -> tuple[tuple[float, float, float] | None
     """``(axis signs, axis)`` of the reflection in a static calibration YAML (det C < 0), or
     ``(None, None)`` when C is a proper rotation-like matrix
     (:func:`lct_ff.core.calibration.handedness_split`)."""
-    from lct_ff.core.calibration import StaticCalibration, handedness_split
     axis, s = handedness_split(StaticCalibration.from_yaml(path).C)
     if axis is None:
         return None, None
@@ -155,8 +161,8 @@ def axis_signs_from_calibration(path) -> tuple[tuple[float, float, float] | None
 def identify_estimator_from_bag(path, gyro_topic: str = '/gyro/rate'):
     """:func:`lct_ff.core.tuning.identify_estimator` of the calibrated gyro stream of a bag
     (``gyro_topic``, the propagator's input: Vector3Stamped, rad/s, header stamps)."""
+    # lazy: lct_ff.bag.extract loads mcap, yaml at import
     from lct_ff.bag.extract import load_streams
-    from lct_ff.core.tuning import identify_estimator
     streams = load_streams(path, [gyro_topic])
     gyro = streams.get(gyro_topic)
     n = len(gyro) if gyro else 0
@@ -172,6 +178,7 @@ def identify_estimator_from_bag(path, gyro_topic: str = '/gyro/rate'):
 def write_estimator_yaml(ident, output, source) -> None:
     """The ``attitude_propagator`` parameter file of an identification (the node loads it
     with ``--params-file``); the identified statistics as comments."""
+    # lazy: yaml is slow to import; only write_estimator_yaml() needs it
     import yaml
     deg = 180.0 / np.pi
     head = (f'# lct-ff calibrate estimator {source}: identified from {ident.duration_s:.1f} s '

@@ -9,6 +9,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 import heapq
 from pathlib import Path
+import shutil
+import struct
+import time as _time
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -179,7 +182,6 @@ def format_ns(ns: int) -> str:
 
 def format_time(ns: int) -> str:
     """``Mon dd yyyy hh:mm:ss.nnnnnnnnn (s.nnnnnnnnn)`` in local time, as rosbag2 prints it."""
-    import time as _time
     sec, nsec = divmod(int(ns), 10**9)
     t = _time.localtime(sec)
     return (f'{_time.strftime("%b", t)} {t.tm_mday:>2} {t.tm_year} '
@@ -199,7 +201,6 @@ def format_size(n: int) -> str:
 def _channel_spans(fh, summary) -> dict[int, tuple[int, int]]:
     """``{channel id: (first, last log time)}`` from the chunks' message indexes (16 bytes per
     message, no chunk decompressed); channels of a file without indexes are missing."""
-    import struct
     spans: dict[int, tuple[int, int]] = {}
     for ci in summary.chunk_indexes:
         for cid, off in ci.message_index_offsets.items():
@@ -369,7 +370,7 @@ def recover_bag_dir(bag_dir) -> list[RecoveryReport]:
     """Repair a bag directory in place: every ``.mcap`` without a summary (the file a killed
     writer was writing) is replaced by its recovered complete chunks (the original is kept
     as ``*.mcap.truncated``), then ``metadata.yaml`` is written for all files."""
-    import shutil
+    # lazy: tempfile takes ~6 ms to import; only recover_bag_dir() needs it
     import tempfile
 
     d = Path(bag_dir)

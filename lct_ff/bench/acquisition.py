@@ -30,7 +30,11 @@ import time
 import numpy as np
 import yaml
 
+from lct_ff.bench.graph import BenchGraph
+from lct_ff.bench.stats import summarise
 from lct_ff.errors import LctFfError
+from lct_ff.sim.acquisition import run_acquisition
+from lct_ff.sim.acquisition_trials import AcquisitionTrials, _column, compare_trials, trial_times
 
 __all__ = ['AcquireOptions', 'AcquisitionHook', 'format_acquisition', 'run_acquire_bench']
 
@@ -111,7 +115,10 @@ def _log(quiet: bool, text: str) -> None:
 
 def _set_commander(g, client, params: dict) -> int:
     """Set fsm_commander parameters; returns the host time (ns) the answer arrived."""
+    # lazy: rclpy is slow to import; only _set_commander() needs it
     from rcl_interfaces.srv import SetParameters
+
+    # lazy: rclpy is slow to import; only _set_commander() needs it
     from rclpy.parameter import Parameter
     req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                             for k, v in params.items()])
@@ -127,11 +134,9 @@ def _set_commander(g, client, params: dict) -> int:
 
 def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
     """Run the trials through the live graph; the bench summary with ``acquisition``."""
+    # lazy: rclpy is slow to import; only run_acquire_bench() needs it
     from rcl_interfaces.srv import SetParameters
 
-    from lct_ff.bench.graph import BenchGraph
-    from lct_ff.bench.stats import summarise
-    from lct_ff.sim.acquisition_trials import AcquisitionTrials
 
     opts.offline = False
     g = BenchGraph(opts)
@@ -183,8 +188,8 @@ def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
 
 def live_times(monitor, epoch_ns: int, trials) -> tuple[np.ndarray, dict]:
     """Acquisition time per trial from the optical head's readings as the monitor got them."""
+    # lazy: lct_ff.ros loads rclpy at import; only live_times() needs it
     from lct_ff.ros import convert
-    from lct_ff.sim.acquisition_trials import trial_times
     cfg = trials.config
     rate = trials.rate_hz
     msgs = monitor.msgs.get(QPD, [])
@@ -224,8 +229,6 @@ def live_times(monitor, epoch_ns: int, trials) -> tuple[np.ndarray, dict]:
 def score(monitor, epoch_ns: int, trials, starts_ns, answered_ns, offline: bool = True,
           quiet: bool = True) -> dict:
     """The ``acquisition`` block: live figures, per-trial results and the Monte-Carlo's."""
-    from lct_ff.sim.acquisition import run_acquisition
-    from lct_ff.sim.acquisition_trials import _column, compare_trials
     cfg = trials.config
     live, health = live_times(monitor, epoch_ns, trials)
     late = [i for i, (a, s) in enumerate(zip(answered_ns, starts_ns)) if a >= s]

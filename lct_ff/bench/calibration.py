@@ -18,7 +18,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from lct_ff.bench.config import config_dir
+from lct_ff.bench.pointing import head_configs
 from lct_ff.errors import LctFfError
+from lct_ff.sim.plant import load_plant
 
 __all__ = ['apply_calibration', 'calibration_path', 'make_calibration', 'write_calibration']
 
@@ -38,22 +41,21 @@ def calibration_path(bench_file: Path, bench_block: dict) -> Path | None:
     local = Path(bench_file).parent / p
     if local.is_file():
         return local
-    from lct_ff.bench.config import config_dir
     shipped = config_dir() / p
     return shipped if shipped.is_file() else local
 
 
 def _devices(params: dict) -> tuple[str, str]:
     """Fingerprints ``(gyro, plant)`` of the devices the merged parameters describe."""
+    # lazy: lct_ff.sim.calibration_loop loads scipy at import; only _devices() needs it
     from lct_ff.sim.calibration_loop import gyro_fingerprint
-    from lct_ff.sim.plant import load_plant
     plant = load_plant(params.get('optical_head', {}).get('plant_file') or None).draw()
     return gyro_fingerprint(params.get('gyro_driver', {})), plant.fingerprint()
 
 
 def make_calibration(params: dict, seed: int = 0):
     """Run both calibrations on the devices of the merged bench parameters."""
-    from lct_ff.bench.pointing import head_configs
+    # lazy: lct_ff.sim.calibration_loop loads scipy at import; only make_calibration() needs it
     from lct_ff.sim.calibration_loop import calibrate_bench
     chain, head = head_configs(params)
     gyro = dict(params.get('gyro_driver', {}))

@@ -8,12 +8,14 @@ merges ``config/<node>.yaml`` and ``config/bench.yaml`` (and overrides) into
 from __future__ import annotations
 
 from dataclasses import dataclass
+import importlib
 from pathlib import Path
 
 import yaml
 
 from lct_ff.env import CHECKOUT_DIR, apply_safe_defaults
 from lct_ff.errors import LctFfError
+from lct_ff.ros.runner import declared_params
 
 __all__ = ['CHAIN', 'GRAPH', 'GRAPH_ENDPOINTS', 'PAT', 'RECORDER', 'SOURCES', 'STREAMS',
            'NodeSpec', 'config_dir', 'merged_parameters', 'read_ros_yaml', 'reference_rate_for',
@@ -120,6 +122,7 @@ def config_dir() -> Path:
     if CHECKOUT_DIR is not None and (CHECKOUT_DIR / 'config' / 'bench.yaml').is_file():
         return CHECKOUT_DIR / 'config'
     apply_safe_defaults()
+    # lazy: ament_index is slow to import; only config_dir() needs it
     from ament_index_python.packages import get_package_share_directory
     return Path(get_package_share_directory('lct_ff')) / 'config'
 
@@ -170,9 +173,7 @@ def declared_only(params: dict, specs) -> dict:
     merges the shared ``/**`` values (scenario, seed, epoch_ns) into every block, and a node
     warns about a name its own block sets but it does not declare
     (:func:`lct_ff.ros.params.check_params_files`)."""
-    import importlib
 
-    from lct_ff.ros.runner import declared_params
     out = dict(params)
     for spec in specs:
         if spec.name in params:

@@ -19,17 +19,24 @@ the faults on the real topics, next to the real publishers; the bench monitor wa
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 import numpy as np
 
+from lct_ff.bench import BenchGraph, BenchOptions
+from lct_ff.bench.config import declared_only, write_ros_yaml
+from lct_ff.bench.graph import _commands
+from lct_ff.drivers import frames as fr
 from lct_ff.errors import LctFfError
 
 #: "steady" output: every grid stamp for this long has its command, none late
@@ -118,8 +125,10 @@ class Injector:
     """
 
     def __init__(self, node):
+        # lazy: rclpy is slow to import; only __init__() needs it
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
+        # lazy: lct_ff.ros.qos loads rclpy at import; only __init__() needs it
         from lct_ff.ros.qos import ADCS_QOS, LATCHED_QOS, STREAM_QOS
         self.node = node
         self.pubs = {}
@@ -136,6 +145,7 @@ class Injector:
     def message(name: str, t_ns: int, bad: str = '', frame: str | None = None) -> bytes:
         """One serialized message for input ``name`` at ``t_ns``: ``bad`` = '' (a valid
         value), 'nan'."""
+        # lazy: lct_ff.ros loads rclpy at import; only message() needs it
         from lct_ff.ros import convert
         inp = INPUTS[name]
         frame = inp.frame if frame is None else frame
@@ -184,6 +194,7 @@ class Output:
     def arrays(self):
         """Stamps, receipt times (ns) and values of every command so far (converted once:
         the monitor must keep up with the graph while the matrix judges it)."""
+        # lazy: lct_ff.ros loads rclpy at import; only arrays() needs it
         from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/fsm/command']
         n0, n1 = len(self._t), len(msgs)
@@ -234,6 +245,7 @@ def diag_values(graph, node: str) -> dict:
 
 
 def diag_level(graph, node: str) -> int:
+    # lazy: lct_ff.ros.diagnostics loads rclpy at import; only diag_level() needs it
     from lct_ff.ros.diagnostics import level_int
     st = graph.monitor.diagnostics.get(node)
     return -1 if st is None else level_int(st.level)
@@ -274,7 +286,6 @@ class FaultMatrix:
         self._progress = progress or (lambda text: None)
 
     def run(self) -> list[Row]:
-        from lct_ff.bench import BenchGraph, BenchOptions
         opts = BenchOptions(duration_s=3600.0, run_dir=self.run_dir, quiet=True,
                             monitor_topics=('/fsm/command', '/gyro/bias', '/adcs/attitude'),
                             # online: every covered window is accepted, so there is a
@@ -425,6 +436,8 @@ class FaultMatrix:
             # a source needs the epoch in its file (it was -1 at the start); the others
             # restart exactly as they started
             from lct_ff.bench.config import SOURCES
+
+            # lazy: lct_ff.ros.node loads rclpy at import; only _class_restart() needs it
             from lct_ff.ros.node import STARTUP_TRACE_ENV
             env, self.g.env = self.g.env, {**self.g.env, STARTUP_TRACE_ENV: '1'}
             try:          # the restarted process logs its start-up events (restart_timeline)
@@ -501,7 +514,6 @@ class FaultMatrix:
 
     def _class_merged(self) -> None:
         """Two adcs_attitude serial frames merged by one flipped delimiter bit."""
-        from lct_ff.drivers import frames as fr
         q = (0.1, 0.2, 0.3, (1.0 - 0.14) ** 0.5)
         a, b = (fr.encode_frame(fr.AdcsAttitude(q), i, 1000 * i) for i in range(2))
         got = []
@@ -550,8 +562,6 @@ class FaultMatrix:
     def _restart_command(self, name: str) -> list[str]:
         """The node's command, with the epoch already set in its params file (a restarted
         source starts at once: it skips the samples of the time it was down)."""
-        from lct_ff.bench.config import declared_only, write_ros_yaml
-        from lct_ff.bench.graph import _commands
         path = write_ros_yaml(self.g.run_dir / 'params_restart.yaml',
                               declared_only(self.g.params, self.g.opts.specs),
                               self.g.opts.namespace)
@@ -560,7 +570,6 @@ class FaultMatrix:
     def _saved_bias(self):
         """The calibrator's estimate as it saved it (a window may complete after the last
         /gyro/bias message: that carries the estimate in force at its ADCS update)."""
-        import json
         path = self.run_dir / 'gyro_calibrator.state.json'
         try:
             return np.asarray(json.loads(path.read_text())['bias_rad_s'], float)
@@ -568,11 +577,13 @@ class FaultMatrix:
             return self._last_bias()
 
     def _last_bias(self):
+        # lazy: lct_ff.ros loads rclpy at import; only _last_bias() needs it
         from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/gyro/bias']
         return convert.vector3_batch(msgs[-1:])[1][0] if msgs else None
 
     def _bias_after(self, n: int):
+        # lazy: lct_ff.ros loads rclpy at import; only _bias_after() needs it
         from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/gyro/bias'][n:]
         return convert.vector3_batch(msgs[:1])[1][0] if msgs else None
@@ -601,7 +612,6 @@ def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> di
     :data:`TIMELINE_TOPICS` the first message stamped after the restart and when the
     monitor received it (s after the restart).
     """
-    import re
     m = re.search(r'spinning ([0-9.]+) s after the process started \(Python and imports '
                   r'([0-9.]+) s, rclpy.init ([0-9.]+) s, nodes ([0-9.]+) s\)', log)
     tl = {'spinning_s': None, 'imports_s': None, 'rclpy_init_s': None, 'nodes_s': None}
@@ -622,6 +632,7 @@ def restart_timeline(log: str, out: Output, t_start_ns: int, monitor=None) -> di
     tl['trace'] = {ev: float(age) for ev, age in
                    re.findall(r'start-up trace: (.+?) ([0-9.]+) s\n', log)}
     if monitor is not None:
+        # lazy: lct_ff.ros loads rclpy at import; only restart_timeline() needs it
         from lct_ff.ros import convert
         first = {}
         for topic in TIMELINE_TOPICS:
@@ -677,7 +688,6 @@ RESTART_NODES = ('gyro_calibrator', 'attitude_propagator', 'fsm_commander', 'gyr
 
 
 def run_matrix(run_dir: Path | None = None, **kwargs) -> list[Row]:
-    import tempfile
     run_dir = Path(run_dir or tempfile.mkdtemp(prefix='lct_ff_faults_'))
     run_dir.mkdir(parents=True, exist_ok=True)
     return FaultMatrix(run_dir, **kwargs).run()

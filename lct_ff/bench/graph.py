@@ -9,12 +9,14 @@ common epoch on the sources, runs, drains, and stops every process with SIGINT.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import importlib
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from lct_ff.bench.config import (
@@ -33,7 +35,15 @@ from lct_ff.bench.monitor import Monitor
 from lct_ff.bench.proc import stop_all
 from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
-from lct_ff.ros.runner import OBSERVER_NODES
+from lct_ff.realtime import RealtimeConfig, RealtimeProcess, fastdds_user_data_threads
+from lct_ff.ros.runner import (
+    OBSERVER_NODES,
+    PARENT_PID_ENV,
+    CpuWakeupLatency,
+    available_cpus,
+    pin_process,
+)
+from lct_ff.ros.topics import normalize_namespace
 
 __all__ = ['CHAIN_ONE_CORE_MAX_HZ', 'BenchGraph', 'BenchOptions', 'placement']
 
@@ -89,7 +99,6 @@ def _log(opts: BenchOptions, text: str) -> None:
 
 
 def _child_env(domain_id: int | None) -> dict:
-    from lct_ff.ros.runner import PARENT_PID_ENV
     env = apply_safe_defaults(os.environ.copy())
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
@@ -147,7 +156,6 @@ OBSERVER_BELOW_CHAIN = 10
 def realtime_specs(specs) -> list:
     """The nodes of ``specs`` that declare the real-time parameters (``thread_priority``:
     the chain's, and the sources that feed it; not the recorder)."""
-    import importlib
     out = []
     for s in specs:
         params = getattr(importlib.import_module(s.module), 'PARAMS', ())
@@ -161,6 +169,7 @@ def _noise_hold_on_grid(gyro: dict, rate_hz: float) -> None:
     periods (0.005 s is one at 200 Hz, five at 1 kHz, none at 50 Hz); one that is not becomes
     the nearest whole number of them, at least one (the noise PSD, hence its density, stays:
     :class:`lct_ff.sim.gyro_model.GyroModelConfig`)."""
+    # lazy: lct_ff.sim.gyro_model loads numpy at import; only _noise_hold_on_grid() needs it
     from lct_ff.sim.gyro_model import GyroModelConfig
     ts = float(gyro.get('noise_ts_s', GyroModelConfig.noise_ts_s))
     n = ts * rate_hz
@@ -179,7 +188,6 @@ def placement(chain_cpus: str, composed: bool, rate_hz: float) -> tuple[set, set
     14 runs <= 3 ms), 26.5-32 % CPU pinned, against 1.25-1.45 ms, 2.5-4.1 ms (3 of 8) and
     31-36 % unpinned. The bench process itself moves to the other CPUs while it watches.
     """
-    from lct_ff.ros.runner import available_cpus
     allowed = set(os.sched_getaffinity(0))
     if chain_cpus == 'none':
         return set(), set()
@@ -236,15 +244,16 @@ class BenchGraph:
                              f'{opts.competing_load}')
         self.wakeup = None
         if opts.cpu_wakeup_latency_us is not None:
-            from lct_ff.ros.runner import CpuWakeupLatency
             self.wakeup = CpuWakeupLatency(opts.cpu_wakeup_latency_us)
         self.wakeup_report = 'CPU wake-up latency: kernel default (no request)'
         self.wakeup_held = False
         self.params = merged_parameters(bench_file, opts.specs, overrides)
         if opts.rate_hz is not None:
             _noise_hold_on_grid(self.params.get('gyro_driver', {}), float(opts.rate_hz))
+        # lazy: lct_ff.bench.pointing loads numpy at import; only __init__() needs it
         from lct_ff.bench.pointing import link_parameters
         link_parameters(self.params)         # the optical head's reading grid
+        # lazy: lct_ff.bench.calibration loads numpy at import; only __init__() needs it
         from lct_ff.bench.calibration import apply_calibration
         # the commander's mounting and the gyro's static calibration: from the bench's
         # calibration file (made by lct-ff calibrate bench on these devices), never the truth
@@ -261,7 +270,6 @@ class BenchGraph:
         self.lead_s = float(opts.lead_s if opts.lead_s is not None else bench.get('lead_s', 1.0))
         self.lead_s = max([self.lead_s] + [float(getattr(h, 'LEAD_S', 0.0))
                                            for h in opts.hooks.values()])
-        from lct_ff.ros.topics import normalize_namespace
         opts.namespace = normalize_namespace(opts.namespace)
         self.run_dir = Path(opts.run_dir or tempfile.mkdtemp(prefix='lct_ff_bench_'))
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -272,7 +280,10 @@ class BenchGraph:
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> BenchGraph:
+        # lazy: rclpy is slow to import; only __enter__() needs it
         import rclpy
+
+        # lazy: rclpy is slow to import; only __enter__() needs it
         from rclpy.experimental import EventsExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -281,7 +292,6 @@ class BenchGraph:
         # background job): installed after rclpy's, which would only shut the context down
         self.signalled = None
         self._old_handlers = {}
-        import threading
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old_handlers[sig] = signal.signal(sig, self._on_signal)
@@ -383,7 +393,10 @@ class BenchGraph:
         checked before anything moves), then ``activate``, with their lifecycle services
         (:mod:`lct_ff.ros.lifecycle`). A refused transition raises :class:`LctFfError`
         with the node's log, which says why (a device absent)."""
+        # lazy: rclpy is slow to import; only bring_up() needs it
         from lifecycle_msgs.msg import Transition
+
+        # lazy: rclpy is slow to import; only bring_up() needs it
         from lifecycle_msgs.srv import ChangeState
         node = self.monitor.node
         clients = {n: node.create_client(ChangeState, f'{n}/change_state') for n in names}
@@ -444,7 +457,10 @@ class BenchGraph:
 
     def set_epoch(self, t_ns: int) -> None:
         """Give the sources their common epoch (a whole millisecond at or after ``t_ns``)."""
+        # lazy: rclpy is slow to import; only set_epoch() needs it
         from rcl_interfaces.srv import SetParameters
+
+        # lazy: rclpy is slow to import; only set_epoch() needs it
         from rclpy.parameter import Parameter
         # a whole millisecond, so every grid stamp is an exact integer of ns up to 1 kHz
         self.epoch_ns = -(-int(t_ns) // 1_000_000) * 1_000_000
@@ -525,7 +541,6 @@ class BenchGraph:
     def __exit__(self, *exc) -> None:
         self._end_monitor_realtime()
         if self._own_mask:
-            from lct_ff.ros.runner import pin_process
             pin_process(self._own_mask)
             self._own_mask = None
         self.exit_codes = _stop(list(self.procs.items()), self._logs, self.stop_timeout_s)
@@ -546,12 +561,14 @@ class BenchGraph:
             self.wakeup.release()
         self.executor.shutdown(timeout_sec=1.0)
         self.monitor.node.destroy_node()
+        # lazy: rclpy is slow to import; only __exit__() needs it
         import rclpy
         rclpy.try_shutdown(context=self.context)
 
     # ------------------------------------------------------------------ the standard run
     def run(self) -> dict:
         """Wait for the epoch, run for the duration, drain; returns CPU per process (%)."""
+        # lazy: psutil is slow to import; only run() needs it
         import psutil
         self.spin_until(lambda: time.time_ns() >= self.epoch_ns, self.lead_s + 60.0)
         ps = {name: psutil.Process(p.pid) for name, p in self.procs.items()}
@@ -610,7 +627,7 @@ class BenchGraph:
         nodes': lct_ff.realtime) drops it to normal scheduling if it ever runs away. Returns
         the state to undo after the run, or None (no real time asked for, or refused).
         """
-        from lct_ff.realtime import RealtimeConfig, RealtimeProcess, fastdds_user_data_threads
+        # lazy: lct_ff.ros.realtime loads rclpy at import; only _monitor_realtime() needs it
         from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY, domain_id
         prio = max((int(self.params.get(s.name, {}).get('thread_priority',
                                                          DEFAULT_THREAD_PRIORITY))
@@ -633,6 +650,7 @@ class BenchGraph:
         """Spin until the last command of the window has arrived and every node has reported
         on /diagnostics after the end of the run (its counters then cover the whole window),
         or ``timeout_s``."""
+        # lazy: lct_ff.ros loads numpy, rclpy at import; only drain() needs it
         from lct_ff.ros import convert
         last_ns = self.end_ns - int(0.2 * 1e9)
         box = self.monitor.msgs.get('/fsm/dac') or self.monitor.msgs['/fsm/command']

@@ -30,6 +30,7 @@ import numpy as np
 from lct_ff.bench.proc import stop
 from lct_ff.core.quaternion import pointing_error_angle, quat_angle
 from lct_ff.drivers.emulators import MotionTruth
+from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY
@@ -68,7 +69,6 @@ class HilEmulation:
 
         Called before the node processes start; the motion waits for :meth:`set_epoch`.
         """
-        from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults
         self.run_dir = Path(run_dir)
         gyro = params.get('gyro_driver', {})
         self.scenario = gyro.get('scenario', 'paper')

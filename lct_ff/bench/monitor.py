@@ -17,10 +17,16 @@ class Monitor:
     """The bench's observer node: one subscription per topic, raw messages kept for analysis."""
 
     def __init__(self, context, topics=None, namespace: str = '/', exclude=()):
+        # lazy: rclpy is slow to import; only __init__() needs it
         from diagnostic_msgs.msg import DiagnosticArray
+
+        # lazy: rclpy is slow to import; only __init__() needs it
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+
+        # lazy: rclpy is slow to import; only __init__() needs it
         import rclpy
 
+        # lazy: lct_ff.ros.qos loads rclpy at import; only __init__() needs it
         from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
 
         # in the bench's namespace: the topics below (keyed by their root names, '/gyro/rate')

@@ -31,7 +31,14 @@ import time
 
 import numpy as np
 
+from lct_ff.bench.acquisition import AcquisitionHook
+from lct_ff.bench.config import PAT
+from lct_ff.bench.graph import BenchGraph
+from lct_ff.bench.stats import summarise
+from lct_ff.core.pat import PatSettings, design_pi, loop_margins
 from lct_ff.errors import LctFfError
+from lct_ff.sim.acquisition_trials import AcquisitionTrials
+from lct_ff.sim.pat import PatSimConfig, aggregate, pat_trials, score_trial, tracking_runs
 
 __all__ = ['PatOptions', 'format_pat', 'offline_pat', 'run_pat_bench']
 
@@ -91,7 +98,6 @@ def pat_parameters(trials, pat: PatOptions, head: dict) -> dict:
     """The PAT node's parameters for these trials: the Monte-Carlo's pattern and QPD, and a
     PI designed (:func:`lct_ff.core.pat.design_pi`) for the optical head's mirror and the
     loop delay."""
-    from lct_ff.core.pat import design_pi
     cfg = trials.config
     pitch = 2.0 * cfg.detection_radius_rad * (1.0 - cfg.overlap)
     bw = float(head.get('mirror_bandwidth_hz', 100.0))
@@ -110,7 +116,6 @@ class PatHook:
     """Bench hook: the trials' scenario for the sources, the PAT wiring and the block."""
 
     def __init__(self, trials, pat: PatOptions, compensate: bool):
-        from lct_ff.bench.acquisition import AcquisitionHook
         self.acq = AcquisitionHook(trials)
         self.trials, self.pat, self.compensate = trials, pat, compensate
         self.pat_params: dict | None = None
@@ -138,7 +143,10 @@ class PatHook:
 
 
 def _set(g, client, name: str, params: dict, timeout_s: float = 10.0) -> int:
+    # lazy: rclpy is slow to import; only _set() needs it
     from rcl_interfaces.srv import SetParameters
+
+    # lazy: rclpy is slow to import; only _set() needs it
     from rclpy.parameter import Parameter
     req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                             for k, v in params.items()])
@@ -155,7 +163,10 @@ def _set(g, client, name: str, params: dict, timeout_s: float = 10.0) -> int:
 def _request(client, params: dict) -> dict:
     """Send a parameter request without waiting (a loaded host may take seconds to answer);
     the answer's host arrival time is recorded when it comes (``box['t_ns']``)."""
+    # lazy: rclpy is slow to import; only _request() needs it
     from rcl_interfaces.srv import SetParameters
+
+    # lazy: rclpy is slow to import; only _request() needs it
     from rclpy.parameter import Parameter
     req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                             for k, v in params.items()])
@@ -168,11 +179,9 @@ def _request(client, params: dict) -> dict:
 
 def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
     """One live run of every trial; returns the bench summary and the scored trials."""
+    # lazy: rclpy is slow to import; only _one_run() needs it
     from rcl_interfaces.srv import SetParameters
 
-    from lct_ff.bench.config import PAT
-    from lct_ff.bench.graph import BenchGraph
-    from lct_ff.bench.stats import summarise
     # the PAT node and the optical head stay off the chain's SCHED_FIFO (--rt-priority): in
     # one run on a host at load 80 the PAT node, SCHED_FIFO, took 70 % of the chain's core
     # after the run (cause not found; alone under SCHED_FIFO it takes 8 %)
@@ -235,8 +244,8 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
 
 def live_rows(monitor, epoch_ns: int, trials, pat: PatOptions) -> list:
     """:func:`lct_ff.sim.pat.score_trial` of every trial from the monitored topics."""
+    # lazy: lct_ff.ros loads rclpy at import; only live_rows() needs it
     from lct_ff.ros import convert
-    from lct_ff.sim.pat import score_trial
     rate = trials.rate_hz
     n_k = int(round(trials.duration_s * rate)) + 1
 
@@ -311,7 +320,6 @@ def _ratios(ff: dict, no: dict) -> dict:
 
 
 def make_trials(pat: PatOptions):
-    from lct_ff.sim.acquisition_trials import AcquisitionTrials
     return AcquisitionTrials(
         n_trials=pat.n_trials, seed=pat.seed, fou_half_angle_deg=pat.fou_half_angle_deg,
         pattern=pat.pattern, drift_model=pat.drift_model, rate_hz=200.0, track_s=pat.track_s)
@@ -331,8 +339,6 @@ def offline_pat(pat: PatOptions, columns=(True, False), params: dict | None = No
     offline loop (:func:`lct_ff.sim.pat.pat_trials`), and the HIL manoeuvre tracked
     (:func:`lct_ff.sim.pat.tracking_runs`). ``params``: the PAT node's parameters (default:
     :func:`pat_parameters` for the optical head's defaults)."""
-    from lct_ff.core.pat import PatSettings, loop_margins
-    from lct_ff.sim.pat import PatSimConfig, pat_trials, tracking_runs
     trials = make_trials(pat)
     params = params or pat_parameters(trials, pat, {})
     settings = PatSettings.from_params(params)
@@ -370,7 +376,6 @@ def run_pat_bench(opts, pat: PatOptions) -> dict:
     for ff in ((True, False) if pat.ff_off_run else (True,)):
         runs[ff] = _one_run(opts, trials, pat, ff)
     period = trials.period_s
-    from lct_ff.sim.pat import aggregate
     live = {('ff' if ff else 'no_ff'): aggregate(r['rows'], period) for ff, r in runs.items()}
     summary = runs[True]['summary']
     summary['mode'] = 'composed' if opts.composed else 'multi-process'
@@ -378,7 +383,6 @@ def run_pat_bench(opts, pat: PatOptions) -> dict:
         summary['run_dir_ff_off'] = runs[False]['summary']['run_dir']
         summary['nodes_ff_off'] = runs[False]['summary'].get('nodes')
         summary['exit_codes_ff_off'] = runs[False]['summary'].get('exit_codes')
-    from lct_ff.core.pat import PatSettings, loop_margins
     params = runs[True]['pat_params']
     out = {'config': _config(trials, pat), 'pat_params': params,
            'loop_margins': loop_margins(PatSettings.from_params(params).loop).to_dict(),

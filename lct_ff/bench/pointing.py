@@ -30,9 +30,28 @@ analysis window):
 """
 from __future__ import annotations
 
+import copy
+from dataclasses import replace
 import math
 
 import numpy as np
+
+from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.quaternion import IDENTITY
+from lct_ff.sim.hil_experiment import (
+    FOV_CURVE_MDEG,
+    fov_curve,
+    latency_price,
+    pointing_budget,
+    pointing_metrics,
+    pointing_offline,
+)
+from lct_ff.sim.offline import offline_pipeline
+from lct_ff.sim.optical_head import qpd_noise_at
+from lct_ff.sim.plant import load_plant
+from lct_ff.sim.scenario import scenario_motion
+from lct_ff.sim.streams import gyro_model_config
+from lct_ff.sim.truth import truth_from_motion
 
 #: the pointing window starts this long after the epoch (the first ADCS update and the first
 #: command are in by then; the live and offline loops start from the same state)
@@ -52,8 +71,13 @@ def link_parameters(params: dict) -> None:
 def head_configs(params: dict):
     """``(FsmChainConfig, OpticalHeadConfig)`` of the merged parameters (node defaults filled):
     the commander's chain from its block, the optical head (as-built plant) from its own."""
+    # lazy: lct_ff.nodes.fsm_commander loads rclpy at import; only head_configs() needs it
     from lct_ff.nodes.fsm_commander import PARAMS as FSM_PARAMS
+
+    # lazy: lct_ff.nodes.fsm_commander loads rclpy at import; only head_configs() needs it
     from lct_ff.nodes.fsm_commander import _chain
+
+    # lazy: lct_ff.nodes.optical_head loads rclpy at import; only head_configs() needs it
     from lct_ff.nodes.optical_head import PARAMS, head_config
     values = {p.name: p.default for p in PARAMS}
     values.update(params.get('optical_head', {}))
@@ -103,6 +127,7 @@ def _grid(params: dict) -> float:
 
 def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
     """The three figures from the optical head's readings as received (see module doc)."""
+    # lazy: lct_ff.ros loads rclpy at import; only live_pointing() needs it
     from lct_ff.ros import convert
     if not msgs.get(QPD):
         return {'readings': 0, 'note': 'no optical head readings (optical_head not running?)'}
@@ -119,7 +144,6 @@ def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
     sel_s = (t_s >= t0) & (t_s <= t1_ns)
     res = v_s[sel_s, 2]
     res = res[np.isfinite(res)]
-    from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG, fov_curve
     head = params.get('optical_head', {})
     thr = float(head.get('tracking_threshold', 0.3))
     all_res = v_s[sel_s, 2]
@@ -143,13 +167,8 @@ def live_pointing(msgs: dict, epoch_ns: int, t1_ns: int, params: dict) -> dict:
 def offline_pointing(monitor, epoch_ns: int, t1_ns: int, params: dict,
                      compensate: bool = True) -> tuple[dict, dict, dict]:
     """The optical head model fed offline with the same scenario, seed and command timing."""
-    from lct_ff.core.quaternion import IDENTITY
+    # lazy: lct_ff.ros loads rclpy at import; only offline_pointing() needs it
     from lct_ff.ros import convert
-    from lct_ff.sim.hil_experiment import latency_price, pointing_metrics, pointing_offline
-    from lct_ff.sim.offline import offline_pipeline
-    from lct_ff.sim.optical_head import qpd_noise_at
-    from lct_ff.sim.scenario import scenario_motion
-    from lct_ff.sim.truth import truth_from_motion
 
     t_end_s = (t1_ns - epoch_ns) * 1e-9
     off = offline_pipeline(params, [0.0, t_end_s])
@@ -210,14 +229,7 @@ def offline_pointing(monitor, epoch_ns: int, t1_ns: int, params: dict,
 def error_budget(params, t, q_est, q_true, fsm, head, lat, window, t_end_s, noise,
                  timeout) -> dict:
     """The ``budget`` block (module doc): each error source of the offline loop turned off."""
-    import copy
-    from dataclasses import replace
 
-    from lct_ff.core.calibration import StaticCalibration
-    from lct_ff.sim.hil_experiment import pointing_budget
-    from lct_ff.sim.offline import offline_pipeline
-    from lct_ff.sim.plant import load_plant
-    from lct_ff.sim.streams import gyro_model_config
     gyro = gyro_model_config(params['gyro_driver'])
     truth_cal = StaticCalibration.from_error_model(np.asarray(gyro.gain_matrix),
                                                    np.asarray(gyro.offset_rad_s))

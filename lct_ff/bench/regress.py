@@ -25,6 +25,7 @@ Parameters of the run: the parameter files the recorder embedded in the bag (met
 from __future__ import annotations
 
 from contextlib import contextmanager
+import importlib
 import os
 from pathlib import Path
 import subprocess
@@ -35,8 +36,10 @@ import time
 import numpy as np
 import yaml
 
+from lct_ff.bag.regress import Tolerances, compare_reference, compare_topic
 from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
 from lct_ff.bench.proc import stop_all
+from lct_ff.env import apply_safe_defaults, domain_id_for_run
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.probe import GraphProbe
 
@@ -77,7 +80,10 @@ def _merge(dst: dict, blocks: dict) -> None:
 
 def run_parameters(bag, params_files=(), sets=()) -> tuple[dict, str]:
     """``({node: {param: value}}, where they came from)`` for the re-run (see module doc)."""
+    # lazy: lct_ff.bag.reader loads mcap at import; only run_parameters() needs it
     from lct_ff.bag.reader import read_metadata
+
+    # lazy: lct_ff.nodes.recorder loads rclpy at import; only run_parameters() needs it
     from lct_ff.nodes.recorder import PARAMETERS_METADATA
     params: dict = {n: {} for n in CHAIN}
     embedded = read_metadata(bag, PARAMETERS_METADATA)
@@ -106,8 +112,8 @@ def run_parameters(bag, params_files=(), sets=()) -> tuple[dict, str]:
 
 def _overrides(node_name: str, values: dict):
     """rclpy parameter overrides for the parameters ``node_name`` declares."""
-    import importlib
 
+    # lazy: rclpy is slow to import; only _overrides() needs it
     from rclpy.parameter import Parameter
     module = importlib.import_module(CHAIN[node_name][0])
     declared = {p.name for p in getattr(module, 'PARAMS', [])}
@@ -124,7 +130,10 @@ def _captured_publishes():
     The message is copied through its serialisation, as the wire would: nodes reuse one
     outgoing message object per topic.
     """
+    # lazy: rclpy is slow to import; only _captured_publishes() needs it
     from rclpy.publisher import Publisher
+
+    # lazy: rclpy is slow to import; only _captured_publishes() needs it
     from rclpy.serialization import deserialize_message, serialize_message
     captured: dict[str, list] = {}
     original = Publisher.publish
@@ -145,10 +154,16 @@ def _captured_publishes():
 
 def _recorded(bag, topics) -> dict[str, list]:
     """``{topic: [(log_ns, stamp_ns, rclpy message), ...]}`` in log-time order."""
+    # lazy: rclpy is slow to import; only _recorded() needs it
     from rclpy.serialization import deserialize_message
 
+    # lazy: lct_ff.bag.reader loads mcap at import; only _recorded() needs it
     from lct_ff.bag.reader import bag_info, iter_raw
+
+    # lazy: lct_ff.nodes.recorder loads rclpy at import; only _recorded() needs it
     from lct_ff.nodes.recorder import import_message_type
+
+    # lazy: lct_ff.ros.convert loads rclpy at import; only _recorded() needs it
     from lct_ff.ros.convert import stamp_to_ns
     info = bag_info(bag)
     present = [t for t in topics if t in info.topics]
@@ -166,6 +181,7 @@ def _order_keys(new_msgs, recorded, fallback) -> list[tuple[int, object]]:
     the message with the same stamp (when the live graph's arrival order is known), else
     ``fallback(stamp)``; never decreasing, since DDS delivers one writer's samples in the
     order they were published."""
+    # lazy: lct_ff.ros.convert loads rclpy at import; only _order_keys() needs it
     from lct_ff.ros.convert import stamp_to_ns
     log_of = {stamp: log for log, stamp, _ in recorded}
     out = []
@@ -180,12 +196,13 @@ def _order_keys(new_msgs, recorded, fallback) -> list[tuple[int, object]]:
 
 def rerun(bag, params: dict) -> tuple[dict, dict]:
     """Re-run the chain on the bag's inputs; ``(re-computed, recorded)`` rclpy messages."""
-    import importlib
 
+    # lazy: rclpy is slow to import; only rerun() needs it
     import rclpy
+
+    # lazy: rclpy is slow to import; only rerun() needs it
     from rclpy.context import Context
 
-    from lct_ff.env import domain_id_for_run
     rec = _recorded(bag, INPUT_TOPICS + OUTPUT_TOPICS + ('/truth/attitude',))
     if not rec['/gyro/rate_raw'] or not rec['/adcs/attitude']:
         raise LctFfError(f'{bag}: needs /gyro/rate_raw and /adcs/attitude to re-run')
@@ -243,6 +260,7 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
 
 
 def _arrays(topic: str, msgs) -> tuple[np.ndarray, np.ndarray]:
+    # lazy: lct_ff.ros loads rclpy at import; only _arrays() needs it
     from lct_ff.ros import convert
     if not msgs:
         return np.zeros(0, np.int64), np.zeros((0, 4 if 'attitude' in topic else 3))
@@ -255,9 +273,11 @@ def _arrays(topic: str, msgs) -> tuple[np.ndarray, np.ndarray]:
 
 def compare(bag, new: dict, recorded: dict, tol, mode: str) -> dict:
     """Comparison of every output topic and of the attitude against the reference."""
+    # lazy: lct_ff.bag.analysis loads mcap at import; only compare() needs it
     from lct_ff.bag.analysis import AnalysisConfig, evaluate
+
+    # lazy: lct_ff.bag.extract loads mcap at import; only compare() needs it
     from lct_ff.bag.extract import Stream
-    from lct_ff.bag.regress import compare_reference, compare_topic
     result = {'bag': str(bag), 'mode': mode, 'topics': {}}
     for topic in OUTPUT_TOPICS:
         rec = _arrays(topic, recorded.get(topic, []))
@@ -294,8 +314,10 @@ def live_rerun(bag, params: dict, rate: float, timeout_s: float, duration_s: flo
     Playback starts at the first input message; with ``duration_s`` > 0 only that much bag
     time is replayed and the recorded outputs are compared up to the last replayed gyro stamp.
     """
+    # lazy: lct_ff.bag.reader loads mcap at import; only live_rerun() needs it
     from lct_ff.bag.reader import bag_info, iter_raw
-    from lct_ff.env import apply_safe_defaults, domain_id_for_run
+
+    # lazy: lct_ff.ros.convert loads rclpy at import; only live_rerun() needs it
     from lct_ff.ros.convert import stamp_to_ns
     rec = _recorded(bag, OUTPUT_TOPICS + ('/truth/attitude', '/gyro/rate_raw'))
     info = bag_info(bag)
@@ -397,7 +419,6 @@ def regress(bag, params_files=(), sets=(), tolerances=(), live: bool = False, ra
     Deterministic re-run (:func:`rerun`) by default, else the live replay (:func:`live_rerun`
     at ``rate``, giving up after ``timeout_s``, ``duration_s`` of bag time, 0 = all).
     """
-    from lct_ff.bag.regress import Tolerances
     params, source = run_parameters(bag, params_files, sets)
     base = Tolerances.loose() if live else Tolerances()
     tol = base.with_overrides(tolerances)

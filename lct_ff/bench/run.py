@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lct_ff.bench.graph import BenchGraph, BenchOptions
+from lct_ff.bench.graph import BenchGraph, BenchOptions, realtime_specs
+from lct_ff.bench.load import loadavg
 from lct_ff.bench.stats import compare_with_offline, offline_reference, summarise
 
 __all__ = ['run_bench']
@@ -12,7 +13,6 @@ __all__ = ['run_bench']
 
 def run_bench(opts: BenchOptions) -> dict:
     """Run the simulated bench and return the summary (see :func:`summarise`)."""
-    from lct_ff.bench.load import loadavg
     with BenchGraph(opts) as g:
         cpu = g.run()
         load = loadavg()                  # at the end of the run, the load still running
@@ -53,7 +53,7 @@ def run_bench(opts: BenchOptions) -> dict:
 def _thread_priority(params: dict, opts: BenchOptions) -> int:
     """The nodes' ``thread_priority`` as the run set it (the nodes' default when
     neither the options nor the config file name it)."""
-    from lct_ff.bench.graph import realtime_specs
+    # lazy: lct_ff.ros.realtime loads rclpy at import; only _thread_priority() needs it
     from lct_ff.ros.realtime import DEFAULT_THREAD_PRIORITY
     values = [int(params.get(s.name, {}).get('thread_priority', DEFAULT_THREAD_PRIORITY))
               for s in realtime_specs(opts.specs)]

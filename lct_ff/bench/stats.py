@@ -14,6 +14,8 @@ import math
 import numpy as np
 
 from lct_ff.bench.config import CHAIN, STREAMS
+from lct_ff.core.quaternion import pointing_error_angle, quat_angle
+from lct_ff.sim.offline import offline_pipeline
 
 __all__ = ['compare_with_offline', 'grid_losses', 'offline_reference', 'summarise']
 
@@ -38,7 +40,7 @@ def compare_with_offline(monitor, epoch_ns: int, off: dict) -> dict:
     the same samples with those late ones on their previous arc (the graph's RMSE α, to
     rounding, when ``other_differences`` is 0).
     """
-    from lct_ff.core.quaternion import quat_angle
+    # lazy: lct_ff.ros loads rclpy at import; only compare_with_offline() needs it
     from lct_ff.ros import convert
     t_l, q_l = convert.quaternion_batch(monitor.msgs.get('/lct/attitude', []))
     t_o = epoch_ns + np.asarray(off['t_ns'], np.int64)
@@ -97,8 +99,10 @@ def summarise(monitor, params: dict, epoch_ns: int, duration_s: float) -> dict:
     The analysis window starts at the epoch and ends 0.2 s before the run ends (samples still
     in flight when the nodes are stopped are not losses).
     """
-    from lct_ff.core.quaternion import pointing_error_angle
+    # lazy: lct_ff.ros loads rclpy at import; only summarise() needs it
     from lct_ff.ros import convert
+
+    # lazy: lct_ff.ros.diagnostics loads rclpy at import; only summarise() needs it
     from lct_ff.ros.diagnostics import status_to_dict
 
     t0 = epoch_ns
@@ -202,5 +206,4 @@ def _percentiles(x_ms: np.ndarray) -> dict:
 
 def offline_reference(params: dict, window_s) -> dict:
     """RMSE α of the offline simulation of the same scenario, seed and rates (batch code)."""
-    from lct_ff.sim.offline import offline_pipeline
     return offline_pipeline(params, window_s)

@@ -8,8 +8,12 @@ it through the offline estimate, the commander's chain and the as-built plant
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from lct_ff.bench.calibration import apply_calibration
+from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
 from lct_ff.bench.pointing import (
     WINDOW_START_S,
     _grid,
@@ -18,6 +22,12 @@ from lct_ff.bench.pointing import (
     head_configs,
     link_parameters,
 )
+from lct_ff.core.quaternion import IDENTITY
+from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG, fov_curve, pointing_metrics, pointing_offline
+from lct_ff.sim.offline import offline_pipeline
+from lct_ff.sim.optical_head import qpd_noise_at
+from lct_ff.sim.scenario import scenario_motion
+from lct_ff.sim.truth import truth_from_motion
 
 __all__ = ['COMMANDER_MUTATIONS', 'bench_parameters', 'commander_mutations', 'offline_twin']
 
@@ -25,10 +35,7 @@ __all__ = ['COMMANDER_MUTATIONS', 'bench_parameters', 'commander_mutations', 'of
 def bench_parameters(bench_file=None, overrides: dict | None = None) -> dict:
     """The merged parameters a bench run of ``bench_file`` gives its nodes (calibration file
     applied, the optical head on the gyro grid): what the offline twin needs, without a run."""
-    from pathlib import Path
 
-    from lct_ff.bench.calibration import apply_calibration
-    from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
     path = Path(bench_file) if bench_file else config_dir() / 'bench.yaml'
     params = merged_parameters(path, GRAPH, overrides)
     link_parameters(params)
@@ -46,12 +53,6 @@ def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
     offline estimate of these parameters (:func:`lct_ff.sim.offline.offline_pipeline` over
     ``[0, duration_s]``) when already computed (configurations that differ only in the
     commander share it)."""
-    from lct_ff.core.quaternion import IDENTITY
-    from lct_ff.sim.hil_experiment import pointing_metrics, pointing_offline
-    from lct_ff.sim.offline import offline_pipeline
-    from lct_ff.sim.optical_head import qpd_noise_at
-    from lct_ff.sim.scenario import scenario_motion
-    from lct_ff.sim.truth import truth_from_motion
     off = estimate if estimate is not None else offline_pipeline(params, [0.0, duration_s])
     t = np.asarray(off['t_ns'], np.int64) * 1e-9
     gyro = params['gyro_driver']
@@ -70,7 +71,6 @@ def offline_twin(params: dict, duration_s: float, latency_s: float = 0.0,
            for k2, v in pointing_metrics(res, window).items()
            if k2 in ('residual_rms_urad', 'residual_p95_urad', 'in_fov_fraction')}
     if residuals:
-        from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG, fov_curve
         sel = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
         out['residual_rad'] = res['residual_rad'][sel]
         out['fov_curve'] = fov_curve(out['residual_rad'], head.tracking_threshold,

@@ -32,8 +32,12 @@ import sys
 import tempfile
 import time
 
+import numpy as np
+
+from lct_ff.bench import GRAPH, RECORDER, BenchGraph, BenchOptions, summarise
 from lct_ff.bench.netns import Capture, HostPair, remove_stale, summarise_capture
 from lct_ff.bench.proc import wait_or_kill
+from lct_ff.env import CHECKOUT_DIR, apply_safe_defaults
 from lct_ff.errors import LctFfError
 
 #: the nodes of each PC; the optical head (the optical GSE and QPD of the bench, standing in
@@ -61,7 +65,6 @@ RECORDED_STREAMS = ('/gyro/rate_raw', '/gyro/rate', '/lct/attitude', '/fsm/comma
 # inside the terminal namespace: the graph, with the bench PC's nodes started over there
 # --------------------------------------------------------------------------------------------
 def _split_graph_class():
-    from lct_ff.bench import BenchGraph
 
     class SplitGraph(BenchGraph):
         """A bench graph whose nodes start on the host given by ``host_of`` (a command
@@ -92,7 +95,6 @@ def _split_graph_class():
 
 def _inner(spec: dict) -> dict:
     """Run the graph as ``spec`` says (in the terminal namespace) and summarise it."""
-    from lct_ff.bench import BenchOptions, summarise
     run_dir = Path(spec['run_dir'])
     bag = run_dir / 'bag'
     opts = BenchOptions(duration_s=spec['duration_s'], rate_hz=spec['rate_hz'], offline=False,
@@ -112,6 +114,7 @@ def _inner(spec: dict) -> dict:
            'window_s': s['window_s'], 'rate_hz': g.rate_hz,
            'cpu_percent_of_one_core': {k: round(v, 2) for k, v in cpu.items()},
            'host_of': spec['host_of']}
+    # lazy: lct_ff.ros loads rclpy at import; only _inner() needs it
     from lct_ff.ros import convert
     seen = {t: {convert.stamp_to_ns(m.header.stamp) for m in g.monitor.msgs.get(t, [])}
             for t in RECORDED_STREAMS}
@@ -121,7 +124,6 @@ def _inner(spec: dict) -> dict:
 
 def graph_specs() -> list:
     """The bench graph and the recorder."""
-    from lct_ff.bench import GRAPH, RECORDER
     return [*GRAPH, RECORDER]
 
 
@@ -131,8 +133,10 @@ def bag_check(bag: Path, epoch_ns: int, window_s, published: dict) -> dict:
     commander withholds stale commands from /fsm/dac, so the grid is not the reference)
     missing from the bag, and the age of each at the recorder (log time minus stamp: for the
     terminal's topics, the hop back to the bench PC)."""
-    import numpy as np
+    # lazy: rosbags is slow to import; only bag_check() needs it
     from rosbags.highlevel import AnyReader
+
+    # lazy: rosbags is slow to import; only bag_check() needs it
     from rosbags.typesys import Stores, get_typestore
 
     t0 = epoch_ns + int(window_s[0] * 1e9)
@@ -165,7 +169,6 @@ def bag_check(bag: Path, epoch_ns: int, window_s, published: dict) -> dict:
 def _child_base_env() -> dict:
     """This process's environment with the safe defaults, and this checkout first on
     PYTHONPATH (the processes in the namespaces import the same lct_ff as the caller)."""
-    from lct_ff.env import CHECKOUT_DIR, apply_safe_defaults
     env = apply_safe_defaults(os.environ.copy())
     if CHECKOUT_DIR is not None:
         env['PYTHONPATH'] = os.pathsep.join([str(CHECKOUT_DIR)] + [
@@ -176,9 +179,11 @@ def _child_base_env() -> dict:
 def _probe(role: str, seconds: float) -> int:
     """A bare publisher (``pub``) or subscriber (``sub``) of /lct_ff_probe for ``seconds``;
     the subscriber returns how many messages it received."""
-    from lct_ff.env import apply_safe_defaults
     apply_safe_defaults()
+    # lazy: rclpy is slow to import; only _probe() needs it
     import rclpy
+
+    # lazy: rclpy is slow to import; only _probe() needs it
     from std_msgs.msg import UInt32
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -190,6 +195,7 @@ def _probe(role: str, seconds: float) -> int:
     else:
         node.create_subscription(UInt32, '/lct_ff_probe',
                                  lambda _m: got.__setitem__(0, got[0] + 1), 10)
+    # lazy: rclpy is slow to import; only _probe() needs it
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

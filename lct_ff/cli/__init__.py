@@ -10,6 +10,7 @@ import argparse
 import importlib
 import sys
 
+from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
 
 #: sub-command modules, in the order they appear in ``lct-ff --help``
@@ -77,7 +78,6 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lct_ff.env import apply_safe_defaults
     # lct-ff observes (topic tools, the bench's monitor): the observer profile; the nodes it
     # starts get the chain's from their own apply_safe_defaults
     apply_safe_defaults(observer=True)

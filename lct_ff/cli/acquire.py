@@ -15,6 +15,7 @@ from lct_ff.errors import LctFfError
 
 
 def _run(args) -> int:
+    # lazy: lct_ff.sim.acquisition loads numpy at import; only _run() needs it
     from lct_ff.sim.acquisition import (
         TABLE_CASES,
         AcquisitionConfig,

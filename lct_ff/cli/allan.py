@@ -14,6 +14,7 @@ import sys
 
 
 def _run(args) -> int:
+    # lazy: lct_ff.bag.allan loads numpy at import; only _run() needs it
     from lct_ff.bag.allan import plot_allan, run_allan
     res = run_allan(args.input, args.topic, nominal_rate_hz=args.rate_hz,
                     progress=sys.stderr.isatty())

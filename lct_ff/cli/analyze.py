@@ -13,6 +13,7 @@ from pathlib import Path
 
 
 def run(args) -> int:
+    # lazy: lct_ff.bag.analysis loads mcap, numpy, yaml at import; only run() needs it
     from lct_ff.bag.analysis import (
         AnalysisConfig,
         Window,

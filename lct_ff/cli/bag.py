@@ -12,7 +12,12 @@
 """
 from __future__ import annotations
 
+from pathlib import Path
 import sys
+
+from lct_ff.bag import bag_info, recover
+from lct_ff.errors import LctFfError
+from lct_ff.ros.runner import run_nodes
 
 
 def _yaml_list(items) -> str:
@@ -21,7 +26,6 @@ def _yaml_list(items) -> str:
 
 
 def _run_node(cls, params: dict[str, object]) -> int:
-    from lct_ff.ros.runner import run_nodes
     argv = [f'lct-ff bag {cls.NODE_NAME}', '--ros-args']
     for k, v in params.items():
         if isinstance(v, bool):
@@ -35,7 +39,7 @@ def _run_node(cls, params: dict[str, object]) -> int:
 
 
 def cmd_record(args) -> int:
-    from lct_ff.errors import LctFfError
+    # lazy: lct_ff.nodes.recorder loads rclpy, yaml at import; only cmd_record() needs it
     from lct_ff.nodes.recorder import RecorderNode
     if args.all and args.topics:
         raise LctFfError(f'-a/--all records every topic; do not name topics too '
@@ -53,6 +57,7 @@ def cmd_record(args) -> int:
 
 
 def cmd_play(args) -> int:
+    # lazy: lct_ff.nodes.player loads mcap, numpy, rclpy, yaml at import; only cmd_play() needs it
     from lct_ff.nodes.player import PlayerNode
     params: dict[str, object] = {
         'bag': str(args.bag), 'rate': float(args.rate),
@@ -65,15 +70,13 @@ def cmd_play(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from lct_ff.bag import bag_info
     print(bag_info(args.bag).format())
     return 0
 
 
 def cmd_recover(args) -> int:
-    from pathlib import Path
 
-    from lct_ff.bag import recover
+    # lazy: lct_ff.bag.reader loads mcap, yaml at import; only cmd_recover() needs it
     from lct_ff.bag.reader import recover_bag_dir
     if Path(args.file).is_dir():
         if args.output:

@@ -1,9 +1,12 @@
 """``lct-ff bench``: run the whole node graph in simulation and print its summary."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+import time
 
 from lct_ff.errors import LctFfError
+from lct_ff.ros.topics import normalize_namespace
 
 
 def register(subparsers) -> None:
@@ -122,7 +125,6 @@ def default_run_dir(namespace: str, now_s: float | None = None,
                     base: Path = Path('runs')) -> Path:
     """``runs/<UTC time>[_<namespace>]`` (``runs/20261218T041500Z_sat_a``), a new directory
     (``-2``, ``-3``, ... appended when two runs start within one second)."""
-    import time
     stamp = time.strftime('%Y%m%dT%H%M%SZ', time.gmtime(now_s))
     ns = namespace.strip('/').replace('/', '_')
     name = f'{stamp}_{ns}' if ns else stamp
@@ -156,6 +158,7 @@ def _pat_options(args):
         bad.append('--trial-periods (a PAT window is one period of search, then tracking)')
     if bad:
         raise LctFfError(f'--pat cannot be combined with {", ".join(bad)}')
+    # lazy: lct_ff.bench.pat loads numpy, yaml at import; only _pat_options() needs it
     from lct_ff.bench.pat import PatOptions
     kw = {'n_trials': args.trials, 'seed': args.seed, 'fou_half_angle_deg': args.fou_deg,
           'pattern': args.pattern, 'drift_model': args.drift}
@@ -176,6 +179,7 @@ def _acquire_options(args):
     bad = [text for k, text in NOT_WITH_ACQUIRE.items() if getattr(args, k, None)]
     if bad:
         raise LctFfError(f'--acquire cannot be combined with {", ".join(bad)}')
+    # lazy: lct_ff.bench.acquisition loads numpy, yaml at import; only _acquire_options() needs it
     from lct_ff.bench.acquisition import AcquireOptions
     kw = {'n_trials': args.trials, 'seed': args.seed, 'fou_half_angle_deg': args.fou_deg,
           'pattern': args.pattern, 'drift_model': args.drift,
@@ -197,10 +201,10 @@ def _format_calibration(cal: dict | None) -> str:
 
 
 def run(args) -> int:
+    # lazy: lct_ff.bench loads numpy, yaml at import; only run() needs it
     from lct_ff.bench import GRAPH, RECORDER, BenchOptions, format_summary, run_bench, write_json
     acquire = _acquire_options(args)
     pat = _pat_options(args)
-    from lct_ff.ros.topics import normalize_namespace
     namespace = normalize_namespace(args.namespace)
     run_dir = args.run_dir or default_run_dir(namespace)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -227,6 +231,7 @@ def run(args) -> int:
                         extra_overrides=overrides, namespace=namespace,
                         startup_timeout_s=args.startup_timeout)
     if pat is not None:
+        # lazy: lct_ff.bench.pat loads numpy, yaml at import; only run() needs it
         from lct_ff.bench.pat import format_pat, run_pat_bench
         summary = run_pat_bench(opts, pat)
         print(format_summary(summary))
@@ -237,6 +242,7 @@ def run(args) -> int:
         print(f'run written to {run_dir}')
         return 0
     if acquire is not None:
+        # lazy: lct_ff.bench.acquisition loads numpy, yaml at import; only run() needs it
         from lct_ff.bench.acquisition import format_acquisition, run_acquire_bench
         summary = run_acquire_bench(opts, acquire)
         print(format_summary(summary))
@@ -248,11 +254,13 @@ def run(args) -> int:
             print(f'summary written to {args.json}')
         print(f'run written to {run_dir}')
         return 0
+    # lazy: lct_ff.bench.pointing loads numpy, yaml at import; only run() needs it
     from lct_ff.bench.pointing import PointingHook, format_pointing, merge_ff_off
 
     def hooks(compensate: bool) -> dict:
         h = {}
         if args.hil_emulated:
+            # lazy: lct_ff.bench.hil loads numpy, rclpy, yaml at import; only run() needs it
             from lct_ff.bench.hil import HilEmulation
             h['hil'] = HilEmulation()
         # offline pointing only in simulation: on the emulated bench the gyro stamps follow the
@@ -288,11 +296,13 @@ def run(args) -> int:
             f'{n} {d["level"]} ({d["message"]})'
             for n, d in sorted((summary['ff_off_run']['nodes'] or {}).items())))
     if args.hil_emulated:
+        # lazy: lct_ff.bench.hil loads numpy, rclpy, yaml at import; only run() needs it
         from lct_ff.bench.hil import format_hil
         print(format_hil(summary['hil']))
     if bag is not None:
         print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')
     if args.static:
+        # lazy: lct_ff.bag.allan loads numpy at import; only run() needs it
         from lct_ff.bag.allan import run_allan
         try:
             res = run_allan(bag, '/gyro/rate_raw')
@@ -314,10 +324,14 @@ def run(args) -> int:
 def _load_benchmark(args, opts, hooks, run_dir: Path) -> int:
     """``--competing-load N``: the bench quiet, then beside N CPU-bound processes; both
     summaries and the comparison (:mod:`lct_ff.bench.load`)."""
-    from dataclasses import replace
 
+    # lazy: lct_ff.bench loads numpy, yaml at import; only _load_benchmark() needs it
     from lct_ff.bench import format_summary, run_bench, write_json
+
+    # lazy: lct_ff.bench.load loads numpy, yaml at import; only _load_benchmark() needs it
     from lct_ff.bench.load import format_load_comparison, load_figures
+
+    # lazy: lct_ff.bench.pointing loads numpy, yaml at import; only _load_benchmark() needs it
     from lct_ff.bench.pointing import format_pointing
     if args.competing_load < 0 or args.competing_load > 64:
         raise LctFfError(f'--competing-load must be within 0..64 processes, got '
@@ -339,6 +353,7 @@ def _load_benchmark(args, opts, hooks, run_dir: Path) -> int:
         print(format_summary(runs[name]))
         print(format_pointing(runs[name].get('pointing')))
         if args.hil_emulated:
+            # lazy: lct_ff.bench.hil loads numpy, rclpy, yaml at import
             from lct_ff.bench.hil import format_hil
             print(format_hil(runs[name]['hil']))
     figs = {k: load_figures(v) for k, v in runs.items()}

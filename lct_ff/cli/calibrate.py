@@ -29,6 +29,7 @@ from lct_ff.errors import LctFfError
 
 
 def _cmd_static(args) -> int:
+    # lazy: lct_ff.bag.calibrate loads numpy at import; only _cmd_static() needs it
     from lct_ff.bag.calibrate import fit_static, write_static_yaml
     path = Path(args.input)
     res = fit_static(path, args.min_levels, args.gyro_topic, args.truth_topic)
@@ -52,7 +53,10 @@ def _parse_signs(text: str) -> tuple[float, float, float]:
 
 
 def _cmd_mounting(args) -> int:
+    # lazy: lct_ff.bag.calibrate loads numpy at import; only _cmd_mounting() needs it
     from lct_ff.bag.calibrate import axis_signs_from_calibration, mounting_rates
+
+    # lazy: lct_ff.core.mounting loads numpy, scipy at import; only _cmd_mounting() needs it
     from lct_ff.core.mounting import reconstruct_mounting
     fsm, gyro = mounting_rates(args.input)
     signs = _parse_signs(args.axis_signs)
@@ -72,7 +76,10 @@ def _cmd_mounting(args) -> int:
 
 
 def _cmd_bench(args) -> int:
+    # lazy: lct_ff.bench.calibration loads numpy, yaml at import; only _cmd_bench() needs it
     from lct_ff.bench.calibration import make_calibration, write_calibration
+
+    # lazy: lct_ff.bench.config loads yaml at import; only _cmd_bench() needs it
     from lct_ff.bench.config import GRAPH, config_dir, merged_parameters
     bench_file = Path(args.config) if args.config else config_dir() / 'bench.yaml'
     if not bench_file.is_file():
@@ -81,6 +88,7 @@ def _cmd_bench(args) -> int:
     if args.output:
         output = Path(args.output)
     else:
+        # lazy: lct_ff.bench.calibration loads numpy, yaml at import; only _cmd_bench() needs it
         from lct_ff.bench.calibration import calibration_path
         output = calibration_path(bench_file, params.get('bench', {}))
         if output is None:
@@ -100,6 +108,7 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_estimator(args) -> int:
+    # lazy: lct_ff.bag.calibrate loads numpy at import; only _cmd_estimator() needs it
     from lct_ff.bag.calibrate import identify_estimator_from_bag, write_estimator_yaml
     ident = identify_estimator_from_bag(args.bag, args.gyro_topic)
     deg = 180.0 / 3.141592653589793
@@ -119,6 +128,7 @@ def _cmd_estimator(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``calibrate static`` and ``calibrate mounting`` to the ``lct-ff`` parser."""
+    # lazy: lct_ff.bag.calibrate loads numpy at import; only register() needs it
     from lct_ff.bag.calibrate import MOUNTING_COLUMNS, STATIC_COLUMNS
     p = subparsers.add_parser('calibrate', help='static gyro calibration (Eq 1-2) and '
                               'mounting reconstruction (Eq 24-26)',

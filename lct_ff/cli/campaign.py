@@ -13,9 +13,11 @@ import sys
 import time
 
 from lct_ff.errors import LctFfError
+from lct_ff.sim.campaign_dask import run_cells
 
 
 def _run(args) -> int:
+    # lazy: lct_ff.sim.campaign loads numpy at import; only _run() needs it
     from lct_ff.sim.campaign import ResultStore, load_spec, plot_campaign, write_table
     if args.workers is not None and args.workers < 1:
         raise LctFfError(f'--workers must be >= 1, got {args.workers}')
@@ -37,7 +39,6 @@ def _run(args) -> int:
     t0 = time.perf_counter()
     info = {}
     if todo:
-        from lct_ff.sim.campaign_dask import run_cells
 
         def ready(i):
             info.update(i, cluster_start_s=time.perf_counter() - t0)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward, dac_from_mech, fit_dac_polynomial
+from lct_ff.core.quaternion import IDENTITY, quat_from_euler_321
 from lct_ff.errors import LctFfError
 
 NODE_KEY = 'fsm_commander'
@@ -26,6 +28,7 @@ def load_params(path: str | Path | None) -> dict:
     """The ``fsm_commander: ros__parameters:`` dict of an FSM YAML file ({} for None)."""
     if path is None:
         return {}
+    # lazy: yaml is slow to import; only load_params() needs it
     import yaml
     p = Path(path)
     if not p.is_file():
@@ -75,9 +78,9 @@ def read_table(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def _fit_dac(args) -> int:
+    # lazy: yaml is slow to import; only _fit_dac() needs it
     import yaml
 
-    from lct_ff.core.fsm import FsmChainConfig, dac_from_mech, fit_dac_polynomial
     table = read_table(args.input)
     params = load_params(args.base)
     report = {}
@@ -108,8 +111,6 @@ def _fit_dac(args) -> int:
 
 
 def _command(args) -> int:
-    from lct_ff.core.fsm import FsmChainConfig, FsmFeedForward
-    from lct_ff.core.quaternion import IDENTITY, quat_from_euler_321
     cfg = FsmChainConfig.from_params(load_params(args.config))
     q = quat_from_euler_321(np.radians(args.error_deg))
     cmd = FsmFeedForward(cfg).step(0.0, q, IDENTITY)

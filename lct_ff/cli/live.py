@@ -33,6 +33,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    # lazy: lct_ff.nodes.live_bridge loads numpy, rclpy, yaml at import; only run() needs it
     from lct_ff.nodes.live_bridge import main
     argv = ['lct-ff live', '--ros-args',
             '-p', f'port:={args.port}', '-p', f'host:={args.host}']

@@ -13,6 +13,7 @@ from pathlib import Path
 
 
 def _run(args) -> int:
+    # lazy: lct_ff.bench.pat loads numpy, yaml at import; only _run() needs it
     from lct_ff.bench.pat import PatOptions, format_pat, offline_pat
     kw = {'n_trials': args.trials, 'seed': args.seed, 'fou_half_angle_deg': args.fou_deg,
           'pattern': args.pattern, 'drift_model': args.drift, 'hil_runs': args.hil_runs}

@@ -24,7 +24,10 @@ from pathlib import Path
 
 
 def run(args) -> int:
+    # lazy: lct_ff.bag.regress loads numpy at import; only run() needs it
     from lct_ff.bag.regress import format_regression
+
+    # lazy: lct_ff.bench.regress loads numpy, yaml at import; only run() needs it
     from lct_ff.bench.regress import regress
     result = regress(args.bag, args.params, args.set, args.tolerance, live=args.live,
                      rate=args.rate, timeout_s=args.timeout, duration_s=args.duration)

@@ -17,6 +17,7 @@ file.
 from __future__ import annotations
 
 from collections.abc import Callable
+import dataclasses
 from dataclasses import dataclass, field
 import json
 import os
@@ -28,6 +29,8 @@ import sys
 import tempfile
 import time
 
+from lct_ff.cli.simulate import plot_pointing_errors
+from lct_ff.env import progress_bar
 from lct_ff.errors import LctFfError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,9 +94,8 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
 # ============================================================================================
 @section('table2', 'Table 2: the Section IV.A simulation (`lct-ff simulate --scenario paper`)')
 def _table2(run: Run) -> Part:
-    import dataclasses
 
-    from lct_ff.cli.simulate import plot_pointing_errors
+    # lazy: lct_ff.sim.paper loads numpy at import; only _table2() needs it
     from lct_ff.sim.paper import METHODS, PAPER_TABLE2, PaperScenario, run_paper
     sc = PaperScenario()
     if run.quick:       # 30 s of the same motion (every method: the same keys as a full run)
@@ -122,6 +124,7 @@ def _table2(run: Run) -> Part:
 @section('table4', 'Table 4: Case 1 and Case 2 on the simulated bench '
                    '(`lct-ff simulate --scenario case1|case2`)')
 def _table4(run: Run) -> Part:
+    # lazy: lct_ff.sim.table4 loads numpy, scipy at import; only _table4() needs it
     from lct_ff.sim.table4 import METHODS, PAPER_TABLE4, Table4Config, plot_table4, run_table4
     keys, md, figs = {}, [], []
     for case in ('case1', 'case2'):
@@ -146,11 +149,19 @@ def _table4(run: Run) -> Part:
 
 @section('calibration', 'Calibration: the static fit (Eq 2) and Table 3 (mounting, Eq 24-26)')
 def _calibration(run: Run) -> Part:
+    # lazy: numpy is slow to import; only _calibration() needs it
     import numpy as np
 
+    # lazy: lct_ff.core.calibration loads numpy at import; only _calibration() needs it
     from lct_ff.core.calibration import DEG, paper_eq23
+
+    # lazy: lct_ff.core.mounting loads numpy, scipy at import; only _calibration() needs it
     from lct_ff.core.mounting import angle_errors_deg, reconstruct_mounting
+
+    # lazy: lct_ff.sim.cases loads numpy, scipy at import; only _calibration() needs it
     from lct_ff.sim.cases import BenchConfig, mounting_record, static_calibration_run
+
+    # lazy: lct_ff.sim.turntable loads numpy at import; only _calibration() needs it
     from lct_ff.sim.turntable import TurntableProfile
     truth = paper_eq23()
     hold_s = 3.0 if run.quick else 20.0
@@ -250,6 +261,7 @@ def _bench(run: Run) -> Part:
 
 @section('acquisition', 'Acquisition trials (`lct-ff acquire`): with and without feed-forward')
 def _acquisition(run: Run) -> Part:
+    # lazy: lct_ff.sim.acquisition loads numpy at import; only _acquisition() needs it
     from lct_ff.sim.acquisition import TABLE_CASES, markdown_table, run_cases
     cases, _ = run_cases(TABLE_CASES, progress=run.progress, keep=TABLE_CASES[0],
                          n_trials=5 if run.quick else 100, seed=0)
@@ -293,7 +305,6 @@ def _load() -> str:
 
 def generate(run: Run, only=None) -> tuple[str, dict]:
     """The results file's text and ``{section: seconds}`` for the sections ``only`` (all)."""
-    from lct_ff.env import progress_bar
     run.img_dir.mkdir(parents=True, exist_ok=True)
     keys = list(only or SECTIONS)
     unknown = [k for k in keys if k not in SECTIONS]

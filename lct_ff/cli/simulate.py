@@ -25,7 +25,6 @@ from lct_ff.errors import LctFfError
 
 def _paper_yaml() -> Path:
     """The shipped paper scenario file: the checkout's, else the installed share/ copy."""
-    import sys
     src = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper.yaml'
     if src.is_file():
         return src
@@ -37,6 +36,7 @@ PAPER_YAML = _paper_yaml()
 
 def load_scenario_file(path) -> dict:
     """The ``scenario:`` mapping of a YAML file (LctFfError on a missing/bad file)."""
+    # lazy: yaml is slow to import; only load_scenario_file() needs it
     import yaml
     p = Path(path)
     if not p.is_file():
@@ -57,6 +57,7 @@ def load_scenario_file(path) -> dict:
 
 
 def _paper(args: argparse.Namespace) -> dict:
+    # lazy: lct_ff.sim.paper loads numpy at import; only _paper() needs it
     from lct_ff.sim.paper import PaperScenario, format_table2, run_paper
 
     values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
@@ -92,6 +93,7 @@ def _paper(args: argparse.Namespace) -> dict:
 def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
     """Table 4 Case 1 / Case 2 (:mod:`lct_ff.sim.table4`, imported when run)."""
     def run(args: argparse.Namespace) -> dict:
+        # lazy: lct_ff.sim.table4 loads numpy, scipy at import; only _table4() needs it
         from lct_ff.sim.table4 import config_from_mapping, plot_table4, run_table4
         values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
         if args.seed is not None:
@@ -101,6 +103,7 @@ def _table4(case: str) -> Callable[[argparse.Namespace], dict]:
         elif args.seed is not None:
             # --seed redraws the motion too, unless --motion-seed says otherwise
             values = {**values, 'motion_seed': args.seed}
+        # lazy: lct_ff.sim.table4 loads numpy, scipy at import; only _table4() needs it
         from lct_ff.sim.table4 import METHODS
         res = run_table4(config_from_mapping(case, values),
                          methods=_methods(args, METHODS, case))
@@ -121,8 +124,10 @@ def _methods(args: argparse.Namespace, default: tuple, scenario: str) -> tuple:
     if not chosen:
         return tuple(default)
     if scenario == 'paper':
+        # lazy: lct_ff.sim.paper loads numpy at import; only _methods() needs it
         from lct_ff.sim.paper import METHODS as known
     else:
+        # lazy: lct_ff.sim.table4 loads numpy, scipy at import; only _methods() needs it
         from lct_ff.sim.table4 import METHODS as known
     names = [m for item in chosen for m in item.split(',') if m]
     if names == ['all']:
@@ -148,9 +153,13 @@ def plot_pointing_errors(series: dict, windows: dict, path) -> None:
     ``series`` is ``run_paper(..., series=True)["series"]``: per ADCS interval the RMS of the
     200 Hz estimates' errors against the truth at the end of each 5 ms hold.
     """
+    # lazy: matplotlib is slow to import; only plot_pointing_errors() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_pointing_errors() needs it
     import matplotlib.pyplot as plt
+
+    # lazy: numpy is slow to import; only plot_pointing_errors() needs it
     import numpy as np
 
     t = series['t_s']
@@ -184,14 +193,17 @@ def plot_pointing_errors(series: dict, windows: dict, path) -> None:
 
 def _budget(args: argparse.Namespace) -> dict:
     """``--budget``: the error budget of the scenario (:mod:`lct_ff.sim.budget`)."""
+    # lazy: lct_ff.sim.budget loads numpy at import; only _budget() needs it
     from lct_ff.sim.budget import format_budget, plot_budget, run_budget
     values = load_scenario_file(args.scenario_file) if args.scenario_file else {}
     if args.seed is not None:
         values = {**values, 'seed': args.seed}
     if args.scenario == 'paper':
+        # lazy: lct_ff.sim.paper loads numpy at import; only _budget() needs it
         from lct_ff.sim.paper import PaperScenario
         base = PaperScenario.from_mapping(values)
     elif args.scenario in ('case1', 'case2'):
+        # lazy: lct_ff.sim.table4 loads numpy, scipy at import; only _budget() needs it
         from lct_ff.sim.table4 import config_from_mapping
         base = config_from_mapping(args.scenario, values)
     else:
@@ -221,6 +233,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _jsonable(obj):
+    # lazy: numpy is slow to import; only _jsonable() needs it
     import numpy as np
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}

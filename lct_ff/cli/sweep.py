@@ -9,9 +9,11 @@ import json
 from pathlib import Path
 import sys
 
+from lct_ff.cli.simulate import _jsonable
+
 
 def _run(args) -> int:
-    from lct_ff.cli.simulate import _jsonable
+    # lazy: lct_ff.sim.sweep loads numpy at import; only _run() needs it
     from lct_ff.sim.sweep import DEFAULT_AMPLITUDES_RAD_S, format_sweep, plot_sweep, run_sweep
     amps = args.amplitudes or list(DEFAULT_AMPLITUDES_RAD_S)
     res = run_sweep(amps, duration_s=args.duration, eval_from_s=args.eval_from,

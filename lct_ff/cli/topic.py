@@ -17,6 +17,8 @@ their QoS to what the publishers offer, so best-effort and latched topics are re
 """
 from __future__ import annotations
 
+import argparse
+from collections import deque
 import math
 import sys
 import time
@@ -26,6 +28,13 @@ from lct_ff.errors import LctFfError
 # the inspection node lives below the CLI (lct-ff regress --live uses it too)
 from lct_ff.nodes.probe import INFRASTRUCTURE, full_name  # noqa: F401 - part of this API
 from lct_ff.nodes.probe import GraphProbe as _Graph
+from lct_ff.ros.msgtext import (
+    get_field,
+    message_to_ordered,
+    set_fields,
+    value_to_csv,
+    value_to_yaml,
+)
 
 #: ros2cli's default for --truncate-length
 DEFAULT_TRUNCATE_LENGTH = 128
@@ -33,12 +42,10 @@ DEFAULT_TRUNCATE_LENGTH = 128
 
 def message_to_dict(msg):
     """A generated ROS message as plain Python (dicts, lists, numbers, strings)."""
-    from lct_ff.ros.msgtext import message_to_ordered
     return message_to_ordered(msg)
 
 
 def message_to_yaml(msg) -> str:
-    from lct_ff.ros.msgtext import value_to_yaml
     return value_to_yaml(msg)
 
 
@@ -104,7 +111,6 @@ def cmd_info(args) -> int:
 # --------------------------------------------------------------------------------------------
 def echo_formatter(args):
     """``msg -> text`` for ``echo`` from its options (field, csv, truncation, no_arr/no_str)."""
-    from lct_ff.ros.msgtext import get_field, value_to_csv, value_to_yaml
     trunc = None if args.full_length else args.truncate_length
     kw = {'truncate_length': trunc, 'no_arr': args.no_arr, 'no_str': args.no_str}
 
@@ -134,8 +140,8 @@ def cmd_echo(args) -> int:
     try:
         g.subscribe(args.topic, on_msg, args.timeout)
         if args.field:      # a wrong field is reported before the first message arrives
+            # lazy: lct_ff.nodes.recorder loads rclpy, yaml at import; only cmd_echo() needs it
             from lct_ff.nodes.recorder import import_message_type
-            from lct_ff.ros.msgtext import get_field
             get_field(import_message_type(g.type_of(full_name(args.topic)))(), args.field)
         deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
         while g.context.ok() and (want == 0 or count[0] < want) \
@@ -156,6 +162,7 @@ def cmd_echo(args) -> int:
 # --------------------------------------------------------------------------------------------
 def rate_stats(times_s) -> dict:
     """Mean rate and interval statistics (s) of receive times, as ``ros2 topic hz`` prints."""
+    # lazy: numpy is slow to import; only rate_stats() needs it
     import numpy as np
     t = np.asarray(times_s, dtype=float)
     if t.size < 2:
@@ -206,7 +213,6 @@ def _report_loop(g, args, report) -> int:
 
 
 def cmd_hz(args) -> int:
-    from collections import deque
     g = _Graph()
     times: deque[float] = deque(maxlen=args.window)
     total = [0]
@@ -236,7 +242,6 @@ def cmd_hz(args) -> int:
 
 
 def cmd_bw(args) -> int:
-    from collections import deque
     g = _Graph()
     times: deque[float] = deque(maxlen=args.window)
     sizes: deque[int] = deque(maxlen=args.window)
@@ -270,10 +275,11 @@ def cmd_bw(args) -> int:
 def build_message(type_name: str, values: str, now_ns: int):
     """A ``type_name`` message filled from the YAML mapping ``values`` (see
     :func:`lct_ff.ros.msgtext.set_fields`)."""
+    # lazy: yaml is slow to import; only build_message() needs it
     import yaml
 
+    # lazy: lct_ff.nodes.recorder loads rclpy, yaml at import; only build_message() needs it
     from lct_ff.nodes.recorder import import_message_type
-    from lct_ff.ros.msgtext import set_fields
     try:
         cls = import_message_type(type_name)
     except LctFfError as exc:
@@ -288,6 +294,7 @@ def build_message(type_name: str, values: str, now_ns: int):
 def pub_qos(g, topic: str, depth: int):
     """Reliable; transient local when a subscriber asks for it (fsm_commander's latched
     ``/lct/target_attitude``), so the message reaches late joiners as theirs expects."""
+    # lazy: rclpy is slow to import; only pub_qos() needs it
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     latched = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                   for i in g.node.get_subscriptions_info_by_topic(topic))
@@ -297,6 +304,7 @@ def pub_qos(g, topic: str, depth: int):
 
 
 def cmd_pub(args) -> int:
+    # lazy: rclpy is slow to import; only cmd_pub() needs it
     from rclpy.duration import Duration
     topic = full_name(args.topic)
     times = 1 if args.once else args.times
@@ -344,7 +352,6 @@ def cmd_pub(args) -> int:
 # parsers
 # --------------------------------------------------------------------------------------------
 def _nonneg_int(s: str) -> int:
-    import argparse
     try:
         v = int(s)
     except ValueError:

@@ -168,6 +168,7 @@ def allan_deviation(t_s, omega_rad_s, *, taus='octave', nominal_rate_hz=None,
     min_clusters : int
         ``τ`` with fewer overlapping clusters than this are dropped (too uncertain to fit).
     """
+    # lazy: allantools is slow to import; only allan_deviation() needs it
     import allantools
     w, rate, warnings = _check(t_s, omega_rad_s, nominal_rate_hz)
     taus_out, adevs, ns = None, [], None
@@ -202,6 +203,7 @@ def fit_noise_terms(tau_s, adev, clusters=None) -> tuple[float, float, float, fl
     iterated: weighting by the *measured* ``σ²`` would favour the points that came out low
     and bias every term down (by ~15 % for ``B`` on a one-hour record).
     """
+    # lazy: scipy is slow to import; only fit_noise_terms() needs it
     from scipy.optimize import nnls
     tau = np.asarray(tau_s, dtype=float)
     s2 = np.asarray(adev, dtype=float) ** 2

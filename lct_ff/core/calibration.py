@@ -198,6 +198,7 @@ class StaticCalibration:
 
         The parameters are looked up under ``<node_name>`` and then under ``/**``.
         """
+        # lazy: yaml is slow to import; only from_yaml() needs it
         import yaml
         path = Path(path)
         try:

@@ -35,6 +35,7 @@ def _rotation():
     """:class:`scipy.spatial.transform.Rotation`, imported on first use: the import costs about
     0.5 s of CPU (scipy's array-API layer), more than the live_bridge node's whole start-up
     budget (``scripts/benchmark.py startup``)."""
+    # lazy: scipy is slow to import; only _rotation() needs it
     from scipy.spatial.transform import Rotation
     return Rotation
 

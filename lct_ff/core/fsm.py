@@ -61,6 +61,7 @@ from lct_ff.core.quaternion import (
     GIMBAL_LOCK_COS,
     _euler_321_from_matrix,
     _otimes,
+    as_quaternion,
     attitude_matrix,
 )
 from lct_ff.core.validation import finite_float
@@ -907,7 +908,6 @@ def feed_forward_batch(config: FsmChainConfig, t_s, q_lct, q_target, pattern_off
     -------
     FsmBatch
     """
-    from lct_ff.core.quaternion import as_quaternion
     t = np.asarray(t_s, float)
     if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise LctFfError('t_s must be a non-empty, finite, strictly increasing 1-D array')

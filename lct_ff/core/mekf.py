@@ -95,7 +95,7 @@ import numpy as np
 
 from lct_ff.core import harmonic as _hm
 from lct_ff.core.quaternion import as_quaternion, as_vector3
-from lct_ff.core.spectral import significant_lines, spectral_lines
+from lct_ff.core.spectral import motion_statistics, significant_lines, spectral_lines
 from lct_ff.core.tuning import (
     DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
     DEFAULT_RATE_SIGMA_RAD_S,
@@ -490,6 +490,7 @@ class Mekf:
             self._harm_dirty = True
             self._C = _hm.rate_pick()
             self._nis_win: deque = deque(maxlen=c.consistency_window)
+            # lazy: scipy is slow to import; only __init__() needs it
             from scipy.stats import chi2
             self._nis_limit = float(chi2.ppf(1.0 - c.consistency_false_alarm,
                                              3 * c.consistency_window))
@@ -704,7 +705,6 @@ class Mekf:
                                    f'{c.harmonic_window_s:g} s): rate-state model')
             new = [[_hm.WALK, _hm.OFF] for _ in range(3)] if self._harm else None
         else:
-            from lct_ff.core.spectral import motion_statistics
             dt = (gt[-1] - gt[0]) / (len(gt) - 1)
             w = np.array(self._gw)
             if c.identify_online:

@@ -168,6 +168,7 @@ def _mirror_discrete(s: TrackingLoopSettings):
 
 @functools.lru_cache(maxsize=64)
 def _zoh_mirror(bw_hz: float, damping: float, period_s: float):
+    # lazy: scipy is slow to import; only _zoh_mirror() needs it
     from scipy import signal
     w = 2.0 * math.pi * bw_hz
     num, den, _ = signal.cont2discrete(([w * w], [1.0, 2.0 * damping * w, w * w]), period_s,
@@ -197,6 +198,7 @@ def loop_margins(s: TrackingLoopSettings, n_freq: int = 20000) -> LoopMargins:
     loop's frequency response on a dense grid up to Nyquist (``scipy.signal.freqz``): phase
     margin at the first gain crossover, gain margin at the first −180° crossing.
     """
+    # lazy: scipy is slow to import; only loop_margins() needs it
     from scipy import signal
     num, den = _open_loop(s)
     cl = den + num
@@ -346,6 +348,7 @@ def pi_filter_batch(settings: TrackingLoopSettings, e_rad, x0_rad=(0.0, 0.0)) ->
     """Vectorised :class:`TrackingController` over errors (N, 2) without clipping
     (``scipy.signal.lfilter`` on the PI's difference equation); equal to the per-sample form
     while no output reaches the limit."""
+    # lazy: scipy is slow to import; only pi_filter_batch() needs it
     from scipy import signal
     e = np.asarray(e_rad, float).reshape(-1, 2)
     k = settings.ki_per_s * settings.period_s

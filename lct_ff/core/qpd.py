@@ -48,6 +48,7 @@ def normalised_differences(quadrants) -> tuple[np.ndarray, np.ndarray]:
 def offset_from_differences(diff, spot_sigma_rad: float,
                             max_abs_difference: float = MAX_ABS_DIFFERENCE) -> np.ndarray:
     """Spot offset (..., 2) rad from normalised differences (..., 2): ``√2 σ erf⁻¹(d)``."""
+    # lazy: scipy is slow to import; only offset_from_differences() needs it
     from scipy.special import erfinv
     sigma = finite_float('spot_sigma_rad', spot_sigma_rad, positive=True)
     m = finite_float('max_abs_difference', max_abs_difference)

@@ -237,6 +237,7 @@ def quat_from_attitude_matrix(m) -> np.ndarray:
     if orth > 1e-6 or np.any(np.abs(det - 1.0) > 1e-6):
         raise LctFfError(f'attitude matrix must be a proper rotation (orthonormal, det +1); '
                          f'got max|MᵀM - I| = {orth:.3g}, det = {np.ravel(det)[0]:.6g}')
+    # lazy: scipy is slow to import; only quat_from_attitude_matrix() needs it
     from scipy.spatial.transform import Rotation
     flat = m.reshape(-1, 3, 3)
     q = Rotation.from_matrix(np.swapaxes(flat, -1, -2)).as_quat()

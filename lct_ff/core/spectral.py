@@ -265,6 +265,7 @@ def motion_statistics(y, dt_s: float, *, segment_s: float = 8.0,
     exceeds the floor by 3 dB, up to ``max_hz``; the moments ``∫ (2πf)^{2k} S(f) df`` give the
     rate (k=0), acceleration (k=1) and jerk (k=2) variances.
     """
+    # lazy: scipy is slow to import; only motion_statistics() needs it
     from scipy.signal import welch
     y = np.asarray(y, dtype=float)
     dt = finite_float('dt_s', dt_s, positive=True)

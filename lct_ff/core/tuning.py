@@ -10,11 +10,13 @@ calibrated gyro stream, as a user builds them from a bag (``lct-ff calibrate est
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
+from lct_ff.core.spectral import motion_statistics, significant_lines
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
@@ -158,7 +160,6 @@ def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFI
     little data to say anything about the motion), or with ``strict=False`` gives the neutral
     defaults with a :attr:`EstimatorIdentification.note` saying so.
     """
-    from lct_ff.core.spectral import motion_statistics, significant_lines
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(omega_rad_s, dtype=float)
     if t.ndim != 1 or w.shape != (t.size, 3) or t.size < 64:
@@ -219,7 +220,6 @@ class AutoSelector:
     innovations of one ADCS update, get the candidate to use until the next one."""
 
     def __init__(self, names, window: int = 10, prior: str = 'mekf'):
-        from collections import deque
         self.names = list(names)
         if prior not in self.names:
             raise LctFfError(f'prior {prior!r} is not one of the candidates {self.names}')

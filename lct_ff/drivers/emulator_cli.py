@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+from lct_ff.env import apply_safe_defaults
 from lct_ff.errors import LctFfError
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -42,9 +43,11 @@ def run_emulator(name: str, doc: str, *, endpoint: Callable, options: Callable,
     ``doc`` is the script's docstring (its first paragraph is the ``--help`` description),
     ``name`` the prefix of the error line. The signal handlers are restored on return.
     """
-    from lct_ff.env import apply_safe_defaults
     apply_safe_defaults()
+    # lazy: lct_ff.drivers.emulators loads numpy at import; only run_emulator() needs it
     from lct_ff.drivers.emulators import MotionTruth
+
+    # lazy: lct_ff.sim.scenario loads numpy at import; only run_emulator() needs it
     from lct_ff.sim.scenario import SCENARIOS, scenario_motion
 
     ap = argparse.ArgumentParser(description=doc.split('\n\n')[0])

@@ -37,6 +37,7 @@ from lct_ff.drivers import iam20380 as iam
 from lct_ff.errors import LctFfError
 from lct_ff.realtime import PROCESS
 from lct_ff.sim import gyro_model
+from lct_ff.sim.truth import truth_from_motion
 
 LOCALHOST = '127.0.0.1'
 
@@ -66,9 +67,9 @@ class MotionTruth:
 
     def __init__(self, motion, t_epoch_s: float | None, duration_s: float,
                  dt_s: float = 1e-3, q0=(0.0, 0.0, 0.0, 1.0)):
+        # lazy: scipy is slow to import; only __init__() needs it
         from scipy.spatial.transform import Rotation, Slerp
 
-        from lct_ff.sim.truth import truth_from_motion
         self.motion = motion
         self.t_epoch_s = None if t_epoch_s is None else float(t_epoch_s)
         self.duration_s = float(duration_s)
@@ -616,6 +617,7 @@ class HexapodEmulator:
         if name == 'FirmwareVersionGet':
             return '0,HXP emulator (lct_ff),EndOfAPI'
         if name == 'ErrorStringGet':
+            # lazy: lct_ff.drivers.hexapod loads pyserial at import; only handle() needs it
             from lct_ff.drivers.hexapod import XPS_ERRORS
             try:
                 code = int(args[0])

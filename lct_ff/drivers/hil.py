@@ -21,7 +21,16 @@ import threading
 
 import numpy as np
 
-from lct_ff.env import die_with_parent
+from lct_ff.drivers.emulators import (
+    HexapodEmulator,
+    MotionTruth,
+    TerminalEmulator,
+    TerminalEmulatorConfig,
+)
+from lct_ff.env import apply_safe_defaults, die_with_parent
+from lct_ff.errors import LctFfError
+from lct_ff.realtime import PROCESS, RealtimeConfig
+from lct_ff.sim.scenario import scenario_motion
 
 NS_PER_S = 1_000_000_000
 
@@ -53,8 +62,6 @@ def serve(argv=None) -> int:
                          'scheduling); refused with a note without the privilege')
     args = ap.parse_args(argv)
     die_with_parent()          # a bench killed hard must not leave the emulators serving
-    from lct_ff.errors import LctFfError
-    from lct_ff.realtime import PROCESS, RealtimeConfig
     try:
         rt = RealtimeConfig(thread_priority=args.rt_priority,
                             lock_memory=args.rt_priority > 0, exit_deadline_s=0.0)
@@ -72,13 +79,6 @@ def serve(argv=None) -> int:
         file=sys.stderr, flush=True))
     print(f'lct_ff.drivers.hil: {refused or "real time: " + PROCESS.report()}',
           file=sys.stderr, flush=True)
-    from lct_ff.drivers.emulators import (
-        HexapodEmulator,
-        MotionTruth,
-        TerminalEmulator,
-        TerminalEmulatorConfig,
-    )
-    from lct_ff.sim.scenario import scenario_motion
 
     # at rest until the bench fixes its epoch (after every node has joined the graph)
     truth = MotionTruth(scenario_motion(args.scenario, args.scenario_file), None,
@@ -133,7 +133,6 @@ def main(argv=None) -> int:
     if not argv or argv[0] != 'serve':
         print('usage: python -m lct_ff.drivers.hil serve ...', file=sys.stderr)
         return 2
-    from lct_ff.env import apply_safe_defaults
     apply_safe_defaults()
     return serve(argv[1:])
 

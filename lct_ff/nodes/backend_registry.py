@@ -10,6 +10,8 @@ hardware backends (serial MCU, hexapod TCP) register under another name with
 """
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from lct_ff.sim.streams import NS_PER_S, SimAdcsBackend, SimGyroBackend
@@ -31,7 +33,6 @@ def register_backend(kind: str, name: str, factory) -> None:
 
 def load_plugins() -> None:
     """Import the driver modules that register hardware backends (missing ones are skipped)."""
-    import importlib
     for name in PLUGIN_MODULES:
         try:
             importlib.import_module(name)

@@ -33,6 +33,7 @@ def node_classes(spec: str) -> list:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # lazy: rclpy is slow to import; only main() needs it
     from rclpy.utilities import remove_ros_args
     argv = list(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(prog='lct_ff composed', add_help=True)

@@ -13,6 +13,7 @@ appear in ``config/*.yaml`` like any other. It is imported only inside a node pr
 """
 from __future__ import annotations
 
+import socket
 import sys
 
 from lct_ff.drivers.backends import HexapodAdcsBackend, SerialFsmOutput, SerialGyroBackend
@@ -40,7 +41,6 @@ def _param_set(node, specs, validate=None):
 
 def _probe_tcp(host: str, port: int, timeout_s: float, what: str) -> None:
     """Configure's check of a TCP device: it accepts a connection (closed at once)."""
-    import socket
     try:
         socket.create_connection((host, int(port)), timeout=max(timeout_s, 0.5)).close()
     except OSError as exc:
@@ -234,11 +234,13 @@ def serial_fsm_output_factory(node):
 
 
 def _probe_serial_gyro(node) -> None:
+    # lazy: lct_ff.ros.lifecycle loads rclpy at import; only _probe_serial_gyro() needs it
     from lct_ff.ros.lifecycle import device_present
     device_present(_param_set(node, _serial_gyro_specs())['serial_port'], 'gyro serial port')
 
 
 def _probe_hexapod(node) -> None:
+    # lazy: lct_ff.ros.lifecycle loads rclpy at import; only _probe_hexapod() needs it
     from lct_ff.ros.lifecycle import device_present
     p = _param_set(node, _hexapod_specs())
     _probe_tcp(p['hexapod_host'], p['hexapod_port'], p['hexapod_timeout_s'],
@@ -248,6 +250,7 @@ def _probe_hexapod(node) -> None:
 
 
 def _probe_serial_fsm(node) -> None:
+    # lazy: lct_ff.ros.lifecycle loads rclpy at import; only _probe_serial_fsm() needs it
     from lct_ff.ros.lifecycle import device_present
     device_present(_param_set(node, _serial_params())['serial_port'], 'FSM serial port')
 
@@ -270,6 +273,7 @@ def _register() -> None:
     register_backend('gyro', 'serial', serial_gyro_factory)
     register_backend('adcs', 'hexapod', hexapod_adcs_factory)
     try:
+        # lazy: optional dependency; its absence is handled below
         from lct_ff.nodes.fsm_commander import register_output
     except ImportError:        # a node process without the commander's dependencies
         return

@@ -161,7 +161,10 @@ class LiveBridgeNode(LctNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # lazy: foxglove is slow to import; only __init__() needs it
         import foxglove
+
+        # lazy: foxglove is slow to import; only __init__() needs it
         from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 
         self._fg = foxglove

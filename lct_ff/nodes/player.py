@@ -32,7 +32,7 @@ from lct_ff.nodes.recorder import import_message_type
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, Diagnostics
 from lct_ff.ros.node import LctNode
-from lct_ff.ros.params import Param, ParameterSet
+from lct_ff.ros.params import Param, ParameterSet, ParameterStartupError
 from lct_ff.ros.runner import main_for
 
 PARAMS = [
@@ -104,7 +104,6 @@ class PlayerNode(LctNode):
         try:
             topics = played_topics(self.bag, self.settings)
         except LctFfError as exc:
-            from lct_ff.ros.params import ParameterStartupError
             raise ParameterStartupError(f"parameter 'bag': {exc}") from None
         self.pubs = {}
         for out_name, (type_name, offers, _src) in topics.items():
@@ -217,6 +216,7 @@ class PlayerNode(LctNode):
 
 
 def _duration(seconds: float):
+    # lazy: rclpy is slow to import; only _duration() needs it
     from rclpy.duration import Duration
     return Duration(seconds=seconds)
 

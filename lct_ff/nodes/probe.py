@@ -18,7 +18,10 @@ INFRASTRUCTURE = {'/rosout', '/parameter_events'}
 
 def full_name(topic: str) -> str:
     """``topic`` expanded in the root namespace, validated (a clear error if it is not a name)."""
+    # lazy: rclpy is slow to import; only full_name() needs it
     from rclpy.expand_topic_name import expand_topic_name
+
+    # lazy: rclpy is slow to import; only full_name() needs it
     from rclpy.validate_full_topic_name import validate_full_topic_name
     try:
         name = expand_topic_name(topic, 'lct_ff_topic_cli', '/')
@@ -32,8 +35,13 @@ class GraphProbe:
     """A short-lived rclpy node for inspection (own context, torn down on exit)."""
 
     def __init__(self, domain_id: int | None = None):
+        # lazy: rclpy is slow to import; only __init__() needs it
         import rclpy
+
+        # lazy: rclpy is slow to import; only __init__() needs it
         from rclpy.context import Context
+
+        # lazy: rclpy is slow to import; only __init__() needs it
         from rclpy.executors import SingleThreadedExecutor
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
@@ -93,8 +101,10 @@ class GraphProbe:
     def qos_for(self, topic: str):
         """A subscription QoS every publisher of ``topic`` serves (reliable only if all are,
         transient local only if all are), depth 100."""
+        # lazy: rclpy is slow to import; only qos_for() needs it
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+        # lazy: lct_ff.bag.qos loads yaml at import; only qos_for() needs it
         from lct_ff.bag.qos import adapt_to_offers, qos_dict
         offers = [qos_dict(i.qos_profile) for i in self.node.get_publishers_info_by_topic(topic)]
         a = adapt_to_offers(offers)
@@ -111,6 +121,7 @@ class GraphProbe:
         return types[0]
 
     def subscribe(self, topic: str, callback, timeout: float, raw: bool = False):
+        # lazy: lct_ff.nodes.recorder loads rclpy, yaml at import; only subscribe() needs it
         from lct_ff.nodes.recorder import import_message_type
         topic = full_name(topic)
         if not self.wait_for(lambda: self.node.get_publishers_info_by_topic(topic), timeout):
@@ -122,6 +133,7 @@ class GraphProbe:
         return type_name
 
     def close(self) -> None:
+        # lazy: rclpy is slow to import; only close() needs it
         import rclpy
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()

@@ -149,6 +149,7 @@ def vector3_stamped(t_ns: int, v, frame_id: str) -> Vector3Stamped:
 
 def temperature_msg(t_ns: int, temperature_c: float, frame_id: str, variance: float = 0.0):
     """A ``sensor_msgs/Temperature`` (degrees Celsius) stamped ``t_ns``."""
+    # lazy: rclpy is slow to import; only temperature_msg() needs it
     from sensor_msgs.msg import Temperature
     msg = Temperature()
     msg.header.stamp = ns_to_stamp(t_ns)
@@ -286,6 +287,7 @@ def frame_id_bytes(msg) -> bytes:
         frame_len = _CDR_HEAD[endian].unpack_from(msg, 4)[2]
         if 1 <= frame_len <= len(msg) - 16:
             return msg[16:15 + frame_len]
+    # lazy: rclpy is slow to import; only frame_id_bytes() needs it
     from rclpy.serialization import deserialize_message
     for msg_type in (Vector3Stamped, QuaternionStamped):
         try:
@@ -296,6 +298,7 @@ def frame_id_bytes(msg) -> bytes:
 
 
 def _stamped_via_rclpy(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tuple]:
+    # lazy: rclpy is slow to import; only _stamped_via_rclpy() needs it
     from rclpy.serialization import deserialize_message
     try:
         msg = deserialize_message(buf, msg_type)

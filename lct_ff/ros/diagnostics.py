@@ -73,6 +73,7 @@ class LatencyHistogram:
     BIN_MS = 0.01
 
     def __init__(self, max_ms: float = 1000.0):
+        # lazy: numpy is slow to import; only __init__() needs it
         import numpy as np
         self._np = np
         self.counts = np.zeros(int(max_ms / self.BIN_MS) + 1, dtype=np.int64)

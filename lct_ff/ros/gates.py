@@ -93,6 +93,7 @@ def input_params(frames: dict[str, tuple[str, str]]) -> list:
     An empty expected frame accepts any (hand-made bags); the check itself is
     :func:`accept_input`.
     """
+    # lazy: lct_ff.ros.params loads rclpy at import; only input_params() needs it
     from lct_ff.ros.params import Param
     out = [Param('max_future_s', MAX_FUTURE_S, 'An input stamped more than this (s) ahead of '
                  'the node clock (ROS time: /clock under use_sim_time) is rejected, counted '

@@ -82,6 +82,7 @@ def link_local(nodes) -> dict[str, int]:
 
 
 def _direct_publish(publisher, callbacks):
+    # lazy: rclpy is slow to import; only _direct_publish() needs it
     from rclpy.serialization import deserialize_message, serialize_message
     dds_publish = publisher.publish           # the bound rclpy method
     count = publisher.get_subscription_count

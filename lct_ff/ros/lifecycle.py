@@ -156,6 +156,7 @@ class ManagedNode(LifecycleNodeMixin, LctNode):
         refused (``success`` false, one WARN line) instead of raising out of the executor,
         which ended the node process with a traceback. (rclpy looks this method up by its
         mangled name when it creates the service.)"""
+        # lazy: rclpy is slow to import; only _LifecycleNodeMixin__on_change_state() needs it
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         try:
             return LifecycleNodeMixin._LifecycleNodeMixin__on_change_state(self, req, resp)

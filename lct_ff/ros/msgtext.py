@@ -89,6 +89,7 @@ def message_to_ordered(msg, *, truncate_length=None, no_arr=False, no_str=False)
 def value_to_yaml(value, *, truncate_length=None, no_arr=False, no_str=False,
                   flow_style=False, field_type=None) -> str:
     """A message (or one field's value, from :func:`get_field`) in ``ros2 topic echo``'s YAML."""
+    # lazy: yaml is slow to import; only value_to_yaml() needs it
     import yaml
     data = _convert(value, field_type, truncate_length, no_arr, no_str)
     if not isinstance(data, (dict, list)):

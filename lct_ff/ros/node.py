@@ -10,6 +10,7 @@ from rclpy.node import Node
 from lct_ff.errors import LctFfError
 from lct_ff.ros.diagnostics import CallbackErrors
 from lct_ff.ros.guard import SUBSCRIPTION_NARGS, TIMER_NARGS, _callable_name, guarded
+from lct_ff.ros.runner import process_age_s
 
 #: ``LCT_FF_STARTUP_TRACE=1``: every node logs its start-up events (docs/nodes.md, "Restarts")
 STARTUP_TRACE_ENV = 'LCT_FF_STARTUP_TRACE'
@@ -19,7 +20,6 @@ _STARTUP_TRACE = os.environ.get(STARTUP_TRACE_ENV, '0') == '1'
 def _trace_once(node, event: str):
     """A function that logs ``start-up trace: <event> <age> s`` (the process's age,
     :func:`lct_ff.ros.runner.process_age_s`) the first time it is called, then nothing."""
-    from lct_ff.ros.runner import process_age_s
     done = []
 
     def mark(*_args) -> None:
@@ -32,6 +32,7 @@ def _trace_once(node, event: str):
 def _traced_subscription(node, topic: str, callback, kwargs: dict):
     """The start-up trace of a subscription: its first match (rmw's matched event) and its
     first message, each logged once (opt-in: the wrapper costs a call per message)."""
+    # lazy: rclpy is slow to import; only _traced_subscription() needs it
     from rclpy.event_handler import SubscriptionEventCallbacks
     kwargs = dict(kwargs)
     kwargs.setdefault('event_callbacks', SubscriptionEventCallbacks(
@@ -75,6 +76,7 @@ class LctNode(Node):
     def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
         if not _STARTUP_TRACE:
             return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        # lazy: rclpy is slow to import; only create_publisher() needs it
         from rclpy.event_handler import PublisherEventCallbacks
         kwargs.setdefault('event_callbacks', PublisherEventCallbacks(
             matched=_trace_once(self, f'publisher {topic} matched')))

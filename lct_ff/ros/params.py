@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
+import re
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -326,8 +327,8 @@ def _type_ok(default, value) -> bool:
 def _loader():
     """PyYAML's safe loader, reading plain floats as rcl does (``1e-4`` is a float there; YAML
     1.1 wants ``1.0e-4`` and would make it a string)."""
-    import re
 
+    # lazy: yaml is slow to import; only _loader() needs it
     import yaml
 
     class Loader(yaml.SafeLoader):
@@ -351,8 +352,10 @@ def check_params_files(argv, nodes, strict: bool = False) -> list[str]:
     does not declare, with the closest declared name; ``strict`` turns them into the error.
     Wildcard blocks (``/**``) are shared by design and only type-checked.
     """
+    # lazy: difflib takes ~3 ms to import; only check_params_files() needs it
     import difflib
 
+    # lazy: yaml is slow to import; only check_params_files() needs it
     import yaml
     warnings = []
     for path in params_files(argv):

@@ -18,6 +18,10 @@ highest priority asked for, the memory locked if any asks, the first affinity gi
 """
 from __future__ import annotations
 
+import os
+
+from diagnostic_msgs.msg import KeyValue
+
 from lct_ff.errors import LctFfError
 from lct_ff.realtime import (
     PROCESS,
@@ -135,7 +139,6 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None,
 
 def domain_id() -> int:
     """This process's ROS domain (``ROS_DOMAIN_ID``, 0 when unset)."""
-    import os
     text = os.environ.get('ROS_DOMAIN_ID', '').strip()
     return int(text) if text.isdigit() else 0
 
@@ -144,7 +147,6 @@ def realtime_status(level, message: str, kv: list):
     """Merge the process's real-time state into a node's ``/diagnostics`` status: key
     ``realtime``; ERROR (for good) once the watchdog dropped the threads to normal
     scheduling."""
-    from diagnostic_msgs.msg import KeyValue
     kv.append(KeyValue(key='realtime', value=PROCESS.report()))
     kv.append(KeyValue(key='realtime/peak_core_share', value=f'{PROCESS.peak_share:.3f}'))
     if PROCESS.demoted:

@@ -48,12 +48,16 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import re
 import signal
+import struct
 import sys
+import threading
 import time
 
 from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults, die_with_parent  # noqa: F401
 from lct_ff.errors import LctFfError
+from lct_ff.ros.inprocess import link_local
 
 EXECUTORS = ('events', 'single')
 
@@ -63,6 +67,7 @@ OBSERVER_NODES = frozenset({'recorder', 'live_bridge'})
 
 
 def _parse(argv: list[str], prog: str):
+    # lazy: rclpy is slow to import; only _parse() needs it
     from rclpy.utilities import remove_ros_args
     parser = argparse.ArgumentParser(prog=prog, description=f'lct_ff ROS 2 node(s) {prog}')
     parser.add_argument('--nodes', help=argparse.SUPPRESS)  # consumed by lct_ff.nodes.composed
@@ -93,8 +98,10 @@ def _parse(argv: list[str], prog: str):
 
 def make_executor(kind: str):
     if kind == 'events':
+        # lazy: rclpy is slow to import; only make_executor() needs it
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
+    # lazy: rclpy is slow to import; only make_executor() needs it
     from rclpy.executors import SingleThreadedExecutor
     return SingleThreadedExecutor()
 
@@ -175,6 +182,7 @@ def declared_params(cls) -> list:
 def check_params(node_classes, argv: list[str], prog: str, strict: bool) -> int:
     """The params files checked before rclpy reads them (:func:`lct_ff.ros.params.
     check_params_files`): warnings printed, 2 after the one-line error, else 0."""
+    # lazy: lct_ff.ros.params loads rclpy at import; only check_params() needs it
     from lct_ff.ros.params import ParamsFileError, check_params_files
     try:
         nodes = [(cls.NODE_NAME, declared_params(cls)) for cls in node_classes]
@@ -188,8 +196,8 @@ def check_params(node_classes, argv: list[str], prog: str, strict: bool) -> int:
 
 def _files_setting(argv: list[str], text: str) -> str:
     """``; set in FILE`` for the params files that set a parameter named in ``text``."""
-    import re
 
+    # lazy: lct_ff.ros.params loads rclpy at import; only _files_setting() needs it
     from lct_ff.ros.params import params_files
     names = set(re.findall(r"'([A-Za-z_][A-Za-z0-9_.]*)'", text))
     files = []
@@ -216,10 +224,16 @@ def process_age_s() -> float | None:
 
 def _run(node_classes, argv: list[str], opts) -> int:
     """:func:`run_nodes` once the process is placed: construct, link, spin, tear down."""
+    # lazy: rclpy is slow to import; only _run() needs it
     import rclpy
+
+    # lazy: rclpy is slow to import; only _run() needs it
     from rclpy.executors import ExternalShutdownException
 
+    # lazy: lct_ff.ros.params loads rclpy at import; only _run() needs it
     from lct_ff.ros.params import ParameterStartupError
+
+    # lazy: lct_ff.ros.realtime loads rclpy at import; only _run() needs it
     from lct_ff.ros.realtime import realtime_config, start_realtime
 
     t_imported = process_age_s()
@@ -252,10 +266,10 @@ def _run(node_classes, argv: list[str], opts) -> int:
         _teardown(nodes)
         _ignore_late_signals()
         return 0
+    # lazy: lct_ff.ros.timing loads rclpy at import; only _run() needs it
     from lct_ff.ros.timing import set_handoff
     set_handoff(not opts.no_handoff)
     if len(nodes) > 1 and not opts.dds_only:
-        from lct_ff.ros.inprocess import link_local
         linked = link_local(nodes)
         nodes[0].get_logger().info('direct in-process delivery: ' + (', '.join(
             f'{t} ({n} local subscribers)' for t, n in sorted(linked.items())) or 'none'))
@@ -322,7 +336,6 @@ def _ignore_late_signals() -> None:
     signal is left ignored by the finalisation. Only here, once every node is torn down, so
     the stop itself still goes through rclpy (SIGKILL still ends a process that hangs).
     """
-    import threading
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
@@ -418,7 +431,6 @@ class CpuWakeupLatency:
         return self._fd is not None
 
     def acquire(self) -> str:
-        import struct
         if self._fd is not None:
             return self.report()
         try:
@@ -455,6 +467,7 @@ def _spin_slice(executor, kind: str, slice_s: float = 1.0) -> None:
     at 200 Hz; docs/nodes.md). The SingleThreadedExecutor's loop is Python anyway.
     """
     if kind == 'events':
+        # lazy: rclpy is slow to import; only _spin_slice() needs it
         from rclpy.task import Future
         executor.spin_until_future_complete(Future(), timeout_sec=slice_s)
     else:
@@ -473,7 +486,6 @@ def _quiet_python_sigint() -> None:
     set-up, before ``rclpy.init``: a SIGINT then is kept (``_EARLY_SIGINT``) and stops the
     process once the context exists.
     """
-    import threading
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _on_quiet_sigint)
 
@@ -492,6 +504,7 @@ _EARLY_SIGINT: list[int] = []
 
 
 def _teardown(nodes) -> None:
+    # lazy: rclpy is slow to import; only _teardown() needs it
     import rclpy
     for node in nodes:
         try:

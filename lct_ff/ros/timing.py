@@ -4,6 +4,8 @@ device's own clock) and the hand-off that sends a sample down the chain first.""
 from __future__ import annotations
 
 import os
+import threading
+import time as _time
 
 from lct_ff.realtime import PROCESS
 from lct_ff.ros.guard import TIMER_NARGS, _callable_name, guarded
@@ -63,7 +65,6 @@ class GridTicker:
 
     def __init__(self, node, period_ns: int, epoch_ns: int, callback,
                  offset_ns: int = GRID_OFFSET_NS):
-        import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
         self._context = node.context
@@ -77,13 +78,13 @@ class GridTicker:
     @classmethod
     def _set_timer_slack(cls) -> None:
         try:
+            # lazy: ctypes takes ~5 ms to import; only _set_timer_slack() needs it
             import ctypes
             ctypes.CDLL(None).prctl(29, cls.TIMER_SLACK_NS, 0, 0, 0)  # PR_SET_TIMERSLACK
         except (OSError, AttributeError):  # not Linux: the default slack (50 µs) is fine
             pass
 
     def _run(self) -> None:
-        import time as _time
         self._set_timer_slack()
         PROCESS.adopt_current_thread('ticker')      # it produces the samples: real-time
         period, base = self.period_ns, self.epoch_ns + self.offset_ns
@@ -131,7 +132,6 @@ class DataTicker:
     """
 
     def __init__(self, node, wait_for_data, callback, timeout_s: float):
-        import threading
         self._callback = guarded(node, f'ticker/{_callable_name(callback)}', callback,
                                  TIMER_NARGS)
         self._context = node.context

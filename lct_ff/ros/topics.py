@@ -1,6 +1,8 @@
 """Topic names of the lct_ff graph and the namespace they resolve in."""
 from __future__ import annotations
 
+import re
+
 from lct_ff.errors import LctFfError
 
 
@@ -41,7 +43,6 @@ def normalize_namespace(namespace: str) -> str:
     accepts that, but the remapping ``-r __ns:=...`` that hands it to a node does not parse
     (ROS names must not repeat underscores; ``__`` starts a remapping keyword).
     """
-    import re
     ns = '/' + str(namespace).strip().strip('/')
     if ns != '/' and (not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns) or '__' in ns):
         raise LctFfError(f'namespace {namespace!r} is not a valid ROS namespace (expected '

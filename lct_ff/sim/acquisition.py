@@ -58,8 +58,11 @@ import numpy as np
 
 from lct_ff.core.fsm import FsmChainConfig, feed_forward_batch
 from lct_ff.core.patterns import make_pattern
-from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
+from lct_ff.core.propagation import quaternion_propagation_batch
+from lct_ff.core.quaternion import IDENTITY, _attitude_matrix, quat_from_rotvec, quat_multiply
+from lct_ff.env import progress_bar
 from lct_ff.errors import LctFfError
+from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
 from lct_ff.sim.truth import integrate_attitude
 
 KNOWLEDGE_MODELS = ('gyro', 'arw', 'ideal')
@@ -175,7 +178,6 @@ def angles_from_los_fsm(v) -> np.ndarray:
 
 def beam_inertial(q_true, phi_rad, axis_map) -> np.ndarray:
     """Inertial line of sight of the steered beam: ``Λ(q)ᵀ Tᵀ b_fsm(φ)``, shape (..., 3)."""
-    from lct_ff.core.quaternion import _attitude_matrix
     b_hxp = np.einsum('ji,...j->...i', np.asarray(axis_map, float), los_fsm(phi_rad))
     return np.einsum('...ji,...j->...i', _attitude_matrix(np.asarray(q_true, float)), b_hxp)
 
@@ -325,8 +327,6 @@ def gyro_propagated_estimate(cfg: AcquisitionConfig, t_s: np.ndarray, q_true: np
     knowledge error of ``adcs_sigma_deg`` per axis; Eq 6-7 propagation
     (:func:`lct_ff.core.propagation.quaternion_propagation_batch`) fuses both.
     """
-    from lct_ff.core.propagation import quaternion_propagation_batch
-    from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
     dt = 1.0 / cfg.rate_hz
     t_fine = np.arange(5 * t_s.size) * (dt / 5.0)
     w_fine, _ = drift.omega(t_fine, trial)
@@ -427,7 +427,6 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     trace = None
     starts = range(0, n, chunk)
     if progress:
-        from lct_ff.env import progress_bar
         starts = progress_bar(starts, desc=f'acquire {cfg.pattern} ±{cfg.fou_half_angle_deg:g}°',
                       unit='chunk')
     for a in starts:
@@ -531,8 +530,10 @@ def plot_traces(panels, cfg, path: Path, trial: int) -> None:
     inertial frame over one period (or until acquisition), the FOU, the beacon with the QPD
     FOV around it, the start (yellow circle) and the acquisition point (red circle).
     """
+    # lazy: matplotlib is slow to import; only plot_traces() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_traces() needs it
     import matplotlib.pyplot as plt
     period_n = int(round(cfg.make_pattern().period_s * cfg.rate_hz))
     fou = cfg.fou_half_angle_deg

@@ -81,6 +81,7 @@ def _present_case(cfg) -> frozenset:
 
 
 def _case_runner(case: str, seed: int, method: str, base=None):
+    # lazy: lct_ff.sim.table4 loads scipy at import; only _case_runner() needs it
     from lct_ff.sim.table4 import METHODS, Table4Config, run_table4
     if method not in METHODS:
         raise LctFfError(f'method must be one of {METHODS} for {case}, got {method!r}')
@@ -99,6 +100,7 @@ def _case_runner(case: str, seed: int, method: str, base=None):
 
 
 def _paper_runner(seed: int, method: str, base=None):
+    # local: sim.table4 has its own METHODS (_case_runner)
     from lct_ff.sim.paper import METHODS, PaperScenario, run_paper
     if method not in METHODS:
         raise LctFfError(f'method must be one of {METHODS} for paper, got {method!r}')
@@ -146,6 +148,7 @@ def run_budget(scenario: str = 'case2', *, method: str | None = None, seed: int 
     jobs += [(f'alone:{s}', frozenset({s})) for s in active]
     bar = None
     if progress:
+        # lazy: tqdm is slow to import; only run_budget() needs it
         from tqdm import tqdm
         bar = tqdm(total=len(jobs), desc=f'budget {scenario}', unit='run', leave=False)
     rmse = {}
@@ -207,8 +210,10 @@ def format_budget(res: dict) -> str:
 
 def plot_budget(res: dict, path) -> None:
     """Horizontal bars: each source's contribution (alone) and marginal cost, deg."""
+    # lazy: matplotlib is slow to import; only plot_budget() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_budget() needs it
     import matplotlib.pyplot as plt
     rows = [r for r in res['rows'] if r['present']]
     y = np.arange(len(rows))

@@ -29,8 +29,10 @@ Bad input raises :class:`lct_ff.errors.LctFfError` naming the key or value.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+import csv
+from dataclasses import dataclass, field, replace
 import hashlib
+import io
 import itertools
 import json
 import math
@@ -40,7 +42,12 @@ import time
 
 import numpy as np
 
+import lct_ff
 from lct_ff.errors import LctFfError
+from lct_ff.sim.acquisition import AcquisitionConfig, run_acquisition
+from lct_ff.sim.budget import SOURCES, run_budget
+from lct_ff.sim.paper import PaperScenario, run_paper
+from lct_ff.sim.sweep import sweep_point
 
 __all__ = ['EXPERIMENTS', 'CampaignSpec', 'Cell', 'load_spec', 'parse_spec', 'run_cell',
            'ResultStore', 'write_table', 'plot_campaign', 'versions']
@@ -73,13 +80,11 @@ class Experiment:
 
 
 def _acq_fields() -> tuple:
-    from lct_ff.sim.acquisition import AcquisitionConfig
     return tuple(f for f in AcquisitionConfig.__dataclass_fields__
                  if f not in ('n_trials', 'seed', 'fsm'))
 
 
 def _acq_config(params, seed, options):
-    from lct_ff.sim.acquisition import AcquisitionConfig
     kw = dict(params)
     if 'drift_freq_hz' in kw and isinstance(kw['drift_freq_hz'], list):
         kw['drift_freq_hz'] = tuple(kw['drift_freq_hz'])
@@ -87,7 +92,6 @@ def _acq_config(params, seed, options):
 
 
 def _acq_run(params, seed, options) -> dict:
-    from lct_ff.sim.acquisition import run_acquisition
     res, _ = run_acquisition(_acq_config(params, seed, options))
     out = {'period_s': res['config']['period_s']}
     for side in ('compensated', 'uncompensated'):
@@ -108,12 +112,14 @@ def _t4_values(params, seed):
 
 
 def _t4_config(params, seed, options):
+    # lazy: lct_ff.sim.table4 loads scipy at import; only _t4_config() needs it
     from lct_ff.sim.table4 import config_from_mapping
     case, values = _t4_values(params, seed)
     return config_from_mapping(case, values)
 
 
 def _t4_run(params, seed, options) -> dict:
+    # lazy: lct_ff.sim.table4 loads scipy at import; only _t4_run() needs it
     from lct_ff.sim.table4 import run_table4
     res = run_table4(_t4_config(params, seed, options), methods=options['methods'])
     out = {}
@@ -124,12 +130,10 @@ def _t4_run(params, seed, options) -> dict:
 
 
 def _paper_config(params, seed, options):
-    from lct_ff.sim.paper import PaperScenario
     return PaperScenario.from_mapping({**params, 'seed': seed})
 
 
 def _paper_run(params, seed, options) -> dict:
-    from lct_ff.sim.paper import run_paper
     res = run_paper(_paper_config(params, seed, options), methods=options['methods'])
     out = {}
     for m, r in res['methods'].items():
@@ -144,7 +148,6 @@ SWEEP_KEYS = ('amplitude_rad_s', 'frequency_rad_s', 'phase_rad', 'duration_s', '
 
 
 def _sweep_args(params, seed):
-    from lct_ff.sim.paper import PaperScenario
     base_keys = {k: params[k] for k in ('frequency_rad_s', 'phase_rad', 'gyro') if k in params}
     base = PaperScenario.from_mapping(base_keys)
     if 'amplitude_rad_s' not in params:
@@ -161,12 +164,10 @@ def _sweep_check(params, seed, options):
     d, e = kw.get('duration_s', 200.0), kw.get('eval_from_s', 10.0)
     if not 0 <= e < d:
         raise LctFfError(f'eval_from_s ({e}) must lie in [0, duration_s = {d})')
-    from dataclasses import replace
     replace(kw['base'], duration_s=d, windows_s={'eval': (e, d)})   # validates the duration
 
 
 def _sweep_run(params, seed, options) -> dict:
-    from lct_ff.sim.sweep import sweep_point
     g, kw = _sweep_args(params, seed)
     return sweep_point(g, **kw)
 
@@ -180,8 +181,8 @@ def _budget_base(params, seed):
     if 'duration_s' not in params:
         return None
     if sc == 'paper':
-        from lct_ff.sim.paper import PaperScenario
         return PaperScenario.from_mapping({'duration_s': params['duration_s'], 'seed': seed})
+    # lazy: lct_ff.sim.table4 loads scipy at import; only _budget_base() needs it
     from lct_ff.sim.table4 import config_from_mapping
     return config_from_mapping(sc, {'duration_s': params['duration_s'], 'seed': seed})
 
@@ -193,8 +194,10 @@ def _budget_check(params, seed, options):
     m = params.get('method')
     if m is not None:
         if sc == 'paper':
+            # local: sim.table4 has its own METHODS (the branch below)
             from lct_ff.sim.paper import METHODS
         else:
+            # lazy: lct_ff.sim.table4 loads scipy at import; only _budget_check() needs it
             from lct_ff.sim.table4 import METHODS
         if m not in METHODS:
             raise LctFfError(f'method must be one of {METHODS} for {sc}, got {m!r}')
@@ -202,7 +205,6 @@ def _budget_check(params, seed, options):
 
 
 def _budget_run(params, seed, options) -> dict:
-    from lct_ff.sim.budget import SOURCES, run_budget
     res = run_budget(params.get('scenario', 'case2'), method=params.get('method'), seed=seed,
                      base=_budget_base(params, seed))
     out = {'total_deg': res['total_deg'], 'none_deg': res['none_deg'],
@@ -216,11 +218,13 @@ def _budget_run(params, seed, options) -> dict:
 
 
 def _table4_keys() -> tuple:
+    # lazy: lct_ff.sim.table4 loads scipy at import; only _table4_keys() needs it
     from lct_ff.sim.table4 import SCENARIO_KEYS
     return ('case',) + tuple(k for k in SCENARIO_KEYS if k != 'seed')
 
 
 def _paper_keys() -> tuple:
+    # local: sim.table4 has its own SCENARIO_KEYS (_table4_keys)
     from lct_ff.sim.paper import SCENARIO_KEYS
     return tuple(k for k in SCENARIO_KEYS if k != 'seed')
 
@@ -425,8 +429,10 @@ def parse_spec(doc, source: str = 'spec') -> CampaignSpec:
         options['trials'] = _positive_int(doc.get('trials', 200), 'trials')
     if 'methods' in exp.options:
         if name == 'paper':
+            # local: METHODS names differ between sim.paper and sim.table4
             from lct_ff.sim.paper import METHODS
         else:
+            # lazy: lct_ff.sim.table4 loads scipy at import; only parse_spec() needs it
             from lct_ff.sim.table4 import METHODS
         methods = doc.get('methods', list(DEFAULT_METHODS[name]))
         if not isinstance(methods, list) or not methods:
@@ -465,6 +471,7 @@ def _describe(params: dict) -> str:
 
 def load_spec(path) -> CampaignSpec:
     """The :class:`CampaignSpec` of a YAML file (LctFfError on a missing or bad file)."""
+    # lazy: yaml is slow to import; only load_spec() needs it
     import yaml
     p = Path(path)
     if not p.is_file():
@@ -505,15 +512,19 @@ def _finite_or_none(v):
 
 def versions() -> dict:
     """Versions of what computes a cell (written beside the table)."""
+    # lazy: platform takes ~3 ms to import; only versions() needs it
     import platform
 
+    # lazy: scipy is slow to import; only versions() needs it
     import scipy
 
-    import lct_ff
     out = {'lct_ff': lct_ff.__version__, 'python': platform.python_version(),
            'numpy': np.__version__, 'scipy': scipy.__version__}
     try:
+        # lazy: optional dependency; its absence is handled below
         import dask
+
+        # lazy: optional dependency; its absence is handled below
         import distributed
         out['dask'] = dask.__version__
         out['distributed'] = distributed.__version__
@@ -615,8 +626,6 @@ def write_table(spec: CampaignSpec, results: dict, out_dir, extra: dict | None =
     """``results.csv`` (one row per cell, grid order; floats as their shortest exact repr,
     so the text is identical whenever the numbers are) and ``results.json`` beside it: the
     spec as given and as expanded, the versions, the columns. Both written atomically."""
-    import csv
-    import io
     out = Path(out_dir)
     cols, rows = table_rows(spec, results)
     buf = io.StringIO()
@@ -642,8 +651,10 @@ def plot_campaign(spec: CampaignSpec, results: dict, out_dir) -> list:
     """One PNG per swept pair ``(x, y)``: each plotted metric against ``x``, one line per
     value of ``y``, mean over the seeds (and any other swept parameter) with the standard
     error of that mean as error bars. A single swept parameter gets one plot against it."""
+    # lazy: matplotlib is slow to import; only plot_campaign() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_campaign() needs it
     import matplotlib.pyplot as plt
     swept = spec.swept
     if not swept:

@@ -20,7 +20,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import time
 
+from lct_ff.env import progress_bar
 from lct_ff.errors import LctFfError
 
 __all__ = ['probe_scheduler', 'run_cells']
@@ -33,8 +35,10 @@ def _first_bytes(address: str, timeout_s: float) -> None:
     """A Dask scheduler speaks first (its handshake) on a new TCP connection: wait for that
     with the socket module alone, before paying for ``distributed``'s import (seconds on a
     loaded machine), so a dead address fails fast."""
+    # lazy: socket takes ~6 ms to import; only _first_bytes() needs it
     import socket
-    import time
+
+    # lazy: urllib takes ~10 ms to import; only _first_bytes() needs it
     from urllib.parse import urlsplit
     u = urlsplit(address)
     if u.scheme not in ('tcp', 'tls') or not u.hostname or u.port is None:
@@ -57,6 +61,7 @@ def probe_scheduler(address: str, timeout_s: float = 5.0) -> dict:
     within ``timeout_s`` or is not a Dask scheduler."""
     if address.startswith('tcp://'):
         _first_bytes(address, timeout_s)
+    # lazy: dask.distributed is slow to import; only probe_scheduler() needs it
     from distributed.comm import connect
 
     async def go():
@@ -82,6 +87,7 @@ def probe_scheduler(address: str, timeout_s: float = 5.0) -> dict:
 
 
 def _worker_versions() -> dict:
+    # lazy: lct_ff.sim.campaign loads numpy at import; only _worker_versions() needs it
     from lct_ff.sim.campaign import versions
     v = versions()
     return {k: v[k] for k in ('lct_ff', 'numpy', 'scipy')}
@@ -96,9 +102,10 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
     the caller creates its output there); ``on_result(cell, result)`` once per finished cell,
     in completion order. Returns ``{"workers": n, "scheduler": address}``.
     """
+    # lazy: dask.distributed is slow to import; only run_cells() needs it
     from distributed import Client, LocalCluster, as_completed
 
-    from lct_ff.env import progress_bar
+    # lazy: lct_ff.sim.campaign loads numpy at import; only run_cells() needs it
     from lct_ff.sim.campaign import run_cell
     cluster = None
     if scheduler is not None:

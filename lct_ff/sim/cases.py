@@ -20,8 +20,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from lct_ff.core.calibration import EQ23_B_DEG_S, EQ23_C, StaticFitResult, fit_static_calibration
+from lct_ff.core.calibration import (
+    EQ23_B_DEG_S,
+    EQ23_C,
+    StaticCalibration,
+    StaticFitResult,
+    fit_static_calibration,
+)
 from lct_ff.core.mounting import rotation_gyro_from_fsm
+from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
@@ -485,8 +492,6 @@ def temperature_drift_run(seed: int = 0, *, duration_s: float = 900.0, window_up
     drift); the online estimator (:mod:`lct_ff.core.online_bias`) runs on the statically
     calibrated rates with the ADCS updates of the bench.
     """
-    from lct_ff.core.calibration import StaticCalibration
-    from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
     temperature = temperature or TemperatureProfile.heat_gun()
     rng = np.random.default_rng(seed)
     rec = simulate_bench(_Still(), duration_s, bench, rng, temperature)

@@ -65,6 +65,7 @@ def _signal():
     the default model does not need it at all (:data:`_STORED_FILTERS`, :func:`_lfilter`).
     See ``scripts/benchmark.py startup``.
     """
+    # lazy: scipy is slow to import; only _signal() needs it
     from scipy import signal
     return signal
 

@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lct_ff.errors import LctFfError
+from lct_ff.sim.hil_experiment import HilManoeuvre
+from lct_ff.sim.scenario import DampedSinusoid
 
 __all__ = ['MOTION_KINDS', 'GaussMarkovRate', 'motion_from_spec']
 
@@ -75,6 +77,7 @@ class GaussMarkovRate:
         e = rng.normal(0.0, self.rate_rms_deg_s * DEG * np.sqrt(1 - a * a), (n, 3))
         w = np.empty((n, 3))
         w[0] = rng.normal(0.0, self.rate_rms_deg_s * DEG, 3)
+        # lazy: scipy is slow to import; only __post_init__() needs it
         from scipy.signal import lfilter
         w[1:], _ = lfilter([1.0], [1.0, -a], e[1:], axis=0, zi=(a * w[0])[None, :])
         object.__setattr__(self, '_w', w)
@@ -140,6 +143,7 @@ def motion_from_spec(spec: dict, duration_s: float, seed: int):
     seed = int(seed)
     rng = np.random.default_rng([seed, 1907])
     if kind == 'bursts':
+        # lazy: lct_ff.sim.cases loads scipy at import; only motion_from_spec() needs it
         from lct_ff.sim.cases import BurstManoeuvre
         kw = {}
         if 'freq_hz' in spec:
@@ -159,7 +163,6 @@ def motion_from_spec(spec: dict, duration_s: float, seed: int):
         return GaussMarkovRate(duration_s=duration_s + 1.0, seed=seed,
                                **{k: _pos(kind, k, v) for k, v in spec.items()})
     if kind == 'eq19':
-        from lct_ff.sim.scenario import DampedSinusoid
         amp = _draw(kind, 'amplitude_rad_s', spec.get('amplitude_rad_s', 0.2), rng)
         freq = _draw(kind, 'frequency_rad_s', spec.get('frequency_rad_s', 0.1), rng)
         damp = _draw(kind, 'damping_per_s', spec.get('damping_per_s', 0.01), rng, nonneg=True)
@@ -168,6 +171,7 @@ def motion_from_spec(spec: dict, duration_s: float, seed: int):
         return DampedSinusoid(amplitude_rad_s=amp, frequency_rad_s=freq, phase_rad=phase,
                               damping_per_s=damp)
     if kind == 'sinusoids':
+        # lazy: lct_ff.sim.cases loads scipy at import; only motion_from_spec() needs it
         from lct_ff.sim.cases import SlowSinusoids
         amp = spec.get('amplitude_deg_s', [0.06, 0.1])
         per = spec.get('period_s', [25.0, 41.0])
@@ -175,6 +179,5 @@ def motion_from_spec(spec: dict, duration_s: float, seed: int):
         p = [_draw(kind, 'period_s', per, rng) for _ in range(3)]
         return SlowSinusoids(amplitude_deg_s=tuple(a), period_s=tuple(p),
                              phase_rad=tuple(rng.uniform(0, 2 * np.pi, 3)))
-    from lct_ff.sim.hil_experiment import HilManoeuvre
     return HilManoeuvre(duration_s=duration_s, seed=seed,
                         **{k: _pos(kind, k, v) for k, v in spec.items()})

@@ -8,9 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from lct_ff.core.calibration import StaticCalibration
+from lct_ff.core.mekf import config_from_parameters, mekf_batch
+from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
+from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
+from lct_ff.core.quaternion import pointing_error_angle
 from lct_ff.errors import LctFfError
+from lct_ff.sim.gyro_model import simulate_gyro
 from lct_ff.sim.scenario import scenario_motion
 from lct_ff.sim.streams import NS_PER_S, gyro_model_config
+from lct_ff.sim.truth import truth_from_motion
 
 __all__ = ['offline_pipeline']
 
@@ -29,12 +36,6 @@ def offline_pipeline(params: dict, window_s) -> dict:
     Returns the RMSE of the pointing error α (deg, Eq 21-22) at the gyro sample times within
     ``window_s = [t0, t1]`` (s from the epoch).
     """
-    from lct_ff.core.calibration import StaticCalibration
-    from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
-    from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
-    from lct_ff.core.quaternion import pointing_error_angle
-    from lct_ff.sim.gyro_model import simulate_gyro
-    from lct_ff.sim.truth import truth_from_motion
 
     src, gyro = params['adcs_source'], params['gyro_driver']
     cal, prop = params['gyro_calibrator'], params['attitude_propagator']
@@ -76,7 +77,6 @@ def offline_pipeline(params: dict, window_s) -> dict:
         q_out = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_body)
         q_prev_arc = _previous_arc(t_adcs, q_adcs, t_g, w_body)
     elif method in ('mekf', 'mekf_rate', 'mekf_harmonic'):
-        from lct_ff.core.mekf import config_from_parameters, mekf_batch
         q_out = mekf_batch(t_g, w_body, t_adcs, q_adcs, config_from_parameters(prop)).q
     else:
         q_out = linear_extrapolation_batch(t_adcs, q_adcs, t_g)
@@ -106,7 +106,6 @@ def _previous_arc(t_adcs, q_adcs, t_g, w_body) -> np.ndarray:
     publishes for a sample that reaches it before the update stamped at or before it (it then
     re-propagates, but what it published stays). Two batch propagations, each reset at every
     other update, give it for the odd and the even arcs."""
-    from lct_ff.core.propagation import quaternion_propagation_batch
     arc = np.searchsorted(t_adcs, t_g, side='right') - 1
     out = np.full((t_g.size, 4), np.nan)
     for parity in (0, 1):

@@ -26,16 +26,21 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+import glob
 import math
+import os
 import sys
 import time
 
 import numpy as np
 
+from lct_ff.core.mekf import MekfConfig, mekf_batch
 from lct_ff.core.metrics import WindowErrors, check_windows
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import IDENTITY
+from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
 from lct_ff.core.validation import coerce_positive_fields
+from lct_ff.env import progress_bar
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
 from lct_ff.sim.scenario import DampedSinusoid
@@ -266,6 +271,7 @@ def _rotation_to_z(r: np.ndarray) -> np.ndarray | None:
     r = r / np.linalg.norm(r)
     if np.allclose(r, [0.0, 0.0, 1.0], atol=0, rtol=0):
         return None
+    # lazy: scipy is slow to import; only _rotation_to_z() needs it
     from scipy.spatial.transform import Rotation
     rot, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [r])
     return rot.as_matrix()
@@ -285,9 +291,8 @@ class _BlasThreads:
         self._old = None
 
     def __enter__(self):
+        # lazy: ctypes takes ~5 ms to import; only __enter__() needs it
         import ctypes
-        import glob
-        import os
         libdir = os.path.join(os.path.dirname(os.path.dirname(np.__file__)), 'numpy.libs')
         for path in glob.glob(os.path.join(libdir, '*openblas*.so*')):
             try:
@@ -302,6 +307,7 @@ class _BlasThreads:
 
     def __exit__(self, *exc):
         if self._lib is not None:
+            # lazy: ctypes takes ~5 ms to import; only __exit__() needs it
             import ctypes
             self._lib.scipy_openblas_set_num_threads64_(ctypes.c_int(self._old))
         return False
@@ -351,7 +357,6 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
 
 def paper_mekf_config(sc: PaperScenario):
     """The MEKF settings of the Table 2 run (gyro ARW from the model, exact ADCS)."""
-    from lct_ff.core.mekf import MekfConfig
     return MekfConfig(arw_rad_per_sqrt_s=sc.gyro.arw_rad_per_sqrt_s,
                       bias_rw_rad_per_s_sqrt_s=PAPER_MEKF_BIAS_RW_DEG_S_SQRT_S * math.pi / 180,
                       adcs_noise_rad=PAPER_MEKF_ADCS_NOISE_DEG * math.pi / 180,
@@ -362,7 +367,6 @@ def paper_mekf_rate_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     """:func:`paper_mekf_config` with the rate states, ``q_α`` identified from the gyro record
     of the run (:func:`lct_ff.core.tuning.identify_estimator`; nothing from Eq 19's
     parameters)."""
-    from lct_ff.core.tuning import identify_estimator
     ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_config(sc), rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=ident.angular_accel_psd_rad2_s3,
@@ -373,7 +377,6 @@ def paper_mekf_harmonic_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     """:func:`paper_mekf_rate_config` with the harmonic rate model on the motion-neutral search
     band (:data:`lct_ff.core.tuning.SEARCH_BAND_HZ`); its lines are identified online, and
     Eq 19's 0.016 Hz lies below what its window resolves, so it runs the rate-state model."""
-    from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
     ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_rate_config(sc, t_gyro_s, omega_rad_s),
                    **harmonic_settings(SEARCH_BAND_HZ, ident.rate_sigma_rad_s))
@@ -430,16 +433,13 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
         est['quaternion'] = quaternion_propagation_batch(t_adcs, q_adcs, t_g, w_g)
     timing['estimators'], cpu['estimators'] = clock.lap()
     if 'mekf' in methods:
-        from lct_ff.core.mekf import mekf_batch
         est['mekf'] = mekf_batch(t_g, w_g, t_adcs, q_adcs, paper_mekf_config(sc)).q
         timing['mekf'], cpu['mekf'] = clock.lap()
     if 'mekf_rate' in methods:
-        from lct_ff.core.mekf import mekf_batch
         est['mekf_rate'] = mekf_batch(t_g, w_g, t_adcs, q_adcs,
                                       paper_mekf_rate_config(sc, t_g, w_g)).q
         timing['mekf_rate'], cpu['mekf_rate'] = clock.lap()
     if 'mekf_harmonic' in methods:
-        from lct_ff.core.mekf import mekf_batch
         est['mekf_harmonic'] = mekf_batch(t_g, w_g, t_adcs, q_adcs,
                                           paper_mekf_harmonic_config(sc, t_g, w_g)).q
         timing['mekf_harmonic'], cpu['mekf_harmonic'] = clock.lap()
@@ -453,6 +453,7 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
     if len(parts) == 1:
         partial = [_score_blocks(truth, est, windows, rot, *parts[0], bar)]
     else:
+        # lazy: concurrent takes ~17 ms to import; only _run() needs it
         from concurrent.futures import ThreadPoolExecutor
         with ThreadPoolExecutor(max_workers=len(parts)) as pool:
             partial = list(pool.map(lambda p: _score_blocks(truth, est, windows, rot, *p, bar),
@@ -593,7 +594,6 @@ def _progress(enabled: bool, sc: PaperScenario):
     # a bar only on a terminal: piped or logged runs get none and skip tqdm's import (0.1 s)
     if not enabled or not sys.stderr.isatty():
         return _NoBar()
-    from lct_ff.env import progress_bar
     return progress_bar(total=sc.n_blocks, unit='block', unit_scale=True,
                 desc=f'paper sim {sc.duration_s:g} s', leave=False)
 

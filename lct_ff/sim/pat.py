@@ -66,6 +66,7 @@ from lct_ff.sim.hil_experiment import HilManoeuvre
 from lct_ff.sim.optical_head import MirrorDynamics, OpticalHeadConfig
 from lct_ff.sim.plant import (
     PlantParams,
+    _telescope_frame,
     beacon_optical,
     load_plant,
     mech_from_codes,
@@ -176,7 +177,6 @@ def optical_angles_fast(plant: PlantParams, dx: float, dy: float) -> tuple[float
 @functools.lru_cache(maxsize=16)
 def _telescope_axes(fold_nominal_rad: float):
     """The plant's telescope frame (its own function, read once per fold angle)."""
-    from lct_ff.sim.plant import _telescope_frame
     return tuple(tuple(float(c) for c in v) for v in _telescope_frame(fold_nominal_rad))
 
 

@@ -581,6 +581,7 @@ def _check_ranges(spec: PlantSpec) -> None:
 
 def load_plant(path=None) -> PlantSpec:
     """Read and validate a plant file (default config/plant.yaml): ``{'plant': {...}}``."""
+    # lazy: yaml is slow to import; only load_plant() needs it
     import yaml
     p = Path(path) if path else default_plant_file()
     try:

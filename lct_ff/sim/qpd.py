@@ -24,14 +24,17 @@ import math
 
 import numpy as np
 
+from lct_ff.core.qpd import normalised_differences
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
+from lct_ff.sim.optical_head import qpd_noise_at, qpd_sum
 
 #: true spot width as a fraction of the FOV half-angle (default of the emulated QPD)
 SPOT_SIGMA_FOV_FRACTION = 0.4
 
 
 def _phi(x):
+    # lazy: scipy is slow to import; only _phi() needs it
     from scipy.special import ndtr
     return ndtr(x)
 
@@ -113,8 +116,6 @@ def qpd_readout(offset_rad, residual_rad, valid, blocked, k, head, noise_seed: i
     not positive or the reading invalid: a read-out has numbers, and the topic's input gate
     refuses NaN), ``in_fov`` (N,) bool (valid and sum >= threshold).
     """
-    from lct_ff.core.qpd import normalised_differences
-    from lct_ff.sim.optical_head import qpd_noise_at, qpd_sum
     k = np.atleast_1d(np.asarray(k, np.int64))
     valid = np.asarray(valid, bool).reshape(-1)
     blocked = np.asarray(blocked, bool).reshape(-1)

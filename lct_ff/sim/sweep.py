@@ -82,6 +82,7 @@ def run_sweep(amplitudes_rad_s=DEFAULT_AMPLITUDES_RAD_S, *, duration_s: float = 
     rows = []
     bar = None
     if progress:
+        # lazy: tqdm is slow to import; only run_sweep() needs it
         from tqdm import tqdm
         bar = tqdm(total=amps.size, desc='sweep', unit='run', leave=False)
     for g in amps:
@@ -138,8 +139,10 @@ def format_sweep(res: dict) -> str:
 
 def plot_sweep(res: dict, path) -> None:
     """Both RMSE curves over the peak acceleration, the crossover and the paper's 0.04."""
+    # lazy: matplotlib is slow to import; only plot_sweep() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_sweep() needs it
     import matplotlib.pyplot as plt
     acc = np.array([r['peak_accel_deg_s2'] for r in res['rows']])
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)

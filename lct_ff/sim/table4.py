@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lct_ff.core.calibration import StaticCalibration
-from lct_ff.core.mekf import MekfConfig, mekf_batch, nees
+from lct_ff.core.mekf import MekfConfig, bias_walk_from_instability, mekf_batch, nees
 from lct_ff.core.online_bias import (
     DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S,
     OnlineBiasConfig,
@@ -42,6 +42,7 @@ from lct_ff.core.online_bias import (
 )
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import error_quaternion, euler_321_from_quat, quat_to_rotvec
+from lct_ff.core.tuning import SEARCH_BAND_HZ, auto_choice, harmonic_settings, identify_estimator
 from lct_ff.errors import LctFfError
 from lct_ff.sim.cases import (
     BenchConfig,
@@ -51,6 +52,7 @@ from lct_ff.sim.cases import (
     simulate_bench,
     static_calibration_run,
 )
+from lct_ff.sim.motions import motion_from_spec
 
 DEG = np.pi / 180.0
 
@@ -139,7 +141,6 @@ class Table4Config:
         """The scenario's motion: ``motion_spec`` drawn with :attr:`motion_draw`, else Case 1's
         sinusoids or Case 2's bursts (drawn with :attr:`motion_draw`)."""
         if self.motion_spec is not None:
-            from lct_ff.sim.motions import motion_from_spec
             return motion_from_spec(self.motion_spec, self.duration_s, self.motion_draw)
         if self.case == 'case1':
             return SlowSinusoids()
@@ -159,7 +160,6 @@ def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
     σ = jitter/√12 into ``R``. A bias instability of the gyro model adds its equivalent walk
     (:func:`lct_ff.core.mekf.bias_walk_from_instability` at 100 s).
     """
-    from lct_ff.core.mekf import bias_walk_from_instability
     g = bench.gyro
     rw = bias_rw_deg_s_sqrt_s * DEG
     if g.bias_instability_dps > 0:
@@ -184,7 +184,6 @@ def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
     Returns ``{"mekf": MekfConfig, "mekf_rate": ..., "mekf_harmonic": ..., "identification":
     EstimatorIdentification}``.
     """
-    from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
     ident = identify_estimator(t_gyro_s, omega_cal_rad_s, strict=False)
     base = mekf_config_for(bench, bias_rw_deg_s_sqrt_s)
     fields = ident.config_fields()
@@ -392,7 +391,6 @@ def auto_estimate(t_gyro_s, t_adcs_s, q_adcs, candidates: dict, latency_s: float
     update was received); the choice after update ``k`` holds from its stamp to the next.
     Returns the estimate (M, 4) and ``{"choice_fraction": {name: fraction of samples}}``.
     """
-    from lct_ff.core.tuning import auto_choice
     t = np.asarray(t_gyro_s, dtype=float)
     ta = np.asarray(t_adcs_s, dtype=float)
     names = list(candidates)
@@ -466,8 +464,10 @@ def config_from_mapping(case: str, values: dict) -> Table4Config:
 
 def plot_table4(result: Table4Result, path) -> None:
     """Bar chart of μθ ± σθ per method with the paper's HIL values beside (PNG)."""
+    # lazy: matplotlib is slow to import; only plot_table4() needs it
     import matplotlib
     matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only plot_table4() needs it
     import matplotlib.pyplot as plt
     paper = PAPER_TABLE4[result.config.case]
     names = list(result.methods)
