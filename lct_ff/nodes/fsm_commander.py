@@ -33,6 +33,14 @@ no ``/fsm/dac``, nothing to the output); deactivate parks the mirror first: the 
 ``park_angle_deg`` (mechanical, clamped to the range) go to the output and on ``/fsm/dac``
 (with ``/fsm/command``, stamped with the node clock), and the mirror holds there; cleanup
 closes the output. ``autostart`` (default true) configures and activates at start-up.
+
+Why this file is longer than 250 lines: the mathematics is in :mod:`lct_ff.core.fsm`,
+:mod:`lct_ff.core.patterns`, :mod:`lct_ff.core.pat` and :mod:`lct_ff.core.staleness`; what
+stays is the wiring of an actuator node, which is longer than a plain one because it carries
+the safety contract: the parameter declarations of the whole chain (~70 lines, each with its
+range), the lifecycle (configure opens the output, deactivate parks the mirror, cleanup
+closes it), the stale-command rule at send time and the PAT offset input. Each piece is short;
+keeping them in one file keeps every path to the mirror in view at once.
 """
 from __future__ import annotations
 

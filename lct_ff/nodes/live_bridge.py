@@ -26,49 +26,48 @@ For Foxglove's 3D panel the bridge adds two channels of Foxglove's own schemas
 Foxglove's ``FrameTransforms`` were chosen over ``tf2_msgs/TFMessage`` because the SDK ships
 them (no extra ROS package) and the 3D panel reads them natively; they exist only on the
 WebSocket, never on the ROS graph.
+
+Why this file is longer than 250 lines: the channel contents are built elsewhere
+(:mod:`lct_ff.ros.foxglove_frames`: frames, scene, pointing error, subscription counting);
+what stays is the node's own job, which has three parts that share its state: discovery of
+the graph and advertising a channel per topic, raw subscriptions opened and closed as
+Foxglove clients come and go (with QoS adapted to each topic's publishers), and the frame
+inputs. Splitting them would pass the same dozen dictionaries between files.
 """
 from __future__ import annotations
 
 from collections import Counter
-import math
-from pathlib import Path
 import sys
 import threading
 import time
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-import yaml
 
 from lct_ff.bag.msgdef import full_definition
 from lct_ff.bag.qos import adapt_to_offers, qos_dict
 from lct_ff.bag.select import TopicFilter
 from lct_ff.core import frames
-from lct_ff.core.fsm import FsmChainConfig
-from lct_ff.core.metrics import error_vectors
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.recorder import import_message_type
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import OK, WARN, Diagnostics
+from lct_ff.ros.foxglove_frames import (
+    FRAMES_CHANNEL,
+    PAIR_DEPTH,
+    POINTING_CHANNEL,
+    POINTING_SCHEMA,
+    SCENE_CHANNEL,
+    StampPairer,
+    SubscriptionCounter,
+    frame_transforms,
+    load_fsm_config,
+    pointing_record,
+    scene_update,
+)
 from lct_ff.ros.node import LctNode
 from lct_ff.ros.params import Param, ParameterSet, ParameterStartupError
 from lct_ff.ros.runner import main_for
 
-FRAMES_CHANNEL = '/foxglove/frames'
-SCENE_CHANNEL = '/foxglove/scene'
-POINTING_CHANNEL = '/foxglove/pointing_error'
-#: JSON schema of the pointing-error channel (Eq 20-22 between estimate and truth)
-POINTING_SCHEMA = {
-    'type': 'object', 'title': 'lct_ff.PointingError',
-    'properties': {
-        'timestamp': {'type': 'object', 'properties': {'sec': {'type': 'integer'},
-                                                       'nsec': {'type': 'integer'}}},
-        'alpha_rad': {'type': 'number', 'description': 'Eq 22 pointing error angle, rad'},
-        'alpha_deg': {'type': 'number', 'description': 'the same in degrees'},
-        'eps_rad': {'type': 'object', 'description': 'Eq 20-21 error vector, rad',
-                    'properties': {k: {'type': 'number'} for k in 'xyz'}},
-    }}
-#: truth samples kept to pair with estimates of the same stamp
-_PAIR_DEPTH = 4000
 #: Foxglove's SDK server speaks this subprotocol only (a client must offer it)
 SUBPROTOCOL = 'foxglove.sdk.v1'
 
@@ -106,52 +105,6 @@ PARAMS = [
 def _validate(values: dict) -> None:
     TopicFilter((), values['include_regex'], values['exclude_regex'])
     load_fsm_config(values['fsm_params_file'])
-
-
-def load_fsm_config(path: str) -> FsmChainConfig:
-    """The FSM chain of a parameter file's ``fsm_commander`` block ('' = defaults)."""
-    if not path:
-        return FsmChainConfig()
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise LctFfError(f'fsm_params_file {path!r} cannot be read: {exc}') from None
-    try:
-        block = data['fsm_commander']['ros__parameters']
-    except (TypeError, KeyError):
-        raise LctFfError(f'fsm_params_file {path!r} has no fsm_commander: ros__parameters: '
-                         'block (expected a file like config/fsm.yaml)') from None
-    return FsmChainConfig.from_params(block)
-
-
-class _Listener:
-    """foxglove-sdk server callbacks (they run on the server's own thread): count the
-    subscriptions per channel and raise a flag; the executor changes the ROS subscriptions."""
-
-    def __init__(self, wake):
-        self.lock = threading.Lock()
-        self.wanted: Counter[int] = Counter()
-        self._wake = wake
-
-    def on_subscribe(self, client, channel) -> None:
-        with self.lock:
-            self.wanted[channel.id] += 1
-        self._wake()
-
-    def on_unsubscribe(self, client, channel) -> None:
-        with self.lock:
-            self.wanted[channel.id] -= 1
-            if self.wanted[channel.id] <= 0:
-                del self.wanted[channel.id]
-        self._wake()
-
-    def wanted_ids(self) -> set[int]:
-        with self.lock:
-            return set(self.wanted)
-
-    def subscriptions(self) -> int:
-        with self.lock:
-            return sum(self.wanted.values())
 
 
 class LiveBridgeNode(LctNode):
@@ -196,13 +149,12 @@ class LiveBridgeNode(LctNode):
         # rclpy's EventsExecutor has no guard conditions: the server thread only raises a
         # flag, a 20 Hz timer (free when idle) changes the ROS subscriptions in the executor
         self._dirty = threading.Event()
-        self.listener = _Listener(self._dirty.set)
+        self.listener = SubscriptionCounter(self._dirty.set)
         self.frames_channel = FrameTransformsChannel(FRAMES_CHANNEL)
         self.scene_channel = SceneUpdateChannel(SCENE_CHANNEL)
         self.pointing_channel = foxglove.Channel(POINTING_CHANNEL, schema=POINTING_SCHEMA,
                                                  message_encoding='json')
-        self._truth_by_stamp: dict[int, object] = {}
-        self._estimate_by_stamp: dict[int, object] = {}
+        self._pairs = StampPairer()
         try:
             self.server = foxglove.start_server(
                 name=f'lct_ff {self.get_fully_qualified_name()}', host=p['host'],
@@ -361,33 +313,23 @@ class LiveBridgeNode(LctNode):
                 if role == 'attitude':
                     self._q_body = q
                     self._recent_body[t_ns] = q
-                    if len(self._recent_body) > _PAIR_DEPTH:
+                    if len(self._recent_body) > PAIR_DEPTH:
                         del self._recent_body[next(iter(self._recent_body))]
                     if self._beam_q is None:
                         self._send_frames(t_ns)
-                    self._pair(t_ns, q, self._estimate_by_stamp, self._truth_by_stamp, True)
+                    self._pair(t_ns, q, True)
                 else:
                     self._q_truth = q
-                    self._pair(t_ns, q, self._truth_by_stamp, self._estimate_by_stamp, False)
+                    self._pair(t_ns, q, False)
         except LctFfError as exc:
             self.rejected_frames += 1
             self.get_logger().warning(f'frames: {exc}', throttle_duration_sec=5.0)
 
-    def _pair(self, t_ns: int, q, mine: dict, other: dict, is_estimate: bool) -> None:
-        """Match estimate and truth by stamp (either may arrive first); send ε, α."""
-        partner = other.pop(t_ns, None)
-        if partner is None:
-            mine[t_ns] = q
-            while len(mine) > _PAIR_DEPTH:
-                del mine[next(iter(mine))]    # oldest first (insertion order)
-            return
-        q_est, q_true = (q, partner) if is_estimate else (partner, q)
-        eps, alpha = error_vectors(q_est, q_true)          # Eq 20-22
-        e = eps[0]
-        self.pointing_channel.log({
-            'timestamp': {'sec': t_ns // convert.NS_PER_S, 'nsec': t_ns % convert.NS_PER_S},
-            'alpha_rad': float(alpha[0]), 'alpha_deg': math.degrees(float(alpha[0])),
-            'eps_rad': {'x': float(e[0]), 'y': float(e[1]), 'z': float(e[2])}})
+    def _pair(self, t_ns: int, q, is_estimate: bool) -> None:
+        """Send ε, α once the estimate and the truth of stamp ``t_ns`` are both in."""
+        pair = self._pairs.add(t_ns, q, is_estimate)
+        if pair is not None:
+            self.pointing_channel.log(pointing_record(t_ns, *pair))
 
     def _send_frames(self, t_ns: int) -> None:
         """One FrameTransforms of the whole tree, at most ``frames_rate_hz``."""
@@ -395,40 +337,11 @@ class LiveBridgeNode(LctNode):
         if self._q_body is None or now - self._last_frames_ns < self.min_frame_period_ns:
             return
         self._last_frames_ns = now
-        m = self._fg.messages
-        stamp = m.Timestamp(sec=t_ns // convert.NS_PER_S, nsec=t_ns % convert.NS_PER_S)
-
-        def tf(parent, child, q):
-            x, y, z, w = (float(c) for c in q)
-            return m.FrameTransform(timestamp=stamp, parent_frame_id=parent,
-                                    child_frame_id=child, translation=m.Vector3(x=0, y=0, z=0),
-                                    rotation=m.Quaternion(x=x, y=y, z=z, w=w))
-
-        tfs = [tf(frames.REFERENCE_FRAME, frames.BODY_FRAME, self._q_body),
-               tf(frames.BODY_FRAME, frames.FSM_FRAME, self.fsm_q)]
-        if self._beam_q is not None:      # no beam is drawn before the first command
-            tfs.append(tf(frames.FSM_FRAME, frames.BEAM_FRAME, self._beam_q))
-        if self._q_truth is not None:
-            tfs.append(tf(frames.REFERENCE_FRAME, frames.TRUTH_FRAME, self._q_truth))
-        self.frames_channel.log(m.FrameTransforms(transforms=tfs))
+        self.frames_channel.log(frame_transforms(self._fg.messages, t_ns, self._q_body,
+                                                 self.fsm_q, self._beam_q, self._q_truth))
 
     def _send_scene(self) -> None:
-        m = self._fg.messages
-        s = math.sqrt(0.5)
-        beam_pose = m.Pose(position=m.Vector3(x=0, y=0, z=0),
-                           orientation=m.Quaternion(x=0, y=-s, z=0, w=s))   # arrow x -> +z
-        terminal = m.SceneEntity(
-            frame_id=frames.BODY_FRAME, id='terminal', frame_locked=True,
-            cubes=[m.CubePrimitive(pose=m.Pose(position=m.Vector3(x=0, y=0, z=0),
-                                                orientation=m.Quaternion(x=0, y=0, z=0, w=1)),
-                                   size=m.Vector3(x=0.3, y=0.2, z=0.2),
-                                   color=m.Color(r=0.6, g=0.6, b=0.7, a=0.8))])
-        beam = m.SceneEntity(
-            frame_id=frames.BEAM_FRAME, id='beam', frame_locked=True,
-            arrows=[m.ArrowPrimitive(pose=beam_pose, shaft_length=2.0, shaft_diameter=0.01,
-                                     head_length=0.08, head_diameter=0.04,
-                                     color=m.Color(r=1.0, g=0.1, b=0.1, a=1.0))])
-        self.scene_channel.log(m.SceneUpdate(entities=[terminal, beam]))
+        self.scene_channel.log(scene_update(self._fg.messages))
 
     # ------------------------------------------------------------------ shutdown
     def close(self) -> None:
