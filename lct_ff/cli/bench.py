@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+import sys
 import time
 
 from lct_ff.errors import LctFfError
@@ -188,6 +189,28 @@ def _acquire_options(args):
                           offline=not args.no_offline)
 
 
+def bag_problem(bag) -> str:
+    """Why the bench's bag does not hold the whole run ('' if it does): the recorder stopped
+    on a write error (its ``lct_ff.recording`` record), or the bag has no summary or no
+    ``metadata.yaml`` (the recorder died)."""
+    # lazy: lct_ff.bag.reader loads mcap, yaml at import; only bag_problem() needs it
+    from lct_ff.bag.reader import bag_info, read_metadata
+
+    # lazy: lct_ff.bag.writer loads mcap, yaml at import; only bag_problem() needs it
+    from lct_ff.bag.writer import RECORDING_METADATA
+    bag = Path(bag)
+    mark = read_metadata(bag, RECORDING_METADATA) if bag.is_dir() else None
+    if mark and mark.get('complete') == 'false':
+        return f'the recorder stopped early: {mark.get("reason", "unknown reason")}'
+    if not (bag / 'metadata.yaml').is_file():
+        return f'no metadata.yaml in {bag} (the recorder did not close it: lct-ff bag recover)'
+    try:
+        bag_info(bag)
+    except LctFfError as exc:
+        return f'{exc} (lct-ff bag recover {bag})'
+    return ''
+
+
 def _format_calibration(cal: dict | None) -> str:
     """The calibration line of the printed summary."""
     if not cal or not cal.get('file'):
@@ -300,6 +323,12 @@ def run(args) -> int:
         from lct_ff.bench.hil import format_hil
         print(format_hil(summary['hil']))
     if bag is not None:
+        problem = bag_problem(bag)
+        if problem:
+            # a bag that lost part of the run must not look like a good one
+            print(f'bag: {bag} is INCOMPLETE: {problem}', file=sys.stderr)
+            print(f'bag: {bag} INCOMPLETE ({problem})')
+            return 1
         print(f'bag: {bag}  (lct-ff analyze {bag}; lct-ff regress {bag})')
     if args.static:
         # lazy: lct_ff.bag.allan loads numpy at import; only run() needs it
