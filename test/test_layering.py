@@ -437,3 +437,42 @@ def test_circle_checker_accepts_a_chain_and_string_names(tmp_path):
     # _c names _a only in a string (a plugin list): no circle
     (root / 'lct_ff' / 'sim' / '_c.py').write_text("x = 1\nPLUGINS = ('lct_ff.sim._a',)\n")
     assert import_circles(root) == []
+
+
+# --------------------------------------------------------------------------------------------
+# a node is readable in one sitting
+# --------------------------------------------------------------------------------------------
+NODE_MAX_LINES = 300
+WHY_LONGER = 'Why this file is longer than 250 lines:'
+
+
+def long_node_files(root: Path) -> list[str]:
+    """Files under ``root/lct_ff/nodes`` over :data:`NODE_MAX_LINES` lines whose module
+    docstring does not say why (a paragraph opening with :data:`WHY_LONGER`)."""
+    out = []
+    for path in sorted((Path(root) / 'lct_ff' / 'nodes').glob('*.py')):
+        text = path.read_text()
+        n = len(text.splitlines())
+        if n > NODE_MAX_LINES and WHY_LONGER not in (ast.get_docstring(ast.parse(text)) or ''):
+            out.append(f'{path.name}: {n} lines')
+    return out
+
+
+def test_long_node_files_say_why():
+    long = long_node_files(PKG.parent)
+    assert not long, (f'node files over {NODE_MAX_LINES} lines without a "{WHY_LONGER}" '
+                      'paragraph in the module docstring (move helpers down to lct_ff/ros or '
+                      'lct_ff/core, or say why):\n' + '\n'.join(long))
+
+
+def test_long_node_check_fails_on_a_long_file(tmp_path):
+    nodes = tmp_path / 'lct_ff' / 'nodes'
+    nodes.mkdir(parents=True)
+    body = 'x = 1\n' * NODE_MAX_LINES
+    (nodes / 'short.py').write_text('"""A node."""\n' + 'x = 1\n' * (NODE_MAX_LINES - 1))
+    (nodes / 'long.py').write_text('"""A node."""\n' + body)
+    (nodes / 'said.py').write_text(f'"""A node.\n\n{WHY_LONGER} it must."""\n' + body)
+    # the phrase in a comment is not the docstring
+    (nodes / 'comment.py').write_text(f'"""A node."""\n# {WHY_LONGER}\n' + body)
+    assert long_node_files(tmp_path) == [f'comment.py: {NODE_MAX_LINES + 2} lines',
+                                         f'long.py: {NODE_MAX_LINES + 1} lines']

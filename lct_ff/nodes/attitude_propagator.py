@@ -64,10 +64,10 @@ than ``gyro_max_gap_s``.
 Why this file is longer than 250 lines: it holds no mathematics (the estimators are in
 :mod:`lct_ff.core`, the restart bootstrap in :mod:`lct_ff.nodes._propagator_bootstrap`), but
 one node serves six methods, and three things cannot be cut without splitting the contract a
-reader must see at once: this docstring (the arrival-order and restart rules the tests hold
-the node to, ~100 lines), the parameter declarations (each with its descriptor, range and the
-method it applies to, ~70 lines) and the per-method ``/diagnostics`` values (~50 lines). The
-node's own wiring (callbacks, arcs, publishing) is under 200 lines.
+reader must see at once: this docstring (the arrival-order, restart and degraded-state rules
+the tests hold the node to, ~70 lines), the parameter declarations (each with its descriptor,
+range and the method it applies to, ~70 lines) and the per-method ``/diagnostics`` values
+(~60 lines). The node's own wiring (callbacks, arcs, publishing) is ~230 lines.
 """
 from __future__ import annotations
 

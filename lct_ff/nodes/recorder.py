@@ -17,6 +17,13 @@ ERROR line names the bag, the error and the free space; ``/diagnostics`` reports
 keep running. Before that, the free space is checked every ``space_check_period_s``: WARN
 (logged once, then on ``/diagnostics``) when it is below ``low_space_bytes`` or below
 ``low_space_s`` seconds of recording at the rate measured since the last check.
+
+Why this file is longer than 250 lines: the bag itself is :mod:`lct_ff.bag` (writer, QoS
+adaptation, message definitions); what stays is the recorder's own contract that nothing
+recorded is lost: discovery and QoS re-adaptation as publishers come and go, the raw
+subscriptions, and the full-disk path (space checks, the first failed write closing the bag
+with its metadata, the ERROR status), each short, kept together because they share the
+writer and the subscriptions.
 """
 from __future__ import annotations
 
