@@ -15,11 +15,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from lct_ff.core.mekf import angular_accel_psd_for
 from lct_ff.core.validation import as_times, finite_float
 from lct_ff.errors import LctFfError
-from lct_ff.sim.acquisition_trials import AcquisitionTrials
-from lct_ff.sim.turntable import TurntableProfile
 
 __all__ = ['SCENARIOS', 'ConstantRate', 'DampedSinusoid', 'Motion', 'acceleration_statistics',
            'motion_from_file', 'scenario_motion']
@@ -183,6 +180,8 @@ def acceleration_statistics(motion, t0_s: float, t1_s: float, dt_s: float = 0.00
     dt = finite_float('dt_s', dt_s, positive=True)
     if not t1 > t0 + 4 * dt:
         raise LctFfError(f'need t1_s > t0_s + 4 dt_s, got [{t0}, {t1}] with dt_s {dt}')
+    # lazy: sim.scenario is loaded by every node (sim.streams); keep core.mekf out of it
+    from lct_ff.core.mekf import angular_accel_psd_for
     t = np.arange(t0, t1 + 0.5 * dt, dt)
     w = np.asarray(motion.omega_body_rad_s(t), dtype=float)
     a = np.gradient(w, dt, axis=0)
@@ -217,6 +216,8 @@ def scenario_motion(name: str, scenario_file: str = ''):
     if name == 'hold':
         return ConstantRate((0.0, 0.0, 0.0))
     if name == 'turntable':
+        # lazy: sim.scenario is loaded by every node (sim.streams); keep sim.turntable out of it
+        from lct_ff.sim.turntable import TurntableProfile
         return TurntableProfile()
     if name == 'case1':
         # lazy: lct_ff.sim.cases loads scipy at import; only scenario_motion() needs it
@@ -256,6 +257,8 @@ def motion_from_file(path: str):
         raise LctFfError(f'parameter scenario_file: {path} must hold a mapping')
     spec = dict(spec)
     kind = spec.pop('type', None)
+    # lazy: every node loads sim.scenario; keep sim.acquisition_trials out of it
+    from lct_ff.sim.acquisition_trials import AcquisitionTrials
     kinds = {'damped_sinusoid': DampedSinusoid, 'constant_rate': ConstantRate,
              'acquisition_trials': AcquisitionTrials}
     if kind not in kinds:

@@ -23,7 +23,6 @@ import numpy as np
 
 from lct_ff.core.quaternion import IDENTITY, quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
-from lct_ff.sim.gyro_model import GyroModelConfig, GyroSensor
 from lct_ff.sim.scenario import scenario_motion
 from lct_ff.sim.truth import integrate_attitude
 
@@ -182,6 +181,8 @@ GYRO_MODEL_FIELDS = ('natural_frequency_hz', 'damping', 'lowpass_hz', 'noise_psd
 
 def gyro_model_config(params: dict):
     """:class:`lct_ff.sim.gyro_model.GyroModelConfig` from gyro_driver parameters."""
+    # lazy: only a simulated gyro needs sim.gyro_model; every node loads this module
+    from lct_ff.sim.gyro_model import GyroModelConfig
     kw = {f: params[f] for f in GYRO_MODEL_FIELDS if f in params}
     if 'gain_matrix' in kw:
         g = np.asarray(kw['gain_matrix'], float)
@@ -202,6 +203,8 @@ class SimGyroBackend:
     """
 
     def __init__(self, params: dict, epoch_ns: int):
+        # lazy: only a simulated gyro needs sim.gyro_model; every node loads this module
+        from lct_ff.sim.gyro_model import GyroSensor
         self.epoch_ns = int(epoch_ns)
         self.rate_hz = float(params['rate_hz'])
         self.period_ns = round(NS_PER_S / self.rate_hz)
