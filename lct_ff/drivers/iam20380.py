@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from lct_ff.drivers.frames import GYRO_FLAG_FIFO_OVERFLOW
 from lct_ff.errors import LctFfError
 
 #: FS_SEL -> full-scale range (deg/s), datasheet register GYRO_CONFIG
@@ -102,7 +103,6 @@ class SampleValidity:
         """Per sample: None (valid) or the rate to publish (flagged axes ``±inf``).
         ``fault_end_ns``: samples stamped before it read the full scale on every axis (an
         injected saturation, ``gyro_driver`` parameter ``fault_full_scale_s``)."""
-        from lct_ff.drivers.frames import GYRO_FLAG_FIFO_OVERFLOW
         out = []
         for reading, (t_ns, omega, _temp) in zip(polled, samples):
             fs_sel = getattr(reading, 'fs_sel', None)

@@ -181,6 +181,7 @@ GYRO_MODEL_FIELDS = ('natural_frequency_hz', 'damping', 'lowpass_hz', 'noise_psd
 
 def gyro_model_config(params: dict):
     """:class:`lct_ff.sim.gyro_model.GyroModelConfig` from gyro_driver parameters."""
+    # lazy: only a simulated gyro needs sim.gyro_model; every node loads this module
     from lct_ff.sim.gyro_model import GyroModelConfig
     kw = {f: params[f] for f in GYRO_MODEL_FIELDS if f in params}
     if 'gain_matrix' in kw:
@@ -202,6 +203,7 @@ class SimGyroBackend:
     """
 
     def __init__(self, params: dict, epoch_ns: int):
+        # lazy: only a simulated gyro needs sim.gyro_model; every node loads this module
         from lct_ff.sim.gyro_model import GyroSensor
         self.epoch_ns = int(epoch_ns)
         self.rate_hz = float(params['rate_hz'])
