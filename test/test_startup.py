@@ -64,7 +64,9 @@ def test_the_default_gyro_model_filters_without_scipy_signal():
 
 
 def test_the_paper_run_needs_no_scipy_package_import():
+    # the paper's two estimators, what `lct-ff simulate --scenario paper` runs by default (the
+    # MEKF family comes with --methods; its consistency monitor takes scipy.stats)
     run = ('from dataclasses import replace; from lct_ff.sim.paper import PaperScenario, '
            'run_paper; run_paper(replace(PaperScenario(), duration_s=20.0, '
-           'windows_s={"full": (0.0, 20.0)}))')
+           'windows_s={"full": (0.0, 20.0)}), methods=("linear", "quaternion"))')
     assert _scipy_modules_after(run) == ['scipy.signal._sigtools']

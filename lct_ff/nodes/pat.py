@@ -29,9 +29,11 @@ actuator limit (docs/pat.md).
 """
 from __future__ import annotations
 
+from dataclasses import MISSING, fields
 import math
 import sys
 import time
+from types import SimpleNamespace
 
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
@@ -65,8 +67,12 @@ SATURATION_WARN_S = 5.0
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-_S = PatSettings()
-_L = TrackingLoopSettings()
+# the dataclasses' declared defaults, not instances: building PatSettings checks the loop's
+# margins with scipy, which the node would otherwise import before it reads its parameters
+_S = SimpleNamespace(**{f.name: f.default for f in fields(PatSettings)
+                        if f.default is not MISSING})
+_L = SimpleNamespace(**{f.name: f.default for f in fields(TrackingLoopSettings)
+                        if f.default is not MISSING})
 
 PARAMS = [
     Param('acquire_threshold', _S.acquire_threshold, 'Detection: the normalised sum at or above '
