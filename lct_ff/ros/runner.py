@@ -57,6 +57,7 @@ import time
 
 from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults, die_with_parent  # noqa: F401
 from lct_ff.errors import LctFfError
+from lct_ff.realtime import PROCESS
 from lct_ff.ros.inprocess import link_local
 
 EXECUTORS = ('events', 'single')
@@ -314,6 +315,11 @@ def _run(node_classes, argv: list[str], opts) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # the teardown under normal scheduling: with the executor and ticker threads still
+        # SCHED_FIFO, rclpy's shutdown of a loaded process corrupted its heap now and then
+        # (glibc aborted in malloc_consolidate, 1-3 % of stops beside CPU hogs; none in 48
+        # stops without the real-time policy); the stop deadline keeps running
+        PROCESS.demote_quietly()
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:  # noqa: BLE001 - a failing executor shutdown must not skip cleanup
@@ -494,7 +500,6 @@ def _on_quiet_sigint(signum, _frame) -> None:
     _EARLY_SIGINT.append(signum)
     # the real-time stop deadline runs from the signal (lct_ff.realtime.RealtimeProcess.
     # request_stop): a no-op in a process that did not configure real time
-    from lct_ff.realtime import PROCESS
     PROCESS.request_stop()
 
 
