@@ -38,6 +38,7 @@ CORE = 'lct_ff/core'
 TESTS = {
     'allan': ['test/test_allan.py'],
     'auto': ['test/test_identification.py', '-k', 'auto'],
+    'bias_state': ['test/test_gyro_calibrator_runtime.py'],
     'calibration': ['test/test_calibration.py'],
     'frames': ['test/test_frames.py'],
     'harmonic': ['test/test_mekf_independent.py', 'test/test_identification.py'],
