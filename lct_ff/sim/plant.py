@@ -84,8 +84,14 @@ EXACT_KEYS = ('axis_map', 'dac_min', 'dac_max', 'rated_range_deg', 'seed')
 
 
 def default_plant_file() -> Path:
-    """``config/plant.yaml`` of the checkout."""
-    return Path(__file__).resolve().parents[2] / 'config' / 'plant.yaml'
+    """``config/plant.yaml`` of the checkout, else the installed one: ``share/lct_ff/config``
+    of the prefix the package is installed in (a venv's pip install or a colcon install:
+    ``<prefix>/lib/pythonX.Y/site-packages/lct_ff/sim/plant.py``)."""
+    here = Path(__file__).resolve()
+    checkout = here.parents[2] / 'config' / 'plant.yaml'
+    if checkout.is_file():
+        return checkout
+    return here.parents[5] / 'share' / 'lct_ff' / 'config' / 'plant.yaml'
 
 
 # --------------------------------------------------------------------------------------------
