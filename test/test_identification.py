@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 
+from estimator_drive import drive
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -244,16 +245,7 @@ def test_auto_selector_follows_the_smallest_recent_innovations():
 
 def _auto(t, q, w, ta, qa):
     f = AutoEstimator(_config(rate_model='harmonic'))
-    out = np.full((t.size, 4), np.nan)
-    k = 0
-    for i in range(t.size):
-        while k < ta.size and ta[k] <= t[i]:
-            f.update(ta[k], qa[k])
-            k += 1
-        r = f.propagate(t[i], w[i])
-        if r is not None:
-            out[i] = r
-    return f, out
+    return f, drive(f, t, w, ta, qa)
 
 
 def test_auto_picks_linear_when_the_terminal_barely_moves_and_the_gyro_when_it_does():

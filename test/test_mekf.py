@@ -1,5 +1,6 @@
 """The MEKF (lct_ff.core.mekf): latency handling, truth, consistency (per sample and batch
 against an independent filter: test_mekf_independent.py)."""
+from estimator_drive import drive
 import numpy as np
 import pytest
 
@@ -128,18 +129,11 @@ def test_node_parameters_select_the_rate_model():
 # ------------------------------------------------------------------------------ forms agree
 def _per_sample(t, w, ta, qa, cfg):
     f = Mekf(cfg)
-    out = np.full((t.size, 4), np.nan)
     cov = np.full((t.size, 3, 3), np.nan)
-    k = 0
-    for i in range(t.size):
-        while k < ta.size and ta[k] <= t[i]:
-            f.update(ta[k], qa[k])
-            k += 1
-        q = f.propagate(t[i], w[i])
-        if q is not None:
-            out[i] = q
-            cov[i] = f.attitude_covariance_rad2
-    return out, cov, f
+
+    def keep_cov(i):
+        cov[i] = f.attitude_covariance_rad2
+    return drive(f, t, w, ta, qa, keep_cov), cov, f
 
 
 def _rate_config(amp_deg_s=2.0, **kw):

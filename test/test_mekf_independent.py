@@ -11,6 +11,7 @@ any modelling difference (see ``ATT_TOL_RAD``).
 """
 from __future__ import annotations
 
+from estimator_drive import drive
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -256,16 +257,7 @@ def reference_run(t, w, ta, qa, cfg, harmonic_freqs_hz=None):
 def _per_sample(t, w, ta, qa, cfg):
     """The filter as a node drives it: each ADCS quaternion when its stamp has come."""
     f = Mekf(cfg)
-    out = np.full((t.size, 4), np.nan)
-    k = 0
-    for i in range(t.size):
-        while k < ta.size and ta[k] <= t[i]:
-            f.update(ta[k], qa[k])
-            k += 1
-        q = f.propagate(t[i], w[i])
-        if q is not None:
-            out[i] = q
-    return out, f
+    return drive(f, t, w, ta, qa), f
 
 
 def _angle(qa, qb):
