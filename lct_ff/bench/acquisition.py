@@ -113,25 +113,6 @@ def _log(quiet: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
-def _set_commander(g, client, params: dict) -> int:
-    """Set fsm_commander parameters; returns the host time (ns) the answer arrived."""
-    # lazy: rclpy is slow to import; only _set_commander() needs it
-    from rcl_interfaces.srv import SetParameters
-
-    # lazy: rclpy is slow to import; only _set_commander() needs it
-    from rclpy.parameter import Parameter
-    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                            for k, v in params.items()])
-    future = client.call_async(req)
-    if not g.spin_until(future.done, 10.0):
-        raise LctFfError('fsm_commander did not answer a parameter request within 10 s')
-    t = time.time_ns()
-    for r in future.result().results:
-        if not r.successful:
-            raise LctFfError(f'fsm_commander refused {sorted(params)}: {r.reason}')
-    return t
-
-
 def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
     """Run the trials through the live graph; the bench summary with ``acquisition``."""
     # lazy: rclpy is slow to import; only run_acquire_bench() needs it
@@ -164,9 +145,10 @@ def run_acquire_bench(opts, acq: AcquireOptions) -> dict:
         for i in range(acq.n_trials):
             switch_ns = epoch + int(round(trials.switch_s[i] * 1e9))
             g.spin_until(lambda t=switch_ns: time.time_ns() >= t, trials.duration_s + 60.0)
-            answered_ns.append(_set_commander(g, client, {
+            answered_ns.append(g.set_parameters('fsm_commander', {
                 'target_attitude': [float(v) for v in trials.start_attitudes[i]],
-                'pattern_start_ns': int(starts_ns[i])}))
+                'pattern_start_ns': int(starts_ns[i])}, f'the switch to trial {i}',
+                timeout_s=10.0, client=client))
             if (i + 1) % 10 == 0 or i + 1 == acq.n_trials:
                 _log(opts.quiet, f'acquire: trial {i + 1}/{acq.n_trials} started '
                                  f'({time.monotonic() - t_wall0:.0f} s)')

@@ -426,26 +426,7 @@ class FaultMatrix:
 
     def _set_params(self, node: str, params: dict) -> int:
         """Set parameters of a graph node; the host time (ns) its answer arrived."""
-        # lazy: rclpy is slow to import; only _set_params() needs it
-        from rcl_interfaces.srv import SetParameters
-
-        # lazy: rclpy is slow to import; only _set_params() needs it
-        from rclpy.parameter import Parameter
-        client = self.g.monitor.node.create_client(SetParameters, f'{node}/set_parameters')
-        try:
-            if not self.g.spin_until(client.service_is_ready, 30.0):
-                raise LctFfError(f'{node} offers no parameter service')
-            req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                    for k, v in params.items()])
-            future = client.call_async(req)
-            if not self.g.spin_until(future.done, 30.0):
-                raise LctFfError(f'{node} did not answer a parameter request')
-            for r in future.result().results:
-                if not r.successful:
-                    raise LctFfError(f'{node} refused {params}: {r.reason}')
-            return time.time_ns()
-        finally:
-            self.g.monitor.node.destroy_client(client)
+        return self.g.set_parameters(node, params)
 
     def _steady_since(self, t_ns: int) -> bool:
         now = time.monotonic()

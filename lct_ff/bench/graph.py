@@ -394,28 +394,35 @@ class BenchGraph:
         (:mod:`lct_ff.ros.lifecycle`). A refused transition raises :class:`LctFfError`
         with the node's log, which says why (a device absent)."""
         # lazy: rclpy is slow to import; only bring_up() needs it
-        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.msg import State, Transition
 
         # lazy: rclpy is slow to import; only bring_up() needs it
-        from lifecycle_msgs.srv import ChangeState
+        from lifecycle_msgs.srv import ChangeState, GetState
         node = self.monitor.node
         clients = {n: node.create_client(ChangeState, f'{n}/change_state') for n in names}
+        states = {n: node.create_client(GetState, f'{n}/get_state') for n in names}
         try:
-            for label, tid in (('configure', Transition.TRANSITION_CONFIGURE),
-                               ('activate', Transition.TRANSITION_ACTIVATE)):
+            for label, tid, goal in (
+                    ('configure', Transition.TRANSITION_CONFIGURE, State.PRIMARY_STATE_INACTIVE),
+                    ('activate', Transition.TRANSITION_ACTIVATE, State.PRIMARY_STATE_ACTIVE)):
                 for name, client in clients.items():
                     if not self.spin_until(client.service_is_ready, 30.0):
                         raise LctFfError(f'{name} offers no lifecycle service ({name}/'
                                          'change_state)')
-                    future = client.call_async(ChangeState.Request(
-                        transition=Transition(id=tid)))
-                    if not self.spin_until(future.done, 30.0):
-                        raise LctFfError(f'{name} did not answer the {label} request')
-                    if not future.result().success:
-                        raise LctFfError(f'{name} refused to {label}; its log ends:\n'
-                                         + self.log_text(name))
+                    answer, _ = self.call(client, lambda t=tid: ChangeState.Request(
+                        transition=Transition(id=t)), f'{name} ({label} request)')
+                    if answer.success:
+                        continue
+                    # a re-sent request finds the transition made (the first answer lost)
+                    if self.spin_until(states[name].service_is_ready, 30.0):
+                        now, _ = self.call(states[name], GetState.Request,
+                                           f'{name} (state request)')
+                        if now.current_state.id == goal:
+                            continue
+                    raise LctFfError(f'{name} refused to {label}; its log ends:\n'
+                                     + self.log_text(name))
         finally:
-            for client in clients.values():
+            for client in [*clients.values(), *states.values()]:
                 node.destroy_client(client)
         if names:
             _log(self.opts, f'bench: {", ".join(names)} configured and active')
@@ -457,11 +464,6 @@ class BenchGraph:
 
     def set_epoch(self, t_ns: int) -> None:
         """Give the sources their common epoch (a whole millisecond at or after ``t_ns``)."""
-        # lazy: rclpy is slow to import; only set_epoch() needs it
-        from rcl_interfaces.srv import SetParameters
-
-        # lazy: rclpy is slow to import; only set_epoch() needs it
-        from rclpy.parameter import Parameter
         # a whole millisecond, so every grid stamp is an exact integer of ns up to 1 kHz
         self.epoch_ns = -(-int(t_ns) // 1_000_000) * 1_000_000
         self.end_ns = self.epoch_ns + int(self.duration_s * 1e9)
@@ -470,21 +472,68 @@ class BenchGraph:
         names = {spec.name for spec in self.opts.specs}
         for source in (s for s in SOURCES if s in names):
             # relative: the source of this bench's namespace
-            client = self.monitor.node.create_client(SetParameters,
-                                                     f'{source}/set_parameters')
-            if not self.spin_until(client.service_is_ready, 30.0):
-                raise LctFfError(f'{source} offers no parameter service')
-            req = SetParameters.Request(parameters=[
-                Parameter('epoch_ns', value=self.epoch_ns).to_parameter_msg()])
-            future = client.call_async(req)
-            if not self.spin_until(future.done, 30.0):
-                raise LctFfError(f'{source} did not answer the epoch request')
-            result = future.result().results[0]
-            if not result.successful:
-                raise LctFfError(f'{source} refused the epoch: {result.reason}')
-            self.monitor.node.destroy_client(client)
+            self.set_parameters(source, {'epoch_ns': self.epoch_ns}, 'the epoch request')
         for hook in self.opts.hooks.values():
             hook.set_epoch(self.epoch_ns)
+
+    #: a request not answered within this is sent again (see :meth:`call`)
+    RESEND_S = 2.0
+
+    def call(self, client, make_request, what: str, timeout_s: float = 30.0):
+        """Call the service of ``client`` with ``make_request()``; ``(answer, host ns of its
+        arrival)``, or :class:`LctFfError` naming ``what`` after ``timeout_s``.
+
+        The request is sent again every :attr:`RESEND_S` until one is answered: a server's
+        answer to a client it has not yet matched is dropped (Fast DDS waits ~100 ms for the
+        client's reply reader, and a loaded host can take longer to discover it), so only
+        requests that are harmless twice (a parameter set to one value, a state query, a
+        lifecycle transition checked by state) go through here.
+        """
+        futures = []
+        deadline = time.monotonic() + timeout_s
+        while True:
+            futures.append(client.call_async(make_request()))
+            wait = min(self.RESEND_S, deadline - time.monotonic())
+            if self.spin_until(lambda: any(f.done() for f in futures), max(wait, 0.0)):
+                answer = next(f.result() for f in futures if f.done())
+                for f in futures:
+                    if not f.done():
+                        client.remove_pending_request(f)
+                return answer, time.time_ns()
+            if time.monotonic() >= deadline:
+                for f in futures:
+                    client.remove_pending_request(f)
+                raise LctFfError(f'{what} was not answered within {timeout_s:g} s '
+                                 f'({len(futures)} requests sent)')
+
+    def set_parameters(self, name: str, params: dict, what: str | None = None,
+                       timeout_s: float = 30.0, client=None) -> int:
+        """Set parameters of the graph node ``name`` (relative: this bench's namespace);
+        the host time (ns) the answer arrived. A refusal raises :class:`LctFfError` with the
+        node's reason. ``client`` (a ``SetParameters`` client of ``name``) is reused when
+        given, else made and destroyed here."""
+        # lazy: rclpy is slow to import; only set_parameters() needs it
+        from rcl_interfaces.srv import SetParameters
+
+        # lazy: rclpy is slow to import; only set_parameters() needs it
+        from rclpy.parameter import Parameter
+        node = self.monitor.node
+        own = client is None
+        if own:
+            client = node.create_client(SetParameters, f'{name}/set_parameters')
+        try:
+            if not self.spin_until(client.service_is_ready, 30.0):
+                raise LctFfError(f'{name} offers no parameter service')
+            answer, t_ns = self.call(client, lambda: SetParameters.Request(parameters=[
+                Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]),
+                f'{name} ({what or "a parameter request"})', timeout_s)
+            for r in answer.results:
+                if not r.successful:
+                    raise LctFfError(f'{name} refused {sorted(params)}: {r.reason}')
+            return t_ns
+        finally:
+            if own:
+                node.destroy_client(client)
 
     def start(self, name: str, cmd: list[str] | None = None) -> None:
         """Start (or restart) the process ``name`` (its command from the graph by default)."""
