@@ -7,50 +7,88 @@ import json
 import pytest
 from ros_helpers import run_cli
 
+from lct_ff.bench.pat import PatOptions, offline_pat
 
-@pytest.fixture(scope='module')
-def summary(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('pat')
-    out = tmp / 'summary.json'
+
+def _stalls(summary) -> tuple:
+    """(commands withheld as stale, gyro samples lost, trials whose parameter request came
+    late) of one run: the host stalled the graph, and the run measured the host."""
+    return (summary['stale_commands_withheld'] or 0,
+            summary['topics']['/gyro/rate_raw']['lost'],
+            len(summary['pat']['control_late']['ff']))
+
+
+def _run(tmp, name):
+    out = tmp / f'{name}.json'
     r = run_cli('bench', '--pat', '--trials', '1', '--fou-deg', '0.1', '--no-ff-off-run',
-                '--no-offline', '--json', str(out), '--run-dir', str(tmp / 'run'),
+                '--no-offline', '--json', str(out), '--run-dir', str(tmp / name),
                 '--no-record', '--quiet', timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'PAT through the live graph' in r.stdout
     return json.loads(out.read_text())
 
 
-def test_the_live_loop_searches_and_tracks(summary):
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    """One run; a second one when the host stalled the first; the stalls of each run."""
+    tmp = tmp_path_factory.mktemp('pat')
+    s = _run(tmp, 'run1')
+    s['stalls_per_run'] = [_stalls(s)]
+    if any(s['stalls_per_run'][0]):
+        again = _run(tmp, 'run2')
+        again['stalls_per_run'] = s['stalls_per_run'] + [_stalls(again)]
+        s = again
+    return s
+
+
+@pytest.fixture(scope='module')
+def twin():
+    """The offline twin of the same trial (no ROS): the same PAT settings and draws."""
+    return offline_pat(PatOptions(n_trials=1, fou_half_angle_deg=0.1, hil_runs=0),
+                       columns=(True,))['offline']['ff']
+
+
+def _clean(summary):
+    """Fail (not skip) when the host stalled the graph in every run made."""
+    if any(summary['stalls_per_run'][-1]):
+        with open('/proc/loadavg') as f:
+            load = ' '.join(f.read().split()[:3])
+        pytest.fail(f'the host stalled the graph in each of {len(summary["stalls_per_run"])} '
+                    f'runs ((withheld, gyro lost, late trials) per run: '
+                    f'{summary["stalls_per_run"]}; load average {load}): the loop was not '
+                    'measured')
+
+
+def test_the_live_loop_searches_and_tracks(summary, twin):
     p = summary['pat']
     assert set(p['live']) == {'ff'}
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
     assert summary['nodes']['pat']['level'] in ('OK', 'WARN')
-    assert summary['topics']['/pat/offset']['count'] > 0
-    withheld = summary['stale_commands_withheld']
-    lost = summary['topics']['/gyro/rate_raw']['lost']
-    if withheld or lost or p['control_late']['ff']:
-        pytest.skip(f'the host stalled the graph ({withheld} commands withheld as stale, '
-                    f'{lost} gyro samples lost): the run measured the host, not the loop')
+    _clean(summary)
     # the PAT offsets reached the monitor at the reading rate (one per QPD reading)
     assert summary['topics']['/pat/offset']['count'] > 0.8 * 200 * (3.2 + 6.0)
     ff = p['live']['ff']
-    # trial 0 at ±0.1 deg: its beacon is found within the 3.2 s period (offline 0.78 s)
+    # trial 0 at ±0.1 deg: found within the 3.2 s period, when the offline twin finds it
+    # (1.185 s): the search starts from the FOU centre at the window start, whatever the last
+    # trial left, and the target's step is commanded, not left out as a knowledge jump. Two
+    # readings (10 ms) apart at most: the live loop's delay is not the twin's whole samples
     assert ff['acquired_fraction'] == 1.0
+    assert twin['acquired_fraction'] == 1.0
+    assert abs(ff['times_s'][0] - twin['times_s'][0]) <= 0.010 + 1e-9, (ff['times_s'],
+                                                                      twin['times_s'])
     # tracked through the loop: in FOV, the residual well inside the 19.4 mdeg radius
     assert ff['time_in_fov_fraction'] >= 0.99
     assert ff['tracking_residual_rms_urad'] < 200.0
 
 
-@pytest.mark.xfail(strict=False, reason='open defect: through the live graph the 2 s beacon '
-                   'block (optical_head block_windows_s) takes the link down in some runs and '
-                   'not in others (0 losses, no re-acquisition measured; the offline twin '
-                   're-acquires every time); reported as XFAIL/XPASS until it is fixed')
 def test_the_live_loop_reacquires_after_the_block(summary):
+    _clean(summary)
     p = summary['pat']
     ff = p['live']['ff']
-    # the 2 s block: lost, then re-acquired within one pattern period
+    # the 2 s block takes the link down; re-acquired within one pattern period
     assert ff['reacquisition_time_s']['n'] == 1
     assert ff['reacquisition_time_s']['max'] <= p['config']['period_s']
+    assert ff['link_losses'] == 0            # no loss but the block's
 
 
 @pytest.mark.parametrize('args, match', [

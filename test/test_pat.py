@@ -33,6 +33,13 @@ def _settings(**kw):
     return PatSettings(**base)
 
 
+def _machine(st=None):
+    """A machine whose first command has reached the mirror by t = 0 (made a loop delay
+    earlier), so a detection can come from the first reading."""
+    st = st or _settings()
+    return PatMachine(st, t0_s=-st.loop.loop_delay_s)
+
+
 def _run(machine, sums, t0=0.0, offset=(0.0, 0.0)):
     """Feed readings with these sums every 5 ms; returns the states after each."""
     out = []
@@ -61,12 +68,42 @@ S, A, TR, L = PatState.SEARCH, PatState.ACQUIRED, PatState.TRACK, PatState.LOST
     ([0.31, 0.31] + [0.5] * 5 + [0.1] * 5 + [0.0] * 3, S, 'lost, held 10 ms, searches again'),
 ])
 def test_transitions(sums, expect_last, why):
-    m = PatMachine(_settings())
+    m = _machine()
     assert _run(m, sums)[-1] == expect_last, why
 
 
+def test_a_new_search_does_not_detect_on_readings_of_the_pointing_before_it():
+    """A reading shows the mirror as commanded a loop delay earlier: light in the readings
+    stamped before the machine's first command can have reached the mirror comes from a
+    pointing commanded before this search (the last trial's hold) and is no detection."""
+    st = _settings()
+    m = PatMachine(st, t0_s=0.0)
+    k_own = math.ceil(st.loop.loop_delay_s / T - 1e-9)     # first reading of its own pointing
+    assert k_own >= 2                                      # the case is exercised
+    states = _run(m, [0.9] * (k_own + st.detect_samples))
+    assert states[:k_own + st.detect_samples - 1] == [S] * (k_own + st.detect_samples - 1)
+    assert states[-1] == A and m.n_acquisitions == 1
+
+
+def test_a_restarted_search_keeps_the_counts_but_not_the_old_link():
+    old = _machine()
+    _run(old, [0.31, 0.31] + [0.6] * 40, offset=(20e-6, -10e-6))
+    _run(old, [0.0] * 10, t0=42 * T)
+    assert old.state == S and old.reacq and old.n_losses == 1
+    st = _settings()
+    new = PatMachine(st, t0_s=1.0 - st.loop.loop_delay_s)
+    new.carry_counts(old)
+    assert (new.n_acquisitions, new.n_losses, new.n_stale) == (1, 1, 0)
+    # a false detection in the new search: the full pattern from the FOU centre again, not
+    # the old link's re-acquisition spiral around a direction this search never tracked
+    assert _run(new, [0.31, 0.31, 0.1], t0=1.0) == [S, A, S]
+    assert not new.reacq
+    np.testing.assert_array_equal(new.centre, [0.0, 0.0])
+    assert (new.n_acquisitions, new.n_losses) == (2, 1)
+
+
 def test_full_cycle_and_reacquisition_from_the_last_direction():
-    m = PatMachine(_settings())
+    m = _machine()
     e = (20e-6, -10e-6)
     seq = [0.31, 0.31] + [0.6] * 40
     _run(m, seq, offset=e)
@@ -97,7 +134,7 @@ def test_full_cycle_and_reacquisition_from_the_last_direction():
 
 def test_handover_starts_the_loop_where_the_beam_pointed_plus_the_offset():
     st = _settings()
-    m = PatMachine(st)
+    m = _machine(st)
     k = 0
     while True:                                  # search for a while, then detect
         t = k * T
@@ -121,7 +158,7 @@ def test_handover_starts_the_loop_where_the_beam_pointed_plus_the_offset():
 
 
 def test_stale_stream_goes_lost_and_holds_without_integrating():
-    m = PatMachine(_settings())
+    m = _machine()
     _run(m, [0.31, 0.31] + [0.6] * 20, offset=(30e-6, 0.0))
     assert m.state == TR
     u = m.controller.hold().copy()
@@ -295,6 +332,28 @@ def test_jump_filter_leaves_out_knowledge_steps_only_while_engaged():
     h.filter(0.005, np.array([1e-3, 0.0]), True)
     got = h.filter(2.005, np.array([1e-3, 0.0]), False)
     assert got[0] == pytest.approx(1e-3 - 1e-3 * math.exp(-1.0), rel=1e-9)
+
+
+@pytest.mark.parametrize('step, angle_rad, rebased', [
+    (True, 0.0, True),             # a target set by hand: commanded, whatever its size
+    (False, 2e-4, True),           # a topic target that jumped by more than jump_rad
+    (False, 5e-5, False),          # a smoothly moving topic target: still compared
+])
+def test_jump_filter_commands_a_target_step(step, angle_rad, rebased):
+    from lct_ff.core.pat import JumpFilterSettings, KnowledgeJumpFilter
+    from lct_ff.core.quaternion import quat_from_rotvec
+    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6))
+    f.filter(0.0, np.zeros(2), True)
+    q0, q1 = np.array([0.0, 0.0, 0.0, 1.0]), quat_from_rotvec([0.0, angle_rad, 0.0])
+    assert f.new_target(q0, q1, step) is rebased
+    # the error steps by 1 mrad with the new target while the loop is engaged
+    out = f.filter(0.005, np.array([1e-3, 0.0]), True)
+    if rebased:                    # the target's step reaches the mirror
+        np.testing.assert_array_equal(out, [1e-3, 0.0])
+        assert f.n_jumps == 0
+    else:                          # a step the target did not make: knowledge, left out
+        np.testing.assert_allclose(out, [0.0, 0.0], atol=1e-12)
+        assert f.n_jumps == 1
 
 
 @pytest.mark.parametrize('kw, match', [(dict(jump_rad=0.0), 'jump_rad'),

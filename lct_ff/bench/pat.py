@@ -142,24 +142,6 @@ class PatHook:
         return {}
 
 
-def _set(g, client, name: str, params: dict, timeout_s: float = 10.0) -> int:
-    # lazy: rclpy is slow to import; only _set() needs it
-    from rcl_interfaces.srv import SetParameters
-
-    # lazy: rclpy is slow to import; only _set() needs it
-    from rclpy.parameter import Parameter
-    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                            for k, v in params.items()])
-    future = client.call_async(req)
-    if not g.spin_until(future.done, timeout_s):
-        raise LctFfError(f'{name} did not answer a parameter request within {timeout_s:g} s')
-    t = time.time_ns()
-    for r in future.result().results:
-        if not r.successful:
-            raise LctFfError(f'{name} refused {sorted(params)}: {r.reason}')
-    return t
-
-
 def _request(client, params: dict) -> dict:
     """Send a parameter request without waiting (a loaded host may take seconds to answer);
     the answer's host arrival time is recorded when it comes (``box['t_ns']``)."""
@@ -199,9 +181,14 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
         for c, name in ((c_fsm, 'fsm_commander'), (c_pat, 'pat')):
             if not g.spin_until(c.service_is_ready, 30.0):
                 raise LctFfError(f'{name} offers no parameter service')
-        # a node that has announced its service may still be importing on a loaded host:
-        # one request answered before the first trial
-        _set(g, c_pat, 'pat', {'search_start_ns': 0}, timeout_s=90.0)
+        # a node that has announced its service may still be importing on a loaded host,
+        # and a server's first answer to a new client can be lost (BenchGraph.call): one
+        # request of each client answered before the first trial
+        g.set_parameters('pat', {'search_start_ns': 0}, timeout_s=90.0, client=c_pat)
+        g.set_parameters('fsm_commander', {'target_attitude': [
+            float(v) for v in g.params['fsm_commander'].get('target_attitude',
+                                                             [0.0, 0.0, 0.0, 1.0])]},
+                         timeout_s=90.0, client=c_fsm)
         t_wall0 = time.monotonic()
         sent = []
         for i in range(trials.n_trials):

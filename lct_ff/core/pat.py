@@ -53,6 +53,7 @@ import math
 import numpy as np
 
 from lct_ff.core.patterns import SpiralPattern, make_pattern
+from lct_ff.core.quaternion import quat_angle
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
@@ -554,7 +555,17 @@ class PatMachine:
         self._history: deque = deque()   # (t_s, offset) of recent commands
         self._history_s = float(history_s)
         self.n_acquisitions = self.n_losses = self.n_stale = 0
+        self.t0_s = float(t0_s)
+        self.n_losses_before = 0         # losses counted by the machines before this one
         self.transitions: list = []
+
+    def carry_counts(self, old: PatMachine) -> None:
+        """Go on counting from ``old`` (a search restarted from the FOU centre): the counters
+        carry over, but ``old``'s link is not this machine's to re-acquire."""
+        for k in ('n_acquisitions', 'n_losses', 'n_stale'):
+            setattr(self, k, getattr(old, k))
+        self.controller.n_saturated = old.controller.n_saturated
+        self.n_losses_before = self.n_losses
 
     # ---------------------------------------------------------------------- the offset
     def _search_offset(self, t_s: float) -> np.ndarray:
@@ -641,7 +652,12 @@ class PatMachine:
         e = np.asarray(sample.offset_rad, float)
         cfg = self.s
         if self.state == PatState.SEARCH:
-            self.n_above = self.n_above + 1 if s >= cfg.acquire_threshold else 0
+            # a reading shows the mirror as commanded a loop delay before: until this
+            # machine's first command can have reached it, it shows a pointing commanded
+            # before this search (the last trial's hold, a previous search), where the
+            # detection could not be handed over to
+            own = t_s - cfg.loop.loop_delay_s >= self.t0_s - _EPS_S
+            self.n_above = self.n_above + 1 if own and s >= cfg.acquire_threshold else 0
             if self.n_above >= cfg.detect_samples:
                 # handover: the direction the beam had when it saw the beacon plus the offset
                 seen = self._applied_at(t_s - cfg.loop.loop_delay_s)
@@ -651,7 +667,7 @@ class PatMachine:
                                  f'{cfg.acquire_threshold:g} for {cfg.detect_samples} readings')
         elif self.state == PatState.ACQUIRED:
             if s < cfg.loss_threshold:
-                self._start_search(t_s, reacq=bool(self.n_losses))
+                self._start_search(t_s, reacq=self.n_losses > self.n_losses_before)
                 event = self._go(t_s, PatState.SEARCH, f'sum {s:.3f} < {cfg.loss_threshold:g} '
                                  'before track (false detection)')
             else:
@@ -741,6 +757,21 @@ class KnowledgeJumpFilter:
         self.prev: np.ndarray | None = None
         self.t_prev: float | None = None
         self.n_jumps = 0
+
+    def new_target(self, q_old, q_new, step: bool = False) -> bool:
+        """The target attitude changed from ``q_old`` to ``q_new`` (scalar last).
+
+        A step (a target set by hand, ``step``, or a move by more than ``jump_rad``) is a new
+        pointing, commanded, not a knowledge jump: the next sample starts a new reference, so
+        the step is not left out, and the steps left out for the old link are dropped (they
+        were the old loop's to hold; a search for the new target starts from the absolute
+        feed-forward). True if it was taken for a step. (A target moving smoothly, by less
+        than ``jump_rad`` per sample, never looked like a jump.)"""
+        if step or float(quat_angle(q_old, q_new)) > self.s.jump_rad:
+            self.prev = None
+            self.bias = np.zeros(2)
+            return True
+        return False
 
     def filter(self, t_s: float, err_rad, engaged: bool) -> np.ndarray:
         e = np.asarray(err_rad, float)

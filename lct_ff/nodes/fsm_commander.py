@@ -320,8 +320,15 @@ class FsmCommanderNode(ManagedNode):
         if 'max_command_age_s' in changed:
             self.stale.policy = StalePolicy(changed['max_command_age_s'])
         if 'target_attitude' in changed:
-            self.q_target = self._target_from_params()
-            self.target_source = 'parameter'
+            self._set_target(self._target_from_params(), 'parameter', step=True)
+
+    def _set_target(self, q: np.ndarray, source: str, step: bool = False) -> None:
+        """A new target: a step (a set parameter, or a topic sample that moved it by more
+        than ff_jump_rad) is commanded, not taken for a knowledge jump by the jump filter."""
+        if self.jump_filter is not None:
+            self.jump_filter.new_target(self.q_target, q, step)
+        self.q_target = q
+        self.target_source = source
 
     def on_target(self, msg: QuaternionStamped) -> None:
         got = accept_input(self.diag, self.target_gate, msg, convert.quaternion_from_msg,
@@ -329,8 +336,7 @@ class FsmCommanderNode(ManagedNode):
                            frame=self.target_frame)
         if got is None:
             return
-        self.q_target = got[1]
-        self.target_source = 'topic'
+        self._set_target(np.asarray(got[1], float), 'topic')
 
     def on_pat_offset(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.pat_gate, msg, convert.vector3_from_msg,

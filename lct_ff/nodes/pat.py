@@ -128,8 +128,9 @@ PARAMS = [
           'offset = sqrt(2) sigma erfinv(normalised difference).', min_value=1e-7,
           max_value=5.0, read_only=True),
     Param('search_start_ns', 0, 'Stamp (ns) from which the search restarts from the FOU centre '
-          '(state search, counters kept); 0 = at the first reading. Settable at run time '
-          '(lct-ff bench --pat restarts each trial).', min_value=0, max_value=2 ** 62),
+          '(state search, counters kept); until then the offset holds the centre. 0 = at the '
+          'first reading. Settable at run time (lct-ff bench --pat restarts each trial).',
+          min_value=0, max_value=2 ** 62),
     Param('frame_id', 'fsm', 'Frame id of pat/offset.', read_only=True),
 ] + input_params({'qpd_frame_id': ('qpd', 'optical/qpd_signals (the QPD)')})
 
@@ -191,9 +192,7 @@ class PatNode(LctNode):
         old = self.machine
         self.machine = PatMachine(self.settings, t0_s=t_s)
         if old is not None:        # a restarted search keeps the counts
-            for k in ('n_acquisitions', 'n_losses', 'n_stale'):
-                setattr(self.machine, k, getattr(old, k))
-            self.machine.controller.n_saturated = old.controller.n_saturated
+            self.machine.carry_counts(old)
 
     def on_signals(self, msg: bytes) -> None:
         got = accept_input(self.diag, self.gate, msg, convert.vector3_from_msg, 'QPD signals',
@@ -202,10 +201,14 @@ class PatNode(LctNode):
             return
         t_ns, v = got
         t_s = self.time.s(t_ns)
-        if self.machine is None or (self.pending_start_ns is not None
-                                    and t_ns >= self.pending_start_ns):
-            self._new_machine(t_s)
+        if self.pending_start_ns is not None:
+            # a search scheduled (search_start_ns) starts now: from its stamp on the pattern
+            # runs; until then the machine holds the FOU centre and no reading detects
+            # (PatMachine.step), so the last trial's pointing is not taken for this one's
+            self._new_machine(max(t_s, self.time.s(self.pending_start_ns)))
             self.pending_start_ns = None
+        elif self.machine is None:
+            self._new_machine(t_s)
         s = float(v[2])
         diff = np.array([v[0], v[1]], float)
         valid = math.isfinite(s)
