@@ -180,7 +180,7 @@ def test_stored_discretisations_equal_scipy_bit_for_bit():
     """The stored H(s) discretisations are exactly what scipy.signal computes today."""
     from scipy import signal
     num, den = GyroModelConfig().transfer_function()
-    assert len(gyro_model._STORED_FILTERS) == 2
+    assert len(gyro_model._STORED_FILTERS) == 3
     for (num_hex, den_hex, dt_hex, method), (b_hex, a_hex, zi_hex) in \
             gyro_model._STORED_FILTERS.items():
         assert (num_hex, den_hex) == (gyro_model._hex(num), gyro_model._hex(den))

@@ -70,3 +70,13 @@ def test_the_paper_run_needs_no_scipy_package_import():
            'run_paper; run_paper(replace(PaperScenario(), duration_s=20.0, '
            'windows_s={"full": (0.0, 20.0)}), methods=("linear", "quaternion"))')
     assert _scipy_modules_after(run) == ['scipy.signal._sigtools']
+
+
+def test_an_acquisition_campaign_cell_needs_no_scipy_package_import():
+    # the gyro knowledge model on the Monte-Carlo's 1 ms grid: a campaign worker would pay
+    # the scipy.signal import (about 1 s) on its first cell, once per worker
+    run = ('from lct_ff.sim.campaign import parse_spec, run_cell; '
+           'c = parse_spec({"experiment": "acquisition", "trials": 1, "fixed": {"hold_s": 1.0}, '
+           '"grid": {"fou_half_angle_deg": [0.1]}}).cells()[0]; '
+           'r = run_cell(c.to_dict()); assert r["metrics"]["period_s"] > 0, r')
+    assert _scipy_modules_after(run) == ['scipy.signal._sigtools']

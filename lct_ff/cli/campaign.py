@@ -26,7 +26,9 @@ def _run(args) -> int:
                          'cluster has the workers it has')
     if args.connect_timeout <= 0 or args.connect_timeout > 60:
         raise LctFfError(f'--connect-timeout must be in (0, 60] s, got {args.connect_timeout}')
+    t_spec = time.perf_counter()
     spec = load_spec(args.spec)
+    t_spec = time.perf_counter() - t_spec
     out = Path(args.out) if args.out else Path('campaigns') / Path(args.spec).stem
     store = ResultStore(out)
     cells = spec.cells()
@@ -63,16 +65,38 @@ def _run(args) -> int:
     elif not out.is_dir():
         out.mkdir(parents=True)
     wall = time.perf_counter() - t0
+    timing = info.setdefault('timing', {})
+    timing['spec_s'] = t_spec
+    ran = [results[c.id] for c in todo if c.id in results]
+    timing['cell_compute_s'] = [r['wall_s'] for r in ran]
+    per_pid = {}
+    for r in ran:
+        per_pid[r['pid']] = per_pid.get(r['pid'], 0.0) + r['wall_s']
+    timing['busiest_worker_compute_s'] = max(per_pid.values(), default=0.0)
+    t = time.perf_counter()
     table = write_table(spec, results, out, extra={'last_run': {
         'cells_run': len(todo), 'wall_s': wall, **info}})
     plots = plot_campaign(spec, results, out)
+    timing['outputs_s'] = time.perf_counter() - t     # printed only: the sidecar is written
     up = info.get('cluster_start_s')
-    print(f'{len(todo)} cell(s) run in {wall:.1f} s'
-          + (f' (cluster up after {up:.1f} s, cells {wall - up:.1f} s)' if up is not None
+    print(f'{len(todo)} cell(s) run in {wall:.2f} s'
+          + (f' (cluster up after {up:.2f} s, cells {wall - up:.2f} s)' if up is not None
              else '') + f'; table: {table}')
+    if todo:
+        print(_timing_line(timing))
     for p in plots:
         print(f'plot: {p}')
     return 0
+
+
+def _timing_line(t: dict) -> str:
+    """Where the time went, one line (the same figures are in results.json's last_run)."""
+    cells = ', '.join(f'{x:.2f}' for x in t['cell_compute_s'])
+    return (f'timing: spec {t["spec_s"]:.2f} s, dask import {t["import_s"]:.2f} s, cluster '
+            f'start {t["cluster_s"]:.2f} s, worker check {t["check_s"]:.2f} s (slowest worker '
+            f'spawn -> ready {t["worker_ready_s"]:.2f} s), cells {t["cells_s"]:.2f} s '
+            f'(compute per cell {cells} s, busiest worker {t["busiest_worker_compute_s"]:.2f} '
+            f's), cluster close {t["close_s"]:.2f} s, table + plots {t["outputs_s"]:.2f} s')
 
 
 def register(subparsers) -> None:

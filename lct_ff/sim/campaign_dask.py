@@ -93,6 +93,16 @@ def _worker_versions() -> dict:
     return {k: v[k] for k in ('lct_ff', 'numpy', 'scipy')}
 
 
+def _worker_check() -> dict:
+    """On a worker: its versions (:func:`_worker_versions`, which also imports the experiments)
+    and when its process started (``psutil``, a dependency of distributed), so the client
+    can tell how long a worker took from spawn to ready."""
+    # lazy: psutil comes with distributed; only _worker_check() (on a worker) needs it
+    import psutil
+    return {'versions': _worker_versions(), 'created_unix': psutil.Process().create_time(),
+            'ready_unix': time.time()}
+
+
 def run_cells(cells: list, on_result, *, scheduler: str | None = None,
               workers: int | None = None, connect_timeout_s: float = 5.0,
               progress: bool = True, on_ready=None) -> dict:
@@ -100,13 +110,23 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
 
     ``on_ready(info)`` is called once the cluster is up (before the first cell is submitted:
     the caller creates its output there); ``on_result(cell, result)`` once per finished cell,
-    in completion order. Returns ``{"workers": n, "scheduler": address}``.
+    in completion order. Returns ``{"workers": n, "scheduler": address, "timing": {...}}``,
+    ``timing`` the wall time (s) of each phase: ``import_s`` (distributed), ``cluster_s``
+    (the local cluster's scheduler and workers started and registered, or the connection to
+    an existing one), ``check_s`` (every worker's versions, which imports the experiments
+    there), ``worker_ready_s`` (the slowest worker's process start to the end of that
+    check), ``cells_s`` (first submit to last result) and ``close_s`` (client and cluster
+    shut down).
     """
+    timing = {}
+    t = time.perf_counter()
     # lazy: dask.distributed is slow to import; only run_cells() needs it
     from distributed import Client, LocalCluster, as_completed
 
     # lazy: lct_ff.sim.campaign loads numpy at import; only run_cells() needs it
     from lct_ff.sim.campaign import run_cell
+    timing['import_s'] = time.perf_counter() - t
+    t = time.perf_counter()
     cluster = None
     if scheduler is not None:
         probe_scheduler(scheduler, connect_timeout_s)
@@ -120,6 +140,7 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
                                host='127.0.0.1', dashboard_address=None,
                                silence_logs=logging.ERROR)
         client = Client(cluster)
+    info = {}
     try:
         if scheduler is not None:
             try:
@@ -128,15 +149,22 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
                 raise LctFfError(f'scheduler {scheduler} has no workers (none within '
                                  f'{WAIT_FOR_WORKERS_S:g} s); start some with "dask worker '
                                  f'{scheduler}"') from None
+        timing['cluster_s'] = time.perf_counter() - t
+        t = time.perf_counter()
         mine = _worker_versions()
-        for addr, v in client.run(_worker_versions).items():
-            if v != mine:
-                raise LctFfError(f'worker {addr} runs {v}, this client {mine}: every worker '
-                                 f'needs the same lct_ff, numpy and scipy')
-        info = {'scheduler': client.scheduler.address,
-                'workers': len(client.scheduler_info()['workers'])}
+        checks = client.run(_worker_check)
+        for addr, v in checks.items():
+            if v['versions'] != mine:
+                raise LctFfError(f'worker {addr} runs {v["versions"]}, this client {mine}: '
+                                 f'every worker needs the same lct_ff, numpy and scipy')
+        timing['check_s'] = time.perf_counter() - t
+        timing['worker_ready_s'] = max(v['ready_unix'] - v['created_unix']
+                                       for v in checks.values())
+        info.update(scheduler=client.scheduler.address,
+                    workers=len(client.scheduler_info()['workers']), timing=timing)
         if on_ready is not None:
             on_ready(info)
+        t = time.perf_counter()
         by_key = {}
         futures = []
         for c in cells:
@@ -157,8 +185,11 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
                 bar.update(1)
         finally:
             bar.close()
-        return info
+        timing['cells_s'] = time.perf_counter() - t
     finally:
+        t = time.perf_counter()
         client.close()
         if cluster is not None:
             cluster.close()
+        timing['close_s'] = time.perf_counter() - t
+    return info

@@ -177,6 +177,17 @@ _STORED_FILTERS = {
         ('0x1.0000000000000p+0', '-0x1.06c34ec03089ep+1', '0x1.728edc594d0b1p+0',
          '-0x1.78d6af9484d77p-2'),
         ('0x1.ff3c33770464bp-1', '-0x1.115608554ac1ep+0', '0x1.79ad747153740p-2')),
+    # the 1 ms fine grid of the acquisition Monte-Carlo (5 x its 200 Hz command rate,
+    # lct_ff.sim.acquisition.gyro_propagated_estimate): a campaign worker's first cell would
+    # otherwise import scipy.signal (about 1 s, paid once per worker and not shared)
+    (('0x1.471ded7c69bedp+35',),
+     ('0x1.0000000000000p+0', '0x1.386461f167688p+13', '0x1.78944a80b58f9p+25',
+      '0x1.471ded7c69bedp+35'), '0x1.0624dd2f1a9fcp-10', 'foh'): (
+        ('0x1.042506821d326p-2', '0x1.a414304c405bap-2', '0x1.65f146998e3eap-7',
+         '0x1.d81494b020e09p-13'),
+        ('0x1.0000000000000p+0', '-0x1.4a5999d1b3354p-2', '-0x1.f6b152776f889p-10',
+         '-0x1.7e28c2ab6cc3dp-15'),
+        ('0x1.7ded7cbef16a0p-1', '0x1.ada5ebfde8207p-7', '0x1.1bcf62ad7e090p-12')),
 }
 
 
@@ -372,8 +383,9 @@ class GyroModelConfig:
     def discrete_filter(self, dt_s: float, method: str) -> tuple[np.ndarray, np.ndarray]:
         """``H(s)`` discretised at ``dt_s`` (``'foh'`` or ``'zoh'``) as lfilter (b, a).
 
-        ``scipy.signal.cont2discrete``; the default model's two discretisations are stored
-        (:data:`_STORED_FILTERS`, the same bits) so that it runs without scipy.signal.
+        ``scipy.signal.cont2discrete``; the default model's discretisations at the steps the
+        project runs it at are stored (:data:`_STORED_FILTERS`, the same bits) so that it runs
+        without scipy.signal.
         """
         num, den = self.transfer_function()
         stored = _STORED_FILTERS.get((_hex(num), _hex(den), _stored_step(dt_s).hex(), method))

@@ -48,7 +48,22 @@ def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple:
     for line in (out / 'cells.jsonl').read_text().splitlines():
         rec = json.loads(line)
         per_worker[rec['pid']] = per_worker.get(rec['pid'], 0.0) + rec['cpu_s']
-    return wall, float(m.group(1)), sum(per_worker.values()), max(per_worker.values())
+    phases = _phases(r.stdout)
+    # what the command's own clock does not see: interpreter start, imports before main, exit
+    phases['outside'] = wall - float(re.search(r'run in ([0-9.]+) s', r.stdout).group(1)) \
+        - phases['spec'] - phases['table + plots']
+    return wall, float(m.group(1)), sum(per_worker.values()), max(per_worker.values()), phases
+
+
+#: the phases of the command's "timing:" line, in its order
+PHASES = ('spec', 'dask import', 'cluster start', 'worker check', 'cells', 'cluster close',
+          'table + plots')
+
+
+def _phases(stdout: str) -> dict:
+    line = next(x for x in stdout.splitlines() if x.startswith('timing: '))
+    return {name: float(re.search(re.escape(name) + r' ([0-9.]+) s', line).group(1))
+            for name in PHASES}
 
 
 def _spread(xs) -> str:
@@ -71,10 +86,11 @@ def main(argv=None) -> int:
     for i in range(args.repeat):
         for n in ((1, 2) if i % 2 == 0 else (2, 1)):
             res[n].append(_run(spec, tmp / f'r{i}w{n}', n, env))
-            w, c, cpu, busiest = res[n][-1]
+            w, c, cpu, busiest, ph = res[n][-1]
             print(f'  pair {i}: {n} worker(s): whole process {w:.2f} s, cells {c:.2f} s; '
                   f'CPU of the cells {cpu:.2f} s, of the busiest worker {busiest:.2f} s',
                   flush=True)
+            print('    ' + ', '.join(f'{k} {v:.2f}' for k, v in ph.items()), flush=True)
         a = (tmp / f'r{i}w1' / 'results.csv').read_text()
         b = (tmp / f'r{i}w2' / 'results.csv').read_text()
         if a != b:
@@ -89,6 +105,12 @@ def main(argv=None) -> int:
         print(f'{what}: 1 worker {_spread(one)} s, 2 workers {_spread(two)} s; ratio '
               f'2/1 median {statistics.median(ratio):.3f} (range {min(ratio):.3f}-'
               f'{max(ratio):.3f})')
+    print('where the time goes (median s, 1 worker / 2 workers; "outside": interpreter '
+          'start, imports before the command runs, exit):')
+    for k in res[1][0][4]:
+        a = statistics.median(r[4][k] for r in res[1])
+        b = statistics.median(r[4][k] for r in res[2])
+        print(f'  {k:14s} {a:6.2f} / {b:6.2f}')
     ratio = [b[0] / a[0] for a, b in zip(res[1], res[2])]
     cpu_ratio = [b[3] / a[3] for a, b in zip(res[1], res[2])]
     print(f'CPU of the busiest worker, 2 workers / 1 worker: median '
