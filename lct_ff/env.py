@@ -26,6 +26,7 @@ from pathlib import Path
 import signal
 import sys
 import tempfile
+import time
 
 from lct_ff.errors import LctFfError
 
@@ -133,3 +134,13 @@ def die_with_parent() -> None:
         return
     if os.getppid() != int(want):           # the parent died before the request took effect
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def process_age_s() -> float | None:
+    """Seconds since the kernel started this process (Linux ``/proc``; None elsewhere)."""
+    try:
+        with open('/proc/self/stat') as f:
+            start_ticks = int(f.read().rsplit(')', 1)[1].split()[19])
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None

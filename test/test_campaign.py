@@ -155,6 +155,7 @@ def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path
     assert r.returncode == 0, r.stderr
     assert 'with 2 worker(s)' in r.stdout and '7 already in' in r.stdout \
         and '5 to run' in r.stdout
+    assert sum(ln.startswith('timing: spec ') for ln in r.stdout.splitlines()) == 1, r.stdout
     text = (one / 'results.csv').read_text()
     assert (two / 'results.csv').read_text() == text                # byte for byte
     ids = _journal_ids(two)
@@ -167,6 +168,14 @@ def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path
     meta = json.loads((one / 'results.json').read_text())
     assert meta['spec'] == spec and meta['versions']['distributed'] and meta['n_rows'] == 12
     assert (one / 'plot_fou_half_angle_deg_by_pattern.png').read_bytes()[:4] == b'\x89PNG'
+    # where the time went: consecutive phases of the run, so together no longer than it; each
+    # cell's compute inside the cells phase
+    run = meta['last_run']
+    phases = ('import_s', 'cluster_s', 'check_s', 'cells_s', 'close_s')
+    assert all(run['timing'][k] >= 0 for k in phases), run
+    assert sum(run['timing'][k] for k in phases) <= run['wall_s'], run
+    assert len(run['timing']['cell_compute_s']) == 12, run
+    assert 0 < max(run['timing']['cell_compute_s']) <= run['timing']['cells_s'], run
     # the same spec again: nothing to run, no cluster started, the same table
     r = run_cli('campaign', str(f), '--out', str(one), '--no-progress', timeout=60)
     assert r.returncode == 0 and '12 already in' in r.stdout and '0 to run' in r.stdout

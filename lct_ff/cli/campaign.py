@@ -94,7 +94,7 @@ def _timing_line(t: dict) -> str:
     cells = ', '.join(f'{x:.2f}' for x in t['cell_compute_s'])
     return (f'timing: spec {t["spec_s"]:.2f} s, dask import {t["import_s"]:.2f} s, cluster '
             f'start {t["cluster_s"]:.2f} s, worker check {t["check_s"]:.2f} s (slowest worker '
-            f'spawn -> ready {t["worker_ready_s"]:.2f} s), cells {t["cells_s"]:.2f} s '
+            f'start -> ready {t["worker_ready_s"]:.2f} s), cells {t["cells_s"]:.2f} s '
             f'(compute per cell {cells} s, busiest worker {t["busiest_worker_compute_s"]:.2f} '
             f's), cluster close {t["close_s"]:.2f} s, table + plots {t["outputs_s"]:.2f} s')
 

@@ -53,9 +53,13 @@ import signal
 import struct
 import sys
 import threading
-import time
 
-from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults, die_with_parent  # noqa: F401
+from lct_ff.env import (  # noqa: F401
+    PARENT_PID_ENV,
+    apply_safe_defaults,
+    die_with_parent,
+    process_age_s,
+)
 from lct_ff.errors import LctFfError
 from lct_ff.realtime import PROCESS
 from lct_ff.ros.inprocess import link_local
@@ -211,16 +215,6 @@ def _files_setting(argv: list[str], text: str) -> str:
         if any(re.search(rf'^\s*{re.escape(n)}\s*:', body, re.M) for n in names):
             files.append(path)
     return f' (set in {", ".join(files)})' if files else ''
-
-
-def process_age_s() -> float | None:
-    """Seconds since the kernel started this process (Linux ``/proc``; None elsewhere)."""
-    try:
-        with open('/proc/self/stat') as f:
-            start_ticks = int(f.read().rsplit(')', 1)[1].split()[19])
-        return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf('SC_CLK_TCK')
-    except (OSError, ValueError, IndexError, AttributeError):
-        return None
 
 
 def _run(node_classes, argv: list[str], opts) -> int:

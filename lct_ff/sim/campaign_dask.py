@@ -2,6 +2,9 @@
 
 - **Cluster.** By default a :class:`distributed.LocalCluster` of worker *processes* on this
   machine (``workers`` of them, one thread each, bound to 127.0.0.1, no dashboard): no set-up.
+  Its workers are forked from a fork server started first (:func:`start_fork_server`), which
+  imports distributed and the experiments once while this process imports distributed: a
+  worker's start-up is paid once however many there are, not once per worker.
   With ``scheduler="tcp://HOST:PORT"`` the cells go to an existing cluster (``dask scheduler``
   and ``dask worker`` started by the user, every worker with the same lct_ff importable).
 - **Reaching the scheduler.** The address is probed first with a bounded handshake (Dask's own
@@ -22,7 +25,7 @@ import logging
 import os
 import time
 
-from lct_ff.env import progress_bar
+from lct_ff.env import process_age_s, progress_bar
 from lct_ff.errors import LctFfError
 
 __all__ = ['probe_scheduler', 'run_cells']
@@ -94,13 +97,46 @@ def _worker_versions() -> dict:
 
 
 def _worker_check() -> dict:
-    """On a worker: its versions (:func:`_worker_versions`, which also imports the experiments)
-    and when its process started (``psutil``, a dependency of distributed), so the client
-    can tell how long a worker took from spawn to ready."""
-    # lazy: psutil comes with distributed; only _worker_check() (on a worker) needs it
-    import psutil
-    return {'versions': _worker_versions(), 'created_unix': psutil.Process().create_time(),
-            'ready_unix': time.time()}
+    """On a worker: its versions (:func:`_worker_versions`, which also imports the
+    experiments) and its process's age once they are loaded (``ready_age_s``, from
+    ``/proc``: how long the worker took from its start to ready)."""
+    return {'versions': _worker_versions(), 'ready_age_s': process_age_s()}
+
+
+#: what the fork server imports once, before it forks each worker of a local cluster
+FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign')
+#: the environment dask's nanny sets before it starts a worker process
+#: (``distributed.nanny.pre-spawn-environ``, dask's defaults, and the hash seed the nanny
+#: fixes): the fork server starts before distributed is imported, so it gets them from here
+WORKER_ENV = {'MALLOC_TRIM_THRESHOLD_': '65536', 'OMP_NUM_THREADS': '1',
+              'MKL_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1', 'PYTHONHASHSEED': '6640'}
+
+
+def start_fork_server() -> bool:
+    """Start the process the local cluster's workers are forked from, now; False where
+    this platform has no fork server (the workers are then spawned, Dask's default).
+
+    It imports :data:`FORK_SERVER_PRELOAD` once, while this process goes on importing
+    distributed and starting the scheduler (on another core, where there is one); each worker
+    is then a fork of it with everything loaded, so N workers cost about one start-up
+    instead of N interpreters importing the same modules side by side, and a worker ends
+    without an interpreter teardown. The environment the nanny would set before a worker
+    process starts (:data:`WORKER_ENV`, where not set already) is set here, before the
+    server starts, since forked workers inherit the server's.
+    """
+    # lazy: only a local cluster forks its workers from the server
+    import multiprocessing
+
+    # lazy: only a local cluster forks its workers from the server
+    from multiprocessing import forkserver
+    if 'forkserver' not in multiprocessing.get_all_start_methods():
+        return False
+    for k, v in WORKER_ENV.items():
+        if os.environ.get(k) in (None, '') or (k == 'PYTHONHASHSEED' and os.environ[k] == '0'):
+            os.environ[k] = v
+    multiprocessing.get_context('forkserver').set_forkserver_preload(list(FORK_SERVER_PRELOAD))
+    forkserver.ensure_running()
+    return True
 
 
 def run_cells(cells: list, on_result, *, scheduler: str | None = None,
@@ -120,6 +156,8 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
     """
     timing = {}
     t = time.perf_counter()
+    # first: the workers' server imports while this process imports distributed
+    forked = scheduler is None and start_fork_server()
     # lazy: dask.distributed is slow to import; only run_cells() needs it
     from distributed import Client, LocalCluster, as_completed
 
@@ -136,9 +174,13 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
             raise LctFfError(f'scheduler {scheduler} does not answer: {exc}') from None
     else:
         n = int(workers or os.cpu_count() or 1)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host='127.0.0.1', dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        # lazy: dask comes with distributed (imported above); only a local cluster needs it
+        import dask
+        method = 'forkserver' if forked else 'spawn'
+        with dask.config.set({'distributed.worker.multiprocessing-method': method}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host='127.0.0.1', dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     info = {}
     try:
@@ -158,8 +200,8 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
                 raise LctFfError(f'worker {addr} runs {v["versions"]}, this client {mine}: '
                                  f'every worker needs the same lct_ff, numpy and scipy')
         timing['check_s'] = time.perf_counter() - t
-        timing['worker_ready_s'] = max(v['ready_unix'] - v['created_unix']
-                                       for v in checks.values())
+        ages = [v['ready_age_s'] for v in checks.values() if v['ready_age_s'] is not None]
+        timing['worker_ready_s'] = max(ages, default=float('nan'))
         info.update(scheduler=client.scheduler.address,
                     workers=len(client.scheduler_info()['workers']), timing=timing)
         if on_ready is not None:
