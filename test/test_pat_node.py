@@ -1,5 +1,7 @@
 """The pat node over real rclpy: search -> acquired -> track -> lost -> search on a QPD stream
-the test publishes, a stopped stream (lost, WARN, offset held), and bad settings (exit 2)."""
+the test publishes, a stopped stream (lost, WARN, offset held, no CPU spent), the chain's
+real-time policy, and bad settings (exit 2)."""
+import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -10,6 +12,7 @@ from ros_helpers import NodeProcess, RosTestContext
 from std_msgs.msg import String
 
 from lct_ff.nodes.pat import STATE_QOS
+from lct_ff.realtime import CAP_SYS_NICE, has_capability, thread_policy
 from lct_ff.ros import convert
 
 pytestmark = pytest.mark.ros
@@ -24,6 +27,13 @@ def ros():
     ctx.subscribe(String, 'pat/state', qos=STATE_QOS)
     yield ctx
     ctx.close()
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system, s) of a process so far, from /proc."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _feed(ros, pub, seconds, sum_signal, diff=(0.0, 0.0)):
@@ -85,6 +95,16 @@ def test_transitions_loss_reacquisition_and_stale_stream(ros, tmp_path):
         v = convert.vector3_batch(offsets[-1:])[1][0]
         assert v[2] == 3 and np.array_equal(v[:2], held[:2])
         assert 'stale' in node.output()             # the WARN is in the log too
+        # the chain's real-time policy (where the host grants it): the callbacks' thread
+        # SCHED_FIFO 50, memory locked; and nothing spins once the stream has stopped (its
+        # only timer runs at 50 Hz): well under a fifth of a core over a second
+        if has_capability(CAP_SYS_NICE):
+            assert 'real time: SCHED_FIFO 50' in node.output(), node.output()
+            assert thread_policy(node.pid, node.pid) == ('SCHED_FIFO', 50)
+        c0, t0 = _cpu_s(node.pid), time.monotonic()
+        time.sleep(1.0)                 # a measuring interval, not a wait for a condition
+        share = (_cpu_s(node.pid) - c0) / (time.monotonic() - t0)
+        assert share < 0.2, f'pat uses {share:.0%} of a core with no input'
     finally:
         assert node.stop() == 0
 

@@ -164,9 +164,10 @@ def _one_run(opts, trials, pat: PatOptions, compensate: bool) -> dict:
     # lazy: rclpy is slow to import; only _one_run() needs it
     from rcl_interfaces.srv import SetParameters
 
-    # the PAT node and the optical head stay off the chain's SCHED_FIFO (--rt-priority): in
-    # one run on a host at load 80 the PAT node, SCHED_FIFO, took 70 % of the chain's core
-    # after the run (cause not found; alone under SCHED_FIFO it takes 8 %)
+    # the PAT node takes the chain's real-time parameters like the others (SCHED_FIFO 50 by
+    # default, --rt-priority sets it); it runs beside the optical head, off the chain's core
+    # (PAT is not NodeSpec.chain): 11-17 % of a core at 200 Hz, the same under SCHED_FIFO as
+    # under normal scheduling, and nothing once the QPD stream stops (docs/realtime.md)
     o = replace(opts, specs=[*opts.specs, PAT], hooks={
         **opts.hooks, 'pat': PatHook(trials, pat, compensate)}, offline=False)
     g = BenchGraph(o)

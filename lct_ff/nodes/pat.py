@@ -55,6 +55,7 @@ from lct_ff.ros.gates import accept_input, frame_of, input_params, make_gates
 from lct_ff.ros.node import LctNode, frame_param_check
 from lct_ff.ros.params import Param, ParameterSet
 from lct_ff.ros.qos import STREAM_QOS
+from lct_ff.ros.realtime import REALTIME_PARAMS
 from lct_ff.ros.runner import main_for
 from lct_ff.ros.timing import TimeBase
 from lct_ff.ros.topics import Topics
@@ -133,6 +134,7 @@ PARAMS = [
           min_value=0, max_value=2 ** 62),
     Param('frame_id', 'fsm', 'Frame id of pat/offset.', read_only=True),
 ] + input_params({'qpd_frame_id': ('qpd', 'optical/qpd_signals (the QPD)')})
+PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/realtime.md
 
 def pat_settings(values: dict) -> PatSettings:
     """The :class:`PatSettings` of the node's parameters (LctFfError naming the bad one)."""

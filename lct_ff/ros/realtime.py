@@ -1,20 +1,21 @@
 """The real-time parameters of the gyro-to-FSM chain's nodes, and their wiring to the process.
 
 Every chain node (gyro_driver, gyro_calibrator, attitude_propagator, fsm_commander,
-optical_head) and adcs_source (its updates reset the propagator; in simulation its truth stream
-is the plant) declares :data:`REALTIME_PARAMS` (read-only, like ros2_control's controller
-manager): ``thread_priority`` (default 50: ``SCHED_FIFO``), ``lock_memory`` (default true:
-``mlockall``), ``cpu_affinity`` (default empty: no pinning). :func:`start_realtime` (called by
-the runner once the nodes and the executor exist, from the thread that will spin them) makes
-that thread and the nodes' ticker / reader threads real-time (:mod:`lct_ff.realtime`: per
-thread), and of Fast DDS's threads the two the chain waits on: the user-data reception (it
-hands each sample to the executor) and, one priority below, the timed-events thread (it holds a
-reliable writer's lock while it sends heartbeats: at normal priority, preempted by other load
-while holding it, it stalled the publishing callbacks for 15-35 ms). It logs one WARN line when
-the host refuses and one INFO line with what it got, and puts the state on ``/diagnostics``
-(:func:`realtime_status`: key ``realtime``; ERROR for good once the watchdog has dropped the
-threads to normal scheduling). Several nodes in one process (composed) share one policy: the
-highest priority asked for, the memory locked if any asks, the first affinity given.
+optical_head, pat) and adcs_source (its updates reset the propagator; in simulation its truth
+stream is the plant) declares :data:`REALTIME_PARAMS` (read-only, like ros2_control's
+controller manager): ``thread_priority`` (default 50: ``SCHED_FIFO``), ``lock_memory`` (default
+true: ``mlockall``), ``cpu_affinity`` (default empty: no pinning). :func:`start_realtime`
+(called by the runner once the nodes and the executor exist, from the thread that will spin
+them) makes that thread and the nodes' ticker / reader threads real-time
+(:mod:`lct_ff.realtime`: per thread), and of Fast DDS's threads the two the chain waits on: the
+user-data reception (it hands each sample to the executor) and, one priority below, the
+timed-events thread (it holds a reliable writer's lock while it sends heartbeats: at normal
+priority, preempted by other load while holding it, it stalled the publishing callbacks for
+15-35 ms). It logs one WARN line when the host refuses and one INFO line with what it got, and
+puts the state on ``/diagnostics`` (:func:`realtime_status`: key ``realtime``; ERROR for good
+once the watchdog has dropped the threads to normal scheduling). Several nodes in one process
+(composed) share one policy: the highest priority asked for, the memory locked if any asks, the
+first affinity given.
 """
 from __future__ import annotations
 
