@@ -12,11 +12,13 @@ from pathlib import Path
 import sys
 import time
 
+from lct_ff.env import process_age_s
 from lct_ff.errors import LctFfError
 from lct_ff.sim.campaign_dask import run_cells
 
 
 def _run(args) -> int:
+    started_s = process_age_s()          # the interpreter's start and the imports until now
     # lazy: lct_ff.sim.campaign loads numpy at import; only _run() needs it
     from lct_ff.sim.campaign import ResultStore, load_spec, plot_campaign, write_table
     if args.workers is not None and args.workers < 1:
@@ -67,6 +69,7 @@ def _run(args) -> int:
     wall = time.perf_counter() - t0
     timing = info.setdefault('timing', {})
     timing['spec_s'] = t_spec
+    timing['startup_s'] = started_s
     ran = [results[c.id] for c in todo if c.id in results]
     timing['cell_compute_s'] = [r['wall_s'] for r in ran]
     per_pid = {}
@@ -92,7 +95,8 @@ def _run(args) -> int:
 def _timing_line(t: dict) -> str:
     """Where the time went, one line (the same figures are in results.json's last_run)."""
     cells = ', '.join(f'{x:.2f}' for x in t['cell_compute_s'])
-    return (f'timing: spec {t["spec_s"]:.2f} s, dask import {t["import_s"]:.2f} s, cluster '
+    up = '' if t['startup_s'] is None else f'start-up {t["startup_s"]:.2f} s, '
+    return (f'timing: {up}spec {t["spec_s"]:.2f} s, dask import {t["import_s"]:.2f} s, cluster '
             f'start {t["cluster_s"]:.2f} s, worker check {t["check_s"]:.2f} s (slowest worker '
             f'start -> ready {t["worker_ready_s"]:.2f} s), cells {t["cells_s"]:.2f} s '
             f'(compute per cell {cells} s, busiest worker {t["busiest_worker_compute_s"]:.2f} '

@@ -49,15 +49,17 @@ def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple:
         rec = json.loads(line)
         per_worker[rec['pid']] = per_worker.get(rec['pid'], 0.0) + rec['cpu_s']
     phases = _phases(r.stdout)
-    # what the command's own clock does not see: interpreter start, imports before main, exit
-    phases['outside'] = wall - float(re.search(r'run in ([0-9.]+) s', r.stdout).group(1)) \
+    # what the command's own clock does not see: interpreter start and imports before it
+    # runs (its start-up, read from /proc), and its exit
+    outside = wall - float(re.search(r'run in ([0-9.]+) s', r.stdout).group(1)) \
         - phases['spec'] - phases['table + plots']
+    phases['exit'] = outside - phases['start-up']
     return wall, float(m.group(1)), sum(per_worker.values()), max(per_worker.values()), phases
 
 
 #: the phases of the command's "timing:" line, in its order
-PHASES = ('spec', 'dask import', 'cluster start', 'worker check', 'cells', 'cluster close',
-          'table + plots')
+PHASES = ('start-up', 'spec', 'dask import', 'cluster start', 'worker check', 'cells',
+          'cluster close', 'table + plots')
 
 
 def _phases(stdout: str) -> dict:
@@ -105,8 +107,9 @@ def main(argv=None) -> int:
         print(f'{what}: 1 worker {_spread(one)} s, 2 workers {_spread(two)} s; ratio '
               f'2/1 median {statistics.median(ratio):.3f} (range {min(ratio):.3f}-'
               f'{max(ratio):.3f})')
-    print('where the time goes (median s, 1 worker / 2 workers; "outside": interpreter '
-          'start, imports before the command runs, exit):')
+    print('where the time goes (median s, 1 worker / 2 workers; "start-up": interpreter '
+          'start and imports until the command runs; "exit": from its last line to the end '
+          'of the process):')
     for k in res[1][0][4]:
         a = statistics.median(r[4][k] for r in res[1])
         b = statistics.median(r[4][k] for r in res[2])
