@@ -568,14 +568,25 @@ class PatMachine:
         self.n_losses_before = self.n_losses
 
     # ---------------------------------------------------------------------- the offset
-    def _search_offset(self, t_s: float) -> np.ndarray:
-        tau = max(0.0, t_s - self.search_start_s)
-        if self.reacq and tau < self.s.reacq_search_s:
-            off = self.small.offset_rad(np.array([tau]))[0]
-        else:
-            t_full = tau - (self.s.reacq_search_s if self.reacq else 0.0)
-            off = self.full.offset_rad(np.array([t_full]))[0]
+    def search_offsets(self, t_s) -> np.ndarray:
+        """The current search's offsets (N, 2) rad at times ``t_s`` (N,) s, as ``search``
+        commands them (centre + the smaller spiral for ``reacq_search_s`` after a loss, then
+        the full pattern); records nothing. The batch form of the per-reading offset: an
+        offline loop predicts a search ahead with it (:mod:`lct_ff.sim.two_terminals`)."""
+        t = np.atleast_1d(np.asarray(t_s, float))
+        tau = np.maximum(0.0, t - self.search_start_s)
+        if not self.reacq:
+            return self.centre + self.full.offset_rad(tau)
+        small = tau < self.s.reacq_search_s
+        off = np.empty((t.size, 2))
+        if small.any():
+            off[small] = self.small.offset_rad(tau[small])
+        if not small.all():
+            off[~small] = self.full.offset_rad(tau[~small] - self.s.reacq_search_s)
         return self.centre + off
+
+    def _search_offset(self, t_s: float) -> np.ndarray:
+        return self.search_offsets(t_s)[0]
 
     def offset_at(self, t_s: float) -> np.ndarray:
         """The ex-aperture offset (2,) rad to add to the feed-forward at ``t_s``."""

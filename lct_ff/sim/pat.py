@@ -77,7 +77,8 @@ from lct_ff.sim.qpd import SPOT_SIGMA_FOV_FRACTION, quadrant_signals
 from lct_ff.sim.truth import integrate_attitude
 
 __all__ = ['PatSimConfig', 'acquisition_trials', 'aggregate', 'default_pat_settings',
-           'pat_trials', 'run_loop', 'score_trial', 'tracking_runs']
+           'knowledge_estimate', 'pat_trials', 'quantiles', 'run_loop', 'score_trial',
+           'tracking_runs']
 
 
 @dataclass(frozen=True)
@@ -347,6 +348,12 @@ def _quantiles(x) -> dict:
         return {'median': None, 'p90': None, 'n': 0}
     return {'median': round(float(np.median(x)), 4), 'p90': round(float(np.quantile(x, 0.9)), 4),
             'n': int(x.size)}
+
+
+#: the ``arw`` knowledge model and the median/p90 summary, for the other offline models
+#: (:mod:`lct_ff.sim.two_terminals`)
+knowledge_estimate = _estimate
+quantiles = _quantiles
 
 
 def acquisition_trials(sim: PatSimConfig, fou_deg: float, n_trials: int, seed: int = 0,
