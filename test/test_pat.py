@@ -132,6 +132,30 @@ def test_full_cycle_and_reacquisition_from_the_last_direction():
                       ('lost', 'search'), ('search', 'acquired')]
 
 
+def test_search_offsets_batch_is_the_per_reading_search():
+    """The batch form an offline loop predicts a search with: the first search (the full
+    pattern from the FOU centre) and a re-acquisition (the smaller spiral around the last
+    tracked direction for reacq_search_s, then the full pattern), times before the start
+    holding the start, each element as its own reading's offset."""
+    m = _machine()
+    ts = np.linspace(-0.05, 2.5, 311)
+    first = m.full.offset_rad(np.maximum(ts - m.search_start_s, 0.0))
+    np.testing.assert_array_equal(m.search_offsets(ts), first)
+    _run(m, [0.31, 0.31] + [0.6] * 40, offset=(20e-6, -10e-6))
+    _run(m, [0.0] * 10, t0=42 * T)
+    assert m.state == S and m.reacq
+    t0 = m.search_start_s
+    ts = t0 + np.linspace(-0.05, m.s.reacq_search_s + m.full.period_s, 517)
+    tau = np.maximum(ts - t0, 0.0)
+    small = tau < m.s.reacq_search_s
+    want = np.where(small[:, None], m.small.offset_rad(tau),
+                    m.full.offset_rad(np.maximum(tau - m.s.reacq_search_s, 0.0))) + m.centre
+    assert 0 < small.sum() < ts.size
+    np.testing.assert_allclose(m.search_offsets(ts), want, rtol=0, atol=1e-18)
+    for x, w in zip(ts[::37], want[::37]):
+        np.testing.assert_allclose(m.offset_at(x), w, rtol=0, atol=1e-18)
+
+
 def test_handover_starts_the_loop_where_the_beam_pointed_plus_the_offset():
     st = _settings()
     m = _machine(st)

@@ -340,7 +340,6 @@ class _Terminal:
             if np.any(np.abs(fb.theta_mech_rad[0] - self.ff_mech[k - 1]) > step_max):
                 return False
         self._fb = fb
-        self._pred_k, self._pred_m = k, m
         self.cmd_t[sl] = t[sl] + self.sim.dac_latency_s
         self.cmd_mech[sl] = mech_from_codes(self.plant, fb.dac)
         self.ff_mech[sl] = fb.theta_mech_rad
@@ -403,8 +402,7 @@ class _Terminal:
             for j in range(c0, k_last):
                 h.mirror.command(float(self.cmd_t[j]), self.cmd_mech[j])
             h.n_commands += k_last - k0
-            sat = self._fb.saturated[:k_last - self._pred_k]
-            self.n_batch_saturated += int(np.sum(sat[k0 - self._pred_k:]))
+            self.n_batch_saturated += int(np.sum(self._fb.saturated[:k_last - k0]))
         self.command(k_last)
 
 
@@ -413,19 +411,21 @@ class _Terminal:
 # --------------------------------------------------------------------------------------------
 def run_pair(cfg: TwoTerminalConfig, t_s, q_true, q_est, partner_lab, noise, *,
              compensate: bool = True, batch: bool = True, plants=None,
-             fsm: FsmChainConfig | None = None) -> dict:
+             fsm: FsmChainConfig | None = None, settings=None) -> dict:
     """Both terminals' loops over ``t_s`` (module doc).
 
     ``q_true``, ``q_est`` (2, N, 4), ``partner_lab`` (2, 3) each terminal's direction to the
     other in its own lab frame, ``noise`` (2, N, 4) standard normals of the quadrant noise.
     Returns per-terminal series (``sum``, ``power``, ``state``, ``rho_rad``, ...), the
-    machines, ``time_both_track_s`` and ``n`` (readings run)."""
+    machines, ``time_both_track_s`` and ``n`` (readings run). ``settings``: the two
+    terminals' :class:`~lct_ff.core.pat.PatSettings` in place of ``cfg``'s."""
     t = np.asarray(t_s, float)
     n = t.size
     plants = plants if plants is not None else terminal_plants()
     fsm = fsm or FsmChainConfig()
     sim = cfg.sim
-    terms = [_Terminal(sim, cfg.settings(i), plants[i], t, q_true[i], q_est[i],
+    settings = settings or (cfg.settings(0), cfg.settings(1))
+    terms = [_Terminal(sim, settings[i], plants[i], t, q_true[i], q_est[i],
                        partner_lab[i], noise[i], compensate, fsm) for i in (0, 1)]
     a, b = terms
     div = cfg.divergence_rad
