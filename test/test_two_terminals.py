@@ -206,3 +206,13 @@ def test_cli_two_terminals_json(tmp_path):
     assert p['ff']['both_track_fraction'] == 1.0 and p['no_ff']['both_track_fraction'] == 0.0
     assert 29.0 < p['ff']['times_both_track_s'][0] <= 30.2
     assert p['no_ff']['times_both_track_s'] == [None]
+    assert p['ratios']['paired'] == {'both': 0, 'ff_only': 1, 'no_ff_only': 0, 'neither': 0,
+                                     'mcnemar_exact_p': 1.0}
+
+
+@pytest.mark.parametrize('b, c', [(5, 0), (3, 3), (9, 4), (0, 12), (17, 6)])
+def test_mcnemar_p_is_the_two_sided_binomial_test(b, c):
+    # lazy: scipy.stats is slow to import; only this test needs it
+    from scipy.stats import binomtest
+    assert tt._mcnemar_p(b, c) == pytest.approx(binomtest(b, b + c, 0.5).pvalue, abs=1e-4)
+    assert tt._mcnemar_p(0, 0) is None

@@ -597,7 +597,26 @@ def two_terminal_trials(cfg: TwoTerminalConfig, n_trials: int, seed: int = 0,
         'median_time_ratio_ff_over_no_ff': round(a / b, 4) if a and b else None,
         'restricted_mean_ratio_ff_over_no_ff': round(f['restricted_mean_time_s']
                                                       / nf['restricted_mean_time_s'], 4)}
+    # the columns share their draws: the trials counted by which column got both to track
+    # (the discordant pairs carry the feed-forward's effect, McNemar's test)
+    ok_f = np.isfinite(np.array([r['time_both_track_s'] for r in rows[True]], float))
+    ok_n = np.isfinite(np.array([r['time_both_track_s'] for r in rows[False]], float))
+    n_f, n_n = int(np.sum(ok_f & ~ok_n)), int(np.sum(ok_n & ~ok_f))
+    out['ratios']['paired'] = {'both': int(np.sum(ok_f & ok_n)), 'ff_only': n_f,
+                               'no_ff_only': n_n, 'neither': int(np.sum(~ok_f & ~ok_n)),
+                               'mcnemar_exact_p': _mcnemar_p(n_f, n_n)}
     return out
+
+
+def _mcnemar_p(b: int, c: int) -> float | None:
+    """Two-sided exact McNemar p-value of ``b`` against ``c`` discordant pairs (binomial,
+    p = 1/2); None without discordant pairs."""
+    n = b + c
+    if not n:
+        return None
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
+    return round(min(1.0, 2.0 * tail), 4)
 
 
 def _f(v, nd=3) -> str:
@@ -629,4 +648,8 @@ def format_two_terminals(p: dict) -> str:
                  f'{r["both_track_fraction_no_ff"]:.3f}; median time ratio FF/no FF '
                  f'{_f(r["median_time_ratio_ff_over_no_ff"])}, restricted mean ratio '
                  f'{_f(r["restricted_mean_ratio_ff_over_no_ff"])}')
+    pr = r['paired']
+    lines.append(f'  paired trials: both {pr["both"]}, FF only {pr["ff_only"]}, no FF only '
+                 f'{pr["no_ff_only"]}, neither {pr["neither"]} (exact McNemar p '
+                 f'{_f(pr["mcnemar_exact_p"], 4)})')
     return '\n'.join(lines)
