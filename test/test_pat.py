@@ -313,7 +313,7 @@ def test_jump_filter_leaves_out_knowledge_steps_only_while_engaged():
     for k, t_jump in enumerate((1.0, 2.0, 3.0, 4.0)):
         steps[t >= t_jump] += np.array([3e-4, -2e-4]) * (-1) ** k
     err = ramp + steps
-    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6))
+    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6, lowpass_s=0.0))
     out = np.array([f.filter(x, e, True) for x, e in zip(t, err)])
     assert f.n_jumps == 4
     # the motion goes through, the steps do not (no leak here): the output is the ramp, less
@@ -327,11 +327,38 @@ def test_jump_filter_leaves_out_knowledge_steps_only_while_engaged():
     np.testing.assert_array_equal(out, err)
     assert g.n_jumps == 0
     # the leak: an absorbed step decays with leak_s (to e^-1 after leak_s)
-    h = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=2.0))
+    h = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=2.0, lowpass_s=0.0))
     h.filter(0.0, np.zeros(2), True)
     h.filter(0.005, np.array([1e-3, 0.0]), True)
     got = h.filter(2.005, np.array([1e-3, 0.0]), False)
     assert got[0] == pytest.approx(1e-3 - 1e-3 * math.exp(-1.0), rel=1e-9)
+
+
+def test_jump_filter_low_passes_the_compensation_only_while_engaged():
+    from lct_ff.core.pat import JumpFilterSettings, KnowledgeJumpFilter
+    tau, dt = 0.03, 0.005
+    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6, lowpass_s=tau))
+    # engaged: a 50 µrad change (motion, below jump_rad) reaches the output as a first-order
+    # response, 1 - e^-1 of it after tau, exact at the sample times
+    f.filter(0.0, np.zeros(2), True)
+    out = [f.filter(k * dt, np.array([5e-5, 0.0]), True)[0] for k in range(1, 13)]
+    want = 5e-5 * (1.0 - np.exp(-np.arange(1, 13) * dt / tau))
+    np.testing.assert_allclose(out, want, rtol=1e-12)
+    # disengaged: the absolute compensation at once (the search needs it unsmoothed)
+    np.testing.assert_array_equal(f.filter(13 * dt, np.array([2e-5, 1e-5]), False),
+                                  [2e-5, 1e-5])
+    # a target step while engaged: commanded at once, not smoothed
+    f.filter(14 * dt, np.array([2e-5, 1e-5]), True)
+    f.new_target([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], step=True)
+    np.testing.assert_array_equal(f.filter(15 * dt, np.array([1e-3, 0.0]), True), [1e-3, 0.0])
+    # a noise above the loop's crossover is cut: white noise's RMS falls by about
+    # sqrt(a / (2 - a)), a = 1 - e^(-dt/tau) (the first-order filter's noise gain)
+    rng = np.random.default_rng(5)
+    g = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1.0, leak_s=1e6, lowpass_s=tau))
+    x = rng.normal(0.0, 1e-5, (20000, 2))
+    y = np.array([g.filter(k * dt, v, True) for k, v in enumerate(x)])
+    a = 1.0 - math.exp(-dt / tau)
+    assert np.std(y[100:]) / np.std(x) == pytest.approx(math.sqrt(a / (2 - a)), rel=0.03)
 
 
 @pytest.mark.parametrize('step, angle_rad, rebased', [
@@ -342,7 +369,7 @@ def test_jump_filter_leaves_out_knowledge_steps_only_while_engaged():
 def test_jump_filter_commands_a_target_step(step, angle_rad, rebased):
     from lct_ff.core.pat import JumpFilterSettings, KnowledgeJumpFilter
     from lct_ff.core.quaternion import quat_from_rotvec
-    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6))
+    f = KnowledgeJumpFilter(JumpFilterSettings(jump_rad=1e-4, leak_s=1e6, lowpass_s=0.0))
     f.filter(0.0, np.zeros(2), True)
     q0, q1 = np.array([0.0, 0.0, 0.0, 1.0]), quat_from_rotvec([0.0, angle_rad, 0.0])
     assert f.new_target(q0, q1, step) is rebased
@@ -357,7 +384,9 @@ def test_jump_filter_commands_a_target_step(step, angle_rad, rebased):
 
 
 @pytest.mark.parametrize('kw, match', [(dict(jump_rad=0.0), 'jump_rad'),
-                                       (dict(leak_s=-1.0), 'leak_s')])
+                                       (dict(leak_s=-1.0), 'leak_s'),
+                                       (dict(lowpass_s=-0.01), 'lowpass_s'),
+                                       (dict(lowpass_s=float('nan')), 'lowpass_s')])
 def test_bad_jump_filter_settings(kw, match):
     from lct_ff.core.pat import JumpFilterSettings
     with pytest.raises(LctFfError, match=match):

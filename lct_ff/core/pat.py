@@ -727,15 +727,27 @@ class JumpFilterSettings:
     leak_s : float
         The absorbed steps decay with this time constant (s, > 0): the tracking loop follows
         the slow ramp, and the mirror range is never used up by accumulated steps.
+    lowpass_s : float
+        While engaged, the compensation is low-passed with this time constant (s, >= 0; 0 =
+        off). The gyro's noise rides on the propagated attitude; above the tracking loop's
+        crossover the loop cannot take it out again, so the feed-forward passed on at full
+        bandwidth adds it to the spot. 0.03 s is 1/(2π · 5 Hz), the default loop's crossover
+        (:func:`design_pi`): below it the loop holds the beacon itself, and the feed-forward
+        keeps what the loop is too slow for.
     """
 
     jump_rad: float = 1e-4
     leak_s: float = 10.0
+    lowpass_s: float = 0.03
 
     def __post_init__(self):
         for name in ('jump_rad', 'leak_s'):
             object.__setattr__(self, name, finite_float(name, getattr(self, name),
                                                         positive=True))
+        lp = finite_float('lowpass_s', self.lowpass_s)
+        if lp < 0.0:
+            raise LctFfError(f'lowpass_s must be >= 0 (0: off), got {self.lowpass_s!r}')
+        object.__setattr__(self, 'lowpass_s', lp)
 
 
 class KnowledgeJumpFilter:
@@ -757,6 +769,7 @@ class KnowledgeJumpFilter:
         self.prev: np.ndarray | None = None
         self.t_prev: float | None = None
         self.n_jumps = 0
+        self.smooth: np.ndarray | None = None     # the low-passed output while engaged
 
     def new_target(self, q_old, q_new, step: bool = False) -> bool:
         """The target attitude changed from ``q_old`` to ``q_new`` (scalar last).
@@ -769,6 +782,7 @@ class KnowledgeJumpFilter:
         than ``jump_rad`` per sample, never looked like a jump.)"""
         if step or float(quat_angle(q_old, q_new)) > self.s.jump_rad:
             self.prev = None
+            self.smooth = None
             self.bias = np.zeros(2)
             return True
         return False
@@ -777,8 +791,9 @@ class KnowledgeJumpFilter:
         e = np.asarray(err_rad, float)
         if e.shape != (2,) or not np.all(np.isfinite(e)):
             return e
-        if self.t_prev is not None and t_s > self.t_prev:
-            self.bias = self.bias * math.exp(-(t_s - self.t_prev) / self.s.leak_s)
+        dt = t_s - self.t_prev if self.t_prev is not None else 0.0
+        if dt > 0:
+            self.bias = self.bias * math.exp(-dt / self.s.leak_s)
         if self.prev is not None and engaged:
             d = e - self.prev
             if math.hypot(d[0], d[1]) > self.s.jump_rad:
@@ -786,4 +801,14 @@ class KnowledgeJumpFilter:
                 self.n_jumps += 1
         self.prev = e.copy()
         self.t_prev = t_s
-        return e - self.bias
+        out = e - self.bias
+        if engaged and self.s.lowpass_s > 0 and self.smooth is not None and dt > 0:
+            # first order, exact for the step dt: the gyro noise above the loop's crossover
+            # is not passed on to the spot
+            self.smooth = self.smooth + (1.0 - math.exp(-dt / self.s.lowpass_s)) * (
+                out - self.smooth)
+        else:
+            # not engaged (or the first sample): the absolute compensation, the smoothing
+            # starts from it
+            self.smooth = out.copy()
+        return self.smooth.copy()

@@ -151,6 +151,10 @@ PARAMS = [
           'is a knowledge reset.', min_value=1e-7, max_value=0.1, read_only=True),
     Param('ff_jump_leak_s', 10.0, 'The steps left out decay with this time constant (s).',
           min_value=1e-3, max_value=1e5, read_only=True),
+    Param('ff_track_lowpass_s', 0.03, 'While acquired/track, the compensation is low-passed '
+          'with this time constant (s; 0 = off): the gyro noise above the tracking loop\'s '
+          'crossover is not passed to the spot. 0.03 s = 1/(2 pi 5 Hz), the default loop\'s '
+          'crossover.', min_value=0.0, max_value=10.0, read_only=True),
     Param('pat_offset_timeout_s', 0.1, 'WARN when the latest pat/offset is older than this '
           '(s, host clock); the offset is held, never extrapolated.', min_value=1e-3,
           max_value=3600.0),
@@ -252,7 +256,8 @@ class FsmCommanderNode(ManagedNode):
         if self.params['offset_source'] == 'pat':
             if self.params['ff_jump_filter']:
                 self.jump_filter = KnowledgeJumpFilter(JumpFilterSettings(
-                    self.params['ff_jump_rad'], self.params['ff_jump_leak_s']))
+                    self.params['ff_jump_rad'], self.params['ff_jump_leak_s'],
+                    self.params['ff_track_lowpass_s']))
             (self.pat_gate,) = make_gates(self, 1)
             self.create_subscription(Vector3Stamped, Topics.PAT_OFFSET, self.on_pat_offset,
                                      STREAM_QOS, raw=True)
