@@ -276,6 +276,92 @@ def _acquisition(run: Run) -> Part:
     return Part(f'{cfg["n_trials"]} trials per case, seed 0.\n\n' + markdown_table(cases), keys)
 
 
+@section('pat', 'PAT (`lct-ff pat`): acquisition, tracking and re-acquisition, offline loop')
+def _pat(run: Run) -> Part:
+    # lazy: lct_ff.bench.pat loads numpy at import; only _pat() needs it
+    from lct_ff.bench.pat import PatOptions, offline_pat
+    n = 6 if run.quick else 60
+    keys, rows, results = {}, [], {}
+    for fou in (0.2, 0.1):
+        out = offline_pat(PatOptions(n_trials=n, fou_half_angle_deg=fou,
+                                     hil_runs=(1 if run.quick else 3) if fou == 0.2 else 0))
+        results[fou] = out
+        tag = f'fou{round(fou * 1000):d}mdeg'
+        for side in ('ff', 'no_ff'):
+            a = out['offline'][side]
+            pre = f'pat.{tag}.{side}'
+            keys[f'{pre}.acquired_fraction'] = _f(a['acquired_fraction'], '.3f')
+            keys[f'{pre}.median_time_s'] = _f(a['acquisition_time_s']['median'], '.3f')
+            keys[f'{pre}.residual_rms_urad'] = _f(a['tracking_residual_rms_urad'], '.1f')
+            keys[f'{pre}.time_in_fov'] = _f(a['time_in_fov_fraction'], '.4f')
+            keys[f'{pre}.reacquisition_max_s'] = _f(a['reacquisition_time_s']['max'], '.3f')
+            keys[f'{pre}.link_losses_per_min'] = _f(a['link_losses_per_min'], '.2f')
+            rows.append([f'±{fou:g}°', 'on' if side == 'ff' else 'off', keys[
+                f'{pre}.acquired_fraction'], keys[f'{pre}.median_time_s'],
+                keys[f'{pre}.residual_rms_urad'], keys[f'{pre}.time_in_fov'],
+                keys[f'{pre}.reacquisition_max_s'], keys[f'{pre}.link_losses_per_min']])
+        r = out['ratios_offline']
+        keys[f'pat.{tag}.median_time_ratio_ff_over_no_ff'] = _f(
+            r['median_time_ratio_ff_over_no_ff'], '.3f')
+        keys[f'pat.{tag}.restricted_mean_ratio_ff_over_no_ff'] = _f(
+            r['restricted_mean_ratio_ff_over_no_ff'], '.3f')
+    h = results[0.2]['hil_tracking_offline']
+    hil_rows = []
+    for k, label in (('ff_loop', 'FF + loop'), ('loop_only', 'loop only'),
+                     ('ff_only', 'FF only (no loop)'), ('neither', 'neither')):
+        keys[f'pat.hil.{k}.residual_rms_urad'] = _f(h[k]['tracking_residual_rms_urad'], '.1f')
+        keys[f'pat.hil.{k}.time_in_fov'] = _f(h[k]['time_in_fov_fraction'], '.4f')
+        hil_rows.append([label, keys[f'pat.hil.{k}.residual_rms_urad'],
+                         keys[f'pat.hil.{k}.time_in_fov']])
+    keys['pat.hil.residual_ratio_ff_only_over_ff_loop'] = _f(
+        h['residual_ratio_ff_only_over_ff_loop'], '.2f')
+    keys['pat.hil.reacquisition_median_s'] = _f(h['reacquisition_time_s']['median'], '.3f')
+    fig = run.img_dir / 'pat_acquisition.png'
+    _pat_figure(results, fig)
+    c = results[0.2]['config']
+    md = (f'{n} trials per FOU (seed {c["seed"]}, {c["pattern"]}, period {c["period_s"]:g} s '
+          f'at ±0.2°), each searched for one pattern period, then tracked for '
+          f'{c["track_s"]:g} s with the beacon blocked 2 s; the offline loop on the as-built '
+          'plant with a PI designed for a '
+          f'{c["loop_delay_s"] * 1e3:g} ms loop (the live graph gives the same trial within '
+          'two readings: test/test_bench_pat.py).\n\n'
+          + _table(['FOU', 'FF', 'acquired', 'median time s', 'track residual µrad',
+                    'in FOV', 're-acq max s', 'losses/min'], rows)
+          + f'\n\nThe HIL manoeuvre tracked ({h["n_runs"]} x {h["duration_s"]:g} s, block '
+          f'{h["block_s"]:g} s):\n\n'
+          + _table(['configuration', 'residual RMS µrad', 'in FOV'], hil_rows)
+          + f'\n\nFF only / FF + loop: {keys["pat.hil.residual_ratio_ff_only_over_ff_loop"]}x.')
+    return Part(md, keys, [fig])
+
+
+def _pat_figure(results: dict, path: Path) -> None:
+    """Acquired fraction and median time with and without feed-forward, per FOU."""
+    # lazy: matplotlib is slow to import; only the figure needs it
+    import matplotlib
+    matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only the figure needs it
+    import matplotlib.pyplot as plt
+    fous = sorted(results)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for j, (side, label) in enumerate((('ff', 'with feed-forward'),
+                                       ('no_ff', 'without'))):
+        x = [i + (j - 0.5) * 0.36 for i in range(len(fous))]
+        a = [results[f]['offline'][side] for f in fous]
+        axes[0].bar(x, [v['acquired_fraction'] for v in a], 0.34, label=label)
+        axes[1].bar(x, [v['acquisition_time_s']['median'] or 0.0 for v in a], 0.34, label=label)
+    for ax, ylab in zip(axes, ('acquired within one period', 'median time to acquire (s)')):
+        ax.set_xticks(range(len(fous)), [f'±{f:g}° FOU' for f in fous])
+        ax.set_ylabel(ylab)
+        ax.grid(axis='y', alpha=0.3)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(loc='lower right')
+    fig.suptitle('PAT trials, offline loop on the as-built plant')
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 # ============================================================================================
 # the file
 # ============================================================================================
