@@ -58,8 +58,8 @@ def test_only_replaces_its_sections_and_keeps_the_rest():
                                    f'{keys[2]}.x': '3'}
     titles = re.findall(r'^## (.*)$', merged, re.M)
     assert titles == [SECTIONS[k].title for k in keys[:3]]
-    assert f'kept from the earlier file (their own header gave its date): {keys[0]}, {keys[2]}' \
-        in merged
+    assert ('kept from the earlier file (the last line of each says when it ran): '
+            f'{keys[0]}, {keys[2]}') in merged
 
 
 def test_check_exits_1_naming_the_missing_key(tmp_path):
@@ -92,6 +92,10 @@ def test_quick_report_holds_every_figure_the_readme_cites(tmp_path):
     for name in SECTIONS:
         assert f'## {SECTIONS[name].title}' in text
         assert any(k.startswith(f'{name}.') for k in keys), name
+    # each section says when it ran, from which tree, on what load (kept when merged)
+    stamps = re.findall(r'^_\d+ s; run \d{4}-\d\d-\d\d \d\d:\d\d UTC from \S+, load average '
+                        r'[\d.]+ [\d.]+ [\d.]+ at its start_$', text, re.M)
+    assert len(stamps) == len(SECTIONS), stamps
     # the figures it links exist
     for link in re.findall(r'!\[[^\]]*\]\(([^)]+)\)', text):
         assert (out.parent / link).is_file(), link
