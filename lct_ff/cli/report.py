@@ -334,6 +334,52 @@ def _pat(run: Run) -> Part:
     return Part(md, keys, [fig])
 
 
+@section('two_terminals', 'Two terminals (`lct-ff pat --two-terminals`): T-PAT spiral and '
+         'T-DAT grid acquiring each other, offline')
+def _two_terminals(run: Run) -> Part:
+    # lazy: lct_ff.sim.two_terminals loads numpy at import; only _two_terminals() needs it
+    from lct_ff.sim.two_terminals import TwoTerminalConfig, two_terminal_trials
+    n = 3 if run.quick else 40
+    keys, rows = {}, []
+    for fou in (0.1, 0.2):
+        cfg = TwoTerminalConfig(fou_deg=fou)
+        out = two_terminal_trials(cfg, n, 0)
+        tag = f'fou{round(fou * 1000):d}mdeg'
+        for side in ('ff', 'no_ff'):
+            c = out[side]
+            pre = f'two_terminals.{tag}.{side}'
+            keys[f'{pre}.both_track_fraction'] = _f(c['both_track_fraction'], '.3f')
+            keys[f'{pre}.median_time_s'] = _f(c['time_both_track_s']['median'], '.2f')
+            keys[f'{pre}.restricted_mean_time_s'] = _f(c['restricted_mean_time_s'], '.2f')
+            rows.append([f'±{fou:g}°', 'on' if side == 'ff' else 'off',
+                         f'{keys[pre + ".both_track_fraction"]} ± '
+                         f'{_f(c["both_track_fraction_se"], ".3f")}',
+                         keys[f'{pre}.median_time_s'], keys[f'{pre}.restricted_mean_time_s']])
+        r = out['ratios']
+        keys[f'two_terminals.{tag}.restricted_mean_ratio_ff_over_no_ff'] = _f(
+            r['restricted_mean_ratio_ff_over_no_ff'], '.3f')
+        pp = r['paired']
+        keys[f'two_terminals.{tag}.mcnemar_p'] = _f(pp['mcnemar_exact_p'], '.3f')
+        keys[f'two_terminals.{tag}.periods_s'] = '/'.join(
+            f'{v:g}' for v in out['config']['periods_s'].values())
+        rows[-1].append('')
+        rows[-2].append(f'{pp["ff_only"]} / {pp["no_ff_only"]}, p '
+                        f'{_f(pp["mcnemar_exact_p"], ".3f")}')
+        cfg_d = out['config']
+    md = (f'{n} trials per FOU (seed 0), the same draws with and without feed-forward; beam '
+          f'{cfg_d["divergence_deg"]:g}° (1/e² half-angle); spiral / grid periods '
+          f'{keys["two_terminals.fou100mdeg.periods_s"]} s at ±0.1° (Fig 1), '
+          f'{keys["two_terminals.fou200mdeg.periods_s"]} s at ±0.2°; a trial runs one grid '
+          'period, one spiral period and the track confirmation. "Both track" is the first '
+          'time both terminals are in `track` at once; the median is over the trials that '
+          'got there, the restricted mean is E[min(T, run)] over all. The paired column '
+          'counts the trials only FF / only no-FF got to both-track, with the exact McNemar '
+          'p-value.\n\n'
+          + _table(['FOU', 'FF', 'both track', 'median s', 'restricted mean s',
+                    'paired FF only / no-FF only'], rows))
+    return Part(md, keys)
+
+
 def _pat_figure(results: dict, path: Path) -> None:
     """Acquired fraction and median time with and without feed-forward, per FOU."""
     # lazy: matplotlib is slow to import; only the figure needs it
