@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import threading
 import time
 
 from lct_ff.env import process_age_s, progress_bar
@@ -139,6 +140,20 @@ def start_fork_server() -> bool:
     return True
 
 
+def stop_fork_server_soon() -> None:
+    """Ask the fork server to end, in a thread of its own (non-daemon: this process reaps it
+    before it exits). Its interpreter teardown then runs beside the table and the plots
+    instead of after this process has ended, where whoever reads this process's output waits
+    for it (the server holds the same stdout). Uses the standard library's own stop
+    (``ForkServer._stop``); where that is missing the server ends with this process, as
+    before."""
+    # lazy: only a local cluster forks its workers from the server
+    from multiprocessing import forkserver
+    stop = getattr(getattr(forkserver, '_forkserver', None), '_stop', None)
+    if stop is not None:
+        threading.Thread(target=stop, name='fork-server-stop').start()
+
+
 def run_cells(cells: list, on_result, *, scheduler: str | None = None,
               workers: int | None = None, connect_timeout_s: float = 5.0,
               progress: bool = True, on_ready=None) -> dict:
@@ -233,5 +248,7 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
         client.close()
         if cluster is not None:
             cluster.close()
+        if forked:
+            stop_fork_server_soon()
         timing['close_s'] = time.perf_counter() - t
     return info
