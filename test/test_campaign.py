@@ -155,7 +155,7 @@ def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path
     assert r.returncode == 0, r.stderr
     assert 'with 2 worker(s)' in r.stdout and '7 already in' in r.stdout \
         and '5 to run' in r.stdout
-    assert sum(ln.startswith('timing: spec ') for ln in r.stdout.splitlines()) == 1, r.stdout
+    assert sum(ln.startswith('timing: start-up ') for ln in r.stdout.splitlines()) == 1, r.stdout
     text = (one / 'results.csv').read_text()
     assert (two / 'results.csv').read_text() == text                # byte for byte
     ids = _journal_ids(two)
