@@ -381,7 +381,11 @@ def _two_terminals(run: Run) -> Part:
 
 
 def _pat_figure(results: dict, path: Path) -> None:
-    """Acquired fraction and median time with and without feed-forward, per FOU."""
+    """Acquired fraction and the restricted mean time with and without feed-forward, per FOU.
+
+    The restricted mean E[min(T, period)] counts a trial not acquired as a whole period, so
+    it compares the columns fairly; the median over the acquired trials alone would not (the
+    feed-forward acquires trials that would otherwise be failures, and late ones)."""
     # lazy: matplotlib is slow to import; only the figure needs it
     import matplotlib
     matplotlib.use('Agg')
@@ -394,13 +398,16 @@ def _pat_figure(results: dict, path: Path) -> None:
         x = [i + (j - 0.5) * 0.36 for i in range(len(fous))]
         a = [results[f]['offline'][side] for f in fous]
         axes[0].bar(x, [v['acquired_fraction'] for v in a], 0.34, label=label)
-        axes[1].bar(x, [v['acquisition_time_s']['median'] or 0.0 for v in a], 0.34, label=label)
-    for ax, ylab in zip(axes, ('acquired within one period', 'median time to acquire (s)')):
+        axes[1].bar(x, [v['restricted_mean_time_s'] / results[f]['config']['period_s']
+                        for v, f in zip(a, fous)], 0.34, label=label)
+    for ax, ylab in zip(axes, ('acquired within one period',
+                               'E[min(T, period)] / period')):
         ax.set_xticks(range(len(fous)), [f'±{f:g}° FOU' for f in fous])
         ax.set_ylabel(ylab)
         ax.grid(axis='y', alpha=0.3)
-    axes[0].set_ylim(0, 1.05)
-    axes[0].legend(loc='lower right')
+    for ax in axes:
+        ax.set_ylim(0, 1.15)
+    axes[0].legend(loc='upper center', ncol=2, fontsize='small')
     fig.suptitle('PAT trials, offline loop on the as-built plant')
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
