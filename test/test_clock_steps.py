@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lct_ff.ros.dense_steps import DENSE_WINDOW_S
 from lct_ff.ros.gates import CLOCK_STEP_SAMPLES, StampGate
 
 S = 1_000_000_000
@@ -38,23 +39,112 @@ def _run(period_ns: int, step_ns: int, n_before: int = 40, n_after: int = 40, se
 @pytest.mark.parametrize('step_s', [0.5, -0.5, 5.0, -5.0, 3600.0, -3600.0])
 def test_step_is_confirmed_measured_and_mapped_exactly(period_ns, step_s):
     step = int(step_s * S)
-    gate, out = _run(period_ns, step)
+    dense = period_ns < S
     n_before = 40
+    gate, out = _run(period_ns, step, n_after=200 if dense else 40)
     reasons = [r for _, _, r, _ in out]
     assert all(r is None for r in reasons[:n_before])
-    # refused until the step_samples-th sample on the new line, which is accepted; a step
-    # back shorter than the ADCS period keeps the stamps increasing: they look late, are
-    # taken as late samples, and the third confirms the step all the same
-    refused = ('future' if step > 0 else None if -step < period_ns else 'backwards')
-    assert reasons[n_before:n_before + CLOCK_STEP_SAMPLES - 1] == \
-        [refused] * (CLOCK_STEP_SAMPLES - 1)
-    assert reasons[n_before + CLOCK_STEP_SAMPLES - 1] == 'step'
-    assert all(r is None for r in reasons[n_before + CLOCK_STEP_SAMPLES:])
-    # measured exactly (snapped to the source's grid), and every later stamp mapped onto
-    # the true sample time
+    # refused until the new line confirms, that sample accepted: on the sparse ADCS the
+    # step_samples-th sample (a step back shorter than its period keeps the stamps
+    # increasing: they look late, are taken as late samples, and the third confirms the
+    # step all the same); on the dense gyro the first once the line has run DENSE_WINDOW_S
+    # (100 periods; +-1 for the arrival jitter), a step back's line held as 'step_pending'
+    # once its stamps pass the old line's last one
+    confirm = reasons.index('step') - n_before
+    if dense:
+        assert DENSE_WINDOW_S * S / period_ns <= confirm <= DENSE_WINDOW_S * S / period_ns + 1
+        refused = {'future'} if step > 0 else {'backwards', 'step_pending'}
+        assert set(reasons[n_before:n_before + confirm]) <= refused
+    else:
+        assert confirm == CLOCK_STEP_SAMPLES - 1
+        refused = ('future' if step > 0 else None if -step < period_ns else 'backwards')
+        assert reasons[n_before:n_before + confirm] == [refused] * confirm
+    assert all(r is None for r in reasons[n_before + confirm + 1:])
+    # measured exactly (the ADCS snapped to its grid, the gyro from its grid), and every
+    # later stamp mapped onto the true sample time
     assert gate.steps == 1 and gate.last_step_ns == step and gate.step_ns == step
-    for k, true, _r, mapped in out[n_before + CLOCK_STEP_SAMPLES - 1:]:
+    assert gate.last_step_lost == 0
+    for k, true, _r, mapped in out[n_before + confirm:]:
         assert mapped == true, (k, mapped - true)
+
+
+def _bursty(step_ns: int, seed: int, stalls: bool, n_before: int = 1000,
+            n_after: int = 1000, lost: int = 0, p: int = 5_000_000):
+    """A 200 Hz stream through a loaded host: the node wakes every 3-8 ms (``stalls``: one
+    wake in ten after a 50-300 ms stall; else every 20-150 ms) and takes every sample
+    stamped before its wake minus the chain's lag (50-300 ms: a random walk), 50 us apart,
+    so samples come in lagged bursts before and after the step; the 1 Hz ADCS beside it on
+    the true clock. ``lost`` samples right after the step never arrive."""
+    rng = np.random.default_rng(seed)
+    t0 = 1_800_000_000 * S
+    clock = [0]
+    group: list = []
+    gate = StampGate(lambda: clock[0], int(0.1 * S), group)
+    peer = StampGate(lambda: clock[0], int(0.1 * S), group)
+    n = n_before + n_after
+    wake, k, adcs, lag = t0, 0, 0, 0.1
+    out = []
+    while k < n:
+        if stalls:
+            wake += int((rng.uniform(0.05, 0.3) if rng.uniform() < 0.1
+                         else rng.uniform(0.003, 0.008)) * S)
+        else:
+            wake += int(rng.uniform(0.02, 0.15) * S)
+        lag = min(0.3, max(0.05, lag + rng.normal(0.0, 0.01)))
+        i = 0
+        while k < n and t0 + k * p <= wake - int(lag * S):
+            true = t0 + k * p
+            clock[0] = wake + i * 50_000
+            i += 1
+            while t0 + adcs * S + 995_000_000 <= true:
+                peer.check(t0 + adcs * S + 995_000_000)
+                adcs += 1
+            if not n_before <= k < n_before + lost:
+                stamp = true + (step_ns if k >= n_before else 0)
+                out.append((k, true, clock[0], gate.check(stamp), gate.mapped_ns))
+            k += 1
+    return gate, out
+
+
+@pytest.mark.parametrize('stalls', [True, False], ids=['paced with stalls', 'all bursts'])
+@pytest.mark.parametrize('step_s', [0.5, -0.5, 5.0, -5.0, 3600.0, -3600.0])
+def test_dense_step_through_lagged_bursts_is_exact(step_s, stalls):
+    """The gyro's step on a loaded host (samples in bursts 50-300 ms late, before and after
+    the step): measured exactly from the stamps' own grid, confirmed within a window of
+    arrivals, every later stamp mapped onto its true time, none accepted unmapped. (The
+    offset-based measure snapped to the 5 ms grid was off by whole tens of ms here, and a
+    step back passed, unmapped, once its stamps overtook the last accepted one.)"""
+    step = int(step_s * S)
+    for seed in range(3):
+        gate, out = _bursty(step, seed, stalls)
+        assert gate.steps == 1 and gate.step_ns == step and gate.last_step_lost == 0, seed
+        after = [(k, true, at, r, m) for k, true, at, r, m in out if k >= 1000]
+        confirm = next(i for i, o in enumerate(after) if o[3] == 'step')
+        # confirmed once the new line ran DENSE_WINDOW_S of arrivals, within the next burst
+        assert DENSE_WINDOW_S * S <= after[confirm][2] - after[0][2] <= \
+            (DENSE_WINDOW_S + 0.31) * S, seed
+        assert all(r in ('future', 'backwards', 'step_pending') for *_, r, _ in after[:confirm])
+        assert all(r is None for *_, r, _ in after[confirm + 1:]), seed
+        assert all(m == true for _, true, _, _, m in after[confirm:]), seed
+        assert all(m == true for _, true, _, r, m in out[:1000]) and gate.resyncs == 0
+
+
+@pytest.mark.parametrize('stalls', [True, False], ids=['paced with stalls', 'all bursts'])
+def test_lagged_bursts_without_a_step_are_no_step(stalls):
+    for seed in range(3):
+        gate, out = _bursty(0, seed, stalls)
+        assert gate.steps == 0 and all(r is None for *_, r, _ in out), seed
+
+
+def test_dense_step_with_samples_lost_across_it():
+    """Samples lost right across the step (0.4 s of them, beyond the arrival jitter): the
+    grid alone would take them for step; the arrival times count them (to their jitter),
+    and the gate says so."""
+    gate, out = _bursty(int(-5 * S), 0, True, lost=80)
+    assert gate.steps == 1 and gate.last_step_lost > 0
+    # good to the arrival jitter the stream showed (a lag of 50-300 ms)
+    assert abs(gate.step_ns + 5 * S) <= 0.3 * S
+    assert abs(gate.step_ns + 5 * S) == abs(gate.last_step_lost - 80) * 5_000_000
 
 
 def test_step_and_back_again():
@@ -63,15 +153,17 @@ def test_step_and_back_again():
     clock = [0]
     gate = StampGate(lambda: clock[0], int(0.1 * S))
     reasons, mapped = [], []
-    for k in range(200):
+    for k in range(400):
         true = t0 + k * p
         clock[0] = true + 300_000
-        off = -5 * S if 50 <= k < 120 else 0
+        off = -5 * S if 50 <= k < 250 else 0
         reasons.append(gate.check(true + off))
         mapped.append(gate.mapped_ns - true)
     assert reasons.count('step') == 2 and gate.step_ns == 0
-    assert [m for m, r in zip(mapped, reasons) if r in (None, 'step')] == \
-        [0] * (200 - 2 * (CLOCK_STEP_SAMPLES - 1))
+    # each confirmed once the new line ran DENSE_WINDOW_S (100 samples), every accepted
+    # stamp mapped onto its true time
+    n = int(DENSE_WINDOW_S * S / p)
+    assert [m for m, r in zip(mapped, reasons) if r in (None, 'step')] == [0] * (400 - 2 * n)
 
 
 @pytest.mark.parametrize('case', ['one far-future stamp', 'a burst of old samples',

@@ -1,10 +1,15 @@
 """Input gates: every node input is decoded, checked (frame, size, stamp) and counted
-before it reaches the estimate (:func:`accept_input`, :class:`StampGate`)."""
+before it reaches the estimate (:func:`accept_input`, :class:`StampGate`).
+
+Why this file is longer than 250 lines: the stamp gate's rules (monotonic, future, resync,
+clock steps of a sparse source) are one state machine that reads best in one place; the
+dense-source step rule is its own module (:mod:`lct_ff.ros.dense_steps`)."""
 from __future__ import annotations
 
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.convert import frame_id_bytes
+from lct_ff.ros.dense_steps import DenseStepDetector
 
 #: default of every node's ``max_future_s`` parameter: a stamp further ahead of the node clock
 #: is rejected (s). Stamps are sample times, never ahead of the clock of the host that made
@@ -97,12 +102,19 @@ class StampGate:
         self._group = group
         if group is not None:
             group.append(self)
+        self._dense = DenseStepDetector(int(CLOCK_STEP_TOLERANCE_S * 1e9), self.step_samples)
+        #: samples lost across the last step, counted from arrival times (0: the step is
+        #: exact, from the stamps' own grid); see :mod:`lct_ff.ros.dense_steps`
+        self.last_step_lost = 0
 
     def check(self, t_ns: int) -> str | None:
         limit = self.max_future_ns
         now = self.clock_ns() if (limit is not None and self.clock_ns is not None) else 0
         raw, t_ns = t_ns, t_ns - self.step_ns
         self.mapped_ns = t_ns
+        period = self._dense_period() if now > 0 and self.step_samples > 0 else None
+        if period:
+            return self._check_dense(raw, t_ns, now, limit, period)
         if now > 0 and t_ns > now + limit:
             return self._candidate(raw, now) or 'future'
         last = self.last_ns
@@ -164,7 +176,10 @@ class StampGate:
             self._rel.clear()
         elif self._ref_ns is not None:
             self._incs = (self._incs + [t_ns - self._ref_ns])[-_HISTORY:]
+        if reset:
+            self._dense.clear()
         if now > 0:
+            self._dense.accepted(t_ns, now)
             self._offsets = (self._offsets + [t_ns - now])[-_HISTORY:]
             rel = self._relative(t_ns, now)
             if rel is not None:
@@ -215,14 +230,8 @@ class StampGate:
                 # on the source's own grid after all: late samples, no step
                 self._cand.clear()
                 return None
-        self._cand.clear()
-        self.step_ns += step
-        self.last_step_ns = step
-        self.steps += 1
-        t_ns = raw - self.step_ns
-        self.mapped_ns = t_ns
-        self._accept(t_ns, now, reset=True)
-        return 'step'
+        self.last_step_lost = 0
+        return self._confirm(raw, now, step)
 
     def _regular_period(self) -> int | None:
         """The source's sample period (ns) if its recent increments agree to 10 %."""
@@ -245,6 +254,71 @@ class StampGate:
         self._run = 0
         self._cand.clear()
         self._incs.clear()
+        self._dense.clear()
+
+    # ------------------------------------------------------------------ dense sources
+    def _dense_period(self) -> int | None:
+        """The period (ns) of a dense regular source (at most twice the tolerance: a burst
+        of its samples can look like a steady line), else None."""
+        period = self._regular_period()
+        return period if period and period <= 2 * CLOCK_STEP_TOLERANCE_S * 1e9 else None
+
+    def _check_dense(self, raw: int, t_ns: int, now: int, limit: int | None,
+                     period: int) -> str | None:
+        """:meth:`check` on a dense regular source (:mod:`lct_ff.ros.dense_steps`): the
+        step from the stamps' grid, the new line confirmed over a window of arrivals."""
+        last = self.last_ns
+        dense = self._dense
+        if limit is not None and t_ns > now + limit:
+            return self._dense_step(raw, t_ns, now, period) or 'future'
+        if last is not None and t_ns < last and limit is not None \
+                and self._contradicted(last, now, limit):
+            self._run += 1
+            if self._run >= self.resync_after:
+                self._run = 0
+                self.resyncs += 1
+                self._accept(t_ns, now, reset=True)
+                return 'resync'
+            return 'backwards'
+        self._run = 0
+        if dense.line and dense.continues(t_ns, now, period) and (
+                not dense.near_old(t_ns, now) or dense.steady(t_ns, now)):
+            # the new line goes on, also past the old line's last stamp (a step back shorter
+            # than the window): held until it confirms. Where the old line could have had
+            # this stamp too, the new line wins once it ran steadily (the source went to
+            # it); a few stray stamps or a burst of old ones do not hold the live stream
+            return self._dense_step(raw, t_ns, now, period) or (
+                'backwards' if last is not None and t_ns < last else 'step_pending')
+        if last is not None and t_ns <= last:
+            if t_ns == last:
+                return 'duplicate'
+            return self._dense_step(raw, t_ns, now, period) or 'backwards'
+        if last is not None and t_ns - last > 1.5 * period and dense.jumps_forward(t_ns, now):
+            # a gap, the stamps arriving less delayed than the old line could: a step forward
+            # within max_future_s
+            return self._dense_step(raw, t_ns, now, period) or 'step_pending'
+        self._cand.clear()
+        self._accept(t_ns, now)
+        return None
+
+    def _dense_step(self, raw: int, t_ns: int, now: int, period: int) -> str | None:
+        step = self._dense.add(t_ns, now, self._ref_ns, period)
+        if step is None:
+            return None
+        if step == 0:
+            return None        # on the old grid after all: samples were lost, no step
+        self.last_step_lost = self._dense.lost
+        return self._confirm(raw, now, step)
+
+    def _confirm(self, raw: int, now: int, step: int) -> str:
+        self._cand.clear()
+        self.step_ns += step
+        self.last_step_ns = step
+        self.steps += 1
+        t_ns = raw - self.step_ns
+        self.mapped_ns = t_ns
+        self._accept(t_ns, now, reset=True)
+        return 'step'
 
 
 def input_params(frames: dict[str, tuple[str, str]]) -> list:
@@ -326,9 +400,12 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     if reason:
         if reason == 'step':
             step_s = gate.last_step_ns * 1e-9
+            lost = (f'; {gate.last_step_lost} samples lost across it, counted from arrival '
+                    f'times (good to their jitter, {gate._dense.jitter_ns * 1e-9:.3f} s)'
+                    if gate.last_step_lost else '')
             diag.event(f'{what}: clock step of {step_s:+.6f} s detected (the source\'s stamps '
-                       f'jumped {"back" if step_s < 0 else "forward"} and went on steadily '
-                       f'for {gate.step_samples} samples); its stamps are mapped back by '
+                       f'jumped {"back" if step_s < 0 else "forward"} and went on steadily'
+                       f'{lost}); its stamps are mapped back by '
                        f'{gate.step_ns * 1e-9:+.6f} s and the node re-initialised on it '
                        f'({gate.steps} steps so far)', f'{prefix}_clock_step')
             if on_resync is not None:
