@@ -136,6 +136,40 @@ def test_lagged_bursts_without_a_step_are_no_step(stalls):
         assert gate.steps == 0 and all(r is None for *_, r, _ in out), seed
 
 
+@pytest.mark.parametrize('gap_s', [0.5, 1.0])
+def test_a_gap_while_the_host_catches_up_is_no_step(gap_s):
+    """Downstream of a gate that refused a step's samples (a gap of >= DENSE_WINDOW_S in the
+    stream) on a host whose lag drops from 0.3 s to 0.02 s meanwhile: the stamps jump
+    forward and arrive less delayed, but by less than they jumped: lost samples, no step."""
+    t0, p = 1_800_000_000 * S, 5_000_000
+    clock = [0]
+    gate = StampGate(lambda: clock[0], int(0.1 * S))
+    gap = int(gap_s * S / p)
+    for k in list(range(200)) + list(range(200 + gap, 600)):
+        lag = 300_000_000 if k < 200 else 20_000_000
+        clock[0] = t0 + k * p + lag
+        assert gate.check(t0 + k * p) is None, k
+    assert gate.steps == 0
+
+
+@pytest.mark.parametrize('lag_s', [0.45, 0.9])
+def test_dense_step_forward_within_the_future_limit(lag_s):
+    """A step forward of 0.5 s on a host lagging 0.45-0.9 s: the stamps are not ahead of
+    the node clock by max_future_s, only less delayed by as much as they jumped: a step,
+    measured exactly."""
+    t0, p = 1_800_000_000 * S, 5_000_000
+    clock = [0]
+    gate = StampGate(lambda: clock[0], int(0.1 * S))
+    reasons = []
+    for k in range(600):
+        clock[0] = t0 + k * p + int(lag_s * S) + (k % 7) * 100_000
+        reasons.append(gate.check(t0 + k * p + (S // 2 if k >= 200 else 0)))
+        if reasons[-1] in (None, 'step') and k >= 200:
+            assert gate.mapped_ns == t0 + k * p, k
+    assert gate.steps == 1 and gate.step_ns == S // 2 and reasons.count('step') == 1
+    assert set(reasons[200:reasons.index('step')]) <= {'step_pending', 'future'}
+
+
 def test_dense_step_with_samples_lost_across_it():
     """Samples lost right across the step (0.4 s of them, beyond the arrival jitter): the
     grid alone would take them for step; the arrival times count them (to their jitter),

@@ -116,12 +116,18 @@ class DenseStepDetector:
         off = t_ns - now_ns
         return band[0] - self.tol <= off <= band[1] + self.tol
 
-    def jumps_forward(self, t_ns: int, now_ns: int) -> bool:
-        """An increasing stamp that arrives less delayed than the old line's least delayed
-        sample by more than the tolerance: its clock went forward (a delay only makes a
-        stamp look older)."""
+    def jumps_forward(self, t_ns: int, now_ns: int, last_ns: int, period_ns: int) -> bool:
+        """An increasing stamp after a gap that arrives less delayed than the old line's
+        least delayed sample by more than the tolerance plus the jitter (a delay only makes
+        a stamp look older), by as much as the stamps jumped: the clock went forward within
+        ``max_future_s``. A gap whose samples were lost while the host caught up shows a
+        smaller offset change than its stamp jump, and is no step."""
         band = self.band()
-        return band is not None and (t_ns - now_ns) > band[1] + self.tol
+        if band is None:
+            return False
+        s = self.slack(band)
+        jump = (t_ns - now_ns) - band[1]
+        return jump > s and abs((t_ns - last_ns - period_ns) - jump) <= s
 
     def add(self, t_ns: int, now_ns: int, ref_ns: int, period_ns: int) -> int | None:
         """One sample (mapped by the step in force) refused on the old line; the step (ns,
