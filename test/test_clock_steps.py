@@ -327,3 +327,74 @@ def test_propagator_through_an_adcs_clock_step_back(tmp_path):
     finally:
         assert node.stop() == 0, node.output()
         ros.close()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_mekf_keeps_its_bias_across_an_adcs_clock_step(tmp_path):
+    """The MEKF propagator re-initialises on the new time base after an ADCS clock step of
+    -5 s, but the gyro's bias (0.3 deg/s per axis here) did not change with the ADCS clock:
+    it is carried, so the first arcs after the re-initialisation are as good as those before
+    (restarted from a zero bias they would be off by 0.3 deg/s times the arc, ~0.5 deg,
+    until the bias is learned again)."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from ros_helpers import NodeProcess, RosTestContext, write_params
+
+    from lct_ff.core.propagation import QuaternionPropagator
+    from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
+    from lct_ff.ros import convert
+    from lct_ff.ros.qos import ADCS_QOS
+    ros = RosTestContext('clock_step_mekf_probe')
+    ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
+        'attitude_propagator': {'method': 'mekf', 'gyro_max_gap_s': 0.05}})],
+        log_dir=tmp_path)
+    dt = 5_000_000
+    try:
+        out = ros.received.setdefault('/lct/attitude', [])
+        ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)
+        start = time.monotonic()
+        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+        w = np.array([0.01, -0.02, 0.03])
+        bias = np.radians([0.3, 0.3, 0.3])
+        ref = QuaternionPropagator()
+        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+        n = 2601                                    # 13 s at 200 Hz; the step at 8 s
+        truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w) for k in range(n)}
+        for k in range(n):
+            t = t0 + k * dt
+            while time.monotonic() < start + k * dt * 1e-9:
+                time.sleep(0.0005)
+            if k % 200 == 0:
+                stamp = t + (-5 * S if k >= 1600 else 0)
+                pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
+            pub_gyro.publish(convert.vector3_stamped(t, w + bias, 'lct_body'))
+            if k % 20 == 0:
+                ros.spin(0.0)
+        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + (n - 1) * dt,
+                 20.0, 'the last attitude')
+        d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
+            d['values'].get('events/adcs_clock_step', 0)) == 1)
+        assert int(d['values']['mekf/bias_carried_across_clock_steps']) == 1
+        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+        est = convert.quaternion_batch(out)[1]
+        err = np.degrees(quat_angle(est, np.array([truth[t] for t in stamps])))
+        # re-initialised at the third stepped update (10 s); the arcs before the step (from
+        # 4 s: the bias learned) and those after the re-initialisation
+        before = (stamps >= t0 + 4 * S) & (stamps < t0 + 8 * S)
+        after = stamps > t0 + 10 * S
+        assert before.sum() > 700 and after.sum() > 500
+        assert err[before].max() < 0.03, err[before].max()
+        assert err[after].max() < 0.03, err[after].max()
+        b = np.array([float(x) for x in d['values']['mekf/bias_deg_s'].split()])
+        np.testing.assert_allclose(b, np.degrees(bias), atol=0.01)
+    finally:
+        assert node.stop() == 0, node.output()
+        ros.close()

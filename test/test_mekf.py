@@ -549,3 +549,64 @@ def test_attitudes_at_gives_each_samples_estimate_after_a_late_first_update(rate
     assert got[:2] == [None, None] and got[8] is None
     for k in range(2, 8):
         np.testing.assert_array_equal(got[k], want[k])
+
+
+# ------------------------------------------------------------------------------ re-initialisation
+def test_bias_carried_across_a_re_initialisation():
+    """A clock step re-initialises the filter on a new time base; the bias did not change
+    with the clock. A filter seeded with the old one's bias starts from it (its covariance
+    grown by the bias random walk over the time nothing was propagated, exactly: the first
+    update observes the attitude only, uncorrelated with the bias at the start), and its
+    attitude stays better over the next arcs than a filter restarted from zero, which must
+    learn the bias again."""
+    bias = np.array([0.05, -0.03, 0.02])
+    # a quiet gyro (ARW 0.002 deg/sqrt(s)), so the bias error is what shows in the attitude
+    t, q, w, ta, qa = _record(140.0, bias_deg_s=bias, arw_deg=0.002, seed=3)
+    cfg = _config(arw_rad_per_sqrt_s=0.002 * DEG, bias_rw_rad_per_s_sqrt_s=1e-3 * DEG)
+    old = Mekf(cfg)
+    cut = int(100.0 * FS)
+    drive(old, t[:cut + 1], w[:cut + 1], ta[ta <= t[cut]], qa[ta <= t[cut]])
+    b_old, P_old, t_old = old.bias_state()
+    assert t_old == t[cut] and np.all(np.abs(b_old - bias * DEG) < 3 * np.sqrt(np.diag(P_old)))
+    # the new arc: 2 s without samples (the step being confirmed), a new time base from 102 s
+    k0 = int(102.0 * FS)
+    origin = t[k0]
+    sel = ta > t[k0]
+    carried, fresh = Mekf(cfg), Mekf(cfg)
+    carried.seed_bias(b_old, P_old, t_old - origin)
+    first = {}
+
+    def at_first(f):
+        def cb(i):
+            if f not in first:
+                first[f] = f.bias_state()
+        return cb
+
+    est = {f: drive(f, t[k0:] - origin, w[k0:], ta[sel] - origin, qa[sel], at_first(f))
+           for f in (carried, fresh)}
+    b1, P1, t1 = first[carried]
+    t_m = ta[sel][0] - origin
+    assert t1 == t_m
+    np.testing.assert_allclose(b1, b_old, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P1, P_old + cfg.bias_rw_rad_per_s_sqrt_s ** 2
+                               * (t_m - (t_old - origin)) * np.eye(3), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(first[fresh][0], np.zeros(3), atol=1e-12)
+    # over the first 10 s of the new arcs the carried bias keeps the attitude at the ARW
+    # floor; the fresh filter integrates its 0.06 deg/s bias error until it has learned it
+    k = slice(int((t_m + 0.01) * FS), int((t_m + 10.0) * FS))
+    err = {f: np.degrees(quat_angle(q[k0:][k], est[f][k])) for f in est}
+    # (the ARW over a 1 s arc is 0.002 deg per axis, 1 sigma: 0.012 deg is 6 sigma of it; the
+    # fresh filter's first arcs are off by up to its bias error times an arc, ~0.06 deg)
+    assert err[carried].max() < 0.012 and err[fresh].max() > 4 * err[carried].max()
+
+
+def test_seed_bias_rejects_bad_input_and_an_initialised_filter():
+    f = Mekf(_config())
+    with pytest.raises(LctFfError, match='bias_rad_s must be 3 finite'):
+        f.seed_bias([0.0, np.nan, 0.0], np.eye(3), 0.0)
+    with pytest.raises(LctFfError, match='positive semi-definite'):
+        f.seed_bias(np.zeros(3), -np.eye(3), 0.0)
+    t, q, w, ta, qa = _record(3.0)
+    drive(f, t, w, ta, qa)
+    with pytest.raises(LctFfError, match='already initialised'):
+        f.seed_bias(np.zeros(3), np.eye(3), 0.0)

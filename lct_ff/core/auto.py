@@ -76,6 +76,14 @@ class AutoEstimator:
     def attitude_covariance_rad2(self):
         return self.mekf.attitude_covariance_rad2
 
+    def bias_state(self):
+        """The MEKF's :meth:`~lct_ff.core.mekf.Mekf.bias_state` (the bias it carries)."""
+        return self.mekf.bias_state()
+
+    def seed_bias(self, bias_rad_s, cov_rad2_s2, t_s: float) -> None:
+        """The MEKF's :meth:`~lct_ff.core.mekf.Mekf.seed_bias`."""
+        self.mekf.seed_bias(bias_rad_s, cov_rad2_s2, t_s)
+
     def attitudes_at(self, times_s) -> list:
         """The MEKF's :meth:`~lct_ff.core.mekf.Mekf.attitudes_at` (the first arc after a start
         is published before the choice leaves its prior, the MEKF)."""

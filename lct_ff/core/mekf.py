@@ -497,6 +497,7 @@ class Mekf:
             self._cool_until = -math.inf
             self.fallbacks = 0
         self._rejected_row = 0
+        self._bias_seed = None           # seed_bias: (β̂, P_ββ, t) for the first update
         self.recoveries = 0
         self._rg_last = None            # the last regular sample's noise variance
         self._last_sample_t = None
@@ -553,6 +554,40 @@ class Mekf:
         """Current bias estimate ``β̂`` (measured minus true, rad/s)."""
         st = self._now()
         return None if st is None else st.b.copy()
+
+    def bias_state(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """``(β̂, P_ββ, t)``: the newest bias estimate (rad/s), its 3x3 covariance
+        ((rad/s)²) and the time (s) of the state they belong to; None before the first
+        update. What :meth:`seed_bias` of a new filter takes across a re-initialisation."""
+        st = self._now()
+        if st is None:
+            return None
+        bs = self._bs
+        return st.b.copy(), st.P[bs, bs].copy(), float(self._hist[-1].t)
+
+    def seed_bias(self, bias_rad_s, cov_rad2_s2, t_s: float) -> None:
+        """Start this (not yet initialised) filter from a known bias instead of
+        ``initial_bias_rad_s`` / ``initial_bias_sigma_rad_s``: a re-initialisation on a new
+        time base (a clock step of an input) changes the attitude's time line, not the
+        gyro's bias. At the first update (time ``t_m``) the bias block of ``P₀`` is
+        ``cov_rad2_s2 + σ_u² (t_m − t_s) I`` (the bias random walk of the process model over
+        the time no sample was propagated; ``t_s`` on this filter's time base) and its
+        cross-covariances are zero: the new attitude comes from the ADCS, independent of the
+        old attitude error the bias was correlated with. Raises :class:`LctFfError` on a
+        filter already initialised or a non-finite / not symmetric positive semi-definite
+        covariance."""
+        if self.ready:
+            raise LctFfError('seed_bias: the filter is already initialised')
+        b = np.asarray(bias_rad_s, dtype=float).reshape(-1)
+        P = np.asarray(cov_rad2_s2, dtype=float)
+        t = finite_float('t_s', t_s)
+        if b.shape != (3,) or not np.all(np.isfinite(b)):
+            raise LctFfError(f'seed_bias: bias_rad_s must be 3 finite values, got {b!r}')
+        if P.shape != (3, 3) or not np.all(np.isfinite(P)) or not np.allclose(P, P.T) \
+                or np.linalg.eigvalsh(0.5 * (P + P.T)).min() < 0.0:
+            raise LctFfError('seed_bias: cov_rad2_s2 must be a finite symmetric positive '
+                             f'semi-definite 3x3 matrix, got {P!r}')
+        self._bias_seed = (b.copy(), 0.5 * (P + P.T), t)
 
     @property
     def rate_rad_s(self) -> np.ndarray | None:
@@ -1083,6 +1118,14 @@ class Mekf:
             hist.popleft()
         P0 = c.initial_covariance()
         b0 = np.array(c.initial_bias_rad_s, dtype=float)
+        seed = self._bias_seed
+        if seed is not None:
+            # a bias carried across a re-initialisation (seed_bias): its covariance grown
+            # by the bias random walk over the time nothing was propagated
+            b0, P_bb, t_seed = seed
+            bs = self._bs
+            P0[bs, bs] = P_bb + self._qu * max(t_m - t_seed, 0.0) * self._I3
+            self._bias_seed = None
         if self._harm:                    # the walk fallback: the measured rate on oscillator 0
             h0 = np.zeros(12)
             h0[[0, 4, 8]] = np.asarray(w_m) - b0

@@ -212,6 +212,7 @@ class AttitudePropagatorNode(LctNode):
         self._new_arc()
         self.resets = self.gyro_gaps = self.skipped_old = self.skipped_partial = 0
         self.saturated = self.skipped_saturated = 0
+        self.bias_carried = 0
         self.saturated_last_ns: int | None = None
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
@@ -242,6 +243,20 @@ class AttitudePropagatorNode(LctNode):
         if self.boot.active:
             self.boot.on_live_gyro(msg)
         self.on_gyro(msg)
+
+    def _on_clock_step(self, t_ns: int) -> None:
+        """A clock step of an input: a new arc on the new time base, the MEKF's bias (and
+        its covariance, grown by the bias random walk until the new first update) kept, as
+        the gyro's bias did not change with the clock (:meth:`lct_ff.core.mekf.Mekf.
+        seed_bias`)."""
+        old = getattr(self.estimator, 'bias_state', None)
+        carried = old() if old is not None else None
+        origin = self.time.origin_ns
+        self._new_arc(t_ns)
+        if carried is not None and origin is not None:
+            b, P_bb, t_s = carried
+            self.estimator.seed_bias(b, P_bb, self.time.s(origin + int(round(t_s * 1e9))))
+            self.bias_carried += 1
 
     def _new_arc(self, t_ns: int | None = None) -> None:
         """Start from nothing: at start-up, and when a stamp gate re-synchronised or confirmed
@@ -277,7 +292,7 @@ class AttitudePropagatorNode(LctNode):
     def on_adcs(self, msg: bytes | QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
                            'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
-                           on_resync=self._new_arc)
+                           on_resync=self._new_arc, on_step=self._on_clock_step)
         if got is None:
             return
         t_ns, q = got
@@ -351,7 +366,8 @@ class AttitudePropagatorNode(LctNode):
         got = accept_input(self.diag, self.gyro_gate, msg, convert.rate_from_msg,
                            'gyro rate', 'gyro', Topics.GYRO_RATE,
                            max_abs=self.params['max_rate_rad_s'], frame=self.gyro_frame,
-                           on_resync=self._new_arc, saturation=True)
+                           on_resync=self._new_arc, saturation=True,
+                           on_step=self._on_clock_step)
         if got is None:
             return
         t_ns, omega = got
@@ -454,6 +470,7 @@ class AttitudePropagatorNode(LctNode):
             values.update({'mekf/updates': e.updates, 'mekf/rejected_updates': e.rejected_updates,
                            'mekf/stale_updates': e.stale_updates,
                            'mekf/not_positive_definite': e.not_positive_definite,
+                           'mekf/bias_carried_across_clock_steps': self.bias_carried,
                            'mekf/last_nis': 'none' if e.last_nis is None else e.last_nis})
             cov = e.attitude_covariance_rad2
             if cov is not None:

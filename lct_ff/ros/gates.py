@@ -365,7 +365,7 @@ def frame_of(expected: str) -> bytes | None:
 
 def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, topic: str,
                  max_abs: float | None = None, frame: bytes | None = None,
-                 on_resync=None, saturation: bool = False):
+                 on_resync=None, saturation: bool = False, on_step=None):
     """The one path every node input takes: decode, frame, size check, stamp gate, count.
 
     Returns ``(t_ns, value)``, or ``None`` for a rejected message, which is counted on
@@ -377,10 +377,12 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     re-synchronisation of the gate are faults (the node reports ERROR for a while); a
     confirmed clock step is an event (``events/<prefix>_clock_step``, a WARN naming its size).
     After either, ``on_resync(t_ns)`` runs before the message is accepted, so the node can drop
-    what it built on the old time line. With ``saturation`` a rate carrying the driver's
-    saturation mark (``±inf``, :func:`lct_ff.ros.convert.rate_from_msg`) passes the size
-    check: the node handles the flagged sample (its stamp is valid). The reject path is cheap
-    (no formatting beyond the reason's detail, the log throttled by the node's
+    what it built on the old time line (``on_step(t_ns)`` instead after a clock step, when
+    given: what does not depend on the time line, a gyro bias, can be kept). With
+    ``saturation`` a rate carrying the driver's saturation mark (``±inf``,
+    :func:`lct_ff.ros.convert.rate_from_msg`) passes the size check: the node handles the
+    flagged sample (its stamp is valid). The reject path is cheap (no formatting beyond the
+    reason's detail, the log throttled by the node's
     :class:`~lct_ff.ros.diagnostics.Diagnostics`): a flood of bad messages costs little more
     than the messages themselves.
     """
@@ -409,8 +411,8 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
                        f'{lost}); its stamps are mapped back by '
                        f'{gate.step_ns * 1e-9:+.6f} s and the node re-initialised on it '
                        f'({gate.steps} steps so far)', f'{prefix}_clock_step')
-            if on_resync is not None:
-                on_resync(t_ns)
+            if (on_step or on_resync) is not None:
+                (on_step or on_resync)(t_ns)
         elif reason == 'resync':
             diag.fault(f'{what}: stamps went back to {t_ns} ns, contradicting the last '
                        f'accepted one; re-synchronised ({gate.resyncs} so far)',
