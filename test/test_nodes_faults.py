@@ -289,3 +289,43 @@ def test_gate_resynchronises_when_the_clock_contradicts_its_last_stamp(ros, tmp_
         assert 're-synchronised' in node.output()
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_commander_says_it_holds_the_last_good_command(ros, tmp_path):
+    """No fresh /lct/attitude (the propagator publishes nothing while its estimate is
+    invalid): the commander sends nothing, so the mirror holds the last good command, and
+    /diagnostics says so (WARN 'holding the last good command ...', holding true, the hold
+    counted); when attitudes come again it commands again, the hold ended and measured."""
+    node = NodeProcess('fsm_commander', ['config/fsm.yaml'],
+                       overrides={'pattern': 'none', 'max_command_age_s': 2.0,
+                                  'hold_report_after_s': 0.2},
+                       log_dir=tmp_path, ros_args=['-r', '__ns:=/hold'])
+    try:
+        dac = _received(ros, Vector3Stamped, '/hold/fsm/dac')
+        pub = ros.publisher(QuaternionStamped, '/hold/lct/attitude')
+        ros.wait_matched(pub, 1, 30.0)
+        ros.wait_publishers('/hold/fsm/dac')
+        name = 'hold/fsm_commander'
+
+        def burst(n):
+            t = time.time_ns()
+            for k in range(n):
+                pub.publish(convert.quaternion_stamped(t + k * DT, _q([0, 1e-4, 0]),
+                                                       'lct_body'))
+        burst(10)
+        ros.wait(lambda: len(dac) >= 10, 20.0, '10 sent commands')
+        # then silence: the first report more than 0.2 s after the last command says holding
+        d = ros.wait_diagnostics(name, lambda d: d['values'].get('holding') == 'True', 20.0)
+        assert d['level'] == 'WARN' and d['message'].startswith(
+            'holding the last good command for ') and 'no fresh /lct/attitude' in d['message']
+        assert d['values']['holds'] == '1' and float(d['values']['hold_s']) > 0.2
+        held = float(d['values']['hold_s'])
+        burst(10)
+        ros.wait(lambda: len(dac) >= 20, 20.0, '10 more sent commands')
+        d = ros.wait_diagnostics(name, lambda d: d['values'].get('holding') == 'False', 20.0)
+        # one hold, ended by the new commands, at least as long as the report saw it
+        assert d['values']['holds'] == '1' and d['message'] == 'commanding'
+        assert float(d['values']['hold_last_s']) >= held
+        assert float(d['values']['hold_max_s']) == float(d['values']['hold_last_s'])
+    finally:
+        assert node.stop() == 0, node.output()

@@ -137,6 +137,11 @@ PARAMS = [
     Param('max_command_age_s', DEFAULT_MAX_COMMAND_AGE_S, 'A command computed from a sample '
           'older than this at send time (s) is withheld: the mirror holds its last command.',
           min_value=1e-4, max_value=10.0),
+    Param('hold_report_after_s', 0.1, 'While active, no command sent for longer than this '
+          '(s, the send clock) is a hold: the mirror stays at the last good command (no fresh '
+          '/lct/attitude: the estimate is invalid upstream; or only stale ones); reported as '
+          'WARN "holding the last good command" and counted (holds, hold_max_s).',
+          min_value=1e-3, max_value=3600.0),
     Param('output', 'none', 'Where DAC codes go besides /fsm/dac (registered outputs).',
           read_only=True),
     Param('offset_source', 'pattern', 'What is summed with the compensation (Fig 2): pattern '
@@ -234,6 +239,12 @@ class FsmCommanderNode(ManagedNode):
         self.send_clock_ns = self.now_ns if self.sim_time else time.time_ns
         self.stale_rule = not self.sim_time or self.params['output'] != 'none'
         self.last_withheld_ns = None
+        #: holds (the last good command held, nothing sent): send clock of the last command
+        #: sent (ns), holds begun, whether one is in progress, the longest and last (s)
+        self.last_sent_ns: int | None = None
+        self.holds = 0
+        self.holding = False
+        self.hold_max_s = self.hold_last_s = 0.0
         self.pub_cmd = self.create_publisher(Vector3Stamped, Topics.FSM_COMMAND, STREAM_QOS)
         self.pub_dac = self.create_publisher(Vector3Stamped, Topics.FSM_DAC, STREAM_QOS)
         self.w_cmd = convert.Vector3StampedWriter(self.params['frame_id'])
@@ -274,6 +285,8 @@ class FsmCommanderNode(ManagedNode):
     def activate_node(self) -> None:
         with CALLBACK_LOCK:
             self.commanding = True
+            # from the park (or nothing): no last good command to hold until one is sent
+            self.last_sent_ns, self.holding = None, False
 
     def deactivate_node(self) -> None:
         with CALLBACK_LOCK:           # no command in flight on another thread meanwhile
@@ -394,6 +407,36 @@ class FsmCommanderNode(ManagedNode):
         self.latency.add((time.time_ns() - t_ns) * 1e-6)
         self.pub_dac.publish(self.w_dac.fill(t_ns, (dac[0], dac[1], float(cmd.limits))))
         self.diag.count(Topics.FSM_COMMAND, t_ns)
+        self._sent(now_ns)
+
+    # ------------------------------------------------------------------ holds
+    def _hold_s(self, now_ns: int) -> float:
+        """How long (s) the mirror has held its last command (0 when not holding)."""
+        if not self.commanding or self.last_sent_ns is None:
+            return 0.0
+        gap = (now_ns - self.last_sent_ns) * 1e-9
+        return gap if gap > self.params['hold_report_after_s'] else 0.0
+
+    def _sent(self, now_ns: int) -> None:
+        """A command went out: a hold before it (seen by a report or not) ends, counted."""
+        gap = self._hold_s(now_ns)
+        if gap > 0.0:
+            if not self.holding:
+                self.holds += 1          # shorter than the report interval: counted here
+            self.hold_last_s = gap
+            self.hold_max_s = max(self.hold_max_s, gap)
+        self.holding = False
+        self.last_sent_ns = now_ns
+
+    def _hold_text(self, gap: float) -> str:
+        """Why the mirror holds (the last good command, not the pattern without feed-forward:
+        docs/faults.md, "Sensor validity")."""
+        if self.last_withheld_ns is not None and self.last_withheld_ns > self.last_sent_ns:
+            why = 'the commands computed are stale (withheld)'
+        else:
+            why = ('no fresh /lct/attitude (the estimate is invalid upstream: gyro saturated, '
+                   're-initialising after a clock step, or the input stopped)')
+        return f'holding the last good command for {gap:.2f} s: {why}'
 
     def _set_pattern_start(self, t_ns: int) -> None:
         """The pattern's time origin at stamp ``t_ns`` (0: the next attitude sample)."""
@@ -418,6 +461,13 @@ class FsmCommanderNode(ManagedNode):
                   # the oldest source sample of a command let through, at the check (ms)
                   'max_age_sent_ms': (round(self.stale.max_age_sent_s * 1e3, 3)
                                       if self.stale.n_sent else float('nan'))}
+        hold = self._hold_s(self.send_clock_ns())
+        if hold > 0.0 and not self.holding:
+            self.holding = True
+            self.holds += 1
+        values.update({'holding': hold > 0.0, 'holds': self.holds,
+                       'hold_s': round(hold, 3), 'hold_max_s': round(self.hold_max_s, 3),
+                       'hold_last_s': round(self.hold_last_s, 3)})
         values.update({f'limit/{k}': v for k, v in self.ff.limit_counts.items()})
         if not self.get_parameter('use_sim_time').value:
             values.update(self.latency.summary())
@@ -430,6 +480,8 @@ class FsmCommanderNode(ManagedNode):
                            'pat/offset_age_s': round(age, 4) if math.isfinite(age) else -1.0})
         if self.ff.n_steps == 0:
             return WARN, 'waiting for /lct/attitude', values
+        if hold > 0.0:
+            return WARN, self._hold_text(hold), values
         if self.params['offset_source'] == 'pat' and age > self.params['pat_offset_timeout_s']:
             return WARN, (f'no pat/offset for {age:.3f} s: the last offset is held' if
                           math.isfinite(age) else 'no pat/offset yet: offset zero'), values
