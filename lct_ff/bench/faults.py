@@ -15,6 +15,10 @@ the faults on the real topics, next to the real publishers; the bench monitor wa
 - **recovery**: from the end of the fault (the restart for a restart class) to the first grid
   stamp from which every command of the next :data:`STEADY_S` arrived, none later than
   :data:`LATE_S` after its stamp (0 when the output never left that state).
+
+Why this file is longer than 250 lines: each fault class is a short method of one
+:class:`FaultMatrix` that shares the live graph, the output judge and the diagnostics
+readers; split over modules they would pass that state around for no reader's benefit.
 """
 from __future__ import annotations
 
@@ -479,6 +483,17 @@ class FaultMatrix:
         self.rows.append(row)
         self._progress(' | '.join(row.cells()))
 
+    def _holds(self) -> tuple[int, float]:
+        """The commander's holds so far (the last good command held, nothing sent) and the
+        last one's length (s)."""
+        v = diag_values(self.g, 'fsm_commander')
+        return int(v.get('holds', 0)), float(v.get('hold_last_s', 0.0))
+
+    def _holds_said(self, before: int) -> str:
+        n, last = self._holds()
+        return (f'fsm_commander: {n - before} holds of the last good command'
+                + (f' (last {last:.2f} s)' if n > before else ''))
+
     def _counts(self, inp: Input, reason: str) -> dict:
         return {n: _rejected(self.g, n, f'{inp.prefix}_{reason}') for n in inp.nodes}
 
@@ -653,6 +668,7 @@ class FaultMatrix:
                 step = new - offset
                 before = {n: int(diag_values(self.g, n).get(f'events/{inp}_clock_step', 0))
                           for n in nodes}
+                holds0 = self._holds()[0]
                 t0 = self._set_params(source, {'clock_offset_s': float(new)})
                 offset = new
                 topic = '/adcs/attitude' if inp == 'adcs' else '/gyro/rate_raw'
@@ -668,6 +684,7 @@ class FaultMatrix:
                     size = ev.split('clock step of ')[1].split(' s')[0] if 'clock step of ' \
                         in ev else '?'
                     said.append(f'{n}: {k} step ({size} s)')
+                said.append(self._holds_said(holds0))
                 row.counted = '; '.join(said)
                 row.extra['step_s'] = step
 
@@ -676,6 +693,7 @@ class FaultMatrix:
         flagged by the driver, the estimate marked invalid, nothing sent from it."""
         before = int(diag_values(self.g, 'attitude_propagator').get('gyro_saturated_samples',
                                                                     0))
+        holds0 = self._holds()[0]
         t0 = self._set_params('gyro_driver', {'fault_full_scale_s': SATURATION_S})
         row = Row(f'gyro at full scale {SATURATION_S:g} s', 'gyro_driver (/gyro/rate_raw)')
         self._finish(row, t0, t0 + int(SATURATION_S * 1e9), self.band_rad,
@@ -685,7 +703,8 @@ class FaultMatrix:
         prop = diag_values(self.g, 'attitude_propagator')
         n = int(prop.get('gyro_saturated_samples', 0)) - before
         row.counted = (f'driver flagged {drv.get("flagged_samples", "?")}; propagator: {n} '
-                       f'flagged samples, estimate invalid until the next ADCS update')
+                       f'flagged samples, estimate invalid until the next ADCS update; '
+                       + self._holds_said(holds0))
         self._set_params('gyro_driver', {'fault_full_scale_s': 0.0})
 
     def _class_disk_full(self) -> None:
