@@ -98,6 +98,8 @@ class StampGate:
         self._ref_ns: int | None = None              # the last stamp of the source's history
         self._offsets: list[int] = []                # accepted: mapped stamp - node clock
         self._incs: list[int] = []                   # accepted: stamp increments
+        self._period_of: list | None = None           # the _incs _period was computed for
+        self._period: int | None = None
         self._rel: list[int] = []                    # accepted: offset against the group
         self._group = group
         if group is not None:
@@ -172,7 +174,7 @@ class StampGate:
     def _accept(self, t_ns: int, now: int, reset: bool = False) -> None:
         if reset:
             self._offsets.clear()
-            self._incs.clear()
+            self._incs = []
             self._rel.clear()
         elif self._ref_ns is not None:
             self._incs = (self._incs + [t_ns - self._ref_ns])[-_HISTORY:]
@@ -235,12 +237,17 @@ class StampGate:
 
     def _regular_period(self) -> int | None:
         """The source's sample period (ns) if its recent increments agree to 10 %."""
-        if len(self._incs) < 3:
+        incs = self._incs
+        if self._period_of is incs:
+            return self._period            # computed for this history already
+        self._period_of, self._period = incs, None
+        if len(incs) < 3:
             return None
-        incs = sorted(self._incs)
+        incs = sorted(incs)
         med = incs[len(incs) // 2]
         if med <= 0 or incs[-1] - incs[0] > 0.1 * med:
             return None
+        self._period = med
         return med
 
     def _contradicted(self, last: int, now: int, limit: int) -> bool:
@@ -253,7 +260,7 @@ class StampGate:
         self.last_ns = self._ref_ns = None
         self._run = 0
         self._cand.clear()
-        self._incs.clear()
+        self._incs = []
         self._dense.clear()
 
     # ------------------------------------------------------------------ dense sources
