@@ -42,7 +42,8 @@ class StampGate:
 
     ``check(t_ns)`` returns ``None`` if the stamp is accepted (it then advances the gate), else
     the reject reason: ``'future'`` (more than ``max_future_ns`` ahead of ``clock_ns()``),
-    ``'duplicate'``, ``'backwards'``, or ``'resync'`` / ``'step'`` (accepted, see below). The
+    ``'duplicate'``, ``'backwards'``, ``'step_pending'`` (a dense source's sample on a new
+    time line not yet confirmed, see below), or ``'resync'`` / ``'step'`` (accepted). The
     accepted stamp is :attr:`mapped_ns` (``t_ns`` minus the source's measured clock step,
     :attr:`step_ns`; 0 until a step).
 
@@ -55,7 +56,12 @@ class StampGate:
     change of the source's offset from the node clock (the least delayed sample before the step
     against the least delayed of the new ones), snapped so that the mapped stamps continue the
     source's own sample period when that period is regular (the step is then exact to well
-    under a period, whatever the arrival jitter). ``check`` returns ``'step'`` for the sample
+    under a period, whatever the arrival jitter). That holds for a sparse source (the 1 Hz
+    ADCS); a dense regular one (period at most twice the tolerance: the 200 Hz gyro, whose
+    arrival jitter on a loaded host spans tens of periods) follows
+    :mod:`lct_ff.ros.dense_steps` instead: the step from the stamps' own grid, the new line
+    confirmed after it ran steadily for ``DENSE_WINDOW_S`` of node clock (and at least
+    ``step_samples`` samples). ``check`` returns ``'step'`` for the sample
     that confirms it, which is accepted with its mapped stamp; the node reports the step
     (``/diagnostics``, WARN naming its size, counted) and re-initialises what it built on the
     input (it does not propagate across the refused samples). Every later stamp is mapped the
