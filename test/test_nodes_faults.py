@@ -320,9 +320,13 @@ def test_commander_says_it_holds_the_last_good_command(ros, tmp_path):
             'holding the last good command for ') and 'no fresh /lct/attitude' in d['message']
         assert d['values']['holds'] == '1' and float(d['values']['hold_s']) > 0.2
         held = float(d['values']['hold_s'])
-        burst(10)
-        ros.wait(lambda: len(dac) >= 20, 20.0, '10 more sent commands')
-        d = ros.wait_diagnostics(name, lambda d: d['values'].get('holding') == 'False', 20.0)
+
+        def streaming(d):
+            # attitudes again, one per spin (<= 20 ms apart: no hold) until a report says so
+            pub.publish(convert.quaternion_stamped(time.time_ns(), _q([0, 1e-4, 0]),
+                                                   'lct_body'))
+            return d['values'].get('holding') == 'False'
+        d = ros.wait_diagnostics(name, streaming, 20.0)
         # one hold, ended by the new commands, at least as long as the report saw it
         assert d['values']['holds'] == '1' and d['message'] == 'commanding'
         assert float(d['values']['hold_last_s']) >= held
