@@ -99,14 +99,18 @@ class DenseStepDetector:
         phase = (t_ns - last) % period_ns
         return min(phase, period_ns - phase) <= 0.1 * period_ns
 
-    def steady(self, t_ns: int, now_ns: int) -> bool:
-        """Has the candidate line, with ``t_ns`` next, advanced as far in stamps as in node
-        clock (to the tolerance plus the old line's jitter)? A run of steadily stamped
-        samples has; stray stamps and a burst of old samples arriving at once have not."""
+    def steady(self, t_ns: int, now_ns: int, period_ns: int) -> bool:
+        """Is ``t_ns`` the very next sample of a candidate line that has run steadily: at
+        least ``min_samples`` samples, its stamps advanced as far as the node clock did (to
+        the tolerance plus the old line's jitter)? A run of steadily stamped samples is; a
+        stray stamp, or one the live stream is not contiguous with, is not."""
         if not self.line or self._band is None:
             return False
         first, n_first = self._first
-        return abs((t_ns - first) - (now_ns - n_first)) <= self.slack(self._band)
+        last = self.line[-1][0]
+        return (abs((t_ns - last) - period_ns) <= 0.1 * period_ns
+                and self._count(last, first, period_ns) >= self.min_samples
+                and abs((t_ns - first) - (now_ns - n_first)) <= self.slack(self._band))
 
     def near_old(self, t_ns: int, now_ns: int) -> bool:
         """Is ``t_ns`` at the old line's offset (to the tolerance)?"""

@@ -295,11 +295,11 @@ class StampGate:
             return 'backwards'
         self._run = 0
         if dense.line and dense.continues(t_ns, now, period) and (
-                not dense.near_old(t_ns, now) or dense.steady(t_ns, now)):
+                not dense.near_old(t_ns, now) or dense.steady(t_ns, now, period)):
             # the new line goes on, also past the old line's last stamp (a step back shorter
             # than the window): held until it confirms. Where the old line could have had
-            # this stamp too, the new line wins once it ran steadily (the source went to
-            # it); a few stray stamps or a burst of old ones do not hold the live stream
+            # this stamp too, the new line wins if it is its very next one and the line ran
+            # steadily (the source went to it); a stray stamp does not hold the live stream
             return self._dense_step(raw, t_ns, now, period) or (
                 'backwards' if last is not None and t_ns < last else 'step_pending')
         if last is not None and t_ns <= last:
