@@ -201,7 +201,7 @@ def test_step_and_back_again():
 
 
 @pytest.mark.parametrize('case', ['one far-future stamp', 'a burst of old samples',
-                                  'stray old stamps'])
+                                  'stray old stamps', 'one old stamp on the grid'])
 def test_no_step_without_a_steady_new_line(case):
     t0, p = 1_800_000_000 * S, 5_000_000
     clock = [0]
@@ -217,8 +217,12 @@ def test_no_step_without_a_steady_new_line(case):
         # samples of 2 s ago, arriving together: their offsets from the clock differ by a
         # period each, nothing steady
         bad = [t0 + 50 * p - 2 * S + i * 50_000_000 for i in range(10)]
-    else:
+    elif case == 'stray old stamps':
         bad = [t0 - S * 7, t0 - S * 3, t0 - S * 11, t0 - S]
+    else:
+        # a repeated sample of 15 ms ago: the live stream that follows is on its grid, but
+        # not its next sample (a new line of a step back would be)
+        bad = [t0 + 47 * p]
     reasons = [gate.check(b) for b in bad]
     assert 'step' not in reasons and gate.steps == 0
     # and the live stream goes on as before
@@ -382,7 +386,7 @@ def test_mekf_keeps_its_bias_across_an_adcs_clock_step(tmp_path):
                  20.0, 'the last attitude')
         d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
             d['values'].get('events/adcs_clock_step', 0)) == 1)
-        assert int(d['values']['mekf/bias_carried_across_clock_steps']) == 1
+        assert int(d['values']['mekf/bias_carried']) == 1
         stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
         est = convert.quaternion_batch(out)[1]
         err = np.degrees(quat_angle(est, np.array([truth[t] for t in stamps])))
@@ -395,6 +399,69 @@ def test_mekf_keeps_its_bias_across_an_adcs_clock_step(tmp_path):
         assert err[after].max() < 0.03, err[after].max()
         b = np.array([float(x) for x in d['values']['mekf/bias_deg_s'].split()])
         np.testing.assert_allclose(b, np.degrees(bias), atol=0.01)
+    finally:
+        assert node.stop() == 0, node.output()
+        ros.close()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_propagator_does_not_bridge_a_long_gyro_gap(tmp_path):
+    """Downstream of a gyro clock step the calibrator refuses ~0.5 s of samples while it
+    confirms the step: a gap in /gyro/rate. Bridged with the last rate held, the estimate was
+    off by half the angular acceleration times the gap squared (up to 0.25 deg on the bench);
+    now a gap longer than gyro_max_bridge_s (0.2 s) ends the arc: nothing is published until
+    the next ADCS update after it, and every estimate published is the exact propagation."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from ros_helpers import NodeProcess, RosTestContext, write_params
+
+    from lct_ff.core.propagation import QuaternionPropagator
+    from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
+    from lct_ff.ros import convert
+    from lct_ff.ros.qos import ADCS_QOS
+    ros = RosTestContext('gyro_gap_probe')
+    ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
+    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
+        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
+    dt = 5_000_000
+    try:
+        out = ros.received.setdefault('/lct/attitude', [])
+        ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)
+        n, gap = 801, range(260, 360)          # 4 s at 200 Hz; 0.5 s of samples never sent
+        # an angular acceleration of 0.02 rad/s^2 (held over the gap: 0.14 deg off)
+        w = [np.array([0.01, -0.02, 0.03]) + 0.02 * k * dt * 1e-9 for k in range(n)]
+        ref = QuaternionPropagator()
+        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+        start = time.monotonic()
+        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+        truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w[k]) for k in range(n)}
+        for k in range(n):
+            t = t0 + k * dt
+            while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
+                time.sleep(0.0005)
+            if k % 200 == 0:
+                pub_adcs.publish(convert.quaternion_stamped(t, truth[t], 'hexapod'))
+            if k not in gap:
+                pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+            if k % 20 == 0:
+                ros.spin(0.0)
+        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + (n - 1) * dt,
+                 20.0, 'the last attitude')
+        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+        err = quat_angle(convert.quaternion_batch(out)[1], np.array([truth[t] for t in stamps]))
+        assert err.max() < 1e-9, np.degrees(err.max())
+        # published up to the gap and again from the next update after it (2 s), not between
+        assert np.array_equal(stamps, t0 + dt * np.r_[0:260, 400:n])
+        d = ros.wait_diagnostics('attitude_propagator',
+                                 lambda d: d['values'].get('gyro_gap_restarts') == '1')
+        assert d['values']['gyro_gaps'] == '1'
     finally:
         assert node.stop() == 0, node.output()
         ros.close()

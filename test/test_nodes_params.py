@@ -25,6 +25,7 @@ BAD_STARTUP = [
     ('attitude_propagator', {'method': 'rk4'}, "'method'"),
     ('attitude_propagator', {'adcs_max_age_s': -1.0}, 'adcs_max_age_s'),
     ('attitude_propagator', {'gyro_max_gap_s': 1}, 'gyro_max_gap_s'),  # integer, not float
+    ('attitude_propagator', {'gyro_max_bridge_s': 0.01}, 'must be >= gyro_max_gap_s'),
     ('attitude_propagator', {'method': 'mekf', 'mekf_adcs_latency_s': 3.0}, 'history_s'),
     ('attitude_propagator', {'method': 'mekf_harmonic', 'mekf_harmonic_band_hz': [0.7, 0.25]},
      'harmonic_band_hz'),

@@ -59,7 +59,9 @@ with a bag recorded before, or too short a history) it starts as before, at the 
 
 Degraded states (reported on ``/diagnostics`` and propagated through): ADCS older than
 ``adcs_max_age_s`` at the latest gyro stamp (keeps propagating on the gyro), a gyro gap longer
-than ``gyro_max_gap_s``.
+than ``gyro_max_gap_s`` (propagated across with the last rate held); one longer than
+``gyro_max_bridge_s`` ends the arc: nothing is published until the next ADCS update after it
+(``gyro_gap_restarts``), rather than one held rate integrated across the missing samples.
 
 Why this file is longer than 250 lines: it holds no mathematics (the estimators are in
 :mod:`lct_ff.core`, the restart bootstrap in :mod:`lct_ff.nodes._propagator_bootstrap`), but
@@ -92,6 +94,7 @@ from lct_ff.core.tuning import (
     IDENTIFICATION_WINDOW_S,
     SEARCH_BAND_HZ,
 )
+from lct_ff.errors import LctFfError
 from lct_ff.nodes._propagator_bootstrap import _Bootstrap
 from lct_ff.ros import convert
 from lct_ff.ros.diagnostics import ERROR, OK, WARN, Diagnostics
@@ -125,6 +128,11 @@ PARAMS = [
           min_value=0.01, max_value=3600.0),
     Param('gyro_max_gap_s', 0.05, 'A gap between consecutive gyro stamps longer than this '
           '(s) is counted and reported.', min_value=1e-4, max_value=60.0),
+    Param('gyro_max_bridge_s', 0.2, 'The longest gyro gap (s) propagated across with the last '
+          'rate held (its error grows as half the angular acceleration times the gap '
+          'squared); a longer one ends the arc (not for method linear): nothing is published '
+          'until the next ADCS update after it (the commander holds the last good command).',
+          min_value=1e-4, max_value=60.0),
     Param('max_rate_rad_s', 40.0, 'A gyro rate with a component beyond this (rad/s) is '
           'rejected as implausible (the IAM-20380 full scale is at most 34.9 rad/s).',
           min_value=0.01, max_value=1000.0),
@@ -181,6 +189,10 @@ PARAMS += REALTIME_PARAMS   # thread_priority, lock_memory, cpu_affinity: docs/r
 
 def _validate(values: dict) -> None:
     frame_param_check('frame_id', values['frame_id'])
+    if values['gyro_max_bridge_s'] < values['gyro_max_gap_s']:
+        raise LctFfError(f"gyro_max_bridge_s ({values['gyro_max_bridge_s']:g} s) must be >= "
+                         f"gyro_max_gap_s ({values['gyro_max_gap_s']:g} s): a gap that ends "
+                         'the arc is a counted gap')
     if values['method'] in MEKF_METHODS:
         _mekf_config(values)            # LctFfError names the bad combination
 
@@ -212,7 +224,7 @@ class AttitudePropagatorNode(LctNode):
         self._new_arc()
         self.resets = self.gyro_gaps = self.skipped_old = self.skipped_partial = 0
         self.saturated = self.skipped_saturated = 0
-        self.bias_carried = 0
+        self.bias_carried = self.gap_restarts = 0
         self.saturated_last_ns: int | None = None
         self.max_gap_s = 0.0
         self.pub = self.create_publisher(QuaternionStamped, Topics.LCT_ATTITUDE, STREAM_QOS)
@@ -245,10 +257,14 @@ class AttitudePropagatorNode(LctNode):
         self.on_gyro(msg)
 
     def _on_clock_step(self, t_ns: int) -> None:
-        """A clock step of an input: a new arc on the new time base, the MEKF's bias (and
-        its covariance, grown by the bias random walk until the new first update) kept, as
-        the gyro's bias did not change with the clock (:meth:`lct_ff.core.mekf.Mekf.
-        seed_bias`)."""
+        """A clock step of an input: a new arc on the new time base, the MEKF's bias kept
+        (:meth:`_new_arc_keeping_bias`)."""
+        self._new_arc_keeping_bias(t_ns)
+
+    def _new_arc_keeping_bias(self, t_ns: int | None = None) -> None:
+        """:meth:`_new_arc`, but the MEKF's bias (and its covariance, grown by the bias random
+        walk until the new first update) kept: a clock step or a gap in the gyro breaks the
+        attitude's arc, not the gyro's bias (:meth:`lct_ff.core.mekf.Mekf.seed_bias`)."""
         old = getattr(self.estimator, 'bias_state', None)
         carried = old() if old is not None else None
         origin = self.time.origin_ns
@@ -257,6 +273,22 @@ class AttitudePropagatorNode(LctNode):
             b, P_bb, t_s = carried
             self.estimator.seed_bias(b, P_bb, self.time.s(origin + int(round(t_s * 1e9))))
             self.bias_carried += 1
+
+    def _gap(self, t_ns: int, gap_s: float) -> None:
+        """A gap in the gyro longer than ``gyro_max_bridge_s`` (an upstream gate refused the
+        samples of a clock step being confirmed, a stalled source): propagating across it
+        would integrate one held rate over the samples never received, so the arc ends
+        here. A new one starts at the next ADCS update stamped at or after this sample
+        (updates in the gap are dropped: they would be propagated across the rest of it);
+        nothing is published meanwhile (the commander holds the last good command)."""
+        self.get_logger().warning(
+            f'gyro gap of {gap_s:.3f} s (more than gyro_max_bridge_s '
+            f'{self.params["gyro_max_bridge_s"]:g} s): estimate invalid, nothing published until '
+            'the next ADCS update after it', throttle_duration_sec=5.0)
+        pending = [p for p in self.pending if p[0] >= t_ns]
+        self._new_arc_keeping_bias()
+        self.pending.extend(pending)
+        self.gap_restarts += 1
 
     def _new_arc(self, t_ns: int | None = None) -> None:
         """Start from nothing: at start-up, and when a stamp gate re-synchronised or confirmed
@@ -389,6 +421,9 @@ class AttitudePropagatorNode(LctNode):
             self.max_gap_s = max(self.max_gap_s, gap_s)
             if gap_s > self.params['gyro_max_gap_s']:
                 self.gyro_gaps += 1
+            if (gap_s > self.params['gyro_max_bridge_s'] and self.method != 'linear'
+                    and self.reset_ns is not None):
+                self._gap(t_ns, gap_s)
         self.last_gyro_ns = t_ns
         while self.pending and self.pending[0][0] <= t_ns:
             self._reset(*self.pending.popleft())
@@ -447,6 +482,7 @@ class AttitudePropagatorNode(LctNode):
                   'pending_updates': len(self.pending),
                   'replayed': getattr(self.estimator, 'replayed_samples', 0),
                   'gyro_gaps': self.gyro_gaps, 'gyro_gap_max_s': self.max_gap_s,
+                  'gyro_gap_restarts': self.gap_restarts,
                   'skipped_before_reset': self.skipped_old,
                   'skipped_partial_arc': self.skipped_partial,
                   'age_s/adcs': 'none' if age is None else age}
@@ -470,7 +506,7 @@ class AttitudePropagatorNode(LctNode):
             values.update({'mekf/updates': e.updates, 'mekf/rejected_updates': e.rejected_updates,
                            'mekf/stale_updates': e.stale_updates,
                            'mekf/not_positive_definite': e.not_positive_definite,
-                           'mekf/bias_carried_across_clock_steps': self.bias_carried,
+                           'mekf/bias_carried': self.bias_carried,
                            'mekf/last_nis': 'none' if e.last_nis is None else e.last_nis})
             cov = e.attitude_covariance_rad2
             if cov is not None:
