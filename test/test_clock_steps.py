@@ -140,7 +140,7 @@ def test_lagged_bursts_without_a_step_are_no_step(stalls):
 def test_a_gap_while_the_host_catches_up_is_no_step(gap_s):
     """Downstream of a gate that refused a step's samples (a gap of >= DENSE_WINDOW_S in the
     stream) on a host whose lag drops from 0.3 s to 0.02 s meanwhile: the stamps jump
-    forward and arrive less delayed, but by less than they jumped: lost samples, no step."""
+    forward and arrive less delayed: lost samples, no step."""
     t0, p = 1_800_000_000 * S, 5_000_000
     clock = [0]
     gate = StampGate(lambda: clock[0], int(0.1 * S))
@@ -152,22 +152,21 @@ def test_a_gap_while_the_host_catches_up_is_no_step(gap_s):
     assert gate.steps == 0
 
 
-@pytest.mark.parametrize('lag_s', [0.45, 0.9])
-def test_dense_step_forward_within_the_future_limit(lag_s):
-    """A step forward of 0.5 s on a host lagging 0.45-0.9 s: the stamps are not ahead of
-    the node clock by max_future_s, only less delayed by as much as they jumped: a step,
-    measured exactly."""
+def test_a_backlog_then_the_live_stream_is_no_step():
+    """Ten samples 2.6 s late (a backlog after a stall), then the live ones: stamps and arrival
+    offsets jump forward together, as for a step forward smaller than the lag; it is taken as
+    the backlog it most likely is (taken for a step, it would map a correct stream by 2.6 s)."""
     t0, p = 1_800_000_000 * S, 5_000_000
-    clock = [0]
+    clock = [t0 + 2_600_000_000]
     gate = StampGate(lambda: clock[0], int(0.1 * S))
-    reasons = []
-    for k in range(600):
-        clock[0] = t0 + k * p + int(lag_s * S) + (k % 7) * 100_000
-        reasons.append(gate.check(t0 + k * p + (S // 2 if k >= 200 else 0)))
-        if reasons[-1] in (None, 'step') and k >= 200:
-            assert gate.mapped_ns == t0 + k * p, k
-    assert gate.steps == 1 and gate.step_ns == S // 2 and reasons.count('step') == 1
-    assert set(reasons[200:reasons.index('step')]) <= {'step_pending', 'future'}
+    for k in range(10):
+        assert gate.check(t0 + k * p) is None
+        clock[0] += 50_000
+    for k in range(200):
+        t = t0 + 2_600_000_000 + k * p
+        clock[0] = t + 300_000
+        assert gate.check(t) is None and gate.mapped_ns == t, k
+    assert gate.steps == 0
 
 
 def test_dense_step_with_samples_lost_across_it():

@@ -21,9 +21,13 @@ that jitter only, and the gate says so). A new line confirms after it has run fo
 the last window its stamps advanced as far as the node clock did (a burst of old samples
 arrives at once and is no step), and its offset differs from the old line's by more than the
 tolerance. A step back shorter than the window brings the new line's stamps past the old
-line's last one: they are held (``step_pending``) while the new line has run steadily, so the
-stream is not taken up again unmapped; a few stray stamps or a burst of old samples do not
-hold the live stream.
+line's last one: they are held (``step_pending``) when the first of them is the new line's next
+sample after a steady run, so the stream is not taken up again unmapped; a stray stamp does
+not hold the live stream. A step forward is seen when its stamps are refused as ahead of the
+node clock (``max_future_s``); one smaller than the node's lag plus that limit is not told
+from a backlog of late samples followed by the live ones (both: stamps and arrival offsets
+jump forward together), and is taken as the backlog: a backlog taken for a step would map a
+correct stream by seconds.
 """
 from __future__ import annotations
 
@@ -119,19 +123,6 @@ class DenseStepDetector:
             return True
         off = t_ns - now_ns
         return band[0] - self.tol <= off <= band[1] + self.tol
-
-    def jumps_forward(self, t_ns: int, now_ns: int, last_ns: int, period_ns: int) -> bool:
-        """An increasing stamp after a gap that arrives less delayed than the old line's
-        least delayed sample by more than the tolerance plus the jitter (a delay only makes
-        a stamp look older), by as much as the stamps jumped: the clock went forward within
-        ``max_future_s``. A gap whose samples were lost while the host caught up shows a
-        smaller offset change than its stamp jump, and is no step."""
-        band = self.band()
-        if band is None:
-            return False
-        s = self.slack(band)
-        jump = (t_ns - now_ns) - band[1]
-        return jump > s and abs((t_ns - last_ns - period_ns) - jump) <= s
 
     def add(self, t_ns: int, now_ns: int, ref_ns: int, period_ns: int) -> int | None:
         """One sample (mapped by the step in force) refused on the old line; the step (ns,

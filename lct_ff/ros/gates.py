@@ -306,11 +306,6 @@ class StampGate:
             if t_ns == last:
                 return 'duplicate'
             return self._dense_step(raw, t_ns, now, period) or 'backwards'
-        if last is not None and t_ns - last > 1.5 * period and \
-                dense.jumps_forward(t_ns, now, last, period):
-            # a gap, the stamps arriving less delayed than the old line could: a step forward
-            # within max_future_s
-            return self._dense_step(raw, t_ns, now, period) or 'step_pending'
         self._cand.clear()
         self._accept(t_ns, now)
         return None
