@@ -23,11 +23,11 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(900)]
 @pytest.fixture(scope='module')
 def rows(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp('faults')
-    # the classes of bad messages, parameters and restarts (the clock-step, saturation and
-    # disk-full classes are proven at node level: test_clock_steps.py, test_saturation.py,
-    # test_recorder_disk_full.py; the script runs them live)
+    # the classes of bad messages, parameters, restarts and the gyro at full scale (the
+    # clock-step and disk-full classes are proven at node level: test_clock_steps.py,
+    # test_recorder_disk_full.py; the script runs them live: 12 rows of ~10 s)
     rows = faults.run_matrix(run_dir, classes=('future', 'frame', 'flood', 'params',
-                                               'restart', 'merged'),
+                                               'restart', 'merged', 'saturation'),
                              inputs=['gyro_raw', 'target'],
                              restart_nodes=list(faults.RESTART_NODES), flood_s=0.5,
                              flood_rate_hz=2000.0)
@@ -45,7 +45,7 @@ def test_every_row_alive_and_in_limits(rows):
     # lost commands and recovery times depend on the host (a loaded 2-core machine delays
     # commands past 50 ms and stalls processes for seconds): the script reports them;
     # test_nodes_faults.py proves the outputs of single faults exact
-    assert len(rows) == 2 * 3 + 5 + len(faults.RESTART_NODES) + 1
+    assert len(rows) == 2 * 3 + 5 + len(faults.RESTART_NODES) + 1 + 1
     for r in rows:
         assert r.alive and r.in_limits, r.cells()
 
@@ -115,3 +115,18 @@ def test_bad_parameters(rows, label, code, text):
 def test_merged_frames(rows):
     r = _row(rows, 'merged serial frames', 'adcs_attitude x 2, 55 bytes')
     assert r.extra['recovered_all_bits'], r.cells()
+
+
+def test_saturation_sends_nothing_off_the_truth(rows):
+    """One second of the gyro at full scale on the live bench: every sample flagged by the
+    driver and counted by the propagator, the estimate invalid until the next ADCS update,
+    the commander holding the last good command meanwhile (and saying so), and no command
+    sent whose estimate is off the truth by more than twice the no-fault p99."""
+    r = _row(rows, 'gyro at full scale', 'gyro_driver (/gyro/rate_raw)')
+    assert r.alive and r.in_limits, r.cells()
+    assert r.sent > 0 and r.bad == 0, r.cells()
+    m = re.match(r'driver flagged (\d+); propagator: (\d+) flagged samples', r.counted)
+    # 1 s at 200 Hz: 200 samples, each flagged once and counted once
+    assert m and int(m[1]) == int(m[2]) == 200, r.cells()
+    m = re.search(r'fsm_commander: (\d+) holds of the last good command', r.counted)
+    assert m and int(m[1]) >= 1, r.cells()
