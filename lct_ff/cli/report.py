@@ -276,6 +276,138 @@ def _acquisition(run: Run) -> Part:
     return Part(f'{cfg["n_trials"]} trials per case, seed 0.\n\n' + markdown_table(cases), keys)
 
 
+@section('pat', 'PAT (`lct-ff pat`): acquisition, tracking and re-acquisition, offline loop')
+def _pat(run: Run) -> Part:
+    # lazy: lct_ff.bench.pat loads numpy at import; only _pat() needs it
+    from lct_ff.bench.pat import PatOptions, offline_pat
+    n = 6 if run.quick else 60
+    keys, rows, results = {}, [], {}
+    for fou in (0.2, 0.1):
+        out = offline_pat(PatOptions(n_trials=n, fou_half_angle_deg=fou,
+                                     hil_runs=(1 if run.quick else 3) if fou == 0.2 else 0))
+        results[fou] = out
+        tag = f'fou{round(fou * 1000):d}mdeg'
+        for side in ('ff', 'no_ff'):
+            a = out['offline'][side]
+            pre = f'pat.{tag}.{side}'
+            keys[f'{pre}.acquired_fraction'] = _f(a['acquired_fraction'], '.3f')
+            keys[f'{pre}.median_time_s'] = _f(a['acquisition_time_s']['median'], '.3f')
+            keys[f'{pre}.residual_rms_urad'] = _f(a['tracking_residual_rms_urad'], '.1f')
+            keys[f'{pre}.time_in_fov'] = _f(a['time_in_fov_fraction'], '.4f')
+            keys[f'{pre}.reacquisition_max_s'] = _f(a['reacquisition_time_s']['max'], '.3f')
+            keys[f'{pre}.link_losses_per_min'] = _f(a['link_losses_per_min'], '.2f')
+            rows.append([f'±{fou:g}°', 'on' if side == 'ff' else 'off', keys[
+                f'{pre}.acquired_fraction'], keys[f'{pre}.median_time_s'],
+                keys[f'{pre}.residual_rms_urad'], keys[f'{pre}.time_in_fov'],
+                keys[f'{pre}.reacquisition_max_s'], keys[f'{pre}.link_losses_per_min']])
+        r = out['ratios_offline']
+        keys[f'pat.{tag}.median_time_ratio_ff_over_no_ff'] = _f(
+            r['median_time_ratio_ff_over_no_ff'], '.3f')
+        keys[f'pat.{tag}.restricted_mean_ratio_ff_over_no_ff'] = _f(
+            r['restricted_mean_ratio_ff_over_no_ff'], '.3f')
+    h = results[0.2]['hil_tracking_offline']
+    hil_rows = []
+    for k, label in (('ff_loop', 'FF + loop'), ('loop_only', 'loop only'),
+                     ('ff_only', 'FF only (no loop)'), ('neither', 'neither')):
+        keys[f'pat.hil.{k}.residual_rms_urad'] = _f(h[k]['tracking_residual_rms_urad'], '.1f')
+        keys[f'pat.hil.{k}.time_in_fov'] = _f(h[k]['time_in_fov_fraction'], '.4f')
+        hil_rows.append([label, keys[f'pat.hil.{k}.residual_rms_urad'],
+                         keys[f'pat.hil.{k}.time_in_fov']])
+    keys['pat.hil.residual_ratio_ff_only_over_ff_loop'] = _f(
+        h['residual_ratio_ff_only_over_ff_loop'], '.2f')
+    keys['pat.hil.reacquisition_median_s'] = _f(h['reacquisition_time_s']['median'], '.3f')
+    fig = run.img_dir / 'pat_acquisition.png'
+    _pat_figure(results, fig)
+    c = results[0.2]['config']
+    md = (f'{n} trials per FOU (seed {c["seed"]}, {c["pattern"]}, period {c["period_s"]:g} s '
+          f'at ±0.2°), each searched for one pattern period, then tracked for '
+          f'{c["track_s"]:g} s with the beacon blocked 2 s; the offline loop on the as-built '
+          'plant with a PI designed for a '
+          f'{c["loop_delay_s"] * 1e3:g} ms loop (the live graph gives the same trial within '
+          'two readings: test/test_bench_pat.py).\n\n'
+          + _table(['FOU', 'FF', 'acquired', 'median time s', 'track residual µrad',
+                    'in FOV', 're-acq max s', 'losses/min'], rows)
+          + f'\n\nThe HIL manoeuvre tracked ({h["n_runs"]} x {h["duration_s"]:g} s, block '
+          f'{h["block_s"]:g} s):\n\n'
+          + _table(['configuration', 'residual RMS µrad', 'in FOV'], hil_rows)
+          + f'\n\nFF only / FF + loop: {keys["pat.hil.residual_ratio_ff_only_over_ff_loop"]}x.')
+    return Part(md, keys, [fig])
+
+
+@section('two_terminals', 'Two terminals (`lct-ff pat --two-terminals`): T-PAT spiral and '
+         'T-DAT grid acquiring each other, offline')
+def _two_terminals(run: Run) -> Part:
+    # lazy: lct_ff.sim.two_terminals loads numpy at import; only _two_terminals() needs it
+    from lct_ff.sim.two_terminals import TwoTerminalConfig, two_terminal_trials
+    n = 3 if run.quick else 40
+    keys, rows = {}, []
+    for fou in (0.1, 0.2):
+        cfg = TwoTerminalConfig(fou_deg=fou)
+        out = two_terminal_trials(cfg, n, 0)
+        tag = f'fou{round(fou * 1000):d}mdeg'
+        for side in ('ff', 'no_ff'):
+            c = out[side]
+            pre = f'two_terminals.{tag}.{side}'
+            keys[f'{pre}.both_track_fraction'] = _f(c['both_track_fraction'], '.3f')
+            keys[f'{pre}.median_time_s'] = _f(c['time_both_track_s']['median'], '.2f')
+            keys[f'{pre}.restricted_mean_time_s'] = _f(c['restricted_mean_time_s'], '.2f')
+            rows.append([f'±{fou:g}°', 'on' if side == 'ff' else 'off',
+                         f'{keys[pre + ".both_track_fraction"]} ± '
+                         f'{_f(c["both_track_fraction_se"], ".3f")}',
+                         keys[f'{pre}.median_time_s'], keys[f'{pre}.restricted_mean_time_s']])
+        r = out['ratios']
+        keys[f'two_terminals.{tag}.restricted_mean_ratio_ff_over_no_ff'] = _f(
+            r['restricted_mean_ratio_ff_over_no_ff'], '.3f')
+        pp = r['paired']
+        keys[f'two_terminals.{tag}.mcnemar_p'] = _f(pp['mcnemar_exact_p'], '.3f')
+        keys[f'two_terminals.{tag}.periods_s'] = '/'.join(
+            f'{v:g}' for v in out['config']['periods_s'].values())
+        rows[-1].append('')
+        rows[-2].append(f'{pp["ff_only"]} / {pp["no_ff_only"]}, p '
+                        f'{_f(pp["mcnemar_exact_p"], ".3f")}')
+        cfg_d = out['config']
+    md = (f'{n} trials per FOU (seed 0), the same draws with and without feed-forward; beam '
+          f'{cfg_d["divergence_deg"]:g}° (1/e² half-angle); spiral / grid periods '
+          f'{keys["two_terminals.fou100mdeg.periods_s"]} s at ±0.1° (Fig 1), '
+          f'{keys["two_terminals.fou200mdeg.periods_s"]} s at ±0.2°; a trial runs one grid '
+          'period, one spiral period and the track confirmation. "Both track" is the first '
+          'time both terminals are in `track` at once; the median is over the trials that '
+          'got there, the restricted mean is E[min(T, run)] over all. The paired column '
+          'counts the trials only FF / only no-FF got to both-track, with the exact McNemar '
+          'p-value.\n\n'
+          + _table(['FOU', 'FF', 'both track', 'median s', 'restricted mean s',
+                    'paired FF only / no-FF only'], rows))
+    return Part(md, keys)
+
+
+def _pat_figure(results: dict, path: Path) -> None:
+    """Acquired fraction and median time with and without feed-forward, per FOU."""
+    # lazy: matplotlib is slow to import; only the figure needs it
+    import matplotlib
+    matplotlib.use('Agg')
+    # lazy: matplotlib is slow to import; only the figure needs it
+    import matplotlib.pyplot as plt
+    fous = sorted(results)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for j, (side, label) in enumerate((('ff', 'with feed-forward'),
+                                       ('no_ff', 'without'))):
+        x = [i + (j - 0.5) * 0.36 for i in range(len(fous))]
+        a = [results[f]['offline'][side] for f in fous]
+        axes[0].bar(x, [v['acquired_fraction'] for v in a], 0.34, label=label)
+        axes[1].bar(x, [v['acquisition_time_s']['median'] or 0.0 for v in a], 0.34, label=label)
+    for ax, ylab in zip(axes, ('acquired within one period', 'median time to acquire (s)')):
+        ax.set_xticks(range(len(fous)), [f'±{f:g}° FOU' for f in fous])
+        ax.set_ylabel(ylab)
+        ax.grid(axis='y', alpha=0.3)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(loc='lower right')
+    fig.suptitle('PAT trials, offline loop on the as-built plant')
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 # ============================================================================================
 # the file
 # ============================================================================================
@@ -316,6 +448,7 @@ def generate(run: Run, only=None) -> tuple[str, dict]:
     for k in progress_bar(keys, desc='lct-ff report', unit='section', disable=not run.progress):
         sec = SECTIONS[k]
         t0 = time.monotonic()
+        load_k = _load()
         part = sec.fn(run)
         seconds[k] = time.monotonic() - t0
         bad = [n for n in part.keys if not n.startswith(f'{k}.')]
@@ -326,7 +459,8 @@ def generate(run: Run, only=None) -> tuple[str, dict]:
             text += [f'![{fig.stem}]({os.path.relpath(fig, run.out_dir)})', '']
         text += ['Keys (cite as `<!--result:KEY-->VALUE`):', '',
                  _table(['key', 'value'], [[f'`{n}`', v] for n, v in part.keys.items()]),
-                 f'\n_{seconds[k]:.0f} s_', '']
+                 f'\n_{seconds[k]:.0f} s; run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}'
+                 f' from {describe}, load average {load_k} at its start_', '']
         body.append('\n'.join(text))
     head = ['# Results', '',
             'Generated by `lct-ff report' + (' --quick' if run.quick else '') + '`; do not '
@@ -368,7 +502,7 @@ def merge_sections(old_text: str, new_text: str) -> str:
     kept = [t for t in old if t not in new]
     if kept:
         head = head.rstrip('\n') + ('\n\nSections not re-run by this command, kept from the '
-                                    'earlier file (their own header gave its date): '
+                                    'earlier file (the last line of each says when it ran): '
                                     + ', '.join(k for k, sec in SECTIONS.items()
                                                 if sec.title in kept) + '.\n\n')
     titles = sorted(merged, key=lambda t: order.index(t) if t in order else len(order))
