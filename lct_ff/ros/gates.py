@@ -1,10 +1,15 @@
 """Input gates: every node input is decoded, checked (frame, size, stamp) and counted
-before it reaches the estimate (:func:`accept_input`, :class:`StampGate`)."""
+before it reaches the estimate (:func:`accept_input`, :class:`StampGate`).
+
+Why this file is longer than 250 lines: the stamp gate's rules (monotonic, future, resync,
+clock steps of a sparse source) are one state machine that reads best in one place; the
+dense-source step rule is its own module (:mod:`lct_ff.ros.dense_steps`)."""
 from __future__ import annotations
 
 from lct_ff.errors import LctFfError
 from lct_ff.ros import convert
 from lct_ff.ros.convert import frame_id_bytes
+from lct_ff.ros.dense_steps import DenseStepDetector
 
 #: default of every node's ``max_future_s`` parameter: a stamp further ahead of the node clock
 #: is rejected (s). Stamps are sample times, never ahead of the clock of the host that made
@@ -37,7 +42,8 @@ class StampGate:
 
     ``check(t_ns)`` returns ``None`` if the stamp is accepted (it then advances the gate), else
     the reject reason: ``'future'`` (more than ``max_future_ns`` ahead of ``clock_ns()``),
-    ``'duplicate'``, ``'backwards'``, or ``'resync'`` / ``'step'`` (accepted, see below). The
+    ``'duplicate'``, ``'backwards'``, ``'step_pending'`` (a dense source's sample on a new
+    time line not yet confirmed, see below), or ``'resync'`` / ``'step'`` (accepted). The
     accepted stamp is :attr:`mapped_ns` (``t_ns`` minus the source's measured clock step,
     :attr:`step_ns`; 0 until a step).
 
@@ -50,7 +56,12 @@ class StampGate:
     change of the source's offset from the node clock (the least delayed sample before the step
     against the least delayed of the new ones), snapped so that the mapped stamps continue the
     source's own sample period when that period is regular (the step is then exact to well
-    under a period, whatever the arrival jitter). ``check`` returns ``'step'`` for the sample
+    under a period, whatever the arrival jitter). That holds for a sparse source (the 1 Hz
+    ADCS); a dense regular one (period at most twice the tolerance: the 200 Hz gyro, whose
+    arrival jitter on a loaded host spans tens of periods) follows
+    :mod:`lct_ff.ros.dense_steps` instead: the step from the stamps' own grid, the new line
+    confirmed after it ran steadily for ``DENSE_WINDOW_S`` of node clock (and at least
+    ``step_samples`` samples). ``check`` returns ``'step'`` for the sample
     that confirms it, which is accepted with its mapped stamp; the node reports the step
     (``/diagnostics``, WARN naming its size, counted) and re-initialises what it built on the
     input (it does not propagate across the refused samples). Every later stamp is mapped the
@@ -93,16 +104,25 @@ class StampGate:
         self._ref_ns: int | None = None              # the last stamp of the source's history
         self._offsets: list[int] = []                # accepted: mapped stamp - node clock
         self._incs: list[int] = []                   # accepted: stamp increments
+        self._period_of: list | None = None           # the _incs _period was computed for
+        self._period: int | None = None
         self._rel: list[int] = []                    # accepted: offset against the group
         self._group = group
         if group is not None:
             group.append(self)
+        self._dense = DenseStepDetector(int(CLOCK_STEP_TOLERANCE_S * 1e9), self.step_samples)
+        #: samples lost across the last step, counted from arrival times (0: the step is
+        #: exact, from the stamps' own grid); see :mod:`lct_ff.ros.dense_steps`
+        self.last_step_lost = 0
 
     def check(self, t_ns: int) -> str | None:
         limit = self.max_future_ns
         now = self.clock_ns() if (limit is not None and self.clock_ns is not None) else 0
         raw, t_ns = t_ns, t_ns - self.step_ns
         self.mapped_ns = t_ns
+        period = self._dense_period() if now > 0 and self.step_samples > 0 else None
+        if period:
+            return self._check_dense(raw, t_ns, now, limit, period)
         if now > 0 and t_ns > now + limit:
             return self._candidate(raw, now) or 'future'
         last = self.last_ns
@@ -160,11 +180,14 @@ class StampGate:
     def _accept(self, t_ns: int, now: int, reset: bool = False) -> None:
         if reset:
             self._offsets.clear()
-            self._incs.clear()
+            self._incs = []
             self._rel.clear()
         elif self._ref_ns is not None:
             self._incs = (self._incs + [t_ns - self._ref_ns])[-_HISTORY:]
+        if reset:
+            self._dense.clear()
         if now > 0:
+            self._dense.accepted(t_ns, now)
             self._offsets = (self._offsets + [t_ns - now])[-_HISTORY:]
             rel = self._relative(t_ns, now)
             if rel is not None:
@@ -215,23 +238,22 @@ class StampGate:
                 # on the source's own grid after all: late samples, no step
                 self._cand.clear()
                 return None
-        self._cand.clear()
-        self.step_ns += step
-        self.last_step_ns = step
-        self.steps += 1
-        t_ns = raw - self.step_ns
-        self.mapped_ns = t_ns
-        self._accept(t_ns, now, reset=True)
-        return 'step'
+        self.last_step_lost = 0
+        return self._confirm(raw, now, step)
 
     def _regular_period(self) -> int | None:
         """The source's sample period (ns) if its recent increments agree to 10 %."""
-        if len(self._incs) < 3:
+        incs = self._incs
+        if self._period_of is incs:
+            return self._period            # computed for this history already
+        self._period_of, self._period = incs, None
+        if len(incs) < 3:
             return None
-        incs = sorted(self._incs)
+        incs = sorted(incs)
         med = incs[len(incs) // 2]
         if med <= 0 or incs[-1] - incs[0] > 0.1 * med:
             return None
+        self._period = med
         return med
 
     def _contradicted(self, last: int, now: int, limit: int) -> bool:
@@ -244,7 +266,68 @@ class StampGate:
         self.last_ns = self._ref_ns = None
         self._run = 0
         self._cand.clear()
-        self._incs.clear()
+        self._incs = []
+        self._dense.clear()
+
+    # ------------------------------------------------------------------ dense sources
+    def _dense_period(self) -> int | None:
+        """The period (ns) of a dense regular source (at most twice the tolerance: a burst
+        of its samples can look like a steady line), else None."""
+        period = self._regular_period()
+        return period if period and period <= 2 * CLOCK_STEP_TOLERANCE_S * 1e9 else None
+
+    def _check_dense(self, raw: int, t_ns: int, now: int, limit: int | None,
+                     period: int) -> str | None:
+        """:meth:`check` on a dense regular source (:mod:`lct_ff.ros.dense_steps`): the
+        step from the stamps' grid, the new line confirmed over a window of arrivals."""
+        last = self.last_ns
+        dense = self._dense
+        if limit is not None and t_ns > now + limit:
+            return self._dense_step(raw, t_ns, now, period) or 'future'
+        if last is not None and t_ns < last and limit is not None \
+                and self._contradicted(last, now, limit):
+            self._run += 1
+            if self._run >= self.resync_after:
+                self._run = 0
+                self.resyncs += 1
+                self._accept(t_ns, now, reset=True)
+                return 'resync'
+            return 'backwards'
+        self._run = 0
+        if dense.line and dense.continues(t_ns, now, period) and (
+                not dense.near_old(t_ns, now) or dense.steady(t_ns, now, period)):
+            # the new line goes on, also past the old line's last stamp (a step back shorter
+            # than the window): held until it confirms. Where the old line could have had
+            # this stamp too, the new line wins if it is its very next one and the line ran
+            # steadily (the source went to it); a stray stamp does not hold the live stream
+            return self._dense_step(raw, t_ns, now, period) or (
+                'backwards' if last is not None and t_ns < last else 'step_pending')
+        if last is not None and t_ns <= last:
+            if t_ns == last:
+                return 'duplicate'
+            return self._dense_step(raw, t_ns, now, period) or 'backwards'
+        self._cand.clear()
+        self._accept(t_ns, now)
+        return None
+
+    def _dense_step(self, raw: int, t_ns: int, now: int, period: int) -> str | None:
+        step = self._dense.add(t_ns, now, self._ref_ns, period)
+        if step is None:
+            return None
+        if step == 0:
+            return None        # on the old grid after all: samples were lost, no step
+        self.last_step_lost = self._dense.lost
+        return self._confirm(raw, now, step)
+
+    def _confirm(self, raw: int, now: int, step: int) -> str:
+        self._cand.clear()
+        self.step_ns += step
+        self.last_step_ns = step
+        self.steps += 1
+        t_ns = raw - self.step_ns
+        self.mapped_ns = t_ns
+        self._accept(t_ns, now, reset=True)
+        return 'step'
 
 
 def input_params(frames: dict[str, tuple[str, str]]) -> list:
@@ -290,7 +373,7 @@ def frame_of(expected: str) -> bytes | None:
 
 def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, topic: str,
                  max_abs: float | None = None, frame: bytes | None = None,
-                 on_resync=None, saturation: bool = False):
+                 on_resync=None, saturation: bool = False, on_step=None):
     """The one path every node input takes: decode, frame, size check, stamp gate, count.
 
     Returns ``(t_ns, value)``, or ``None`` for a rejected message, which is counted on
@@ -302,10 +385,12 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     re-synchronisation of the gate are faults (the node reports ERROR for a while); a
     confirmed clock step is an event (``events/<prefix>_clock_step``, a WARN naming its size).
     After either, ``on_resync(t_ns)`` runs before the message is accepted, so the node can drop
-    what it built on the old time line. With ``saturation`` a rate carrying the driver's
-    saturation mark (``±inf``, :func:`lct_ff.ros.convert.rate_from_msg`) passes the size
-    check: the node handles the flagged sample (its stamp is valid). The reject path is cheap
-    (no formatting beyond the reason's detail, the log throttled by the node's
+    what it built on the old time line (``on_step(t_ns)`` instead after a clock step, when
+    given: what does not depend on the time line, a gyro bias, can be kept). With
+    ``saturation`` a rate carrying the driver's saturation mark (``±inf``,
+    :func:`lct_ff.ros.convert.rate_from_msg`) passes the size check: the node handles the
+    flagged sample (its stamp is valid). The reject path is cheap (no formatting beyond the
+    reason's detail, the log throttled by the node's
     :class:`~lct_ff.ros.diagnostics.Diagnostics`): a flood of bad messages costs little more
     than the messages themselves.
     """
@@ -326,13 +411,16 @@ def accept_input(diag, gate: StampGate, msg, decode, what: str, prefix: str, top
     if reason:
         if reason == 'step':
             step_s = gate.last_step_ns * 1e-9
+            lost = (f'; {gate.last_step_lost} samples lost across it, counted from arrival '
+                    f'times (good to their jitter, {gate._dense.jitter_ns * 1e-9:.3f} s)'
+                    if gate.last_step_lost else '')
             diag.event(f'{what}: clock step of {step_s:+.6f} s detected (the source\'s stamps '
-                       f'jumped {"back" if step_s < 0 else "forward"} and went on steadily '
-                       f'for {gate.step_samples} samples); its stamps are mapped back by '
+                       f'jumped {"back" if step_s < 0 else "forward"} and went on steadily'
+                       f'{lost}); its stamps are mapped back by '
                        f'{gate.step_ns * 1e-9:+.6f} s and the node re-initialised on it '
                        f'({gate.steps} steps so far)', f'{prefix}_clock_step')
-            if on_resync is not None:
-                on_resync(t_ns)
+            if (on_step or on_resync) is not None:
+                (on_step or on_resync)(t_ns)
         elif reason == 'resync':
             diag.fault(f'{what}: stamps went back to {t_ns} ns, contradicting the last '
                        f'accepted one; re-synchronised ({gate.resyncs} so far)',
