@@ -77,6 +77,19 @@ def wait_until(cond, timeout_s: float, spin=None, what: str = 'condition') -> No
             time.sleep(0.01)
 
 
+def run_again_if_stalled(run, stalls, tmp) -> dict:
+    """``run(tmp, 'run1')``, and ``run(tmp, 'run2')`` when ``stalls(summary)`` says the host
+    stalled the first (any non-zero count); the summary of the last run made, with
+    ``stalls_per_run`` (every run's counts, for the failure message when both stalled)."""
+    s = run(tmp, 'run1')
+    s['stalls_per_run'] = [stalls(s)]
+    if any(s['stalls_per_run'][0]):
+        again = run(tmp, 'run2')
+        again['stalls_per_run'] = s['stalls_per_run'] + [stalls(again)]
+        s = again
+    return s
+
+
 def write_params(tmp_path: Path, params: dict, name: str = 'params.yaml') -> Path:
     """Write ``{node_name: {param: value}}`` as a ROS parameter file."""
     path = Path(tmp_path) / name

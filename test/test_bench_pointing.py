@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from ros_helpers import run_cli
+from ros_helpers import run_again_if_stalled, run_cli
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(600)]
 
@@ -31,14 +31,7 @@ def _run(tmp, name):
 def summary(tmp_path_factory):
     """One bench run; a second one when the host stalled the first (see _clean), and the
     stalls of every run made, for the failure message."""
-    tmp = tmp_path_factory.mktemp('pointing')
-    s = _run(tmp, 'run1')
-    s['stalls_per_run'] = [_stalls(s)]
-    if any(s['stalls_per_run'][0]):
-        again = _run(tmp, 'run2')
-        again['stalls_per_run'] = s['stalls_per_run'] + [_stalls(again)]
-        s = again
-    return s
+    return run_again_if_stalled(_run, _stalls, tmp_path_factory.mktemp('pointing'))
 
 
 def _clean(summary):
