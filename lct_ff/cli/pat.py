@@ -13,7 +13,6 @@ until both track, with and without the feed-forward (key ``two_terminals``).
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -24,6 +23,15 @@ from lct_ff.errors import LctFfError
 def _positive_int(flag: str, v, hi: int = 10_000) -> None:
     if not 1 <= v <= hi:
         raise LctFfError(f'{flag} must be an integer within 1..{hi}, got {v!r}')
+
+
+def _write_json(path: str, doc: dict) -> None:
+    # lazy: lct_ff.bench loads numpy, yaml at import; only a --json run needs it
+    from lct_ff.bench.report import write_json
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(doc, out)
+    print(f'written to {out}')
 
 
 def _run_two(args) -> int:
@@ -56,10 +64,7 @@ def _run_two(args) -> int:
         out = two_terminal_trials(cfg, n, seed, progress=lambda i: bar.update(1))
     print(format_two_terminals(out))
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({'two_terminals': out}, indent=2, default=str))
-        print(f'written to {path}')
+        _write_json(args.json, {'two_terminals': out})
     return 0
 
 
@@ -77,10 +82,7 @@ def _run(args) -> int:
     out = offline_pat(pat, quiet=args.quiet)
     print(format_pat(out))
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({'pat': out}, indent=2, default=str))
-        print(f'written to {path}')
+        _write_json(args.json, {'pat': out})
     return 0
 
 
