@@ -39,7 +39,7 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
     for ns in ('sat_a', 'sat_b'):
         procs[ns] = subprocess.Popen(
             # 14 node processes start at once: more than the default 90 s on a loaded host
-            [sys.executable, '-c', CLI_CODE, 'bench', '--namespace', ns, '--duration', '12',
+            [sys.executable, '-c', CLI_CODE, 'bench', '--namespace', ns, '--duration', '20',
              '--rate-hz', str(RATE_HZ), '--no-ff-off-run',
              '--startup-timeout', '240',
              '--json', str(tmp_path / f'{ns}.json'), '--no-record', '--quiet',
@@ -53,13 +53,26 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
                                                      for p in procs.values()),
                  240.0, 'both benches running')
         assert all(p.poll() is None for p in procs.values()), 'a bench ended early'
-        listing = run_cli('topic', 'list', '-v', timeout=120)
+        expected = [f'/{ns}{topic}' for ns in procs
+                    for topic in STREAMS + ('/adcs/attitude', '/truth/attitude', '/gyro/bias')]
+        # the graphs are complete to a participant that has been listening (this probe) ...
+        ros.wait(lambda: all(ros.node.count_publishers(t) == 1 for t in expected),
+                 60.0, 'every topic of both graphs discovered by the probe')
+
+        def missing(listing):
+            lines = listing.stdout.splitlines()
+            return [t for t in expected
+                    if not any(ln.startswith(f'{t} [') and ' 1 publisher(s)' in ln
+                               for ln in lines)]
+        # ... and to the CLI, a new participant: Fast DDS announces the two graphs'
+        # endpoints one after another, and on a loaded host a gap between two announcements
+        # can outlast a 1 s quiet period (CI once listed 9 of the 16 /diagnostics publishers).
+        # 3 s of quiet, and one more listing while both benches still run if that was not enough
+        listing = run_cli('topic', 'list', '-v', '--settle', '3', timeout=120)
         assert listing.returncode == 0, listing.stderr
-        lines = listing.stdout.splitlines()
-        for ns in procs:
-            for topic in STREAMS + ('/adcs/attitude', '/truth/attitude', '/gyro/bias'):
-                assert any(ln.startswith(f'/{ns}{topic} [') and ' 1 publisher(s)' in ln
-                           for ln in lines), (ns, topic, listing.stdout)
+        if missing(listing) and all(p.poll() is None for p in procs.values()):
+            listing = run_cli('topic', 'list', '-v', '--settle', '3', timeout=120)
+        assert not missing(listing), (missing(listing), listing.stdout)
         # (the root names may be busy: another test run on this host can share the domain,
         # which is what namespaces are for)
     finally:
@@ -82,7 +95,7 @@ def test_two_namespaced_benches_in_one_domain(tmp_path):
         for topic in STREAMS[:-1]:
             e = s['topics'][topic]
             # every sample of its own grid, once: nothing lost, nothing of the other graph
-            assert e['lost'] == 0 and e['count'] == e['expected'] >= 11.7 * RATE_HZ, (ns, topic, e)
+            assert e['lost'] == 0 and e['count'] == e['expected'] >= 19.7 * RATE_HZ, (ns, topic, e)
             assert e['duplicates'] == 0, (ns, topic, e)
         # /fsm/dac is the copy of what reached the actuator: fsm_commander withholds a command
         # older than its stale limit (20 ms), which a loaded host can make them, so it may
