@@ -21,7 +21,15 @@ import yaml
 
 from lct_ff.cli import main
 from lct_ff.sim.acquisition import AcquisitionConfig, run_acquisition
-from lct_ff.sim.campaign import load_spec, parse_spec, run_cell
+from lct_ff.sim.campaign import EXPERIMENTS, load_spec, parse_spec, run_cell
+from lct_ff.sim.campaign_parts import (
+    CellAssembler,
+    cell_id_of_key,
+    merge_parts,
+    plan_tasks,
+    run_task,
+    split_range,
+)
 
 #: acquisition cells of a few ms each: 'arw' knowledge, short hold, two trials
 FAST = {'experiment': 'acquisition', 'trials': 2, 'seeds': [0, 1],
@@ -40,15 +48,31 @@ def _rows(out: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _journal_ids(out: Path) -> list[str]:
-    """Cell ids of the journal's complete lines, repeats kept."""
-    ids = []
+def _journal(out: Path) -> list[dict]:
+    """The journal's complete lines (cells and parts of split cells)."""
+    recs = []
     for line in (out / 'cells.jsonl').read_text().splitlines():
         try:
-            ids.append(json.loads(line)['id'])
+            recs.append(json.loads(line))
         except json.JSONDecodeError:
             pass
-    return ids
+    return recs
+
+
+def _journal_ids(out: Path) -> list[str]:
+    """Cell ids of the journal's complete cell lines, repeats kept."""
+    return [r['id'] for r in _journal(out) if 'part_of' not in r]
+
+
+def _parts_cover_once(out: Path) -> dict:
+    """Cell id -> its trials as the part lines hold them: each exactly once, or fail."""
+    held = {}
+    for r in _journal(out):
+        if 'part_of' in r:
+            held.setdefault(r['part_of'], []).extend(range(*r['trials']))
+    for cid, trials in held.items():
+        assert sorted(trials) == list(range(len(trials))), (cid, sorted(trials))
+    return held
 
 
 @pytest.mark.parametrize('change,match', [
@@ -135,6 +159,112 @@ def test_cells_are_seeded_by_their_key_and_match_lct_ff_acquire():
                                                pattern=cell.params['pattern']))
     assert got['compensated_p_acquire'] == ref['compensated']['p_acquire']
     assert got['uncompensated_time_in_fov'] == ref['uncompensated']['time_in_fov']
+
+
+#: acquisition cells with the gyro knowledge model (the default), a few trials, short hold
+SPLIT = {'experiment': 'acquisition', 'trials': 5, 'seeds': [0],
+         'fixed': {'hold_s': 2.0}, 'grid': {'fou_half_angle_deg': [0.1, 0.2]}}
+
+
+@pytest.mark.parametrize('knowledge', ['gyro', 'ideal'])
+def test_a_cell_split_into_trial_ranges_is_the_whole_cell_bit_for_bit(knowledge):
+    # every split, in any order, through the journal's JSON, joins to the single-process run
+    cell = parse_spec({**SPLIT, 'trials': 6, 'seeds': [7],
+                       'fixed': {**SPLIT['fixed'], 'knowledge': knowledge}}).cells()[1]
+    whole = run_cell(cell.to_dict())['metrics']
+    assert whole['compensated_p_acquire'] > whole['uncompensated_p_acquire']   # not trivial
+    for ranges in ([(0, 6)], [(4, 6), (0, 1), (1, 4)], [(i, i + 1) for i in range(6)][::-1]):
+        parts = [json.loads(json.dumps(run_task({'cell': cell.to_dict(), 'start': a,
+                                                 'stop': b}), allow_nan=False))
+                 for a, b in ranges]
+        joined = merge_parts(cell, parts)
+        assert joined['metrics'] == whole, ranges
+        assert [p['trials'] for p in joined['parts']] == sorted([a, b] for a, b in ranges)
+
+
+def test_plan_splits_only_with_workers_to_share_and_largest_first():
+    spec = parse_spec({**SPLIT, 'trials': 20, 'seeds': [0, 1]})
+    cells = spec.cells()
+    cost = [EXPERIMENTS['acquisition'].cost(c.params, c.options) for c in cells]
+    assert cost[2] > 2 * cost[0]                          # ±0.2° searches 4x as long
+    one = plan_tasks(cells, 1)
+    assert [(t.cell.index, t.start) for t in one] == [(2, None), (3, None), (0, None),
+                                                      (1, None)]
+    for workers in (2, 3, 8):
+        tasks = plan_tasks(cells, workers)
+        assert [t.cost for t in tasks] == sorted((t.cost for t in tasks), reverse=True)
+        largest = max(t.cost for t in tasks)
+        assert largest <= 1.5 * sum(cost) / (4 * workers), workers
+        for c in cells:                                   # each trial in exactly one task
+            trials = sorted(i for t in tasks if t.cell.id == c.id
+                            for i in (range(20) if t.start is None else range(t.start, t.stop)))
+            assert trials == list(range(20)), (workers, c.index)
+        assert len({t.key for t in tasks}) == len(tasks)
+    # held ranges: only the other trials; a cell held entirely: no task
+    held = {cells[0].id: [(0, 7), (12, 20)], cells[1].id: [(0, 20)]}
+    tasks = plan_tasks(cells[:2], 2, held)
+    assert {t.cell.index for t in tasks} == {0}
+    assert sorted(i for t in tasks for i in range(t.start, t.stop)) == list(range(7, 12))
+    # not split: the 'arw' stand-in (it draws every trial's knowledge error at once) and
+    # experiments without trials
+    arw = parse_spec({**SPLIT, 'trials': 20, 'fixed': {'knowledge': 'arw'}}).cells()
+    assert all(t.start is None for t in plan_tasks(arw, 4))
+    t4 = parse_spec({'experiment': 'table4', 'grid': {'case': ['case1', 'case2']}}).cells()
+    assert [t.start for t in plan_tasks(t4, 4)] == [None, None]
+    assert split_range(3, 10, 3) == [(3, 5), (5, 7), (7, 10)]
+    assert split_range(0, 2, 5) == [(0, 1), (1, 2)]
+
+
+def test_assembler_joins_a_cell_once_and_never_counts_a_trial_twice():
+    cell = parse_spec({**SPLIT, 'trials': 4, 'fixed': {'knowledge': 'ideal',
+                                                       'hold_s': 1.0}}).cells()[0]
+    part = {r: run_task({'cell': cell.to_dict(), 'start': r[0], 'stop': r[1]})
+            for r in ((0, 2), (2, 4), (1, 3))}
+    asm = CellAssembler([cell], {cell.id: [part[(0, 2)]]})         # journaled by a past run
+    assert asm.held_ranges() == {cell.id: [(0, 2)]} and asm.complete() == []
+    assert asm.add(part[(0, 2)]) == (False, None)                  # the same trials again
+    assert asm.add(part[(1, 3)]) == (False, None)                  # overlapping: dropped
+    new, joined = asm.add(part[(2, 4)])
+    assert new and joined['metrics'] == run_cell(cell.to_dict())['metrics']
+    assert asm.add(part[(2, 4)]) == (False, None)                  # the cell is complete
+    bad = dict(part[(2, 4)], trials=[3, 9])
+    assert CellAssembler([cell]).add(bad) == (False, None)         # beyond the cell's trials
+
+
+def test_split_cells_same_table_on_one_or_two_workers_and_a_rerun_keeps_their_parts(tmp_path):
+    f = _spec(tmp_path, SPLIT)
+    one, two, three = tmp_path / 'w1', tmp_path / 'w2', tmp_path / 'w3'
+    r = run_cli('campaign', str(f), '--out', str(one), '--workers', '1', '--no-progress',
+                timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert '2 cell(s) (2 tasks)' in r.stdout and not _parts_cover_once(one)   # not split
+    r = run_cli('campaign', str(f), '--out', str(two), '--workers', '2', '--no-progress',
+                timeout=240)
+    assert r.returncode == 0, r.stderr
+    text = (one / 'results.csv').read_text()
+    assert (two / 'results.csv').read_text() == text                # byte for byte
+    held = _parts_cover_once(two)
+    assert sorted(len(v) for v in held.values()) == [5, 5]          # both cells split
+    parts = [x for x in _journal(two) if 'part_of' in x]
+    assert len({p['pid'] for p in parts}) == 2                      # on both workers
+    assert sorted(_journal_ids(two)) == sorted(_journal_ids(one))
+    # an interrupted run: the first part lines kept, the next one torn; a re-run runs only
+    # the trials they do not hold, and the table is the same
+    lines = (two / 'cells.jsonl').read_text().splitlines(keepends=True)
+    part_lines = [ln for ln in lines if '"part_of"' in ln]
+    three.mkdir()
+    (three / 'cells.jsonl').write_text(''.join(part_lines[:2]) + part_lines[2][:50])
+    kept = [json.loads(ln) for ln in part_lines[:2]]
+    r = run_cli('campaign', str(f), '--out', str(three), '--workers', '2', '--no-progress',
+                timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert (three / 'results.csv').read_text() == text
+    _parts_cover_once(three)
+    new = [x for x in _journal(three) if 'part_of' in x][2:]
+    for k in kept:                                                  # none of them re-run
+        assert not any(n['part_of'] == k['part_of'] and n['trials'][0] < k['trials'][1]
+                       and k['trials'][0] < n['trials'][1] for n in new), (k, new)
+    assert len(_journal_ids(three)) == 2
 
 
 def test_one_or_two_workers_same_table_and_a_rerun_skips_finished_cells(tmp_path):
@@ -268,7 +398,9 @@ def test_a_worker_killed_mid_campaign_has_its_cells_rerun_once(tmp_path):
     rows = _rows(out)
     ids = _journal_ids(out)
     assert len(rows) == 6 and len(ids) == len(set(ids)) == 6       # every cell, once
-    killed = {k.removeprefix('lct-ff-cell-') for k in victim['keys']}
+    assert len(_journal(out)) > 6                      # cells were split into parts
+    _parts_cover_once(out)                              # and none of their trials twice
+    killed = {cell_id_of_key(k) for k in victim['keys']}
     assert killed <= set(ids)                           # the killed worker's cells were re-run
     spec = load_spec(f)
     by_id = {r['cell_id']: r for r in rows}

@@ -1,10 +1,12 @@
 """``lct-ff campaign SPEC.yaml``: a grid of parameters x seeds over an offline experiment, on Dask.
 
-The spec and the experiments: :mod:`lct_ff.sim.campaign`; the cluster: :mod:`lct_ff.sim.
-campaign_dask`; the user's guide: docs/campaigns.md. Writes into ``--out`` (default
-``campaigns/<spec name>``): ``cells.jsonl`` as cells finish, then ``results.csv``,
-``results.json`` (spec, versions, columns) and one ``plot_*.png`` per swept pair. A re-run
-with the same folder computes only the cells it does not hold yet.
+The spec and the experiments: :mod:`lct_ff.sim.campaign`; the tasks (whole cells, or trial
+ranges of a split cell): :mod:`lct_ff.sim.campaign_parts`; the cluster:
+:mod:`lct_ff.sim.campaign_dask`; the user's guide: docs/campaigns.md. Writes into ``--out``
+(default ``campaigns/<spec name>``): ``cells.jsonl`` as cells (and parts of split cells)
+finish, then ``results.csv``, ``results.json`` (spec, versions, columns) and one
+``plot_*.png`` per swept pair. A re-run with the same folder computes only the cells (and
+trials) it does not hold yet.
 """
 from __future__ import annotations
 
@@ -14,13 +16,16 @@ import time
 
 from lct_ff.env import process_age_s
 from lct_ff.errors import LctFfError
-from lct_ff.sim.campaign_dask import run_cells
+from lct_ff.sim.campaign_dask import run_tasks
 
 
 def _run(args) -> int:
     started_s = process_age_s()          # the interpreter's start and the imports until now
     # lazy: lct_ff.sim.campaign loads numpy at import; only _run() needs it
     from lct_ff.sim.campaign import ResultStore, load_spec, plot_campaign, write_table
+
+    # lazy: lct_ff.sim.campaign_parts loads numpy at import; only _run() needs it
+    from lct_ff.sim.campaign_parts import CellAssembler, plan_tasks
     if args.workers is not None and args.workers < 1:
         raise LctFfError(f'--workers must be >= 1, got {args.workers}')
     if args.workers is not None and args.scheduler:
@@ -37,6 +42,17 @@ def _run(args) -> int:
     done = store.finished()
     todo = [c for c in cells if c.id not in done]
     results = {c.id: done[c.id] for c in cells if c.id in done}
+    # parts of split cells an interrupted run journaled: kept, only their other trials run
+    parts = CellAssembler(todo, store.parts())
+    joined = parts.complete()           # every trial held, the cell line not yet written
+    if joined:
+        store.open()
+        for res in joined:
+            cell = next(c for c in todo if c.id == res['id'])
+            store.add(res, cell.key)
+            results[cell.id] = res
+        store.close()
+        todo = [c for c in todo if c.id not in results]
     print(f'campaign {args.spec}: {spec.experiment}, {len(cells)} cells '
           f'({len(cells) // len(spec.seeds)} grid points x {len(spec.seeds)} seeds); '
           f'{len(cells) - len(todo)} already in {out}, {len(todo)} to run', flush=True)
@@ -49,12 +65,21 @@ def _run(args) -> int:
             store.open()
             print(f'cluster: {i["scheduler"]} with {i["workers"]} worker(s)', flush=True)
 
-        def got(cell, res):
+        def got(task, res):
+            cell = task.cell
+            if task.start is not None:        # a range of a split cell: the cell once complete
+                new, joined = parts.add(res)
+                if new:
+                    store.add(res, cell.key)
+                if joined is None:
+                    return
+                res = joined
             store.add(res, cell.key)
             results[cell.id] = res
 
         try:
-            run_cells(todo, got, scheduler=args.scheduler, workers=args.workers,
+            run_tasks(lambda n: plan_tasks(todo, n, parts.held_ranges()), got,
+                      scheduler=args.scheduler, workers=args.workers,
                       connect_timeout_s=args.connect_timeout,
                       progress=not args.no_progress, on_ready=ready)
         except KeyboardInterrupt:
@@ -73,8 +98,9 @@ def _run(args) -> int:
     ran = [results[c.id] for c in todo if c.id in results]
     timing['cell_compute_s'] = [r['wall_s'] for r in ran]
     per_pid = {}
-    for r in ran:
-        per_pid[r['pid']] = per_pid.get(r['pid'], 0.0) + r['wall_s']
+    for r in ran:                       # a split cell's parts ran where they ran
+        for part in r.get('parts', [r]):
+            per_pid[part['pid']] = per_pid.get(part['pid'], 0.0) + part['wall_s']
     timing['busiest_worker_compute_s'] = max(per_pid.values(), default=0.0)
     t = time.perf_counter()
     table = write_table(spec, results, out, extra={'last_run': {
@@ -82,7 +108,8 @@ def _run(args) -> int:
     plots = plot_campaign(spec, results, out)
     timing['outputs_s'] = time.perf_counter() - t     # printed only: the sidecar is written
     up = info.get('cluster_start_s')
-    print(f'{len(todo)} cell(s) run in {wall:.2f} s'
+    print(f'{len(todo)} cell(s)' + (f' ({info["tasks"]} tasks)' if 'tasks' in info else '')
+          + f' run in {wall:.2f} s'
           + (f' (cluster up after {up:.2f} s, cells {wall - up:.2f} s)' if up is not None
              else '') + f'; table: {table}')
     if todo:

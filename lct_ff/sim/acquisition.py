@@ -394,22 +394,51 @@ class RunDetails:
         return self.time_s[compensated] <= self.period_s
 
 
-def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
-                    keep_trace: int | None = None):
-    """The Monte-Carlo for one FOU and pattern; returns ``(result dict, RunDetails)``.
+@dataclass
+class TrialOutcomes:
+    """Per-trial outcomes of trials ``start .. stop - 1`` of a Monte-Carlo
+    (:func:`simulate_trials`); keys True = compensated.
 
-    ``result = {"compensated": {...}, "uncompensated": {...}, "config": {...}}`` with
-    ``p_acquire``, ``p_acquire_ci95``, ``mean_time_s``, ``restricted_mean_time_s``,
-    ``n_acquired_horizon``, ``time_in_fov``. Deterministic for a given ``cfg.seed``.
-    ``keep_trace`` is the trial index whose inertial traces are returned for plotting.
+    ``first_index``: index on the horizon grid ``j / rate_hz`` of the sample completing the
+    first detection (-1: none within the horizon); ``in_fov``: the hold's time-in-FOV fraction.
     """
+
+    start: int
+    stop: int
+    first_index: dict
+    in_fov: dict
+    trace: Trace | None = None
+
+
+def _horizon(cfg: AcquisitionConfig, pattern) -> tuple[float, np.ndarray]:
+    horizon_s = cfg.n_periods * pattern.period_s
+    return horizon_s, np.arange(int(round(horizon_s * cfg.rate_hz))) / cfg.rate_hz
+
+
+def simulate_trials(cfg: AcquisitionConfig, start: int = 0, stop: int | None = None,
+                    progress: bool = False, keep_trace: int | None = None) -> TrialOutcomes:
+    """Trials ``start .. stop - 1`` (default all ``cfg.n_trials``) of the Monte-Carlo of ``cfg``.
+
+    Every random draw of a trial comes from the generator of ``cfg.seed`` made for the whole
+    run (the beacons and drifts of all trials, then one seed per stream) or from that trial's
+    own generator (``SeedSequence(seed_k).spawn(n_trials)[i]``), never from a generator shared
+    by the trials of one range: trial ``i`` has the same draws, and the same outcome bit for
+    bit, whatever range it is simulated in, so a run split into ranges on several processes
+    and joined (:func:`acquisition_result`) is :func:`run_acquisition` exactly. (The ``'arw'``
+    stand-in draws its knowledge error for all trials at once: a range draws them all and
+    keeps its own.)
+    """
+    n = cfg.n_trials
+    stop = n if stop is None else stop
+    if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer))
+            and 0 <= start < stop <= n):
+        raise LctFfError(f'trial range [{start}, {stop}) must lie within [0, {n}) and hold '
+                         f'at least one trial')
     pattern = cfg.make_pattern()
     rng = np.random.default_rng(cfg.seed)
-    n = cfg.n_trials
     beacon, drift = trial_draws(cfg, rng)
     seeds = rng.integers(0, 2 ** 63 - 1, size=4)
-    horizon_s = cfg.n_periods * pattern.period_s
-    t = np.arange(int(round(horizon_s * cfg.rate_hz))) / cfg.rate_hz
+    _, t = _horizon(cfg, pattern)
     t_hold = np.arange(int(round(cfg.hold_s * cfg.rate_hz))) / cfg.rate_hz
     arw = cfg.knowledge == 'arw'
     err = knowledge_error_rotvec(np.random.default_rng(seeds[0]), t, n, cfg) if arw else None
@@ -422,26 +451,28 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
     hold_seeds = np.random.SeedSequence(int(seeds[3])).spawn(n)
     # every random draw is per trial or made before chunking: results do not depend on chunk
     chunk = max(1, min(MAX_CHUNK_TRIALS, int(CHUNK_SAMPLES // max(t.size, 1))))
-    idx = {True: np.full(n, -1), False: np.full(n, -1)}
-    in_fov = {True: np.zeros(n), False: np.zeros(n)}
+    m = stop - start
+    idx = {True: np.full(m, -1), False: np.full(m, -1)}
+    in_fov = {True: np.zeros(m), False: np.zeros(m)}
     trace = None
-    starts = range(0, n, chunk)
+    starts = range(start, stop, chunk)
     if progress:
         starts = progress_bar(starts, desc=f'acquire {cfg.pattern} ±{cfg.fou_half_angle_deg:g}°',
-                      unit='chunk')
+                              unit='chunk')
     for a in starts:
-        trials = list(range(a, min(n, a + chunk)))
+        trials = list(range(a, min(stop, a + chunk)))
+        rows = [i - start for i in trials]
         q_true, q_est = _truth_and_estimate(cfg, t, drift, trials, err, gyro_seeds)
         det, beams = _simulate_chunk(cfg, pattern, t, q_true, q_est, beacon[trials],
                                      _trial_normals(det_seeds, trials, t.size, 2), True)
         for comp in (True, False):
-            idx[comp][trials] = first_detection(det[comp], cfg.detect_samples)
+            idx[comp][rows] = first_detection(det[comp], cfg.detect_samples)
         if keep_trace is not None and keep_trace in trials:
             j = trials.index(keep_trace)
             trace = Trace(t_s=t, beam_rad={c: angles_from_los_fsm(np.einsum(
                 'ij,tj->ti', cfg.fsm.axis_matrix, beams[c][:, j])) for c in beams},
                 beacon_rad=beacon[keep_trace],
-                acquired_index={c: int(idx[c][keep_trace]) for c in idx},
+                acquired_index={c: int(idx[c][keep_trace - start]) for c in idx},
                 pattern_rad=pattern.offset_rad(t))
         # the hold: no pattern, the beacon on the QPD axis at t = 0 (HIL set-up, Section IV.C)
         q_true, q_est = _truth_and_estimate(cfg, t_hold, drift, trials, err_hold,
@@ -450,7 +481,30 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
                                    np.zeros((len(trials), 2)),
                                    _trial_normals(hold_seeds, trials, t_hold.size, 2), False)
         for comp in (True, False):
-            in_fov[comp][trials] = det_h[comp].mean(axis=0)
+            in_fov[comp][rows] = det_h[comp].mean(axis=0)
+    return TrialOutcomes(int(start), int(stop), idx, in_fov, trace)
+
+
+def acquisition_result(cfg: AcquisitionConfig, outcomes) -> tuple[dict, RunDetails]:
+    """``(result dict, RunDetails)`` of :func:`run_acquisition` from the
+    :class:`TrialOutcomes` of ranges covering every trial once, in any order."""
+    n = cfg.n_trials
+    idx = {True: np.full(n, -1), False: np.full(n, -1)}
+    in_fov = {True: np.zeros(n), False: np.zeros(n)}
+    covered = np.zeros(n, bool)
+    trace = None
+    for o in outcomes:
+        if covered[o.start:o.stop].any():
+            raise LctFfError(f'trial range [{o.start}, {o.stop}) given twice')
+        covered[o.start:o.stop] = True
+        for comp in (True, False):
+            idx[comp][o.start:o.stop] = o.first_index[comp]
+            in_fov[comp][o.start:o.stop] = o.in_fov[comp]
+        trace = o.trace if o.trace is not None else trace
+    if not covered.all():
+        raise LctFfError(f'trials {np.flatnonzero(~covered).tolist()} of {n} are missing')
+    pattern = cfg.make_pattern()
+    horizon_s, t = _horizon(cfg, pattern)
     result = {'config': cfg.to_dict() | {'period_s': pattern.period_s,
                                          'horizon_s': horizon_s,
                                          'pitch_deg': math.degrees(pattern.pitch_rad)}}
@@ -459,6 +513,21 @@ def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
         times[comp] = np.where(idx[comp] >= 0, t[np.maximum(idx[comp], 0)], np.inf)
         result[name] = summarise(times[comp], pattern.period_s, horizon_s, in_fov[comp])
     return result, RunDetails(times, in_fov, pattern.period_s, trace)
+
+
+def run_acquisition(cfg: AcquisitionConfig, progress: bool = False,
+                    keep_trace: int | None = None):
+    """The Monte-Carlo for one FOU and pattern; returns ``(result dict, RunDetails)``.
+
+    ``result = {"compensated": {...}, "uncompensated": {...}, "config": {...}}`` with
+    ``p_acquire``, ``p_acquire_ci95``, ``mean_time_s``, ``restricted_mean_time_s``,
+    ``n_acquired_horizon``, ``time_in_fov``. Deterministic for a given ``cfg.seed``.
+    ``keep_trace`` is the trial index whose inertial traces are returned for plotting.
+    The same as :func:`simulate_trials` over ranges of the trials joined by
+    :func:`acquisition_result`, whatever the ranges.
+    """
+    return acquisition_result(cfg, [simulate_trials(cfg, progress=progress,
+                                                    keep_trace=keep_trace)])
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -44,7 +44,13 @@ import numpy as np
 
 import lct_ff
 from lct_ff.errors import LctFfError
-from lct_ff.sim.acquisition import AcquisitionConfig, run_acquisition
+from lct_ff.sim.acquisition import (
+    AcquisitionConfig,
+    TrialOutcomes,
+    acquisition_result,
+    run_acquisition,
+    simulate_trials,
+)
 from lct_ff.sim.budget import SOURCES, run_budget
 from lct_ff.sim.paper import PaperScenario, run_paper
 from lct_ff.sim.sweep import sweep_point
@@ -67,7 +73,15 @@ class Experiment:
     module is imported only when a spec names it); ``options``: the spec's top-level
     settings it takes (``trials``, ``methods``); ``check(params, seed, options)`` raises on a
     bad cell (cheap: builds the configuration only); ``run`` computes it; ``plot_metrics``
-    the columns drawn per swept pair (a callable of the options).
+    the columns drawn per swept pair (a callable of the options); ``cost(params, options)``
+    its relative compute cost (which cells start first, how finely to split them).
+
+    An experiment whose cell is a set of independent trials may be split into trial ranges
+    run as separate tasks (:mod:`lct_ff.sim.campaign_parts`): ``n_trials(params, options)``
+    the trials of a cell (None: this cell is not split), ``run_part(params, seed, options,
+    start, stop)`` the JSON-able outcomes of trials ``start .. stop - 1``, ``merge(params,
+    seed, options, parts)`` the metrics from ``[(start, stop, outcomes), ...]`` covering every
+    trial once: equal, bit for bit, to ``run``'s whatever the ranges.
     """
 
     name: str
@@ -77,6 +91,10 @@ class Experiment:
     run: Callable
     plot_metrics: Callable
     required: tuple = ()
+    cost: Callable = lambda params, options: 1.0
+    n_trials: Callable | None = None
+    run_part: Callable | None = None
+    merge: Callable | None = None
 
 
 def _acq_fields() -> tuple:
@@ -91,8 +109,7 @@ def _acq_config(params, seed, options):
     return AcquisitionConfig(n_trials=options['trials'], seed=seed, **kw)
 
 
-def _acq_run(params, seed, options) -> dict:
-    res, _ = run_acquisition(_acq_config(params, seed, options))
+def _acq_metrics(res: dict) -> dict:
     out = {'period_s': res['config']['period_s']}
     for side in ('compensated', 'uncompensated'):
         m = res[side]
@@ -103,6 +120,48 @@ def _acq_run(params, seed, options) -> dict:
         out[f'{side}_n_acquired_horizon'] = m['n_acquired_horizon']
         out[f'{side}_time_in_fov'] = m['time_in_fov']
     return out
+
+
+def _acq_run(params, seed, options) -> dict:
+    return _acq_metrics(run_acquisition(_acq_config(params, seed, options))[0])
+
+
+#: relative cost of a sample of the search horizon against one of the hold (both runs steer
+#: the pattern there) and of the gyro knowledge model against the others (measured, rough:
+#: it only orders the tasks and sizes the parts)
+ACQ_HORIZON_SAMPLE_COST = 3.0
+ACQ_GYRO_COST = 2.5
+
+
+def _acq_cost(params, options) -> float:
+    cfg = _acq_config(params, 0, options)
+    per_trial = (ACQ_HORIZON_SAMPLE_COST * cfg.n_periods * cfg.make_pattern().period_s
+                 + cfg.hold_s) * cfg.rate_hz
+    return cfg.n_trials * per_trial * (ACQ_GYRO_COST if cfg.knowledge == 'gyro' else 1.0)
+
+
+def _acq_n_trials(params, options):
+    # the 'arw' stand-in draws the knowledge error of every trial at once: a part would draw
+    # them all again (its cells are cheap anyway)
+    return None if params.get('knowledge', 'gyro') == 'arw' else options['trials']
+
+
+_SIDES = ((True, 'compensated'), (False, 'uncompensated'))
+
+
+def _acq_run_part(params, seed, options, start: int, stop: int) -> dict:
+    o = simulate_trials(_acq_config(params, seed, options), start, stop)
+    return {'first_index': {name: o.first_index[c].tolist() for c, name in _SIDES},
+            'in_fov': {name: o.in_fov[c].tolist() for c, name in _SIDES}}
+
+
+def _acq_merge(params, seed, options, parts) -> dict:
+    outcomes = [TrialOutcomes(a, b, {c: np.asarray(p['first_index'][name], np.int64)
+                                     for c, name in _SIDES},
+                              {c: np.asarray(p['in_fov'][name], np.float64)
+                               for c, name in _SIDES})
+                for a, b, p in parts]
+    return _acq_metrics(acquisition_result(_acq_config(params, seed, options), outcomes)[0])
 
 
 def _t4_values(params, seed):
@@ -237,7 +296,9 @@ def _experiments() -> dict:
     return {
         'acquisition': Experiment(
             'acquisition', _acq_fields, ('trials',), _acq_config, _acq_run,
-            lambda o: ('compensated_p_acquire', 'uncompensated_p_acquire')),
+            lambda o: ('compensated_p_acquire', 'uncompensated_p_acquire'),
+            cost=_acq_cost, n_trials=_acq_n_trials, run_part=_acq_run_part,
+            merge=_acq_merge),
         'table4': Experiment(
             'table4', _table4_keys, ('methods',), _t4_config, _t4_run,
             _methods_plot('mean_deg'), required=('case',)),
@@ -495,12 +556,12 @@ def run_cell(cell: dict) -> dict:
     w0, c0 = time.perf_counter(), time.process_time()
     metrics = exp.run(cell['params'], cell['seed'], cell['options'])
     return {'id': cell['id'], 'index': cell['index'],
-            'metrics': {k: _finite_or_none(v) for k, v in metrics.items()},
+            'metrics': {k: finite_or_none(v) for k, v in metrics.items()},
             'wall_s': time.perf_counter() - w0, 'cpu_s': time.process_time() - c0,
             'pid': os.getpid()}
 
 
-def _finite_or_none(v):
+def finite_or_none(v):
     if v is None:
         return None
     v = float(v) if isinstance(v, (float, np.floating)) else (
@@ -537,10 +598,10 @@ def versions() -> dict:
 # results: the journal of finished cells, the table, the plots
 # --------------------------------------------------------------------------------------------
 class ResultStore:
-    """A campaign's folder: ``cells.jsonl`` (one line per finished cell, appended and synced
-    as each arrives, so an interrupted run keeps what it finished), and at the end
-    ``results.csv``, ``results.json`` and the plots. Nothing is created before
-    :meth:`open`."""
+    """A campaign's folder: ``cells.jsonl`` (one line per finished cell, and one per finished
+    part of a cell split into trial ranges, appended and synced as each arrives, so an
+    interrupted run keeps what it finished), and at the end ``results.csv``,
+    ``results.json`` and the plots. Nothing is created before :meth:`open`."""
 
     JOURNAL = 'cells.jsonl'
 
@@ -549,20 +610,37 @@ class ResultStore:
         self.path = self.dir / self.JOURNAL
         self._f = None
 
-    def finished(self) -> dict:
-        """Cell id -> result of every complete journal line (a torn last line is ignored:
-        its cell runs again)."""
-        done = {}
+    def _records(self):
         if not self.path.is_file():
-            return done
+            return
         for line in self.path.read_text().splitlines():
             try:
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            if isinstance(rec, dict) and 'id' in rec and 'metrics' in rec:
+            if isinstance(rec, dict):
+                yield rec
+
+    def finished(self) -> dict:
+        """Cell id -> result of every complete cell line (a torn last line is ignored:
+        its cell runs again)."""
+        done = {}
+        for rec in self._records():
+            if 'id' in rec and 'metrics' in rec:
                 done.setdefault(rec['id'], rec)
         return done
+
+    def parts(self) -> dict:
+        """Cell id -> the complete part lines of that cell (``part_of``, ``trials``
+        ``[start, stop]``, ``outcomes``), in journal order; a torn line is ignored (its
+        trials run again)."""
+        out = {}
+        for rec in self._records():
+            tr = rec.get('trials')
+            if ('part_of' in rec and 'outcomes' in rec and isinstance(tr, list)
+                    and len(tr) == 2 and all(isinstance(x, int) for x in tr)):
+                out.setdefault(rec['part_of'], []).append(rec)
+        return out
 
     def open(self) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)

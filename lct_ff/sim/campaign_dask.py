@@ -11,9 +11,13 @@
   connect waits for ever on a port that accepts but never answers): a scheduler that does not
   answer within ``connect_timeout_s`` is an :class:`~lct_ff.errors.LctFfError` naming the
   address, raised before anything is written.
-- **One task per cell**, keyed by the cell's id. A worker that dies takes its running cells
-  with it; the scheduler gives them to another worker (up to Dask's
-  ``distributed.scheduler.allowed-failures`` times per cell). Each future is read once and
+- **Tasks** (:mod:`lct_ff.sim.campaign_parts`): a whole cell, or a range of a split cell's
+  trials, keyed by the cell's id (and the range), planned once the number of workers is
+  known and submitted largest first (Dask priorities). A local cluster hands a worker its
+  next task only when it is free (``worker-saturation`` 1.0), so the last, smallest tasks go
+  to whichever worker finishes first. A worker that dies takes its running tasks with it;
+  the scheduler gives them to another worker (up to Dask's
+  ``distributed.scheduler.allowed-failures`` times per task). Each future is read once and
   each result written once, so no cell is counted twice.
 - Every worker must report the client's lct_ff, numpy and scipy versions (the results depend on
   them); a mismatch is an error.
@@ -29,7 +33,7 @@ import time
 from lct_ff.env import process_age_s, progress_bar
 from lct_ff.errors import LctFfError
 
-__all__ = ['probe_scheduler', 'run_cells']
+__all__ = ['probe_scheduler', 'run_tasks']
 
 #: a worker that does not show up on an existing scheduler within this long is an error
 WAIT_FOR_WORKERS_S = 30.0
@@ -104,8 +108,9 @@ def _worker_check() -> dict:
     return {'versions': _worker_versions(), 'ready_age_s': process_age_s()}
 
 
-#: what the fork server imports once, before it forks each worker of a local cluster
-FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign')
+#: what the fork server imports once, before it forks each worker of a local cluster (with
+#: what the first acquisition trial would load: numpy's generators)
+FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign_parts', 'numpy.random')
 #: the environment dask's nanny sets before it starts a worker process
 #: (``distributed.nanny.pre-spawn-environ``, dask's defaults, and the hash seed the nanny
 #: fixes): the fork server starts before distributed is imported, so it gets them from here
@@ -154,30 +159,32 @@ def stop_fork_server_soon() -> None:
         threading.Thread(target=stop, name='fork-server-stop').start()
 
 
-def run_cells(cells: list, on_result, *, scheduler: str | None = None,
+def run_tasks(plan, on_result, *, scheduler: str | None = None,
               workers: int | None = None, connect_timeout_s: float = 5.0,
               progress: bool = True, on_ready=None) -> dict:
-    """Compute ``cells`` (:class:`lct_ff.sim.campaign.Cell`) on Dask.
+    """Compute the tasks (:class:`lct_ff.sim.campaign_parts.Task`) ``plan(n_workers)``
+    returns once the cluster is up, on Dask, in their order of priority.
 
-    ``on_ready(info)`` is called once the cluster is up (before the first cell is submitted:
-    the caller creates its output there); ``on_result(cell, result)`` once per finished cell,
-    in completion order. Returns ``{"workers": n, "scheduler": address, "timing": {...}}``,
+    ``on_ready(info)`` is called once the cluster is up and the tasks planned (before the
+    first is submitted: the caller creates its output there); ``on_result(task, result)``
+    once per finished task, in completion order. Returns ``{"workers": n, "scheduler":
+    address, "tasks": n, "timing": {...}}``,
     ``timing`` the wall time (s) of each phase: ``import_s`` (distributed), ``cluster_s``
     (the local cluster's scheduler and workers started and registered, or the connection to
     an existing one), ``check_s`` (every worker's versions, which imports the experiments
     there), ``worker_ready_s`` (the slowest worker's process start to the end of that
     check), ``cells_s`` (first submit to last result) and ``close_s`` (client and cluster
-    shut down).
+    shut down); ``tasks`` the number of tasks.
     """
     timing = {}
     t = time.perf_counter()
     # first: the workers' server imports while this process imports distributed
     forked = scheduler is None and start_fork_server()
-    # lazy: dask.distributed is slow to import; only run_cells() needs it
+    # lazy: dask.distributed is slow to import; only run_tasks() needs it
     from distributed import Client, LocalCluster, as_completed
 
-    # lazy: lct_ff.sim.campaign loads numpy at import; only run_cells() needs it
-    from lct_ff.sim.campaign import run_cell
+    # lazy: lct_ff.sim.campaign_parts loads numpy at import; only run_tasks() needs it
+    from lct_ff.sim.campaign_parts import run_task
     timing['import_s'] = time.perf_counter() - t
     t = time.perf_counter()
     cluster = None
@@ -192,7 +199,8 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
         # lazy: dask comes with distributed (imported above); only a local cluster needs it
         import dask
         method = 'forkserver' if forked else 'spawn'
-        with dask.config.set({'distributed.worker.multiprocessing-method': method}):
+        with dask.config.set({'distributed.worker.multiprocessing-method': method,
+                              'distributed.scheduler.worker-saturation': 1.0}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host='127.0.0.1', dashboard_address=None,
                                    silence_logs=logging.ERROR)
@@ -219,26 +227,30 @@ def run_cells(cells: list, on_result, *, scheduler: str | None = None,
         timing['worker_ready_s'] = max(ages, default=float('nan'))
         info.update(scheduler=client.scheduler.address,
                     workers=len(client.scheduler_info()['workers']), timing=timing)
+        tasks = plan(info['workers'])
+        info['tasks'] = len(tasks)
         if on_ready is not None:
             on_ready(info)
         t = time.perf_counter()
         by_key = {}
         futures = []
-        for c in cells:
-            f = client.submit(run_cell, c.to_dict(), key=f'lct-ff-cell-{c.id}', pure=False)
-            by_key[f.key] = c
+        for rank, task in enumerate(tasks):
+            f = client.submit(run_task, task.to_dict(), key=task.key, pure=False,
+                              priority=len(tasks) - rank)
+            by_key[f.key] = task
             futures.append(f)
         bar = progress_bar(total=len(futures), desc=f'campaign ({info["workers"]} workers)',
-                           unit='cell', disable=not progress)
+                           unit='task', disable=not progress)
         try:
             for fut in as_completed(futures):
-                c = by_key[fut.key]
+                task = by_key[fut.key]
                 try:
                     res = fut.result()
-                except Exception as exc:    # the experiment raised (or the cell's workers died)
-                    raise LctFfError(f'cell {c.index} ({c.id}) failed: '
+                except Exception as exc:    # the experiment raised (or the task's workers died)
+                    what = '' if task.start is None else f' trials {task.start}-{task.stop - 1}'
+                    raise LctFfError(f'cell {task.cell.index} ({task.cell.id}){what} failed: '
                                      f'{type(exc).__name__}: {exc}') from None
-                on_result(c, res)
+                on_result(task, res)
                 bar.update(1)
         finally:
             bar.close()

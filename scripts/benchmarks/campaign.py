@@ -47,6 +47,8 @@ def _run(spec: Path, out: Path, workers: int, env: dict) -> tuple:
     per_worker = {}
     for line in (out / 'cells.jsonl').read_text().splitlines():
         rec = json.loads(line)
+        if 'parts' in rec:              # a split cell: its part lines were counted
+            continue
         per_worker[rec['pid']] = per_worker.get(rec['pid'], 0.0) + rec['cpu_s']
     phases = _phases(r.stdout)
     # what the command's own clock does not see: interpreter start and imports before it
