@@ -10,6 +10,7 @@ trials) it does not hold yet.
 """
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 import sys
 import time
@@ -116,6 +117,10 @@ def _run(args) -> int:
         print(_timing_line(timing))
     for p in plots:
         print(f'plot: {p}')
+    # everything is written and closed, and the process ends next: freeze the objects of
+    # the libraries loaded (distributed, numpy, matplotlib) so that the interpreter's exit
+    # does not walk them in its last collections (about 0.3 s of teardown, to a few ms)
+    gc.freeze()
     return 0
 
 

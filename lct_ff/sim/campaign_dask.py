@@ -109,13 +109,28 @@ def _worker_check() -> dict:
 
 
 #: what the fork server imports once, before it forks each worker of a local cluster (with
-#: what the first acquisition trial would load: numpy's generators)
-FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign_parts', 'numpy.random')
+#: what the first acquisition trial would load: numpy's generators), and last the module
+#: that freezes all of it out of the garbage collector's walks
+FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign_parts', 'numpy.random',
+                       'lct_ff.sim.campaign_forkserver_ready')
 #: the environment dask's nanny sets before it starts a worker process
 #: (``distributed.nanny.pre-spawn-environ``, dask's defaults, and the hash seed the nanny
-#: fixes): the fork server starts before distributed is imported, so it gets them from here
-WORKER_ENV = {'MALLOC_TRIM_THRESHOLD_': '65536', 'OMP_NUM_THREADS': '1',
-              'MKL_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1', 'PYTHONHASHSEED': '6640'}
+#: fixes): the fork server starts before distributed is imported, so it gets them from here.
+#: Not dask's ``MALLOC_TRIM_THRESHOLD_`` (:data:`LOCAL_CLUSTER_CONFIG`).
+WORKER_ENV = {'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1',
+              'PYTHONHASHSEED': '6640'}
+#: the local cluster's dask settings: the forked workers' start method (set where there is a
+#: fork server), one task per worker at a time (the scheduler keeps the rest queued in
+#: priority order, so the last tasks go to whichever worker is free first), and no
+#: ``MALLOC_TRIM_THRESHOLD_`` for spawned workers either. Dask sets that variable so that a
+#: long-lived worker hands freed memory back to the system; setting it also stops glibc from
+#: raising its mmap threshold, so every multi-megabyte array a cell allocates is a fresh
+#: mapping whose pages fault in zeroed: an acquisition cell then costs 60-75 % more CPU
+#: (measured with ``getrusage``: 0.3-0.6 million page faults, ~1 s of system time per
+#: 20-trial cell). A campaign worker lives for one campaign. A value in this process's
+#: environment still wins (dask's rule).
+LOCAL_CLUSTER_CONFIG = {'distributed.scheduler.worker-saturation': 1.0,
+                        'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_': None}
 
 
 def start_fork_server() -> bool:
@@ -200,7 +215,7 @@ def run_tasks(plan, on_result, *, scheduler: str | None = None,
         import dask
         method = 'forkserver' if forked else 'spawn'
         with dask.config.set({'distributed.worker.multiprocessing-method': method,
-                              'distributed.scheduler.worker-saturation': 1.0}):
+                              **LOCAL_CLUSTER_CONFIG}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host='127.0.0.1', dashboard_address=None,
                                    silence_logs=logging.ERROR)
