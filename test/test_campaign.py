@@ -186,7 +186,7 @@ def test_plan_splits_only_with_workers_to_share_and_largest_first():
     spec = parse_spec({**SPLIT, 'trials': 20, 'seeds': [0, 1]})
     cells = spec.cells()
     cost = [EXPERIMENTS['acquisition'].cost(c.params, c.options) for c in cells]
-    assert cost[2] > 2 * cost[0]                          # ±0.2° searches 4x as long
+    assert cost[2] > 1.5 * cost[0]                        # ±0.2° searches 4x as long
     one = plan_tasks(cells, 1)
     assert [(t.cell.index, t.start) for t in one] == [(2, None), (3, None), (0, None),
                                                       (1, None)]

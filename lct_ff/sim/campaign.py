@@ -126,18 +126,18 @@ def _acq_run(params, seed, options) -> dict:
     return _acq_metrics(run_acquisition(_acq_config(params, seed, options))[0])
 
 
-#: relative cost of a sample of the search horizon against one of the hold (both runs steer
-#: the pattern there) and of the gyro knowledge model against the others (measured, rough:
-#: it only orders the tasks and sizes the parts)
-ACQ_HORIZON_SAMPLE_COST = 3.0
-ACQ_GYRO_COST = 2.5
+#: CPU seconds of one trial at 200 Hz (constant, per second of the search horizon, per
+#: second of the hold), fitted to getrusage of 10-trial runs; only their ratios matter (they
+#: order the tasks and size the parts), so 'arw' takes 'ideal''s
+ACQ_TRIAL_COST_S = {'gyro': (0.024, 0.0014, 0.00095), 'ideal': (0.0012, 0.0007, 0.00067)}
 
 
 def _acq_cost(params, options) -> float:
     cfg = _acq_config(params, 0, options)
-    per_trial = (ACQ_HORIZON_SAMPLE_COST * cfg.n_periods * cfg.make_pattern().period_s
-                 + cfg.hold_s) * cfg.rate_hz
-    return cfg.n_trials * per_trial * (ACQ_GYRO_COST if cfg.knowledge == 'gyro' else 1.0)
+    c0, c_horizon, c_hold = ACQ_TRIAL_COST_S.get(cfg.knowledge, ACQ_TRIAL_COST_S['ideal'])
+    horizon_s = cfg.n_periods * cfg.make_pattern().period_s
+    return (cfg.n_trials * (c0 + c_horizon * horizon_s + c_hold * cfg.hold_s)
+            * cfg.rate_hz / 200.0)
 
 
 def _acq_n_trials(params, options):
