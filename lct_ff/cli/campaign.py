@@ -23,7 +23,13 @@ from lct_ff.sim.campaign_dask import run_tasks
 def _run(args) -> int:
     started_s = process_age_s()          # the interpreter's start and the imports until now
     # lazy: lct_ff.sim.campaign loads numpy at import; only _run() needs it
-    from lct_ff.sim.campaign import ResultStore, load_spec, plot_campaign, write_table
+    from lct_ff.sim.campaign import (
+        ResultStore,
+        load_spec,
+        plot_campaign,
+        prefetch_plotting,
+        write_table,
+    )
 
     # lazy: lct_ff.sim.campaign_parts loads numpy at import; only _run() needs it
     from lct_ff.sim.campaign_parts import CellAssembler, plan_tasks
@@ -63,6 +69,7 @@ def _run(args) -> int:
 
         def ready(i):
             info.update(i, cluster_start_s=time.perf_counter() - t0)
+            prefetch_plotting(spec)           # the plot's imports while the cells compute
             store.open()
             print(f'cluster: {i["scheduler"]} with {i["workers"]} worker(s)', flush=True)
 
