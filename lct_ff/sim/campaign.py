@@ -52,9 +52,6 @@ from lct_ff.sim.acquisition import (
     run_acquisition,
     simulate_trials,
 )
-from lct_ff.sim.budget import SOURCES, run_budget
-from lct_ff.sim.paper import PaperScenario, run_paper
-from lct_ff.sim.sweep import sweep_point
 
 __all__ = ['EXPERIMENTS', 'CampaignSpec', 'Cell', 'load_spec', 'parse_spec', 'run_cell',
            'ResultStore', 'write_table', 'plot_campaign', 'versions']
@@ -190,10 +187,14 @@ def _t4_run(params, seed, options) -> dict:
 
 
 def _paper_config(params, seed, options):
+    # lazy: lct_ff.sim.paper loads the estimators (~0.1 s); only paper cells need it
+    from lct_ff.sim.paper import PaperScenario
     return PaperScenario.from_mapping({**params, 'seed': seed})
 
 
 def _paper_run(params, seed, options) -> dict:
+    # lazy: lct_ff.sim.paper loads the estimators (~0.1 s); only paper cells need it
+    from lct_ff.sim.paper import run_paper
     res = run_paper(_paper_config(params, seed, options), methods=options['methods'])
     out = {}
     for m, r in res['methods'].items():
@@ -208,6 +209,8 @@ SWEEP_KEYS = ('amplitude_rad_s', 'frequency_rad_s', 'phase_rad', 'duration_s', '
 
 
 def _sweep_args(params, seed):
+    # lazy: lct_ff.sim.paper loads the estimators (~0.1 s); only sweep cells need it
+    from lct_ff.sim.paper import PaperScenario
     base_keys = {k: params[k] for k in ('frequency_rad_s', 'phase_rad', 'gyro') if k in params}
     base = PaperScenario.from_mapping(base_keys)
     if 'amplitude_rad_s' not in params:
@@ -228,6 +231,8 @@ def _sweep_check(params, seed, options):
 
 
 def _sweep_run(params, seed, options) -> dict:
+    # lazy: lct_ff.sim.sweep loads the estimators (~0.1 s); only sweep cells need it
+    from lct_ff.sim.sweep import sweep_point
     g, kw = _sweep_args(params, seed)
     return sweep_point(g, **kw)
 
@@ -237,6 +242,8 @@ BUDGET_KEYS = ('scenario', 'method', 'duration_s')
 
 def _budget_base(params, seed):
     """The scenario the budget starts from: the default one, or ``duration_s`` long."""
+    # lazy: lct_ff.sim.paper loads the estimators (~0.1 s); only budget cells need it
+    from lct_ff.sim.paper import PaperScenario
     sc = params.get('scenario', 'case2')
     if 'duration_s' not in params:
         return None
@@ -265,6 +272,8 @@ def _budget_check(params, seed, options):
 
 
 def _budget_run(params, seed, options) -> dict:
+    # lazy: lct_ff.sim.budget loads the estimators (~0.1 s); only budget cells need it
+    from lct_ff.sim.budget import SOURCES, run_budget
     res = run_budget(params.get('scenario', 'case2'), method=params.get('method'), seed=seed,
                      base=_budget_base(params, seed))
     out = {'total_deg': res['total_deg'], 'none_deg': res['none_deg'],
