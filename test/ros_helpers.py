@@ -5,6 +5,7 @@ the test run's environment (LOCALHOST discovery, a per-run ROS_DOMAIN_ID from co
 """
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 import signal
@@ -135,6 +136,32 @@ class NodeProcess:
             raise AssertionError(f'{self.cmd} did not exit {timeout_s} s after {sig!r}')
         self._log.close()
         return self.proc.returncode
+
+
+@contextlib.contextmanager
+def propagator_probe(ros: RosTestContext, tmp_path: Path, params: dict):
+    """One ``attitude_propagator`` process run with ``params`` (its section of a params
+    file), fed and watched by ``ros``: yields ``(out, pub_gyro, pub_adcs)``, ``out`` the list
+    that collects /lct/attitude, once both publishers have matched the node's subscriptions
+    (the ADCS has two: the live one and the start-up history). On exit the node is stopped
+    and its exit code 0 asserted, with its output in the message."""
+    # lazy: message types load rclpy's type support, which only the ROS tests need
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+
+    from lct_ff.ros.qos import ADCS_QOS
+    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
+        'attitude_propagator': params})], log_dir=tmp_path)
+    try:
+        out = ros.received.setdefault('/lct/attitude', [])
+        if not ros.subscriptions.get('/lct/attitude'):     # a second one would count twice
+            ros.subscribe(QuaternionStamped, '/lct/attitude')
+        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
+        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait_matched(pub_adcs, 2, 30.0)
+        yield out, pub_gyro, pub_adcs
+    finally:
+        assert node.stop() == 0, node.output()
 
 
 def _ros_value(v) -> str:

@@ -269,66 +269,57 @@ def test_propagator_through_an_adcs_clock_step_back(tmp_path):
     propagation (the gyro here is exact), the step is reported with its size, and the
     estimate resumes on the new time base."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-    from ros_helpers import NodeProcess, RosTestContext, write_params
+    from ros_helpers import RosTestContext, propagator_probe
 
     from lct_ff.core.propagation import QuaternionPropagator
     from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
     from lct_ff.ros import convert
-    from lct_ff.ros.qos import ADCS_QOS
     ros = RosTestContext('clock_step_probe')
     ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
-    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
-        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
     dt = 5_000_000
     try:
-        out = ros.received.setdefault('/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/lct/attitude')
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 2, 30.0)
-        import time
-        # in real time (a step is told from a lagging node by the arrival times): sample k
-        # is published at start + k dt, stamped 0.2 s before
-        start = time.monotonic()
-        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
-        w = np.array([0.01, -0.02, 0.03])
-        ref = QuaternionPropagator()
-        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
-        truth = {}
-        for k in range(0, 2001):                    # 10 s at 200 Hz
-            t = t0 + k * dt
-            truth[t] = ref.propagate(k * dt * 1e-9, w) if k else ref.propagate(0.0, w)
-        step = -5 * S
-        for k in range(0, 2001):
-            t = t0 + k * dt
-            while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
-                time.sleep(0.0005)
-            if k % 200 == 0:                        # the ADCS, 1 Hz; its clock steps at 5 s
-                stamp = t + (step if k >= 1000 else 0)
-                pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
-            pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
-            if k % 20 == 0:
-                ros.spin(0.0)                      # the probe takes what arrived
-        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + 2000 * dt,
-                 20.0, 'the last attitude')
-        d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
-            d['values'].get('events/adcs_clock_step', 0)) == 1)
-        assert 'clock step of -5.000000 s' in d['values']['last_event']
-        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
-        est = convert.quaternion_batch(out)[1]
-        err = quat_angle(est, np.array([truth[t] for t in stamps]))
-        # every estimate published is the exact one (no reset to a 5 s old attitude)
-        assert err.max() < 1e-9, np.degrees(err.max())
-        # published through the step on the gyro (the stepped updates refused: older than
-        # the gyro history, then backwards), re-initialised at the third stepped update (7 s),
-        # which, mapped back onto the gyro's time line, starts the new arc at once: every
-        # sample has its estimate
-        assert np.array_equal(stamps, t0 + np.arange(2001) * dt)
-        assert int(d['values']['resets']) >= 8
+        params = {'gyro_max_gap_s': 0.05}
+        with propagator_probe(ros, tmp_path, params) as (out, pub_gyro, pub_adcs):
+            import time
+            # in real time (a step is told from a lagging node by the arrival times): sample k
+            # is published at start + k dt, stamped 0.2 s before
+            start = time.monotonic()
+            t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+            w = np.array([0.01, -0.02, 0.03])
+            ref = QuaternionPropagator()
+            ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+            truth = {}
+            for k in range(0, 2001):                    # 10 s at 200 Hz
+                t = t0 + k * dt
+                truth[t] = ref.propagate(k * dt * 1e-9, w) if k else ref.propagate(0.0, w)
+            step = -5 * S
+            for k in range(0, 2001):
+                t = t0 + k * dt
+                while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
+                    time.sleep(0.0005)
+                if k % 200 == 0:                        # the ADCS, 1 Hz; its clock steps at 5 s
+                    stamp = t + (step if k >= 1000 else 0)
+                    pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
+                pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
+                if k % 20 == 0:
+                    ros.spin(0.0)                      # the probe takes what arrived
+            ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + 2000 * dt,
+                     20.0, 'the last attitude')
+            d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
+                d['values'].get('events/adcs_clock_step', 0)) == 1)
+            assert 'clock step of -5.000000 s' in d['values']['last_event']
+            stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+            est = convert.quaternion_batch(out)[1]
+            err = quat_angle(est, np.array([truth[t] for t in stamps]))
+            # every estimate published is the exact one (no reset to a 5 s old attitude)
+            assert err.max() < 1e-9, np.degrees(err.max())
+            # published through the step on the gyro (the stepped updates refused: older than
+            # the gyro history, then backwards), re-initialised at the third stepped update (7 s),
+            # which, mapped back onto the gyro's time line, starts the new arc at once: every
+            # sample has its estimate
+            assert np.array_equal(stamps, t0 + np.arange(2001) * dt)
+            assert int(d['values']['resets']) >= 8
     finally:
-        assert node.stop() == 0, node.output()
         ros.close()
 
 
@@ -343,63 +334,54 @@ def test_mekf_keeps_its_bias_across_an_adcs_clock_step(tmp_path):
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-    from ros_helpers import NodeProcess, RosTestContext, write_params
+    from ros_helpers import RosTestContext, propagator_probe
 
     from lct_ff.core.propagation import QuaternionPropagator
     from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
     from lct_ff.ros import convert
-    from lct_ff.ros.qos import ADCS_QOS
     ros = RosTestContext('clock_step_mekf_probe')
     ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
-    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
-        'attitude_propagator': {'method': 'mekf', 'gyro_max_gap_s': 0.05}})],
-        log_dir=tmp_path)
     dt = 5_000_000
     try:
-        out = ros.received.setdefault('/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/lct/attitude')
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 2, 30.0)
-        start = time.monotonic()
-        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
-        w = np.array([0.01, -0.02, 0.03])
-        bias = np.radians([0.3, 0.3, 0.3])
-        ref = QuaternionPropagator()
-        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
-        n = 2601                                    # 13 s at 200 Hz; the step at 8 s
-        truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w) for k in range(n)}
-        for k in range(n):
-            t = t0 + k * dt
-            while time.monotonic() < start + k * dt * 1e-9:
-                time.sleep(0.0005)
-            if k % 200 == 0:
-                stamp = t + (-5 * S if k >= 1600 else 0)
-                pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
-            pub_gyro.publish(convert.vector3_stamped(t, w + bias, 'lct_body'))
-            if k % 20 == 0:
-                ros.spin(0.0)
-        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + (n - 1) * dt,
-                 20.0, 'the last attitude')
-        d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
-            d['values'].get('events/adcs_clock_step', 0)) == 1)
-        assert int(d['values']['mekf/bias_carried']) == 1
-        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
-        est = convert.quaternion_batch(out)[1]
-        err = np.degrees(quat_angle(est, np.array([truth[t] for t in stamps])))
-        # re-initialised at the third stepped update (10 s); the arcs before the step (from
-        # 4 s: the bias learned) and those after the re-initialisation
-        before = (stamps >= t0 + 4 * S) & (stamps < t0 + 8 * S)
-        after = stamps > t0 + 10 * S
-        assert before.sum() > 700 and after.sum() > 500
-        assert err[before].max() < 0.03, err[before].max()
-        assert err[after].max() < 0.03, err[after].max()
-        b = np.array([float(x) for x in d['values']['mekf/bias_deg_s'].split()])
-        np.testing.assert_allclose(b, np.degrees(bias), atol=0.01)
+        params = {'method': 'mekf', 'gyro_max_gap_s': 0.05}
+        with propagator_probe(ros, tmp_path, params) as (out, pub_gyro, pub_adcs):
+            start = time.monotonic()
+            t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+            w = np.array([0.01, -0.02, 0.03])
+            bias = np.radians([0.3, 0.3, 0.3])
+            ref = QuaternionPropagator()
+            ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+            n = 2601                                    # 13 s at 200 Hz; the step at 8 s
+            truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w) for k in range(n)}
+            for k in range(n):
+                t = t0 + k * dt
+                while time.monotonic() < start + k * dt * 1e-9:
+                    time.sleep(0.0005)
+                if k % 200 == 0:
+                    stamp = t + (-5 * S if k >= 1600 else 0)
+                    pub_adcs.publish(convert.quaternion_stamped(stamp, truth[t], 'hexapod'))
+                pub_gyro.publish(convert.vector3_stamped(t, w + bias, 'lct_body'))
+                if k % 20 == 0:
+                    ros.spin(0.0)
+            last = t0 + (n - 1) * dt
+            ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == last,
+                     20.0, 'the last attitude')
+            d = ros.wait_diagnostics('attitude_propagator', lambda d: int(
+                d['values'].get('events/adcs_clock_step', 0)) == 1)
+            assert int(d['values']['mekf/bias_carried']) == 1
+            stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+            est = convert.quaternion_batch(out)[1]
+            err = np.degrees(quat_angle(est, np.array([truth[t] for t in stamps])))
+            # re-initialised at the third stepped update (10 s); the arcs before the step (from
+            # 4 s: the bias learned) and those after the re-initialisation
+            before = (stamps >= t0 + 4 * S) & (stamps < t0 + 8 * S)
+            after = stamps > t0 + 10 * S
+            assert before.sum() > 700 and after.sum() > 500
+            assert err[before].max() < 0.03, err[before].max()
+            assert err[after].max() < 0.03, err[after].max()
+            b = np.array([float(x) for x in d['values']['mekf/bias_deg_s'].split()])
+            np.testing.assert_allclose(b, np.degrees(bias), atol=0.01)
     finally:
-        assert node.stop() == 0, node.output()
         ros.close()
 
 
@@ -414,53 +396,46 @@ def test_propagator_does_not_bridge_a_long_gyro_gap(tmp_path):
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-    from ros_helpers import NodeProcess, RosTestContext, write_params
+    from ros_helpers import RosTestContext, propagator_probe
 
     from lct_ff.core.propagation import QuaternionPropagator
     from lct_ff.core.quaternion import quat_angle, quat_from_rotvec
     from lct_ff.ros import convert
-    from lct_ff.ros.qos import ADCS_QOS
     ros = RosTestContext('gyro_gap_probe')
     ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
-    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
-        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
     dt = 5_000_000
     try:
-        out = ros.received.setdefault('/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/lct/attitude')
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 2, 30.0)
-        n, gap = 801, range(260, 360)          # 4 s at 200 Hz; 0.5 s of samples never sent
-        # an angular acceleration of 0.02 rad/s^2 (held over the gap: 0.14 deg off)
-        w = [np.array([0.01, -0.02, 0.03]) + 0.02 * k * dt * 1e-9 for k in range(n)]
-        ref = QuaternionPropagator()
-        ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
-        start = time.monotonic()
-        t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
-        truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w[k]) for k in range(n)}
-        for k in range(n):
-            t = t0 + k * dt
-            while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
-                time.sleep(0.0005)
-            if k % 200 == 0:
-                pub_adcs.publish(convert.quaternion_stamped(t, truth[t], 'hexapod'))
-            if k not in gap:
-                pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
-            if k % 20 == 0:
-                ros.spin(0.0)
-        ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == t0 + (n - 1) * dt,
-                 20.0, 'the last attitude')
-        stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
-        err = quat_angle(convert.quaternion_batch(out)[1], np.array([truth[t] for t in stamps]))
-        assert err.max() < 1e-9, np.degrees(err.max())
-        # published up to the gap and again from the next update after it (2 s), not between
-        assert np.array_equal(stamps, t0 + dt * np.r_[0:260, 400:n])
-        d = ros.wait_diagnostics('attitude_propagator',
-                                 lambda d: d['values'].get('gyro_gap_restarts') == '1')
-        assert d['values']['gyro_gaps'] == '1'
+        params = {'gyro_max_gap_s': 0.05}
+        with propagator_probe(ros, tmp_path, params) as (out, pub_gyro, pub_adcs):
+            n, gap = 801, range(260, 360)          # 4 s at 200 Hz; 0.5 s of samples never sent
+            # an angular acceleration of 0.02 rad/s^2 (held over the gap: 0.14 deg off)
+            w = [np.array([0.01, -0.02, 0.03]) + 0.02 * k * dt * 1e-9 for k in range(n)]
+            ref = QuaternionPropagator()
+            ref.reset(0.0, quat_from_rotvec([0.1, 0.0, 0.0]))
+            start = time.monotonic()
+            t0 = (time.time_ns() // 1_000_000 - 200) * 1_000_000
+            truth = {t0 + k * dt: ref.propagate(k * dt * 1e-9, w[k]) for k in range(n)}
+            for k in range(n):
+                t = t0 + k * dt
+                while time.monotonic() < start + k * dt * 1e-9:      # pacing the source
+                    time.sleep(0.0005)
+                if k % 200 == 0:
+                    pub_adcs.publish(convert.quaternion_stamped(t, truth[t], 'hexapod'))
+                if k not in gap:
+                    pub_gyro.publish(convert.vector3_stamped(t, w[k], 'lct_body'))
+                if k % 20 == 0:
+                    ros.spin(0.0)
+            last = t0 + (n - 1) * dt
+            ros.wait(lambda: out and convert.stamp_to_ns(out[-1].header.stamp) == last,
+                     20.0, 'the last attitude')
+            stamps = np.array([convert.stamp_to_ns(m.header.stamp) for m in out])
+            est = convert.quaternion_batch(out)[1]
+            err = quat_angle(est, np.array([truth[t] for t in stamps]))
+            assert err.max() < 1e-9, np.degrees(err.max())
+            # published up to the gap and again from the next update after it (2 s), not between
+            assert np.array_equal(stamps, t0 + dt * np.r_[0:260, 400:n])
+            d = ros.wait_diagnostics('attitude_propagator',
+                                     lambda d: d['values'].get('gyro_gap_restarts') == '1')
+            assert d['values']['gyro_gaps'] == '1'
     finally:
-        assert node.stop() == 0, node.output()
         ros.close()

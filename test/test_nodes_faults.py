@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
-from ros_helpers import NodeProcess, RosTestContext, write_params
+from ros_helpers import NodeProcess, RosTestContext, propagator_probe, write_params
 
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
@@ -74,15 +74,7 @@ def _q(rotvec):
 
 
 def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
-    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
-        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
-    try:
-        out = ros.received.setdefault('/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/lct/attitude')
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
+    with propagator_probe(ros, tmp_path, {'gyro_max_gap_s': 0.05}) as (out, pub_gyro, pub_adcs):
         t0 = _t0()
         ref = QuaternionPropagator()
         expected = []
@@ -118,8 +110,6 @@ def test_propagator_far_future_and_wrong_frames(ros, tmp_path):
         assert _was_error(ros, 'attitude_propagator', 'ahead of the node clock')
         assert abs(float(v['age_s/gyro'])) < 60.0      # not -3.5e8 s
         assert 'gyro_backwards' not in str(v)
-    finally:
-        assert node.stop() == 0, node.output()
 
 
 def test_calibrator_far_future_adcs_does_not_stop_the_bias_windows(ros, tmp_path):

@@ -7,10 +7,9 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
-from ros_helpers import NodeProcess, RosTestContext, write_params
+from ros_helpers import RosTestContext, propagator_probe
 
 from lct_ff.core.propagation import QuaternionPropagator
 from lct_ff.core.quaternion import quat_from_rotvec
@@ -18,7 +17,6 @@ from lct_ff.drivers.backends import GyroReading
 from lct_ff.drivers.frames import GYRO_FLAG_FIFO_OVERFLOW
 from lct_ff.drivers.iam20380 import SampleValidity, rate_rad_s_from_counts
 from lct_ff.ros import convert
-from lct_ff.ros.qos import ADCS_QOS
 
 DT = 5_000_000
 FS = float(rate_rad_s_from_counts(32767, 0))          # +-250 dps full scale, rad/s
@@ -56,50 +54,43 @@ def test_injected_full_scale_reads_the_full_scale():
 def test_propagator_publishes_nothing_from_a_saturated_arc(tmp_path):
     ros = RosTestContext('saturation_probe')
     ros.subscribe(DiagnosticArray, '/diagnostics', qos=50)
-    node = NodeProcess('attitude_propagator', [write_params(tmp_path, {
-        'attitude_propagator': {'gyro_max_gap_s': 0.05}})], log_dir=tmp_path)
     try:
-        out = ros.received.setdefault('/lct/attitude', [])
-        ros.subscribe(QuaternionStamped, '/lct/attitude')
-        pub_gyro = ros.publisher(Vector3Stamped, '/gyro/rate')
-        pub_adcs = ros.publisher(QuaternionStamped, '/adcs/attitude', ADCS_QOS)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait_matched(pub_adcs, 2, 30.0)
-        t0 = (time.time_ns() // 1_000_000_000 - 30) * 1_000_000_000
-        w = np.array([0.01, -0.02, 0.03])
-        ref = QuaternionPropagator()
-        q = {0: quat_from_rotvec([0.1, 0.0, 0.0])}
-        ref.reset(0.0, q[0])
-        pub_adcs.publish(convert.quaternion_stamped(t0, q[0], 'hexapod'))
-        ros.wait_diagnostics('attitude_propagator',
-                             lambda d: d['values'].get('pending_updates') == '1'
-                             or d['values'].get('resets') == '1')
-        flagged = range(240, 280)                    # 1.2-1.4 s: at full scale
-        expected = {}
-        for k in range(0, 601):
-            t = t0 + k * DT
-            if k in flagged:
-                pub_gyro.publish(convert.vector3_stamped(t, [math.inf] * 3, 'lct_body'))
-            else:
-                pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
-                qk = ref.propagate(k * DT * 1e-9, w)
-                if k < 240 or k >= 400:
-                    expected[t] = qk
-            if k in (200, 400):          # updates at 1 s (before) and 2 s (after): the truth
-                ref_q = ref.propagate(k * DT * 1e-9, w) if k == 200 else qk
-                pub_adcs.publish(convert.quaternion_stamped(t, ref_q, 'hexapod'))
-            if k % 50 == 0:
-                n = len(expected) - 60
-                ros.wait(lambda n=n: len(out) >= n, 20.0, 'attitudes')
-        ros.wait(lambda: len(out) >= len(expected), 20.0, f'{len(expected)} attitudes')
-        d = ros.wait_diagnostics('attitude_propagator',
-                                 lambda d: d['values'].get('gyro_saturated_samples') == '40')
-        stamps = [convert.stamp_to_ns(m.header.stamp) for m in out]
-        # nothing published from the first flagged sample to the update after the last one
-        assert stamps == sorted(expected), (len(stamps), len(expected))
-        np.testing.assert_allclose(convert.quaternion_batch(out)[1],
-                                   [expected[t] for t in stamps], rtol=0, atol=1e-12)
-        assert d['values']['adcs_skipped_saturated'] == '0'
+        params = {'gyro_max_gap_s': 0.05}
+        with propagator_probe(ros, tmp_path, params) as (out, pub_gyro, pub_adcs):
+            t0 = (time.time_ns() // 1_000_000_000 - 30) * 1_000_000_000
+            w = np.array([0.01, -0.02, 0.03])
+            ref = QuaternionPropagator()
+            q = {0: quat_from_rotvec([0.1, 0.0, 0.0])}
+            ref.reset(0.0, q[0])
+            pub_adcs.publish(convert.quaternion_stamped(t0, q[0], 'hexapod'))
+            ros.wait_diagnostics('attitude_propagator',
+                                 lambda d: d['values'].get('pending_updates') == '1'
+                                 or d['values'].get('resets') == '1')
+            flagged = range(240, 280)                    # 1.2-1.4 s: at full scale
+            expected = {}
+            for k in range(0, 601):
+                t = t0 + k * DT
+                if k in flagged:
+                    pub_gyro.publish(convert.vector3_stamped(t, [math.inf] * 3, 'lct_body'))
+                else:
+                    pub_gyro.publish(convert.vector3_stamped(t, w, 'lct_body'))
+                    qk = ref.propagate(k * DT * 1e-9, w)
+                    if k < 240 or k >= 400:
+                        expected[t] = qk
+                if k in (200, 400):          # updates at 1 s (before) and 2 s (after): the truth
+                    ref_q = ref.propagate(k * DT * 1e-9, w) if k == 200 else qk
+                    pub_adcs.publish(convert.quaternion_stamped(t, ref_q, 'hexapod'))
+                if k % 50 == 0:
+                    n = len(expected) - 60
+                    ros.wait(lambda n=n: len(out) >= n, 20.0, 'attitudes')
+            ros.wait(lambda: len(out) >= len(expected), 20.0, f'{len(expected)} attitudes')
+            d = ros.wait_diagnostics('attitude_propagator',
+                                     lambda d: d['values'].get('gyro_saturated_samples') == '40')
+            stamps = [convert.stamp_to_ns(m.header.stamp) for m in out]
+            # nothing published from the first flagged sample to the update after the last one
+            assert stamps == sorted(expected), (len(stamps), len(expected))
+            np.testing.assert_allclose(convert.quaternion_batch(out)[1],
+                                       [expected[t] for t in stamps], rtol=0, atol=1e-12)
+            assert d['values']['adcs_skipped_saturated'] == '0'
     finally:
-        assert node.stop() == 0, node.output()
         ros.close()
