@@ -176,3 +176,19 @@ def test_serialized_bad_quaternion_is_rejected(q):
     buf = convert.QuaternionStampedWriter('lct_body').fill(T_NS, q)
     with pytest.raises(LctFfError):
         convert.quaternion_from_msg(buf, 'LCT attitude')
+
+
+def test_set_parameters_request_keeps_each_value_and_its_type():
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import parameter_value_to_python
+    params = {'magnification': 5.5, 'pattern': 'spiral', 'search_start_ns': 1_700_000_000_000,
+              'compensate': False, 'axes': [0.1, -0.2]}
+    req = convert.set_parameters_request(params)
+    assert [p.name for p in req.parameters] == list(params)
+    assert [p.value.type for p in req.parameters] == [
+        ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_STRING,
+        ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL,
+        ParameterType.PARAMETER_DOUBLE_ARRAY]
+    assert [parameter_value_to_python(p.value) for p in req.parameters][:4] == [
+        5.5, 'spiral', 1_700_000_000_000, False]
+    assert list(parameter_value_to_python(req.parameters[4].value)) == [0.1, -0.2]

@@ -428,10 +428,6 @@ class FaultMatrix:
         row.max_error_deg = float(np.degrees(err.max())) if err.size else None
         row.band_recovery_s = band_recovery(t, err, t0_ns, self.band_rad)
 
-    def _set_params(self, node: str, params: dict) -> int:
-        """Set parameters of a graph node; the host time (ns) its answer arrived."""
-        return self.g.set_parameters(node, params)
-
     def _steady_since(self, t_ns: int) -> bool:
         now = time.monotonic()
         if now < getattr(self, '_next_check', 0.0):
@@ -669,7 +665,7 @@ class FaultMatrix:
                 before = {n: int(diag_values(self.g, n).get(f'events/{inp}_clock_step', 0))
                           for n in nodes}
                 holds0 = self._holds()[0]
-                t0 = self._set_params(source, {'clock_offset_s': float(new)})
+                t0 = self.g.set_parameters(source, {'clock_offset_s': float(new)})
                 offset = new
                 topic = '/adcs/attitude' if inp == 'adcs' else '/gyro/rate_raw'
                 row = Row(f'clock step {step:+g} s', f'{source} ({topic})')
@@ -694,7 +690,7 @@ class FaultMatrix:
         before = int(diag_values(self.g, 'attitude_propagator').get('gyro_saturated_samples',
                                                                     0))
         holds0 = self._holds()[0]
-        t0 = self._set_params('gyro_driver', {'fault_full_scale_s': SATURATION_S})
+        t0 = self.g.set_parameters('gyro_driver', {'fault_full_scale_s': SATURATION_S})
         row = Row(f'gyro at full scale {SATURATION_S:g} s', 'gyro_driver (/gyro/rate_raw)')
         self._finish(row, t0, t0 + int(SATURATION_S * 1e9), self.band_rad,
                      wait_s=SATURATION_S + 4.0)
@@ -705,7 +701,7 @@ class FaultMatrix:
         row.counted = (f'driver flagged {drv.get("flagged_samples", "?")}; propagator: {n} '
                        f'flagged samples, estimate invalid until the next ADCS update; '
                        + self._holds_said(holds0))
-        self._set_params('gyro_driver', {'fault_full_scale_s': 0.0})
+        self.g.set_parameters('gyro_driver', {'fault_full_scale_s': 0.0})
 
     def _class_disk_full(self) -> None:
         """A recorder writing into a small filesystem of its own (a tmpfs mounted here) until

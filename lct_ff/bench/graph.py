@@ -515,8 +515,8 @@ class BenchGraph:
         # lazy: rclpy is slow to import; only set_parameters() needs it
         from rcl_interfaces.srv import SetParameters
 
-        # lazy: rclpy is slow to import; only set_parameters() needs it
-        from rclpy.parameter import Parameter
+        # lazy: lct_ff.ros loads rclpy at import; only set_parameters() needs it
+        from lct_ff.ros import convert
         node = self.monitor.node
         own = client is None
         if own:
@@ -524,9 +524,8 @@ class BenchGraph:
         try:
             if not self.spin_until(client.service_is_ready, 30.0):
                 raise LctFfError(f'{name} offers no parameter service')
-            answer, t_ns = self.call(client, lambda: SetParameters.Request(parameters=[
-                Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]),
-                f'{name} ({what or "a parameter request"})', timeout_s)
+            answer, t_ns = self.call(client, lambda: convert.set_parameters_request(params),
+                                     f'{name} ({what or "a parameter request"})', timeout_s)
             for r in answer.results:
                 if not r.successful:
                     raise LctFfError(f'{name} refused {sorted(params)}: {r.reason}')

@@ -145,13 +145,9 @@ class PatHook:
 def _request(client, params: dict) -> dict:
     """Send a parameter request without waiting (a loaded host may take seconds to answer);
     the answer's host arrival time is recorded when it comes (``box['t_ns']``)."""
-    # lazy: rclpy is slow to import; only _request() needs it
-    from rcl_interfaces.srv import SetParameters
-
-    # lazy: rclpy is slow to import; only _request() needs it
-    from rclpy.parameter import Parameter
-    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                            for k, v in params.items()])
+    # lazy: lct_ff.ros loads rclpy at import; only _request() needs it
+    from lct_ff.ros import convert
+    req = convert.set_parameters_request(params)
     box = {'params': sorted(params)}
     fut = client.call_async(req)
     fut.add_done_callback(lambda f: box.__setitem__('t_ns', time.time_ns()))

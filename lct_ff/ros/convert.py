@@ -333,6 +333,18 @@ def _stamped_via_rclpy(buf: bytes, n: int, name: str, msg_type) -> tuple[int, tu
 # --------------------------------------------------------------------------------------------
 # batches (bench monitor, analysis): lists of messages -> arrays
 # --------------------------------------------------------------------------------------------
+def set_parameters_request(params: dict):
+    """A ``rcl_interfaces/SetParameters`` request setting each ``name: value`` of ``params``
+    (the value's type as Python gives it: bool, int, float, str or a list of one of them)."""
+    # lazy: rclpy is slow to import; only set_parameters_request() needs it
+    from rcl_interfaces.srv import SetParameters
+
+    # lazy: rclpy is slow to import; only set_parameters_request() needs it
+    from rclpy.parameter import Parameter
+    return SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                             for k, v in params.items()])
+
+
 def quaternion_batch(msgs) -> tuple[np.ndarray, np.ndarray]:
     """``(t_ns (N,), q (N, 4))`` of a sequence of ``QuaternionStamped`` (unchecked)."""
     t_ns = np.array([stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
