@@ -259,6 +259,74 @@ def _bench(run: Run) -> Part:
     return Part(md, keys)
 
 
+@section('realtime', 'Real time and speed: the bench beside CPU hogs '
+                     '(`lct-ff bench --competing-load 2`), the offline paper run '
+                     '(`scripts/benchmark.py offline`)')
+def _realtime(run: Run) -> Part:
+    duration = 4.0 if run.quick else 30.0
+    repeat = 1 if run.quick else 5
+    script = ROOT / 'scripts' / 'benchmark.py'
+    if not script.is_file():
+        raise LctFfError(f'the realtime section times scripts/benchmark.py offline, which is '
+                         f'not here ({script}): run lct-ff report from a checkout')
+    with tempfile.TemporaryDirectory(prefix='lct_ff_report_') as tmp:
+        out = Path(tmp) / 'load.json'
+        _cli(['bench', '--competing-load', '2', '--duration', str(duration), '--json',
+              str(out), '--run-dir', str(Path(tmp) / 'run'), '--no-record', '--quiet'],
+             timeout_s=1200.0 + 8 * duration)
+        figs = json.loads(out.read_text())['load_benchmark']
+        off_json = Path(tmp) / 'offline.json'
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        r = subprocess.run([sys.executable, str(script), 'offline', '--repeat', str(repeat),
+                            '--json', str(off_json)], env=env, text=True, capture_output=True,
+                           timeout=600.0 * repeat)
+        if r.returncode != 0:
+            raise LctFfError(f'scripts/benchmark.py offline failed ({r.returncode}): '
+                             f'{(r.stderr or r.stdout)[-1500:]}')
+        off = json.loads(off_json.read_text())
+    keys = {}
+    for name in ('quiet', 'loaded'):
+        f = figs[name]
+        keys[f'realtime.load2.{name}.withheld_percent'] = _f(f['withheld_percent'], '.3f')
+        keys[f'realtime.load2.{name}.latency_p50_ms'] = _f(f['latency_p50_ms'], '.2f')
+        keys[f'realtime.load2.{name}.latency_p99_ms'] = _f(f['latency_p99_ms'], '.2f')
+        keys[f'realtime.load2.{name}.in_fov_percent'] = _f(f['in_fov_percent'], '.2f')
+        keys[f'realtime.load2.{name}.nodes_not_ok'] = str(len(f['nodes_not_ok'] or {}))
+    q, lo = figs['quiet']['in_fov_percent'], figs['loaded']['in_fov_percent']
+    keys['realtime.load2.in_fov_points_vs_quiet'] = _f(
+        None if q is None or lo is None else lo - q, '+.2f')
+    ratios = sorted(off['wall_ratio'])
+    keys['realtime.offline.wall_ratio_median'] = _f(ratios[len(ratios) // 2], '.3f')
+    keys['realtime.offline.wall_ratio_min'] = _f(ratios[0], '.3f')
+    keys['realtime.offline.wall_ratio_max'] = _f(ratios[-1], '.3f')
+    walls = sorted(off['wall_s']['ours'])
+    keys['realtime.offline.lct_ff_wall_s_median'] = _f(walls[len(walls) // 2], '.2f')
+    rows = [[label] + [_f(figs[n][k], fmt) for n in ('quiet', 'loaded')]
+            for label, k, fmt in (('FSM commands computed', 'fsm_commands', 'd'),
+                                  ('withheld as stale %', 'withheld_percent', '.3f'),
+                                  ('latency p50 ms', 'latency_p50_ms', '.2f'),
+                                  ('latency p99 ms', 'latency_p99_ms', '.2f'),
+                                  ('in FOV %', 'in_fov_percent', '.2f'))]
+    rows.append(['nodes not OK'] + [', '.join(figs[n]['nodes_not_ok'] or {}) or 'none'
+                                    for n in ('quiet', 'loaded')])
+    md = (f'The default bench for {duration:g} s, quiet and then beside 2 CPU-bound processes at '
+          'normal priority (goals on 2 cores: under 0.1 % withheld, p99 at most 5 ms, in FOV '
+          'within one point of the quiet run, every node OK):\n\n'
+          + _table(['', 'quiet', 'beside 2 CPU hogs'], rows)
+          + f'\n\nThe offline paper run (`lct-ff simulate --scenario paper --full-reading 800`, '
+            f'whole process) against a straightforward numpy run of the same experiment, '
+            f'{repeat} alternated pair(s) (goal: wall ratio at most 0.2); the two runs\' RMSEs '
+            f'agree to {off["largest_rmse_difference"]:.1e}:\n\n'
+          + _table(['', 'lct-ff', 'numpy baseline'],
+                   [['wall s, median', keys['realtime.offline.lct_ff_wall_s_median'],
+                     _f(sorted(off['wall_s']['base'])[len(walls) // 2], '.2f')],
+                    ['wall ratio, median (min-max)',
+                     f'{keys["realtime.offline.wall_ratio_median"]} '
+                     f'({keys["realtime.offline.wall_ratio_min"]}-'
+                     f'{keys["realtime.offline.wall_ratio_max"]})', '1']]))
+    return Part(md, keys)
+
+
 @section('acquisition', 'Acquisition trials (`lct-ff acquire`): with and without feed-forward')
 def _acquisition(run: Run) -> Part:
     # lazy: lct_ff.sim.acquisition loads numpy at import; only _acquisition() needs it

@@ -101,6 +101,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--repeat', type=int, default=5, help='alternated pairs of runs (5)')
     ap.add_argument('--mekf', action='store_true', help='also time --methods all once')
+    ap.add_argument('--json', metavar='OUT', type=Path,
+                    help='also write the figures (walls, CPU, ratios, load) as JSON')
     ap.add_argument('--baseline-child', metavar='OUT.json', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.baseline_child:
@@ -147,10 +149,17 @@ def main(argv=None) -> int:
     print(f'load average at end {" ".join(load1)}')
     ok = statistics.median(ratios) <= 0.2
     print('goal (median wall ratio <= 0.2): ' + ('met' if ok else 'NOT met'))
+    figures = {'repeat': args.repeat, 'wall_s': walls, 'cpu_s': cpus, 'wall_ratio': ratios,
+               'cpu_ratio': cpu_ratios, 'loadavg_start': load0, 'loadavg_end': load1,
+               'largest_rmse_difference': diff}
     if args.mekf:
         w, c = _timed(ours + ['--methods', 'all'], env)
         print(f'--methods all (the MEKF family too), once: wall {w:.2f} s, CPU {c:.2f} s '
               f'({w / statistics.median(walls["ours"]):.1f}x the default)')
+        figures['methods_all'] = {'wall_s': w, 'cpu_s': c}
+    if args.json is not None:
+        args.json.write_text(json.dumps(figures, indent=1))
+        print(f'figures written to {args.json}')
     return 0
 
 
