@@ -119,9 +119,9 @@ FORK_SERVER_PRELOAD = ('distributed', 'lct_ff.sim.campaign_parts', 'numpy.random
 #: Not dask's ``MALLOC_TRIM_THRESHOLD_`` (:data:`LOCAL_CLUSTER_CONFIG`).
 WORKER_ENV = {'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1',
               'PYTHONHASHSEED': '6640'}
-#: the local cluster's dask settings: the forked workers' start method (set where there is a
-#: fork server), one task per worker at a time (the scheduler keeps the rest queued in
-#: priority order, so the last tasks go to whichever worker is free first), and no
+#: the local cluster's dask settings (beside the workers' start method): one task per worker
+#: at a time (the scheduler keeps the rest queued in priority order, so the last tasks go to
+#: whichever worker is free first), and no
 #: ``MALLOC_TRIM_THRESHOLD_`` for spawned workers either. Dask sets that variable so that a
 #: long-lived worker hands freed memory back to the system; setting it also stops glibc from
 #: raising its mmap threshold, so every multi-megabyte array a cell allocates is a fresh
@@ -183,13 +183,12 @@ def run_tasks(plan, on_result, *, scheduler: str | None = None,
     ``on_ready(info)`` is called once the cluster is up and the tasks planned (before the
     first is submitted: the caller creates its output there); ``on_result(task, result)``
     once per finished task, in completion order. Returns ``{"workers": n, "scheduler":
-    address, "tasks": n, "timing": {...}}``,
-    ``timing`` the wall time (s) of each phase: ``import_s`` (distributed), ``cluster_s``
-    (the local cluster's scheduler and workers started and registered, or the connection to
-    an existing one), ``check_s`` (every worker's versions, which imports the experiments
-    there), ``worker_ready_s`` (the slowest worker's process start to the end of that
-    check), ``cells_s`` (first submit to last result) and ``close_s`` (client and cluster
-    shut down); ``tasks`` the number of tasks.
+    address, "tasks": n, "timing": {...}}``, ``timing`` the wall time (s) of each phase:
+    ``import_s`` (distributed), ``cluster_s`` (the local cluster's scheduler and workers
+    started and registered, or the connection to an existing one), ``check_s`` (every
+    worker's versions, which imports the experiments there), ``worker_ready_s`` (the slowest
+    worker's process start to the end of that check), ``cells_s`` (first submit to last
+    result) and ``close_s`` (client and cluster shut down).
     """
     timing = {}
     t = time.perf_counter()
