@@ -27,7 +27,6 @@ def _run(args) -> int:
         ResultStore,
         load_spec,
         plot_campaign,
-        prefetch_plotting,
         write_table,
     )
 
@@ -69,7 +68,6 @@ def _run(args) -> int:
 
         def ready(i):
             info.update(i, cluster_start_s=time.perf_counter() - t0)
-            prefetch_plotting(spec)           # the plot's imports while the cells compute
             store.open()
             print(f'cluster: {i["scheduler"]} with {i["workers"]} worker(s)', flush=True)
 

@@ -38,7 +38,6 @@ import json
 import math
 import os
 from pathlib import Path
-import threading
 import time
 
 import numpy as np
@@ -733,26 +732,6 @@ def write_table(spec: CampaignSpec, results: dict, out_dir, extra: dict | None =
 def _label(v) -> str:
     return _canonical(v) if isinstance(v, (list, dict)) else f'{v:g}' if isinstance(
         v, float) else str(v)
-
-
-def _import_plotting() -> None:
-    # lazy: matplotlib is slow to import; only the plots need it
-    import matplotlib
-    matplotlib.use('Agg')
-    # lazy: matplotlib is slow to import; only the plots need it
-    import matplotlib.pyplot  # noqa: F401
-
-
-def prefetch_plotting(spec: CampaignSpec):
-    """Import matplotlib in a thread of its own now (about 0.4 s of CPU), while the cells
-    compute elsewhere, instead of after the last one; :func:`plot_campaign` then finds it
-    loaded (or waits for the import to finish). Returns the thread, or None when the spec
-    has nothing to plot."""
-    if not spec.swept:
-        return None
-    t = threading.Thread(target=_import_plotting, name='import-matplotlib')
-    t.start()
-    return t
 
 
 def plot_campaign(spec: CampaignSpec, results: dict, out_dir) -> list:
