@@ -82,6 +82,49 @@ def test_case_motions_respect_their_specifications():
     assert np.max(np.abs(wh)) <= 0.1 * (1 + 1e-9)
 
 
+class _ConstantRate:
+    """A body turning at a constant rate since long before the record starts."""
+
+    W = np.array([0.2, -0.1, 0.05])        # rad/s: Eq 19's 11 deg/s class of rate
+
+    def omega_body_rad_s(self, t_s):
+        return np.broadcast_to(self.W, np.shape(t_s) + (3,)).copy()
+
+
+def test_every_adcs_attitude_is_as_old_as_its_stamp_says():
+    """An ADCS quaternion stamped t is the attitude of t - latency, also for the first
+    updates, whose attitude is older than the record (the motion continued backwards): at a
+    constant rate q(t) = exp(ω t) exactly, so the updates are known in closed form. Taking
+    q(0) for them instead made the update at t = 0 wrong by ω · latency (2.6 deg here), which
+    a filter that applies it at t - latency cannot explain."""
+    from lct_ff.core.quaternion import error_quaternion, quat_from_rotvec, quat_to_rotvec
+    from lct_ff.sim.cases import BenchConfig, simulate_bench
+    bench = BenchConfig(adcs_latency_s=0.2, adcs_jitter_s=0.0, adcs_noise_deg=0.0)
+    rec = simulate_bench(_ConstantRate(), 4.0, bench, np.random.default_rng(0))
+    want = quat_from_rotvec((rec.t_adcs_s - 0.2)[:, None] * _ConstantRate.W)
+    err = np.linalg.norm(quat_to_rotvec(error_quaternion(rec.q_adcs, want)), axis=1)
+    assert rec.t_adcs_s[0] == 0.0
+    assert np.max(err) < 1e-9                                 # rad; the grid integrates exactly
+
+
+def test_the_mekfs_hold_the_eq19_rates_from_the_first_update():
+    """Eq 19's family (up to 0.2 rad/s, damped) on the Table 4 bench: the MEKFs track it
+    (mean error a few % of online-limited's, which resets to a 0.225 s old attitude) with
+    the NEES in its 95 % band for >= 90 % of the samples (96.8-98.3 % on these draws; with
+    the first update 0.2 s too young both diverged: 0.0-0.4 % in band, 1.4-1.8x
+    online-limited's error)."""
+    spec = {'kind': 'eq19', 'amplitude_rad_s': 0.2, 'frequency_rad_s': [0.08, 0.12],
+            'damping_per_s': 0.01}
+    for seed in (2, 3):
+        r = run_table4(Table4Config(case='case1', seed=seed, duration_s=70.0, motion_spec=spec),
+                       methods=('quaternion_online_limited', 'mekf', 'mekf_rate')).methods
+        base = r['quaternion_online_limited']
+        for m in ('mekf', 'mekf_rate'):
+            assert r[m]['mean_deg'] < 0.05 * base['mean_deg'], (seed, m)    # 0.028-0.031
+            assert r[m]['max_deg'] < 0.1 * base['max_deg'], (seed, m)       # 0.044-0.048
+            assert r[m]['nees_in_bounds_fraction'] >= 0.9, (seed, m)
+
+
 def test_static_calibration_run_recovers_eq23():
     """Section IV.B.1 in simulation: the gyro model with the Eq 23 unit, fitted back."""
     res = static_calibration_run(rng=np.random.default_rng(4))

@@ -13,6 +13,10 @@ in the defaults are the ones that document justifies.
 - :func:`static_calibration_run` — the Section IV.B.1 procedure in simulation: the turntable
   profile through the gyro model, then the Eq 2 least-squares fit.
 - :func:`mounting_record` — Table 3: rates purposely rotated by known angles.
+
+Why this file is longer than 250 lines: the scenarios of the calibration work share one bench
+(:class:`BenchConfig`, the gyro and ADCS models of :func:`simulate_bench`) and are documented
+together in ``docs/calibration.md``; split, each would import the others' defaults.
 """
 from __future__ import annotations
 
@@ -345,7 +349,9 @@ def simulate_bench(motion, duration_s: float, bench: BenchConfig = BenchConfig()
                    temperature: TemperatureProfile | None = None) -> BenchRecord:
     """Truth, raw gyro samples and time-tagged ADCS quaternions for one run.
 
-    ``rng`` drives the gyro noise, the ADCS latency jitter and the ADCS knowledge noise.
+    ``rng`` drives the gyro noise, the ADCS latency jitter and the ADCS knowledge noise. The
+    quaternion stamped ``t_k`` is the attitude of ``t_k − age_k``; for the first ones that is
+    before ``t = 0``, where the motion is continued backwards from ``q(0)``.
     """
     if rng is None:
         raise LctFfError('rng is required (np.random.default_rng(seed))')
@@ -361,8 +367,17 @@ def simulate_bench(motion, duration_s: float, bench: BenchConfig = BenchConfig()
               else temperature.temperature_c(t_g))
     t_a = np.arange(0.0, duration_s + 1e-9, 1.0 / bench.adcs_rate_hz)
     age = bench.adcs_latency_s + rng.uniform(0.0, bench.adcs_jitter_s, t_a.size)
-    idx = np.clip(np.round((t_a - age) / dt).astype(np.int64), 0, n - 1)
-    q_a = q[idx]
+    k_a = np.round((t_a - age) / dt).astype(np.int64)
+    q_a = q[np.clip(k_a, 0, n - 1)]
+    if np.any(k_a < 0):
+        # the first updates carry attitudes older than the record: the motion continued
+        # backwards from q(0) (time reversed: body rate -ω(-τ)), so every update is as old
+        # as its stamp says, whatever the rate at t = 0
+        k_back = int(-k_a.min())
+        tau = np.arange(k_back + 1) * dt
+        q_back = integrate_attitude(tau, -motion.omega_body_rad_s(-tau), q0=q[0])
+        neg = k_a < 0
+        q_a[neg] = q_back[-k_a[neg]]
     if bench.adcs_noise_deg > 0:
         dphi = rng.normal(0.0, bench.adcs_noise_deg * DEG, (t_a.size, 3))
         q_a = quat_multiply(quat_from_rotvec(dphi), q_a)
