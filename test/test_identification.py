@@ -228,6 +228,38 @@ def test_updates_rejected_in_a_row_are_recovered_from():
     assert worst((28.0, 38.0), q_new) < 1.5 * worst((8.0, 18.0), q)
 
 
+def test_a_filter_lost_again_after_a_recovery_learns_its_bias_again():
+    """A first ADCS update 0.2 s younger than its stamp says, at Eq 19's 11-17 deg/s: the
+    attitude is 3.8 deg off at the first fix, the second update (NIS 46, inside the gate)
+    pulls the bias 1.8 deg/s off, and every recovery of the attitude alone is lost again
+    within a second (run-long errors of 3-4 deg). Re-opening the bias when the filter is lost
+    again right after a recovery brings it back: from 30 s on the mean error is that of a
+    filter that never had the bad update (0.03-0.05 deg; measured 0.054 here, 3.08 deg
+    without) and the NEES is in its band for >= 90 % of the samples (96.3 %; 0 % without)."""
+    from lct_ff.sim.cases import simulate_bench, static_calibration_run
+    from lct_ff.sim.table4 import CHI2_3_95, Table4Config, body_error_rad, estimator_configs
+    from lct_ff.core.mekf import nees
+    spec = {'kind': 'eq19', 'amplitude_rad_s': 0.2, 'frequency_rad_s': [0.08, 0.12],
+            'damping_per_s': 0.01}
+    cfg = Table4Config(case='case1', seed=2, duration_s=70.0, motion_spec=spec)
+    rng_cal, rng_bench = (np.random.default_rng(s)
+                          for s in np.random.SeedSequence(cfg.seed).spawn(2))
+    calib = static_calibration_run(cfg.bench, rng_cal).calibration
+    rec = simulate_bench(cfg.motion(), cfg.duration_s, cfg.bench, rng_bench, cfg.temperature)
+    qa = rec.q_adcs.copy()
+    qa[0] = rec.q_truth[0]                  # the attitude of t = 0, stamped 0, taken as 0.225 s old
+    w = calib.apply(rec.omega_raw_rad_s)
+    t = rec.t_gyro_s
+    tr = mekf_batch(t, w, rec.t_adcs_s, qa, estimator_configs(cfg.bench, t, w)['mekf_rate'])
+    assert tr.counters['recoveries'] >= 2 and tr.counters['bias_reopenings'] >= 1
+    k = np.round(t / cfg.bench.truth_dt_s).astype(np.int64)
+    late = t >= 30.0
+    e = body_error_rad(tr.q[late], rec.q_truth[k][late])
+    assert np.mean(np.linalg.norm(e, axis=1)) < 0.08 * DEG
+    n = nees(e, tr.attitude_cov_rad2[late])
+    assert np.mean((n >= CHI2_3_95[0]) & (n <= CHI2_3_95[1])) >= 0.9
+
+
 # ------------------------------------------------------------------------------ auto
 def test_auto_selector_follows_the_smallest_recent_innovations():
     sel = AutoSelector(['linear', 'quaternion', 'mekf'], window=4, prior='mekf')

@@ -76,7 +76,12 @@ lines the filter finds in its own sliding window of gyro samples:
 
 Every model: after ``recover_after_rejections`` updates in a row refused by the innovation
 gate the next one is taken with the attitude covariance widened by its innovation
-(:attr:`Mekf.recoveries`), so a filter that lost the attitude comes back.
+(:attr:`Mekf.recoveries`), so a filter that lost the attitude comes back. A filter lost again
+before ``recover_after_rejections`` updates were accepted after such a recovery has a wrong
+rate, not only a wrong attitude (a bias estimate pulled off by a bad first update keeps
+turning the attitude away from every later one): its recovery also re-opens the bias
+covariance to ``initial_bias_sigma_rad_s`` with its correlations cut
+(:attr:`Mekf.bias_reopenings`), so the following updates learn the bias again.
 
 Why this module holds the filter only: the oscillator model, the spectral identification and
 the rules that turn data into settings (:mod:`lct_ff.core.tuning`) each have a module of
@@ -180,7 +185,8 @@ class MekfConfig:
         99.9 % quantile of a χ² with ``3 consistency_window`` degrees of freedom).
     recover_after_rejections : int
         Updates refused in a row by the gate after which the next is taken with a widened
-        attitude covariance.
+        attitude covariance (and, when the filter is lost again before as many updates were
+        accepted after that recovery, with the bias covariance re-opened as well).
     innovation_gate : float
         Largest accepted normalised innovation squared (χ², 3 dof).
     history_s : float
@@ -497,6 +503,8 @@ class Mekf:
             self._cool_until = -math.inf
             self.fallbacks = 0
         self._rejected_row = 0
+        self._accepted_since_recovery = None   # None: no recovery yet
+        self.bias_reopenings = 0
         self._bias_seed = None           # seed_bias: (β̂, P_ββ, t) for the first update
         self.recoveries = 0
         self._rg_last = None            # the last regular sample's noise variance
@@ -903,7 +911,7 @@ class Mekf:
         ``count`` is False when a stored update is applied again after a replay.
         """
         q_m, w = meas[0], meas[1]
-        force = len(meas) > 2 and meas[2]
+        force = meas[2] if len(meas) > 2 else 0       # 0, 1: attitude, 2: and the bias
         c = st.w if self._rate else self._corrected(st, w)
         z = _rotvec(_qmul(q_m, (-st.q[0], -st.q[1], -st.q[2], st.q[3])))
         R = self._ra * np.eye(3)
@@ -922,6 +930,14 @@ class Mekf:
             P[3:, :3] = 0.0
             P[:3, :3] += np.outer(z, z) + R
             self.recoveries += count
+            if force >= 2:
+                # lost again right after a recovery: the rate is wrong too; the bias back to
+                # its prior, uncorrelated, so the next updates estimate it afresh
+                bs = self._bs
+                P[bs, :] = 0.0
+                P[:, bs] = 0.0
+                P[bs, bs] = self.config.initial_bias_sigma_rad_s ** 2 * self._I3
+                self.bias_reopenings += count
         S = P[:3, :3] + R
         try:
             s_inv = np.linalg.inv(S)
@@ -936,6 +952,10 @@ class Mekf:
             return st
         if count:
             self._rejected_row = 0
+            if force:
+                self._accepted_since_recovery = 0
+            elif self._accepted_since_recovery is not None:
+                self._accepted_since_recovery += 1
             if self._harm and self._lines_on():
                 self._nis_win.append(nis)
         K = P[:, :3] @ s_inv
@@ -1073,7 +1093,11 @@ class Mekf:
             self.stale_updates += 1
             return False
         before = self.updates
-        force = self._rejected_row >= self.config.recover_after_rejections
+        n_rec = self.config.recover_after_rejections
+        force = int(self._rejected_row >= n_rec)
+        if force and self._accepted_since_recovery is not None \
+                and self._accepted_since_recovery < n_rec:
+            force = 2                         # lost again soon after a recovery: the bias too
         if hist[j].t == t_m and hist[j].meas is None:
             # a gyro sample at the validity instant: update its (propagated) state
             k = j
@@ -1250,6 +1274,7 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
         'updates', 'rejected_updates', 'stale_updates', 'stale_samples', 'replayed_samples',
         'gaps', 'not_positive_definite')}
     counters['recoveries'] = f.recoveries
+    counters['bias_reopenings'] = f.bias_reopenings
     if f._ident:
         counters['retunes'] = f.retunes
     if config.harmonic:

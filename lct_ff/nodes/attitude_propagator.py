@@ -498,6 +498,7 @@ class AttitudePropagatorNode(LctNode):
                 values['mekf/identification'] = e.identification
                 values['mekf/angular_accel_psd_rad2_s3'] = e.angular_accel_psd_rad2_s3
                 values['mekf/recoveries'] = e.recoveries
+                values['mekf/bias_reopenings'] = e.bias_reopenings
                 if e.config.harmonic:
                     values['mekf/fallbacks'] = e.fallbacks
                     values['mekf/modes'] = ' '.join('/'.join(m) for m in e.modes)
