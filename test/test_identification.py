@@ -11,7 +11,7 @@ import pytest
 from scipy.signal import lfilter
 
 from lct_ff.core.auto import AutoEstimator
-from lct_ff.core.mekf import Mekf, MekfConfig, mekf_batch
+from lct_ff.core.mekf import Mekf, MekfConfig, mekf_batch, nees
 from lct_ff.core.quaternion import (
     error_quaternion,
     quat_from_rotvec,
@@ -21,6 +21,8 @@ from lct_ff.core.quaternion import (
 from lct_ff.core.spectral import motion_statistics, significant_lines
 from lct_ff.core.tuning import AutoSelector, auto_choice, identify_estimator
 from lct_ff.errors import LctFfError
+from lct_ff.sim.cases import simulate_bench, static_calibration_run
+from lct_ff.sim.table4 import CHI2_3_95, Table4Config, body_error_rad, estimator_configs
 from lct_ff.sim.truth import integrate_attitude
 
 DEG = np.pi / 180.0
@@ -236,9 +238,6 @@ def test_a_filter_lost_again_after_a_recovery_learns_its_bias_again():
     again right after a recovery brings it back: from 30 s on the mean error is that of a
     filter that never had the bad update (0.03-0.05 deg; measured 0.054 here, 3.08 deg
     without) and the NEES is in its band for >= 90 % of the samples (96.3 %; 0 % without)."""
-    from lct_ff.sim.cases import simulate_bench, static_calibration_run
-    from lct_ff.sim.table4 import CHI2_3_95, Table4Config, body_error_rad, estimator_configs
-    from lct_ff.core.mekf import nees
     spec = {'kind': 'eq19', 'amplitude_rad_s': 0.2, 'frequency_rad_s': [0.08, 0.12],
             'damping_per_s': 0.01}
     cfg = Table4Config(case='case1', seed=2, duration_s=70.0, motion_spec=spec)
@@ -247,7 +246,7 @@ def test_a_filter_lost_again_after_a_recovery_learns_its_bias_again():
     calib = static_calibration_run(cfg.bench, rng_cal).calibration
     rec = simulate_bench(cfg.motion(), cfg.duration_s, cfg.bench, rng_bench, cfg.temperature)
     qa = rec.q_adcs.copy()
-    qa[0] = rec.q_truth[0]                  # the attitude of t = 0, stamped 0, taken as 0.225 s old
+    qa[0] = rec.q_truth[0]           # the attitude of t = 0 stamped 0: read as 0.225 s older
     w = calib.apply(rec.omega_raw_rad_s)
     t = rec.t_gyro_s
     tr = mekf_batch(t, w, rec.t_adcs_s, qa, estimator_configs(cfg.bench, t, w)['mekf_rate'])

@@ -5,12 +5,15 @@ import numpy as np
 import pytest
 
 from lct_ff.core.calibration import DEG, paper_eq23
+from lct_ff.core.quaternion import error_quaternion, quat_from_rotvec, quat_to_rotvec
 from lct_ff.errors import LctFfError
 from lct_ff.sim.cases import (
+    BenchConfig,
     BurstManoeuvre,
     HexapodManoeuvre,
     SlowSinusoids,
     TemperatureProfile,
+    simulate_bench,
     static_calibration_run,
     temperature_drift_run,
 )
@@ -97,8 +100,6 @@ def test_every_adcs_attitude_is_as_old_as_its_stamp_says():
     constant rate q(t) = exp(ω t) exactly, so the updates are known in closed form. Taking
     q(0) for them instead made the update at t = 0 wrong by ω · latency (2.6 deg here), which
     a filter that applies it at t - latency cannot explain."""
-    from lct_ff.core.quaternion import error_quaternion, quat_from_rotvec, quat_to_rotvec
-    from lct_ff.sim.cases import BenchConfig, simulate_bench
     bench = BenchConfig(adcs_latency_s=0.2, adcs_jitter_s=0.0, adcs_noise_deg=0.0)
     rec = simulate_bench(_ConstantRate(), 4.0, bench, np.random.default_rng(0))
     want = quat_from_rotvec((rec.t_adcs_s - 0.2)[:, None] * _ConstantRate.W)
