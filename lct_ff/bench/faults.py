@@ -209,28 +209,54 @@ class Injector:
 # the output, judged on the grid
 # --------------------------------------------------------------------------------------------
 class Output:
-    """``/fsm/command`` as the monitor received it: stamps, receipt times, values."""
+    """``/fsm/command`` as the monitor received it: stamps, receipt times, values.
+
+    The monitor stamps a command's receipt when its callback runs, in the thread that also
+    runs every judgement of the matrix: while :meth:`judge` computes, commands queue and are
+    stamped late by the judgement's own duration. So a judgement must cost little and the
+    same whatever the length of the run: the commands are kept in growing numpy buffers
+    (appended to, never rebuilt from lists) and judged with array operations. (Rebuilt from
+    the run's lists and judged in Python loops, one judgement cost 90-200 ms after the
+    matrix's first 230 s, against the 50 ms :data:`LATE_S`: a restart whose output started
+    late then stayed "late" on the matrix's own account, 2 judgements a second, until the
+    row's 60 s bound.)
+    """
 
     def __init__(self, graph, theta_max_rad: float):
         self.g = graph
         self.theta_max_rad = theta_max_rad
         self.period_ns = int(round(1e9 / graph.rate_hz))
-        self._t, self._recv, self._v = [], [], []
+        self._n = 0
+        self._t = np.zeros(0, np.int64)
+        self._recv = np.zeros(0, np.int64)
+        self._v = np.zeros((0, 3))
+
+    def _grow(self, n: int) -> None:
+        if n > self._t.size:
+            cap = max(n, 2 * self._t.size, 4096)
+            for name in ('_t', '_recv', '_v'):
+                a = getattr(self, name)
+                b = np.zeros((cap,) + a.shape[1:], a.dtype)
+                b[:self._n] = a[:self._n]
+                setattr(self, name, b)
 
     def arrays(self):
-        """Stamps, receipt times (ns) and values of every command so far (converted once:
-        the monitor must keep up with the graph while the matrix judges it)."""
+        """Stamps, receipt times (ns) and values of every command so far (views of the
+        buffers; only the messages new since the last call are converted)."""
         # lazy: lct_ff.ros loads rclpy at import; only arrays() needs it
         from lct_ff.ros import convert
         msgs = self.g.monitor.msgs['/fsm/command']
-        n0, n1 = len(self._t), len(msgs)
+        recv = self.g.monitor.recv_ns['/fsm/command']
+        n0, n1 = self._n, min(len(msgs), len(recv))
         if n1 > n0:
+            self._grow(n1)
             t, v = convert.vector3_batch(msgs[n0:n1])
-            self._t.extend(t.tolist())
-            self._v.extend(v.tolist())
-            self._recv.extend(self.g.monitor.recv_ns['/fsm/command'][n0:n1])
-        return (np.asarray(self._t, np.int64), np.asarray(self._recv, np.int64),
-                np.asarray(self._v, float).reshape(-1, 3))
+            self._t[n0:n1] = t
+            self._v[n0:n1] = v
+            self._recv[n0:n1] = recv[n0:n1]
+            self._n = n1
+        n = self._n
+        return self._t[:n], self._recv[:n], self._v[:n]
 
     def grid(self, t0_ns: int, t1_ns: int) -> np.ndarray:
         e, p = self.g.epoch_ns, self.period_ns
@@ -241,28 +267,49 @@ class Output:
     def judge(self, t0_ns: int, t1_ns: int, t_ref_ns: int) -> dict:
         """Lost, in-limits over [t0, t1]; recovery after ``t_ref``."""
         t, recv, v = self.arrays()
-        grid = self.grid(t0_ns, t1_ns)
-        present = np.isin(grid, t)
-        sel = (t >= t0_ns) & (t <= t1_ns)
-        vals = v[sel, :2]
-        in_limits = bool(np.all(np.isfinite(vals))
-                         and np.all(np.abs(vals) <= self.theta_max_rad + 1e-12))
-        # per grid stamp: a command, received in time
-        first_recv = {}
-        for ti, ri in zip(t[sel], recv[sel]):
-            first_recv.setdefault(int(ti), int(ri))
-        good = np.array([g in first_recv and first_recv[g] - g <= LATE_S * 1e9 for g in grid])
-        steady_n = int(round(STEADY_S * 1e9 / self.period_ns))
-        recovery = None
-        after = np.nonzero(grid >= t_ref_ns)[0]
-        for i in after:
-            if i + steady_n > grid.size:
-                break
-            if good[i:i + steady_n].all():
-                recovery = max(0.0, float(grid[i] - t_ref_ns) * 1e-9)
-                break
-        return {'lost': int((~present).sum()), 'expected': int(grid.size),
-                'in_limits': in_limits, 'recovery_s': recovery}
+        return judge_commands(t, recv, v, self.grid(t0_ns, t1_ns), t0_ns, t1_ns, t_ref_ns,
+                              self.theta_max_rad, self.period_ns)
+
+
+def judge_commands(t: np.ndarray, recv: np.ndarray, v: np.ndarray, grid: np.ndarray,
+                   t0_ns: int, t1_ns: int, t_ref_ns: int, theta_max_rad: float,
+                   period_ns: int) -> dict:
+    """:meth:`Output.judge` on arrays: commands (stamps ``t``, receipts ``recv``, ns; values
+    ``v``, rad) against the grid stamps of [t0, t1].
+
+    ``lost``: grid stamps without a command; ``in_limits``: every command of the window
+    finite and within ``theta_max_rad``; ``recovery_s``: from ``t_ref`` to the first grid
+    stamp from which every one of the next :data:`STEADY_S` has a command whose first receipt
+    is at most :data:`LATE_S` after its stamp (None if there is none yet).
+    """
+    sel = (t >= t0_ns) & (t <= t1_ns)
+    ts, rs = t[sel], recv[sel]
+    vals = v[sel, :2]
+    in_limits = bool(np.all(np.isfinite(vals))
+                     and np.all(np.abs(vals) <= theta_max_rad + 1e-12))
+    # per stamp the first receipt (a stamp commanded twice: the first one counts); the
+    # commands of one publisher arrive in stamp order, so the sort is rarely needed
+    if ts.size > 1 and not np.all(ts[1:] > ts[:-1]):
+        order = np.lexsort((rs, ts))
+        ts, rs = ts[order], rs[order]
+        first = np.ones(ts.size, bool)
+        first[1:] = ts[1:] != ts[:-1]
+        ts, rs = ts[first], rs[first]
+    i = np.searchsorted(ts, grid)
+    present = i < ts.size
+    present[present] = ts[i[present]] == grid[present]
+    good = np.zeros(grid.size, bool)
+    good[present] = rs[i[present]] - grid[present] <= LATE_S * 1e9
+    steady_n = int(round(STEADY_S * 1e9 / period_ns))
+    recovery = None
+    if grid.size >= steady_n:
+        runs = np.concatenate(([0], np.cumsum(good)))
+        steady = (runs[steady_n:] - runs[:-steady_n]) == steady_n    # good[i:i + n] all
+        cand = np.nonzero(steady & (grid[:steady.size] >= t_ref_ns))[0]
+        if cand.size:
+            recovery = max(0.0, float(grid[cand[0]] - t_ref_ns) * 1e-9)
+    return {'lost': int((~present).sum()), 'expected': int(grid.size),
+            'in_limits': in_limits, 'recovery_s': recovery}
 
 
 class Pointing:
@@ -427,6 +474,17 @@ class FaultMatrix:
         row.bound_deg = math.degrees(bound_rad)
         row.max_error_deg = float(np.degrees(err.max())) if err.size else None
         row.band_recovery_s = band_recovery(t, err, t0_ns, self.band_rad)
+        # where the time in band_recovery_s went (JSON only): the commands sent outside the
+        # band, first and last (s after t0), and the longest pause in what was sent
+        out = t[err > self.band_rad]
+        if out.size:
+            row.extra['out_of_band_s'] = [float(out[0] - t0_ns) * 1e-9,
+                                          float(out[-1] - t0_ns) * 1e-9, int(out.size)]
+        if t.size > 1:
+            ts = np.sort(t)
+            i = int(np.argmax(np.diff(ts)))
+            row.extra['longest_pause_s'] = [float(ts[i] - t0_ns) * 1e-9,
+                                            float(ts[i + 1] - ts[i]) * 1e-9]
 
     def _set_params(self, node: str, params: dict) -> int:
         """Set parameters of a graph node; the host time (ns) its answer arrived."""
