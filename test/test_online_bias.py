@@ -296,3 +296,32 @@ def test_short_adcs_interval_with_one_gyro_sample_in_buffer():
     bias = est.add_gyro(10.004, omega)              # within max_gap_s of both ends
     # Eq 3 with a constant (held) gyro rate over the interval; 1e-12: rotvec/dt round-off
     np.testing.assert_allclose(bias, rate - omega, atol=1e-12)
+
+
+def test_new_time_base_keeps_the_window():
+    """After a clock step the estimator goes on on a new time line (its times restart at
+    -4 s: a new origin) with its window of accepted samples: the bias after each later
+    update is the mean of the last ``window_updates`` samples, those before the step
+    included. The interval waiting at the step ([19, 20]: its update came, its gyro samples
+    not yet) is dropped, and the first update on the new line (21 s) starts an interval
+    without completing one."""
+    cfg = OnlineBiasConfig(mode='online', window_updates=10)
+    t_g, w_g, t_a, q_a = record(duration_s=40.0, seed=5, noise_deg_s=0.3)
+    est = OnlineBiasEstimator(cfg)
+    samples, ia = [], 0
+    shift = 0.0
+    for tg, wg in zip(t_g, w_g):
+        if ia < len(t_a) and t_a[ia] <= tg:
+            est.on_adcs(t_a[ia] + shift, q_a[ia])
+            if t_a[ia] == 20.0:
+                est.new_time_base()
+                assert est.bias_rad_s.tolist() == np.mean(samples[-10:], axis=0).tolist()
+                n_at_step, shift = len(samples), -24.0
+            ia += 1
+        b = est.add_gyro(tg + shift, wg)
+        if b is not None:
+            samples.append(est.last_sample_rad_s.copy())
+            np.testing.assert_allclose(b, np.mean(samples[-10:], axis=0), rtol=0, atol=1e-18)
+    # [0, 1] .. [18, 19] before the step, [21, 22] .. [39, 40] after it
+    assert n_at_step == 19 and len(samples) == 19 + 19
+    assert est.rejected == 0

@@ -223,6 +223,23 @@ class OnlineBiasEstimator:
         self.last_sample_rad_s: np.ndarray | None = None
         self.last_rate_change_rad_s: float | None = None
 
+    def new_time_base(self) -> None:
+        """Forget the time line but keep the window: after a clock step of an input.
+
+        The buffered gyro samples, the last ADCS update, the intervals waiting for gyro
+        samples and the previous interval's rate belong to the old time line and go; the
+        window of accepted Eq 3 samples (and so the bias, their mean) stays, since each is a
+        measurement of the gyro's bias, which does not change with a clock. The next update
+        starts the first interval on the new time line. (A fresh estimator started from the
+        bias instead would replace it by the mean of one sample at the first interval: the
+        noise of one interval, ``sqrt(window_updates)`` times that of the window.)
+        """
+        self._t.clear()
+        self._w.clear()
+        self._last_adcs = None
+        self._pending.clear()
+        self._prev_rate, self._prev_end_s = None, None
+
     @property
     def bias_rad_s(self) -> np.ndarray:
         """Current bias estimate (rad/s) to **add** to the calibrated rate."""

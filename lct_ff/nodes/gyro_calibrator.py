@@ -145,16 +145,23 @@ class GyroCalibratorNode(LctNode):
         return {'mode': self.params['mode'], 'static_c': list(self.params['static_c']),
                 'static_b_rad_s': list(self.params['static_b_rad_s'])}
 
-    def _new_arc(self, t_ns: int | None = None, bias_rad_s=None) -> None:
+    def _new_arc(self, t_ns: int | None = None, bias_rad_s=None,
+                 keep_window: bool = False) -> None:
         """A fresh estimator on a fresh time base, starting from ``bias_rad_s`` (default:
         the current estimate): at start-up, and when a stamp gate re-synchronised (the
-        windows were built on a time line the inputs no longer follow)."""
-        config = _bias_config(self.params.values)
-        if bias_rad_s is None and hasattr(self, 'estimator'):
-            bias_rad_s = self.estimator.bias_rad_s
-        if bias_rad_s is not None:
-            config = dataclasses.replace(config, initial_bias_rad_s=np.asarray(bias_rad_s))
-        self.estimator = OnlineBiasEstimator(config)
+        windows were built on a time line the inputs no longer follow). ``keep_window``
+        (a clock step of an input, :meth:`_on_clock_step`): the same estimator on the new
+        time line, its window of accepted samples kept
+        (:meth:`~lct_ff.core.online_bias.OnlineBiasEstimator.new_time_base`)."""
+        if keep_window and hasattr(self, 'estimator'):
+            self.estimator.new_time_base()
+        else:
+            config = _bias_config(self.params.values)
+            if bias_rad_s is None and hasattr(self, 'estimator'):
+                bias_rad_s = self.estimator.bias_rad_s
+            if bias_rad_s is not None:
+                config = dataclasses.replace(config, initial_bias_rad_s=np.asarray(bias_rad_s))
+            self.estimator = OnlineBiasEstimator(config)
         self.time = TimeBase()
         #: ADCS stamps whose /gyro/bias waits for the raw stream to reach them
         self.bias_due: deque[int] = deque()
@@ -163,6 +170,13 @@ class GyroCalibratorNode(LctNode):
             for gate in (self.raw_gate, self.adcs_gate):
                 if gate.last_ns is not None and gate.last_ns > t_ns:
                     gate.reset()
+
+    def _on_clock_step(self, t_ns: int) -> None:
+        """A clock step of an input: the windows go on on the new time line with the samples
+        accepted before it (the bias does not change with a clock); restarted from one
+        sample, the bias would carry one interval's noise for the next ``window_updates``
+        updates, and every arc the propagator runs on it with it."""
+        self._new_arc(t_ns, keep_window=True)
 
     def _on_change(self, changed: dict) -> None:
         if {'static_c', 'static_b_rad_s'} & changed.keys():
@@ -182,7 +196,8 @@ class GyroCalibratorNode(LctNode):
         got = accept_input(self.diag, self.raw_gate, msg, convert.rate_from_msg,
                            'raw gyro rate', 'gyro', Topics.GYRO_RAW,
                            max_abs=self.params['max_rate_rad_s'], frame=self.raw_frame,
-                           on_resync=self._new_arc, saturation=True)
+                           on_resync=self._new_arc, saturation=True,
+                           on_step=self._on_clock_step)
         if got is None:
             return
         t_ns, omega_raw = got
@@ -215,7 +230,7 @@ class GyroCalibratorNode(LctNode):
     def on_adcs(self, msg: bytes | QuaternionStamped) -> None:
         got = accept_input(self.diag, self.adcs_gate, msg, convert.quaternion_from_msg,
                            'ADCS attitude', 'adcs', Topics.ADCS, frame=self.adcs_frame,
-                           on_resync=self._new_arc)
+                           on_resync=self._new_arc, on_step=self._on_clock_step)
         if got is None:
             return
         t_ns, q = got
