@@ -480,11 +480,11 @@ class FaultMatrix:
         if out.size:
             row.extra['out_of_band_s'] = [float(out[0] - t0_ns) * 1e-9,
                                           float(out[-1] - t0_ns) * 1e-9, int(out.size)]
-        if t.size > 1:
-            ts = np.sort(t)
-            i = int(np.argmax(np.diff(ts)))
-            row.extra['longest_pause_s'] = [float(ts[i] - t0_ns) * 1e-9,
-                                            float(ts[i + 1] - ts[i]) * 1e-9]
+        # (the window's ends count: output that stopped and did not come back is a pause)
+        ts = np.concatenate(([t0_ns], np.sort(t), [t1_ns]))
+        i = int(np.argmax(np.diff(ts)))
+        row.extra['longest_pause_s'] = [float(ts[i] - t0_ns) * 1e-9,
+                                        float(ts[i + 1] - ts[i]) * 1e-9]
 
     def _set_params(self, node: str, params: dict) -> int:
         """Set parameters of a graph node; the host time (ns) its answer arrived."""
