@@ -486,10 +486,6 @@ class FaultMatrix:
         row.extra['longest_pause_s'] = [float(ts[i] - t0_ns) * 1e-9,
                                         float(ts[i + 1] - ts[i]) * 1e-9]
 
-    def _set_params(self, node: str, params: dict) -> int:
-        """Set parameters of a graph node; the host time (ns) its answer arrived."""
-        return self.g.set_parameters(node, params)
-
     def _steady_since(self, t_ns: int) -> bool:
         now = time.monotonic()
         if now < getattr(self, '_next_check', 0.0):
@@ -727,7 +723,7 @@ class FaultMatrix:
                 before = {n: int(diag_values(self.g, n).get(f'events/{inp}_clock_step', 0))
                           for n in nodes}
                 holds0 = self._holds()[0]
-                t0 = self._set_params(source, {'clock_offset_s': float(new)})
+                t0 = self.g.set_parameters(source, {'clock_offset_s': float(new)})
                 offset = new
                 topic = '/adcs/attitude' if inp == 'adcs' else '/gyro/rate_raw'
                 row = Row(f'clock step {step:+g} s', f'{source} ({topic})')
@@ -752,7 +748,7 @@ class FaultMatrix:
         before = int(diag_values(self.g, 'attitude_propagator').get('gyro_saturated_samples',
                                                                     0))
         holds0 = self._holds()[0]
-        t0 = self._set_params('gyro_driver', {'fault_full_scale_s': SATURATION_S})
+        t0 = self.g.set_parameters('gyro_driver', {'fault_full_scale_s': SATURATION_S})
         row = Row(f'gyro at full scale {SATURATION_S:g} s', 'gyro_driver (/gyro/rate_raw)')
         self._finish(row, t0, t0 + int(SATURATION_S * 1e9), self.band_rad,
                      wait_s=SATURATION_S + 4.0)
@@ -763,7 +759,7 @@ class FaultMatrix:
         row.counted = (f'driver flagged {drv.get("flagged_samples", "?")}; propagator: {n} '
                        f'flagged samples, estimate invalid until the next ADCS update; '
                        + self._holds_said(holds0))
-        self._set_params('gyro_driver', {'fault_full_scale_s': 0.0})
+        self.g.set_parameters('gyro_driver', {'fault_full_scale_s': 0.0})
 
     def _class_disk_full(self) -> None:
         """A recorder writing into a small filesystem of its own (a tmpfs mounted here) until
