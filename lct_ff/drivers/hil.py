@@ -12,6 +12,7 @@ bench writes into ``--epoch-file``. On SIGINT / SIGTERM the emulators' counters 
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 from pathlib import Path
@@ -27,10 +28,15 @@ from lct_ff.drivers.emulators import (
     TerminalEmulator,
     TerminalEmulatorConfig,
 )
-from lct_ff.env import apply_safe_defaults, die_with_parent
+from lct_ff.env import PARENT_PID_ENV, apply_safe_defaults, die_with_parent
 from lct_ff.errors import LctFfError
 from lct_ff.realtime import PROCESS, RealtimeConfig
 from lct_ff.sim.scenario import scenario_motion
+
+#: seconds the emulators have to end after SIGINT/SIGTERM (or their parent's death) before the
+#: process ends itself with every thread's stack on stderr: a teardown that hung would leave
+#: the pseudo-terminal and the hexapod port serving for the next graph
+EXIT_DEADLINE_S = 10.0
 
 NS_PER_S = 1_000_000_000
 
@@ -96,10 +102,20 @@ def serve(argv=None) -> int:
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
+    parent = os.environ.get(PARENT_PID_ENV, '')
+    parent_pid = int(parent) if parent.isdigit() else None
     epoch_file = Path(args.epoch_file)
     while not done.wait(0.005):
         if truth.t_epoch_s is None and epoch_file.is_file():
             truth.set_epoch(int(epoch_file.read_text()) / NS_PER_S)
+        if parent_pid is not None and os.getppid() != parent_pid:
+            # beside the parent-death signal, a check that does not depend on its delivery
+            # (getppid every 5 ms costs nothing)
+            print('lct_ff.drivers.hil: the bench is gone; stopping', file=sys.stderr, flush=True)
+            break
+    deadline = threading.Timer(EXIT_DEADLINE_S, _exit_hung)
+    deadline.daemon = True
+    deadline.start()
     realtime_report = PROCESS.report()        # while its threads still run
     terminal.stop()
     hexapod.stop()
@@ -120,6 +136,16 @@ def serve(argv=None) -> int:
     return 0
 
 
+def _exit_hung() -> None:
+    print(f'lct_ff.drivers.hil: the emulators did not end within {EXIT_DEADLINE_S:g} s of the '
+          f'stop; ending the process (exit status 1). Stacks of its threads:', file=sys.stderr,
+          flush=True)
+    try:
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    finally:
+        os._exit(1)
+
+
 def _pct_us(x_s) -> dict | None:
     if not x_s:
         return None
@@ -138,4 +164,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    rc = main()
+    # the work is done and the stats written: end without the interpreter's finalization,
+    # which waits on nothing here but runs while the emulators' daemon threads (real-time)
+    # may still hold the interpreter lock
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
