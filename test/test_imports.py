@@ -3,9 +3,11 @@
 An ``import`` inside a function hides a dependency from the top of the module. The package
 keeps one only where importing at the top would cost start-up time a process does not need
 (scipy, matplotlib, rclpy in a CLI command that may not use it, ...), where the dependency is
-optional, or where a name would clash; and then says so in a comment on the import's line or
-the line above (``# lazy: scipy is slow to import; only fit() needs it``). Everything else
-belongs at the top of the module. The checker is a plain function so it can list them:
+optional, or where a name would clash; and then says so in a ``# lazy: <why>`` comment on the
+import's line or the line above (``# lazy: scipy is slow to import; only fit() needs it``). Any
+other comment there is not a reason: it is usually the tail of a comment about the code that
+follows, which would let an import nobody justified pass. Everything else belongs at the top
+of the module. The checker is a plain function so it can list them:
 
     python test/test_imports.py          # every function-local import, with its reason
 """
@@ -17,6 +19,8 @@ import textwrap
 import tokenize
 
 PKG = Path(__file__).resolve().parents[1] / 'lct_ff'
+#: the marker of a function-local import's reason
+LAZY = 'lazy:'
 
 
 def local_imports(text: str, filename: str = '<text>') -> list[tuple[int, str, str | None]]:
@@ -24,7 +28,7 @@ def local_imports(text: str, filename: str = '<text>') -> list[tuple[int, str, s
     lines = text.splitlines()
     comments = {tok.start[0]: tok.string
                 for tok in tokenize.generate_tokens(io.StringIO(text).readline)
-                if tok.type == tokenize.COMMENT}
+                if tok.type == tokenize.COMMENT and LAZY in tok.string}
     out, seen = [], set()
     for fn in ast.walk(ast.parse(text, filename=filename)):
         if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
@@ -70,7 +74,7 @@ def test_checker_sees_a_planted_import_without_reason(tmp_path):
     assert unexplained(pkg) == []
     (pkg / 'core' / 'bad.py').write_text(textwrap.dedent('''\
         """A module."""
-        # a comment two lines above is no reason
+        # lazy: a comment two lines above is no reason
 
 
         class A:
@@ -78,11 +82,14 @@ def test_checker_sees_a_planted_import_without_reason(tmp_path):
                 x = 1
                 import math
                 if x:
+                    # the tail of a comment about the code below is no reason either
                     from os import path as p
+                import json  # noqa: F401 - nor is a comment without the marker
                 return math, p
         '''))
     assert unexplained(pkg) == ['lct_ff/core/bad.py:8: import math',
-                                'lct_ff/core/bad.py:10: from os import path as p']
+                                'lct_ff/core/bad.py:11: from os import path as p',
+                                'lct_ff/core/bad.py:12: import json']
 
 
 def test_checker_finds_imports_in_nested_and_async_functions():

@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from lct_ff.bench import BenchGraph, BenchOptions
-from lct_ff.bench.config import declared_only, write_ros_yaml
+from lct_ff.bench.config import SOURCES, declared_only, write_ros_yaml
 from lct_ff.bench.graph import _commands
 from lct_ff.core.quaternion import quat_angle
 from lct_ff.drivers import frames as fr
@@ -563,7 +563,6 @@ class FaultMatrix:
             t_start = time.time_ns()
             # a source needs the epoch in its file (it was -1 at the start); the others
             # restart exactly as they started
-            from lct_ff.bench.config import SOURCES
 
             # lazy: lct_ff.ros.node loads rclpy at import; only _class_restart() needs it
             from lct_ff.ros.node import STARTUP_TRACE_ENV

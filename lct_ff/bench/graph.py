@@ -9,6 +9,7 @@ common epoch on the sources, runs, drains, and stops every process with SIGINT.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import gc
 import importlib
 import os
 from pathlib import Path
@@ -31,6 +32,7 @@ from lct_ff.bench.config import (
     reference_rate_for,
     write_ros_yaml,
 )
+from lct_ff.bench.load import CompetingLoad
 from lct_ff.bench.monitor import Monitor
 from lct_ff.bench.proc import stop_all
 from lct_ff.env import apply_safe_defaults
@@ -320,7 +322,6 @@ class BenchGraph:
             if self.opts.competing_load:
                 # running before the first node starts, as a build the bench shares a host
                 # with would be; bounded by the longest the run can take
-                from lct_ff.bench.load import CompetingLoad
                 limit = self.opts.startup_timeout_s + self.lead_s + self.duration_s + 180.0
                 self.load = CompetingLoad(self.opts.competing_load, limit).start()
                 _log(self.opts, f'bench: {self.opts.competing_load} CPU-bound process(es) '
@@ -346,7 +347,6 @@ class BenchGraph:
             if self.placement[1]:
                 # the monitor (this process) with the other nodes, off the chain's core; the
                 # node processes are started, so they did not inherit this mask
-                from lct_ff.ros.runner import pin_process
                 self._own_mask = os.sched_getaffinity(0)
                 pin_process(self.placement[1])
             self.set_epoch(time.time_ns() + int(self.lead_s * 1e9))
@@ -635,7 +635,6 @@ class BenchGraph:
             return time.time_ns() >= self.end_ns
 
         # the monitor keeps every message (no reference cycles): no collector pauses meanwhile
-        import gc
         # the collection at normal priority: at the monitor's real-time priority it kept the
         # monitor's own reception from draining its shared-memory queue for that long, and the
         # chain's writers, which push into it, stalled (hundreds of commands withheld at the

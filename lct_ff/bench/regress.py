@@ -42,6 +42,7 @@ from lct_ff.bench.proc import stop_all
 from lct_ff.env import apply_safe_defaults, domain_id_for_run
 from lct_ff.errors import LctFfError
 from lct_ff.nodes.probe import GraphProbe
+from lct_ff.ros.convert import quaternion_from_msg, stamp_to_ns
 
 #: the nodes re-run: name -> (module, class)
 CHAIN = {
@@ -235,7 +236,6 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
                 (prop.on_adcs if kind == 0 else prop.on_gyro)(msg)
             atts = list(cap.get('/lct/attitude', []))
             # stage 3: commander, with the recorded target updates
-            from lct_ff.ros.convert import stamp_to_ns
             rate_key_by_stamp = {stamp_to_ns(m.header.stamp): rate_key[id(m)] for m in rates}
             keyed = _order_keys(atts, rec['/lct/attitude'],
                                 lambda s: rate_key_by_stamp.get(s, 0) + 1)
@@ -243,7 +243,6 @@ def rerun(bag, params: dict) -> tuple[dict, dict]:
                             + [(k, 1, m) for k, m in keyed], key=lambda e: (e[0], e[1]))
             # the re-run checks the chain's arithmetic, not the recording's timing: each command
             # is "sent" at its sample's stamp, so the stale-command rule withholds none
-            from lct_ff.ros.convert import quaternion_from_msg
             now = [0]
             fsm.send_clock_ns = lambda: now[0]
             for _, kind, msg in events:

@@ -299,7 +299,6 @@ def run(args) -> int:
     if not (args.ff_off or args.no_ff_off_run or args.static):
         # the paired run: same scenario, seed and graph with the feed-forward off (not
         # recorded; the estimator figures are those of the first run)
-        from dataclasses import replace
         off_dir = run_dir / 'ff_off'
         off = run_bench(replace(opts, hooks=hooks(False), offline=False, run_dir=off_dir,
                                 specs=list(GRAPH), extra_overrides={

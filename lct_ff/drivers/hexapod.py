@@ -95,6 +95,7 @@ def quat_from_uvw(uvw_deg, convention: str = 'xyz') -> np.ndarray:
     # module: every source node loads this module (lct_ff.nodes.hardware_backends) and
     # scipy.spatial costs 0.3-1 s of start-up, the largest part of a restarted driver's;
     # HexapodConfig imports it when it is configured (not at the first sample)
+    # lazy: scipy.spatial costs 0.3-1 s of a source node's start-up (above)
     from scipy.spatial.transform import Rotation
     flat = rad.reshape(-1, 3)
     if convention in ('zyx', 'ZYX'):
@@ -167,7 +168,8 @@ class HexapodConfig:
             raise LctFfError(f'rotation_convention must be one of {ROTATION_CONVENTIONS}, '
                              f'got {self.rotation_convention!r}')
         if self.rotation_convention != 'xyz':
-            import scipy.spatial.transform  # noqa: F401 - quat_from_uvw's, before the first pose
+            # lazy: scipy.spatial only for a non-xyz convention; loaded here, before the first pose
+            import scipy.spatial.transform  # noqa: F401 - quat_from_uvw's
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ first affinity given.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import os
 
 from diagnostic_msgs.msg import KeyValue
@@ -106,7 +107,6 @@ def start_realtime(nodes, context, config: RealtimeConfig | None = None,
     if not force_exit:
         # a process with an observer (the recorder closing its bag): no forced end, which
         # could cut the bag's summary short
-        from dataclasses import replace
         config = replace(config, exit_deadline_s=0.0)
     logger = nodes[0].get_logger()
     asking = [n for n in nodes if n.has_parameter('thread_priority')]

@@ -100,7 +100,7 @@ def _case_runner(case: str, seed: int, method: str, base=None):
 
 
 def _paper_runner(seed: int, method: str, base=None):
-    # local: sim.table4 has its own METHODS (_case_runner)
+    # lazy: name clash: sim.table4 has its own METHODS (_case_runner)
     from lct_ff.sim.paper import METHODS, PaperScenario, run_paper
     if method not in METHODS:
         raise LctFfError(f'method must be one of {METHODS} for paper, got {method!r}')

@@ -194,7 +194,7 @@ def _budget_check(params, seed, options):
     m = params.get('method')
     if m is not None:
         if sc == 'paper':
-            # local: sim.table4 has its own METHODS (the branch below)
+            # lazy: name clash: sim.table4 has its own METHODS (the branch below)
             from lct_ff.sim.paper import METHODS
         else:
             # lazy: lct_ff.sim.table4 loads scipy at import; only _budget_check() needs it
@@ -224,7 +224,7 @@ def _table4_keys() -> tuple:
 
 
 def _paper_keys() -> tuple:
-    # local: sim.table4 has its own SCENARIO_KEYS (_table4_keys)
+    # lazy: name clash: sim.table4 has its own SCENARIO_KEYS (_table4_keys)
     from lct_ff.sim.paper import SCENARIO_KEYS
     return tuple(k for k in SCENARIO_KEYS if k != 'seed')
 
@@ -429,7 +429,7 @@ def parse_spec(doc, source: str = 'spec') -> CampaignSpec:
         options['trials'] = _positive_int(doc.get('trials', 200), 'trials')
     if 'methods' in exp.options:
         if name == 'paper':
-            # local: METHODS names differ between sim.paper and sim.table4
+            # lazy: name clash: METHODS names differ between sim.paper and sim.table4
             from lct_ff.sim.paper import METHODS
         else:
             # lazy: lct_ff.sim.table4 loads scipy at import; only parse_spec() needs it

@@ -28,7 +28,7 @@ from lct_ff.core.calibration import (
     fit_static_calibration,
 )
 from lct_ff.core.mounting import rotation_gyro_from_fsm
-from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
+from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch, gyro_interval_means
 from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
 from lct_ff.errors import LctFfError
 from lct_ff.sim.gyro_model import GyroModelConfig, simulate_gyro
@@ -502,7 +502,6 @@ def temperature_drift_run(seed: int = 0, *, duration_s: float = 900.0, window_up
                                 OnlineBiasConfig(mode=mode, window_updates=window_updates))
     w_on = w_cal + track.bias_at(rec.t_gyro_s)
     # 1 s means over the ADCS intervals, and the true bias at the interval ends
-    from lct_ff.core.online_bias import gyro_interval_means
     mean_static = gyro_interval_means(rec.t_gyro_s, w_cal, rec.t_adcs_s)
     mean_online = gyro_interval_means(rec.t_gyro_s, w_on, rec.t_adcs_s)
     t_end = rec.t_adcs_s[1:]

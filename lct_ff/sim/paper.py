@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 from lct_ff.core.mekf import MekfConfig, mekf_batch
-from lct_ff.core.metrics import WindowErrors, check_windows
+from lct_ff.core.metrics import WindowErrors, check_windows, error_vectors
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import IDENTITY
 from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
@@ -491,7 +491,6 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
     if series:
         # each held estimate against the truth at the end of its 5 ms hold, RMS per ADCS
         # interval (a readable envelope of the 200 Hz errors)
-        from lct_ff.core.metrics import error_vectors
         n_int = nb // per
         ser = {'t_s': t_adcs[:n_int] + 0.5 * sc.adcs_period_s}
         for m in methods:

@@ -225,10 +225,12 @@ def scenario_motion(name: str, scenario_file: str = ''):
         return SlowSinusoids()
     if name == 'case2':
         # the Table 4 case 2 bursts; an hour of them (a node does not know the run length)
+        # lazy: lct_ff.sim.cases loads scipy at import; only scenario_motion() needs it
         from lct_ff.sim.cases import BurstManoeuvre
         return BurstManoeuvre(duration_s=3600.0)
     if name == 'hil':
         # the Section IV.C HIL manoeuvres (spot centred at the start); an hour of them
+        # lazy: sim.hil_experiment loads the FSM chain and optical head; only hil needs them
         from lct_ff.sim.hil_experiment import HilManoeuvre
         return HilManoeuvre(duration_s=3600.0)
     if name == 'file':
@@ -245,7 +247,7 @@ def motion_from_file(path: str):
     :class:`lct_ff.sim.acquisition_trials.AcquisitionTrials` (the acquisition Monte-Carlo's
     trials back to back, ``lct-ff bench --acquire`` writes one).
     """
-    import yaml  # only a file scenario needs it
+    import yaml  # lazy: only a file scenario needs it
     p = Path(path)
     if not path or not p.is_file():
         raise LctFfError(f'parameter scenario_file: {path!r} is not a readable file')
