@@ -2,8 +2,8 @@
 """The simulated bench graph on a full ROS 2 install: ``ros2 launch lct_ff bench.launch.py``.
 
 Starts the same six nodes as ``lct-ff bench`` (each its own process; the optical head emulator
-with its own FSM chain defaults, config/fsm.yaml's, where ``lct-ff bench`` copies the
-commander's) with the same parameter files: ``config/<node>.yaml`` of each node, then
+runs the as-built plant of config/plant.yaml and reads none of the commander's parameters, as
+in ``lct-ff bench``) with the same parameter files: ``config/<node>.yaml`` of each node, then
 ``config/bench.yaml`` (shared values and per-node overrides), then the common epoch. Arguments:
 
 - ``epoch_ns``: the common epoch of the simulated motion shared by ``adcs_source`` and
