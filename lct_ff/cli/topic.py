@@ -451,10 +451,11 @@ def register(subparsers) -> None:
         description="Publish TYPE on TOPIC from YAML VALUES, as ros2cli does; 'stamp: now' "
         "and 'header: auto' take the current time. Example, a new target attitude onto the "
         "bench: lct-ff topic pub --once /lct/target_attitude "
-        "geometry_msgs/msg/QuaternionStamped \"{header: auto, quaternion: {z: 0.0087265, "
-        "w: 0.9999619}}\". QoS: reliable, depth 10, transient local when a subscriber asks "
-        "for it (ros2cli: --qos-* options instead). After the last message the publisher "
-        "waits until every reliable subscriber has acknowledged it.")
+        "geometry_msgs/msg/QuaternionStamped \"{header: {stamp: now, frame_id: hexapod}, "
+        "quaternion: {z: 0.0087265, w: 0.9999619}}\" (fsm_commander takes a target only in "
+        "its target_frame_id, hexapod by default). QoS: reliable, depth 10, transient local "
+        "when a subscriber asks for it (ros2cli: --qos-* options instead). After the last "
+        "message the publisher waits until every reliable subscriber has acknowledged it.")
     pb.add_argument('topic', help="topic name (e.g. '/lct/target_attitude')")
     pb.add_argument('message_type', help="e.g. 'geometry_msgs/msg/QuaternionStamped'")
     pb.add_argument('values', nargs='?', default='{}', help='YAML mapping of field values')
