@@ -20,8 +20,10 @@ from lct_ff.errors import LctFfError
 from lct_ff.sim import plant as P
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the plant's code: none of it may reach the commander's chain
-PLANT_MODULES = ('lct_ff/sim/plant.py',)
+#: the plant's code, and the optical head that runs it (emulator core and node): none of it may
+#: reach the commander's chain
+PLANT_MODULES = ('lct_ff/sim/plant.py', 'lct_ff/sim/optical_head.py', 'lct_ff/sim/qpd.py',
+                 'lct_ff/nodes/optical_head.py')
 
 
 @pytest.fixture(scope='module')
@@ -47,8 +49,11 @@ def test_plant_code_imports_nothing_from_the_commander(rel):
     assert not bad, f'{rel} imports the commander chain: {sorted(bad)}'
 
 
-def test_importing_the_plant_loads_no_commander_module():
-    code = ('import sys, lct_ff.sim.plant; '
+@pytest.mark.parametrize('module', ['lct_ff.sim.plant', 'lct_ff.sim.optical_head',
+                                    'lct_ff.nodes.optical_head'])
+def test_importing_the_plant_loads_no_commander_module(module):
+    # also through what they import (the transitive closure a reader of one file cannot see)
+    code = (f'import sys, {module}; '
             'print(sorted(m for m in sys.modules if m.startswith("lct_ff.core.fsm")))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          cwd=ROOT, env={'PYTHONPATH': str(ROOT), 'PATH': '/usr/bin:/bin'},
