@@ -458,7 +458,7 @@ class AttitudePropagatorNode(LctNode):
         if t_ns < self.boot.publish_from_ns:
             return          # a history sample of the restart: estimated, not published
         self.pub.publish(self.writer.fill(t_ns, q))
-        hand_off()                   # the next node first (base.hand_off)
+        hand_off()                   # the next node first (ros.timing.hand_off)
         self.diag.count(Topics.LCT_ATTITUDE, t_ns)
         self.last_pub_ns = t_ns
         if self.cov_pub is not None:

@@ -205,7 +205,7 @@ class GyroCalibratorNode(LctNode):
         new_bias = self.estimator.add_gyro(self.time.s(t_ns), omega_cal)
         self.last_raw_ns = t_ns
         self.pub_rate.publish(self.w_rate.fill(t_ns, omega_body))
-        hand_off()                   # the next node first (base.hand_off)
+        hand_off()                   # the next node first (ros.timing.hand_off)
         self.diag.count(Topics.GYRO_RATE, t_ns)
         if new_bias is not None:
             self._save(t_ns)

@@ -168,7 +168,7 @@ class GyroDriverNode(ManagedSource):
             if flagged is not None:
                 omega = flagged                       # the flagged axes are +-inf
             self.pub_rate.publish(self.w_rate.fill(t_ns + offset, omega))
-            hand_off()                   # the next node first (base.hand_off)
+            hand_off()                   # the next node first (ros.timing.hand_off)
             self.diag.count(Topics.GYRO_RAW, t_ns + offset)
         if len(samples) > 1:
             self.catchup_ticks += 1

@@ -219,7 +219,7 @@ class OpticalHeadNode(EpochSource, LctNode):
 
     def on_dac(self, msg: bytes) -> None:
         t_arrive = self._arrival_ns()
-        # the one input path (base.accept_input): decode (finite), frame, size, stamp gate
+        # the one input path (ros.gates.accept_input): decode (finite), frame, size, stamp gate
         got = accept_input(self.diag, self.dac_gate, msg, convert.vector3_from_msg,
                            'FSM DAC codes', 'dac', Topics.FSM_DAC, max_abs=MAX_ABS_CODE,
                            frame=self.dac_frame)
