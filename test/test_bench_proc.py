@@ -2,6 +2,8 @@
 that ignores it, one already gone) and the bounded wait."""
 from __future__ import annotations
 
+import ast
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -51,3 +53,39 @@ def test_stop_and_wait_or_kill():
     q.stdout.close()
     r = subprocess.Popen([sys.executable, '-c', 'import sys; sys.exit(4)'])
     assert wait_or_kill(r, 30.0) == 4
+
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the one place that sends a child the polite stop signal (then waits, bounded, and kills)
+STOP_SEQUENCE = 'lct_ff/bench/proc.py'
+
+
+def polite_stops(root: Path) -> list[str]:
+    """``file:line`` of every ``x.send_signal(signal.SIGINT | signal.SIGTERM)`` under
+    ``root``'s lct_ff/ and scripts/, outside :data:`STOP_SEQUENCE`: a stop sequence written
+    again by hand (each copy had its own wait, and some none, or no kill after it)."""
+    out = []
+    for path in sorted([*(root / 'lct_ff').rglob('*.py'), *(root / 'scripts').rglob('*.py')]):
+        rel = path.relative_to(root).as_posix()
+        if rel == STOP_SEQUENCE:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == 'send_signal' and node.args
+                    and isinstance(node.args[0], ast.Attribute)
+                    and node.args[0].attr in ('SIGINT', 'SIGTERM')):
+                out.append(f'{rel}:{node.lineno}')
+    return out
+
+
+def test_the_stop_sequence_is_written_once():
+    assert polite_stops(ROOT) == [], 'use lct_ff.bench.proc.stop / stop_all'
+
+
+def test_the_stop_sequence_check_sees_a_copy(tmp_path):
+    (tmp_path / 'lct_ff').mkdir()
+    (tmp_path / 'scripts' / 'benchmarks').mkdir(parents=True)
+    (tmp_path / 'lct_ff' / 'ok.py').write_text('p.send_signal(signal.SIGSTOP)\n')
+    (tmp_path / 'scripts' / 'benchmarks' / 'x.py').write_text(
+        'import signal\n\ndef f(p):\n    p.send_signal(signal.SIGINT)\n    p.wait(10)\n')
+    assert polite_stops(tmp_path) == ['scripts/benchmarks/x.py:4']

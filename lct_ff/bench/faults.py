@@ -41,6 +41,7 @@ import numpy as np
 from lct_ff.bench import BenchGraph, BenchOptions
 from lct_ff.bench.config import SOURCES, declared_only, write_ros_yaml
 from lct_ff.bench.graph import _commands
+from lct_ff.bench.proc import stop
 from lct_ff.core.quaternion import quat_angle
 from lct_ff.drivers import frames as fr
 from lct_ff.errors import LctFfError
@@ -738,11 +739,7 @@ class FaultMatrix:
                 t_err = time.time_ns()
                 self._wait(3.0)
                 alive = p.poll() is None
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+                stop(p, timeout_s=30.0)
             text = log_path.read_text()
             # lazy: lct_ff.bag.reader loads mcap at import; only _class_disk_full() needs it
             from lct_ff.bag.reader import bag_info, read_metadata
@@ -788,9 +785,7 @@ class FaultMatrix:
             return bool(warned) and time.monotonic() > warned[0] + 3.0
         self.g.spin_until(done, 65.0)
         if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            p.wait(timeout=20.0)
-            code = f'ran (stopped by SIGINT: {p.returncode})'
+            code = f'ran (stopped by SIGINT: {stop(p, timeout_s=20.0)})'
         else:
             code = p.returncode
         reader.join(5.0)

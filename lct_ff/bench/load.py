@@ -14,8 +14,8 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
+from lct_ff.bench.proc import stop_all
 from lct_ff.errors import LctFfError
 
 __all__ = ['CompetingLoad', 'format_load_comparison', 'load_figures']
@@ -55,16 +55,7 @@ class CompetingLoad:
         return sum(p.poll() is None for p in self.procs)
 
     def stop(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 2.0
-        for p in self.procs:
-            try:
-                p.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_all(self.procs, signal.SIGTERM, timeout_s=2.0)
         self.procs = []
 
     def __enter__(self) -> CompetingLoad:

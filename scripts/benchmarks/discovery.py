@@ -59,7 +59,7 @@ import time
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from lct_ff.bench.proc import stop_all  # noqa: E402
+from lct_ff.bench.proc import stop, stop_all  # noqa: E402
 
 TOPIC_IN, TOPIC_OUT = '/bench_discovery/in', '/bench_discovery/out'
 EVENTS = ('imported', 'init', 'node', 'spinning', 'sub matched', 'pub matched', 'first in',
@@ -320,8 +320,7 @@ def measure(profile: str, repeat: int, env: dict, gap_s: float = 0.0,
         time.sleep(3.0)          # past the old participant's initial announcements
         for run in range(repeat + 1):
             if new is not None:  # the restart: SIGKILL and start again (at once by default)
-                new.send_signal(stop_signal)
-                new.wait(10)
+                stop(new, stop_signal, timeout_s=10.0)
                 time.sleep(gap_s)
             t_spawn = time.time_ns()
             new = subprocess.Popen(me + ['--role', 'new', '--run', str(run)], env=env,

@@ -15,7 +15,6 @@ import argparse
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import tempfile
@@ -24,6 +23,7 @@ import time
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from lct_ff.bench.proc import stop  # noqa: E402
 from lct_ff.env import apply_safe_defaults, domain_id_for_run  # noqa: E402
 
 PUBLISHER = r'''
@@ -87,11 +87,13 @@ def main() -> int:
     env['PYTHONPATH'] = str(ROOT)
     tmp = Path(tempfile.mkdtemp(prefix='lct_ff_bench_'))
     bag = tmp / 'bench'
+    rec_log = tmp / 'recorder.log'
+    log_file = open(rec_log, 'w')
     rec = subprocess.Popen(
         [sys.executable, '-m', 'lct_ff.nodes.recorder', '--executor', args.executor,
          '--ros-args', '-p', f'output:={bag}', '-p', 'include_regex:=/bench/.*',
          '-p', f'compression:={args.compression}', '-p', 'queue_depth:=5000'],
-        env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log_file)
     try:
         code = PUBLISHER.format(root=str(ROOT), rate=args.rate, duration=args.duration)
         pub = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
@@ -101,8 +103,11 @@ def main() -> int:
             return 1
         res = json.loads(pub.stdout.strip().splitlines()[-1])
     finally:
-        rec.send_signal(signal.SIGINT)
-        _, err = rec.communicate(timeout=60)
+        # SIGINT (the bag closed in order), SIGKILL if it has not exited 60 s later
+        stopped = stop(rec, timeout_s=60.0)
+        log_file.close()
+    if stopped != 0:
+        print(f'recorder: {stopped}; its log: {rec_log}', file=sys.stderr)
     from lct_ff.bag import bag_info, iter_raw
     info = bag_info(bag)
     recorded = {t: s.message_count for t, s in info.topics.items()}
