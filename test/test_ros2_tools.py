@@ -128,7 +128,9 @@ def tools(tmp_path_factory):
                AMENT_PREFIX_PATH=f'{prefix}:{venv}', PYTHONPATH=str(_site(prefix)),
                ROS_LOG_DIR=str(tmp_path_factory.mktemp('ros_log')),
                RCUTILS_COLORIZED_OUTPUT='0')
-    return str(ros2), env
+    yield str(ros2), env
+    # the verbs started the ros2 daemon (as they do for a user); it would outlive the tests
+    subprocess.run([str(ros2), 'daemon', 'stop'], env=env, capture_output=True, timeout=60)
 
 
 def _ros2(tools, *args, timeout=60.0) -> subprocess.CompletedProcess:
