@@ -4,7 +4,12 @@
 Starts the same six nodes as ``lct-ff bench`` (each its own process; the optical head emulator
 runs the as-built plant of config/plant.yaml and reads none of the commander's parameters, as
 in ``lct-ff bench``) with the same parameter files: ``config/<node>.yaml`` of each node, then
-``config/bench.yaml`` (shared values and per-node overrides), then the common epoch. Arguments:
+``config/bench.yaml`` (shared values and per-node overrides), then the calibration that
+``bench: calibration_file`` names (config/bench_calibration.yaml: the gyro's static ``static_c``,
+``static_b_rad_s`` and the commander's ``fsm_from_body``, fitted by ``lct-ff calibrate bench``),
+then the common epoch. This file reads the calibration itself, as YAML, because the launch
+process need not be able to import lct_ff; ``lct-ff bench`` also checks that the file was made
+for these devices (the launch does not), and both stop when it is missing. Arguments:
 
 - ``epoch_ns``: the common epoch of the simulated motion shared by ``adcs_source`` and
   ``gyro_driver`` (default: the next whole second at least 5 s after launch, computed here, so
@@ -22,6 +27,8 @@ The list below must match ``lct_ff.bench.GRAPH`` (a test checks it).
 """
 import os
 import time
+
+import yaml
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
@@ -50,6 +57,34 @@ EPOCH_NODES = ('adcs_source', 'gyro_driver', 'optical_head')
 #: the lifecycle nodes of NODES (lct_ff.bench.GRAPH's ``managed``)
 MANAGED = ('adcs_source', 'gyro_driver', 'fsm_commander')
 
+#: the nodes a bench calibration file configures, and what it sets in each
+#: (lct_ff.bench.calibration.CALIBRATED; a test checks it)
+CALIBRATED = {'gyro_calibrator': ('static_c', 'static_b_rad_s'),
+              'fsm_commander': ('fsm_from_body',)}
+
+
+def _calibration(config: str) -> dict:
+    """``{node: {param: value}}`` of the calibration file ``bench.yaml`` names."""
+    with open(os.path.join(config, 'bench.yaml')) as f:
+        bench = (yaml.safe_load(f).get('bench') or {}).get('ros__parameters') or {}
+    name = bench.get('calibration_file')
+    if not name:
+        return {}
+    path = name if os.path.isabs(name) else os.path.join(config, name)
+    if not os.path.isfile(path):
+        raise RuntimeError(f'calibration file {path} (bench.yaml: calibration_file) does not '
+                           'exist: make it with `lct-ff calibrate bench`')
+    with open(path) as f:
+        data = yaml.safe_load(f) or {}
+    out = {}
+    for node, keys in CALIBRATED.items():
+        got = (data.get(node) or {}).get('ros__parameters') or {}
+        missing = [k for k in keys if k not in got]
+        if missing:
+            raise RuntimeError(f'calibration file {path}: {node} lacks {", ".join(missing)}')
+        out[node] = {k: got[k] for k in keys}
+    return out
+
 
 def _change(node, transition_id):
     return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
@@ -69,10 +104,13 @@ def generate_launch_description():
     epoch = ParameterValue(LaunchConfiguration('epoch_ns'), value_type=int)
     rate = ParameterValue(LaunchConfiguration('rate_hz'), value_type=float)
     sim_time = ParameterValue(LaunchConfiguration('use_sim_time'), value_type=bool)
+    calibration = _calibration(config)
     nodes = []
     for name, files in NODES:
         params = [os.path.join(config, f) for f in files]
         params.append(os.path.join(config, 'bench.yaml'))
+        if name in calibration:
+            params.append(calibration[name])
         extra = {'use_sim_time': sim_time}
         if name in EPOCH_NODES:
             extra['epoch_ns'] = epoch

@@ -127,6 +127,13 @@ def test_launch_file_manages_exactly_the_lifecycle_nodes():
         assert issubclass(cls, ManagedNode) == (s.name in managed), s.name
 
 
+def test_launch_file_loads_what_the_bench_calibration_sets():
+    # the launch reads config/bench_calibration.yaml itself (it may not import lct_ff): the
+    # same nodes and parameters as lct-ff bench loads (the values: test_ros2_tools.py)
+    from lct_ff.bench.calibration import CALIBRATED
+    assert _launch_table('CALIBRATED') == CALIBRATED
+
+
 def test_real_ros2_tools_find_the_colcon_install(install):
     # the ROS 2 command-line tools are not on PyPI: only where LCT_FF_ROS2CLI_VENV names a
     # venv with them (test_ros2_tools.py runs them against the pip install)

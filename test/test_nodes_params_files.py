@@ -1,4 +1,4 @@
-"""Parameters a person can trust (issue 14, item 4): every params file is checked before the
+"""Parameters a person can trust: every params file is checked before the
 node starts. A bad value in any file, a missing or unparsable file: exit 2 with one line
 naming the file, the parameter and what was expected, no traceback. A name the node does not
 declare: a warning with the closest declared name; ``--strict-params`` makes it exit 2."""
@@ -49,6 +49,13 @@ GOOD = 'gyro_driver:\n  ros__parameters:\n    rate_hz: 200.0\n'
     ('gyro_driver:\n  ros__parameters: 3\n', r"'ros__parameters' of 'gyro_driver' must map"),
     ('- a\n- b\n', r"expected '<node name>: ros__parameters"),
     ('gyro_driver: [\n', r'not valid YAML at line 2, column 1'),
+    # launch_ros writes a list from a launch file's parameters dict as a python/tuple
+    ('gyro_driver:\n  ros__parameters:\n    offset_rad_s: !!python/tuple\n    - 0.001\n'
+     '    - 0.0\n    - -0.002\n', None),
+    ('gyro_driver:\n  ros__parameters:\n    offset_rad_s: !!python/tuple\n    - 0.001\n'
+     '    - 0.0\n', r"'offset_rad_s' must have 3 elements"),
+    ('gyro_driver:\n  ros__parameters:\n    offset_rad_s: !!python/object:os.system\n'
+     '    - 0.0\n', r'not valid YAML at line 3'),                # any other tag stays refused
     ('', None),
 ])
 def test_second_file_checked_like_the_first(tmp_path, text, match):

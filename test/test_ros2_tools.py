@@ -17,8 +17,10 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from ros_helpers import ROOT
+import yaml
 
 pytestmark = pytest.mark.slow
 
@@ -212,6 +214,15 @@ def test_ros2_launch_bench_lifecycle_and_ctrl_c(tools, tmp_path):
                    f'{name} activated by launch', proc, log)
         res = _ros2(tools, 'lifecycle', 'nodes')
         assert sorted(res.stdout.split()) == ['/adcs_source', '/fsm_commander', '/gyro_driver']
+        # the bench's calibration is loaded, as lct-ff bench loads it (not the nominal mount)
+        cal = yaml.safe_load((ROOT / 'config' / 'bench_calibration.yaml').read_text())
+        for node, name in (('fsm_commander', 'fsm_from_body'), ('gyro_calibrator', 'static_c'),
+                           ('gyro_calibrator', 'static_b_rad_s')):
+            res = _ros2(tools, 'param', 'get', f'/{node}', name)
+            head, _, values = res.stdout.strip().partition(': ')
+            assert head == 'Double values are', res.stdout + res.stderr
+            np.testing.assert_allclose(ast.literal_eval(values),
+                                       cal[node]['ros__parameters'][name], rtol=1e-12, atol=0)
         res = _ros2(tools, 'lifecycle', 'set', '/fsm_commander', 'deactivate')
         assert res.stdout.strip() == 'Transitioning successful', res.stdout + res.stderr
         _until(lambda: 'mirror parked at [0.0, 0.0] deg mechanical (DAC [32768.0, 32768.0])'

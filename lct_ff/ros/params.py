@@ -326,7 +326,9 @@ def _type_ok(default, value) -> bool:
 
 def _loader():
     """PyYAML's safe loader, reading plain floats as rcl does (``1e-4`` is a float there; YAML
-    1.1 wants ``1.0e-4`` and would make it a string)."""
+    1.1 wants ``1.0e-4`` and would make it a string), and a ``!!python/tuple`` sequence as a
+    list: launch_ros writes a list given in a launch file's ``parameters`` dict that way into
+    the params file it hands the node (rcl reads it as an array)."""
 
     # lazy: yaml is slow to import; only _loader() needs it
     import yaml
@@ -337,6 +339,8 @@ def _loader():
         'tag:yaml.org,2002:float',
         re.compile(r'^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+$'),
         list('-+0123456789.'))
+    Loader.add_constructor('tag:yaml.org,2002:python/tuple',
+                           lambda loader, node: loader.construct_sequence(node))
     return Loader
 
 
