@@ -42,7 +42,7 @@ apply_safe_defaults(domain_id=domain_id_for_run())
 import numpy as np  # noqa: E402
 
 MIB = 1024.0 * 1024.0
-#: goals of issue 14 item 8
+#: the soak's goals (docs/bench.md)
 RSS_GROWTH_GOAL_MIB = 5.0
 #: samples of the first minute are the warm-up (allocator pools, histograms, discovery caches)
 WARMUP_S = 60.0

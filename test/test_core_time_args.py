@@ -1,4 +1,4 @@
-"""Every time argument of the per-sample core estimators is checked for finiteness (issue 14).
+"""Every time argument of the per-sample core estimators is checked for finiteness.
 
 A NaN or infinite time must never become an estimator's "last time": that would make every
 later, valid time look "not increasing" and lock the estimator for good (found with a first

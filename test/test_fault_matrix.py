@@ -1,4 +1,4 @@
-"""The fault matrix (issue 14, item 7) in a short run: each class against one live graph.
+"""The fault matrix in a short run: each class against one live graph.
 
 ``scripts/fault_matrix.py`` runs every input and every chain node; this run takes two inputs
 (the raw gyro stream and the latched target), a shorter flood and a restart of every chain

@@ -2,7 +2,7 @@
 
 The calibrator's and the propagator's ADCS subscriptions (the live one and the propagator's
 start-up history one) are ``raw=True``: a flood of bad ADCS messages is rejected from the
-bytes, without rclpy building message objects (issue 14, "floods cost nothing but the flood").
+bytes, without rclpy building message objects ("floods cost nothing but the flood").
 Bytes and message objects take the same decision on every case (good, NaN, zero norm,
 non-unit, truncated, wrong frame, backwards stamp), counted under the same key; a message
 from a typed publisher (what ``ros2 topic pub`` and bags send) reaches the node as bytes and

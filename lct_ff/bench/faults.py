@@ -1,4 +1,4 @@
-"""The fault matrix: every class of fault of issue 14 against a live graph (``scripts/
+"""The fault matrix: every class of fault against a live graph (``scripts/
 fault_matrix.py``).
 
 The graph is the simulated bench (:class:`lct_ff.bench.BenchGraph`: five node processes

@@ -12,7 +12,7 @@ For each configuration (rate x multi-process/composed) it runs ``lct-ff bench`` 
   so that it takes as little CPU as possible from the graph;
 - CPU per process (% of one core) and the whole graph's total.
 
-Targets (issue 5, 2 cores): 200 Hz multi-process: no loss, p99 <= 3 ms, graph < 40 % of one
+Targets (2 cores): 200 Hz multi-process: no loss, p99 <= 3 ms, graph < 40 % of one
 core; 1 kHz composed: no loss, >= 99 % of nominal samples, p99 <= 2 ms.
 
     .venv/bin/python scripts/benchmark.py latency                 # all four, 20 s each

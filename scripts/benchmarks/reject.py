@@ -2,7 +2,7 @@
 """CPU per rejected ``/adcs/attitude`` message: serialized (raw CDR) against message objects.
 
 A flood of bad ADCS messages is handled one by one by ``gyro_calibrator`` and
-``attitude_propagator`` (issue 14). This takes ``--n`` NaN messages from a real Fast DDS
+``attitude_propagator``. This takes ``--n`` NaN messages from a real Fast DDS
 subscription the way the executor does (``take_message``, then the node's callback) and
 times the CPU (``time.process_time``) per message, for both subscription forms:
 

@@ -3,7 +3,7 @@
 
 Prints per-stage wall times (best and median of ``--repeat`` runs), the CPU time of the whole
 run, and the peak memory (tracemalloc peak of one extra run, and the process's max RSS).
-Goal (issue 2): total <= 1.5 s wall on the 2-core machine, peak < 2 GiB.
+Goal: total <= 1.5 s wall on the 2-core machine, peak < 2 GiB.
 
     .venv/bin/python scripts/benchmark.py sim [--repeat 5] [--duration 800]
 
@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     import dataclasses
 
     from lct_ff.sim.paper import PaperScenario, run_paper
-    # the goal of issue 2 is for the paper's two estimators; the MEKF is timed on its own
+    # the goal is for the paper's two estimators; the MEKF is timed on its own
     PAPER_METHODS = ('linear', 'quaternion')
 
     sc = PaperScenario()

@@ -17,7 +17,7 @@ round-robin (so a change of load hits every case alike):
 CPU time is the figure to trust on a shared machine: wall times there grow with the other
 load, CPU times far less. On an idle machine the two agree (all of this is single-threaded).
 
-Goals (issue 12): every node module imports in under 0.5 s; ratio <= 1.3.
+Goals: every node module imports in under 0.5 s; ratio <= 1.3.
 
     .venv/bin/python scripts/benchmark.py startup [--repeat 7] [--skip-simulate]
 """
