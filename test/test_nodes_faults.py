@@ -1,4 +1,4 @@
-"""Stamp gates that cannot lock and frames that are checked .
+"""Stamp gates that cannot lock and frames that are checked.
 
 Real node processes over Fast DDS. Stamps here are near the wall clock (the nodes' clock),
 because a stamp's distance from that clock is what the future check judges:
