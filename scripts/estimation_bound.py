@@ -391,7 +391,7 @@ def run_row(row: str, case: str, seed: int, *, bias_known: bool, on_time: bool,
         # the core filter itself (method mekf_harmonic), as lct-ff simulate runs it
         from dataclasses import replace
 
-        from lct_ff.core.mekf import mekf_batch
+        from lct_ff.core.mekf_batch import mekf_batch
         from lct_ff.sim.table4 import estimator_configs
         hc = estimator_configs(bench, t_g, y)['mekf_harmonic']
         if bias_known:                              # pin the bias states at the true bias

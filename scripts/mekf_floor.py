@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from dataclasses import replace
 
-    from lct_ff.core.mekf import mekf_batch
+    from lct_ff.core.mekf_batch import mekf_batch
     from lct_ff.core.propagation import euler_step, quaternion_propagation_batch
     from lct_ff.sim.cases import simulate_bench
     from lct_ff.sim.table4 import Table4Config, euler_error_deg, run_table4

@@ -11,7 +11,9 @@ import pytest
 from scipy.signal import lfilter
 
 from lct_ff.core.auto import AutoEstimator
-from lct_ff.core.mekf import Mekf, MekfConfig, mekf_batch, nees
+from lct_ff.core.mekf import Mekf
+from lct_ff.core.mekf_batch import mekf_batch, nees
+from lct_ff.core.mekf_config import MekfConfig
 from lct_ff.core.quaternion import (
     error_quaternion,
     quat_from_rotvec,

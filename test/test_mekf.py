@@ -4,16 +4,9 @@ from estimator_drive import drive
 import numpy as np
 import pytest
 
-from lct_ff.core.mekf import (
-    Mekf,
-    MekfConfig,
-    angular_accel_psd_for,
-    bias_walk_from_instability,
-    config_from_parameters,
-    mekf_batch,
-    nees,
-    spectral_lines,
-)
+from lct_ff.core.mekf import Mekf
+from lct_ff.core.mekf_batch import mekf_batch, nees
+from lct_ff.core.mekf_config import MekfConfig, config_from_parameters
 from lct_ff.core.quaternion import (
     error_quaternion,
     quat_angle,
@@ -21,6 +14,8 @@ from lct_ff.core.quaternion import (
     quat_multiply,
     quat_to_rotvec,
 )
+from lct_ff.core.spectral import spectral_lines
+from lct_ff.core.tuning import angular_accel_psd_for, bias_walk_from_instability
 from lct_ff.errors import LctFfError
 from lct_ff.sim.truth import integrate_attitude
 

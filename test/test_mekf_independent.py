@@ -16,7 +16,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lct_ff.core.mekf import Mekf, MekfConfig, angular_accel_psd_for, mekf_batch
+from lct_ff.core.mekf import Mekf
+from lct_ff.core.mekf_batch import mekf_batch
+from lct_ff.core.mekf_config import MekfConfig
+from lct_ff.core.tuning import angular_accel_psd_for
 
 DEG = np.pi / 180.0
 FS = 200.0

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from ros_helpers import NodeProcess, RosTestContext, write_params
 
-from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
+from lct_ff.core.mekf import Mekf, covariance_in_reference_axes
+from lct_ff.core.mekf_config import MekfConfig, config_from_parameters
 from lct_ff.core.quaternion import quat_from_rotvec
 from lct_ff.ros import convert
 from lct_ff.ros.qos import ADCS_QOS, STREAM_QOS
@@ -229,7 +230,6 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
         w = w_true + rng.normal(0, 0.005, (n, 3))
         ang = np.cumsum(w_true, axis=0) * DT * 1e-9
         adcs = {k: quat_from_rotvec(ang[max(k - 20, 0)]) for k in (0, 220, 420, 620, 820)}
-        from lct_ff.core.mekf import config_from_parameters
         cfg = config_from_parameters({'method': 'mekf_harmonic', 'mekf_adcs_latency_s': latency,
                                       'mekf_bias_rw_rad_per_s_sqrt_s': 1e-3 * DEG,
                                       'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **harm})

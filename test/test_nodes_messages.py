@@ -271,7 +271,8 @@ def test_first_update_after_gyro_samples_publishes_each_of_them(ros, tmp_path, m
     only, and the others were lost on the chain. For the MEKF the reference takes the same
     inputs in stamp order (the update before the samples after it): a late update must give
     the same estimates as one on time."""
-    from lct_ff.core.mekf import Mekf, config_from_parameters
+    from lct_ff.core.mekf import Mekf
+    from lct_ff.core.mekf_config import config_from_parameters
     from lct_ff.core.propagation import LinearExtrapolator
     from lct_ff.nodes.attitude_propagator import PARAMS
     mekf = method.startswith('mekf')

@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from lct_ff.core.mekf import Mekf, MekfConfig
+from lct_ff.core.mekf import Mekf
+from lct_ff.core.mekf_config import MekfConfig
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.core.quaternion import error_quaternion, quat_to_rotvec
 from lct_ff.core.tuning import AUTO_CHOICES, AutoSelector

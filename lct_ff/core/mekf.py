@@ -83,288 +83,54 @@ turning the attitude away from every later one): its recovery also re-opens the 
 covariance to ``initial_bias_sigma_rad_s`` with its correlations cut
 (:attr:`Mekf.bias_reopenings`), so the following updates learn the bias again.
 
-Why this module holds the filter only: the oscillator model, the spectral identification and
-the rules that turn data into settings (:mod:`lct_ff.core.tuning`) each have a module of
-their own; their public names stay importable from here.
+The MEKF is split by job: this module is the filter (its states, propagation, updates, latency
+and re-propagation) and :func:`covariance_in_reference_axes`, the frame of its output
+covariance; its settings are :class:`lct_ff.core.mekf_config.MekfConfig`; the batch run over a
+whole record and the consistency metric are :mod:`lct_ff.core.mekf_batch`; the oscillator
+model is :mod:`lct_ff.core.harmonic`, the line search and motion statistics
+:mod:`lct_ff.core.spectral`, the rules that turn data into settings :mod:`lct_ff.core.tuning`.
 
-:class:`Mekf` is the per-sample form (nodes); :func:`mekf_batch` runs whole records through
-the same arithmetic (offline runs) and agrees with it exactly (tested).
+:class:`Mekf` is the per-sample form (nodes); :func:`lct_ff.core.mekf_batch.mekf_batch` runs
+whole records through the same object (offline runs) and agrees with it exactly (tested).
+
+Why this file is longer than 250 lines: :class:`Mekf` is one stateful object whose parts share
+the history, the pending updates and the counters: the three rate models' steps
+(``_step``, ``_step_rate``, ``_step_harmonic``), the ADCS update with its gate and recovery
+(``_apply``), the out-of-sequence application and re-propagation (``_apply_at``,
+``_replay``), the online identification (``_retune``) and the read-out properties. Split into
+several modules they would reach into each other's private state; the model equations they
+implement are stated once, above, and each method cites the one it implements.
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 import math
 
 import numpy as np
 
 from lct_ff.core import harmonic as _hm
+from lct_ff.core.mekf_config import DEG, MekfConfig
 from lct_ff.core.quaternion import as_quaternion, as_vector3
-from lct_ff.core.spectral import motion_statistics, significant_lines, spectral_lines
-from lct_ff.core.tuning import (
-    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
-    DEFAULT_RATE_SIGMA_RAD_S,
-    IDENTIFICATION_WINDOW_S,
-    SEARCH_BAND_HZ,
-    angular_accel_psd_for,
-    bias_walk_from_instability,
-    harmonic_settings,
-)
+from lct_ff.core.spectral import motion_statistics, significant_lines
+from lct_ff.core.tuning import angular_accel_psd_for
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-# (angular_accel_psd_for, bias_walk_from_instability, harmonic_settings: lct_ff.core.tuning;
-# spectral_lines, significant_lines: lct_ff.core.spectral; importable from here as before)
-__all__ = ['DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'RATE_MODELS', 'MekfConfig', 'Mekf',
-           'MekfTrack', 'angular_accel_psd_for', 'bias_walk_from_instability',
-           'config_from_parameters', 'covariance_in_reference_axes', 'harmonic_settings',
-           'mekf_batch', 'nees', 'significant_lines', 'spectral_lines']
+__all__ = ['KEEP_LINE_FRACTION', 'Mekf', 'covariance_in_reference_axes']
 
-DEG = math.pi / 180.0
-#: motion models of the rate states (:attr:`MekfConfig.rate_model`)
-RATE_MODELS = ('random_walk', 'harmonic')
 #: a line the harmonic model follows is kept while its peak ratio stays above this fraction
 #: of the detection threshold (hysteresis of :meth:`Mekf._retune`)
 KEEP_LINE_FRACTION = 0.5
 
 
-@dataclass(frozen=True)
-class MekfConfig:
-    """Settings of the MEKF (frozen, validated).
-
-    Parameters
-    ----------
-    arw_rad_per_sqrt_s : float
-        Angle random walk ``σ_v`` (rad/√s), e.g. from the gyro data sheet or ``lct-ff allan``.
-    bias_rw_rad_per_s_sqrt_s : float
-        Rate random walk ``σ_u`` (rad/s/√s) driving the bias states (bias instability and
-        drift; see :func:`bias_walk_from_instability`).
-    adcs_noise_rad : float
-        1-σ knowledge noise per axis of an ADCS quaternion (rad).
-    adcs_latency_s : float
-        Age of an ADCS quaternion at its stamp (s): it is applied at ``stamp − latency``.
-    adcs_latency_jitter_s : float
-        1-σ of the unknown part of that age (s); enters ``R`` as ``σ_j² ω̂ ω̂ᵀ``.
-    initial_attitude_sigma_rad, initial_bias_sigma_rad_s : float
-        1-σ of the first ADCS attitude's error (before ``R`` is added) and of the initial bias.
-    initial_bias_rad_s : 3 floats
-        Initial bias estimate (measured minus true, rad/s).
-    estimate_scale : bool
-        Add the three scale-factor states.
-    scale_rw_per_sqrt_s, initial_scale_sigma : float
-        Random walk and initial 1-σ of the scale factors (used with ``estimate_scale``).
-    rate_states : bool
-        Add three angular-rate states (the *rate model*, :data:`RATE_MODEL`): the rate is
-        driven by a white angular acceleration and the gyro becomes a measurement of
-        ``ω + β`` at every sample instead of the input of the kinematics.
-    angular_accel_psd_rad2_s3 : float
-        PSD ``q_α`` (rad²/s³) of that angular acceleration (used with ``rate_states``; see
-        :func:`angular_accel_psd_for`).
-    initial_rate_sigma_rad_s : float
-        1-σ of the first rate estimate (used with ``rate_states``).
-    rate_model : {'random_walk', 'harmonic'}
-        The motion model of the rate states (with ``rate_states``): a random walk driven by
-        ``angular_accel_psd_rad2_s3``, or two identified oscillators per axis (module
-        docstring, "Harmonic rate model").
-    harmonic_band_hz : (float, float)
-        Band (Hz) searched for the oscillators' frequencies (``rate_model='harmonic'``).
-    harmonic_window_s : float
-        Length (s) of the gyro record whose periodogram gives the frequencies.
-    harmonic_coherence_s : float
-        Time (s) over which an oscillator forgets its amplitude (``1/λ``).
-    harmonic_rate_sigma_rad_s : float
-        RMS rate per axis of the motion (rad/s): the oscillators' stationary spread (the start
-        value with ``identify_online``).
-    identify_online : bool
-        Identify ``q_α`` and the spread from the sliding gyro window at every ADCS update
-        (rate and harmonic models); False keeps the configured values.
-    consistency_window : int
-        ADCS updates the harmonic model's consistency monitor sums the NIS over.
-    consistency_false_alarm : float
-        Its χ² tail probability (0.001: the lines are dropped when the sum exceeds the
-        99.9 % quantile of a χ² with ``3 consistency_window`` degrees of freedom).
-    recover_after_rejections : int
-        Updates refused in a row by the gate after which the next is taken with a widened
-        attitude covariance (and, when the filter is lost again before as many updates were
-        accepted after that recovery, with the bias covariance re-opened as well).
-    innovation_gate : float
-        Largest accepted normalised innovation squared (χ², 3 dof).
-    history_s : float
-        How far back (s) an update may be applied (covers the latency and the arrival order).
-    gap_s : float
-        A gyro step longer than this (s) is counted in :attr:`Mekf.gaps`.
-    """
-
-    arw_rad_per_sqrt_s: float = 0.02 * DEG
-    bias_rw_rad_per_s_sqrt_s: float = 2e-5 * DEG
-    adcs_noise_rad: float = 0.0005 * DEG
-    adcs_latency_s: float = 0.0
-    adcs_latency_jitter_s: float = 0.0
-    initial_attitude_sigma_rad: float = 0.01 * DEG
-    initial_bias_sigma_rad_s: float = 0.1 * DEG
-    initial_bias_rad_s: tuple = (0.0, 0.0, 0.0)
-    estimate_scale: bool = False
-    scale_rw_per_sqrt_s: float = 1e-6
-    initial_scale_sigma: float = 0.01
-    rate_states: bool = False
-    angular_accel_psd_rad2_s3: float = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
-    initial_rate_sigma_rad_s: float = 0.01
-    rate_model: str = 'random_walk'
-    harmonic_band_hz: tuple = SEARCH_BAND_HZ
-    harmonic_window_s: float = IDENTIFICATION_WINDOW_S
-    harmonic_coherence_s: float = 2.5
-    harmonic_rate_sigma_rad_s: float = DEFAULT_RATE_SIGMA_RAD_S
-    identify_online: bool = True
-    consistency_window: int = 10
-    consistency_false_alarm: float = 1e-3
-    recover_after_rejections: int = 3
-    innovation_gate: float = 100.0
-    history_s: float = 2.0
-    gap_s: float = 0.05
-
-    def __post_init__(self):
-        for name in ('arw_rad_per_sqrt_s', 'initial_attitude_sigma_rad',
-                     'initial_bias_sigma_rad_s', 'innovation_gate', 'gap_s',
-                     'initial_scale_sigma'):
-            object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
-                                                        getattr(self, name), positive=True))
-        for name in ('bias_rw_rad_per_s_sqrt_s', 'adcs_noise_rad', 'adcs_latency_s',
-                     'adcs_latency_jitter_s', 'scale_rw_per_sqrt_s', 'history_s',
-                     'angular_accel_psd_rad2_s3', 'initial_rate_sigma_rad_s'):
-            v = finite_float(f'MekfConfig.{name}', getattr(self, name))
-            if v < 0:
-                raise LctFfError(f'MekfConfig.{name} must be >= 0, got {v!r}')
-            object.__setattr__(self, name, v)
-        if self.history_s <= self.adcs_latency_s:
-            raise LctFfError(f'MekfConfig.history_s ({self.history_s} s) must exceed '
-                             f'adcs_latency_s ({self.adcs_latency_s} s): the update is applied '
-                             f'that far back')
-        b = as_vector3(self.initial_bias_rad_s, 'MekfConfig.initial_bias_rad_s')
-        if b.shape != (3,):
-            raise LctFfError(f'MekfConfig.initial_bias_rad_s must be 3 values, got {b.shape}')
-        object.__setattr__(self, 'initial_bias_rad_s', tuple(float(x) for x in b))
-        if not isinstance(self.estimate_scale, (bool, np.bool_)):
-            raise LctFfError(f'MekfConfig.estimate_scale must be a bool, got '
-                             f'{self.estimate_scale!r}')
-        object.__setattr__(self, 'estimate_scale', bool(self.estimate_scale))
-        if not isinstance(self.rate_states, (bool, np.bool_)):
-            raise LctFfError(f'MekfConfig.rate_states must be a bool, got {self.rate_states!r}')
-        object.__setattr__(self, 'rate_states', bool(self.rate_states))
-        if self.rate_states and self.estimate_scale:
-            raise LctFfError('MekfConfig: rate_states and estimate_scale cannot be combined '
-                             '(the rate model has no scale-factor states)')
-        if self.rate_model not in RATE_MODELS:
-            raise LctFfError(f'MekfConfig.rate_model must be one of {RATE_MODELS}, got '
-                             f'{self.rate_model!r}')
-        if self.rate_model == 'harmonic':
-            if not self.rate_states:
-                raise LctFfError("MekfConfig: rate_model 'harmonic' needs rate_states=True")
-            try:
-                lo, hi = (float(x) for x in self.harmonic_band_hz)
-            except (TypeError, ValueError):
-                raise LctFfError(f'MekfConfig.harmonic_band_hz must be (low, high) in Hz, got '
-                                 f'{self.harmonic_band_hz!r}') from None
-            if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
-                raise LctFfError(f'MekfConfig.harmonic_band_hz must be (low, high) with '
-                                 f'0 < low < high, got {self.harmonic_band_hz!r}')
-            object.__setattr__(self, 'harmonic_band_hz', (lo, hi))
-            for name in ('harmonic_window_s', 'harmonic_coherence_s',
-                         'harmonic_rate_sigma_rad_s'):
-                object.__setattr__(self, name, finite_float(f'MekfConfig.{name}',
-                                                            getattr(self, name), positive=True))
-            if self.harmonic_window_s < 4.0:
-                raise LctFfError(f'MekfConfig.harmonic_window_s must be >= 4 s (the line '
-                                 f'search resolves 1/window), got {self.harmonic_window_s}')
-        if not isinstance(self.identify_online, (bool, np.bool_)):
-            raise LctFfError(f'MekfConfig.identify_online must be a bool, got '
-                             f'{self.identify_online!r}')
-        object.__setattr__(self, 'identify_online', bool(self.identify_online))
-        if not (isinstance(self.consistency_window, (int, np.integer))
-                and self.consistency_window >= 2):
-            raise LctFfError(f'MekfConfig.consistency_window must be an integer >= 2 updates, '
-                             f'got {self.consistency_window!r}')
-        if not 0 < self.consistency_false_alarm < 0.5:
-            raise LctFfError(f'MekfConfig.consistency_false_alarm must be in (0, 0.5), got '
-                             f'{self.consistency_false_alarm!r}')
-        if not (isinstance(self.recover_after_rejections, (int, np.integer))
-                and self.recover_after_rejections >= 1):
-            raise LctFfError(f'MekfConfig.recover_after_rejections must be an integer >= 1, '
-                             f'got {self.recover_after_rejections!r}')
-        if self.rate_states and not (self.angular_accel_psd_rad2_s3 > 0
-                                     and self.initial_rate_sigma_rad_s > 0):
-            raise LctFfError(f'MekfConfig: rate_states needs angular_accel_psd_rad2_s3 > 0 and '
-                             f'initial_rate_sigma_rad_s > 0, got '
-                             f'{self.angular_accel_psd_rad2_s3!r} and '
-                             f'{self.initial_rate_sigma_rad_s!r}')
-
-    @property
-    def harmonic(self) -> bool:
-        return self.rate_states and self.rate_model == 'harmonic'
-
-    @property
-    def n_states(self) -> int:
-        if self.harmonic:
-            return 18
-        return 9 if (self.estimate_scale or self.rate_states) else 6
-
-    @property
-    def bias_slice(self) -> slice:
-        """Where the bias states are in the error state."""
-        if self.harmonic:
-            return slice(15, 18)
-        return slice(6, 9) if self.rate_states else slice(3, 6)
-
-    def initial_covariance(self) -> np.ndarray:
-        """``P₀`` (attitude block without ``R``: the first update adds it)."""
-        d = [self.initial_attitude_sigma_rad ** 2] * 3
-        if self.harmonic:            # starts in the walk fallback: the rate on oscillator 0
-            for _ in range(3):
-                d += [self.initial_rate_sigma_rad_s ** 2, 0.0, 0.0, 0.0]
-        elif self.rate_states:
-            d += [self.initial_rate_sigma_rad_s ** 2] * 3
-        d += [self.initial_bias_sigma_rad_s ** 2] * 3
-        if self.estimate_scale:
-            d += [self.initial_scale_sigma ** 2] * 3
-        return np.diag(d)
-
-
-#: ``attitude_propagator`` parameter name -> :class:`MekfConfig` field
-PARAMETER_FIELDS = {
-    'mekf_arw_rad_per_sqrt_s': 'arw_rad_per_sqrt_s',
-    'mekf_bias_rw_rad_per_s_sqrt_s': 'bias_rw_rad_per_s_sqrt_s',
-    'mekf_adcs_noise_rad': 'adcs_noise_rad',
-    'mekf_adcs_latency_s': 'adcs_latency_s',
-    'mekf_adcs_latency_jitter_s': 'adcs_latency_jitter_s',
-    'mekf_initial_bias_sigma_rad_s': 'initial_bias_sigma_rad_s',
-    'mekf_estimate_scale': 'estimate_scale',
-    'mekf_angular_accel_psd_rad2_s3': 'angular_accel_psd_rad2_s3',
-    'mekf_harmonic_band_hz': 'harmonic_band_hz',
-    'mekf_harmonic_window_s': 'harmonic_window_s',
-    'mekf_harmonic_coherence_s': 'harmonic_coherence_s',
-    'mekf_harmonic_rate_sigma_rad_s': 'harmonic_rate_sigma_rad_s',
-    'mekf_identify_online': 'identify_online',
-    'replay_window_s': 'history_s',
-    'gyro_max_gap_s': 'gap_s',
-}
-
-
-def config_from_parameters(values: dict) -> MekfConfig:
-    """The :class:`MekfConfig` of an ``attitude_propagator`` parameter mapping (the keys of
-    :data:`PARAMETER_FIELDS` that are present; the others keep their defaults;
-    ``method: mekf_rate`` sets ``rate_states``, ``method: mekf_harmonic`` also
-    ``rate_model='harmonic'``)."""
-    kw = {f: values[k] for k, f in PARAMETER_FIELDS.items() if k in values}
-    if 'harmonic_band_hz' in kw:
-        kw['harmonic_band_hz'] = tuple(kw['harmonic_band_hz'])
-    kw['rate_states'] = values.get('method') in ('mekf_rate', 'mekf_harmonic')
-    if values.get('method') == 'mekf_harmonic':
-        kw['rate_model'] = 'harmonic'
-    return MekfConfig(**kw)
-
-
 # --------------------------------------------------------------------------------------------
 # scalar helpers: the per-sample path is dominated by call overhead, so the 4-vectors and
-# 3x3 rotations are computed on Python floats (same arithmetic in both forms)
+# 3x3 rotations are computed on Python floats (same arithmetic in both forms). They are the
+# hot-path twins of lct_ff.core.quaternion's quat_from_rotvec, quat_multiply, quat_normalize,
+# attitude_matrix and quat_to_rotvec, which check and broadcast (..., 4) arrays and cost
+# several times more per call on one sample. Same conventions (Markley's product, Eq 8), not
+# the same floating-point operations (e.g. the cosine's series near zero here), so swapping
+# them would change the filter's output in the last bits
 # --------------------------------------------------------------------------------------------
 def _exp_rotvec(p1, p2, p3):
     a2 = p1 * p1 + p2 * p2 + p3 * p3
@@ -1186,103 +952,6 @@ class Mekf:
             hist.popleft()
 
 
-# --------------------------------------------------------------------------------------------
-# batch form
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class MekfTrack:
-    """Result of :func:`mekf_batch`: the output at each gyro sample, as published then.
-
-    Attributes
-    ----------
-    q : ndarray (M, 4)
-        Estimate at each gyro time (NaN before the first update).
-    attitude_cov_rad2 : ndarray (M, 3, 3)
-        Covariance of the body-frame attitude error (NaN before the first update).
-    bias_rad_s : ndarray (M, 3)
-        Bias estimate (measured minus true).
-    bias_var_rad2_s2 : ndarray (M, 3)
-        Its variances (diagonal).
-    counters : dict
-        The filter's counters at the end.
-    """
-
-    q: np.ndarray
-    attitude_cov_rad2: np.ndarray
-    bias_rad_s: np.ndarray
-    bias_var_rad2_s2: np.ndarray
-    counters: dict
-
-
-
-
-def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
-               config: MekfConfig = MekfConfig()) -> MekfTrack:
-    """Run a whole record through :class:`Mekf` in stamp order (same results as per sample).
-
-    An ADCS quaternion stamped ``t_k`` is taken after every gyro sample stamped before
-    ``t_k`` and before those stamped at or after it (a node receives the ADCS message of an
-    instant with the gyro sample of that instant still on its way).
-
-    Parameters
-    ----------
-    t_gyro_s : (M,) non-decreasing gyro stamps (s).
-    omega_meas_rad_s : (M, 3) statically calibrated rates (rad/s).
-    t_adcs_s : (K,) strictly increasing ADCS stamps (s).
-    q_adcs : (K, 4) ADCS quaternions.
-    """
-    t = np.asarray(t_gyro_s, dtype=float)
-    w = as_vector3(omega_meas_rad_s, 'omega_meas_rad_s')
-    ta = np.asarray(t_adcs_s, dtype=float)
-    qa = as_quaternion(q_adcs, 'q_adcs')
-    if t.ndim != 1 or w.shape != (t.size, 3):
-        raise LctFfError(f'need t_gyro_s (M,) and omega_meas_rad_s (M, 3), got {t.shape} and '
-                         f'{w.shape}')
-    if ta.ndim != 1 or qa.shape != (ta.size, 4):
-        raise LctFfError(f'need t_adcs_s (K,) and q_adcs (K, 4), got {ta.shape} and {qa.shape}')
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(ta))):
-        raise LctFfError('t_gyro_s and t_adcs_s must be finite')
-    if t.size > 1 and np.any(np.diff(t) < 0):
-        raise LctFfError('t_gyro_s must be non-decreasing')
-    if ta.size > 1 and np.any(np.diff(ta) <= 0):
-        raise LctFfError('t_adcs_s must be strictly increasing')
-    f = Mekf(config)
-    wl = [tuple(r) for r in w.tolist()]
-    m = t.size
-    q_out = np.full((m, 4), np.nan)
-    cov = np.full((m, 3, 3), np.nan)
-    bias = np.full((m, 3), np.nan)
-    bvar = np.full((m, 3), np.nan)
-    bi = np.arange(config.bias_slice.start, config.bias_slice.stop)
-    first = np.searchsorted(t, ta, side='left')           # update k goes before sample first[k]
-    k = 0
-    for i in range(m):
-        while k < ta.size and first[k] <= i:
-            f.update(ta[k], qa[k])
-            k += 1
-        q = f._propagate(float(t[i]), wl[i])
-        if q is not None:
-            st = f._hist[-1].state
-            q_out[i] = q
-            cov[i] = st.P[:3, :3]
-            bias[i] = st.b
-            bvar[i] = st.P[bi, bi]
-    while k < ta.size:
-        f.update(ta[k], qa[k])
-        k += 1
-    counters = {name: getattr(f, name) for name in (
-        'updates', 'rejected_updates', 'stale_updates', 'stale_samples', 'replayed_samples',
-        'gaps', 'not_positive_definite')}
-    counters['recoveries'] = f.recoveries
-    counters['bias_reopenings'] = f.bias_reopenings
-    if f._ident:
-        counters['retunes'] = f.retunes
-    if config.harmonic:
-        counters['fallbacks'] = f.fallbacks
-    return MekfTrack(q=q_out, attitude_cov_rad2=cov, bias_rad_s=bias, bias_var_rad2_s2=bvar,
-                     counters=counters)
-
-
 def covariance_in_reference_axes(q, cov_body_rad2) -> np.ndarray:
     """The attitude-error covariance about the reference (fixed) axes, ``Λ(q)ᵀ P Λ(q)``.
 
@@ -1292,20 +961,3 @@ def covariance_in_reference_axes(q, cov_body_rad2) -> np.ndarray:
     """
     lam = _attitude_matrix(tuple(float(x) for x in np.asarray(q, dtype=float)))
     return lam.T @ np.asarray(cov_body_rad2, dtype=float) @ lam
-
-
-def nees(err_rad, cov) -> np.ndarray:
-    """Normalised estimation error squared ``eᵀ P⁻¹ e`` per row.
-
-    ``err_rad`` (N, d), ``cov`` (N, d, d).
-
-    Rows with a non-finite covariance give NaN.
-    """
-    e = np.asarray(err_rad, dtype=float)
-    p = np.asarray(cov, dtype=float)
-    out = np.full(e.shape[0], np.nan)
-    ok = np.all(np.isfinite(p.reshape(p.shape[0], -1)), axis=1) & np.all(np.isfinite(e), axis=1)
-    if np.any(ok):
-        x = np.linalg.solve(p[ok], e[ok][..., None])[..., 0]
-        out[ok] = np.einsum('ij,ij->i', e[ok], x)
-    return out

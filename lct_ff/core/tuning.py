@@ -51,7 +51,7 @@ AUTO_CHOICES = ('linear', 'quaternion', 'mekf')
 
 
 def harmonic_settings(band_hz, rate_rms_rad_s: float) -> dict:
-    """:class:`~lct_ff.core.mekf.MekfConfig` fields of the harmonic rate model searching
+    """:class:`~lct_ff.core.mekf_config.MekfConfig` fields of the harmonic rate model searching
     ``band_hz`` (Hz) with an initial oscillator spread ``rate_rms_rad_s``; the window is
     :data:`IDENTIFICATION_WINDOW_S`. Use as ``dataclasses.replace(config, **...)``."""
     lo, hi = (finite_float('band_hz', f, positive=True) for f in band_hz)
@@ -133,7 +133,7 @@ class EstimatorIdentification:
     note: str = 'identified'
 
     def config_fields(self) -> dict:
-        """The :class:`~lct_ff.core.mekf.MekfConfig` fields it sets."""
+        """The :class:`~lct_ff.core.mekf_config.MekfConfig` fields it sets."""
         a = self.accel_rms_rad_s2
         return {'angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
                 'initial_rate_sigma_rad_s': max(a, 1e-4) if math.isfinite(a) else 0.01,

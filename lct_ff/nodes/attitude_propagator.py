@@ -81,12 +81,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped, Vect
 import numpy as np
 
 from lct_ff.core.auto import AutoEstimator
-from lct_ff.core.mekf import (
-    Mekf,
-    MekfConfig,
-    config_from_parameters,
-    covariance_in_reference_axes,
-)
+from lct_ff.core.mekf import Mekf, covariance_in_reference_axes
+from lct_ff.core.mekf_config import MekfConfig, config_from_parameters
 from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
 from lct_ff.core.tuning import (
     DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,

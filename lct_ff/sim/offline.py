@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from lct_ff.core.calibration import StaticCalibration
-from lct_ff.core.mekf import config_from_parameters, mekf_batch
+from lct_ff.core.mekf_batch import mekf_batch
+from lct_ff.core.mekf_config import config_from_parameters
 from lct_ff.core.online_bias import OnlineBiasConfig, estimate_bias_batch
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import pointing_error_angle

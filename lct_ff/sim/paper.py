@@ -34,7 +34,8 @@ import time
 
 import numpy as np
 
-from lct_ff.core.mekf import MekfConfig, mekf_batch
+from lct_ff.core.mekf_batch import mekf_batch
+from lct_ff.core.mekf_config import MekfConfig
 from lct_ff.core.metrics import WindowErrors, check_windows, error_vectors
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import IDENTITY

@@ -173,15 +173,15 @@ def acceleration_statistics(motion, t0_s: float, t1_s: float, dt_s: float = 0.00
     From the true rate on a ``dt_s`` grid by central differences (the bench motions have no
     content above 1 Hz, so 5 ms resolves them). ``accel_rms_rad_s2`` and ``jerk_rms_rad_s3``
     are the RMS over the three axes pooled (the rate model's ``q_α`` is the same per axis:
-    :func:`lct_ff.core.mekf.angular_accel_psd_for`), ``angular_accel_psd_rad2_s3`` is that
+    :func:`lct_ff.core.tuning.angular_accel_psd_for`), ``angular_accel_psd_rad2_s3`` is that
     ``q_α``.
     """
     t0, t1 = finite_float('t0_s', t0_s), finite_float('t1_s', t1_s)
     dt = finite_float('dt_s', dt_s, positive=True)
     if not t1 > t0 + 4 * dt:
         raise LctFfError(f'need t1_s > t0_s + 4 dt_s, got [{t0}, {t1}] with dt_s {dt}')
-    # lazy: sim.scenario is loaded by every node (sim.streams); keep core.mekf out of it
-    from lct_ff.core.mekf import angular_accel_psd_for
+    # lazy: sim.scenario is loaded by every node (sim.streams); keep core.tuning out of it
+    from lct_ff.core.tuning import angular_accel_psd_for
     t = np.arange(t0, t1 + 0.5 * dt, dt)
     w = np.asarray(motion.omega_body_rad_s(t), dtype=float)
     a = np.gradient(w, dt, axis=0)
@@ -197,7 +197,7 @@ def acceleration_statistics(motion, t0_s: float, t1_s: float, dt_s: float = 0.00
 
 def rate_rms_rad_s(motion, t0_s: float, t1_s: float, dt_s: float = 0.005) -> float:
     """RMS body rate per axis (rad/s, three axes pooled) of ``motion`` over ``[t0_s, t1_s]``
-    (the harmonic rate model's spread, :func:`lct_ff.core.mekf.harmonic_settings`)."""
+    (the harmonic rate model's spread, :func:`lct_ff.core.tuning.harmonic_settings`)."""
     t0, t1 = finite_float('t0_s', t0_s), finite_float('t1_s', t1_s)
     dt = finite_float('dt_s', dt_s, positive=True)
     if not t1 > t0 + dt:

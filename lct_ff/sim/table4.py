@@ -34,7 +34,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lct_ff.core.calibration import StaticCalibration
-from lct_ff.core.mekf import MekfConfig, bias_walk_from_instability, mekf_batch, nees
+from lct_ff.core.mekf_batch import mekf_batch, nees
+from lct_ff.core.mekf_config import MekfConfig
 from lct_ff.core.online_bias import (
     DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S,
     OnlineBiasConfig,
@@ -42,7 +43,13 @@ from lct_ff.core.online_bias import (
 )
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import error_quaternion, euler_321_from_quat, quat_to_rotvec
-from lct_ff.core.tuning import SEARCH_BAND_HZ, auto_choice, harmonic_settings, identify_estimator
+from lct_ff.core.tuning import (
+    SEARCH_BAND_HZ,
+    auto_choice,
+    bias_walk_from_instability,
+    harmonic_settings,
+    identify_estimator,
+)
 from lct_ff.errors import LctFfError
 from lct_ff.sim.cases import (
     BenchConfig,
@@ -158,7 +165,7 @@ def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
     The latency of the bench is ``adcs_latency_s + U(0, adcs_jitter_s)``: the filter applies
     each ADCS quaternion at ``stamp − (latency + jitter/2)`` and takes the uniform part's
     σ = jitter/√12 into ``R``. A bias instability of the gyro model adds its equivalent walk
-    (:func:`lct_ff.core.mekf.bias_walk_from_instability` at 100 s).
+    (:func:`lct_ff.core.tuning.bias_walk_from_instability` at 100 s).
     """
     g = bench.gyro
     rw = bias_rw_deg_s_sqrt_s * DEG

@@ -43,7 +43,8 @@ def _record(rate_hz: float, duration_s: float):
 
 def _estimator(method: str):
     from lct_ff.core.auto import AutoEstimator
-    from lct_ff.core.mekf import Mekf, config_from_parameters
+    from lct_ff.core.mekf import Mekf
+    from lct_ff.core.mekf_config import config_from_parameters
     from lct_ff.core.propagation import LinearExtrapolator, QuaternionPropagator
     if method == 'quaternion':
         return QuaternionPropagator()

@@ -33,7 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument('--latency', type=float, default=0.2)
     ap.add_argument('--repeat', type=int, default=3)
     args = ap.parse_args(argv)
-    from lct_ff.core.mekf import Mekf, MekfConfig, covariance_in_reference_axes
+    from lct_ff.core.mekf import Mekf, covariance_in_reference_axes
+    from lct_ff.core.mekf_config import MekfConfig
     from lct_ff.core.propagation import QuaternionPropagator
     fs = args.rate_hz
     n = int(args.seconds * fs)
