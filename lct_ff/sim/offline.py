@@ -33,7 +33,7 @@ def offline_pipeline(params: dict, window_s) -> dict:
     Eq 3), propagation reset at every ADCS sample
     (:func:`lct_ff.core.propagation.quaternion_propagation_batch`,
     :func:`~lct_ff.core.propagation.linear_extrapolation_batch` or, for ``method: mekf``,
-    :func:`lct_ff.core.mekf.mekf_batch`, also for ``mekf_rate`` and ``mekf_harmonic``).
+    :func:`lct_ff.core.mekf_batch.mekf_batch`, also for ``mekf_rate`` and ``mekf_harmonic``).
     Returns the RMSE of the pointing error α (deg, Eq 21-22) at the gyro sample times within
     ``window_s = [t0, t1]`` (s from the epoch).
     """
