@@ -99,7 +99,7 @@ the history, the pending updates and the counters: the three rate models' steps
 (``_apply``), the out-of-sequence application and re-propagation (``_apply_at``,
 ``_replay``), the online identification (``_retune``) and the read-out properties. Split into
 several modules they would reach into each other's private state; the model equations they
-implement are stated once, above, and each method cites the one it implements.
+implement are stated once, above, and cited at the lines that implement them.
 """
 from __future__ import annotations
 
