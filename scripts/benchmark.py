@@ -20,10 +20,10 @@ import sys
 HERE = Path(__file__).resolve().parent / 'benchmarks'
 
 
-def benchmarks() -> dict[str, str]:
-    """name -> first line of the benchmark's docstring."""
+def benchmarks(here: Path = HERE) -> dict[str, str]:
+    """name -> first line of the docstring, for every script in ``here``."""
     out = {}
-    for p in sorted(HERE.glob('*.py')):
+    for p in sorted(here.glob('*.py')):
         if p.name.startswith('_'):
             continue
         doc = ast.get_docstring(ast.parse(p.read_text())) or ''
@@ -31,20 +31,23 @@ def benchmarks() -> dict[str, str]:
     return out
 
 
-def main(argv=None) -> int:
+def main(argv=None, here: Path = HERE, doc: str = __doc__, what: str = 'benchmark') -> int:
+    """Run the script ``argv[0]`` of ``here`` with the rest of ``argv`` as its own; ``--list``
+    (or nothing) prints ``doc``'s first paragraph and every script's first line. Also the
+    runner of scripts/study.py (``here`` = scripts/studies)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    names = benchmarks()
+    names = benchmarks(here)
     if not argv or argv[0] in ('-h', '--help', '--list'):
-        print(__doc__.split('\n\n')[0])
+        print(doc.split('\n\n')[0])
         for name, line in names.items():
-            print(f'  {name:12s} {line}')
+            print(f'  {name:22s} {line}')
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
     if name not in names:
-        print(f'benchmark: unknown benchmark {name!r}; expected one of {", ".join(names)}',
+        print(f'{what}: unknown {what} {name!r}; expected one of {", ".join(names)}',
               file=sys.stderr)
         return 2
-    path = HERE / f'{name}.py'
+    path = here / f'{name}.py'
     sys.argv = [str(path), *rest]
     try:
         runpy.run_path(str(path), run_name='__main__')

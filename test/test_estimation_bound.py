@@ -1,4 +1,4 @@
-"""scripts/estimation_bound.py: its per-axis linear filters against the core filters and the
+"""scripts/study.py estimation_bound: its per-axis linear filters against the core filters and the
 truth on the Table 4 Case 2 bench (seed 0), and its command line."""
 import importlib.util
 from pathlib import Path
@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope='module')
 def bound():
     spec = importlib.util.spec_from_file_location('estimation_bound',
-                                                  ROOT / 'scripts' / 'estimation_bound.py')
+                                                  ROOT / 'scripts' / 'studies' / 'estimation_bound.py')
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -4,7 +4,7 @@
 overrides, the calibration file, the optical head on the gyro grid); :func:`offline_twin` scores
 it through the offline estimate, the commander's chain and the as-built plant
 (:mod:`lct_ff.bench.pointing`). For tests (test/test_mutations.py) and scripts
-(scripts/plant_report.py) that compare commander configurations.
+(scripts/study.py plant_report) that compare commander configurations.
 """
 from __future__ import annotations
 

@@ -97,7 +97,7 @@ class AllanResult:
         ``rate_change_threshold_rad_s``: the Allan deviation at 1 s (the ADCS period) of the
         noisiest axis, i.e. the noise of one Eq 3 sample. A rate change below it cannot be
         told from noise; with the paper's 0.02 deg/√s this gives 0.020 deg/s, the value
-        ``scripts/sweep_bias_threshold.py`` chose by sweeping.
+        ``scripts/study.py sweep_bias_threshold`` chose by sweeping.
         """
         n_dps = max(self.arw_rad_per_sqrt_s) * 180 / math.pi
         b_dps = max(self.bias_instability_rad_s) * 180 / math.pi

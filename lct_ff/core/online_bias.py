@@ -34,7 +34,7 @@ In ``online_limited`` mode a sample is discarded when the ADCS rate changed by m
 ``rate_change_threshold_rad_s`` (Euclidean norm) between the previous and the current interval:
 under strong accelerations the bias samples are corrupted by anything that is not perfectly
 synchronous between the ADCS time tags and the gyro clock (latency, jitter, gyro group delay).
-The default threshold comes from ``scripts/sweep_bias_threshold.py`` (docs/calibration.md).
+The default threshold comes from ``scripts/study.py sweep_bias_threshold`` (docs/calibration.md).
 """
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ REASONS = (ACCEPTED, REJECT_FIRST, REJECT_RATE_CHANGE, REJECT_GAP, REJECT_INTERV
            REJECT_TIME)
 
 #: default gating threshold (rad/s): 0.02 deg/s rate change per ADCS interval, from the sweep
-#: of scripts/sweep_bias_threshold.py (docs/calibration.md, "Choosing the threshold")
+#: of scripts/study.py sweep_bias_threshold (docs/calibration.md, "Choosing the threshold")
 DEFAULT_RATE_CHANGE_THRESHOLD_RAD_S = 0.02 * DEG
 
 

@@ -5,7 +5,7 @@ The IAM-20380 model of :mod:`lct_ff.sim.gyro_model` with the paper's white noise
 0.02 deg/sqrt(s)), a bias instability ``--bi-dps`` and a rate random walk ``--rrw``, the
 platform still, at ``--rate-hz`` for ``--hours``.
 
-    .venv/bin/python scripts/static_recording.py --hours 1 --out static.csv
+    .venv/bin/python scripts/study.py static_recording --hours 1 --out static.csv
     .venv/bin/lct-ff allan static.csv --plot allan.png --json allan.json
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

@@ -6,7 +6,7 @@ Every estimator setting that depends on the motion comes from the calibrated gyr
 and noise from the seed), and a separate seed range (``--aside``, from 1000) is reported
 apart.
 
-    .venv/bin/python scripts/holdout_table.py --duration 100 --draws 5 --case2-draws 10 \\
+    .venv/bin/python scripts/study.py holdout_table --duration 100 --draws 5 --case2-draws 10 \\
         --aside 2 --json holdout.json --plot docs/img/holdout.png
 
 (``--families`` splits the runs over processes, ``--merge a.json b.json ...`` joins them.)
@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..'))
 
 #: family -> (Table 4 case, motion mapping)
 FAMILIES = {

@@ -44,7 +44,7 @@ of Case 2 stay below 0.1 deg, so the neglected ``½ φ × ω`` term is ~1e-6 rad
 interval. The errors are measured exactly as Table 4 does (``euler_error_deg`` of the
 estimated quaternion ``exp(φ̂)`` against the true quaternion, three axes pooled, from 20 s).
 
-    .venv/bin/python scripts/estimation_bound.py [--seeds 0 1 2 3 4] [--rows ...]
+    .venv/bin/python scripts/study.py estimation_bound [--seeds 0 1 2 3 4] [--rows ...]
         [--json OUT.json] [--plot docs/img/estimation_bound_case2.png]
         [--replot OUT.json --plot PNG]     # only redraw (the time panel is recomputed)
         [--band-sweep]                     # the band-pass row over (f0, zeta), true bias
@@ -56,7 +56,7 @@ import json
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

@@ -7,7 +7,7 @@ without. Rows: A's QPD sum and B's with the acquisition and loss thresholds, bot
 and each terminal's pointing residual (its line of sight to the other: its beam's too). Each
 column ends when its run did (both tracking plus ``--after-s``, or the run's end).
 
-    .venv/bin/python scripts/two_terminals_figure.py docs/img/two_terminals.png
+    .venv/bin/python scripts/study.py two_terminals_figure docs/img/two_terminals.png
 """
 from __future__ import annotations
 

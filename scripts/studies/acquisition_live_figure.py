@@ -6,7 +6,8 @@ window: on the dashed edge), right, the empirical distribution of the time to ac
 columns (a curve ending below 1: trials not acquired in the window).
 
     .venv/bin/lct-ff bench --acquire --trials 50 --json acq.json
-    .venv/bin/python scripts/acquisition_live_figure.py acq.json docs/img/acquisition_live.png
+    .venv/bin/python scripts/study.py acquisition_live_figure acq.json \
+        docs/img/acquisition_live.png
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ Rows: the spot offset on the QPD (the true pointing residual, mdeg), the normali
 with the acquisition and loss thresholds (as Fig 7b: the sum against the threshold), and the
 PAT state.
 
-    .venv/bin/python scripts/pat_figure.py --fou-deg 0.2 --trial 1 docs/img/pat_trial.png
+    .venv/bin/python scripts/study.py pat_figure --fou-deg 0.2 --trial 1 docs/img/pat_trial.png
 """
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ after their stamp. Prints
 - the mutation table: each mutation of the commander's side and its residual against the
   default (test/test_mutations.py asserts >= 1.5x).
 
-    .venv/bin/python scripts/plant_report.py --plot docs/img/fov_curve.png
+    .venv/bin/python scripts/study.py plant_report --plot docs/img/fov_curve.png
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.bench.twin import bench_parameters, commander_mutations, offline_twin  # noqa: E402
 from lct_ff.sim.hil_experiment import FOV_CURVE_MDEG  # noqa: E402

@@ -5,7 +5,8 @@ bench's offline twin (lct_ff.sim.offline.offline_pipeline: the same scenario, se
 the nodes) and the optical head model (lct_ff.sim.hil_experiment.pointing_offline), commands
 applied at zero latency. Prints the pointing figures and writes the PNG.
 
-    .venv/bin/python scripts/pointing_figure.py --duration 30 --plot docs/img/pointing_hil.png
+    .venv/bin/python scripts/study.py pointing_figure --duration 30 \
+        --plot docs/img/pointing_hil.png
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.bench.config import config_dir  # noqa: E402
 from lct_ff.bench.pointing import WINDOW_START_S, head_configs  # noqa: E402

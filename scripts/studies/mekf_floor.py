@@ -20,7 +20,7 @@ model aside). This script prints, per case and seed, the mean |Euler error| (Tab
   predict over the ADCS age;
 - the paper methods and both MEKFs from ``lct_ff.sim.table4.run_table4``.
 
-    .venv/bin/python scripts/mekf_floor.py [--cases case1 case2] [--seeds 0 1 2 3 4]
+    .venv/bin/python scripts/study.py mekf_floor [--cases case1 case2] [--seeds 0 1 2 3 4]
         [--psd 1e-6 3e-6 1e-5]   # also mekf_rate on the bench with these q_α (rad²/s³)
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ import argparse
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 

@@ -5,8 +5,8 @@ Runs the Table 4 scenarios (Case 1 tracking-like, Case 2 dynamic bursts) for sev
 each threshold, plus the unlimited online estimator (threshold = inf), and reports the mean
 absolute Euler-angle error of the online-limited propagation. Writes a PNG and prints a table.
 
-    .venv/bin/python scripts/sweep_bias_threshold.py [--seeds 3] [--out docs/img/...png]
-    .venv/bin/python scripts/sweep_bias_threshold.py --latency-sweep   # gate gain vs latency
+    .venv/bin/python scripts/study.py sweep_bias_threshold [--seeds 3] [--out docs/img/...png]
+    .venv/bin/python scripts/study.py sweep_bias_threshold --latency-sweep   # gate gain vs latency
 
 The default in lct_ff.core.online_bias is the threshold with the lowest error summed over both
 cases, each normalised by its unlimited-online error (docs/calibration.md).
@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.env import apply_safe_defaults  # noqa: E402
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Numbers and figures of docs/calibration.md (static fit, Table 3, Fig 6, Table 4).
 
-    .venv/bin/python scripts/calibration_figures.py [--seeds 8] [--outdir docs/img]
+    .venv/bin/python scripts/study.py calibration_figures [--seeds 8] [--outdir docs/img]
 
 Prints every table quoted in docs/calibration.md and writes four PNGs:
 static_recovery.png, table3_mounting.png, fig6_temperature_drift.png, table4.png.
@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 import sys
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from lct_ff.env import apply_safe_defaults  # noqa: E402
 
