@@ -10,8 +10,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope='module')
 def bound():
-    spec = importlib.util.spec_from_file_location('estimation_bound',
-                                                  ROOT / 'scripts' / 'studies' / 'estimation_bound.py')
+    spec = importlib.util.spec_from_file_location(
+        'estimation_bound', ROOT / 'scripts' / 'studies' / 'estimation_bound.py')
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
