@@ -130,13 +130,7 @@ class StampGate:
             if t_ns == last:
                 return 'duplicate'
             if limit is not None and self._contradicted(last, now, limit):
-                self._run += 1
-                if self._run >= self.resync_after:
-                    self._run = 0
-                    self.resyncs += 1
-                    self._accept(t_ns, now, reset=True)
-                    return 'resync'
-                return 'backwards'
+                return self._backwards_or_resync(t_ns, now)
             self._run = 0
             if now > 0 and self.step_samples > 0:
                 return self._candidate(raw, now) or 'backwards'
@@ -276,6 +270,17 @@ class StampGate:
         period = self._regular_period()
         return period if period and period <= 2 * CLOCK_STEP_TOLERANCE_S * 1e9 else None
 
+    def _backwards_or_resync(self, t_ns: int, now: int) -> str:
+        """A stamp behind the last one whose arrival contradicts the old line: 'backwards',
+        until ``resync_after`` of them in a row take the new line ('resync')."""
+        self._run += 1
+        if self._run >= self.resync_after:
+            self._run = 0
+            self.resyncs += 1
+            self._accept(t_ns, now, reset=True)
+            return 'resync'
+        return 'backwards'
+
     def _check_dense(self, raw: int, t_ns: int, now: int, limit: int | None,
                      period: int) -> str | None:
         """:meth:`check` on a dense regular source (:mod:`lct_ff.ros.dense_steps`): the
@@ -286,13 +291,7 @@ class StampGate:
             return self._dense_step(raw, t_ns, now, period) or 'future'
         if last is not None and t_ns < last and limit is not None \
                 and self._contradicted(last, now, limit):
-            self._run += 1
-            if self._run >= self.resync_after:
-                self._run = 0
-                self.resyncs += 1
-                self._accept(t_ns, now, reset=True)
-                return 'resync'
-            return 'backwards'
+            return self._backwards_or_resync(t_ns, now)
         self._run = 0
         if dense.line and dense.continues(t_ns, now, period) and (
                 not dense.near_old(t_ns, now) or dense.steady(t_ns, now, period)):
