@@ -13,17 +13,23 @@ from lct_ff.ros.gates import CLOCK_STEP_SAMPLES, StampGate
 S = 1_000_000_000
 
 
+def _gate_pair():
+    """``(clock, gate, peer)``: two gates of one node's inputs (one group: a step is told
+    from a lagging node by the other input), both reading ``clock[0]`` as the node's clock."""
+    clock = [0]
+    group: list = []
+    return (clock, StampGate(lambda: clock[0], int(0.1 * S), group),
+            StampGate(lambda: clock[0], int(0.1 * S), group))
+
+
 def _run(period_ns: int, step_ns: int, n_before: int = 40, n_after: int = 40, seed: int = 0,
          jitter_ns: int = 2_000_000):
     """Feed a gate a source on a regular grid whose clock steps by ``step_ns`` after
     ``n_before`` samples; each sample arrives 0.2-``jitter`` ms after its true time."""
     rng = np.random.default_rng(seed)
     t0 = 1_800_000_000 * S
-    clock = [0]
-    group: list = []
-    gate = StampGate(lambda: clock[0], int(0.1 * S), group)
     # the node's other input, on the true clock (the gyro beside the ADCS)
-    peer = StampGate(lambda: clock[0], int(0.1 * S), group)
+    clock, gate, peer = _gate_pair()
     out = []
     for k in range(n_before + n_after):
         true = t0 + k * period_ns
@@ -77,10 +83,7 @@ def _bursty(step_ns: int, seed: int, stalls: bool, n_before: int = 1000,
     the true clock. ``lost`` samples right after the step never arrive."""
     rng = np.random.default_rng(seed)
     t0 = 1_800_000_000 * S
-    clock = [0]
-    group: list = []
-    gate = StampGate(lambda: clock[0], int(0.1 * S), group)
-    peer = StampGate(lambda: clock[0], int(0.1 * S), group)
+    clock, gate, peer = _gate_pair()
     n = n_before + n_after
     wake, k, adcs, lag = t0, 0, 0, 0.1
     out = []
@@ -245,10 +248,7 @@ def test_a_lagging_node_is_no_clock_step():
     """A node that falls 5 s behind all its inputs (a stalled host) sees every stamp 5 s old:
     the same for both inputs, so no step, and every stamp accepted as it is."""
     t0, p = 1_800_000_000 * S, S
-    clock = [0]
-    group: list = []
-    adcs = StampGate(lambda: clock[0], int(0.1 * S), group)
-    gyro = StampGate(lambda: clock[0], int(0.1 * S), group)
+    clock, adcs, gyro = _gate_pair()
     for k in range(40):
         lag = 5 * S if k >= 20 else 0
         for j in range(0, 200, 20):
