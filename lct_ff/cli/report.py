@@ -24,6 +24,7 @@ import os
 from pathlib import Path
 import platform
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -196,14 +197,19 @@ def _calibration(run: Run) -> Part:
     return Part(md, keys)
 
 
-def _cli(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+def _python(argv: list[str], timeout_s: float, what: str) -> subprocess.CompletedProcess:
+    """``python *argv`` with this checkout first on the path; output captured, a failure
+    raised with its tail under the name ``what``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    r = subprocess.run([sys.executable, '-m', 'lct_ff.cli', *args], env=env, text=True,
-                       capture_output=True, timeout=timeout_s)
+    r = subprocess.run([sys.executable, *argv], env=env, text=True, capture_output=True,
+                       timeout=timeout_s)
     if r.returncode != 0:
-        raise LctFfError(f'lct-ff {" ".join(args)} failed ({r.returncode}): '
-                         f'{(r.stderr or r.stdout)[-1500:]}')
+        raise LctFfError(f'{what} failed ({r.returncode}): {(r.stderr or r.stdout)[-1500:]}')
     return r
+
+
+def _cli(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+    return _python(['-m', 'lct_ff.cli', *args], timeout_s, f'lct-ff {" ".join(args)}')
 
 
 @section('bench', 'The live bench (`lct-ff bench`): pointing with and without feed-forward, '
@@ -276,13 +282,8 @@ def _realtime(run: Run) -> Part:
              timeout_s=1200.0 + 8 * duration)
         figs = json.loads(out.read_text())['load_benchmark']
         off_json = Path(tmp) / 'offline.json'
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        r = subprocess.run([sys.executable, str(script), 'offline', '--repeat', str(repeat),
-                            '--json', str(off_json)], env=env, text=True, capture_output=True,
-                           timeout=600.0 * repeat)
-        if r.returncode != 0:
-            raise LctFfError(f'scripts/benchmark.py offline failed ({r.returncode}): '
-                             f'{(r.stderr or r.stdout)[-1500:]}')
+        _python([str(script), 'offline', '--repeat', str(repeat), '--json', str(off_json)],
+                600.0 * repeat, 'scripts/benchmark.py offline')
         off = json.loads(off_json.read_text())
     keys = {}
     for name in ('quiet', 'loaded'):
@@ -295,12 +296,13 @@ def _realtime(run: Run) -> Part:
     q, lo = figs['quiet']['in_fov_percent'], figs['loaded']['in_fov_percent']
     keys['realtime.load2.in_fov_points_vs_quiet'] = _f(
         None if q is None or lo is None else lo - q, '+.2f')
-    ratios = sorted(off['wall_ratio'])
-    keys['realtime.offline.wall_ratio_median'] = _f(ratios[len(ratios) // 2], '.3f')
-    keys['realtime.offline.wall_ratio_min'] = _f(ratios[0], '.3f')
-    keys['realtime.offline.wall_ratio_max'] = _f(ratios[-1], '.3f')
-    walls = sorted(off['wall_s']['ours'])
-    keys['realtime.offline.lct_ff_wall_s_median'] = _f(walls[len(walls) // 2], '.2f')
+    # the medians as the benchmark prints them (statistics.median)
+    ratios = off['wall_ratio']
+    keys['realtime.offline.wall_ratio_median'] = _f(statistics.median(ratios), '.3f')
+    keys['realtime.offline.wall_ratio_min'] = _f(min(ratios), '.3f')
+    keys['realtime.offline.wall_ratio_max'] = _f(max(ratios), '.3f')
+    keys['realtime.offline.lct_ff_wall_s_median'] = _f(statistics.median(off['wall_s']['ours']),
+                                                       '.2f')
     rows = [[label] + [_f(figs[n][k], fmt) for n in ('quiet', 'loaded')]
             for label, k, fmt in (('FSM commands computed', 'fsm_commands', 'd'),
                                   ('withheld as stale %', 'withheld_percent', '.3f'),
@@ -319,7 +321,7 @@ def _realtime(run: Run) -> Part:
             f'agree to {off["largest_rmse_difference"]:.1e}:\n\n'
           + _table(['', 'lct-ff', 'numpy baseline'],
                    [['wall s, median', keys['realtime.offline.lct_ff_wall_s_median'],
-                     _f(sorted(off['wall_s']['base'])[len(walls) // 2], '.2f')],
+                     _f(statistics.median(off['wall_s']['base']), '.2f')],
                     ['wall ratio, median (min-max)',
                      f'{keys["realtime.offline.wall_ratio_median"]} '
                      f'({keys["realtime.offline.wall_ratio_min"]}-'
