@@ -239,7 +239,10 @@ class Mekf:
         self._n = c.n_states
         self._qv, self._qu, self._qs = (c.arw_rad_per_sqrt_s ** 2, c.bias_rw_rad_per_s_sqrt_s ** 2,
                                         c.scale_rw_per_sqrt_s ** 2)
-        self._ra = c.adcs_noise_rad ** 2
+        # an ADCS attitude differs from the attitude the model follows by its knowledge noise
+        # and by the motion the model does not follow (attitude_jitter_rad)
+        self._ra = c.adcs_noise_rad ** 2 + c.attitude_jitter_rad ** 2
+        self._jit = c.attitude_jitter_rad ** 2
         self._rj = c.adcs_latency_jitter_s ** 2
         self._rate = c.rate_states
         self._qa = c.angular_accel_psd_rad2_s3
@@ -385,9 +388,10 @@ class Mekf:
 
     @property
     def attitude_covariance_rad2(self) -> np.ndarray | None:
-        """Covariance of ``δθ`` about the body axes (rad²), 3x3."""
+        """Covariance of ``δθ`` about the body axes (rad²), 3x3: the filter's, plus the
+        variance of the motion it does not follow (:attr:`MekfConfig.attitude_jitter_rad`)."""
         st = self._now()
-        return None if st is None else st.P[:3, :3].copy()
+        return None if st is None else st.P[:3, :3] + self._jit * self._I3
 
     # ------------------------------------------------------------------ arithmetic
     def _corrected(self, st: _State, w) -> tuple:

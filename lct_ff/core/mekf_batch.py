@@ -35,7 +35,8 @@ class MekfTrack:
     q : ndarray (M, 4)
         Estimate at each gyro time (NaN before the first update).
     attitude_cov_rad2 : ndarray (M, 3, 3)
-        Covariance of the body-frame attitude error (NaN before the first update).
+        Covariance of the body-frame attitude error (NaN before the first update), with
+        :attr:`MekfConfig.attitude_jitter_rad` (as :attr:`Mekf.attitude_covariance_rad2`).
     bias_rad_s : ndarray (M, 3)
         Bias estimate (measured minus true).
     bias_var_rad2_s2 : ndarray (M, 3)
@@ -100,6 +101,8 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
             st = f._hist[-1].state
             q_out[i] = q
             cov[i] = st.P[:3, :3]
+            if f._jit:                        # as Mekf.attitude_covariance_rad2
+                cov[i] += f._jit * f._I3
             bias[i] = st.b
             bvar[i] = st.P[bi, bi]
     while k < ta.size:

@@ -98,6 +98,12 @@ class MekfConfig:
         accepted after that recovery, with the bias covariance re-opened as well).
     innovation_gate : float
         Largest accepted normalised innovation squared (χ², 3 dof).
+    attitude_jitter_rad : float
+        1-σ per axis (rad) of attitude motion the rate model does not follow (above the ADCS
+        rate, below the gyro noise; :func:`lct_ff.core.tuning.motion_from_attitudes`): an
+        ADCS attitude differs from the attitude the model follows by it (added to the ADCS
+        ``R``), and so does the truth from the estimate (added to the published attitude
+        covariance). 0 by default.
     history_s : float
         How far back (s) an update may be applied (covers the latency and the arrival order).
     gap_s : float
@@ -128,6 +134,7 @@ class MekfConfig:
     consistency_false_alarm: float = 1e-3
     recover_after_rejections: int = 3
     innovation_gate: float = 100.0
+    attitude_jitter_rad: float = 0.0
     history_s: float = 2.0
     gap_s: float = 0.05
 
@@ -139,7 +146,8 @@ class MekfConfig:
                                                         getattr(self, name), positive=True))
         for name in ('bias_rw_rad_per_s_sqrt_s', 'adcs_noise_rad', 'adcs_latency_s',
                      'adcs_latency_jitter_s', 'scale_rw_per_sqrt_s', 'history_s',
-                     'angular_accel_psd_rad2_s3', 'initial_rate_sigma_rad_s'):
+                     'angular_accel_psd_rad2_s3', 'initial_rate_sigma_rad_s',
+                     'attitude_jitter_rad'):
             v = finite_float(f'MekfConfig.{name}', getattr(self, name))
             if v < 0:
                 raise LctFfError(f'MekfConfig.{name} must be >= 0, got {v!r}')

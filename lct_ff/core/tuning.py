@@ -16,13 +16,15 @@ import math
 
 import numpy as np
 
+from lct_ff.core.quaternion import quat_conjugate, quat_multiply, quat_to_rotvec
 from lct_ff.core.spectral import motion_statistics, significant_lines
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
 __all__ = ['AUTO_CHOICES', 'DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'DEFAULT_RATE_SIGMA_RAD_S',
            'IDENTIFICATION_WINDOW_S', 'LINEAR_ACCEL_LIMIT_RAD_S2', 'SEARCH_BAND_HZ',
-           'AutoSelector', 'EstimatorIdentification', 'angular_accel_psd_for', 'auto_choice',
+           'AutoSelector', 'EstimatorIdentification', 'angular_accel_psd_for',
+           'motion_from_attitudes', 'auto_choice',
            'bias_walk_from_instability', 'harmonic_settings', 'identify_estimator',
            'paper_rule']
 
@@ -86,6 +88,70 @@ def angular_accel_psd_for(accel_rms_rad_s2: float, jerk_rms_rad_s3: float) -> fl
     return 2.0 * a ** 3 / j
 
 
+def motion_from_attitudes(t_s, q, noise_rad: float,
+                          jitter_s: float = 0.0) -> tuple[float, float]:
+    """``(q_α, σ_w²)``: the rate model's ``q_α`` (rad²/s³) and the variance (rad² per axis) of
+    an attitude jitter it does not follow, from a sequence of attitude fixes (the ADCS).
+
+    With ``δ⁽ᵐ⁾_k = rotvec(q_{k+m} ⊗ q_k⁻¹)`` (the rotation over ``m`` fixes, body axes), the
+    second difference ``Δ²_m θ_k = δ⁽ᵐ⁾_k − δ⁽ᵐ⁾_{k−m}`` at the spacing ``mT`` has the mean
+    square (per axis, axes pooled)
+
+        ``D_m = (2/3) q_α (mT)³ + 6 (σ_a² + σ_j² ω² + σ_w²)``
+
+    for a random-walk rate (``ω̇ = η_α``, PSD ``q_α``) plus a white attitude jitter ``σ_w``
+    (motion that is neither a walk the filter follows nor seen by the gyro: above the fixes'
+    rate and below the gyro noise), and the fixes' own errors (knowledge noise ``σ_a``; an
+    unknown age of 1-σ ``σ_j`` displaces a fix by ``σ_j ω``, ``ω = δ⁽¹⁾/T``). ``m = 1, 2``
+    give the two unknowns: the walk grows as ``(mT)³``, the jitter not at all. A negative
+    jitter term is none (``q_α`` from ``m = 1`` alone); a walk below what the fixes resolve
+    (``D`` does not grow with the spacing) is taken at their resolution, the walk whose share
+    of ``D_1`` is one standard error of ``D_1``. ``(0, 0)`` when the fixes show no motion above
+    their own errors.
+
+    Parameters
+    ----------
+    t_s : (K,) times of the fixes (s), increasing, ``K >= 8``.
+    q : (K, 4) attitudes (scalar-last).
+    noise_rad : 1-σ knowledge noise per axis of a fix (rad).
+    jitter_s : 1-σ of the unknown part of a fix's age (s).
+    """
+    t = np.asarray(t_s, dtype=float)
+    qq = np.asarray(q, dtype=float)
+    sa = finite_float('noise_rad', noise_rad)
+    sj = finite_float('jitter_s', jitter_s)
+    if sa < 0 or sj < 0:
+        raise LctFfError(f'noise_rad and jitter_s must be >= 0, got {sa!r}, {sj!r}')
+    if t.ndim != 1 or t.size < 8 or qq.shape != (t.size, 4):
+        raise LctFfError(f'need t_s (K >= 8,) and q (K, 4), got {t.shape} and {qq.shape}')
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(qq))):
+        raise LctFfError('the attitude fixes hold non-finite values')
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        raise LctFfError(f'fix times must increase; step {int(np.argmin(dt))} is {dt.min()!r} s')
+    T = float(np.mean(dt))
+    d1 = quat_to_rotvec(quat_multiply(qq[1:], quat_conjugate(qq[:-1])))
+    w2 = float(np.mean((d1 / dt[:, None]) ** 2))
+    fix = 6.0 * (sa * sa + sj * sj * w2)
+    D, c = [], []
+    for m in (1, 2):
+        d = quat_to_rotvec(quat_multiply(qq[m:], quat_conjugate(qq[:-m])))
+        D.append(float(np.mean((d[m:] - d[:-m]) ** 2)))
+        c.append((2.0 / 3.0) * (m * T) ** 3)
+    e = [x - fix for x in D]
+    if e[0] <= 0.0:
+        return 0.0, 0.0
+    qa = (e[1] - e[0]) / (c[1] - c[0])
+    jit = (e[0] - c[0] * qa) / 6.0
+    if jit <= 0.0:
+        return e[0] / c[0], 0.0
+    # a walk the fixes cannot resolve is taken at their resolution: the walk whose share of
+    # D_1 is one standard error of D_1 (a mean of N squared, overlapping second differences
+    # of white errors: D_1 √(35 / (9 N)))
+    floor = D[0] * math.sqrt(35.0 / (9.0 * (t.size - 2))) / c[0]
+    return max(qa, floor), jit
+
+
 def bias_walk_from_instability(bias_instability_rad_s: float, tau_s: float) -> float:
     """Rate random walk ``σ_u`` (rad/s/√s) whose Allan line meets a bias-instability floor.
 
@@ -114,6 +180,10 @@ class EstimatorIdentification:
         RMS rate of the motion per axis (the harmonic model's initial spread).
     accel_rms_rad_s2, jerk_rms_rad_s3, rate_rms_rad_s : float
         The measured statistics (noise removed).
+    attitude_jitter_rad : float
+        1-σ per axis of the attitude motion the rate model does not follow
+        (:func:`motion_from_attitudes`; 0 unless the gyro shows no motion and ADCS attitudes
+        were given).
     lines_hz : list
         Per axis, the significant lines of the last :data:`IDENTIFICATION_WINDOW_S` of the
         record (informational: the filter identifies its lines online).
@@ -131,11 +201,13 @@ class EstimatorIdentification:
     choice: str
     duration_s: float
     note: str = 'identified'
+    attitude_jitter_rad: float = 0.0
 
     def config_fields(self) -> dict:
         """The :class:`~lct_ff.core.mekf_config.MekfConfig` fields it sets."""
         a = self.accel_rms_rad_s2
         return {'angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
+                'attitude_jitter_rad': self.attitude_jitter_rad,
                 'initial_rate_sigma_rad_s': max(a, 1e-4) if math.isfinite(a) else 0.01,
                 'harmonic_rate_sigma_rad_s': self.rate_sigma_rad_s}
 
@@ -152,7 +224,7 @@ def paper_rule(accel_rms_rad_s2: float) -> str:
 
 
 def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFICATION_WINDOW_S,
-                       strict: bool = True) -> EstimatorIdentification:
+                       strict: bool = True, attitudes=None) -> EstimatorIdentification:
     """Identify the motion-dependent estimator settings from a calibrated gyro record.
 
     ``t_s`` (M,) stamps (s, nearly uniform), ``omega_rad_s`` (M, 3) statically calibrated
@@ -181,10 +253,18 @@ def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFI
             note=f'too little data ({span:.1f} of {min_duration_s:g} s): neutral settings')
     dt = span / (t.size - 1)
     st = motion_statistics(w, dt)
+    note = 'identified'
     if st.accel_rms_rad_s2 > 0 and st.jerk_rms_rad_s3 > 0:
         qa = angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
     else:
         qa = DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
+    jitter = 0.0
+    if attitudes is not None and not st.accel_rms_rad_s2 > 0:
+        # the gyro sees no motion above its noise: what the ADCS attitudes show of it
+        qa_fix, jit = motion_from_attitudes(*attitudes)
+        if qa_fix > 0:
+            qa, jitter = qa_fix, jit
+            note = ('identified from the ADCS attitudes (no motion above the gyro noise)')
     n = int(round(IDENTIFICATION_WINDOW_S / dt))
     ls = significant_lines(w[-n:], dt, SEARCH_BAND_HZ)
     lines = [[float(f) for f in row if np.isfinite(f)] for row in ls.frequencies_hz]
@@ -193,7 +273,7 @@ def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFI
         rate_sigma_rad_s=float(max(st.rate_rms_rad_s, 1e-3 * DEG)),
         accel_rms_rad_s2=st.accel_rms_rad_s2, jerk_rms_rad_s3=st.jerk_rms_rad_s3,
         rate_rms_rad_s=st.rate_rms_rad_s, lines_hz=lines, choice=paper_rule(st.accel_rms_rad_s2),
-        duration_s=span)
+        duration_s=span, note=note, attitude_jitter_rad=math.sqrt(jitter))
 
 
 def auto_choice(innovation_sq: dict, window: int = 10, prior: str = 'mekf') -> np.ndarray:

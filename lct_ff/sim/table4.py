@@ -180,7 +180,8 @@ def mekf_config_for(bench: BenchConfig, bias_rw_deg_s_sqrt_s: float =
 
 
 def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
-                      bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S) -> dict:
+                      bias_rw_deg_s_sqrt_s: float = BENCH_MEKF_BIAS_RW_DEG_S_SQRT_S,
+                      adcs=None) -> dict:
     """The MEKF family's settings from what a user has: the bench (gyro ARW, ADCS noise and
     latency: data sheet, Allan deviation, the ADCS interface) and the calibrated gyro record
     of the run (:func:`lct_ff.core.tuning.identify_estimator`: ``q_α`` and the oscillators'
@@ -191,12 +192,15 @@ def estimator_configs(bench: BenchConfig, t_gyro_s, omega_cal_rad_s,
     Returns ``{"mekf": MekfConfig, "mekf_rate": ..., "mekf_harmonic": ..., "identification":
     EstimatorIdentification}``.
     """
-    ident = identify_estimator(t_gyro_s, omega_cal_rad_s, strict=False)
     base = mekf_config_for(bench, bias_rw_deg_s_sqrt_s)
+    att = None if adcs is None else (adcs[0], adcs[1], base.adcs_noise_rad,
+                                     base.adcs_latency_jitter_s)
+    ident = identify_estimator(t_gyro_s, omega_cal_rad_s, strict=False, attitudes=att)
     fields = ident.config_fields()
     rate = replace(base, rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=fields['angular_accel_psd_rad2_s3'],
-                   initial_rate_sigma_rad_s=fields['initial_rate_sigma_rad_s'])
+                   initial_rate_sigma_rad_s=fields['initial_rate_sigma_rad_s'],
+                   attitude_jitter_rad=fields['attitude_jitter_rad'])
     # the lines online (its own sliding window); q_α and the spread from the record, like
     # mekf_rate's, so that without a line it is mekf_rate
     harm = replace(rate, identify_online=False,
@@ -340,7 +344,8 @@ def run_table4(config: Table4Config = Table4Config(), *, static_result=None,
         raise LctFfError(f'methods must be some of {METHODS}, got {list(methods)}')
     consistency = {}
     need = set(methods) | (set(AUTO_CANDIDATES) if 'auto' in methods else set())
-    cfgs = estimator_configs(bench, t_g, w_cal, config.mekf_bias_rw_deg_s_sqrt_s) \
+    cfgs = estimator_configs(bench, t_g, w_cal, config.mekf_bias_rw_deg_s_sqrt_s,
+                             adcs=(rec.t_adcs_s, rec.q_adcs)) \
         if need & set(MEKF_KEYS) else {}
     nees_frac = {}
     for name in MEKF_KEYS:

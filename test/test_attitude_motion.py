@@ -1,0 +1,135 @@
+"""The rate model's settings from the ADCS attitudes (when the gyro sees no motion above its
+noise): the walk and jitter terms of the attitude second differences
+(:func:`lct_ff.core.tuning.motion_from_attitudes`), their use by ``identify_estimator``, and the
+jitter's place in the MEKF (its ADCS ``R`` and its published covariance)."""
+import numpy as np
+import pytest
+
+from lct_ff.core.mekf import Mekf
+from lct_ff.core.mekf_batch import mekf_batch
+from lct_ff.core.mekf_config import MekfConfig
+from lct_ff.core.quaternion import quat_from_rotvec, quat_multiply
+from lct_ff.core.tuning import (
+    DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3,
+    identify_estimator,
+    motion_from_attitudes,
+)
+from lct_ff.errors import LctFfError
+
+DEG = np.pi / 180.0
+NOISE = 0.0005 * DEG          # the bench's ADCS knowledge noise
+
+
+def _fixes(rng, k, qa, jitter_rad, noise_rad=NOISE, sub=50):
+    """``k`` fixes 1 s apart of a random-walk rate (PSD ``qa``) plus white attitude jitter
+    and knowledge noise; each interval's rotation is the exact integral of the rate on a
+    ``sub``-step grid."""
+    dt = 1.0 / sub
+    w = np.cumsum(rng.normal(0.0, np.sqrt(qa * dt), ((k - 1) * sub, 3)), axis=0)
+    delta = w.reshape(k - 1, sub, 3).sum(axis=1) * dt
+    q = np.empty((k, 4))
+    q[0] = (0.0, 0.0, 0.0, 1.0)
+    for i in range(k - 1):
+        q[i + 1] = quat_multiply(quat_from_rotvec(delta[i]), q[i])
+    err = rng.normal(0.0, 1.0, (k, 3)) * np.hypot(jitter_rad, noise_rad)
+    return np.arange(k, dtype=float), quat_multiply(quat_from_rotvec(err), q)
+
+
+@pytest.mark.parametrize('qa, jitter_deg', [(1e-7, 0.0), (1e-8, 0.002), (0.0, 0.003)])
+def test_walk_and_jitter_are_told_apart(qa, jitter_deg):
+    """3000 fixes: the walk's q_α within 12 % and the jitter's σ within 12 % (each D_m from
+    3000 squared differences: a relative spread of ~4-6 %); a term that is absent comes out
+    below a tenth of the other's share of D_1."""
+    t, q = _fixes(np.random.default_rng(5), 3000, qa, jitter_deg * DEG)
+    qa_f, jit_f = motion_from_attitudes(t, q, NOISE)
+    c1 = 2.0 / 3.0
+    if qa > 0:
+        assert qa_f == pytest.approx(qa, rel=0.12)
+    else:
+        assert qa_f * c1 < 0.1 * 6 * jit_f
+    if jitter_deg > 0:
+        assert np.sqrt(jit_f) == pytest.approx(jitter_deg * DEG, rel=0.12)
+    else:
+        assert 6 * jit_f < 0.1 * qa_f * c1
+
+
+def test_no_motion_gives_nothing_above_the_fixes_errors():
+    t, q = _fixes(np.random.default_rng(2), 2000, 0.0, 0.0)
+    qa_f, jit_f = motion_from_attitudes(t, q, NOISE)
+    # the knowledge noise is removed: what is left is its sampling spread (~3 % of 6 σ_a²)
+    assert qa_f * 2.0 / 3.0 < 0.05 * 6 * NOISE ** 2
+    assert jit_f < 0.05 * NOISE ** 2
+
+
+@pytest.mark.parametrize('t, q, noise, match', [
+    (np.arange(5.0), np.tile([0, 0, 0, 1.0], (5, 1)), NOISE, 'K >= 8'),
+    (np.array([0, 1, 2, 2, 3, 4, 5, 6, 7.0]), np.tile([0, 0, 0, 1.0], (9, 1)), NOISE,
+     'must increase'),
+    (np.arange(9.0), np.tile([0, 0, 0, 1.0], (9, 1)), -1.0, '>= 0'),
+    (np.arange(9.0), np.full((9, 4), np.nan), NOISE, 'non-finite'),
+])
+def test_bad_fixes_are_named(t, q, noise, match):
+    with pytest.raises(LctFfError, match=match):
+        motion_from_attitudes(t, q, noise)
+
+
+def test_identify_estimator_takes_the_attitudes_only_when_the_gyro_sees_nothing():
+    """White gyro noise alone (no motion above it): q_α and the jitter from the attitudes,
+    said in the note; without attitudes the neutral q_α. A gyro that sees motion keeps its own
+    q_α whatever the attitudes say."""
+    rng = np.random.default_rng(3)
+    tg = np.arange(0.0, 100.0, 0.005)
+    noise = rng.normal(0.0, 0.02 * DEG * np.sqrt(200.0), (tg.size, 3))
+    t, q = _fixes(np.random.default_rng(4), 101, 1e-8, 0.002 * DEG)
+    fit = motion_from_attitudes(t, q, NOISE)
+    a = identify_estimator(tg, noise, attitudes=(t, q, NOISE, 0.0))
+    assert a.angular_accel_psd_rad2_s3 == fit[0]
+    assert a.attitude_jitter_rad == np.sqrt(fit[1])
+    assert 'ADCS attitudes' in a.note
+    b = identify_estimator(tg, noise)
+    assert b.angular_accel_psd_rad2_s3 == DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3
+    assert b.attitude_jitter_rad == 0.0
+    moving = noise + 0.05 * DEG * np.sin(2 * np.pi * 0.3 * tg)[:, None]
+    c = identify_estimator(tg, moving, attitudes=(t, q, NOISE, 0.0))
+    assert c.angular_accel_psd_rad2_s3 == identify_estimator(tg, moving).angular_accel_psd_rad2_s3
+    assert c.attitude_jitter_rad == 0.0 and c.note == 'identified'
+
+
+def test_the_jitter_is_in_the_adcs_noise_and_the_published_covariance():
+    """A filter with attitude jitter σ_w is the filter whose ADCS noise is √(σ_a² + σ_w²)
+    (the same estimates and covariance, to the rounding of σ_a² + σ_w² against the square of
+    its square root), and publishes that covariance plus
+    σ_w² I, per sample and in the batch form."""
+    rng = np.random.default_rng(9)
+    t = np.arange(0.0, 20.0, 0.005)
+    w = rng.normal(0.0, 0.02 * DEG * np.sqrt(200.0), (t.size, 3)) + 0.01 * DEG
+    ta = np.arange(1.0, 20.0, 1.0)
+    qa = quat_from_rotvec(rng.normal(0.0, 0.001 * DEG, (ta.size, 3)))
+    sw = 0.003 * DEG
+    base = dict(rate_states=True, angular_accel_psd_rad2_s3=1e-8, adcs_latency_s=0.2)
+    a = MekfConfig(attitude_jitter_rad=sw, **base)
+    b = MekfConfig(adcs_noise_rad=np.hypot(MekfConfig().adcs_noise_rad, sw), **base)
+    fa, fb = Mekf(a), Mekf(b)
+    k = 0
+    for i in range(t.size):
+        while k < ta.size and ta[k] <= t[i]:
+            fa.update(ta[k], qa[k])
+            fb.update(ta[k], qa[k])
+            k += 1
+        ra, rb = fa.propagate(t[i], w[i]), fb.propagate(t[i], w[i])
+        if ra is not None:
+            assert np.allclose(ra, rb, rtol=0, atol=1e-15)
+    assert np.allclose(fa.covariance, fb.covariance, rtol=1e-9, atol=0)
+    assert np.allclose(fa.attitude_covariance_rad2 - fb.attitude_covariance_rad2,
+                       sw * sw * np.eye(3), rtol=0, atol=1e-9 * sw * sw)
+    ba, bb = mekf_batch(t, w, ta, qa, a), mekf_batch(t, w, ta, qa, b)
+    ok = np.isfinite(ba.attitude_cov_rad2[:, 0, 0])
+    assert np.allclose(ba.q[ok], bb.q[ok], rtol=0, atol=1e-15)
+    assert np.array_equal(ba.attitude_cov_rad2[-1], fa.attitude_covariance_rad2)
+    assert np.allclose(ba.attitude_cov_rad2[ok] - bb.attitude_cov_rad2[ok], sw * sw * np.eye(3),
+                       rtol=0, atol=1e-9 * sw * sw)
+
+
+def test_attitude_jitter_must_not_be_negative():
+    with pytest.raises(LctFfError, match='attitude_jitter_rad'):
+        MekfConfig(attitude_jitter_rad=-1e-6)
