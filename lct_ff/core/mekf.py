@@ -391,7 +391,9 @@ class Mekf:
         """Covariance of ``δθ`` about the body axes (rad²), 3x3: the filter's, plus the
         variance of the motion it does not follow (:attr:`MekfConfig.attitude_jitter_rad`)."""
         st = self._now()
-        return None if st is None else st.P[:3, :3] + self._jit * self._I3
+        if st is None:
+            return None
+        return st.P[:3, :3] + self._jit * self._I3 if self._jit else st.P[:3, :3].copy()
 
     # ------------------------------------------------------------------ arithmetic
     def _corrected(self, st: _State, w) -> tuple:
