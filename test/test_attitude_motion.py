@@ -133,3 +133,53 @@ def test_the_jitter_is_in_the_adcs_noise_and_the_published_covariance():
 def test_attitude_jitter_must_not_be_negative():
     with pytest.raises(LctFfError, match='attitude_jitter_rad'):
         MekfConfig(attitude_jitter_rad=-1e-6)
+
+
+def test_calibrate_estimator_takes_the_adcs_attitudes_of_a_bag(tmp_path):
+    """``lct-ff calibrate estimator BAG -o F`` on a bag whose gyro shows only its noise: the
+    q_α and jitter identify_estimator finds with the bag's ADCS attitudes, written as node
+    parameters the node's parameter mapping takes."""
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from rclpy.serialization import serialize_message
+    import yaml
+
+    from lct_ff.bag.writer import BagWriter
+    from lct_ff.cli import main
+    from lct_ff.core.mekf_config import config_from_parameters
+    rng = np.random.default_rng(8)
+    tg = np.arange(0.0, 70.0, 0.005)
+    w = rng.normal(0.0, 0.02 * DEG * np.sqrt(200.0), (tg.size, 3))
+    ta, qa = _fixes(np.random.default_rng(6), 70, 1e-8, 0.002 * DEG)
+    path = tmp_path / 'b'
+
+    def stamp(m, ti):
+        t_ns = 10**12 + int(round(ti * 1e9))
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 10**9)
+        return t_ns
+
+    with BagWriter(path) as wr:
+        wr.add_topic('/gyro/rate', 'geometry_msgs/msg/Vector3Stamped')
+        wr.add_topic('/adcs/attitude', 'geometry_msgs/msg/QuaternionStamped')
+        for ti, wi in zip(tg, w):
+            m = Vector3Stamped()
+            t_ns = stamp(m, ti)
+            m.vector.x, m.vector.y, m.vector.z = (float(x) for x in wi)
+            wr.write('/gyro/rate', serialize_message(m), t_ns, t_ns)
+        for ti, qi in zip(ta, qa):
+            m = QuaternionStamped()
+            t_ns = stamp(m, ti)
+            m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w = (float(x)
+                                                                             for x in qi)
+            wr.write('/adcs/attitude', serialize_message(m), t_ns, t_ns)
+    out = tmp_path / 'est.yaml'
+    assert main(['calibrate', 'estimator', str(path), '-o', str(out)]) == 0
+    got = yaml.safe_load(out.read_text())['attitude_propagator']['ros__parameters']
+    ref = identify_estimator(np.round(tg * 1e9) * 1e-9, w,
+                             attitudes=(np.round(ta * 1e9) * 1e-9, qa, NOISE, 0.0))
+    assert 'ADCS attitudes' in ref.note and ref.attitude_jitter_rad > 0
+    np.testing.assert_allclose(got['mekf_angular_accel_psd_rad2_s3'],
+                               ref.angular_accel_psd_rad2_s3, rtol=1e-6)
+    np.testing.assert_allclose(got['mekf_attitude_jitter_rad'], ref.attitude_jitter_rad,
+                               rtol=1e-6)
+    cfg = config_from_parameters(dict(got, method='mekf_rate'))
+    assert cfg.attitude_jitter_rad == got['mekf_attitude_jitter_rad']

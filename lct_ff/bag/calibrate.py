@@ -158,21 +158,36 @@ def axis_signs_from_calibration(path) -> tuple[tuple[float, float, float] | None
     return tuple(float(v) for v in np.diag(s)), axis
 
 
-def identify_estimator_from_bag(path, gyro_topic: str = '/gyro/rate'):
+def identify_estimator_from_bag(path, gyro_topic: str = '/gyro/rate',
+                                adcs_topic: str | None = '/adcs/attitude',
+                                adcs_noise_rad: float = 0.0005 * np.pi / 180.0,
+                                adcs_jitter_s: float = 0.0):
     """:func:`lct_ff.core.tuning.identify_estimator` of the calibrated gyro stream of a bag
-    (``gyro_topic``, the propagator's input: Vector3Stamped, rad/s, header stamps)."""
+    (``gyro_topic``, the propagator's input: Vector3Stamped, rad/s, header stamps), with the
+    ADCS attitudes of ``adcs_topic`` (QuaternionStamped; when the bag has 8 or more; their
+    knowledge noise ``adcs_noise_rad`` and age jitter ``adcs_jitter_s``, the node's
+    ``mekf_adcs_noise_rad`` and ``mekf_adcs_latency_jitter_s``) for a motion the gyro does not
+    see (:func:`lct_ff.core.tuning.motion_from_attitudes`)."""
     # lazy: lct_ff.bag.extract loads mcap, yaml at import
     from lct_ff.bag.extract import load_streams
-    streams = load_streams(path, [gyro_topic])
+    streams = load_streams(path, [gyro_topic] + ([adcs_topic] if adcs_topic else []))
     gyro = streams.get(gyro_topic)
     n = len(gyro) if gyro else 0
     if n < 64:
         raise LctFfError(f'{path}: need the calibrated gyro stream {gyro_topic} (got {n} '
                          f'messages)')
     order = np.argsort(gyro.stamp_ns, kind='stable')
-    t = (gyro.stamp_ns[order] - gyro.stamp_ns[order][0]) * 1e-9
+    t0 = gyro.stamp_ns[order][0]
+    t = (gyro.stamp_ns[order] - t0) * 1e-9
     keep = np.concatenate([[True], np.diff(t) > 0])
-    return identify_estimator(t[keep], gyro.values[order][keep])
+    att = None
+    adcs = streams.get(adcs_topic) if adcs_topic else None
+    if adcs is not None and len(adcs) >= 8:
+        o = np.argsort(adcs.stamp_ns, kind='stable')
+        ta = (adcs.stamp_ns[o] - t0) * 1e-9
+        k = np.concatenate([[True], np.diff(ta) > 0])
+        att = (ta[k], adcs.values[o][k], adcs_noise_rad, adcs_jitter_s)
+    return identify_estimator(t[keep], gyro.values[order][keep], attitudes=att)
 
 
 def write_estimator_yaml(ident, output, source) -> None:

@@ -110,7 +110,8 @@ def _cmd_bench(args) -> int:
 def _cmd_estimator(args) -> int:
     # lazy: lct_ff.bag.calibrate loads numpy at import; only _cmd_estimator() needs it
     from lct_ff.bag.calibrate import identify_estimator_from_bag, write_estimator_yaml
-    ident = identify_estimator_from_bag(args.bag, args.gyro_topic)
+    ident = identify_estimator_from_bag(args.bag, args.gyro_topic, args.adcs_topic or None,
+                                        args.adcs_noise_rad, args.adcs_jitter_s)
     deg = 180.0 / 3.141592653589793
     print(f'{args.bag}: {ident.duration_s:.1f} s of {args.gyro_topic}')
     print(f'  rate RMS {ident.rate_rms_rad_s * deg:.4g} deg/s, acceleration RMS '
@@ -118,6 +119,7 @@ def _cmd_estimator(args) -> int:
           f'{ident.jerk_rms_rad_s3 * deg:.4g} deg/s^3')
     print(f'  mekf_angular_accel_psd_rad2_s3 {ident.angular_accel_psd_rad2_s3:.4g}, '
           f'mekf_harmonic_rate_sigma_rad_s {ident.rate_sigma_rad_s:.4g}')
+    print(f'  mekf_attitude_jitter_rad {ident.attitude_jitter_rad:.4g} ({ident.note})')
     print(f'  significant lines (Hz, last window, per axis): {ident.lines_hz}')
     print(f"  the paper's rule: {ident.choice}")
     if args.output:
@@ -175,4 +177,12 @@ def register(subparsers) -> None:
     e.add_argument('bag', help='MCAP bag (file or rosbag2 directory)')
     e.add_argument('--output', '-o', help='write the attitude_propagator parameter YAML here')
     e.add_argument('--gyro-topic', default='/gyro/rate', help='calibrated gyro topic')
+    e.add_argument('--adcs-topic', default='/adcs/attitude',
+                   help='ADCS attitudes, for a motion the gyro does not see ("": none)')
+    e.add_argument('--adcs-noise-rad', type=float, default=0.0005 * 3.141592653589793 / 180,
+                   help='1-sigma ADCS knowledge noise per axis (rad; the node\'s '
+                        'mekf_adcs_noise_rad)')
+    e.add_argument('--adcs-jitter-s', type=float, default=0.0,
+                   help='1-sigma of the unknown part of the ADCS age (s; the node\'s '
+                        'mekf_adcs_latency_jitter_s)')
     e.set_defaults(func=_cmd_estimator)

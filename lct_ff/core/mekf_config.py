@@ -260,6 +260,7 @@ PARAMETER_FIELDS = {
     'mekf_harmonic_coherence_s': 'harmonic_coherence_s',
     'mekf_harmonic_rate_sigma_rad_s': 'harmonic_rate_sigma_rad_s',
     'mekf_identify_online': 'identify_online',
+    'mekf_attitude_jitter_rad': 'attitude_jitter_rad',
     'replay_window_s': 'history_s',
     'gyro_max_gap_s': 'gap_s',
 }

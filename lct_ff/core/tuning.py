@@ -214,6 +214,7 @@ class EstimatorIdentification:
     def parameters(self) -> dict:
         """The ``attitude_propagator`` parameters it sets (``lct-ff calibrate estimator``)."""
         return {'mekf_angular_accel_psd_rad2_s3': self.angular_accel_psd_rad2_s3,
+                'mekf_attitude_jitter_rad': self.attitude_jitter_rad,
                 'mekf_harmonic_rate_sigma_rad_s': self.rate_sigma_rad_s}
 
 

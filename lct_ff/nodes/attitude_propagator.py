@@ -156,6 +156,11 @@ PARAMS = [
           'good; lct-ff calibrate estimator BAG finds it in a recording (default: a '
           'conservative 3e-6: the rate may change by 0.1 deg/s within a second).',
           min_value=1e-15, max_value=100.0, read_only=True),
+    Param('mekf_attitude_jitter_rad', 0.0, 'mekf_rate/mekf_harmonic: 1-sigma per axis (rad) '
+          'of attitude motion the rate model does not follow (above the ADCS rate, below the '
+          'gyro noise), added to the ADCS noise and to the published covariance; lct-ff '
+          'calibrate estimator BAG finds it from the ADCS attitudes when the gyro shows no '
+          'motion (default 0).', min_value=0.0, max_value=1.0, read_only=True),
     Param('mekf_identify_online', True, 'mekf_rate/mekf_harmonic: identify q_alpha and the '
           'oscillator spread from the sliding gyro window at every ADCS update (false: keep '
           'the parameters, e.g. from lct-ff calibrate estimator).', read_only=True),
