@@ -62,6 +62,11 @@ case ":\${AMENT_PREFIX_PATH:-}:" in
   *) export AMENT_PREFIX_PATH="$VENV\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}" ;;
 esac
 EOF
+# Byte-code for the checkout too: tests, benchmarks and studies import lct_ff from here
+# (PYTHONPATH=checkout), and where PYTHONDONTWRITEBYTECODE is set every such process would
+# compile each module it imports again (compileall writes whatever that variable says; a
+# stale .pyc is recompiled in memory, so an edited file is never run from old byte-code)
+"$VENV/bin/python" -m compileall -q -j 0 "$ROOT/lct_ff" "$ROOT/scripts" >/dev/null
 # Foxglove's own JavaScript readers for the Foxglove tests (test/node, pinned by package-lock.json)
 NODE_DIR="$ROOT/test/node"
 if command -v npm >/dev/null 2>&1; then

@@ -34,12 +34,9 @@ import time
 
 import numpy as np
 
-from lct_ff.core.mekf_batch import mekf_batch
-from lct_ff.core.mekf_config import MekfConfig
 from lct_ff.core.metrics import WindowErrors, check_windows, error_vectors
 from lct_ff.core.propagation import linear_extrapolation_batch, quaternion_propagation_batch
 from lct_ff.core.quaternion import IDENTITY
-from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
 from lct_ff.core.validation import coerce_positive_fields
 from lct_ff.env import progress_bar
 from lct_ff.errors import LctFfError
@@ -358,6 +355,8 @@ def run_paper(scenario: PaperScenario | None = None, *, progress: bool = False,
 
 def paper_mekf_config(sc: PaperScenario):
     """The MEKF settings of the Table 2 run (gyro ARW from the model, exact ADCS)."""
+    # lazy: the MEKF family is opt-in (--methods); its modules cost ~45 ms to import
+    from lct_ff.core.mekf_config import MekfConfig
     return MekfConfig(arw_rad_per_sqrt_s=sc.gyro.arw_rad_per_sqrt_s,
                       bias_rw_rad_per_s_sqrt_s=PAPER_MEKF_BIAS_RW_DEG_S_SQRT_S * math.pi / 180,
                       adcs_noise_rad=PAPER_MEKF_ADCS_NOISE_DEG * math.pi / 180,
@@ -368,6 +367,8 @@ def paper_mekf_rate_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     """:func:`paper_mekf_config` with the rate states, ``q_α`` identified from the gyro record
     of the run (:func:`lct_ff.core.tuning.identify_estimator`; nothing from Eq 19's
     parameters)."""
+    # lazy: the MEKF family is opt-in (--methods); its modules cost ~45 ms to import
+    from lct_ff.core.tuning import identify_estimator
     ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_config(sc), rate_states=True, identify_online=False,
                    angular_accel_psd_rad2_s3=ident.angular_accel_psd_rad2_s3,
@@ -378,6 +379,8 @@ def paper_mekf_harmonic_config(sc: PaperScenario, t_gyro_s, omega_rad_s):
     """:func:`paper_mekf_rate_config` with the harmonic rate model on the motion-neutral search
     band (:data:`lct_ff.core.tuning.SEARCH_BAND_HZ`); its lines are identified online, and
     Eq 19's 0.016 Hz lies below what its window resolves, so it runs the rate-state model."""
+    # lazy: the MEKF family is opt-in (--methods); its modules cost ~45 ms to import
+    from lct_ff.core.tuning import SEARCH_BAND_HZ, harmonic_settings, identify_estimator
     ident = identify_estimator(t_gyro_s, omega_rad_s, strict=False)
     return replace(paper_mekf_rate_config(sc, t_gyro_s, omega_rad_s),
                    **harmonic_settings(SEARCH_BAND_HZ, ident.rate_sigma_rad_s))
@@ -428,6 +431,9 @@ def _run(sc: PaperScenario, progress: bool, r, series: bool, workers: int,
     t_adcs = k_adcs / sc.gyro.sample_rate_hz
     q_adcs = truth.q_blocks[k_adcs]
     est = {}
+    if {'mekf', 'mekf_rate', 'mekf_harmonic'} & set(methods):
+        # lazy: the MEKF family is opt-in (--methods); its modules cost ~45 ms to import
+        from lct_ff.core.mekf_batch import mekf_batch
     if 'linear' in methods:
         est['linear'] = linear_extrapolation_batch(t_adcs, q_adcs, t_g)
     if 'quaternion' in methods:
