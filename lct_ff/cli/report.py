@@ -329,6 +329,49 @@ def _realtime(run: Run) -> Part:
     return Part(md, keys)
 
 
+@section('campaign', 'Campaigns on Dask (`scripts/benchmark.py campaign`): 1 and 2 local '
+                     'workers')
+def _campaign(run: Run) -> Part:
+    repeat = 1 if run.quick else 5
+    trials = 4 if run.quick else 20
+    script = ROOT / 'scripts' / 'benchmark.py'
+    if not script.is_file():
+        raise LctFfError(f'the campaign section times scripts/benchmark.py campaign, which is '
+                         f'not here ({script}): run lct-ff report from a checkout')
+    with tempfile.TemporaryDirectory(prefix='lct_ff_report_') as tmp:
+        out = Path(tmp) / 'campaign.json'
+        _python([str(script), 'campaign', '--repeat', str(repeat), '--trials', str(trials),
+                 '--json', str(out)], 300.0 * repeat, 'scripts/benchmark.py campaign')
+        c = json.loads(out.read_text())
+    keys = {}
+    for what in ('wall', 'cells'):
+        r = c[f'{what}_ratio']
+        keys[f'campaign.{what}_ratio_median'] = _f(statistics.median(r), '.3f')
+        keys[f'campaign.{what}_ratio_min'] = _f(min(r), '.3f')
+        keys[f'campaign.{what}_ratio_max'] = _f(max(r), '.3f')
+        for n in ('1', '2'):
+            keys[f'campaign.{what}_s_{n}_workers'] = _f(statistics.median(c[f'{what}_s'][n]),
+                                                        '.2f')
+    ph = c['phases_median_s']
+    rows = [[k, _f(ph['1'][k], '.2f'), _f(ph['2'][k], '.2f')] for k in ph['1']]
+    md = (f'The same {trials}-trial x 2-cell acquisition campaign as a whole `lct-ff campaign` '
+          f'process on 1 and on 2 local workers, {repeat} alternated pair(s) on '
+          f'{c["cores"]} cores (load average {" ".join(c["load_average"]["start"])} at the '
+          f'start, {" ".join(c["load_average"]["end"])} at the end); the two tables were '
+          f'identical. Goal: 2 workers at most 0.6x the time of 1 worker.\n\n'
+          + _table(['', '1 worker', '2 workers', 'ratio 2/1, median (min-max)'],
+                   [[f'{label} s, median', keys[f'campaign.{what}_s_1_workers'],
+                     keys[f'campaign.{what}_s_2_workers'],
+                     f'{keys[f"campaign.{what}_ratio_median"]} '
+                     f'({keys[f"campaign.{what}_ratio_min"]}-'
+                     f'{keys[f"campaign.{what}_ratio_max"]})']
+                    for label, what in (('whole process', 'wall'),
+                                        ('cells (cluster up to last result)', 'cells'))])
+          + '\n\nWhere the time goes (median s):\n\n'
+          + _table(['phase', '1 worker', '2 workers'], rows))
+    return Part(md, keys)
+
+
 @section('acquisition', 'Acquisition trials (`lct-ff acquire`): with and without feed-forward')
 def _acquisition(run: Run) -> Part:
     # lazy: lct_ff.sim.acquisition loads numpy at import; only _acquisition() needs it

@@ -10,7 +10,10 @@ medians and ranges, the ratio 2 workers / 1 worker per pair and the load average
 after. Goal: 2 workers <= 0.6x the time of 1 worker. The machine is shared: a busy core makes
 the 2-worker run wait for it, so read the ratio with the load average beside it.
 
-    .venv/bin/python scripts/benchmark.py campaign [--repeat 3] [--trials 20]
+    .venv/bin/python scripts/benchmark.py campaign [--repeat 3] [--trials 20] [--json OUT]
+
+``--json OUT`` also writes the figures (per-run wall and cells times, the ratios per pair,
+the phase medians, the load averages) for ``lct-ff report``.
 """
 from __future__ import annotations
 
@@ -78,6 +81,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--repeat', type=int, default=3, help='alternated pairs (3)')
     ap.add_argument('--trials', type=int, default=20, help='trials per cell (20)')
+    ap.add_argument('--json', help='also write the figures here')
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix='bench_campaign_'))
     spec = tmp / 'spec.yaml'
@@ -129,6 +133,17 @@ def main(argv=None) -> int:
               f'processes it runs)')
     print('goal (whole process, 2 workers <= 0.6x 1 worker, median): '
           + ('met' if statistics.median(ratio) <= 0.6 else 'NOT met'))
+    if args.json:
+        phases = {n: {k: statistics.median(r[4][k] for r in res[n]) for k in res[n][0][4]}
+                  for n in (1, 2)}
+        Path(args.json).write_text(json.dumps({
+            'trials': args.trials, 'repeat': args.repeat, 'cores': os.cpu_count(),
+            'wall_s': {str(n): [r[0] for r in res[n]] for n in (1, 2)},
+            'cells_s': {str(n): [r[1] for r in res[n]] for n in (1, 2)},
+            'wall_ratio': ratio, 'cells_ratio': [b[1] / a[1] for a, b in zip(res[1], res[2])],
+            'busiest_worker_cpu_ratio': cpu_ratio,
+            'phases_median_s': {str(n): v for n, v in phases.items()},
+            'load_average': {'start': load0, 'end': load1}}, indent=2) + '\n')
     return 0
 
 
