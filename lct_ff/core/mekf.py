@@ -112,15 +112,19 @@ from lct_ff.core import harmonic as _hm
 from lct_ff.core.mekf_config import DEG, MekfConfig
 from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.core.spectral import motion_statistics, significant_lines
-from lct_ff.core.tuning import angular_accel_psd_for
+from lct_ff.core.tuning import angular_accel_psd_for, motion_from_attitudes
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
-__all__ = ['KEEP_LINE_FRACTION', 'Mekf', 'covariance_in_reference_axes']
+__all__ = ['KEEP_LINE_FRACTION', 'MIN_FIXES', 'Mekf', 'covariance_in_reference_axes']
 
 #: a line the harmonic model follows is kept while its peak ratio stays above this fraction
 #: of the detection threshold (hysteresis of :meth:`Mekf._retune`)
 KEEP_LINE_FRACTION = 0.5
+
+#: fewest ADCS fixes in the window from which the online identification takes ``q_α`` and the
+#: attitude jitter when the gyro shows no motion (what :func:`motion_from_attitudes` needs)
+MIN_FIXES = 8
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,6 +261,10 @@ class Mekf:
             self._gt: deque = deque()          # the gyro record the settings come from
             self._gw: deque = deque()
             self._g_first = None
+            # the ADCS fixes (validity time, unit attitude) of the same window: the q_α and
+            # jitter when the gyro shows no motion above its noise (motion_from_attitudes)
+            self._ft: deque = deque()
+            self._fq: deque = deque()
         if self._harm:
             # no line before the window is full: the walk fallback (the rate-state model)
             self._freqs = np.zeros((3, 2))
@@ -494,7 +502,12 @@ class Mekf:
         - too little data (the window not yet full): the walk fallback, said in
           :attr:`identification`;
         - ``identify_online``: ``q_α`` and the oscillators' spread from the window's motion
-          statistics (:func:`lct_ff.core.spectral.motion_statistics`);
+          statistics (:func:`lct_ff.core.spectral.motion_statistics`); when the gyro shows no
+          motion above its noise and the window holds at least :data:`MIN_FIXES` ADCS fixes,
+          ``q_α`` and the attitude jitter from the fixes
+          (:func:`lct_ff.core.tuning.motion_from_attitudes`, the offline rule of
+          :func:`lct_ff.core.tuning.identify_estimator`); the jitter is the configured
+          :attr:`MekfConfig.attitude_jitter_rad` whenever the fixes do not set it;
         - harmonic model: the consistency monitor first (the last ``consistency_window``
           ADCS NIS summed beyond their χ² quantile while lines are on: the lines stop
           explaining the data, every axis falls back to the walk for a window), then the
@@ -522,15 +535,22 @@ class Mekf:
         else:
             dt = (gt[-1] - gt[0]) / (len(gt) - 1)
             w = np.array(self._gw)
+            note = 'identified'
             if c.identify_online:
                 st = motion_statistics(w, dt)
+                jit = c.attitude_jitter_rad ** 2
                 if st.accel_rms_rad_s2 > 0 and st.jerk_rms_rad_s3 > 0:
                     self._qa = angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
                     self._sigma_h = max(st.rate_rms_rad_s, 1e-3 * DEG)
                     self._dt = None                  # Q again at the next step
                     self._harm_dirty = True
+                elif not st.accel_rms_rad_s2 > 0:
+                    note, fix_jit = self._from_fixes(gt[0])
+                    if fix_jit is not None:
+                        jit = fix_jit
+                self._set_jitter(jit)
             if not self._harm:
-                self.identification = 'identified'
+                self.identification = note
                 return None
             ls = significant_lines(w, dt, c.harmonic_band_hz)
             new = []
@@ -571,6 +591,8 @@ class Mekf:
                     for row in ls.frequencies_hz) + ' Hz'
             else:
                 self.identification = 'no significant line: rate-state model'
+            if note != 'identified':
+                self.identification += f'; walk {note}'
             self._harm_dirty = True
         if not self._harm or new == old:
             return None
@@ -579,6 +601,46 @@ class Mekf:
         self._modes = new
         self._harm_dirty = True
         return _hm.mode_change(old, new, self._sigma_h)
+
+    def _from_fixes(self, t0: float) -> tuple[str, float | None]:
+        """The gyro shows no motion above its noise: ``q_α`` (set here) and the jitter
+        variance (rad², returned) from the ADCS fixes valid from ``t0`` (the window's first
+        gyro sample) on. Returns the note for :attr:`identification` and the variance, None
+        when the fixes set nothing (too few, or no motion above their own errors)."""
+        c = self.config
+        ft, fq = self._ft, self._fq
+        while ft and ft[0] < t0:
+            ft.popleft()
+            fq.popleft()
+        if len(ft) < MIN_FIXES:
+            return (f'no motion above the gyro noise, {len(ft)} of {MIN_FIXES} ADCS fixes: '
+                    'q_alpha kept'), None
+        qa, jit = motion_from_attitudes(np.array(ft), np.array(fq), c.adcs_noise_rad,
+                                        c.adcs_latency_jitter_s)
+        if not qa > 0:
+            return 'no motion above the gyro or the ADCS noise: q_alpha kept', None
+        self._qa = qa
+        self._dt = None                              # Q again at the next step
+        self._harm_dirty = True
+        return 'identified from the ADCS attitudes (no motion above the gyro noise)', jit
+
+    def _set_jitter(self, var_rad2: float) -> None:
+        """Use the attitude jitter variance ``var_rad2`` (rad²) in the ADCS ``R`` and in the
+        published covariance."""
+        self._jit = var_rad2
+        self._ra = self.config.adcs_noise_rad ** 2 + var_rad2
+
+    def _keep_fix(self, t_m: float, q: tuple) -> None:
+        """Hold the ADCS fix valid at ``t_m`` for the identification (the last
+        ``harmonic_window_s`` of them: bounded by the window and the ADCS rate)."""
+        ft, fq = self._ft, self._fq
+        if ft and t_m <= ft[-1]:
+            return                 # stamps that differ by less than the float spacing
+        ft.append(t_m)
+        fq.append(q)
+        while ft[0] < t_m - self.config.harmonic_window_s:
+            ft.popleft()
+            fq.popleft()
 
     def _lines_on(self) -> bool:
         """Whether any oscillator follows a line (the monitor judges only the lines)."""
@@ -603,6 +665,12 @@ class Mekf:
     def angular_accel_psd_rad2_s3(self) -> float:
         """The ``q_α`` in use (identified online when ``identify_online``)."""
         return self._qa
+
+    @property
+    def attitude_jitter_rad(self) -> float:
+        """The attitude jitter ``σ_w`` in use (rad, 1-σ per axis): identified online from the
+        ADCS fixes when the gyro shows no motion, else :attr:`MekfConfig.attitude_jitter_rad`."""
+        return math.sqrt(self._jit)
 
     @property
     def frequencies_hz(self) -> np.ndarray | None:
@@ -856,6 +924,8 @@ class Mekf:
         """Apply the update valid at ``t_m`` (within the history) and re-propagate."""
         hist = self._hist
         if not self.ready:
+            if self._ident:
+                self._keep_fix(t_m, q)
             return self._initialise(t_m, q)
         # latest node at or before t_m
         j = len(hist) - 1
@@ -864,6 +934,8 @@ class Mekf:
         if j < 0 or hist[j].state is None:
             self.stale_updates += 1
             return False
+        if self._ident:
+            self._keep_fix(t_m, q)
         before = self.updates
         n_rec = self.config.recover_after_rejections
         force = int(self._rejected_row >= n_rec)
