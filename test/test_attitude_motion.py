@@ -183,3 +183,65 @@ def test_calibrate_estimator_takes_the_adcs_attitudes_of_a_bag(tmp_path):
                                rtol=1e-6)
     cfg = config_from_parameters(dict(got, method='mekf_rate'))
     assert cfg.attitude_jitter_rad == got['mekf_attitude_jitter_rad']
+
+
+def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing():
+    """The online filter (rate model, ``identify_online``): while its gyro window holds only
+    white noise, the q_α and jitter of its last update are ``motion_from_attitudes`` of the
+    ADCS fixes of that window (exactly: the same fixes, the unit quaternions the filter
+    fuses), said in ``identification``, and the jitter is in the published covariance; once
+    the whole window moves, the gyro rule's q_α with the configured jitter again. The batch
+    form gives the same track."""
+    from lct_ff.core.mekf import _unit4
+    from lct_ff.core.spectral import motion_statistics
+    from lct_ff.core.tuning import angular_accel_psd_for
+    rng = np.random.default_rng(11)
+    dt = 0.01
+    t = np.arange(8000) * dt                                # 80 s at 100 Hz
+    w = rng.normal(0.0, 0.02 * DEG / np.sqrt(dt), (t.size, 3))
+    w[t >= 45.0] += 0.05 * DEG * np.sin(2 * np.pi * 0.3 * t[t >= 45.0])[:, None]
+    ta, qa = _fixes(np.random.default_rng(12), 80, 1e-8, 0.002 * DEG)
+    ta = ta + 0.5025                                        # between gyro samples
+    qa = np.array([_unit4(tuple(float(x) for x in r)) for r in qa])
+    sw0 = 0.001 * DEG                                       # a user's configured jitter
+    cfg = MekfConfig(rate_states=True, adcs_latency_s=0.0, attitude_jitter_rad=sw0)
+    f = Mekf(cfg)
+    seen, out, k = {}, np.full((t.size, 4), np.nan), 0
+    cov = np.full((t.size, 3, 3), np.nan)
+    for i in range(t.size):
+        while k < ta.size and ta[k] <= t[i]:
+            f.update(ta[k], qa[k])
+            k += 1
+        r = f.propagate(t[i], w[i])
+        if r is not None:
+            out[i], cov[i] = r, f.attitude_covariance_rad2
+        if k and k - 1 not in seen:                         # the update of fix k-1 applied
+            seen[k - 1] = (i, f.angular_accel_psd_rad2_s3, f.attitude_jitter_rad,
+                           f.identification, f.attitude_covariance_rad2 - f.covariance[:3, :3])
+    W = cfg.harmonic_window_s
+
+    def window(j):                     # the gyro samples the retune at fix j saw
+        i = seen[j][0]
+        lo = int(np.argmax(t[:i + 1] >= t[i] - W))
+        return i, lo
+    # fix 44 (t = 44.5 s): the window [12.5, 44.5] s holds no gyro motion
+    i, lo = window(44)
+    sel = (ta >= t[lo]) & (ta <= ta[44])
+    assert sel.sum() == 32
+    qa_fix, jit_fix = motion_from_attitudes(ta[sel], qa[sel], cfg.adcs_noise_rad, 0.0)
+    _, got_qa, got_sw, note, extra = seen[44]
+    assert qa_fix > 0 and jit_fix > 0
+    assert got_qa == qa_fix and got_sw == np.sqrt(jit_fix)
+    assert note == 'identified from the ADCS attitudes (no motion above the gyro noise)'
+    assert np.allclose(extra, jit_fix * np.eye(3), rtol=0, atol=1e-12 * jit_fix)
+    # fix 79 (t = 79.5 s): the window [47.5, 79.5] s moves: the gyro rule, configured jitter
+    i, lo = window(79)
+    st = motion_statistics(w[lo:i + 1], (t[i] - t[lo]) / (i - lo))
+    assert st.accel_rms_rad_s2 > 0
+    _, got_qa, got_sw, note, _ = seen[79]
+    assert got_qa == angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
+    assert got_sw == sw0 and note == 'identified'
+    tr = mekf_batch(t, w, ta, qa, cfg)
+    ok = np.isfinite(out[:, 0])
+    assert ok.sum() > 7900 and np.array_equal(tr.q[ok], out[ok])
+    assert np.array_equal(tr.attitude_cov_rad2[ok], cov[ok])
