@@ -160,10 +160,14 @@ PARAMS = [
           'of attitude motion the rate model does not follow (above the ADCS rate, below the '
           'gyro noise), added to the ADCS noise and to the published covariance; lct-ff '
           'calibrate estimator BAG finds it from the ADCS attitudes when the gyro shows no '
-          'motion (default 0).', min_value=0.0, max_value=1.0, read_only=True),
+          'motion, and so does mekf_identify_online from the window\'s ADCS fixes (this '
+          'value is used whenever they do not set it; default 0).', min_value=0.0,
+          max_value=1.0, read_only=True),
     Param('mekf_identify_online', True, 'mekf_rate/mekf_harmonic: identify q_alpha and the '
-          'oscillator spread from the sliding gyro window at every ADCS update (false: keep '
-          'the parameters, e.g. from lct-ff calibrate estimator).', read_only=True),
+          'oscillator spread from the sliding gyro window at every ADCS update; when the '
+          'gyro shows no motion above its noise, q_alpha and the attitude jitter from the '
+          'ADCS fixes of that window (false: keep the parameters, e.g. from lct-ff '
+          'calibrate estimator).', read_only=True),
     Param('mekf_harmonic_band_hz', list(SEARCH_BAND_HZ), 'mekf_harmonic: [low, high] band '
           '(Hz) searched for significant lines in the gyro window (motion-neutral default: '
           'from what the window resolves up to the 1 Hz ADCS rate).',
@@ -498,6 +502,7 @@ class AttitudePropagatorNode(LctNode):
             if e.config.rate_states:
                 values['mekf/identification'] = e.identification
                 values['mekf/angular_accel_psd_rad2_s3'] = e.angular_accel_psd_rad2_s3
+                values['mekf/attitude_jitter_rad'] = e.attitude_jitter_rad
                 values['mekf/recoveries'] = e.recoveries
                 values['mekf/bias_reopenings'] = e.bias_reopenings
                 if e.config.harmonic:
