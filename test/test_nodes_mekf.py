@@ -248,3 +248,54 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
             np.testing.assert_allclose(q, expected[t], rtol=0, atol=1e-12)
     finally:
         assert node.stop() == 0, node.output()
+
+
+def test_mekf_rate_node_identifies_from_the_adcs_fixes(ros, tmp_path):
+    """method: mekf_rate with the online identification, a gyro that reads nothing (no
+    motion above any noise) and ADCS fixes at 8 Hz that move: the node's /diagnostics carry
+    the core filter's note (identified from the ADCS attitudes) and its q_α and jitter (to
+    the 6 digits /diagnostics prints), and /lct/attitude equals the core's."""
+    win = {'mekf_harmonic_window_s': 4.0}
+    params = write_params(tmp_path, {'/fixes/attitude_propagator': {
+        'method': 'mekf_rate', 'covariance_every_n': 0, **win}})
+    node = NodeProcess('attitude_propagator', [params], log_dir=tmp_path,
+                       ros_args=['-r', '__ns:=/fixes'])
+    name = 'fixes/attitude_propagator'
+    try:
+        att = []
+        sub_att = ros.node.create_subscription(QuaternionStamped, '/fixes/lct/attitude',
+                                               att.append, STREAM_QOS)
+        pub_adcs = ros.publisher(QuaternionStamped, '/fixes/adcs/attitude', ADCS_QOS)
+        pub_gyro = ros.publisher(Vector3Stamped, '/fixes/gyro/rate')
+        ros.wait_matched(pub_adcs, 1, 30.0)
+        ros.wait_matched(pub_gyro, 1, 30.0)
+        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
+        ros.subscribe(DiagnosticArray, '/diagnostics')
+        rng = np.random.default_rng(4)
+        n = 1000                                        # 5 s at 200 Hz
+        w = np.zeros((n, 3))
+        ang = np.cumsum(rng.normal(0.0, 0.002 * DEG, (n // 25, 3)), axis=0)
+        adcs = {25 * j: quat_from_rotvec(ang[j]) for j in range(n // 25)}
+        ref = Mekf(config_from_parameters({'method': 'mekf_rate',
+                                           'mekf_bias_rw_rad_per_s_sqrt_s': 1e-3 * DEG,
+                                           'mekf_initial_bias_sigma_rad_s': 0.5 * DEG, **win}))
+        expected = _feed_paced(ros, name, pub_adcs, pub_gyro, ref, adcs, w, att)
+        assert ref.identification.startswith('identified from the ADCS attitudes')
+        assert ref.attitude_jitter_rad > 0
+
+        def same():
+            v = (ros.diagnostics(name) or {}).get('values', {})
+            return (v.get('mekf/identification') == ref.identification
+                    and int(v.get('mekf/updates', 0)) == ref.updates
+                    and float(v['mekf/angular_accel_psd_rad2_s3'])
+                    == pytest.approx(ref.angular_accel_psd_rad2_s3, rel=1e-5)
+                    and float(v['mekf/attitude_jitter_rad'])
+                    == pytest.approx(ref.attitude_jitter_rad, rel=1e-5))
+        ros.wait(same, 15.0, 'diagnostics: the identification from the ADCS fixes')
+        got = {convert.stamp_to_ns(m.header.stamp): m for m in att}
+        assert all(t in got for t in expected)
+        for t in list(expected)[-100:]:
+            _, q = convert.quaternion_from_msg(got[t])
+            np.testing.assert_allclose(q, expected[t], rtol=0, atol=1e-12)
+    finally:
+        assert node.stop() == 0, node.output()
