@@ -185,13 +185,15 @@ def test_calibrate_estimator_takes_the_adcs_attitudes_of_a_bag(tmp_path):
     assert cfg.attitude_jitter_rad == got['mekf_attitude_jitter_rad']
 
 
-def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing():
+@pytest.mark.parametrize('model', ['random_walk', 'harmonic'])
+def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing(model):
     """The online filter (rate model, ``identify_online``): while its gyro window holds only
     white noise, the q_α and jitter of its last update are ``motion_from_attitudes`` of the
     ADCS fixes of that window (exactly: the same fixes, the unit quaternions the filter
     fuses), said in ``identification``, and the jitter is in the published covariance; once
     the whole window moves, the gyro rule's q_α with the configured jitter again. The batch
-    form gives the same track."""
+    form gives the same track. The harmonic model's walk (no line in white noise) does the
+    same and says it after the line search's note."""
     from lct_ff.core.mekf import _unit4
     from lct_ff.core.spectral import motion_statistics
     from lct_ff.core.tuning import angular_accel_psd_for
@@ -204,7 +206,8 @@ def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing():
     ta = ta + 0.5025                                        # between gyro samples
     qa = np.array([_unit4(tuple(float(x) for x in r)) for r in qa])
     sw0 = 0.001 * DEG                                       # a user's configured jitter
-    cfg = MekfConfig(rate_states=True, adcs_latency_s=0.0, attitude_jitter_rad=sw0)
+    cfg = MekfConfig(rate_states=True, rate_model=model, adcs_latency_s=0.0,
+                     attitude_jitter_rad=sw0)
     f = Mekf(cfg)
     seen, out, k = {}, np.full((t.size, 4), np.nan), 0
     cov = np.full((t.size, 3, 3), np.nan)
@@ -232,7 +235,9 @@ def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing():
     _, got_qa, got_sw, note, extra = seen[44]
     assert qa_fix > 0 and jit_fix > 0
     assert got_qa == qa_fix and got_sw == np.sqrt(jit_fix)
-    assert note == 'identified from the ADCS attitudes (no motion above the gyro noise)'
+    said = 'identified from the ADCS attitudes (no motion above the gyro noise)'
+    assert note == (said if model == 'random_walk'
+                    else f'no significant line: rate-state model; walk {said}')
     assert np.allclose(extra, jit_fix * np.eye(3), rtol=0, atol=1e-12 * jit_fix)
     # fix 79 (t = 79.5 s): the window [47.5, 79.5] s moves: the gyro rule, configured jitter
     i, lo = window(79)
@@ -240,7 +245,8 @@ def test_online_identification_takes_the_fixes_when_the_gyro_sees_nothing():
     assert st.accel_rms_rad_s2 > 0
     _, got_qa, got_sw, note, _ = seen[79]
     assert got_qa == angular_accel_psd_for(st.accel_rms_rad_s2, st.jerk_rms_rad_s3)
-    assert got_sw == sw0 and note == 'identified'
+    assert got_sw == sw0
+    assert note == 'identified' if model == 'random_walk' else 'ADCS' not in note
     tr = mekf_batch(t, w, ta, qa, cfg)
     ok = np.isfinite(out[:, 0])
     assert ok.sum() > 7900 and np.array_equal(tr.q[ok], out[ok])
