@@ -64,7 +64,9 @@ lines the filter finds in its own sliding window of gyro samples:
   (so without a line this filter is the rate-state filter); a line already followed is kept
   while its peak stays above :data:`KEEP_LINE_FRACTION` of the threshold; with
   ``identify_online`` the walk's ``q_α`` and the oscillators' spread come from the same
-  window (:func:`lct_ff.core.spectral.motion_statistics`);
+  window (:func:`lct_ff.core.spectral.motion_statistics`), and when it shows no motion above
+  the gyro noise ``q_α`` and the attitude jitter from the window's ADCS fixes
+  (:func:`lct_ff.core.tuning.motion_from_attitudes`; also for the rate-state model);
 - until the window is full, the walk with the configured ``q_α`` (:attr:`Mekf.identification`
   says so);
 - a consistency monitor: while a line is followed, the last ``consistency_window`` ADCS NIS
