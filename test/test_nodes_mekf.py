@@ -60,6 +60,23 @@ def _feed_paced(ros, node_name, pub_adcs, pub_gyro, ref, adcs, w, att, value=lam
     return expected
 
 
+def _wire(ros, ns: str, adcs_matches: int):
+    """The probe's side of a namespaced propagator: its ``/lct/attitude`` (received into the
+    returned list), publishers to its ADCS and gyro topics, all matched (``adcs_matches``: the
+    node's live and start-up history subscriptions, or the live one alone), and /diagnostics.
+    Returns ``(attitudes, pub_adcs, pub_gyro)``."""
+    att = []
+    sub_att = ros.node.create_subscription(QuaternionStamped, f'/{ns}/lct/attitude', att.append,
+                                           STREAM_QOS)
+    pub_adcs = ros.publisher(QuaternionStamped, f'/{ns}/adcs/attitude', ADCS_QOS)
+    pub_gyro = ros.publisher(Vector3Stamped, f'/{ns}/gyro/rate')
+    ros.wait_matched(pub_adcs, adcs_matches, 30.0)
+    ros.wait_matched(pub_gyro, 1, 30.0)
+    ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
+    ros.subscribe(DiagnosticArray, '/diagnostics')
+    return att, pub_adcs, pub_gyro
+
+
 def test_mekf_node_publishes_the_core_estimate_and_its_covariance(ros, tmp_path):
     latency = 0.1
     params = write_params(tmp_path, {'attitude_propagator': {
@@ -132,15 +149,7 @@ def test_mekf_rate_node_keeps_the_samples_an_adcs_update_overtook(ros, tmp_path)
                        ros_args=['-r', '__ns:=/overtook'])
     name = 'overtook/attitude_propagator'
     try:
-        att = []
-        sub_att = ros.node.create_subscription(QuaternionStamped, '/overtook/lct/attitude',
-                                               att.append, STREAM_QOS)
-        pub_adcs = ros.publisher(QuaternionStamped, '/overtook/adcs/attitude', ADCS_QOS)
-        pub_gyro = ros.publisher(Vector3Stamped, '/overtook/gyro/rate')
-        ros.wait_matched(pub_adcs, 2, 30.0)   # live and start-up history subscriptions
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
-        ros.subscribe(DiagnosticArray, '/diagnostics')
+        att, pub_adcs, pub_gyro = _wire(ros, 'overtook', 2)
         rng = np.random.default_rng(1)
         rate = np.array([0.01, -0.02, 0.015])
         n = 400
@@ -212,15 +221,7 @@ def test_mekf_harmonic_node_equals_the_core_filter(ros, tmp_path):
                        ros_args=['-r', '__ns:=/harmonic'])
     name = 'harmonic/attitude_propagator'
     try:
-        att = []
-        sub_att = ros.node.create_subscription(QuaternionStamped, '/harmonic/lct/attitude',
-                                               att.append, STREAM_QOS)
-        pub_adcs = ros.publisher(QuaternionStamped, '/harmonic/adcs/attitude', ADCS_QOS)
-        pub_gyro = ros.publisher(Vector3Stamped, '/harmonic/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
-        ros.subscribe(DiagnosticArray, '/diagnostics')
+        att, pub_adcs, pub_gyro = _wire(ros, 'harmonic', 1)
         rng = np.random.default_rng(2)
         n = 900
         t_s = np.arange(n) * DT * 1e-9
@@ -262,15 +263,7 @@ def test_mekf_rate_node_identifies_from_the_adcs_fixes(ros, tmp_path):
                        ros_args=['-r', '__ns:=/fixes'])
     name = 'fixes/attitude_propagator'
     try:
-        att = []
-        sub_att = ros.node.create_subscription(QuaternionStamped, '/fixes/lct/attitude',
-                                               att.append, STREAM_QOS)
-        pub_adcs = ros.publisher(QuaternionStamped, '/fixes/adcs/attitude', ADCS_QOS)
-        pub_gyro = ros.publisher(Vector3Stamped, '/fixes/gyro/rate')
-        ros.wait_matched(pub_adcs, 1, 30.0)
-        ros.wait_matched(pub_gyro, 1, 30.0)
-        ros.wait(lambda: sub_att.get_publisher_count() >= 1, 30.0, 'attitude publisher matched')
-        ros.subscribe(DiagnosticArray, '/diagnostics')
+        att, pub_adcs, pub_gyro = _wire(ros, 'fixes', 1)
         rng = np.random.default_rng(4)
         n = 1000                                        # 5 s at 200 Hz
         w = np.zeros((n, 3))

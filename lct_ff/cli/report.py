@@ -265,16 +265,22 @@ def _bench(run: Run) -> Part:
     return Part(md, keys)
 
 
+def _benchmark_script(section: str, benchmark: str) -> Path:
+    """``scripts/benchmark.py`` of this checkout, which ``section`` runs as ``benchmark``."""
+    script = ROOT / 'scripts' / 'benchmark.py'
+    if not script.is_file():
+        raise LctFfError(f'the {section} section times scripts/benchmark.py {benchmark}, which '
+                         f'is not here ({script}): run lct-ff report from a checkout')
+    return script
+
+
 @section('realtime', 'Real time and speed: the bench beside CPU hogs '
                      '(`lct-ff bench --competing-load 2`), the offline paper run '
                      '(`scripts/benchmark.py offline`)')
 def _realtime(run: Run) -> Part:
     duration = 4.0 if run.quick else 30.0
     repeat = 1 if run.quick else 5
-    script = ROOT / 'scripts' / 'benchmark.py'
-    if not script.is_file():
-        raise LctFfError(f'the realtime section times scripts/benchmark.py offline, which is '
-                         f'not here ({script}): run lct-ff report from a checkout')
+    script = _benchmark_script('realtime', 'offline')
     with tempfile.TemporaryDirectory(prefix='lct_ff_report_') as tmp:
         out = Path(tmp) / 'load.json'
         _cli(['bench', '--competing-load', '2', '--duration', str(duration), '--json',
@@ -334,10 +340,7 @@ def _realtime(run: Run) -> Part:
 def _campaign(run: Run) -> Part:
     repeat = 1 if run.quick else 5
     trials = 4 if run.quick else 20
-    script = ROOT / 'scripts' / 'benchmark.py'
-    if not script.is_file():
-        raise LctFfError(f'the campaign section times scripts/benchmark.py campaign, which is '
-                         f'not here ({script}): run lct-ff report from a checkout')
+    script = _benchmark_script('campaign', 'campaign')
     with tempfile.TemporaryDirectory(prefix='lct_ff_report_') as tmp:
         out = Path(tmp) / 'campaign.json'
         _python([str(script), 'campaign', '--repeat', str(repeat), '--trials', str(trials),
