@@ -114,7 +114,7 @@ from lct_ff.core import harmonic as _hm
 from lct_ff.core.mekf_config import DEG, MekfConfig
 from lct_ff.core.quaternion import as_quaternion, as_vector3
 from lct_ff.core.spectral import motion_statistics, significant_lines
-from lct_ff.core.tuning import angular_accel_psd_for, motion_from_attitudes
+from lct_ff.core.tuning import FROM_FIXES_NOTE, angular_accel_psd_for, motion_from_attitudes
 from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
@@ -246,9 +246,8 @@ class Mekf:
         self._qv, self._qu, self._qs = (c.arw_rad_per_sqrt_s ** 2, c.bias_rw_rad_per_s_sqrt_s ** 2,
                                         c.scale_rw_per_sqrt_s ** 2)
         # an ADCS attitude differs from the attitude the model follows by its knowledge noise
-        # and by the motion the model does not follow (attitude_jitter_rad)
-        self._ra = c.adcs_noise_rad ** 2 + c.attitude_jitter_rad ** 2
-        self._jit = c.attitude_jitter_rad ** 2
+        # and by the motion the model does not follow (attitude_jitter_rad): self._ra, self._jit
+        self._set_jitter(c.attitude_jitter_rad ** 2)
         self._rj = c.adcs_latency_jitter_s ** 2
         self._rate = c.rate_states
         self._qa = c.angular_accel_psd_rad2_s3
@@ -401,9 +400,12 @@ class Mekf:
         """Covariance of ``δθ`` about the body axes (rad²), 3x3: the filter's, plus the
         variance of the motion it does not follow (:attr:`MekfConfig.attitude_jitter_rad`)."""
         st = self._now()
-        if st is None:
-            return None
-        return st.P[:3, :3] + self._jit * self._I3 if self._jit else st.P[:3, :3].copy()
+        return None if st is None else self._attitude_cov(st.P)
+
+    def _attitude_cov(self, P: np.ndarray) -> np.ndarray:
+        """The published attitude covariance (rad², a new 3x3) of the state covariance ``P``:
+        its attitude block plus the jitter variance."""
+        return P[:3, :3] + self._jit * self._I3 if self._jit else P[:3, :3].copy()
 
     # ------------------------------------------------------------------ arithmetic
     def _corrected(self, st: _State, w) -> tuple:
@@ -624,7 +626,7 @@ class Mekf:
         self._qa = qa
         self._dt = None                              # Q again at the next step
         self._harm_dirty = True
-        return 'identified from the ADCS attitudes (no motion above the gyro noise)', jit
+        return FROM_FIXES_NOTE, jit
 
     def _set_jitter(self, var_rad2: float) -> None:
         """Use the attitude jitter variance ``var_rad2`` (rad²) in the ADCS ``R`` and in the

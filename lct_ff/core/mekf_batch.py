@@ -100,9 +100,7 @@ def mekf_batch(t_gyro_s, omega_meas_rad_s, t_adcs_s, q_adcs,
         if q is not None:
             st = f._hist[-1].state
             q_out[i] = q
-            cov[i] = st.P[:3, :3]
-            if f._jit:                        # as Mekf.attitude_covariance_rad2
-                cov[i] += f._jit * f._I3
+            cov[i] = f._attitude_cov(st.P)    # as Mekf.attitude_covariance_rad2
             bias[i] = st.b
             bvar[i] = st.P[bi, bi]
     while k < ta.size:

@@ -22,6 +22,7 @@ from lct_ff.core.validation import finite_float
 from lct_ff.errors import LctFfError
 
 __all__ = ['AUTO_CHOICES', 'DEFAULT_ANGULAR_ACCEL_PSD_RAD2_S3', 'DEFAULT_RATE_SIGMA_RAD_S',
+           'FROM_FIXES_NOTE',
            'IDENTIFICATION_WINDOW_S', 'LINEAR_ACCEL_LIMIT_RAD_S2', 'SEARCH_BAND_HZ',
            'AutoSelector', 'EstimatorIdentification', 'angular_accel_psd_for',
            'motion_from_attitudes', 'auto_choice',
@@ -86,6 +87,10 @@ def angular_accel_psd_for(accel_rms_rad_s2: float, jerk_rms_rad_s3: float) -> fl
     if a <= 0:
         raise LctFfError(f'accel_rms_rad_s2 must be > 0, got {a!r}')
     return 2.0 * a ** 3 / j
+
+
+#: the identification's note when ``q_α`` and the jitter came from the ADCS fixes
+FROM_FIXES_NOTE = 'identified from the ADCS attitudes (no motion above the gyro noise)'
 
 
 def motion_from_attitudes(t_s, q, noise_rad: float,
@@ -265,7 +270,7 @@ def identify_estimator(t_s, omega_rad_s, *, min_duration_s: float = 2 * IDENTIFI
         qa_fix, jit = motion_from_attitudes(*attitudes)
         if qa_fix > 0:
             qa, jitter = qa_fix, jit
-            note = ('identified from the ADCS attitudes (no motion above the gyro noise)')
+            note = FROM_FIXES_NOTE
     n = int(round(IDENTIFICATION_WINDOW_S / dt))
     ls = significant_lines(w[-n:], dt, SEARCH_BAND_HZ)
     lines = [[float(f) for f in row if np.isfinite(f)] for row in ls.frequencies_hz]
